@@ -1,0 +1,14 @@
+import subprocess
+import sys
+
+from skyroute.cli import main
+
+
+def test_no_command_prints_help_and_exits_2(capsys):
+    assert main([]) == 2
+
+
+def test_version_runs_as_a_program():
+    out = subprocess.run([sys.executable, "-m", "skyroute.cli", "--version"],
+                         capture_output=True, text=True, check=True)
+    assert out.stdout.startswith("skyroute ")

@@ -1,0 +1,45 @@
+import json
+
+import pytest
+import torch
+
+from skyroute.errors import SkyrouteError
+from skyroute.io.atomic import atomic_path, write_text
+from skyroute.io.weights import load_weights, save_weights
+
+
+def test_atomic_write_leaves_nothing_on_error(tmp_path):
+    target = tmp_path / "a.txt"
+    with pytest.raises(RuntimeError):
+        with atomic_path(target) as tmp:
+            tmp.write_text("half")
+            raise RuntimeError("boom")
+    assert list(tmp_path.iterdir()) == []
+    write_text(target, "whole")
+    assert target.read_text() == "whole" and len(list(tmp_path.iterdir())) == 1
+
+
+def test_weights_roundtrip_and_checksum(tmp_path):
+    path = tmp_path / "m.safetensors"
+    save_weights({"w": torch.arange(6.0).reshape(2, 3)}, path, {"name": "m"})
+    tensors, card = load_weights(path)
+    assert torch.equal(tensors["w"], torch.arange(6.0).reshape(2, 3)) and card["name"] == "m"
+    data = bytearray(path.read_bytes())
+    data[-1] ^= 0xFF
+    path.write_bytes(bytes(data))
+    with pytest.raises(SkyrouteError, match="checksum mismatch"):
+        load_weights(path)
+
+
+def test_truncated_weights_are_a_clear_error(tmp_path):
+    path = tmp_path / "m.safetensors"
+    save_weights({"w": torch.ones(100)}, path, {})
+    path.write_bytes(path.read_bytes()[:20])
+    card = json.loads(path.with_suffix(".json").read_text())
+    from skyroute.io.weights import sha256_of
+    card["sha256"] = sha256_of(path)
+    path.with_suffix(".json").write_text(json.dumps(card))
+    with pytest.raises(SkyrouteError, match="cannot read weights"):
+        load_weights(path)
+    with pytest.raises(SkyrouteError, match="not found"):
+        load_weights(tmp_path / "none.safetensors")
