@@ -1,0 +1,110 @@
+"""Risk measures over Monte Carlo (MC-dropout) samples: the paper's variance U and CVaR.
+
+Mean + λ·U (the paper's Eq. 1) adds a penalty proportional to how much the samples
+disagree, whatever the classes they disagree about. CVaR_α (Sharma et al., IROS 2020) is
+the mean of the worst α fraction of the sampled class cost: it looks only at the upper
+tail, in cost units, so "10 % of the samples say building" costs the same whether the rest
+say road or sidewalk. See docs/planning.md for when each is the better choice.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from skyroute.errors import SkyrouteError
+from skyroute.planning.costmap import check_class_costs
+
+__all__ = ["class_weights", "cvar_cost", "mc_uncertainty"]
+
+
+def _check_probs(p: np.ndarray, what: str) -> np.ndarray:
+    if not np.issubdtype(p.dtype, np.floating):
+        raise SkyrouteError(f"{what} must be float probabilities, got dtype {p.dtype}")
+    if not np.isfinite(p).all() or (p < 0).any() or (p > 1 + 1e-6).any():
+        raise SkyrouteError(f"{what} must be probabilities in [0, 1]")
+    return p
+
+
+def mc_uncertainty(sample_probs: np.ndarray) -> np.ndarray:
+    """``U(x) = (1/K) Σ_k Var_n(P(k|x))`` from ``(n, K, H, W)`` MC samples (population
+    variance over the n samples), float64 ``(H, W)``: the U of the paper's Eq. 1."""
+    p = np.asarray(sample_probs)
+    if p.ndim != 4:
+        raise SkyrouteError(f"sample_probs must be (n, K, H, W), got shape {p.shape}")
+    _check_probs(p, "sample_probs")
+    return p.astype(np.float64).var(axis=0).mean(axis=0)
+
+
+def class_weights(samples: np.ndarray, num_classes: int) -> np.ndarray:
+    """``(K, H, W)`` probability that a sampled class is k: the share of the n samples that
+    say k (labels ``(n, H, W)``), or the mean over samples of P(k) (probabilities
+    ``(n, K, H, W)``: draw an MC sample, then a class from it)."""
+    s = np.asarray(samples)
+    if s.ndim == 3:
+        if not np.issubdtype(s.dtype, np.integer):
+            raise SkyrouteError(f"sample labels must be integer ids, got dtype {s.dtype}")
+        if s.shape[0] == 0:
+            raise SkyrouteError("need at least one sample")
+        if s.min() < 0 or s.max() >= num_classes:
+            raise SkyrouteError(
+                f"sample labels hold ids {int(s.min())}..{int(s.max())}, "
+                f"but only {num_classes} class costs are given")
+        w = np.empty((num_classes,) + s.shape[1:], dtype=np.float64)
+        for k in range(num_classes):
+            w[k] = np.count_nonzero(s == k, axis=0)
+        return w / s.shape[0]
+    if s.ndim == 4:
+        if s.shape[0] == 0:
+            raise SkyrouteError("need at least one sample")
+        if s.shape[1] != num_classes:
+            raise SkyrouteError(
+                f"sample probabilities have {s.shape[1]} classes but {num_classes} class "
+                "costs are given")
+        _check_probs(s, "sample probabilities")
+        w = s.astype(np.float64).mean(axis=0)
+        tot = w.sum(axis=0)
+        if np.abs(tot - 1).max() > 1e-3:
+            raise SkyrouteError("sample probabilities must sum to 1 over classes")
+        return w / tot
+    raise SkyrouteError(
+        f"samples must be labels (n, H, W) or probabilities (n, K, H, W), got shape {s.shape}")
+
+
+def cvar_cost(
+    samples: np.ndarray,
+    alpha: float = 0.1,
+    class_costs: np.ndarray | None = None,
+) -> np.ndarray:
+    """Per-pixel CVaR_α of the sampled class cost, float64 ``(H, W)``, usable as a cost map.
+
+    CVaR_α is the mean of the worst (most expensive) α fraction of the distribution: α = 1
+    is the mean cost, α → 0 the worst sampled cost. With n samples and α·n not a whole
+    number, the boundary sample counts with its fractional weight (the exact CVaR of the
+    empirical distribution). A lethal (``inf``) class anywhere in the tail makes the pixel
+    ``inf``.
+
+    Parameters
+    ----------
+    samples : per-sample labels ``(n, H, W)`` int or probabilities ``(n, K, H, W)`` float.
+    alpha : tail fraction in (0, 1].
+    class_costs : ``(K,)``; defaults to :func:`skyroute.classes.default_costs`.
+    """
+    try:
+        alpha = float(alpha)
+    except (TypeError, ValueError):
+        raise SkyrouteError(f"alpha must be a number, got {alpha!r}") from None
+    if not (0.0 < alpha <= 1.0):
+        raise SkyrouteError(f"alpha must be in (0, 1], got {alpha}")
+    costs = check_class_costs(class_costs)
+    w = class_weights(samples, costs.size)
+    order = np.argsort(-costs, kind="stable")  # most expensive class first
+    out = np.zeros(w.shape[1:], dtype=np.float64)
+    taken = np.zeros(w.shape[1:], dtype=np.float64)
+    for k in order:
+        share = np.clip(np.minimum(taken + w[k], alpha) - taken, 0.0, None)
+        if np.isinf(costs[k]):
+            out = np.where(share > 0, np.inf, out)
+        elif costs[k] != 0:
+            out = out + share * costs[k]
+        taken = taken + share
+    return out / alpha

@@ -1,0 +1,658 @@
+"""Exact optimal 8-neighbour grid search (Dijkstra / A*) under skimage's MCP_Geometric cost.
+
+A step between 8-neighbours a→b costs ``0.5·(C[a]+C[b])·d`` (d = 1 straight, √2 diagonal);
+``inf`` cells may not be entered. With ``corner_cutting=False`` a diagonal step is refused
+when either of the two cells it passes is ``inf`` (the Moving AI octile rule).
+
+Two priority queues, both exact:
+
+* **Dial's bucket ring** (used when the smallest finite cost ``w`` is > 0 and the cost range
+  is moderate). Bucket ``b`` holds the cells whose key lies in ``[b·w, (b+1)·w)``. Every step
+  costs at least ``w`` (the smallest possible step: both cells cost ≥ ``w``, d ≥ 1), so a cell
+  expanded from bucket ``b`` can only push its neighbours into bucket ``b+1`` or later: no
+  cell of a bucket can improve another of the same bucket, and the cells of one bucket may
+  be expanded in any order with the result still exactly optimal. Should floating-point
+  rounding ever put a neighbour back in the current bucket, or improve a cell already
+  expanded, that cell is simply re-queued and expanded again (label correcting), so the
+  answer never depends on the argument being tight.
+* **An indexed binary heap** (decrease-key), for zero costs or very wide cost ranges, where
+  a ring would be mostly empty buckets.
+
+Either queue can be keyed by ``g`` (Dijkstra) or ``g + h`` (A*), with the admissible and
+consistent heuristic ``h = octile distance × smallest finite cost``. A* pays when the cost
+map is close to uniform (Moving AI maps); on risk maps (roads 1, rest 10) it barely
+prunes and costs its own overhead, so ``heuristic=None`` picks it from the cost range.
+
+All workspace is allocated with numpy before the compiled kernel runs (about 30 bytes per
+cell, see :func:`workspace_bytes_per_cell`); nothing is kept between calls.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from skyroute.errors import SkyrouteError
+
+__all__ = [
+    "NoPathError",
+    "Path",
+    "nearest_free",
+    "plan_path",
+    "plan_paths",
+    "validate_cost",
+    "warmup",
+    "workspace_bytes_per_cell",
+]
+
+SQRT2 = math.sqrt(2.0)
+#: Largest (max step / min step) ratio for which the bucket ring is used; above it, the heap.
+DIAL_MAX_RATIO = 1.0e4
+#: A* is used (heuristic=None) when the finite costs span at most this ratio: near-uniform
+#: maps, where octile × min cost is a tight bound.
+ASTAR_MAX_RATIO = 2.0
+
+
+class NoPathError(SkyrouteError):
+    """The goal cannot be reached from the start (walled off by ``inf`` cells)."""
+
+
+@dataclass(frozen=True)
+class Path:
+    """An optimal route.
+
+    Attributes
+    ----------
+    cells : (N, 2) int64 array of ``(row, col)``, start to goal inclusive, 8-connected.
+    cost : route cost under the MCP_Geometric convention (sum of its steps).
+    length : geometric length in pixels (straight 1, diagonal √2).
+    expanded : how many cell expansions the search needed (a measure of work).
+    """
+
+    cells: np.ndarray
+    cost: float
+    length: float
+    expanded: int = 0
+
+    def __len__(self) -> int:
+        return len(self.cells)
+
+
+# --------------------------------------------------------------------------- validation
+
+
+def validate_cost(cost: np.ndarray, name: str = "cost") -> np.ndarray:
+    """Check a cost map and return it as C-contiguous float64 ``(H, W)``.
+
+    Costs must be real, ≥ 0 or ``+inf``; NaN and negative costs have no meaning under the
+    convention and are refused with a :class:`SkyrouteError` instead of a silent wrong route.
+    """
+    arr = np.asarray(cost)
+    if arr.dtype == bool or not (np.issubdtype(arr.dtype, np.floating)
+                                 or np.issubdtype(arr.dtype, np.integer)):
+        raise SkyrouteError(f"{name} must be a real-valued array, got dtype {arr.dtype}")
+    if arr.ndim != 2:
+        raise SkyrouteError(f"{name} must be a 2-D (H, W) array, got shape {arr.shape}")
+    if arr.shape[0] == 0 or arr.shape[1] == 0:
+        raise SkyrouteError(f"{name} is empty, shape {arr.shape}")
+    arr = np.ascontiguousarray(arr, dtype=np.float64)
+    if np.isnan(arr).any():
+        raise SkyrouteError(f"{name} contains NaN")
+    if (arr < 0).any():
+        raise SkyrouteError(f"{name} contains negative values (use inf for impassable)")
+    return arr
+
+
+def _check_cell(cell: Sequence[int], shape: tuple[int, int], what: str) -> tuple[int, int]:
+    try:
+        a = np.asarray(cell)
+        if a.shape != (2,) or not (np.issubdtype(a.dtype, np.integer)
+                                   or np.all(np.mod(a, 1) == 0)):
+            raise ValueError
+        r, c = int(a[0]), int(a[1])
+    except (TypeError, ValueError):
+        raise SkyrouteError(f"{what} must be a (row, col) pair of integers, got {cell!r}") from None
+    h, w = shape
+    if not (0 <= r < h and 0 <= c < w):
+        raise SkyrouteError(f"{what} {(r, c)} is outside the {h}x{w} cost map")
+    return r, c
+
+
+def _check_cells(cells, shape, what: str) -> np.ndarray:
+    arr = np.asarray(cells)
+    if arr.ndim == 1 and arr.shape == (2,):
+        arr = arr[None]
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        raise SkyrouteError(f"{what} must be a (N, 2) array of (row, col), got shape {arr.shape}")
+    return np.array([_check_cell(p, shape, what) for p in arr], dtype=np.int64).reshape(-1, 2)
+
+
+# --------------------------------------------------------------------------- kernels
+
+
+@njit(cache=True)
+def _offsets(w2):
+    """Flat offsets of the 8 moves in a padded grid of width ``w2``; diagonals last."""
+    dr = np.array([-1, 1, 0, 0, -1, -1, 1, 1], dtype=np.int64)
+    dc = np.array([0, 0, -1, 1, -1, 1, -1, 1], dtype=np.int64)
+    off = dr * w2 + dc
+    return dr, dc, off
+
+
+@njit(cache=True)
+def _octile(a, b, w2, hscale):
+    ar = a // w2
+    ac = a - ar * w2
+    br = b // w2
+    bc = b - br * w2
+    dy = abs(ar - br)
+    dx = abs(ac - bc)
+    if dx < dy:
+        dx, dy = dy, dx
+    return hscale * ((dx - dy) + 1.4142135623730951 * dy)
+
+
+@njit(cache=True)
+def _dial_init(srcs, g0, w2, width, nb, hscale, dist, par, state, head, ecell, enext, loc):
+    """Queue the sources; ``loc`` holds the search's scalars so that it can be resumed."""
+    inv = 1.0 / width
+    for i in range(nb):
+        head[i] = -1
+    bcur = np.int64(1) << 62
+    top = 0
+    for s in srcs:
+        dist[s] = 0.0
+        par[s] = -1
+        key = _octile(s, g0, w2, hscale) if hscale > 0.0 else 0.0
+        b = np.int64(key * inv)
+        bcur = min(bcur, b)
+        ecell[top] = s
+        enext[top] = head[b % nb]
+        head[b % nb] = top
+        top += 1
+        state[s] = 1
+    loc[0] = -1  # free list head
+    loc[1] = top  # pool high-water mark
+    loc[2] = top  # live entries (stale ones included)
+    loc[3] = bcur  # current bucket (absolute)
+    loc[4] = 0  # goals[:loc[4]] are settled
+    loc[5] = 0  # expansions
+    loc[6] = 0  # entries on the free list
+    loc[7] = 0  # 1 when finished
+
+
+@njit(cache=True)
+def _dial(cp, w2, goals, cut, width, nb, hscale, dist, par, state, head, ecell, enext, loc):
+    """Dial's bucket-ring search; returns when done (``loc[7] == 1``) or when the entry pool
+    may run short (the caller grows ``ecell``/``enext`` and calls again: it resumes).
+
+    ``cp`` is the cost map padded with a ring of inf (no bounds checks needed). Buckets are
+    singly linked lists of entries from a pool recycled through a free list. Decrease-key is
+    lazy: a cell whose key moves to another bucket gets a new entry; the old one is
+    recognised as stale when popped (the cell's key no longer falls in that bucket, or it was
+    already expanded). The pool stays small (the open front, not the grid).
+
+    ``hscale`` > 0 turns on A* (single goal): keys are g + h. Reduced step costs may then be
+    0, so a cell can be improved after its expansion; it is re-opened and expanded again.
+    The search stops once the goals' buckets have all been emptied: then every open key
+    exceeds every goal's g, which with an admissible heuristic proves optimality.
+    """
+    _, _, off = _offsets(w2)
+    inv = 1.0 / width
+    d2 = 1.4142135623730951
+    astar = hscale > 0.0
+    g0 = goals[0]
+    ngoal = goals.shape[0]
+    cap = ecell.shape[0]
+    free, top, count, bcur, jg, expanded, nfree = (loc[0], loc[1], loc[2], loc[3], loc[4],
+                                                   loc[5], loc[6])
+    done = 1
+    while count > 0:
+        while jg < ngoal and dist[goals[jg]] < np.inf and np.int64(dist[goals[jg]] * inv) < bcur:
+            jg += 1
+        if jg == ngoal:
+            break
+        slot = bcur % nb
+        while head[slot] != -1:
+            if nfree + cap - top < 8:
+                done = 0
+                break
+            e = head[slot]
+            u = ecell[e]
+            head[slot] = enext[e]
+            enext[e] = free
+            free = e
+            nfree += 1
+            count -= 1
+            if state[u] != 1:
+                continue  # stale: already expanded
+            du = dist[u]
+            key = du + _octile(u, g0, w2, hscale) if astar else du
+            if np.int64(key * inv) != bcur:
+                continue  # stale: u has a newer entry in another bucket
+            state[u] = 2
+            expanded += 1
+            cu = cp[u]
+            for k in range(8):
+                v = u + off[k]
+                cv = cp[v]
+                if cv == np.inf:
+                    continue
+                if k >= 4:
+                    if not cut:
+                        if k == 4:
+                            if cp[u - w2] == np.inf or cp[u - 1] == np.inf:
+                                continue
+                        elif k == 5:
+                            if cp[u - w2] == np.inf or cp[u + 1] == np.inf:
+                                continue
+                        elif k == 6:
+                            if cp[u + w2] == np.inf or cp[u - 1] == np.inf:
+                                continue
+                        else:
+                            if cp[u + w2] == np.inf or cp[u + 1] == np.inf:
+                                continue
+                    nd = du + 0.5 * (cu + cv) * d2
+                else:
+                    nd = du + 0.5 * (cu + cv) * 1.0
+                old = dist[v]
+                if nd < old:
+                    dist[v] = nd
+                    par[v] = k
+                    if astar:
+                        hv = _octile(v, g0, w2, hscale)
+                        nbk = np.int64((nd + hv) * inv)
+                        obk = np.int64((old + hv) * inv) if old < np.inf else -1
+                    else:
+                        nbk = np.int64(nd * inv)
+                        obk = np.int64(old * inv) if old < np.inf else -1
+                    if nbk < bcur:
+                        nbk = bcur  # rounding only: never file a key behind the scan
+                    if state[v] == 1 and nbk == obk:
+                        continue  # its live entry is already in that bucket
+                    state[v] = 1
+                    if free != -1:
+                        e = free
+                        free = enext[e]
+                        nfree -= 1
+                    else:
+                        e = top
+                        top += 1
+                    s2 = nbk % nb
+                    ecell[e] = v
+                    enext[e] = head[s2]
+                    head[s2] = e
+                    count += 1
+        if done == 0:
+            break
+        bcur += 1
+    loc[0], loc[1], loc[2], loc[3], loc[4], loc[5], loc[6] = (free, top, count, bcur, jg,
+                                                              expanded, nfree)
+    loc[7] = done
+
+
+@njit(cache=True)
+def _heap_push_or_decrease(hkey, hcell, pos, size, v, key):
+    i = pos[v]
+    if i == -1:
+        i = size
+        size += 1
+    while i > 0:
+        p = (i - 1) >> 1
+        if hkey[p] <= key:
+            break
+        hkey[i] = hkey[p]
+        hcell[i] = hcell[p]
+        pos[hcell[i]] = i
+        i = p
+    hkey[i] = key
+    hcell[i] = v
+    pos[v] = i
+    return size
+
+
+@njit(cache=True)
+def _heap_pop(hkey, hcell, pos, size):
+    top = hcell[0]
+    pos[top] = -1
+    size -= 1
+    if size == 0:
+        return top, size
+    key = hkey[size]
+    cell = hcell[size]
+    i = 0
+    while True:
+        c = 2 * i + 1
+        if c >= size:
+            break
+        if c + 1 < size and hkey[c + 1] < hkey[c]:
+            c += 1
+        if hkey[c] >= key:
+            break
+        hkey[i] = hkey[c]
+        hcell[i] = hcell[c]
+        pos[hcell[i]] = i
+        i = c
+    hkey[i] = key
+    hcell[i] = cell
+    pos[cell] = i
+    return top, size
+
+
+@njit(cache=True)
+def _heap(cp, w2, srcs, goals, cut, hscale, dist, par, hkey, hcell, pos, state):
+    """Binary-heap Dijkstra / A* (decrease-key). Returns the number of expansions."""
+    _, _, off = _offsets(w2)
+    d2 = 1.4142135623730951
+    astar = hscale > 0.0
+    g0 = goals[0]
+    size = 0
+    for s in srcs:
+        dist[s] = 0.0
+        par[s] = -1
+        key = _octile(s, g0, w2, hscale) if astar else 0.0
+        size = _heap_push_or_decrease(hkey, hcell, pos, size, s, key)
+        state[s] = 1
+    for g in goals:
+        state[g] |= 4
+    remaining = goals.shape[0]
+    expanded = 0
+    while size > 0:
+        u, size = _heap_pop(hkey, hcell, pos, size)
+        st = state[u]
+        if (st & 3) != 2 and (st & 4) != 0:
+            remaining -= 1
+        state[u] = (st & 4) | 2
+        expanded += 1
+        if remaining == 0:
+            return expanded
+        du = dist[u]
+        cu = cp[u]
+        for k in range(8):
+            v = u + off[k]
+            cv = cp[v]
+            if cv == np.inf:
+                continue
+            if k >= 4:
+                if not cut:
+                    if k == 4:
+                        if cp[u - w2] == np.inf or cp[u - 1] == np.inf:
+                            continue
+                    elif k == 5:
+                        if cp[u - w2] == np.inf or cp[u + 1] == np.inf:
+                            continue
+                    elif k == 6:
+                        if cp[u + w2] == np.inf or cp[u - 1] == np.inf:
+                            continue
+                    else:
+                        if cp[u + w2] == np.inf or cp[u + 1] == np.inf:
+                            continue
+                nd = du + 0.5 * (cu + cv) * d2
+            else:
+                nd = du + 0.5 * (cu + cv) * 1.0
+            if nd < dist[v]:
+                dist[v] = nd
+                par[v] = k
+                key = nd + _octile(v, g0, w2, hscale) if astar else nd
+                size = _heap_push_or_decrease(hkey, hcell, pos, size, v, key)
+                sv = state[v]
+                if (sv & 3) == 2 and (sv & 4) != 0:
+                    remaining += 1
+                state[v] = (sv & 4) | 1
+    return expanded
+
+
+@njit(cache=True)
+def _trace(par, w2, goal):
+    """Follow parent moves back from ``goal``; returns padded flat indices, start first."""
+    _, _, off = _offsets(w2)
+    n = 1
+    v = goal
+    while par[v] != -1:
+        v -= off[par[v]]
+        n += 1
+    out = np.empty(n, dtype=np.int64)
+    v = goal
+    i = n - 1
+    out[i] = v
+    while par[v] != -1:
+        v -= off[par[v]]
+        i -= 1
+        out[i] = v
+    return out
+
+
+@njit(cache=True)
+def _route_cost(cells, cost):
+    """Sum of steps along ``cells`` in order (the same arithmetic as the search)."""
+    total = 0.0
+    for i in range(1, cells.shape[0]):
+        r0, c0 = cells[i - 1, 0], cells[i - 1, 1]
+        r1, c1 = cells[i, 0], cells[i, 1]
+        if r0 != r1 and c0 != c1:
+            total += 0.5 * (cost[r0, c0] + cost[r1, c1]) * 1.4142135623730951
+        else:
+            total += 0.5 * (cost[r0, c0] + cost[r1, c1]) * 1.0
+    return total
+
+
+# --------------------------------------------------------------------------- driver
+
+
+def _pad(cost: np.ndarray) -> np.ndarray:
+    h, w = cost.shape
+    cp = np.full((h + 2, w + 2), np.inf)
+    cp[1:-1, 1:-1] = cost
+    return cp.ravel()
+
+
+def _choose(cost: np.ndarray, method: str, heuristic: bool | None, single_goal: bool):
+    finite = cost[np.isfinite(cost)]
+    cmin = float(finite.min()) if finite.size else 0.0
+    cmax = float(finite.max()) if finite.size else 0.0
+    if method not in ("auto", "dial", "heap"):
+        raise SkyrouteError(f"unknown search method {method!r}; use auto, dial or heap")
+    ratio = cmax / cmin if cmin > 0 else np.inf
+    if method == "auto":
+        method = "dial" if ratio * SQRT2 <= DIAL_MAX_RATIO else "heap"
+    if method == "dial" and cmin <= 0:
+        method = "heap"  # zero-cost steps: buckets of width 0 do not exist
+    if heuristic is None:
+        heuristic = single_goal and ratio <= ASTAR_MAX_RATIO
+    hscale = cmin if (heuristic and single_goal) else 0.0
+    return method, cmin, cmax, hscale
+
+
+def workspace_bytes_per_cell(method: str = "dial") -> int:
+    """Bytes per cell a search allocates in proportion to the grid (padded cost copy
+    included). Dial's entry pool comes on top: 8 bytes per open entry, sized to the search
+    front (it starts at 1/64 of the grid and doubles when needed)."""
+    if method == "dial":
+        return 8 + 8 + 1 + 1  # cost, dist, parent move, state
+    return 8 + 8 + 8 + 4 + 4 + 1 + 1  # cost, dist, heap key, heap cell, position, parent, state
+
+
+def _search(cost, sources_flat, goals_flat, corner_cutting, method, heuristic, pool=None):
+    h, w = cost.shape
+    w2 = w + 2
+    n = (h + 2) * w2
+    single = goals_flat.shape[0] == 1
+    method, cmin, cmax, hscale = _choose(cost, method, heuristic, single)
+    cp = _pad(cost)
+    dist = np.full(n, np.inf)
+    par = np.full(n, -1, dtype=np.int8)
+    state = np.zeros(n, dtype=np.uint8)
+    cut = bool(corner_cutting)
+    if method == "dial":
+        width = cmin
+        maxstep = cmax * SQRT2
+        jump = maxstep + (2.0 * hscale * SQRT2 if hscale > 0 else 0.0)
+        nb = int(jump / width) + 2
+        head = np.empty(nb, dtype=np.int32)
+        if pool is None:
+            pool = max(4096, n // 64)
+        pool = max(pool, len(sources_flat) + 8)
+        ecell = np.empty(pool, dtype=np.int32)
+        enext = np.empty(pool, dtype=np.int32)
+        loc = np.zeros(8, dtype=np.int64)
+        _dial_init(sources_flat, goals_flat[0], w2, width, nb, hscale, dist, par, state,
+                   head, ecell, enext, loc)
+        while True:
+            _dial(cp, w2, goals_flat, cut, width, nb, hscale, dist, par, state, head,
+                  ecell, enext, loc)
+            if loc[7]:
+                break
+            ecell = np.concatenate([ecell, np.empty_like(ecell)])
+            enext = np.concatenate([enext, np.empty_like(enext)])
+        expanded = int(loc[5])
+    else:
+        hkey = np.empty(n, dtype=np.float64)
+        hcell = np.empty(n, dtype=np.int32)
+        pos = np.full(n, -1, dtype=np.int32)
+        expanded = _heap(cp, w2, sources_flat, goals_flat, cut, hscale,
+                         dist, par, hkey, hcell, pos, state)
+    return dist, par, w2, expanded
+
+
+def _to_flat(cells: np.ndarray, w2: int) -> np.ndarray:
+    return ((cells[:, 0] + 1) * w2 + cells[:, 1] + 1).astype(np.int64)
+
+
+def _make_path(cost, dist, par, w2, gflat, expanded) -> Path:
+    flat = _trace(par, w2, gflat)
+    cells = np.stack([flat // w2 - 1, flat % w2 - 1], axis=1).astype(np.int64)
+    steps = np.abs(np.diff(cells, axis=0))
+    diag = int(np.count_nonzero(steps.sum(axis=1) == 2))
+    length = (len(cells) - 1 - diag) + SQRT2 * diag
+    return Path(cells=cells, cost=float(dist[gflat]), length=float(length), expanded=expanded)
+
+
+def plan_path(
+    cost: np.ndarray,
+    start: Sequence[int],
+    goal: Sequence[int],
+    *,
+    corner_cutting: bool = True,
+    method: str = "auto",
+    heuristic: bool | None = None,
+) -> Path:
+    """Exactly optimal route from ``start`` to ``goal`` on a cost map.
+
+    Parameters
+    ----------
+    cost : (H, W) array, ≥ 0 or inf (see module doc for the step cost).
+    start, goal : ``(row, col)``.
+    corner_cutting : allow a diagonal past ``inf`` cells (True, scikit-image's behaviour) or
+        refuse it (False, Moving AI's octile rule).
+    method : ``"auto"`` (bucket ring when costs allow, else heap), ``"dial"`` or ``"heap"``.
+    heuristic : A* with octile × min cost (True), plain Dijkstra (False), or chosen from the
+        cost range (None). The result is optimal in every case.
+
+    Raises
+    ------
+    SkyrouteError for bad input (shape, dtype, NaN, negative, start/goal outside or on inf);
+    NoPathError when the goal cannot be reached.
+    """
+    c = validate_cost(cost)
+    s = _check_cell(start, c.shape, "start")
+    g = _check_cell(goal, c.shape, "goal")
+    for cell, what in ((s, "start"), (g, "goal")):
+        if not np.isfinite(c[cell]):
+            raise SkyrouteError(f"{what} {cell} is on an impassable (inf) cell; try nearest_free")
+    w2 = c.shape[1] + 2
+    sf = _to_flat(np.array([s]), w2)
+    gf = _to_flat(np.array([g]), w2)
+    dist, par, w2, expanded = _search(c, sf, gf, corner_cutting, method, heuristic)
+    if not np.isfinite(dist[gf[0]]):
+        raise NoPathError(f"no route from {s} to {g}: the goal is walled off")
+    return _make_path(c, dist, par, w2, int(gf[0]), expanded)
+
+
+def plan_paths(
+    cost: np.ndarray,
+    sources: np.ndarray | Sequence[Sequence[int]],
+    goals: np.ndarray | Sequence[Sequence[int]],
+    *,
+    corner_cutting: bool = True,
+    method: str = "auto",
+    missing: str = "raise",
+) -> list[list[Path | None]]:
+    """Optimal routes for every (source, goal) pair: one multi-goal search per source.
+
+    Each search is a Dijkstra from one source that stops as soon as every goal is settled,
+    so S sources and G goals cost S searches, not S·G.
+
+    Returns ``paths[i][j]``, the route from ``sources[i]`` to ``goals[j]``. An unreachable
+    goal raises :class:`NoPathError` (``missing="raise"``) or gives ``None``
+    (``missing="none"``).
+    """
+    c = validate_cost(cost)
+    src = _check_cells(sources, c.shape, "source")
+    gls = _check_cells(goals, c.shape, "goal")
+    if missing not in ("raise", "none"):
+        raise SkyrouteError(f"missing must be 'raise' or 'none', got {missing!r}")
+    for arr, what in ((src, "source"), (gls, "goal")):
+        bad = ~np.isfinite(c[arr[:, 0], arr[:, 1]]) if len(arr) else np.zeros(0, bool)
+        if bad.any():
+            cell = tuple(int(x) for x in arr[np.argmax(bad)])
+            raise SkyrouteError(f"{what} {cell} is on an impassable (inf) cell")
+    w2 = c.shape[1] + 2
+    gflat = _to_flat(gls, w2)
+    out: list[list[Path | None]] = []
+    if len(gls) == 0:
+        return [[] for _ in range(len(src))]
+    ugf = np.unique(gflat)
+    for s in src:
+        sf = _to_flat(s[None], w2)
+        dist, par, _, expanded = _search(c, sf, ugf, corner_cutting, method, False)
+        row: list[Path | None] = []
+        for j, gf in enumerate(gflat):
+            if not np.isfinite(dist[gf]):
+                if missing == "raise":
+                    raise NoPathError(
+                        f"no route from {tuple(int(x) for x in s)} to "
+                        f"{tuple(int(x) for x in gls[j])}: the goal is walled off")
+                row.append(None)
+            else:
+                row.append(_make_path(c, dist, par, w2, int(gf), expanded))
+        out.append(row)
+    return out
+
+
+def nearest_free(cost: np.ndarray, cell: Sequence[int]) -> tuple[int, int]:
+    """The enterable (finite-cost) cell nearest to ``cell`` in Euclidean distance.
+
+    For snapping a start or goal that a user placed on a building or tree. Ties go to the
+    first cell in row-major order. ``cell`` itself is returned when it is enterable.
+    """
+    c = validate_cost(cost)
+    r, col = _check_cell(cell, c.shape, "cell")
+    if np.isfinite(c[r, col]):
+        return r, col
+    rr, cc = np.nonzero(np.isfinite(c))
+    if rr.size == 0:
+        raise NoPathError("the cost map has no enterable cell")
+    i = int(np.argmin((rr - r) ** 2 + (cc - col) ** 2))
+    return int(rr[i]), int(cc[i])
+
+
+def route_cost_kernel(cells: np.ndarray, cost: np.ndarray) -> float:
+    """Route cost with the search's own arithmetic (used by :func:`metrics.route_cost`)."""
+    return float(_route_cost(np.ascontiguousarray(cells, dtype=np.int64),
+                             np.ascontiguousarray(cost, dtype=np.float64)))
+
+
+def warmup() -> None:
+    """Compile (or load from numba's cache) every kernel on a 3×3 map: milliseconds once
+    cached, so a benchmark or a server can pay the start-up before the first real request."""
+    c = np.ones((3, 3))
+    c[1, 1] = np.inf
+    for method in ("dial", "heap"):
+        for h in (False, True):
+            plan_path(c, (0, 0), (2, 2), method=method, heuristic=h, corner_cutting=False)
+    plan_paths(c, [(0, 0)], [(2, 2), (0, 2)])
+    route_cost_kernel(np.array([[0, 0], [0, 1]]), c)
