@@ -1,0 +1,52 @@
+"""The render figure: perspective image and labels, ortho image, ground labels, occlusion."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from skyroute.classes import CLASSES, colorize
+
+
+def render_figure(scene, out: str | os.PathLike, dpi: int = 110) -> None:
+    """Save the paper's Fig. 4 with exact ground truth, five panels side by side (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch
+
+    from skyroute.io.atomic import atomic_path
+
+    road = np.isin(scene.ground_labels, [0, 1])
+    hidden_road = float((scene.occluded & road).sum() / max(1, road.sum()))
+    occ = np.zeros(scene.occluded.shape + (3,), np.uint8)
+    occ[scene.occluded] = (255, 255, 255)
+    occ[scene.hidden_ground & road] = (255, 80, 40)
+    panels = [
+        (scene.image, "perspective image (input)"),
+        (colorize(scene.labels), "perspective labels"),
+        (scene.ortho_image, "orthographic image"),
+        (colorize(scene.ground_labels), "ground labels (truth under everything)"),
+        (occ, f"occluded (orange: hidden road, {100 * hidden_road:.1f}% of road)"),
+    ]
+    fig, axes = plt.subplots(1, 5, figsize=(20, 4.6))
+    for ax, (img, title) in zip(axes, panels, strict=True):
+        ax.imshow(img, interpolation="nearest")
+        ax.set_title(title, fontsize=10)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    cam = scene.camera
+    fig.suptitle(
+        f"seed {scene.seed}: {cam.size}² px, altitude {cam.altitude_m:.0f} m, "
+        f"fov {cam.fov_deg:.1f}°, {cam.metres_per_pixel:.2f} m/px, "
+        f"tallest {float(scene.heights.max()):.1f} m", fontsize=11)
+    handles = [Patch(facecolor=np.array(c.colour) / 255, edgecolor="0.3", label=c.name)
+               for c in CLASSES]
+    fig.legend(handles=handles, loc="lower center", ncol=len(CLASSES), fontsize=9,
+               frameon=False)
+    fig.tight_layout(rect=(0, 0.06, 1, 0.95))
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, dpi=dpi, format="png")
+    plt.close(fig)

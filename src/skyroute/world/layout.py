@@ -1,0 +1,667 @@
+"""Procedural city plan → 2.5D world on the ground grid (same resolution as the image).
+
+A :class:`World` holds, per ground cell, what lies on the ground (label, albedo) and up to
+two things standing above it: a *low* solid column from the ground up to ``low_h`` (a
+building, a vehicle, a tree trunk) and a *high* slab between ``high_bot`` and ``high_top``
+(a tree canopy, which roads and cars can pass under). That is all the renderer needs to
+trace rays exactly, and it keeps the ground under every occluder known.
+
+:func:`generate_world` draws a random city from a ``numpy.random.Generator``; small
+controlled worlds for tests and experiments are built with :meth:`World.empty` and
+:meth:`World.add_box` / :meth:`World.add_tree`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from skyroute.classes import id_of
+from skyroute.errors import SkyrouteError
+
+ROAD = id_of("road")
+MARK = id_of("lane_marking")
+WALK = id_of("sidewalk")
+VEG = id_of("vegetation")
+TREE = id_of("tree")
+BUILDING = id_of("building")
+VEHICLE = id_of("vehicle")
+NONE = 255
+
+#: Default world options (see docs/world.md). Camera options live in ``make_scene``.
+WORLD_DEFAULTS: dict = {
+    "height_range_m": (5.0, 40.0),  # building heights, metres (most are low, a few tall)
+    "density": 0.85,  # probability that a lot in a built block holds a building
+    "tree_density": 1.0,  # multiplier on street, park and garden trees
+    "vehicle_density": 1.0,  # multiplier on parked and moving vehicles
+    "rotation_deg": None,  # street grid orientation; None = random per seed
+    "sun_elevation_deg": None,  # None = random in [35, 70]
+    "sun_azimuth_deg": None,  # None = random
+}
+
+GROUND_COLOURS = {
+    ROAD: (92.0, 92.0, 96.0),
+    MARK: (228.0, 228.0, 222.0),
+    WALK: (178.0, 174.0, 166.0),
+    VEG: (88.0, 128.0, 60.0),
+    TREE: (80.0, 60.0, 40.0),
+    BUILDING: (120.0, 120.0, 120.0),
+    VEHICLE: (60.0, 60.0, 60.0),
+}
+
+
+@dataclass
+class World:
+    """The 2.5D city on the ground grid; all arrays ``(N, N)`` (colours ``(N, N, 3)`` float32,
+    0–255 albedo before lighting).
+
+    Sun direction: ``sun_azimuth_deg`` is measured from the image's "up" (row −1) towards the
+    right (col +1); ``sun_elevation_deg`` above the horizon.
+    """
+
+    ground_labels: np.ndarray
+    ground_rgb: np.ndarray
+    low_h: np.ndarray
+    low_cls: np.ndarray
+    low_rgb: np.ndarray
+    wall_rgb: np.ndarray
+    normal: np.ndarray  # (N, N, 2) outward horizontal unit normal (d_row, d_col) of low walls
+    high_bot: np.ndarray
+    high_top: np.ndarray
+    high_cls: np.ndarray
+    high_rgb: np.ndarray
+    sun_elevation_deg: float = 55.0
+    sun_azimuth_deg: float = 135.0
+    info: dict = field(default_factory=dict)
+
+    @property
+    def size(self) -> int:
+        return int(self.ground_labels.shape[0])
+
+    @property
+    def heights(self) -> np.ndarray:
+        """Height of the top surface above each ground cell, metres (0 on open ground)."""
+        return np.maximum(self.low_h, self.high_top).astype(np.float32)
+
+    @property
+    def max_height(self) -> float:
+        return float(self.heights.max()) if self.heights.size else 0.0
+
+    @classmethod
+    def empty(cls, size: int, ground: int = ROAD, colour: tuple[float, float, float] | None = None,
+              **sun: float) -> World:
+        """A flat world covered by one ground class: the start of a controlled test world."""
+        if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size <= 0:
+            raise SkyrouteError(f"size must be a positive integer, got {size!r}")
+        n = int(size)
+        col = np.array(colour if colour is not None else GROUND_COLOURS[ground], np.float32)
+        z = np.zeros((n, n), np.float32)
+        return cls(
+            ground_labels=np.full((n, n), ground, np.uint8),
+            ground_rgb=np.broadcast_to(col, (n, n, 3)).copy(),
+            low_h=z.copy(), low_cls=np.full((n, n), NONE, np.uint8),
+            low_rgb=np.zeros((n, n, 3), np.float32), wall_rgb=np.zeros((n, n, 3), np.float32),
+            normal=np.zeros((n, n, 2), np.float32),
+            high_bot=z.copy(), high_top=z.copy(), high_cls=np.full((n, n), NONE, np.uint8),
+            high_rgb=np.zeros((n, n, 3), np.float32), **sun,
+        )
+
+    def add_box(self, r0: int, c0: int, r1: int, c1: int, height_m: float,
+                cls: int = BUILDING, roof: tuple[float, float, float] = (150.0, 140.0, 130.0),
+                wall: tuple[float, float, float] | None = None) -> World:
+        """Put a solid axis-aligned box on cells ``[r0:r1, c0:c1]`` (a building or vehicle);
+        its footprint becomes ground label ``cls``. Returns ``self`` for chaining."""
+        if not height_m > 0:
+            raise SkyrouteError(f"box height must be > 0, got {height_m}")
+        sl = (slice(r0, r1), slice(c0, c1))
+        self.low_h[sl] = height_m
+        self.low_cls[sl] = cls
+        self.ground_labels[sl] = cls
+        self.low_rgb[sl] = roof
+        self.wall_rgb[sl] = wall if wall is not None else tuple(0.8 * x for x in roof)
+        rr, cc = np.mgrid[r0:r1, c0:c1]
+        dist = np.stack([rr - r0, r1 - 1 - rr, cc - c0, c1 - 1 - cc])
+        side = np.argmin(dist, axis=0)
+        nrm = np.array([[-1, 0], [1, 0], [0, -1], [0, 1]], np.float32)
+        self.normal[sl] = nrm[side]
+        return self
+
+    def add_tree(self, r: float, c: float, radius_px: float, height_m: float,
+                 bottom_m: float | None = None,
+                 colour: tuple[float, float, float] = (60.0, 100.0, 45.0)) -> World:
+        """Put a tree (dome canopy between ``bottom_m`` and ``height_m`` over a thin trunk)
+        centred on ground position (r, c) (pixel-centre coordinates)."""
+        _paint_tree(self, r, c, radius_px, height_m,
+                    0.4 * height_m if bottom_m is None else bottom_m,
+                    np.asarray(colour, np.float32), None,
+                    _sun_horizontal(self.sun_azimuth_deg), (0.0, 0.0),
+                    math.radians(self.sun_elevation_deg))
+        return self
+
+
+# --------------------------------------------------------------------------- noise helpers
+
+
+def _noise(rng: np.random.Generator, n: int, cell_px: float) -> np.ndarray:
+    """Smooth value noise in about [-1, 1] with features ``cell_px`` pixels across."""
+    g = max(2, int(math.ceil(n / max(cell_px, 1.0))) + 2)
+    small = rng.uniform(-1.0, 1.0, (g, g)).astype(np.float32)
+    big = cv2.resize(small, (int(g * cell_px), int(g * cell_px)), interpolation=cv2.INTER_CUBIC)
+    return np.ascontiguousarray(big[:n, :n])
+
+
+def _fine(rng: np.random.Generator, n: int) -> np.ndarray:
+    return rng.standard_normal((n, n), dtype=np.float32)
+
+
+# --------------------------------------------------------------------------- the city
+
+
+def _road_lines(rng: np.random.Generator, lo: float, hi: float):
+    """Centre positions, widths and sidewalk widths of parallel roads covering [lo, hi]."""
+    widths = np.array([6.0, 7.0, 8.0, 10.0, 12.0, 15.0])
+    pw = np.array([0.15, 0.22, 0.18, 0.2, 0.15, 0.1])
+    pos, out = lo - rng.uniform(10.0, 60.0), []
+    while True:
+        w = float(rng.choice(widths, p=pw))
+        sw = float(rng.uniform(1.8, 4.0))
+        out.append((pos, w, sw))
+        if pos > hi + 10.0 and len(out) >= 2:
+            break
+        pos += float(rng.uniform(30.0, 90.0)) + w
+    a = np.array(out, dtype=np.float64)
+    return a[:, 0], a[:, 1], a[:, 2]
+
+
+def _nearest_line(coord: np.ndarray, centres: np.ndarray, widths: np.ndarray):
+    """Index of the nearest road (by edge distance) and the signed offset from its centre."""
+    k = np.clip(np.searchsorted(centres, coord), 1, len(centres) - 1)
+    a, b = k - 1, k
+    ea = np.abs(coord - centres[a]) - widths[a] / 2
+    eb = np.abs(coord - centres[b]) - widths[b] / 2
+    idx = np.where(ea <= eb, a, b)
+    return idx, coord - centres[idx]
+
+
+def _rot_vectors(theta: float):
+    """Unit vectors of the u and v axes in image (row, col)."""
+    c, s = math.cos(theta), math.sin(theta)
+    return np.array([s, c]), np.array([c, -s])
+
+
+def generate_world(rng: np.random.Generator, size: int, metres_per_pixel: float,
+                   **options) -> World:
+    """Draw a random city of ``size``² cells at ``metres_per_pixel``.
+
+    Streets form a (possibly rotated) grid with varied spacing and widths, some segments
+    missing (T-junctions, plazas); blocks hold buildings on lots, parks or parking lots;
+    street trees overhang the roads; vehicles park along kerbs, in lots and drive in lanes.
+    """
+    opts = dict(WORLD_DEFAULTS)
+    unknown = set(options) - set(opts)
+    if unknown:
+        raise SkyrouteError(
+            f"unknown world option(s): {', '.join(sorted(unknown))}; "
+            f"known: {', '.join(sorted(opts))}")
+    opts.update(options)
+    hlo, hhi = (float(x) for x in opts["height_range_m"])
+    if not (0 < hlo <= hhi):
+        raise SkyrouteError(f"height_range_m must be 0 < low <= high, got {opts['height_range_m']}")
+    for key in ("density", "tree_density", "vehicle_density"):
+        if not (0 <= float(opts[key])):
+            raise SkyrouteError(f"{key} must be >= 0, got {opts[key]}")
+    density = min(1.0, float(opts["density"]))
+    tree_k = float(opts["tree_density"])
+    veh_k = float(opts["vehicle_density"])
+
+    n = int(size)
+    mpp = float(metres_per_pixel)
+    if opts["rotation_deg"] is None:
+        theta = 0.0 if rng.random() < 0.35 else float(rng.uniform(0.0, math.pi / 2))
+    else:
+        theta = math.radians(float(opts["rotation_deg"]))
+    elev = float(opts["sun_elevation_deg"]) if opts["sun_elevation_deg"] is not None \
+        else float(rng.uniform(35.0, 70.0))
+    azim = float(opts["sun_azimuth_deg"]) if opts["sun_azimuth_deg"] is not None \
+        else float(rng.uniform(0.0, 360.0))
+    ou, ov = rng.uniform(0.0, 200.0, 2)
+
+    w = World.empty(n, ground=VEG, sun_elevation_deg=elev, sun_azimuth_deg=azim)
+    xs = ((np.arange(n, dtype=np.float64) + 0.5) - n / 2) * mpp
+    X, Y = np.meshgrid(xs, xs)
+    ct, st = math.cos(theta), math.sin(theta)
+    U = X * ct + Y * st + ou
+    V = -X * st + Y * ct + ov
+    ru, rwu, rsu = _road_lines(rng, U.min(), U.max())
+    rv, rwv, rsv = _road_lines(rng, V.min(), V.max())
+    nu, nv = len(ru), len(rv)
+    pres_u = rng.random((nu, nv + 1)) > 0.12  # segment of vertical road i between h-roads
+    pres_v = rng.random((nv, nu + 1)) > 0.12
+
+    ku, du = _nearest_line(U, ru, rwu)
+    kv, dv = _nearest_line(V, rv, rwv)
+    segv = np.searchsorted(rv, V)  # which segment of a vertical road a pixel lies on
+    segu = np.searchsorted(ru, U)
+    pu = pres_u[ku, segv]
+    pv = pres_v[kv, segu]
+    half_u, half_v = rwu[ku] / 2, rwv[kv] / 2
+    walk_u, walk_v = half_u + rsu[ku], half_v + rsv[kv]
+    road_u = (np.abs(du) < half_u) & pu
+    road_v = (np.abs(dv) < half_v) & pv
+    road = road_u | road_v
+    walk = ((np.abs(du) < walk_u) & pu | (np.abs(dv) < walk_v) & pv) & ~road
+    gap = (((np.abs(du) < walk_u) & ~pu) | ((np.abs(dv) < walk_v) & ~pv)) & ~road & ~walk
+
+    # ----- block types
+    bu = np.clip(np.searchsorted(ru, U) - 1, 0, nu - 2)
+    bv = np.clip(np.searchsorted(rv, V) - 1, 0, nv - 2)
+    btype = rng.choice(3, size=(nu, nv), p=[0.72, 0.14, 0.14])  # 0 built, 1 park, 2 parking
+    paved = rng.random((nu, nv)) < 0.45  # built blocks: paved courtyards vs lawns
+    interior = ~road & ~walk & ~gap
+    bt = btype[bu, bv]
+    gl = w.ground_labels
+    gl[interior & (bt == 0) & paved[bu, bv]] = WALK
+    gl[interior & (bt == 2)] = ROAD
+    # park paths
+    bcu = (ru[bu] + ru[bu + 1]) / 2
+    bcv = (rv[bv] + rv[bv + 1]) / 2
+    path_w = 1.0 + 0.8 * (btype[bu, bv] == 1)
+    gl[interior & (bt == 1) & ((np.abs(U - bcu) < path_w) | (np.abs(V - bcv) < path_w))] = WALK
+    gl[walk] = WALK
+    gl[road] = ROAD
+    gl[gap] = VEG
+
+    # ----- lane markings
+    line = 0.17  # half width of a painted line, metres
+    yellow = rng.random() < 0.4
+    cw_u = rng.random((nu, nv)) < 0.6  # crosswalks at junctions
+    junc_v = (np.abs(dv) < half_v + rsv[kv] + 4.5) & pv  # near a crossing h-road
+    junc_u = (np.abs(du) < half_u + rsu[ku] + 4.5) & pu
+    dash_ph = rng.uniform(0, 10, 2)
+    centre_marks = np.zeros((n, n), bool)
+    marks = np.zeros((n, n), bool)
+    for (d, along, half, on_road, junc, k, kk, ph) in (
+        (du, V, half_u, road_u, junc_v, ku, kv, dash_ph[0]),
+        (dv, U, half_v, road_v, junc_u, kv, ku, dash_ph[1]),
+    ):
+        ad = np.abs(d)
+        wide = half >= 6.0
+        park_strip = (half >= 4.5) & ~wide
+        edge_off = np.where(park_strip, half - 2.4, half - 0.5)
+        edge = np.abs(ad - edge_off) < line
+        dashed = ((along + ph) % 8.0) < 3.5
+        centre = np.where(wide, np.abs(ad - 0.3) < line * 0.9, (ad < line) & dashed)
+        lanes = wide & (np.abs(ad - half / 2) < line) & (((along + ph) % 9.0) < 3.0)
+        m = on_road & ~junc & (edge | centre | lanes)
+        # crosswalk stripes just outside the junction
+        other = np.abs(dv if d is du else du)
+        other_half = half_v if d is du else half_u
+        other_walk = rsv[kv] if d is du else rsu[ku]
+        band = (other > other_half + other_walk * 0.2 + 0.6) & \
+               (other < other_half + other_walk * 0.2 + 3.6)
+        key = cw_u[k, kk] if d is du else cw_u[kk, k]
+        zebra = on_road & junc & band & key & ((d % 1.2) < 0.6) & (ad < half - 0.3)
+        marks |= m | zebra
+        centre_marks |= on_road & ~junc & centre
+    # parking stalls
+    a_loc = U - (ru[bu] + rwu[bu] / 2 + rsu[bu])
+    b_loc = V - (rv[bv] + rwv[bv] / 2 + rsv[bv])
+    bm = b_loc % 13.0
+    stall = interior & (bt == 2) & ((a_loc % 2.6) < 0.15) & \
+        (((bm > 0.5) & (bm < 5.5)) | ((bm > 7.5) & (bm < 12.5)))
+    marks |= stall
+    gl[marks] = MARK
+
+    # ----- ground albedo
+    rgb = w.ground_rgb
+    low = _noise(rng, n, 20.0 / mpp)
+    mid = _noise(rng, n, 3.0 / mpp)
+    fine = _fine(rng, n)
+    road_base = rng.uniform(72.0, 108.0)
+    road_var = rng.uniform(-9.0, 9.0, nu + nv)
+    rid = np.where(road_u, ku, nu + kv)
+    tint = rng.uniform(-4, 4, 3)
+    g = road_base + road_var[rid] + 7.0 * low + 3.0 * mid + 4.5 * fine
+    patch = (_noise(rng, n, 6.0 / mpp) > 0.55) & (rng.random() < 0.7)
+    g = g - 14.0 * patch
+    is_road = (gl == ROAD) | (gl == MARK)
+    for ch in range(3):
+        rgb[..., ch] = np.where(is_road, g + tint[ch] + (ch == 2) * 3.0, rgb[..., ch])
+    # sidewalks: slabs with joints, kerb line
+    sw_base = rng.uniform(150.0, 195.0)
+    joint = ((U % 1.5) < 0.12) | ((V % 1.5) < 0.12)
+    s = sw_base + 6.0 * low + 4.0 * fine - 18.0 * joint
+    kerb = walk & (((np.abs(du) - half_u) < 0.3) & pu & (np.abs(du) > half_u) |
+                   ((np.abs(dv) - half_v) < 0.3) & pv & (np.abs(dv) > half_v))
+    s = s + 25.0 * kerb
+    swt = np.array([1.0, 0.98, 0.93])
+    m = gl == WALK
+    for ch in range(3):
+        rgb[..., ch] = np.where(m, s * swt[ch], rgb[..., ch])
+    # vegetation: per-block grass colour, dirt patches
+    grass = np.array([rng.uniform(70, 105), rng.uniform(110, 145), rng.uniform(45, 70)])
+    gvar = rng.uniform(-12, 12, (nu, nv))[bu, bv]
+    dirt = np.clip(_noise(rng, n, 5.0 / mpp) - 0.45, 0, 1) * 2.0
+    m = gl == VEG
+    dirt_col = np.array([120.0, 105.0, 80.0])
+    for ch in range(3):
+        val = grass[ch] + gvar * (1.0 if ch == 1 else 0.6) + 12.0 * low + 8.0 * mid + 7.0 * fine
+        val = val * (1 - dirt) + dirt_col[ch] * dirt
+        rgb[..., ch] = np.where(m, val, rgb[..., ch])
+    # markings: white (or yellow centre lines), worn
+    wear = 0.82 + 0.1 * mid + 0.05 * fine
+    white = np.array([228.0, 228.0, 220.0])
+    yel = np.array([222.0, 182.0, 60.0])
+    m = gl == MARK
+    for ch in range(3):
+        col = np.where(centre_marks & yellow, yel[ch], white[ch])
+        val = col * wear + g * (1 - wear)
+        rgb[..., ch] = np.where(m, val, rgb[..., ch])
+
+    # ----- buildings
+    uvec, vvec = _rot_vectors(theta)
+    cen = n / 2 - 0.5
+
+    def to_px(uu: np.ndarray, vv: np.ndarray):
+        x = (uu - ou) * ct - (vv - ov) * st
+        y = (uu - ou) * st + (vv - ov) * ct
+        return y / mpp + cen, x / mpp + cen
+
+    def bbox(u0, u1, v0, v1, pad=1.0):
+        rr, cc = to_px(np.array([u0, u0, u1, u1]), np.array([v0, v1, v0, v1]))
+        r0 = max(0, int(math.floor(rr.min() - pad)))
+        r1 = min(n, int(math.ceil(rr.max() + pad)) + 1)
+        c0 = max(0, int(math.floor(cc.min() - pad)))
+        c1 = min(n, int(math.ceil(cc.max() + pad)) + 1)
+        return r0, r1, c0, c1
+
+    roof_palette = np.array([
+        [150, 150, 150], [120, 118, 115], [175, 170, 160], [90, 90, 95], [160, 95, 75],
+        [140, 80, 65], [185, 180, 170], [105, 110, 120], [200, 195, 185], [130, 120, 100],
+        [95, 100, 90], [165, 150, 130]], np.float32)
+    wall_palette = np.array([
+        [200, 190, 175], [170, 165, 160], [150, 140, 130], [210, 200, 185], [140, 110, 95],
+        [180, 175, 170], [120, 125, 135], [190, 170, 150]], np.float32)
+    roof_tex = _noise(rng, n, 1.2 / mpp)
+    nrm_tab = np.array([-uvec, uvec, -vvec, vvec], np.float32)
+    blocks = np.unique(bu * 10007 + bv)
+    buildings: list[tuple] = []
+    for key in blocks:
+        i, j = int(key // 10007), int(key % 10007)
+        if btype[i, j] != 0:
+            continue
+        u0 = ru[i] + rwu[i] / 2 + rsu[i]
+        u1 = ru[i + 1] - rwu[i + 1] / 2 - rsu[i + 1]
+        v0 = rv[j] + rwv[j] / 2 + rsv[j]
+        v1 = rv[j + 1] - rwv[j + 1] / 2 - rsv[j + 1]
+        if u1 - u0 < 6 or v1 - v0 < 6:
+            continue
+        if rng.random() < 0.12:  # one big building over the whole block
+            cuts_u, cuts_v = [u0, u1], [v0, v1]
+        else:
+            nlu = int(rng.integers(1, max(2, int((u1 - u0) // 13) + 1)))
+            nlv = int(rng.integers(1, max(2, int((v1 - v0) // 13) + 1)))
+            nlu, nlv = min(nlu, 4), min(nlv, 4)
+            cuts_u = np.sort(np.concatenate([[u0, u1], rng.uniform(u0 + 5, u1 - 5, nlu - 1)]))
+            cuts_v = np.sort(np.concatenate([[v0, v1], rng.uniform(v0 + 5, v1 - 5, nlv - 1)]))
+        for a in range(len(cuts_u) - 1):
+            for b in range(len(cuts_v) - 1):
+                if rng.random() > density:
+                    continue
+                sb = rng.uniform(0.0, 3.0, 4) * (rng.random(4) < 0.7)
+                sb = np.where(sb < 1.0, 0.0, sb)  # no sub-metre slivers between lots
+                bu0, bu1 = cuts_u[a] + sb[0], cuts_u[a + 1] - sb[1]
+                bv0, bv1 = cuts_v[b] + sb[2], cuts_v[b + 1] - sb[3]
+                if bu1 - bu0 < 4 or bv1 - bv0 < 4:
+                    continue
+                if rng.random() < 0.14:
+                    h = float(rng.uniform(0.65, 1.0) * hhi)
+                else:
+                    h = float(hlo + (min(hhi, max(hlo, 0.6 * hhi)) - hlo) * rng.beta(1.2, 3.0))
+                roof = roof_palette[rng.integers(len(roof_palette))] * rng.uniform(0.85, 1.12)
+                wall = wall_palette[rng.integers(len(wall_palette))] * rng.uniform(0.85, 1.1)
+                buildings.append((bu0, bu1, bv0, bv1, h, roof, wall))
+                if rng.random() < 0.25 and bu1 - bu0 > 10 and bv1 - bv0 > 10:  # stepped tower
+                    fu, fv = rng.uniform(0.35, 0.7, 2)
+                    tu0 = rng.uniform(bu0, bu1 - fu * (bu1 - bu0))
+                    tv0 = rng.uniform(bv0, bv1 - fv * (bv1 - bv0))
+                    th = min(hhi, h * rng.uniform(1.2, 1.8))
+                    buildings.append((tu0, tu0 + fu * (bu1 - bu0), tv0, tv0 + fv * (bv1 - bv0),
+                                      th, roof * 0.95, wall))
+    for (bu0, bu1, bv0, bv1, h, roof, wall) in buildings:
+        r0, r1, c0, c1 = bbox(bu0, bu1, bv0, bv1)
+        if r0 >= r1 or c0 >= c1:
+            continue
+        uu, vv = U[r0:r1, c0:c1], V[r0:r1, c0:c1]
+        inside = (uu >= bu0) & (uu < bu1) & (vv >= bv0) & (vv < bv1)
+        if not inside.any():
+            continue
+        dist = np.stack([uu - bu0, bu1 - uu, vv - bv0, bv1 - vv])
+        side = np.argmin(dist, axis=0)
+        edge = dist.min(axis=0)
+        parapet = edge < 0.45
+        tex = roof_tex[r0:r1, c0:c1]
+        shade = 1.0 + 0.06 * tex - 0.12 * parapet + 0.03 * fine[r0:r1, c0:c1]
+        sub = (slice(r0, r1), slice(c0, c1))
+        w.low_h[sub][inside] = h
+        w.low_cls[sub][inside] = BUILDING
+        gl[sub][inside] = BUILDING
+        w.low_rgb[sub][inside] = (roof[None, :] * shade[inside][:, None])
+        w.wall_rgb[sub][inside] = wall
+        w.normal[sub][inside] = nrm_tab[side[inside]]
+        # rooftop units: a few lighter boxes (colour only)
+        for _ in range(int(rng.integers(0, 4))):
+            au = rng.uniform(bu0 + 1, max(bu0 + 1.01, bu1 - 3))
+            av = rng.uniform(bv0 + 1, max(bv0 + 1.01, bv1 - 3))
+            sz = rng.uniform(1.0, 2.5, 2)
+            unit = inside & (uu >= au) & (uu < au + sz[0]) & (vv >= av) & (vv < av + sz[1])
+            w.low_rgb[sub][unit] = np.clip(roof * 1.25 + 20, 0, 255)
+
+    # ----- vehicles
+    car_cols = np.array([[235, 235, 235], [30, 30, 32], [170, 172, 175], [110, 112, 115],
+                         [160, 30, 30], [40, 60, 130], [25, 35, 70], [200, 200, 195],
+                         [90, 70, 50], [60, 100, 70]], np.float32)
+    cars: list[tuple] = []  # (cu, cv, along_u, length, width, height)
+
+    def car_at(cu: float, cv: float, along_u: bool) -> None:
+        van = rng.random() < 0.12
+        length = rng.uniform(5.2, 6.0) if van else rng.uniform(4.1, 4.9)
+        width = rng.uniform(1.95, 2.2) if van else rng.uniform(1.75, 1.95)
+        height = rng.uniform(2.0, 2.5) if van else rng.uniform(1.4, 1.6)
+        cars.append((cu, cv, along_u, length, width, height))
+
+    vmin, vmax, umin, umax = V.min(), V.max(), U.min(), U.max()
+    for lines, others, lo, hi, along_u in (
+        ((ru, rwu, rsu), (rv, rwv, rsv), vmin, vmax, False),
+        ((rv, rwv, rsv), (ru, rwu, rsu), umin, umax, True),
+    ):
+        cen_l, wid_l, _ = lines
+        cen_o, wid_o, sw_o = others
+        pres = pres_v if along_u else pres_u
+        for i in range(len(cen_l)):
+            half = wid_l[i] / 2
+            for side in (-1.0, 1.0):
+                if half >= 4.5 and half < 6.0:
+                    p_park, off = 0.55, half - 1.2
+                else:
+                    p_park, off = 0.12, half - 1.0
+                for t in np.arange(lo - 5, hi + 5, 6.2):
+                    if rng.random() > p_park * veh_k:
+                        continue
+                    t2 = t + rng.uniform(-0.4, 0.4)
+                    seg = int(np.searchsorted(cen_o, t2))
+                    if not pres[i, min(seg, pres.shape[1] - 1)]:
+                        continue
+                    j = int(np.argmin(np.abs(cen_o - t2)))
+                    if abs(t2 - cen_o[j]) < wid_o[j] / 2 + sw_o[j] + 6:
+                        continue
+                    o = cen_l[i] + side * off
+                    car_at(t2, o, True) if along_u else car_at(o, t2, False)
+            # moving traffic in lanes
+            for t in np.arange(lo - 5, hi + 5, 9.0):
+                if rng.random() > 0.07 * veh_k:
+                    continue
+                seg = int(np.searchsorted(cen_o, t))
+                if not pres[i, min(seg, pres.shape[1] - 1)]:
+                    continue
+                o = cen_l[i] + rng.choice([-1, 1]) * (half / 4 if half >= 6 else half / 2 - 0.2)
+                j = int(np.argmin(np.abs(cen_o - t)))
+                if abs(t - cen_o[j]) < wid_o[j] / 2 + 1.0:
+                    continue
+                car_at(t, o, True) if along_u else car_at(o, t, False)
+    # parking lots
+    for key in blocks:
+        i, j = int(key // 10007), int(key % 10007)
+        if btype[i, j] != 2:
+            continue
+        u0 = ru[i] + rwu[i] / 2 + rsu[i]
+        u1 = ru[i + 1] - rwu[i + 1] / 2 - rsu[i + 1]
+        v0 = rv[j] + rwv[j] / 2 + rsv[j]
+        v1 = rv[j + 1] - rwv[j + 1] / 2 - rsv[j + 1]
+        for a in np.arange(u0 + 1.3, u1 - 1.3, 2.6):
+            for row0 in np.arange(v0, v1 - 5.5, 13.0):
+                for vc in (row0 + 3.0, row0 + 10.0):
+                    if vc + 2.5 < v1 and rng.random() < 0.5 * veh_k:
+                        cars.append((a, vc, False, rng.uniform(4.1, 4.8),
+                                     rng.uniform(1.75, 1.9), rng.uniform(1.4, 1.6)))
+    for (cu, cvv, along_u, length, width, height) in cars:
+        hu, hv = (length / 2, width / 2) if along_u else (width / 2, length / 2)
+        r0, r1, c0, c1 = bbox(cu - hu, cu + hu, cvv - hv, cvv + hv)
+        if r0 >= r1 or c0 >= c1:
+            continue
+        uu, vv = U[r0:r1, c0:c1], V[r0:r1, c0:c1]
+        sub = (slice(r0, r1), slice(c0, c1))
+        inside = (np.abs(uu - cu) < hu) & (np.abs(vv - cvv) < hv) & \
+            (w.low_h[sub] == 0)
+        if not inside.any():
+            continue
+        col = car_cols[rng.integers(len(car_cols))] * rng.uniform(0.9, 1.08)
+        t = ((uu - cu) / length) if along_u else ((vv - cvv) / length)
+        if rng.random() < 0.5:
+            t = -t
+        glass = ((t > 0.12) & (t < 0.3)) | ((t < -0.28) & (t > -0.4))
+        body = np.where(glass[..., None], np.array([35.0, 40.0, 48.0]), col[None, None, :])
+        dist = np.stack([uu - (cu - hu), (cu + hu) - uu, vv - (cvv - hv), (cvv + hv) - vv])
+        side = np.argmin(dist, axis=0)
+        w.low_h[sub][inside] = height
+        w.low_cls[sub][inside] = VEHICLE
+        gl[sub][inside] = VEHICLE
+        w.low_rgb[sub][inside] = body[inside]
+        w.wall_rgb[sub][inside] = col * 0.7
+        w.normal[sub][inside] = nrm_tab[side[inside]]
+
+    # ----- trees
+    leaf = _noise(rng, n, 0.9 / mpp) * 0.6 + 0.4 * _noise(rng, n, 0.45 / mpp)
+    sun_h = _sun_horizontal(azim)
+    trees: list[tuple] = []  # (u, v, radius_m, height, bottom)
+
+    def tree_at(tu: float, tv: float, rad: float) -> None:
+        hgt = rng.uniform(6.0, 14.0) * min(1.0, 0.6 + rad / 8)
+        trees.append((tu, tv, rad, hgt, hgt * rng.uniform(0.3, 0.5)))
+
+    for lines, others, lo, hi, along_u in (
+        ((ru, rwu, rsu), (rv, rwv, rsv), vmin, vmax, False),
+        ((rv, rwv, rsv), (ru, rwu, rsu), umin, umax, True),
+    ):
+        cen_l, wid_l, sw_l = lines
+        cen_o, wid_o, sw_o = others
+        pres = pres_v if along_u else pres_u
+        for i in range(len(cen_l)):
+            for side in (-1.0, 1.0):
+                if rng.random() > 0.4 * min(tree_k, 2.0):
+                    continue
+                spacing = rng.uniform(6.5, 12.0) / max(tree_k, 0.3)
+                rad0 = rng.uniform(2.3, 4.2)
+                for t in np.arange(lo - 5 + rng.uniform(0, spacing), hi + 5, spacing):
+                    seg = int(np.searchsorted(cen_o, t))
+                    if not pres[i, min(seg, pres.shape[1] - 1)]:
+                        continue
+                    j = int(np.argmin(np.abs(cen_o - t)))
+                    if abs(t - cen_o[j]) < wid_o[j] / 2 + sw_o[j] + 3:
+                        continue
+                    o = cen_l[i] + side * (wid_l[i] / 2 + sw_l[i] * rng.uniform(0.45, 0.8))
+                    rad = rad0 * rng.uniform(0.8, 1.2)
+                    tree_at(t, o, rad) if along_u else tree_at(o, t, rad)
+    # parks, gaps and gardens: random points on vegetation, away from buildings
+    n_try = int(n * n * mpp * mpp / 45.0 * tree_k)
+    if n_try:
+        rr = rng.integers(0, n, n_try)
+        cc = rng.integers(0, n, n_try)
+        keep = rng.random(n_try)
+        for r_, c_, k_ in zip(rr, cc, keep, strict=True):
+            lab = gl[r_, c_]
+            parkish = bt[r_, c_] == 1 or gap[r_, c_]
+            if lab != VEG or w.low_h[r_, c_] > 0:
+                continue
+            if k_ > (0.45 if parkish else 0.08):
+                continue
+            trees.append((U[r_, c_], V[r_, c_], rng.uniform(2.0, 5.5), 0, 0))
+    for (tu, tv, rad, hgt, bot) in trees:
+        if hgt == 0:
+            hgt = rng.uniform(5.0, 15.0)
+            bot = hgt * rng.uniform(0.25, 0.5)
+        r, c = to_px(np.array(tu), np.array(tv))
+        col = np.array([rng.uniform(40, 85), rng.uniform(75, 120), rng.uniform(30, 55)],
+                       np.float32)
+        _paint_tree(w, float(r), float(c), rad / mpp, float(hgt), float(bot), col, leaf,
+                    sun_h, rng.uniform(0, 2 * math.pi, 2), math.radians(elev))
+    w.info = {"rotation_deg": math.degrees(theta), "n_buildings": len(buildings),
+              "n_vehicles": len(cars), "n_trees": len(trees)}
+    return w
+
+
+def _sun_horizontal(azim_deg: float) -> tuple[float, float]:
+    """Unit horizontal direction (d_row, d_col) towards the sun."""
+    a = math.radians(azim_deg)
+    return (-math.cos(a), math.sin(a))
+
+
+def _paint_tree(w: World, r: float, c: float, radius_px: float, height_m: float, bottom_m: float,
+                colour: np.ndarray, leaf: np.ndarray | None, sun_h: tuple[float, float],
+                phase: tuple[float, float] | np.ndarray = (0.0, 0.0),
+                elev: float = math.radians(55.0)) -> None:
+    """Rasterise one dome canopy (slab ``[bottom, dome]``) and its trunk into the world."""
+    n = w.size
+    if radius_px <= 0 or not (0 < bottom_m < height_m):
+        raise SkyrouteError("a tree needs radius > 0 and 0 < bottom < height")
+    R = radius_px * 1.2
+    r0, r1 = max(0, int(r - R) - 1), min(n, int(r + R) + 2)
+    c0, c1 = max(0, int(c - R) - 1), min(n, int(c + R) + 2)
+    if r0 >= r1 or c0 >= c1:
+        return
+    rr, cc = np.mgrid[r0:r1, c0:c1].astype(np.float32)
+    dr, dc = rr - r, cc - c
+    d = np.hypot(dr, dc)
+    phi = np.arctan2(dr, dc)
+    rm = radius_px * (1.0 + 0.1 * np.sin(3 * phi + phase[0]) + 0.07 * np.sin(5 * phi + phase[1]))
+    x = d / rm
+    inside = x < 1.0
+    z = bottom_m + (height_m - bottom_m) * np.sqrt(np.clip(1 - x * x, 0, 1))
+    sub = (slice(r0, r1), slice(c0, c1))
+    upd = inside & (z > w.high_top[sub]) & (w.low_h[sub] < bottom_m)
+    if not upd.any():
+        return
+    # dome shading: normal tilts outward with distance from the centre
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ndr = np.where(d > 0, dr / np.maximum(d, 1e-6), 0) * np.clip(x, 0, 1)
+        ndc = np.where(d > 0, dc / np.maximum(d, 1e-6), 0) * np.clip(x, 0, 1)
+    nz = np.sqrt(np.clip(1 - ndr ** 2 - ndc ** 2, 0, 1))
+    lam = (ndr * sun_h[0] + ndc * sun_h[1]) * math.cos(elev) + nz * math.sin(elev)
+    shade = 0.7 + 0.4 * np.clip(lam, -0.3, 1.0)
+    if leaf is not None:
+        shade = shade * (1.0 + 0.22 * leaf[sub])
+    w.high_top[sub][upd] = z[upd]
+    w.high_bot[sub][upd] = bottom_m
+    w.high_cls[sub][upd] = TREE
+    w.high_rgb[sub][upd] = colour[None, :] * shade[upd][:, None]
+    # trunk: one cell column up to the canopy
+    tr, tc = int(r), int(c)
+    if 0 <= tr < n and 0 <= tc < n and w.low_h[tr, tc] == 0:
+        w.low_h[tr, tc] = bottom_m
+        w.low_cls[tr, tc] = TREE
+        w.ground_labels[tr, tc] = TREE
+        w.low_rgb[tr, tc] = (80, 60, 40)
+        w.wall_rgb[tr, tc] = (80, 60, 40)

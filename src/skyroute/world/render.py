@@ -1,0 +1,259 @@
+"""Perspective and orthographic rendering of a :class:`~skyroute.world.layout.World`, with
+exact occlusion ground truth.
+
+Perspective: for each pixel the ray from the camera is marched down from the tallest
+surface to the ground; a point at height ``h`` above ground position ``p`` (relative to the
+image centre) lies on the ray through image position ``q`` when ``p = q (A - h) / A``. The
+first cell whose solid column or canopy slab contains the ray is what the pixel sees. The
+march steps at most half a pixel sideways and a quarter metre down, so walls, roofs, canopy
+edges and vehicles are all resolved. Cast shadows are traced the same way towards the sun.
+The inner loops are numba-compiled (``cache=True``), everything else is plain numpy.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numba
+import numpy as np
+
+from skyroute.errors import SkyrouteError
+from skyroute.world.camera import Camera
+from skyroute.world.layout import BUILDING, NONE, TREE, World
+
+GROUND, ROOF, WALL, HIGH = 0, 1, 2, 3
+
+
+@numba.njit(cache=True, nogil=True)
+def _trace(low_h, high_bot, high_top, altitude, hmax, kind, hit_r, hit_c, hit_h):
+    n = low_h.shape[0]
+    half = n / 2.0
+    for r in range(n):
+        qr = r + 0.5 - half
+        for c in range(n):
+            qc = c + 0.5 - half
+            qn = math.sqrt(qr * qr + qc * qc)
+            kind[r, c] = GROUND
+            hit_r[r, c] = r
+            hit_c[r, c] = c
+            hit_h[r, c] = 0.0
+            if hmax <= 0.0:
+                continue
+            dh = 0.25
+            if qn > 0:
+                dh = min(dh, 0.5 * altitude / qn)
+            steps = int(math.ceil(hmax / dh))
+            dh = hmax / steps
+            pr_prev = -1
+            pc_prev = -1
+            for k in range(steps + 1):
+                h = hmax - k * dh
+                if k == steps:
+                    h = 0.0
+                s = (altitude - h) / altitude
+                ir = int(math.floor(qr * s + half))
+                ic = int(math.floor(qc * s + half))
+                if ir < 0:
+                    ir = 0
+                elif ir >= n:
+                    ir = n - 1
+                if ic < 0:
+                    ic = 0
+                elif ic >= n:
+                    ic = n - 1
+                lh = low_h[ir, ic]
+                if lh > 0.0 and lh >= h:
+                    same = ir == pr_prev and ic == pc_prev
+                    if k == 0 or same or lh - h <= dh:
+                        kind[r, c] = ROOF
+                        hit_h[r, c] = lh
+                    else:
+                        kind[r, c] = WALL
+                        hit_h[r, c] = h
+                    hit_r[r, c] = ir
+                    hit_c[r, c] = ic
+                    break
+                ht = high_top[ir, ic]
+                if ht > 0.0 and high_bot[ir, ic] <= h and h <= ht:
+                    kind[r, c] = HIGH
+                    hit_r[r, c] = ir
+                    hit_c[r, c] = ic
+                    hit_h[r, c] = h
+                    break
+                pr_prev = ir
+                pc_prev = ic
+
+
+@numba.njit(cache=True, nogil=True)
+def _shadows(low_h, high_bot, high_top, sun_r, sun_c, rise, hmax,
+             sh_ground, sh_low, sh_high):
+    """For each cell and each of its surfaces (ground, top of the low column, top of the
+    canopy): 1 if the way to the sun is blocked by a solid, 0.7 if only by foliage."""
+    n = low_h.shape[0]
+    for r in range(n):
+        for c in range(n):
+            for which in range(3):
+                if which == 0:
+                    h0 = 0.0
+                elif which == 1:
+                    h0 = low_h[r, c]
+                    if h0 <= 0.0:
+                        continue
+                else:
+                    h0 = high_top[r, c]
+                    if h0 <= 0.0:
+                        continue
+                shade = 0.0
+                t = 1.0
+                while True:
+                    hr = h0 + t * rise
+                    if hr > hmax:
+                        break
+                    ir = int(math.floor(r + 0.5 + t * sun_r))
+                    ic = int(math.floor(c + 0.5 + t * sun_c))
+                    if ir < 0 or ir >= n or ic < 0 or ic >= n:
+                        break
+                    if low_h[ir, ic] > hr + 0.05:
+                        shade = 1.0
+                        break
+                    if high_top[ir, ic] > hr + 0.05 and high_bot[ir, ic] <= hr:
+                        shade = 0.7
+                        if which == 2 and t < 3.0:
+                            shade = 0.35  # self-shading inside the same crown: soft
+                        break
+                    t += 1.0
+                if which == 0:
+                    sh_ground[r, c] = shade
+                elif which == 1:
+                    sh_low[r, c] = shade
+                else:
+                    sh_high[r, c] = shade
+
+
+def check_camera(world: World, camera: Camera) -> None:
+    """The camera must see the whole world from above: same size, above everything."""
+    if camera.size != world.size:
+        raise SkyrouteError(f"camera size {camera.size} differs from world size {world.size}")
+    top = world.max_height
+    if not camera.altitude_m > top:
+        raise SkyrouteError(
+            f"altitude_m ({camera.altitude_m} m) must be above the tallest object in the "
+            f"world ({top:.1f} m)")
+
+
+def trace(world: World, camera: Camera) -> dict[str, np.ndarray]:
+    """What each perspective pixel sees: ``kind`` (0 ground, 1 roof, 2 wall, 3 canopy),
+    the ground cell ``hit_r, hit_c`` of the surface met and the height ``hit_h`` there."""
+    check_camera(world, camera)
+    n = world.size
+    kind = np.empty((n, n), np.uint8)
+    hit_r = np.empty((n, n), np.int32)
+    hit_c = np.empty((n, n), np.int32)
+    hit_h = np.empty((n, n), np.float32)
+    _trace(world.low_h, world.high_bot, world.high_top, float(camera.altitude_m),
+           float(world.max_height), kind, hit_r, hit_c, hit_h)
+    return {"kind": kind, "hit_r": hit_r, "hit_c": hit_c, "hit_h": hit_h}
+
+
+def shadow_maps(world: World, camera: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Cast-shadow amount (0 lit … 1 fully shadowed) on ground, low tops and canopy tops."""
+    n = world.size
+    el = math.radians(world.sun_elevation_deg)
+    az = math.radians(world.sun_azimuth_deg)
+    sun_r, sun_c = -math.cos(az), math.sin(az)
+    rise = camera.metres_per_pixel * math.tan(el)  # metres climbed per pixel towards the sun
+    out = [np.zeros((n, n), np.float32) for _ in range(3)]
+    _shadows(world.low_h, world.high_bot, world.high_top, sun_r, sun_c, rise,
+             float(world.max_height), *out)
+    # soft penumbra
+    return tuple(cv2.GaussianBlur(s, (0, 0), 0.8) for s in out)
+
+
+def _lit(world: World, shadows) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Lit colours of ground, low tops, canopy tops (per ground cell) and the wall factor."""
+    sg, sl, sh = shadows
+    el = math.radians(world.sun_elevation_deg)
+    amb = 0.5
+    sun = 0.9 + 0.1 * math.sin(el)
+    ground = world.ground_rgb * (sun * (1 - (1 - amb) * sg))[..., None]
+    low = world.low_rgb * (sun * (1 - (1 - amb) * sl))[..., None]
+    high = world.high_rgb * (sun * (1 - (1 - amb) * sh))[..., None]
+    az = math.radians(world.sun_azimuth_deg)
+    s = np.array([-math.cos(az), math.sin(az)], np.float32) * math.cos(el)
+    facing = np.clip(world.normal @ s, 0, 1)
+    wall = 0.42 + 0.6 * facing
+    return ground, low, high, wall
+
+
+def _finish(rgb: np.ndarray, rng: np.random.Generator, tint: np.ndarray) -> np.ndarray:
+    """Camera: slight optical blur, colour balance, sensor noise, 8-bit."""
+    img = cv2.GaussianBlur(rgb.astype(np.float32), (0, 0), 0.55)
+    img = img * tint[None, None, :] + rng.normal(0, 2.2, img.shape).astype(np.float32)
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+def render_world(world: World, camera: Camera, rng: np.random.Generator | None = None) -> dict:
+    """Render a world: perspective and orthographic images and labels, the occlusion mask.
+
+    Returns a dict with the :class:`~skyroute.world.Scene` array fields (``image``,
+    ``labels``, ``ortho_image``, ``ortho_labels``, ``ground_labels``, ``occluded``,
+    ``heights``). ``rng`` draws the sensor noise and colour balance (default: a fixed seed,
+    so that the output is deterministic).
+    """
+    rng = np.random.default_rng(0) if rng is None else rng
+    t = trace(world, camera)
+    kind, hr, hc, hh = t["kind"], t["hit_r"], t["hit_c"], t["hit_h"]
+    ground, low, high, wall = _lit(world, shadow_maps(world, camera))
+
+    # perspective colour and labels
+    img = ground.copy()
+    labels = world.ground_labels.copy()
+    m = kind == ROOF
+    img[m] = low[hr[m], hc[m]]
+    labels[m] = world.low_cls[hr[m], hc[m]]
+    m = kind == WALL
+    wr, wc = hr[m], hc[m]
+    wcol = world.wall_rgb[wr, wc] * wall[wr, wc][:, None]
+    cls = world.low_cls[wr, wc]
+    floor = np.mod(hh[m], 3.2) / 3.2
+    window = (cls == BUILDING) & (floor > 0.3) & (floor < 0.72)
+    wcol = np.where(window[:, None], wcol * np.array([0.45, 0.5, 0.6], np.float32), wcol)
+    img[m] = wcol
+    labels[m] = cls
+    m = kind == HIGH
+    img[m] = high[hr[m], hc[m]]
+    labels[m] = world.high_cls[hr[m], hc[m]]
+    occluded = kind != GROUND
+
+    # orthographic: top-most surface of each cell, seen from straight above
+    ortho = ground.copy()
+    olab = world.ground_labels.copy()
+    m = world.low_h > 0
+    ortho[m] = low[m]
+    olab[m] = world.low_cls[m]
+    m = world.high_top > 0
+    ortho[m] = high[m]
+    olab[m] = world.high_cls[m]
+    olab[olab == NONE] = TREE  # defensive: never leak the "none" marker
+
+    tint = (1.0 + rng.uniform(-0.04, 0.04, 3)).astype(np.float32) * rng.uniform(0.92, 1.08)
+    return {
+        "image": _finish(img, rng, tint),
+        "labels": labels,
+        "ortho_image": _finish(ortho, rng, tint),
+        "ortho_labels": olab,
+        "ground_labels": world.ground_labels.copy(),
+        "occluded": occluded,
+        "heights": world.heights,
+    }
+
+
+def render_ortho_only(world: World, camera: Camera,
+                      rng: np.random.Generator | None = None) -> np.ndarray:
+    """Top-down image without ray tracing: the baseline the benchmark compares against."""
+    rng = np.random.default_rng(0) if rng is None else rng
+    ground, low, high, _ = _lit(world, shadow_maps(world, camera))
+    ortho = np.where((world.low_h > 0)[..., None], low, ground)
+    ortho = np.where((world.high_top > 0)[..., None], high, ortho)
+    return _finish(ortho, rng, np.ones(3, np.float32))

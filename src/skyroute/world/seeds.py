@@ -1,0 +1,36 @@
+"""Seed ranges: which scenes are for training, validation and held-out testing.
+
+Keeping them disjoint is what makes validation and test numbers honest. Seeds at or above
+``OUTSIDE_START`` are reserved for outside evaluation: never train or tune on them.
+"""
+
+from __future__ import annotations
+
+from skyroute.errors import SkyrouteError
+
+TRAIN = range(0, 100_000)
+VAL = range(100_000, 200_000)
+TEST = range(200_000, 300_000)
+OUTSIDE_START = 1_000_000
+
+SPLITS: dict[str, range] = {"train": TRAIN, "val": VAL, "test": TEST}
+
+
+def split_of(seed: int) -> str:
+    """Name of the split a seed belongs to: train, val, test, outside or unassigned."""
+    if seed < 0:
+        raise SkyrouteError(f"seeds are >= 0, got {seed}")
+    for name, rng in SPLITS.items():
+        if seed in rng:
+            return name
+    return "outside" if seed >= OUTSIDE_START else "unassigned"
+
+
+def seeds(split: str, count: int, start: int = 0) -> range:
+    """``count`` consecutive seeds of a split, from its ``start``-th seed on."""
+    if split not in SPLITS:
+        raise SkyrouteError(f"unknown split {split!r}; known: {', '.join(SPLITS)}")
+    rng = SPLITS[split]
+    if count < 0 or start < 0 or start + count > len(rng):
+        raise SkyrouteError(f"split {split!r} has {len(rng)} seeds; asked {start}+{count}")
+    return range(rng.start + start, rng.start + start + count)
