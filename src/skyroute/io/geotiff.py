@@ -1,0 +1,125 @@
+"""GeoTIFF input (the optional `[geo]` extra, rasterio): pixels plus where they are on Earth.
+
+With a georeferenced image, start and goal may be given in the raster's map coordinates,
+and routes are written in real-world coordinates (WGS84 in GeoJSON, as RFC 7946 requires).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from skyroute.errors import SkyrouteError
+from skyroute.io.atomic import atomic_path
+from skyroute.io.frames import MapFrame
+from skyroute.io.images import MAX_PIXELS, MIN_SIDE
+
+GEOTIFF_SUFFIXES = (".tif", ".tiff", ".gtiff")
+
+
+def _rasterio():
+    try:
+        import rasterio
+    except ImportError:
+        raise SkyrouteError(
+            "GeoTIFF support needs the optional extra: pip install 'skyroute[geo]' (rasterio)"
+        ) from None
+    return rasterio
+
+
+def have_rasterio() -> bool:
+    """Whether the `[geo]` extra is installed."""
+    import importlib.util
+
+    return importlib.util.find_spec("rasterio") is not None
+
+
+def is_geotiff_path(path: str | os.PathLike) -> bool:
+    return Path(path).suffix.lower() in GEOTIFF_SUFFIXES
+
+
+def read_geotiff(path: str | os.PathLike, *, max_pixels: int = MAX_PIXELS
+                 ) -> tuple[np.ndarray, MapFrame | None]:
+    """Read a (Geo)TIFF as `uint8 (H,W,3)` RGB and its `MapFrame` (`None` if it has no CRS).
+
+    Bands: 1 → grey repeated, ≥ 3 → the first three. Non-uint8 data is rescaled from its
+    min…max to 0…255 (ignoring nodata).
+    """
+    rasterio = _rasterio()
+    from rasterio.errors import RasterioError
+
+    path = Path(path)
+    if not path.exists():
+        raise SkyrouteError(f"image file not found: {path}")
+    if path.is_dir():
+        raise SkyrouteError(f"image path is a directory, not a file: {path}")
+    if not os.access(path, os.R_OK):
+        raise SkyrouteError(f"image file is not readable (permission denied): {path}")
+    try:
+        with rasterio.open(path) as src:
+            h, w = src.height, src.width
+            if h * w > max_pixels:
+                raise SkyrouteError(
+                    f"image is too large: {path} is {w}x{h} pixels, at most {max_pixels} allowed"
+                )
+            if min(h, w) < MIN_SIDE:
+                raise SkyrouteError(f"image is too small: {path} is {w}x{h} pixels")
+            bands = [1, 1, 1] if src.count < 3 else [1, 2, 3]
+            data = src.read(bands, masked=True)
+            crs = src.crs
+            t = src.transform
+            frame = None
+            if crs is not None:
+                units = "degree" if crs.is_geographic else (crs.linear_units or "m")
+                frame = MapFrame((t.a, t.b, t.c, t.d, t.e, t.f), crs.to_string(), units)
+    except SkyrouteError:
+        raise
+    except (RasterioError, OSError, ValueError) as e:
+        raise SkyrouteError(f"cannot read GeoTIFF {path}: {e}") from None
+    return _to_uint8_rgb(data), frame
+
+
+def _to_uint8_rgb(data: np.ma.MaskedArray) -> np.ndarray:
+    """`(3,H,W)` masked band data → `(H,W,3)` uint8."""
+    if data.dtype == np.uint8:
+        arr = np.ma.filled(data, 0)
+    else:
+        valid = data.compressed().astype(np.float64)
+        valid = valid[np.isfinite(valid)]
+        lo, hi = (float(valid.min()), float(valid.max())) if valid.size else (0.0, 1.0)
+        f = np.ma.filled(data.astype(np.float64), lo)
+        f = np.nan_to_num(f, nan=lo, posinf=hi, neginf=lo)
+        arr = np.zeros(f.shape) if hi <= lo else (f - lo) / (hi - lo) * 255.0
+        arr = arr.round().clip(0, 255).astype(np.uint8)
+    return np.ascontiguousarray(np.transpose(arr, (1, 2, 0)))
+
+
+def reproject_points(xy: np.ndarray, src_crs: str, dst_crs: str) -> np.ndarray:
+    """`(N,2)` points from one CRS to another (rasterio's PROJ)."""
+    _rasterio()
+    from rasterio.errors import CRSError
+    from rasterio.warp import transform
+
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    try:
+        xs, ys = transform(src_crs, dst_crs, xy[:, 0].tolist(), xy[:, 1].tolist())
+    except CRSError as e:
+        raise SkyrouteError(
+            f"cannot convert coordinates from {src_crs} to {dst_crs}: {e}") from None
+    return np.stack([np.asarray(xs, dtype=np.float64), np.asarray(ys, dtype=np.float64)], axis=1)
+
+
+def write_geotiff(path: str | os.PathLike, image: np.ndarray, frame: MapFrame) -> None:
+    """Write an RGB uint8 GeoTIFF (used by tests and examples to make georeferenced input)."""
+    rasterio = _rasterio()
+    from affine import Affine
+
+    image = np.asarray(image, dtype=np.uint8)
+    h, w = image.shape[:2]
+    with atomic_path(path) as tmp, rasterio.open(
+        tmp, "w", driver="GTiff", height=h, width=w, count=3, dtype="uint8",
+        crs=frame.crs, transform=Affine(*frame.transform),
+    ) as dst:
+        dst.write(np.transpose(image, (2, 0, 1)))

@@ -1,0 +1,128 @@
+"""Read and write images. Files given by users are untrusted: every failure is a one-line
+`SkyrouteError` naming the file and the problem, never a traceback or a hang.
+
+Images become `uint8 (H,W,3)` RGB arrays, the convention all of skyroute works on.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from skyroute.errors import SkyrouteError
+from skyroute.io.atomic import atomic_path
+
+#: The most pixels an input image may have (4096²): larger images would need gigabytes for
+#: the per-class probability maps; crop or downsample them first.
+MAX_PIXELS = 4096 * 4096
+#: The fewest pixels along a side: the networks need some context to see a road.
+MIN_SIDE = 16
+
+
+def read_image(path: str | os.PathLike, *, max_pixels: int = MAX_PIXELS) -> np.ndarray:
+    """Read an image file as `uint8 (H,W,3)` RGB.
+
+    Checks the header (format, size) before decoding any pixel data, so a tiny file that
+    claims a huge size (a decompression bomb) is refused cheaply. Grey, palette, 16-bit and
+    alpha images are converted to RGB (alpha is dropped).
+    """
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise SkyrouteError(f"image file not found: {path}") from None
+    except IsADirectoryError:
+        raise SkyrouteError(f"image path is a directory, not a file: {path}") from None
+    except PermissionError:
+        raise SkyrouteError(f"image file is not readable (permission denied): {path}") from None
+    except OSError as e:
+        raise SkyrouteError(f"cannot read image file {path}: {e.strerror or e}") from None
+    return decode_image(data, name=str(path), max_pixels=max_pixels)
+
+
+def decode_image(data: bytes, *, name: str = "<bytes>", max_pixels: int = MAX_PIXELS
+                 ) -> np.ndarray:
+    """Decode image bytes to `uint8 (H,W,3)` RGB; see `read_image`."""
+    from PIL import Image, UnidentifiedImageError
+
+    if not data:
+        raise SkyrouteError(f"image file is empty: {name}")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", Image.DecompressionBombWarning)
+        try:
+            img = Image.open(io.BytesIO(data))
+        except UnidentifiedImageError:
+            raise SkyrouteError(f"not an image file (unknown format): {name}") from None
+        except (Image.DecompressionBombError, Image.DecompressionBombWarning):
+            raise SkyrouteError(f"image is too large: {name}") from None
+        except (OSError, ValueError, SyntaxError) as e:
+            raise SkyrouteError(f"cannot read image {name}: {e}") from None
+        width, height = img.size
+        if width * height > max_pixels:
+            raise SkyrouteError(
+                f"image is too large: {name} is {width}x{height} pixels, at most {max_pixels} "
+                "pixels are allowed; crop or downsample it"
+            )
+        if min(width, height) < MIN_SIDE:
+            raise SkyrouteError(
+                f"image is too small: {name} is {width}x{height} pixels, need at least "
+                f"{MIN_SIDE} along each side"
+            )
+        try:
+            if getattr(img, "n_frames", 1) > 1:
+                img.seek(0)
+            img.load()
+            arr = _to_rgb(img)
+        except (Image.DecompressionBombError, Image.DecompressionBombWarning):
+            raise SkyrouteError(f"image is too large: {name}") from None
+        except (OSError, ValueError, SyntaxError, EOFError) as e:
+            raise SkyrouteError(f"image file is truncated or corrupt: {name} ({e})") from None
+    if arr.shape != (height, width, 3):
+        raise SkyrouteError(f"cannot decode image {name}: got pixel array of shape {arr.shape}")
+    return arr
+
+
+def _to_rgb(img) -> np.ndarray:
+    """RGB uint8 array of a PIL image in any mode; 16-bit and float modes are rescaled."""
+    if img.mode in ("I;16", "I;16B", "I;16L", "I", "F"):
+        a = np.asarray(img, dtype=np.float64)
+        finite = a[np.isfinite(a)]
+        lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+        scaled = np.zeros_like(a) if hi <= lo else (a - lo) / (hi - lo) * 255.0
+        grey = np.nan_to_num(scaled, nan=0.0).round().clip(0, 255).astype(np.uint8)
+        return np.repeat(grey[:, :, None], 3, axis=2)
+    if img.mode != "RGB":
+        img = img.convert("RGBA").convert("RGB") if "A" in img.mode or img.mode == "P" \
+            else img.convert("RGB")
+    return np.ascontiguousarray(np.asarray(img, dtype=np.uint8))
+
+
+def check_image_array(image: np.ndarray) -> np.ndarray:
+    """Validate an in-memory image for the pipeline: `uint8 (H,W,3)`, big enough."""
+    image = np.asarray(image)
+    if image.ndim != 3 or image.shape[2] != 3:
+        raise SkyrouteError(f"image must be an RGB array of shape (H,W,3), got {image.shape}")
+    if image.dtype != np.uint8:
+        raise SkyrouteError(f"image must be uint8, got {image.dtype}")
+    if min(image.shape[:2]) < MIN_SIDE:
+        raise SkyrouteError(f"image is too small: {image.shape[1]}x{image.shape[0]} pixels")
+    return image
+
+
+def encode_png(array: np.ndarray) -> bytes:
+    """PNG bytes of a `uint8` grey `(H,W)` or RGB `(H,W,3)` array."""
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(array)).save(buf, format="PNG", compress_level=1)
+    return buf.getvalue()
+
+
+def write_png(path: str | os.PathLike, array: np.ndarray) -> None:
+    """Write a PNG atomically (readers never see a half-written file)."""
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(encode_png(array))

@@ -1,0 +1,118 @@
+"""An output folder that receives all of a run's files or none of them.
+
+Files are written into a hidden staging folder inside the target (same file system, so the
+final renames are atomic); `commit` moves them in, and on any error `abort` removes the
+staging folder and any folder this run created, leaving the target as it was.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+from skyroute.errors import SkyrouteError
+
+
+class StagedDir:
+    """Collect output files in a staging folder; move them into `target` on `commit`."""
+
+    def __init__(self, target: str | os.PathLike):
+        self.target = Path(target)
+        self._created: list[Path] = []
+        self.staging: Path | None = None
+        self.names: list[str] = []
+
+    def open(self) -> StagedDir:
+        """Create the target (and parents) if needed and the staging folder; a clear error
+        when the target cannot be written, raised before any expensive work."""
+        t = self.target
+        if t.exists() and not t.is_dir():
+            raise SkyrouteError(f"output path exists and is not a folder: {t}")
+        missing = []
+        p = t
+        while not p.exists():
+            missing.append(p)
+            if p.parent == p:
+                break
+            p = p.parent
+        try:
+            for d in reversed(missing):
+                d.mkdir()
+                self._created.append(d)
+            self.staging = Path(tempfile.mkdtemp(prefix=".skyroute-staging-", dir=t))
+        except PermissionError:
+            self._remove_created()
+            raise SkyrouteError(f"output folder is not writable (permission denied): {t}") \
+                from None
+        except OSError as e:
+            self._remove_created()
+            raise SkyrouteError(f"cannot write to output folder {t}: {e.strerror or e}") \
+                from None
+        return self
+
+    def path(self, name: str) -> Path:
+        """Where to write output file `name` now (inside the staging folder)."""
+        if self.staging is None:
+            raise RuntimeError("StagedDir.open() first")
+        if os.sep in name or name.startswith("."):
+            raise ValueError(f"bad output name {name!r}")
+        if name not in self.names:
+            self.names.append(name)
+        return self.staging / name
+
+    def write_bytes(self, name: str, data: bytes) -> None:
+        self.path(name).write_bytes(data)
+
+    def write_text(self, name: str, text: str) -> None:
+        self.write_bytes(name, text.encode("utf-8"))
+
+    def commit(self) -> list[Path]:
+        """Move every staged file into the target; returns the final paths."""
+        if self.staging is None:
+            raise RuntimeError("StagedDir.open() first")
+        done: list[Path] = []
+        try:
+            for name in self.names:
+                src = self.staging / name
+                if src.exists():
+                    dst = self.target / name
+                    os.replace(src, dst)
+                    done.append(dst)
+        except OSError as e:
+            for p in done:
+                p.unlink(missing_ok=True)
+            self.abort()
+            raise SkyrouteError(f"cannot move results into {self.target}: {e.strerror or e}") \
+                from None
+        shutil.rmtree(self.staging, ignore_errors=True)
+        self.staging = None
+        return done
+
+    def abort(self) -> None:
+        """Remove the staging folder and the folders this run created (if still empty)."""
+        if self.staging is not None:
+            shutil.rmtree(self.staging, ignore_errors=True)
+            self.staging = None
+        self._remove_created()
+
+    def _remove_created(self) -> None:
+        for d in reversed(self._created):
+            with contextlib.suppress(OSError):
+                d.rmdir()
+        self._created = []
+
+
+@contextlib.contextmanager
+def staged_dir(target: str | os.PathLike) -> Iterator[StagedDir]:
+    """`with staged_dir(out) as out: out.write_text(...)`: committed on success only."""
+    sd = StagedDir(target).open()
+    try:
+        yield sd
+    except BaseException:
+        sd.abort()
+        raise
+    sd.commit()

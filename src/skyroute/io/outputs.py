@@ -1,0 +1,130 @@
+"""The files of one planned route, all or none: route.png, panels.png, route.geojson,
+route.csv, costmap.pgm + costmap.yaml and summary.json.
+
+`route_files` builds every file's bytes in memory from a `RouteResult` (pure: no disk);
+`write_route_files` stages them in the output folder and moves them in only when all
+were written, so an error never leaves a partial set behind.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from skyroute.classes import NAMES, navigable
+from skyroute.io.frames import MapFrame
+from skyroute.io.images import encode_png
+from skyroute.io.outdir import staged_dir
+from skyroute.io.rosmap import costmap_values, costmap_yaml, encode_pgm
+from skyroute.io.routes import route_csv, route_geojson, to_json
+
+FILES = ("route.png", "panels.png", "route.geojson", "route.csv", "costmap.pgm",
+         "costmap.yaml", "summary.json")
+
+
+def ros_origin(frame: MapFrame, height: int, metres_per_pixel: float
+               ) -> tuple[float, tuple[float, float]]:
+    """`(resolution, origin)` for costmap.yaml: the raster's own frame when it is projected,
+    north-up and square-pixelled in metres, else the local frame (origin 0, 0)."""
+    a, _, _, _, e, _ = frame.transform
+    if frame.georeferenced and frame.north_up and frame.units in ("m", "metre", "meter") \
+            and np.isclose(a, -e):
+        return float(a), frame.lower_left(height)
+    return float(metres_per_pixel), (0.0, 0.0)
+
+
+def route_summary(result: Any, *, inputs: dict | None = None, frame: MapFrame | None = None,
+                  metres_per_pixel: float | None = None, costmap_scale: dict | None = None,
+                  timings: dict | None = None) -> dict:
+    """The summary.json content: inputs, route figures, timings, model cards."""
+    from skyroute import __version__
+
+    path = result.path
+    cells = np.asarray(path.cells)
+    labels = np.asarray(result.prediction.labels)
+    on_path = labels[cells[:, 0], cells[:, 1]]
+    unc = np.asarray(result.prediction.uncertainty)[cells[:, 0], cells[:, 1]]
+    perception = result.perception
+    route = {
+        "cost": float(path.cost),
+        "length_px": float(path.length),
+        "length_m": float(path.length * metres_per_pixel) if metres_per_pixel else None,
+        "waypoints": int(len(cells)),
+        "start": list(result.start),
+        "goal": list(result.goal),
+        "predicted_navigable_fraction": float(navigable()[on_path].mean()),
+        "mean_uncertainty_on_route": float(unc.mean()),
+        "expanded_cells": int(getattr(path, "expanded", 0)),
+    }
+    return {
+        "skyroute_version": __version__,
+        "inputs": {
+            "requested_start": list(result.requested_start),
+            "requested_goal": list(result.requested_goal),
+            "lam": result.lam,
+            "risk": result.risk,
+            "inpainter": perception.inpainter,
+            "masker": perception.masker,
+            "samples": perception.samples,
+            "seed": perception.seed,
+            "class_costs": {n: float(c) for n, c in zip(NAMES, result.class_costs, strict=True)},
+            "image_shape": list(perception.image.shape),
+            "metres_per_pixel": metres_per_pixel,
+            **(inputs or {}),
+        },
+        "route": route,
+        "mask_fraction": float(np.mean(perception.mask)),
+        "notes": list(result.notes),
+        "timings_s": {k: round(float(v), 4) for k, v in (timings or result.timings).items()},
+        "models": perception.models,
+        "frame": frame.to_dict() if frame else None,
+        "costmap": costmap_scale,
+        "files": list(FILES),
+    }
+
+
+def route_files(result: Any, *, frame: MapFrame, metres_per_pixel: float,
+                inputs: dict | None = None, timings: dict | None = None) -> dict[str, bytes]:
+    """Every output file of a route as bytes, keyed by file name (see `FILES`)."""
+    from skyroute.figures import panels_picture, route_picture
+
+    perception = result.perception
+    cells = np.asarray(result.path.cells)
+    values, scale = costmap_values(result.cost)
+    resolution, origin = ros_origin(frame, perception.image.shape[0], metres_per_pixel)
+    props = {"cost": float(result.path.cost), "lam": result.lam, "risk": result.risk,
+             "inpainter": perception.inpainter,
+             "length_m": float(result.path.length * metres_per_pixel)}
+    summary = route_summary(result, inputs=inputs, frame=frame,
+                            metres_per_pixel=metres_per_pixel,
+                            costmap_scale={**scale.to_dict(), "resolution": resolution,
+                                           "origin": list(origin)},
+                            timings=timings)
+    pred = result.prediction
+    suffix = f" ({perception.inpainter})" if perception.inpainter != "none" else " (none)"
+    return {
+        "route.png": encode_png(route_picture(perception.image, cells)),
+        "panels.png": encode_png(panels_picture(
+            perception.image, perception.mask, perception.inpainted, pred.labels,
+            pred.uncertainty, result.cost, cells, title_suffix=suffix)),
+        "route.geojson": route_geojson(cells, frame, props).encode(),
+        "route.csv": route_csv(cells, frame, metres_per_pixel).encode(),
+        "costmap.pgm": encode_pgm(values, "skyroute cost map: 0 free ... 254 lethal"),
+        "costmap.yaml": costmap_yaml("costmap.pgm", resolution, origin, scale).encode(),
+        "summary.json": (to_json(summary, indent=2) + "\n").encode(),
+    }
+
+
+def write_route_files(result: Any, directory: str | os.PathLike, *, frame: MapFrame,
+                      metres_per_pixel: float, inputs: dict | None = None,
+                      timings: dict | None = None) -> list[Path]:
+    """Write all route files into `directory`, all or none (see module docstring)."""
+    files = route_files(result, frame=frame, metres_per_pixel=metres_per_pixel,
+                        inputs=inputs, timings=timings)
+    with staged_dir(directory) as out:
+        for name, data in files.items():
+            out.write_bytes(name, data)
+    return [Path(directory) / n for n in files]
