@@ -217,7 +217,9 @@ def render_world(world: World, camera: Camera, rng: np.random.Generator | None =
     wcol = world.wall_rgb[wr, wc] * wall[wr, wc][:, None]
     cls = world.low_cls[wr, wc]
     floor = np.mod(hh[m], 3.2) / 3.2
-    window = (cls == BUILDING) & (floor > 0.3) & (floor < 0.72)
+    nr, nc = world.normal[wr, wc, 0], world.normal[wr, wc, 1]
+    along = np.mod((wr * -nc + wc * nr) * camera.metres_per_pixel, 2.8) / 2.8
+    window = (cls == BUILDING) & (floor > 0.3) & (floor < 0.72) & (along > 0.15) & (along < 0.8)
     wcol = np.where(window[:, None], wcol * np.array([0.45, 0.5, 0.6], np.float32), wcol)
     img[m] = wcol
     labels[m] = cls
