@@ -1,0 +1,109 @@
+"""One signature for every inpainter: ``inpaint(image, mask, method=...)``."""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import cv2
+import numpy as np
+
+from skyroute.errors import SkyrouteError
+from skyroute.occlusion import classical
+
+#: Inpainting methods by name, the paper's baselines first.
+INPAINTERS: tuple[str, ...] = ("mean", "patch", "navier-stokes", "telea", "pconv")
+
+
+def check_inputs(image: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Validate an RGB image and a hole mask; return them as ``uint8 (H,W,3)`` and bool.
+
+    The mask may be bool or integers holding only 0/1 (or 0/255, as a PNG would). Anything
+    else (floats, other values, other sizes) is refused: guessing would fill wrong pixels.
+    """
+    image = np.asarray(image)
+    mask = np.asarray(mask)
+    if image.dtype != np.uint8:
+        raise SkyrouteError(f"image must be uint8 RGB, got dtype {image.dtype}")
+    if image.ndim != 3 or image.shape[2] != 3:
+        raise SkyrouteError(f"image must have shape (H,W,3), got {image.shape}")
+    if mask.ndim != 2:
+        raise SkyrouteError(f"mask must have shape (H,W), got {mask.shape}")
+    if mask.shape != image.shape[:2]:
+        raise SkyrouteError(
+            f"mask is {mask.shape[1]}x{mask.shape[0]} pixels but the image is "
+            f"{image.shape[1]}x{image.shape[0]}"
+        )
+    if mask.dtype != bool:
+        if not np.issubdtype(mask.dtype, np.integer):
+            raise SkyrouteError(f"mask must be bool (or 0/1 integers), got dtype {mask.dtype}")
+        values = np.unique(mask)
+        if not (set(values.tolist()) <= {0, 1} or set(values.tolist()) <= {0, 255}):
+            raise SkyrouteError(f"integer mask must hold only 0 and 1 (or 0 and 255): {values[:5]}")
+        mask = mask > 0
+    return np.ascontiguousarray(image), mask
+
+
+def inpaint(
+    image: np.ndarray,
+    mask: np.ndarray,
+    method: str = "pconv",
+    *,
+    seed: int | None = None,
+    labels: np.ndarray | None = None,
+    inpainter: Any = None,
+) -> np.ndarray:
+    """Fill the masked pixels of an aerial image; pixels outside the mask are kept as they are.
+
+    Parameters
+    ----------
+    image
+        ``uint8 (H,W,3)`` RGB.
+    mask
+        ``(H,W)`` bool, True = to fill (a hidden road may be there).
+    method
+        One of `INPAINTERS`: ``mean`` (mean road colour), ``patch`` (a tiled road patch),
+        ``navier-stokes`` and ``telea`` (OpenCV), ``pconv`` (the trained network).
+    seed
+        ``pconv`` only: fixes its test-time dropout; ``None`` draws a fresh sample.
+    labels
+        ``mean``/``patch`` only: class ids of ``image``, to find road pixels by label
+        instead of by colour.
+    inpainter
+        ``pconv`` only: a loaded `load_inpainter` result (else the default weights are
+        loaded on each call).
+
+    Returns
+    -------
+    ``uint8 (H,W,3)``. An empty mask returns a copy of the image. A mask covering every
+    pixel is an error: no method has anything to fill from.
+    """
+    image, mask = check_inputs(image, mask)
+    if method not in INPAINTERS:
+        raise SkyrouteError(f"unknown inpainting method {method!r}; known: {', '.join(INPAINTERS)}")
+    if not mask.any():
+        return image.copy()
+    if mask.all():
+        raise SkyrouteError("mask covers the whole image: there is no visible pixel to fill from")
+    if labels is not None:
+        labels = np.asarray(labels)
+        if labels.shape != mask.shape:
+            raise SkyrouteError(f"labels shape {labels.shape} differs from mask {mask.shape}")
+    if method == "mean":
+        return classical.mean_fill(image, mask, labels)
+    if method == "patch":
+        return classical.patch_fill(image, mask, labels)
+    if method == "navier-stokes":
+        return classical.opencv_fill(image, mask, flags=cv2.INPAINT_NS)
+    if method == "telea":
+        return classical.opencv_fill(image, mask, flags=cv2.INPAINT_TELEA)
+    if inpainter is None:
+        inpainter = load_inpainter()
+    return inpainter.inpaint(image, mask, seed=seed)
+
+
+def load_inpainter(name: str | os.PathLike = "default"):
+    """The pconv network, from shipped weights by name or a ``.safetensors`` file."""
+    from skyroute.occlusion.inpainter import load_inpainter as _load
+
+    return _load(name)

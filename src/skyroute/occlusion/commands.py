@@ -1,0 +1,232 @@
+"""CLI: ``skyroute train inpaint``, ``skyroute evaluate inpaint``, ``skyroute evaluate mask``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+from pathlib import Path
+from typing import Any
+
+from skyroute.errors import SkyrouteError
+
+
+def register(cli: Any) -> None:
+    """Add the occlusion subcommands to the router (see `skyroute.cli`)."""
+    p = cli.train.add_parser(
+        "inpaint", help="train the partial-convolution inpainter (pconv)",
+        description="Train the pconv inpainter on a synthetic dataset folder.",
+    )
+    p.add_argument("--data", required=True, help="training dataset folder (skyroute dataset make)")
+    p.add_argument("--out", required=True,
+                   help="output .safetensors (a .json card is written beside it)")
+    p.add_argument("--mode", choices=("random", "paired"), default="paired",
+                   help="random: ortho images + random holes (the paper's); paired: perspective "
+                        "in, orthographic target (default)")
+    p.add_argument("--epochs", type=int, default=40, help="crops per scene (default 40)")
+    p.add_argument("--steps", type=int, default=None, help="exact step count (overrides --epochs)")
+    p.add_argument("--batch", type=int, default=8)
+    p.add_argument("--crop", type=int, default=128)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--scenes", type=int, default=None, help="use only the first N scenes")
+    p.add_argument("--time-limit", type=float, default=None, metavar="MIN",
+                   help="stop after MIN minutes and save (the card records the steps done)")
+    p.add_argument("--val", default=None, help="validation folder: L1/PSNR recorded in the card")
+    p.add_argument("--val-scenes", type=int, default=20)
+    p.add_argument("--threads", type=int, default=2)
+    p.set_defaults(handler=_train)
+
+    e = cli.evaluate.add_parser(
+        "inpaint", help="score inpainters on held-out scenes (L1, PSNR, road IoU, uncertainty)",
+    )
+    e.add_argument("--data", required=True, help="held-out dataset folder (e.g. data/test)")
+    e.add_argument("--scenes", type=int, default=30, help="first N scenes (default 30)")
+    e.add_argument("--methods", default="none,mean,patch,navier-stokes,telea,pconv",
+                   help="comma-separated; 'none' scores the unfilled image")
+    e.add_argument("--weights", default="default", help="pconv weights: shipped name or file")
+    e.add_argument("--mask", choices=("true", "auto"), default="true",
+                   help="fill the true hidden ground, or the automated mask (default true)")
+    e.add_argument("--segmenter", default="default",
+                   help="segmenter name for road IoU and uncertainty, or 'none'")
+    e.add_argument("--samples", type=int, default=8, help="MC-dropout samples of the segmenter")
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--json", default=None, help="also write the rows as JSON here")
+    e.add_argument("--figure", default=None, help="write a comparison figure (PNG) of scene 0")
+    e.set_defaults(handler=_evaluate_inpaint)
+
+    m = cli.evaluate.add_parser(
+        "mask", help="recall/precision of the automated mask on held-out scenes")
+    m.add_argument("--data", required=True)
+    m.add_argument("--scenes", type=int, default=100)
+    m.add_argument("--kernels", default="camera,61,91,121,151",
+                   help="comma-separated kernel sides; 'camera' = derived from geometry")
+    m.add_argument("--labels", choices=("truth", "segmenter"), default="truth",
+                   help="build masks from ground-truth perspective labels or a segmentation")
+    m.add_argument("--segmenter", default="default")
+    m.add_argument("--samples", type=int, default=8)
+    m.add_argument("--trees", action="store_true", help="count tree canopy as an occluder")
+    m.add_argument("--json", default=None)
+    m.set_defaults(handler=_evaluate_mask)
+
+
+def load_scenes(folder: str, limit: int | None = None) -> list[Any]:
+    """The first ``limit`` scenes of a synthetic dataset folder, loaded into memory."""
+    from skyroute.world.dataset import read_dataset
+
+    ds = read_dataset(folder)
+    n = len(ds) if limit is None else min(limit, len(ds))
+    if n == 0:
+        raise SkyrouteError(f"dataset {folder} holds no scenes")
+    scenes = [ds.load(i) for i in range(n)]
+    for field in ("ortho_image", "occluded", "ground_labels"):
+        if getattr(scenes[0], field, None) is None:
+            raise SkyrouteError(f"dataset {folder} has no {field}: need a synthetic dataset")
+    return scenes
+
+
+def _command(args: argparse.Namespace, names: list[str]) -> str:
+    parts = ["skyroute", "train", "inpaint"]
+    for n in names:
+        v = getattr(args, n)
+        if v is not None:
+            parts += [f"--{n.replace('_', '-')}", str(v)]
+    return " ".join(shlex.quote(p) for p in parts)
+
+
+def _train(args: argparse.Namespace) -> int:
+    import torch
+
+    from skyroute.io.weights import save_weights
+    from skyroute.occlusion import train as tr
+    from skyroute.occlusion.evaluate import evaluate_inpainters
+    from skyroute.occlusion.inpainter import Inpainter, build
+
+    out = Path(args.out)
+    if out.suffix != ".safetensors":
+        raise SkyrouteError(f"--out must end in .safetensors: {out}")
+    for name in ("epochs", "batch", "crop", "threads"):
+        if getattr(args, name) < 1:
+            raise SkyrouteError(f"--{name} must be >= 1")
+    torch.set_num_threads(args.threads)
+    cfg = tr.TrainConfig(mode=args.mode, epochs=args.epochs, batch=args.batch, crop=args.crop,
+                         seed=args.seed)
+    scenes = load_scenes(args.data, args.scenes)
+    make = tr.paired_sample if args.mode == "paired" else tr.random_sample
+    samples = [make(s) for s in scenes]
+    seeds = [int(getattr(s, "seed", -1)) for s in scenes]
+    command = _command(args, ["data", "out", "mode", "epochs", "steps", "batch", "crop", "seed",
+                              "scenes", "time_limit", "val", "val_scenes", "threads"])
+    card: dict[str, Any] = {
+        "model": "pconv-unet inpainter (partial convolutions, Liu et al. 2018), GAN-trained",
+        "mode": args.mode,
+        "command": command,
+        "data": {"folder": args.data, "scenes": len(scenes), "seeds": [min(seeds), max(seeds)]},
+        "seed": args.seed,
+        "config": cfg.net,
+        "train": {k: v for k, v in vars(cfg).items() if k != "net"},
+        "torch": torch.__version__,
+    }
+
+    def checkpoint(state: dict, history: dict) -> None:
+        save_weights(state, out, {**card, "history": history, "partial": True})
+
+    state, history = tr.train(
+        samples, cfg, steps=args.steps, progress=True, checkpoint=checkpoint,
+        time_limit_s=None if args.time_limit is None else args.time_limit * 60,
+    )
+    del history["config"]
+    card["history"] = history
+    if args.val:
+        net = build(cfg.net)
+        net.load_state_dict(state)
+        val = load_scenes(args.val, args.val_scenes)
+        rows = evaluate_inpainters(val, ["pconv"], inpainter=Inpainter(net), mask_source="true",
+                                   seed=args.seed)
+        card["metrics_val"] = {"scenes": len(val), "folder": args.val, "mask": "true",
+                               **{k: rows[0][k] for k in ("l1", "psnr")}}
+        print(f"validation ({len(val)} scenes, true hidden ground): "
+              f"L1 {rows[0]['l1']:.4f}  PSNR {rows[0]['psnr']:.2f} dB")
+    save_weights(state, out, card)
+    print(f"wrote {out} ({history['steps_done']} steps, {history['seconds']:.0f} s)")
+    return 0
+
+
+def _load_segmenter(name: str) -> Any:
+    if name == "none":
+        return None
+    try:
+        from skyroute.perception import load_segmenter
+    except ImportError:
+        raise SkyrouteError("no segmenter available (skyroute.perception); "
+                            "use --segmenter none") from None
+    return load_segmenter(name)
+
+
+def _evaluate_inpaint(args: argparse.Namespace) -> int:
+    import torch
+
+    from skyroute.occlusion.api import INPAINTERS, load_inpainter
+    from skyroute.occlusion.evaluate import evaluate_inpainters, format_table
+
+    torch.set_num_threads(2)
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    for m in methods:
+        if m != "none" and m not in INPAINTERS:
+            raise SkyrouteError(f"unknown method {m!r}; known: none, {', '.join(INPAINTERS)}")
+    inpainter = load_inpainter(args.weights) if "pconv" in methods else None
+    segmenter = _load_segmenter(args.segmenter)
+    scenes = load_scenes(args.data, args.scenes)
+    rows = evaluate_inpainters(scenes, methods, inpainter=inpainter, segmenter=segmenter,
+                               mask_source=args.mask, seg_samples=args.samples, seed=args.seed,
+                               progress=True)
+    print(f"{len(scenes)} scenes of {args.data}, mask: {args.mask}, "
+          f"segmenter: {args.segmenter} ({args.samples} samples)")
+    print(format_table(rows, ["method", "l1", "psnr", "road_iou", "road_iou_image", "u_in",
+                              "u_out", "s_per_image"]))
+    if args.json:
+        from skyroute.io.atomic import write_text
+
+        write_text(args.json, json.dumps({"args": vars(args) | {"handler": None}, "rows": rows},
+                                         indent=2, default=str) + "\n")
+    if args.figure:
+        from skyroute.occlusion.figure import inpaint_figure
+
+        inpaint_figure(scenes[0], methods, args.figure, inpainter=inpainter,
+                       segmenter=segmenter, mask_source=args.mask, seed=args.seed)
+        print(f"wrote {args.figure}")
+    return 0
+
+
+def _evaluate_mask(args: argparse.Namespace) -> int:
+    from skyroute.occlusion.evaluate import evaluate_masks, format_table
+
+    kernels: list[int | None] = []
+    for k in args.kernels.split(","):
+        k = k.strip()
+        if k == "camera":
+            kernels.append(None)
+        else:
+            try:
+                kernels.append(int(k))
+            except ValueError:
+                raise SkyrouteError(f"kernel {k!r} is neither an integer nor 'camera'") from None
+    scenes = load_scenes(args.data, args.scenes)
+    label_maps = None
+    if args.labels == "segmenter":
+        seg = _load_segmenter(args.segmenter)
+        if seg is None:
+            raise SkyrouteError("--labels segmenter needs a segmenter")
+        label_maps = [seg.predict(s.image, samples=args.samples, seed=i).labels
+                      for i, s in enumerate(scenes)]
+    rows = evaluate_masks(scenes, kernels, label_maps=label_maps, trees=args.trees)
+    from skyroute.occlusion.masks import kernel_from_camera
+
+    sides = sorted({kernel_from_camera(s.camera) for s in scenes})
+    print(f"{len(scenes)} scenes of {args.data}, labels: {args.labels}, trees: {args.trees}; "
+          f"camera-derived kernel sides: {', '.join(map(str, sides))}")
+    print(format_table(rows, ["mask", "recall", "precision", "masked_frac"]))
+    if args.json:
+        from skyroute.io.atomic import write_text
+
+        write_text(args.json, json.dumps({"rows": rows}, indent=2) + "\n")
+    return 0

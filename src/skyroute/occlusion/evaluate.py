@@ -1,0 +1,193 @@
+"""Score masks and inpainters on held-out synthetic scenes, where the ground truth is known.
+
+Masks: recall of hidden navigable ground (road or lane marking under an occluder) and
+precision (masked pixels whose ground really is hidden). Inpainters, inside the hole:
+L1 and PSNR against the orthographic image, road IoU of the segmentation of the inpainted
+image against the ground labels, and the segmenter's mean uncertainty inside versus
+outside the hole. Sums are pooled over scenes (pixel-weighted), not averaged per scene.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from skyroute.classes import id_of, navigable
+from skyroute.occlusion.api import INPAINTERS, inpaint
+from skyroute.occlusion.masks import auto_mask
+
+BUILDING = id_of("building")
+NAVIGABLE = navigable()
+
+
+def hidden_ground(scene: Any) -> np.ndarray:
+    """DESIGN.md's hidden ground: occluded pixels whose ground is not a building footprint."""
+    return np.asarray(scene.occluded, bool) & (np.asarray(scene.ground_labels) != BUILDING)
+
+
+@dataclass
+class MaskScore:
+    """Pooled pixel counts for one mask setting."""
+
+    name: str
+    hits: int = 0  # masked hidden navigable pixels
+    targets: int = 0  # hidden navigable pixels
+    true_masked: int = 0  # masked pixels over hidden ground
+    masked: int = 0
+    pixels: int = 0
+
+    def add(self, mask: np.ndarray, scene: Any) -> None:
+        hidden = hidden_ground(scene)
+        target = hidden & NAVIGABLE[np.asarray(scene.ground_labels)]
+        self.hits += int((mask & target).sum())
+        self.targets += int(target.sum())
+        self.true_masked += int((mask & hidden).sum())
+        self.masked += int(mask.sum())
+        self.pixels += mask.size
+
+    def row(self) -> dict[str, Any]:
+        return {
+            "mask": self.name,
+            "recall": self.hits / max(self.targets, 1),
+            "precision": self.true_masked / max(self.masked, 1),
+            "masked_frac": self.masked / max(self.pixels, 1),
+        }
+
+
+def evaluate_masks(
+    scenes: Sequence[Any],
+    kernels: Sequence[int | None],
+    *,
+    label_maps: Sequence[np.ndarray] | None = None,
+    trees: bool = False,
+) -> list[dict[str, Any]]:
+    """Recall/precision of ``auto_mask`` per kernel (``None`` = derived from the camera).
+
+    ``label_maps`` are the labels the mask is built from (a segmentation of each scene's
+    perspective image); without them, the scenes' ground-truth perspective labels.
+    """
+    scores = [MaskScore("camera" if k is None else str(k)) for k in kernels]
+    for i, scene in enumerate(scenes):
+        labels = scene.labels if label_maps is None else label_maps[i]
+        for k, score in zip(kernels, scores, strict=True):
+            score.add(auto_mask(labels, kernel=k, camera=scene.camera, trees=trees), scene)
+    return [s.row() for s in scores]
+
+
+@dataclass
+class FillScore:
+    """Pooled sums for one inpainting method."""
+
+    name: str
+    abs_sum: float = 0.0
+    sq_sum: float = 0.0
+    n: int = 0
+    inter: int = 0
+    union: int = 0
+    inter_all: int = 0
+    union_all: int = 0
+    u_in: list[float] = field(default_factory=list)
+    u_out: list[float] = field(default_factory=list)
+    seconds: float = 0.0
+
+    def add_fill(self, out: np.ndarray, ortho: np.ndarray, region: np.ndarray) -> None:
+        d = out[region].astype(np.float64) / 255.0 - ortho[region].astype(np.float64) / 255.0
+        self.abs_sum += float(np.abs(d).sum())
+        self.sq_sum += float((d**2).sum())
+        self.n += d.size
+
+    def add_segmentation(self, pred_labels, uncertainty, scene, hole, region) -> None:
+        pred = NAVIGABLE[pred_labels]
+        true = NAVIGABLE[np.asarray(scene.ground_labels)]
+        self.inter += int((pred & true & region).sum())
+        self.union += int(((pred | true) & region).sum())
+        self.inter_all += int((pred & true).sum())
+        self.union_all += int((pred | true).sum())
+        if hole.any() and (~hole).any():
+            self.u_in.append(float(uncertainty[hole].mean()))
+            self.u_out.append(float(uncertainty[~hole].mean()))
+
+    def row(self) -> dict[str, Any]:
+        mse = self.sq_sum / max(self.n, 1)
+        seg = self.union > 0
+        return {
+            "method": self.name,
+            "l1": self.abs_sum / max(self.n, 1),
+            "psnr": float(10 * np.log10(1.0 / mse)) if mse > 0 else float("inf"),
+            "road_iou": self.inter / self.union if seg else None,
+            "road_iou_image": self.inter_all / self.union_all if self.union_all else None,
+            "u_in": float(np.mean(self.u_in)) if self.u_in else None,
+            "u_out": float(np.mean(self.u_out)) if self.u_out else None,
+            "s_per_image": self.seconds,
+        }
+
+
+def evaluate_inpainters(
+    scenes: Sequence[Any],
+    methods: Sequence[str] = INPAINTERS,
+    *,
+    inpainter: Any = None,
+    segmenter: Any = None,
+    mask_source: str = "true",
+    seg_samples: int = 8,
+    seed: int = 0,
+    progress: bool = False,
+) -> list[dict[str, Any]]:
+    """Score each method on each scene; rows as in the module docstring.
+
+    ``mask_source``: ``"true"`` fills the true hidden ground (isolates inpainting quality);
+    ``"auto"`` fills the automated mask built from the segmenter's labels (the pipeline;
+    ground-truth labels without a segmenter). Scores are taken inside the hidden ground
+    that the hole covers. Method ``"none"`` scores the unfilled perspective image.
+    """
+    import time
+
+    scores = {m: FillScore(m) for m in methods}
+    it = enumerate(scenes)
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, total=len(scenes), desc="evaluate", unit="scene")
+    for i, scene in it:
+        image = np.asarray(scene.image)
+        hidden = hidden_ground(scene)
+        if mask_source == "true":
+            hole = hidden
+        else:
+            labels = scene.labels
+            if segmenter is not None:
+                labels = segmenter.predict(image, samples=seg_samples, seed=seed + i).labels
+            hole = auto_mask(labels, camera=scene.camera)
+        region = hole & hidden
+        for m in methods:
+            t0 = time.perf_counter()
+            if m == "none" or not hole.any() or hole.all():
+                out = image
+            else:
+                out = inpaint(image, hole, m, seed=seed + i, inpainter=inpainter)
+            scores[m].seconds += (time.perf_counter() - t0) / len(scenes)
+            scores[m].add_fill(out, np.asarray(scene.ortho_image), region)
+            if segmenter is not None:
+                pred = segmenter.predict(out, samples=seg_samples, seed=seed + i)
+                scores[m].add_segmentation(pred.labels, pred.uncertainty, scene, hole, region)
+    return [s.row() for s in scores.values()]
+
+
+def format_table(rows: list[dict[str, Any]], columns: Sequence[str]) -> str:
+    """Plain-text table; floats with 3 decimals, missing values as ``-``."""
+    def cell(v: Any) -> str:
+        if v is None:
+            return "-"
+        if isinstance(v, float):
+            return f"{v:.3f}" if abs(v) < 1000 else f"{v:.0f}"
+        return str(v)
+
+    body = [[cell(r.get(c)) for c in columns] for r in rows]
+    widths = [max(len(c), *(len(b[j]) for b in body)) for j, c in enumerate(columns)]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(columns, widths, strict=True))]
+    lines.append("  ".join("-" * w for w in widths))
+    lines += ["  ".join(v.ljust(w) for v, w in zip(b, widths, strict=True)) for b in body]
+    return "\n".join(lines)

@@ -1,0 +1,92 @@
+"""The trained partial-convolution inpainter, loaded from shipped or user weights."""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from skyroute.errors import SkyrouteError
+from skyroute.io.weights import load_weights
+from skyroute.occlusion.pconv import DEFAULT_CONFIG, PConvUNet, to_tensor
+
+
+def make_generator(seed: int | None) -> torch.Generator:
+    """A local generator: ``seed`` fixes it, ``None`` draws fresh OS entropy."""
+    g = torch.Generator()
+    if seed is None:
+        g.seed()
+    else:
+        g.manual_seed(int(seed))
+    return g
+
+
+class Inpainter:
+    """A `PConvUNet` with its model card; ``inpaint`` fills holes in uint8 RGB images."""
+
+    def __init__(self, net: PConvUNet, card: dict[str, Any] | None = None):
+        self.net = net.eval()
+        self.card = dict(card or {})
+
+    def run(
+        self, image: np.ndarray, mask: np.ndarray, generator: torch.Generator, samples: int
+    ) -> np.ndarray:
+        """Raw network fill of checked inputs: ``(samples,H,W,3)`` uint8, composited."""
+        h, w = mask.shape
+        k = self.net.multiple
+        ph, pw = -h % k, -w % k
+        x, m = to_tensor(image[None], mask[None])
+        # Padding is marked invalid, so it adds no made-up context.
+        x = F.pad(x, (0, pw, 0, ph))
+        m = F.pad(m, (0, pw, 0, ph))
+        with torch.inference_mode():
+            out = self.net(x.expand(samples, -1, -1, -1), m.expand(samples, -1, -1, -1),
+                           generator)
+        out = out[:, :, :h, :w].permute(0, 2, 3, 1).numpy()
+        fill = np.clip(np.round(out * 255.0), 0, 255).astype(np.uint8)
+        res = np.repeat(image[None], samples, axis=0)
+        res[:, mask] = fill[:, mask]
+        return res
+
+    def inpaint(
+        self, image: np.ndarray, mask: np.ndarray, seed: int | None = None, samples: int = 1
+    ) -> np.ndarray:
+        """Fill ``mask`` (True = hole) in ``image``; several samples differ by test-time dropout.
+
+        Returns ``(H,W,3)`` uint8 for ``samples == 1``, else ``(samples,H,W,3)``. The same
+        ``seed`` gives the same result; an empty mask returns the image unchanged.
+        """
+        from skyroute.occlusion.api import check_inputs
+
+        image, mask = check_inputs(image, mask)
+        if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) \
+                or samples < 1:
+            raise SkyrouteError(f"samples must be a positive integer, got {samples!r}")
+        if not mask.any():
+            res = np.repeat(image[None], samples, axis=0)
+        else:
+            res = self.run(image, mask, make_generator(seed), int(samples))
+        return res[0] if samples == 1 else res
+
+
+def build(config: dict[str, Any] | None = None) -> PConvUNet:
+    """An untrained network from a card's ``config`` (defaults for missing keys)."""
+    cfg = {**DEFAULT_CONFIG, **(config or {})}
+    return PConvUNet(cfg["channels"], cfg["dropout"], cfg["kernel_first"])
+
+
+def load_inpainter(name: str | os.PathLike = "default") -> Inpainter:
+    """Load shipped weights by name (``"default"`` = ``inpainter-default``) or from a file."""
+    key = os.fspath(name)
+    if not key.endswith(".safetensors") and not key.startswith("inpainter-"):
+        key = f"inpainter-{key}"
+    tensors, card = load_weights(key)
+    net = build(card.get("config"))
+    try:
+        net.load_state_dict(tensors, strict=True)
+    except RuntimeError as e:
+        raise SkyrouteError(f"weights {key} do not fit the inpainter network: {e}") from None
+    return Inpainter(net, card)

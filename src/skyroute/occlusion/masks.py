@@ -1,0 +1,234 @@
+"""Where may a road be hidden? The paper's automated mask, manual masks, random training masks.
+
+The automated mask follows Sharma & Tokekar (2021), Sec. III-A: binarise the lane-marking
+class, dilate it with a square kernel wide enough to cover the road, and AND the result with
+the occluder class (buildings; optionally tree canopy). What is left are the occluder pixels
+that lie over a road, the only places where inpainting can give the planner new road.
+
+The kernel size depends on the UAV altitude: `kernel_from_camera` derives it from the
+pinhole geometry (see docs/occlusion.md for the derivation).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from typing import Any
+
+import cv2
+import numpy as np
+
+from skyroute.classes import NUM_CLASSES, id_of
+from skyroute.errors import SkyrouteError
+
+#: Widest road of the synthetic city, kerb to kerb, metres (its roads are 6-15 m wide).
+ROAD_WIDTH_M = 15.0
+#: Kernel used when neither a kernel nor a camera is given: the paper's large kernel.
+PAPER_KERNEL = 151
+
+
+def kernel_from_camera(
+    camera: Any,
+    *,
+    road_width_m: float = ROAD_WIDTH_M,
+    lean_height_m: float = 0.0,
+) -> int:
+    """Odd side (pixels) of the square dilation kernel for a camera's geometry.
+
+    Every pixel over a road lies within half a road width of the lane marking at its
+    centre, however far the occluder leans: the lean decides how much of a building covers
+    the road, not where the road is. The square kernel's half side is therefore half the
+    widest road in pixels, ``road_width_m / 2 / metres_per_pixel`` (which is how the kernel
+    depends on altitude: twice as high, half as many pixels). Along the road the same half
+    side bridges a hidden stretch of marking up to one road width long.
+
+    ``lean_height_m`` > 0 adds the largest lean of something that tall (at the image
+    corner, ``rho * h / (A - h)``) for cities whose markings hide under long leans; on the
+    synthetic city this costs far more precision than it gains recall (docs/occlusion.md).
+
+    Parameters
+    ----------
+    camera
+        Anything with ``altitude_m``, ``size`` and ``metres_per_pixel`` (a
+        ``skyroute.world.Camera``, or a dict of the same keys).
+    road_width_m
+        Kerb-to-kerb width of the widest road, metres.
+    lean_height_m
+        Height whose lean is added to the half side, metres (default 0: none).
+    """
+    get = camera.get if isinstance(camera, dict) else lambda k, d=None: getattr(camera, k, d)
+    try:
+        altitude = float(get("altitude_m"))
+        size = int(get("size"))
+        mpp = float(get("metres_per_pixel"))
+    except (TypeError, ValueError):
+        raise SkyrouteError(
+            "camera needs altitude_m, size and metres_per_pixel to derive a kernel"
+        ) from None
+    if not (altitude > lean_height_m >= 0 and mpp > 0 and size > 0 and road_width_m > 0):
+        raise SkyrouteError(
+            f"camera geometry does not allow a kernel: altitude {altitude} m, "
+            f"lean height {lean_height_m} m, {mpp} m/px, size {size}, road {road_width_m} m"
+        )
+    if hasattr(camera, "max_lean_px"):
+        lean_px = float(camera.max_lean_px(lean_height_m))
+    else:  # the same formula, for a plain dict
+        lean_px = math.sqrt(2.0) * size / 2.0 * lean_height_m / (altitude - lean_height_m)
+    half = math.ceil(road_width_m / 2.0 / mpp + lean_px - 1e-9)
+    return 2 * half + 1
+
+
+def _check_labels(labels: np.ndarray) -> np.ndarray:
+    labels = np.asarray(labels)
+    if labels.ndim != 2:
+        raise SkyrouteError(f"labels must be a 2-D (H,W) class-id map, got shape {labels.shape}")
+    if not np.issubdtype(labels.dtype, np.integer):
+        raise SkyrouteError(f"labels must be integer class ids, got dtype {labels.dtype}")
+    if labels.size and (labels.min() < 0 or labels.max() >= NUM_CLASSES):
+        raise SkyrouteError(f"labels hold ids outside 0..{NUM_CLASSES - 1}")
+    return labels
+
+
+def auto_mask(
+    labels: np.ndarray,
+    *,
+    kernel: int | None = None,
+    camera: Any = None,
+    trees: bool = False,
+    vehicles: bool = False,
+) -> np.ndarray:
+    """The paper's automated mask: occluder pixels within a square kernel of a lane marking.
+
+    Parameters
+    ----------
+    labels
+        ``(H,W)`` class ids of the perspective image (a segmentation, or ground truth).
+    kernel
+        Side of the square dilation kernel in pixels (the paper used 121 and 151). ``None``:
+        derived from ``camera`` by `kernel_from_camera`, or the paper's 151 without one.
+    camera
+        Camera of the image, used only when ``kernel`` is ``None``.
+    trees
+        Count tree canopy as an occluder too (the paper names forests as a case).
+    vehicles
+        Count vehicles as occluders too (a car hides the road beside it; paired-trained
+        ``pconv`` redraws the car where it stands).
+
+    Returns
+    -------
+    ``(H,W)`` bool, True where a road may be hidden (the pixels to inpaint).
+    """
+    labels = _check_labels(labels)
+    if kernel is None:
+        kernel = kernel_from_camera(camera) if camera is not None else PAPER_KERNEL
+    if isinstance(kernel, bool) or not isinstance(kernel, (int, np.integer)) or kernel < 1:
+        raise SkyrouteError(f"kernel must be a positive integer (pixels), got {kernel!r}")
+    kernel = int(kernel)
+    lanes = (labels == id_of("lane_marking")).astype(np.uint8)
+    near_road = cv2.dilate(lanes, np.ones((kernel, kernel), np.uint8)) > 0
+    occluder = labels == id_of("building")
+    if trees:
+        occluder |= labels == id_of("tree")
+    if vehicles:
+        occluder |= labels == id_of("vehicle")
+    return near_road & occluder
+
+
+def read_mask(path: str | os.PathLike, shape: tuple[int, ...]) -> np.ndarray:
+    """A hand-drawn mask from an image file: any non-black pixel is to be inpainted.
+
+    Grey, colour, palette or 16-bit; an alpha channel, if present, is ignored. ``shape`` is
+    the image's ``(H,W)`` (or ``(H,W,3)``); a mask of another size is an error rather than
+    resized, since a stretched mask would cover the wrong pixels. The size is checked from
+    the header before any pixel is decoded, so a huge file is refused cheaply.
+    """
+    from PIL import Image, UnidentifiedImageError
+
+    want = tuple(int(s) for s in shape[:2])
+    if not os.path.isfile(path):
+        raise SkyrouteError(f"mask file not found: {path}")
+    try:
+        with Image.open(path) as img:
+            if (img.height, img.width) != want:
+                raise SkyrouteError(
+                    f"mask {path} is {img.width}x{img.height} pixels, the image is "
+                    f"{want[1]}x{want[0]}"
+                )
+            if img.mode in ("RGBA", "LA", "PA") or "transparency" in img.info:
+                img = img.convert("RGBA").convert("RGB")
+            data = np.asarray(img.convert("I") if img.mode.startswith("I") else img.convert("RGB"))
+    except UnidentifiedImageError:
+        raise SkyrouteError(f"cannot read mask {path}: not an image file") from None
+    except (OSError, ValueError, Image.DecompressionBombError) as e:
+        raise SkyrouteError(f"cannot read mask {path}: {e}") from None
+    if data.ndim == 3:
+        data = data.max(axis=2)
+    return data > 0
+
+
+# --- random irregular masks for training -------------------------------------------------
+
+
+def _strokes(mask: np.ndarray, rng: np.random.Generator) -> None:
+    h, w = mask.shape
+    for _ in range(int(rng.integers(1, 5))):
+        r, c = rng.uniform(0, h), rng.uniform(0, w)
+        width = int(rng.integers(max(2, h // 40), max(3, h // 8)))
+        angle = rng.uniform(0, 2 * np.pi)
+        for _ in range(int(rng.integers(2, 8))):
+            angle += rng.normal(0, 0.8)
+            length = rng.uniform(h / 16, h / 3)
+            r2, c2 = r + length * np.sin(angle), c + length * np.cos(angle)
+            cv2.line(mask, (int(c), int(r)), (int(c2), int(r2)), 1, width)
+            r, c = float(np.clip(r2, 0, h - 1)), float(np.clip(c2, 0, w - 1))
+
+
+def _blobs(mask: np.ndarray, rng: np.random.Generator) -> None:
+    h, w = mask.shape
+    for _ in range(int(rng.integers(1, 4))):
+        centre = (int(rng.uniform(0, w)), int(rng.uniform(0, h)))
+        axes = (int(rng.uniform(h / 20, h / 5)), int(rng.uniform(h / 20, h / 5)))
+        cv2.ellipse(mask, centre, axes, rng.uniform(0, 180), 0, 360, 1, -1)
+
+
+def _buildings(mask: np.ndarray, rng: np.random.Generator) -> None:
+    """Leaning boxes: a rectangular footprint swept outward, like a building in perspective."""
+    h, w = mask.shape
+    for _ in range(int(rng.integers(1, 4))):
+        cr, cc = rng.uniform(0, h), rng.uniform(0, w)
+        bh, bw = rng.uniform(h / 12, h / 3, size=2)
+        corners = np.array([[-bw, -bh], [bw, -bh], [bw, bh], [-bw, bh]]) / 2 + [cc, cr]
+        # The lean points away from the image centre, as a camera looking down sees it.
+        lean = np.array([cc - w / 2, cr - h / 2]) * rng.uniform(0.05, 0.5)
+        pts = np.vstack([corners, corners + lean])
+        hull = cv2.convexHull(pts.astype(np.int32))
+        cv2.fillConvexPoly(mask, hull, 1)
+
+
+_SHAPES = {"strokes": _strokes, "blobs": _blobs, "buildings": _buildings}
+
+
+def random_mask(
+    shape: tuple[int, int],
+    rng: np.random.Generator,
+    *,
+    kinds: tuple[str, ...] = ("strokes", "blobs", "buildings"),
+    coverage: tuple[float, float] = (0.05, 0.5),
+) -> np.ndarray:
+    """An irregular hole for training: strokes, blobs and leaning-building shapes.
+
+    Shapes are drawn until the hole covers at least ``coverage[0]`` of the image; a draw
+    that overshoots ``coverage[1]`` is redone, so training sees holes of every size in range.
+    """
+    for name in kinds:
+        if name not in _SHAPES:
+            raise SkyrouteError(f"unknown mask kind {name!r}; known: {', '.join(_SHAPES)}")
+    h, w = int(shape[0]), int(shape[1])
+    lo, hi = coverage
+    for _ in range(20):
+        mask = np.zeros((h, w), np.uint8)
+        while mask.mean() < lo:
+            _SHAPES[kinds[int(rng.integers(len(kinds)))]](mask, rng)
+        if mask.mean() <= hi:
+            break
+    return mask.astype(bool)

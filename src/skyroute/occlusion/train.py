@@ -1,0 +1,232 @@
+"""Train the partial-convolution inpainter as a GAN (hole, valid, TV and adversarial losses).
+
+Two modes, both on crops of synthetic scenes held in memory:
+
+- ``random`` (the paper's): an unoccluded orthographic image with a random irregular hole
+  (strokes, blobs, leaning-building shapes); the target is the same orthographic image.
+- ``paired`` (only a renderer allows it): the perspective image with a hole where the
+  ground is really hidden (or where the automated mask says a road may be), and the
+  orthographic image as the target inside the hole.
+
+Everything random comes from one seed: a numpy Generator for crops and masks, a torch
+Generator for dropout, weight initialisation under a forked global RNG (left untouched).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from skyroute.classes import id_of
+from skyroute.errors import SkyrouteError
+from skyroute.occlusion.inpainter import build
+from skyroute.occlusion.masks import auto_mask, random_mask
+from skyroute.occlusion.pconv import (
+    DEFAULT_CONFIG,
+    PatchDiscriminator,
+    reconstruction_losses,
+    to_tensor,
+)
+
+MODES = ("random", "paired")
+BUILDING = id_of("building")
+
+
+@dataclass
+class TrainConfig:
+    """Everything that decides the trained weights (recorded in the model card)."""
+
+    mode: str = "paired"
+    epochs: int = 40
+    batch: int = 8
+    crop: int = 128
+    seed: int = 0
+    lr: float = 2e-4
+    w_hole: float = 6.0
+    w_valid: float = 1.0
+    w_tv: float = 0.1
+    w_adv: float = 0.05
+    gan_start: float = 0.2
+    net: dict[str, Any] = field(default_factory=lambda: dict(DEFAULT_CONFIG))
+
+    def steps(self, n_scenes: int) -> int:
+        """One epoch = one crop per training scene."""
+        return max(1, math.ceil(self.epochs * n_scenes / self.batch))
+
+
+@dataclass
+class Sample:
+    """One training scene: network input view, target view, candidate holes (paired)."""
+
+    image: np.ndarray
+    target: np.ndarray
+    holes: tuple[np.ndarray, ...] = ()
+
+
+def paired_sample(scene: Any) -> Sample:
+    """Perspective in, orthographic out; holes: the true hidden ground, and the auto mask.
+
+    The auto mask (from the perspective ground-truth labels, camera kernel, trees and
+    vehicles as occluders) is what the pipeline gives the network: inside it the target is
+    what an orthographic camera sees (road, or the roof or car standing there).
+    """
+    hidden = np.asarray(scene.occluded, bool) & (np.asarray(scene.ground_labels) != BUILDING)
+    auto = auto_mask(scene.labels, camera=getattr(scene, "camera", None), trees=True,
+                     vehicles=True)
+    return Sample(np.asarray(scene.image), np.asarray(scene.ortho_image), (hidden, auto))
+
+
+def random_sample(scene: Any) -> Sample:
+    """The unoccluded orthographic view, in and out (holes are drawn per crop)."""
+    ortho = np.asarray(scene.ortho_image)
+    return Sample(ortho, ortho)
+
+
+def make_batch(
+    samples: Sequence[Sample], cfg: TrainConfig, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(images, holes, targets)`` crops: uint8 ``(B,c,c,3)``, bool ``(B,c,c)``, uint8."""
+    c = cfg.crop
+    imgs, holes, tgts = [], [], []
+    for _ in range(cfg.batch):
+        s = samples[int(rng.integers(len(samples)))]
+        h, w = s.image.shape[:2]
+        if h < c or w < c:
+            raise SkyrouteError(f"scene of {w}x{h} pixels is smaller than the {c}-pixel crop")
+        if s.holes:
+            full = s.holes[int(rng.integers(len(s.holes)))]
+            rows, cols = np.nonzero(full)
+            if len(rows) and rng.random() < 0.9:  # centre most crops on the hole
+                j = int(rng.integers(len(rows)))
+                r0 = int(np.clip(rows[j] - rng.integers(c), 0, h - c))
+                c0 = int(np.clip(cols[j] - rng.integers(c), 0, w - c))
+            else:
+                r0, c0 = int(rng.integers(h - c + 1)), int(rng.integers(w - c + 1))
+            hole = full[r0 : r0 + c, c0 : c0 + c]
+        else:
+            r0, c0 = int(rng.integers(h - c + 1)), int(rng.integers(w - c + 1))
+            hole = random_mask((c, c), rng)
+        img = s.image[r0 : r0 + c, c0 : c0 + c]
+        tgt = s.target[r0 : r0 + c, c0 : c0 + c]
+        k, flip = int(rng.integers(4)), bool(rng.integers(2))
+        views = [np.rot90(a, k) for a in (img, hole, tgt)]
+        if flip:
+            views = [a[:, ::-1] for a in views]
+        imgs.append(views[0])
+        holes.append(views[1])
+        tgts.append(np.where(views[1][..., None], views[2], views[0]))
+    return np.stack(imgs), np.stack(holes), np.stack(tgts)
+
+
+def _init(module: torch.nn.Module, seed: int) -> None:
+    """Re-initialise parameters from ``seed`` without touching torch's global RNG."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        for m in module.modules():
+            if isinstance(m, torch.nn.Conv2d):
+                torch.nn.init.kaiming_normal_(m.weight, a=0.2, nonlinearity="leaky_relu")
+                torch.nn.init.zeros_(m.bias)
+
+
+def train(
+    samples: Sequence[Sample],
+    cfg: TrainConfig,
+    *,
+    steps: int | None = None,
+    time_limit_s: float | None = None,
+    progress: bool = False,
+    checkpoint: Callable[[dict, dict], None] | None = None,
+    checkpoint_every: int = 500,
+) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    """Train a generator; returns its state dict and a history (losses, steps done).
+
+    ``steps`` overrides the epoch count; ``time_limit_s`` stops early (the history says so)
+    so that a run always leaves weights. ``checkpoint(state, history)`` is called every
+    ``checkpoint_every`` steps.
+    """
+    if cfg.mode not in MODES:
+        raise SkyrouteError(f"unknown training mode {cfg.mode!r}; known: {', '.join(MODES)}")
+    if not samples:
+        raise SkyrouteError("no training scenes")
+    total = int(steps) if steps is not None else cfg.steps(len(samples))
+    rng = np.random.default_rng(cfg.seed)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    net = build(cfg.net)
+    disc = PatchDiscriminator()
+    _init(net, cfg.seed)
+    _init(disc, cfg.seed + 1)
+    opt_g = torch.optim.Adam(net.parameters(), lr=cfg.lr, betas=(0.5, 0.999))
+    opt_d = torch.optim.Adam(disc.parameters(), lr=cfg.lr, betas=(0.5, 0.999))
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt_g, total, eta_min=cfg.lr * 0.05)
+    gan_from = int(cfg.gan_start * total)
+    history: dict[str, Any] = {"steps_planned": total, "losses": []}
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=total, desc=f"inpaint[{cfg.mode}]", unit="step", mininterval=2.0)
+    t0 = time.monotonic()
+    running: dict[str, float] = {}
+    done = 0
+    net.train()
+    for step in range(total):
+        imgs, holes, tgts = make_batch(samples, cfg, rng)
+        x, valid = to_tensor(imgs, holes)
+        hole = 1.0 - valid
+        target = torch.as_tensor(tgts).permute(0, 3, 1, 2).float() / 255.0
+        out = net(x, valid, gen)
+        losses = reconstruction_losses(out, target, hole)
+        loss = cfg.w_hole * losses["hole"] + cfg.w_valid * losses["valid"] + cfg.w_tv * losses["tv"]
+        use_gan = cfg.w_adv > 0 and step >= gan_from
+        if use_gan:
+            comp = out * hole + target * valid
+            adv = ((disc(comp, hole) - 1.0) ** 2).mean()
+            losses["adv"] = adv
+            loss = loss + cfg.w_adv * adv
+        opt_g.zero_grad(set_to_none=True)
+        loss.backward()
+        opt_g.step()
+        sched.step()
+        if use_gan:
+            d_real = disc(target, hole)
+            d_fake = disc(comp.detach(), hole)
+            # Only patches that saw the hole are judged: the rest is the real image in both.
+            seen = F.adaptive_max_pool2d(hole, d_fake.shape[-2:])
+            d_loss = (((d_real - 1.0) ** 2 + (d_fake**2) * seen).mean())
+            opt_d.zero_grad(set_to_none=True)
+            d_loss.backward()
+            opt_d.step()
+            losses["disc"] = d_loss
+        for k, v in losses.items():
+            val = float(v.detach())
+            running[k] = 0.98 * running.get(k, val) + 0.02 * val
+        done = step + 1
+        if bar is not None:
+            bar.update(1)
+            if done % 20 == 0:
+                bar.set_postfix({k: f"{v:.3f}" for k, v in running.items()})
+        if done % 100 == 0 or done == total:
+            history["losses"].append({"step": done, **{k: round(v, 5) for k, v in running.items()}})
+        if checkpoint is not None and done % checkpoint_every == 0 and done < total:
+            history["steps_done"] = done
+            checkpoint(_state(net), history)
+        if time_limit_s is not None and time.monotonic() - t0 > time_limit_s:
+            history["stopped_early"] = f"time limit {time_limit_s:.0f} s reached"
+            break
+    if bar is not None:
+        bar.close()
+    history["steps_done"] = done
+    history["seconds"] = round(time.monotonic() - t0, 1)
+    history["config"] = asdict(cfg)
+    return _state(net), history
+
+
+def _state(net: torch.nn.Module) -> dict[str, torch.Tensor]:
+    return {k: v.detach().clone() for k, v in net.state_dict().items()}
