@@ -100,9 +100,9 @@ def validate_cost(cost: np.ndarray, name: str = "cost") -> np.ndarray:
     if arr.shape[0] == 0 or arr.shape[1] == 0:
         raise SkyrouteError(f"{name} is empty, shape {arr.shape}")
     arr = np.ascontiguousarray(arr, dtype=np.float64)
-    if np.isnan(arr).any():
-        raise SkyrouteError(f"{name} contains NaN")
-    if (arr < 0).any():
+    if not _all_nonneg(arr.ravel()):  # one pass; NaN fails ``>= 0`` too
+        if np.isnan(arr).any():
+            raise SkyrouteError(f"{name} contains NaN")
         raise SkyrouteError(f"{name} contains negative values (use inf for impassable)")
     return arr
 
@@ -132,6 +132,41 @@ def _check_cells(cells, shape, what: str) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- kernels
+
+
+@njit(cache=True)
+def _all_nonneg(a):
+    for i in range(a.shape[0]):
+        if not a[i] >= 0.0:
+            return False
+    return True
+
+
+@njit(cache=True)
+def _pad_range(cost):
+    """Copy ``cost`` into a ring of inf (flat) and return it with its finite min and max."""
+    h, w = cost.shape
+    w2 = w + 2
+    cp = np.empty((h + 2) * w2)
+    cp[:w2] = np.inf
+    cp[(h + 1) * w2:] = np.inf
+    cmin = np.inf
+    cmax = 0.0
+    for r in range(h):
+        base = (r + 1) * w2
+        cp[base] = np.inf
+        cp[base + w + 1] = np.inf
+        for c in range(w):
+            x = cost[r, c]
+            cp[base + c + 1] = x
+            if x < np.inf:
+                if x < cmin:
+                    cmin = x
+                if x > cmax:
+                    cmax = x
+    if cmin == np.inf:
+        cmin = 0.0
+    return cp, cmin, cmax
 
 
 @njit(cache=True)
@@ -443,17 +478,8 @@ def _route_cost(cells, cost):
 # --------------------------------------------------------------------------- driver
 
 
-def _pad(cost: np.ndarray) -> np.ndarray:
-    h, w = cost.shape
-    cp = np.full((h + 2, w + 2), np.inf)
-    cp[1:-1, 1:-1] = cost
-    return cp.ravel()
-
-
-def _choose(cost: np.ndarray, method: str, heuristic: bool | None, single_goal: bool):
-    finite = cost[np.isfinite(cost)]
-    cmin = float(finite.min()) if finite.size else 0.0
-    cmax = float(finite.max()) if finite.size else 0.0
+def _choose(cmin: float, cmax: float, method: str, heuristic: bool | None,
+            single_goal: bool):
     if method not in ("auto", "dial", "heap"):
         raise SkyrouteError(f"unknown search method {method!r}; use auto, dial or heap")
     ratio = cmax / cmin if cmin > 0 else np.inf
@@ -464,7 +490,7 @@ def _choose(cost: np.ndarray, method: str, heuristic: bool | None, single_goal: 
     if heuristic is None:
         heuristic = single_goal and ratio <= ASTAR_MAX_RATIO
     hscale = cmin if (heuristic and single_goal) else 0.0
-    return method, cmin, cmax, hscale
+    return method, hscale
 
 
 def workspace_bytes_per_cell(method: str = "dial") -> int:
@@ -481,10 +507,10 @@ def _search(cost, sources_flat, goals_flat, corner_cutting, method, heuristic, p
     w2 = w + 2
     n = (h + 2) * w2
     single = goals_flat.shape[0] == 1
-    method, cmin, cmax, hscale = _choose(cost, method, heuristic, single)
-    cp = _pad(cost)
+    cp, cmin, cmax = _pad_range(cost)
+    method, hscale = _choose(cmin, cmax, method, heuristic, single)
     dist = np.full(n, np.inf)
-    par = np.full(n, -1, dtype=np.int8)
+    par = np.empty(n, dtype=np.int8)  # written whenever dist is; read only behind it
     state = np.zeros(n, dtype=np.uint8)
     cut = bool(corner_cutting)
     if method == "dial":

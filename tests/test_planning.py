@@ -1,0 +1,285 @@
+"""The planner against scikit-image, scipy and exhaustive search; its API and its errors."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from skimage.graph import MCP_Geometric, route_through_array
+
+from skyroute.errors import SkyrouteError
+from skyroute.planning import (
+    NoPathError,
+    Path,
+    nearest_free,
+    plan_path,
+    plan_paths,
+    route_cost,
+    route_length,
+)
+from skyroute.planning import search as S
+from test_planning_refs import bellman_ford, random_map, road_map, scipy_costs
+
+METHODS = [("dial", False), ("dial", True), ("heap", False), ("heap", True), ("auto", None)]
+
+
+def _pair(rng, cost):
+    fin = np.argwhere(np.isfinite(cost))
+    s, g = fin[rng.integers(len(fin), size=2)]
+    return tuple(int(x) for x in s), tuple(int(x) for x in g)
+
+
+def _check_route(p: Path, cost, start, goal, corner_cutting=True):
+    cells = p.cells
+    assert cells.dtype.kind == "i" and cells.ndim == 2 and cells.shape[1] == 2
+    assert tuple(cells[0]) == start and tuple(cells[-1]) == goal
+    steps = np.abs(np.diff(cells, axis=0))
+    assert (steps.max(axis=1) == 1).all() if len(steps) else True
+    assert np.isfinite(cost[cells[:, 0], cells[:, 1]]).all()
+    if not corner_cutting:
+        diag = (steps == 1).all(axis=1)
+        a, b = cells[:-1][diag], cells[1:][diag]
+        assert np.isfinite(cost[a[:, 0], b[:, 1]]).all()
+        assert np.isfinite(cost[b[:, 0], a[:, 1]]).all()
+    assert p.cost == pytest.approx(route_cost(cells, cost), rel=1e-12)
+    assert p.length == pytest.approx(route_length(cells), rel=1e-12)
+
+
+@pytest.mark.parametrize(("method", "heuristic"), METHODS)
+def test_matches_route_through_array_on_random_maps_with_inf(method, heuristic):
+    rng = np.random.default_rng(11)
+    checked = unreachable = 0
+    for _ in range(120):
+        h, w = rng.integers(1, 25, 2)
+        cost = random_map(rng, h, w, inf_frac=rng.uniform(0, 0.4), lo=rng.uniform(0.01, 2),
+                          hi=rng.uniform(2, 50))
+        if not np.isfinite(cost).any():
+            continue
+        s, g = _pair(rng, cost)
+        try:
+            ref_path, ref = route_through_array(cost, s, g, fully_connected=True,
+                                                geometric=True)
+        except ValueError:
+            with pytest.raises(NoPathError):
+                plan_path(cost, s, g, method=method, heuristic=heuristic)
+            unreachable += 1
+            continue
+        p = plan_path(cost, s, g, method=method, heuristic=heuristic)
+        assert p.cost == pytest.approx(ref, rel=1e-9, abs=0)
+        _check_route(p, cost, s, g)
+        checked += 1
+    assert checked > 60 and unreachable > 3
+
+
+def test_matches_mcp_geometric_everywhere_on_a_risk_map():
+    rng = np.random.default_rng(3)
+    cost = road_map(rng, 96)
+    cost[rng.random(cost.shape) < 0.1] = np.inf
+    cost[0, 0] = 1.0
+    cum, _ = MCP_Geometric(cost, fully_connected=True).find_costs([(0, 0)])
+    goals = np.argwhere(np.isfinite(cum))[::37]
+    paths = plan_paths(cost, [(0, 0)], goals)[0]
+    got = np.array([p.cost for p in paths])
+    np.testing.assert_allclose(got, cum[goals[:, 0], goals[:, 1]], rtol=1e-9, atol=0)
+
+
+def test_large_risk_map_exact_against_skimage():
+    rng = np.random.default_rng(5)
+    cost = road_map(rng, 300, lam=6.0)
+    s, g = (3, 4), (290, 296)
+    _, ref = route_through_array(cost, s, g)
+    for method in ("dial", "heap"):
+        p = plan_path(cost, s, g, method=method)
+        assert p.cost == pytest.approx(ref, rel=1e-9, abs=0)
+        _check_route(p, cost, s, g)
+
+
+@pytest.mark.parametrize("corner_cutting", [True, False])
+@pytest.mark.parametrize(("method", "heuristic"), METHODS)
+def test_matches_scipy_dijkstra_both_corner_rules(method, heuristic, corner_cutting):
+    rng = np.random.default_rng(17)
+    for _ in range(25):
+        h, w = rng.integers(2, 14, 2)
+        cost = random_map(rng, h, w, inf_frac=0.3)
+        if np.isfinite(cost).sum() < 2:
+            continue
+        s, g = _pair(rng, cost)
+        ref = scipy_costs(cost, s, corner_cutting)[g]
+        if not np.isfinite(ref):
+            with pytest.raises(NoPathError):
+                plan_path(cost, s, g, corner_cutting=corner_cutting, method=method,
+                          heuristic=heuristic)
+            continue
+        p = plan_path(cost, s, g, corner_cutting=corner_cutting, method=method,
+                      heuristic=heuristic)
+        assert p.cost == pytest.approx(ref, rel=1e-9, abs=1e-12)
+        _check_route(p, cost, s, g, corner_cutting)
+
+
+def test_corner_cutting_rule():
+    cost = np.array([[1.0, np.inf, 1.0], [np.inf, 1.0, 1.0], [1.0, 1.0, 1.0]])
+    # with cutting: straight diagonal (0,0)->(1,1); skimage agrees
+    p = plan_path(cost, (0, 0), (1, 1))
+    assert p.cost == pytest.approx(math.sqrt(2)) and len(p) == 2
+    assert p.cost == pytest.approx(route_through_array(cost, (0, 0), (1, 1))[1])
+    # without: (0,0) is boxed in (both diagonal cut cells are inf)
+    with pytest.raises(NoPathError):
+        plan_path(cost, (0, 0), (1, 1), corner_cutting=False)
+    # one cut cell inf is enough to refuse the diagonal (0,2)->(1,1)
+    p = plan_path(cost, (0, 2), (1, 1), corner_cutting=False)
+    assert p.cost == pytest.approx(2.0) and len(p) == 3
+
+
+def test_zero_costs_use_heap_and_stay_exact():
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        cost = random_map(rng, 9, 9, inf_frac=0.2, lo=0, hi=3)
+        cost[rng.random(cost.shape) < 0.3] = 0.0
+        if np.isfinite(cost).sum() < 2:
+            continue
+        s, g = _pair(rng, cost)
+        ref = bellman_ford(cost, s, True)[g]
+        if np.isfinite(ref):
+            assert plan_path(cost, s, g).cost == pytest.approx(ref, rel=1e-9, abs=1e-12)
+
+
+def test_choice_of_queue_and_heuristic():
+    assert S._choose(1.0, 10.0, "auto", None, True) == ("dial", 0.0)
+    assert S._choose(1.0, 1.0, "auto", None, True) == ("dial", 1.0)
+    assert S._choose(1.0, 1.0, "auto", None, False) == ("dial", 0.0)  # multi-goal: Dijkstra
+    assert S._choose(0.0, 10.0, "auto", None, True)[0] == "heap"
+    assert S._choose(1e-6, 10.0, "auto", None, True)[0] == "heap"  # too wide a range
+    assert S._choose(0.0, 10.0, "dial", None, True)[0] == "heap"  # zero steps: no buckets
+    with pytest.raises(SkyrouteError):
+        S._choose(1.0, 2.0, "bogus", None, True)
+
+
+def test_pool_growth_resumes_exactly():
+    rng = np.random.default_rng(9)
+    cost = road_map(rng, 120)
+    w2 = cost.shape[1] + 2
+    src = np.array([1 * w2 + 1])
+    goal = np.array([119 * w2 + 119])
+    small = S._search(cost, src, goal, True, "dial", False, pool=16)[0]
+    big = S._search(cost, src, goal, True, "dial", False, pool=10**6)[0]
+    assert np.isfinite(big[goal[0]]) and small[goal[0]] == big[goal[0]]
+    astar = S._search(cost, src, goal, True, "dial", True, pool=16)[0]
+    assert astar[goal[0]] == pytest.approx(big[goal[0]], rel=1e-12)
+
+
+def test_start_equals_goal_and_single_cell():
+    p = plan_path(np.array([[3.0]]), (0, 0), (0, 0))
+    assert p.cost == 0 and p.length == 0 and p.cells.tolist() == [[0, 0]]
+    p = plan_path(np.ones((4, 4)), (2, 1), (2, 1))
+    assert len(p) == 1
+
+
+def test_integer_cost_maps_are_accepted():
+    cost = np.ones((5, 6), dtype=np.int32) * 2
+    p = plan_path(cost, (0, 0), (4, 5))
+    assert p.cost == pytest.approx(route_through_array(cost.astype(float), (0, 0), (4, 5))[1])
+
+
+def test_plan_paths_one_search_per_source_matches_single_searches():
+    rng = np.random.default_rng(4)
+    cost = random_map(rng, 30, 30, inf_frac=0.15)
+    fin = np.argwhere(np.isfinite(cost))
+    sources = fin[rng.integers(len(fin), size=3)]
+    goals = fin[rng.integers(len(fin), size=6)]
+    goals[1] = goals[0]  # a repeated goal
+    out = plan_paths(cost, sources, goals, missing="none")
+    assert len(out) == 3 and all(len(row) == 6 for row in out)
+    for i, s in enumerate(sources):
+        for j, g in enumerate(goals):
+            try:
+                single = plan_path(cost, tuple(s), tuple(g))
+            except NoPathError:
+                assert out[i][j] is None
+                continue
+            assert out[i][j].cost == pytest.approx(single.cost, rel=1e-12)
+            _check_route(out[i][j], cost, tuple(s), tuple(g))
+    # the multi-goal search stops early: fewer expansions for near goals than a full sweep
+    near = plan_paths(cost, [sources[0]], [sources[0]])[0][0]
+    assert near.expanded < np.isfinite(cost).sum()
+
+
+def test_plan_paths_unreachable_goal():
+    cost = np.ones((5, 5))
+    cost[:, 2] = np.inf
+    with pytest.raises(NoPathError):
+        plan_paths(cost, [(0, 0)], [(0, 1), (0, 4)])
+    out = plan_paths(cost, [(0, 0)], [(0, 1), (0, 4)], missing="none")
+    assert out[0][1] is None and out[0][0].cost == 1.0
+    assert plan_paths(cost, [(0, 0)], np.zeros((0, 2), int)) == [[]]
+
+
+def test_nearest_free():
+    cost = np.ones((7, 7))
+    cost[1:6, 1:6] = np.inf
+    assert nearest_free(cost, (3, 3)) in {(0, 3), (3, 0), (6, 3), (3, 6)}
+    assert nearest_free(cost, (2, 1)) == (2, 0)
+    assert nearest_free(cost, (0, 0)) == (0, 0)
+    with pytest.raises(NoPathError):
+        nearest_free(np.full((3, 3), np.inf), (1, 1))
+    with pytest.raises(SkyrouteError):
+        nearest_free(cost, (9, 0))
+
+
+@pytest.mark.parametrize(
+    ("cost", "start", "goal", "match"),
+    [
+        (np.ones((3, 3)), (3, 0), (0, 0), "outside"),
+        (np.ones((3, 3)), (0, 0), (0, -1), "outside"),
+        (np.ones((3, 3)), (0, 0), (0, 1.5), "integers"),
+        (np.ones((3, 3)), (0,), (0, 1), "pair"),
+        (np.array([[np.inf, 1.0]]), (0, 0), (0, 1), "impassable"),
+        (np.array([[1.0, np.inf]]), (0, 0), (0, 1), "impassable"),
+        (np.array([[1.0, np.nan]]), (0, 0), (0, 0), "NaN"),
+        (np.array([[1.0, -1.0]]), (0, 0), (0, 0), "negative"),
+        (np.array([[1.0, -np.inf]]), (0, 0), (0, 0), "negative"),
+        (np.ones((2, 2, 2)), (0, 0), (0, 0), "2-D"),
+        (np.ones((0, 3)), (0, 0), (0, 0), "empty"),
+        (np.ones((2, 2), dtype=bool), (0, 0), (0, 0), "dtype"),
+        (np.array([["a", "b"]]), (0, 0), (0, 0), "dtype"),
+        (np.ones((2, 2), dtype=complex), (0, 0), (0, 0), "dtype"),
+    ],
+)
+def test_clear_errors(cost, start, goal, match):
+    with pytest.raises(SkyrouteError, match=match):
+        plan_path(cost, start, goal)
+
+
+def test_no_path_error_is_a_skyroute_error():
+    cost = np.ones((3, 3))
+    cost[1, :] = np.inf
+    with pytest.raises(NoPathError, match="no route") as e:
+        plan_path(cost, (0, 0), (2, 2))
+    assert isinstance(e.value, SkyrouteError)
+
+
+def test_input_is_not_modified():
+    rng = np.random.default_rng(0)
+    cost = random_map(rng, 10, 10)
+    cost[0, 0] = cost[9, 9] = 1.0
+    before = cost.copy()
+    try:
+        plan_path(cost, (0, 0), (9, 9))
+    except NoPathError:
+        pass
+    assert np.array_equal(cost, before)
+
+
+def test_workspace_is_under_64_bytes_per_cell():
+    import tracemalloc
+
+    rng = np.random.default_rng(1)
+    cost = road_map(rng, 256)
+    plan_path(cost, (0, 0), (255, 255))  # compiled already; measure a clean call
+    for method in ("dial", "heap"):
+        tracemalloc.start()
+        plan_path(cost, (0, 0), (255, 255), method=method)
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        assert peak / cost.size <= 64
+        assert S.workspace_bytes_per_cell(method) <= 64
