@@ -213,9 +213,6 @@ def plan_command(args: argparse.Namespace) -> int:
                         f"{name} {xy[0]:g},{xy[1]:g} is outside the raster "
                         f"(it falls on pixel row {cell[0]}, col {cell[1]} of {h}x{w})")
         mpp, mpp_source = _metres_per_pixel(resolution, camera, frame)
-        if mpp_source == "assumed" and not args.quiet:
-            _note(f"resolution unknown: assuming {mpp} m per pixel "
-                  "(give --resolution or --camera)")
         if frame is None:
             frame = MapFrame.local(h, mpp)
         masker: Any = "auto-trees" if args.trees else "auto"
@@ -227,8 +224,6 @@ def plan_command(args: argparse.Namespace) -> int:
                        samples=samples, risk=args.risk, class_costs=class_costs, seed=seed,
                        camera=camera, kernel=kernel, alpha=alpha, snap=args.snap,
                        progress=say)
-        for note in result.notes:
-            _note(note)
         if say:
             say("writing results")
         t = time.perf_counter()
@@ -247,12 +242,20 @@ def plan_command(args: argparse.Namespace) -> int:
         timings["total_in_process"] = time.perf_counter() - t0
         # summary.json is rebuilt with the final timings (writing is measured too)
         files["summary.json"] = _with_timings(files["summary.json"], timings)
-        for name, data in files.items():
-            out.write_bytes(name, data)
+        try:
+            for name, data in files.items():
+                out.write_bytes(name, data)
+        except OSError as e:
+            raise SkyrouteError(f"cannot write results into {args.out}: {e.strerror or e}") \
+                from None
         out.commit()
     except BaseException:
         out.abort()
         raise
+    for note in result.notes:
+        _note(note)
+    if mpp_source == "assumed" and not args.quiet:
+        _note(f"resolution unknown: assumed {mpp} m per pixel (give --resolution or --camera)")
     if not args.quiet:
         p = result.path
         print(f"route: cost {p.cost:.2f}, length {p.length * mpp:.1f} m ({p.length:.0f} px), "
