@@ -147,9 +147,11 @@ class World:
 
 def _noise(rng: np.random.Generator, n: int, cell_px: float) -> np.ndarray:
     """Smooth value noise in about [-1, 1] with features ``cell_px`` pixels across."""
-    g = max(2, int(math.ceil(n / max(cell_px, 1.0))) + 2)
+    cell_px = max(float(cell_px), 1.0)
+    g = max(2, int(math.ceil(n / cell_px)) + 2)
     small = rng.uniform(-1.0, 1.0, (g, g)).astype(np.float32)
-    big = cv2.resize(small, (int(g * cell_px), int(g * cell_px)), interpolation=cv2.INTER_CUBIC)
+    side = max(n, int(g * cell_px))
+    big = cv2.resize(small, (side, side), interpolation=cv2.INTER_CUBIC)
     return np.ascontiguousarray(big[:n, :n])
 
 
