@@ -123,14 +123,15 @@ def grid_picture(tiles: Sequence[tuple[str, np.ndarray]], columns: int = 3,
     from PIL import Image, ImageDraw
 
     small = [(title, _resize(np.asarray(t, dtype=np.uint8), tile_side)) for title, t in tiles]
+    font = _font(15)
     th = max(t.shape[0] for _, t in small)
-    tw = max(t.shape[1] for _, t in small)
+    tw = max(max(t.shape[1] for _, t in small),
+             max(int(font.getlength(title)) + 4 for title, _ in small))
     pad, head = 8, 24
     rows = -(-len(small) // columns)
     canvas = Image.new("RGB", (columns * (tw + pad) + pad, rows * (th + head + pad) + pad),
                        (255, 255, 255))
     draw = ImageDraw.Draw(canvas)
-    font = _font(15)
     for i, (title, tile) in enumerate(small):
         x = pad + (i % columns) * (tw + pad)
         y = pad + (i // columns) * (th + head + pad)

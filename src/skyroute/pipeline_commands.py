@@ -85,6 +85,8 @@ def register(cli) -> None:
     d.add_argument("--lams", default=None, metavar="L1,L2,…",
                    help="lambda values (default 0,30,100,300,1000)")
     d.add_argument("--samples", default="20", metavar="N", help="MC-dropout samples (20)")
+    d.add_argument("--inpaint", default="pconv", metavar="METHOD",
+                   help="inpainter compared with the raw image (pconv)")
     d.add_argument("--quiet", action="store_true", help="no progress lines")
     d.set_defaults(handler=demo_command)
 
@@ -316,9 +318,322 @@ def _sha256(path: str) -> str | None:
 
 # --------------------------------------------------------------------------- demo
 
+DEMO_LAMS = (0.0, 30.0, 100.0, 300.0, 1000.0)
+
 
 def demo_command(args: argparse.Namespace) -> int:
-    """Handler of `skyroute demo`."""
-    from skyroute.demo import run_demo
+    """Handler of `skyroute demo`: check the options, then run and write the report."""
+    import random
 
-    return run_demo(args)
+    from skyroute.io.outdir import StagedDir
+    from skyroute.world.seeds import TEST
+
+    if args.seed is None:
+        seed = random.SystemRandom().randrange(TEST.start, TEST.stop)
+    else:
+        seed = parse_number(args.seed, "--seed", integer=True, minimum=0)
+    size = parse_number(args.size, "--size", integer=True, minimum=64, maximum=2048)
+    points = parse_number(args.points, "--points", integer=True, minimum=2, maximum=12)
+    samples = parse_number(args.samples, "--samples", integer=True, minimum=1)
+    _check_inpainter(args.inpaint)
+    if args.inpaint == "none":
+        raise SkyrouteError("--inpaint none: the demo compares inpainting with the raw image")
+    if args.lams is None:
+        lams = list(DEMO_LAMS)
+    else:
+        from skyroute.pipeline import check_lambda
+
+        lams = [check_lambda(parse_number(v, "--lams")) for v in args.lams.split(",")]
+        if not lams:
+            raise SkyrouteError("--lams needs at least one value")
+    say = (lambda _m: None) if args.quiet else \
+        (lambda m: print(f"skyroute demo: {m}", file=sys.stderr, flush=True))
+    out = StagedDir(args.out).open()
+    try:
+        report = run_demo(seed=seed, size=size, points=points, lams=lams, samples=samples,
+                          inpainter=args.inpaint, progress=say)
+        for name, data in report.items():
+            out.write_bytes(name, data)
+        out.commit()
+    except BaseException:
+        out.abort()
+        raise
+    if not args.quiet:
+        print(f"demo report: {Path(args.out) / 'index.html'}")
+    return 0
+
+
+def pick_points(scene, count: int, seed: int):
+    """`count` well-spread route end points on visible road (farthest-point sampling).
+
+    Visible road in both the ground truth and the perspective view, so a user looking at
+    the photo would pick such points; away from the border.
+    """
+    import numpy as np
+
+    from skyroute.classes import id_of, navigable
+
+    nav = navigable()
+    margin = max(4, scene.labels.shape[0] // 32)
+    inner = np.zeros(scene.labels.shape, bool)
+    inner[margin:-margin, margin:-margin] = True
+    # visible road; else any road; else any open ground (a tiny scene may have no road)
+    for ok in (nav[scene.ground_labels] & nav[scene.labels] & ~scene.occluded,
+               nav[scene.ground_labels],
+               scene.ground_labels != id_of("building")):
+        rr, cc = np.nonzero(ok & inner)
+        if len(rr) >= count:
+            break
+    else:
+        raise SkyrouteError(f"scene {scene.seed} has too little open ground for {count} points")
+    cand = np.stack([rr, cc], axis=1)
+    rng = np.random.default_rng(seed)
+    chosen = [int(rng.integers(len(cand)))]
+    d = np.full(len(cand), np.inf)
+    for _ in range(count - 1):
+        d = np.minimum(d, ((cand - cand[chosen[-1]]) ** 2).sum(axis=1))
+        chosen.append(int(np.argmax(d)))
+    return [tuple(int(v) for v in cand[i]) for i in chosen]
+
+
+def score_routes(results, scene, class_costs=None) -> list[dict]:
+    """True cost, regret, surprise and off-road fraction of each route, from the scene's
+    ground truth (what a UGV would really drive on)."""
+    from skyroute import planning
+
+    true_cost = planning.cost_map(scene.ground_labels, class_costs=class_costs)
+    rows = []
+    pred_costs: dict[int, Any] = {}
+    for r in results:
+        key = id(r.perception)
+        if key not in pred_costs:
+            pred_costs[key] = planning.cost_map(r.prediction.labels, class_costs=class_costs)
+        cells = r.path.cells
+        rows.append({
+            "inpainter": r.perception.inpainter, "lam": r.lam,
+            "start": list(r.start), "goal": list(r.goal),
+            "planned_cost": float(r.path.cost), "length_px": float(r.path.length),
+            "true_cost": planning.route_cost(cells, true_cost),
+            "regret": planning.regret(cells, true_cost),
+            "surprise": planning.surprise(cells, true_cost, pred_costs[key]),
+            "offroad": planning.offroad_fraction(cells, scene.ground_labels),
+        })
+    return rows
+
+
+def run_demo(*, seed: int, size: int = 512, points: int = 5, lams=DEMO_LAMS,
+             samples: int = 20, inpainter: str = "pconv", progress=None, models=None
+             ) -> dict[str, bytes]:
+    """Render, plan and score; returns the report's files (index.html, figures, CSV, JSON).
+
+    Routes are planned twice: on the image inpainted with `inpainter` and on the raw image.
+    """
+    import itertools
+
+    import numpy as np
+
+    from skyroute.figures import colour_scalar, draw_routes, grid_picture, overlay_mask
+    from skyroute.io.images import encode_png
+    from skyroute.io.routes import to_json
+    from skyroute.pipeline import load_models, perceive, plan_routes
+    from skyroute.world import make_scene
+    from skyroute.world.seeds import split_of
+
+    say = progress or (lambda _m: None)
+    times: dict[str, float] = {}
+    t = time.perf_counter()
+    say(f"rendering synthetic city, seed {seed} ({split_of(seed)} split), {size}x{size}")
+    scene = make_scene(seed, size)
+    times["render"] = time.perf_counter() - t
+    pts = pick_points(scene, points, seed)
+    pairs = list(itertools.combinations(pts, 2))
+    t = time.perf_counter()
+    say("loading models")
+    models = models or load_models(inpainter)
+    times["load_models"] = time.perf_counter() - t
+    perceptions = {}
+    for name in (inpainter, "none"):
+        t = time.perf_counter()
+        say("segmenting " + (f"with inpainting ({name})" if name != "none" else
+                             "the raw image (the paper's baseline)"))
+        perceptions[name] = perceive(scene.image, inpainter=name, samples=samples, seed=seed,
+                                     camera=scene.camera, models=models)
+        times[f"perceive_{name}"] = time.perf_counter() - t
+    t = time.perf_counter()
+    say(f"planning {len(pairs)} pairs x {len(lams)} lambda x 2")
+    results = {name: plan_routes(p, pairs, lams) for name, p in perceptions.items()}
+    times["plan"] = time.perf_counter() - t
+    t = time.perf_counter()
+    say("scoring against ground truth and writing the report")
+    rows = [row for name in perceptions for row in score_routes(results[name], scene)]
+    times["score"] = time.perf_counter() - t
+
+    files: dict[str, bytes] = {}
+    pi, pn = perceptions[inpainter], perceptions["none"]
+    from skyroute.classes import colorize
+
+    u_max = float(max(pi.prediction.uncertainty.max(), pn.prediction.uncertainty.max())) or None
+    files["scene.png"] = encode_png(grid_picture([
+        ("input (perspective photo)", scene.image),
+        ("ground truth under everything", colorize(scene.ground_labels)),
+        (f"hidden ground ({100 * scene.hidden_ground.mean():.1f}%)",
+         overlay_mask(scene.image, scene.hidden_ground, (255, 200, 0))),
+        (f"auto mask ({100 * pi.mask.mean():.1f}%)", overlay_mask(scene.image, pi.mask)),
+        (f"inpainted ({inpainter})", pi.inpainted),
+        ("end points", draw_routes(scene.image, [np.array([p]) for p in pts], markers=True)),
+        ("segmentation, raw image", colorize(pn.prediction.labels)),
+        ("segmentation, inpainted", colorize(pi.prediction.labels)),
+        ("uncertainty: raw | inpainted", np.concatenate(
+            [colour_scalar(pn.prediction.uncertainty, 0, u_max)[:, : size // 2],
+             colour_scalar(pi.prediction.uncertainty, 0, u_max)[:, size // 2:]], axis=1)),
+    ]))
+    for name in perceptions:
+        tiles = []
+        for i, lam in enumerate(lams):
+            rs = results[name][i * len(pairs):(i + 1) * len(pairs)]
+            picture = draw_routes(scene.image, [r.path.cells for r in rs])
+            tiles.append((f"lambda = {lam:g}", picture))
+        files[f"routes_{name}.png"] = encode_png(grid_picture(tiles, columns=min(3, len(tiles))))
+    files["metrics.png"] = _metrics_chart(rows, lams, inpainter)
+    files["routes.csv"] = _rows_csv(rows).encode()
+    summary = _summarise(rows, lams, inpainter)
+    doc = {"seed": seed, "inpainter": inpainter, "split": split_of(seed), "size": size,
+           "points": [list(p) for p in pts],
+           "lams": list(lams), "samples": samples, "timings_s": times,
+           "models": pi.models, "summary": summary, "routes": rows}
+    files["results.json"] = (to_json(doc, indent=1) + "\n").encode()
+    files["index.html"] = _demo_html(doc).encode()
+    return files
+
+
+def _summarise(rows: list[dict], lams, inpainter: str) -> list[dict]:
+    import numpy as np
+
+    out = []
+    for name in (inpainter, "none"):
+        for lam in lams:
+            sel = [r for r in rows if r["inpainter"] == name and r["lam"] == lam]
+            if not sel:
+                continue
+            entry = {"inpainter": name, "lam": lam, "routes": len(sel)}
+            for key in ("true_cost", "regret", "surprise", "offroad"):
+                v = np.array([r[key] for r in sel], dtype=np.float64)
+                entry[f"{key}_mean"] = float(v.mean())
+                entry[f"{key}_std"] = float(v.std())
+            out.append(entry)
+    return out
+
+
+def _rows_csv(rows: list[dict]) -> str:
+    head = ["inpainter", "lam", "start_row", "start_col", "goal_row", "goal_col",
+            "planned_cost", "true_cost", "regret", "surprise", "offroad", "length_px"]
+    lines = [",".join(head)]
+    for r in rows:
+        lines.append(",".join(str(v) for v in (
+            r["inpainter"], r["lam"], *r["start"], *r["goal"], f"{r['planned_cost']:.4f}",
+            f"{r['true_cost']:.4f}", f"{r['regret']:.5f}", f"{r['surprise']:.5f}",
+            f"{r['offroad']:.4f}", f"{r['length_px']:.3f}")))
+    return "\n".join(lines) + "\n"
+
+
+def _metrics_chart(rows: list[dict], lams, inpainter: str) -> bytes:
+    """Mean surprise and regret against lambda, with and without inpainting (matplotlib)."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6), dpi=90)
+    xs = np.arange(len(lams))
+    for name, label, colour in ((inpainter, f"with inpainting ({inpainter})", "C0"),
+                                ("none", "raw image (baseline)", "C1")):
+        for ax, key in zip(axes, ("surprise", "regret", "offroad"), strict=True):
+            vals = [[r[key] for r in rows if r["inpainter"] == name and r["lam"] == lam]
+                    for lam in lams]
+            mean = [np.mean(v) for v in vals]
+            std = [np.std(v) for v in vals]
+            ax.errorbar(xs + (0.06 if name == "none" else -0.06), mean, yerr=std, marker="o",
+                        capsize=3, label=label, color=colour)
+    for ax, title in zip(axes, ("surprise (0 is no surprise)", "regret (1.0 is optimal)",
+                                "off-road fraction of the route"), strict=True):
+        ax.set_xticks(xs, [f"{v:g}" for v in lams])
+        ax.set_xlabel("lambda")
+        ax.set_title(title)
+        ax.grid(alpha=0.3)
+    axes[0].legend()
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def _demo_html(doc: dict) -> str:
+    import html
+
+    def f(v, nd=3):
+        return html.escape(f"{v:.{nd}f}") if isinstance(v, float) else html.escape(str(v))
+
+    summary_rows = "\n".join(
+        f"<tr><td>{'raw (baseline)' if s['inpainter'] == 'none' else 'inpainted'}</td>"
+        f"<td>{s['lam']:g}</td><td>{s['routes']}</td>"
+        f"<td>{f(s['true_cost_mean'], 1)} ± {f(s['true_cost_std'], 1)}</td>"
+        f"<td>{f(s['regret_mean'], 4)} ± {f(s['regret_std'], 4)}</td>"
+        f"<td>{f(s['surprise_mean'], 4)} ± {f(s['surprise_std'], 4)}</td>"
+        f"<td>{f(100 * s['offroad_mean'], 1)}%</td></tr>"
+        for s in doc["summary"])
+    route_rows = "\n".join(
+        f"<tr><td>{f(r['inpainter'])}</td><td>{r['lam']:g}</td>"
+        f"<td>({r['start'][0]}, {r['start'][1]})</td><td>({r['goal'][0]}, {r['goal'][1]})</td>"
+        f"<td>{f(r['planned_cost'], 1)}</td><td>{f(r['true_cost'], 1)}</td>"
+        f"<td>{f(r['regret'], 4)}</td><td>{f(r['surprise'], 4)}</td>"
+        f"<td>{f(100 * r['offroad'], 1)}%</td></tr>"
+        for r in doc["routes"])
+    models = ", ".join(f"{k}: {html.escape(str(v.get('name', '?')))}"
+                       f" {html.escape(str(v.get('version', '')))}"
+                       for k, v in doc["models"].items())
+    timings = ", ".join(f"{k} {v:.1f} s" for k, v in doc["timings_s"].items())
+    return f"""<!doctype html>
+<html lang="en"><head><meta charset="utf-8">
+<title>skyroute demo: seed {doc['seed']}</title>
+<style>
+body {{ font-family: system-ui, sans-serif; max-width: 1400px; margin: 2em auto; padding: 0 1em; }}
+table {{ border-collapse: collapse; font-size: 14px; }}
+td, th {{ border: 1px solid #ccc; padding: 3px 8px; text-align: right; }}
+th {{ background: #f3f3f3; }} img {{ max-width: 100%; }}
+</style></head><body>
+<h1>skyroute demo</h1>
+<p>A synthetic city (seed {doc['seed']}, {html.escape(doc['split'])} split,
+{doc['size']}×{doc['size']} pixels) seen by a drone: buildings and trees lean over the roads.
+Routes between
+{len(doc['points'])} points (all {len(doc['routes']) // (2 * len(doc['lams']))} pairs), for
+λ = {', '.join(f'{v:g}' for v in doc['lams'])}, planned on the inpainted image and on the raw
+image (the paper's baseline), with {doc['samples']} MC-dropout samples. Every route is scored
+against the exact ground truth under the occluders: <b>true cost</b> (the route's cost on the
+true map), <b>regret</b> (true cost over the best possible route's; 1.0 is optimal),
+<b>surprise</b> (the paper's Σ(C_true − C_pred)/length; 0 means the planner's map was right
+along the route) and the <b>off-road</b> share of the route.</p>
+<p>Models: {models}. Timings: {html.escape(timings)}.</p>
+<h2>The scene and the pipeline</h2><img src="scene.png" alt="scene and pipeline stages">
+<h2>Surprise, regret and off-road share against λ</h2><img src="metrics.png" alt="metrics">
+<table><tr><th>image</th><th>λ</th><th>routes</th><th>true cost</th><th>regret</th>
+<th>surprise</th><th>off-road</th></tr>
+{summary_rows}
+</table>
+<h2>Routes with inpainting ({html.escape(doc['inpainter'])})</h2>
+<img src="routes_{html.escape(doc['inpainter'])}.png" alt="routes with inpainting">
+<h2>Routes on the raw image</h2><img src="routes_none.png" alt="routes on the raw image">
+<h2>Every route</h2>
+<p>Also as <a href="routes.csv">routes.csv</a> and <a href="results.json">results.json</a>.</p>
+<table><tr><th>image</th><th>λ</th><th>start</th><th>goal</th><th>planned cost</th>
+<th>true cost</th><th>regret</th><th>surprise</th><th>off-road</th></tr>
+{route_rows}
+</table>
+<p>Reproduce: <code>skyroute demo --seed {doc['seed']} --size {doc['size']}
+--points {len(doc['points'])} --samples {doc['samples']} --inpaint {doc['inpainter']}
+--lams {','.join(f'{v:g}' for v in doc['lams'])}</code></p>
+</body></html>
+"""
