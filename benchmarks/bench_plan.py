@@ -1,0 +1,93 @@
+"""Wall time of `skyroute plan` on a 512² drone photo, from the shell, start-up included.
+
+Renders a held-out synthetic city (test seeds), writes it as a PNG, runs the command as a
+user would (a fresh process each time) and prints the per-stage breakdown that the command
+records in summary.json, plus what start-up (interpreter, CLI, imports) costs. Goal: ≤ 5 s
+with the default pipeline.
+
+    .venv/bin/python benchmarks/bench_plan.py [--runs 3] [--size 512] [--inpaint pconv]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+def skyroute_exe() -> list[str]:
+    exe = Path(sys.executable).with_name("skyroute")
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "skyroute.cli"]
+
+
+def timed(cmd: list[str]) -> float:
+    t = time.perf_counter()
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    return time.perf_counter() - t
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--size", type=int, default=512)
+    ap.add_argument("--seed", type=int, default=200_000)
+    ap.add_argument("--inpaint", default="pconv")
+    ap.add_argument("--samples", type=int, default=20)
+    args = ap.parse_args()
+
+    from skyroute.io.images import write_png
+    from skyroute.pipeline_commands import pick_points
+    from skyroute.world import make_scene
+
+    scene = make_scene(args.seed, args.size)
+    a, b = pick_points(scene, 2, args.seed)
+    tmp = Path(tempfile.mkdtemp(prefix="bench_plan_"))
+    try:
+        img = tmp / "photo.png"
+        write_png(img, scene.image)
+        cmd = [*skyroute_exe(), "plan", str(img), "--start", f"{a[0]},{a[1]}",
+               "--goal", f"{b[0]},{b[1]}", "--inpaint", args.inpaint,
+               "--samples", str(args.samples), "--quiet"]
+        print(f"# skyroute plan on a {args.size}x{args.size} image (seed {args.seed}), "
+              f"{args.samples} MC samples, inpaint {args.inpaint}; {os.cpu_count()} CPUs, "
+              f"load average {os.getloadavg()[0]:.1f}")
+        print("# " + " ".join(Path(c).name if i == 0 else c for i, c in enumerate(cmd)))
+        timed([*cmd, "--out", str(tmp / "warm")])  # numba and torch caches, page cache
+        walls, stages = [], []
+        for i in range(args.runs):
+            out = tmp / f"run{i}"
+            walls.append(timed([*cmd, "--out", str(out)]))
+            stages.append(json.loads((out / "summary.json").read_text())["timings_s"])
+        t_torch = statistics.median(timed([sys.executable, "-c", "import torch"])
+                                    for _ in range(args.runs))
+        t_help = statistics.median(timed([*skyroute_exe(), "--help"]) for _ in range(args.runs))
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+    names = list(dict.fromkeys(k for s in stages for k in s))
+    print(f"\n{'stage':<22}{'median s':>10}{'min s':>9}{'max s':>9}")
+    for k in names:
+        v = [s.get(k, 0.0) for s in stages]
+        label = "in-process total" if k == "total_in_process" else k
+        print(f"{label:<22}{statistics.median(v):>10.3f}{min(v):>9.3f}{max(v):>9.3f}")
+    startup = [w - s["total_in_process"] for w, s in zip(walls, stages, strict=True)]
+    print(f"{'start-up (interp+CLI)':<22}{statistics.median(startup):>10.3f}"
+          f"{min(startup):>9.3f}{max(startup):>9.3f}")
+    print(f"{'WALL (shell)':<22}{statistics.median(walls):>10.3f}{min(walls):>9.3f}"
+          f"{max(walls):>9.3f}")
+    print(f"\nfor reference: `python -c 'import torch'` {t_torch:.2f} s, "
+          f"`skyroute --help` {t_help:.2f} s")
+    med = statistics.median(walls)
+    print(f"goal <= 5 s wall: {'met' if med <= 5.0 else 'NOT met'} (median {med:.2f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
