@@ -155,7 +155,8 @@ class Dataset:
         if not (self.root / "images").is_dir():
             raise SkyrouteError(f"{self.root}: no images/ folder (see docs/world.md)")
         _check_classes(self.root)
-        names = sorted(p.stem for p in (self.root / "images").glob("*.png"))
+        names = sorted(p.stem for p in (self.root / "images").glob("*.png")
+                       if not p.name.startswith("."))  # skip temp files of atomic writes
         if (self.root / "scenes").is_dir():  # synthetic: only complete scenes
             done = {p.stem for p in (self.root / "scenes").glob("*.json")}
             names = [n for n in names if n in done]
