@@ -153,6 +153,9 @@ def test_lethal_start_and_snap():
     with pytest.raises(SkyrouteError, match="lethal"):
         plan_route(img, on_building, GOAL, class_costs=costs, inpainter="none", samples=2,
                    models=_models(False))
+    # with default costs a building is dear but allowed: planned from there, with a note
+    r0 = plan_route(img, on_building, GOAL, inpainter="none", samples=2, models=_models(False))
+    assert r0.start == on_building and "not navigable" in r0.notes[0]
     r = plan_route(img, on_building, GOAL, class_costs=costs, inpainter="none", samples=2,
                    snap=True, models=_models(False))
     assert r.requested_start == on_building and r.start != on_building

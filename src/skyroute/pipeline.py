@@ -27,7 +27,7 @@ from skyroute.errors import SkyrouteError
 #: against the class costs 1 and 10.
 DEFAULT_LAMBDA = 100.0
 #: MC samples of the first segmentation, whose labels only feed the auto mask.
-MASK_SAMPLES = 4
+MASK_SAMPLES = 2
 RISKS = ("mean-var", "cvar")
 MASKERS = ("auto", "auto-trees")
 Progress = Callable[[str], None]
@@ -301,6 +301,9 @@ def _endpoints(cost, labels, start, goal, snap: bool):
                 f"{what} ({cell[0]}, {cell[1]}) is on a lethal cell "
                 f"({NAMES[int(labels[cell])]}, cost inf); move it or use --snap"
             )
+        elif not navigable()[int(labels[cell])]:
+            notes.append(f"{what} ({cell[0]}, {cell[1]}) is on {NAMES[int(labels[cell])]} "
+                         "(predicted not navigable); --snap would move it to the nearest road")
         cells.append(cell)
     return cells[0], cells[1], notes
 
