@@ -75,7 +75,8 @@ class Inpainter:
 def build(config: dict[str, Any] | None = None) -> PConvUNet:
     """An untrained network from a card's ``config`` (defaults for missing keys)."""
     cfg = {**DEFAULT_CONFIG, **(config or {})}
-    return PConvUNet(cfg["channels"], cfg["dropout"], cfg["kernel_first"])
+    with torch.random.fork_rng(devices=[]):  # initial weights must not move the global RNG
+        return PConvUNet(cfg["channels"], cfg["dropout"], cfg["kernel_first"])
 
 
 def load_inpainter(name: str | os.PathLike = "default") -> Inpainter:

@@ -217,18 +217,23 @@ def random_mask(
 ) -> np.ndarray:
     """An irregular hole for training: strokes, blobs and leaning-building shapes.
 
-    Shapes are drawn until the hole covers at least ``coverage[0]`` of the image; a draw
-    that overshoots ``coverage[1]`` is redone, so training sees holes of every size in range.
+    A target share is drawn uniformly in ``coverage`` and shapes are added until the hole
+    covers it; a shape that would push it past ``coverage[1]`` is dropped and another
+    drawn, so training sees holes of every size in the range.
     """
     for name in kinds:
         if name not in _SHAPES:
             raise SkyrouteError(f"unknown mask kind {name!r}; known: {', '.join(_SHAPES)}")
-    h, w = int(shape[0]), int(shape[1])
     lo, hi = coverage
-    for _ in range(20):
-        mask = np.zeros((h, w), np.uint8)
-        while mask.mean() < lo:
-            _SHAPES[kinds[int(rng.integers(len(kinds)))]](mask, rng)
-        if mask.mean() <= hi:
+    if not 0 <= lo <= hi <= 1:
+        raise SkyrouteError(f"coverage must be 0 <= low <= high <= 1, got {coverage}")
+    target = rng.uniform(lo, hi)
+    mask = np.zeros((int(shape[0]), int(shape[1])), np.uint8)
+    for _ in range(200):
+        if mask.mean() >= target:
             break
+        grown = mask.copy()
+        _SHAPES[kinds[int(rng.integers(len(kinds)))]](grown, rng)
+        if grown.mean() <= hi:
+            mask = grown
     return mask.astype(bool)

@@ -13,6 +13,7 @@ No global random state is read or changed.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -158,6 +159,6 @@ def reconstruction_losses(
 
 def to_tensor(image, hole) -> tuple[torch.Tensor, torch.Tensor]:
     """uint8 ``(N,H,W,3)`` images and bool ``(N,H,W)`` holes to net inputs ``x, m_valid``."""
-    x = torch.as_tensor(image).permute(0, 3, 1, 2).float() / 255.0
+    x = torch.from_numpy(np.array(image, np.uint8)).permute(0, 3, 1, 2).float() / 255.0
     valid = (~torch.as_tensor(hole)).float().unsqueeze(1)
     return x * valid, valid

@@ -125,16 +125,6 @@ def make_batch(
     return np.stack(imgs), np.stack(holes), np.stack(tgts)
 
 
-def _init(module: torch.nn.Module, seed: int) -> None:
-    """Re-initialise parameters from ``seed`` without touching torch's global RNG."""
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
-        for m in module.modules():
-            if isinstance(m, torch.nn.Conv2d):
-                torch.nn.init.kaiming_normal_(m.weight, a=0.2, nonlinearity="leaky_relu")
-                torch.nn.init.zeros_(m.bias)
-
-
 def train(
     samples: Sequence[Sample],
     cfg: TrainConfig,
@@ -158,10 +148,10 @@ def train(
     total = int(steps) if steps is not None else cfg.steps(len(samples))
     rng = np.random.default_rng(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
-    net = build(cfg.net)
-    disc = PatchDiscriminator()
-    _init(net, cfg.seed)
-    _init(disc, cfg.seed + 1)
+    with torch.random.fork_rng(devices=[]):  # seeded initial weights, global RNG untouched
+        torch.manual_seed(cfg.seed)
+        net = build(cfg.net)
+        disc = PatchDiscriminator()
     opt_g = torch.optim.Adam(net.parameters(), lr=cfg.lr, betas=(0.5, 0.999))
     opt_d = torch.optim.Adam(disc.parameters(), lr=cfg.lr, betas=(0.5, 0.999))
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt_g, total, eta_min=cfg.lr * 0.05)

@@ -1,0 +1,145 @@
+"""Masks: the paper's automated mask, its camera-derived kernel, manual and random masks."""
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from skyroute.classes import id_of
+from skyroute.errors import SkyrouteError
+from skyroute.occlusion import auto_mask, kernel_from_camera, random_mask, read_mask
+from skyroute.occlusion.masks import PAPER_KERNEL
+from skyroute.world.camera import Camera
+
+ROAD, LANE, BUILDING, TREE, VEHICLE, GRASS = (id_of(n) for n in (
+    "road", "lane_marking", "building", "tree", "vehicle", "vegetation"))
+
+
+def street() -> np.ndarray:
+    """A 100x100 map: a road on rows 40-59 with its marking on row 50; a building leaning
+    over the road at cols 10-29 (rows 30-45); a building far from it (rows 0-10)."""
+    lab = np.full((100, 100), GRASS, np.uint8)
+    lab[40:60] = ROAD
+    lab[50, ::2] = LANE  # dashed
+    lab[30:46, 10:30] = BUILDING
+    lab[0:10, 60:90] = BUILDING
+    lab[55:60, 70:75] = TREE
+    lab[44:48, 80:86] = VEHICLE
+    return lab
+
+
+def test_auto_mask_keeps_only_occluders_near_the_marking():
+    lab = street()
+    m = auto_mask(lab, kernel=21)  # reaches 10 px from the marking: rows 40-60
+    assert m.dtype == bool and m.shape == lab.shape
+    assert m[40:46, 10:30].all()  # the lean over the road
+    assert not m[30:40].any()  # the same building beyond the kernel's reach
+    assert not m[0:10].any()  # the far building
+    assert not m[lab != BUILDING].any()  # only occluder pixels, by default buildings only
+
+
+def test_kernel_size_controls_reach():
+    lab = street()
+    small, large = auto_mask(lab, kernel=5), auto_mask(lab, kernel=41)
+    assert not small.any()  # building starts 5 rows from the marking
+    assert large[30:46, 10:30].all()
+    assert (small <= large).all()
+    assert auto_mask(lab, kernel=121).sum() > auto_mask(lab, kernel=41).sum()  # reaches rows 0-9
+
+
+def test_trees_and_vehicles_options_add_occluders():
+    lab = street()
+    base = auto_mask(lab, kernel=41)
+    trees = auto_mask(lab, kernel=41, trees=True)
+    both = auto_mask(lab, kernel=41, trees=True, vehicles=True)
+    assert not base[55:60, 70:75].any() and trees[55:60, 70:75].all()
+    assert not trees[44:48, 80:86].any() and both[44:48, 80:86].all()
+
+
+def test_default_kernel_without_camera_is_the_papers_large_one():
+    lab = street()
+    np.testing.assert_array_equal(auto_mask(lab), auto_mask(lab, kernel=PAPER_KERNEL))
+
+
+def test_kernel_from_camera_follows_ground_resolution():
+    cam = Camera.from_gsd(100.0, 0.25, 512)
+    k = kernel_from_camera(cam)
+    assert k % 2 == 1
+    assert k == 2 * int(np.ceil(15.0 / 2 / 0.25)) + 1  # half the widest road, in pixels
+    # Twice as high: half the pixels per metre, about half the kernel.
+    k_high = kernel_from_camera(Camera.from_gsd(200.0, 0.5, 512))
+    assert abs((k_high - 1) / 2 - (k - 1) / 4) <= 1
+    assert kernel_from_camera(cam.to_dict()) == k
+    # The optional lean term: a 40 m building at the corner leans cam.max_lean_px(40) px.
+    lean = kernel_from_camera(cam, lean_height_m=40.0)
+    assert lean == 2 * int(np.ceil(7.5 / 0.25 + cam.max_lean_px(40.0))) + 1
+    assert kernel_from_camera(cam.to_dict(), lean_height_m=40.0) == lean
+    np.testing.assert_array_equal(auto_mask(street(), camera=cam),
+                                  auto_mask(street(), kernel=k))
+
+
+def test_kernel_from_camera_refuses_bad_geometry():
+    cam = Camera.from_gsd(100.0, 0.25, 512)
+    with pytest.raises(SkyrouteError):
+        kernel_from_camera(cam, lean_height_m=120.0)
+    with pytest.raises(SkyrouteError):
+        kernel_from_camera(cam, road_width_m=0.0)
+    with pytest.raises(SkyrouteError):
+        kernel_from_camera({"altitude_m": 100})
+
+
+@pytest.mark.parametrize("bad", [
+    np.zeros((4, 4), np.float32), np.zeros((4, 4, 3), np.uint8), np.full((4, 4), 9, np.uint8)])
+def test_auto_mask_rejects_bad_labels(bad):
+    with pytest.raises(SkyrouteError):
+        auto_mask(bad, kernel=3)
+
+
+@pytest.mark.parametrize("kernel", [0, -3, 2.5, True, "151"])
+def test_auto_mask_rejects_bad_kernel(kernel):
+    with pytest.raises(SkyrouteError):
+        auto_mask(street(), kernel=kernel)
+
+
+def test_read_mask_formats(tmp_path):
+    want = np.zeros((20, 30), bool)
+    want[5:10, 3:25] = True
+    grey = tmp_path / "grey.png"
+    Image.fromarray(want.astype(np.uint8) * 255).save(grey)
+    np.testing.assert_array_equal(read_mask(grey, (20, 30)), want)
+    rgb = np.zeros((20, 30, 3), np.uint8)
+    rgb[want] = (255, 0, 0)  # drawn in red
+    Image.fromarray(rgb).save(tmp_path / "rgb.png")
+    np.testing.assert_array_equal(read_mask(tmp_path / "rgb.png", (20, 30, 3)), want)
+    rgba = np.dstack([rgb, np.full((20, 30), 255, np.uint8)])  # alpha is ignored
+    Image.fromarray(rgba).save(tmp_path / "rgba.png")
+    np.testing.assert_array_equal(read_mask(tmp_path / "rgba.png", (20, 30)), want)
+    Image.fromarray(want.astype(np.uint16) * 1000).save(tmp_path / "deep.png")
+    np.testing.assert_array_equal(read_mask(tmp_path / "deep.png", (20, 30)), want)
+
+
+def test_read_mask_errors(tmp_path):
+    Image.fromarray(np.zeros((20, 30), np.uint8)).save(tmp_path / "m.png")
+    with pytest.raises(SkyrouteError, match="30x20 pixels, the image is 40x20"):
+        read_mask(tmp_path / "m.png", (20, 40))
+    with pytest.raises(SkyrouteError, match="not found"):
+        read_mask(tmp_path / "missing.png", (20, 30))
+    (tmp_path / "junk.png").write_bytes(b"not a png at all")
+    with pytest.raises(SkyrouteError, match="cannot read mask"):
+        read_mask(tmp_path / "junk.png", (20, 30))
+
+
+def test_random_masks_cover_the_requested_range_and_repeat_by_seed():
+    for kind in ("strokes", "blobs", "buildings"):
+        fracs = []
+        for seed in range(6):
+            m = random_mask((64, 64), np.random.default_rng(seed), kinds=(kind,),
+                            coverage=(0.1, 0.6))
+            assert m.dtype == bool and m.shape == (64, 64)
+            fracs.append(m.mean())
+        assert 0.1 <= min(fracs) and max(fracs) <= 0.6
+        assert len(set(fracs)) > 1  # not the same hole every time
+    a = random_mask((64, 64), np.random.default_rng(3))
+    b = random_mask((64, 64), np.random.default_rng(3))
+    np.testing.assert_array_equal(a, b)
+    with pytest.raises(SkyrouteError):
+        random_mask((64, 64), np.random.default_rng(0), kinds=("circles",))

@@ -1,0 +1,191 @@
+"""The partial-convolution network, its losses, its trainer, weights and the CLI."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from skyroute.cli import main
+from skyroute.io.weights import save_weights
+from skyroute.occlusion import load_inpainter
+from skyroute.occlusion import train as tr
+from skyroute.occlusion.inpainter import build
+from skyroute.occlusion.pconv import PartialConv2d, reconstruction_losses, total_variation
+
+TINY = {"channels": [8, 8, 8, 8, 8], "dropout": 0.1, "kernel_first": 5}
+
+@pytest.fixture(autouse=True, scope="module")
+def one_thread():
+    """One torch thread: on a shared, busy CPU two threads are several times slower."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+
+def test_partial_conv_ignores_what_is_under_the_hole():
+    torch.manual_seed(0)
+    layer = PartialConv2d(3, 4, 3)
+    m = torch.ones(1, 1, 8, 8)
+    m[..., 2:6, 2:6] = 0
+    x = torch.rand(1, 3, 8, 8)
+    y = x.clone()
+    y[..., 2:6, 2:6] = torch.rand(1, 3, 4, 4) * 100  # garbage under the hole
+    out_x, m_x = layer(x, m)
+    out_y, m_y = layer(y, m)
+    torch.testing.assert_close(out_x, out_y)
+    # Mask update: a window that saw any valid pixel becomes valid; the hole shrinks by one.
+    assert m_x[..., 3:5, 3:5].sum() == 0 and m_x.sum() == 64 - 4
+
+
+def test_partial_conv_renormalises_by_the_valid_share():
+    layer = PartialConv2d(1, 1, 3)
+    with torch.no_grad():
+        layer.conv.weight.fill_(1.0 / 9)
+        layer.conv.bias.zero_()
+    x = torch.full((1, 1, 6, 6), 0.7)
+    m = torch.zeros(1, 1, 6, 6)
+    m[..., :, :2] = 1  # only two valid columns
+    out, new_m = layer(x, m)
+    # Wherever the window saw a valid pixel, a constant input gives the same constant back.
+    torch.testing.assert_close(out[new_m.bool()], torch.full_like(out[new_m.bool()], 0.7))
+    assert (out[~new_m.bool()] == 0).all()
+
+
+def test_losses():
+    t = torch.full((2, 3, 16, 16), 0.4)
+    hole = torch.zeros(2, 1, 16, 16)
+    hole[..., 4:10, 4:10] = 1
+    zero = reconstruction_losses(t, t, hole)
+    assert all(float(v) == 0 for v in zero.values())
+    off = t.clone()
+    off[..., 4:10, 4:10] += 0.5  # wrong only inside the hole
+    loss = reconstruction_losses(off, t, hole)
+    assert float(loss["hole"]) == pytest.approx(0.5, abs=1e-6)
+    assert float(loss["valid"]) == 0
+    assert float(total_variation(torch.full((1, 3, 8, 8), 0.3), torch.ones(1, 1, 8, 8))) == 0
+    assert float(loss["tv"]) > 0  # the composite has an edge at the hole's border
+
+
+def synthetic_samples(n=3, size=64, paired=False):
+    rng = np.random.default_rng(0)
+    out = []
+    for _ in range(n):
+        target = np.full((size, size, 3), (60, 140, 50), np.uint8)
+        target[size // 3 : size // 2] = (90, 90, 95)
+        image = target.copy()
+        hole = np.zeros((size, size), bool)
+        hole[size // 4 : size // 2, 10:30] = True
+        image[hole] = rng.integers(150, 255, 3)
+        out.append(tr.Sample(image, target, (hole,)) if paired else tr.Sample(target, target))
+    return out
+
+
+@pytest.mark.parametrize("mode", ["random", "paired"])
+def test_training_is_seeded_and_leaves_global_rng_alone(mode):
+    cfg = tr.TrainConfig(mode=mode, batch=2, crop=32, net=dict(TINY), gan_start=0.5)
+    samples = synthetic_samples(paired=mode == "paired")
+    state = torch.get_rng_state()
+    a, hist = tr.train(samples, cfg, steps=4)
+    b, _ = tr.train(samples, cfg, steps=4)
+    assert torch.equal(state, torch.get_rng_state())
+    assert hist["steps_done"] == 4 and "adv" in hist["losses"][-1]  # GAN on from step 2
+    assert all(np.isfinite(v) for v in hist["losses"][-1].values())
+    for k in a:
+        torch.testing.assert_close(a[k], b[k])
+    c, _ = tr.train(samples, tr.TrainConfig(**{**cfg.__dict__, "seed": 1}), steps=4)
+    assert any(not torch.equal(a[k], c[k]) for k in a)
+    build(TINY).load_state_dict(a)
+
+
+def test_training_learns_a_flat_fill():
+    """A few dozen steps on one colour must beat the untrained network inside the hole."""
+    img = np.full((32, 32, 3), 100, np.uint8)
+    samples = [tr.Sample(img, img)]
+    cfg = tr.TrainConfig(mode="random", batch=4, crop=32, net=dict(TINY), w_adv=0, lr=3e-3)
+    _, hist = tr.train(samples, cfg, steps=1)
+    _, hist2 = tr.train(samples, cfg, steps=60)
+    assert hist2["losses"][-1]["hole"] < 0.5 * hist["losses"][-1]["hole"]
+
+
+def test_train_refuses_unknown_mode():
+    with pytest.raises(Exception, match="mode"):
+        tr.train(synthetic_samples(), tr.TrainConfig(mode="magic"), steps=1)
+
+
+def test_weights_roundtrip_through_safetensors(tmp_path):
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(0)
+        net = build(TINY)
+    path = save_weights(net.state_dict(), tmp_path / "inp.safetensors",
+                        {"config": TINY, "mode": "random"})
+    loaded = load_inpainter(path)
+    assert loaded.card["mode"] == "random"
+    for k, v in net.state_dict().items():
+        torch.testing.assert_close(loaded.net.state_dict()[k], v)
+
+
+def test_shipped_default_weights():
+    """The default weights ship with the package, with a full model card."""
+    inp = load_inpainter("default")
+    for key in ("mode", "command", "seed", "data", "config", "history"):
+        assert key in inp.card, key
+    assert inp.card["mode"] in ("random", "paired")
+    assert inp.card["command"].startswith("skyroute train inpaint")
+    rng = np.random.default_rng(0)
+    img = rng.integers(0, 255, (64, 64, 3), dtype=np.uint8)
+    hole = np.zeros((64, 64), bool)
+    hole[20:40, 20:40] = True
+    out = inp.inpaint(img, hole, seed=0)
+    np.testing.assert_array_equal(out[~hole], img[~hole])
+
+
+@pytest.fixture(scope="module")
+def tiny_dataset(tmp_path_factory):
+    from skyroute.world.dataset import make_dataset
+
+    root = tmp_path_factory.mktemp("data")
+    make_dataset(root / "train", [1, 2], size=64, progress=False)
+    make_dataset(root / "test", [200000, 200001], size=64, progress=False)
+    return root
+
+
+def test_cli_train_and_evaluate(tiny_dataset, tmp_path, capsys):
+    out = tmp_path / "inp.safetensors"
+    code = main(["train", "inpaint", "--data", str(tiny_dataset / "train"), "--out", str(out),
+                 "--mode", "paired", "--steps", "3", "--batch", "2", "--crop", "64",
+                 "--val", str(tiny_dataset / "test"), "--val-scenes", "2", "--threads", "1"])
+    assert code == 0
+    card = json.loads(out.with_suffix(".json").read_text())
+    assert card["history"]["steps_done"] == 3
+    assert card["data"]["seeds"] == [1, 2]
+    assert "--mode paired" in card["command"] and "--steps 3" in card["command"]
+    assert np.isfinite(card["metrics_val"]["l1"])
+    capsys.readouterr()
+    code = main(["evaluate", "inpaint", "--data", str(tiny_dataset / "test"), "--weights",
+                 str(out), "--segmenter", "none", "--methods", "none,mean,telea,pconv",
+                 "--figure", str(tmp_path / "fig.png"), "--json", str(tmp_path / "r.json")])
+    text = capsys.readouterr().out
+    assert code == 0
+    for m in ("none", "mean", "telea", "pconv"):
+        assert f"\n{m} " in text
+    rows = json.loads((tmp_path / "r.json").read_text())["rows"]
+    assert [r["method"] for r in rows] == ["none", "mean", "telea", "pconv"]
+    assert (tmp_path / "fig.png").stat().st_size > 1000
+    code = main(["evaluate", "mask", "--data", str(tiny_dataset / "test"), "--kernels",
+                 "camera,31", "--trees"])
+    text = capsys.readouterr().out
+    assert code == 0 and "recall" in text and "camera" in text
+
+
+def test_cli_errors(tiny_dataset, tmp_path, capsys):
+    assert main(["train", "inpaint", "--data", str(tiny_dataset / "train"), "--out",
+                 str(tmp_path / "w.pt"), "--steps", "1"]) == 2
+    assert "safetensors" in capsys.readouterr().err
+    assert main(["evaluate", "mask", "--data", str(tiny_dataset / "test"), "--kernels",
+                 "big"]) == 2
+    assert main(["evaluate", "inpaint", "--data", str(tmp_path), "--segmenter", "none"]) == 2
