@@ -158,7 +158,7 @@ def test_choice_of_queue_and_heuristic():
 def test_pool_growth_resumes_exactly():
     rng = np.random.default_rng(9)
     cost = road_map(rng, 120)
-    w2 = cost.shape[1] + 2
+    w2 = cost.shape[1]
     src = np.array([1 * w2 + 1])
     goal = np.array([119 * w2 + 119])
     small = S._search(cost, src, goal, True, "dial", False, pool=16)[0]

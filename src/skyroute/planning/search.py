@@ -86,11 +86,17 @@ class Path:
 
 
 def validate_cost(cost: np.ndarray, name: str = "cost") -> np.ndarray:
-    """Check a cost map and return it as C-contiguous float64 ``(H, W)``.
+    """Check a cost map and return it as C-contiguous float64 ``(H, W)`` (no copy if it is
+    one already).
 
     Costs must be real, ≥ 0 or ``+inf``; NaN and negative costs have no meaning under the
     convention and are refused with a :class:`SkyrouteError` instead of a silent wrong route.
     """
+    return _prepare(cost, name)[0]
+
+
+def _prepare(cost: np.ndarray, name: str = "cost"):
+    """``validate_cost`` plus the finite min and max, from the same single pass."""
     arr = np.asarray(cost)
     if arr.dtype == bool or not (np.issubdtype(arr.dtype, np.floating)
                                  or np.issubdtype(arr.dtype, np.integer)):
@@ -100,14 +106,20 @@ def validate_cost(cost: np.ndarray, name: str = "cost") -> np.ndarray:
     if arr.shape[0] == 0 or arr.shape[1] == 0:
         raise SkyrouteError(f"{name} is empty, shape {arr.shape}")
     arr = np.ascontiguousarray(arr, dtype=np.float64)
-    if not _all_nonneg(arr.ravel()):  # one pass; NaN fails ``>= 0`` too
+    scan = _scan(arr)
+    if not scan[0]:  # NaN fails ``>= 0`` too
         if np.isnan(arr).any():
             raise SkyrouteError(f"{name} contains NaN")
         raise SkyrouteError(f"{name} contains negative values (use inf for impassable)")
-    return arr
+    return arr, scan
 
 
 def _check_cell(cell: Sequence[int], shape: tuple[int, int], what: str) -> tuple[int, int]:
+    if (type(cell) is tuple and len(cell) == 2
+            and all(isinstance(x, (int, np.integer)) for x in cell)):
+        r, c = int(cell[0]), int(cell[1])  # fast path for the common case
+        if 0 <= r < shape[0] and 0 <= c < shape[1]:
+            return r, c
     try:
         a = np.asarray(cell)
         if a.shape != (2,) or not (np.issubdtype(a.dtype, np.integer)
@@ -132,67 +144,55 @@ def _check_cells(cells, shape, what: str) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- kernels
+# Flat row-major indices u = r·W + c on the caller's own (H, W) float64 array: no padded
+# copy. Workspace that needs no initialisation (dist, parent, heap arrays) comes from
+# np.empty and ``state`` (0 unseen, 1 open, 2 expanded) from np.zeros, so a search that
+# touches a small part of a large map pays for little more than the pages it touches.
 
 
 @njit(cache=True)
-def _all_nonneg(a):
-    for i in range(a.shape[0]):
-        if not a[i] >= 0.0:
-            return False
-    return True
-
-
-@njit(cache=True)
-def _pad_range(cost):
-    """Copy ``cost`` into a ring of inf (flat) and return it with its finite min and max."""
-    h, w = cost.shape
-    w2 = w + 2
-    cp = np.empty((h + 2) * w2)
-    cp[:w2] = np.inf
-    cp[(h + 1) * w2:] = np.inf
+def _scan(cost):
+    """One read-only pass: (every value ≥ 0 and not NaN, finite min, finite max)."""
     cmin = np.inf
     cmax = 0.0
+    ok = True
+    h, w = cost.shape
     for r in range(h):
-        base = (r + 1) * w2
-        cp[base] = np.inf
-        cp[base + w + 1] = np.inf
         for c in range(w):
             x = cost[r, c]
-            cp[base + c + 1] = x
-            if x < np.inf:
+            if not x >= 0.0:
+                ok = False
+            elif x < np.inf:
                 if x < cmin:
                     cmin = x
                 if x > cmax:
                     cmax = x
     if cmin == np.inf:
         cmin = 0.0
-    return cp, cmin, cmax
+    return ok, cmin, cmax
 
 
 @njit(cache=True)
-def _offsets(w2):
-    """Flat offsets of the 8 moves in a padded grid of width ``w2``; diagonals last."""
+def _moves(w):
+    """Row step, column step and flat offset of the 8 moves; the 4 diagonals last."""
     dr = np.array([-1, 1, 0, 0, -1, -1, 1, 1], dtype=np.int64)
     dc = np.array([0, 0, -1, 1, -1, 1, -1, 1], dtype=np.int64)
-    off = dr * w2 + dc
-    return dr, dc, off
+    return dr, dc, dr * w + dc
 
 
 @njit(cache=True)
-def _octile(a, b, w2, hscale):
-    ar = a // w2
-    ac = a - ar * w2
-    br = b // w2
-    bc = b - br * w2
+def _octile(a, b, w, hscale):
+    ar = a // w
+    br = b // w
     dy = abs(ar - br)
-    dx = abs(ac - bc)
+    dx = abs((a - ar * w) - (b - br * w))
     if dx < dy:
         dx, dy = dy, dx
     return hscale * ((dx - dy) + 1.4142135623730951 * dy)
 
 
 @njit(cache=True)
-def _dial_init(srcs, g0, w2, width, nb, hscale, dist, par, state, head, ecell, enext, loc):
+def _dial_init(srcs, g0, w, width, nb, hscale, dist, par, state, head, ecell, enext, loc):
     """Queue the sources; ``loc`` holds the search's scalars so that it can be resumed."""
     inv = 1.0 / width
     for i in range(nb):
@@ -202,7 +202,7 @@ def _dial_init(srcs, g0, w2, width, nb, hscale, dist, par, state, head, ecell, e
     for s in srcs:
         dist[s] = 0.0
         par[s] = -1
-        key = _octile(s, g0, w2, hscale) if hscale > 0.0 else 0.0
+        key = _octile(s, g0, w, hscale) if hscale > 0.0 else 0.0
         b = np.int64(key * inv)
         bcur = min(bcur, b)
         ecell[top] = s
@@ -221,22 +221,22 @@ def _dial_init(srcs, g0, w2, width, nb, hscale, dist, par, state, head, ecell, e
 
 
 @njit(cache=True)
-def _dial(cp, w2, goals, cut, width, nb, hscale, dist, par, state, head, ecell, enext, loc):
+def _dial(cf, h, w, goals, cut, width, nb, hscale, dist, par, state, head, ecell, enext, loc):
     """Dial's bucket-ring search; returns when done (``loc[7] == 1``) or when the entry pool
     may run short (the caller grows ``ecell``/``enext`` and calls again: it resumes).
 
-    ``cp`` is the cost map padded with a ring of inf (no bounds checks needed). Buckets are
-    singly linked lists of entries from a pool recycled through a free list. Decrease-key is
-    lazy: a cell whose key moves to another bucket gets a new entry; the old one is
-    recognised as stale when popped (the cell's key no longer falls in that bucket, or it was
-    already expanded). The pool stays small (the open front, not the grid).
+    Buckets are singly linked lists of entries from a pool recycled through a free list.
+    Decrease-key is lazy: a cell whose key moves to another bucket gets a new entry; the old
+    one is recognised as stale when popped (the cell's key no longer falls in that bucket,
+    or it was already expanded). The pool stays small: it holds the open front, not the grid.
 
-    ``hscale`` > 0 turns on A* (single goal): keys are g + h. Reduced step costs may then be
-    0, so a cell can be improved after its expansion; it is re-opened and expanded again.
-    The search stops once the goals' buckets have all been emptied: then every open key
-    exceeds every goal's g, which with an admissible heuristic proves optimality.
+    Dijkstra (``hscale`` = 0): bucket width ≤ the smallest step, so an expanded cell is
+    final and is never looked at again. A* (``hscale`` > 0, single goal): keys are g + h;
+    reduced step costs may be 0, so a cell improved after its expansion is re-opened. The
+    search stops once the goals' buckets have all been emptied: then every open key exceeds
+    every goal's g, which with an admissible heuristic proves optimality.
     """
-    _, _, off = _offsets(w2)
+    dr, dc, off = _moves(w)
     inv = 1.0 / width
     d2 = 1.4142135623730951
     astar = hscale > 0.0
@@ -247,7 +247,7 @@ def _dial(cp, w2, goals, cut, width, nb, hscale, dist, par, state, head, ecell, 
                                                    loc[5], loc[6])
     done = 1
     while count > 0:
-        while jg < ngoal and dist[goals[jg]] < np.inf and np.int64(dist[goals[jg]] * inv) < bcur:
+        while jg < ngoal and state[goals[jg]] != 0 and np.int64(dist[goals[jg]] * inv) < bcur:
             jg += 1
         if jg == ngoal:
             break
@@ -266,48 +266,48 @@ def _dial(cp, w2, goals, cut, width, nb, hscale, dist, par, state, head, ecell, 
             if state[u] != 1:
                 continue  # stale: already expanded
             du = dist[u]
-            key = du + _octile(u, g0, w2, hscale) if astar else du
+            key = du + _octile(u, g0, w, hscale) if astar else du
             if np.int64(key * inv) != bcur:
                 continue  # stale: u has a newer entry in another bucket
             state[u] = 2
             expanded += 1
-            cu = cp[u]
+            cu = cf[u]
+            r = u // w
+            c = u - r * w
+            inner = r > 0 and r < h - 1 and c > 0 and c < w - 1
             for k in range(8):
+                if not inner:
+                    rr = r + dr[k]
+                    cc = c + dc[k]
+                    if rr < 0 or rr >= h or cc < 0 or cc >= w:
+                        continue
                 v = u + off[k]
-                cv = cp[v]
+                sv = state[v]
+                if sv == 2 and not astar:
+                    continue  # final
+                cv = cf[v]
                 if cv == np.inf:
                     continue
                 if k >= 4:
-                    if not cut:
-                        if k == 4:
-                            if cp[u - w2] == np.inf or cp[u - 1] == np.inf:
-                                continue
-                        elif k == 5:
-                            if cp[u - w2] == np.inf or cp[u + 1] == np.inf:
-                                continue
-                        elif k == 6:
-                            if cp[u + w2] == np.inf or cp[u - 1] == np.inf:
-                                continue
-                        else:
-                            if cp[u + w2] == np.inf or cp[u + 1] == np.inf:
-                                continue
+                    if not cut and (cf[u + dr[k] * w] == np.inf or cf[u + dc[k]] == np.inf):
+                        continue
                     nd = du + 0.5 * (cu + cv) * d2
                 else:
                     nd = du + 0.5 * (cu + cv) * 1.0
-                old = dist[v]
+                old = dist[v] if sv != 0 else np.inf
                 if nd < old:
                     dist[v] = nd
                     par[v] = k
                     if astar:
-                        hv = _octile(v, g0, w2, hscale)
+                        hv = _octile(v, g0, w, hscale)
                         nbk = np.int64((nd + hv) * inv)
-                        obk = np.int64((old + hv) * inv) if old < np.inf else -1
+                        obk = np.int64((old + hv) * inv) if sv != 0 else -1
                     else:
                         nbk = np.int64(nd * inv)
-                        obk = np.int64(old * inv) if old < np.inf else -1
+                        obk = np.int64(old * inv) if sv != 0 else -1
                     if nbk < bcur:
                         nbk = bcur  # rounding only: never file a key behind the scan
-                    if state[v] == 1 and nbk == obk:
+                    if sv == 1 and nbk == obk:
                         continue  # its live entry is already in that bucket
                     state[v] = 1
                     if free != -1:
@@ -331,11 +331,7 @@ def _dial(cp, w2, goals, cut, width, nb, hscale, dist, par, state, head, ecell, 
 
 
 @njit(cache=True)
-def _heap_push_or_decrease(hkey, hcell, pos, size, v, key):
-    i = pos[v]
-    if i == -1:
-        i = size
-        size += 1
+def _heap_sift_up(hkey, hcell, pos, i, v, key):
     while i > 0:
         p = (i - 1) >> 1
         if hkey[p] <= key:
@@ -347,13 +343,11 @@ def _heap_push_or_decrease(hkey, hcell, pos, size, v, key):
     hkey[i] = key
     hcell[i] = v
     pos[v] = i
-    return size
 
 
 @njit(cache=True)
 def _heap_pop(hkey, hcell, pos, size):
     top = hcell[0]
-    pos[top] = -1
     size -= 1
     if size == 0:
         return top, size
@@ -379,9 +373,10 @@ def _heap_pop(hkey, hcell, pos, size):
 
 
 @njit(cache=True)
-def _heap(cp, w2, srcs, goals, cut, hscale, dist, par, hkey, hcell, pos, state):
-    """Binary-heap Dijkstra / A* (decrease-key). Returns the number of expansions."""
-    _, _, off = _offsets(w2)
+def _heap(cf, h, w, srcs, goals, cut, hscale, dist, par, hkey, hcell, pos, state):
+    """Binary-heap Dijkstra / A* with decrease-key (``pos`` is valid while a cell is open).
+    Stops when every goal has been popped; returns the number of expansions."""
+    dr, dc, off = _moves(w)
     d2 = 1.4142135623730951
     astar = hscale > 0.0
     g0 = goals[0]
@@ -389,62 +384,62 @@ def _heap(cp, w2, srcs, goals, cut, hscale, dist, par, hkey, hcell, pos, state):
     for s in srcs:
         dist[s] = 0.0
         par[s] = -1
-        key = _octile(s, g0, w2, hscale) if astar else 0.0
-        size = _heap_push_or_decrease(hkey, hcell, pos, size, s, key)
+        key = _octile(s, g0, w, hscale) if astar else 0.0
+        _heap_sift_up(hkey, hcell, pos, size, s, key)
+        size += 1
         state[s] = 1
-    for g in goals:
-        state[g] |= 4
-    remaining = goals.shape[0]
+    ngoal = goals.shape[0]
     expanded = 0
+    jg = 0
     while size > 0:
         u, size = _heap_pop(hkey, hcell, pos, size)
-        st = state[u]
-        if (st & 3) != 2 and (st & 4) != 0:
-            remaining -= 1
-        state[u] = (st & 4) | 2
+        state[u] = 2
         expanded += 1
-        if remaining == 0:
-            return expanded
+        while jg < ngoal and state[goals[jg]] == 2:
+            jg += 1
+        if jg == ngoal:
+            break
         du = dist[u]
-        cu = cp[u]
+        cu = cf[u]
+        r = u // w
+        c = u - r * w
+        inner = r > 0 and r < h - 1 and c > 0 and c < w - 1
         for k in range(8):
+            if not inner:
+                rr = r + dr[k]
+                cc = c + dc[k]
+                if rr < 0 or rr >= h or cc < 0 or cc >= w:
+                    continue
             v = u + off[k]
-            cv = cp[v]
+            sv = state[v]
+            if sv == 2:
+                continue  # popped with a consistent key: final
+            cv = cf[v]
             if cv == np.inf:
                 continue
             if k >= 4:
-                if not cut:
-                    if k == 4:
-                        if cp[u - w2] == np.inf or cp[u - 1] == np.inf:
-                            continue
-                    elif k == 5:
-                        if cp[u - w2] == np.inf or cp[u + 1] == np.inf:
-                            continue
-                    elif k == 6:
-                        if cp[u + w2] == np.inf or cp[u - 1] == np.inf:
-                            continue
-                    else:
-                        if cp[u + w2] == np.inf or cp[u + 1] == np.inf:
-                            continue
+                if not cut and (cf[u + dr[k] * w] == np.inf or cf[u + dc[k]] == np.inf):
+                    continue
                 nd = du + 0.5 * (cu + cv) * d2
             else:
                 nd = du + 0.5 * (cu + cv) * 1.0
-            if nd < dist[v]:
+            if sv == 0 or nd < dist[v]:
                 dist[v] = nd
                 par[v] = k
-                key = nd + _octile(v, g0, w2, hscale) if astar else nd
-                size = _heap_push_or_decrease(hkey, hcell, pos, size, v, key)
-                sv = state[v]
-                if (sv & 3) == 2 and (sv & 4) != 0:
-                    remaining += 1
-                state[v] = (sv & 4) | 1
+                key = nd + _octile(v, g0, w, hscale) if astar else nd
+                if sv == 0:
+                    state[v] = 1
+                    _heap_sift_up(hkey, hcell, pos, size, v, key)
+                    size += 1
+                else:
+                    _heap_sift_up(hkey, hcell, pos, pos[v], v, key)
     return expanded
 
 
 @njit(cache=True)
-def _trace(par, w2, goal):
-    """Follow parent moves back from ``goal``; returns padded flat indices, start first."""
-    _, _, off = _offsets(w2)
+def _trace(par, w, goal):
+    """Follow parent moves back from ``goal``; returns flat indices, start first."""
+    _, _, off = _moves(w)
     n = 1
     v = goal
     while par[v] != -1:
@@ -459,6 +454,22 @@ def _trace(par, w2, goal):
         i -= 1
         out[i] = v
     return out
+
+
+@njit(cache=True)
+def _trace_cells(par, w, goal):
+    """The route ending at ``goal`` as (N, 2) (row, col), start first, and its diagonals."""
+    flat = _trace(par, w, goal)
+    n = flat.shape[0]
+    cells = np.empty((n, 2), dtype=np.int64)
+    diag = 0
+    for i in range(n):
+        r = flat[i] // w
+        cells[i, 0] = r
+        cells[i, 1] = flat[i] - r * w
+        if i > 0 and cells[i, 0] != cells[i - 1, 0] and cells[i, 1] != cells[i - 1, 1]:
+            diag += 1
+    return cells, diag
 
 
 @njit(cache=True)
@@ -494,23 +505,25 @@ def _choose(cmin: float, cmax: float, method: str, heuristic: bool | None,
 
 
 def workspace_bytes_per_cell(method: str = "dial") -> int:
-    """Bytes per cell a search allocates in proportion to the grid (padded cost copy
-    included). Dial's entry pool comes on top: 8 bytes per open entry, sized to the search
-    front (it starts at 1/64 of the grid and doubles when needed)."""
+    """Bytes per cell a search allocates in proportion to the grid (the cost map itself is
+    read in place). Dial's entry pool comes on top: 8 bytes per open entry, sized to the
+    search front (it starts at 1/64 of the grid and doubles when needed)."""
     if method == "dial":
-        return 8 + 8 + 1 + 1  # cost, dist, parent move, state
-    return 8 + 8 + 8 + 4 + 4 + 1 + 1  # cost, dist, heap key, heap cell, position, parent, state
+        return 8 + 1 + 1  # dist, parent move, state
+    return 8 + 8 + 4 + 4 + 1 + 1  # dist, heap key, heap cell, position, parent, state
 
 
-def _search(cost, sources_flat, goals_flat, corner_cutting, method, heuristic, pool=None):
+def _search(cost, sources_flat, goals_flat, corner_cutting, method, heuristic, pool=None,
+            scan=None):
+    """Run one search on a validated float64 (H, W) map; returns (dist, state, par, n)."""
     h, w = cost.shape
-    w2 = w + 2
-    n = (h + 2) * w2
+    n = h * w
     single = goals_flat.shape[0] == 1
-    cp, cmin, cmax = _pad_range(cost)
+    _, cmin, cmax = _scan(cost) if scan is None else scan
     method, hscale = _choose(cmin, cmax, method, heuristic, single)
-    dist = np.full(n, np.inf)
-    par = np.empty(n, dtype=np.int8)  # written whenever dist is; read only behind it
+    cf = cost.ravel()
+    dist = np.empty(n)
+    par = np.empty(n, dtype=np.int8)
     state = np.zeros(n, dtype=np.uint8)
     cut = bool(corner_cutting)
     if method == "dial":
@@ -525,10 +538,10 @@ def _search(cost, sources_flat, goals_flat, corner_cutting, method, heuristic, p
         ecell = np.empty(pool, dtype=np.int32)
         enext = np.empty(pool, dtype=np.int32)
         loc = np.zeros(8, dtype=np.int64)
-        _dial_init(sources_flat, goals_flat[0], w2, width, nb, hscale, dist, par, state,
+        _dial_init(sources_flat, goals_flat[0], w, width, nb, hscale, dist, par, state,
                    head, ecell, enext, loc)
         while True:
-            _dial(cp, w2, goals_flat, cut, width, nb, hscale, dist, par, state, head,
+            _dial(cf, h, w, goals_flat, cut, width, nb, hscale, dist, par, state, head,
                   ecell, enext, loc)
             if loc[7]:
                 break
@@ -538,21 +551,18 @@ def _search(cost, sources_flat, goals_flat, corner_cutting, method, heuristic, p
     else:
         hkey = np.empty(n, dtype=np.float64)
         hcell = np.empty(n, dtype=np.int32)
-        pos = np.full(n, -1, dtype=np.int32)
-        expanded = _heap(cp, w2, sources_flat, goals_flat, cut, hscale,
+        pos = np.empty(n, dtype=np.int32)
+        expanded = _heap(cf, h, w, sources_flat, goals_flat, cut, hscale,
                          dist, par, hkey, hcell, pos, state)
-    return dist, par, w2, expanded
+    return dist, state, par, expanded
 
 
-def _to_flat(cells: np.ndarray, w2: int) -> np.ndarray:
-    return ((cells[:, 0] + 1) * w2 + cells[:, 1] + 1).astype(np.int64)
+def _to_flat(cells: np.ndarray, w: int) -> np.ndarray:
+    return (cells[:, 0] * w + cells[:, 1]).astype(np.int64)
 
 
-def _make_path(cost, dist, par, w2, gflat, expanded) -> Path:
-    flat = _trace(par, w2, gflat)
-    cells = np.stack([flat // w2 - 1, flat % w2 - 1], axis=1).astype(np.int64)
-    steps = np.abs(np.diff(cells, axis=0))
-    diag = int(np.count_nonzero(steps.sum(axis=1) == 2))
+def _make_path(dist, par, w, gflat, expanded) -> Path:
+    cells, diag = _trace_cells(par, w, gflat)
     length = (len(cells) - 1 - diag) + SQRT2 * diag
     return Path(cells=cells, cost=float(dist[gflat]), length=float(length), expanded=expanded)
 
@@ -583,19 +593,20 @@ def plan_path(
     SkyrouteError for bad input (shape, dtype, NaN, negative, start/goal outside or on inf);
     NoPathError when the goal cannot be reached.
     """
-    c = validate_cost(cost)
+    c, scan = _prepare(cost)
     s = _check_cell(start, c.shape, "start")
     g = _check_cell(goal, c.shape, "goal")
     for cell, what in ((s, "start"), (g, "goal")):
         if not np.isfinite(c[cell]):
             raise SkyrouteError(f"{what} {cell} is on an impassable (inf) cell; try nearest_free")
-    w2 = c.shape[1] + 2
-    sf = _to_flat(np.array([s]), w2)
-    gf = _to_flat(np.array([g]), w2)
-    dist, par, w2, expanded = _search(c, sf, gf, corner_cutting, method, heuristic)
-    if not np.isfinite(dist[gf[0]]):
+    w = c.shape[1]
+    sf = np.array([s[0] * w + s[1]], dtype=np.int64)
+    gf = np.array([g[0] * w + g[1]], dtype=np.int64)
+    dist, state, par, expanded = _search(c, sf, gf, corner_cutting, method, heuristic,
+                                         scan=scan)
+    if state[gf[0]] == 0:
         raise NoPathError(f"no route from {s} to {g}: the goal is walled off")
-    return _make_path(c, dist, par, w2, int(gf[0]), expanded)
+    return _make_path(dist, par, w, int(gf[0]), expanded)
 
 
 def plan_paths(
@@ -616,7 +627,7 @@ def plan_paths(
     goal raises :class:`NoPathError` (``missing="raise"``) or gives ``None``
     (``missing="none"``).
     """
-    c = validate_cost(cost)
+    c, scan = _prepare(cost)
     src = _check_cells(sources, c.shape, "source")
     gls = _check_cells(goals, c.shape, "goal")
     if missing not in ("raise", "none"):
@@ -626,25 +637,26 @@ def plan_paths(
         if bad.any():
             cell = tuple(int(x) for x in arr[np.argmax(bad)])
             raise SkyrouteError(f"{what} {cell} is on an impassable (inf) cell")
-    w2 = c.shape[1] + 2
-    gflat = _to_flat(gls, w2)
+    w = c.shape[1]
+    gflat = _to_flat(gls, w)
     out: list[list[Path | None]] = []
     if len(gls) == 0:
         return [[] for _ in range(len(src))]
     ugf = np.unique(gflat)
     for s in src:
-        sf = _to_flat(s[None], w2)
-        dist, par, _, expanded = _search(c, sf, ugf, corner_cutting, method, False)
+        sf = _to_flat(s[None], w)
+        dist, state, par, expanded = _search(c, sf, ugf, corner_cutting, method, False,
+                                             scan=scan)
         row: list[Path | None] = []
         for j, gf in enumerate(gflat):
-            if not np.isfinite(dist[gf]):
+            if state[gf] == 0:
                 if missing == "raise":
                     raise NoPathError(
                         f"no route from {tuple(int(x) for x in s)} to "
                         f"{tuple(int(x) for x in gls[j])}: the goal is walled off")
                 row.append(None)
             else:
-                row.append(_make_path(c, dist, par, w2, int(gf), expanded))
+                row.append(_make_path(dist, par, w, int(gf), expanded))
         out.append(row)
     return out
 

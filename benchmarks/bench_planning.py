@@ -1,0 +1,221 @@
+"""Planner speed: skyroute vs scikit-image's route_through_array vs pyastar2d, same run.
+
+    .venv/bin/python benchmarks/bench_planning.py            # full table (a few minutes)
+    .venv/bin/python benchmarks/bench_planning.py --quick    # smaller, for a smoke test
+
+Prints a markdown table: median milliseconds per query, the ratios (other / skyroute, so
+> 1 means skyroute is faster), whether skyroute's cost equals scikit-image's (1e-9
+relative), the one-off JIT start-up on its own line, and workspace bytes per cell.
+
+Risk maps: 1024×1024, roads at 1 and the rest at 10, plus λ·U with U a smooth field in
+[0, 0.25] (the largest variance a probability can have); start and goal in opposite
+corners. Moving AI: instances spread over the buckets of each scenario file; skyroute
+runs with Moving AI's rule (no corner cutting, checked against the .scen optimum) and, for
+a like-for-like race, with scikit-image's rule (corner cutting, checked against its cost).
+pyastar2d uses its own cost convention (cost of the entered cell, its own heuristic), so
+its routes are not optimal under ours: the table shows its route's cost over the optimum.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+from scipy.ndimage import gaussian_filter
+
+from skyroute.planning import plan_path, route_cost, warmup, workspace_bytes_per_cell
+from skyroute.planning.movingai import read_map, read_scen
+
+try:
+    from skimage.graph import route_through_array
+except ImportError:  # pragma: no cover - benchmark extra
+    route_through_array = None
+try:
+    import pyastar2d
+except ImportError:  # pragma: no cover - benchmark extra
+    pyastar2d = None
+
+ROOT = Path(__file__).resolve().parents[1]
+MOVINGAI = ROOT.parent / "shared" / "benchmarks" / "movingai"
+
+
+def risk_map(seed: int, n: int, lam: float) -> np.ndarray:
+    """Roads at 1 (a jittered grid of streets plus two diagonals), the rest 10, + λ·U."""
+    rng = np.random.default_rng(seed)
+    road = np.zeros((n, n), bool)
+    for _ in range(max(3, n // 90)):
+        r, c = rng.integers(0, n, 2)
+        half = int(rng.integers(2, 5))
+        road[max(0, r - half):r + half + 1, :] = True
+        road[:, max(0, c - half):c + half + 1] = True
+    rr, cc = np.mgrid[0:n, 0:n]
+    for _ in range(2):
+        a, b = rng.uniform(-0.6, 0.6), rng.uniform(0, n)
+        road |= np.abs(rr - (a * cc + b)) < 3
+    cost = np.where(road, 1.0, 10.0)
+    u = gaussian_filter(rng.random((n, n)), sigma=4)
+    u = 0.25 * (u - u.min()) / (u.max() - u.min())
+    return cost + lam * u
+
+
+def timed(fn, repeat: int) -> tuple[float, object]:
+    times, out = [], None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times) * 1e3, out
+
+
+def startup_ms() -> tuple[float, float]:
+    """(cold compile, cached start-up) of import + warmup in fresh interpreters, ms."""
+    code = ("import time; t=time.perf_counter(); from skyroute.planning import warmup; "
+            "warmup(); print((time.perf_counter()-t)*1e3)")
+    with tempfile.TemporaryDirectory() as tmp:
+        env = dict(os.environ, NUMBA_CACHE_DIR=tmp)
+        cold = float(subprocess.run([sys.executable, "-c", code], env=env, check=True,
+                                    capture_output=True, text=True).stdout)
+    cached = float(subprocess.run([sys.executable, "-c", code], check=True,
+                                  capture_output=True, text=True).stdout)
+    return cold, cached
+
+
+def bytes_per_cell(cost: np.ndarray, start, goal) -> float:
+    tracemalloc.start()
+    plan_path(cost, start, goal)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    return peak / cost.size
+
+
+def fmt(x: float | None, spec: str = ".1f") -> str:
+    return "n/a" if x is None else format(x, spec)
+
+
+def bench_risk(args) -> list[list[str]]:
+    rows = []
+    n = args.size
+    s, g = (8, 8), (n - 9, n - 9)
+    for seed in range(args.maps):
+        for lam in (0.0, 4.0):
+            cost = risk_map(seed, n, lam)
+            t_sky, p = timed(lambda c=cost: plan_path(c, s, g), args.repeat)
+            t_ski = t_py = None
+            equal = pycost = "n/a"
+            if route_through_array is not None:
+                t_ski, (_, ref) = timed(lambda c=cost: route_through_array(c, s, g),
+                                        max(1, args.repeat // 2))
+                equal = "yes" if abs(p.cost - ref) <= 1e-9 * ref else f"NO ({p.cost}/{ref})"
+            if pyastar2d is not None:
+                w32 = cost.astype(np.float32)
+                t_py, route = timed(lambda w=w32: pyastar2d.astar_path(w, s, g,
+                                                                       allow_diagonal=True),
+                                    args.repeat)
+                pycost = f"{route_cost(route, cost) / p.cost:.3f}"
+            rows.append([f"risk {n}² seed {seed} λ={lam:g}", f"{t_sky:.1f}", fmt(t_ski),
+                         fmt(t_py), fmt(t_ski and t_ski / t_sky, ".2f"),
+                         fmt(t_py and t_py / t_sky, ".2f"), equal, pycost])
+            print("  " + " | ".join(rows[-1]), file=sys.stderr)
+    return rows
+
+
+def bench_movingai(args) -> list[list[str]]:
+    rows = []
+    for name in ("den312d", "Boston_0_512", "maze512-4-6"):
+        mp, sp = MOVINGAI / f"{name}.map", MOVINGAI / f"{name}.map.scen"
+        if not mp.exists():
+            continue
+        cost, scen = read_map(mp), read_scen(sp)
+        order = np.argsort(scen.bucket, kind="stable")
+        idx = order[np.linspace(0, len(order) - 1, min(args.instances, len(order))).astype(int)]
+        w32 = np.where(np.isfinite(cost), 1.0, np.inf).astype(np.float32)
+        tot = {"oct": 0.0, "cut": 0.0, "ski": 0.0, "py": 0.0}
+        bad_oct = bad_ski = 0
+        pyratio = []
+        for i in idx:
+            st, go = tuple(scen.start[i]), tuple(scen.goal[i])
+            t, p = timed(lambda st=st, go=go, c=cost: plan_path(c, st, go, corner_cutting=False), 1)
+            tot["oct"] += t
+            bad_oct += abs(p.cost - scen.optimal[i]) > 1e-6 * max(1.0, scen.optimal[i])
+            t, pc = timed(lambda st=st, go=go, c=cost: plan_path(c, st, go), 1)
+            tot["cut"] += t
+            if route_through_array is not None:
+                t, (_, ref) = timed(lambda st=st, go=go, c=cost: route_through_array(c, st, go),
+                                    1)
+                tot["ski"] += t
+                bad_ski += abs(pc.cost - ref) > 1e-9 * max(1.0, ref)
+            if pyastar2d is not None:
+                t, route = timed(lambda st=st, go=go, w=w32: pyastar2d.astar_path(
+                    w, st, go, allow_diagonal=True), 1)
+                tot["py"] += t
+                if pc.cost > 0:
+                    pyratio.append(route_cost(route, cost) / pc.cost)
+        k = len(idx)
+        sky_oct, sky_cut = tot["oct"] / k, tot["cut"] / k
+        ski = tot["ski"] / k if route_through_array is not None else None
+        py = tot["py"] / k if pyastar2d is not None else None
+        rows.append([f"{name} ({k} inst.) octile, no cut", f"{sky_oct:.2f}", "—", fmt(py, ".2f"),
+                     "—", fmt(py and py / sky_oct, ".2f"),
+                     f"{k - bad_oct}/{k} = .scen optimum", "—"])
+        rows.append([f"{name} ({k} inst.) corner cutting", f"{sky_cut:.2f}", fmt(ski, ".2f"),
+                     fmt(py, ".2f"), fmt(ski and ski / sky_cut, ".2f"),
+                     fmt(py and py / sky_cut, ".2f"),
+                     "n/a" if ski is None else ("yes" if bad_ski == 0 else f"NO ({bad_ski})"),
+                     f"{max(pyratio):.3f} (worst)" if pyratio else "n/a"])
+        print("  " + " | ".join(rows[-2]) + "\n  " + " | ".join(rows[-1]), file=sys.stderr)
+    return rows
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="512², 1 map, 15 instances")
+    ap.add_argument("--size", type=int, default=1024)
+    ap.add_argument("--maps", type=int, default=2, help="risk maps (seeds) per λ")
+    ap.add_argument("--repeat", type=int, default=5, help="runs per risk-map query (median)")
+    ap.add_argument("--instances", type=int, default=60, help="Moving AI instances per map")
+    ap.add_argument("--no-cold", action="store_true", help="skip the cold-compile timing")
+    args = ap.parse_args()
+    if args.quick:
+        args.size, args.maps, args.instances, args.repeat = 512, 1, 15, 3
+    if args.no_cold:
+        cold, cached = None, None
+        t0 = time.perf_counter()
+        warmup()
+        cached = (time.perf_counter() - t0) * 1e3
+    else:
+        cold, cached = startup_ms()
+        warmup()
+    missing = [n for n, m in (("scikit-image", route_through_array), ("pyastar2d", pyastar2d))
+               if m is None]
+    print(f"# skyroute planner benchmark ({os.cpu_count()} CPUs, load "
+          f"{os.getloadavg()[0]:.1f})\n")
+    if missing:
+        print(f"(not installed, column skipped: {', '.join(missing)})\n")
+    print(f"one-off start-up: cold JIT compile {fmt(cold, '.0f')} ms; "
+          f"later processes (numba cache) {cached:.0f} ms\n")
+    head = ["case", "skyroute ms", "skimage ms", "pyastar2d ms", "skimage/skyroute",
+            "pyastar2d/skyroute", "cost = optimum", "pyastar2d cost/opt"]
+    rows = bench_risk(args) + bench_movingai(args)
+    print("| " + " | ".join(head) + " |")
+    print("|" + "---|" * len(head))
+    for r in rows:
+        print("| " + " | ".join(r) + " |")
+    n = args.size
+    bpc = bytes_per_cell(risk_map(0, n, 4.0), (8, 8), (n - 9, n - 9))
+    print(f"\nworkspace: {bpc:.1f} bytes per cell measured (tracemalloc peak of one "
+          f"{n}² query, route included); {workspace_bytes_per_cell('dial')} B/cell for the "
+          f"bucket queue, {workspace_bytes_per_cell('heap')} B/cell for the heap, + the "
+          "caller's float64 cost map (8 B/cell, read in place)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
