@@ -25,14 +25,25 @@ def _check_probs(p: np.ndarray, what: str) -> np.ndarray:
     return p
 
 
+def _mean_probs(p: np.ndarray, what: str) -> np.ndarray:
+    """Float64 mean over samples, one sample at a time (no float64 copy of all n samples)."""
+    acc = np.zeros(p.shape[1:], dtype=np.float64)
+    for i in range(p.shape[0]):
+        acc += _check_probs(p[i], what)
+    return acc / p.shape[0]
+
+
 def mc_uncertainty(sample_probs: np.ndarray) -> np.ndarray:
     """``U(x) = (1/K) Σ_k Var_n(P(k|x))`` from ``(n, K, H, W)`` MC samples (population
     variance over the n samples), float64 ``(H, W)``: the U of the paper's Eq. 1."""
     p = np.asarray(sample_probs)
-    if p.ndim != 4:
-        raise SkyrouteError(f"sample_probs must be (n, K, H, W), got shape {p.shape}")
-    _check_probs(p, "sample_probs")
-    return p.astype(np.float64).var(axis=0).mean(axis=0)
+    if p.ndim != 4 or p.shape[0] == 0:
+        raise SkyrouteError(f"sample_probs must be (n, K, H, W), n >= 1, got shape {p.shape}")
+    mean = _mean_probs(p, "sample_probs")
+    sq = np.zeros_like(mean)
+    for i in range(p.shape[0]):
+        sq += (p[i] - mean) ** 2
+    return (sq / p.shape[0]).mean(axis=0)
 
 
 def class_weights(samples: np.ndarray, num_classes: int) -> np.ndarray:
@@ -60,8 +71,7 @@ def class_weights(samples: np.ndarray, num_classes: int) -> np.ndarray:
             raise SkyrouteError(
                 f"sample probabilities have {s.shape[1]} classes but {num_classes} class "
                 "costs are given")
-        _check_probs(s, "sample probabilities")
-        w = s.astype(np.float64).mean(axis=0)
+        w = _mean_probs(s, "sample probabilities")
         tot = w.sum(axis=0)
         if np.abs(tot - 1).max() > 1e-3:
             raise SkyrouteError("sample probabilities must sum to 1 over classes")
