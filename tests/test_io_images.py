@@ -22,6 +22,7 @@ def test_rgb_png_roundtrip(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["a.png"]
     out = read_image(tmp_path / "a.png")
     assert out.dtype == np.uint8 and np.array_equal(out, arr)
+    assert out.flags.writeable and out.flags.c_contiguous  # torch.from_numpy needs writable
 
 
 @pytest.mark.parametrize("mode", ["L", "RGBA", "P", "I;16"])

@@ -98,7 +98,7 @@ def _to_rgb(img) -> np.ndarray:
     if img.mode != "RGB":
         img = img.convert("RGBA").convert("RGB") if "A" in img.mode or img.mode == "P" \
             else img.convert("RGB")
-    return np.ascontiguousarray(np.asarray(img, dtype=np.uint8))
+    return np.array(img, dtype=np.uint8)  # a writable copy (np.asarray of PIL is read-only)
 
 
 def check_image_array(image: np.ndarray) -> np.ndarray:
