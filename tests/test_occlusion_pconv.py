@@ -168,7 +168,8 @@ def test_cli_train_and_evaluate(tiny_dataset, tmp_path, capsys):
     capsys.readouterr()
     code = main(["evaluate", "inpaint", "--data", str(tiny_dataset / "test"), "--weights",
                  str(out), "--segmenter", "none", "--methods", "none,mean,telea,pconv",
-                 "--figure", str(tmp_path / "fig.png"), "--json", str(tmp_path / "r.json")])
+                 "--figure", str(tmp_path / "fig.png"), "--json", str(tmp_path / "r.json"),
+                 "--threads", "1"])
     text = capsys.readouterr().out
     assert code == 0
     for m in ("none", "mean", "telea", "pconv"):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import shlex
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +24,9 @@ def register(cli: Any) -> None:
     p.add_argument("--mode", choices=("random", "paired"), default="paired",
                    help="random: ortho images + random holes (the paper's); paired: perspective "
                         "in, orthographic target (default)")
+    p.add_argument("--target", choices=("ground", "ortho"), default="ground",
+                   help="paired only: the top-down view with tree canopy taken away (ground, "
+                        "default) or the plain orthographic image (ortho)")
     p.add_argument("--epochs", type=int, default=40, help="crops per scene (default 40)")
     p.add_argument("--steps", type=int, default=None, help="exact step count (overrides --epochs)")
     p.add_argument("--batch", type=int, default=8)
@@ -52,6 +56,7 @@ def register(cli: Any) -> None:
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--json", default=None, help="also write the rows as JSON here")
     e.add_argument("--figure", default=None, help="write a comparison figure (PNG) of scene 0")
+    e.add_argument("--threads", type=int, default=2)
     e.set_defaults(handler=_evaluate_inpaint)
 
     m = cli.evaluate.add_parser(
@@ -69,19 +74,25 @@ def register(cli: Any) -> None:
     m.set_defaults(handler=_evaluate_mask)
 
 
-def load_scenes(folder: str, limit: int | None = None) -> list[Any]:
-    """The first ``limit`` scenes of a synthetic dataset folder, loaded into memory."""
+def iter_scenes(folder: str, limit: int | None = None) -> Iterator[Any]:
+    """The first ``limit`` scenes of a synthetic dataset folder, one at a time."""
     from skyroute.world.dataset import read_dataset
 
     ds = read_dataset(folder)
     n = len(ds) if limit is None else min(limit, len(ds))
     if n == 0:
         raise SkyrouteError(f"dataset {folder} holds no scenes")
-    scenes = [ds.load(i) for i in range(n)]
-    for field in ("ortho_image", "occluded", "ground_labels"):
-        if getattr(scenes[0], field, None) is None:
-            raise SkyrouteError(f"dataset {folder} has no {field}: need a synthetic dataset")
-    return scenes
+    for i in range(n):
+        scene = ds.load(i)
+        for field in ("ortho_image", "occluded", "ground_labels"):
+            if getattr(scene, field, None) is None:
+                raise SkyrouteError(f"dataset {folder} has no {field}: need a synthetic dataset")
+        yield scene
+
+
+def load_scenes(folder: str, limit: int | None = None) -> list[Any]:
+    """The first ``limit`` scenes of a synthetic dataset folder, loaded into memory."""
+    return list(iter_scenes(folder, limit))
 
 
 def _command(args: argparse.Namespace, names: list[str]) -> str:
@@ -108,19 +119,21 @@ def _train(args: argparse.Namespace) -> int:
         if getattr(args, name) < 1:
             raise SkyrouteError(f"--{name} must be >= 1")
     torch.set_num_threads(args.threads)
-    cfg = tr.TrainConfig(mode=args.mode, epochs=args.epochs, batch=args.batch, crop=args.crop,
-                         seed=args.seed)
-    scenes = load_scenes(args.data, args.scenes)
-    make = tr.paired_sample if args.mode == "paired" else tr.random_sample
-    samples = [make(s) for s in scenes]
-    seeds = [int(getattr(s, "seed", -1)) for s in scenes]
-    command = _command(args, ["data", "out", "mode", "epochs", "steps", "batch", "crop", "seed",
-                              "scenes", "time_limit", "val", "val_scenes", "threads"])
+    cfg = tr.TrainConfig(mode=args.mode, target=args.target, epochs=args.epochs,
+                         batch=args.batch, crop=args.crop, seed=args.seed)
+    samples, seeds = [], []
+    for scene in iter_scenes(args.data, args.scenes):  # keep only the views training needs
+        samples.append(tr.paired_sample(scene, target=args.target) if args.mode == "paired"
+                       else tr.random_sample(scene))
+        seeds.append(-1 if scene.seed is None else int(scene.seed))
+    command = _command(args, ["data", "out", "mode", "target", "epochs", "steps", "batch",
+                              "crop", "seed", "scenes", "time_limit", "val", "val_scenes",
+                              "threads"])
     card: dict[str, Any] = {
         "model": "pconv-unet inpainter (partial convolutions, Liu et al. 2018), GAN-trained",
         "mode": args.mode,
         "command": command,
-        "data": {"folder": args.data, "scenes": len(scenes), "seeds": [min(seeds), max(seeds)]},
+        "data": {"folder": args.data, "scenes": len(samples), "seeds": [min(seeds), max(seeds)]},
         "seed": args.seed,
         "config": cfg.net,
         "train": {k: v for k, v in vars(cfg).items() if k != "net"},
@@ -168,7 +181,7 @@ def _evaluate_inpaint(args: argparse.Namespace) -> int:
     from skyroute.occlusion.api import INPAINTERS, load_inpainter
     from skyroute.occlusion.evaluate import evaluate_inpainters, format_table
 
-    torch.set_num_threads(2)
+    torch.set_num_threads(max(1, args.threads))
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     for m in methods:
         if m != "none" and m not in INPAINTERS:

@@ -37,6 +37,7 @@ from skyroute.occlusion.pconv import (
 
 MODES = ("random", "paired")
 BUILDING = id_of("building")
+TREE = id_of("tree")
 
 
 @dataclass
@@ -44,6 +45,7 @@ class TrainConfig:
     """Everything that decides the trained weights (recorded in the model card)."""
 
     mode: str = "paired"
+    target: str = "ground"
     epochs: int = 40
     batch: int = 8
     crop: int = 128
@@ -70,17 +72,54 @@ class Sample:
     holes: tuple[np.ndarray, ...] = ()
 
 
-def paired_sample(scene: Any) -> Sample:
-    """Perspective in, orthographic out; holes: the true hidden ground, and the auto mask.
+def ground_view(
+    ortho_image: np.ndarray, ortho_labels: np.ndarray, ground_labels: np.ndarray
+) -> np.ndarray:
+    """The orthographic image with tree canopy taken away: what the ground itself looks like.
+
+    Top-down, a canopy still covers the road beneath it, and a UGV drives under canopy. Where
+    the orthographic view shows a tree but the ground is something else, each pixel takes the
+    colour of the nearest pixel where that ground class is seen directly (road continues as
+    road, a lane marking as marking). Classes never seen directly keep the canopy.
+    """
+    import cv2
+
+    src = np.asarray(ortho_image, np.uint8)
+    out = src.copy()
+    flat = src.reshape(-1, 3)
+    under = (ortho_labels == TREE) & (ground_labels != TREE)
+    for k in np.unique(ground_labels[under]):
+        seen = (ortho_labels == k) & (ground_labels == k)
+        if not seen.any():
+            continue
+        # Each seen pixel is its own label; the transform names the nearest for every pixel.
+        _, nearest = cv2.distanceTransformWithLabels(
+            (~seen).astype(np.uint8), cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
+        index = np.zeros(int(seen.sum()) + 1, np.int64)
+        index[nearest[seen]] = np.flatnonzero(seen)
+        fill = under & (ground_labels == k)
+        out[fill] = flat[index[nearest[fill]]]
+    return out
+
+
+def paired_sample(scene: Any, *, target: str = "ground") -> Sample:
+    """Perspective in, the view from straight above out; holes: the true hidden ground and
+    the automated mask.
 
     The auto mask (from the perspective ground-truth labels, camera kernel, trees and
     vehicles as occluders) is what the pipeline gives the network: inside it the target is
-    what an orthographic camera sees (road, or the roof or car standing there).
+    what a camera straight above sees (road, or the roof or car standing there). ``target``
+    ``"ground"`` also takes tree canopy away (`ground_view`); ``"ortho"`` keeps it.
     """
     hidden = np.asarray(scene.occluded, bool) & (np.asarray(scene.ground_labels) != BUILDING)
     auto = auto_mask(scene.labels, camera=getattr(scene, "camera", None), trees=True,
                      vehicles=True)
-    return Sample(np.asarray(scene.image), np.asarray(scene.ortho_image), (hidden, auto))
+    want = np.asarray(scene.ortho_image)
+    if target == "ground":
+        want = ground_view(want, np.asarray(scene.ortho_labels), np.asarray(scene.ground_labels))
+    elif target != "ortho":
+        raise SkyrouteError(f"unknown paired target {target!r}; known: ground, ortho")
+    return Sample(np.asarray(scene.image), want, (hidden, auto))
 
 
 def random_sample(scene: Any) -> Sample:
