@@ -46,7 +46,10 @@ def register(cli: Any) -> None:
     e.add_argument("--data", required=True, help="held-out dataset folder (e.g. data/test)")
     e.add_argument("--scenes", type=int, default=30, help="first N scenes (default 30)")
     e.add_argument("--methods", default="none,mean,patch,navier-stokes,telea,pconv",
-                   help="comma-separated; 'none' scores the unfilled image")
+                   help="comma-separated; 'none' scores the unfilled image, 'pconv-mc' "
+                        "pools the segmentations of several pconv samples")
+    e.add_argument("--pconv-samples", type=int, default=4,
+                   help="pconv fills pooled by 'pconv-mc' (default 4)")
     e.add_argument("--weights", default="default", help="pconv weights: shipped name or file")
     e.add_argument("--mask", choices=("true", "auto"), default="true",
                    help="fill the true hidden ground, or the automated mask (default true)")
@@ -70,6 +73,7 @@ def register(cli: Any) -> None:
     m.add_argument("--segmenter", default="default")
     m.add_argument("--samples", type=int, default=8)
     m.add_argument("--trees", action="store_true", help="count tree canopy as an occluder")
+    m.add_argument("--vehicles", action="store_true", help="count vehicles as occluders")
     m.add_argument("--json", default=None)
     m.set_defaults(handler=_evaluate_mask)
 
@@ -184,14 +188,16 @@ def _evaluate_inpaint(args: argparse.Namespace) -> int:
     torch.set_num_threads(max(1, args.threads))
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     for m in methods:
-        if m != "none" and m not in INPAINTERS:
-            raise SkyrouteError(f"unknown method {m!r}; known: none, {', '.join(INPAINTERS)}")
-    inpainter = load_inpainter(args.weights) if "pconv" in methods else None
+        if m not in ("none", "pconv-mc") and m not in INPAINTERS:
+            raise SkyrouteError(
+                f"unknown method {m!r}; known: none, pconv-mc, {', '.join(INPAINTERS)}")
+    uses_net = "pconv" in methods or "pconv-mc" in methods
+    inpainter = load_inpainter(args.weights) if uses_net else None
     segmenter = _load_segmenter(args.segmenter)
     scenes = load_scenes(args.data, args.scenes)
     rows = evaluate_inpainters(scenes, methods, inpainter=inpainter, segmenter=segmenter,
-                               mask_source=args.mask, seg_samples=args.samples, seed=args.seed,
-                               progress=True)
+                               mask_source=args.mask, seg_samples=args.samples,
+                               pconv_samples=args.pconv_samples, seed=args.seed, progress=True)
     print(f"{len(scenes)} scenes of {args.data}, mask: {args.mask}, "
           f"segmenter: {args.segmenter} ({args.samples} samples)")
     print(format_table(rows, ["method", "l1", "psnr", "road_iou", "road_iou_image", "u_in",
@@ -231,11 +237,13 @@ def _evaluate_mask(args: argparse.Namespace) -> int:
             raise SkyrouteError("--labels segmenter needs a segmenter")
         label_maps = [seg.predict(s.image, samples=args.samples, seed=i).labels
                       for i, s in enumerate(scenes)]
-    rows = evaluate_masks(scenes, kernels, label_maps=label_maps, trees=args.trees)
+    rows = evaluate_masks(scenes, kernels, label_maps=label_maps, trees=args.trees,
+                          vehicles=args.vehicles)
     from skyroute.occlusion.masks import kernel_from_camera
 
     sides = sorted({kernel_from_camera(s.camera) for s in scenes})
-    print(f"{len(scenes)} scenes of {args.data}, labels: {args.labels}, trees: {args.trees}; "
+    print(f"{len(scenes)} scenes of {args.data}, labels: {args.labels}, trees: {args.trees}, "
+          f"vehicles: {args.vehicles}; "
           f"camera-derived kernel sides: {', '.join(map(str, sides))}")
     print(format_table(rows, ["mask", "recall", "precision", "masked_frac"]))
     if args.json:

@@ -63,6 +63,7 @@ def evaluate_masks(
     *,
     label_maps: Sequence[np.ndarray] | None = None,
     trees: bool = False,
+    vehicles: bool = False,
 ) -> list[dict[str, Any]]:
     """Recall/precision of ``auto_mask`` per kernel (``None`` = derived from the camera).
 
@@ -73,7 +74,9 @@ def evaluate_masks(
     for i, scene in enumerate(scenes):
         labels = scene.labels if label_maps is None else label_maps[i]
         for k, score in zip(kernels, scores, strict=True):
-            score.add(auto_mask(labels, kernel=k, camera=scene.camera, trees=trees), scene)
+            mask = auto_mask(labels, kernel=k, camera=scene.camera, trees=trees,
+                             vehicles=vehicles)
+            score.add(mask, scene)
     return [s.row() for s in scores]
 
 
@@ -133,6 +136,7 @@ def evaluate_inpainters(
     segmenter: Any = None,
     mask_source: str = "true",
     seg_samples: int = 8,
+    pconv_samples: int = 4,
     seed: int = 0,
     progress: bool = False,
 ) -> list[dict[str, Any]]:
@@ -141,7 +145,9 @@ def evaluate_inpainters(
     ``mask_source``: ``"true"`` fills the true hidden ground (isolates inpainting quality);
     ``"auto"`` fills the automated mask built from the segmenter's labels (the pipeline;
     ground-truth labels without a segmenter). Scores are taken inside the hidden ground
-    that the hole covers. Method ``"none"`` scores the unfilled perspective image.
+    that the hole covers. Method ``"none"`` scores the unfilled perspective image;
+    ``"pconv-mc"`` segments ``pconv_samples`` pconv fills and pools their samples (L1 and
+    PSNR of the first fill).
     """
     import time
 
@@ -164,16 +170,47 @@ def evaluate_inpainters(
         region = hole & hidden
         for m in methods:
             t0 = time.perf_counter()
-            if m == "none" or not hole.any() or hole.all():
-                out = image
+            if m == "pconv-mc":
+                fills = inpaint_samples(image, hole, inpainter, pconv_samples, seed + i)
+            elif m == "none" or not hole.any() or hole.all():
+                fills = image[None]
             else:
-                out = inpaint(image, hole, m, seed=seed + i, inpainter=inpainter)
+                fills = inpaint(image, hole, m, seed=seed + i, inpainter=inpainter)[None]
             scores[m].seconds += (time.perf_counter() - t0) / len(scenes)
-            scores[m].add_fill(out, np.asarray(scene.ortho_image), region)
+            scores[m].add_fill(fills[0], np.asarray(scene.ortho_image), region)
             if segmenter is not None:
-                pred = segmenter.predict(out, samples=seg_samples, seed=seed + i)
-                scores[m].add_segmentation(pred.labels, pred.uncertainty, scene, hole, region)
+                labels, unc = segment_fills(segmenter, fills, seg_samples, seed + i)
+                scores[m].add_segmentation(labels, unc, scene, hole, region)
     return [s.row() for s in scores.values()]
+
+
+def inpaint_samples(image, hole, inpainter, n: int, seed: int) -> np.ndarray:
+    """``(n,H,W,3)`` pconv fills that differ by its test-time dropout."""
+    if inpainter is None:
+        from skyroute.occlusion.api import load_inpainter
+
+        inpainter = load_inpainter()
+    if not hole.any() or hole.all():
+        return image[None]
+    out = inpainter.inpaint(image, hole, seed=seed, samples=n)
+    return out if n > 1 else out[None]
+
+
+def segment_fills(segmenter, fills: np.ndarray, samples: int, seed: int):
+    """Labels and uncertainty (Eq. 1's U) pooled over several fills' MC-dropout samples.
+
+    With one fill this is the segmenter's own prediction; with several, the variance runs
+    over fills and dropout together, so the inpainting's doubt reaches the planner.
+    """
+    if len(fills) == 1:
+        pred = segmenter.predict(fills[0], samples=samples, seed=seed)
+        return pred.labels, pred.uncertainty
+    per = max(1, samples // len(fills))
+    probs = np.concatenate([
+        segmenter.predict(f, samples=per, seed=seed + j, keep_samples=True).sample_probs
+        for j, f in enumerate(fills)])
+    mean = probs.mean(axis=0)
+    return mean.argmax(axis=0).astype(np.uint8), probs.var(axis=0).mean(axis=0)
 
 
 def format_table(rows: list[dict[str, Any]], columns: Sequence[str]) -> str:

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from skyroute.classes import colorize
-from skyroute.occlusion.api import inpaint
+from skyroute.occlusion.api import INPAINTERS, inpaint
 from skyroute.occlusion.evaluate import hidden_ground
 from skyroute.occlusion.masks import auto_mask
 
@@ -36,7 +36,7 @@ def inpaint_figure(
     shown = np.where(hole[..., None], (0.5 * image + [127, 0, 0]).astype(np.uint8), image)
     panels = [("input + hole", shown)]
     for m in methods:
-        if m != "none":
+        if m in INPAINTERS:
             panels.append((m, inpaint(image, hole, m, seed=seed, inpainter=inpainter)))
     panels.append(("orthographic truth", np.asarray(scene.ortho_image)))
     rows = 2 if segmenter is not None else 1
