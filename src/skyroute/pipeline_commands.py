@@ -155,6 +155,19 @@ def read_camera(path: str | None):
     return Camera.from_dict(doc)
 
 
+def _passive_threads() -> None:
+    """Let idle OpenMP threads sleep instead of spinning (unless the user chose otherwise).
+
+    Must run before torch is first imported. On a machine whose cores are busy (other jobs,
+    training), spinning threads fight over the cores: measured here, the pconv inpainter on
+    512² took 2.2-2.7 s with spinning threads and 0.3 s with passive ones, the 20-sample
+    segmentation 3.5 s and 1.6 s.
+    """
+    import os
+
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+
 def _progress(quiet: bool):
     if quiet or not sys.stderr.isatty():
         return None
@@ -171,6 +184,7 @@ def _note(msg: str) -> None:
 def plan_command(args: argparse.Namespace) -> int:
     """Handler of `skyroute plan`: check everything cheap, then run, then write all files."""
     t0 = time.perf_counter()
+    _passive_threads()
     from skyroute.io.frames import MapFrame
     from skyroute.io.outdir import StagedDir
     from skyroute.pipeline import RISKS, check_lambda
@@ -328,6 +342,7 @@ def demo_command(args: argparse.Namespace) -> int:
     from skyroute.io.outdir import StagedDir
     from skyroute.world.seeds import TEST
 
+    _passive_threads()
     if args.seed is None:
         seed = random.SystemRandom().randrange(TEST.start, TEST.stop)
     else:
