@@ -214,6 +214,11 @@ def plan_command(args: argparse.Namespace) -> int:
     out = StagedDir(args.out).open()
     try:
         t = time.perf_counter()
+        import skyroute.occlusion  # noqa: F401  (cv2; timed here, not inside a stage)
+        import skyroute.planning  # noqa: F401  (numba)
+
+        t_import = time.perf_counter() - t
+        t = time.perf_counter()
         image, frame = _read_input(args.image)
         t_read = time.perf_counter() - t
         h, w = image.shape[:2]
@@ -251,7 +256,7 @@ def plan_command(args: argparse.Namespace) -> int:
                   "camera": camera.to_dict() if camera is not None else None,
                   "kernel": kernel, "snap": bool(args.snap),
                   "mask_file": args.mask, "metres_per_pixel_source": mpp_source}
-        timings = {"read": t_read, **result.timings}
+        timings = {"import_cv2_numba": t_import, "read": t_read, **result.timings}
         files = route_files(result, frame=frame, metres_per_pixel=mpp, inputs=inputs,
                             timings=timings)
         timings["write"] = time.perf_counter() - t
