@@ -426,13 +426,13 @@ def plan_routes(
         raise SkyrouteError("plan_routes needs at least one lambda")
     if risk not in RISKS:
         raise SkyrouteError(f"unknown risk measure {risk!r}; known: {', '.join(RISKS)}")
+    shape = (image.image if isinstance(image, Perception) else np.asarray(image)).shape[:2]
+    asked = [(check_cell(s, shape, "start"), check_cell(g, shape, "goal")) for s, g in pairs]
     if isinstance(image, Perception):
         perception = image
     else:
-        perception = perceive(image, keep_samples=risk == "cvar", progress=progress,
-                              **perceive_options)
-    shape = perception.image.shape[:2]
-    asked = [(check_cell(s, shape, "start"), check_cell(g, shape, "goal")) for s, g in pairs]
+        perceive_options.setdefault("keep_samples", risk == "cvar")
+        perception = perceive(image, progress=progress, **perceive_options)
     costs = _class_costs(class_costs)
     labels = perception.prediction.labels
     results: list[RouteResult] = []

@@ -42,7 +42,7 @@ def register(cli) -> None:
     p.add_argument("--coords", default="pixel", metavar="pixel|map",
                    help="pixel: --start/--goal are row,col (default); map: x,y in the "
                         "GeoTIFF's map coordinates")
-    p.add_argument("--lam", default=str(DEFAULT_LAMBDA), metavar="L",
+    p.add_argument("--lam", default=None, metavar="L",
                    help=f"risk weight lambda >= 0 (default {DEFAULT_LAMBDA:g})")
     p.add_argument("--inpaint", default="pconv", metavar="METHOD",
                    help="pconv (default), none (plan on the raw image), navier-stokes, telea, "
@@ -187,9 +187,9 @@ def plan_command(args: argparse.Namespace) -> int:
     _passive_threads()
     from skyroute.io.frames import MapFrame
     from skyroute.io.outdir import StagedDir
-    from skyroute.pipeline import RISKS, check_lambda
+    from skyroute.pipeline import DEFAULT_LAMBDA, RISKS, check_lambda
 
-    lam = check_lambda(parse_number(args.lam, "--lam"))
+    lam = check_lambda(DEFAULT_LAMBDA if args.lam is None else parse_number(args.lam, "--lam"))
     if args.coords not in ("pixel", "map"):
         raise SkyrouteError(f"--coords must be pixel or map, got {args.coords!r}")
     pixel = args.coords == "pixel"
@@ -275,6 +275,8 @@ def plan_command(args: argparse.Namespace) -> int:
         raise
     for note in result.notes:
         _note(note)
+    if args.risk == "cvar" and args.lam is not None and not args.quiet:
+        _note("--lam is not used with --risk cvar (the risk is in the CVaR of the samples)")
     if mpp_source == "assumed" and not args.quiet:
         _note(f"resolution unknown: assumed {mpp} m per pixel (give --resolution or --camera)")
     if not args.quiet:
