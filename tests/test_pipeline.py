@@ -72,6 +72,21 @@ def test_auto_mask_and_inpainting():
     assert "inpaint" not in r2.timings
 
 
+def test_auto_mask_options():
+    lab, img = loop_city()
+    lab2 = lab.copy()
+    lab2[11:14, 40:44] = 6  # a vehicle on the road, near the lane marking
+    from skyroute.classes import colorize
+
+    img2 = colorize(lab2)
+    plain = perceive(img2, inpainter="telea", samples=2, models=_models(False))
+    cars = perceive(img2, masker="auto-vehicles", inpainter="telea", samples=2,
+                    models=_models(False))
+    vehicle = lab2 == 6
+    assert not plain.mask[vehicle].any() and cars.mask[vehicle].all()
+    assert cars.masker == "auto-vehicles"
+
+
 def test_manual_mask():
     lab, img = loop_city()
     mask = np.zeros(lab.shape, bool)

@@ -29,7 +29,7 @@ DEFAULT_LAMBDA = 100.0
 #: MC samples of the first segmentation, whose labels only feed the auto mask.
 MASK_SAMPLES = 2
 RISKS = ("mean-var", "cvar")
-MASKERS = ("auto", "auto-trees")
+MASKERS = ("auto", "auto-trees", "auto-vehicles", "auto-trees-vehicles")
 Progress = Callable[[str], None]
 
 
@@ -186,7 +186,8 @@ def perceive(
     ----------
     image : `uint8 (H,W,3)` RGB.
     masker : "auto" (the paper's mask: buildings near lane markings), "auto-trees" (tree
-        canopy counts as an occluder too), or a bool `(H,W)` array (a hand-drawn mask).
+        canopy counts as an occluder too), "auto-vehicles" (vehicles too),
+        "auto-trees-vehicles", or a bool `(H,W)` array (a hand-drawn mask).
     inpainter : "none" (plan on the raw image: the paper's baseline) or a name from
         `skyroute.occlusion.INPAINTERS`.
     samples : MC-dropout samples of the final segmentation (the paper: 20).
@@ -223,7 +224,7 @@ def perceive(
             timings["segment_for_mask"] = time.perf_counter() - t
             t = time.perf_counter()
             mask = auto_mask(pre.labels, kernel=kernel, camera=camera,
-                             trees=masker == "auto-trees")
+                             trees="trees" in masker, vehicles="vehicles" in masker)
         else:
             t = time.perf_counter()
             _, mask = check_inputs(image, masker)

@@ -50,6 +50,8 @@ def register(cli) -> None:
     p.add_argument("--mask", default=None, metavar="FILE",
                    help="hand-drawn mask image (non-black = inpaint) instead of the auto mask")
     p.add_argument("--trees", action="store_true", help="auto mask: trees occlude roads too")
+    p.add_argument("--vehicles", action="store_true",
+                   help="auto mask: vehicles occlude roads too")
     p.add_argument("--kernel", default=None, metavar="PX",
                    help="auto mask dilation kernel in pixels (default from --camera, else 151)")
     p.add_argument("--risk", default="mean-var", metavar="mean-var|cvar",
@@ -236,7 +238,8 @@ def plan_command(args: argparse.Namespace) -> int:
         mpp, mpp_source = _metres_per_pixel(resolution, camera, frame)
         if frame is None:
             frame = MapFrame.local(h, mpp)
-        masker: Any = "auto-trees" if args.trees else "auto"
+        masker: Any = "auto" + ("-trees" if args.trees else "") \
+            + ("-vehicles" if args.vehicles else "")
         if args.mask is not None:
             from skyroute.occlusion import read_mask
 
