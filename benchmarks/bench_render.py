@@ -1,10 +1,12 @@
 """Render speed of the synthetic city: table of times at 256/512/1024 pixels.
 
-Columns (median of --repeat runs, seconds): ``layout`` (procedural city → 2.5D world),
-``trace`` (numba ray march: what each pixel sees), ``render`` (trace + shadows + colours,
-both views), ``scene`` (make_scene end to end), and two baselines measured in the same run:
-``ortho`` (top-down render with shadows, no perspective) and ``numpy trace`` (the same ray
-march vectorised in plain numpy over all pixels at once). ``x numpy`` = numpy trace / trace.
+Columns (median of --repeat runs, wall / CPU seconds): ``layout`` (procedural city → 2.5D
+world), ``trace`` (numba ray march with empty-space skipping: what each pixel sees),
+``render`` (trace + shadows + colours, both views), ``scene`` (make_scene end to end), and
+baselines measured in the same run: ``ortho`` (top-down render with shadows, no
+perspective), ``dense`` (the numba march evaluating every sample; identical result) and
+``numpy`` (the march vectorised in plain numpy over all pixels at once). The ratios are of
+CPU time against ``trace``.
 
     .venv/bin/python benchmarks/bench_render.py [--sizes 256 512 1024] [--repeat 3]
 """
@@ -52,13 +54,16 @@ def numpy_trace(world, camera) -> np.ndarray:
     return kind
 
 
-def _median_time(fn, repeat: int) -> float:
-    times = []
+def _median_time(fn, repeat: int) -> tuple[float, float]:
+    """Median wall-clock and CPU seconds of ``fn()`` (CPU time is what a busy, shared
+    machine does not distort)."""
+    walls, cpus = [], []
     for _ in range(repeat):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
+        walls.append(time.perf_counter() - t)
+        cpus.append(time.process_time() - c)
+    return statistics.median(walls), statistics.median(cpus)
 
 
 def main() -> None:
@@ -69,25 +74,31 @@ def main() -> None:
     args = ap.parse_args()
 
     make_scene(args.seed, 64)  # compile / load the numba kernels outside the timings
-    print(f"{'size':>6} {'layout':>8} {'trace':>8} {'render':>8} {'scene':>8} "
-          f"{'ortho':>8} {'numpy trace':>12} {'x numpy':>8}")
+    cols = ["layout", "trace", "render", "scene", "ortho", "dense", "numpy"]
+    print("seconds, median of", args.repeat, "runs, as wall / cpu")
+    print(f"{'size':>5} " + " ".join(f"{c:>13}" for c in cols)
+          + f" {'dense/trace':>11} {'numpy/trace':>11}")
     for n in args.sizes:
         cam = _camera_from(n, dict(CAMERA_DEFAULTS))
         world = generate_world(np.random.default_rng(args.seed), n, cam.metres_per_pixel)
-        t_layout = _median_time(
-            lambda n=n, cam=cam: generate_world(np.random.default_rng(args.seed), n,
-                                                cam.metres_per_pixel), args.repeat)
-        t_trace = _median_time(lambda w=world, c=cam: trace(w, c), args.repeat)
-        t_render = _median_time(lambda w=world, c=cam: render_world(w, c), args.repeat)
-        t_scene = _median_time(lambda n=n: make_scene(args.seed, n), args.repeat)
-        t_ortho = _median_time(lambda w=world, c=cam: render_ortho_only(w, c), args.repeat)
-        ref = numpy_trace(world, cam)
         fast = trace(world, cam)["kind"]
-        agree = float(((ref == GROUND) == (fast == GROUND)).mean())
-        t_np = _median_time(lambda w=world, c=cam: numpy_trace(w, c), max(1, args.repeat - 1))
-        print(f"{n:>6} {t_layout:>8.3f} {t_trace:>8.3f} {t_render:>8.3f} {t_scene:>8.3f} "
-              f"{t_ortho:>8.3f} {t_np:>12.3f} {t_np / t_trace:>8.1f}"
-              f"   (occlusion agrees on {100 * agree:.2f}% of pixels)")
+        assert np.array_equal(fast, trace(world, cam, dense=True)["kind"])
+        agree = float(((numpy_trace(world, cam) == GROUND) == (fast == GROUND)).mean())
+        few = max(1, args.repeat - 1)
+        t = {
+            "layout": _median_time(lambda n=n, cam=cam: generate_world(
+                np.random.default_rng(args.seed), n, cam.metres_per_pixel), args.repeat),
+            "trace": _median_time(lambda w=world, c=cam: trace(w, c), args.repeat),
+            "render": _median_time(lambda w=world, c=cam: render_world(w, c), args.repeat),
+            "scene": _median_time(lambda n=n: make_scene(args.seed, n), args.repeat),
+            "ortho": _median_time(lambda w=world, c=cam: render_ortho_only(w, c), args.repeat),
+            "dense": _median_time(lambda w=world, c=cam: trace(w, c, dense=True), few),
+            "numpy": _median_time(lambda w=world, c=cam: numpy_trace(w, c), few),
+        }
+        cells = " ".join(f"{t[c][0]:>6.3f}/{t[c][1]:<6.3f}" for c in cols)
+        print(f"{n:>5} {cells} {t['dense'][1] / t['trace'][1]:>11.1f} "
+              f"{t['numpy'][1] / t['trace'][1]:>11.1f}   (numpy march agrees on "
+              f"{100 * agree:.2f}% of occlusion)")
 
 
 if __name__ == "__main__":

@@ -154,6 +154,19 @@ def test_wall_pixels_are_seen_off_centre():
     assert (t2["kind"] == 2).sum() < (t["kind"] == 2).sum() / 4
 
 
+def test_skipping_march_equals_dense_march(scenes):
+    from skyroute.world.layout import generate_world
+
+    worlds = [generate_world(np.random.default_rng(s), 160, 0.25) for s in (11, 4)]
+    worlds.append(World.empty(96, ROAD).add_box(10, 60, 18, 68, 20.0).add_tree(50, 30, 6, 9.0))
+    for w in worlds:
+        cam = Camera.from_gsd(100.0, 0.25, w.size) if w.size == 160 else Camera(40.0, 70.0, 96)
+        fast, dense = trace(w, cam), trace(w, cam, dense=True)
+        assert (dense["kind"] != 0).any()
+        for k in fast:
+            assert np.array_equal(fast[k], dense[k]), k
+
+
 def test_camera_helpers():
     cam = Camera(100.0, 90.0, 200)
     assert math.isclose(cam.metres_per_pixel, 1.0)

@@ -43,6 +43,15 @@ def test_dataset_resumes_without_rewriting(tmp_path):
     assert len(read_dataset(tmp_path)) == 2
 
 
+def test_dataset_rewrites_scenes_made_with_other_options(tmp_path):
+    make_dataset(tmp_path, [3], size=48, progress=False)
+    before = read_dataset(tmp_path).load(0)
+    make_dataset(tmp_path, [3], size=48, progress=False, altitude_m=150.0)
+    after = read_dataset(tmp_path).load(0)
+    assert after.camera.altitude_m == 150.0 != before.camera.altitude_m
+    assert not np.array_equal(after.image, before.image)
+
+
 def test_incomplete_scene_is_not_listed(tmp_path):
     make_dataset(tmp_path, [3, 4], size=48, progress=False)
     (tmp_path / "scenes" / f"{scene_name(4)}.json").unlink()  # as if killed mid-scene

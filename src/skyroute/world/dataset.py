@@ -51,8 +51,14 @@ def _save_png(path: Path, arr: np.ndarray) -> None:
         Image.fromarray(arr).save(tmp, format="PNG", compress_level=3)
 
 
-def write_scene(root: str | os.PathLike, scene, name: str | None = None) -> str:
-    """Write every view of one scene into a dataset folder; returns its name."""
+def _jsonable(options: dict) -> dict:
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in sorted(options.items())}
+
+
+def write_scene(root: str | os.PathLike, scene, name: str | None = None,
+                options: dict | None = None) -> str:
+    """Write every view of one scene into a dataset folder; returns its name. ``options``
+    (the make_scene options used) are recorded beside the camera and seed."""
     root = Path(root)
     name = scene_name(scene.seed) if name is None else name
     for d in ("images", "labels", *OPTIONAL, "scenes"):
@@ -66,6 +72,8 @@ def write_scene(root: str | os.PathLike, scene, name: str | None = None) -> str:
     cm = np.clip(np.rint(np.asarray(scene.heights, np.float64) * 100), 0, 65535)
     _save_png(root / "heights" / f"{name}.png", cm.astype(np.uint16))
     meta = {"name": name, "seed": int(scene.seed), "camera": scene.camera.to_dict()}
+    if options:
+        meta["options"] = _jsonable(options)
     write_text(root / "scenes" / f"{name}.json", json.dumps(meta, indent=2))
     return name
 
@@ -93,16 +101,16 @@ def make_dataset(out: str | os.PathLike, seeds: Iterable[int], size: int = 512,
         if meta_path.exists():
             try:
                 meta = json.loads(meta_path.read_text())
-                if meta.get("seed") == s and meta["camera"]["size"] == size:
+                if (meta.get("seed") == s and meta["camera"]["size"] == size
+                        and meta.get("options", {}) == _jsonable(options)):
                     names.append(name)
                     continue
             except (ValueError, KeyError):
                 pass
-        write_scene(out, make_scene(s, size, **options), name)
+        write_scene(out, make_scene(s, size, **options), name, options)
         names.append(name)
     manifest = {"seeds": [seeds[0], seeds[-1]], "count": len(seeds), "size": size,
-                "options": {k: list(v) if isinstance(v, tuple) else v
-                            for k, v in options.items()}}
+                "options": _jsonable(options)}
     write_text(out / "dataset.json", json.dumps(manifest, indent=2))
     return names
 

@@ -276,18 +276,22 @@ def generate_world(rng: np.random.Generator, size: int, metres_per_pixel: float,
     gl[road] = ROAD
     gl[gap] = VEG
 
-    # ----- lane markings
+    # ----- lane markings (computed on road pixels only)
     line = 0.17  # half width of a painted line, metres
     yellow = rng.random() < 0.4
     cw_u = rng.random((nu, nv)) < 0.6  # crosswalks at junctions
-    junc_v = (np.abs(dv) < half_v + rsv[kv] + 4.5) & pv  # near a crossing h-road
-    junc_u = (np.abs(du) < half_u + rsu[ku] + 4.5) & pu
+    ri = np.nonzero(road)
+    sdu, sdv, sku, skv = du[ri], dv[ri], ku[ri], kv[ri]
+    shu, shv = half_u[ri], half_v[ri]
+    junc_v = (np.abs(sdv) < shv + rsv[skv] + 4.5) & pv[ri]  # near a crossing h-road
+    junc_u = (np.abs(sdu) < shu + rsu[sku] + 4.5) & pu[ri]
     dash_ph = rng.uniform(0, 10, 2)
-    centre_marks = np.zeros((n, n), bool)
-    marks = np.zeros((n, n), bool)
-    for (d, along, half, on_road, junc, k, kk, ph) in (
-        (du, V, half_u, road_u, junc_v, ku, kv, dash_ph[0]),
-        (dv, U, half_v, road_v, junc_u, kv, ku, dash_ph[1]),
+    key = cw_u[sku, skv]
+    marks_r = np.zeros(len(sdu), bool)
+    centre_r = np.zeros(len(sdu), bool)
+    for (d, along, half, on_road, junc, ph, other_d, other_half, other_walk) in (
+        (sdu, V[ri], shu, road_u[ri], junc_v, dash_ph[0], sdv, shv, rsv[skv]),
+        (sdv, U[ri], shv, road_v[ri], junc_u, dash_ph[1], sdu, shu, rsu[sku]),
     ):
         ad = np.abs(d)
         wide = half >= 6.0
@@ -299,69 +303,79 @@ def generate_world(rng: np.random.Generator, size: int, metres_per_pixel: float,
         lanes = wide & (np.abs(ad - half / 2) < line) & (((along + ph) % 9.0) < 3.0)
         m = on_road & ~junc & (edge | centre | lanes)
         # crosswalk stripes just outside the junction
-        other = np.abs(dv if d is du else du)
-        other_half = half_v if d is du else half_u
-        other_walk = rsv[kv] if d is du else rsu[ku]
+        other = np.abs(other_d)
         band = (other > other_half + other_walk * 0.2 + 0.6) & \
                (other < other_half + other_walk * 0.2 + 3.6)
-        key = cw_u[k, kk] if d is du else cw_u[kk, k]
         zebra = on_road & junc & band & key & ((d % 1.2) < 0.6) & (ad < half - 0.3)
-        marks |= m | zebra
-        centre_marks |= on_road & ~junc & centre
+        marks_r |= m | zebra
+        centre_r |= on_road & ~junc & centre
+    marks = np.zeros((n, n), bool)
+    centre_marks = np.zeros((n, n), bool)
+    marks[ri] = marks_r
+    centre_marks[ri] = centre_r
     # parking stalls
-    a_loc = U - (ru[bu] + rwu[bu] / 2 + rsu[bu])
-    b_loc = V - (rv[bv] + rwv[bv] / 2 + rsv[bv])
+    pi = np.nonzero(interior & (bt == 2))
+    pbu, pbv = bu[pi], bv[pi]
+    a_loc = U[pi] - (ru[pbu] + rwu[pbu] / 2 + rsu[pbu])
+    b_loc = V[pi] - (rv[pbv] + rwv[pbv] / 2 + rsv[pbv])
     bm = b_loc % 13.0
-    stall = interior & (bt == 2) & ((a_loc % 2.6) < 0.15) & \
-        (((bm > 0.5) & (bm < 5.5)) | ((bm > 7.5) & (bm < 12.5)))
-    marks |= stall
+    stall = ((a_loc % 2.6) < 0.15) & (((bm > 0.5) & (bm < 5.5)) | ((bm > 7.5) & (bm < 12.5)))
+    marks[pi] |= stall
     gl[marks] = MARK
 
-    # ----- ground albedo
+    # ----- ground albedo (each class computed on its own pixels)
     rgb = w.ground_rgb
     low = _noise(rng, n, 20.0 / mpp)
     mid = _noise(rng, n, 3.0 / mpp)
     fine = _fine(rng, n)
     road_base = rng.uniform(72.0, 108.0)
     road_var = rng.uniform(-9.0, 9.0, nu + nv)
-    rid = np.where(road_u, ku, nu + kv)
     tint = rng.uniform(-4, 4, 3)
-    g = road_base + road_var[rid] + 7.0 * low + 3.0 * mid + 4.5 * fine
-    patch = (_noise(rng, n, 6.0 / mpp) > 0.55) & (rng.random() < 0.7)
-    g = g - 14.0 * patch
     is_road = (gl == ROAD) | (gl == MARK)
+    ii = np.nonzero(is_road)
+    rid = np.where(road_u[ii], ku[ii], nu + kv[ii])
+    g_r = road_base + road_var[rid] + 7.0 * low[ii] + 3.0 * mid[ii] + 4.5 * fine[ii]
+    patch = (_noise(rng, n, 6.0 / mpp) > 0.55) & (rng.random() < 0.7)
+    g_r = g_r - 14.0 * patch[ii]
+    g = np.zeros((n, n), g_r.dtype)
+    g[ii] = g_r
     for ch in range(3):
-        rgb[..., ch] = np.where(is_road, g + tint[ch] + (ch == 2) * 3.0, rgb[..., ch])
+        rgb[..., ch][ii] = g_r + tint[ch] + (ch == 2) * 3.0
     # sidewalks: slabs with joints, kerb line
     sw_base = rng.uniform(150.0, 195.0)
-    joint = ((U % 1.5) < 0.12) | ((V % 1.5) < 0.12)
-    s = sw_base + 6.0 * low + 4.0 * fine - 18.0 * joint
-    kerb = walk & (((np.abs(du) - half_u) < 0.3) & pu & (np.abs(du) > half_u) |
-                   ((np.abs(dv) - half_v) < 0.3) & pv & (np.abs(dv) > half_v))
+    wi = np.nonzero(gl == WALK)
+    uw, vw, adu, adv = U[wi], V[wi], np.abs(du[wi]), np.abs(dv[wi])
+    hu_w, hv_w = half_u[wi], half_v[wi]
+    joint = ((uw % 1.5) < 0.12) | ((vw % 1.5) < 0.12)
+    s = sw_base + 6.0 * low[wi] + 4.0 * fine[wi] - 18.0 * joint
+    kerb = walk[wi] & (((adu - hu_w) < 0.3) & pu[wi] & (adu > hu_w) |
+                       ((adv - hv_w) < 0.3) & pv[wi] & (adv > hv_w))
     s = s + 25.0 * kerb
     swt = np.array([1.0, 0.98, 0.93])
-    m = gl == WALK
     for ch in range(3):
-        rgb[..., ch] = np.where(m, s * swt[ch], rgb[..., ch])
+        rgb[..., ch][wi] = s * swt[ch]
     # vegetation: per-block grass colour, dirt patches
     grass = np.array([rng.uniform(70, 105), rng.uniform(110, 145), rng.uniform(45, 70)])
-    gvar = rng.uniform(-12, 12, (nu, nv))[bu, bv]
+    gvar_tab = rng.uniform(-12, 12, (nu, nv))
     dirt = np.clip(_noise(rng, n, 5.0 / mpp) - 0.45, 0, 1) * 2.0
-    m = gl == VEG
+    vi = np.nonzero(gl == VEG)
+    gvar, dirt_v = gvar_tab[bu[vi], bv[vi]], dirt[vi]
+    low_v, mid_v, fine_v = low[vi], mid[vi], fine[vi]
     dirt_col = np.array([120.0, 105.0, 80.0])
     for ch in range(3):
-        val = grass[ch] + gvar * (1.0 if ch == 1 else 0.6) + 12.0 * low + 8.0 * mid + 7.0 * fine
-        val = val * (1 - dirt) + dirt_col[ch] * dirt
-        rgb[..., ch] = np.where(m, val, rgb[..., ch])
+        val = grass[ch] + gvar * (1.0 if ch == 1 else 0.6) + 12.0 * low_v + 8.0 * mid_v \
+            + 7.0 * fine_v
+        val = val * (1 - dirt_v) + dirt_col[ch] * dirt_v
+        rgb[..., ch][vi] = val
     # markings: white (or yellow centre lines), worn
-    wear = 0.82 + 0.1 * mid + 0.05 * fine
+    mi = np.nonzero(gl == MARK)
+    wear = 0.82 + 0.1 * mid[mi] + 0.05 * fine[mi]
     white = np.array([228.0, 228.0, 220.0])
     yel = np.array([222.0, 182.0, 60.0])
-    m = gl == MARK
+    cm = centre_marks[mi] & yellow
     for ch in range(3):
-        col = np.where(centre_marks & yellow, yel[ch], white[ch])
-        val = col * wear + g * (1 - wear)
-        rgb[..., ch] = np.where(m, val, rgb[..., ch])
+        col = np.where(cm, yel[ch], white[ch])
+        rgb[..., ch][mi] = col * wear + g[mi] * (1 - wear)
 
     # ----- buildings
     uvec, vvec = _rot_vectors(theta)

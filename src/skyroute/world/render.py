@@ -26,7 +26,7 @@ GROUND, ROOF, WALL, HIGH = 0, 1, 2, 3
 
 
 @numba.njit(cache=True, nogil=True)
-def _trace(low_h, high_bot, high_top, altitude, hmax, kind, hit_r, hit_c, hit_h):
+def _trace_dense(low_h, high_bot, high_top, altitude, hmax, kind, hit_r, hit_c, hit_h):
     n = low_h.shape[0]
     half = n / 2.0
     for r in range(n):
@@ -85,11 +85,117 @@ def _trace(low_h, high_bot, high_top, altitude, hmax, kind, hit_r, hit_c, hit_h)
                 pc_prev = ic
 
 
+
+TILE = 8  # empty-space skipping: tile side in pixels
+
+
 @numba.njit(cache=True, nogil=True)
-def _shadows(low_h, high_bot, high_top, sun_r, sun_c, rise, hmax,
+def _trace(low_h, high_bot, high_top, tmax3, altitude, hmax, kind, hit_r, hit_c, hit_h):
+    """The march of :func:`_trace_dense`, skipping samples that provably hit nothing: while
+    the ray is higher than everything within one tile of it (``tmax3``: tile maxima dilated
+    by one tile), it can drop until it has moved one tile sideways or reached that height.
+    It evaluates the same samples where anything could be hit, so the result is identical."""
+    n = low_h.shape[0]
+    half = n / 2.0
+    for r in range(n):
+        qr = r + 0.5 - half
+        for c in range(n):
+            qc = c + 0.5 - half
+            qn = math.sqrt(qr * qr + qc * qc)
+            kind[r, c] = GROUND
+            hit_r[r, c] = r
+            hit_c[r, c] = c
+            hit_h[r, c] = 0.0
+            if hmax <= 0.0:
+                continue
+            dh = 0.25
+            if qn > 0:
+                dh = min(dh, 0.5 * altitude / qn)
+            steps = int(math.ceil(hmax / dh))
+            dh = hmax / steps
+            per_step = qn * dh / altitude  # pixels moved sideways per sample
+            n_dist = steps
+            if per_step > 0:
+                n_dist = int(math.floor(TILE / per_step))
+            pr_prev = -1
+            pc_prev = -1
+            k = 0
+            while k <= steps:
+                h = hmax - k * dh
+                if k == steps:
+                    h = 0.0
+                s = (altitude - h) / altitude
+                ir = int(math.floor(qr * s + half))
+                ic = int(math.floor(qc * s + half))
+                if ir < 0:
+                    ir = 0
+                elif ir >= n:
+                    ir = n - 1
+                if ic < 0:
+                    ic = 0
+                elif ic >= n:
+                    ic = n - 1
+                lh = low_h[ir, ic]
+                if lh > 0.0 and lh >= h:
+                    same = ir == pr_prev and ic == pc_prev
+                    if k == 0 or same or lh - h <= dh:
+                        kind[r, c] = ROOF
+                        hit_h[r, c] = lh
+                    else:
+                        kind[r, c] = WALL
+                        hit_h[r, c] = h
+                    hit_r[r, c] = ir
+                    hit_c[r, c] = ic
+                    break
+                ht = high_top[ir, ic]
+                if ht > 0.0 and high_bot[ir, ic] <= h and h <= ht:
+                    kind[r, c] = HIGH
+                    hit_r[r, c] = ir
+                    hit_c[r, c] = ic
+                    hit_h[r, c] = h
+                    break
+                pr_prev = ir
+                pc_prev = ic
+                t3 = tmax3[ir // TILE, ic // TILE]
+                last = k
+                if h > t3 + 1e-4:
+                    # samples j with hmax - j*dh > t3 (margin), within n_dist of k, not ground
+                    kh = int(math.floor((hmax - t3 - 1e-4) / dh))
+                    last = min(k + n_dist, kh, steps - 1)
+                if last > k + 1:
+                    hl = hmax - last * dh
+                    sl = (altitude - hl) / altitude
+                    pr_prev = int(math.floor(qr * sl + half))
+                    pc_prev = int(math.floor(qc * sl + half))
+                    pr_prev = min(max(pr_prev, 0), n - 1)
+                    pc_prev = min(max(pc_prev, 0), n - 1)
+                    k = last + 1
+                else:
+                    k += 1
+
+
+def _tile_max3(world: World) -> np.ndarray:
+    """Tallest thing in each TILE² tile and its 8 neighbours (for empty-space skipping)."""
+    n = world.size
+    t = -(-n // TILE)
+    top = np.zeros((t * TILE, t * TILE), np.float32)
+    top[:n, :n] = np.maximum(world.low_h, world.high_top)
+    tiles = top.reshape(t, TILE, t, TILE).max(axis=(1, 3))
+    pad = np.pad(tiles, 1)
+    out = np.zeros_like(tiles)
+    for dr in range(3):
+        for dc in range(3):
+            out = np.maximum(out, pad[dr:dr + t, dc:dc + t])
+    return np.ascontiguousarray(out)
+
+
+@numba.njit(cache=True, nogil=True)
+def _shadows(low_h, high_bot, high_top, tmax3, sun_r, sun_c, rise, hmax,
              sh_ground, sh_low, sh_high):
     """For each cell and each of its surfaces (ground, top of the low column, top of the
-    canopy): 1 if the way to the sun is blocked by a solid, 0.7 if only by foliage."""
+    canopy): 1 if the way to the sun is blocked by a solid, 0.7 if only by foliage.
+    Steps of one pixel; TILE steps at once while nothing within a tile can reach the ray
+    (same result as stepping every pixel)."""
     n = low_h.shape[0]
     for r in range(n):
         for c in range(n):
@@ -114,6 +220,9 @@ def _shadows(low_h, high_bot, high_top, sun_r, sun_c, rise, hmax,
                     ic = int(math.floor(c + 0.5 + t * sun_c))
                     if ir < 0 or ir >= n or ic < 0 or ic >= n:
                         break
+                    if tmax3[ir // TILE, ic // TILE] <= hr + 0.05:
+                        t += TILE  # nothing near can reach the ray for the next TILE px
+                        continue
                     if low_h[ir, ic] > hr + 0.05:
                         shade = 1.0
                         break
@@ -142,17 +251,22 @@ def check_camera(world: World, camera: Camera) -> None:
             f"world ({top:.1f} m)")
 
 
-def trace(world: World, camera: Camera) -> dict[str, np.ndarray]:
+def trace(world: World, camera: Camera, dense: bool = False) -> dict[str, np.ndarray]:
     """What each perspective pixel sees: ``kind`` (0 ground, 1 roof, 2 wall, 3 canopy),
-    the ground cell ``hit_r, hit_c`` of the surface met and the height ``hit_h`` there."""
+    the ground cell ``hit_r, hit_c`` of the surface met and the height ``hit_h`` there.
+    ``dense=True`` evaluates every sample of the march (the reference; same result,
+    slower)."""
     check_camera(world, camera)
     n = world.size
     kind = np.empty((n, n), np.uint8)
     hit_r = np.empty((n, n), np.int32)
     hit_c = np.empty((n, n), np.int32)
     hit_h = np.empty((n, n), np.float32)
-    _trace(world.low_h, world.high_bot, world.high_top, float(camera.altitude_m),
-           float(world.max_height), kind, hit_r, hit_c, hit_h)
+    args = (float(camera.altitude_m), float(world.max_height), kind, hit_r, hit_c, hit_h)
+    if dense:
+        _trace_dense(world.low_h, world.high_bot, world.high_top, *args)
+    else:
+        _trace(world.low_h, world.high_bot, world.high_top, _tile_max3(world), *args)
     return {"kind": kind, "hit_r": hit_r, "hit_c": hit_c, "hit_h": hit_h}
 
 
@@ -164,8 +278,8 @@ def shadow_maps(world: World, camera: Camera) -> tuple[np.ndarray, np.ndarray, n
     sun_r, sun_c = -math.cos(az), math.sin(az)
     rise = camera.metres_per_pixel * math.tan(el)  # metres climbed per pixel towards the sun
     out = [np.zeros((n, n), np.float32) for _ in range(3)]
-    _shadows(world.low_h, world.high_bot, world.high_top, sun_r, sun_c, rise,
-             float(world.max_height), *out)
+    _shadows(world.low_h, world.high_bot, world.high_top, _tile_max3(world), sun_r, sun_c,
+             rise, float(world.max_height), *out)
     # soft penumbra
     return tuple(cv2.GaussianBlur(s, (0, 0), 0.8) for s in out)
 
