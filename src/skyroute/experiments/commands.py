@@ -1,0 +1,100 @@
+"""CLI: plain ``skyroute evaluate --scenes N --seed S --out DIR [--quick]``: the paper's
+experiments over held-out scenes, written as a report folder (all files or none)."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from typing import Any
+
+from skyroute.errors import SkyrouteError
+
+DEFAULT_SEED = 200_000
+QUICK_SCENES = 2
+
+
+def register(cli: Any) -> None:
+    """Add the options of plain ``skyroute evaluate`` (``evaluate PART`` belongs to others)."""
+    p = cli.evaluate_parser
+    p.description = ("Without PART: run the paper's experiments (masking, inpainting, "
+                     "planning) on held-out test scenes and write a report to --out.")
+    p.add_argument("--scenes", type=int, default=20, help="number of test scenes (default 20)")
+    p.add_argument("--seed", type=int, default=DEFAULT_SEED,
+                   help=f"first test seed (default {DEFAULT_SEED}; held-out range "
+                        "200000-299999)")
+    p.add_argument("--out", default=None, help="report folder (created if missing)")
+    p.add_argument("--quick", action="store_true",
+                   help=f"{QUICK_SCENES} scenes only (a check that everything runs)")
+    p.add_argument("--size", type=int, default=512, help="scene side in pixels (default 512)")
+    p.add_argument("--samples", type=int, default=20,
+                   help="MC-dropout samples per segmentation (default 20, as the paper)")
+    p.add_argument("--lams", default=None,
+                   help="comma-separated λ values (default the paper's 0,1,2,5,10,20,50)")
+    p.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(handler=evaluate_command)
+
+
+def _lams(text: str | None) -> tuple[float, ...]:
+    from skyroute.experiments.planning import LAMBDAS
+    from skyroute.pipeline import check_lambda
+
+    if text is None:
+        return LAMBDAS
+    vals = [check_lambda(v.strip()) for v in text.split(",") if v.strip()]
+    if not vals:
+        raise SkyrouteError("--lams needs at least one value")
+    return tuple(sorted(set(vals)))
+
+
+def evaluate_command(args: argparse.Namespace, *, models: Any = None) -> int:
+    """Handler of plain ``skyroute evaluate``; ``models`` replaces the shipped networks
+    (tests)."""
+    if args.out is None:
+        print("skyroute evaluate: give --out DIR to run the experiments, or a PART "
+              "(see skyroute evaluate --help)", file=sys.stderr)
+        return 2
+    n = QUICK_SCENES if args.quick else args.scenes
+    for name, value, low in (("scenes", n, 1), ("size", args.size, 32),
+                             ("samples", args.samples, 1), ("threads", args.threads, 1)):
+        if value < low:
+            raise SkyrouteError(f"--{name} must be >= {low}, got {value}")
+    from skyroute.experiments.run import Config, check_seeds
+
+    seeds = check_seeds(range(args.seed, args.seed + n))
+    config = Config(size=args.size, samples=args.samples, lams=_lams(args.lams))
+    from skyroute.io.outdir import StagedDir
+
+    out = StagedDir(args.out).open()  # a bad folder fails before any network runs
+    try:
+        import torch
+
+        from skyroute.experiments.common import load_experiment_models
+        from skyroute.experiments.report import build_report
+        from skyroute.experiments.run import run_evaluation
+
+        torch.set_num_threads(args.threads)
+        models = models or load_experiment_models()
+        ev = run_evaluation(seeds, models, config, progress=not args.quiet)
+        command = "skyroute evaluate " + " ".join(
+            shlex.quote(a) for a in _argv(args, n))
+        files = build_report(ev, command=command)
+        for name, data in files.items():
+            out.write_bytes(name, data)
+        out.commit()
+    except BaseException:
+        out.abort()
+        raise
+    if not args.quiet:
+        print(f"wrote {len(files)} files to {args.out} ({ev.seconds:.0f} s, "
+              f"seeds {seeds[0]}-{seeds[-1]})")
+    return 0
+
+
+def _argv(args: argparse.Namespace, n: int) -> list[str]:
+    parts = ["--scenes", str(n), "--seed", str(args.seed), "--out", str(args.out),
+             "--size", str(args.size), "--samples", str(args.samples)]
+    if args.lams:
+        parts += ["--lams", args.lams]
+    return parts

@@ -1,0 +1,143 @@
+"""Shared pieces of the experiments: the loaded networks and summary statistics.
+
+The experiments score every stage on held-out synthetic scenes, where the ground under every
+occluder is known; per-scene numbers are summarised as mean ± standard deviation over the
+scenes (or over routes for planning), so that the spread is reported with the mean.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from skyroute.errors import SkyrouteError
+
+
+@dataclass
+class ExperimentModels:
+    """The networks the experiments use, loaded once.
+
+    Attributes
+    ----------
+    segmenter : the Bayesian segmenter (`Segmenter.predict` contract of docs/interfaces.md).
+    inpainters : pconv networks by label, e.g. ``{"pconv": ..., "pconv-random": ...}``; the
+        first one is the pipeline's default (``inpainter-default``). May be empty, in which
+        case the inpainted routes use `fallback`.
+    fallback : classical inpainter used for "with inpainting" when no pconv weights exist.
+    """
+
+    segmenter: Any
+    inpainters: dict[str, Any] = field(default_factory=dict)
+    fallback: str = "telea"
+
+    @property
+    def planning_inpainter(self) -> str:
+        """Label of the inpainter the pipeline (and the planning experiment) uses."""
+        return next(iter(self.inpainters), self.fallback)
+
+    def cards(self) -> dict[str, dict]:
+        """Short model cards (scalar fields only) for the report."""
+        out: dict[str, dict] = {}
+        items = [("segmenter", self.segmenter), *self.inpainters.items()]
+        for key, model in items:
+            card = getattr(model, "card", None)
+            if isinstance(card, dict):
+                out[key] = {k: v for k, v in card.items()
+                            if isinstance(v, str | int | float | bool) or v is None}
+        return out
+
+
+def inpainter_label(card: dict | None, name: str) -> str:
+    """Report label of a pconv weight file: ``pconv (MODE)`` from its card's training mode."""
+    mode = (card or {}).get("mode")
+    return f"pconv ({mode})" if mode else f"pconv ({name})"
+
+
+def load_experiment_models() -> ExperimentModels:
+    """The shipped segmenter and every shipped pconv inpainter (default first).
+
+    A missing segmenter is an error (nothing can be measured without it); missing pconv
+    weights only drop pconv from the comparison.
+    """
+    from skyroute.io.weights import WEIGHTS_DIR, resolve
+
+    if not resolve("segmenter-default")[0].is_file():
+        raise SkyrouteError(
+            "the experiments need the trained segmenter: "
+            f"{resolve('segmenter-default')[0]} is missing")
+    try:
+        from skyroute.perception import load_segmenter
+    except ImportError:  # the package may not re-export it yet
+        from skyroute.perception.predict import load_segmenter
+
+    models = ExperimentModels(segmenter=load_segmenter("default"))
+    names = ["inpainter-default"] + sorted(
+        p.stem for p in WEIGHTS_DIR.glob("inpainter-*.safetensors")
+        if p.stem != "inpainter-default")
+    from skyroute.occlusion import load_inpainter
+
+    for name in names:
+        if not resolve(name)[0].is_file():
+            continue
+        net = load_inpainter(name)
+        label = inpainter_label(getattr(net, "card", None), name.removeprefix("inpainter-"))
+        if label in models.inpainters:
+            label = f"{label} [{name}]"
+        models.inpainters[label] = net
+    return models
+
+
+# --------------------------------------------------------------------------- statistics
+
+
+def finite(values: Iterable[float | None]) -> np.ndarray:
+    """The finite values as float64 (None, NaN and inf dropped)."""
+    arr = np.array([np.nan if v is None else float(v) for v in values], dtype=np.float64)
+    return arr[np.isfinite(arr)]
+
+
+def summarize(values: Iterable[float | None]) -> dict[str, float]:
+    """Count, mean, sample sd, median, quartiles, min and max of the finite values.
+
+    Non-finite values (undefined scores, e.g. precision of an empty mask) are left out and
+    counted in ``n_missing``, so a mean is never silently NaN.
+    """
+    raw = list(values)
+    v = finite(raw)
+    n = int(v.size)
+    if n == 0:
+        nan = float("nan")
+        return {"n": 0, "n_missing": len(raw), "mean": nan, "sd": nan, "median": nan,
+                "q1": nan, "q3": nan, "min": nan, "max": nan}
+    q1, med, q3 = np.percentile(v, [25, 50, 75])
+    return {"n": n, "n_missing": len(raw) - n, "mean": float(v.mean()),
+            "sd": float(v.std(ddof=1)) if n > 1 else 0.0, "median": float(med),
+            "q1": float(q1), "q3": float(q3), "min": float(v.min()), "max": float(v.max())}
+
+
+def mean_sd(rows: Sequence[dict], key: str) -> tuple[float, float]:
+    """Mean and sd of ``rows[i][key]`` over the rows (finite values only)."""
+    s = summarize(r.get(key) for r in rows)
+    return s["mean"], s["sd"]
+
+
+def fmt(value: float | None, digits: int = 3) -> str:
+    """A number for a table: fixed digits, ``-`` for missing, ``inf`` spelled out."""
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "-"
+    if isinstance(value, float | np.floating) and math.isinf(value):
+        return "inf" if value > 0 else "-inf"
+    if isinstance(value, int | np.integer):
+        return str(int(value))
+    return f"{float(value):.{digits}f}"
+
+
+def fmt_pm(mean: float, sd: float, digits: int = 3) -> str:
+    """``mean ± sd`` for a table cell."""
+    if mean is None or not math.isfinite(mean):
+        return "-"
+    return f"{mean:.{digits}f} ± {sd:.{digits}f}"

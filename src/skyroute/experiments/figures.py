@@ -1,0 +1,203 @@
+"""The report's figures, drawn with matplotlib's Agg canvas (no pyplot, no global state).
+
+Each function takes arrays or result rows and returns PNG bytes.
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from skyroute.classes import colorize
+
+IMAGE_COLOURS = ("#7f7f7f", "#d62728", "#1f77b4", "#2ca02c")
+LAMBDA_COLOURS = ((230, 25, 75), (245, 130, 48), (255, 225, 25), (60, 180, 75),
+                  (70, 240, 240), (0, 130, 200), (145, 30, 180), (240, 50, 230))
+
+
+def _figure(w: float, h: float):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(w, h))
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _png(fig, dpi: int = 100) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    return buf.getvalue()
+
+
+def _overlay(image: np.ndarray, mask: np.ndarray, colour=(255, 0, 0), alpha=0.55) -> np.ndarray:
+    from skyroute.figures import overlay_mask
+
+    return overlay_mask(image, mask, colour, alpha)
+
+
+def _panels(rows: Sequence[Sequence[tuple[str, np.ndarray, dict]]], side: float = 2.3
+            ) -> bytes:
+    """A grid of titled image panels; each entry is (title, array, imshow keywords)."""
+    nr = len(rows)
+    nc = max(len(r) for r in rows)
+    fig = _figure(side * nc, side * nr + 0.3)
+    for i, row in enumerate(rows):
+        for j in range(nc):
+            ax = fig.add_subplot(nr, nc, i * nc + j + 1)
+            ax.set_axis_off()
+            if j < len(row):
+                title, arr, kw = row[j]
+                ax.imshow(arr, interpolation="nearest", **kw)
+                ax.set_title(title, fontsize=8)
+    fig.tight_layout(pad=0.4)
+    return _png(fig)
+
+
+def stages_figure(image: np.ndarray, stages: dict[str, np.ndarray], hidden: np.ndarray,
+                  kernel: int) -> bytes:
+    """The paper's Fig. 3: lane markings, buildings, dilated markings, final mask; with the
+    input and the true hidden ground beside them for comparison."""
+    row = [("input (perspective)", image, {})]
+    for name, m in stages.items():
+        title = f"{name} ({kernel} px kernel)" if name == "dilated markings" else name
+        row.append((title, m, {"cmap": "gray", "vmin": 0, "vmax": 1}))
+    row.append(("true hidden ground", hidden, {"cmap": "gray", "vmin": 0, "vmax": 1}))
+    return _panels([row], side=2.6)
+
+
+def mask_comparison_figure(scene: Any, masks: dict[str, np.ndarray], by_mask: dict[str, Any],
+                           raw: Any, kernels: dict[str, int]) -> bytes:
+    """The paper's Fig. 5 with ground truth: each mask, its inpainting and its segmentation."""
+    u_max = max(float(np.max(p.prediction.uncertainty)) for p in [raw, *by_mask.values()])
+    ukw = {"cmap": "viridis", "vmin": 0.0, "vmax": u_max or 1.0}
+    rows = [[("input", scene.image, {}), ("orthographic", scene.ortho_image, {}),
+             ("ground labels", colorize(scene.ground_labels), {}),
+             ("segmentation, no inpainting", colorize(raw.prediction.labels), {})]]
+    for name, m in masks.items():
+        p = by_mask[name]
+        k = f", {kernels[name]} px" if name in kernels else ""
+        rows.append([(f"mask: {name}{k}", _overlay(scene.image, m), {}),
+                     ("inpainted", p.inpainted, {}),
+                     ("segmentation", colorize(p.prediction.labels), {}),
+                     ("uncertainty U", p.prediction.uncertainty, ukw)])
+    return _panels(rows)
+
+
+def inpainting_figure(scene: Any, hole: np.ndarray, fills: dict[str, Any]) -> bytes:
+    """The paper's Fig. 6 with ground truth: each method's fill, segmentation and U."""
+    u_max = max(float(np.max(p.prediction.uncertainty)) for p in fills.values())
+    ukw = {"cmap": "viridis", "vmin": 0.0, "vmax": u_max or 1.0}
+    top, mid, bot = [], [], []
+    for name, p in fills.items():
+        img = _overlay(scene.image, hole, alpha=0.35) if name == "none" else p.inpainted
+        top.append(("input + hole" if name == "none" else name, img, {}))
+        mid.append(("segmentation", colorize(p.prediction.labels), {}))
+        bot.append(("uncertainty U", p.prediction.uncertainty, ukw))
+    top.append(("orthographic truth", scene.ortho_image, {}))
+    mid.append(("ground labels", colorize(scene.ground_labels), {}))
+    return _panels([top, mid, bot])
+
+
+def _box_axis(ax, rows: Sequence[dict], risk: str, params: Sequence[float],
+              images: Sequence[str], key: str, xlabel: str) -> None:
+    width = 0.8 / max(len(images), 1)
+    for k, image in enumerate(images):
+        data = []
+        for p in params:
+            v = np.array([r[key] for r in rows
+                          if r["risk"] == risk and r["param"] == p and r["image"] == image],
+                         dtype=np.float64)
+            data.append(v[np.isfinite(v)])
+        pos = np.arange(len(params)) + (k - (len(images) - 1) / 2) * width
+        colour = IMAGE_COLOURS[k % len(IMAGE_COLOURS)]
+        bp = ax.boxplot(data, positions=pos, widths=width * 0.9, patch_artist=True,
+                        flierprops={"markersize": 2, "markeredgecolor": colour},
+                        medianprops={"color": "black"}, manage_ticks=False)
+        for box in bp["boxes"]:
+            box.set_facecolor(colour)
+            box.set_alpha(0.6)
+        ax.plot([], [], color=colour, lw=6, alpha=0.6, label=image)
+    ax.axhline(0.0, color="black", lw=0.6, ls=":")
+    ax.set_xticks(np.arange(len(params)))
+    ax.set_xticklabels([f"{p:g}" for p in params])
+    ax.set_xlabel(xlabel)
+    ax.legend(fontsize=8)
+
+
+def surprise_figure(rows: Sequence[dict], lams: Sequence[float], alphas: Sequence[float],
+                    images: Sequence[str]) -> bytes:
+    """The paper's Fig. 8: surprise per λ with and without inpainting (box plots over every
+    route of every scene), and the same for CVaR over α."""
+    fig = _figure(12, 4.2)
+    ax = fig.add_subplot(1, 2, 1)
+    _box_axis(ax, rows, "mean-var", lams, images, "surprise", "λ (cost C + λ·U)")
+    ax.set_ylabel("surprise  Σ(C_true − C_pred) / length")
+    ax.set_title("mean + λ·variance (Eq. 1)", fontsize=10)
+    ax = fig.add_subplot(1, 2, 2)
+    _box_axis(ax, rows, "cvar", alphas, images, "surprise", "CVaR tail fraction α")
+    ax.set_title("CVaR_α of the class cost", fontsize=10)
+    fig.tight_layout()
+    return _png(fig)
+
+
+def metrics_figure(summary: Sequence[dict], lams: Sequence[float], alphas: Sequence[float],
+                   images: Sequence[str]) -> bytes:
+    """Mean regret, off-road share and true cost against λ (top) and α (bottom)."""
+    keys = (("regret", "regret (1 = optimal)"), ("offroad", "off-road share"),
+            ("surprise", "surprise"))
+    fig = _figure(12, 6.4)
+    for row, (risk, params, xlabel) in enumerate((("mean-var", lams, "λ"),
+                                                  ("cvar", alphas, "CVaR α"))):
+        for col, (key, label) in enumerate(keys):
+            ax = fig.add_subplot(2, 3, row * 3 + col + 1)
+            x = np.arange(len(params))
+            for k, image in enumerate(images):
+                sel = {s["param"]: s for s in summary if s["risk"] == risk and s["image"] == image}
+                m = np.array([sel[p][f"{key}_mean"] if p in sel else np.nan for p in params])
+                e = np.array([sel[p][f"{key}_sd"] if p in sel else np.nan for p in params])
+                colour = IMAGE_COLOURS[k % len(IMAGE_COLOURS)]
+                ax.errorbar(x + 0.06 * (k - 0.5), m, yerr=e, color=colour, marker="o",
+                            ms=3, capsize=2, lw=1.2, label=image)
+            ax.set_xticks(x)
+            ax.set_xticklabels([f"{p:g}" for p in params])
+            ax.set_xlabel(xlabel)
+            ax.set_ylabel(label + " (mean ± sd)")
+            if row == 0 and col == 0:
+                ax.legend(fontsize=8)
+    fig.tight_layout()
+    return _png(fig)
+
+
+def routes_figure(scene: Any, images: dict[str, np.ndarray], routes: dict[str, list],
+                  lams: Sequence[float], title: str) -> bytes:
+    """One source–goal pair planned for several λ on each image (the paper's λ figure);
+    the last panel shows the same routes on the ground labels (what was really driven)."""
+    from matplotlib.lines import Line2D
+
+    from skyroute.figures import draw_routes
+
+    colours = [LAMBDA_COLOURS[i % len(LAMBDA_COLOURS)] for i in range(len(lams))]
+    panels = [(f"{name}: routes for each λ", draw_routes(img, routes[name], colours))
+              for name, img in images.items()]
+    for name in images:
+        panels.append((f"{name} routes on ground labels",
+                       draw_routes(colorize(scene.ground_labels), routes[name], colours)))
+    n = len(panels)
+    cols = len(images)
+    rows = -(-n // cols)
+    fig = _figure(4.4 * cols, 4.4 * rows + 0.5)
+    for i, (t, arr) in enumerate(panels):
+        ax = fig.add_subplot(rows, cols, i + 1)
+        ax.imshow(arr)
+        ax.set_title(t, fontsize=9)
+        ax.set_axis_off()
+    handles = [Line2D([], [], color=np.array(c) / 255.0, lw=3, label=f"λ = {lam:g}")
+               for c, lam in zip(colours, lams, strict=True)]
+    fig.legend(handles=handles, loc="lower center", ncol=len(lams), fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout(rect=(0, 0.05, 1, 0.96))
+    return _png(fig)

@@ -1,0 +1,127 @@
+"""Experiment 3, planning: surprise, true cost, regret and off-road share of risk-aware routes.
+
+As in the paper's Sec. IV: five points per scene (on visible road, well spread:
+`skyroute.pipeline_commands.pick_points`), every ordered source–goal pair, planned on the
+segmentation of the raw image ("none") and of the inpainted image, for each λ of Eq. 1 and
+for the CVaR risk measure at several tail fractions α. Each perception (one segmentation)
+is reused for every λ, α and pair; each cost map needs one multi-goal search per source.
+
+Scores of each route, from the scene's ground labels (what a UGV really drives on):
+
+* ``surprise``: DESIGN.md's Σ_path (C_true − C_pred)/length, with C_pred the class cost of
+  the labels the planner used (the arg-max labels, also for CVaR, so the two risk measures
+  are scored on the same scale); ``surprise_ortho`` uses the orthographic labels instead
+  of the ground labels as C_true (the paper's reference view, where canopies hide roads);
+* ``true_cost``, ``regret`` (true cost over the optimal true cost between the same points;
+  the optimum is one search per source on the true cost map), ``offroad`` (share of cells
+  on truly non-navigable ground), ``u_mean`` (mean U along the route).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from skyroute import planning
+
+#: The paper's λ values (Fig. 8).
+LAMBDAS: tuple[float, ...] = (0.0, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0)
+#: CVaR tail fractions: α = 1 is the expected class cost, α = 0.05 the worst 5 %.
+ALPHAS: tuple[float, ...] = (1.0, 0.5, 0.2, 0.1, 0.05)
+
+
+def risk_maps(perception: Any, lams: Sequence[float], alphas: Sequence[float]
+              ) -> list[tuple[str, float, np.ndarray]]:
+    """``(risk, parameter, cost map)`` for every λ (mean-var) and α (CVaR) of a perception.
+
+    Mean-var maps are the pipeline's own (`pipeline.risk_cost`). The CVaR map is
+    `planning.cvar_cost` of the mean probabilities as a single sample: for probability
+    samples its class weights are the mean over the samples of P(k|x) (`class_weights`),
+    so this is the same map as the pipeline's CVaR of the n samples (tested), without
+    keeping n full-size probability maps.
+    """
+    from skyroute.pipeline import risk_cost
+
+    out = [("mean-var", float(lam), risk_cost(perception, lam)) for lam in lams]
+    probs = np.asarray(perception.prediction.mean_probs)[None]
+    out += [("cvar", float(a), planning.cvar_cost(probs, alpha=a)) for a in alphas]
+    return out
+
+
+def optimal_true_costs(true_cost: np.ndarray, points: Sequence[tuple[int, int]]) -> np.ndarray:
+    """``(P, P)`` optimal route cost between every pair of points on the true cost map (one
+    multi-goal search per source): the denominator of every regret of the scene."""
+    paths = planning.plan_paths(true_cost, list(points), list(points))
+    return np.array([[p.cost for p in row] for row in paths], dtype=np.float64)
+
+
+def plan_scene(scene: Any, perceptions: dict[str, Any], points: Sequence[tuple[int, int]],
+               lams: Sequence[float] = LAMBDAS, alphas: Sequence[float] = ALPHAS,
+               *, keep_cells: bool = False) -> list[dict[str, Any]]:
+    """Plan and score every ordered pair of ``points`` on each perception, λ and α.
+
+    Parameters
+    ----------
+    scene : a `skyroute.world.Scene` (ground truth for scoring).
+    perceptions : `pipeline.Perception` by image name (e.g. ``{"none": …, "pconv": …}``).
+    points : route end points ``(row, col)``.
+    keep_cells : also keep each route's cells (``"cells"``), for figures.
+
+    Returns
+    -------
+    One dict per route: seed, image, risk, param, src, dst, start, goal, planned cost,
+    length, true cost, optimum, regret, surprise, surprise_ortho, offroad, u_mean.
+    """
+    true_cost = planning.cost_map(scene.ground_labels)
+    ortho_cost = planning.cost_map(scene.ortho_labels)
+    best = optimal_true_costs(true_cost, points)
+    rows: list[dict[str, Any]] = []
+    pts = [tuple(int(v) for v in p) for p in points]
+    for image_name, perception in perceptions.items():
+        pred = perception.prediction
+        pred_cost = planning.cost_map(pred.labels)
+        u = np.asarray(pred.uncertainty, dtype=np.float64)
+        for risk, param, cost in risk_maps(perception, lams, alphas):
+            paths = planning.plan_paths(cost, pts, pts)
+            for i, row in enumerate(paths):
+                for j, path in enumerate(row):
+                    if i == j:
+                        continue
+                    cells = path.cells
+                    t = planning.route_cost(cells, true_cost)
+                    rec = {
+                        "seed": int(scene.seed), "image": image_name, "risk": risk,
+                        "param": param, "src": i, "dst": j,
+                        "start": pts[i], "goal": pts[j],
+                        "planned_cost": float(path.cost), "length_px": float(path.length),
+                        "true_cost": t, "optimal_cost": float(best[i, j]),
+                        "regret": t / best[i, j] if best[i, j] > 0 else float("nan"),
+                        "surprise": planning.surprise(cells, true_cost, pred_cost),
+                        "surprise_ortho": planning.surprise(cells, ortho_cost, pred_cost),
+                        "offroad": planning.offroad_fraction(cells, scene.ground_labels),
+                        "u_mean": float(u[cells[:, 0], cells[:, 1]].mean()),
+                    }
+                    if keep_cells:
+                        rec["cells"] = cells
+                    rows.append(rec)
+    return rows
+
+
+def paired_differences(rows: Sequence[dict], key: str, a: str, b: str
+                       ) -> dict[tuple[str, float], np.ndarray]:
+    """``rows[key]`` of image ``b`` minus image ``a`` for the same seed, pair, risk and
+    parameter: the per-route effect of inpainting, keyed by ``(risk, param)``."""
+    index: dict[tuple, float] = {}
+    for r in rows:
+        if r["image"] == a:
+            index[(r["seed"], r["src"], r["dst"], r["risk"], r["param"])] = r[key]
+    out: dict[tuple[str, float], list[float]] = {}
+    for r in rows:
+        if r["image"] != b:
+            continue
+        k = (r["seed"], r["src"], r["dst"], r["risk"], r["param"])
+        if k in index:
+            out.setdefault((r["risk"], r["param"]), []).append(r[key] - index[k])
+    return {k: np.asarray(v, dtype=np.float64) for k, v in out.items()}

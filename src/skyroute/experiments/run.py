@@ -1,0 +1,195 @@
+"""Run the three experiments over held-out scenes: one pass per scene, networks run once.
+
+Per scene: render it (`make_scene`), segment the photo once for the automated masks (as the
+pipeline does), then one `pipeline.perceive` per (mask, inpainter) that an experiment
+needs. The pipeline's own perception (default mask, default pconv) serves the masking,
+inpainting and planning experiments alike; the raw-image perception serves as "none" in
+all three. Planning reuses each perception for every λ, α and pair.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from skyroute.errors import SkyrouteError
+from skyroute.experiments import inpainting, masking, planning
+from skyroute.experiments.common import ExperimentModels
+
+
+@dataclass(frozen=True)
+class Config:
+    """What decides the numbers (all recorded in the report).
+
+    size : scene side in pixels (the city keeps 0.25 m/pixel at every size).
+    samples : MC-dropout samples of every final segmentation (the paper: 20).
+    points : route end points per scene (the paper: 5).
+    """
+
+    size: int = 512
+    samples: int = 20
+    points: int = 5
+    lams: tuple[float, ...] = planning.LAMBDAS
+    alphas: tuple[float, ...] = planning.ALPHAS
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"size": self.size, "samples": self.samples, "points": self.points,
+                "lams": list(self.lams), "alphas": list(self.alphas)}
+
+
+@dataclass
+class SceneResult:
+    """Everything measured on one scene; ``figure`` holds arrays for the first scene only."""
+
+    seed: int
+    masking: list[dict[str, Any]]
+    inpainting: list[dict[str, Any]]
+    routes: list[dict[str, Any]]
+    kernels: dict[str, int]
+    seconds: float
+    figure: dict[str, Any] | None = None
+
+
+@dataclass
+class Evaluation:
+    """The whole run: per-scene results, the setting and the models used."""
+
+    seeds: list[int]
+    config: Config
+    scenes: list[SceneResult]
+    models: dict[str, dict]
+    planning_inpainter: str
+    seconds: float = 0.0
+    notes: list[str] = field(default_factory=list)
+
+    def rows(self, part: str) -> list[dict[str, Any]]:
+        """All rows of one experiment ("masking", "inpainting", "routes"), scene by scene."""
+        return [r for s in self.scenes for r in getattr(s, part)]
+
+
+def check_seeds(seeds: Sequence[int]) -> list[int]:
+    """Held-out test seeds only: numbers measured on training or validation scenes would
+    flatter the networks."""
+    from skyroute.world.seeds import TEST
+
+    out = [int(s) for s in seeds]
+    if not out:
+        raise SkyrouteError("need at least one scene")
+    bad = [s for s in out if s not in TEST]
+    if bad:
+        raise SkyrouteError(
+            f"experiments run on held-out test seeds only ({TEST.start}-{TEST.stop - 1}); "
+            f"got {bad[0]}")
+    return out
+
+
+def _pipeline_models(models: ExperimentModels, label: str | None):
+    from skyroute.pipeline import Models
+
+    inp = models.inpainters.get(label) if label else None
+    return Models(segmenter=models.segmenter, inpainter=inp)
+
+
+def _method(label: str) -> str:
+    """Pipeline method name of an inpainter label (pconv networks are all method "pconv")."""
+    return "pconv" if label.startswith("pconv") else label
+
+
+def evaluate_scene(scene: Any, models: ExperimentModels, config: Config,
+                   *, keep_figure: bool = False) -> SceneResult:
+    """All three experiments on one scene (see the module docstring)."""
+    from skyroute.pipeline import MASK_SAMPLES, perceive
+    from skyroute.pipeline_commands import pick_points
+
+    t0 = time.perf_counter()
+    seed = int(scene.seed)
+    image = np.asarray(scene.image)
+    seg = models.segmenter
+    # The pipeline's first pass: labels for the automated masks (perceive does the same).
+    pre = seg.predict(image, samples=min(config.samples, MASK_SAMPLES), seed=seed)
+    masks = masking.mask_variants(pre.labels, scene)
+    plan_label = models.planning_inpainter
+
+    def run(mask: np.ndarray | None, label: str):
+        if mask is None:
+            return perceive(image, inpainter="none", samples=config.samples, seed=seed,
+                            models=_pipeline_models(models, None))
+        return perceive(image, masker=mask, inpainter=_method(label), samples=config.samples,
+                        seed=seed, models=_pipeline_models(models, label))
+
+    raw = run(None, "none")
+    by_mask = {name: run(m, plan_label) for name, m in masks.items()}
+
+    mask_rows = [{"seed": seed, "mask": "none (no inpainting)",
+                  **{k: float("nan") for k in ("recall", "precision", "iou", "road_recall")},
+                  "masked_frac": 0.0, **masking.segmentation_scores(raw.prediction.labels,
+                                                                    scene)}]
+    for name, m in masks.items():
+        mask_rows.append({"seed": seed, "mask": name, **masking.mask_scores(m, scene),
+                          **masking.segmentation_scores(by_mask[name].prediction.labels, scene)})
+
+    hole = masks["default"]
+    fills = {"none": raw}
+    for label in (*inpainting.CLASSICAL, *models.inpainters):
+        fills[label] = by_mask["default"] if label == plan_label else run(hole, label)
+    fill_rows = [{"seed": seed, **inpainting.fill_scores(label, p.inpainted, p.prediction,
+                                                          scene, hole)}
+                 for label, p in fills.items()]
+
+    points = pick_points(scene, config.points, seed)
+    perceptions = {"none": raw, plan_label: by_mask["default"]}
+    routes = planning.plan_scene(scene, perceptions, points, config.lams, config.alphas,
+                                 keep_cells=keep_figure)
+    figure = None
+    if keep_figure:
+        figure = {"scene": scene, "pre_labels": pre.labels, "masks": masks,
+                  "by_mask": by_mask, "fills": fills, "points": points,
+                  "routes": [dict(r) for r in routes]}
+        for r in routes:
+            r.pop("cells", None)
+    return SceneResult(seed=seed, masking=mask_rows, inpainting=fill_rows, routes=routes,
+                       kernels=masking.kernels_used(scene.camera),
+                       seconds=time.perf_counter() - t0, figure=figure)
+
+
+def run_evaluation(seeds: Sequence[int], models: ExperimentModels, config: Config = Config(),
+                   *, progress: bool = False,
+                   on_scene: Callable[[SceneResult], None] | None = None) -> Evaluation:
+    """Render and evaluate each held-out scene in turn (a tqdm bar when ``progress``).
+
+    The first scene keeps its arrays for the report's figures.
+    """
+    from skyroute.world import make_scene
+
+    seeds = check_seeds(seeds)
+    t0 = time.perf_counter()
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(seeds), desc="evaluate", unit="scene")
+    results = []
+    try:
+        for i, s in enumerate(seeds):
+            scene = make_scene(s, config.size)
+            res = evaluate_scene(scene, models, config, keep_figure=i == 0)
+            results.append(res)
+            if on_scene:
+                on_scene(res)
+            if bar is not None:
+                bar.set_postfix(seed=s, s_per_scene=f"{res.seconds:.0f}")
+                bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    notes = []
+    if not models.inpainters:
+        notes.append(f"no pconv weights were found: the inpainted routes use "
+                     f"{models.fallback}, and pconv is missing from the comparison")
+    return Evaluation(seeds=seeds, config=config, scenes=results, models=models.cards(),
+                      planning_inpainter=models.planning_inpainter,
+                      seconds=time.perf_counter() - t0, notes=notes)
