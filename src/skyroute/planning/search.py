@@ -7,14 +7,13 @@ when either of the two cells it passes is ``inf`` (the Moving AI octile rule).
 Two priority queues, both exact:
 
 * **Dial's bucket ring** (used when the smallest finite cost ``w`` is > 0 and the cost range
-  is moderate). Bucket ``b`` holds the cells whose key lies in ``[b·w, (b+1)·w)``. Every step
-  costs at least ``w`` (the smallest possible step: both cells cost ≥ ``w``, d ≥ 1), so a cell
-  expanded from bucket ``b`` can only push its neighbours into bucket ``b+1`` or later: no
-  cell of a bucket can improve another of the same bucket, and the cells of one bucket may
-  be expanded in any order with the result still exactly optimal. Should floating-point
-  rounding ever put a neighbour back in the current bucket, or improve a cell already
-  expanded, that cell is simply re-queued and expanded again (label correcting), so the
-  answer never depends on the argument being tight.
+  is moderate). Bucket ``b`` holds the open cells whose key lies in ``[b·w, (b+1)·w)``.
+  Every step costs at least ``w`` (the smallest possible step: both cells cost ≥ ``w``,
+  d ≥ 1), so a cell expanded from bucket ``b`` can only push its neighbours into bucket
+  ``b+1`` or later: no cell of a bucket can improve another of the same bucket. When the
+  scan reaches a bucket, its cells already hold their final distances and may be expanded
+  in any order. Real-valued costs (λ·U noise) are fine: buckets hold ranges, nothing is
+  rounded, and distances are the same float64 sums scikit-image forms.
 * **An indexed binary heap** (decrease-key), for zero costs or very wide cost ranges, where
   a ring would be mostly empty buckets.
 
@@ -23,8 +22,9 @@ consistent heuristic ``h = octile distance × smallest finite cost``. A* pays wh
 map is close to uniform (Moving AI maps); on risk maps (roads 1, rest 10) it barely
 prunes and costs its own overhead, so ``heuristic=None`` picks it from the cost range.
 
-All workspace is allocated with numpy before the compiled kernel runs (about 30 bytes per
-cell, see :func:`workspace_bytes_per_cell`); nothing is kept between calls.
+The cost map is read in place; the workspace (10 bytes per cell for the ring, 26 for the
+heap, see :func:`workspace_bytes_per_cell`) is allocated with numpy for each call, so
+nothing is kept between calls.
 """
 
 from __future__ import annotations
@@ -150,26 +150,16 @@ def _check_cells(cells, shape, what: str) -> np.ndarray:
 # touches a small part of a large map pays for little more than the pages it touches.
 
 
-@njit(cache=True)
-def _scan(cost):
-    """One read-only pass: (every value ≥ 0 and not NaN, finite min, finite max)."""
-    cmin = np.inf
-    cmax = 0.0
-    ok = True
-    h, w = cost.shape
-    for r in range(h):
-        for c in range(w):
-            x = cost[r, c]
-            if not x >= 0.0:
-                ok = False
-            elif x < np.inf:
-                if x < cmin:
-                    cmin = x
-                if x > cmax:
-                    cmax = x
-    if cmin == np.inf:
-        cmin = 0.0
-    return ok, cmin, cmax
+def _scan(cost: np.ndarray) -> tuple[bool, float, float]:
+    """(every value ≥ 0 and not NaN, finite min, finite max) with numpy's SIMD reductions:
+    NaN propagates through ``min``, so one ``min`` checks NaN and negatives at once."""
+    m = cost.min()
+    if not m >= 0.0:
+        return False, 0.0, 0.0
+    big = cost.max()
+    if big == np.inf:
+        big = cost.max(where=cost < np.inf, initial=0.0)
+    return True, (0.0 if m == np.inf else float(m)), float(big)
 
 
 @njit(cache=True)
