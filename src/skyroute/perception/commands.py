@@ -1,0 +1,122 @@
+"""`skyroute train segment` and `skyroute evaluate segment` (heavy imports inside handlers)."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+
+DEFAULT_OUT = "src/skyroute/weights/segmenter-default.safetensors"
+
+
+def register(cli) -> None:
+    """Add the perception subcommands to the CLI router (see `skyroute.cli`)."""
+    p = cli.train.add_parser(
+        "segment",
+        help="train the Bayesian segmentation network",
+        description="Train the MC-dropout segmenter on a dataset folder (images/, labels/, "
+        "classes.json); the best checkpoint by validation mIoU is written to --out with "
+        "its model card.",
+    )
+    p.add_argument("--data", required=True, help="training dataset folder")
+    p.add_argument("--out", required=True, help="output .safetensors (card written beside)")
+    p.add_argument("--val", default=None, help="validation folder (default: 10%% of --data)")
+    p.add_argument("--epochs", type=int, default=12)
+    p.add_argument("--batch", type=int, default=8)
+    p.add_argument("--crop", type=int, default=256, help="training crop side (multiple of 16)")
+    p.add_argument("--lr", type=float, default=3e-3)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steps-per-epoch", type=int, default=None,
+                   help="default: one crop per training image")
+    p.add_argument("--val-limit", type=int, default=40, help="validate on at most N images")
+    p.add_argument("--class-weight-power", type=float, default=0.25,
+                   help="loss weight per class = frequency^-power (0: plain cross-entropy)")
+    p.add_argument("--dropout", type=float, default=None, help="MC-dropout rate (default 0.3)")
+    p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto")
+    p.add_argument("--time-limit", type=float, default=None, metavar="MIN",
+                   help="stop after MIN minutes (the best checkpoint so far is kept)")
+    p.add_argument("--no-calibrate", action="store_true",
+                   help="skip fitting the softmax temperature on validation data")
+    p.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(handler=_train)
+
+    e = cli.evaluate.add_parser(
+        "segment",
+        help="segmentation quality, calibration, uncertainty AUROC and MC speed",
+        description="Evaluate a segmenter on a held-out dataset folder: mIoU and per-class "
+        "IoU on the perspective labels, ECE of mean_probs, AUROC of uncertainty for finding "
+        "misclassified pixels, and time for n=1 vs n MC samples at 512x512.",
+    )
+    e.add_argument("--data", required=True, help="held-out dataset folder, e.g. data/test")
+    e.add_argument("--weights", default="default", help="shipped name or .safetensors path")
+    e.add_argument("--samples", type=int, default=20)
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--limit", type=int, default=None, help="at most N images")
+    e.add_argument("--no-timing", action="store_true")
+    e.add_argument("--json", default=None, metavar="FILE", help="also write the figures here")
+    e.add_argument("--write-card", action="store_true",
+                   help="store the figures in the weights' model card (key test_metrics)")
+    e.add_argument("--threads", type=int, default=2)
+    e.add_argument("--quiet", action="store_true")
+    e.set_defaults(handler=_evaluate)
+
+
+def _command_line() -> str:
+    return "skyroute " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+
+
+def _train(args: argparse.Namespace) -> int:
+    import torch
+
+    from skyroute.perception.network import NetConfig
+    from skyroute.perception.train import TrainConfig, train_segmenter
+
+    torch.set_num_threads(max(1, args.threads))
+    cfg = TrainConfig(
+        epochs=args.epochs, batch=args.batch, crop=args.crop, lr=args.lr, seed=args.seed,
+        steps_per_epoch=args.steps_per_epoch, val_limit=args.val_limit,
+        class_weight_power=args.class_weight_power, precision=args.precision,
+        time_limit_min=args.time_limit, calibrate=not args.no_calibrate,
+    )
+    ncfg = NetConfig() if args.dropout is None else NetConfig(dropout=args.dropout)
+    ncfg = NetConfig.from_dict(ncfg.to_dict())  # validates the dropout rate
+    train_segmenter(args.data, args.out, val=args.val, config=cfg, net_config=ncfg,
+                    command=_command_line(), progress=not args.quiet)
+    return 0
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    import json
+
+    import torch
+
+    from skyroute.errors import SkyrouteError
+    from skyroute.io.atomic import write_text
+    from skyroute.io.weights import resolve
+    from skyroute.perception.evaluate import evaluate_segmenter, format_report
+    from skyroute.perception.predict import load_segmenter
+
+    if args.samples < 1:
+        raise SkyrouteError("--samples must be >= 1")
+    torch.set_num_threads(max(1, args.threads))
+    seg = load_segmenter(args.weights)
+    result = evaluate_segmenter(seg, args.data, samples=args.samples, seed=args.seed,
+                                limit=args.limit, timing=not args.no_timing,
+                                progress=not args.quiet)
+    result["weights"] = str(args.weights)
+    result["command"] = _command_line()
+    result["threads"] = torch.get_num_threads()
+    print(format_report(result))
+    if args.json:
+        write_text(args.json, json.dumps(result, indent=2) + "\n")
+    if args.write_card:
+        name = str(args.weights)
+        if not name.endswith(".safetensors"):
+            name = name if name.startswith("segmenter-") else f"segmenter-{name}"
+        _, card_path = resolve(name)
+        card = json.loads(card_path.read_text())
+        card["test_metrics"] = result
+        write_text(card_path, json.dumps(card, indent=2, sort_keys=True) + "\n")
+        print(f"figures stored in {card_path}")
+    return 0

@@ -1,0 +1,142 @@
+"""Segmentation datasets: the documented folder layout, read for training and evaluation.
+
+Layout (the one `skyroute dataset make` writes, and the one a user's own drone data uses)::
+
+    DIR/classes.json        the class table (ids and names must match skyroute's)
+    DIR/images/NAME.png     RGB photos (.png, .jpg, .jpeg, .tif, .tiff or .bmp)
+    DIR/labels/NAME.png     8-bit class ids, same size as the image, same NAME
+    DIR/scenes/NAME.json    optional: synthetic-scene metadata (its "seed" is reported)
+
+Only images and labels are read here, so the reader works on any dataset in that layout.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from PIL import Image, UnidentifiedImageError
+
+from skyroute.classes import CLASSES, NUM_CLASSES
+from skyroute.errors import SkyrouteError
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
+
+
+def _check_classes(path: Path) -> None:
+    """The dataset's class table must agree with skyroute's ids (a subset is fine)."""
+    if not path.is_file():
+        raise SkyrouteError(f"dataset has no classes.json: {path}")
+    try:
+        table = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise SkyrouteError(f"{path} is not valid JSON: {e}") from None
+    rows = table.get("classes") if isinstance(table, dict) else None
+    if not isinstance(rows, list) or not rows:
+        raise SkyrouteError(f'{path} must hold {{"classes": [{{"id": .., "name": ..}}, ...]}}')
+    for row in rows:
+        try:
+            cid, name = int(row["id"]), str(row["name"])
+        except (KeyError, TypeError, ValueError):
+            raise SkyrouteError(f"{path}: bad class entry {row!r}") from None
+        if not 0 <= cid < NUM_CLASSES or CLASSES[cid].name != name:
+            known = ", ".join(f"{c.id}={c.name}" for c in CLASSES)
+            raise SkyrouteError(
+                f"{path}: class {cid}={name!r} does not match skyroute's table ({known}); "
+                "relabel the dataset to these ids"
+            )
+
+
+def read_image(path: str | os.PathLike) -> np.ndarray:
+    """An image file as `(H,W,3)` uint8 RGB (grayscale, palette and RGBA are converted)."""
+    try:
+        with Image.open(path) as im:
+            return np.asarray(im.convert("RGB"), dtype=np.uint8).copy()
+    except (UnidentifiedImageError, OSError) as e:
+        raise SkyrouteError(f"cannot read image {path}: {e}") from None
+
+
+def read_labels(path: str | os.PathLike) -> np.ndarray:
+    """A label PNG as `(H,W)` uint8 class ids; RGB colour pictures are refused."""
+    try:
+        with Image.open(path) as im:
+            if im.mode not in ("L", "P", "I", "I;16", "1"):
+                raise SkyrouteError(
+                    f"labels {path} must be a single-channel PNG of class ids, got mode "
+                    f"{im.mode} (a colour picture of labels cannot be read back reliably)"
+                )
+            arr = np.asarray(im)
+    except (UnidentifiedImageError, OSError) as e:
+        raise SkyrouteError(f"cannot read labels {path}: {e}") from None
+    if arr.size and int(arr.max()) >= NUM_CLASSES:
+        raise SkyrouteError(
+            f"labels {path} hold class id {int(arr.max())}; ids must be < {NUM_CLASSES}"
+        )
+    return arr.astype(np.uint8)
+
+
+@dataclass(frozen=True)
+class SegmentationFolder:
+    """A dataset folder: `len`, `names`, `load(i) -> (image, labels)`, `seeds()`."""
+
+    root: Path
+    names: tuple[str, ...]
+    image_paths: tuple[Path, ...]
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def label_path(self, i: int) -> Path:
+        return self.root / "labels" / f"{self.names[i]}.png"
+
+    def load(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """`(image (H,W,3) uint8, labels (H,W) uint8)`; sizes must agree."""
+        image = read_image(self.image_paths[i])
+        labels = read_labels(self.label_path(i))
+        if image.shape[:2] != labels.shape:
+            raise SkyrouteError(
+                f"{self.names[i]}: image is {image.shape[1]}x{image.shape[0]} but labels are "
+                f"{labels.shape[1]}x{labels.shape[0]}"
+            )
+        return image, labels
+
+    def seeds(self) -> list[int] | None:
+        """Scene seeds from `scenes/NAME.json` when every sample has one (synthetic data)."""
+        seeds = []
+        for name in self.names:
+            p = self.root / "scenes" / f"{name}.json"
+            try:
+                seeds.append(int(json.loads(p.read_text())["seed"]))
+            except (OSError, ValueError, KeyError, TypeError):
+                return None
+        return seeds
+
+
+def open_folder(path: str | os.PathLike) -> SegmentationFolder:
+    """Open and check a dataset folder; clear errors for anything missing."""
+    root = Path(path)
+    if not root.is_dir():
+        raise SkyrouteError(f"dataset folder not found: {root}")
+    _check_classes(root / "classes.json")
+    img_dir, lab_dir = root / "images", root / "labels"
+    for d in (img_dir, lab_dir):
+        if not d.is_dir():
+            raise SkyrouteError(f"dataset {root} has no {d.name}/ folder")
+    images = sorted(
+        p for p in img_dir.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()
+    )
+    if not images:
+        raise SkyrouteError(f"no images in {img_dir} (looked for {', '.join(IMAGE_SUFFIXES)})")
+    stems = [p.stem for p in images]
+    if len(set(stems)) != len(stems):
+        raise SkyrouteError(f"{img_dir} holds two images with the same name and another suffix")
+    missing = [s for s in stems if not (lab_dir / f"{s}.png").is_file()]
+    if missing:
+        more = f" and {len(missing) - 3} more" if len(missing) > 3 else ""
+        raise SkyrouteError(
+            f"{len(missing)} image(s) have no labels/NAME.png: {', '.join(missing[:3])}{more}"
+        )
+    return SegmentationFolder(root, tuple(stems), tuple(images))

@@ -1,0 +1,167 @@
+"""Held-out quality of a segmenter: IoU, calibration, how well uncertainty finds errors, speed.
+
+Every figure comes from `Segmenter.predict` exactly as users call it (n MC samples), on the
+perspective labels of a dataset folder that was never trained on.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+from tqdm import tqdm
+
+from skyroute.classes import NAMES, NUM_CLASSES
+from skyroute.perception.data import open_folder
+from skyroute.perception.metrics import (
+    CalibrationBins,
+    auroc,
+    confusion,
+    iou_from_confusion,
+    mean_iou,
+)
+from skyroute.perception.predict import Segmenter
+
+GOALS = {"miou": 0.85, "road_iou": 0.90, "ece": 0.05, "auroc": 0.80, "ratio": 3.0}
+
+
+def time_predict(
+    seg: Segmenter, image: np.ndarray, samples: int = 20, repeats: int = 5
+) -> dict:
+    """Wall time of `predict` with n=1 and n=`samples` (interleaved; best of `repeats`).
+
+    The best of several runs is the least disturbed by other processes on a shared machine.
+    """
+    seg.predict(image, samples=1, seed=0)  # warm-up (allocator, oneDNN kernels)
+    t1, tn = [], []
+    for r in range(repeats):
+        t = time.perf_counter()
+        seg.predict(image, samples=1, seed=r)
+        t1.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        seg.predict(image, samples=samples, seed=r)
+        tn.append(time.perf_counter() - t)
+    best1, bestn = min(t1), min(tn)
+    return {
+        "size": list(image.shape[:2]),
+        "samples": samples,
+        "n1_s": round(best1, 4),
+        f"n{samples}_s": round(bestn, 4),
+        "n1_median_s": round(float(np.median(t1)), 4),
+        f"n{samples}_median_s": round(float(np.median(tn)), 4),
+        "ratio": round(bestn / best1, 3),
+        "ratio_median": round(float(np.median(tn) / np.median(t1)), 3),
+    }
+
+
+def evaluate_segmenter(
+    seg: Segmenter,
+    data: str,
+    *,
+    samples: int = 20,
+    seed: int = 0,
+    limit: int | None = None,
+    auroc_pixels: int = 65536,
+    timing: bool = True,
+    progress: bool = True,
+) -> dict:
+    """Measure a segmenter on a dataset folder; returns a JSON-ready dict of figures.
+
+    AUROC uses a seeded random subset of `auroc_pixels` pixels per image (all of the image
+    when it is smaller), so the sort stays small; IoU and ECE use every pixel.
+    """
+    folder = open_folder(data)
+    n = len(folder) if limit is None else min(limit, len(folder))
+    rng = np.random.default_rng(seed)
+    cm = np.zeros((NUM_CLASSES, NUM_CLASSES), np.int64)
+    cal = CalibrationBins()
+    unc, ent, mi, conf, wrong = [], [], [], [], []
+    first = None
+    for i in tqdm(range(n), desc="evaluating", disable=not progress, file=sys.stderr,
+                  mininterval=2.0):
+        image, labels = folder.load(i)
+        if first is None:
+            first = image
+        pred = seg.predict(image, samples=samples, seed=seed + i)
+        cm += confusion(labels, pred.labels)
+        cal.add(pred.mean_probs, labels)
+        flat = labels.size
+        idx = rng.choice(flat, min(auroc_pixels, flat), replace=False)
+        unc.append(pred.uncertainty.ravel()[idx])
+        ent.append(pred.entropy.ravel()[idx])
+        mi.append(pred.mutual_information.ravel()[idx])
+        conf.append(1.0 - pred.mean_probs.max(axis=0).ravel()[idx])
+        wrong.append((pred.labels != labels).ravel()[idx])
+    iou = iou_from_confusion(cm)
+    err = np.concatenate(wrong)
+    seeds = folder.seeds()
+    result = {
+        "data": str(data),
+        "images": n,
+        "seeds": seeds[:n] if seeds else None,
+        "samples": samples,
+        "seed": seed,
+        "miou": round(mean_iou(cm), 4),
+        "iou": {name: (None if np.isnan(v) else round(float(v), 4))
+                for name, v in zip(NAMES, iou, strict=True)},
+        "pixel_accuracy": round(float(np.trace(cm) / max(cm.sum(), 1)), 4),
+        "ece": round(cal.ece(), 4),
+        "error_rate": round(float(err.mean()), 4),
+        "auroc_uncertainty": round(auroc(np.concatenate(unc), err), 4),
+        "auroc_entropy": round(auroc(np.concatenate(ent), err), 4),
+        "auroc_mutual_information": round(auroc(np.concatenate(mi), err), 4),
+        "auroc_one_minus_confidence": round(auroc(np.concatenate(conf), err), 4),
+    }
+    if timing and first is not None:
+        square = _square_512(first)
+        result["timing"] = time_predict(seg, square, samples=samples)
+    return result
+
+
+def _square_512(image: np.ndarray) -> np.ndarray:
+    """A 512x512 view for timing (tiled if the image is smaller)."""
+    reps = (-(-512 // image.shape[0]), -(-512 // image.shape[1]), 1)
+    return np.ascontiguousarray(np.tile(image, reps)[:512, :512])
+
+
+def format_report(r: dict) -> str:
+    """Plain-text table of an evaluation, with the goals and whether each is met."""
+    def mark(ok: bool) -> str:
+        return "met" if ok else "MISSED"
+
+    seeds = r.get("seeds")
+    seed_txt = f"seeds {min(seeds)}..{max(seeds)}" if seeds else "no scene seeds"
+    lines = [
+        f"segmentation on {r['data']}: {r['images']} images ({seed_txt}), "
+        f"n={r['samples']} MC samples, seed {r['seed']}",
+        "",
+        f"{'class':<14}{'IoU':>8}",
+    ]
+    for name, v in r["iou"].items():
+        lines.append(f"{name:<14}{'-' if v is None else f'{v:.4f}':>8}")
+    road = r["iou"].get("road") or 0.0
+    lines += [
+        "",
+        f"mIoU                     {r['miou']:.4f}   goal >= {GOALS['miou']}: "
+        f"{mark(r['miou'] >= GOALS['miou'])}",
+        f"road IoU                 {road:.4f}   goal >= {GOALS['road_iou']}: "
+        f"{mark(road >= GOALS['road_iou'])}",
+        f"pixel accuracy           {r['pixel_accuracy']:.4f}",
+        f"ECE of mean_probs        {r['ece']:.4f}   goal <= {GOALS['ece']}: "
+        f"{mark(r['ece'] <= GOALS['ece'])}",
+        f"AUROC uncertainty->error {r['auroc_uncertainty']:.4f}   goal >= {GOALS['auroc']}: "
+        f"{mark(r['auroc_uncertainty'] >= GOALS['auroc'])}  (error rate {r['error_rate']:.4f})",
+        f"  (entropy {r['auroc_entropy']:.4f}, mutual information "
+        f"{r['auroc_mutual_information']:.4f}, 1-confidence "
+        f"{r['auroc_one_minus_confidence']:.4f})",
+    ]
+    t = r.get("timing")
+    if t:
+        n = t["samples"]
+        lines.append(
+            f"time at {t['size'][0]}x{t['size'][1]}: n=1 {t['n1_s']:.3f} s, n={n} "
+            f"{t[f'n{n}_s']:.3f} s, ratio {t['ratio']:.2f} (median ratio "
+            f"{t['ratio_median']:.2f})   goal <= {GOALS['ratio']}: {mark(t['ratio'] <= 3.0)}"
+        )
+    return "\n".join(lines)

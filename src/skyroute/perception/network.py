@@ -1,0 +1,171 @@
+"""The Bayesian segmentation network: a deterministic trunk plus a cheap stochastic branch.
+
+Why this shape. Bayesian SegNet keeps dropout on at test time in its deep blocks and averages
+n forward passes. Twenty full passes are too slow on a CPU, so the network is split in two:
+
+* a deterministic *trunk* (encoder to 1/16 resolution and a light full-resolution decoder
+  fed only by the shallow encoder stages) computes local, sharp per-pixel logits once;
+* a stochastic *context branch* (dropout on the deep 1/8 and 1/16 encoder features, two small
+  convolutions) produces coarse 1/8-resolution logits, upsampled and added to the trunk's.
+
+Adding upsampled coarse scores to fine ones is FCN-8s score fusion; it is exactly what a
+linear head over concatenated fine and upsampled coarse features computes, because bilinear
+upsampling commutes with a 1x1 convolution. Only the branch is sampled, batched over the n
+samples, so n = 20 costs little more than one pass. The full-resolution decoder never sees the
+deep features directly: all long-range context goes through the dropout branch, so the
+network cannot learn to ignore the noise, and the sample variance is large where context
+decides the label (boundaries, occluded or unusual regions) and small where it does not.
+
+Dropout uses explicit masks drawn from a caller's `torch.Generator`, never the global RNG,
+so the same seed gives the same samples.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from skyroute.classes import NUM_CLASSES
+from skyroute.errors import SkyrouteError
+
+STRIDE = 16  # the input side must be a multiple of this (predict pads)
+
+
+@dataclass(frozen=True)
+class NetConfig:
+    """Architecture hyper-parameters, stored in the model card so that loading can rebuild it."""
+
+    num_classes: int = NUM_CLASSES
+    widths: tuple[int, int, int, int, int] = (24, 48, 96, 128, 160)  # at 1, 1/2, 1/4, 1/8, 1/16
+    branch_width: int = 32
+    dropout: float = 0.3
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["widths"] = list(self.widths)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> NetConfig:
+        try:
+            cfg = cls(
+                num_classes=int(d["num_classes"]),
+                widths=tuple(int(w) for w in d["widths"]),
+                branch_width=int(d["branch_width"]),
+                dropout=float(d["dropout"]),
+            )
+        except (KeyError, TypeError, ValueError) as e:
+            raise SkyrouteError(f"model card has a bad network config {d!r}: {e}") from None
+        if len(cfg.widths) != 5 or min(cfg.widths) < 1 or cfg.branch_width < 1:
+            raise SkyrouteError(f"model card has a bad network config {d!r}")
+        if not 0.0 <= cfg.dropout < 1.0:
+            raise SkyrouteError(f"dropout must be in [0, 1), got {cfg.dropout}")
+        return cfg
+
+
+def conv_bn(cin: int, cout: int, stride: int = 1, k: int = 3) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv2d(cin, cout, k, stride=stride, padding=k // 2, bias=False),
+        nn.BatchNorm2d(cout),
+        nn.ReLU(inplace=True),
+    )
+
+
+def dropout(x: torch.Tensor, p: float, generator: torch.Generator | None) -> torch.Tensor:
+    """Inverted element-wise dropout with masks from `generator` (always on: MC dropout)."""
+    if p <= 0.0:
+        return x
+    keep = torch.rand(x.shape, generator=generator, device=x.device, dtype=x.dtype) >= p
+    return x * keep / (1.0 - p)
+
+
+class SegNet(nn.Module):
+    """Compact encoder–decoder with an MC-dropout context branch (see the module docstring)."""
+
+    def __init__(self, config: NetConfig | None = None) -> None:
+        super().__init__()
+        self.config = cfg = config or NetConfig()
+        w0, w1, w2, w3, w4 = cfg.widths
+        b = cfg.branch_width
+        k = cfg.num_classes
+        # encoder
+        self.enc0 = conv_bn(3, w0)
+        self.enc1 = nn.Sequential(conv_bn(w0, w1, 2), conv_bn(w1, w1))
+        self.enc2 = nn.Sequential(conv_bn(w1, w2, 2), conv_bn(w2, w2))
+        self.enc3 = nn.Sequential(conv_bn(w2, w3, 2), conv_bn(w3, w3))
+        self.enc4 = nn.Sequential(conv_bn(w3, w4, 2), conv_bn(w4, w4))
+        # deterministic decoder (features up to 1/8), LinkNet-style additive skips
+        self.lat3d = nn.Conv2d(w3, w2, 1)
+        self.dec2 = conv_bn(w2, w2)
+        self.lat2 = nn.Conv2d(w2, w1, 1)
+        self.dec1 = conv_bn(w1, w1)
+        self.lat1 = nn.Conv2d(w1, w0, 1)
+        self.dec0 = conv_bn(w0, w0)
+        self.head = nn.Conv2d(w0, k, 1)
+        # stochastic context branch (dropout in the deep blocks)
+        self.ctx4 = conv_bn(w4, b)
+        self.lat3 = nn.Conv2d(w3, b, 1)
+        self.ctx3 = conv_bn(b, b)
+        self.ctx_head = nn.Conv2d(b, k, 1)
+        # softmax temperature, fitted on validation data after training (calibration)
+        self.register_buffer("temperature", torch.ones(()))
+
+    # -- the two halves -------------------------------------------------------------------
+    def trunk(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Deterministic part: `(fine_logits (B,K,H,W), f3 (B,C,H/8,W/8), f4 (B,C,H/16,W/16))`."""
+        h, w = x.shape[-2:]
+        if h % STRIDE or w % STRIDE:
+            raise SkyrouteError(f"network input must be a multiple of {STRIDE}, got {h}x{w}")
+        f0 = self.enc0(x)
+        f1 = self.enc1(f0)
+        f2 = self.enc2(f1)
+        f3 = self.enc3(f2)
+        f4 = self.enc4(f3)
+        d2 = self.dec2(f2 + F.interpolate(self.lat3d(f3), scale_factor=2.0, mode="bilinear"))
+        d1 = self.dec1(f1 + F.interpolate(self.lat2(d2), scale_factor=2.0, mode="bilinear"))
+        d0 = self.dec0(f0 + F.interpolate(self.lat1(d1), scale_factor=2.0, mode="bilinear"))
+        return self.head(d0), f3, f4
+
+    def branch(
+        self,
+        f3: torch.Tensor,
+        f4: torch.Tensor,
+        samples: int,
+        generator: torch.Generator | None,
+        p: float | None = None,
+    ) -> torch.Tensor:
+        """Stochastic part: coarse logits `(B*samples, K, H/8, W/8)`, one dropout draw each.
+
+        Sample s of batch item b is row `b*samples + s`. `p=0` gives the deterministic
+        (weight-averaged) approximation used for fast validation.
+        """
+        p = self.config.dropout if p is None else p
+        c3 = self.lat3(f3)  # projected once; dropout acts on its units, per sample
+        if samples > 1:
+            c3 = c3.repeat_interleave(samples, dim=0)
+            f4 = f4.repeat_interleave(samples, dim=0)
+        c4 = self.ctx4(dropout(f4, p, generator))
+        c3 = dropout(c3, p, generator)
+        c = self.ctx3(F.relu(c3 + F.interpolate(c4, scale_factor=2.0, mode="bilinear")))
+        return self.ctx_head(dropout(c, p, generator))
+
+    @staticmethod
+    def fuse(fine: torch.Tensor, coarse: torch.Tensor) -> torch.Tensor:
+        """Full-resolution logits: fine logits plus the ×8-upsampled coarse ones."""
+        up = F.interpolate(coarse, size=fine.shape[-2:], mode="bilinear")
+        return up.add_(fine)
+
+    def forward(
+        self, x: torch.Tensor, generator: torch.Generator | None = None, p: float | None = None
+    ) -> torch.Tensor:
+        """One MC sample per image: logits `(B,K,H,W)` (before the temperature)."""
+        fine, f3, f4 = self.trunk(x)
+        return self.fuse(fine, self.branch(f3, f4, 1, generator, p))
+
+
+def normalize(images: torch.Tensor) -> torch.Tensor:
+    """uint8-range `(B,3,H,W)` float → roughly zero-mean unit-range input."""
+    return images * (1.0 / 127.5) - 1.0

@@ -1,0 +1,292 @@
+"""MC-dropout prediction: numpy image in, probabilities and uncertainty maps out.
+
+The trunk runs once per image (or tile); only the dropout branch is drawn n times, in one
+batch, and its coarse logits are fused with the trunk's at full resolution one sample at a
+time, accumulating running moments so that memory stays at a few `(K,H,W)` arrays.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from skyroute.classes import NAMES, NUM_CLASSES
+from skyroute.errors import SkyrouteError
+from skyroute.perception.network import STRIDE, NetConfig, SegNet, normalize
+
+DEFAULT_WEIGHTS = "segmenter-default"
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """What the segmenter says about one image (arrays follow DESIGN.md conventions).
+
+    Attributes
+    ----------
+    mean_probs : (K,H,W) float32
+        Mean over the n MC samples of the class probabilities.
+    labels : (H,W) uint8
+        Arg-max of `mean_probs`.
+    uncertainty : (H,W) float32
+        The paper's U: variance over samples (numpy's `var`, ddof=0) averaged over classes.
+    entropy : (H,W) float32
+        Predictive entropy of `mean_probs`, in nats.
+    mutual_information : (H,W) float32
+        Entropy minus the mean per-sample entropy (BALD), in nats: the model's own doubt.
+    sample_probs : (n,K,H,W) float32 or None
+        The samples themselves, kept only with `keep_samples=True`.
+    """
+
+    mean_probs: np.ndarray
+    labels: np.ndarray
+    uncertainty: np.ndarray
+    entropy: np.ndarray
+    mutual_information: np.ndarray
+    sample_probs: np.ndarray | None = None
+
+    @property
+    def samples(self) -> int | None:
+        return None if self.sample_probs is None else int(self.sample_probs.shape[0])
+
+
+def as_rgb(image: np.ndarray) -> np.ndarray:
+    """Validate an image and return it as `(H,W,3)` uint8 RGB.
+
+    Grayscale `(H,W)` or `(H,W,1)` is repeated to three channels and RGBA drops its alpha:
+    both are common for drone frames read with other tools. Anything else is a user error.
+    """
+    if not isinstance(image, np.ndarray):
+        raise SkyrouteError(f"image must be a numpy array, got {type(image).__name__}")
+    if image.dtype != np.uint8:
+        raise SkyrouteError(
+            f"image must be uint8 (0-255 RGB), got dtype {image.dtype}; "
+            "convert it, e.g. (img * 255).round().astype(np.uint8) for floats in [0, 1]"
+        )
+    if image.ndim == 2:
+        image = image[:, :, None]
+    if image.ndim != 3 or image.shape[2] not in (1, 3, 4):
+        raise SkyrouteError(
+            f"image must have shape (H,W), (H,W,1), (H,W,3) or (H,W,4), got {image.shape}"
+        )
+    if image.shape[0] < 1 or image.shape[1] < 1:
+        raise SkyrouteError(f"image is empty: shape {image.shape}")
+    if image.shape[2] == 1:
+        image = np.repeat(image, 3, axis=2)
+    elif image.shape[2] == 4:
+        image = image[:, :, :3]
+    return np.ascontiguousarray(image)
+
+
+def _pad_to_stride(x: torch.Tensor) -> torch.Tensor:
+    """Pad `(1,3,h,w)` on the bottom/right to a multiple of the network stride (mirror)."""
+    h, w = x.shape[-2:]
+    ph, pw = (-h) % STRIDE, (-w) % STRIDE
+    if ph == 0 and pw == 0:
+        return x
+    mode = "reflect" if ph < h and pw < w else "replicate"
+    return F.pad(x, (0, pw, 0, ph), mode=mode)
+
+
+def _windows(size: int, tile: int, overlap: int) -> list[int]:
+    """Start offsets of tiles of `tile` pixels covering `size` with at least `overlap`."""
+    if size <= tile:
+        return [0]
+    step = tile - overlap
+    starts = list(range(0, size - tile, step)) + [size - tile]
+    return sorted(set(starts))
+
+
+def _ramp(n: int, overlap: int) -> np.ndarray:
+    """1-D blending weight: 1 inside, falling linearly towards the tile ends (never 0)."""
+    i = np.arange(n, dtype=np.float32)
+    r = max(overlap, 1)
+    return np.minimum(1.0, np.minimum((i + 0.5) / r, (n - i - 0.5) / r)).astype(np.float32)
+
+
+class Segmenter:
+    """A trained Bayesian segmentation network with its model card.
+
+    Build one with `load_segmenter`; `predict` is a pure function of its arguments (no
+    global RNG state is read or changed).
+    """
+
+    def __init__(
+        self, net: SegNet, card: dict | None = None, *, tile: int = 1024, overlap: int = 128
+    ) -> None:
+        if tile < STRIDE or tile % STRIDE or not 0 <= overlap < tile:
+            raise SkyrouteError(
+                f"tile must be a positive multiple of {STRIDE} and overlap in [0, tile), "
+                f"got tile={tile}, overlap={overlap}"
+            )
+        self.net = net.eval()
+        self.card = dict(card or {})
+        self.tile = tile
+        self.overlap = overlap
+
+    @property
+    def num_classes(self) -> int:
+        return self.net.config.num_classes
+
+    def predict(
+        self,
+        image: np.ndarray,
+        samples: int = 20,
+        seed: int | None = None,
+        keep_samples: bool = False,
+    ) -> Prediction:
+        """Segment one image with `samples` MC-dropout draws.
+
+        Parameters
+        ----------
+        image : (H,W,3) uint8 RGB (grayscale and RGBA are converted), any size; sides are
+            padded to the network stride and images larger than `tile` are tiled with overlap.
+        samples : number of MC samples n >= 1 (the paper uses 20).
+        seed : same seed, same samples; None draws fresh randomness from the OS.
+        keep_samples : also return the `(n,K,H,W)` sample probabilities.
+        """
+        rgb = as_rgb(image)
+        if isinstance(samples, bool) or not isinstance(samples, int | np.integer) or samples < 1:
+            raise SkyrouteError(f"samples must be an integer >= 1, got {samples!r}")
+        samples = int(samples)
+        if seed is None:
+            seed = int.from_bytes(os.urandom(8), "little") >> 1
+        elif isinstance(seed, bool) or not isinstance(seed, int | np.integer):
+            raise SkyrouteError(f"seed must be an integer or None, got {seed!r}")
+        gen = torch.Generator().manual_seed(int(seed) % (1 << 63))
+
+        h, w = rgb.shape[:2]
+        k = self.num_classes
+        with torch.inference_mode():
+            x = torch.from_numpy(rgb).permute(2, 0, 1)[None].float().contiguous()
+            if h <= self.tile and w <= self.tile:
+                mp, u, ment, sp = self._moments(x, samples, gen, keep_samples)
+            else:
+                mp = np.zeros((k, h, w), np.float32)
+                u = np.zeros((h, w), np.float32)
+                ment = np.zeros((h, w), np.float32)
+                sp = np.zeros((samples, k, h, w), np.float32) if keep_samples else None
+                norm = np.zeros((h, w), np.float32)
+                for r0 in _windows(h, self.tile, self.overlap):
+                    for c0 in _windows(w, self.tile, self.overlap):
+                        r1, c1 = min(r0 + self.tile, h), min(c0 + self.tile, w)
+                        wt = np.outer(_ramp(r1 - r0, self.overlap), _ramp(c1 - c0, self.overlap))
+                        t = self._moments(x[..., r0:r1, c0:c1], samples, gen, keep_samples)
+                        mp[:, r0:r1, c0:c1] += t[0] * wt
+                        u[r0:r1, c0:c1] += t[1] * wt
+                        ment[r0:r1, c0:c1] += t[2] * wt
+                        if sp is not None:
+                            sp[:, :, r0:r1, c0:c1] += t[3] * wt
+                        norm[r0:r1, c0:c1] += wt
+                mp /= norm
+                u /= norm
+                ment /= norm
+                if sp is not None:
+                    sp /= norm
+        return _finish(mp, u, ment, sp)
+
+    def _moments(
+        self, x: torch.Tensor, n: int, gen: torch.Generator, keep: bool
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+        """Per-pixel moments for one tile `(1,3,h,w)`.
+
+        Returns the mean of p, U (variance over samples, ddof=0, averaged over classes), the
+        mean per-sample entropy and, with `keep`, the samples. Tiles blend these linearly.
+        """
+        h, w = x.shape[-2:]
+        xp = _pad_to_stride(normalize(x))
+        inv_t = 1.0 / float(self.net.temperature)
+        fine, f3, f4 = self.net.trunk(xp)
+        fine = fine[..., :h, :w].mul_(inv_t)
+        coarse = self.net.branch(f3, f4, n, gen).mul_(inv_t)
+        size = xp.shape[-2:]
+        k = fine.shape[1]
+        sum_p = torch.zeros((k, h, w))
+        sum_d2 = torch.zeros((h, w))  # sum over samples and classes of (p - p_0)^2
+        sum_plogp = torch.zeros((h, w))
+        keep_buf = torch.empty((n, k, h, w)) if keep else None
+        p0 = None
+        for s in range(n):
+            logits = F.interpolate(coarse[s : s + 1], size=size, mode="bilinear")
+            logits = logits[0, :, :h, :w].add_(fine[0])
+            logp = torch.log_softmax(logits, 0)
+            p = logp.exp()
+            sum_plogp += (p * logp).sum(0)
+            sum_p += p
+            if p0 is None:
+                p0 = p
+            else:
+                d = p - p0
+                sum_d2 += (d * d).sum(0)
+            if keep_buf is not None:
+                keep_buf[s] = p
+        mean_p = sum_p / n
+        # variance about the first sample (no float32 cancellation for tiny variances):
+        # Var = E[(p - p0)^2] - (E[p] - p0)^2, averaged over the K classes
+        shift = mean_p - p0
+        u = (sum_d2 / n).sub_((shift * shift).sum(0)).div_(k).clamp_(min=0.0)
+        return (
+            mean_p.numpy(),
+            u.numpy(),
+            (sum_plogp / -n).numpy(),
+            None if keep_buf is None else keep_buf.numpy(),
+        )
+
+
+def _finish(
+    mp: np.ndarray, u: np.ndarray, ment: np.ndarray, sp: np.ndarray | None
+) -> Prediction:
+    """Turn (blended) per-pixel moments into the public maps."""
+    uncertainty = u.astype(np.float32, copy=False)
+    mp = mp.astype(np.float32, copy=False)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ent = -np.sum(np.where(mp > 0, mp * np.log(np.where(mp > 0, mp, 1.0)), 0.0), axis=0)
+    ent = ent.astype(np.float32)
+    mi = np.clip(ent - ment, 0.0, None).astype(np.float32)
+    return Prediction(
+        mean_probs=mp,
+        labels=np.argmax(mp, axis=0).astype(np.uint8),
+        uncertainty=uncertainty,
+        entropy=ent,
+        mutual_information=mi,
+        sample_probs=sp,
+    )
+
+
+def build_segmenter(tensors: dict, card: dict) -> Segmenter:
+    """A Segmenter from loaded tensors and their model card; clear errors on a mismatch."""
+    config = NetConfig.from_dict(card.get("config") or {})
+    if config.num_classes != NUM_CLASSES:
+        raise SkyrouteError(
+            f"weights are for {config.num_classes} classes, skyroute has {NUM_CLASSES}"
+        )
+    classes = card.get("classes")
+    if classes is not None and list(classes) != list(NAMES):
+        raise SkyrouteError(f"weights were trained for classes {classes}, not {list(NAMES)}")
+    net = SegNet(config)
+    try:
+        net.load_state_dict(tensors, strict=True)
+    except RuntimeError as e:
+        first = str(e).strip().splitlines()[0:3]
+        raise SkyrouteError(f"weights do not fit the network: {' '.join(first)}") from None
+    return Segmenter(net, card)
+
+
+def load_segmenter(name: str | os.PathLike = "default") -> Segmenter:
+    """Load a segmenter: a shipped name ("default") or a path to a `.safetensors` file.
+
+    The checksum in the model card is verified before anything is read (never a pickle).
+    """
+    from skyroute.io.weights import load_weights
+
+    ref = str(name)
+    if not ref.endswith(".safetensors") and os.sep not in ref and "/" not in ref:
+        ref = ref if ref.startswith("segmenter-") else f"segmenter-{ref}"
+    elif not ref.endswith(".safetensors"):
+        raise SkyrouteError(f"weights path must end in .safetensors: {name}")
+    tensors, card = load_weights(Path(ref) if ref.endswith(".safetensors") else ref)
+    return build_segmenter(tensors, card)

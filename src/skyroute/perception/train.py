@@ -1,0 +1,395 @@
+"""Training the segmenter: seeded, augmented random crops, validation mIoU, best checkpoint.
+
+Kept apart from the network (network.py) and the data (data.py). Everything random comes
+from generators seeded by `TrainConfig.seed` (numpy for crops and augmentation, a torch
+generator for dropout, a forked torch RNG for weight init), so one command gives one model
+on one machine. bf16 autocast is used where the CPU has native bf16 (AMX/AVX-512): about
+twice as fast, and the card records which precision trained the model.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from tqdm import tqdm
+
+from skyroute.classes import NAMES, NUM_CLASSES
+from skyroute.errors import SkyrouteError
+from skyroute.perception.data import SegmentationFolder, open_folder
+from skyroute.perception.metrics import CalibrationBins, confusion, iou_from_confusion, mean_iou
+from skyroute.perception.network import STRIDE, NetConfig, SegNet, normalize
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Training hyper-parameters (all recorded in the model card)."""
+
+    epochs: int = 12
+    batch: int = 8
+    crop: int = 256
+    lr: float = 3e-3
+    weight_decay: float = 1e-4
+    seed: int = 0
+    scale_min: float = 0.75
+    scale_max: float = 1.33
+    class_weight_power: float = 0.25  # loss weight ∝ frequency^-power; 0 = plain CE
+    precision: str = "auto"  # auto | fp32 | bf16
+    steps_per_epoch: int | None = None  # default: one crop per training image
+    val_limit: int | None = 40  # validate on at most this many images
+    time_limit_min: float | None = None  # stop early (best checkpoint kept) past this
+    calibrate: bool = True  # fit the softmax temperature on validation data
+    calib_samples: int = 8
+
+    def check(self) -> None:
+        if self.epochs < 1 or self.batch < 1:
+            raise SkyrouteError("epochs and batch must be >= 1")
+        if self.crop < STRIDE or self.crop % STRIDE:
+            raise SkyrouteError(f"crop must be a positive multiple of {STRIDE}, got {self.crop}")
+        if not 0 < self.scale_min <= self.scale_max:
+            raise SkyrouteError("need 0 < scale_min <= scale_max")
+        if self.precision not in ("auto", "fp32", "bf16"):
+            raise SkyrouteError(f"precision must be auto, fp32 or bf16, got {self.precision!r}")
+        if self.lr <= 0:
+            raise SkyrouteError("lr must be > 0")
+
+
+def bf16_available() -> bool:
+    """True where oneDNN runs bf16 natively (else autocast would be slower, not faster)."""
+    try:
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):
+        return False
+
+
+# -- augmentation ----------------------------------------------------------------------------
+def augment_crop(
+    image: np.ndarray,
+    labels: np.ndarray,
+    crop: int,
+    rng: np.random.Generator,
+    scale: tuple[float, float] = (0.75, 1.33),
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """One augmented training crop: `(3,crop,crop)` float in [0,255] and `(crop,crop)` int64.
+
+    Random scale (a window of crop/s pixels resized to crop), position, flips, 90° rotation
+    (a drone photo has no preferred heading) and colour jitter (brightness, contrast,
+    saturation, per-channel gain: sun, haze and cameras differ).
+    """
+    h, w = labels.shape
+    s = math.exp(rng.uniform(math.log(scale[0]), math.log(scale[1])))
+    win = max(8, min(round(crop / s), h, w))
+    r0 = int(rng.integers(0, h - win + 1))
+    c0 = int(rng.integers(0, w - win + 1))
+    img = torch.from_numpy(np.ascontiguousarray(image[r0 : r0 + win, c0 : c0 + win]))
+    img = img.permute(2, 0, 1).float().contiguous()
+    lab = torch.from_numpy(labels[r0 : r0 + win, c0 : c0 + win].astype(np.int64))
+    if win != crop:
+        img = F.interpolate(img[None], size=(crop, crop), mode="bilinear",
+                            antialias=win > crop)[0]
+        lab = F.interpolate(lab[None, None].float(), size=(crop, crop), mode="nearest")[0, 0]
+        lab = lab.long()
+    if rng.random() < 0.5:
+        img, lab = img.flip(-1), lab.flip(-1)
+    k = int(rng.integers(0, 4))
+    if k:
+        img, lab = torch.rot90(img, k, (-2, -1)), torch.rot90(lab, k, (-2, -1))
+    b, c, sat = rng.uniform(0.8, 1.2, size=3)
+    gain = torch.from_numpy(rng.uniform(0.93, 1.07, size=(3, 1, 1)).astype(np.float32))
+    gray = img.mean(0, keepdim=True)
+    img = (img - gray) * float(sat) + gray
+    mean = img.mean()
+    img = ((img - mean) * float(c) + mean) * float(b) * gain
+    return img.clamp_(0.0, 255.0).contiguous(), lab.contiguous()
+
+
+# -- evaluation helpers used during training --------------------------------------------------
+def _load_all(folder: SegmentationFolder, limit: int | None, what: str, progress: bool):
+    n = len(folder) if limit is None else min(limit, len(folder))
+    out = []
+    for i in tqdm(range(n), desc=f"loading {what}", disable=not progress, file=sys.stderr,
+                  mininterval=2.0, leave=False):
+        out.append(folder.load(i))
+    return out
+
+
+def _pad(x: torch.Tensor) -> torch.Tensor:
+    h, w = x.shape[-2:]
+    ph, pw = (-h) % STRIDE, (-w) % STRIDE
+    if ph or pw:
+        mode = "reflect" if ph < h and pw < w else "replicate"
+        x = F.pad(x, (0, pw, 0, ph), mode=mode)
+    return x
+
+
+def _image_logits(
+    net: SegNet, image: np.ndarray, samples: int, gen: torch.Generator | None, p: float | None
+) -> torch.Tensor:
+    """Full-resolution logits `(samples,K,H,W)` for one image (before the temperature)."""
+    h, w = image.shape[:2]
+    x = torch.from_numpy(image).permute(2, 0, 1)[None].float().contiguous()
+    xp = _pad(normalize(x))
+    fine, f3, f4 = net.trunk(xp)
+    coarse = net.branch(f3, f4, samples, gen, p)
+    return net.fuse(fine.expand(samples, -1, -1, -1), coarse)[..., :h, :w]
+
+
+def validate(net: SegNet, samples: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """Confusion matrix of the deterministic (dropout-averaged) network on whole images."""
+    was_training = net.training
+    net.eval()
+    cm = np.zeros((NUM_CLASSES, NUM_CLASSES), np.int64)
+    with torch.inference_mode():
+        for image, labels in samples:
+            logits = _image_logits(net, image, 1, None, 0.0)
+            cm += confusion(labels, logits[0].argmax(0).numpy())
+    net.train(was_training)
+    return cm
+
+
+def fit_temperature(
+    net: SegNet,
+    samples: list[tuple[np.ndarray, np.ndarray]],
+    mc: int,
+    seed: int,
+    pixels: int = 4096,
+) -> tuple[float, float, float]:
+    """Temperature T minimising the NLL of the MC-mean probabilities on validation pixels.
+
+    Returns `(T, ece_before, ece_after)` on those pixels. One scalar cannot overfit, and the
+    arg-max (hence mIoU) is unchanged; it only makes `mean_probs` honest.
+    """
+    rng = np.random.default_rng(seed)
+    gen = torch.Generator().manual_seed(seed)
+    net.eval()
+    logit_rows, label_rows = [], []
+    with torch.inference_mode():
+        for image, labels in samples:
+            logits = _image_logits(net, image, mc, gen, None)  # (n,K,H,W)
+            n, k = logits.shape[:2]
+            flat = logits.reshape(n, k, -1)
+            idx = torch.from_numpy(rng.choice(flat.shape[-1], min(pixels, flat.shape[-1]),
+                                              replace=False))
+            logit_rows.append(flat[:, :, idx])
+            label_rows.append(torch.from_numpy(labels.reshape(-1)[idx.numpy()].astype(np.int64)))
+    logits = torch.cat(logit_rows, dim=-1)  # (n,K,P)
+    labels = torch.cat(label_rows)
+
+    def mean_probs(t: float) -> torch.Tensor:
+        return torch.softmax(logits / t, dim=1).mean(0)  # (K,P)
+
+    def nll(t: float) -> float:
+        p = mean_probs(t).gather(0, labels[None])[0]
+        return float(-torch.log(p.clamp_min(1e-12)).mean())
+
+    grid = np.exp(np.linspace(np.log(0.4), np.log(3.0), 61))
+    best = min(grid, key=nll)
+
+    def ece(t: float) -> float:
+        cb = CalibrationBins()
+        cb.add(mean_probs(t).numpy()[:, None, :], labels.numpy()[None, :])
+        return cb.ece()
+
+    return float(best), ece(1.0), ece(float(best))
+
+
+# -- the trainer -----------------------------------------------------------------------------
+def _class_weights(labels: list[np.ndarray], power: float) -> torch.Tensor:
+    counts = np.zeros(NUM_CLASSES, np.float64)
+    for lab in labels:
+        counts += np.bincount(lab.ravel(), minlength=NUM_CLASSES)[:NUM_CLASSES]
+    freq = counts / max(counts.sum(), 1.0)
+    w = np.where(freq > 0, np.maximum(freq, 1e-4) ** -power, 0.0)
+    w = w / max((w * freq).sum(), 1e-12)  # frequency-weighted mean 1: the loss scale stays
+    return torch.tensor(w, dtype=torch.float32)
+
+
+def _lr_factor(step: int, total: int) -> float:
+    """Linear warm-up over 3% of the steps, then cosine decay to 2% of the peak."""
+    warm = max(1, int(0.03 * total))
+    if step < warm:
+        return (step + 1) / warm
+    t = (step - warm) / max(1, total - warm)
+    return 0.02 + 0.98 * 0.5 * (1.0 + math.cos(math.pi * min(t, 1.0)))
+
+
+def train_segmenter(
+    data: str | Path,
+    out: str | Path,
+    *,
+    val: str | Path | None = None,
+    config: TrainConfig | None = None,
+    net_config: NetConfig | None = None,
+    command: str | None = None,
+    progress: bool = True,
+    log: Callable[[str], None] | None = None,
+) -> dict:
+    """Train a segmenter on a dataset folder and save the best checkpoint to `out`.
+
+    Without `val`, a seeded 10% of the training images (at least one) is held out for
+    validation. The saved model card holds the data, seeds, hyper-parameters, the command,
+    the per-epoch history and the validation metrics of the kept checkpoint. Returns the card.
+    """
+    from skyroute.io.weights import save_weights
+
+    cfg = config or TrainConfig()
+    cfg.check()
+    ncfg = net_config or NetConfig()
+    out = Path(out)
+    if out.suffix != ".safetensors":
+        raise SkyrouteError(f"--out must end in .safetensors: {out}")
+    say = log or (lambda msg: tqdm.write(msg, file=sys.stderr))
+    t_start = time.monotonic()
+
+    train_folder = open_folder(data)
+    rng = np.random.default_rng(cfg.seed)
+    train_idx = np.arange(len(train_folder))
+    if val is not None:
+        val_folder = open_folder(val)
+        val_samples = _load_all(val_folder, cfg.val_limit, "validation", progress)
+        val_names = list(val_folder.names[: len(val_samples)])
+        val_seeds = val_folder.seeds()
+        val_seeds = val_seeds[: len(val_samples)] if val_seeds else None
+    else:
+        if len(train_folder) < 2:
+            raise SkyrouteError("need at least 2 training images to hold one out (or --val)")
+        n_val = max(1, len(train_folder) // 10)
+        if cfg.val_limit is not None:
+            n_val = min(n_val, cfg.val_limit)
+        held = np.sort(rng.choice(len(train_folder), n_val, replace=False))
+        train_idx = np.setdiff1d(train_idx, held)
+        val_samples = [train_folder.load(int(i)) for i in held]
+        val_names = [train_folder.names[int(i)] for i in held]
+        all_seeds = train_folder.seeds()
+        val_seeds = [all_seeds[int(i)] for i in held] if all_seeds else None
+    train_samples = []
+    for i in tqdm(train_idx, desc="loading training data", disable=not progress,
+                  file=sys.stderr, mininterval=2.0, leave=False):
+        train_samples.append(train_folder.load(int(i)))
+    all_seeds = train_folder.seeds()
+    train_seeds = [all_seeds[int(i)] for i in train_idx] if all_seeds else None
+
+    precision = cfg.precision
+    if precision == "auto":
+        precision = "bf16" if bf16_available() else "fp32"
+    weights = _class_weights([lab for _, lab in train_samples], cfg.class_weight_power)
+    with torch.random.fork_rng():
+        torch.manual_seed(cfg.seed)
+        net = SegNet(ncfg)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    steps_per_epoch = cfg.steps_per_epoch or max(1, math.ceil(len(train_samples) / cfg.batch))
+    total = cfg.epochs * steps_per_epoch
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: _lr_factor(s, total))
+
+    def seeds_summary(seeds: list[int] | None) -> dict | None:
+        if not seeds:
+            return None
+        return {"min": int(min(seeds)), "max": int(max(seeds)), "count": len(seeds)}
+
+    card: dict = {
+        "name": out.stem,
+        "kind": "segmenter",
+        "description": "Bayesian (MC-dropout) segmentation of perspective drone images",
+        "classes": list(NAMES),
+        "config": ncfg.to_dict(),
+        "training": {
+            **asdict(cfg),
+            "precision_used": precision,
+            "data": str(data),
+            "train_images": len(train_samples),
+            "train_seeds": seeds_summary(train_seeds),
+            "val_data": str(val) if val is not None else f"{data} (held-out split)",
+            "val_images": len(val_samples),
+            "val_names": val_names if len(val_names) <= 12 else None,
+            "val_seeds": seeds_summary(val_seeds),
+            "class_weights": [round(float(x), 4) for x in weights],
+            "steps_per_epoch": steps_per_epoch,
+            "torch": torch.__version__,
+        },
+        "command": command,
+        "history": [],
+        "metrics": {},
+    }
+    say(f"training on {len(train_samples)} images, validating on {len(val_samples)}; "
+        f"{cfg.epochs} epochs x {steps_per_epoch} steps, batch {cfg.batch}, crop {cfg.crop}, "
+        f"{precision}")
+
+    best_miou, best_state, step = -1.0, None, 0
+    stopped_early = False
+    net.train()
+    for epoch in range(cfg.epochs):
+        order = rng.permutation(len(train_samples))
+        need = steps_per_epoch * cfg.batch
+        order = np.resize(order, need) if need > order.size else order[:need]
+        bar = tqdm(range(steps_per_epoch), desc=f"epoch {epoch + 1}/{cfg.epochs}",
+                   disable=not progress, file=sys.stderr, dynamic_ncols=True,
+                   mininterval=1.0 if sys.stderr.isatty() else 30.0)
+        losses = []
+        for j in bar:
+            batch = [augment_crop(*train_samples[i], cfg.crop, rng, (cfg.scale_min, cfg.scale_max))
+                     for i in order[j * cfg.batch : (j + 1) * cfg.batch]]
+            x = normalize(torch.stack([b[0] for b in batch]))
+            y = torch.stack([b[1] for b in batch])
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
+                logits = net(x, generator=gen)
+            loss = F.cross_entropy(logits.float(), y, weight=weights)
+            if not torch.isfinite(loss):
+                raise SkyrouteError(f"training diverged (loss {loss.item()}); try a lower --lr")
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            sched.step()
+            step += 1
+            losses.append(loss.item())
+            bar.set_postfix(loss=f"{np.mean(losses[-20:]):.3f}", lr=f"{sched.get_last_lr()[0]:.1e}",
+                            refresh=False)
+            if cfg.time_limit_min and time.monotonic() - t_start > 60 * cfg.time_limit_min:
+                stopped_early = True
+                break
+        bar.close()
+        cm = validate(net, val_samples)
+        iou = iou_from_confusion(cm)
+        miou = mean_iou(cm)
+        row = {"epoch": epoch + 1, "steps": step, "loss": round(float(np.mean(losses)), 4),
+               "val_miou": round(miou, 4),
+               "minutes": round((time.monotonic() - t_start) / 60, 2)}
+        card["history"].append(row)
+        say(f"epoch {epoch + 1}: loss {row['loss']:.4f}  val mIoU {miou:.4f}  "
+            + " ".join(f"{n}={v:.3f}" for n, v in zip(NAMES, iou, strict=True))
+            + f"  ({row['minutes']:.1f} min)")
+        if miou > best_miou:
+            best_miou = miou
+            best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
+            card["metrics"] = {
+                "best_epoch": epoch + 1,
+                "val_miou_deterministic": round(miou, 4),
+                "val_iou": {n: (None if np.isnan(v) else round(float(v), 4))
+                            for n, v in zip(NAMES, iou, strict=True)},
+            }
+            card["training"]["steps_done"] = step
+            save_weights(best_state, out, card)
+        if stopped_early:
+            say(f"time limit of {cfg.time_limit_min} min reached after {step} steps")
+            break
+    card["training"]["stopped_early"] = stopped_early
+    card["training"]["total_steps_planned"] = total
+    card["training"]["minutes"] = round((time.monotonic() - t_start) / 60, 2)
+    net.load_state_dict(best_state)
+    if cfg.calibrate:
+        t, before, after = fit_temperature(net, val_samples, cfg.calib_samples, cfg.seed)
+        net.temperature.fill_(t)
+        card["metrics"]["temperature"] = round(t, 4)
+        card["metrics"]["val_ece_mc_before_temperature"] = round(before, 4)
+        card["metrics"]["val_ece_mc_after_temperature"] = round(after, 4)
+        say(f"temperature {t:.3f}: validation ECE {before:.4f} -> {after:.4f}")
+    save_weights({k: v.detach().clone() for k, v in net.state_dict().items()}, out, card)
+    say(f"saved {out} (best epoch {card['metrics']['best_epoch']}, val mIoU {best_miou:.4f})")
+    return card

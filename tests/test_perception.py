@@ -1,0 +1,260 @@
+"""Perception: MC-dropout prediction, its maps, input checks and weights loading."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from skyroute.classes import NAMES, NUM_CLASSES
+from skyroute.errors import SkyrouteError
+from skyroute.io.weights import save_weights, sha256_of
+from skyroute.perception import Prediction, Segmenter, as_rgb, load_segmenter
+from skyroute.perception.network import NetConfig, SegNet
+
+TINY = NetConfig(widths=(4, 4, 8, 8, 8), branch_width=4, dropout=0.3)
+
+
+def tiny_segmenter(seed: int = 0, **kw) -> Segmenter:
+    with torch.random.fork_rng():
+        torch.manual_seed(seed)
+        net = SegNet(TINY)
+        # give BatchNorm real statistics (as training would) and the branch some weight,
+        # so that dropout changes the probabilities visibly
+        with torch.no_grad():
+            net.ctx_head.weight.normal_(0.0, 2.0)
+            for _ in range(3):
+                net(torch.rand(2, 3, 32, 32) * 2 - 1, generator=torch.Generator())
+    net.eval()
+    return Segmenter(net, {"config": TINY.to_dict(), "classes": list(NAMES)}, **kw)
+
+
+@pytest.fixture(scope="module")
+def seg():
+    return tiny_segmenter()
+
+
+@pytest.fixture(scope="module")
+def image():
+    rng = np.random.default_rng(1)
+    img = rng.integers(0, 256, (37, 53, 3), dtype=np.uint8)
+    img[:, :20] = (120, 120, 120)  # a flat region beside a noisy one
+    return img
+
+
+def test_prediction_maps_have_the_documented_shapes_and_ranges(seg, image):
+    p = seg.predict(image, samples=6, seed=3)
+    assert isinstance(p, Prediction)
+    assert p.mean_probs.shape == (NUM_CLASSES, 37, 53) and p.mean_probs.dtype == np.float32
+    assert p.labels.shape == (37, 53) and p.labels.dtype == np.uint8
+    for m in (p.uncertainty, p.entropy, p.mutual_information):
+        assert m.shape == (37, 53) and m.dtype == np.float32 and np.all(m >= 0)
+    np.testing.assert_allclose(p.mean_probs.sum(0), 1.0, atol=1e-5)
+    np.testing.assert_array_equal(p.labels, p.mean_probs.argmax(0))
+    assert np.all(p.mutual_information <= p.entropy + 1e-5)
+    assert p.sample_probs is None and p.samples is None
+    assert p.uncertainty.max() > 1e-6  # dropout really samples
+
+
+def test_uncertainty_is_the_papers_variance_over_samples_averaged_over_classes(seg, image):
+    p = seg.predict(image, samples=7, seed=11, keep_samples=True)
+    s = p.sample_probs
+    assert s.shape == (7, NUM_CLASSES, 37, 53) and s.dtype == np.float32
+    np.testing.assert_allclose(p.mean_probs, s.mean(0), atol=1e-6)
+    np.testing.assert_allclose(p.uncertainty, np.var(s, axis=0).mean(axis=0), atol=1e-7)
+    mean = s.mean(0)
+    ent = -(mean * np.log(np.clip(mean, 1e-30, None))).sum(0)
+    np.testing.assert_allclose(p.entropy, ent, atol=1e-4)
+    per_sample = -(s * np.log(np.clip(s, 1e-30, None))).sum(1).mean(0)
+    np.testing.assert_allclose(p.mutual_information, np.clip(ent - per_sample, 0, None),
+                               atol=1e-4)
+
+
+def test_one_sample_has_no_variance(seg, image):
+    p = seg.predict(image, samples=1, seed=0)
+    assert np.all(p.uncertainty == 0)
+    assert np.all(p.mutual_information < 1e-5)
+
+
+def test_same_seed_same_samples_and_no_global_rng_use(seg, image):
+    torch_state = torch.get_rng_state()
+    np_state = np.random.get_state()[1].copy()  # noqa: NPY002 (checking it is untouched)
+    a = seg.predict(image, samples=4, seed=5, keep_samples=True)
+    b = seg.predict(image, samples=4, seed=5, keep_samples=True)
+    c = seg.predict(image, samples=4, seed=6, keep_samples=True)
+    seg.predict(image, samples=2)  # seed=None: fresh OS randomness, still no global state
+    np.testing.assert_array_equal(a.sample_probs, b.sample_probs)
+    np.testing.assert_array_equal(a.uncertainty, b.uncertainty)
+    assert not np.array_equal(a.sample_probs, c.sample_probs)
+    assert torch.equal(torch.get_rng_state(), torch_state)
+    np.testing.assert_array_equal(np.random.get_state()[1], np_state)  # noqa: NPY002
+
+
+def test_trunk_runs_once_and_only_the_branch_is_sampled(image):
+    seg = tiny_segmenter()
+    calls = {"trunk": 0, "branch": []}
+    trunk, branch = seg.net.trunk, seg.net.branch
+
+    def counting_trunk(x):
+        calls["trunk"] += 1
+        return trunk(x)
+
+    def counting_branch(f3, f4, n, gen, p=None):
+        calls["branch"].append(n)
+        return branch(f3, f4, n, gen, p)
+
+    seg.net.trunk, seg.net.branch = counting_trunk, counting_branch
+    seg.predict(image, samples=20, seed=0)
+    assert calls == {"trunk": 1, "branch": [20]}
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (16, 16), (17, 31), (5, 64)])
+def test_any_size_is_padded_and_cropped_back(seg, shape):
+    img = np.full((*shape, 3), 90, np.uint8)
+    p = seg.predict(img, samples=2, seed=0)
+    assert p.mean_probs.shape == (NUM_CLASSES, *shape)
+
+
+def test_grayscale_and_rgba_are_converted(seg, image):
+    gray = image[:, :, 0]
+    np.testing.assert_array_equal(as_rgb(gray), np.repeat(gray[:, :, None], 3, axis=2))
+    np.testing.assert_array_equal(as_rgb(gray[:, :, None]), as_rgb(gray))
+    rgba = np.concatenate([image, np.full((37, 53, 1), 7, np.uint8)], axis=2)
+    np.testing.assert_array_equal(as_rgb(rgba), image)
+    a = seg.predict(rgba, samples=3, seed=1)
+    b = seg.predict(image, samples=3, seed=1)
+    np.testing.assert_array_equal(a.mean_probs, b.mean_probs)
+    assert seg.predict(gray, samples=1, seed=0).labels.shape == gray.shape
+
+
+@pytest.mark.parametrize(
+    "bad, match",
+    [
+        (np.zeros((8, 8, 3), np.float32), "uint8"),
+        (np.zeros((8, 8, 3), np.uint16), "uint8"),
+        (np.zeros((8, 8, 2), np.uint8), "shape"),
+        (np.zeros((2, 8, 8, 3), np.uint8), "shape"),
+        (np.zeros((0, 8, 3), np.uint8), "empty"),
+        ([[1, 2], [3, 4]], "numpy array"),
+    ],
+)
+def test_bad_images_are_one_clear_error(seg, bad, match):
+    with pytest.raises(SkyrouteError, match=match):
+        seg.predict(bad)
+
+
+@pytest.mark.parametrize("samples", [0, -3, 2.5, True, "20"])
+def test_bad_sample_counts_are_refused(seg, image, samples):
+    with pytest.raises(SkyrouteError, match="samples"):
+        seg.predict(image, samples=samples)
+
+
+def test_bad_seed_is_refused(seg, image):
+    with pytest.raises(SkyrouteError, match="seed"):
+        seg.predict(image, samples=2, seed="one")
+
+
+def test_tiles_blend_back_to_the_untiled_answer(monkeypatch):
+    """With a per-pixel model, tiling (any tile/overlap) must reproduce the whole-image maps."""
+    seg = tiny_segmenter(tile=32, overlap=8)
+
+    def per_pixel(self, x, n, gen, keep):
+        img = x[0].numpy()  # (3,h,w) in 0..255
+        k = NUM_CLASSES
+        logits = np.stack([np.cos(img[0] / 40.0 + j) + img[1] / 255.0 * j for j in range(k)])
+        p = np.exp(logits) / np.exp(logits).sum(0)
+        u = (img[2] / 255.0).astype(np.float32) * 0.01
+        ment = (img[0] / 255.0).astype(np.float32) * 0.1
+        sp = np.repeat(p[None], n, 0).astype(np.float32) if keep else None
+        return p.astype(np.float32), u, ment, sp
+
+    monkeypatch.setattr(Segmenter, "_moments", per_pixel)
+    rng = np.random.default_rng(0)
+    img = rng.integers(0, 256, (70, 101, 3), dtype=np.uint8)
+    tiled = seg.predict(img, samples=2, seed=0, keep_samples=True)
+    whole = Segmenter(seg.net, tile=128, overlap=0).predict(img, samples=2, seed=0,
+                                                           keep_samples=True)
+    for name in ("mean_probs", "uncertainty", "entropy", "mutual_information", "sample_probs"):
+        np.testing.assert_allclose(getattr(tiled, name), getattr(whole, name), atol=1e-5,
+                                   err_msg=name)
+
+
+def test_large_images_are_tiled_with_a_real_network():
+    seg = tiny_segmenter(tile=32, overlap=8)
+    img = np.random.default_rng(2).integers(0, 256, (50, 75, 3), dtype=np.uint8)
+    a = seg.predict(img, samples=3, seed=4, keep_samples=True)
+    b = seg.predict(img, samples=3, seed=4)
+    assert a.mean_probs.shape == (NUM_CLASSES, 50, 75)
+    np.testing.assert_allclose(a.mean_probs.sum(0), 1.0, atol=1e-5)
+    np.testing.assert_allclose(a.sample_probs.mean(0), a.mean_probs, atol=1e-5)
+    np.testing.assert_array_equal(a.uncertainty, b.uncertainty)
+
+
+def test_bad_tile_settings_are_refused():
+    with pytest.raises(SkyrouteError, match="tile"):
+        tiny_segmenter(tile=40)
+    with pytest.raises(SkyrouteError, match="overlap"):
+        tiny_segmenter(tile=32, overlap=32)
+
+
+# -- weights ------------------------------------------------------------------------------------
+def _save(seg: Segmenter, path, **card):
+    return save_weights(seg.net.state_dict(), path,
+                        {"config": TINY.to_dict(), "classes": list(NAMES), **card})
+
+
+def test_saved_weights_load_back_to_the_same_predictions(tmp_path, seg, image):
+    path = _save(seg, tmp_path / "seg.safetensors", note="test")
+    loaded = load_segmenter(path)
+    assert loaded.card["note"] == "test" and "sha256" in loaded.card
+    a = seg.predict(image, samples=3, seed=9)
+    b = loaded.predict(image, samples=3, seed=9)
+    np.testing.assert_array_equal(a.mean_probs, b.mean_probs)
+
+
+def test_checksum_mismatch_is_a_clear_error(tmp_path, seg):
+    path = _save(seg, tmp_path / "seg.safetensors")
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0x55
+    path.write_bytes(bytes(data))
+    with pytest.raises(SkyrouteError, match="checksum mismatch"):
+        load_segmenter(path)
+
+
+def test_truncated_weights_are_a_clear_error(tmp_path, seg):
+    path = _save(seg, tmp_path / "seg.safetensors")
+    path.write_bytes(path.read_bytes()[:100])
+    card_path = path.with_suffix(".json")
+    card = json.loads(card_path.read_text())
+    card["sha256"] = sha256_of(path)  # even a matching checksum cannot make it readable
+    card_path.write_text(json.dumps(card))
+    with pytest.raises(SkyrouteError, match="cannot read weights"):
+        load_segmenter(path)
+
+
+def test_weights_for_another_network_are_a_clear_error(tmp_path, seg):
+    path = _save(seg, tmp_path / "seg.safetensors")
+    card_path = path.with_suffix(".json")
+    card = json.loads(card_path.read_text())
+    card["config"]["widths"] = [8, 8, 8, 8, 8]
+    card_path.write_text(json.dumps(card))
+    with pytest.raises(SkyrouteError, match="do not fit"):
+        load_segmenter(path)
+    card["config"] = {"widths": "wide"}
+    card_path.write_text(json.dumps(card))
+    with pytest.raises(SkyrouteError, match="network config"):
+        load_segmenter(path)
+    card["config"] = TINY.to_dict()
+    card["classes"] = ["road", "not-road"]
+    card_path.write_text(json.dumps(card))
+    with pytest.raises(SkyrouteError, match="classes"):
+        load_segmenter(path)
+
+
+def test_missing_weights_and_bad_names_are_clear_errors(tmp_path):
+    with pytest.raises(SkyrouteError, match="not found"):
+        load_segmenter(tmp_path / "none.safetensors")
+    with pytest.raises(SkyrouteError, match="not found"):
+        load_segmenter("no-such-model")
+    with pytest.raises(SkyrouteError, match=".safetensors"):
+        load_segmenter(tmp_path / "model.pt")

@@ -1,0 +1,250 @@
+"""Perception: dataset folders, augmentation, metrics, a tiny training run and the CLI."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+
+from skyroute.classes import NUM_CLASSES, classes_json
+from skyroute.cli import main
+from skyroute.errors import SkyrouteError
+from skyroute.perception import load_segmenter
+from skyroute.perception.data import open_folder
+from skyroute.perception.metrics import CalibrationBins, auroc, confusion, iou_from_confusion
+from skyroute.perception.network import NetConfig
+from skyroute.perception.train import TrainConfig, augment_crop, train_segmenter
+
+TINY = NetConfig(widths=(4, 4, 8, 8, 8), branch_width=4, dropout=0.2)
+
+
+def make_folder(root, n=6, size=(40, 48), seed=0, gray=False):
+    """A dataset in the documented layout: bright squares (class 5) on a road (class 0)."""
+    rng = np.random.default_rng(seed)
+    (root / "images").mkdir(parents=True)
+    (root / "labels").mkdir()
+    (root / "classes.json").write_text(classes_json())
+    for i in range(n):
+        lab = np.zeros(size, np.uint8)
+        r, c = rng.integers(0, size[0] - 16), rng.integers(0, size[1] - 16)
+        lab[r : r + 16, c : c + 16] = 5
+        img = np.where(lab[..., None] == 5, 200, 60).astype(np.uint8)
+        img = np.clip(img + rng.integers(-10, 10, (*size, 1)), 0, 255).astype(np.uint8)
+        img = np.repeat(img, 3, axis=2)
+        Image.fromarray(img[:, :, 0] if gray else img).save(root / "images" / f"s{i:03d}.png")
+        Image.fromarray(lab).save(root / "labels" / f"s{i:03d}.png")
+    return root
+
+
+# -- dataset folders ----------------------------------------------------------------------------
+def test_folder_reads_images_and_labels(tmp_path):
+    folder = open_folder(make_folder(tmp_path / "d", n=3, gray=True))
+    assert len(folder) == 3 and folder.names == ("s000", "s001", "s002")
+    image, labels = folder.load(1)
+    assert image.shape == (40, 48, 3) and image.dtype == np.uint8  # grayscale converted
+    assert labels.shape == (40, 48) and set(np.unique(labels)) == {0, 5}
+    assert folder.seeds() is None
+
+
+def test_folder_reports_scene_seeds(tmp_path):
+    root = make_folder(tmp_path / "d", n=2)
+    (root / "scenes").mkdir()
+    for i, name in enumerate(("s000", "s001")):
+        (root / "scenes" / f"{name}.json").write_text(json.dumps({"seed": 200000 + i}))
+    assert open_folder(root).seeds() == [200000, 200001]
+
+
+def test_missing_parts_are_clear_errors(tmp_path):
+    with pytest.raises(SkyrouteError, match="not found"):
+        open_folder(tmp_path / "nothing")
+    root = make_folder(tmp_path / "a", n=2)
+    (root / "labels" / "s001.png").unlink()
+    with pytest.raises(SkyrouteError, match="no labels/NAME.png: s001"):
+        open_folder(root)
+    root = make_folder(tmp_path / "b", n=2)
+    (root / "classes.json").unlink()
+    with pytest.raises(SkyrouteError, match="classes.json"):
+        open_folder(root)
+    root = make_folder(tmp_path / "c", n=2)
+    (root / "classes.json").write_text('{"classes": [{"id": 0, "name": "water"}]}')
+    with pytest.raises(SkyrouteError, match="does not match"):
+        open_folder(root)
+    root = make_folder(tmp_path / "e", n=1)
+    for p in (root / "images").iterdir():
+        p.unlink()
+    with pytest.raises(SkyrouteError, match="no images"):
+        open_folder(root)
+
+
+def test_bad_labels_are_clear_errors(tmp_path):
+    root = make_folder(tmp_path / "a", n=2)
+    Image.fromarray(np.full((40, 48), NUM_CLASSES, np.uint8)).save(root / "labels" / "s000.png")
+    with pytest.raises(SkyrouteError, match=f"ids must be < {NUM_CLASSES}"):
+        open_folder(root).load(0)
+    Image.fromarray(np.zeros((40, 40), np.uint8)).save(root / "labels" / "s001.png")
+    with pytest.raises(SkyrouteError, match="image is 48x40 but labels are 40x40"):
+        open_folder(root).load(1)
+    Image.fromarray(np.zeros((40, 48, 3), np.uint8)).save(root / "labels" / "s001.png")
+    with pytest.raises(SkyrouteError, match="single-channel"):
+        open_folder(root).load(1)
+    (root / "images" / "s001.png").write_bytes(b"not a png")
+    with pytest.raises(SkyrouteError, match="cannot read image"):
+        open_folder(root).load(1)
+
+
+# -- augmentation -------------------------------------------------------------------------------
+def test_augmented_crops_keep_labels_and_image_range():
+    rng = np.random.default_rng(0)
+    labels = np.zeros((60, 50), np.uint8)
+    labels[10:30, 5:40] = 3
+    image = np.repeat((labels * 60)[..., None], 3, axis=2).astype(np.uint8)
+    seen = set()
+    for _ in range(20):
+        img, lab = augment_crop(image, labels, 32, rng)
+        assert img.shape == (3, 32, 32) and img.dtype == torch.float32
+        assert lab.shape == (32, 32) and lab.dtype == torch.int64
+        assert 0 <= float(img.min()) and float(img.max()) <= 255
+        seen |= set(torch.unique(lab).tolist())
+    assert seen == {0, 3}
+    # smaller than the crop: scaled up, not an error
+    img, lab = augment_crop(image[:20, :20], labels[:20, :20], 32, rng)
+    assert img.shape == (3, 32, 32) and lab.shape == (32, 32)
+
+
+def test_augmentation_is_seeded():
+    labels = np.random.default_rng(1).integers(0, NUM_CLASSES, (40, 40)).astype(np.uint8)
+    image = np.random.default_rng(2).integers(0, 256, (40, 40, 3)).astype(np.uint8)
+    a = augment_crop(image, labels, 16, np.random.default_rng(7))
+    b = augment_crop(image, labels, 16, np.random.default_rng(7))
+    assert torch.equal(a[0], b[0]) and torch.equal(a[1], b[1])
+
+
+# -- metrics ------------------------------------------------------------------------------------
+def test_iou_from_a_known_confusion():
+    truth = np.array([0, 0, 1, 1, 2])
+    pred = np.array([0, 1, 1, 1, 0])
+    cm = confusion(truth, pred, k=4)
+    assert cm.sum() == 5 and cm[0, 1] == 1 and cm[2, 0] == 1
+    iou = iou_from_confusion(cm)
+    np.testing.assert_allclose(iou[:3], [1 / 3, 2 / 3, 0.0])
+    assert np.isnan(iou[3])
+
+
+def test_ece_is_zero_when_calibrated_and_large_when_overconfident():
+    truth = np.array([[0, 0, 0, 1]])
+    probs = np.zeros((2, 1, 4))
+    probs[0], probs[1] = 0.75, 0.25  # says class 0 with 75%, right 3 of 4 times
+    cb = CalibrationBins()
+    cb.add(probs, truth)
+    assert cb.ece() == pytest.approx(0.0, abs=1e-12)
+    probs[0], probs[1] = 1.0, 0.0
+    cb = CalibrationBins()
+    cb.add(probs, truth)
+    assert cb.ece() == pytest.approx(0.25)
+
+
+def test_auroc_matches_pairwise_counting_with_ties():
+    rng = np.random.default_rng(0)
+    scores = rng.integers(0, 5, 200).astype(float)
+    pos = rng.random(200) < 0.3
+    p, n = scores[pos], scores[~pos]
+    brute = ((p[:, None] > n[None]).sum() + 0.5 * (p[:, None] == n[None]).sum()) / (
+        p.size * n.size
+    )
+    assert auroc(scores, pos) == pytest.approx(brute)
+    assert auroc(np.arange(10.0), np.arange(10) >= 5) == 1.0
+    assert auroc(-np.arange(10.0), np.arange(10) >= 5) == 0.0
+    assert np.isnan(auroc(np.ones(3), np.zeros(3, bool)))
+
+
+# -- training -----------------------------------------------------------------------------------
+def tiny_config(**kw):
+    base = dict(epochs=2, batch=2, crop=32, steps_per_epoch=3, lr=1e-2, precision="fp32",
+                val_limit=2, calib_samples=2)
+    return TrainConfig(**{**base, **kw})
+
+
+def test_tiny_training_run_saves_a_loadable_best_checkpoint(tmp_path):
+    data = make_folder(tmp_path / "train", n=6)
+    val = make_folder(tmp_path / "val", n=2, seed=5)
+    out = tmp_path / "w" / "seg.safetensors"
+    card = train_segmenter(data, out, val=val, config=tiny_config(), net_config=TINY,
+                           command="skyroute train segment (test)", progress=False,
+                           log=lambda m: None)
+    assert out.is_file() and out.with_suffix(".json").is_file()
+    saved = json.loads(out.with_suffix(".json").read_text())
+    assert saved["command"] == "skyroute train segment (test)"
+    assert [h["epoch"] for h in saved["history"]] == [1, 2]
+    assert saved["training"]["train_images"] == 6 and saved["training"]["val_images"] == 2
+    assert 0.4 <= saved["metrics"]["temperature"] <= 3.0
+    best = max(h["val_miou"] for h in saved["history"])
+    assert saved["metrics"]["val_miou_deterministic"] == pytest.approx(best, abs=1e-4)
+    assert card["metrics"] == saved["metrics"]
+    seg = load_segmenter(out)
+    assert float(seg.net.temperature) == pytest.approx(saved["metrics"]["temperature"])
+    image, _ = open_folder(val).load(0)
+    p = seg.predict(image, samples=3, seed=0)
+    assert p.labels.shape == image.shape[:2]
+
+
+def test_training_is_seeded_and_learns_something(tmp_path):
+    data = make_folder(tmp_path / "train", n=6)
+    cfg = tiny_config(epochs=1, steps_per_epoch=2, calibrate=False)
+    outs = []
+    for i, seed in enumerate((3, 3, 4)):
+        out = tmp_path / f"m{i}.safetensors"
+        train_segmenter(data, out, config=TrainConfig(**{**cfg.__dict__, "seed": seed}),
+                        net_config=TINY, progress=False, log=lambda m: None)
+        outs.append(load_segmenter(out).net.state_dict())
+    assert all(torch.equal(outs[0][k], outs[1][k]) for k in outs[0])
+    assert not all(torch.equal(outs[0][k], outs[2][k]) for k in outs[0])
+    # a few more steps on this easy data separate the two classes
+    out = tmp_path / "longer.safetensors"
+    card = train_segmenter(data, out, config=tiny_config(epochs=3, steps_per_epoch=8,
+                                                         calibrate=False),
+                           net_config=TINY, progress=False, log=lambda m: None)
+    assert card["history"][-1]["loss"] < card["history"][0]["loss"]
+
+
+def test_bad_training_settings_are_clear_errors(tmp_path):
+    data = make_folder(tmp_path / "train", n=2)
+    with pytest.raises(SkyrouteError, match="multiple of 16"):
+        train_segmenter(data, tmp_path / "m.safetensors", config=tiny_config(crop=30))
+    with pytest.raises(SkyrouteError, match=".safetensors"):
+        train_segmenter(data, tmp_path / "m.pt", config=tiny_config())
+    one = make_folder(tmp_path / "one", n=1)
+    with pytest.raises(SkyrouteError, match="at least 2"):
+        train_segmenter(one, tmp_path / "m.safetensors", config=tiny_config())
+
+
+# -- CLI ----------------------------------------------------------------------------------------
+def test_cli_trains_and_evaluates(tmp_path, capsys):
+    data = make_folder(tmp_path / "train", n=4)
+    test = make_folder(tmp_path / "test", n=2, seed=9)
+    out = tmp_path / "cli.safetensors"
+    rc = main(["train", "segment", "--data", str(data), "--out", str(out), "--epochs", "1",
+               "--steps-per-epoch", "2", "--batch", "2", "--crop", "32", "--precision", "fp32",
+               "--quiet", "--threads", "1"])
+    assert rc == 0 and out.is_file()
+    card = json.loads(out.with_suffix(".json").read_text())
+    assert card["command"].startswith("skyroute ") and card["config"]["widths"]
+    report = tmp_path / "r.json"
+    rc = main(["evaluate", "segment", "--data", str(test), "--weights", str(out),
+               "--samples", "3", "--no-timing", "--quiet", "--json", str(report),
+               "--write-card", "--threads", "1"])
+    text = capsys.readouterr().out
+    assert rc == 0 and "mIoU" in text and "AUROC" in text and "building" in text
+    r = json.loads(report.read_text())
+    assert r["images"] == 2 and 0.0 <= r["miou"] <= 1.0 and 0.0 <= r["ece"] <= 1.0
+    assert json.loads(out.with_suffix(".json").read_text())["test_metrics"]["miou"] == r["miou"]
+    load_segmenter(out)  # writing the figures into the card keeps the weights loadable
+
+
+def test_cli_errors_are_one_line(tmp_path, capsys):
+    rc = main(["train", "segment", "--data", str(tmp_path / "none"), "--out",
+               str(tmp_path / "x.safetensors"), "--quiet"])
+    assert rc == 2 and "skyroute: error: dataset folder not found" in capsys.readouterr().err
+    rc = main(["evaluate", "segment", "--data", str(tmp_path), "--weights",
+               str(tmp_path / "none.safetensors"), "--quiet"])
+    assert rc == 2 and "weights file not found" in capsys.readouterr().err
