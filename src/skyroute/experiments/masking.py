@@ -75,14 +75,16 @@ def mask_stages(labels: np.ndarray, kernel: int) -> dict[str, np.ndarray]:
     """The paper's Fig. 3 stages: lane markings, buildings, dilated markings, final mask.
 
     The dilated markings are `auto_mask` of a map where every non-marking pixel is an
-    occluder, so the figure shows exactly the dilation the mask uses.
+    occluder (plus the markings themselves), so the figure shows exactly the dilation the
+    mask uses.
     """
     lab = np.asarray(labels)
-    everything_occludes = np.where(lab == LANE, LANE, BUILDING).astype(np.uint8)
+    lanes = lab == LANE
+    everything_occludes = np.where(lanes, LANE, BUILDING).astype(np.uint8)
     return {
-        "lane markings": lab == LANE,
+        "lane markings": lanes,
         "buildings": lab == BUILDING,
-        "dilated markings": auto_mask(everything_occludes, kernel=kernel),
+        "dilated markings": auto_mask(everything_occludes, kernel=kernel) | lanes,
         "final mask": auto_mask(lab, kernel=kernel),
     }
 

@@ -1,0 +1,335 @@
+"""`skyroute evaluate` (the paper's experiments): the report's files and numbers, checked
+against the scenes' ground truth and recomputed independently.
+
+The networks here are a colour-nearest-mean segmenter with seeded MC noise (keeps the
+perception contract, so masks, uncertainty and routes are real) and an untrained pconv
+network; the shipped networks run in tests/test_experiments_real.py.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import re
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from skyroute import planning
+from skyroute.classes import NUM_CLASSES, id_of, navigable
+from skyroute.cli import main
+from skyroute.experiments import masking, report
+from skyroute.experiments import planning as xplan
+from skyroute.experiments.common import ExperimentModels, summarize
+from skyroute.experiments.run import Config, check_seeds
+from skyroute.world import make_scene
+
+SIZE = 96
+SEEDS = (200_000, 200_001)
+LAMS = (0.0, 5.0, 50.0)
+SAMPLES = 3
+
+
+@dataclass
+class _Prediction:
+    mean_probs: np.ndarray
+    labels: np.ndarray
+    uncertainty: np.ndarray
+    entropy: np.ndarray
+    mutual_information: np.ndarray
+    sample_probs: np.ndarray | None = None
+
+
+class ColourSegmenter:
+    """Nearest class-mean colour, fitted on one training scene; each MC sample adds seeded
+    noise to the logits, so U is the variance over samples as the contract says."""
+
+    card = {"name": "colour-test", "sha256": "0" * 64}
+
+    def __init__(self, scene):
+        img = scene.image.reshape(-1, 3).astype(np.float64)
+        lab = scene.labels.ravel()
+        self.means = np.stack([img[lab == k].mean(0) if (lab == k).any() else np.full(3, 1e3)
+                               for k in range(NUM_CLASSES)])
+
+    def predict(self, image, samples=20, seed=None, keep_samples=False):
+        x = np.asarray(image, dtype=np.float64)
+        logits = -((x[:, :, None, :] - self.means[None, None]) ** 2).sum(-1) / 300.0
+        rng = np.random.default_rng(seed)
+        sp = []
+        for _ in range(samples):
+            z = logits + rng.normal(0.0, 1.5, size=logits.shape)
+            z -= z.max(-1, keepdims=True)
+            p = np.exp(z)
+            sp.append((p / p.sum(-1, keepdims=True)).transpose(2, 0, 1))
+        sp = np.stack(sp).astype(np.float32)
+        mean = sp.mean(0)
+        ent = -(mean * np.log(np.clip(mean, 1e-12, 1))).sum(0).astype(np.float32)
+        return _Prediction(mean, mean.argmax(0).astype(np.uint8),
+                           sp.var(0).mean(0).astype(np.float32), ent, ent,
+                           sp if keep_samples else None)
+
+
+@pytest.fixture(scope="module")
+def models():
+    from skyroute.occlusion.inpainter import Inpainter, build
+
+    seg = ColourSegmenter(make_scene(0, 192))  # fitted on a training seed
+    return ExperimentModels(segmenter=seg, inpainters={"pconv (test)": Inpainter(build())})
+
+
+@pytest.fixture(scope="module")
+def out(tmp_path_factory, models):
+    """The quick CLI run, with the test networks in place of the shipped ones."""
+    import skyroute.experiments.common as common
+
+    d = tmp_path_factory.mktemp("eval") / "report"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(common, "load_experiment_models", lambda: models)
+        code = main(["evaluate", "--quick", "--seed", str(SEEDS[0]), "--size", str(SIZE),
+                     "--samples", str(SAMPLES), "--lams", ",".join(map(str, LAMS)),
+                     "--threads", "1", "--quiet", "--out", str(d)])
+    assert code == 0
+    return d
+
+
+def _csv(path):
+    return list(csv.DictReader(io.StringIO(path.read_text())))
+
+
+def test_report_files_exist_and_link(out):
+    names = {p.name for p in out.iterdir()}
+    pngs = {"masking_stages.png", "masking_compare.png", "inpainting_compare.png",
+            "surprise.png", "planning_metrics.png", "routes_lambda.png"}
+    tables = {"masking.csv", "inpainting.csv", "planning.csv", "routes.csv",
+              "masking_scenes.csv", "inpainting_scenes.csv"}
+    assert names == pngs | tables | {"index.html", "report.md", "results.json"}
+    for n in pngs:
+        assert (out / n).read_bytes().startswith(b"\x89PNG")
+    page = (out / "index.html").read_text()
+    md = (out / "report.md").read_text()
+    for img in re.findall(r'src="([^"]+)"', page) + re.findall(r"\]\(([^)]+)\)", md):
+        assert (out / img).is_file()
+    for text in (page, md):
+        assert f"{SEEDS[0]}–{SEEDS[1]}" in text and "Findings" in text
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]  # staging removed
+    doc = json.loads((out / "results.json").read_text())
+    assert doc["seeds"] == list(SEEDS) and doc["split"] == "test"
+    assert doc["config"]["lams"] == list(LAMS) and doc["config"]["samples"] == SAMPLES
+    assert "--seed 200000" in doc["command"]
+
+
+def test_routes_table_is_complete_and_valid(out):
+    rows = _csv(out / "routes.csv")
+    params = len(LAMS) + len(xplan.ALPHAS)
+    assert len(rows) == len(SEEDS) * 2 * params * 20  # scenes × images × params × pairs
+    assert {r["image"] for r in rows} == {"none", "pconv (test)"}
+    for r in rows:
+        regret, off = float(r["regret"]), float(r["offroad"])
+        assert regret >= 1.0 - 1e-9 and 0.0 <= off <= 1.0
+        assert float(r["true_cost"]) == pytest.approx(regret * float(r["optimal_cost"]))
+        assert r["start"] != r["goal"]
+        # surprise is bounded by the class costs (1 and 10) times cells per unit length
+        assert abs(float(r["surprise"])) <= 9.0 * 2.0 + 1e-9
+
+
+def test_one_route_recomputed_independently(out, models):
+    """Re-run the raw-image perception, plan one route, and compute surprise and regret by
+    hand: the CSV's numbers must be exactly these."""
+    from skyroute.pipeline import Models, perceive
+
+    rows = [r for r in _csv(out / "routes.csv")
+            if r["image"] == "none" and r["risk"] == "mean-var" and float(r["param"]) == 5.0
+            and int(r["seed"]) == SEEDS[1]]
+    row = rows[7]
+    scene = make_scene(SEEDS[1], SIZE)
+    p = perceive(scene.image, inpainter="none", samples=SAMPLES, seed=SEEDS[1],
+                 models=Models(segmenter=models.segmenter)).prediction
+    costs = np.where(navigable(), 1.0, 10.0)
+    c_pred = costs[p.labels]
+    c_true = costs[scene.ground_labels]
+    start = tuple(int(v) for v in row["start"].split())
+    goal = tuple(int(v) for v in row["goal"].split())
+    cells = planning.plan_path(c_pred + 5.0 * p.uncertainty.astype(np.float64), start,
+                               goal).cells
+    steps = np.abs(np.diff(cells, axis=0)).sum(axis=1)
+    length = np.count_nonzero(steps == 1) + math.sqrt(2) * np.count_nonzero(steps == 2)
+    surprise = (c_true[cells[:, 0], cells[:, 1]] - c_pred[cells[:, 0], cells[:, 1]]).sum() \
+        / length
+    assert float(row["surprise"]) == pytest.approx(surprise, abs=1e-9)
+    assert float(row["length_px"]) == pytest.approx(length)
+    assert float(row["regret"]) == pytest.approx(planning.regret(cells, c_true))
+    off = np.mean(~navigable()[scene.ground_labels[cells[:, 0], cells[:, 1]]])
+    assert float(row["offroad"]) == pytest.approx(off)
+
+
+def test_planning_summary_matches_routes(out):
+    rows = _csv(out / "routes.csv")
+    summary = _csv(out / "planning.csv")
+    assert len(summary) == 2 * (len(LAMS) + len(xplan.ALPHAS))
+    for s in summary:
+        sel = [float(r["surprise"]) for r in rows if r["image"] == s["image"]
+               and r["risk"] == s["risk"] and float(r["param"]) == float(s["param"])]
+        assert int(s["routes"]) == len(sel) == len(SEEDS) * 20
+        assert float(s["surprise_mean"]) == pytest.approx(np.mean(sel))
+        assert float(s["surprise_sd"]) == pytest.approx(np.std(sel, ddof=1))
+        assert float(s["regret_mean"]) >= 1.0 - 1e-9
+
+
+def test_masking_scores(out):
+    rows = _csv(out / "masking_scenes.csv")
+    by = {(int(r["seed"]), r["mask"]): r for r in rows}
+    for seed in SEEDS:
+        true = by[(seed, "true")]
+        assert float(true["recall"]) == float(true["precision"]) == float(true["iou"]) == 1.0
+        # a larger kernel masks a superset, so its recall cannot be lower; trees add pixels
+        small, large = by[(seed, "paper-121")], by[(seed, "paper-151")]
+        assert float(large["recall"]) >= float(small["recall"])
+        assert float(large["masked_frac"]) >= float(small["masked_frac"])
+        assert float(by[(seed, "default+trees")]["masked_frac"]) >= \
+            float(by[(seed, "default")]["masked_frac"])
+        for r in (v for k, v in by.items() if k[0] == seed):
+            for key in ("recall", "precision", "iou", "road_recall", "seg_road_iou_hidden",
+                        "seg_road_iou_image"):
+                if r[key] not in ("", "nan"):
+                    assert 0.0 <= float(r[key]) <= 1.0
+    assert any(float(by[(s, "default")]["masked_frac"]) > 0 for s in SEEDS)
+    summary = {r["mask"]: r for r in _csv(out / "masking.csv")}
+    vals = [float(by[(s, "paper-151")]["recall"]) for s in SEEDS]
+    assert float(summary["paper-151"]["recall_mean"]) == pytest.approx(np.mean(vals))
+
+
+def test_inpainting_scores(out):
+    rows = _csv(out / "inpainting_scenes.csv")
+    methods = {r["method"] for r in rows}
+    assert methods == {"none", "mean", "patch", "navier-stokes", "telea", "pconv (test)"}
+    for r in rows:
+        if r["u_in"] not in ("", "nan"):
+            assert float(r["u_ratio"]) == pytest.approx(float(r["u_in"]) / float(r["u_out"]))
+            assert 0 <= float(r["u_in"]) <= 0.25 and 0 <= float(r["u_out"]) <= 0.25
+        if r["psnr"] not in ("", "nan"):
+            assert float(r["psnr"]) > 0 and 0 <= float(r["l1"]) <= 1
+    # every method fills the same hole
+    assert len({(r["seed"], r["hole_frac"]) for r in rows}) == len(SEEDS)
+
+
+def test_mask_stages_and_scores_by_hand():
+    lab = np.full((40, 40), id_of("vegetation"), np.uint8)
+    lab[20, 5:35] = id_of("lane_marking")
+    lab[10:30, 30:38] = id_of("building")
+    stages = masking.mask_stages(lab, 5)
+    # markings at cols 5-29 (the building covers 30-34): dilated to rows 18-22, cols 3-31
+    assert stages["dilated markings"].sum() == 5 * 29
+    assert np.array_equal(stages["final mask"], stages["dilated markings"] & stages["buildings"])
+
+    @dataclass
+    class S:
+        occluded: np.ndarray
+        ground_labels: np.ndarray
+
+    ground = np.full((10, 10), id_of("road"), np.uint8)
+    occ = np.zeros((10, 10), bool)
+    occ[:, :4] = True  # 40 hidden pixels
+    mask = np.zeros((10, 10), bool)
+    mask[:, 2:6] = True  # 40 masked, 20 of them hidden
+    sc = masking.mask_scores(mask, S(occ, ground))
+    assert sc["recall"] == 0.5 and sc["precision"] == 0.5
+    assert sc["iou"] == pytest.approx(20 / 60) and sc["road_recall"] == 0.5
+
+
+def test_paper_kernel_scales_with_ground_distance():
+    @dataclass
+    class Cam:
+        metres_per_pixel: float
+
+    assert masking.paper_kernel(121, Cam(0.25)) == 121
+    assert masking.paper_kernel(151, Cam(0.25)) == 151
+    assert masking.paper_kernel(121, Cam(0.5)) == 61  # twice as high: half the pixels
+    for gsd in (0.1, 0.3, 0.77, 2.0):
+        assert masking.paper_kernel(151, Cam(gsd)) % 2 == 1
+        assert abs(masking.paper_kernel(151, Cam(gsd)) - 151 * 0.25 / gsd) <= 1.0
+
+
+def test_cvar_map_equals_the_pipelines_over_samples():
+    """The experiment's CVaR map (from the mean probabilities) is the pipeline's CVaR of the
+    n samples."""
+    from skyroute.pipeline import Perception, risk_cost
+
+    rng = np.random.default_rng(3)
+    logits = rng.normal(size=(6, NUM_CLASSES, 12, 12))
+    sp = (np.exp(logits) / np.exp(logits).sum(1, keepdims=True)).astype(np.float32)
+    mean = sp.mean(0)
+    pred = _Prediction(mean, mean.argmax(0).astype(np.uint8),
+                       sp.var(0).mean(0).astype(np.float32), mean[0], mean[0], sp)
+    per = Perception(image=np.zeros((12, 12, 3), np.uint8), mask=np.zeros((12, 12), bool),
+                     inpainted=np.zeros((12, 12, 3), np.uint8), prediction=pred,
+                     masker="none", inpainter="none", samples=6, seed=0, timings={})
+    maps = xplan.risk_maps(per, [2.0], [0.5, 0.1])
+    assert maps[0][0] == "mean-var"
+    assert np.array_equal(maps[0][2], risk_cost(per, 2.0))
+    for (_, a, cost), alpha in zip(maps[1:], (0.5, 0.1), strict=True):
+        assert a == alpha
+        np.testing.assert_allclose(cost, risk_cost(per, 0.0, "cvar", alpha=alpha), rtol=1e-5)
+
+
+def test_paired_differences_and_summary():
+    rows = [{"seed": 1, "src": 0, "dst": 1, "risk": "mean-var", "param": 0.0, "image": img,
+             "surprise": v} for img, v in (("none", 0.5), ("x", 0.2))]
+    d = xplan.paired_differences(rows, "surprise", "none", "x")
+    assert d[("mean-var", 0.0)] == pytest.approx([-0.3])
+    s = summarize([1.0, 2.0, float("nan"), None, 3.0])
+    assert s["n"] == 3 and s["n_missing"] == 2 and s["mean"] == 2.0 and s["sd"] == 1.0
+
+
+def _plan_summary(none_s, inp_s, sd_lo=1.0, sd_hi=0.1):
+    out = []
+    for img, vals in (("none", none_s), ("p", inp_s)):
+        for lam, v, sd in zip((0.0, 50.0), vals, (sd_lo, sd_hi), strict=True):
+            out.append({"risk": "mean-var", "param": lam, "image": img, "routes": 1,
+                        "surprise_mean": v, "surprise_sd": sd, "regret_mean": 1.5,
+                        "offroad_mean": 0.1, "surprise_ortho_mean": v})
+    return out
+
+
+def test_findings_follow_the_numbers():
+    """The verdicts flip when the numbers do: they are computed, not written in."""
+    kw = {"inpainted": "p", "lams": (0.0, 50.0), "alphas": ()}
+    good = report.findings([], [], _plan_summary((0.8, 0.01), (0.6, 0.0)), [], **kw)
+    bad = report.findings([], [], _plan_summary((0.6, 0.4), (0.8, 0.5), sd_hi=2.0), [], **kw)
+    g, b = " ".join(good), " ".join(bad)
+    assert "lower surprise?** Averaged over λ, mean surprise was 0.405" in g
+    assert "bears out the paper's \"slightly lesser" in g
+    assert "does not bear out the paper's \"slightly lesser" in b
+    assert "the paper's claim holds over λ" in g
+    assert "the paper's claim does not hold over λ" in b
+
+
+def test_bad_seeds_and_out_are_errors(tmp_path, capsys):
+    with pytest.raises(Exception, match="held-out test seeds"):
+        check_seeds([5])
+    target = tmp_path / "r"
+    assert main(["evaluate", "--seed", "100000", "--scenes", "1", "--out", str(target)]) == 2
+    assert "held-out test seeds" in capsys.readouterr().err
+    assert not target.exists()
+    assert main(["evaluate"]) == 2
+    assert main(["evaluate", "--quick", "--size", "8", "--out", str(target)]) == 2
+    assert not target.exists()
+
+
+def test_other_evaluate_parts_keep_their_handlers():
+    from skyroute.cli import build_parser
+
+    p = build_parser()
+    a = p.parse_args(["evaluate", "inpaint", "--data", "d"])
+    assert a.handler.__module__ == "skyroute.occlusion.commands" and a.scenes == 30
+    a = p.parse_args(["evaluate", "--quick", "--out", "o"])
+    assert a.handler.__module__ == "skyroute.experiments.commands" and a.quick
+
+
+def test_config_defaults_are_the_papers():
+    c = Config()
+    assert c.lams == (0.0, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0)
+    assert c.points == 5 and c.samples == 20
