@@ -182,6 +182,16 @@ def _octile(a, b, w, hscale):
 
 
 @njit(cache=True)
+def _oct_rc(r, c, gr, gc, hscale):
+    """``_octile`` from rows and columns already known (no integer division)."""
+    dy = abs(r - gr)
+    dx = abs(c - gc)
+    if dx < dy:
+        dx, dy = dy, dx
+    return hscale * ((dx - dy) + 1.4142135623730951 * dy)
+
+
+@njit(cache=True)
 def _dial_init(srcs, g0, w, width, nb, hscale, dist, par, state, head, ecell, enext, loc):
     """Queue the sources; ``loc`` holds the search's scalars so that it can be resumed."""
     inv = 1.0 / width
@@ -231,6 +241,8 @@ def _dial(cf, h, w, goals, cut, width, nb, hscale, dist, par, state, head, ecell
     d2 = 1.4142135623730951
     astar = hscale > 0.0
     g0 = goals[0]
+    gr = g0 // w
+    gc = g0 - gr * w
     ngoal = goals.shape[0]
     cap = ecell.shape[0]
     free, top, count, bcur, jg, expanded, nfree = (loc[0], loc[1], loc[2], loc[3], loc[4],
@@ -256,14 +268,14 @@ def _dial(cf, h, w, goals, cut, width, nb, hscale, dist, par, state, head, ecell
             if state[u] != 1:
                 continue  # stale: already expanded
             du = dist[u]
-            key = du + _octile(u, g0, w, hscale) if astar else du
+            r = u // w
+            c = u - r * w
+            key = du + _oct_rc(r, c, gr, gc, hscale) if astar else du
             if np.int64(key * inv) != bcur:
                 continue  # stale: u has a newer entry in another bucket
             state[u] = 2
             expanded += 1
             cu = cf[u]
-            r = u // w
-            c = u - r * w
             inner = r > 0 and r < h - 1 and c > 0 and c < w - 1
             for k in range(8):
                 if not inner:
@@ -289,7 +301,7 @@ def _dial(cf, h, w, goals, cut, width, nb, hscale, dist, par, state, head, ecell
                     dist[v] = nd
                     par[v] = k
                     if astar:
-                        hv = _octile(v, g0, w, hscale)
+                        hv = _oct_rc(r + dr[k], c + dc[k], gr, gc, hscale)
                         nbk = np.int64((nd + hv) * inv)
                         obk = np.int64((old + hv) * inv) if sv != 0 else -1
                     else:
