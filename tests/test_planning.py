@@ -151,6 +151,8 @@ def test_choice_of_queue_and_heuristic():
     assert S._choose(0.0, 10.0, "auto", None, True)[0] == "heap"
     assert S._choose(1e-6, 10.0, "auto", None, True)[0] == "heap"  # too wide a range
     assert S._choose(0.0, 10.0, "dial", None, True)[0] == "heap"  # zero steps: no buckets
+    assert S._choose(1e-300, 1.0, "dial", None, True)[0] == "heap"  # ring too long
+    assert S._choose(1.0, 1000.0, "heap", None, True)[0] == "heap"
     with pytest.raises(SkyrouteError):
         S._choose(1.0, 2.0, "bogus", None, True)
 

@@ -496,10 +496,12 @@ def _choose(cmin: float, cmax: float, method: str, heuristic: bool | None,
     if method not in ("auto", "dial", "heap"):
         raise SkyrouteError(f"unknown search method {method!r}; use auto, dial or heap")
     ratio = cmax / cmin if cmin > 0 else np.inf
-    if method == "auto":
-        method = "dial" if ratio * SQRT2 <= DIAL_MAX_RATIO else "heap"
-    if method == "dial" and cmin <= 0:
-        method = "heap"  # zero-cost steps: buckets of width 0 do not exist
+    if ratio * SQRT2 > DIAL_MAX_RATIO:
+        # zero-cost steps (no bucket of width 0) or so wide a range that the ring would be
+        # mostly empty buckets (or too long to allocate): the heap, even if "dial" was asked
+        method = "heap"
+    elif method == "auto":
+        method = "dial"
     if heuristic is None:
         heuristic = single_goal and ratio <= ASTAR_MAX_RATIO
     hscale = cmin if (heuristic and single_goal) else 0.0
@@ -586,7 +588,8 @@ def plan_path(
     start, goal : ``(row, col)``.
     corner_cutting : allow a diagonal past ``inf`` cells (True, scikit-image's behaviour) or
         refuse it (False, Moving AI's octile rule).
-    method : ``"auto"`` (bucket ring when costs allow, else heap), ``"dial"`` or ``"heap"``.
+    method : ``"auto"`` or ``"dial"`` (bucket ring when costs allow: smallest finite cost
+        > 0 and max/min ≤ 10⁴/√2; else the heap), or ``"heap"``.
     heuristic : A* with octile × min cost (True), plain Dijkstra (False), or chosen from the
         cost range (None). The result is optimal in every case.
 
