@@ -43,3 +43,15 @@ def test_truncated_weights_are_a_clear_error(tmp_path):
         load_weights(path)
     with pytest.raises(SkyrouteError, match="not found"):
         load_weights(tmp_path / "none.safetensors")
+
+
+def test_atomic_write_gives_normal_permissions(tmp_path):
+    import os
+    import stat
+
+    target = tmp_path / "b.txt"
+    write_text(target, "x")
+    mode = stat.S_IMODE(os.stat(target).st_mode)
+    mask = os.umask(0)
+    os.umask(mask)
+    assert mode == 0o666 & ~mask
