@@ -285,3 +285,16 @@ def test_workspace_is_under_64_bytes_per_cell():
         tracemalloc.stop()
         assert peak / cost.size <= 64
         assert S.workspace_bytes_per_cell(method) <= 64
+
+
+def test_scan_reports_finite_range_and_bad_values():
+    rng = np.random.default_rng(6)
+    for n in (1, 3, 4, 5, 17, 1000):
+        a = rng.uniform(0.5, 9.0, n)
+        a[rng.random(n) < 0.3] = np.inf
+        ok, lo, hi = S._scan(a.reshape(1, n))
+        fin = a[np.isfinite(a)]
+        assert ok and (lo, hi) == ((fin.min(), fin.max()) if fin.size else (0.0, 0.0))
+    assert S._scan(np.array([[1.0, np.nan, 2.0]]))[0] is False
+    assert S._scan(np.array([[1.0, -0.0, -1e-300]]))[0] is False
+    assert S._scan(np.array([[np.inf, np.inf]])) == (True, 0.0, 0.0)
