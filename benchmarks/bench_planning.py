@@ -3,9 +3,12 @@
     .venv/bin/python benchmarks/bench_planning.py            # full table (a few minutes)
     .venv/bin/python benchmarks/bench_planning.py --quick    # smaller, for a smoke test
 
-Prints a markdown table: median milliseconds per query, the ratios (other / skyroute, so
-> 1 means skyroute is faster), whether skyroute's cost equals scikit-image's (1e-9
-relative), the one-off JIT start-up on its own line, and workspace bytes per cell.
+Prints a markdown table: milliseconds per query (risk maps: median of --repeat rounds;
+Moving AI: mean over instances of the fastest of --mrepeat rounds; in every round the
+solvers take turns, so that load from other processes hits them alike), the ratios
+(other / skyroute, so > 1 means skyroute is faster), whether skyroute's cost equals
+scikit-image's (1e-9 relative), the one-off JIT start-up on its own line, and workspace
+bytes per cell.
 
 Risk maps: 1024×1024, roads at 1 and the rest at 10, plus λ·U with U a smooth field in
 [0, 0.25] (the largest variance a probability can have); start and goal in opposite
@@ -75,6 +78,19 @@ def timed(fn, repeat: int) -> tuple[float, object]:
     return statistics.median(times) * 1e3, out
 
 
+def race(fns: dict, repeat: int, reduce=statistics.median) -> tuple[dict, dict]:
+    """Median (or ``reduce``) ms of each solver, run in turns (round robin) so that load
+    from other processes hits all of them alike; returns (ms, last result) per name."""
+    times: dict = {k: [] for k in fns}
+    outs: dict = {}
+    for _ in range(repeat):
+        for k, fn in fns.items():
+            t0 = time.perf_counter()
+            outs[k] = fn()
+            times[k].append(time.perf_counter() - t0)
+    return {k: reduce(v) * 1e3 for k, v in times.items()}, outs
+
+
 def startup_ms() -> tuple[float, float]:
     """(cold compile, cached start-up) of import + warmup in fresh interpreters, ms."""
     code = ("import time; t=time.perf_counter(); from skyroute.planning import warmup; "
@@ -107,19 +123,21 @@ def bench_risk(args) -> list[list[str]]:
     for seed in range(args.maps):
         for lam in (0.0, 4.0):
             cost = risk_map(seed, n, lam)
-            t_sky, p = timed(lambda c=cost: plan_path(c, s, g), args.repeat)
-            t_ski = t_py = None
-            equal = pycost = "n/a"
+            w32 = cost.astype(np.float32)
+            fns = {"sky": lambda c=cost: plan_path(c, s, g)}
             if route_through_array is not None:
-                t_ski, (_, ref) = timed(lambda c=cost: route_through_array(c, s, g),
-                                        max(1, args.repeat // 2))
-                equal = "yes" if abs(p.cost - ref) <= 1e-9 * ref else f"NO ({p.cost}/{ref})"
+                fns["ski"] = lambda c=cost: route_through_array(c, s, g)
             if pyastar2d is not None:
-                w32 = cost.astype(np.float32)
-                t_py, route = timed(lambda w=w32: pyastar2d.astar_path(w, s, g,
-                                                                       allow_diagonal=True),
-                                    args.repeat)
-                pycost = f"{route_cost(route, cost) / p.cost:.3f}"
+                fns["py"] = lambda w=w32: pyastar2d.astar_path(w, s, g, allow_diagonal=True)
+            t, out = race(fns, args.repeat)
+            p = out["sky"]
+            t_sky, t_ski, t_py = t["sky"], t.get("ski"), t.get("py")
+            equal = pycost = "n/a"
+            if t_ski is not None:
+                ref = out["ski"][1]
+                equal = "yes" if abs(p.cost - ref) <= 1e-9 * ref else f"NO ({p.cost}/{ref})"
+            if t_py is not None:
+                pycost = f"{route_cost(out['py'], cost) / p.cost:.3f}"
             rows.append([f"risk {n}² seed {seed} λ={lam:g}", f"{t_sky:.1f}", fmt(t_ski),
                          fmt(t_py), fmt(t_ski and t_ski / t_sky, ".2f"),
                          fmt(t_py and t_py / t_sky, ".2f"), equal, pycost])
@@ -142,22 +160,25 @@ def bench_movingai(args) -> list[list[str]]:
         pyratio = []
         for i in idx:
             st, go = tuple(scen.start[i]), tuple(scen.goal[i])
-            t, p = timed(lambda st=st, go=go, c=cost: plan_path(c, st, go, corner_cutting=False), 1)
-            tot["oct"] += t
-            bad_oct += abs(p.cost - scen.optimal[i]) > 1e-6 * max(1.0, scen.optimal[i])
-            t, pc = timed(lambda st=st, go=go, c=cost: plan_path(c, st, go), 1)
-            tot["cut"] += t
+            fns = {"oct": lambda st=st, go=go, c=cost: plan_path(c, st, go,
+                                                               corner_cutting=False),
+                   "cut": lambda st=st, go=go, c=cost: plan_path(c, st, go)}
             if route_through_array is not None:
-                t, (_, ref) = timed(lambda st=st, go=go, c=cost: route_through_array(c, st, go),
-                                    1)
-                tot["ski"] += t
-                bad_ski += abs(pc.cost - ref) > 1e-9 * max(1.0, ref)
+                fns["ski"] = lambda st=st, go=go, c=cost: route_through_array(c, st, go)
             if pyastar2d is not None:
-                t, route = timed(lambda st=st, go=go, w=w32: pyastar2d.astar_path(
-                    w, st, go, allow_diagonal=True), 1)
-                tot["py"] += t
-                if pc.cost > 0:
-                    pyratio.append(route_cost(route, cost) / pc.cost)
+                fns["py"] = lambda st=st, go=go, w=w32: pyastar2d.astar_path(
+                    w, st, go, allow_diagonal=True)
+            t, out = race(fns, args.mrepeat, reduce=min)
+            for key, ms in t.items():
+                tot[key] += ms
+            bad_oct += abs(out["oct"].cost - scen.optimal[i]) > 1e-6 * max(1.0,
+                                                                           scen.optimal[i])
+            pc = out["cut"]
+            if "ski" in out:
+                ref = out["ski"][1]
+                bad_ski += abs(pc.cost - ref) > 1e-9 * max(1.0, ref)
+            if "py" in out and pc.cost > 0:
+                pyratio.append(route_cost(out["py"], cost) / pc.cost)
         k = len(idx)
         sky_oct, sky_cut = tot["oct"] / k, tot["cut"] / k
         ski = tot["ski"] / k if route_through_array is not None else None
@@ -179,12 +200,15 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true", help="512², 1 map, 15 instances")
     ap.add_argument("--size", type=int, default=1024)
     ap.add_argument("--maps", type=int, default=2, help="risk maps (seeds) per λ")
-    ap.add_argument("--repeat", type=int, default=5, help="runs per risk-map query (median)")
+    ap.add_argument("--repeat", type=int, default=7,
+                    help="rounds per risk-map query (median; solvers take turns)")
     ap.add_argument("--instances", type=int, default=60, help="Moving AI instances per map")
+    ap.add_argument("--mrepeat", type=int, default=3,
+                    help="rounds per Moving AI instance (fastest kept; solvers take turns)")
     ap.add_argument("--no-cold", action="store_true", help="skip the cold-compile timing")
     args = ap.parse_args()
     if args.quick:
-        args.size, args.maps, args.instances, args.repeat = 512, 1, 15, 3
+        args.size, args.maps, args.instances, args.repeat = 512, 1, 15, 5
     if args.no_cold:
         cold, cached = None, None
         t0 = time.perf_counter()
