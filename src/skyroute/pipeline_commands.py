@@ -170,6 +170,24 @@ def _passive_threads() -> None:
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 
+def _warm_planner_in_background():
+    """Import the planner and load its compiled kernels (numba, ~0.5 s) on a thread while
+    the main thread imports torch and runs the networks (which release the GIL)."""
+    import threading
+
+    def work() -> None:
+        try:
+            from skyroute import planning
+
+            planning.warmup()
+        except Exception:  # noqa: BLE001 - only a speed-up; the real call reports errors
+            pass
+
+    thread = threading.Thread(target=work, name="skyroute-planner-warmup", daemon=True)
+    thread.start()
+    return thread
+
+
 def _progress(quiet: bool):
     if quiet or not sys.stderr.isatty():
         return None
@@ -214,10 +232,10 @@ def plan_command(args: argparse.Namespace) -> int:
     say = _progress(args.quiet)
 
     out = StagedDir(args.out).open()
+    warm = _warm_planner_in_background()
     try:
         t = time.perf_counter()
         import skyroute.occlusion  # noqa: F401  (cv2; timed here, not inside a stage)
-        import skyroute.planning  # noqa: F401  (numba)
 
         t_import = time.perf_counter() - t
         t = time.perf_counter()
@@ -259,7 +277,7 @@ def plan_command(args: argparse.Namespace) -> int:
                   "camera": camera.to_dict() if camera is not None else None,
                   "kernel": kernel, "snap": bool(args.snap),
                   "mask_file": args.mask, "metres_per_pixel_source": mpp_source}
-        timings = {"import_cv2_numba": t_import, "read": t_read, **result.timings}
+        timings = {"import_cv2": t_import, "read": t_read, **result.timings}
         files = route_files(result, frame=frame, metres_per_pixel=mpp, inputs=inputs,
                             timings=timings)
         timings["write"] = time.perf_counter() - t
@@ -276,6 +294,8 @@ def plan_command(args: argparse.Namespace) -> int:
     except BaseException:
         out.abort()
         raise
+    finally:
+        warm.join(timeout=5.0)
     for note in result.notes:
         _note(note)
     if args.risk == "cvar" and args.lam is not None and not args.quiet:
