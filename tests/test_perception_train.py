@@ -232,9 +232,10 @@ def test_cli_trains_and_evaluates(tmp_path, capsys):
     report = tmp_path / "r.json"
     rc = main(["evaluate", "segment", "--data", str(test), "--weights", str(out),
                "--samples", "3", "--no-timing", "--quiet", "--json", str(report),
-               "--write-card", "--threads", "1"])
+               "--write-card", "--threads", "1", "--figure", str(tmp_path / "f.png")])
     text = capsys.readouterr().out
     assert rc == 0 and "mIoU" in text and "AUROC" in text and "building" in text
+    assert (tmp_path / "f.png").stat().st_size > 0
     r = json.loads(report.read_text())
     assert r["images"] == 2 and 0.0 <= r["miou"] <= 1.0 and 0.0 <= r["ece"] <= 1.0
     assert json.loads(out.with_suffix(".json").read_text())["test_metrics"]["miou"] == r["miou"]

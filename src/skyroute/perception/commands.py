@@ -57,6 +57,8 @@ def register(cli) -> None:
     e.add_argument("--json", default=None, metavar="FILE", help="also write the figures here")
     e.add_argument("--write-card", action="store_true",
                    help="store the figures in the weights' model card (key test_metrics)")
+    e.add_argument("--figure", default=None, metavar="PNG",
+                   help="save image | truth | prediction, uncertainty | errors of image 1")
     e.add_argument("--threads", type=int, default=2)
     e.add_argument("--quiet", action="store_true")
     e.set_defaults(handler=_evaluate)
@@ -108,6 +110,14 @@ def _evaluate(args: argparse.Namespace) -> int:
     result["command"] = _command_line()
     result["threads"] = torch.get_num_threads()
     print(format_report(result))
+    if args.figure:
+        from skyroute.io.images import write_png
+        from skyroute.perception.data import open_folder
+        from skyroute.perception.evaluate import figure
+
+        image, labels = open_folder(args.data).load(0)
+        write_png(args.figure, figure(seg, image, labels, samples=args.samples, seed=args.seed))
+        print(f"figure written to {args.figure}")
     if args.json:
         write_text(args.json, json.dumps(result, indent=2) + "\n")
     if args.write_card:

@@ -1,0 +1,54 @@
+"""Speed of MC-dropout segmentation: n=1 against n samples, at several image sizes.
+
+    .venv/bin/python benchmarks/bench_segment.py [--weights default] [--samples 20]
+        [--sizes 256,512,1024] [--threads 2] [--repeats 5]
+
+Prints one row per size: best-of-repeats wall time for n=1 and n=samples and their ratio
+(the goal is n=20 <= 3x one pass at 512x512). Images come from `skyroute.world.make_scene`
+(held-out test seeds) when the world part is installed, else from random pixels. Quality
+figures come from `skyroute evaluate segment --data data/test`.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import torch
+
+from skyroute.perception import load_segmenter
+from skyroute.perception.evaluate import time_predict
+
+
+def test_image(size: int) -> np.ndarray:
+    try:
+        from skyroute.world import make_scene
+
+        image = make_scene(200000).image
+    except Exception:  # the world part is optional here; any image will do for timing
+        image = np.random.default_rng(0).integers(0, 256, (512, 512, 3), dtype=np.uint8)
+    reps = (-(-size // image.shape[0]), -(-size // image.shape[1]), 1)
+    return np.ascontiguousarray(np.tile(image, reps)[:size, :size])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--weights", default="default")
+    ap.add_argument("--samples", type=int, default=20)
+    ap.add_argument("--sizes", default="256,512,1024")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=5)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    seg = load_segmenter(args.weights)
+    n = args.samples
+    print(f"weights {args.weights}, {torch.get_num_threads()} threads, best of {args.repeats}")
+    print(f"{'size':>10} {'n=1 (s)':>9} {f'n={n} (s)':>10} {'ratio':>7} {'median ratio':>13}")
+    for size in (int(s) for s in args.sizes.split(",")):
+        t = time_predict(seg, test_image(size), samples=n, repeats=args.repeats)
+        print(f"{size:>5}x{size:<4} {t['n1_s']:>9.3f} {t[f'n{n}_s']:>10.3f} {t['ratio']:>7.2f} "
+              f"{t['ratio_median']:>13.2f}")
+
+
+if __name__ == "__main__":
+    main()
