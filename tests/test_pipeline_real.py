@@ -19,6 +19,19 @@ pytestmark = pytest.mark.skipif(
 SEED, SIZE = 200_004, 128  # a test-split scene with plenty of road at 128²
 
 
+@pytest.fixture(scope="module", autouse=True)
+def one_torch_thread():
+    """One intra-op thread while these tests run (restored after): on cores busy with other
+    work, torch's spinning OpenMP threads made these tests 3-30x slower. (`skyroute plan`
+    itself sets OMP_WAIT_POLICY=PASSIVE before importing torch, which pytest cannot.)"""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 @pytest.fixture(scope="module")
 def scene():
     from skyroute.world import make_scene
