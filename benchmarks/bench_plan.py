@@ -33,6 +33,13 @@ def timed(cmd: list[str]) -> float:
     return time.perf_counter() - t
 
 
+def timed_end(cmd: list[str]) -> tuple[float, float]:
+    """Wall seconds of a command and the Unix time it ended."""
+    t = time.perf_counter()
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    return time.perf_counter() - t, time.time()
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=3)
@@ -60,11 +67,14 @@ def main() -> int:
               f"load average {os.getloadavg()[0]:.1f}")
         print("# " + " ".join(Path(c).name if i == 0 else c for i, c in enumerate(cmd)))
         timed([*cmd, "--out", str(tmp / "warm")])  # numba and torch caches, page cache
-        walls, stages = [], []
+        walls, stages, exits = [], [], []
         for i in range(args.runs):
             out = tmp / f"run{i}"
-            walls.append(timed([*cmd, "--out", str(out)]))
-            stages.append(json.loads((out / "summary.json").read_text())["timings_s"])
+            wall, end = timed_end([*cmd, "--out", str(out)])
+            summary = json.loads((out / "summary.json").read_text())
+            walls.append(wall)
+            stages.append(summary["timings_s"])
+            exits.append(end - summary["written_at_unix"])
         t_torch = statistics.median(timed([sys.executable, "-c", "import torch"])
                                     for _ in range(args.runs))
         t_help = statistics.median(timed([*skyroute_exe(), "--help"]) for _ in range(args.runs))
@@ -77,9 +87,12 @@ def main() -> int:
         v = [s.get(k, 0.0) for s in stages]
         label = "in-process total" if k == "total_in_process" else k
         print(f"{label:<22}{statistics.median(v):>10.3f}{min(v):>9.3f}{max(v):>9.3f}")
-    startup = [w - s["total_in_process"] for w, s in zip(walls, stages, strict=True)]
+    startup = [w - s["total_in_process"] - x
+               for w, s, x in zip(walls, stages, exits, strict=True)]
     print(f"{'start-up (interp+CLI)':<22}{statistics.median(startup):>10.3f}"
           f"{min(startup):>9.3f}{max(startup):>9.3f}")
+    print(f"{'exit (teardown)':<22}{statistics.median(exits):>10.3f}"
+          f"{min(exits):>9.3f}{max(exits):>9.3f}")
     print(f"{'WALL (shell)':<22}{statistics.median(walls):>10.3f}{min(walls):>9.3f}"
           f"{max(walls):>9.3f}")
     print(f"\nfor reference: `python -c 'import torch'` {t_torch:.2f} s, "

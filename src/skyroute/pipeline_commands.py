@@ -318,6 +318,7 @@ def _plan(image, start, goal, **kw):
 def _with_timings(summary_bytes: bytes, timings: dict) -> bytes:
     doc = json.loads(summary_bytes)
     doc["timings_s"] = {k: round(float(v), 4) for k, v in timings.items()}
+    doc["written_at_unix"] = time.time()  # lets a benchmark see the process's exit time
     return (json.dumps(doc, indent=2) + "\n").encode()
 
 
