@@ -253,7 +253,7 @@ def _dial(cf, h, w, goals, cut, width, nb, hscale, dist, par, state, head, ecell
     or it was already expanded). The pool stays small: it holds the open front, not the grid.
 
     Dijkstra (``hscale`` = 0): bucket width ≤ the smallest step, so an expanded cell is
-    final and is never looked at again. A* (``hscale`` > 0, single goal): keys are g + h;
+    final (no neighbour can offer it less). A* (``hscale`` > 0, single goal): keys are g + h;
     reduced step costs may be 0, so a cell improved after its expansion is re-opened. The
     search stops once the goals' buckets have all been emptied: then every open key exceeds
     every goal's g, which with an admissible heuristic proves optimality.
@@ -307,15 +307,15 @@ def _dial(cf, h, w, goals, cut, width, nb, hscale, dist, par, state, head, ecell
                         continue
                 v = u + off[k]
                 sv = state[v]
-                if sv == 2 and not astar:
-                    continue  # final
                 cv = cf[v]
-                if cv == np.inf:
-                    continue
+                # Few branches (they mispredict): an inf cell gives nd = inf, which never
+                # wins, and an expanded cell never loses its distance in exact arithmetic
+                # (Dijkstra) or is rightly re-opened (A*, or a last-bit rounding tie).
                 if k >= 4:
-                    if not cut and (cf[u + dr[k] * w] == np.inf or cf[u + dc[k]] == np.inf):
-                        continue
                     nd = du + 0.5 * (cu + cv) * d2
+                    if not cut:
+                        blocked = (cf[u + dr[k] * w] == np.inf) | (cf[u + dc[k]] == np.inf)
+                        nd = np.inf if blocked else nd
                 else:
                     nd = du + 0.5 * (cu + cv) * 1.0
                 old = dist[v] if sv != 0 else np.inf
