@@ -190,3 +190,25 @@ def test_cli_errors(tiny_dataset, tmp_path, capsys):
     assert main(["evaluate", "mask", "--data", str(tiny_dataset / "test"), "--kernels",
                  "big"]) == 2
     assert main(["evaluate", "inpaint", "--data", str(tmp_path), "--segmenter", "none"]) == 2
+
+
+def test_a_fresh_refining_network_starts_from_the_telea_fill():
+    import cv2
+
+    from skyroute.occlusion.inpainter import Inpainter
+
+    net = Inpainter(build({**TINY, "base": "telea"}))
+    rng = np.random.default_rng(0)
+    img = rng.integers(0, 255, (64, 64, 3), dtype=np.uint8)
+    hole = np.zeros((64, 64), bool)
+    hole[20:40, 10:50] = True
+    telea = cv2.inpaint(img, hole.astype(np.uint8), 5, cv2.INPAINT_TELEA)
+    np.testing.assert_array_equal(net.inpaint(img, hole, seed=0), np.where(
+        hole[..., None], telea, img))
+    # Trained a few steps, it moves away from the diffusion fill.
+    cfg = tr.TrainConfig(mode="random", batch=2, crop=32, net={**TINY, "base": "telea"},
+                         w_adv=0, lr=3e-3)
+    state, _ = tr.train(synthetic_samples(), cfg, steps=5)
+    trained = build({**TINY, "base": "telea"})
+    trained.load_state_dict(state)
+    assert not np.array_equal(Inpainter(trained).inpaint(img, hole, seed=0)[hole], telea[hole])

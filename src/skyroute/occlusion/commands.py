@@ -32,6 +32,9 @@ def register(cli: Any) -> None:
     p.add_argument("--batch", type=int, default=8)
     p.add_argument("--crop", type=int, default=128)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--lr", type=float, default=5e-4, help="Adam learning rate (default 5e-4)")
+    p.add_argument("--base", choices=("telea", "none"), default="telea",
+                   help="refine a Telea diffusion fill (default) or paint from scratch")
     p.add_argument("--scenes", type=int, default=None, help="use only the first N scenes")
     p.add_argument("--time-limit", type=float, default=None, metavar="MIN",
                    help="stop after MIN minutes and save (the card records the steps done)")
@@ -123,16 +126,20 @@ def _train(args: argparse.Namespace) -> int:
         if getattr(args, name) < 1:
             raise SkyrouteError(f"--{name} must be >= 1")
     torch.set_num_threads(args.threads)
+    from skyroute.occlusion.pconv import DEFAULT_CONFIG
+
+    net_cfg = {**DEFAULT_CONFIG, "base": None if args.base == "none" else args.base}
     cfg = tr.TrainConfig(mode=args.mode, target=args.target, epochs=args.epochs,
-                         batch=args.batch, crop=args.crop, seed=args.seed)
+                         batch=args.batch, crop=args.crop, seed=args.seed, lr=args.lr,
+                         net=net_cfg)
     samples, seeds = [], []
     for scene in iter_scenes(args.data, args.scenes):  # keep only the views training needs
         samples.append(tr.paired_sample(scene, target=args.target) if args.mode == "paired"
                        else tr.random_sample(scene))
         seeds.append(-1 if scene.seed is None else int(scene.seed))
-    command = _command(args, ["data", "out", "mode", "target", "epochs", "steps", "batch",
-                              "crop", "seed", "scenes", "time_limit", "val", "val_scenes",
-                              "threads"])
+    command = _command(args, ["data", "out", "mode", "target", "base", "epochs", "steps",
+                              "batch", "crop", "seed", "lr", "scenes", "time_limit", "val",
+                              "val_scenes", "threads"])
     card: dict[str, Any] = {
         "model": "pconv-unet inpainter (partial convolutions, Liu et al. 2018), GAN-trained",
         "mode": args.mode,

@@ -11,7 +11,7 @@ import torch.nn.functional as F
 
 from skyroute.errors import SkyrouteError
 from skyroute.io.weights import load_weights
-from skyroute.occlusion.pconv import DEFAULT_CONFIG, PConvUNet, to_tensor
+from skyroute.occlusion.pconv import DEFAULT_CONFIG, PConvUNet, base_fill, rgb_tensor, to_tensor
 
 
 def make_generator(seed: int | None) -> torch.Generator:
@@ -42,9 +42,12 @@ class Inpainter:
         # Padding is marked invalid, so it adds no made-up context.
         x = F.pad(x, (0, pw, 0, ph))
         m = F.pad(m, (0, pw, 0, ph))
+        base = base_fill(image[None], mask[None], self.net.base)
+        if base is not None:
+            base = F.pad(rgb_tensor(base), (0, pw, 0, ph)).expand(samples, -1, -1, -1)
         with torch.inference_mode():
             out = self.net(x.expand(samples, -1, -1, -1), m.expand(samples, -1, -1, -1),
-                           generator)
+                           generator, base)
         out = out[:, :, :h, :w].permute(0, 2, 3, 1).numpy()
         fill = np.clip(np.round(out * 255.0), 0, 255).astype(np.uint8)
         res = np.repeat(image[None], samples, axis=0)
@@ -75,8 +78,10 @@ class Inpainter:
 def build(config: dict[str, Any] | None = None) -> PConvUNet:
     """An untrained network from a card's ``config`` (defaults for missing keys)."""
     cfg = {**DEFAULT_CONFIG, **(config or {})}
+    if config is not None and "base" not in config:  # cards written before bases existed
+        cfg["base"] = None
     with torch.random.fork_rng(devices=[]):  # initial weights must not move the global RNG
-        return PConvUNet(cfg["channels"], cfg["dropout"], cfg["kernel_first"])
+        return PConvUNet(cfg["channels"], cfg["dropout"], cfg["kernel_first"], cfg["base"])
 
 
 def load_inpainter(name: str | os.PathLike = "default") -> Inpainter:

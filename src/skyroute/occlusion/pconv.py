@@ -19,7 +19,10 @@ import torch.nn.functional as F
 from torch import nn
 
 #: Architecture defaults; the shipped model card repeats what the weights were trained with.
-DEFAULT_CONFIG = {"channels": [16, 32, 64, 64, 64], "dropout": 0.1, "kernel_first": 5}
+DEFAULT_CONFIG = {"channels": [16, 32, 64, 64, 64], "dropout": 0.1, "kernel_first": 5,
+                  "base": "telea"}
+#: Coarse fills the network can refine (``base`` in the config); None = paint from scratch.
+BASES = (None, "telea")
 
 
 class PartialConv2d(nn.Module):
@@ -61,14 +64,22 @@ class PConvUNet(nn.Module):
 
     Input: RGB in [0,1] with holes, and the validity mask. Output: RGB in [0,1] everywhere;
     callers keep the visible pixels and take the output only inside the hole.
+
+    With ``base="telea"`` the network refines a diffusion fill instead of painting from
+    nothing: the output is ``clamp(base + head(h), 0, 1)`` with the head initialised to
+    zero, so training starts from OpenCV's Telea fill and learns what diffusion cannot
+    (straight road edges and markings, the ground under a canopy).
     """
 
     def __init__(self, channels: list[int] | None = None, dropout: float = 0.1,
-                 kernel_first: int = 5):
+                 kernel_first: int = 5, base: str | None = None):
         super().__init__()
+        if base not in BASES:
+            raise ValueError(f"unknown base {base!r}; known: {BASES}")
         channels = list(channels or DEFAULT_CONFIG["channels"])
         self.channels = channels
         self.dropout = float(dropout)
+        self.base = base
         self.enc = nn.ModuleList()
         cin = 3
         for i, c in enumerate(channels):
@@ -80,6 +91,10 @@ class PConvUNet(nn.Module):
             self.dec.append(PartialConv2d(cin + skip, c_out, 3))
             cin = c_out
         self.head = nn.Conv2d(cin, 3, 1)
+        if base is not None:
+            with torch.no_grad():
+                self.head.weight.zero_()
+                self.head.bias.zero_()
 
     @property
     def multiple(self) -> int:
@@ -87,8 +102,15 @@ class PConvUNet(nn.Module):
         return 2 ** len(self.enc)
 
     def forward(
-        self, x: torch.Tensor, m: torch.Tensor, generator: torch.Generator | None = None
+        self,
+        x: torch.Tensor,
+        m: torch.Tensor,
+        generator: torch.Generator | None = None,
+        base: torch.Tensor | None = None,
     ) -> torch.Tensor:
+        """``x`` (N,3,H,W) in [0,1], ``m`` (N,1,H,W) 1 = valid; ``base`` the coarse fill."""
+        if (base is None) != (self.base is None):
+            raise ValueError(f"this network needs base={self.base!r} fills")
         feats = [(x, m)]
         h, hm = x, m
         for layer in self.enc:
@@ -107,7 +129,30 @@ class PConvUNet(nn.Module):
             h, hm = layer(h, hm)
             h = F.leaky_relu(h, 0.2)
             h = channel_dropout(h, self.dropout, generator)
-        return torch.sigmoid(self.head(h))
+        if base is None:
+            return torch.sigmoid(self.head(h))
+        return (base + self.head(h)).clamp(0.0, 1.0)
+
+
+def base_fill(image: np.ndarray, hole: np.ndarray, base: str | None) -> np.ndarray | None:
+    """The coarse fill a network refines: uint8 ``(N,H,W,3)`` for ``(N,H,W,3)`` images."""
+    if base is None:
+        return None
+    import cv2
+
+    out = np.empty_like(image)
+    for i in range(len(image)):
+        if hole[i].any() and not hole[i].all():
+            out[i] = cv2.inpaint(np.ascontiguousarray(image[i]), hole[i].astype(np.uint8), 5,
+                                 cv2.INPAINT_TELEA)
+        else:
+            out[i] = image[i]
+    return out
+
+
+def rgb_tensor(image: np.ndarray) -> torch.Tensor:
+    """uint8 ``(N,H,W,3)`` to float ``(N,3,H,W)`` in [0,1]."""
+    return torch.from_numpy(np.array(image, np.uint8)).permute(0, 3, 1, 2).float() / 255.0
 
 
 class PatchDiscriminator(nn.Module):
@@ -159,6 +204,6 @@ def reconstruction_losses(
 
 def to_tensor(image, hole) -> tuple[torch.Tensor, torch.Tensor]:
     """uint8 ``(N,H,W,3)`` images and bool ``(N,H,W)`` holes to net inputs ``x, m_valid``."""
-    x = torch.from_numpy(np.array(image, np.uint8)).permute(0, 3, 1, 2).float() / 255.0
+    x = rgb_tensor(image)
     valid = (~torch.as_tensor(hole)).float().unsqueeze(1)
     return x * valid, valid

@@ -31,7 +31,9 @@ from skyroute.occlusion.masks import auto_mask, random_mask
 from skyroute.occlusion.pconv import (
     DEFAULT_CONFIG,
     PatchDiscriminator,
+    base_fill,
     reconstruction_losses,
+    rgb_tensor,
     to_tensor,
 )
 
@@ -50,7 +52,7 @@ class TrainConfig:
     batch: int = 8
     crop: int = 128
     seed: int = 0
-    lr: float = 2e-4
+    lr: float = 5e-4
     w_hole: float = 6.0
     w_valid: float = 1.0
     w_tv: float = 0.1
@@ -209,8 +211,9 @@ def train(
         imgs, holes, tgts = make_batch(samples, cfg, rng)
         x, valid = to_tensor(imgs, holes)
         hole = 1.0 - valid
-        target = torch.as_tensor(tgts).permute(0, 3, 1, 2).float() / 255.0
-        out = net(x, valid, gen)
+        target = rgb_tensor(tgts)
+        base = base_fill(imgs, holes, net.base)
+        out = net(x, valid, gen, None if base is None else rgb_tensor(base))
         losses = reconstruction_losses(out, target, hole)
         loss = cfg.w_hole * losses["hole"] + cfg.w_valid * losses["valid"] + cfg.w_tv * losses["tv"]
         use_gan = cfg.w_adv > 0 and step >= gan_from
