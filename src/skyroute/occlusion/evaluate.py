@@ -143,11 +143,11 @@ def evaluate_inpainters(
     """Score each method on each scene; rows as in the module docstring.
 
     ``mask_source``: ``"true"`` fills the true hidden ground (isolates inpainting quality);
-    ``"auto"`` fills the automated mask built from the segmenter's labels (the pipeline;
-    ground-truth labels without a segmenter). Scores are taken inside the hidden ground
-    that the hole covers. Method ``"none"`` scores the unfilled perspective image;
-    ``"pconv-mc"`` segments ``pconv_samples`` pconv fills and pools their samples (L1 and
-    PSNR of the first fill).
+    ``"auto"`` fills the automated mask (camera kernel, trees and vehicles as occluders)
+    built from the segmenter's labels (ground-truth labels without a segmenter). Scores are
+    taken inside the hidden ground that the hole covers. Method ``"none"`` scores the
+    unfilled perspective image; ``"pconv-mc"`` segments ``pconv_samples`` pconv fills and
+    pools their samples (L1 and PSNR of the first fill).
     """
     import time
 
@@ -166,7 +166,7 @@ def evaluate_inpainters(
             labels = scene.labels
             if segmenter is not None:
                 labels = segmenter.predict(image, samples=seg_samples, seed=seed + i).labels
-            hole = auto_mask(labels, camera=scene.camera)
+            hole = auto_mask(labels, camera=scene.camera, trees=True, vehicles=True)
         region = hole & hidden
         for m in methods:
             t0 = time.perf_counter()

@@ -32,7 +32,7 @@ def inpaint_figure(
 
     image = np.asarray(scene.image)
     hole = hidden_ground(scene) if mask_source == "true" else auto_mask(
-        scene.labels, camera=scene.camera)
+        scene.labels, camera=scene.camera, trees=True, vehicles=True)
     shown = np.where(hole[..., None], (0.5 * image + [127, 0, 0]).astype(np.uint8), image)
     panels = [("input + hole", shown)]
     for m in methods:
