@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import shutil
 import statistics
 import subprocess
@@ -33,11 +34,16 @@ def timed(cmd: list[str]) -> float:
     return time.perf_counter() - t
 
 
-def timed_end(cmd: list[str]) -> tuple[float, float]:
-    """Wall seconds of a command and the Unix time it ended."""
+def timed_end(cmd: list[str]) -> tuple[float, float, float]:
+    """Wall seconds of a command, the Unix time it ended, and its CPU seconds (user+sys):
+    on a busy machine wall time mostly measures the others; CPU time much less so."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
-    return time.perf_counter() - t, time.time()
+    wall, end = time.perf_counter() - t, time.time()
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, end, cpu
 
 
 def main() -> int:
@@ -67,10 +73,11 @@ def main() -> int:
               f"load average {os.getloadavg()[0]:.1f}")
         print("# " + " ".join(Path(c).name if i == 0 else c for i, c in enumerate(cmd)))
         timed([*cmd, "--out", str(tmp / "warm")])  # numba and torch caches, page cache
-        walls, stages, exits = [], [], []
+        walls, stages, exits, cpus = [], [], [], []
         for i in range(args.runs):
             out = tmp / f"run{i}"
-            wall, end = timed_end([*cmd, "--out", str(out)])
+            wall, end, cpu = timed_end([*cmd, "--out", str(out)])
+            cpus.append(cpu)
             summary = json.loads((out / "summary.json").read_text())
             walls.append(wall)
             stages.append(summary["timings_s"])
@@ -95,6 +102,8 @@ def main() -> int:
           f"{min(exits):>9.3f}{max(exits):>9.3f}")
     print(f"{'WALL (shell)':<22}{statistics.median(walls):>10.3f}{min(walls):>9.3f}"
           f"{max(walls):>9.3f}")
+    print(f"{'CPU (user+sys)':<22}{statistics.median(cpus):>10.3f}{min(cpus):>9.3f}"
+          f"{max(cpus):>9.3f}")
     print(f"\nfor reference: `python -c 'import torch'` {t_torch:.2f} s, "
           f"`skyroute --help` {t_help:.2f} s")
     med = statistics.median(walls)

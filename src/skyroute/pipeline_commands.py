@@ -296,16 +296,17 @@ def plan_command(args: argparse.Namespace) -> int:
         raise
     finally:
         warm.join(timeout=5.0)
+    if args.quiet:  # the notes are in summary.json too
+        return 0
     for note in result.notes:
         _note(note)
-    if args.risk == "cvar" and args.lam is not None and not args.quiet:
+    if args.risk == "cvar" and args.lam is not None:
         _note("--lam is not used with --risk cvar (the risk is in the CVaR of the samples)")
-    if mpp_source == "assumed" and not args.quiet:
+    if mpp_source == "assumed":
         _note(f"resolution unknown: assumed {mpp} m per pixel (give --resolution or --camera)")
-    if not args.quiet:
-        p = result.path
-        print(f"route: cost {p.cost:.2f}, length {p.length * mpp:.1f} m ({p.length:.0f} px), "
-              f"{len(p.cells)} waypoints; wrote {len(files)} files to {args.out}")
+    p = result.path
+    print(f"route: cost {p.cost:.2f}, length {p.length * mpp:.1f} m ({p.length:.0f} px), "
+          f"{len(p.cells)} waypoints; wrote {len(files)} files to {args.out}")
     return 0
 
 
