@@ -207,6 +207,29 @@ def test_training_is_seeded_and_learns_something(tmp_path):
     assert card["history"][-1]["loss"] < card["history"][0]["loss"]
 
 
+def test_training_can_start_from_a_checkpoint(tmp_path):
+    data = make_folder(tmp_path / "train", n=4)
+    first = tmp_path / "first.safetensors"
+    cfg = tiny_config(epochs=1, steps_per_epoch=2, calibrate=False)
+    train_segmenter(data, first, config=cfg, net_config=TINY, command="stage 1",
+                    progress=False, log=lambda m: None)
+    # lr so small that one step leaves the weights where they started
+    card = train_segmenter(data, tmp_path / "second.safetensors",
+                           config=tiny_config(epochs=1, steps_per_epoch=1, lr=1e-12,
+                                              calibrate=False),
+                           init=first, progress=False, log=lambda m: None)
+    assert card["training"]["init"]["command"] == "stage 1"
+    assert card["training"]["init"]["sha256"] == json.loads(
+        first.with_suffix(".json").read_text())["sha256"]
+    a = load_segmenter(first).net.state_dict()
+    b = load_segmenter(tmp_path / "second.safetensors").net.state_dict()
+    conv = "enc2.1.0.weight"
+    assert torch.allclose(a[conv], b[conv], atol=1e-8)
+    with pytest.raises(SkyrouteError, match="network config"):
+        train_segmenter(data, tmp_path / "third.safetensors", config=cfg, init=first,
+                        net_config=NetConfig(), progress=False, log=lambda m: None)
+
+
 def test_bad_training_settings_are_clear_errors(tmp_path):
     data = make_folder(tmp_path / "train", n=2)
     with pytest.raises(SkyrouteError, match="multiple of 16"):

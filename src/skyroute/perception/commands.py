@@ -32,6 +32,8 @@ def register(cli) -> None:
     p.add_argument("--class-weight-power", type=float, default=0.25,
                    help="loss weight per class = frequency^-power (0: plain cross-entropy)")
     p.add_argument("--dropout", type=float, default=None, help="MC-dropout rate (default 0.3)")
+    p.add_argument("--init", default=None, metavar="FILE",
+                   help="start from this .safetensors checkpoint (warm restart)")
     p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto")
     p.add_argument("--time-limit", type=float, default=None, metavar="MIN",
                    help="stop after MIN minutes (the best checkpoint so far is kept)")
@@ -81,10 +83,11 @@ def _train(args: argparse.Namespace) -> int:
         class_weight_power=args.class_weight_power, precision=args.precision,
         time_limit_min=args.time_limit, calibrate=not args.no_calibrate,
     )
-    ncfg = NetConfig() if args.dropout is None else NetConfig(dropout=args.dropout)
-    ncfg = NetConfig.from_dict(ncfg.to_dict())  # validates the dropout rate
+    ncfg = None if args.dropout is None else NetConfig(dropout=args.dropout)
+    if ncfg is not None:
+        ncfg = NetConfig.from_dict(ncfg.to_dict())  # validates the dropout rate
     train_segmenter(args.data, args.out, val=args.val, config=cfg, net_config=ncfg,
-                    command=_command_line(), progress=not args.quiet)
+                    init=args.init, command=_command_line(), progress=not args.quiet)
     return 0
 
 

@@ -227,6 +227,7 @@ def train_segmenter(
     val: str | Path | None = None,
     config: TrainConfig | None = None,
     net_config: NetConfig | None = None,
+    init: str | Path | None = None,
     command: str | None = None,
     progress: bool = True,
     log: Callable[[str], None] | None = None,
@@ -234,13 +235,23 @@ def train_segmenter(
     """Train a segmenter on a dataset folder and save the best checkpoint to `out`.
 
     Without `val`, a seeded 10% of the training images (at least one) is held out for
-    validation. The saved model card holds the data, seeds, hyper-parameters, the command,
-    the per-epoch history and the validation metrics of the kept checkpoint. Returns the card.
+    validation. `init` starts from a saved checkpoint (its network config is used; a warm
+    restart of the schedule), and the card records that checkpoint's checksum and command.
+    The saved model card holds the data, seeds, hyper-parameters, the command, the per-epoch
+    history and the validation metrics of the kept checkpoint. Returns the card.
     """
-    from skyroute.io.weights import save_weights
+    from skyroute.io.weights import load_weights, save_weights
 
     cfg = config or TrainConfig()
     cfg.check()
+    init_tensors, init_card = None, None
+    if init is not None:
+        init_tensors, init_card = load_weights(Path(init))
+        init_cfg = NetConfig.from_dict(init_card.get("config") or {})
+        if net_config is not None and net_config != init_cfg:
+            raise SkyrouteError(f"--init {init} has network config {init_cfg.to_dict()}, "
+                                f"not {net_config.to_dict()}")
+        net_config = init_cfg
     ncfg = net_config or NetConfig()
     out = Path(out)
     if out.suffix != ".safetensors":
@@ -283,6 +294,12 @@ def train_segmenter(
     with torch.random.fork_rng():
         torch.manual_seed(cfg.seed)
         net = SegNet(ncfg)
+    if init_tensors is not None:
+        try:
+            net.load_state_dict(init_tensors, strict=True)
+        except RuntimeError as e:
+            raise SkyrouteError(f"--init {init} does not fit the network: {e}") from None
+        net.temperature.fill_(1.0)  # refitted after training
     gen = torch.Generator().manual_seed(cfg.seed)
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     steps_per_epoch = cfg.steps_per_epoch or max(1, math.ceil(len(train_samples) / cfg.batch))
@@ -313,6 +330,15 @@ def train_segmenter(
             "class_weights": [round(float(x), 4) for x in weights],
             "steps_per_epoch": steps_per_epoch,
             "torch": torch.__version__,
+            "init": None if init_card is None else {
+                "file": Path(init).name,
+                "sha256": init_card.get("sha256"),
+                "command": init_card.get("command"),
+                "training": {k: init_card.get("training", {}).get(k) for k in
+                             ("epochs", "steps_done", "crop", "batch", "lr", "seed",
+                              "precision_used", "minutes", "init")},
+                "metrics": init_card.get("metrics"),
+            },
         },
         "command": command,
         "history": [],
