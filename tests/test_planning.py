@@ -289,12 +289,16 @@ def test_workspace_is_under_64_bytes_per_cell():
 
 def test_scan_reports_finite_range_and_bad_values():
     rng = np.random.default_rng(6)
-    for n in (1, 3, 4, 5, 17, 1000):
+    for n in (1, 3, 4, 5, 17, 1000, 40000):
         a = rng.uniform(0.5, 9.0, n)
         a[rng.random(n) < 0.3] = np.inf
         ok, lo, hi = S._scan(a.reshape(1, n))
         fin = a[np.isfinite(a)]
         assert ok and (lo, hi) == ((fin.min(), fin.max()) if fin.size else (0.0, 0.0))
-    assert S._scan(np.array([[1.0, np.nan, 2.0]]))[0] is False
-    assert S._scan(np.array([[1.0, -0.0, -1e-300]]))[0] is False
-    assert S._scan(np.array([[np.inf, np.inf]])) == (True, 0.0, 0.0)
+    for n in (3, 40000):  # the small-map and the large-map code path
+        a = np.ones((1, n))
+        for bad in (np.nan, -1e-300, -np.inf):
+            a[0, n // 2] = bad
+            assert S._scan(a)[0] is False
+        a[:] = np.inf
+        assert S._scan(a) == (True, 0.0, 0.0)

@@ -151,8 +151,11 @@ def _check_cells(cells, shape, what: str) -> np.ndarray:
 
 
 def _scan(cost: np.ndarray) -> tuple[bool, float, float]:
-    """(every value ≥ 0 and not NaN, finite min, finite max) with numpy's SIMD reductions:
-    NaN propagates through ``min``, so one ``min`` checks NaN and negatives at once."""
+    """(every value ≥ 0 and not NaN, finite min, finite max). Large maps use numpy's SIMD
+    reductions (NaN propagates through ``min``, so one ``min`` checks NaN and negatives at
+    once); small ones one compiled pass, cheaper than three numpy calls."""
+    if cost.size <= 1 << 15:
+        return _scan_small(cost.ravel())
     m = cost.min()
     if not m >= 0.0:
         return False, 0.0, 0.0
@@ -160,6 +163,21 @@ def _scan(cost: np.ndarray) -> tuple[bool, float, float]:
     if big == np.inf:
         big = _finite_max(cost.ravel())
     return True, (0.0 if m == np.inf else float(m)), float(big)
+
+
+@njit(cache=True)
+def _scan_small(a):
+    ok = True
+    cmin = np.inf
+    cmax = 0.0
+    for i in range(a.shape[0]):
+        x = a[i]
+        if not x >= 0.0:
+            ok = False
+        elif x < np.inf:
+            cmin = min(cmin, x)
+            cmax = max(cmax, x)
+    return ok, (0.0 if cmin == np.inf else cmin), cmax
 
 
 @njit(cache=True)
@@ -624,7 +642,7 @@ def plan_path(
     s = _check_cell(start, c.shape, "start")
     g = _check_cell(goal, c.shape, "goal")
     for cell, what in ((s, "start"), (g, "goal")):
-        if not np.isfinite(c[cell]):
+        if not c[cell] < np.inf:
             raise SkyrouteError(f"{what} {cell} is on an impassable (inf) cell; try nearest_free")
     w = c.shape[1]
     sf = np.array([s[0] * w + s[1]], dtype=np.int64)
@@ -717,6 +735,7 @@ def warmup() -> None:
     c = np.ones((3, 3))
     c[1, 1] = np.inf
     _finite_max(np.ones(5))
+    _scan_small(np.ones(5))
     for method in ("dial", "heap"):
         for h in (False, True):
             plan_path(c, (0, 0), (2, 2), method=method, heuristic=h, corner_cutting=False)
