@@ -284,27 +284,37 @@ def test_paired_differences_and_summary():
     assert s["n"] == 3 and s["n_missing"] == 2 and s["mean"] == 2.0 and s["sd"] == 1.0
 
 
-def _plan_summary(none_s, inp_s, sd_lo=1.0, sd_hi=0.1):
-    out = []
-    for img, vals in (("none", none_s), ("p", inp_s)):
-        for lam, v, sd in zip((0.0, 50.0), vals, (sd_lo, sd_hi), strict=True):
-            out.append({"risk": "mean-var", "param": lam, "image": img, "routes": 1,
-                        "surprise_mean": v, "surprise_sd": sd, "regret_mean": 1.5,
-                        "offroad_mean": 0.1, "surprise_ortho_mean": v})
-    return out
+def _routes(surprise: dict[tuple[str, float], list[float]]) -> list[dict]:
+    """Synthetic route rows: the given surprises per (image, λ), other metrics fixed."""
+    rows = []
+    for (image, lam), values in surprise.items():
+        for k, v in enumerate(values):
+            rows.append({"seed": 200_000, "src": k, "dst": k + 1, "risk": "mean-var",
+                         "param": lam, "image": image, "surprise": v, "surprise_ortho": v,
+                         "true_cost": 10.0, "regret": 1.5, "offroad": 0.1, "u_mean": 0.0,
+                         "length_px": 10.0})
+    return rows
 
 
 def test_findings_follow_the_numbers():
     """The verdicts flip when the numbers do: they are computed, not written in."""
-    kw = {"inpainted": "p", "lams": (0.0, 50.0), "alphas": ()}
-    good = report.findings([], [], _plan_summary((0.8, 0.01), (0.6, 0.0)), [], **kw)
-    bad = report.findings([], [], _plan_summary((0.6, 0.4), (0.8, 0.5), sd_hi=2.0), [], **kw)
-    g, b = " ".join(good), " ".join(bad)
-    assert "lower surprise?** Averaged over λ, mean surprise was 0.405" in g
-    assert "bears out the paper's \"slightly lesser" in g
-    assert "does not bear out the paper's \"slightly lesser" in b
-    assert "the paper's claim holds over λ" in g
-    assert "the paper's claim does not hold over λ" in b
+    kw = {"inpainted": "p", "lams": (0.0, 1.0, 50.0), "alphas": ()}
+    good = _routes({("none", 0.0): [2.0, -1.0, 1.5, 0.5], ("p", 0.0): [1.0, -1.2, 1.0, 0.2],
+                    ("none", 1.0): [0.5, 0.1, 0.3, 0.2], ("p", 1.0): [0.4, 0.0, 0.2, 0.1],
+                    ("none", 50.0): [0.02, 0.0, 0.01, 0.03], ("p", 50.0): [0.0, 0.0, 0.01,
+                                                                           -0.01]})
+    bad = [dict(r, image={"none": "p", "p": "none"}[r["image"]]) for r in good]  # swapped
+    for r in bad:
+        if r["param"] == 50.0:
+            r["surprise"] = 3.0 * (r["src"] + 1)
+    g = " ".join(report.findings([], [], report.planning_summary(good), good, **kw))
+    b = " ".join(report.findings([], [], report.planning_summary(bad), bad, **kw))
+    diff = np.mean([-1.0, -0.2, -0.5, -0.3, -0.1, -0.1, -0.1, -0.1, -0.02, 0.0, 0.0, -0.04])
+    assert f"surprise by {diff:+.3f} on average" in g
+    assert "So this bears out the paper's \"slightly lesser" in g
+    assert "So this does not bear out the paper's \"slightly lesser" in b
+    assert "the paper's claim holds over its λ range" in g
+    assert "the paper's claim does not hold over its λ range" in b
 
 
 def test_bad_seeds_and_out_are_errors(tmp_path, capsys):
@@ -331,5 +341,5 @@ def test_other_evaluate_parts_keep_their_handlers():
 
 def test_config_defaults_are_the_papers():
     c = Config()
-    assert c.lams == (0.0, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0)
+    assert {0.0, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0} <= set(c.lams)
     assert c.points == 5 and c.samples == 20

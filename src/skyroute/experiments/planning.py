@@ -27,7 +27,11 @@ import numpy as np
 from skyroute import planning
 
 #: The paper's λ values (Fig. 8).
-LAMBDAS: tuple[float, ...] = (0.0, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0)
+PAPER_LAMBDAS: tuple[float, ...] = (0.0, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0)
+#: λ values beyond the paper's: this segmenter's U is mostly below 0.01, so λ·U only
+#: competes with the class-cost gap (10 − 1) at λ in the hundreds to thousands.
+EXTRA_LAMBDAS: tuple[float, ...] = (100.0, 300.0, 1000.0)
+LAMBDAS: tuple[float, ...] = PAPER_LAMBDAS + EXTRA_LAMBDAS
 #: CVaR tail fractions: α = 1 is the expected class cost, α = 0.05 the worst 5 %.
 ALPHAS: tuple[float, ...] = (1.0, 0.5, 0.2, 0.1, 0.05)
 
@@ -76,6 +80,7 @@ def plan_scene(scene: Any, perceptions: dict[str, Any], points: Sequence[tuple[i
     """
     true_cost = planning.cost_map(scene.ground_labels)
     ortho_cost = planning.cost_map(scene.ortho_labels)
+    ground = np.asarray(scene.ground_labels)
     best = optimal_true_costs(true_cost, points)
     rows: list[dict[str, Any]] = []
     pts = [tuple(int(v) for v in p) for p in points]
@@ -90,7 +95,12 @@ def plan_scene(scene: Any, perceptions: dict[str, Any], points: Sequence[tuple[i
                     if i == j:
                         continue
                     cells = path.cells
-                    t = planning.route_cost(cells, true_cost)
+                    # the metrics only read the route's cells: score on its bounding box
+                    # (same numbers, without validating four full-size maps per route)
+                    lo, hi = cells.min(axis=0), cells.max(axis=0) + 1
+                    box = (slice(lo[0], hi[0]), slice(lo[1], hi[1]))
+                    local = cells - lo
+                    t = planning.route_cost(local, true_cost[box])
                     rec = {
                         "seed": int(scene.seed), "image": image_name, "risk": risk,
                         "param": param, "src": i, "dst": j,
@@ -98,9 +108,10 @@ def plan_scene(scene: Any, perceptions: dict[str, Any], points: Sequence[tuple[i
                         "planned_cost": float(path.cost), "length_px": float(path.length),
                         "true_cost": t, "optimal_cost": float(best[i, j]),
                         "regret": t / best[i, j] if best[i, j] > 0 else float("nan"),
-                        "surprise": planning.surprise(cells, true_cost, pred_cost),
-                        "surprise_ortho": planning.surprise(cells, ortho_cost, pred_cost),
-                        "offroad": planning.offroad_fraction(cells, scene.ground_labels),
+                        "surprise": planning.surprise(local, true_cost[box], pred_cost[box]),
+                        "surprise_ortho": planning.surprise(local, ortho_cost[box],
+                                                            pred_cost[box]),
+                        "offroad": planning.offroad_fraction(local, ground[box]),
                         "u_mean": float(u[cells[:, 0], cells[:, 1]].mean()),
                     }
                     if keep_cells:

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from skyroute.experiments.common import fmt, fmt_pm, summarize
-from skyroute.experiments.planning import paired_differences
+from skyroute.experiments.planning import PAPER_LAMBDAS, paired_differences
 
 MASK_METRICS = ("recall", "precision", "iou", "road_recall", "masked_frac",
                 "seg_road_iou_hidden", "seg_road_recall_hidden", "seg_road_iou_image")
@@ -94,6 +94,21 @@ def _ok(*values: float) -> bool:
 
 
 UNDEFINED = "cannot be judged here (a score is undefined on these scenes)"
+
+
+def _set(values: Sequence[float]) -> str:
+    return "{" + ", ".join(f"{v:g}" for v in values) + "}"
+
+
+def _signed(v: float) -> str:
+    return f"{v:+.3f}" if _ok(v) else "-"
+
+
+def _p(p: float) -> str:
+    """A p-value for text: two significant digits, '< 1e-6' below that."""
+    if not _ok(p):
+        return "- (all differences are 0)"
+    return "< 1e-6" if p < 1e-6 else f"{p:.2g}"
 
 
 def _sel(summary: Sequence[dict], risk: str, image: str) -> dict[float, dict]:
@@ -202,51 +217,68 @@ def findings(mask_sum: list[dict], fill_sum: list[dict], plan_sum: list[dict],
     # --- planning: inpainting vs surprise, regret
     none_mv, inp_mv = _sel(plan_sum, "mean-var", "none"), _sel(plan_sum, "mean-var", inpainted)
     common = [lam for lam in lams if lam in none_mv and lam in inp_mv]
+    paper = [lam for lam in common if lam in PAPER_LAMBDAS] or common
     if common:
-        lower = [lam for lam in common
-                 if inp_mv[lam]["surprise_mean"] < none_mv[lam]["surprise_mean"]]
         diffs = paired_differences(routes, "surprise", "none", inpainted)
-        pooled = np.concatenate([diffs.get(("mean-var", lam), np.zeros(0)) for lam in common])
-        mean_none = float(np.mean([none_mv[lam]["surprise_mean"] for lam in common]))
-        mean_inp = float(np.mean([inp_mv[lam]["surprise_mean"] for lam in common]))
-        holds = mean_inp < mean_none
+        pooled = np.concatenate([diffs.get(("mean-var", lam), np.zeros(0)) for lam in paper])
+        lower = [lam for lam in paper
+                 if inp_mv[lam]["surprise_mean"] < none_mv[lam]["surprise_mean"]]
+        d_mean = float(pooled.mean()) if pooled.size else float("nan")
+        p = wilcoxon_p(pooled)
+        if not _ok(d_mean):
+            verdict = f"the paper's claim {UNDEFINED}"
+        elif d_mean < 0:
+            verdict = ("this bears out the paper's \"slightly lesser surprise, on average\""
+                       + ("" if _ok(p) and p < 0.05 else
+                          ", though the difference is not significant at the 5 % level"))
+        else:
+            verdict = "this does not bear out the paper's \"slightly lesser surprise, on average\""
         out.append(
-            f"**Planning: does inpainting lower surprise?** Averaged over λ, mean surprise "
-            f"was {fmt(mean_none)} on the raw image and {fmt(mean_inp)} with {inpainted}; "
-            f"inpainting gave the lower mean at {len(lower)} of {len(common)} λ values "
-            f"(paired Wilcoxon over {pooled.size} route pairs: p = "
-            f"{fmt(wilcoxon_p(pooled), 3)}). This "
-            f"{'bears out' if holds else 'does not bear out'} the paper's \"slightly lesser "
-            f"surprise, on average\".")
-        r_none = float(np.mean([none_mv[lam]["regret_mean"] for lam in common]))
-        r_inp = float(np.mean([inp_mv[lam]["regret_mean"] for lam in common]))
-        o_none = float(np.mean([none_mv[lam]["offroad_mean"] for lam in common]))
-        o_inp = float(np.mean([inp_mv[lam]["offroad_mean"] for lam in common]))
+            f"**Planning: does inpainting lower surprise?** Over the paper's λ "
+            f"({_set(paper)}), inpainting with {inpainted} changed a route's surprise by "
+            f"{_signed(d_mean)} on average (paired by scene, pair and λ over {pooled.size} "
+            f"routes; Wilcoxon signed-rank p = {_p(p)}); the inpainted mean was the lower one "
+            f"at {len(lower)} of {len(paper)} λ values. So {verdict}.")
+        r_none = float(np.mean([none_mv[lam]["regret_mean"] for lam in paper]))
+        r_inp = float(np.mean([inp_mv[lam]["regret_mean"] for lam in paper]))
+        o_none = float(np.mean([none_mv[lam]["offroad_mean"] for lam in paper]))
+        o_inp = float(np.mean([inp_mv[lam]["offroad_mean"] for lam in paper]))
         out.append(
-            f"**Planning: what surprise misses.** Mean regret (true cost over the optimal "
-            f"true cost) averaged over λ: {fmt(r_none)} raw, {fmt(r_inp)} inpainted; off-road "
-            f"share {fmt(o_none)} raw, {fmt(o_inp)} inpainted. Inpainting "
+            f"**Planning: regret and off-road share.** Mean regret (true cost over the optimal "
+            f"true cost; 1 is perfect), averaged over the paper's λ: {fmt(r_none)} raw, "
+            f"{fmt(r_inp)} inpainted; share of the route on truly non-navigable ground "
+            f"{fmt(o_none)} raw, {fmt(o_inp)} inpainted. Inpainting "
             f"{'lowered' if r_inp < r_none else 'did not lower'} regret.")
-        lo, hi = common[0], common[-1]
-        parts = []
-        verdicts = []
+        lo, hi, top = paper[0], paper[-1], common[-1]
+        parts, verdicts = [], []
         for name, sel in (("raw", none_mv), (inpainted, inp_mv)):
-            a, b = sel[lo], sel[hi]
-            falls = abs(b["surprise_mean"]) < abs(a["surprise_mean"]) and b["surprise_sd"] < \
-                a["surprise_sd"]
-            verdicts.append(falls)
-            parts.append(f"{name}: mean {fmt(a['surprise_mean'])} ± {fmt(a['surprise_sd'])} at "
-                         f"λ = {lo:g} and {fmt(b['surprise_mean'])} ± {fmt(b['surprise_sd'])} "
-                         f"at λ = {hi:g}")
+            a, b, c = sel[lo], sel[hi], sel[top]
+            verdicts.append(abs(b["surprise_mean"]) < abs(a["surprise_mean"])
+                            and b["surprise_sd"] < a["surprise_sd"])
+            text = (f"{name}: {fmt_pm(a['surprise_mean'], a['surprise_sd'])} at λ = {lo:g}, "
+                    f"{fmt_pm(b['surprise_mean'], b['surprise_sd'])} at λ = {hi:g}")
+            if top != hi:
+                text += f", {fmt_pm(c['surprise_mean'], c['surprise_sd'])} at λ = {top:g}"
+            parts.append(text)
         near0 = all(abs(s[hi]["surprise_mean"]) < 0.05 for s in (none_mv, inp_mv))
-        out.append(
-            "**Planning: does surprise fall to 0 as λ grows?** " + "; ".join(parts) + ". "
-            + ("Both the mean and the spread shrink" if all(verdicts)
-               else "The mean and spread do not both shrink for every image")
-            + (" and the mean is within 0.05 of zero at the largest λ"
-               if near0 else ", and surprise is not close to zero at the largest λ")
-            + f": the paper's claim {'holds' if all(verdicts) and near0 else 'does not hold'} "
-            f"over λ ∈ {{{', '.join(f'{v:g}' for v in common)}}}.")
+        shrink = ("mean and spread both shrink" if all(verdicts)
+                  else "mean and spread do not both shrink for both images")
+        close = ("the mean is within 0.05 of zero" if near0
+                 else "the mean is not within 0.05 of zero")
+        line = ("**Planning: does surprise fall to 0 as λ grows?** Surprise (mean ± sd) "
+                + "; ".join(parts) + f". From λ = {lo:g} to {hi:g} the {shrink}, and at "
+                f"λ = {hi:g} {close}: the paper's claim "
+                f"{'holds' if all(verdicts) and near0 else 'does not hold'} over its λ range.")
+        if len(paper) > 2:
+            first = paper[1]
+            drops = [(s[lo]["surprise_mean"] - s[first]["surprise_mean"],
+                      s[lo]["surprise_mean"] - s[hi]["surprise_mean"]) for s in (none_mv, inp_mv)]
+            share = [a / b for a, b in drops if _ok(a, b) and b > 0]
+            if share:
+                line += (f" Of the fall from λ = {lo:g} to {hi:g}, {100 * min(share):.0f}–"
+                         f"{100 * max(share):.0f} % happens between λ = {lo:g} and "
+                         f"λ = {first:g}.")
+        out.append(line)
     none_cv, inp_cv = _sel(plan_sum, "cvar", "none"), _sel(plan_sum, "cvar", inpainted)
     if none_cv and inp_cv and common:
         best_mv = min(common, key=lambda lam: inp_mv[lam]["regret_mean"])

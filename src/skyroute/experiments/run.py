@@ -181,7 +181,7 @@ def run_evaluation(seeds: Sequence[int], models: ExperimentModels, config: Confi
             if on_scene:
                 on_scene(res)
             if bar is not None:
-                bar.set_postfix(seed=s, s_per_scene=f"{res.seconds:.0f}")
+                bar.set_postfix(seed=str(s), s_per_scene=f"{res.seconds:.0f}")
                 bar.update(1)
     finally:
         if bar is not None:
