@@ -232,7 +232,7 @@ def plan_command(args: argparse.Namespace) -> int:
     say = _progress(args.quiet)
 
     out = StagedDir(args.out).open()
-    warm = _warm_planner_in_background()
+    warm = None
     try:
         t = time.perf_counter()
         import skyroute.occlusion  # noqa: F401  (cv2; timed here, not inside a stage)
@@ -253,6 +253,7 @@ def plan_command(args: argparse.Namespace) -> int:
                     raise SkyrouteError(
                         f"{name} {xy[0]:g},{xy[1]:g} is outside the raster "
                         f"(it falls on pixel row {cell[0]}, col {cell[1]} of {h}x{w})")
+        warm = _warm_planner_in_background()  # after the cheap checks: errors stay fast
         mpp, mpp_source = _metres_per_pixel(resolution, camera, frame)
         if frame is None:
             frame = MapFrame.local(h, mpp)
@@ -295,7 +296,8 @@ def plan_command(args: argparse.Namespace) -> int:
         out.abort()
         raise
     finally:
-        warm.join(timeout=5.0)
+        if warm is not None:
+            warm.join(timeout=5.0)
     if args.quiet:  # the notes are in summary.json too
         return 0
     for note in result.notes:
