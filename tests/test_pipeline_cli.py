@@ -287,3 +287,20 @@ def test_geotiff_map_coordinates(tmp_path, capsys, fake):
     rc, o, err = plan(capsys, tmp_path / "city.tif", "--coords", "map", "--start", "0,0",
                       "--goal", f"{gx},{gy}", "--out", tmp_path / "o2")
     _assert_one_line_error(rc, o, err, "outside the raster")
+
+
+def test_progress_only_on_a_terminal(tmp_path, fake, city, monkeypatch):
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    for quiet, expect in ((False, True), (True, False)):
+        err = Tty()
+        monkeypatch.setattr(sys, "stderr", err)
+        args = ["plan", str(city[0]), "--start", "12,30", "--goal", "52,52", "--inpaint",
+                "telea", "--samples", "2", "--out", str(tmp_path / f"o{quiet}")]
+        assert main(args + (["--quiet"] if quiet else [])) == 0
+        text = err.getvalue()
+        assert ("segmenting" in text and "inpainting" in text and "writing" in text) == expect
+        if quiet:
+            assert text == ""
