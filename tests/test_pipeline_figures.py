@@ -2,6 +2,7 @@ import numpy as np
 
 from skyroute.figures import (
     colour_scalar,
+    draw_points,
     draw_routes,
     grid_picture,
     overlay_mask,
@@ -61,3 +62,12 @@ def test_panels_has_six_tiles():
     h = out.shape[0]
     found = any(np.array_equal(out[y:y + 40, 8:48], img) for y in range(0, h - 40))
     assert found
+
+
+def test_points_are_marked():
+    img = np.zeros((100, 100, 3), np.uint8)
+    out = draw_points(img, [(20, 30), (70, 80)])
+    for r, c in ((20, 30), (70, 80)):
+        patch = out[r - 5:r + 6, c - 5:c + 6]
+        assert (patch.max(axis=-1) > 0).mean() > 0.5
+    assert (out[45:55, 45:55] == 0).all()

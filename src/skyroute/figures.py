@@ -92,6 +92,22 @@ def draw_routes(image: np.ndarray, routes: Sequence[np.ndarray],
     return np.asarray(img, dtype=np.uint8)
 
 
+def draw_points(image: np.ndarray, points: Sequence[tuple[int, int]]) -> np.ndarray:
+    """The image with numbered markers (1, 2, …) at `(row, col)` points."""
+    from PIL import Image, ImageDraw
+
+    img = Image.fromarray(np.ascontiguousarray(image, dtype=np.uint8)).convert("RGB")
+    draw = ImageDraw.Draw(img)
+    rad = max(6, round(max(image.shape[:2]) / 60))
+    font = _font(int(rad * 1.5))
+    for i, (r, c) in enumerate(points):
+        x, y = float(c) + 0.5, float(r) + 0.5
+        draw.ellipse((x - rad, y - rad, x + rad, y + rad), fill=(255, 225, 25),
+                     outline=(20, 20, 20), width=2)
+        draw.text((x, y), str(i + 1), fill=(0, 0, 0), font=font, anchor="mm")
+    return np.asarray(img, dtype=np.uint8)
+
+
 def route_picture(image: np.ndarray, cells: np.ndarray) -> np.ndarray:
     """route.png: the route drawn on the input image."""
     return draw_routes(image, [cells])

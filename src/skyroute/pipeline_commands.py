@@ -481,7 +481,13 @@ def run_demo(*, seed: int, size: int = 512, points: int = 5, lams=DEMO_LAMS,
 
     import numpy as np
 
-    from skyroute.figures import colour_scalar, draw_routes, grid_picture, overlay_mask
+    from skyroute.figures import (
+        colour_scalar,
+        draw_points,
+        draw_routes,
+        grid_picture,
+        overlay_mask,
+    )
     from skyroute.io.images import encode_png
     from skyroute.io.routes import to_json
     from skyroute.pipeline import load_models, perceive, plan_routes
@@ -529,7 +535,7 @@ def run_demo(*, seed: int, size: int = 512, points: int = 5, lams=DEMO_LAMS,
          overlay_mask(scene.image, scene.hidden_ground, (255, 200, 0))),
         (f"auto mask ({100 * pi.mask.mean():.1f}%)", overlay_mask(scene.image, pi.mask)),
         (f"inpainted ({inpainter})", pi.inpainted),
-        ("end points", draw_routes(scene.image, [np.array([p]) for p in pts], markers=True)),
+        ("end points", draw_points(scene.image, pts)),
         ("segmentation, raw image", colorize(pn.prediction.labels)),
         ("segmentation, inpainted", colorize(pi.prediction.labels)),
         ("uncertainty: raw | inpainted", np.concatenate(
