@@ -31,7 +31,7 @@ def register(cli: Any) -> None:
                    help="MC-dropout samples per segmentation (default 20, as the paper)")
     p.add_argument("--lams", default=None,
                    help="comma-separated λ values (default the paper's 0,1,2,5,10,20,50 "
-                        "and 100,300,1000)")
+                        "and 100,1000,10000)")
     p.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(handler=evaluate_command)

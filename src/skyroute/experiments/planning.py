@@ -30,7 +30,7 @@ from skyroute import planning
 PAPER_LAMBDAS: tuple[float, ...] = (0.0, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0)
 #: λ values beyond the paper's: this segmenter's U is mostly below 0.01, so λ·U only
 #: competes with the class-cost gap (10 − 1) at λ in the hundreds to thousands.
-EXTRA_LAMBDAS: tuple[float, ...] = (100.0, 300.0, 1000.0)
+EXTRA_LAMBDAS: tuple[float, ...] = (100.0, 1000.0, 10000.0)
 LAMBDAS: tuple[float, ...] = PAPER_LAMBDAS + EXTRA_LAMBDAS
 #: CVaR tail fractions: α = 1 is the expected class cost, α = 0.05 the worst 5 %.
 ALPHAS: tuple[float, ...] = (1.0, 0.5, 0.2, 0.1, 0.05)

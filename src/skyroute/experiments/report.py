@@ -457,7 +457,8 @@ def build_report(ev: Any, *, command: str = "") -> dict[str, bytes]:
     doc = {"seeds": ev.seeds, "split": "test", "config": cfg.to_dict(), "command": command,
            "planning_inpainter": inpainted, "models": ev.models, "seconds": ev.seconds,
            "seconds_per_scene": [s.seconds for s in ev.scenes], "kernels": kernels,
-           "notes": ev.notes, "findings": text, "masking": mask_sum, "inpainting": fill_sum,
+           "u_stats": [s.u_stats for s in ev.scenes], "notes": ev.notes, "findings": text,
+           "masking": mask_sum, "inpainting": fill_sum,
            "planning": plan_sum}
     files["results.json"] = (json.dumps(_clean(doc), indent=1, default=_json_default)
                              + "\n").encode()
@@ -504,6 +505,11 @@ def _sections(ev, mask_sum, fill_sum, plan_sum, kernels, text, inpainted, comman
         f"ground labels (what lies under every occluder). Mean ± sd over scenes (masking, "
         f"inpainting) or routes (planning). {ev.seconds:.0f} s in all.")
     cards = "; ".join(f"{k}: {v.get('sha256', '?')[:12]}" for k, v in ev.models.items())
+    u = {k: summarize(s.u_stats.get(k) for s in ev.scenes)["mean"] for k in ("mean", "p99",
+                                                                           "max")}
+    intro += (f" Uncertainty U of the raw segmentation, averaged over scenes: mean "
+              f"{u['mean']:.2g}, 99th percentile {u['p99']:.2g}, maximum {u['max']:.2g} "
+              f"(λ·U competes with the class-cost gap of 9 only when λ·U is of order 1).")
     meta = [intro, f"Command: `{command}`" if command else "", f"Models (sha256): {cards}"]
     meta += [f"Note: {n}" for n in ev.notes]
     kern = (f"Kernels (pixels): the paper's 121 and 151 scaled to the camera at a reference "

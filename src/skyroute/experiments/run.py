@@ -51,6 +51,7 @@ class SceneResult:
     routes: list[dict[str, Any]]
     kernels: dict[str, int]
     seconds: float
+    u_stats: dict[str, float] = field(default_factory=dict)
     figure: dict[str, Any] | None = None
 
 
@@ -151,9 +152,12 @@ def evaluate_scene(scene: Any, models: ExperimentModels, config: Config,
                   "routes": [dict(r) for r in routes]}
         for r in routes:
             r.pop("cells", None)
+    u = np.asarray(raw.prediction.uncertainty, dtype=np.float64)
+    u_stats = {"mean": float(u.mean()), "p99": float(np.percentile(u, 99)),
+               "max": float(u.max())}
     return SceneResult(seed=seed, masking=mask_rows, inpainting=fill_rows, routes=routes,
                        kernels=masking.kernels_used(scene.camera),
-                       seconds=time.perf_counter() - t0, figure=figure)
+                       seconds=time.perf_counter() - t0, u_stats=u_stats, figure=figure)
 
 
 def run_evaluation(seeds: Sequence[int], models: ExperimentModels, config: Config = Config(),
