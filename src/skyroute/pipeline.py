@@ -11,6 +11,7 @@ functions so that importing this module (and `skyroute --help`) stays fast.
 
 from __future__ import annotations
 
+import importlib
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -206,6 +207,10 @@ def perceive(
     t = time.perf_counter()
     if models is None:
         say("loading models")
+        importlib.import_module("skyroute.perception.predict")  # torch, timed apart
+
+        timings["import_torch"] = time.perf_counter() - t
+        t = time.perf_counter()
         models = load_models(inpainter)
     elif inpainter == "pconv" and models.inpainter is None:
         from skyroute.occlusion import load_inpainter

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import importlib
 import json
 import math
 import sys
@@ -235,7 +236,7 @@ def plan_command(args: argparse.Namespace) -> int:
     warm = None
     try:
         t = time.perf_counter()
-        import skyroute.occlusion  # noqa: F401  (cv2; timed here, not inside a stage)
+        importlib.import_module("skyroute.occlusion")  # cv2; timed here, not in a stage
 
         t_import = time.perf_counter() - t
         t = time.perf_counter()
