@@ -76,7 +76,8 @@ def plan_scene(scene: Any, perceptions: dict[str, Any], points: Sequence[tuple[i
     Returns
     -------
     One dict per route: seed, image, risk, param, src, dst, start, goal, planned cost,
-    length, true cost, optimum, regret, surprise, surprise_ortho, offroad, u_mean.
+    class cost (the route's cost under C_pred alone, as λ = 0 sees it), length, true cost,
+    optimum, regret, surprise, surprise_ortho, offroad, u_mean.
     """
     true_cost = planning.cost_map(scene.ground_labels)
     ortho_cost = planning.cost_map(scene.ortho_labels)
@@ -105,7 +106,9 @@ def plan_scene(scene: Any, perceptions: dict[str, Any], points: Sequence[tuple[i
                         "seed": int(scene.seed), "image": image_name, "risk": risk,
                         "param": param, "src": i, "dst": j,
                         "start": pts[i], "goal": pts[j],
-                        "planned_cost": float(path.cost), "length_px": float(path.length),
+                        "planned_cost": float(path.cost),
+                        "class_cost": planning.route_cost(local, pred_cost[box]),
+                        "length_px": float(path.length),
                         "true_cost": t, "optimal_cost": float(best[i, j]),
                         "regret": t / best[i, j] if best[i, j] > 0 else float("nan"),
                         "surprise": planning.surprise(local, true_cost[box], pred_cost[box]),

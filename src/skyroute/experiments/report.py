@@ -96,6 +96,27 @@ def _ok(*values: float) -> bool:
 UNDEFINED = "cannot be judged here (a score is undefined on these scenes)"
 
 
+def _ties(routes: Sequence[dict], lam0: float, lam1: float | None
+          ) -> tuple[float, float, float] | None:
+    """Share of λ1 routes whose class-only cost equals that of the λ0 route for the same
+    scene, image and pair, and the mean regret at λ0 and λ1 (None without both λ)."""
+    if lam1 is None:
+        return None
+    base = {(r["seed"], r["image"], r["src"], r["dst"]): r for r in routes
+            if r["risk"] == "mean-var" and r["param"] == lam0 and "class_cost" in r}
+    same, r0, r1 = [], [], []
+    for r in routes:
+        k = (r["seed"], r["image"], r["src"], r["dst"])
+        if r["risk"] == "mean-var" and r["param"] == lam1 and k in base:
+            a, b = base[k]["class_cost"], r["class_cost"]
+            same.append(abs(a - b) <= 1e-6 * max(1.0, abs(a)))
+            r0.append(base[k]["regret"])
+            r1.append(r["regret"])
+    if not same:
+        return None
+    return float(np.mean(same)), float(np.mean(r0)), float(np.mean(r1))
+
+
 def _set(values: Sequence[float]) -> str:
     return "{" + ", ".join(f"{v:g}" for v in values) + "}"
 
@@ -279,6 +300,22 @@ def findings(mask_sum: list[dict], fill_sum: list[dict], plan_sum: list[dict],
                          f"{100 * max(share):.0f} % happens between λ = {lo:g} and "
                          f"λ = {first:g}.")
         out.append(line)
+        ties = _ties(routes, lo, paper[1] if len(paper) > 1 else None)
+        if ties is not None:
+            share, r0, r1 = ties
+            head = (f"**Planning: λ = {lo:g} versus λ = {paper[1]:g}.** {100 * share:.0f} % of "
+                    f"the λ = {paper[1]:g} routes cost exactly as little under the class costs "
+                    f"alone as the λ = {lo:g} routes (within 1e-6); mean regret {fmt(r0)} at "
+                    f"λ = {lo:g} and {fmt(r1)} at λ = {paper[1]:g}. ")
+            if share >= 0.5:
+                head += (f"So λ = {lo:g} is mostly a tie: the class-cost map has many equally "
+                         f"cheap routes and the search returns an arbitrary one; a small λ·U "
+                         f"breaks the ties towards confident cells.")
+            else:
+                head += (f"Most λ = {paper[1]:g} routes are dearer under the class costs: the "
+                         f"change is a real trade of class cost against uncertainty.")
+            out.append(head)
+
     none_cv, inp_cv = _sel(plan_sum, "cvar", "none"), _sel(plan_sum, "cvar", inpainted)
     if none_cv and inp_cv and common:
         best_mv = min(common, key=lambda lam: inp_mv[lam]["regret_mean"])
@@ -358,23 +395,32 @@ def inpainting_table(fill_sum: list[dict]) -> tuple[list, list]:
     return header, body
 
 
-def headline_table(plan_sum: list[dict], inpainted: str, risk: str = "mean-var"
-                   ) -> tuple[list, list]:
-    """Per λ (or α): surprise, regret and off-road share, raw versus inpainted."""
+def headline_table(plan_sum: list[dict], inpainted: str, risk: str = "mean-var",
+                   *, true_cost: bool = False) -> tuple[list, list]:
+    """Per λ (or α): surprise, regret and off-road share (and, with ``true_cost``, the mean
+    true cost), raw versus inpainted."""
     none, inp = _sel(plan_sum, risk, "none"), _sel(plan_sum, risk, inpainted)
     p = "λ" if risk == "mean-var" else "α"
-    header = [p, "surprise raw", f"surprise {inpainted}", "regret raw",
-              f"regret {inpainted}", "off-road raw", f"off-road {inpainted}", "routes"]
+    metrics = [("surprise", "surprise"), ("regret", "regret"), ("offroad", "off-road")]
+    if true_cost:
+        metrics.append(("true_cost", "true cost"))
+    header = [p]
+    for _, label in metrics:
+        header += [f"{label} raw", f"{label} {inpainted}"]
+    header.append("routes")
     body = []
     for param in sorted(set(none) | set(inp), reverse=risk == "cvar"):
         a, b = none.get(param), inp.get(param)
 
-        def cell(s, m, d=3):
+        def cell(s, m):
+            d = 1 if m == "true_cost" else 3
             return fmt_pm(s[f"{m}_mean"], s[f"{m}_sd"], d) if s else "-"
 
-        body.append([f"{param:g}", cell(a, "surprise"), cell(b, "surprise"),
-                     cell(a, "regret"), cell(b, "regret"), cell(a, "offroad"),
-                     cell(b, "offroad"), str((a or b)["routes"])])
+        row = [f"{param:g}"]
+        for key, _ in metrics:
+            row += [cell(a, key), cell(b, key)]
+        row.append(str((a or b)["routes"]))
+        body.append(row)
     return header, body
 
 
@@ -445,7 +491,7 @@ def build_report(ev: Any, *, command: str = "") -> dict[str, bytes]:
         f"scene {scene0.seed}, points {pair[0]} → {pair[1]} (mean + λ·U)")
 
     route_cols = ["seed", "image", "risk", "param", "src", "dst", "start", "goal",
-                  "planned_cost", "length_px", "true_cost", "optimal_cost", "regret",
+                  "planned_cost", "class_cost", "length_px", "true_cost", "optimal_cost", "regret",
                   "surprise", "surprise_ortho", "offroad", "u_mean"]
     files["routes.csv"] = csv_text(routes, route_cols).encode()
     files["planning.csv"] = csv_text(plan_sum).encode()
@@ -529,7 +575,8 @@ def _sections(ev, mask_sum, fill_sum, plan_sum, kernels, text, inpainted, comman
          [inpainting_table(fill_sum)], ["inpainting_compare.png"]),
         ("3. Planning", ["Mean + λ·U (top table) and CVaR (bottom table); every route is "
                          "listed in routes.csv."],
-         [headline_table(plan_sum, inpainted), headline_table(plan_sum, inpainted, "cvar")],
+         [headline_table(plan_sum, inpainted, true_cost=True),
+          headline_table(plan_sum, inpainted, "cvar", true_cost=True)],
          ["planning_metrics.png", "routes_lambda.png"]),
         ("Files", ["Tables as CSV: masking.csv, inpainting.csv, planning.csv, routes.csv, "
                    "masking_scenes.csv, inpainting_scenes.csv; everything in results.json."],
