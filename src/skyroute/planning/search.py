@@ -105,6 +105,8 @@ def _prepare(cost: np.ndarray, name: str = "cost"):
         raise SkyrouteError(f"{name} must be a 2-D (H, W) array, got shape {arr.shape}")
     if arr.shape[0] == 0 or arr.shape[1] == 0:
         raise SkyrouteError(f"{name} is empty, shape {arr.shape}")
+    if arr.size >= 2**31:
+        raise SkyrouteError(f"{name} has {arr.size} cells; the planner handles < 2**31")
     arr = np.ascontiguousarray(arr, dtype=np.float64)
     scan = _scan(arr)
     if not scan[0]:  # NaN fails ``>= 0`` too
