@@ -302,3 +302,9 @@ def test_scan_reports_finite_range_and_bad_values():
             assert S._scan(a)[0] is False
         a[:] = np.inf
         assert S._scan(a) == (True, 0.0, 0.0)
+
+
+def test_too_large_map_is_refused_before_any_copy():
+    huge = np.broadcast_to(np.float64(1.0), (1 << 16, 1 << 15))  # 2**31 cells, no memory
+    with pytest.raises(SkyrouteError, match="2\\*\\*31"):
+        plan_path(huge, (0, 0), (1, 1))
