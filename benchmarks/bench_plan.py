@@ -6,6 +6,7 @@ records in summary.json, plus what start-up (interpreter, CLI, imports) costs. G
 with the default pipeline.
 
     .venv/bin/python benchmarks/bench_plan.py [--runs 3] [--size 512] [--inpaint pconv]
+    .venv/bin/python benchmarks/bench_plan.py --sweep-lambda   # regret per λ (validation)
 """
 
 from __future__ import annotations
@@ -46,14 +47,54 @@ def timed_end(cmd: list[str]) -> tuple[float, float, float]:
     return wall, end, cpu
 
 
+def sweep_lambda(seeds: list[int], lams: list[float], size: int, samples: int) -> None:
+    """Mean regret, surprise and off-road share per λ, with and without inpainting, on
+    `seeds` (use validation seeds, 100000-199999, to choose a default)."""
+    import itertools
+
+    import numpy as np
+
+    from skyroute.pipeline import load_models, perceive, plan_routes
+    from skyroute.pipeline_commands import pick_points, score_routes
+    from skyroute.world import make_scene
+
+    models = load_models("pconv")
+    agg: dict = {}
+    for seed in seeds:
+        scene = make_scene(seed, size)
+        pairs = list(itertools.combinations(pick_points(scene, 5, seed), 2))
+        for inp in ("none", "pconv"):
+            p = perceive(scene.image, inpainter=inp, samples=samples, seed=seed,
+                         camera=scene.camera, models=models)
+            for r in score_routes(plan_routes(p, pairs, lams), scene):
+                agg.setdefault((inp, r["lam"]), []).append(
+                    (r["regret"], r["surprise"], r["offroad"]))
+    print(f"# seeds {seeds}, {size}x{size}, {samples} MC samples, 10 pairs per seed")
+    print("| image | λ | mean regret | median regret | surprise | off-road |")
+    print("|---|---|---|---|---|---|")
+    for (inp, lam), v in sorted(agg.items()):
+        v = np.array(v)
+        print(f"| {inp} | {lam:g} | {v[:, 0].mean():.3f} | {np.median(v[:, 0]):.3f} "
+              f"| {v[:, 1].mean():.3f} | {100 * v[:, 2].mean():.1f}% |")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sweep-lambda", action="store_true",
+                    help="instead of timing: regret per lambda on validation seeds")
+    ap.add_argument("--sweep-seeds", default="100010,100020,100030,100040")
+    ap.add_argument("--sweep-lams", default="0,10,100,300,1000,3000,10000")
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--size", type=int, default=512)
     ap.add_argument("--seed", type=int, default=200_000)
     ap.add_argument("--inpaint", default="pconv")
     ap.add_argument("--samples", type=int, default=20)
     args = ap.parse_args()
+    if args.sweep_lambda:
+        os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+        sweep_lambda([int(v) for v in args.sweep_seeds.split(",")],
+                     [float(v) for v in args.sweep_lams.split(",")], args.size, args.samples)
+        return 0
 
     from skyroute.io.images import write_png
     from skyroute.pipeline_commands import pick_points
