@@ -52,3 +52,13 @@ def test_unreadable_geotiff(tmp_path):
         read_geotiff(tmp_path / "bad.tif")
     with pytest.raises(SkyrouteError, match="not found"):
         read_geotiff(tmp_path / "none.tif")
+
+
+def test_plain_tiff_has_no_frame(tmp_path, recwarn):
+    from PIL import Image
+
+    img = np.random.default_rng(2).integers(0, 256, (20, 30, 3), dtype=np.uint8)
+    Image.fromarray(img).save(tmp_path / "plain.tif")
+    out, frame = read_geotiff(tmp_path / "plain.tif")
+    assert np.array_equal(out, img) and frame is None
+    assert not [w for w in recwarn if "georeferenc" in str(w.message).lower()]

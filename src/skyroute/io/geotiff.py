@@ -7,6 +7,7 @@ and routes are written in real-world coordinates (WGS84 in GeoJSON, as RFC 7946 
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -48,7 +49,7 @@ def read_geotiff(path: str | os.PathLike, *, max_pixels: int = MAX_PIXELS
     min…max to 0…255 (ignoring nodata).
     """
     rasterio = _rasterio()
-    from rasterio.errors import RasterioError
+    from rasterio.errors import NotGeoreferencedWarning, RasterioError
 
     path = Path(path)
     if not path.exists():
@@ -58,7 +59,10 @@ def read_geotiff(path: str | os.PathLike, *, max_pixels: int = MAX_PIXELS
     if not os.access(path, os.R_OK):
         raise SkyrouteError(f"image file is not readable (permission denied): {path}")
     try:
-        with rasterio.open(path) as src:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", NotGeoreferencedWarning)
+            src = rasterio.open(path)
+        with src:
             h, w = src.height, src.width
             if h * w > max_pixels:
                 raise SkyrouteError(
