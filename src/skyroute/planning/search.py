@@ -268,9 +268,9 @@ def _dial(cf, h, w, goals, cut, width, nb, hscale, dist, par, state, head, ecell
     may run short (the caller grows ``ecell``/``enext`` and calls again: it resumes).
 
     Buckets are singly linked lists of entries from a pool recycled through a free list.
-    Decrease-key is lazy: a cell whose key moves to another bucket gets a new entry; the old
-    one is recognised as stale when popped (the cell's key no longer falls in that bucket,
-    or it was already expanded). The pool stays small: it holds the open front, not the grid.
+    Decrease-key is lazy: a cell whose key moves to another bucket gets a new entry; the
+    first of its entries to be popped expands it, the others are then stale (the cell is
+    no longer open). The pool stays small: it holds the open front, not the grid.
 
     Dijkstra (``hscale`` = 0): bucket width ≤ the smallest step, so an expanded cell is
     final (no neighbour can offer it less). A* (``hscale`` > 0, single goal): keys are g + h;
@@ -308,13 +308,13 @@ def _dial(cf, h, w, goals, cut, width, nb, hscale, dist, par, state, head, ecell
             nfree += 1
             count -= 1
             if state[u] != 1:
-                continue  # stale: already expanded
+                continue  # stale: expanded since this entry was filed
+            # Open, so its distance is current; keys only fall and are filed no earlier
+            # than the scan, so its key's bucket is this one or an earlier one (rounding):
+            # expanding it now is safe, and any other entry of it is found stale later.
             du = dist[u]
             r = u // w
             c = u - r * w
-            key = du + _oct_rc(r, c, gr, gc, hscale) if astar else du
-            if np.int64(key * inv) != bcur:
-                continue  # stale: u has a newer entry in another bucket
             state[u] = 2
             expanded += 1
             cu = cf[u]
