@@ -90,7 +90,8 @@ def out(tmp_path_factory, models):
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(common, "load_experiment_models", lambda: models)
         code = main(["evaluate", "--quick", "--seed", str(SEEDS[0]), "--size", str(SIZE),
-                     "--samples", str(SAMPLES), "--lams", ",".join(map(str, LAMS)),
+                     "--samples", str(SAMPLES), "--table-samples", "2",
+                     "--lams", ",".join(map(str, LAMS)),
                      "--threads", "1", "--quiet", "--out", str(d)])
     assert code == 0
     return d
@@ -119,6 +120,7 @@ def test_report_files_exist_and_link(out):
     doc = json.loads((out / "results.json").read_text())
     assert doc["seeds"] == list(SEEDS) and doc["split"] == "test"
     assert doc["config"]["lams"] == list(LAMS) and doc["config"]["samples"] == SAMPLES
+    assert doc["config"]["table_samples"] == 2
     assert "--seed 200000" in doc["command"]
 
 

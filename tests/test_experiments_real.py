@@ -21,7 +21,8 @@ pytestmark = pytest.mark.skipif(
 def out(tmp_path_factory):
     d = tmp_path_factory.mktemp("real") / "report"
     code = main(["evaluate", "--quick", "--seed", "200010", "--size", "128", "--samples", "2",
-                 "--lams", "0,50", "--threads", "1", "--quiet", "--out", str(d)])
+                 "--table-samples", "2", "--lams", "0,50", "--threads", "1", "--quiet",
+                 "--out", str(d)])
     assert code == 0
     return d
 

@@ -28,7 +28,11 @@ def register(cli: Any) -> None:
                    help=f"{QUICK_SCENES} scenes only (a check that everything runs)")
     p.add_argument("--size", type=int, default=512, help="scene side in pixels (default 512)")
     p.add_argument("--samples", type=int, default=20,
-                   help="MC-dropout samples per segmentation (default 20, as the paper)")
+                   help="MC-dropout samples of the segmentations routes are planned on "
+                        "(default 20, as the paper)")
+    p.add_argument("--table-samples", type=int, default=8,
+                   help="MC-dropout samples of the segmentations scored in the masking and "
+                        "inpainting tables (default 8)")
     p.add_argument("--lams", default=None,
                    help="comma-separated λ values (default the paper's 0,1,2,5,10,20,50 "
                         "and 100,1000,10000)")
@@ -58,13 +62,16 @@ def evaluate_command(args: argparse.Namespace, *, models: Any = None) -> int:
         return 2
     n = QUICK_SCENES if args.quick else args.scenes
     for name, value, low in (("scenes", n, 1), ("size", args.size, 32),
-                             ("samples", args.samples, 1), ("threads", args.threads, 1)):
+                             ("samples", args.samples, 1),
+                             ("table-samples", args.table_samples, 1),
+                             ("threads", args.threads, 1)):
         if value < low:
             raise SkyrouteError(f"--{name} must be >= {low}, got {value}")
     from skyroute.experiments.run import Config, check_seeds
 
     seeds = check_seeds(range(args.seed, args.seed + n))
-    config = Config(size=args.size, samples=args.samples, lams=_lams(args.lams))
+    config = Config(size=args.size, samples=args.samples, table_samples=args.table_samples,
+                    lams=_lams(args.lams))
     from skyroute.io.outdir import StagedDir
 
     out = StagedDir(args.out).open()  # a bad folder fails before any network runs
@@ -95,7 +102,8 @@ def evaluate_command(args: argparse.Namespace, *, models: Any = None) -> int:
 
 def _argv(args: argparse.Namespace, n: int) -> list[str]:
     parts = ["--scenes", str(n), "--seed", str(args.seed), "--out", str(args.out),
-             "--size", str(args.size), "--samples", str(args.samples)]
+             "--size", str(args.size), "--samples", str(args.samples),
+             "--table-samples", str(args.table_samples)]
     if args.lams:
         parts += ["--lams", args.lams]
     return parts

@@ -543,7 +543,9 @@ def _sections(ev, mask_sum, fill_sum, plan_sum, kernels, text, inpainted, comman
     n_routes = len(ev.rows("routes"))
     intro = (
         f"{len(ev.seeds)} held-out test scenes (seeds {seeds}), {cfg.size}×{cfg.size} px at "
-        f"0.25 m/px, {cfg.samples} MC-dropout samples per segmentation, {cfg.points} points "
+        f"0.25 m/px, {cfg.samples} MC-dropout samples for the segmentations routes are planned "
+        f"on and {cfg.table_samples} for those scored in the masking and inpainting tables, "
+        f"{cfg.points} points "
         f"per scene (all {cfg.points * (cfg.points - 1)} ordered pairs), λ ∈ "
         f"{{{', '.join(f'{v:g}' for v in cfg.lams)}}}, CVaR α ∈ "
         f"{{{', '.join(f'{v:g}' for v in cfg.alphas)}}}; {n_routes} routes in all. "

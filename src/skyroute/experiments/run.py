@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -26,18 +26,24 @@ class Config:
     """What decides the numbers (all recorded in the report).
 
     size : scene side in pixels (the city keeps 0.25 m/pixel at every size).
-    samples : MC-dropout samples of every final segmentation (the paper: 20).
+    samples : MC-dropout samples of the segmentations that routes are planned on (the
+        paper: 20).
+    table_samples : MC samples of the segmentations scored in the masking and inpainting
+        tables (the same for every row, so U inside/outside compares like with like; fewer
+        than for planning because the tables need a dozen segmentations per scene).
     points : route end points per scene (the paper: 5).
     """
 
     size: int = 512
     samples: int = 20
+    table_samples: int = 8
     points: int = 5
     lams: tuple[float, ...] = planning.LAMBDAS
     alphas: tuple[float, ...] = planning.ALPHAS
 
     def to_dict(self) -> dict[str, Any]:
-        return {"size": self.size, "samples": self.samples, "points": self.points,
+        return {"size": self.size, "samples": self.samples,
+                "table_samples": self.table_samples, "points": self.points,
                 "lams": list(self.lams), "alphas": list(self.alphas)}
 
 
@@ -114,13 +120,22 @@ def evaluate_scene(scene: Any, models: ExperimentModels, config: Config,
     pre = seg.predict(image, samples=min(config.samples, MASK_SAMPLES), seed=seed)
     masks = masking.mask_variants(pre.labels, scene)
     plan_label = models.planning_inpainter
+    n_table = config.table_samples
 
     def run(mask: np.ndarray | None, label: str):
         if mask is None:
-            return perceive(image, inpainter="none", samples=config.samples, seed=seed,
+            return perceive(image, inpainter="none", samples=n_table, seed=seed,
                             models=_pipeline_models(models, None))
-        return perceive(image, masker=mask, inpainter=_method(label), samples=config.samples,
+        return perceive(image, masker=mask, inpainter=_method(label), samples=n_table,
                         seed=seed, models=_pipeline_models(models, label))
+
+    def for_planning(p):
+        """The same perception segmented with the planning sample count (the inpainted
+        image is the same: same mask, same seed)."""
+        if config.samples == p.samples:
+            return p
+        pred = seg.predict(p.inpainted, samples=config.samples, seed=seed)
+        return replace(p, prediction=pred, samples=config.samples)
 
     raw = run(None, "none")
     by_mask = {name: run(m, plan_label) for name, m in masks.items()}
@@ -142,7 +157,7 @@ def evaluate_scene(scene: Any, models: ExperimentModels, config: Config,
                  for label, p in fills.items()]
 
     points = pick_points(scene, config.points, seed)
-    perceptions = {"none": raw, plan_label: by_mask["default"]}
+    perceptions = {"none": for_planning(raw), plan_label: for_planning(by_mask["default"])}
     routes = planning.plan_scene(scene, perceptions, points, config.lams, config.alphas,
                                  keep_cells=keep_figure)
     figure = None
@@ -152,7 +167,7 @@ def evaluate_scene(scene: Any, models: ExperimentModels, config: Config,
                   "routes": [dict(r) for r in routes]}
         for r in routes:
             r.pop("cells", None)
-    u = np.asarray(raw.prediction.uncertainty, dtype=np.float64)
+    u = np.asarray(perceptions["none"].prediction.uncertainty, dtype=np.float64)
     u_stats = {"mean": float(u.mean()), "p99": float(np.percentile(u, 99)),
                "max": float(u.max())}
     return SceneResult(seed=seed, masking=mask_rows, inpainting=fill_rows, routes=routes,
