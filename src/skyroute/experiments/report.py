@@ -126,10 +126,10 @@ def _signed(v: float) -> str:
 
 
 def _p(p: float) -> str:
-    """A p-value for text: two significant digits, '< 1e-6' below that."""
+    """A p-value for text ("p = 0.03", "p < 1e-6"): two significant digits."""
     if not _ok(p):
-        return "- (all differences are 0)"
-    return "< 1e-6" if p < 1e-6 else f"{p:.2g}"
+        return "p: - (all differences are 0)"
+    return "p < 1e-6" if p < 1e-6 else f"p = {p:.2g}"
 
 
 def _sel(summary: Sequence[dict], risk: str, image: str) -> dict[float, dict]:
@@ -258,7 +258,7 @@ def findings(mask_sum: list[dict], fill_sum: list[dict], plan_sum: list[dict],
             f"**Planning: does inpainting lower surprise?** Over the paper's λ "
             f"({_set(paper)}), inpainting with {inpainted} changed a route's surprise by "
             f"{_signed(d_mean)} on average (paired by scene, pair and λ over {pooled.size} "
-            f"routes; Wilcoxon signed-rank p = {_p(p)}); the inpainted mean was the lower one "
+            f"routes; Wilcoxon signed-rank {_p(p)}); the inpainted mean was the lower one "
             f"at {len(lower)} of {len(paper)} λ values. So {verdict}.")
         r_none = float(np.mean([none_mv[lam]["regret_mean"] for lam in paper]))
         r_inp = float(np.mean([inp_mv[lam]["regret_mean"] for lam in paper]))
