@@ -14,8 +14,6 @@ import numpy as np
 from skyroute.classes import colorize
 
 IMAGE_COLOURS = ("#7f7f7f", "#d62728", "#1f77b4", "#2ca02c")
-LAMBDA_COLOURS = ((230, 25, 75), (245, 130, 48), (255, 225, 25), (60, 180, 75),
-                  (70, 240, 240), (0, 130, 200), (145, 30, 180), (240, 50, 230))
 
 
 def _figure(w: float, h: float):
@@ -172,32 +170,48 @@ def metrics_figure(summary: Sequence[dict], lams: Sequence[float], alphas: Seque
     return _png(fig)
 
 
+def _route_groups(routes: Sequence[np.ndarray], lams: Sequence[float]
+                  ) -> list[tuple[np.ndarray, list[float], int]]:
+    """Identical routes merged: (cells, the λ values that gave them, index of the first)."""
+    groups: dict[bytes, tuple[np.ndarray, list[float], int]] = {}
+    for i, (cells, lam) in enumerate(zip(routes, lams, strict=True)):
+        key = np.asarray(cells).tobytes()
+        if key not in groups:
+            groups[key] = (np.asarray(cells), [], i)
+        groups[key][1].append(lam)
+    return list(groups.values())
+
+
 def routes_figure(scene: Any, images: dict[str, np.ndarray], routes: dict[str, list],
                   lams: Sequence[float], title: str) -> bytes:
     """One source–goal pair planned for several λ on each image (the paper's λ figure);
-    the last panel shows the same routes on the ground labels (what was really driven)."""
+    the bottom row shows the same routes on the ground labels (what was really driven).
+    λ values that gave the same route share one line; colours run from low to high λ."""
+    from matplotlib import colormaps
     from matplotlib.lines import Line2D
 
     from skyroute.figures import draw_routes
 
-    colours = [LAMBDA_COLOURS[i % len(LAMBDA_COLOURS)] for i in range(len(lams))]
-    panels = [(f"{name}: routes for each λ", draw_routes(img, routes[name], colours))
-              for name, img in images.items()]
-    for name in images:
-        panels.append((f"{name} routes on ground labels",
-                       draw_routes(colorize(scene.ground_labels), routes[name], colours)))
-    n = len(panels)
+    cmap = colormaps["plasma"]
+    shade = [tuple(int(255 * c) for c in cmap(0.9 * i / max(len(lams) - 1, 1))[:3])
+             for i in range(len(lams))]
     cols = len(images)
-    rows = -(-n // cols)
-    fig = _figure(4.4 * cols, 4.4 * rows + 0.5)
-    for i, (t, arr) in enumerate(panels):
-        ax = fig.add_subplot(rows, cols, i + 1)
-        ax.imshow(arr)
-        ax.set_title(t, fontsize=9)
-        ax.set_axis_off()
-    handles = [Line2D([], [], color=np.array(c) / 255.0, lw=3, label=f"λ = {lam:g}")
-               for c, lam in zip(colours, lams, strict=True)]
-    fig.legend(handles=handles, loc="lower center", ncol=len(lams), fontsize=8)
+    fig = _figure(4.6 * cols, 9.8)
+    for j, (name, img) in enumerate(images.items()):
+        groups = _route_groups(routes[name], lams)
+        cells = [g[0] for g in groups]
+        colours = [shade[g[2]] for g in groups]
+        for row, (base, what) in enumerate(((img, "routes for each λ"),
+                                            (colorize(scene.ground_labels), "on ground labels"))):
+            ax = fig.add_subplot(2, cols, row * cols + j + 1)
+            ax.imshow(draw_routes(base, cells, colours))
+            ax.set_title(f"{name}: {what}", fontsize=9)
+            ax.set_axis_off()
+        handles = [Line2D([], [], color=np.array(c) / 255.0, lw=3,
+                          label="λ = " + ", ".join(f"{v:g}" for v in g[1]))
+                   for c, g in zip(colours, groups, strict=True)]
+        ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.02),
+                  fontsize=7, ncol=2, frameon=False)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout(rect=(0, 0.05, 1, 0.96))
+    fig.tight_layout(rect=(0, 0.06, 1, 0.97))
     return _png(fig)
