@@ -345,3 +345,15 @@ def test_config_defaults_are_the_papers():
     c = Config()
     assert {0.0, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0} <= set(c.lams)
     assert c.points == 5 and c.samples == 20
+
+
+def test_without_pconv_weights_the_routes_use_telea(models):
+    from skyroute.experiments.run import evaluate_scene
+
+    bare = ExperimentModels(segmenter=models.segmenter)
+    res = evaluate_scene(make_scene(SEEDS[0], 64), bare,
+                         Config(size=64, samples=2, table_samples=2, lams=(0.0,), alphas=(1.0,)))
+    assert {r["image"] for r in res.routes} == {"none", "telea"}
+    assert [r["method"] for r in res.inpainting] == ["none", "mean", "patch", "navier-stokes",
+                                                     "telea"]
+    assert len(res.routes) == 2 * 2 * 20

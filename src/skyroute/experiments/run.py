@@ -1,10 +1,12 @@
 """Run the three experiments over held-out scenes: one pass per scene, networks run once.
 
 Per scene: render it (`make_scene`), segment the photo once for the automated masks (as the
-pipeline does), then one `pipeline.perceive` per (mask, inpainter) that an experiment
-needs. The pipeline's own perception (default mask, default pconv) serves the masking,
-inpainting and planning experiments alike; the raw-image perception serves as "none" in
-all three. Planning reuses each perception for every λ, α and pair.
+pipeline does), then one `pipeline.perceive` per (mask, inpainter) that the masking and
+inpainting tables need, at `Config.table_samples` MC samples. The pipeline's own
+perception (default mask, default pconv) serves both tables; the raw-image perception is
+their "none" row. The raw and the inpainted image are segmented once more at
+`Config.samples` (the paper's 20) for planning, which reuses these two perceptions for
+every λ, α and pair.
 """
 
 from __future__ import annotations
