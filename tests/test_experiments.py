@@ -357,3 +357,17 @@ def test_without_pconv_weights_the_routes_use_telea(models):
     assert [r["method"] for r in res.inpainting] == ["none", "mean", "patch", "navier-stokes",
                                                      "telea"]
     assert len(res.routes) == 2 * 2 * 20
+
+
+def test_plan_trees_adds_the_canopy_mask_routes(models):
+    from skyroute.experiments.run import evaluate_scene
+
+    cfg = Config(size=64, samples=2, table_samples=2, lams=(0.0,), alphas=(1.0,),
+                 plan_trees=True)
+    res = evaluate_scene(make_scene(SEEDS[0], 64), models, cfg, keep_figure=True)
+    assert {r["image"] for r in res.routes} == {"none", "pconv (test)", "pconv (test) + trees"}
+    assert len(res.routes) == 3 * 2 * 20
+    rows = res.routes
+    text = report.findings([], [], report.planning_summary(rows), rows,
+                           inpainted="pconv (test)", lams=(0.0,), alphas=(1.0,))
+    assert any(t.startswith("**Planning: pconv (test) + trees.**") for t in text)

@@ -36,6 +36,8 @@ def register(cli: Any) -> None:
     p.add_argument("--lams", default=None,
                    help="comma-separated λ values (default the paper's 0,1,2,5,10,20,50 "
                         "and 100,1000,10000)")
+    p.add_argument("--plan-trees", action="store_true",
+                   help="also plan on the image inpainted with the tree-canopy mask")
     p.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(handler=evaluate_command)
@@ -71,7 +73,7 @@ def evaluate_command(args: argparse.Namespace, *, models: Any = None) -> int:
 
     seeds = check_seeds(range(args.seed, args.seed + n))
     config = Config(size=args.size, samples=args.samples, table_samples=args.table_samples,
-                    lams=_lams(args.lams))
+                    lams=_lams(args.lams), plan_trees=args.plan_trees)
     from skyroute.io.outdir import StagedDir
 
     out = StagedDir(args.out).open()  # a bad folder fails before any network runs
@@ -106,4 +108,6 @@ def _argv(args: argparse.Namespace, n: int) -> list[str]:
              "--table-samples", str(args.table_samples)]
     if args.lams:
         parts += ["--lams", args.lams]
+    if args.plan_trees:
+        parts.append("--plan-trees")
     return parts

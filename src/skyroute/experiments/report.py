@@ -316,6 +316,22 @@ def findings(mask_sum: list[dict], fill_sum: list[dict], plan_sum: list[dict],
                          f"change is a real trade of class cost against uncertainty.")
             out.append(head)
 
+    others = sorted({r["image"] for r in plan_sum} - {"none", inpainted})
+    for other in others:
+        sel = _sel(plan_sum, "mean-var", other)
+        lam_o = [lam for lam in paper if lam in sel and lam in none_mv] if common else []
+        if not lam_o:
+            continue
+        d = paired_differences(routes, "surprise", "none", other)
+        pooled = np.concatenate([d.get(("mean-var", lam), np.zeros(0)) for lam in lam_o])
+        reg = float(np.mean([sel[lam]["regret_mean"] for lam in lam_o]))
+        reg0 = float(np.mean([none_mv[lam]["regret_mean"] for lam in lam_o]))
+        out.append(
+            f"**Planning: {other}.** Planned on the image inpainted with the tree-canopy "
+            f"mask, a route's surprise changed by "
+            f"{_signed(float(pooled.mean()) if pooled.size else float('nan'))} on average "
+            f"against the raw image (Wilcoxon {_p(wilcoxon_p(pooled))}); mean regret over the "
+            f"paper's λ {fmt(reg)} against {fmt(reg0)} raw.")
     none_cv, inp_cv = _sel(plan_sum, "cvar", "none"), _sel(plan_sum, "cvar", inpainted)
     if none_cv and inp_cv and common:
         best_mv = min(common, key=lambda lam: inp_mv[lam]["regret_mean"])
@@ -457,7 +473,8 @@ def build_report(ev: Any, *, command: str = "") -> dict[str, bytes]:
 
     cfg = ev.config
     inpainted = ev.planning_inpainter
-    images = ["none", inpainted]
+    images = sorted({r["image"] for r in ev.rows("routes")},
+                    key=lambda name: (name != "none", name != inpainted, name))
     mask_rows, fill_rows, routes = ev.rows("masking"), ev.rows("inpainting"), ev.rows("routes")
     mask_sum = summarize_by(mask_rows, "mask", MASK_METRICS)
     fill_sum = summarize_by(fill_rows, "method", FILL_METRICS)

@@ -34,18 +34,22 @@ class Config:
         tables (the same for every row, so U inside/outside compares like with like; fewer
         than for planning because the tables need a dozen segmentations per scene).
     points : route end points per scene (the paper: 5).
+    plan_trees : also plan on the image inpainted with the tree-canopy mask
+        (``default+trees``), as ``skyroute plan --trees`` would.
     """
 
     size: int = 512
     samples: int = 20
     table_samples: int = 8
     points: int = 5
+    plan_trees: bool = False
     lams: tuple[float, ...] = planning.LAMBDAS
     alphas: tuple[float, ...] = planning.ALPHAS
 
     def to_dict(self) -> dict[str, Any]:
         return {"size": self.size, "samples": self.samples,
                 "table_samples": self.table_samples, "points": self.points,
+                "plan_trees": self.plan_trees,
                 "lams": list(self.lams), "alphas": list(self.alphas)}
 
 
@@ -101,6 +105,11 @@ def _pipeline_models(models: ExperimentModels, label: str | None):
 
     inp = models.inpainters.get(label) if label else None
     return Models(segmenter=models.segmenter, inpainter=inp)
+
+
+def trees_label(label: str) -> str:
+    """Image name of the routes planned on the tree-canopy mask's inpainting."""
+    return f"{label} + trees"
 
 
 def _method(label: str) -> str:
@@ -160,6 +169,8 @@ def evaluate_scene(scene: Any, models: ExperimentModels, config: Config,
 
     points = pick_points(scene, config.points, seed)
     perceptions = {"none": for_planning(raw), plan_label: for_planning(by_mask["default"])}
+    if config.plan_trees:
+        perceptions[trees_label(plan_label)] = for_planning(by_mask["default+trees"])
     routes = planning.plan_scene(scene, perceptions, points, config.lams, config.alphas,
                                  keep_cells=keep_figure)
     figure = None
