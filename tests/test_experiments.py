@@ -127,8 +127,8 @@ def test_report_files_exist_and_link(out):
 def test_routes_table_is_complete_and_valid(out):
     rows = _csv(out / "routes.csv")
     params = len(LAMS) + len(xplan.ALPHAS)
-    assert len(rows) == len(SEEDS) * 2 * params * 20  # scenes × images × params × pairs
-    assert {r["image"] for r in rows} == {"none", "pconv (test)"}
+    assert len(rows) == len(SEEDS) * 3 * params * 20  # scenes × images × params × pairs
+    assert {r["image"] for r in rows} == {"none", "pconv (test)", "pconv (test) + trees"}
     for r in rows:
         regret, off = float(r["regret"]), float(r["offroad"])
         assert regret >= 1.0 - 1e-9 and 0.0 <= off <= 1.0
@@ -171,7 +171,7 @@ def test_one_route_recomputed_independently(out, models):
 def test_planning_summary_matches_routes(out):
     rows = _csv(out / "routes.csv")
     summary = _csv(out / "planning.csv")
-    assert len(summary) == 2 * (len(LAMS) + len(xplan.ALPHAS))
+    assert len(summary) == 3 * (len(LAMS) + len(xplan.ALPHAS))
     for s in summary:
         sel = [float(r["surprise"]) for r in rows if r["image"] == s["image"]
                and r["risk"] == s["risk"] and float(r["param"]) == float(s["param"])]
@@ -352,7 +352,8 @@ def test_without_pconv_weights_the_routes_use_telea(models):
 
     bare = ExperimentModels(segmenter=models.segmenter)
     res = evaluate_scene(make_scene(SEEDS[0], 64), bare,
-                         Config(size=64, samples=2, table_samples=2, lams=(0.0,), alphas=(1.0,)))
+                         Config(size=64, samples=2, table_samples=2, lams=(0.0,), alphas=(1.0,),
+                                plan_trees=False))
     assert {r["image"] for r in res.routes} == {"none", "telea"}
     assert [r["method"] for r in res.inpainting] == ["none", "mean", "patch", "navier-stokes",
                                                      "telea"]

@@ -36,7 +36,8 @@ def test_quick_report_with_the_shipped_networks(out):
     assert doc["models"]["segmenter"]["sha256"] == models.segmenter.card["sha256"]
     assert doc["planning_inpainter"] == next(iter(models.inpainters))
     routes = list(csv.DictReader(io.StringIO((out / "routes.csv").read_text())))
-    assert {r["image"] for r in routes} == {"none", doc["planning_inpainter"]}
+    inp = doc["planning_inpainter"]
+    assert {r["image"] for r in routes} == {"none", inp, f"{inp} + trees"}
     assert all(float(r["regret"]) >= 1 - 1e-9 for r in routes)
     fills = {r["method"] for r in csv.DictReader(io.StringIO(
         (out / "inpainting.csv").read_text()))}

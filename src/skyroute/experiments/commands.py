@@ -36,8 +36,9 @@ def register(cli: Any) -> None:
     p.add_argument("--lams", default=None,
                    help="comma-separated λ values (default the paper's 0,1,2,5,10,20,50 "
                         "and 100,1000,10000)")
-    p.add_argument("--plan-trees", action="store_true",
-                   help="also plan on the image inpainted with the tree-canopy mask")
+    p.add_argument("--plan-trees", action=argparse.BooleanOptionalAction, default=True,
+                   help="also plan on the image inpainted with the tree-canopy mask "
+                        "(default: yes)")
     p.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(handler=evaluate_command)
@@ -108,6 +109,6 @@ def _argv(args: argparse.Namespace, n: int) -> list[str]:
              "--table-samples", str(args.table_samples)]
     if args.lams:
         parts += ["--lams", args.lams]
-    if args.plan_trees:
-        parts.append("--plan-trees")
+    if not args.plan_trees:
+        parts.append("--no-plan-trees")
     return parts

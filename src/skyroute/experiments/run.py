@@ -42,7 +42,7 @@ class Config:
     samples: int = 20
     table_samples: int = 8
     points: int = 5
-    plan_trees: bool = False
+    plan_trees: bool = True
     lams: tuple[float, ...] = planning.LAMBDAS
     alphas: tuple[float, ...] = planning.ALPHAS
 
