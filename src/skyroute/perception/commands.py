@@ -60,7 +60,7 @@ def register(cli) -> None:
     e.add_argument("--write-card", action="store_true",
                    help="store the figures in the weights' model card (key test_metrics)")
     e.add_argument("--figure", default=None, metavar="PNG",
-                   help="save image | truth | prediction, uncertainty | errors of image 1")
+                   help="save image | truth | prediction / errors | U | MI for the first image")
     e.add_argument("--threads", type=int, default=2)
     e.add_argument("--quiet", action="store_true")
     e.set_defaults(handler=_evaluate)
