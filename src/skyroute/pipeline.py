@@ -24,11 +24,11 @@ from skyroute.classes import NAMES, navigable
 from skyroute.errors import SkyrouteError
 
 #: Default risk weight λ of Eq. 1. U (variance of probabilities averaged over the classes)
-#: is small with the shipped segmenter (median ~4e-4, 99th percentile ~3e-3 on 512² test
-#: cities), so λ must be in the thousands to weigh against the class costs 1 and 10. Chosen
-#: on validation scenes (seeds 100010-100040, 10 pairs each): mean regret was lowest for λ
-#: between 1000 and 3000 (see docs/pipeline.md).
-DEFAULT_LAMBDA = 1000.0
+#: is small with the shipped segmenter (512² test city: median 5e-6, 90th percentile 4e-4,
+#: 99th 2e-3), so λ must be in the thousands to weigh against the class costs 1 and 10.
+#: Chosen on validation scenes (seeds 100010-100040, 10 pairs each; docs/pipeline.md):
+#: mean regret fell from 1.74 at λ = 0 to 1.23 at λ = 10⁴ and rose again above it.
+DEFAULT_LAMBDA = 10000.0
 #: MC samples of the first segmentation, whose labels only feed the auto mask.
 MASK_SAMPLES = 2
 RISKS = ("mean-var", "cvar")

@@ -86,7 +86,7 @@ def register(cli) -> None:
     d.add_argument("--size", default="512", metavar="N", help="image side in pixels (512)")
     d.add_argument("--points", default="5", metavar="N", help="route end points (5)")
     d.add_argument("--lams", default=None, metavar="L1,L2,…",
-                   help="lambda values (default 0,10,100,1000,10000)")
+                   help="lambda values (default 0,100,1000,10000,100000)")
     d.add_argument("--samples", default="20", metavar="N", help="MC-dropout samples (20)")
     d.add_argument("--inpaint", default="pconv", metavar="METHOD",
                    help="inpainter compared with the raw image (pconv)")
@@ -367,7 +367,7 @@ def _sha256(path: str) -> str | None:
 
 # --------------------------------------------------------------------------- demo
 
-DEMO_LAMS = (0.0, 10.0, 100.0, 1000.0, 10000.0)
+DEMO_LAMS = (0.0, 100.0, 1000.0, 10000.0, 100000.0)
 
 
 def demo_command(args: argparse.Namespace) -> int:
