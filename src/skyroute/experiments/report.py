@@ -209,14 +209,23 @@ def findings(mask_sum: list[dict], fill_sum: list[dict], plan_sum: list[dict],
         if "patch" in fills:
             fr = {m: fills[m]["false_road_mean"] for m in methods}
             worst = max(fr, key=lambda m: np.nan_to_num(fr[m], nan=-1))
-            verdict = (("holds" if worst == "patch" else "does not hold")
-                       if _ok(*fr.values()) else UNDEFINED)
-            out.append(
-                f"**Inpainting: over-inpainting.** Share of truly non-navigable hole pixels "
-                f"segmented as navigable: patch {fmt(fr['patch'])}, "
-                + ", ".join(f"{m} {fmt(fr[m])}" for m in methods if m != "patch")
-                + f". The highest is {worst}; the paper's observation that patch replacement "
-                f"over-inpaints {verdict}.")
+            x = fr["patch"]
+            verdict = (("holds" if x > 0.5 else "does not hold") if _ok(x) else UNDEFINED)
+            text = (f"**Inpainting: over-inpainting.** Share of truly non-navigable hole "
+                    f"pixels segmented as navigable: patch {fmt(x)}, "
+                    + ", ".join(f"{m} {fmt(fr[m])}" for m in methods if m != "patch")
+                    + f" (highest: {worst}). The paper's \"patch-replacement makes most of the "
+                    f"building navigable\" {verdict} (the share is "
+                    f"{'above' if _ok(x) and x > 0.5 else 'not above'} one half).")
+            if "mean" in fr and "none" in fills:
+                y, y0 = fr["mean"], fills["none"]["false_road_mean"]
+                like = _ok(y, y0) and abs(y - y0) < 0.05
+                text += (f" Mean replacement: {fmt(y)}, against {fmt(y0)} for the unfilled "
+                         f"image; the paper's \"masked areas identified as obstacles, almost "
+                         f"similar to the input\" "
+                         + (("holds" if like else "does not hold") if _ok(y, y0) else UNDEFINED)
+                         + " (within 0.05 of the unfilled image or not).")
+            out.append(text)
         if pconvs:
             p = pconvs[0]
             ratio = fills[p]["u_ratio_mean"]
@@ -300,12 +309,14 @@ def findings(mask_sum: list[dict], fill_sum: list[dict], plan_sum: list[dict],
                          f"{100 * max(share):.0f} % happens between λ = {lo:g} and "
                          f"λ = {first:g}.")
         out.append(line)
-        ties = _ties(routes, lo, paper[1] if len(paper) > 1 else None)
+        ties = _ties([r for r in routes if r["image"] in ("none", inpainted)], lo,
+                     paper[1] if len(paper) > 1 else None)
         if ties is not None:
             share, r0, r1 = ties
-            head = (f"**Planning: λ = {lo:g} versus λ = {paper[1]:g}.** {100 * share:.0f} % of "
-                    f"the λ = {paper[1]:g} routes cost exactly as little under the class costs "
-                    f"alone as the λ = {lo:g} routes (within 1e-6); mean regret {fmt(r0)} at "
+            head = (f"**Planning: λ = {lo:g} versus λ = {paper[1]:g}.** On the raw and the "
+                    f"inpainted image, {100 * share:.0f} % of the λ = {paper[1]:g} routes "
+                    f"cost exactly as little under the class costs alone as the λ = {lo:g} "
+                    f"routes (within 1e-6); mean regret {fmt(r0)} at "
                     f"λ = {lo:g} and {fmt(r1)} at λ = {paper[1]:g}. ")
             if share >= 0.5:
                 head += (f"So λ = {lo:g} is mostly a tie: the class-cost map has many equally "
@@ -342,14 +353,16 @@ def findings(mask_sum: list[dict], fill_sum: list[dict], plan_sum: list[dict],
             f"{fmt(inp_cv[best_cv]['regret_mean'])} for CVaR at α = {best_cv:g} (surprise "
             f"{fmt(inp_mv[best_mv]['surprise_mean'])} and "
             f"{fmt(inp_cv[best_cv]['surprise_mean'])}).")
-    ortho = [r for r in plan_sum if r["risk"] == "mean-var"]
+    ortho = [r for r in plan_sum if r["risk"] == "mean-var" and r["image"] in ("none",
+                                                                            inpainted)]
     if ortho:
         s_g = float(np.mean([r["surprise_mean"] for r in ortho]))
         s_o = float(np.mean([r["surprise_ortho_mean"] for r in ortho]))
         out.append(
             f"**Reference view.** Scored against the orthographic labels (the paper's "
             f"reference, where canopies cover roads) instead of the ground labels, mean "
-            f"surprise over all mean-var routes would be {fmt(s_o)} instead of {fmt(s_g)}.")
+            f"surprise over the mean-var routes on the raw and inpainted images would be "
+            f"{fmt(s_o)} instead of {fmt(s_g)}.")
     return out
 
 
@@ -411,31 +424,27 @@ def inpainting_table(fill_sum: list[dict]) -> tuple[list, list]:
     return header, body
 
 
-def headline_table(plan_sum: list[dict], inpainted: str, risk: str = "mean-var",
+def headline_table(plan_sum: list[dict], images: Sequence[str], risk: str = "mean-var",
                    *, true_cost: bool = False) -> tuple[list, list]:
     """Per λ (or α): surprise, regret and off-road share (and, with ``true_cost``, the mean
-    true cost), raw versus inpainted."""
-    none, inp = _sel(plan_sum, risk, "none"), _sel(plan_sum, risk, inpainted)
+    true cost) for each image ("none" = raw), mean ± sd over the routes."""
+    sels = [_sel(plan_sum, risk, img) for img in images]
     p = "λ" if risk == "mean-var" else "α"
     metrics = [("surprise", "surprise"), ("regret", "regret"), ("offroad", "off-road")]
     if true_cost:
         metrics.append(("true_cost", "true cost"))
-    header = [p]
-    for _, label in metrics:
-        header += [f"{label} raw", f"{label} {inpainted}"]
-    header.append("routes")
+    names = ["raw" if img == "none" else img for img in images]
+    header = [p] + [f"{label} {name}" for _, label in metrics for name in names] + ["routes"]
+    params = sorted(set().union(*sels), reverse=risk == "cvar")
     body = []
-    for param in sorted(set(none) | set(inp), reverse=risk == "cvar"):
-        a, b = none.get(param), inp.get(param)
-
-        def cell(s, m):
-            d = 1 if m == "true_cost" else 3
-            return fmt_pm(s[f"{m}_mean"], s[f"{m}_sd"], d) if s else "-"
-
+    for param in params:
         row = [f"{param:g}"]
         for key, _ in metrics:
-            row += [cell(a, key), cell(b, key)]
-        row.append(str((a or b)["routes"]))
+            d = 1 if key == "true_cost" else 3
+            for sel in sels:
+                s = sel.get(param)
+                row.append(fmt_pm(s[f"{key}_mean"], s[f"{key}_sd"], d) if s else "-")
+        row.append(str(next(sel[param]["routes"] for sel in sels if param in sel)))
         body.append(row)
     return header, body
 
@@ -525,7 +534,7 @@ def build_report(ev: Any, *, command: str = "") -> dict[str, bytes]:
            "planning": plan_sum}
     files["results.json"] = (json.dumps(_clean(doc), indent=1, default=_json_default)
                              + "\n").encode()
-    sections = _sections(ev, mask_sum, fill_sum, plan_sum, kernels, text, inpainted, command)
+    sections = _sections(ev, mask_sum, fill_sum, plan_sum, kernels, text, images, command)
     files["report.md"] = _markdown(sections).encode()
     files["index.html"] = _html(sections).encode()
     return files
@@ -553,8 +562,9 @@ def pick_figure_pair(routes: Sequence[dict], inpainted: str, lams: Sequence[floa
     return (tuple(first["start"]), tuple(first["goal"])), out
 
 
-def _sections(ev, mask_sum, fill_sum, plan_sum, kernels, text, inpainted, command):
+def _sections(ev, mask_sum, fill_sum, plan_sum, kernels, text, images, command):
     cfg = ev.config
+    inpainted = ev.planning_inpainter
     s0, s1 = ev.seeds[0], ev.seeds[-1]
     seeds = f"{s0}–{s1}" if ev.seeds == list(range(s0, s1 + 1)) else ", ".join(map(str, ev.seeds))
     n_routes = len(ev.rows("routes"))
@@ -583,7 +593,7 @@ def _sections(ev, mask_sum, fill_sum, plan_sum, kernels, text, inpainted, comman
     return [
         ("Setting", [p for p in meta if p], []),
         ("Headline: planning with and without inpainting (mean + λ·U)",
-         [], [headline_table(plan_sum, inpainted)], ["surprise.png"]),
+         [], [headline_table(plan_sum, images)], ["surprise.png"]),
         ("Findings", text, []),
         ("1. Masking", [kern, "Recall, precision and IoU against the true hidden ground; "
                               "segmentation road IoU after inpainting with the planning "
@@ -594,8 +604,8 @@ def _sections(ev, mask_sum, fill_sum, plan_sum, kernels, text, inpainted, comman
          [inpainting_table(fill_sum)], ["inpainting_compare.png"]),
         ("3. Planning", ["Mean + λ·U (top table) and CVaR (bottom table); every route is "
                          "listed in routes.csv."],
-         [headline_table(plan_sum, inpainted, true_cost=True),
-          headline_table(plan_sum, inpainted, "cvar", true_cost=True)],
+         [headline_table(plan_sum, images, true_cost=True),
+          headline_table(plan_sum, images, "cvar", true_cost=True)],
          ["planning_metrics.png", "routes_lambda.png"]),
         ("Files", ["Tables as CSV: masking.csv, inpainting.csv, planning.csv, routes.csv, "
                    "masking_scenes.csv, inpainting_scenes.csv; everything in results.json."],
