@@ -372,3 +372,25 @@ def test_plan_trees_adds_the_canopy_mask_routes(models):
     text = report.findings([], [], report.planning_summary(rows), rows,
                            inpainted="pconv (test)", lams=(0.0,), alphas=(1.0,))
     assert any(t.startswith("**Planning: pconv (test) + trees.**") for t in text)
+
+
+def test_inpainting_findings_follow_the_numbers():
+    def fill(method, false_road, u_in, u_out):
+        row = {"method": method}
+        for m in report.FILL_METRICS:
+            row[f"{m}_mean"] = 0.5
+        row.update({"false_road_mean": false_road, "u_in_mean": u_in, "u_out_mean": u_out,
+                    "u_ratio_mean": u_in / u_out})
+        return row
+
+    def text(patch, mean, u_in):
+        rows = [fill("none", 0.01, 0.001, 0.001), fill("mean", mean, 0.001, 0.001),
+                fill("patch", patch, 0.001, 0.001), fill("pconv (x)", 0.05, u_in, 0.001)]
+        return " ".join(report.findings([], rows, [], [],
+                                        inpainted="pconv (x)", lams=(), alphas=()))
+
+    a, b = text(0.7, 0.02, 0.003), text(0.3, 0.4, 0.0005)
+    assert "building navigable\" holds" in a and "building navigable\" does not hold" in b
+    assert "similar to the input\" holds" in a and "similar to the input\" does not hold" in b
+    assert "more uncertain inside the mask, which bears out" in a
+    assert "less uncertain inside the mask, which does not bear out" in b
