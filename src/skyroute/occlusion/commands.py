@@ -35,6 +35,12 @@ def register(cli: Any) -> None:
     p.add_argument("--lr", type=float, default=5e-4, help="Adam learning rate (default 5e-4)")
     p.add_argument("--base", choices=("telea", "none"), default="telea",
                    help="refine a Telea diffusion fill (default) or paint from scratch")
+    p.add_argument("--init", default=None,
+                   help="start from these inpainter weights (fine-tuning); recorded in the card")
+    p.add_argument("--critic", default=None,
+                   help="segmenter (name or file) whose cross-entropy against the ground labels "
+                        "inside the hole is added to the loss (paired mode)")
+    p.add_argument("--w-seg", type=float, default=0.5, help="weight of the critic's loss")
     p.add_argument("--scenes", type=int, default=None, help="use only the first N scenes")
     p.add_argument("--time-limit", type=float, default=None, metavar="MIN",
                    help="stop after MIN minutes and save (the card records the steps done)")
@@ -131,15 +137,23 @@ def _train(args: argparse.Namespace) -> int:
     net_cfg = {**DEFAULT_CONFIG, "base": None if args.base == "none" else args.base}
     cfg = tr.TrainConfig(mode=args.mode, target=args.target, epochs=args.epochs,
                          batch=args.batch, crop=args.crop, seed=args.seed, lr=args.lr,
-                         net=net_cfg)
+                         net=net_cfg, w_seg=args.w_seg if args.critic else 0.0)
+    init = init_card = critic = None
+    if args.init:
+        from skyroute.io.weights import load_weights
+
+        init, init_card = load_weights(args.init)
+        cfg.net = {**net_cfg, **init_card.get("config", {})}
+    if args.critic:
+        critic = _critic(args.critic)
     samples, seeds = [], []
     for scene in iter_scenes(args.data, args.scenes):  # keep only the views training needs
         samples.append(tr.paired_sample(scene, target=args.target) if args.mode == "paired"
                        else tr.random_sample(scene))
         seeds.append(-1 if scene.seed is None else int(scene.seed))
     command = _command(args, ["data", "out", "mode", "target", "base", "epochs", "steps",
-                              "batch", "crop", "seed", "lr", "scenes", "time_limit", "val",
-                              "val_scenes", "threads"])
+                              "batch", "crop", "seed", "lr", "init", "critic", "w_seg",
+                              "scenes", "time_limit", "val", "val_scenes", "threads"])
     card: dict[str, Any] = {
         "model": "pconv-unet inpainter (partial convolutions, Liu et al. 2018), GAN-trained",
         "mode": args.mode,
@@ -150,12 +164,17 @@ def _train(args: argparse.Namespace) -> int:
         "train": {k: v for k, v in vars(cfg).items() if k != "net"},
         "torch": torch.__version__,
     }
+    if init_card is not None:
+        card["init"] = {k: init_card.get(k) for k in ("command", "sha256", "history", "init")}
+    if args.critic:
+        card["critic"] = args.critic
 
     def checkpoint(state: dict, history: dict) -> None:
         save_weights(state, out, {**card, "history": history, "partial": True})
 
     state, history = tr.train(
-        samples, cfg, steps=args.steps, progress=True, checkpoint=checkpoint,
+        samples, cfg, steps=args.steps, progress=True, checkpoint=checkpoint, init=init,
+        critic=critic,
         time_limit_s=None if args.time_limit is None else args.time_limit * 60,
     )
     del history["config"]
@@ -173,6 +192,16 @@ def _train(args: argparse.Namespace) -> int:
     save_weights(state, out, card)
     print(f"wrote {out} ({history['steps_done']} steps, {history['seconds']:.0f} s)")
     return 0
+
+
+def _critic(name: str) -> Any:
+    """A frozen segmentation network as a loss: RGB in [0,1] to logits (no dropout)."""
+    from skyroute.perception.network import normalize
+
+    net = _load_segmenter(name).net.eval()
+    for p in net.parameters():
+        p.requires_grad_(False)
+    return lambda img: net(normalize(img * 255.0), None, 0.0)
 
 
 def _load_segmenter(name: str) -> Any:

@@ -57,6 +57,7 @@ class TrainConfig:
     w_valid: float = 1.0
     w_tv: float = 0.1
     w_adv: float = 0.05
+    w_seg: float = 0.0
     gan_start: float = 0.2
     net: dict[str, Any] = field(default_factory=lambda: dict(DEFAULT_CONFIG))
 
@@ -72,6 +73,7 @@ class Sample:
     image: np.ndarray
     target: np.ndarray
     holes: tuple[np.ndarray, ...] = ()
+    labels: np.ndarray | None = None  # ground labels, for a segmentation critic
 
 
 def ground_view(
@@ -121,7 +123,8 @@ def paired_sample(scene: Any, *, target: str = "ground") -> Sample:
         want = ground_view(want, np.asarray(scene.ortho_labels), np.asarray(scene.ground_labels))
     elif target != "ortho":
         raise SkyrouteError(f"unknown paired target {target!r}; known: ground, ortho")
-    return Sample(np.asarray(scene.image), want, (hidden, auto))
+    return Sample(np.asarray(scene.image), want, (hidden, auto),
+                  np.asarray(scene.ground_labels, np.uint8))
 
 
 def random_sample(scene: Any) -> Sample:
@@ -133,9 +136,10 @@ def random_sample(scene: Any) -> Sample:
 def make_batch(
     samples: Sequence[Sample], cfg: TrainConfig, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(images, holes, targets)`` crops: uint8 ``(B,c,c,3)``, bool ``(B,c,c)``, uint8."""
+    """``(images, holes, targets, labels)`` crops: uint8 ``(B,c,c,3)``, bool ``(B,c,c)``,
+    uint8, and the ground labels ``(B,c,c)`` (255 where a sample has none)."""
     c = cfg.crop
-    imgs, holes, tgts = [], [], []
+    imgs, holes, tgts, labs = [], [], [], []
     for _ in range(cfg.batch):
         s = samples[int(rng.integers(len(samples)))]
         h, w = s.image.shape[:2]
@@ -157,13 +161,16 @@ def make_batch(
         img = s.image[r0 : r0 + c, c0 : c0 + c]
         tgt = s.target[r0 : r0 + c, c0 : c0 + c]
         k, flip = int(rng.integers(4)), bool(rng.integers(2))
-        views = [np.rot90(a, k) for a in (img, hole, tgt)]
+        lab = (s.labels[r0 : r0 + c, c0 : c0 + c] if s.labels is not None
+               else np.full((c, c), 255, np.uint8))
+        views = [np.rot90(a, k) for a in (img, hole, tgt, lab)]
         if flip:
             views = [a[:, ::-1] for a in views]
         imgs.append(views[0])
         holes.append(views[1])
         tgts.append(np.where(views[1][..., None], views[2], views[0]))
-    return np.stack(imgs), np.stack(holes), np.stack(tgts)
+        labs.append(views[3])
+    return np.stack(imgs), np.stack(holes), np.stack(tgts), np.stack(labs)
 
 
 def train(
@@ -175,12 +182,19 @@ def train(
     progress: bool = False,
     checkpoint: Callable[[dict, dict], None] | None = None,
     checkpoint_every: int = 500,
+    init: dict[str, torch.Tensor] | None = None,
+    critic: Callable[[torch.Tensor], torch.Tensor] | None = None,
 ) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
     """Train a generator; returns its state dict and a history (losses, steps done).
 
     ``steps`` overrides the epoch count; ``time_limit_s`` stops early (the history says so)
     so that a run always leaves weights. ``checkpoint(state, history)`` is called every
-    ``checkpoint_every`` steps.
+    ``checkpoint_every`` steps. ``init`` starts from trained weights (fine-tuning).
+
+    ``critic`` (with ``cfg.w_seg`` > 0) is a frozen segmentation network, RGB in [0,1] to
+    class logits: its cross-entropy against the ground labels inside the hole is added to
+    the loss, so the fill is pushed to look like what is really there *to a segmenter*
+    (a task loss from skyroute's own network, not a pretrained perceptual one).
     """
     if cfg.mode not in MODES:
         raise SkyrouteError(f"unknown training mode {cfg.mode!r}; known: {', '.join(MODES)}")
@@ -193,6 +207,8 @@ def train(
         torch.manual_seed(cfg.seed)
         net = build(cfg.net)
         disc = PatchDiscriminator()
+    if init is not None:
+        net.load_state_dict(init)
     opt_g = torch.optim.Adam(net.parameters(), lr=cfg.lr, betas=(0.5, 0.999))
     opt_d = torch.optim.Adam(disc.parameters(), lr=cfg.lr, betas=(0.5, 0.999))
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt_g, total, eta_min=cfg.lr * 0.05)
@@ -208,7 +224,7 @@ def train(
     done = 0
     net.train()
     for step in range(total):
-        imgs, holes, tgts = make_batch(samples, cfg, rng)
+        imgs, holes, tgts, labs = make_batch(samples, cfg, rng)
         x, valid = to_tensor(imgs, holes)
         hole = 1.0 - valid
         target = rgb_tensor(tgts)
@@ -216,6 +232,12 @@ def train(
         out = net(x, valid, gen, None if base is None else rgb_tensor(base))
         losses = reconstruction_losses(out, target, hole)
         loss = cfg.w_hole * losses["hole"] + cfg.w_valid * losses["valid"] + cfg.w_tv * losses["tv"]
+        if critic is not None and cfg.w_seg > 0:
+            comp = out * hole + target * (1.0 - hole)
+            lab = torch.from_numpy(labs.astype(np.int64))
+            lab[hole[:, 0] == 0] = 255  # judged inside the hole only
+            losses["seg"] = F.cross_entropy(critic(comp), lab, ignore_index=255)
+            loss = loss + cfg.w_seg * losses["seg"]
         use_gan = cfg.w_adv > 0 and step >= gan_from
         if use_gan:
             comp = out * hole + target * valid
