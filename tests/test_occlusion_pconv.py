@@ -212,3 +212,21 @@ def test_a_fresh_refining_network_starts_from_the_telea_fill():
     trained = build({**TINY, "base": "telea"})
     trained.load_state_dict(state)
     assert not np.array_equal(Inpainter(trained).inpaint(img, hole, seed=0)[hole], telea[hole])
+
+
+def test_fine_tuning_starts_from_init_and_a_critic_adds_its_loss():
+    cfg = tr.TrainConfig(mode="paired", batch=2, crop=32, net=dict(TINY), w_adv=0, lr=0.0,
+                         w_seg=1.0)
+    samples = [tr.Sample(s.image, s.target, s.holes, np.full(s.image.shape[:2], 3, np.uint8))
+               for s in synthetic_samples(paired=True)]
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(5)
+        start = build(TINY).state_dict()
+        critic_net = torch.nn.Conv2d(3, 7, 1)
+    state, hist = tr.train(samples, cfg, steps=2, init=start, critic=critic_net)
+    for k in start:  # lr 0: the weights stay those it started from
+        torch.testing.assert_close(state[k], start[k])
+    seg = hist["losses"][-1]["seg"]
+    assert np.isfinite(seg) and seg > 0
+    _, plain = tr.train(samples, cfg, steps=2, init=start)
+    assert "seg" not in plain["losses"][-1]

@@ -219,6 +219,8 @@ def format_table(rows: list[dict[str, Any]], columns: Sequence[str]) -> str:
         if v is None:
             return "-"
         if isinstance(v, float):
+            if v != 0 and abs(v) < 0.01:
+                return f"{v:.2e}"  # uncertainties are small: keep their digits
             return f"{v:.3f}" if abs(v) < 1000 else f"{v:.0f}"
         return str(v)
 
