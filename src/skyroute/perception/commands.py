@@ -114,12 +114,17 @@ def _evaluate(args: argparse.Namespace) -> int:
     result["threads"] = torch.get_num_threads()
     print(format_report(result))
     if args.figure:
-        from skyroute.io.images import write_png
+        from PIL import Image
+
+        from skyroute.io.atomic import atomic_path
         from skyroute.perception.data import open_folder
         from skyroute.perception.evaluate import figure
 
         image, labels = open_folder(args.data).load(0)
-        write_png(args.figure, figure(seg, image, labels, samples=args.samples, seed=args.seed))
+        pic = figure(seg, image, labels, samples=args.samples, seed=args.seed)
+        with atomic_path(args.figure) as tmp:  # 256-colour PNG: a third of the bytes
+            Image.fromarray(pic).quantize(256, method=Image.Quantize.MEDIANCUT).save(
+                tmp, format="PNG", optimize=True)
         print(f"figure written to {args.figure}")
     if args.json:
         write_text(args.json, json.dumps(result, indent=2) + "\n")
