@@ -24,10 +24,11 @@ from skyroute.classes import NAMES, navigable
 from skyroute.errors import SkyrouteError
 
 #: Default risk weight λ of Eq. 1. U (variance of probabilities averaged over the classes)
-#: is small with the shipped segmenter (512² test city: median 5e-6, 90th percentile 4e-4,
-#: 99th 2e-3), so λ must be in the thousands to weigh against the class costs 1 and 10.
+#: is small with the shipped segmenter (512² test city: median 7e-8, 90th percentile 3e-4,
+#: 99th 4e-3), so λ must be in the thousands to weigh against the class costs 1 and 10.
 #: Chosen on validation scenes (seeds 100010-100040, 10 pairs each; docs/pipeline.md):
-#: mean regret fell from 1.74 at λ = 0 to 1.23 at λ = 10⁴ and rose again above it.
+#: mean regret fell from 1.66-1.69 at λ = 0 to 1.22-1.25 for λ in 10³-10⁵, and at 10⁴
+#: median regret was lowest and surprise about 0.
 DEFAULT_LAMBDA = 10000.0
 #: MC samples of the first segmentation, whose labels only feed the auto mask.
 MASK_SAMPLES = 2
