@@ -238,10 +238,12 @@ def findings(mask_sum: list[dict], fill_sum: list[dict], plan_sum: list[dict],
                     f"{fmt(u_in, 4)} and outside {fmt(u_out, 4)} (ratio {fmt(ratio, 2)}): "
                     f"{verdict}.")
             if "mean" in fills and _ok(fills["mean"]["u_in_mean"], u_in):
-                lower = fills["mean"]["u_in_mean"] < fills[p]["u_in_mean"]
-                line += (f" Mean replacement had U inside {fmt(fills['mean']['u_in_mean'], 4)}"
-                         f", {'lower' if lower else 'not lower'} than the network's (the paper: "
-                         f"\"very low\").")
+                m_in, m_ratio = fills["mean"]["u_in_mean"], fills["mean"]["u_ratio_mean"]
+                lower = m_in < u_in
+                line += (f" Mean replacement had U inside {fmt(m_in, 4)}, "
+                         f"{'lower' if lower else 'not lower'} than the network's "
+                         f"({'as' if lower else 'unlike what'} the paper says), and "
+                         f"{fmt(m_ratio, 2)} times its own U outside the hole.")
             out.append(line)
 
     # --- planning: inpainting vs surprise, regret
@@ -290,15 +292,25 @@ def findings(mask_sum: list[dict], fill_sum: list[dict], plan_sum: list[dict],
             if top != hi:
                 text += f", {fmt_pm(c['surprise_mean'], c['surprise_sd'])} at λ = {top:g}"
             parts.append(text)
-        near0 = all(abs(s[hi]["surprise_mean"]) < 0.05 for s in (none_mv, inp_mv))
+        near = {name: abs(sel[hi]["surprise_mean"]) < 0.05
+                for name, sel in (("raw", none_mv), (inpainted, inp_mv))}
+        near0 = all(near.values())
         shrink = ("mean and spread both shrink" if all(verdicts)
                   else "mean and spread do not both shrink for both images")
-        close = ("the mean is within 0.05 of zero" if near0
-                 else "the mean is not within 0.05 of zero")
+        yes = [n for n, v in near.items() if v]
+        no = [n for n, v in near.items() if not v]
+        if not no:
+            close = "the mean is within 0.05 of zero for both images"
+        elif not yes:
+            close = "the mean is not within 0.05 of zero for either image"
+        else:
+            close = f"the mean is within 0.05 of zero for {yes[0]} but not for {no[0]}"
         line = ("**Planning: does surprise fall to 0 as λ grows?** Surprise (mean ± sd) "
                 + "; ".join(parts) + f". From λ = {lo:g} to {hi:g} the {shrink}, and at "
                 f"λ = {hi:g} {close}: the paper's claim "
-                f"{'holds' if all(verdicts) and near0 else 'does not hold'} over its λ range.")
+                f"{'holds' if all(verdicts) and near0 else 'does not hold'} over its λ range"
+                + ("" if all(verdicts) and near0 or not yes else f" (it holds for {yes[0]})")
+                + ".")
         if len(paper) > 2:
             first = paper[1]
             drops = [(s[lo]["surprise_mean"] - s[first]["surprise_mean"],
