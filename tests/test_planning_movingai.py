@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,8 @@ from skyroute.planning import plan_path
 from skyroute.planning.movingai import read_map, read_scen, run_scenarios
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "benchmarks" / "movingai"
+if not DATA.is_dir() and os.environ.get("CI"):
+    raise RuntimeError(f"CI must run the Moving AI conformance tests, but {DATA} is missing")
 pytestmark = pytest.mark.skipif(not DATA.is_dir(), reason="Moving AI data not present")
 
 
