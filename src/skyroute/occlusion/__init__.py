@@ -1,11 +1,24 @@
 """skyroute.occlusion: where roads may be hidden (masks) and what is under them (inpainting).
 
-Importing this package does not import torch; the network loads on first use.
+Names load on first use: importing this package imports neither OpenCV nor torch.
 """
 
-from skyroute.occlusion.api import INPAINTERS, check_inputs, inpaint, load_inpainter
-from skyroute.occlusion.masks import auto_mask, kernel_from_camera, random_mask, read_mask
+from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+from skyroute.lazy import lazy_exports
+
+_EXPORTS = {
+    "INPAINTERS": "api",
+    "check_inputs": "api",
+    "inpaint": "api",
+    "load_inpainter": "api",
+    "auto_mask": "masks",
+    "kernel_from_camera": "masks",
+    "random_mask": "masks",
+    "read_mask": "masks",
+}
 __all__ = [
     "INPAINTERS",
     "auto_mask",
@@ -16,3 +29,8 @@ __all__ = [
     "random_mask",
     "read_mask",
 ]
+__getattr__ = lazy_exports(__name__, _EXPORTS)
+
+if TYPE_CHECKING:
+    from skyroute.occlusion.api import INPAINTERS, check_inputs, inpaint, load_inpainter
+    from skyroute.occlusion.masks import auto_mask, kernel_from_camera, random_mask, read_mask

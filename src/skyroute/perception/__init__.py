@@ -9,15 +9,10 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+from skyroute.lazy import lazy_exports
+
 __all__ = ["Prediction", "Segmenter", "as_rgb", "load_segmenter"]
+__getattr__ = lazy_exports(__name__, dict.fromkeys(__all__, "predict"))
 
 if TYPE_CHECKING:
     from skyroute.perception.predict import Prediction, Segmenter, as_rgb, load_segmenter
-
-
-def __getattr__(name: str):
-    if name in __all__:
-        from skyroute.perception import predict
-
-        return getattr(predict, name)
-    raise AttributeError(f"module 'skyroute.perception' has no attribute {name!r}")

@@ -1,27 +1,34 @@
 """skyroute.planning: risk cost maps, risk measures, exact optimal grid search, route metrics.
 
-Pure numpy in and out (scikit-image style); the search kernels are compiled with numba.
+Pure numpy in and out (scikit-image style); the search kernels are compiled with numba,
+which is imported on first use of a name below.
 """
 
-from skyroute.planning.costmap import cost_map, label_costs
-from skyroute.planning.metrics import (
-    offroad_fraction,
-    regret,
-    route_cost,
-    route_length,
-    surprise,
-)
-from skyroute.planning.risk import class_weights, cvar_cost, mc_uncertainty
-from skyroute.planning.search import (
-    NoPathError,
-    Path,
-    nearest_free,
-    plan_path,
-    plan_paths,
-    warmup,
-    workspace_bytes_per_cell,
-)
+from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+from skyroute.lazy import lazy_exports
+
+_EXPORTS = {
+    "cost_map": "costmap",
+    "label_costs": "costmap",
+    "offroad_fraction": "metrics",
+    "regret": "metrics",
+    "route_cost": "metrics",
+    "route_length": "metrics",
+    "surprise": "metrics",
+    "class_weights": "risk",
+    "cvar_cost": "risk",
+    "mc_uncertainty": "risk",
+    "NoPathError": "search",
+    "Path": "search",
+    "nearest_free": "search",
+    "plan_path": "search",
+    "plan_paths": "search",
+    "warmup": "search",
+    "workspace_bytes_per_cell": "search",
+}
 __all__ = [
     "NoPathError",
     "Path",
@@ -41,3 +48,24 @@ __all__ = [
     "warmup",
     "workspace_bytes_per_cell",
 ]
+__getattr__ = lazy_exports(__name__, _EXPORTS)
+
+if TYPE_CHECKING:
+    from skyroute.planning.costmap import cost_map, label_costs
+    from skyroute.planning.metrics import (
+        offroad_fraction,
+        regret,
+        route_cost,
+        route_length,
+        surprise,
+    )
+    from skyroute.planning.risk import class_weights, cvar_cost, mc_uncertainty
+    from skyroute.planning.search import (
+        NoPathError,
+        Path,
+        nearest_free,
+        plan_path,
+        plan_paths,
+        warmup,
+        workspace_bytes_per_cell,
+    )

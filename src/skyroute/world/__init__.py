@@ -1,7 +1,30 @@
 """skyroute.world: the synthetic city, its drone camera, and datasets with exact ground truth."""
 
-from skyroute.world.camera import Camera
-from skyroute.world.layout import World, generate_world
-from skyroute.world.scene import Scene, make_scene, scene_from_world
+from __future__ import annotations
 
-__all__ = ["Camera", "Scene", "World", "generate_world", "make_scene", "scene_from_world"]
+from typing import TYPE_CHECKING
+
+from skyroute.lazy import lazy_exports
+
+_EXPORTS = {
+    "Camera": "camera",
+    "World": "layout",
+    "generate_world": "layout",
+    "Scene": "scene",
+    "make_scene": "scene",
+    "scene_from_world": "scene",
+}
+__all__ = [
+    "Camera",
+    "Scene",
+    "World",
+    "generate_world",
+    "make_scene",
+    "scene_from_world",
+]
+__getattr__ = lazy_exports(__name__, _EXPORTS)
+
+if TYPE_CHECKING:
+    from skyroute.world.camera import Camera
+    from skyroute.world.layout import World, generate_world
+    from skyroute.world.scene import Scene, make_scene, scene_from_world
