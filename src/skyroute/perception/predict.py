@@ -162,7 +162,8 @@ class Segmenter:
         h, w = rgb.shape[:2]
         k = self.num_classes
         with torch.inference_mode():
-            x = torch.from_numpy(rgb).permute(2, 0, 1)[None].float().contiguous()
+            # torch.tensor copies: the caller's array may be read-only
+            x = torch.tensor(rgb).permute(2, 0, 1)[None].float().contiguous()
             if h <= self.tile and w <= self.tile:
                 mp, u, ment, sp = self._moments(x, samples, gen, keep_samples)
             else:
