@@ -54,5 +54,5 @@ def inpaint_figure(
     for ax in axes.ravel():
         ax.set_axis_off()
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=80)
     plt.close(fig)
