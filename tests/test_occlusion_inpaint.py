@@ -105,6 +105,8 @@ def test_mask_covering_everything_is_an_error(tiny_net):
     for method, kw in methods_with(tiny_net):
         with pytest.raises(SkyrouteError, match="whole image"):
             inpaint(img, full, method, **kw)
+    with pytest.raises(SkyrouteError, match="whole image"):
+        tiny_net.inpaint(img, full, seed=0)
 
 
 def test_integer_masks_are_accepted_as_0_1_or_0_255():

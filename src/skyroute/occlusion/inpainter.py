@@ -68,6 +68,9 @@ class Inpainter:
         if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) \
                 or samples < 1:
             raise SkyrouteError(f"samples must be a positive integer, got {samples!r}")
+        if mask.all():
+            raise SkyrouteError("mask covers the whole image: there is no visible pixel to fill "
+                                "from")
         if not mask.any():
             res = np.repeat(image[None], samples, axis=0)
         else:
