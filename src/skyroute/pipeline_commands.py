@@ -140,14 +140,13 @@ def read_camera(path: str | None):
     """A `Camera` from JSON: a camera dict or a scene JSON holding one under "camera"."""
     if path is None:
         return None
+    from skyroute.io.files import read_input
     from skyroute.world import Camera
 
     p = Path(path)
     try:
-        doc = json.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise SkyrouteError(f"camera file not found: {p}") from None
-    except (OSError, UnicodeDecodeError) as e:
+        doc = json.loads(read_input(p, "camera file", max_bytes=1 << 20).decode("utf-8"))
+    except UnicodeDecodeError as e:
         raise SkyrouteError(f"cannot read camera file {p}: {e}") from None
     except json.JSONDecodeError as e:
         raise SkyrouteError(f"camera file {p} is not valid JSON: {e}") from None

@@ -7,33 +7,23 @@ from __future__ import annotations
 
 import os
 import tomllib
-from pathlib import Path
 
 import numpy as np
 
 from skyroute.classes import costs_from_mapping
 from skyroute.errors import SkyrouteError
+from skyroute.io.files import read_input
 
 MAX_BYTES = 1 << 20
 
 
 def read_class_costs(path: str | os.PathLike) -> np.ndarray:
     """`(K,)` float64 class costs: defaults overridden by the file's entries."""
-    path = Path(path)
+    data = read_input(path, "costs file", max_bytes=MAX_BYTES)
     try:
-        if path.stat().st_size > MAX_BYTES:
-            raise SkyrouteError(f"costs file is too large (over 1 MiB): {path}")
-        text = path.read_bytes().decode("utf-8")
-    except FileNotFoundError:
-        raise SkyrouteError(f"costs file not found: {path}") from None
-    except IsADirectoryError:
-        raise SkyrouteError(f"costs path is a directory, not a file: {path}") from None
-    except PermissionError:
-        raise SkyrouteError(f"costs file is not readable (permission denied): {path}") from None
+        text = data.decode("utf-8")
     except UnicodeDecodeError:
         raise SkyrouteError(f"costs file is not UTF-8 text: {path}") from None
-    except OSError as e:
-        raise SkyrouteError(f"cannot read costs file {path}: {e.strerror or e}") from None
     return parse_class_costs(text, name=str(path))
 
 

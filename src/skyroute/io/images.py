@@ -9,12 +9,12 @@ from __future__ import annotations
 import io
 import os
 import warnings
-from pathlib import Path
 
 import numpy as np
 
 from skyroute.errors import SkyrouteError
 from skyroute.io.atomic import atomic_path
+from skyroute.io.files import read_input
 
 #: The most pixels an input image may have (4096²): larger images would need gigabytes for
 #: the per-class probability maps; crop or downsample them first.
@@ -30,17 +30,7 @@ def read_image(path: str | os.PathLike, *, max_pixels: int = MAX_PIXELS) -> np.n
     claims a huge size (a decompression bomb) is refused cheaply. Grey, palette, 16-bit and
     alpha images are converted to RGB (alpha is dropped).
     """
-    path = Path(path)
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise SkyrouteError(f"image file not found: {path}") from None
-    except IsADirectoryError:
-        raise SkyrouteError(f"image path is a directory, not a file: {path}") from None
-    except PermissionError:
-        raise SkyrouteError(f"image file is not readable (permission denied): {path}") from None
-    except OSError as e:
-        raise SkyrouteError(f"cannot read image file {path}: {e.strerror or e}") from None
+    data = read_input(path, "image file")
     return decode_image(data, name=str(path), max_pixels=max_pixels)
 
 

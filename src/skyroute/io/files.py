@@ -1,0 +1,29 @@
+"""Reading a user's input file: one place that turns OS errors into one-line messages."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from skyroute.errors import SkyrouteError
+
+
+def read_input(path: str | os.PathLike, what: str, *, max_bytes: int | None = None) -> bytes:
+    """The bytes of an untrusted input file, or a `SkyrouteError` naming `what` went wrong.
+
+    `what` names the file for the user ("image file", "costs file"); files over `max_bytes`
+    are refused before they are read.
+    """
+    path = Path(path)
+    try:
+        if max_bytes is not None and path.stat().st_size > max_bytes:
+            raise SkyrouteError(f"{what} is too large (over {max_bytes} bytes): {path}")
+        return path.read_bytes()
+    except FileNotFoundError:
+        raise SkyrouteError(f"{what} not found: {path}") from None
+    except IsADirectoryError:
+        raise SkyrouteError(f"{what} path is a directory, not a file: {path}") from None
+    except PermissionError:
+        raise SkyrouteError(f"{what} is not readable (permission denied): {path}") from None
+    except OSError as e:
+        raise SkyrouteError(f"cannot read {what} {path}: {e.strerror or e}") from None
