@@ -317,9 +317,9 @@ def findings(mask_sum: list[dict], fill_sum: list[dict], plan_sum: list[dict],
                       s[lo]["surprise_mean"] - s[hi]["surprise_mean"]) for s in (none_mv, inp_mv)]
             share = [a / b for a, b in drops if _ok(a, b) and b > 0]
             if share:
-                line += (f" Of the fall from λ = {lo:g} to {hi:g}, {100 * min(share):.0f}–"
-                         f"{100 * max(share):.0f} % happens between λ = {lo:g} and "
-                         f"λ = {first:g}.")
+                a, b = f"{100 * min(share):.0f}", f"{100 * max(share):.0f}"
+                line += (f" Of the fall from λ = {lo:g} to {hi:g}, {a if a == b else a + '–' + b}"
+                         f" % happens between λ = {lo:g} and λ = {first:g}.")
         out.append(line)
         ties = _ties([r for r in routes if r["image"] in ("none", inpainted)], lo,
                      paper[1] if len(paper) > 1 else None)
