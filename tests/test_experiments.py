@@ -394,3 +394,24 @@ def test_inpainting_findings_follow_the_numbers():
     assert "similar to the input\" holds" in a and "similar to the input\" does not hold" in b
     assert "more uncertain inside the mask, which bears out" in a
     assert "less uncertain inside the mask, which does not bear out" in b
+
+
+def test_kernel_finding_needs_a_paired_difference():
+    def summ(v121, v151):
+        return [{"mask": m, "recall_mean": 0.2, "precision_mean": 0.2,
+                 "seg_road_iou_hidden_mean": v} for m, v in (("paper-121", v121),
+                                                            ("paper-151", v151))]
+
+    def rows(diffs):
+        return [{"seed": i, "mask": m, "seg_road_iou_hidden": 0.3 + (d if m == "paper-151"
+                                                                      else 0.0)}
+                for i, d in enumerate(diffs) for m in ("paper-121", "paper-151")]
+
+    kw = {"inpainted": "p", "lams": (), "alphas": ()}
+    clear = [0.05 + 0.001 * i for i in range(12)]
+    noisy = [0.2, -0.19, 0.1, -0.12, 0.05, -0.03]
+    a = " ".join(report.findings(summ(0.3, 0.36), [], [], [], mask_rows=rows(clear), **kw))
+    b = " ".join(report.findings(summ(0.3, 0.302), [], [], [], mask_rows=rows(noisy), **kw))
+    assert "the larger kernel was better here (paired over 12 scenes" in a
+    assert "bears out the paper's choice" in a
+    assert "no clear difference (paired over 6 scenes" in b

@@ -138,7 +138,7 @@ def _sel(summary: Sequence[dict], risk: str, image: str) -> dict[float, dict]:
 
 def findings(mask_sum: list[dict], fill_sum: list[dict], plan_sum: list[dict],
              routes: Sequence[dict], *, inpainted: str, lams: Sequence[float],
-             alphas: Sequence[float]) -> list[str]:
+             alphas: Sequence[float], mask_rows: Sequence[dict] = ()) -> list[str]:
     """The findings text: each sentence states measured numbers and whether they bear out
     the paper's claim (Sec. IV). Returns Markdown paragraphs."""
     out: list[str] = []
@@ -149,10 +149,24 @@ def findings(mask_sum: list[dict], fill_sum: list[dict], plan_sum: list[dict],
     small, large = masks.get("paper-121"), masks.get("paper-151")
     if small and large:
         a, b = small["seg_road_iou_hidden_mean"], large["seg_road_iou_hidden_mean"]
-        better = b > a
-        verdict = (f"so the larger kernel {'was' if better else 'was not'} better here "
-                   f"({'bears out' if better else 'does not bear out'} the paper's choice)"
-                   if _ok(a, b) else f"so the paper's choice {UNDEFINED}")
+        per_scene: dict[int, dict[str, float]] = {}
+        for r in mask_rows:
+            if r["mask"] in ("paper-121", "paper-151"):
+                per_scene.setdefault(r["seed"], {})[r["mask"]] = r["seg_road_iou_hidden"]
+        d = np.array([v["paper-151"] - v["paper-121"] for v in per_scene.values()
+                      if len(v) == 2], dtype=np.float64)
+        p = wilcoxon_p(d) if d.size else float("nan")
+        test = f" (paired over {d.size} scenes: Wilcoxon {_p(p)})" if d.size else ""
+        if not _ok(a, b):
+            verdict = f"so the paper's choice {UNDEFINED}"
+        elif d.size and not (_ok(p) and p < 0.05):
+            verdict = (f"no clear difference{test}: the paper's preference is not borne out "
+                       f"(nor contradicted)")
+        else:
+            better = b > a
+            verdict = (f"so the larger kernel {'was' if better else 'was not'} better here"
+                       f"{test} ({'bears out' if better else 'does not bear out'} the "
+                       f"paper's choice)")
         out.append(
             f"**Masking: larger kernel.** The paper preferred the 151 kernel. Scaled to the "
             f"camera, it raised the mask's recall of hidden ground from "
@@ -506,7 +520,7 @@ def build_report(ev: Any, *, command: str = "") -> dict[str, bytes]:
             kernel_sets.setdefault(k, set()).add(v)
     kernels = {k: "/".join(str(x) for x in sorted(v)) for k, v in kernel_sets.items()}
     text = findings(mask_sum, fill_sum, plan_sum, routes, inpainted=inpainted,
-                    lams=cfg.lams, alphas=cfg.alphas)
+                    lams=cfg.lams, alphas=cfg.alphas, mask_rows=mask_rows)
 
     files: dict[str, bytes] = {}
     fig0 = ev.scenes[0].figure
