@@ -373,7 +373,7 @@ def demo_command(args: argparse.Namespace) -> int:
     """Handler of `skyroute demo`: check the options, then run and write the report."""
     import random
 
-    from skyroute.io.outdir import StagedDir
+    from skyroute.io.outdir import staged_dir
     from skyroute.world.seeds import TEST
 
     _passive_threads()
@@ -397,16 +397,10 @@ def demo_command(args: argparse.Namespace) -> int:
             raise SkyrouteError("--lams needs at least one value")
     say = (lambda _m: None) if args.quiet else \
         (lambda m: print(f"skyroute demo: {m}", file=sys.stderr, flush=True))
-    out = StagedDir(args.out).open()
-    try:
+    with staged_dir(args.out) as out:
         report = run_demo(seed=seed, size=size, points=points, lams=lams, samples=samples,
                           inpainter=args.inpaint, progress=say)
-        for name, data in report.items():
-            out.write_bytes(name, data)
-        out.commit()
-    except BaseException:
-        out.abort()
-        raise
+        out.write_all(report)
     if not args.quiet:
         print(f"demo report: {Path(args.out) / 'index.html'}")
     return 0

@@ -75,10 +75,9 @@ def evaluate_command(args: argparse.Namespace, *, models: Any = None) -> int:
     seeds = check_seeds(range(args.seed, args.seed + n))
     config = Config(size=args.size, samples=args.samples, table_samples=args.table_samples,
                     lams=_lams(args.lams), plan_trees=args.plan_trees)
-    from skyroute.io.outdir import StagedDir
+    from skyroute.io.outdir import staged_dir
 
-    out = StagedDir(args.out).open()  # a bad folder fails before any network runs
-    try:
+    with staged_dir(args.out) as out:  # a bad folder fails before any network runs
         import torch
 
         from skyroute.experiments.common import load_experiment_models
@@ -91,12 +90,7 @@ def evaluate_command(args: argparse.Namespace, *, models: Any = None) -> int:
         command = "skyroute evaluate " + " ".join(
             shlex.quote(a) for a in _argv(args, n))
         files = build_report(ev, command=command)
-        for name, data in files.items():
-            out.write_bytes(name, data)
-        out.commit()
-    except BaseException:
-        out.abort()
-        raise
+        out.write_all(files)
     if not args.quiet:
         print(f"wrote {len(files)} files to {args.out} ({ev.seconds:.0f} s, "
               f"seeds {seeds[0]}-{seeds[-1]})")

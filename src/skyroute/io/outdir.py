@@ -67,6 +67,11 @@ class StagedDir:
     def write_bytes(self, name: str, data: bytes) -> None:
         self.path(name).write_bytes(data)
 
+    def write_all(self, files: dict[str, bytes]) -> None:
+        """Stage every `name -> bytes` of a report."""
+        for name, data in files.items():
+            self.write_bytes(name, data)
+
     def write_text(self, name: str, text: str) -> None:
         self.write_bytes(name, text.encode("utf-8"))
 
