@@ -25,6 +25,28 @@ from skyroute.world.layout import BUILDING, NONE, TREE, World
 GROUND, ROOF, WALL, HIGH = 0, 1, 2, 3
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _probe(low_h, high_bot, high_top, altitude, qr, qc, h, first, dh, pr_prev, pc_prev):
+    """One sample of a ray: what it meets at height `h` (GROUND = nothing) and where.
+
+    A solid column is a ROOF when the ray enters it from above (first sample, same cell as
+    the sample before, or within one step of its top), else a WALL."""
+    n = low_h.shape[0]
+    half = n / 2.0
+    s = (altitude - h) / altitude
+    ir = min(max(int(math.floor(qr * s + half)), 0), n - 1)
+    ic = min(max(int(math.floor(qc * s + half)), 0), n - 1)
+    lh = low_h[ir, ic]
+    if lh > 0.0 and lh >= h:
+        if first or (ir == pr_prev and ic == pc_prev) or lh - h <= dh:
+            return ROOF, ir, ic, lh
+        return WALL, ir, ic, h
+    ht = high_top[ir, ic]
+    if ht > 0.0 and high_bot[ir, ic] <= h and h <= ht:
+        return HIGH, ir, ic, h
+    return GROUND, ir, ic, 0.0
+
+
 @numba.njit(cache=True, nogil=True)
 def _trace_dense(low_h, high_bot, high_top, altitude, hmax, kind, hit_r, hit_c, hit_h):
     n = low_h.shape[0]
@@ -51,35 +73,13 @@ def _trace_dense(low_h, high_bot, high_top, altitude, hmax, kind, hit_r, hit_c, 
                 h = hmax - k * dh
                 if k == steps:
                     h = 0.0
-                s = (altitude - h) / altitude
-                ir = int(math.floor(qr * s + half))
-                ic = int(math.floor(qc * s + half))
-                if ir < 0:
-                    ir = 0
-                elif ir >= n:
-                    ir = n - 1
-                if ic < 0:
-                    ic = 0
-                elif ic >= n:
-                    ic = n - 1
-                lh = low_h[ir, ic]
-                if lh > 0.0 and lh >= h:
-                    same = ir == pr_prev and ic == pc_prev
-                    if k == 0 or same or lh - h <= dh:
-                        kind[r, c] = ROOF
-                        hit_h[r, c] = lh
-                    else:
-                        kind[r, c] = WALL
-                        hit_h[r, c] = h
+                what, ir, ic, hh = _probe(low_h, high_bot, high_top, altitude, qr, qc, h,
+                                          k == 0, dh, pr_prev, pc_prev)
+                if what != GROUND:
+                    kind[r, c] = what
                     hit_r[r, c] = ir
                     hit_c[r, c] = ic
-                    break
-                ht = high_top[ir, ic]
-                if ht > 0.0 and high_bot[ir, ic] <= h and h <= ht:
-                    kind[r, c] = HIGH
-                    hit_r[r, c] = ir
-                    hit_c[r, c] = ic
-                    hit_h[r, c] = h
+                    hit_h[r, c] = hh
                     break
                 pr_prev = ir
                 pc_prev = ic
@@ -124,35 +124,13 @@ def _trace(low_h, high_bot, high_top, tmax3, altitude, hmax, kind, hit_r, hit_c,
                 h = hmax - k * dh
                 if k == steps:
                     h = 0.0
-                s = (altitude - h) / altitude
-                ir = int(math.floor(qr * s + half))
-                ic = int(math.floor(qc * s + half))
-                if ir < 0:
-                    ir = 0
-                elif ir >= n:
-                    ir = n - 1
-                if ic < 0:
-                    ic = 0
-                elif ic >= n:
-                    ic = n - 1
-                lh = low_h[ir, ic]
-                if lh > 0.0 and lh >= h:
-                    same = ir == pr_prev and ic == pc_prev
-                    if k == 0 or same or lh - h <= dh:
-                        kind[r, c] = ROOF
-                        hit_h[r, c] = lh
-                    else:
-                        kind[r, c] = WALL
-                        hit_h[r, c] = h
+                what, ir, ic, hh = _probe(low_h, high_bot, high_top, altitude, qr, qc, h,
+                                          k == 0, dh, pr_prev, pc_prev)
+                if what != GROUND:
+                    kind[r, c] = what
                     hit_r[r, c] = ir
                     hit_c[r, c] = ic
-                    break
-                ht = high_top[ir, ic]
-                if ht > 0.0 and high_bot[ir, ic] <= h and h <= ht:
-                    kind[r, c] = HIGH
-                    hit_r[r, c] = ir
-                    hit_c[r, c] = ic
-                    hit_h[r, c] = h
+                    hit_h[r, c] = hh
                     break
                 pr_prev = ir
                 pc_prev = ic
