@@ -38,6 +38,8 @@ def test_report_files(report):
     # 4 points -> 6 pairs, x 2 lambda x 2 images = 24 routes in the full table
     assert page.count("<tr>") == 1 + 2 * 2 + 1 + 24
     assert f"seed {SEED}" in page
+    for key, card in json.loads(report["results.json"])["models"].items():
+        assert f"{key}: {card.get('name') or card['file']}" in page  # no "?" for a model
 
 
 def test_report_numbers_match_ground_truth(report):

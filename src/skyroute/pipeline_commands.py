@@ -641,9 +641,10 @@ def _demo_html(doc: dict) -> str:
         f"<td>{f(r['regret'], 4)}</td><td>{f(r['surprise'], 4)}</td>"
         f"<td>{f(100 * r['offroad'], 1)}%</td></tr>"
         for r in doc["routes"])
-    models = ", ".join(f"{k}: {html.escape(str(v.get('name', '?')))}"
-                       f" {html.escape(str(v.get('version', '')))}"
-                       for k, v in doc["models"].items())
+    models = ", ".join(
+        f"{k}: {html.escape(str(v.get('name') or v.get('file', '?')))}"
+        f" (sha256 {html.escape(str(v.get('sha256', '?'))[:12])})"
+        for k, v in doc["models"].items())
     timings = ", ".join(f"{k} {v:.1f} s" for k, v in doc["timings_s"].items())
     return f"""<!doctype html>
 <html lang="en"><head><meta charset="utf-8">
