@@ -1,5 +1,5 @@
 """`skyroute evaluate --quick` with the shipped networks, on small held-out scenes (few MC
-samples, two λ) so that it stays fast. Skipped until the weights are committed."""
+samples, two λ) so that it stays fast."""
 
 import csv
 import io
@@ -8,13 +8,8 @@ import json
 import pytest
 
 from skyroute.cli import main
-from skyroute.io.weights import resolve
 
-MISSING = [n for n in ("segmenter-default", "inpainter-default")
-           if not resolve(n)[0].is_file()]
-pytestmark = pytest.mark.skipif(
-    bool(MISSING), reason=f"shipped weights not committed yet: {', '.join(MISSING)} "
-                          "(perception issue 3 / occlusion issue 4)")
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")

@@ -8,18 +8,11 @@ from skyroute.errors import SkyrouteError
 from skyroute.occlusion import INPAINTERS, inpaint
 from skyroute.occlusion.inpainter import Inpainter, build
 
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
 ROAD_RGB = (90, 90, 95)
 GRASS_RGB = (60, 140, 50)
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """One torch thread: on a shared, busy CPU two threads are several times slower."""
-    import torch
-
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
 
 

@@ -13,17 +13,10 @@ from skyroute.occlusion import train as tr
 from skyroute.occlusion.inpainter import build
 from skyroute.occlusion.pconv import PartialConv2d, reconstruction_losses, total_variation
 
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
 TINY = {"channels": [8, 8, 8, 8, 8], "dropout": 0.1, "kernel_first": 5}
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """One torch thread: on a shared, busy CPU two threads are several times slower."""
-    import torch
-
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
 
 

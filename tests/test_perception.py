@@ -12,17 +12,11 @@ from skyroute.io.weights import save_weights, sha256_of
 from skyroute.perception import Prediction, Segmenter, as_rgb, load_segmenter
 from skyroute.perception.network import NetConfig, SegNet
 
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
 TINY = NetConfig(widths=(4, 4, 8, 8, 8), branch_width=4, dropout=0.3)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """Tiny tensors gain nothing from threads, and on a busy machine OpenMP threads waiting
-    on each other make them many times slower."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
 
 def tiny_segmenter(seed: int = 0, **kw) -> Segmenter:

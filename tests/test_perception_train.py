@@ -16,17 +16,11 @@ from skyroute.perception.metrics import CalibrationBins, auroc, confusion, iou_f
 from skyroute.perception.network import NetConfig
 from skyroute.perception.train import TrainConfig, augment_crop, train_segmenter
 
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
 TINY = NetConfig(widths=(4, 4, 8, 8, 8), branch_width=4, dropout=0.2)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """Tiny tensors gain nothing from threads, and on a busy machine OpenMP threads waiting
-    on each other make them many times slower."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
 
 def make_folder(root, n=6, size=(40, 48), seed=0, gray=False):

@@ -10,26 +10,11 @@ import pytest
 
 from skyroute.io.weights import resolve
 
-MISSING = [n for n in ("segmenter-default", "inpainter-default")
-           if not resolve(n)[0].is_file()]
-pytestmark = pytest.mark.skipif(
-    bool(MISSING), reason=f"shipped weights not committed yet: {', '.join(MISSING)} "
-                          "(perception issue 3 / occlusion issue 4)")
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 SEED, SIZE = 200_004, 128  # a test-split scene with plenty of road at 128²
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_torch_thread():
-    """One intra-op thread while these tests run (restored after): on cores busy with other
-    work, torch's spinning OpenMP threads made these tests 3-30x slower. (`skyroute plan`
-    itself sets OMP_WAIT_POLICY=PASSIVE before importing torch, which pytest cannot.)"""
-    import torch
-
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
 
 @pytest.fixture(scope="module")
