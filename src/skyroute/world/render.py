@@ -26,6 +26,17 @@ GROUND, ROOF, WALL, HIGH = 0, 1, 2, 3
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
+def _ray_steps(qn, hmax, altitude):
+    """Samples of a ray `qn` pixels from the centre, from `hmax` down to the ground: at most
+    a quarter metre down and half a pixel sideways per sample. Returns (steps, dh)."""
+    dh = 0.25
+    if qn > 0:
+        dh = min(dh, 0.5 * altitude / qn)
+    steps = int(math.ceil(hmax / dh))
+    return steps, hmax / steps
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
 def _probe(low_h, high_bot, high_top, altitude, qr, qc, h, first, dh, pr_prev, pc_prev):
     """One sample of a ray: what it meets at height `h` (GROUND = nothing) and where.
 
@@ -62,11 +73,7 @@ def _trace_dense(low_h, high_bot, high_top, altitude, hmax, kind, hit_r, hit_c, 
             hit_h[r, c] = 0.0
             if hmax <= 0.0:
                 continue
-            dh = 0.25
-            if qn > 0:
-                dh = min(dh, 0.5 * altitude / qn)
-            steps = int(math.ceil(hmax / dh))
-            dh = hmax / steps
+            steps, dh = _ray_steps(qn, hmax, altitude)
             pr_prev = -1
             pc_prev = -1
             for k in range(steps + 1):
@@ -108,11 +115,7 @@ def _trace(low_h, high_bot, high_top, tmax3, altitude, hmax, kind, hit_r, hit_c,
             hit_h[r, c] = 0.0
             if hmax <= 0.0:
                 continue
-            dh = 0.25
-            if qn > 0:
-                dh = min(dh, 0.5 * altitude / qn)
-            steps = int(math.ceil(hmax / dh))
-            dh = hmax / steps
+            steps, dh = _ray_steps(qn, hmax, altitude)
             per_step = qn * dh / altitude  # pixels moved sideways per sample
             n_dist = steps
             if per_step > 0:
