@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import importlib.util
 import os
 import sys
 from dataclasses import dataclass
@@ -52,8 +51,6 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.set_defaults(handler=lambda args: _missing(evaluate))
     cli = Subcommands(sub, train_sub, evaluate_sub, evaluate)
     for area in AREAS:
-        if importlib.util.find_spec(area) is None:
-            continue
         importlib.import_module(area).register(cli)
     return parser
 
