@@ -56,7 +56,7 @@ class ColourSegmenter:
 
 def test_mask_scores():
     s = toy_scene()
-    rows = evaluate_masks([s], [3, 31])
+    rows = evaluate_masks([s], [3, 31], lean_height_m=0)  # whole buildings, as in the paper
     # Hidden navigable = road rows 10-12 under the lean. Kernel 3 reaches rows 14-16 only.
     assert rows[0]["recall"] == 0 and rows[0]["mask"] == "3"
     big = rows[1]

@@ -6,8 +6,8 @@ from PIL import Image
 
 from skyroute.classes import id_of
 from skyroute.errors import SkyrouteError
-from skyroute.occlusion import auto_mask, kernel_from_camera, random_mask, read_mask
-from skyroute.occlusion.masks import PAPER_KERNEL
+from skyroute.occlusion import auto_mask, kernel_from_camera, lean_band, random_mask, read_mask
+from skyroute.occlusion.masks import LANE_P, MARKING_REACH_M, PAPER_KERNEL
 from skyroute.world.camera import Camera
 
 ROAD, LANE, BUILDING, TREE, VEHICLE, GRASS = (id_of(n) for n in (
@@ -64,17 +64,19 @@ def test_kernel_from_camera_follows_ground_resolution():
     cam = Camera.from_gsd(100.0, 0.25, 512)
     k = kernel_from_camera(cam)
     assert k % 2 == 1
-    assert k == 2 * int(np.ceil(15.0 / 2 / 0.25)) + 1  # half the widest road, in pixels
+    assert k == 2 * int(np.ceil(MARKING_REACH_M / 0.25)) + 1  # the reach, in pixels
     # Twice as high: half the pixels per metre, about half the kernel.
     k_high = kernel_from_camera(Camera.from_gsd(200.0, 0.5, 512))
     assert abs((k_high - 1) / 2 - (k - 1) / 4) <= 1
     assert kernel_from_camera(cam.to_dict()) == k
+    assert kernel_from_camera(cam, reach_m=7.5) == 2 * 30 + 1
     # The optional lean term: a 40 m building at the corner leans cam.max_lean_px(40) px.
     lean = kernel_from_camera(cam, lean_height_m=40.0)
-    assert lean == 2 * int(np.ceil(7.5 / 0.25 + cam.max_lean_px(40.0))) + 1
+    assert lean == 2 * int(np.ceil(MARKING_REACH_M / 0.25 + cam.max_lean_px(40.0))) + 1
     assert kernel_from_camera(cam.to_dict(), lean_height_m=40.0) == lean
-    np.testing.assert_array_equal(auto_mask(street(), camera=cam),
-                                  auto_mask(street(), kernel=k))
+    small = Camera.from_gsd(100.0, 0.25, 100)  # the street map's size
+    np.testing.assert_array_equal(auto_mask(street(), camera=small, lean_height_m=None),
+                                  auto_mask(street(), kernel=kernel_from_camera(small)))
 
 
 def test_kernel_from_camera_refuses_bad_geometry():
@@ -82,9 +84,69 @@ def test_kernel_from_camera_refuses_bad_geometry():
     with pytest.raises(SkyrouteError):
         kernel_from_camera(cam, lean_height_m=120.0)
     with pytest.raises(SkyrouteError):
-        kernel_from_camera(cam, road_width_m=0.0)
+        kernel_from_camera(cam, reach_m=0.0)
     with pytest.raises(SkyrouteError):
         kernel_from_camera({"altitude_m": 100})
+
+
+def test_lean_band_keeps_the_outer_side_of_a_building():
+    cam = Camera.from_gsd(100.0, 0.25, 100)  # 20 m leans 0.25 px per pixel from the centre
+    box = np.zeros((100, 100), bool)
+    box[45:55, 70:90] = True  # right of the centre: it leans to the right
+    band = lean_band(box, cam, 20.0)
+    assert not band[~box].any()
+    # A 20 m point at column c leans 0.25 * (c - 49.5) px: it leaves the box (ends at
+    # column 89) from column 82 on, so only the outer 8 columns can hide ground.
+    assert band[50, 82:90].all() and not band[50, 70:81].any()
+    taller = lean_band(box, cam, 40.0)
+    assert (band <= taller).all() and taller.sum() > band.sum()
+    # A building cut by the image edge: its lean leaves the picture, so all of it counts.
+    edge = np.zeros((100, 100), bool)
+    edge[45:55, 95:] = True
+    np.testing.assert_array_equal(lean_band(edge, cam, 20.0), edge)
+    with pytest.raises(SkyrouteError, match="100x100 images"):
+        lean_band(np.zeros((50, 50), bool), cam)
+
+
+def test_auto_mask_with_a_camera_masks_only_the_lean():
+    cam = Camera.from_gsd(100.0, 0.25, 100)
+    lab = np.full((100, 100), GRASS, np.uint8)
+    lab[:, 90:] = ROAD
+    lab[::2, 95] = LANE
+    lab[20:80, 70:92] = BUILDING  # right of the centre, leaning over the road's edge
+    whole = auto_mask(lab, kernel=81, camera=cam, lean_height_m=None)
+    leaned = auto_mask(lab, kernel=81, camera=cam)
+    assert whole[20:80, 70:92].all()
+    assert (leaned <= whole).all() and leaned[50, 88:92].all() and not leaned[50, 70:75].any()
+
+
+def probs_of(labels: np.ndarray) -> np.ndarray:
+    return np.eye(7, dtype=np.float32)[labels].transpose(2, 0, 1).copy()
+
+
+def test_auto_mask_from_probabilities_masks_unsure_occluder_edges():
+    lab = street()
+    probs = probs_of(lab)
+    np.testing.assert_array_equal(auto_mask(probs, kernel=21), auto_mask(lab, kernel=21))
+    # Row 46, just below the building: mostly road, but the network is not sure.
+    probs[:, 46, 10:30] = 0.0
+    probs[ROAD, 46, 10:30], probs[BUILDING, 46, 10:30] = 0.9, 0.1
+    assert auto_mask(probs, kernel=21)[46, 10:30].all()
+    assert not auto_mask(probs.argmax(0).astype(np.uint8), kernel=21)[46, 10:30].any()
+    # A marking the network barely sees still seeds the dilation.
+    faint = probs_of(np.where(lab == LANE, ROAD, lab).astype(np.uint8))
+    faint[ROAD, 50, ::2], faint[LANE, 50, ::2] = 1 - LANE_P - 0.05, LANE_P + 0.05
+    assert auto_mask(faint, kernel=21)[40:46, 10:30].all()
+    faint[ROAD, 50, ::2], faint[LANE, 50, ::2] = 1 - LANE_P + 0.05, LANE_P - 0.05
+    assert not auto_mask(faint, kernel=21).any()
+
+
+@pytest.mark.parametrize("bad", [
+    np.zeros((5, 8, 8), np.float32), np.zeros((7, 8, 8), np.uint8),
+    np.full((7, 8, 8), np.nan, np.float32)])
+def test_auto_mask_rejects_bad_probabilities(bad):
+    with pytest.raises(SkyrouteError, match="probabilities"):
+        auto_mask(bad, kernel=3)
 
 
 @pytest.mark.parametrize("bad", [

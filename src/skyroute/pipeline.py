@@ -231,7 +231,7 @@ def perceive(
             pre = seg.predict(image, samples=min(samples, MASK_SAMPLES), seed=seed)
             timings["segment_for_mask"] = time.perf_counter() - t
             t = time.perf_counter()
-            mask = auto_mask(pre.labels, kernel=kernel, camera=camera,
+            mask = auto_mask(pre.mean_probs, kernel=kernel, camera=camera,
                              trees="trees" in masker, vehicles="vehicles" in masker)
         else:
             t = time.perf_counter()

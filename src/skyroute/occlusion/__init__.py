@@ -16,6 +16,7 @@ _EXPORTS = {
     "load_inpainter": "api",
     "auto_mask": "masks",
     "kernel_from_camera": "masks",
+    "lean_band": "masks",
     "random_mask": "masks",
     "read_mask": "masks",
 }
@@ -25,6 +26,7 @@ __all__ = [
     "check_inputs",
     "inpaint",
     "kernel_from_camera",
+    "lean_band",
     "load_inpainter",
     "random_mask",
     "read_mask",
@@ -33,4 +35,10 @@ __getattr__ = lazy_exports(__name__, _EXPORTS)
 
 if TYPE_CHECKING:
     from skyroute.occlusion.api import INPAINTERS, check_inputs, inpaint, load_inpainter
-    from skyroute.occlusion.masks import auto_mask, kernel_from_camera, random_mask, read_mask
+    from skyroute.occlusion.masks import (
+        auto_mask,
+        kernel_from_camera,
+        lean_band,
+        random_mask,
+        read_mask,
+    )

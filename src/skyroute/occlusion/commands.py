@@ -83,6 +83,11 @@ def register(cli: Any) -> None:
     m.add_argument("--samples", type=int, default=8)
     m.add_argument("--trees", action="store_true", help="count tree canopy as an occluder")
     m.add_argument("--vehicles", action="store_true", help="count vehicles as occluders")
+    m.add_argument("--lean-height", type=float, default=None, metavar="M",
+                   help="height of the buildings' lean band, metres (default "
+                        "LEAN_HEIGHT_M; 0: whole buildings, as in the paper)")
+    m.add_argument("--hard-labels", action="store_true",
+                   help="--labels segmenter: build masks from its labels, not its probabilities")
     m.add_argument("--json", default=None)
     m.set_defaults(handler=_evaluate_mask)
 
@@ -271,15 +276,21 @@ def _evaluate_mask(args: argparse.Namespace) -> int:
         seg = _load_segmenter(args.segmenter)
         if seg is None:
             raise SkyrouteError("--labels segmenter needs a segmenter")
-        label_maps = [seg.predict(s.image, samples=args.samples, seed=i).labels
-                      for i, s in enumerate(scenes)]
+        preds = (seg.predict(s.image, samples=args.samples, seed=i) for i, s in enumerate(scenes))
+        label_maps = [p.labels if args.hard_labels else p.mean_probs for p in preds]
+    from skyroute.occlusion.masks import LEAN_HEIGHT_M, kernel_from_camera
+
+    lean = LEAN_HEIGHT_M if args.lean_height is None else args.lean_height
+    if lean < 0:
+        raise SkyrouteError(f"--lean-height must be >= 0 metres, got {lean}")
     rows = evaluate_masks(scenes, kernels, label_maps=label_maps, trees=args.trees,
-                          vehicles=args.vehicles)
-    from skyroute.occlusion.masks import kernel_from_camera
+                          vehicles=args.vehicles, lean_height_m=lean)
 
     sides = sorted({kernel_from_camera(s.camera) for s in scenes})
-    print(f"{len(scenes)} scenes of {args.data}, labels: {args.labels}, trees: {args.trees}, "
-          f"vehicles: {args.vehicles}; "
+    source = args.labels + (" (labels)" if args.hard_labels else
+                            " (probabilities)" if args.labels == "segmenter" else "")
+    print(f"{len(scenes)} scenes of {args.data}, labels: {source}, trees: {args.trees}, "
+          f"vehicles: {args.vehicles}, lean band: {lean:g} m; "
           f"camera-derived kernel sides: {', '.join(map(str, sides))}")
     print(format_table(rows, ["mask", "recall", "precision", "masked_frac"]))
     if args.json:

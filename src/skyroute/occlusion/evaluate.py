@@ -17,7 +17,7 @@ import numpy as np
 
 from skyroute.classes import id_of, navigable
 from skyroute.occlusion.api import INPAINTERS, inpaint
-from skyroute.occlusion.masks import auto_mask
+from skyroute.occlusion.masks import LEAN_HEIGHT_M, auto_mask
 
 BUILDING = id_of("building")
 NAVIGABLE = navigable()
@@ -64,18 +64,20 @@ def evaluate_masks(
     label_maps: Sequence[np.ndarray] | None = None,
     trees: bool = False,
     vehicles: bool = False,
+    lean_height_m: float | None = LEAN_HEIGHT_M,
 ) -> list[dict[str, Any]]:
     """Recall/precision of ``auto_mask`` per kernel (``None`` = derived from the camera).
 
-    ``label_maps`` are the labels the mask is built from (a segmentation of each scene's
-    perspective image); without them, the scenes' ground-truth perspective labels.
+    ``label_maps`` are what the mask is built from (a segmentation of each scene's
+    perspective image: labels or mean class probabilities); without them, the scenes'
+    ground-truth perspective labels.
     """
     scores = [MaskScore("camera" if k is None else str(k)) for k in kernels]
     for i, scene in enumerate(scenes):
         labels = scene.labels if label_maps is None else label_maps[i]
         for k, score in zip(kernels, scores, strict=True):
             mask = auto_mask(labels, kernel=k, camera=scene.camera, trees=trees,
-                             vehicles=vehicles)
+                             vehicles=vehicles, lean_height_m=lean_height_m)
             score.add(mask, scene)
     return [s.row() for s in scores]
 
@@ -165,7 +167,7 @@ def evaluate_inpainters(
         else:
             labels = scene.labels
             if segmenter is not None:
-                labels = segmenter.predict(image, samples=seg_samples, seed=seed + i).labels
+                labels = segmenter.predict(image, samples=seg_samples, seed=seed + i).mean_probs
             hole = auto_mask(labels, camera=scene.camera, trees=True, vehicles=True)
         region = hole & hidden
         for m in methods:

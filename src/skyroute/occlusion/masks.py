@@ -21,26 +21,51 @@ import numpy as np
 from skyroute.classes import NUM_CLASSES, id_of
 from skyroute.errors import SkyrouteError
 
-#: Widest road of the synthetic city, kerb to kerb, metres (its roads are 6-15 m wide).
-ROAD_WIDTH_M = 15.0
+#: How far from a lane marking hidden road may lie, metres: half the widest road of the
+#: synthetic city (15 m kerb to kerb) plus 2.5 m for markings off the road's centre or broken
+#: up in a segmentation. Chosen on validation scenes (docs/occlusion.md).
+MARKING_REACH_M = 10.0
+#: Height whose lean bounds where a building can hide ground (`lean_band`), metres. Chosen
+#: on validation scenes: the city's buildings are 5-40 m, most of them low.
+LEAN_HEIGHT_M = 25.0
+#: With class probabilities, a pixel counts as a lane marking / an occluder above these.
+LANE_P = 0.2
+OCCLUDER_P = 0.05
 #: Kernel used when neither a kernel nor a camera is given: the paper's large kernel.
 PAPER_KERNEL = 151
+
+
+def _geometry(camera: Any) -> tuple[float, int, float]:
+    """``(altitude_m, size, metres_per_pixel)`` of a Camera or a dict of the same keys."""
+    get = camera.get if isinstance(camera, dict) else lambda k, d=None: getattr(camera, k, d)
+    try:
+        return float(get("altitude_m")), int(get("size")), float(get("metres_per_pixel"))
+    except (TypeError, ValueError):
+        raise SkyrouteError(
+            "camera needs altitude_m, size and metres_per_pixel for the mask geometry"
+        ) from None
+
+
+def _lean_scale(altitude: float, height_m: float) -> float:
+    """How far a point ``height_m`` tall leans, per pixel of distance from the image centre."""
+    if not altitude > height_m >= 0:
+        raise SkyrouteError(f"height {height_m} m must be in [0, altitude {altitude} m)")
+    return height_m / (altitude - height_m)
 
 
 def kernel_from_camera(
     camera: Any,
     *,
-    road_width_m: float = ROAD_WIDTH_M,
+    reach_m: float = MARKING_REACH_M,
     lean_height_m: float = 0.0,
 ) -> int:
     """Odd side (pixels) of the square dilation kernel for a camera's geometry.
 
-    Every pixel over a road lies within half a road width of the lane marking at its
+    Every pixel over a road lies within about half a road width of the lane marking at its
     centre, however far the occluder leans: the lean decides how much of a building covers
-    the road, not where the road is. The square kernel's half side is therefore half the
-    widest road in pixels, ``road_width_m / 2 / metres_per_pixel`` (which is how the kernel
-    depends on altitude: twice as high, half as many pixels). Along the road the same half
-    side bridges a hidden stretch of marking up to one road width long.
+    the road, not where the road is. The square kernel's half side is therefore a reach in
+    metres turned into pixels, ``reach_m / metres_per_pixel`` (which is how the kernel
+    depends on altitude: twice as high, half as many pixels).
 
     ``lean_height_m`` > 0 adds the largest lean of something that tall (at the image
     corner, ``rho * h / (A - h)``) for cities whose markings hide under long leans; on the
@@ -51,42 +76,88 @@ def kernel_from_camera(
     camera
         Anything with ``altitude_m``, ``size`` and ``metres_per_pixel`` (a
         ``skyroute.world.Camera``, or a dict of the same keys).
-    road_width_m
-        Kerb-to-kerb width of the widest road, metres.
+    reach_m
+        Farthest distance of hidden road from its marking, metres.
     lean_height_m
         Height whose lean is added to the half side, metres (default 0: none).
     """
-    get = camera.get if isinstance(camera, dict) else lambda k, d=None: getattr(camera, k, d)
-    try:
-        altitude = float(get("altitude_m"))
-        size = int(get("size"))
-        mpp = float(get("metres_per_pixel"))
-    except (TypeError, ValueError):
+    altitude, size, mpp = _geometry(camera)
+    if not (mpp > 0 and size > 0 and reach_m > 0):
         raise SkyrouteError(
-            "camera needs altitude_m, size and metres_per_pixel to derive a kernel"
-        ) from None
-    if not (altitude > lean_height_m >= 0 and mpp > 0 and size > 0 and road_width_m > 0):
-        raise SkyrouteError(
-            f"camera geometry does not allow a kernel: altitude {altitude} m, "
-            f"lean height {lean_height_m} m, {mpp} m/px, size {size}, road {road_width_m} m"
+            f"camera geometry does not allow a kernel: {mpp} m/px, size {size}, "
+            f"reach {reach_m} m"
         )
-    if hasattr(camera, "max_lean_px"):
-        lean_px = float(camera.max_lean_px(lean_height_m))
-    else:  # the same formula, for a plain dict
-        lean_px = math.sqrt(2.0) * size / 2.0 * lean_height_m / (altitude - lean_height_m)
-    half = math.ceil(road_width_m / 2.0 / mpp + lean_px - 1e-9)
+    lean_px = math.sqrt(2.0) * size / 2.0 * _lean_scale(altitude, lean_height_m)
+    half = math.ceil(reach_m / mpp + lean_px - 1e-9)
     return 2 * half + 1
+
+
+def lean_band(occluder: np.ndarray, camera: Any, height_m: float = LEAN_HEIGHT_M) -> np.ndarray:
+    """The occluder pixels under which ground may be hidden: those near its outer edge.
+
+    Seen from a camera above, a building's roof leans away from the image centre, so it hides
+    ground only in a band along its outer side; the rest of it stands over its own
+    footprint. A pixel is kept when a point ``height_m`` tall standing there would lean off
+    the occluder (or out of the image): walking outward from it for the length of that lean
+    leaves the occluder. Buildings up to ``height_m`` tall are then fully covered; taller
+    ones lose the far end of their lean.
+    """
+    occluder = np.asarray(occluder, bool)
+    altitude, size, _ = _geometry(camera)
+    h, w = occluder.shape
+    if (h, w) != (size, size):
+        raise SkyrouteError(f"the camera is for {size}x{size} images, the labels are {w}x{h}")
+    scale = _lean_scale(altitude, height_m)
+    idx = np.flatnonzero(occluder)
+    if idx.size == 0 or scale == 0:
+        return np.zeros_like(occluder)
+    k = size / 2.0 - 0.5  # pixel-centre coordinate of the optical axis
+    r0, c0 = np.divmod(idx, w)
+    dr, dc = (r0 - k) * scale, (c0 - k) * scale  # the lean at each pixel (Camera.lean_px)
+    length = np.hypot(dr, dc)
+    ur, uc = dr / np.maximum(length, 1e-9), dc / np.maximum(length, 1e-9)
+    out_of = np.zeros(idx.size, bool)
+    for step in range(1, int(np.ceil(length.max())) + 1):
+        live = np.flatnonzero(~out_of & (length >= step - 0.5))
+        if live.size == 0:
+            break
+        r = np.rint(r0[live] + step * ur[live]).astype(np.int64)
+        c = np.rint(c0[live] + step * uc[live]).astype(np.int64)
+        inside = (r >= 0) & (r < h) & (c >= 0) & (c < w)
+        off = np.ones(live.size, bool)
+        off[inside] = ~occluder[r[inside], c[inside]]
+        out_of[live[off]] = True
+    band = np.zeros_like(occluder)
+    band.flat[idx[out_of]] = True
+    return band
 
 
 def _check_labels(labels: np.ndarray) -> np.ndarray:
     labels = np.asarray(labels)
+    if labels.ndim == 3:
+        if labels.shape[0] != NUM_CLASSES or not np.issubdtype(labels.dtype, np.floating):
+            raise SkyrouteError(
+                f"class probabilities must be float ({NUM_CLASSES},H,W), got {labels.dtype} "
+                f"{labels.shape}")
+        if not np.isfinite(labels).all():
+            raise SkyrouteError("class probabilities hold NaN or infinite values")
+        return labels
     if labels.ndim != 2:
-        raise SkyrouteError(f"labels must be a 2-D (H,W) class-id map, got shape {labels.shape}")
+        raise SkyrouteError(f"labels must be a 2-D (H,W) class-id map or ({NUM_CLASSES},H,W) "
+                            f"probabilities, got shape {labels.shape}")
     if not np.issubdtype(labels.dtype, np.integer):
         raise SkyrouteError(f"labels must be integer class ids, got dtype {labels.dtype}")
     if labels.size and (labels.min() < 0 or labels.max() >= NUM_CLASSES):
         raise SkyrouteError(f"labels hold ids outside 0..{NUM_CLASSES - 1}")
     return labels
+
+
+def _class_maps(labels: np.ndarray, names: tuple[str, ...], threshold: float) -> np.ndarray:
+    """Where any of ``names`` is the label, or (probabilities) their sum exceeds ``threshold``."""
+    ids = [id_of(n) for n in names]
+    if labels.ndim == 3:
+        return labels[ids].sum(axis=0) > threshold
+    return np.isin(labels, ids)
 
 
 def auto_mask(
@@ -96,23 +167,33 @@ def auto_mask(
     camera: Any = None,
     trees: bool = False,
     vehicles: bool = False,
+    lean_height_m: float | None = LEAN_HEIGHT_M,
 ) -> np.ndarray:
     """The paper's automated mask: occluder pixels within a square kernel of a lane marking.
 
     Parameters
     ----------
     labels
-        ``(H,W)`` class ids of the perspective image (a segmentation, or ground truth).
+        ``(H,W)`` class ids of the perspective image (a segmentation, or ground truth), or
+        the segmenter's ``(K,H,W)`` mean class probabilities. With probabilities a pixel is
+        a marking where P(lane_marking) > `LANE_P` and an occluder where the occluders'
+        summed probability is > `OCCLUDER_P`, so that occluder edges the network is unsure
+        of are masked too (on validation scenes this is what lifts recall from a
+        segmentation to that from true labels).
     kernel
         Side of the square dilation kernel in pixels (the paper used 121 and 151). ``None``:
         derived from ``camera`` by `kernel_from_camera`, or the paper's 151 without one.
     camera
-        Camera of the image, used only when ``kernel`` is ``None``.
+        Camera of the image: the kernel when ``kernel`` is ``None``, and the lean band.
     trees
         Count tree canopy as an occluder too (the paper names forests as a case).
     vehicles
         Count vehicles as occluders too (a car hides the road beside it; paired-trained
         ``pconv`` redraws the car where it stands).
+    lean_height_m
+        With a camera, keep only the buildings' outer band (`lean_band` for this height);
+        ``None`` or 0 keeps whole buildings, as the paper does. Trees and vehicles are kept
+        whole: a canopy or a car hides the ground right under it.
 
     Returns
     -------
@@ -124,13 +205,14 @@ def auto_mask(
     if isinstance(kernel, bool) or not isinstance(kernel, (int, np.integer)) or kernel < 1:
         raise SkyrouteError(f"kernel must be a positive integer (pixels), got {kernel!r}")
     kernel = int(kernel)
-    lanes = (labels == id_of("lane_marking")).astype(np.uint8)
+    lanes = _class_maps(labels, ("lane_marking",), LANE_P).astype(np.uint8)
     near_road = cv2.dilate(lanes, np.ones((kernel, kernel), np.uint8)) > 0
-    occluder = labels == id_of("building")
-    if trees:
-        occluder |= labels == id_of("tree")
-    if vehicles:
-        occluder |= labels == id_of("vehicle")
+    occluder = _class_maps(labels, ("building",), OCCLUDER_P)
+    if camera is not None and lean_height_m:
+        occluder = lean_band(occluder, camera, lean_height_m)
+    others = ("tree",) * trees + ("vehicle",) * vehicles
+    if others:
+        occluder |= _class_maps(labels, others, OCCLUDER_P)
     return near_road & occluder
 
 
