@@ -149,13 +149,15 @@ def tiny_dataset(tmp_path_factory):
 
 def test_cli_train_and_evaluate(tiny_dataset, tmp_path, capsys):
     out = tmp_path / "inp.safetensors"
-    code = main(["train", "inpaint", "--data", str(tiny_dataset / "train"), "--out", str(out),
-                 "--mode", "paired", "--steps", "3", "--batch", "2", "--crop", "64",
+    folders = [str(tiny_dataset / "train"), str(tiny_dataset / "test")]  # two, as allowed
+    code = main(["train", "inpaint", "--data", *folders, "--out", str(out), "--mode", "paired",
+                 "--steps", "3", "--batch", "2", "--crop", "64",
                  "--val", str(tiny_dataset / "test"), "--val-scenes", "2", "--threads", "1"])
     assert code == 0
     card = json.loads(out.with_suffix(".json").read_text())
     assert card["history"]["steps_done"] == 3
-    assert card["data"]["seeds"] == [1, 2]
+    assert card["data"] == {"folders": folders, "scenes": 4, "seeds": [1, 200001]}
+    assert f"--data {folders[0]} {folders[1]} " in card["command"]
     assert "--mode paired" in card["command"] and "--steps 3" in card["command"]
     assert np.isfinite(card["metrics_val"]["l1"])
     capsys.readouterr()

@@ -18,7 +18,8 @@ def register(cli: Any) -> None:
         "inpaint", help="train the partial-convolution inpainter (pconv)",
         description="Train the pconv inpainter on a synthetic dataset folder.",
     )
-    p.add_argument("--data", required=True, help="training dataset folder (skyroute dataset make)")
+    p.add_argument("--data", required=True, nargs="+", metavar="FOLDER",
+                   help="training dataset folder(s) (skyroute dataset make)")
     p.add_argument("--out", required=True,
                    help="output .safetensors (a .json card is written beside it)")
     p.add_argument("--mode", choices=("random", "paired"), default="paired",
@@ -41,7 +42,8 @@ def register(cli: Any) -> None:
                    help="segmenter (name or file) whose cross-entropy against the ground labels "
                         "inside the hole is added to the loss (paired mode)")
     p.add_argument("--w-seg", type=float, default=0.5, help="weight of the critic's loss")
-    p.add_argument("--scenes", type=int, default=None, help="use only the first N scenes")
+    p.add_argument("--scenes", type=int, default=None,
+                   help="use only the first N scenes of each folder")
     p.add_argument("--time-limit", type=float, default=None, metavar="MIN",
                    help="stop after MIN minutes and save (the card records the steps done)")
     p.add_argument("--val", default=None, help="validation folder: L1/PSNR recorded in the card")
@@ -118,7 +120,7 @@ def _command(args: argparse.Namespace, names: list[str]) -> str:
     for n in names:
         v = getattr(args, n)
         if v is not None:
-            parts += [f"--{n.replace('_', '-')}", str(v)]
+            parts += [f"--{n.replace('_', '-')}", *map(str, v if isinstance(v, list) else [v])]
     return " ".join(shlex.quote(p) for p in parts)
 
 
@@ -152,10 +154,11 @@ def _train(args: argparse.Namespace) -> int:
     if args.critic:
         critic = _critic(args.critic)
     samples, seeds = [], []
-    for scene in iter_scenes(args.data, args.scenes):  # keep only the views training needs
-        samples.append(tr.paired_sample(scene, target=args.target) if args.mode == "paired"
-                       else tr.random_sample(scene))
-        seeds.append(-1 if scene.seed is None else int(scene.seed))
+    for folder in args.data:  # keep only the views training needs
+        for scene in iter_scenes(folder, args.scenes):
+            samples.append(tr.paired_sample(scene, target=args.target)
+                           if args.mode == "paired" else tr.random_sample(scene))
+            seeds.append(-1 if scene.seed is None else int(scene.seed))
     command = _command(args, ["data", "out", "mode", "target", "base", "epochs", "steps",
                               "batch", "crop", "seed", "lr", "init", "critic", "w_seg",
                               "scenes", "time_limit", "val", "val_scenes", "threads"])
@@ -163,7 +166,8 @@ def _train(args: argparse.Namespace) -> int:
         "model": "pconv-unet inpainter (partial convolutions, Liu et al. 2018), GAN-trained",
         "mode": args.mode,
         "command": command,
-        "data": {"folder": args.data, "scenes": len(samples), "seeds": [min(seeds), max(seeds)]},
+        "data": {"folders": args.data, "scenes": len(samples),
+                 "seeds": [min(seeds), max(seeds)]},
         "seed": args.seed,
         "config": cfg.net,
         "train": {k: v for k, v in vars(cfg).items() if k != "net"},

@@ -22,11 +22,12 @@ from skyroute.classes import NUM_CLASSES, id_of
 from skyroute.errors import SkyrouteError
 
 #: How far from a lane marking hidden road may lie, metres: half the widest road of the
-#: synthetic city (15 m kerb to kerb) plus 2.5 m for markings off the road's centre or broken
-#: up in a segmentation. Chosen on validation scenes (docs/occlusion.md).
-MARKING_REACH_M = 10.0
-#: Height whose lean bounds where a building can hide ground (`lean_band`), metres. Chosen
-#: on validation scenes: the city's buildings are 5-40 m, most of them low.
+#: synthetic city (15 m kerb to kerb) plus 5 m for markings off the road's centre or broken
+#: up in a segmentation. With `LEAN_HEIGHT_M`, chosen on validation scenes (reach 7.5-15 m,
+#: lean 15-40 m: the highest recall at precision >= 0.55; docs/occlusion.md).
+MARKING_REACH_M = 12.5
+#: Height whose lean bounds where a building can hide ground (`lean_band`), metres. The
+#: city's buildings are 5-40 m tall, most of them low.
 LEAN_HEIGHT_M = 25.0
 #: With class probabilities, a pixel counts as a lane marking / an occluder above these.
 LANE_P = 0.2
