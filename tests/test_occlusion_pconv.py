@@ -225,3 +225,22 @@ def test_fine_tuning_starts_from_init_and_a_critic_adds_its_loss():
     assert np.isfinite(seg) and seg > 0
     _, plain = tr.train(samples, cfg, steps=2, init=start)
     assert "seg" not in plain["losses"][-1]
+
+
+def test_random_mode_scores_the_critic_on_orthographic_labels():
+    from types import SimpleNamespace
+
+    img = np.full((32, 32, 3), 90, np.uint8)
+    scene = SimpleNamespace(ortho_image=img, ortho_labels=np.zeros((32, 32), np.uint8))
+    sample = tr.random_sample(scene)
+    np.testing.assert_array_equal(sample.labels, scene.ortho_labels)
+    cfg = tr.TrainConfig(mode="random", batch=2, crop=32, net=dict(TINY), w_adv=0, w_seg=1.0)
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(5)
+        critic_net = torch.nn.Conv2d(3, 7, 1)
+    _, hist = tr.train([sample], cfg, steps=2, critic=critic_net)
+    assert np.isfinite(hist["losses"][-1]["seg"])
+    # A scene without labels gives the critic nothing to judge, and no NaN.
+    bare = tr.random_sample(SimpleNamespace(ortho_image=img))
+    _, hist = tr.train([bare], cfg, steps=2, critic=critic_net)
+    assert "seg" not in hist["losses"][-1] and np.isfinite(hist["losses"][-1]["hole"])

@@ -40,7 +40,8 @@ def register(cli: Any) -> None:
                    help="start from these inpainter weights (fine-tuning); recorded in the card")
     p.add_argument("--critic", default=None,
                    help="segmenter (name or file) whose cross-entropy against the ground labels "
-                        "inside the hole is added to the loss (paired mode)")
+                        "inside the hole is added to the loss (paired mode: the ground labels; "
+                        "random: the orthographic labels)")
     p.add_argument("--w-seg", type=float, default=0.5, help="weight of the critic's loss")
     p.add_argument("--scenes", type=int, default=None,
                    help="use only the first N scenes of each folder")

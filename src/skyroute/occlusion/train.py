@@ -128,9 +128,11 @@ def paired_sample(scene: Any, *, target: str = "ground") -> Sample:
 
 
 def random_sample(scene: Any) -> Sample:
-    """The unoccluded orthographic view, in and out (holes are drawn per crop)."""
+    """The unoccluded orthographic view, in and out (holes are drawn per crop); its labels
+    are what a segmentation critic is scored against."""
     ortho = np.asarray(scene.ortho_image)
-    return Sample(ortho, ortho)
+    labels = getattr(scene, "ortho_labels", None)
+    return Sample(ortho, ortho, labels=None if labels is None else np.asarray(labels, np.uint8))
 
 
 def make_batch(
@@ -232,10 +234,10 @@ def train(
         out = net(x, valid, gen, None if base is None else rgb_tensor(base))
         losses = reconstruction_losses(out, target, hole)
         loss = cfg.w_hole * losses["hole"] + cfg.w_valid * losses["valid"] + cfg.w_tv * losses["tv"]
-        if critic is not None and cfg.w_seg > 0:
+        lab = torch.from_numpy(labs.astype(np.int64))
+        lab[hole[:, 0] == 0] = 255  # judged inside the hole only
+        if critic is not None and cfg.w_seg > 0 and bool((lab != 255).any()):
             comp = out * hole + target * (1.0 - hole)
-            lab = torch.from_numpy(labs.astype(np.int64))
-            lab[hole[:, 0] == 0] = 255  # judged inside the hole only
             losses["seg"] = F.cross_entropy(critic(comp), lab, ignore_index=255)
             loss = loss + cfg.w_seg * losses["seg"]
         use_gan = cfg.w_adv > 0 and step >= gan_from
