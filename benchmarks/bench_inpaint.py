@@ -44,7 +44,7 @@ def main() -> None:
         print(f"{method:14s}" + "".join(f"{t:16.3f}" for t in row))
     t = time.perf_counter()
     net.inpaint(scene.image, masks["auto mask"], seed=0, samples=8)
-    print(f"pconv, 8 samples in one batch: {time.perf_counter() - t:.3f} s")
+    print(f"pconv, 8 samples (one call): {time.perf_counter() - t:.3f} s")
 
 
 if __name__ == "__main__":
