@@ -49,18 +49,23 @@ def paper_kernel(side: int, camera: Any) -> int:
     return max(1, k)
 
 
-def mask_variants(labels: np.ndarray, scene: Any) -> dict[str, np.ndarray]:
+def mask_variants(
+    labels: np.ndarray, scene: Any, probs: np.ndarray | None = None
+) -> dict[str, np.ndarray]:
     """Every mask of the experiment for one scene, in report order.
 
-    ``labels`` are the segmenter's labels of the perspective image (what the automated
-    masks are built from, as in the pipeline); ``scene`` gives the camera and the truth.
+    ``labels`` are the segmenter's labels of the perspective image, from which the paper's
+    masks are built (its rule: whole buildings near markings); ``probs``, its mean class
+    probabilities, from which skyroute's default masks are built, as in the pipeline
+    (labels when not given). ``scene`` gives the camera and the truth.
     """
     cam = scene.camera
     out = {"true": hidden_ground(scene)}
     for side in PAPER_KERNELS:
         out[f"paper-{side}"] = auto_mask(labels, kernel=paper_kernel(side, cam))
-    out["default"] = auto_mask(labels, camera=cam)
-    out["default+trees"] = auto_mask(labels, camera=cam, trees=True)
+    source = labels if probs is None else probs
+    out["default"] = auto_mask(source, camera=cam)
+    out["default+trees"] = auto_mask(source, camera=cam, trees=True)
     return out
 
 

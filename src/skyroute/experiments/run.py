@@ -129,7 +129,7 @@ def evaluate_scene(scene: Any, models: ExperimentModels, config: Config,
     seg = models.segmenter
     # The pipeline's first pass: labels for the automated masks (perceive does the same).
     pre = seg.predict(image, samples=min(config.samples, MASK_SAMPLES), seed=seed)
-    masks = masking.mask_variants(pre.labels, scene)
+    masks = masking.mask_variants(pre.labels, scene, pre.mean_probs)
     plan_label = models.planning_inpainter
     n_table = config.table_samples
 
