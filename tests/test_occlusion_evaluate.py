@@ -97,3 +97,23 @@ def test_segment_fills_pools_the_samples_of_several_fills():
     assert unc[:2].min() > 0  # they disagree: variance across fills shows up
     labels1, unc1 = segment_fills(seg, a[None], samples=4, seed=0)
     assert (labels1 == ROAD).all() and unc1.max() == 0
+
+
+def test_mask_figure_colours_hits_false_alarms_and_misses(tmp_path):
+    from PIL import Image
+
+    from skyroute.occlusion.figure import FALSE, HIT, MISSED, mask_figure, mask_tile
+
+    s = toy_scene()
+    mask = np.zeros((32, 32), bool)
+    mask[0:11, 0:16] = True  # rows 6-10 are hidden ground; rows 0-5 the building's footprint
+    tile = mask_tile(s.image, mask, s)
+    # Each tint pulls the pixel towards its colour's strongest channel.
+    assert np.argmax(tile[8, 4].astype(int) - s.image[8, 4]) == np.argmax(HIT)
+    assert np.argmax(tile[2, 4].astype(int) - s.image[2, 4]) == np.argmax(FALSE)
+    assert tile[12, 4, 1] > s.image[12, 4, 1]  # hidden road on row 12, missed: yellow
+    assert MISSED[1] > MISSED[2]
+    np.testing.assert_array_equal(tile[25], s.image[25])  # visible ground, unmasked: as is
+    mask_figure(s, {"mask": mask}, tmp_path / "m.png")
+    with Image.open(tmp_path / "m.png") as img:
+        assert img.width > 2 * 32

@@ -1,4 +1,4 @@
-"""The comparison figure of docs/occlusion.md: one scene, its hole, every inpainter."""
+"""The figures of docs/occlusion.md: one scene's masks against the truth, and its inpaintings."""
 
 from __future__ import annotations
 
@@ -10,8 +10,32 @@ import numpy as np
 
 from skyroute.classes import colorize
 from skyroute.occlusion.api import INPAINTERS, inpaint
-from skyroute.occlusion.evaluate import hidden_ground
+from skyroute.occlusion.evaluate import NAVIGABLE, hidden_ground
 from skyroute.occlusion.masks import auto_mask
+
+HIT, FALSE, MISSED = (40, 200, 60), (230, 40, 40), (250, 210, 0)
+
+
+def mask_tile(image: np.ndarray, mask: np.ndarray, scene: Any) -> np.ndarray:
+    """The photo tinted where a mask is right (green: over hidden ground), wrong (red:
+    over ground that is not hidden) and where it misses hidden road (yellow)."""
+    from skyroute.figures import overlay_mask
+
+    hidden = hidden_ground(scene)
+    road = hidden & NAVIGABLE[np.asarray(scene.ground_labels)]
+    out = overlay_mask(image, mask & hidden, HIT)
+    out = overlay_mask(out, mask & ~hidden, FALSE)
+    return overlay_mask(out, road & ~mask, MISSED)
+
+
+def mask_figure(scene: Any, masks: dict[str, np.ndarray], path: str | os.PathLike) -> None:
+    """One tile per mask (`mask_tile`) beside the photo, written as a PNG."""
+    from skyroute.figures import grid_picture
+    from skyroute.io.images import write_png
+
+    image = np.asarray(scene.image)
+    tiles = [("photo", image)] + [(name, mask_tile(image, m, scene)) for name, m in masks.items()]
+    write_png(path, grid_picture(tiles, columns=len(tiles), tile_side=320))
 
 
 def inpaint_figure(
@@ -24,15 +48,23 @@ def inpaint_figure(
     mask_source: str = "true",
     seed: int = 0,
 ) -> None:
-    """Row 1: input, hole, each method's fill, orthographic truth; row 2: segmentations."""
+    """Row 1: input, hole, each method's fill, orthographic truth; row 2: segmentations.
+
+    ``mask_source="auto"`` builds the hole as `evaluate_inpainters` does: from the
+    segmenter's probabilities when there is a segmenter, else from the true labels.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     image = np.asarray(scene.image)
-    hole = hidden_ground(scene) if mask_source == "true" else auto_mask(
-        scene.labels, camera=scene.camera, trees=True, vehicles=True)
+    if mask_source == "true":
+        hole = hidden_ground(scene)
+    else:
+        source = (scene.labels if segmenter is None
+                  else segmenter.predict(image, samples=8, seed=seed).mean_probs)
+        hole = auto_mask(source, camera=scene.camera, trees=True, vehicles=True)
     shown = np.where(hole[..., None], (0.5 * image + [127, 0, 0]).astype(np.uint8), image)
     panels = [("input + hole", shown)]
     for m in methods:
