@@ -244,3 +244,23 @@ def test_random_mode_scores_the_critic_on_orthographic_labels():
     bare = tr.random_sample(SimpleNamespace(ortho_image=img))
     _, hist = tr.train([bare], cfg, steps=2, critic=critic_net)
     assert "seg" not in hist["losses"][-1] and np.isfinite(hist["losses"][-1]["hole"])
+
+
+def test_navigable_loss_ignores_confusions_a_route_does_not_care_about():
+    from skyroute.classes import id_of
+
+    road, lane, side, grass = (id_of(n) for n in ("road", "lane_marking", "sidewalk",
+                                                   "vegetation"))
+    logits = torch.full((1, 7, 1, 3), -10.0)
+    logits[0, lane, 0, 0] = 10.0  # says marking where the truth is road: still navigable
+    logits[0, side, 0, 1] = 10.0  # says sidewalk where the truth is grass: still not
+    logits[0, road, 0, 2] = 10.0  # says road where the truth is grass: wrong
+    lab = torch.tensor([[[road, grass, grass]]])
+    per_pixel = [float(tr.navigable_loss(logits[..., i:i + 1], lab[..., i:i + 1]))
+                 for i in range(3)]
+    assert per_pixel[0] < 1e-3 and per_pixel[1] < 1e-3 and per_pixel[2] > 10
+    ignored = torch.tensor([[[road, grass, 255]]])
+    assert float(tr.navigable_loss(logits, ignored)) < 1e-3  # the wrong pixel is not judged
+    # The 7-class loss, by contrast, charges the harmless confusions too.
+    ce = torch.nn.functional.cross_entropy(logits[..., :2], lab[..., :2])
+    assert float(ce) > 10

@@ -43,6 +43,8 @@ def register(cli: Any) -> None:
                         "inside the hole is added to the loss (paired mode: the ground labels; "
                         "random: the orthographic labels)")
     p.add_argument("--w-seg", type=float, default=0.5, help="weight of the critic's loss")
+    p.add_argument("--w-nav", type=float, default=0.0,
+                   help="weight of the critic's navigable-or-not loss (default 0)")
     p.add_argument("--scenes", type=int, default=None,
                    help="use only the first N scenes of each folder")
     p.add_argument("--time-limit", type=float, default=None, metavar="MIN",
@@ -145,7 +147,8 @@ def _train(args: argparse.Namespace) -> int:
     net_cfg = {**DEFAULT_CONFIG, "base": None if args.base == "none" else args.base}
     cfg = tr.TrainConfig(mode=args.mode, target=args.target, epochs=args.epochs,
                          batch=args.batch, crop=args.crop, seed=args.seed, lr=args.lr,
-                         net=net_cfg, w_seg=args.w_seg if args.critic else 0.0)
+                         net=net_cfg, w_seg=args.w_seg if args.critic else 0.0,
+                         w_nav=args.w_nav if args.critic else 0.0)
     init = init_card = critic = None
     if args.init:
         from skyroute.io.weights import load_weights
@@ -161,7 +164,7 @@ def _train(args: argparse.Namespace) -> int:
                            if args.mode == "paired" else tr.random_sample(scene))
             seeds.append(-1 if scene.seed is None else int(scene.seed))
     command = _command(args, ["data", "out", "mode", "target", "base", "epochs", "steps",
-                              "batch", "crop", "seed", "lr", "init", "critic", "w_seg",
+                              "batch", "crop", "seed", "lr", "init", "critic", "w_seg", "w_nav",
                               "scenes", "time_limit", "val", "val_scenes", "threads"])
     card: dict[str, Any] = {
         "model": "pconv-unet inpainter (partial convolutions, Liu et al. 2018), GAN-trained",

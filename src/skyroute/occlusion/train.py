@@ -24,7 +24,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from skyroute.classes import id_of
+from skyroute.classes import id_of, navigable
 from skyroute.errors import SkyrouteError
 from skyroute.occlusion.inpainter import build
 from skyroute.occlusion.masks import auto_mask, random_mask
@@ -40,6 +40,7 @@ from skyroute.occlusion.pconv import (
 MODES = ("random", "paired")
 BUILDING = id_of("building")
 TREE = id_of("tree")
+NAVIGABLE = navigable()
 
 
 @dataclass
@@ -58,6 +59,7 @@ class TrainConfig:
     w_tv: float = 0.1
     w_adv: float = 0.05
     w_seg: float = 0.0
+    w_nav: float = 0.0
     gan_start: float = 0.2
     net: dict[str, Any] = field(default_factory=lambda: dict(DEFAULT_CONFIG))
 
@@ -193,10 +195,11 @@ def train(
     so that a run always leaves weights. ``checkpoint(state, history)`` is called every
     ``checkpoint_every`` steps. ``init`` starts from trained weights (fine-tuning).
 
-    ``critic`` (with ``cfg.w_seg`` > 0) is a frozen segmentation network, RGB in [0,1] to
-    class logits: its cross-entropy against the ground labels inside the hole is added to
-    the loss, so the fill is pushed to look like what is really there *to a segmenter*
-    (a task loss from skyroute's own network, not a pretrained perceptual one).
+    ``critic`` (with ``cfg.w_seg`` or ``cfg.w_nav`` > 0) is a frozen segmentation network,
+    RGB in [0,1] to class logits: its cross-entropy against the ground labels inside the
+    hole (and that of its navigable-or-not verdict, `navigable_loss`) is added to the loss,
+    so the fill is pushed to look like what is really there *to a segmenter* (a task loss
+    from skyroute's own network, not a pretrained perceptual one).
     """
     if cfg.mode not in MODES:
         raise SkyrouteError(f"unknown training mode {cfg.mode!r}; known: {', '.join(MODES)}")
@@ -236,10 +239,13 @@ def train(
         loss = cfg.w_hole * losses["hole"] + cfg.w_valid * losses["valid"] + cfg.w_tv * losses["tv"]
         lab = torch.from_numpy(labs.astype(np.int64))
         lab[hole[:, 0] == 0] = 255  # judged inside the hole only
-        if critic is not None and cfg.w_seg > 0 and bool((lab != 255).any()):
+        if critic is not None and (cfg.w_seg > 0 or cfg.w_nav > 0) \
+                and bool((lab != 255).any()):
             comp = out * hole + target * (1.0 - hole)
-            losses["seg"] = F.cross_entropy(critic(comp), lab, ignore_index=255)
-            loss = loss + cfg.w_seg * losses["seg"]
+            logits = critic(comp)
+            losses["seg"] = F.cross_entropy(logits, lab, ignore_index=255)
+            losses["nav"] = navigable_loss(logits, lab)
+            loss = loss + cfg.w_seg * losses["seg"] + cfg.w_nav * losses["nav"]
         use_gan = cfg.w_adv > 0 and step >= gan_from
         if use_gan:
             comp = out * hole + target * valid
@@ -282,6 +288,23 @@ def train(
     history["seconds"] = round(time.monotonic() - t0, 1)
     history["config"] = asdict(cfg)
     return _state(net), history
+
+
+def navigable_loss(logits: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
+    """Binary cross-entropy of the critic's P(navigable) against the labels' (255: ignored).
+
+    The planner's cost depends on little more than whether a pixel is navigable, so this is
+    the part of the critic's verdict that moves routes; the 7-class loss also asks for
+    sidewalk against grass under a tree, which no route cares about.
+    """
+    nav = torch.from_numpy(NAVIGABLE)
+    seen = labels != 255
+    log_p = torch.log_softmax(logits, 1)
+    log_nav = torch.logsumexp(log_p[:, nav], 1)
+    log_not = torch.logsumexp(log_p[:, ~nav], 1)
+    truth = nav[labels.clamp(max=len(nav) - 1)]
+    picked = torch.where(truth, log_nav, log_not)
+    return -(picked[seen]).mean()
 
 
 def _state(net: torch.nn.Module) -> dict[str, torch.Tensor]:
