@@ -264,3 +264,21 @@ def test_navigable_loss_ignores_confusions_a_route_does_not_care_about():
     # The 7-class loss, by contrast, charges the harmless confusions too.
     ce = torch.nn.functional.cross_entropy(logits[..., :2], lab[..., :2])
     assert float(ce) > 10
+
+
+def test_paired_sample_holes_choice():
+    from skyroute.world import make_scene
+
+    scene = make_scene(3, size=64)
+    both = tr.paired_sample(scene)
+    hidden = tr.paired_sample(scene, holes="hidden")
+    auto = tr.paired_sample(scene, holes="auto")
+    assert len(both.holes) == 2 and len(hidden.holes) == len(auto.holes) == 1
+    np.testing.assert_array_equal(hidden.holes[0], both.holes[0])
+    np.testing.assert_array_equal(auto.holes[0], both.holes[1])
+    from skyroute.classes import id_of
+
+    truth = scene.occluded & (scene.ground_labels != id_of("building"))
+    np.testing.assert_array_equal(hidden.holes[0], truth)
+    with pytest.raises(Exception, match="holes"):
+        tr.paired_sample(scene, holes="some")

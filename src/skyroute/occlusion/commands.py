@@ -28,6 +28,9 @@ def register(cli: Any) -> None:
     p.add_argument("--target", choices=("ground", "ortho"), default="ground",
                    help="paired only: the top-down view with tree canopy taken away (ground, "
                         "default) or the plain orthographic image (ortho)")
+    p.add_argument("--holes", choices=("both", "hidden", "auto"), default="both",
+                   help="paired only: train on the true hidden ground, the automated mask, "
+                        "or both (default)")
     p.add_argument("--epochs", type=int, default=40, help="crops per scene (default 40)")
     p.add_argument("--steps", type=int, default=None, help="exact step count (overrides --epochs)")
     p.add_argument("--batch", type=int, default=8)
@@ -160,15 +163,16 @@ def _train(args: argparse.Namespace) -> int:
     samples, seeds = [], []
     for folder in args.data:  # keep only the views training needs
         for scene in iter_scenes(folder, args.scenes):
-            samples.append(tr.paired_sample(scene, target=args.target)
+            samples.append(tr.paired_sample(scene, target=args.target, holes=args.holes)
                            if args.mode == "paired" else tr.random_sample(scene))
             seeds.append(-1 if scene.seed is None else int(scene.seed))
-    command = _command(args, ["data", "out", "mode", "target", "base", "epochs", "steps",
+    command = _command(args, ["data", "out", "mode", "target", "holes", "base", "epochs", "steps",
                               "batch", "crop", "seed", "lr", "init", "critic", "w_seg", "w_nav",
                               "scenes", "time_limit", "val", "val_scenes", "threads"])
     card: dict[str, Any] = {
         "model": "pconv-unet inpainter (partial convolutions, Liu et al. 2018), GAN-trained",
         "mode": args.mode,
+        "holes": args.holes if args.mode == "paired" else "random",
         "command": command,
         "data": {"folders": args.data, "scenes": len(samples),
                  "seeds": [min(seeds), max(seeds)]},

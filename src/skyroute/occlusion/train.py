@@ -108,7 +108,10 @@ def ground_view(
     return out
 
 
-def paired_sample(scene: Any, *, target: str = "ground") -> Sample:
+HOLES = ("both", "hidden", "auto")
+
+
+def paired_sample(scene: Any, *, target: str = "ground", holes: str = "both") -> Sample:
     """Perspective in, the view from straight above out; holes: the true hidden ground and
     the automated mask.
 
@@ -116,7 +119,10 @@ def paired_sample(scene: Any, *, target: str = "ground") -> Sample:
     vehicles as occluders) is what the pipeline gives the network: inside it the target is
     what a camera straight above sees (road, or the roof or car standing there). ``target``
     ``"ground"`` also takes tree canopy away (`ground_view`); ``"ortho"`` keeps it.
+    ``holes`` picks the candidate holes: ``"both"``, ``"hidden"`` or ``"auto"``.
     """
+    if holes not in HOLES:
+        raise SkyrouteError(f"unknown holes {holes!r}; known: {', '.join(HOLES)}")
     hidden = np.asarray(scene.occluded, bool) & (np.asarray(scene.ground_labels) != BUILDING)
     auto = auto_mask(scene.labels, camera=getattr(scene, "camera", None), trees=True,
                      vehicles=True)
@@ -125,8 +131,8 @@ def paired_sample(scene: Any, *, target: str = "ground") -> Sample:
         want = ground_view(want, np.asarray(scene.ortho_labels), np.asarray(scene.ground_labels))
     elif target != "ortho":
         raise SkyrouteError(f"unknown paired target {target!r}; known: ground, ortho")
-    return Sample(np.asarray(scene.image), want, (hidden, auto),
-                  np.asarray(scene.ground_labels, np.uint8))
+    chosen = {"both": (hidden, auto), "hidden": (hidden,), "auto": (auto,)}[holes]
+    return Sample(np.asarray(scene.image), want, chosen, np.asarray(scene.ground_labels, np.uint8))
 
 
 def random_sample(scene: Any) -> Sample:
