@@ -615,7 +615,8 @@ def _sections(ev, mask_sum, fill_sum, plan_sum, kernels, text, images, command):
     meta += [f"Note: {n}" for n in ev.notes]
     kern = (f"Kernels (pixels): the paper's 121 and 151 scaled to the camera at a reference "
             f"0.25 m/px ({kernels.get('paper-121', '-')} and {kernels.get('paper-151', '-')}); "
-            f"the geometry-derived default (widest road, 15 m) is {kernels.get('default', '-')}.")
+            f"the geometry-derived default (`MARKING_REACH_M` from the camera) is "
+            f"{kernels.get('default', '-')}.")
     return [
         ("Setting", [p for p in meta if p], []),
         ("Headline: planning with and without inpainting (mean + λ·U)",
