@@ -6,7 +6,10 @@ the occluder class (buildings; optionally tree canopy). What is left are the occ
 that lie over a road, the only places where inpainting can give the planner new road.
 
 The kernel size depends on the UAV altitude: `kernel_from_camera` derives it from the
-pinhole geometry (see docs/occlusion.md for the derivation).
+pinhole geometry (see docs/occlusion.md for the derivation). Two additions, both measured
+there: the mask can be built from a Bayesian segmentation's class probabilities (so that
+unsure occluder edges count), and with a camera a building counts only in the band its
+lean can cover (`lean_band`).
 """
 
 from __future__ import annotations
