@@ -200,3 +200,17 @@ def test_route_on_reuses_perception():
     b = route_on(p, START, GOAL, lam=1000.0)
     assert m.segmenter.calls == [6] and a.path.length < b.path.length
     assert a.perception is b.perception
+
+
+def test_automated_masks_are_filled_by_the_network_trained_for_them():
+    from skyroute.occlusion import load_inpainter
+    from skyroute.pipeline import pconv_weights
+
+    assert pconv_weights("auto") == pconv_weights("auto-trees-vehicles") == "auto"
+    assert pconv_weights(np.zeros((4, 4), bool)) == "default"
+    # Both are shipped, both paired-trained; they differ in the holes they learned from.
+    auto, manual = load_inpainter("auto"), load_inpainter("default")
+    assert auto.card["mode"] == manual.card["mode"] == "paired"
+    assert "--holes hidden" in manual.card["command"]
+    assert "--holes" not in auto.card["command"]  # both kinds of hole, the default
+    assert auto.card["sha256"] != manual.card["sha256"]

@@ -56,9 +56,22 @@ class Models:
         return out
 
 
+def pconv_weights(masker: Any) -> str:
+    """Which shipped pconv weights fill a mask: "auto" for an automated mask, "default" for a
+    hand-drawn one.
+
+    A hand-drawn mask marks hidden ground, and `inpainter-default` is trained on exactly that.
+    An automated mask also covers roofs over their own footprints, where painting ground
+    would open false shortcuts, and `inpainter-auto` is trained on both kinds of hole
+    (docs/occlusion.md).
+    """
+    return "auto" if isinstance(masker, str) else "default"
+
+
 def load_models(inpainter: str = "pconv", *, segmenter_name: str = "default",
-                inpainter_name: str = "default") -> Models:
-    """Load the segmenter, and the pconv network when `inpainter` is "pconv"."""
+                inpainter_name: str = "auto") -> Models:
+    """Load the segmenter, and the pconv network when `inpainter` is "pconv" (by default the
+    one for automated masks, `pconv_weights`)."""
     from skyroute.perception import load_segmenter
 
     models = Models(segmenter=load_segmenter(segmenter_name))
@@ -214,11 +227,11 @@ def perceive(
 
         timings["import_torch"] = time.perf_counter() - t
         t = time.perf_counter()
-        models = load_models(inpainter)
+        models = load_models(inpainter, inpainter_name=pconv_weights(masker))
     elif inpainter == "pconv" and models.inpainter is None:
         from skyroute.occlusion import load_inpainter
 
-        models.inpainter = load_inpainter()
+        models.inpainter = load_inpainter(pconv_weights(masker))
     timings["load_models"] = time.perf_counter() - t
     seg = models.segmenter
     mask = np.zeros(image.shape[:2], dtype=bool)

@@ -24,9 +24,9 @@ class ExperimentModels:
     Attributes
     ----------
     segmenter : the Bayesian segmenter (`Segmenter.predict` contract of docs/interfaces.md).
-    inpainters : pconv networks by label, e.g. ``{"pconv": ..., "pconv-random": ...}``; the
-        first one is the pipeline's default (``inpainter-default``). May be empty, in which
-        case the inpainted routes use `fallback`.
+    inpainters : pconv networks by label, e.g. ``{"pconv (auto)": ..., "pconv (random)":
+        ...}``; the first one is what the pipeline fills automated masks with
+        (``inpainter-auto``). May be empty, in which case the inpainted routes use `fallback`.
     fallback : classical inpainter used for "with inpainting" when no pconv weights exist.
     """
 
@@ -52,13 +52,12 @@ class ExperimentModels:
 
 
 def inpainter_label(card: dict | None, name: str) -> str:
-    """Report label of a pconv weight file: ``pconv (MODE)`` from its card's training mode."""
-    mode = (card or {}).get("mode")
-    return f"pconv ({mode})" if mode else f"pconv ({name})"
+    """Report label of a pconv weight file: ``pconv (NAME)``, e.g. ``pconv (auto)``."""
+    return f"pconv ({name})"
 
 
 def load_experiment_models() -> ExperimentModels:
-    """The shipped segmenter and every shipped pconv inpainter (default first).
+    """The shipped segmenter and every shipped pconv inpainter (the pipeline's first).
 
     A missing segmenter is an error (nothing can be measured without it); missing pconv
     weights only drop pconv from the comparison.
@@ -74,10 +73,12 @@ def load_experiment_models() -> ExperimentModels:
     except ImportError:  # the package may not re-export it yet
         from skyroute.perception.predict import load_segmenter
 
+    from skyroute.pipeline import pconv_weights
+
     models = ExperimentModels(segmenter=load_segmenter("default"))
-    names = ["inpainter-default"] + sorted(
-        p.stem for p in WEIGHTS_DIR.glob("inpainter-*.safetensors")
-        if p.stem != "inpainter-default")
+    first = f"inpainter-{pconv_weights('auto')}"  # what the pipeline fills its masks with
+    names = [first] + sorted(p.stem for p in WEIGHTS_DIR.glob("inpainter-*.safetensors")
+                             if p.stem != first)
     from skyroute.occlusion import load_inpainter
 
     for name in names:
