@@ -23,6 +23,7 @@ import numpy as np
 
 from skyroute.classes import NUM_CLASSES, id_of
 from skyroute.errors import SkyrouteError
+from skyroute.world.camera import Camera
 
 #: How far from a lane marking hidden road may lie, metres: half the widest road of the
 #: synthetic city (15 m kerb to kerb) plus 5 m for markings off the road's centre or broken
@@ -39,22 +40,25 @@ OCCLUDER_P = 0.05
 PAPER_KERNEL = 151
 
 
-def _geometry(camera: Any) -> tuple[float, int, float]:
-    """``(altitude_m, size, metres_per_pixel)`` of a Camera or a dict of the same keys."""
+def _camera(camera: Any) -> Camera:
+    """A `Camera` from a Camera, or from anything with ``altitude_m``, ``size`` and
+    ``metres_per_pixel`` (a dict or an object), so that the lean geometry lives in one place."""
+    if isinstance(camera, Camera):
+        return camera
     get = camera.get if isinstance(camera, dict) else lambda k, d=None: getattr(camera, k, d)
     try:
-        return float(get("altitude_m")), int(get("size")), float(get("metres_per_pixel"))
+        return Camera.from_gsd(float(get("altitude_m")), float(get("metres_per_pixel")),
+                               int(get("size")))
     except (TypeError, ValueError):
         raise SkyrouteError(
             "camera needs altitude_m, size and metres_per_pixel for the mask geometry"
         ) from None
 
 
-def _lean_scale(altitude: float, height_m: float) -> float:
-    """How far a point ``height_m`` tall leans, per pixel of distance from the image centre."""
-    if not altitude > height_m >= 0:
-        raise SkyrouteError(f"height {height_m} m must be in [0, altitude {altitude} m)")
-    return height_m / (altitude - height_m)
+def _check_height(height_m: float) -> float:
+    if not height_m >= 0:
+        raise SkyrouteError(f"lean height must be >= 0 metres, got {height_m}")
+    return float(height_m)
 
 
 def kernel_from_camera(
@@ -85,14 +89,11 @@ def kernel_from_camera(
     lean_height_m
         Height whose lean is added to the half side, metres (default 0: none).
     """
-    altitude, size, mpp = _geometry(camera)
-    if not (mpp > 0 and size > 0 and reach_m > 0):
-        raise SkyrouteError(
-            f"camera geometry does not allow a kernel: {mpp} m/px, size {size}, "
-            f"reach {reach_m} m"
-        )
-    lean_px = math.sqrt(2.0) * size / 2.0 * _lean_scale(altitude, lean_height_m)
-    half = math.ceil(reach_m / mpp + lean_px - 1e-9)
+    cam = _camera(camera)
+    if not reach_m > 0:
+        raise SkyrouteError(f"reach must be > 0 metres, got {reach_m}")
+    lean_px = cam.max_lean_px(_check_height(lean_height_m))
+    half = math.ceil(reach_m / cam.metres_per_pixel + lean_px - 1e-9)
     return 2 * half + 1
 
 
@@ -107,17 +108,16 @@ def lean_band(occluder: np.ndarray, camera: Any, height_m: float = LEAN_HEIGHT_M
     ones lose the far end of their lean.
     """
     occluder = np.asarray(occluder, bool)
-    altitude, size, _ = _geometry(camera)
+    cam = _camera(camera)
     h, w = occluder.shape
-    if (h, w) != (size, size):
-        raise SkyrouteError(f"the camera is for {size}x{size} images, the labels are {w}x{h}")
-    scale = _lean_scale(altitude, height_m)
+    if (h, w) != (cam.size, cam.size):
+        raise SkyrouteError(
+            f"the camera is for {cam.size}x{cam.size} images, the labels are {w}x{h}")
     idx = np.flatnonzero(occluder)
-    if idx.size == 0 or scale == 0:
+    if idx.size == 0 or _check_height(height_m) == 0:
         return np.zeros_like(occluder)
-    k = size / 2.0 - 0.5  # pixel-centre coordinate of the optical axis
     r0, c0 = np.divmod(idx, w)
-    dr, dc = (r0 - k) * scale, (c0 - k) * scale  # the lean at each pixel (Camera.lean_px)
+    dr, dc = cam.lean_px(height_m, r0, c0)  # how far a point that tall leans, per pixel
     length = np.hypot(dr, dc)
     ur, uc = dr / np.maximum(length, 1e-9), dc / np.maximum(length, 1e-9)
     out_of = np.zeros(idx.size, bool)
