@@ -25,22 +25,13 @@ from skyroute.experiments import masking, report
 from skyroute.experiments import planning as xplan
 from skyroute.experiments.common import ExperimentModels, summarize
 from skyroute.experiments.run import Config, check_seeds
+from skyroute.perception.predict import Prediction  # the real result type
 from skyroute.world import make_scene
 
 SIZE = 96
 SEEDS = (200_000, 200_001)
 LAMS = (0.0, 5.0, 50.0)
 SAMPLES = 3
-
-
-@dataclass
-class _Prediction:
-    mean_probs: np.ndarray
-    labels: np.ndarray
-    uncertainty: np.ndarray
-    entropy: np.ndarray
-    mutual_information: np.ndarray
-    sample_probs: np.ndarray | None = None
 
 
 class ColourSegmenter:
@@ -68,7 +59,7 @@ class ColourSegmenter:
         sp = np.stack(sp).astype(np.float32)
         mean = sp.mean(0)
         ent = -(mean * np.log(np.clip(mean, 1e-12, 1))).sum(0).astype(np.float32)
-        return _Prediction(mean, mean.argmax(0).astype(np.uint8),
+        return Prediction(mean, mean.argmax(0).astype(np.uint8),
                            sp.var(0).mean(0).astype(np.float32), ent, ent,
                            sp if keep_samples else None)
 
@@ -264,7 +255,7 @@ def test_cvar_map_equals_the_pipelines_over_samples():
     logits = rng.normal(size=(6, NUM_CLASSES, 12, 12))
     sp = (np.exp(logits) / np.exp(logits).sum(1, keepdims=True)).astype(np.float32)
     mean = sp.mean(0)
-    pred = _Prediction(mean, mean.argmax(0).astype(np.uint8),
+    pred = Prediction(mean, mean.argmax(0).astype(np.uint8),
                        sp.var(0).mean(0).astype(np.float32), mean[0], mean[0], sp)
     per = Perception(image=np.zeros((12, 12, 3), np.uint8), mask=np.zeros((12, 12), bool),
                      inpainted=np.zeros((12, 12, 3), np.uint8), prediction=pred,

@@ -9,21 +9,10 @@ probabilities, labels and uncertainty relate exactly as the contract says.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from skyroute.classes import NUM_CLASSES, colorize, id_of, palette
-
-
-@dataclass
-class FakePrediction:
-    mean_probs: np.ndarray
-    labels: np.ndarray
-    uncertainty: np.ndarray
-    entropy: np.ndarray
-    mutual_information: np.ndarray
-    sample_probs: np.ndarray | None
+from skyroute.perception.predict import Prediction  # the real result type
 
 
 class FakeSegmenter:
@@ -49,7 +38,7 @@ class FakeSegmenter:
         np.put_along_axis(sp, ids[:, None], 1.0, axis=1)
         mean = sp.mean(0)
         ent = -(mean * np.log(np.clip(mean, 1e-12, 1))).sum(0)
-        return FakePrediction(
+        return Prediction(
             mean_probs=mean, labels=mean.argmax(0).astype(np.uint8),
             uncertainty=sp.var(0).mean(0).astype(np.float32), entropy=ent.astype(np.float32),
             mutual_information=ent.astype(np.float32),
