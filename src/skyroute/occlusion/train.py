@@ -242,19 +242,18 @@ def train(
         base = base_fill(imgs, holes, net.base)
         out = net(x, valid, gen, None if base is None else rgb_tensor(base))
         losses = reconstruction_losses(out, target, hole)
+        comp = out * hole + target * valid  # what the critic and the discriminator judge
         loss = cfg.w_hole * losses["hole"] + cfg.w_valid * losses["valid"] + cfg.w_tv * losses["tv"]
-        lab = torch.from_numpy(labs.astype(np.int64))
-        lab[hole[:, 0] == 0] = 255  # judged inside the hole only
-        if critic is not None and (cfg.w_seg > 0 or cfg.w_nav > 0) \
-                and bool((lab != 255).any()):
-            comp = out * hole + target * (1.0 - hole)
-            logits = critic(comp)
-            losses["seg"] = F.cross_entropy(logits, lab, ignore_index=255)
-            losses["nav"] = navigable_loss(logits, lab)
-            loss = loss + cfg.w_seg * losses["seg"] + cfg.w_nav * losses["nav"]
+        if critic is not None and (cfg.w_seg > 0 or cfg.w_nav > 0):
+            lab = torch.from_numpy(labs.astype(np.int64))
+            lab[hole[:, 0] == 0] = 255  # judged inside the hole only
+            if bool((lab != 255).any()):  # a batch without labels gives the critic nothing
+                logits = critic(comp)
+                losses["seg"] = F.cross_entropy(logits, lab, ignore_index=255)
+                losses["nav"] = navigable_loss(logits, lab)
+                loss = loss + cfg.w_seg * losses["seg"] + cfg.w_nav * losses["nav"]
         use_gan = cfg.w_adv > 0 and step >= gan_from
         if use_gan:
-            comp = out * hole + target * valid
             adv = ((disc(comp, hole) - 1.0) ** 2).mean()
             losses["adv"] = adv
             loss = loss + cfg.w_adv * adv
