@@ -121,6 +121,11 @@ def _set(values: Sequence[float]) -> str:
     return "{" + ", ".join(f"{v:g}" for v in values) + "}"
 
 
+def _over_lams(rows: dict, lams, key: str) -> float:
+    """Mean of one summary column over a set of λ (rows keyed by λ)."""
+    return float(np.mean([rows[lam][key] for lam in lams]))
+
+
 def _signed(v: float) -> str:
     return f"{v:+.3f}" if _ok(v) else "-"
 
@@ -285,10 +290,10 @@ def findings(mask_sum: list[dict], fill_sum: list[dict], plan_sum: list[dict],
             f"{_signed(d_mean)} on average (paired by scene, pair and λ over {pooled.size} "
             f"routes; Wilcoxon signed-rank {_p(p)}); the inpainted mean was the lower one "
             f"at {len(lower)} of {len(paper)} λ values. So {verdict}.")
-        r_none = float(np.mean([none_mv[lam]["regret_mean"] for lam in paper]))
-        r_inp = float(np.mean([inp_mv[lam]["regret_mean"] for lam in paper]))
-        o_none = float(np.mean([none_mv[lam]["offroad_mean"] for lam in paper]))
-        o_inp = float(np.mean([inp_mv[lam]["offroad_mean"] for lam in paper]))
+        r_none, r_inp = _over_lams(none_mv, paper, "regret_mean"), _over_lams(
+            inp_mv, paper, "regret_mean")
+        o_none, o_inp = _over_lams(none_mv, paper, "offroad_mean"), _over_lams(
+            inp_mv, paper, "offroad_mean")
         out.append(
             f"**Planning: regret and off-road share.** Mean regret (true cost over the optimal "
             f"true cost; 1 is perfect), averaged over the paper's λ: {fmt(r_none)} raw, "
@@ -361,8 +366,8 @@ def findings(mask_sum: list[dict], fill_sum: list[dict], plan_sum: list[dict],
             continue
         d = paired_differences(routes, "surprise", "none", other)
         pooled = np.concatenate([d.get(("mean-var", lam), np.zeros(0)) for lam in lam_o])
-        reg = float(np.mean([sel[lam]["regret_mean"] for lam in lam_o]))
-        reg0 = float(np.mean([none_mv[lam]["regret_mean"] for lam in lam_o]))
+        reg = _over_lams(sel, lam_o, "regret_mean")
+        reg0 = _over_lams(none_mv, lam_o, "regret_mean")
         out.append(
             f"**Planning: {other}.** Planned on the image inpainted with the tree-canopy "
             f"mask, a route's surprise changed by "
