@@ -245,6 +245,56 @@ def test_bad_training_settings_are_clear_errors(tmp_path):
         train_segmenter(one, tmp_path / "m.safetensors", config=tiny_config())
 
 
+def add_ground(root, hidden_rows=slice(0, 8)):
+    """Make a folder synthetic-like: ground_labels with the squares' top rows hidden road,
+    and occluded/ masks marking them."""
+    (root / "ground_labels").mkdir()
+    (root / "occluded").mkdir()
+    for p in sorted((root / "labels").iterdir()):
+        lab = np.asarray(Image.open(p)).copy()
+        occ = np.zeros(lab.shape, np.uint8)
+        rows, cols = np.nonzero(lab == 5)
+        r0 = rows.min()
+        band = (slice(r0, r0 + 4), slice(cols.min(), cols.max() + 1))
+        occ[band] = 255
+        lab[band] = 0  # under the top of the square lies road
+        Image.fromarray(lab).save(root / "ground_labels" / p.name)
+        Image.fromarray(occ).save(root / "occluded" / p.name)
+    return root
+
+
+def test_amodal_training_reads_ground_labels_and_scores_hidden_ground(tmp_path):
+    data = add_ground(make_folder(tmp_path / "train", n=4))
+    val = add_ground(make_folder(tmp_path / "val", n=2, seed=5))
+    folder = open_folder(data, "ground_labels")
+    _, ground = folder.load(0)
+    _, seen = open_folder(data).load(0)
+    occ = folder.load_occluded(0)
+    assert occ.any() and (ground[occ] == 0).all() and (seen[occ] == 5).all()
+    out = tmp_path / "amodal.safetensors"
+    card = train_segmenter(data, out, val=val,
+                           config=tiny_config(target="ground_labels", hidden_weight=3.0),
+                           net_config=TINY, progress=False, log=lambda m: None)
+    assert card["kind"] == "amodal" and card["target"] == "ground_labels"
+    assert card["training"]["hidden_weight"] == 3.0
+    hist = card["history"]
+    assert all(0.0 <= h["val_hidden_nav_iou"] <= 1.0 for h in hist)
+    assert card["metrics"]["val_hidden_nav_iou"] in [h["val_hidden_nav_iou"] for h in hist]
+    with pytest.raises(SkyrouteError, match="no ground_labels/"):
+        open_folder(make_folder(tmp_path / "plain", n=1), "ground_labels")
+    with pytest.raises(SkyrouteError, match="hidden_weight"):
+        train_segmenter(data, out, config=tiny_config(hidden_weight=0.0))
+
+
+def test_augmentation_moves_an_extra_map_with_the_labels():
+    rng_a, rng_b = np.random.default_rng(4), np.random.default_rng(4)
+    labels = np.random.default_rng(1).integers(0, NUM_CLASSES, (40, 40)).astype(np.uint8)
+    image = np.random.default_rng(2).integers(0, 256, (40, 40, 3)).astype(np.uint8)
+    img, lab, extra = augment_crop(image, labels, 16, rng_a, extra=labels)
+    img2, lab2 = augment_crop(image, labels, 16, rng_b)
+    assert torch.equal(extra, lab) and torch.equal(lab, lab2) and torch.equal(img, img2)
+
+
 # -- CLI ----------------------------------------------------------------------------------------
 def test_cli_trains_and_evaluates(tmp_path, capsys):
     data = make_folder(tmp_path / "train", n=4)
@@ -276,3 +326,29 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
     rc = main(["evaluate", "segment", "--data", str(tmp_path), "--weights",
                str(tmp_path / "none.safetensors"), "--quiet"])
     assert rc == 2 and "weights file not found" in capsys.readouterr().err
+
+
+def test_context_blocks_grow_a_trained_network_without_changing_it(tmp_path):
+    from dataclasses import replace
+
+    from skyroute.perception.network import SegNet
+
+    data = make_folder(tmp_path / "train", n=4)
+    first = tmp_path / "first.safetensors"
+    train_segmenter(data, first, config=tiny_config(epochs=1, steps_per_epoch=1,
+                                                    calibrate=False),
+                    net_config=TINY, progress=False, log=lambda m: None)
+    small = load_segmenter(first).net
+    big = SegNet(replace(TINY, context_blocks=2)).eval()
+    missing, unexpected = big.load_state_dict(small.state_dict(), strict=False)
+    assert missing and all(k.startswith("context.") for k in missing) and not unexpected
+    x = torch.rand(1, 3, 32, 32)
+    with torch.inference_mode():
+        assert torch.allclose(small(x, p=0.0), big(x, p=0.0), atol=1e-6)
+    # and training from it records the grown config
+    card = train_segmenter(data, tmp_path / "grown.safetensors",
+                           config=tiny_config(epochs=1, steps_per_epoch=1, calibrate=False),
+                           net_config=replace(TINY, context_blocks=2), init=first,
+                           progress=False, log=lambda m: None)
+    assert card["config"]["context_blocks"] == 2
+    assert load_segmenter(tmp_path / "grown.safetensors").net.config.context_blocks == 2

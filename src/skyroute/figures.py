@@ -158,19 +158,33 @@ def grid_picture(tiles: Sequence[tuple[str, np.ndarray]], columns: int = 3,
 
 def panels_picture(image: np.ndarray, mask: np.ndarray | None, inpainted: np.ndarray,
                    labels: np.ndarray, uncertainty: np.ndarray, cost: np.ndarray,
-                   cells: np.ndarray, *, title_suffix: str = "") -> np.ndarray:
-    """panels.png: the six stages of the pipeline side by side (the paper's Fig. 2)."""
+                   cells: np.ndarray, *, title_suffix: str = "", mode: str = "inpaint",
+                   visible_labels: np.ndarray | None = None) -> np.ndarray:
+    """panels.png: the stages of the pipeline side by side (the paper's Fig. 2).
+
+    Only the stages of the perception `mode` are drawn: inpaint shows the mask and the fill,
+    amodal the visible labels and the hidden-ground estimate (`mask`), raw neither.
+    """
     mask = np.zeros(image.shape[:2], bool) if mask is None else mask
     u_max = float(np.nanmax(uncertainty)) if np.isfinite(uncertainty).any() else 0.0
     finite = np.isfinite(cost)
     cmin = float(cost[finite].min()) if finite.any() else 1.0
     cmax = float(cost[finite].max()) if finite.any() else 1.0
     cost_tile = draw_routes(colour_scalar(cost, log=cmin > 0), [cells])
-    tiles = [
-        ("input", image),
-        (f"mask ({100 * mask.mean():.1f}% of pixels)", overlay_mask(image, mask)),
-        ("inpainted" + title_suffix, inpainted),
-        ("segmentation (MC mean)", colorize(labels)),
+    tiles = [("input", image)]
+    if mode == "inpaint":
+        tiles += [(f"mask ({100 * mask.mean():.1f}% of pixels)", overlay_mask(image, mask)),
+                  ("inpainted" + title_suffix, inpainted),
+                  ("segmentation (MC mean)", colorize(labels))]
+    elif mode == "amodal":
+        if visible_labels is not None:
+            tiles.append(("what the camera sees", colorize(visible_labels)))
+        tiles += [(f"hidden ground ({100 * mask.mean():.1f}% of pixels)",
+                   overlay_mask(image, mask)),
+                  ("ground under everything" + title_suffix, colorize(labels))]
+    else:
+        tiles.append(("segmentation" + title_suffix, colorize(labels)))
+    tiles += [
         (f"uncertainty U (0 to {u_max:.3g})", colour_scalar(uncertainty, 0.0, u_max or None)),
         (f"cost {cmin:.3g} to {cmax:.3g} (log), route", cost_tile),
     ]

@@ -1,12 +1,18 @@
 """From one drone photo to a risk-aware route: the only place that knows the order.
 
-    image ─► segment (few MC samples) ─► auto mask ─► inpaint ─► segment (MC, n samples)
-          ─► cost map Ĉ = C(label) + λ·U (or CVaR over the samples) ─► optimal grid search
+Three perception modes give the same `Prediction` of the ground (DESIGN.md):
 
-`perceive` runs the networks once; `route_on` plans on its result for any start, goal and λ;
-`plan_route` is both in one call and `plan_routes` plans many pairs and λ values on one
-perception (one multi-goal search per source and λ). Heavy modules are imported inside the
-functions so that importing this module (and `skyroute --help`) stays fast.
+    amodal:  segment the ground under everything (one network, MC samples)
+    inpaint: segment ─► auto mask ─► inpaint ─► segment (MC, n samples)   (the paper)
+    raw:     segment the photo as it is (MC, n samples)                   (its baseline)
+
+then the cost map (Eq. 1 `C(label) + λ·U`, the expected class cost `Σ p_k C_k + λ·U`, or
+CVaR over the samples) and the exact optimal grid search. `perceive` runs the networks
+once; `route_on` plans on its result for any start, goal and λ; `plan_route` is both in one
+call and `plan_routes` plans many pairs and λ values on one perception (one multi-goal
+search per source and λ). A new perception mode is one function and one
+`register_perception` call. Heavy modules are imported inside the functions so that
+importing this module (and `skyroute --help`) stays fast.
 """
 
 from __future__ import annotations
@@ -23,17 +29,20 @@ import numpy as np
 from skyroute.classes import NAMES, navigable
 from skyroute.errors import SkyrouteError
 
-#: Default risk weight λ of Eq. 1. U (variance of probabilities averaged over the classes)
-#: is small with the shipped segmenter (512² test city: median 7e-8, 90th percentile 3e-4,
-#: 99th 4e-3), so λ must be in the thousands to weigh against the class costs 1 and 10.
-#: Chosen on validation scenes (seeds 100010-100040, 10 pairs each; docs/pipeline.md):
-#: mean regret fell from 1.66-1.69 at λ = 0 to 1.22-1.25 for λ in 10³-10⁵, and at 10⁴
-#: median regret was lowest and surprise about 0.
+#: Default risk weight λ. U (variance of probabilities averaged over the classes) is small,
+#: so λ must be in the thousands to weigh against the class costs 1 and 10.
+#: Chosen on validation scenes (docs/pipeline.md, "Choosing the defaults").
 DEFAULT_LAMBDA = 10000.0
-#: MC samples of the first segmentation, whose labels only feed the auto mask.
+#: MC samples of the first segmentation, whose labels only feed the auto mask, and of the
+#: visible-label segmentation beside the amodal one (the hidden-ground estimate).
 MASK_SAMPLES = 2
-RISKS = ("mean-var", "cvar")
+RISKS = ("mean-var", "expected", "cvar")
 MASKERS = ("auto", "auto-trees", "auto-vehicles", "auto-trees-vehicles")
+#: Default perception and risk measure, chosen on validation scenes (docs/pipeline.md).
+DEFAULT_PERCEPTION = "amodal"
+DEFAULT_RISK = "mean-var"
+#: The fill of `perception="inpaint"` when no inpainter is named.
+DEFAULT_INPAINTER = "pconv"
 Progress = Callable[[str], None]
 
 
@@ -44,11 +53,13 @@ class Models:
 
     segmenter: Any = None
     inpainter: Any = None
+    amodal: Any = None
 
     def cards(self) -> dict[str, dict]:
         """Short model cards (name, version, checksum, …) for summary files."""
         out = {}
-        for key, model in (("segmenter", self.segmenter), ("inpainter", self.inpainter)):
+        for key, model in (("segmenter", self.segmenter), ("inpainter", self.inpainter),
+                           ("amodal", self.amodal)):
             card = getattr(model, "card", None) if model is not None else None
             if isinstance(card, dict):
                 out[key] = {k: v for k, v in card.items()
@@ -69,9 +80,10 @@ def pconv_weights(masker: Any) -> str:
 
 
 def load_models(inpainter: str = "pconv", *, segmenter_name: str = "default",
-                inpainter_name: str = "auto") -> Models:
-    """Load the segmenter, and the pconv network when `inpainter` is "pconv" (by default the
-    one for automated masks, `pconv_weights`)."""
+                inpainter_name: str = "auto", amodal: bool = False,
+                amodal_name: str = "amodal") -> Models:
+    """Load the segmenter, the pconv network when `inpainter` is "pconv" (by default the
+    one for automated masks, `pconv_weights`), and the amodal network when `amodal`."""
     from skyroute.perception import load_segmenter
 
     models = Models(segmenter=load_segmenter(segmenter_name))
@@ -79,6 +91,8 @@ def load_models(inpainter: str = "pconv", *, segmenter_name: str = "default",
         from skyroute.occlusion import load_inpainter
 
         models.inpainter = load_inpainter(inpainter_name)
+    if amodal:
+        models.amodal = load_segmenter(amodal_name)
     return models
 
 
@@ -86,8 +100,11 @@ def load_models(inpainter: str = "pconv", *, segmenter_name: str = "default",
 class Perception:
     """What the networks saw: everything the planner needs, for any start, goal and λ.
 
-    `mask` is all False and `inpainted` is the input when no inpainting was done (the
-    paper's baseline). `prediction` is the segmenter's `Prediction` of `inpainted`.
+    `prediction` is the `Prediction` of the ground that routes are planned on. `perception`
+    names the mode. With "inpaint", `mask` is the inpainted region and `prediction` the
+    segmentation of `inpainted`. With "amodal", `mask` is the hidden-ground estimate (where
+    the ground label differs from the label of what is seen, `visible`) and `inpainted` is
+    the input. With "raw", `mask` is all False and `inpainted` is the input.
     """
 
     image: np.ndarray
@@ -100,6 +117,8 @@ class Perception:
     seed: int
     timings: dict[str, float]
     models: dict[str, dict] = field(default_factory=dict)
+    perception: str = "inpaint"
+    visible: Any = None
 
 
 @dataclass(frozen=True)
@@ -167,12 +186,44 @@ def check_cell(cell: Sequence[int], shape: tuple[int, int], what: str) -> tuple[
     return r, c
 
 
-def _check_options(inpainter: str, masker, risk: str, samples: int) -> None:
+def resolve_perception(perception: str | None, inpainter: str | None) -> tuple[str, str]:
+    """`(mode, inpainter)` from what a caller gave.
+
+    No mode: an inpainter of "none" means raw (as before modes existed), any other named
+    inpainter means inpaint, and nothing at all means `DEFAULT_PERCEPTION`. The inpainter
+    is "none" for every mode but inpaint, whose fill defaults to `DEFAULT_INPAINTER`.
+
+    Examples
+    --------
+    >>> resolve_perception(None, None)
+    ('amodal', 'none')
+    >>> resolve_perception(None, "none"), resolve_perception("inpaint", None)
+    (('raw', 'none'), ('inpaint', 'pconv'))
+    """
     from skyroute.occlusion import INPAINTERS
 
-    if inpainter != "none" and inpainter not in INPAINTERS:
+    if inpainter is not None and inpainter != "none" and inpainter not in INPAINTERS:
         raise SkyrouteError(
             f"unknown inpainter {inpainter!r}; known: none, {', '.join(INPAINTERS)}")
+    if perception is None:
+        if inpainter is None:
+            perception = DEFAULT_PERCEPTION
+        else:
+            perception = "raw" if inpainter == "none" else "inpaint"
+    if perception not in PERCEPTIONS:
+        raise SkyrouteError(
+            f"unknown perception {perception!r}; known: {', '.join(PERCEPTIONS)}")
+    if perception == "inpaint":
+        if inpainter == "none":
+            raise SkyrouteError("perception 'inpaint' needs an inpainter other than 'none'")
+        return perception, inpainter or DEFAULT_INPAINTER
+    if inpainter not in (None, "none"):
+        raise SkyrouteError(f"an inpainter ({inpainter!r}) is only used with perception "
+                            f"'inpaint', not {perception!r}")
+    return perception, "none"
+
+
+def _check_options(masker, risk: str, samples: int) -> None:
     if isinstance(masker, str) and masker not in MASKERS:
         raise SkyrouteError(f"unknown masker {masker!r}; known: {', '.join(MASKERS)}")
     if risk not in RISKS:
@@ -184,11 +235,126 @@ def _check_options(inpainter: str, masker, risk: str, samples: int) -> None:
 # --------------------------------------------------------------------------- stages
 
 
+@dataclass
+class _Stage:
+    """What a perception mode is given, and the timings it fills in."""
+
+    image: np.ndarray
+    models: Models
+    samples: int
+    seed: int
+    keep_samples: bool
+    masker: str | np.ndarray
+    inpainter: str
+    camera: Any
+    kernel: int | None
+    say: Progress
+    timings: dict[str, float]
+
+    def timed(self, name: str, fn: Callable[[], Any]) -> Any:
+        t = time.perf_counter()
+        out = fn()
+        self.timings[name] = time.perf_counter() - t
+        return out
+
+
+#: mode -> (function(stage) -> (mask, inpainted, prediction, visible, masker name),
+#:          models it needs: a subset of {"segmenter", "inpainter", "amodal"})
+_PERCEPTIONS: dict[str, tuple[Callable[[_Stage], tuple], frozenset[str]]] = {}
+PERCEPTIONS: tuple[str, ...] = ()
+
+
+def register_perception(name: str, needs: Sequence[str]):
+    """Add a perception mode: a function of the stage returning
+    `(mask, inpainted, prediction, visible, masker_name)`, and the models it needs."""
+    def add(fn):
+        global PERCEPTIONS
+        _PERCEPTIONS[name] = (fn, frozenset(needs))
+        PERCEPTIONS = tuple(_PERCEPTIONS)
+        return fn
+    return add
+
+
+@register_perception("amodal", ("amodal", "segmenter"))
+def _perceive_amodal(st: _Stage) -> tuple:
+    """The ground under everything from one network; the visible labels (a few samples of
+    the segmenter) only mark where the two differ: the hidden-ground estimate."""
+    st.say(f"segmenting the ground under the occluders ({st.samples} MC samples)")
+    pred = st.timed("segment", lambda: st.models.amodal.predict(
+        st.image, samples=st.samples, seed=st.seed, keep_samples=st.keep_samples))
+    visible = st.timed("segment_visible", lambda: st.models.segmenter.predict(
+        st.image, samples=min(st.samples, MASK_SAMPLES), seed=st.seed))
+    return pred.labels != visible.labels, st.image, pred, visible, "none"
+
+
+@register_perception("inpaint", ("segmenter", "inpainter"))
+def _perceive_inpaint(st: _Stage) -> tuple:
+    """The paper's method: mask what may hide road, fill it, segment the fill."""
+    from skyroute.occlusion import auto_mask, check_inputs, inpaint
+
+    seg = st.models.segmenter
+    if isinstance(st.masker, str):
+        st.say("segmenting for the mask")
+        pre = st.timed("segment_for_mask", lambda: seg.predict(
+            st.image, samples=min(st.samples, MASK_SAMPLES), seed=st.seed))
+        mask = st.timed("mask", lambda: auto_mask(
+            pre.mean_probs, kernel=st.kernel, camera=st.camera,
+            trees="trees" in st.masker, vehicles="vehicles" in st.masker))
+        masker_name = st.masker
+    else:
+        mask = st.timed("mask", lambda: check_inputs(st.image, st.masker)[1])
+        masker_name = "manual"
+    inpainted = st.image
+    if mask.any():
+        st.say(f"inpainting {100 * mask.mean():.1f}% of the image ({st.inpainter})")
+        inpainted = st.timed("inpaint", lambda: inpaint(
+            st.image, mask, st.inpainter, seed=st.seed, inpainter=st.models.inpainter))
+    return mask, inpainted, _segment(st, inpainted), None, masker_name
+
+
+@register_perception("raw", ("segmenter",))
+def _perceive_raw(st: _Stage) -> tuple:
+    """The paper's baseline: segment the photo as it is."""
+    return np.zeros(st.image.shape[:2], bool), st.image, _segment(st, st.image), None, "none"
+
+
+def _segment(st: _Stage, image: np.ndarray):
+    st.say(f"segmenting ({st.samples} MC samples)")
+    return st.timed("segment", lambda: st.models.segmenter.predict(
+        image, samples=st.samples, seed=st.seed, keep_samples=st.keep_samples))
+
+
+def _ensure_models(models: Models | None, mode: str, inpainter: str, masker,
+                   say: Progress, timings: dict[str, float]) -> Models:
+    """Load what `mode` needs and is not loaded yet (all of it when `models` is None)."""
+    needs = _PERCEPTIONS[mode][1]
+    t = time.perf_counter()
+    if models is None:
+        say("loading models")
+        importlib.import_module("skyroute.perception.predict")  # torch, timed apart
+        timings["import_torch"] = time.perf_counter() - t
+        t = time.perf_counter()
+        models = load_models(inpainter if "inpainter" in needs else "none",
+                             inpainter_name=pconv_weights(masker), amodal="amodal" in needs)
+    else:
+        if "inpainter" in needs and inpainter == "pconv" and models.inpainter is None:
+            from skyroute.occlusion import load_inpainter
+
+            models.inpainter = load_inpainter(pconv_weights(masker))
+        if "amodal" in needs and models.amodal is None:
+            from skyroute.perception import load_segmenter
+
+            models.amodal = load_segmenter("amodal")
+    timings["load_models"] = time.perf_counter() - t
+    return models
+
+
 def perceive(
     image: np.ndarray,
     *,
+    perception: str | None = None,
     masker: str | np.ndarray = "auto",
-    inpainter: str = "pconv",
+    inpainter: str | None = None,
     samples: int = 20,
     seed: int = 0,
     camera: Any = None,
@@ -197,84 +363,62 @@ def perceive(
     models: Models | None = None,
     progress: Progress | None = None,
 ) -> Perception:
-    """Segment, mask, inpaint and segment again: the network half of the pipeline.
+    """Run the networks of one perception mode: the network half of the pipeline.
 
     Parameters
     ----------
     image : `uint8 (H,W,3)` RGB.
-    masker : "auto" (the paper's mask: buildings near lane markings), "auto-trees" (tree
-        canopy counts as an occluder too), "auto-vehicles" (vehicles too),
-        "auto-trees-vehicles", or a bool `(H,W)` array (a hand-drawn mask).
-    inpainter : "none" (plan on the raw image: the paper's baseline) or a name from
-        `skyroute.occlusion.INPAINTERS`.
+    perception : "amodal" (the ground under everything, from one network), "inpaint" (the
+        paper: mask, fill, segment) or "raw" (segment the photo as it is); `None` takes
+        `DEFAULT_PERCEPTION`, or the mode an `inpainter` implies (`resolve_perception`).
+    masker : for "inpaint": "auto" (the paper's mask: buildings near lane markings),
+        "auto-trees" (tree canopy counts as an occluder too), "auto-vehicles" (vehicles
+        too), "auto-trees-vehicles", or a bool `(H,W)` array (a hand-drawn mask).
+    inpainter : for "inpaint": a name from `skyroute.occlusion.INPAINTERS` (default
+        "pconv"); "none" means "raw".
     samples : MC-dropout samples of the final segmentation (the paper: 20).
     seed : fixes dropout in every network, so the same call gives the same result.
     camera, kernel : geometry for the auto mask's dilation kernel (see `auto_mask`).
     keep_samples : keep the per-sample probabilities (needed for `risk="cvar"`).
-    models : loaded networks to reuse; loaded here when `None`.
+    models : loaded networks to reuse; what is missing is loaded here.
+
+    Returns
+    -------
+    Perception
+        The prediction of the ground and what led to it.
     """
     from skyroute.io.images import check_image_array
-    from skyroute.occlusion import auto_mask, check_inputs, inpaint
 
     image = check_image_array(image)
-    _check_options(inpainter, masker, "mean-var", samples)
+    mode, inpainter = resolve_perception(perception, inpainter)
+    _check_options(masker, "mean-var", samples)
     say = progress or (lambda _msg: None)
     timings: dict[str, float] = {}
-    t = time.perf_counter()
-    if models is None:
-        say("loading models")
-        importlib.import_module("skyroute.perception.predict")  # torch, timed apart
-
-        timings["import_torch"] = time.perf_counter() - t
-        t = time.perf_counter()
-        models = load_models(inpainter, inpainter_name=pconv_weights(masker))
-    elif inpainter == "pconv" and models.inpainter is None:
-        from skyroute.occlusion import load_inpainter
-
-        models.inpainter = load_inpainter(pconv_weights(masker))
-    timings["load_models"] = time.perf_counter() - t
-    seg = models.segmenter
-    mask = np.zeros(image.shape[:2], dtype=bool)
-    inpainted = image
-    masker_name = "manual" if not isinstance(masker, str) else masker
-    if inpainter != "none":
-        if isinstance(masker, str):
-            say("segmenting for the mask")
-            t = time.perf_counter()
-            pre = seg.predict(image, samples=min(samples, MASK_SAMPLES), seed=seed)
-            timings["segment_for_mask"] = time.perf_counter() - t
-            t = time.perf_counter()
-            mask = auto_mask(pre.mean_probs, kernel=kernel, camera=camera,
-                             trees="trees" in masker, vehicles="vehicles" in masker)
-        else:
-            t = time.perf_counter()
-            _, mask = check_inputs(image, masker)
-        timings["mask"] = time.perf_counter() - t
-        if mask.any():
-            say(f"inpainting {100 * mask.mean():.1f}% of the image ({inpainter})")
-            t = time.perf_counter()
-            inpainted = inpaint(image, mask, inpainter, seed=seed, inpainter=models.inpainter)
-            timings["inpaint"] = time.perf_counter() - t
-    say(f"segmenting ({samples} MC samples)")
-    t = time.perf_counter()
-    prediction = seg.predict(inpainted, samples=samples, seed=seed, keep_samples=keep_samples)
-    timings["segment"] = time.perf_counter() - t
+    models = _ensure_models(models, mode, inpainter, masker, say, timings)
+    stage = _Stage(image=image, models=models, samples=int(samples), seed=int(seed),
+                   keep_samples=keep_samples, masker=masker, inpainter=inpainter,
+                   camera=camera, kernel=kernel, say=say, timings=timings)
+    mask, inpainted, prediction, visible, masker_name = _PERCEPTIONS[mode][0](stage)
     return Perception(image=image, mask=mask, inpainted=inpainted, prediction=prediction,
-                      masker=masker_name if inpainter != "none" else "none",
-                      inpainter=inpainter, samples=int(samples), seed=int(seed),
-                      timings=timings, models=models.cards())
+                      masker=masker_name, inpainter=inpainter, samples=int(samples),
+                      seed=int(seed), timings=timings, models=models.cards(),
+                      perception=mode, visible=visible)
 
 
 def risk_cost(perception: Perception, lam: float, risk: str = "mean-var",
               class_costs: np.ndarray | None = None, alpha: float | None = None) -> np.ndarray:
-    """The planner's cost map: Eq. 1 `C(label) + λ·U`, or CVaR of the class cost over the MC
-    samples (`risk="cvar"`, at level `alpha`; λ is then not used)."""
+    """The planner's cost map: Eq. 1 `C(label) + λ·U` ("mean-var"), the expected class cost
+    `Σ p_k C_k + λ·U` ("expected"), or CVaR of the class cost over the MC samples
+    (`risk="cvar"`, at level `alpha`; λ is then not used)."""
     from skyroute import planning
 
     lam = check_lambda(lam)
     pred = perception.prediction
     if risk == "mean-var":
         return planning.cost_map(pred.labels, pred.uncertainty, lam=lam, class_costs=class_costs)
+    if risk == "expected":
+        return planning.expected_cost(pred.mean_probs, pred.uncertainty, lam=lam,
+                                      class_costs=class_costs)
     if risk == "cvar":
         if getattr(pred, "sample_probs", None) is None:
             raise SkyrouteError("risk 'cvar' needs the MC samples: perceive(keep_samples=True)")
@@ -336,7 +480,7 @@ def route_on(
     goal: Sequence[int],
     *,
     lam: float = DEFAULT_LAMBDA,
-    risk: str = "mean-var",
+    risk: str = DEFAULT_RISK,
     class_costs: np.ndarray | None = None,
     alpha: float | None = None,
     snap: bool = False,
@@ -387,10 +531,11 @@ def plan_route(
     goal: Sequence[int],
     *,
     lam: float = DEFAULT_LAMBDA,
+    perception: str | None = None,
     masker: str | np.ndarray = "auto",
-    inpainter: str = "pconv",
+    inpainter: str | None = None,
     samples: int = 20,
-    risk: str = "mean-var",
+    risk: str = DEFAULT_RISK,
     class_costs: np.ndarray | None = None,
     seed: int = 0,
     camera: Any = None,
@@ -409,16 +554,17 @@ def plan_route(
 
     image = check_image_array(image)
     lam = check_lambda(lam)
-    _check_options(inpainter, masker, risk, samples)
+    resolve_perception(perception, inpainter)
+    _check_options(masker, risk, samples)
     check_cell(start, image.shape[:2], "start")
     check_cell(goal, image.shape[:2], "goal")
     costs = _class_costs(class_costs)
-    perception = perceive(image, masker=masker, inpainter=inpainter, samples=samples,
-                          seed=seed, camera=camera, kernel=kernel,
-                          keep_samples=risk == "cvar", models=models, progress=progress)
+    seen = perceive(image, perception=perception, masker=masker, inpainter=inpainter,
+                    samples=samples, seed=seed, camera=camera, kernel=kernel,
+                    keep_samples=risk == "cvar", models=models, progress=progress)
     if progress:
         progress("planning")
-    return route_on(perception, start, goal, lam=lam, risk=risk, class_costs=costs,
+    return route_on(seen, start, goal, lam=lam, risk=risk, class_costs=costs,
                     alpha=alpha, snap=snap)
 
 
@@ -427,7 +573,7 @@ def plan_routes(
     pairs: Sequence[tuple[Sequence[int], Sequence[int]]],
     lams: Sequence[float] = (DEFAULT_LAMBDA,),
     *,
-    risk: str = "mean-var",
+    risk: str = DEFAULT_RISK,
     class_costs: np.ndarray | None = None,
     alpha: float | None = None,
     snap: bool = False,

@@ -45,9 +45,14 @@ def register(cli) -> None:
                         "GeoTIFF's map coordinates")
     p.add_argument("--lam", default=None, metavar="L",
                    help=f"risk weight lambda >= 0 (default {DEFAULT_LAMBDA:g})")
-    p.add_argument("--inpaint", default="pconv", metavar="METHOD",
-                   help="pconv (default), none (plan on the raw image), navier-stokes, telea, "
-                        "mean, patch")
+    p.add_argument("--perception", default=None, metavar="amodal|inpaint|raw",
+                   help="amodal: one network labels the ground under trees, leaning walls "
+                        "and cars (default); inpaint: the paper's mask, fill, segment; raw: "
+                        "segment the photo as it is")
+    p.add_argument("--inpaint", default=None, metavar="METHOD",
+                   help="the fill of --perception inpaint: pconv (default), navier-stokes, "
+                        "telea, mean, patch; naming one implies --perception inpaint, and "
+                        "'none' means --perception raw")
     p.add_argument("--mask", default=None, metavar="FILE",
                    help="hand-drawn mask image (non-black = inpaint) instead of the auto mask")
     p.add_argument("--trees", action="store_true", help="auto mask: trees occlude roads too")
@@ -55,8 +60,9 @@ def register(cli) -> None:
                    help="auto mask: vehicles occlude roads too")
     p.add_argument("--kernel", default=None, metavar="PX",
                    help="auto mask dilation kernel in pixels (default from --camera, else 151)")
-    p.add_argument("--risk", default="mean-var", metavar="mean-var|cvar",
-                   help="mean-var: C + lambda*U (default); cvar: CVaR of the sampled cost")
+    p.add_argument("--risk", default=None, metavar="mean-var|expected|cvar",
+                   help="mean-var: C(label) + lambda*U (default); expected: expected class "
+                        "cost + lambda*U; cvar: CVaR of the sampled cost")
     p.add_argument("--alpha", default=None, metavar="A",
                    help="CVaR tail fraction in (0, 1] (with --risk cvar; default 0.1)")
     p.add_argument("--costs", default=None, metavar="FILE.toml",
@@ -207,7 +213,13 @@ def plan_command(args: argparse.Namespace) -> int:
     _passive_threads()
     from skyroute.io.frames import MapFrame
     from skyroute.io.outdir import StagedDir
-    from skyroute.pipeline import DEFAULT_LAMBDA, RISKS, check_lambda
+    from skyroute.pipeline import (
+        DEFAULT_LAMBDA,
+        DEFAULT_RISK,
+        RISKS,
+        check_lambda,
+        resolve_perception,
+    )
 
     lam = check_lambda(DEFAULT_LAMBDA if args.lam is None else parse_number(args.lam, "--lam"))
     if args.coords not in ("pixel", "map"):
@@ -215,14 +227,23 @@ def plan_command(args: argparse.Namespace) -> int:
     pixel = args.coords == "pixel"
     start_in = parse_pair(args.start, "--start", integers=pixel)
     goal_in = parse_pair(args.goal, "--goal", integers=pixel)
-    if args.risk not in RISKS:
+    risk = DEFAULT_RISK if args.risk is None else args.risk
+    if risk not in RISKS:
         raise SkyrouteError(f"--risk must be one of {', '.join(RISKS)}, got {args.risk!r}")
     alpha = parse_number(args.alpha, "--alpha", positive=True, maximum=1.0)
     samples = parse_number(args.samples, "--samples", integer=True, minimum=1)
     seed = parse_number(args.seed, "--seed", integer=True, minimum=0)
     kernel = parse_number(args.kernel, "--kernel", integer=True, minimum=1)
     resolution = parse_number(args.resolution, "--resolution", positive=True)
-    _check_inpainter(args.inpaint)
+    if args.inpaint is not None:
+        _check_inpainter(args.inpaint)
+    try:
+        mode, _ = resolve_perception(args.perception, args.inpaint)
+    except SkyrouteError as e:
+        raise SkyrouteError(f"--perception/--inpaint: {e}") from None
+    if mode != "inpaint" and (args.mask or args.trees or args.vehicles or args.kernel):
+        raise SkyrouteError(f"--mask, --trees, --vehicles and --kernel shape the inpainting "
+                            f"mask; they need --perception inpaint, not {mode}")
     class_costs = None
     if args.costs is not None:
         from skyroute.io.costs import read_class_costs
@@ -263,8 +284,9 @@ def plan_command(args: argparse.Namespace) -> int:
             from skyroute.occlusion import read_mask
 
             masker = read_mask(args.mask, image.shape[:2])
-        result = _plan(image, start, goal, lam=lam, masker=masker, inpainter=args.inpaint,
-                       samples=samples, risk=args.risk, class_costs=class_costs, seed=seed,
+        result = _plan(image, start, goal, lam=lam, perception=args.perception,
+                       masker=masker, inpainter=args.inpaint,
+                       samples=samples, risk=risk, class_costs=class_costs, seed=seed,
                        camera=camera, kernel=kernel, alpha=alpha, snap=args.snap,
                        progress=say)
         if say:
@@ -302,7 +324,7 @@ def plan_command(args: argparse.Namespace) -> int:
         return 0
     for note in result.notes:
         _note(note)
-    if args.risk == "cvar" and args.lam is not None:
+    if risk == "cvar" and args.lam is not None:
         _note("--lam is not used with --risk cvar (the risk is in the CVaR of the samples)")
     if mpp_source == "assumed":
         _note(f"resolution unknown: assumed {mpp} m per pixel (give --resolution or --camera)")

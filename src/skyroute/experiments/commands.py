@@ -43,6 +43,83 @@ def register(cli: Any) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(handler=evaluate_command)
 
+    q = cli.evaluate.add_parser(
+        "perception", help="which perception routes best: raw, inpaint, amodal, oracle",
+        description="Plan the same routes on every perception of each scene (raw, inpaint "
+                    "with each fill, amodal, and the oracle: the true ground labels) over a "
+                    "sweep of risk measures and parameters; score regret with bootstrap "
+                    "intervals over scenes and paired Wilcoxon tests against raw, and the "
+                    "ground under the occluders (IoU, ECE, AUROC of U). Validation seeds "
+                    "(100000-199999) are for choosing defaults, test seeds for final numbers.")
+    q.add_argument("--seed", type=int, required=True, help="first scene seed")
+    q.add_argument("--scenes", type=int, default=20, help="number of scenes (default 20)")
+    q.add_argument("--points", type=int, default=5,
+                   help="route end points per scene; every ordered pair is planned (5)")
+    q.add_argument("--samples", type=int, default=20, help="MC-dropout samples (20)")
+    q.add_argument("--fills", default=",".join(FILLS_DEFAULT),
+                   help="inpainters compared in the inpaint mode (default pconv,navier-stokes)")
+    q.add_argument("--out", required=True, help="folder for perceptions.json, .md and .png")
+    q.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
+    q.add_argument("--quiet", action="store_true", help="no progress bar")
+    q.set_defaults(handler=perception_command)
+
+
+FILLS_DEFAULT = ("pconv", "navier-stokes")
+
+
+def perception_command(args: argparse.Namespace) -> int:
+    """Handler of ``skyroute evaluate perception``."""
+    from skyroute.world.seeds import split_of
+
+    for name, value, low in (("scenes", args.scenes, 1), ("points", args.points, 2),
+                             ("samples", args.samples, 1), ("threads", args.threads, 1)):
+        if value < low:
+            raise SkyrouteError(f"--{name} must be >= {low}, got {value}")
+    if args.seed < 0:
+        raise SkyrouteError(f"--seed must be >= 0, got {args.seed}")
+    splits = {split_of(s) for s in (args.seed, args.seed + args.scenes - 1)}
+    if "train" in splits or "unassigned" in splits:
+        raise SkyrouteError("evaluate perception runs on validation (100000-199999), test "
+                            "(200000-299999) or outside (>= 1000000) seeds, not training ones")
+    from skyroute.occlusion import INPAINTERS
+
+    fills = tuple(f.strip() for f in args.fills.split(",") if f.strip())
+    bad = [f for f in fills if f not in INPAINTERS]
+    if bad:
+        raise SkyrouteError(f"--fills: unknown inpainter {bad[0]!r}; known: "
+                            f"{', '.join(INPAINTERS)}")
+    from skyroute.io.outdir import staged_dir
+
+    with staged_dir(args.out) as out:
+        import torch
+
+        from skyroute.experiments import perceptions as ex
+        from skyroute.io.images import encode_png
+        from skyroute.io.routes import to_json
+        from skyroute.pipeline import DEFAULT_LAMBDA, DEFAULT_RISK, load_models
+        from skyroute.world import make_scene
+
+        torch.set_num_threads(args.threads)
+        config = ex.PerceptionConfig(samples=args.samples, points=args.points, fills=fills)
+        models = load_models("pconv", amodal=True)
+        seeds = range(args.seed, args.seed + args.scenes)
+        result = ex.run(seeds, models, config, progress=not args.quiet)
+        command = "skyroute evaluate perception " + " ".join(
+            shlex.quote(a) for a in sys.argv[3:]) if sys.argv[1:3] == \
+            ["evaluate", "perception"] else ""
+        md = ex.markdown_report(result, risk=DEFAULT_RISK, lam=DEFAULT_LAMBDA,
+                                command=command)
+        fig = ex.routes_figure(make_scene(args.seed), models, config, lam=DEFAULT_LAMBDA,
+                               risk=DEFAULT_RISK)
+        doc = {k: v for k, v in result.items() if k != "rows"}
+        out.write_bytes("perceptions.json", (to_json(doc, indent=2) + "\n").encode())
+        out.write_bytes("routes.json", (to_json(result["rows"]) + "\n").encode())
+        out.write_bytes("perceptions.md", md.encode())
+        out.write_bytes("perceptions.png", encode_png(fig))
+    if not args.quiet:
+        print(md)
+    return 0
+
 
 def _lams(text: str | None) -> tuple[float, ...]:
     from skyroute.experiments.planning import LAMBDAS

@@ -19,7 +19,7 @@ Scores of each route, from the scene's ground labels (what a UGV really drives o
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -63,7 +63,8 @@ def optimal_true_costs(true_cost: np.ndarray, points: Sequence[tuple[int, int]])
 
 def plan_scene(scene: Any, perceptions: dict[str, Any], points: Sequence[tuple[int, int]],
                lams: Sequence[float] = LAMBDAS, alphas: Sequence[float] = ALPHAS,
-               *, keep_cells: bool = False) -> list[dict[str, Any]]:
+               *, keep_cells: bool = False, maps: Callable[[Any], list] | None = None
+               ) -> list[dict[str, Any]]:
     """Plan and score every ordered pair of ``points`` on each perception, λ and α.
 
     Parameters
@@ -72,6 +73,8 @@ def plan_scene(scene: Any, perceptions: dict[str, Any], points: Sequence[tuple[i
     perceptions : `pipeline.Perception` by image name (e.g. ``{"none": …, "pconv": …}``).
     points : route end points ``(row, col)``.
     keep_cells : also keep each route's cells (``"cells"``), for figures.
+    maps : ``perception -> [(risk, param, cost map), ...]``; default `risk_maps` over
+        ``lams`` and ``alphas``.
 
     Returns
     -------
@@ -89,7 +92,8 @@ def plan_scene(scene: Any, perceptions: dict[str, Any], points: Sequence[tuple[i
         pred = perception.prediction
         pred_cost = planning.cost_map(pred.labels)
         u = np.asarray(pred.uncertainty, dtype=np.float64)
-        for risk, param, cost in risk_maps(perception, lams, alphas):
+        todo = maps(perception) if maps else risk_maps(perception, lams, alphas)
+        for risk, param, cost in todo:
             paths = planning.plan_paths(cost, pts, pts)
             for i, row in enumerate(paths):
                 for j, path in enumerate(row):

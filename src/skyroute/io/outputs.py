@@ -66,6 +66,7 @@ def route_summary(result: Any, *, inputs: dict | None = None, frame: MapFrame | 
             "requested_goal": list(result.requested_goal),
             "lam": result.lam,
             "risk": result.risk,
+            "perception": perception.perception,
             "inpainter": perception.inpainter,
             "masker": perception.masker,
             "samples": perception.samples,
@@ -77,6 +78,8 @@ def route_summary(result: Any, *, inputs: dict | None = None, frame: MapFrame | 
         },
         "route": route,
         "mask_fraction": float(np.mean(perception.mask)),
+        "route_on_mask_fraction": float(np.asarray(perception.mask)[cells[:, 0],
+                                                                    cells[:, 1]].mean()),
         "notes": list(result.notes),
         "timings_s": {k: round(float(v), 4) for k, v in (timings or result.timings).items()},
         "models": perception.models,
@@ -96,7 +99,7 @@ def route_files(result: Any, *, frame: MapFrame, metres_per_pixel: float,
     values, scale = costmap_values(result.cost)
     resolution, origin = ros_origin(frame, perception.image.shape[0], metres_per_pixel)
     props = {"cost": float(result.path.cost), "lam": result.lam, "risk": result.risk,
-             "inpainter": perception.inpainter,
+             "perception": perception.perception, "inpainter": perception.inpainter,
              "length_m": float(result.path.length * metres_per_pixel)}
     summary = route_summary(result, inputs=inputs, frame=frame,
                             metres_per_pixel=metres_per_pixel,
@@ -104,12 +107,14 @@ def route_files(result: Any, *, frame: MapFrame, metres_per_pixel: float,
                                            "origin": list(origin)},
                             timings=timings)
     pred = result.prediction
-    suffix = f" ({perception.inpainter})" if perception.inpainter != "none" else " (none)"
+    suffix = f" ({perception.inpainter})" if perception.inpainter != "none" else ""
+    visible = getattr(perception.visible, "labels", None)
     return {
         "route.png": encode_png(route_picture(perception.image, cells)),
         "panels.png": encode_png(panels_picture(
             perception.image, perception.mask, perception.inpainted, pred.labels,
-            pred.uncertainty, result.cost, cells, title_suffix=suffix)),
+            pred.uncertainty, result.cost, cells, title_suffix=suffix,
+            mode=perception.perception, visible_labels=visible)),
         "route.geojson": route_geojson(cells, frame, props).encode(),
         "route.csv": route_csv(cells, frame, metres_per_pixel).encode(),
         "costmap.pgm": encode_pgm(values, "skyroute cost map: 0 free ... 254 lethal"),

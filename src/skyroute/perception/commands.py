@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import shlex
 import sys
+from dataclasses import replace
 
 DEFAULT_OUT = "src/skyroute/weights/segmenter-default.safetensors"
 
@@ -32,6 +33,9 @@ def register(cli) -> None:
     p.add_argument("--class-weight-power", type=float, default=0.25,
                    help="loss weight per class = frequency^-power (0: plain cross-entropy)")
     p.add_argument("--dropout", type=float, default=None, help="MC-dropout rate (default 0.3)")
+    p.add_argument("--context-blocks", type=int, default=None, metavar="N",
+                   help="dilated residual blocks widening the context branch's view "
+                        "(default 0; with --init, new blocks start as the identity)")
     p.add_argument("--init", default=None, metavar="FILE",
                    help="start from this .safetensors checkpoint (warm restart)")
     p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto")
@@ -39,6 +43,11 @@ def register(cli) -> None:
                    help="stop after MIN minutes (the best checkpoint so far is kept)")
     p.add_argument("--no-calibrate", action="store_true",
                    help="skip fitting the softmax temperature on validation data")
+    p.add_argument("--target", choices=("labels", "ground_labels"), default="labels",
+                   help="labels: what the camera sees (the segmenter); ground_labels: the "
+                   "ground under everything (the amodal network; synthetic datasets only)")
+    p.add_argument("--hidden-weight", type=float, default=1.0, metavar="W",
+                   help="loss weight of pixels whose ground is hidden (needs occluded/)")
     p.add_argument("--threads", type=int, default=2, help="torch CPU threads")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(handler=_train)
@@ -82,10 +91,19 @@ def _train(args: argparse.Namespace) -> int:
         steps_per_epoch=args.steps_per_epoch, val_limit=args.val_limit,
         class_weight_power=args.class_weight_power, precision=args.precision,
         time_limit_min=args.time_limit, calibrate=not args.no_calibrate,
+        target=args.target, hidden_weight=args.hidden_weight,
     )
-    ncfg = None if args.dropout is None else NetConfig(dropout=args.dropout)
-    if ncfg is not None:
-        ncfg = NetConfig.from_dict(ncfg.to_dict())  # validates the dropout rate
+    ncfg = None
+    if args.dropout is not None or args.context_blocks is not None:
+        base = NetConfig()
+        if args.init is not None:
+            from skyroute.io.weights import load_weights
+
+            base = NetConfig.from_dict(load_weights(args.init)[1].get("config") or {})
+        ncfg = replace(base, **{k: v for k, v in (("dropout", args.dropout),
+                                                  ("context_blocks", args.context_blocks))
+                                if v is not None})
+        ncfg = NetConfig.from_dict(ncfg.to_dict() | {"context_blocks": ncfg.context_blocks})
     train_segmenter(args.data, args.out, val=args.val, config=cfg, net_config=ncfg,
                     init=args.init, command=_command_line(), progress=not args.quiet)
     return 0

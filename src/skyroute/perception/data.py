@@ -6,8 +6,11 @@ Layout (the one `skyroute dataset make` writes, and the one a user's own drone d
     DIR/images/NAME.png     RGB photos (.png, .jpg, .jpeg, .tif, .tiff or .bmp)
     DIR/labels/NAME.png     8-bit class ids, same size as the image, same NAME
     DIR/scenes/NAME.json    optional: synthetic-scene metadata (its "seed" is reported)
+    DIR/ground_labels/, DIR/occluded/   synthetic only: the ground under everything and
+                            where it is hidden (the amodal network's targets, `target=`)
 
-Only images and labels are read here, so the reader works on any dataset in that layout.
+Only images and one label folder are read here, so the reader works on any dataset in that
+layout.
 """
 
 from __future__ import annotations
@@ -78,19 +81,37 @@ def read_labels(path: str | os.PathLike) -> np.ndarray:
     return arr.astype(np.uint8)
 
 
+#: Label folders a network can be trained on: what the camera sees, or the ground under it.
+TARGETS = ("labels", "ground_labels")
+
+
 @dataclass(frozen=True)
 class SegmentationFolder:
-    """A dataset folder: `len`, `names`, `load(i) -> (image, labels)`, `seeds()`."""
+    """A dataset folder: `len`, `names`, `load(i) -> (image, labels)`, `seeds()`.
+
+    `target` names the label folder read by `load`: "labels" (what the camera sees) or
+    "ground_labels" (the ground under everything, synthetic datasets only).
+    """
 
     root: Path
     names: tuple[str, ...]
     image_paths: tuple[Path, ...]
+    target: str = "labels"
 
     def __len__(self) -> int:
         return len(self.names)
 
     def label_path(self, i: int) -> Path:
-        return self.root / "labels" / f"{self.names[i]}.png"
+        return self.root / self.target / f"{self.names[i]}.png"
+
+    def load_occluded(self, i: int) -> np.ndarray:
+        """`(H,W)` bool: where the camera cannot see the ground (synthetic datasets)."""
+        path = self.root / "occluded" / f"{self.names[i]}.png"
+        try:
+            with Image.open(path) as im:
+                return np.asarray(im.convert("L")) > 127
+        except (UnidentifiedImageError, OSError) as e:
+            raise SkyrouteError(f"cannot read occlusion mask {path}: {e}") from None
 
     def load(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         """`(image (H,W,3) uint8, labels (H,W) uint8)`; sizes must agree."""
@@ -115,13 +136,19 @@ class SegmentationFolder:
         return seeds
 
 
-def open_folder(path: str | os.PathLike) -> SegmentationFolder:
-    """Open and check a dataset folder; clear errors for anything missing."""
+def open_folder(path: str | os.PathLike, target: str = "labels") -> SegmentationFolder:
+    """Open and check a dataset folder; clear errors for anything missing.
+
+    `target` is the label folder to read (`TARGETS`); "ground_labels" needs a synthetic
+    dataset (`skyroute dataset make`).
+    """
+    if target not in TARGETS:
+        raise SkyrouteError(f"unknown label target {target!r}; known: {', '.join(TARGETS)}")
     root = Path(path)
     if not root.is_dir():
         raise SkyrouteError(f"dataset folder not found: {root}")
     _check_classes(root / "classes.json")
-    img_dir, lab_dir = root / "images", root / "labels"
+    img_dir, lab_dir = root / "images", root / target
     for d in (img_dir, lab_dir):
         if not d.is_dir():
             raise SkyrouteError(f"dataset {root} has no {d.name}/ folder")
@@ -137,6 +164,6 @@ def open_folder(path: str | os.PathLike) -> SegmentationFolder:
     if missing:
         more = f" and {len(missing) - 3} more" if len(missing) > 3 else ""
         raise SkyrouteError(
-            f"{len(missing)} image(s) have no labels/NAME.png: {', '.join(missing[:3])}{more}"
+            f"{len(missing)} image(s) have no {target}/NAME.png: {', '.join(missing[:3])}{more}"
         )
-    return SegmentationFolder(root, tuple(stems), tuple(images))
+    return SegmentationFolder(root, tuple(stems), tuple(images), target)

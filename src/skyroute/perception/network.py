@@ -42,10 +42,15 @@ class NetConfig:
     widths: tuple[int, int, int, int, int] = (24, 48, 96, 128, 160)  # at 1, 1/2, 1/4, 1/8, 1/16
     branch_width: int = 32
     dropout: float = 0.3
+    #: dilated residual blocks on the 1/16 features before the context branch (dilations
+    #: 1, 2, 4, …): a wider view, for labelling ground that only its surroundings reveal
+    context_blocks: int = 0
 
     def to_dict(self) -> dict:
         d = asdict(self)
         d["widths"] = list(self.widths)
+        if not self.context_blocks:  # cards of networks without them stay as they were
+            d.pop("context_blocks")
         return d
 
     @classmethod
@@ -56,10 +61,12 @@ class NetConfig:
                 widths=tuple(int(w) for w in d["widths"]),
                 branch_width=int(d["branch_width"]),
                 dropout=float(d["dropout"]),
+                context_blocks=int(d.get("context_blocks", 0)),
             )
         except (KeyError, TypeError, ValueError) as e:
             raise SkyrouteError(f"model card has a bad network config {d!r}: {e}") from None
-        if len(cfg.widths) != 5 or min(cfg.widths) < 1 or cfg.branch_width < 1:
+        if len(cfg.widths) != 5 or min(cfg.widths) < 1 or cfg.branch_width < 1 \
+                or not 0 <= cfg.context_blocks <= 6:
             raise SkyrouteError(f"model card has a bad network config {d!r}")
         if not 0.0 <= cfg.dropout < 1.0:
             raise SkyrouteError(f"dropout must be in [0, 1), got {cfg.dropout}")
@@ -72,6 +79,24 @@ def conv_bn(cin: int, cout: int, stride: int = 1, k: int = 3) -> nn.Sequential:
         nn.BatchNorm2d(cout),
         nn.ReLU(inplace=True),
     )
+
+
+class ContextBlock(nn.Module):
+    """`x + BN(conv_dilated(ReLU(BN(conv_dilated(x)))))`, ReLU after the sum. The last BN
+    starts at zero, so a new block is the identity: a trained network gains one without
+    forgetting what it knew."""
+
+    def __init__(self, width: int, dilation: int) -> None:
+        super().__init__()
+        self.conv1 = nn.Conv2d(width, width, 3, padding=dilation, dilation=dilation, bias=False)
+        self.bn1 = nn.BatchNorm2d(width)
+        self.conv2 = nn.Conv2d(width, width, 3, padding=dilation, dilation=dilation, bias=False)
+        self.bn2 = nn.BatchNorm2d(width)
+        nn.init.zeros_(self.bn2.weight)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        y = F.relu(self.bn1(self.conv1(x)))
+        return F.relu(x + self.bn2(self.conv2(y)))
 
 
 def dropout(x: torch.Tensor, p: float, generator: torch.Generator | None) -> torch.Tensor:
@@ -97,6 +122,8 @@ class SegNet(nn.Module):
         self.enc2 = nn.Sequential(conv_bn(w1, w2, 2), conv_bn(w2, w2))
         self.enc3 = nn.Sequential(conv_bn(w2, w3, 2), conv_bn(w3, w3))
         self.enc4 = nn.Sequential(conv_bn(w3, w4, 2), conv_bn(w4, w4))
+        self.context = nn.Sequential(*(ContextBlock(w4, 2 ** i)
+                                       for i in range(cfg.context_blocks)))
         # deterministic decoder (features up to 1/8), LinkNet-style additive skips
         self.lat3d = nn.Conv2d(w3, w2, 1)
         self.dec2 = conv_bn(w2, w2)
@@ -123,7 +150,7 @@ class SegNet(nn.Module):
         f1 = self.enc1(f0)
         f2 = self.enc2(f1)
         f3 = self.enc3(f2)
-        f4 = self.enc4(f3)
+        f4 = self.context(self.enc4(f3))
         d2 = self.dec2(f2 + F.interpolate(self.lat3d(f3), scale_factor=2.0, mode="bilinear"))
         d1 = self.dec1(f1 + F.interpolate(self.lat2(d2), scale_factor=2.0, mode="bilinear"))
         d0 = self.dec0(f0 + F.interpolate(self.lat1(d1), scale_factor=2.0, mode="bilinear"))

@@ -13,7 +13,7 @@ import math
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -21,11 +21,13 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from skyroute.classes import NAMES, NUM_CLASSES
+from skyroute.classes import NAMES, NUM_CLASSES, navigable
 from skyroute.errors import SkyrouteError
-from skyroute.perception.data import SegmentationFolder, open_folder
+from skyroute.perception.data import TARGETS, SegmentationFolder, open_folder
 from skyroute.perception.metrics import CalibrationBins, confusion, iou_from_confusion, mean_iou
 from skyroute.perception.network import STRIDE, NetConfig, SegNet, normalize
+
+BUILDING_ID = NAMES.index("building")
 
 
 @dataclass(frozen=True)
@@ -47,6 +49,8 @@ class TrainConfig:
     time_limit_min: float | None = None  # stop early (best checkpoint kept) past this
     calibrate: bool = True  # fit the softmax temperature on validation data
     calib_samples: int = 8
+    target: str = "labels"  # labels (what is seen) | ground_labels (amodal: what is under)
+    hidden_weight: float = 1.0  # loss weight of pixels whose ground is hidden (amodal)
 
     def check(self) -> None:
         if self.epochs < 1 or self.batch < 1:
@@ -59,6 +63,10 @@ class TrainConfig:
             raise SkyrouteError(f"precision must be auto, fp32 or bf16, got {self.precision!r}")
         if self.lr <= 0:
             raise SkyrouteError("lr must be > 0")
+        if self.target not in TARGETS:
+            raise SkyrouteError(f"target must be one of {', '.join(TARGETS)}, got {self.target!r}")
+        if not (math.isfinite(self.hidden_weight) and self.hidden_weight > 0):
+            raise SkyrouteError(f"hidden_weight must be > 0, got {self.hidden_weight}")
 
 
 def bf16_available() -> bool:
@@ -76,12 +84,15 @@ def augment_crop(
     crop: int,
     rng: np.random.Generator,
     scale: tuple[float, float] = (0.75, 1.33),
-) -> tuple[torch.Tensor, torch.Tensor]:
+    extra: np.ndarray | None = None,
+) -> tuple[torch.Tensor, ...]:
     """One augmented training crop: `(3,crop,crop)` float in [0,255] and `(crop,crop)` int64.
 
     Random scale (a window of crop/s pixels resized to crop), position, flips, 90° rotation
     (a drone photo has no preferred heading) and colour jitter (brightness, contrast,
-    saturation, per-channel gain: sun, haze and cameras differ).
+    saturation, per-channel gain: sun, haze and cameras differ). `extra`, an `(H,W)`
+    integer map aligned with the labels (the occlusion mask), gets the same geometry and is
+    returned third; the random draws are the same with or without it.
     """
     h, w = labels.shape
     s = math.exp(rng.uniform(math.log(scale[0]), math.log(scale[1])))
@@ -90,11 +101,13 @@ def augment_crop(
     c0 = int(rng.integers(0, w - win + 1))
     img = torch.from_numpy(np.ascontiguousarray(image[r0 : r0 + win, c0 : c0 + win]))
     img = img.permute(2, 0, 1).float().contiguous()
-    lab = torch.from_numpy(labels[r0 : r0 + win, c0 : c0 + win].astype(np.int64))
+    maps = [labels] if extra is None else [labels, extra]
+    lab = torch.from_numpy(np.stack([m[r0 : r0 + win, c0 : c0 + win] for m in maps])
+                           .astype(np.int64))
     if win != crop:
         img = F.interpolate(img[None], size=(crop, crop), mode="bilinear",
                             antialias=win > crop)[0]
-        lab = F.interpolate(lab[None, None].float(), size=(crop, crop), mode="nearest")[0, 0]
+        lab = F.interpolate(lab[None].float(), size=(crop, crop), mode="nearest")[0]
         lab = lab.long()
     if rng.random() < 0.5:
         img, lab = img.flip(-1), lab.flip(-1)
@@ -107,17 +120,27 @@ def augment_crop(
     img = (img - gray) * float(sat) + gray
     mean = img.mean()
     img = ((img - mean) * float(c) + mean) * float(b) * gain
-    return img.clamp_(0.0, 255.0).contiguous(), lab.contiguous()
+    img = img.clamp_(0.0, 255.0).contiguous()
+    if extra is None:
+        return img, lab[0].contiguous()
+    return img, lab[0].contiguous(), lab[1].contiguous()
 
 
 # -- evaluation helpers used during training --------------------------------------------------
-def _load_all(folder: SegmentationFolder, limit: int | None, what: str, progress: bool):
-    n = len(folder) if limit is None else min(limit, len(folder))
-    out = []
-    for i in tqdm(range(n), desc=f"loading {what}", disable=not progress, file=sys.stderr,
-                  mininterval=2.0, leave=False):
-        out.append(folder.load(i))
-    return out
+Sample = tuple[np.ndarray, np.ndarray, np.ndarray | None]  # image, labels, hidden mask
+
+
+def _load(folder: SegmentationFolder, i: int, hidden: bool) -> Sample:
+    """`(image, labels, hidden)`; `hidden` (where the ground is out of sight) only when asked."""
+    image, labels = folder.load(i)
+    return image, labels, folder.load_occluded(i) if hidden else None
+
+
+def _load_all(folder: SegmentationFolder, indices, what: str, progress: bool,
+              hidden: bool) -> list[Sample]:
+    return [_load(folder, int(i), hidden) for i in
+            tqdm(indices, desc=f"loading {what}", disable=not progress, file=sys.stderr,
+                 mininterval=2.0, leave=False)]
 
 
 def _pad(x: torch.Tensor) -> torch.Tensor:
@@ -141,22 +164,32 @@ def _image_logits(
     return net.fuse(fine.expand(samples, -1, -1, -1), coarse)[..., :h, :w]
 
 
-def validate(net: SegNet, samples: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
-    """Confusion matrix of the deterministic (dropout-averaged) network on whole images."""
+def validate(net: SegNet, samples: list[Sample], hidden: bool = False
+             ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """Confusion matrix of the deterministic (dropout-averaged) network on whole images.
+
+    With `hidden`, also the navigable-or-not confusion `(2,2)` on the hidden ground (the
+    samples' hidden masks, building footprints left out): what an amodal network is for.
+    """
     was_training = net.training
     net.eval()
     cm = np.zeros((NUM_CLASSES, NUM_CLASSES), np.int64)
+    nav_cm = np.zeros((2, 2), np.int64)
+    nav = navigable()
     with torch.inference_mode():
-        for image, labels in samples:
-            logits = _image_logits(net, image, 1, None, 0.0)
-            cm += confusion(labels, logits[0].argmax(0).numpy())
+        for image, labels, occ in samples:
+            pred = _image_logits(net, image, 1, None, 0.0)[0].argmax(0).numpy()
+            cm += confusion(labels, pred)
+            if hidden and occ is not None:
+                where = occ & (labels != BUILDING_ID)
+                nav_cm += confusion(nav[labels[where]], nav[pred[where]], 2)
     net.train(was_training)
-    return cm
+    return (cm, nav_cm) if hidden else cm
 
 
 def fit_temperature(
     net: SegNet,
-    samples: list[tuple[np.ndarray, np.ndarray]],
+    samples: list[Sample],
     mc: int,
     seed: int,
     pixels: int = 4096,
@@ -171,7 +204,7 @@ def fit_temperature(
     net.eval()
     logit_rows, label_rows = [], []
     with torch.inference_mode():
-        for image, labels in samples:
+        for image, labels, _ in samples:
             logits = _image_logits(net, image, mc, gen, None)  # (n,K,H,W)
             n, k = logits.shape[:2]
             flat = logits.reshape(n, k, -1)
@@ -248,10 +281,14 @@ def train_segmenter(
     if init is not None:
         init_tensors, init_card = load_weights(Path(init))
         init_cfg = NetConfig.from_dict(init_card.get("config") or {})
-        if net_config is not None and net_config != init_cfg:
+        grown = replace(init_cfg, context_blocks=net_config.context_blocks) \
+            if net_config is not None else init_cfg
+        if net_config is not None and (net_config != grown
+                                       or grown.context_blocks < init_cfg.context_blocks):
             raise SkyrouteError(f"--init {init} has network config {init_cfg.to_dict()}, "
-                                f"not {net_config.to_dict()}")
-        net_config = init_cfg
+                                f"not {net_config.to_dict()} (only context blocks can be "
+                                "added)")
+        net_config = grown
     ncfg = net_config or NetConfig()
     out = Path(out)
     if out.suffix != ".safetensors":
@@ -259,12 +296,14 @@ def train_segmenter(
     say = log or (lambda msg: tqdm.write(msg, file=sys.stderr))
     t_start = time.monotonic()
 
-    train_folder = open_folder(data)
+    amodal = cfg.target == "ground_labels"
+    train_folder = open_folder(data, cfg.target)
     rng = np.random.default_rng(cfg.seed)
     train_idx = np.arange(len(train_folder))
     if val is not None:
-        val_folder = open_folder(val)
-        val_samples = _load_all(val_folder, cfg.val_limit, "validation", progress)
+        val_folder = open_folder(val, cfg.target)
+        n_val = len(val_folder) if cfg.val_limit is None else min(cfg.val_limit, len(val_folder))
+        val_samples = _load_all(val_folder, range(n_val), "validation", progress, amodal)
         val_names = list(val_folder.names[: len(val_samples)])
         val_seeds = val_folder.seeds()
         val_seeds = val_seeds[: len(val_samples)] if val_seeds else None
@@ -276,29 +315,31 @@ def train_segmenter(
             n_val = min(n_val, cfg.val_limit)
         held = np.sort(rng.choice(len(train_folder), n_val, replace=False))
         train_idx = np.setdiff1d(train_idx, held)
-        val_samples = [train_folder.load(int(i)) for i in held]
+        val_samples = [_load(train_folder, int(i), amodal) for i in held]
         val_names = [train_folder.names[int(i)] for i in held]
         all_seeds = train_folder.seeds()
         val_seeds = [all_seeds[int(i)] for i in held] if all_seeds else None
-    train_samples = []
-    for i in tqdm(train_idx, desc="loading training data", disable=not progress,
-                  file=sys.stderr, mininterval=2.0, leave=False):
-        train_samples.append(train_folder.load(int(i)))
+    weigh_hidden = cfg.hidden_weight != 1.0
+    train_samples = _load_all(train_folder, train_idx, "training data", progress, weigh_hidden)
     all_seeds = train_folder.seeds()
     train_seeds = [all_seeds[int(i)] for i in train_idx] if all_seeds else None
 
     precision = cfg.precision
     if precision == "auto":
         precision = "bf16" if bf16_available() else "fp32"
-    weights = _class_weights([lab for _, lab in train_samples], cfg.class_weight_power)
+    weights = _class_weights([lab for _, lab, _ in train_samples], cfg.class_weight_power)
     with torch.random.fork_rng():
         torch.manual_seed(cfg.seed)
         net = SegNet(ncfg)
     if init_tensors is not None:
         try:
-            net.load_state_dict(init_tensors, strict=True)
+            missing, unexpected = net.load_state_dict(init_tensors, strict=False)
         except RuntimeError as e:
             raise SkyrouteError(f"--init {init} does not fit the network: {e}") from None
+        new = [k for k in missing if not k.startswith("context.")]
+        if new or unexpected:
+            raise SkyrouteError(f"--init {init} does not fit the network: missing "
+                                f"{new[:3]}, unexpected {list(unexpected)[:3]}")
         net.temperature.fill_(1.0)  # refitted after training
     gen = torch.Generator().manual_seed(cfg.seed)
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
@@ -313,8 +354,11 @@ def train_segmenter(
 
     card: dict = {
         "name": out.stem,
-        "kind": "segmenter",
-        "description": "Bayesian (MC-dropout) segmentation of perspective drone images",
+        "kind": "amodal" if amodal else "segmenter",
+        "target": cfg.target,
+        "description": ("Bayesian (MC-dropout) amodal segmentation: the ground under "
+                        "everything in a perspective drone image" if amodal else
+                        "Bayesian (MC-dropout) segmentation of perspective drone images"),
         "classes": list(NAMES),
         "config": ncfg.to_dict(),
         "training": {
@@ -348,7 +392,7 @@ def train_segmenter(
         f"{cfg.epochs} epochs x {steps_per_epoch} steps, batch {cfg.batch}, crop {cfg.crop}, "
         f"{precision}")
 
-    best_miou, best_state, step = -1.0, None, 0
+    best_score, best_miou, best_state, step = -1.0, -1.0, None, 0
     stopped_early = False
     net.train()
     for epoch in range(cfg.epochs):
@@ -360,13 +404,22 @@ def train_segmenter(
                    mininterval=1.0 if sys.stderr.isatty() else 30.0)
         losses = []
         for j in bar:
-            batch = [augment_crop(*train_samples[i], cfg.crop, rng, (cfg.scale_min, cfg.scale_max))
-                     for i in order[j * cfg.batch : (j + 1) * cfg.batch]]
+            batch = []
+            for i in order[j * cfg.batch : (j + 1) * cfg.batch]:
+                image, labels, occ = train_samples[i]
+                batch.append(augment_crop(image, labels, cfg.crop, rng,
+                                          (cfg.scale_min, cfg.scale_max),
+                                          None if occ is None else occ.view(np.uint8)))
             x = normalize(torch.stack([b[0] for b in batch]))
             y = torch.stack([b[1] for b in batch])
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
                 logits = net(x, generator=gen)
-            loss = F.cross_entropy(logits.float(), y, weight=weights)
+            if weigh_hidden:
+                occ_w = torch.stack([b[2] for b in batch]).float() * (cfg.hidden_weight - 1.0) + 1
+                per_px = F.cross_entropy(logits.float(), y, weight=weights, reduction="none")
+                loss = (per_px * occ_w).sum() / (weights[y] * occ_w).sum()
+            else:
+                loss = F.cross_entropy(logits.float(), y, weight=weights)
             if not torch.isfinite(loss):
                 raise SkyrouteError(f"training diverged (loss {loss.item()}); try a lower --lr")
             opt.zero_grad(set_to_none=True)
@@ -381,22 +434,31 @@ def train_segmenter(
                 stopped_early = True
                 break
         bar.close()
-        cm = validate(net, val_samples)
+        if amodal:
+            cm, nav_cm = validate(net, val_samples, hidden=True)
+        else:
+            cm, nav_cm = validate(net, val_samples), None
         iou = iou_from_confusion(cm)
         miou = mean_iou(cm)
         row = {"epoch": epoch + 1, "steps": step, "loss": round(float(np.mean(losses)), 4),
                "val_miou": round(miou, 4),
                "minutes": round((time.monotonic() - t_start) / 60, 2)}
+        if nav_cm is not None:
+            row["val_hidden_nav_iou"] = round(float(iou_from_confusion(nav_cm)[1]), 4)
         card["history"].append(row)
-        say(f"epoch {epoch + 1}: loss {row['loss']:.4f}  val mIoU {miou:.4f}  "
+        hid = f"hidden nav IoU {row['val_hidden_nav_iou']:.4f}  " if amodal else ""
+        say(f"epoch {epoch + 1}: loss {row['loss']:.4f}  val mIoU {miou:.4f}  {hid}"
             + " ".join(f"{n}={v:.3f}" for n, v in zip(NAMES, iou, strict=True))
             + f"  ({row['minutes']:.1f} min)")
-        if miou > best_miou:
-            best_miou = miou
+        # an amodal network is kept for the ground it sees and the ground it must infer
+        score = 0.5 * (miou + row["val_hidden_nav_iou"]) if amodal else miou
+        if score > best_score:
+            best_score, best_miou = score, miou
             best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
             card["metrics"] = {
                 "best_epoch": epoch + 1,
                 "val_miou_deterministic": round(miou, 4),
+                **({"val_hidden_nav_iou": row["val_hidden_nav_iou"]} if amodal else {}),
                 "val_iou": {n: (None if np.isnan(v) else round(float(v), 4))
                             for n, v in zip(NAMES, iou, strict=True)},
             }

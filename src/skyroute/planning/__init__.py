@@ -12,6 +12,7 @@ from skyroute.lazy import lazy_exports
 
 _EXPORTS = {
     "cost_map": "costmap",
+    "expected_cost": "costmap",
     "label_costs": "costmap",
     "offroad_fraction": "metrics",
     "regret": "metrics",
@@ -35,6 +36,7 @@ __all__ = [
     "class_weights",
     "cost_map",
     "cvar_cost",
+    "expected_cost",
     "label_costs",
     "mc_uncertainty",
     "nearest_free",
@@ -51,7 +53,7 @@ __all__ = [
 __getattr__ = lazy_exports(__name__, _EXPORTS)
 
 if TYPE_CHECKING:
-    from skyroute.planning.costmap import cost_map, label_costs
+    from skyroute.planning.costmap import cost_map, expected_cost, label_costs
     from skyroute.planning.metrics import (
         offroad_fraction,
         regret,

@@ -1,4 +1,6 @@
-"""The paper's risk cost map (Eq. 1): Ĉ(x) = C(l_x) + λ·U(x)."""
+"""Risk cost maps: the paper's Eq. 1, Ĉ(x) = C(l_x) + λ·U(x), and the expected class cost
+Σ_k p_k(x)·C_k + λ·U(x), which weighs every class by its probability instead of trusting
+the arg-max alone."""
 
 from __future__ import annotations
 
@@ -6,7 +8,7 @@ import numpy as np
 
 from skyroute.errors import SkyrouteError
 
-__all__ = ["check_class_costs", "cost_map", "label_costs"]
+__all__ = ["check_class_costs", "cost_map", "expected_cost", "label_costs"]
 
 
 def check_class_costs(class_costs: np.ndarray | None) -> np.ndarray:
@@ -41,6 +43,28 @@ def label_costs(labels: np.ndarray, class_costs: np.ndarray | None = None) -> np
     return costs[lab]
 
 
+def _check_lam(lam: float) -> float:
+    try:
+        lam = float(lam)
+    except (TypeError, ValueError):
+        raise SkyrouteError(f"lam must be a number, got {lam!r}") from None
+    if not np.isfinite(lam) or lam < 0:
+        raise SkyrouteError(f"lam must be a finite number >= 0, got {lam}")
+    return lam
+
+
+def _check_uncertainty(uncertainty, shape: tuple[int, ...]) -> np.ndarray:
+    u = np.asarray(uncertainty)
+    if u.shape != shape:
+        raise SkyrouteError(f"uncertainty shape {u.shape} does not match labels {shape}")
+    if not np.issubdtype(u.dtype, np.floating) and not np.issubdtype(u.dtype, np.integer):
+        raise SkyrouteError(f"uncertainty must be real-valued, got dtype {u.dtype}")
+    u = u.astype(np.float64, copy=False)
+    if not np.isfinite(u).all() or (u < 0).any():
+        raise SkyrouteError("uncertainty must be finite and >= 0")
+    return u
+
+
 def cost_map(
     labels: np.ndarray,
     uncertainty: np.ndarray | None = None,
@@ -61,25 +85,62 @@ def cost_map(
     lab = np.asarray(labels)
     if lab.ndim != 2:
         raise SkyrouteError(f"labels must be a 2-D (H, W) array, got shape {lab.shape}")
-    try:
-        lam = float(lam)
-    except (TypeError, ValueError):
-        raise SkyrouteError(f"lam must be a number, got {lam!r}") from None
-    if not np.isfinite(lam) or lam < 0:
-        raise SkyrouteError(f"lam must be a finite number >= 0, got {lam}")
+    lam = _check_lam(lam)
     base = label_costs(lab, class_costs).astype(np.float64, copy=False)
+    return _add_risk(base, uncertainty, lam)
+
+
+def _add_risk(base: np.ndarray, uncertainty, lam: float) -> np.ndarray:
     if uncertainty is None:
         if lam != 0.0:
             raise SkyrouteError("lam > 0 needs an uncertainty map")
         return base
-    u = np.asarray(uncertainty)
-    if u.shape != lab.shape:
-        raise SkyrouteError(f"uncertainty shape {u.shape} does not match labels {lab.shape}")
-    if not np.issubdtype(u.dtype, np.floating) and not np.issubdtype(u.dtype, np.integer):
-        raise SkyrouteError(f"uncertainty must be real-valued, got dtype {u.dtype}")
-    u = u.astype(np.float64, copy=False)
-    if not np.isfinite(u).all() or (u < 0).any():
-        raise SkyrouteError("uncertainty must be finite and >= 0")
+    u = _check_uncertainty(uncertainty, base.shape)
     if lam == 0.0:
         return base
     return base + lam * u
+
+
+def expected_cost(
+    mean_probs: np.ndarray,
+    uncertainty: np.ndarray | None = None,
+    lam: float = 0.0,
+    class_costs: np.ndarray | None = None,
+) -> np.ndarray:
+    """Expected class cost ``Σ_k p_k C_k + λ·U`` as float64 ``(H, W)``.
+
+    A pixel whose most probable class is lethal (cost ``inf``) stays lethal; elsewhere the
+    lethal classes drop out and the other probabilities are renormalised, so that a faint
+    chance of water does not wall off a road (the arg-max rule decides what is forbidden,
+    as in Eq. 1).
+
+    Parameters
+    ----------
+    mean_probs : (K, H, W) mean class probabilities over the MC samples.
+    uncertainty, lam, class_costs : as for `cost_map`.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> p = np.zeros((7, 1, 2), np.float32); p[0] = [[1.0, 0.5]]; p[3] = [[0.0, 0.5]]
+    >>> expected_cost(p).round(2).tolist()
+    [[1.0, 5.5]]
+    """
+    p = np.asarray(mean_probs)
+    if p.ndim != 3 or not np.issubdtype(p.dtype, np.floating):
+        raise SkyrouteError(f"mean_probs must be float (K, H, W), got {p.dtype} {p.shape}")
+    costs = check_class_costs(class_costs)
+    if p.shape[0] != costs.size:
+        raise SkyrouteError(f"mean_probs have {p.shape[0]} classes but {costs.size} class "
+                            "costs are given")
+    if not np.isfinite(p).all() or (p < 0).any():
+        raise SkyrouteError("mean_probs must be finite probabilities >= 0")
+    lam = _check_lam(lam)
+    finite = np.isfinite(costs)
+    num = np.tensordot(costs[finite], p[finite].astype(np.float64), axes=1)
+    den = p[finite].astype(np.float64).sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        base = np.where(den > 0, num / np.where(den > 0, den, 1.0), np.inf)
+    if not finite.all():
+        base[~finite[p.argmax(axis=0)]] = np.inf
+    return _add_risk(base, uncertainty, lam)

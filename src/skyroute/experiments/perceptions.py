@@ -1,0 +1,337 @@
+"""Which perception routes best: raw, inpaint (each fill), amodal and an oracle, compared.
+
+Per scene: every perception of the same photo (`pipeline.perceive`), plus the oracle (the
+true ground labels as a certain prediction, U = 0), planned between the same end points
+(`pick_points`, every ordered pair) for each risk measure and parameter, and scored on the
+scene's ground truth by `planning.plan_scene` (regret, off-road share, surprise). Beside the
+routes, the ground itself is scored where the camera cannot see it (`Scene.hidden_ground`):
+navigable-or-not IoU, calibration (ECE) and AUROC of U for finding errors there.
+
+Scene-level statistics: a route's regret is averaged per scene first (scenes, not routes,
+are the independent samples); means get a percentile bootstrap 95 % interval over scenes;
+perceptions are compared with raw by a Wilcoxon signed-rank test on the paired per-scene
+means.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from skyroute.classes import NAMES, NUM_CLASSES, navigable
+
+#: λ values swept for the two λ-weighted risk measures, and CVaR tail fractions.
+SWEEP_LAMBDAS: tuple[float, ...] = (0.0, 1.0, 10.0, 100.0, 1000.0, 10000.0, 100000.0)
+SWEEP_ALPHAS: tuple[float, ...] = (1.0, 0.5, 0.1)
+#: Fills compared in the inpaint mode (the pipeline's default first).
+FILLS: tuple[str, ...] = ("pconv", "navier-stokes")
+BUILDING = NAMES.index("building")
+
+
+@dataclass(frozen=True)
+class PerceptionConfig:
+    """What decides the numbers (recorded with them)."""
+
+    samples: int = 20
+    points: int = 5
+    fills: tuple[str, ...] = FILLS
+    lams: tuple[float, ...] = SWEEP_LAMBDAS
+    alphas: tuple[float, ...] = SWEEP_ALPHAS
+    size: int = 512
+
+
+def oracle_perception(scene: Any) -> Any:
+    """The true ground labels as a certain prediction: the best any perception could do."""
+    from skyroute.perception.predict import Prediction
+    from skyroute.pipeline import Perception
+
+    ground = np.asarray(scene.ground_labels)
+    h, w = ground.shape
+    probs = np.zeros((NUM_CLASSES, h, w), np.float32)
+    np.put_along_axis(probs, ground[None].astype(np.int64), 1.0, axis=0)
+    zero = np.zeros((h, w), np.float32)
+    pred = Prediction(mean_probs=probs, labels=ground.astype(np.uint8), uncertainty=zero,
+                      entropy=zero, mutual_information=zero)
+    image = np.asarray(scene.image)
+    return Perception(image=image, mask=np.asarray(scene.hidden_ground), inpainted=image,
+                      prediction=pred, masker="none", inpainter="none", samples=1, seed=0,
+                      timings={}, perception="oracle")
+
+
+def ground_scores(prediction: Any, scene: Any) -> dict[str, float]:
+    """How well a prediction knows the ground, on the hidden ground and everywhere.
+
+    `hidden_nav_iou`: IoU of "navigable" on the hidden ground; `hidden_ece`: calibration
+    of the top class there; `hidden_auroc_u`: AUROC of U for finding wrong labels there;
+    `ground_miou`: mIoU against the ground labels over the whole image.
+    """
+    from skyroute.perception.metrics import (
+        CalibrationBins,
+        auroc,
+        confusion,
+        iou_from_confusion,
+        mean_iou,
+    )
+
+    truth = np.asarray(scene.ground_labels)
+    labels = np.asarray(prediction.labels)
+    hidden = np.asarray(scene.hidden_ground)
+    nav = navigable()
+    out = {"ground_miou": mean_iou(confusion(truth, labels))}
+    if not hidden.any():
+        return {**out, "hidden_nav_iou": float("nan"), "hidden_ece": float("nan"),
+                "hidden_auroc_u": float("nan"), "hidden_px": 0}
+    t, p = truth[hidden], labels[hidden]
+    out["hidden_nav_iou"] = float(iou_from_confusion(confusion(nav[t], nav[p], 2))[1])
+    bins = CalibrationBins()
+    bins.add(np.asarray(prediction.mean_probs)[:, hidden], t)
+    out["hidden_ece"] = bins.ece()
+    wrong = t != p
+    u = np.asarray(prediction.uncertainty)[hidden]
+    out["hidden_auroc_u"] = auroc(u, wrong) if 0 < wrong.sum() < wrong.size else float("nan")
+    out["hidden_px"] = int(hidden.sum())
+    return out
+
+
+def scene_perceptions(scene: Any, models: Any, config: PerceptionConfig) -> dict[str, Any]:
+    """Every perception of the scene's photo by name, and the oracle."""
+    from skyroute.pipeline import perceive
+
+    image = np.asarray(scene.image)
+    seed = int(scene.seed)
+    common = {"samples": config.samples, "seed": seed, "models": models}
+    out = {"raw": perceive(image, perception="raw", **common),
+           "amodal": perceive(image, perception="amodal", **common)}
+    for fill in config.fills:
+        out[f"inpaint ({fill})"] = perceive(image, perception="inpaint", inpainter=fill,
+                                            **common)
+    out["oracle"] = oracle_perception(scene)
+    return out
+
+
+def _risk_maps(perception: Any, lams: Sequence[float], alphas: Sequence[float]):
+    """`(risk, parameter, cost map)` for every λ of mean-var and expected, and α of CVaR."""
+    from skyroute import planning
+    from skyroute.pipeline import risk_cost
+
+    out = [(risk, float(lam), risk_cost(perception, lam, risk))
+           for risk in ("mean-var", "expected") for lam in lams]
+    probs = np.asarray(perception.prediction.mean_probs)[None]
+    out += [("cvar", float(a), planning.cvar_cost(probs, alpha=a)) for a in alphas]
+    return out
+
+
+def evaluate_scene(scene: Any, models: Any, config: PerceptionConfig
+                   ) -> tuple[list[dict], list[dict]]:
+    """Route rows and ground-score rows of one scene."""
+    from skyroute.experiments import planning as exp_planning
+    from skyroute.perception.metrics import confusion, mean_iou
+    from skyroute.pipeline_commands import pick_points
+
+    perceptions = scene_perceptions(scene, models, config)
+    points = pick_points(scene, config.points, int(scene.seed))
+    rows = exp_planning.plan_scene(
+        scene, perceptions, points,
+        maps=lambda p: _risk_maps(p, config.lams, config.alphas))
+    scores = []
+    for name, p in perceptions.items():
+        rec = {"seed": int(scene.seed), "perception": name,
+               **ground_scores(p.prediction, scene)}
+        vis = p.visible if p.visible is not None else (p.prediction if name == "raw" else None)
+        if vis is not None:
+            rec["visible_miou"] = mean_iou(confusion(np.asarray(scene.labels),
+                                                     np.asarray(vis.labels)))
+        scores.append(rec)
+    return rows, scores
+
+
+def bootstrap_ci(values: np.ndarray, seed: int = 0, draws: int = 2000,
+                 level: float = 0.95) -> tuple[float, float]:
+    """Percentile bootstrap interval of the mean of `values` (NaNs dropped).
+
+    Examples
+    --------
+    >>> lo, hi = bootstrap_ci(np.array([1.0, 2.0, 3.0, 4.0]))
+    >>> 1.0 <= lo < 2.5 < hi <= 4.0
+    True
+    """
+    v = np.asarray(values, np.float64)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return float("nan"), float("nan")
+    rng = np.random.default_rng(seed)
+    means = v[rng.integers(0, v.size, size=(draws, v.size))].mean(axis=1)
+    a = (1.0 - level) / 2
+    return float(np.quantile(means, a)), float(np.quantile(means, 1 - a))
+
+
+def scene_means(rows: Sequence[dict], key: str = "regret") -> dict[tuple, dict[int, float]]:
+    """`{(perception, risk, param): {seed: mean of key over the scene's routes}}`."""
+    acc: dict[tuple, dict[int, list[float]]] = {}
+    for r in rows:
+        acc.setdefault((r["image"], r["risk"], r["param"]), {}).setdefault(
+            r["seed"], []).append(r[key])
+    return {k: {s: float(np.nanmean(v)) for s, v in d.items()} for k, d in acc.items()}
+
+
+def summary(rows: Sequence[dict], baseline: str = "raw", worse_by: float = 0.05
+            ) -> list[dict]:
+    """One row per (perception, risk, param): mean regret over scenes with a bootstrap 95 %
+    interval, off-road share, and the paired comparison with `baseline` at the same risk
+    and parameter (Wilcoxon p, share of scenes worse than it by more than `worse_by`)."""
+    from skyroute.experiments.report import wilcoxon_p
+
+    regret = scene_means(rows, "regret")
+    offroad = scene_means(rows, "offroad")
+    out = []
+    for key, by_seed in regret.items():
+        name, risk, param = key
+        seeds = sorted(by_seed)
+        v = np.array([by_seed[s] for s in seeds])
+        lo, hi = bootstrap_ci(v)
+        rec = {"perception": name, "risk": risk, "param": param, "scenes": len(seeds),
+               "regret": float(np.nanmean(v)), "regret_lo": lo, "regret_hi": hi,
+               "offroad": float(np.nanmean([offroad[key][s] for s in seeds]))}
+        base = regret.get((baseline, risk, param))
+        if base is not None and name != baseline:
+            d = np.array([by_seed[s] - base[s] for s in seeds if s in base])
+            rec["vs_raw_diff"] = float(np.nanmean(d))
+            rec["vs_raw_p"] = wilcoxon_p(d)
+            rec["vs_raw_worse_share"] = float(np.mean(d > worse_by))
+        out.append(rec)
+    return out
+
+
+def score_summary(scores: Sequence[dict]) -> list[dict]:
+    """Mean ground scores per perception (hidden-ground figures pooled by scene mean)."""
+    keys = ("hidden_nav_iou", "hidden_ece", "hidden_auroc_u", "ground_miou", "visible_miou")
+    by: dict[str, list[dict]] = {}
+    for r in scores:
+        by.setdefault(r["perception"], []).append(r)
+    out = []
+    for name, rs in by.items():
+        rec: dict[str, Any] = {"perception": name, "scenes": len(rs)}
+        for k in keys:
+            v = np.array([r.get(k, np.nan) for r in rs], np.float64)
+            rec[k] = float(np.nanmean(v)) if np.isfinite(v).any() else float("nan")
+        out.append(rec)
+    return out
+
+
+def run(seeds: Sequence[int], models: Any = None, config: PerceptionConfig = PerceptionConfig(),
+        *, progress: bool = True) -> dict[str, Any]:
+    """Evaluate every scene of `seeds`; returns the route rows, scores and summaries."""
+    from tqdm import tqdm
+
+    from skyroute.pipeline import load_models
+    from skyroute.world import make_scene
+
+    if models is None:
+        models = load_models("pconv", amodal=True)
+    rows: list[dict] = []
+    scores: list[dict] = []
+    for s in tqdm(list(seeds), desc="perceptions", unit="scene", disable=not progress,
+                  file=sys.stderr):
+        r, sc = evaluate_scene(make_scene(int(s), config.size), models, config)
+        rows += r
+        scores += sc
+    return {"seeds": [int(s) for s in seeds], "config": config.__dict__ | {},
+            "rows": rows, "scores": scores, "summary": summary(rows),
+            "score_summary": score_summary(scores), "models": models.cards()}
+
+
+# --------------------------------------------------------------------------- report
+
+
+def _f(v: Any, nd: int = 3) -> str:
+    try:
+        v = float(v)
+    except (TypeError, ValueError):
+        return "–"
+    return "–" if not np.isfinite(v) else f"{v:.{nd}f}"
+
+
+def _pval(p: Any) -> str:
+    try:
+        p = float(p)
+    except (TypeError, ValueError):
+        return "–"
+    if not np.isfinite(p):
+        return "–"
+    return "< 1e-4" if p < 1e-4 else f"{p:.2g}"
+
+
+def markdown_report(result: dict[str, Any], *, risk: str, lam: float, command: str = "") -> str:
+    """The comparison as Markdown: routes at the given (risk, λ) with intervals and paired
+    tests, the best (risk, parameter) of each perception, and the ground scores."""
+    from skyroute.experiments.report import markdown_table
+
+    summ = result["summary"]
+    seeds = result["seeds"]
+    head = ["perception", "mean regret [95% CI]", "off-road", "Δ vs raw", "Wilcoxon p",
+            "scenes worse than raw by > 0.05"]
+
+    def line(r):
+        return [r["perception"], f"{_f(r['regret'])} [{_f(r['regret_lo'])}, "
+                f"{_f(r['regret_hi'])}]", f"{100 * r['offroad']:.1f} %",
+                _f(r.get("vs_raw_diff")), _pval(r.get("vs_raw_p")),
+                "–" if "vs_raw_worse_share" not in r else
+                f"{100 * r['vs_raw_worse_share']:.0f} %"]
+
+    at = [r for r in summ if r["risk"] == risk and r["param"] == lam]
+    parts = [f"Seeds {seeds[0]}–{seeds[-1]} ({len(seeds)} scenes, "
+             f"{result['config']['points']} points: every ordered pair), "
+             f"{result['config']['samples']} MC samples.", ""]
+    if command:
+        parts += [f"`{command}`", ""]
+    parts += [f"**Routes at risk = {risk}, λ = {lam:g}** (per-scene mean regret; regret 1 is "
+              "perfect):", "", markdown_table(head, [line(r) for r in at]), ""]
+    best = {}
+    for r in summ:
+        if r["perception"] not in best or r["regret"] < best[r["perception"]]["regret"]:
+            best[r["perception"]] = r
+    parts += ["**Each perception at its best risk measure and parameter** (chosen after the "
+              "fact: an upper bound, not a default):", "",
+              markdown_table(["perception", "risk", "λ or α", "mean regret [95% CI]"],
+                             [[b["perception"], b["risk"], f"{b['param']:g}",
+                               f"{_f(b['regret'])} [{_f(b['regret_lo'])}, "
+                               f"{_f(b['regret_hi'])}]"] for b in best.values()]), ""]
+    parts += ["**The ground where the camera cannot see it** (`Scene.hidden_ground`), mean "
+              "over scenes:", "",
+              markdown_table(["perception", "navigable IoU, hidden", "ECE, hidden",
+                              "AUROC of U for errors, hidden", "mIoU vs ground labels",
+                              "visible mIoU"],
+                             [[s["perception"], _f(s["hidden_nav_iou"]), _f(s["hidden_ece"]),
+                               _f(s["hidden_auroc_u"]), _f(s["ground_miou"]),
+                               _f(s["visible_miou"])] for s in result["score_summary"]]), ""]
+    return "\n".join(parts)
+
+
+def routes_figure(scene: Any, models: Any, config: PerceptionConfig, *, lam: float,
+                  risk: str) -> np.ndarray:
+    """Routes of every perception between the same points on one scene, and the truth."""
+    from skyroute import planning
+    from skyroute.classes import colorize
+    from skyroute.figures import draw_points, draw_routes, grid_picture
+    from skyroute.pipeline import risk_cost
+    from skyroute.pipeline_commands import pick_points
+
+    perceptions = scene_perceptions(scene, models, config)
+    points = pick_points(scene, config.points, int(scene.seed))
+    pairs = [(points[i], points[j]) for i in range(len(points))
+             for j in range(len(points)) if i < j]
+    truth = planning.cost_map(scene.ground_labels)
+    tiles = [("photo (input)", np.asarray(scene.image))]
+    best = [planning.plan_path(truth, s, g).cells for s, g in pairs]
+    for name, p in perceptions.items():
+        cost = risk_cost(p, lam, risk)
+        cells = [planning.plan_path(cost, s, g).cells for s, g in pairs]
+        t = sum(planning.route_cost(c, truth) for c in cells)
+        o = sum(planning.route_cost(c, truth) for c in best)
+        pic = draw_points(draw_routes(colorize(p.prediction.labels), cells), points)
+        tiles.append((f"{name}: regret {t / o:.3f}", pic))
+    return grid_picture(tiles, columns=3)
