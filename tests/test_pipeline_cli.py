@@ -28,7 +28,7 @@ FILES = {"route.png", "panels.png", "route.geojson", "route.csv", "costmap.pgm",
 def fake(monkeypatch):
     seg = FakeSegmenter(unsure_on_short_way())
     monkeypatch.setattr(pipeline, "load_models", lambda inpainter="pconv", **k:
-                        pipeline.Models(segmenter=seg))
+                        pipeline.Models(segmenter=seg, amodal=seg))
     return seg
 
 
@@ -304,3 +304,34 @@ def test_progress_only_on_a_terminal(tmp_path, fake, city, monkeypatch):
         assert ("segmenting" in text and "inpainting" in text and "writing" in text) == expect
         if quiet:
             assert text == ""
+
+
+@pytest.mark.parametrize("mode", ["amodal", "raw", "inpaint"])
+def test_every_perception_writes_every_file(tmp_path, capsys, fake, city, mode):
+    path, _ = city
+    out = tmp_path / mode
+    rc, _, err = plan(capsys, path, "--start", "12,30", "--goal", "52,52", "--perception",
+                      mode, "--risk", "expected", "--samples", "4", "--out", out)
+    assert rc == 0, err
+    assert {p.name for p in out.iterdir()} == FILES
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["inputs"]["perception"] == mode
+    assert summary["inputs"]["risk"] == "expected"
+    assert summary["inputs"]["inpainter"] == ("pconv" if mode == "inpaint" else "none")
+    geo = json.loads((out / "route.geojson").read_text())
+    assert geo["features"][0]["properties"]["perception"] == mode
+
+
+@pytest.mark.parametrize("args, match", [
+    (["--perception", "xray"], "unknown perception"),
+    (["--perception", "amodal", "--inpaint", "telea"], "only used with perception 'inpaint'"),
+    (["--perception", "raw", "--trees"], "need --perception inpaint"),
+    (["--perception", "amodal", "--kernel", "31"], "need --perception inpaint"),
+    (["--risk", "worst"], "--risk must be one of"),
+])
+def test_bad_perception_options(tmp_path, capsys, fake, city, args, match):
+    path, _ = city
+    rc, _, err = plan(capsys, path, "--start", "12,30", "--goal", "52,52", *args,
+                      "--out", tmp_path / "o")
+    assert rc == 2 and match in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists() and fake.calls == []

@@ -28,7 +28,7 @@ def scene():
 def models():
     from skyroute.pipeline import load_models
 
-    return load_models("pconv")
+    return load_models("pconv", amodal=True)
 
 
 def test_plan_route_with_the_real_networks(scene, models):
@@ -38,7 +38,7 @@ def test_plan_route_with_the_real_networks(scene, models):
 
     a, b = pick_points(scene, 2, SEED)
     r = plan_route(scene.image, a, b, lam=100.0, samples=3, seed=1, camera=scene.camera,
-                   models=models)
+                   perception="inpaint", models=models)
     p = r.prediction
     assert p.mean_probs.shape == (7, SIZE, SIZE) and p.labels.shape == (SIZE, SIZE)
     assert np.allclose(p.mean_probs.sum(0), 1.0, atol=1e-3)
@@ -56,8 +56,29 @@ def test_plan_route_with_the_real_networks(scene, models):
     assert cards["inpainter"]["sha256"] == models.inpainter.card["sha256"]
     # same seed, same route
     again = plan_route(scene.image, a, b, lam=100.0, samples=3, seed=1, camera=scene.camera,
-                       models=models)
+                       perception="inpaint", models=models)
     assert np.array_equal(again.path.cells, cells)
+
+
+def test_amodal_network_sees_more_of_the_hidden_ground_than_the_photo(scene, models):
+    from skyroute.classes import navigable
+    from skyroute.pipeline import perceive
+
+    amodal = perceive(scene.image, perception="amodal", samples=3, seed=0, models=models)
+    raw = perceive(scene.image, perception="raw", samples=3, seed=0, models=models)
+    assert models.amodal.card["target"] == "ground_labels"
+    nav = navigable()
+    hidden = scene.hidden_ground
+    truth = nav[scene.ground_labels][hidden]
+
+    def road_iou(p):  # of navigable ground, where the camera cannot see it
+        said = nav[p.prediction.labels][hidden]
+        return (said & truth).sum() / max((said | truth).sum(), 1)
+
+    assert road_iou(amodal) > road_iou(raw) + 0.2, (road_iou(amodal), road_iou(raw))
+    # the hidden-ground estimate is where the ground differs from what is seen
+    assert np.array_equal(amodal.mask, amodal.prediction.labels != amodal.visible.labels)
+    assert (amodal.mask & hidden).sum() > 0.3 * hidden.sum()
 
 
 def test_real_networks_segment_the_city_sensibly(scene, models):
@@ -85,9 +106,11 @@ def test_skyroute_plan_from_the_shell(tmp_path, scene):
     assert r.returncode == 0, r.stderr
     assert len(list(out.iterdir())) == 7
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["inputs"]["inpainter"] == "pconv"
-    card = json.loads(resolve("segmenter-default")[1].read_text())
-    assert summary["models"]["segmenter"]["sha256"] == card["sha256"]
+    assert summary["inputs"]["perception"] == "amodal"  # the default
+    assert summary["inputs"]["inpainter"] == "none"
+    for key, name in (("segmenter", "segmenter-default"), ("amodal", "segmenter-amodal")):
+        card = json.loads(resolve(name)[1].read_text())
+        assert summary["models"][key]["sha256"] == card["sha256"]
     assert summary["route"]["start"] == list(a) and summary["route"]["goal"] == list(b)
 
 
