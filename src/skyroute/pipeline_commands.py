@@ -15,6 +15,7 @@ import json
 import math
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -45,28 +46,9 @@ def register(cli) -> None:
                         "GeoTIFF's map coordinates")
     p.add_argument("--lam", default=None, metavar="L",
                    help=f"risk weight lambda >= 0 (default {DEFAULT_LAMBDA:g})")
-    p.add_argument("--inpaint", default="pconv", metavar="METHOD",
-                   help="pconv (default), none (plan on the raw image), navier-stokes, telea, "
-                        "mean, patch")
-    p.add_argument("--mask", default=None, metavar="FILE",
-                   help="hand-drawn mask image (non-black = inpaint) instead of the auto mask")
-    p.add_argument("--trees", action="store_true", help="auto mask: trees occlude roads too")
-    p.add_argument("--vehicles", action="store_true",
-                   help="auto mask: vehicles occlude roads too")
-    p.add_argument("--kernel", default=None, metavar="PX",
-                   help="auto mask dilation kernel in pixels (default from --camera, else 151)")
     p.add_argument("--risk", default="mean-var", metavar="mean-var|cvar",
                    help="mean-var: C + lambda*U (default); cvar: CVaR of the sampled cost")
-    p.add_argument("--alpha", default=None, metavar="A",
-                   help="CVaR tail fraction in (0, 1] (with --risk cvar; default 0.1)")
-    p.add_argument("--costs", default=None, metavar="FILE.toml",
-                   help="class costs by name, e.g. 'building = inf' (others keep defaults)")
-    p.add_argument("--samples", default="20", metavar="N", help="MC-dropout samples (20)")
-    p.add_argument("--seed", default="0", metavar="S", help="random seed for dropout (0)")
-    p.add_argument("--camera", default=None, metavar="FILE.json",
-                   help="camera JSON (altitude_m, fov_deg, size), e.g. a dataset's scenes/*.json")
-    p.add_argument("--resolution", default=None, metavar="M",
-                   help=f"metres per pixel (default: camera or GeoTIFF, else {ASSUMED_GSD_M})")
+    add_perception_options(p)
     p.add_argument("--snap", action="store_true",
                    help="move a start/goal on a lethal or non-navigable cell to the nearest "
                         "navigable one")
@@ -92,6 +74,84 @@ def register(cli) -> None:
                    help="inpainter compared with the raw image (pconv)")
     d.add_argument("--quiet", action="store_true", help="no progress lines")
     d.set_defaults(handler=demo_command)
+
+
+def add_perception_options(p: argparse.ArgumentParser) -> None:
+    """The options that decide what the networks see and what a step costs, shared by
+    `plan` and `view`; `parse_perception_options` checks them."""
+    p.add_argument("--inpaint", default="pconv", metavar="METHOD",
+                   help="pconv (default), none (plan on the raw image), navier-stokes, telea, "
+                        "mean, patch")
+    p.add_argument("--mask", default=None, metavar="FILE",
+                   help="hand-drawn mask image (non-black = inpaint) instead of the auto mask")
+    p.add_argument("--trees", action="store_true", help="auto mask: trees occlude roads too")
+    p.add_argument("--vehicles", action="store_true",
+                   help="auto mask: vehicles occlude roads too")
+    p.add_argument("--kernel", default=None, metavar="PX",
+                   help="auto mask dilation kernel in pixels (default from --camera, else 151)")
+    p.add_argument("--alpha", default=None, metavar="A",
+                   help="CVaR tail fraction in (0, 1] (risk cvar; default 0.1)")
+    p.add_argument("--costs", default=None, metavar="FILE.toml",
+                   help="class costs by name, e.g. 'building = inf' (others keep defaults)")
+    p.add_argument("--samples", default="20", metavar="N", help="MC-dropout samples (20)")
+    p.add_argument("--seed", default="0", metavar="S", help="random seed for dropout (0)")
+    p.add_argument("--camera", default=None, metavar="FILE.json",
+                   help="camera JSON (altitude_m, fov_deg, size), e.g. a dataset's scenes/*.json")
+    p.add_argument("--resolution", default=None, metavar="M",
+                   help=f"metres per pixel (default: camera or GeoTIFF, else {ASSUMED_GSD_M})")
+
+
+@dataclass(frozen=True)
+class PerceptionOptions:
+    """The checked options of `add_perception_options` (files read, numbers parsed)."""
+
+    inpainter: str
+    mask_file: str | None
+    trees: bool
+    vehicles: bool
+    kernel: int | None
+    alpha: float | None
+    costs_file: str | None
+    class_costs: Any
+    samples: int
+    seed: int
+    camera: Any
+    resolution: float | None
+
+    def masker(self, shape: tuple[int, int]) -> Any:
+        """What `perceive` takes as `masker`: the hand-drawn mask read for an image of
+        `shape`, else the name of the auto mask."""
+        if self.mask_file is not None:
+            from skyroute.occlusion import read_mask
+
+            return read_mask(self.mask_file, shape)
+        return "auto" + ("-trees" if self.trees else "") + ("-vehicles" if self.vehicles else "")
+
+    def summary_inputs(self) -> dict:
+        """What summary.json records of these options (beside what the result holds)."""
+        return {"alpha": self.alpha, "costs_file": self.costs_file,
+                "camera": self.camera.to_dict() if self.camera is not None else None,
+                "kernel": self.kernel, "mask_file": self.mask_file}
+
+
+def parse_perception_options(args: argparse.Namespace) -> PerceptionOptions:
+    """Check the options of `add_perception_options` before any network runs."""
+    alpha = parse_number(args.alpha, "--alpha", positive=True, maximum=1.0)
+    samples = parse_number(args.samples, "--samples", integer=True, minimum=1)
+    seed = parse_number(args.seed, "--seed", integer=True, minimum=0)
+    kernel = parse_number(args.kernel, "--kernel", integer=True, minimum=1)
+    resolution = parse_number(args.resolution, "--resolution", positive=True)
+    _check_inpainter(args.inpaint)
+    class_costs = None
+    if args.costs is not None:
+        from skyroute.io.costs import read_class_costs
+
+        class_costs = read_class_costs(args.costs)
+    return PerceptionOptions(
+        inpainter=args.inpaint, mask_file=args.mask, trees=bool(args.trees),
+        vehicles=bool(args.vehicles), kernel=kernel, alpha=alpha, costs_file=args.costs,
+        class_costs=class_costs, samples=samples, seed=seed, camera=read_camera(args.camera),
+        resolution=resolution)
 
 
 # --------------------------------------------------------------------------- parsing
@@ -217,18 +277,7 @@ def plan_command(args: argparse.Namespace) -> int:
     goal_in = parse_pair(args.goal, "--goal", integers=pixel)
     if args.risk not in RISKS:
         raise SkyrouteError(f"--risk must be one of {', '.join(RISKS)}, got {args.risk!r}")
-    alpha = parse_number(args.alpha, "--alpha", positive=True, maximum=1.0)
-    samples = parse_number(args.samples, "--samples", integer=True, minimum=1)
-    seed = parse_number(args.seed, "--seed", integer=True, minimum=0)
-    kernel = parse_number(args.kernel, "--kernel", integer=True, minimum=1)
-    resolution = parse_number(args.resolution, "--resolution", positive=True)
-    _check_inpainter(args.inpaint)
-    class_costs = None
-    if args.costs is not None:
-        from skyroute.io.costs import read_class_costs
-
-        class_costs = read_class_costs(args.costs)
-    camera = read_camera(args.camera)
+    opts = parse_perception_options(args)
     say = _progress(args.quiet)
 
     out = StagedDir(args.out).open()
@@ -254,19 +303,13 @@ def plan_command(args: argparse.Namespace) -> int:
                         f"{name} {xy[0]:g},{xy[1]:g} is outside the raster "
                         f"(it falls on pixel row {cell[0]}, col {cell[1]} of {h}x{w})")
         warm = _warm_planner_in_background()  # after the cheap checks: errors stay fast
-        mpp, mpp_source = _metres_per_pixel(resolution, camera, frame)
+        mpp, mpp_source = _metres_per_pixel(opts.resolution, opts.camera, frame)
         if frame is None:
             frame = MapFrame.local(h, mpp)
-        masker: Any = "auto" + ("-trees" if args.trees else "") \
-            + ("-vehicles" if args.vehicles else "")
-        if args.mask is not None:
-            from skyroute.occlusion import read_mask
-
-            masker = read_mask(args.mask, image.shape[:2])
-        result = _plan(image, start, goal, lam=lam, masker=masker, inpainter=args.inpaint,
-                       samples=samples, risk=args.risk, class_costs=class_costs, seed=seed,
-                       camera=camera, kernel=kernel, alpha=alpha, snap=args.snap,
-                       progress=say)
+        result = _plan(image, start, goal, lam=lam, masker=opts.masker(image.shape[:2]),
+                       inpainter=opts.inpainter, samples=opts.samples, risk=args.risk,
+                       class_costs=opts.class_costs, seed=opts.seed, camera=opts.camera,
+                       kernel=opts.kernel, alpha=opts.alpha, snap=args.snap, progress=say)
         if say:
             say("writing results")
         t = time.perf_counter()
@@ -274,10 +317,8 @@ def plan_command(args: argparse.Namespace) -> int:
 
         inputs = {"image": str(args.image), "image_sha256": _sha256(args.image),
                   "coords": args.coords, "start_given": list(start_in),
-                  "goal_given": list(goal_in), "alpha": alpha, "costs_file": args.costs,
-                  "camera": camera.to_dict() if camera is not None else None,
-                  "kernel": kernel, "snap": bool(args.snap),
-                  "mask_file": args.mask, "metres_per_pixel_source": mpp_source}
+                  "goal_given": list(goal_in), **opts.summary_inputs(),
+                  "snap": bool(args.snap), "metres_per_pixel_source": mpp_source}
         timings = {"import_cv2": t_import, "read": t_read, **result.timings}
         files = route_files(result, frame=frame, metres_per_pixel=mpp, inputs=inputs,
                             timings=timings)

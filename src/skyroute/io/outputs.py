@@ -1,7 +1,8 @@
 """The files of one planned route, all or none: route.png, panels.png, route.geojson,
 route.csv, costmap.pgm + costmap.yaml and summary.json.
 
-`route_files` builds every file's bytes in memory from a `RouteResult` (pure: no disk);
+`route_files` builds the files' bytes in memory from a `RouteResult` (pure: no disk; the
+viewer serves them as downloads);
 `write_route_files` stages them in the output folder and moves them in only when all
 were written, so an error never leaves a partial set behind.
 """
@@ -9,12 +10,14 @@ were written, so an error never leaves a partial set behind.
 from __future__ import annotations
 
 import os
+from collections.abc import Collection
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from skyroute.classes import NAMES, navigable
+from skyroute.errors import SkyrouteError
 from skyroute.io.frames import MapFrame
 from skyroute.io.images import encode_png
 from skyroute.io.outdir import staged_dir
@@ -87,10 +90,15 @@ def route_summary(result: Any, *, inputs: dict | None = None, frame: MapFrame | 
 
 
 def route_files(result: Any, *, frame: MapFrame, metres_per_pixel: float,
-                inputs: dict | None = None, timings: dict | None = None) -> dict[str, bytes]:
-    """Every output file of a route as bytes, keyed by file name (see `FILES`)."""
+                inputs: dict | None = None, timings: dict | None = None,
+                names: Collection[str] = FILES) -> dict[str, bytes]:
+    """Output files of a route as bytes, keyed by file name: those in `names` (default all
+    of `FILES`), so that one download builds one file."""
     from skyroute.figures import panels_picture, route_picture
 
+    unknown = sorted(set(names) - set(FILES))
+    if unknown:
+        raise SkyrouteError(f"unknown route file {unknown[0]!r}; known: {', '.join(FILES)}")
     perception = result.perception
     cells = np.asarray(result.path.cells)
     values, scale = costmap_values(result.cost)
@@ -98,24 +106,29 @@ def route_files(result: Any, *, frame: MapFrame, metres_per_pixel: float,
     props = {"cost": float(result.path.cost), "lam": result.lam, "risk": result.risk,
              "inpainter": perception.inpainter,
              "length_m": float(result.path.length * metres_per_pixel)}
-    summary = route_summary(result, inputs=inputs, frame=frame,
+    pred = result.prediction
+    suffix = f" ({perception.inpainter})" if perception.inpainter != "none" else " (none)"
+
+    def summary() -> bytes:
+        doc = route_summary(result, inputs=inputs, frame=frame,
                             metres_per_pixel=metres_per_pixel,
                             costmap_scale={**scale.to_dict(), "resolution": resolution,
                                            "origin": list(origin)},
                             timings=timings)
-    pred = result.prediction
-    suffix = f" ({perception.inpainter})" if perception.inpainter != "none" else " (none)"
-    return {
-        "route.png": encode_png(route_picture(perception.image, cells)),
-        "panels.png": encode_png(panels_picture(
+        return (to_json(doc, indent=2) + "\n").encode()
+
+    makers = {
+        "route.png": lambda: encode_png(route_picture(perception.image, cells)),
+        "panels.png": lambda: encode_png(panels_picture(
             perception.image, perception.mask, perception.inpainted, pred.labels,
             pred.uncertainty, result.cost, cells, title_suffix=suffix)),
-        "route.geojson": route_geojson(cells, frame, props).encode(),
-        "route.csv": route_csv(cells, frame, metres_per_pixel).encode(),
-        "costmap.pgm": encode_pgm(values, "skyroute cost map: 0 free ... 254 lethal"),
-        "costmap.yaml": costmap_yaml("costmap.pgm", resolution, origin, scale).encode(),
-        "summary.json": (to_json(summary, indent=2) + "\n").encode(),
+        "route.geojson": lambda: route_geojson(cells, frame, props).encode(),
+        "route.csv": lambda: route_csv(cells, frame, metres_per_pixel).encode(),
+        "costmap.pgm": lambda: encode_pgm(values, "skyroute cost map: 0 free ... 254 lethal"),
+        "costmap.yaml": lambda: costmap_yaml("costmap.pgm", resolution, origin, scale).encode(),
+        "summary.json": summary,
     }
+    return {name: makers[name]() for name in FILES if name in names}
 
 
 def write_route_files(result: Any, directory: str | os.PathLike, *, frame: MapFrame,
