@@ -26,6 +26,7 @@ AREAS = (
     "skyroute.occlusion.commands",
     "skyroute.pipeline_commands",
     "skyroute.experiments.commands",
+    "skyroute.web.commands",
 )
 
 

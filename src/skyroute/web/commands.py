@@ -1,0 +1,145 @@
+"""`skyroute view IMAGE`: perceive a drone photo once, then explore its routes in the
+browser (start and goal by mouse, λ by slider, risk measure, downloads).
+
+Options are checked (and the port bound) before any network runs, so a mistake is one
+line and costs no time. The heavy modules (torch, starlette) load inside the handler.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import sys
+from typing import Any
+
+from skyroute.errors import SkyrouteError
+from skyroute.pipeline_commands import (
+    PerceptionOptions,
+    _metres_per_pixel,
+    _note,
+    _passive_threads,
+    _progress,
+    _read_input,
+    _sha256,
+    _warm_planner_in_background,
+    add_perception_options,
+    parse_number,
+    parse_perception_options,
+)
+
+DEFAULT_PORT = 8000
+
+
+def register(cli) -> None:
+    """Add `view` to the `skyroute` command."""
+    v = cli.sub.add_parser(
+        "view", help="explore risk-aware routes on a drone photo in the browser",
+        description="Perceive a drone photo once (mask, inpaint, segment with MC dropout, "
+                    "as `skyroute plan` does), then serve a local page: click start and "
+                    "goal, move lambda, change the risk measure, switch layers, download "
+                    "the route files. Listens on 127.0.0.1 unless --host says otherwise.")
+    v.add_argument("image", metavar="IMAGE", help="RGB image (PNG, JPEG, …) or GeoTIFF")
+    v.add_argument("--port", default=str(DEFAULT_PORT), metavar="N",
+                   help=f"TCP port ({DEFAULT_PORT}; 0 picks a free one)")
+    v.add_argument("--host", default="127.0.0.1", metavar="ADDR",
+                   help="address to listen on (127.0.0.1: this machine only)")
+    v.add_argument("--no-browser", action="store_true", help="do not open a browser")
+    add_perception_options(v)
+    v.add_argument("--quiet", action="store_true", help="no progress or note lines")
+    v.set_defaults(handler=view_command)
+
+
+def view_command(args: argparse.Namespace) -> int:
+    """Handler of `skyroute view`: check, bind, perceive, then serve until Ctrl-C."""
+    _passive_threads()
+    port = parse_number(args.port, "--port", integer=True, minimum=0, maximum=65535)
+    opts = parse_perception_options(args)
+    _need_web_extra()
+    from skyroute.web.server import bind, host_warning, is_loopback, serve, url_of
+
+    image, frame = _read_input(args.image)
+    sock = bind(args.host, port)
+    try:
+        warning = host_warning(args.host)
+        if warning:
+            print(f"skyroute: warning: {warning}", file=sys.stderr, flush=True)
+        viewer = build_viewer(image, frame, opts, image_path=args.image,
+                              progress=_progress(args.quiet))
+        if not args.quiet:
+            if "cvar" not in viewer.risks:
+                _note(f"CVaR is off: keeping {opts.samples} MC samples of this image would "
+                      "take over 1 GiB; lower --samples to have it")
+            if viewer.metres_per_pixel_source == "assumed":
+                _note(f"resolution unknown: assumed {viewer.metres_per_pixel} m per pixel "
+                      "(give --resolution or --camera)")
+        from skyroute.web.app import LOCAL_HOSTS, create_app
+
+        app = create_app(viewer, allowed_hosts=LOCAL_HOSTS if is_loopback(args.host) else None)
+        url = url_of(sock)
+        print(f"skyroute: viewer at {url} (Ctrl-C to stop)", flush=True)
+        on_ready = None if args.no_browser else (lambda: _open_browser(url))
+        try:
+            serve(app, sock, on_ready=on_ready)
+        except KeyboardInterrupt:
+            pass
+    finally:
+        sock.close()
+    return 0
+
+
+def perception_name(opts: PerceptionOptions) -> str:
+    """The name a perception goes by in the page and the API (`perception=`)."""
+    return "raw" if opts.inpainter == "none" else "inpaint"
+
+
+def build_viewer(image: Any, frame: Any, opts: PerceptionOptions, *, image_path: str,
+                 progress=None, models=None):
+    """Perceive `image` as `skyroute plan` would with `opts` and wrap it in a `Viewer`.
+
+    The viewer holds perceptions by name; today one, built with `plan`'s defaults.
+    """
+    from skyroute.io.frames import MapFrame
+    from skyroute.pipeline import perceive
+    from skyroute.web.viewer import Viewer, samples_fit
+
+    shape = image.shape[:2]
+    mpp, mpp_source = _metres_per_pixel(opts.resolution, opts.camera, frame)
+    if frame is None:
+        frame = MapFrame.local(shape[0], mpp)
+    warm = _warm_planner_in_background()
+    kwargs = dict(masker=opts.masker(shape), inpainter=opts.inpainter, samples=opts.samples,
+                  seed=opts.seed, camera=opts.camera, kernel=opts.kernel,
+                  keep_samples=samples_fit(shape, opts.samples), models=models,
+                  progress=progress)
+    perceptions = {perception_name(opts): perceive(image, **kwargs)}
+    warm.join(timeout=30.0)
+    if progress:
+        progress("starting the viewer")
+    inputs = {"image": str(image_path), "image_sha256": _sha256(image_path),
+              **opts.summary_inputs()}
+    return Viewer(perceptions, frame=frame, metres_per_pixel=mpp,
+                  metres_per_pixel_source=mpp_source, class_costs=opts.class_costs,
+                  alpha=opts.alpha, image_name=_display_name(image_path), inputs=inputs)
+
+
+def _display_name(path: str) -> str:
+    from pathlib import Path
+
+    return Path(path).name
+
+
+def _need_web_extra() -> None:
+    missing = [m for m in ("starlette", "uvicorn") if importlib.util.find_spec(m) is None]
+    if missing:
+        raise SkyrouteError("skyroute view needs the optional extra: pip install "
+                            f"'skyroute[web]' ({', '.join(missing)} missing)")
+
+
+def _open_browser(url: str) -> None:
+    import webbrowser
+
+    try:
+        if not webbrowser.open(url):
+            print(f"skyroute: no browser found; open {url}", file=sys.stderr, flush=True)
+    except webbrowser.Error:
+        print(f"skyroute: cannot open a browser; open {url}", file=sys.stderr, flush=True)

@@ -1,0 +1,97 @@
+"""Request parameters are untrusted: every one is named, bounded and checked here, with
+`skyroute plan`'s own parsers, before anything runs. A mistake is a `SkyrouteError` whose
+message the API returns as `{"error": …}` with HTTP 400.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+from skyroute.errors import SkyrouteError
+from skyroute.pipeline_commands import parse_number, parse_pair
+from skyroute.web.viewer import LAMBDA_MAX, RouteQuery, Viewer
+
+#: Longest value a parameter may have (a cell "4095,4095" is 9 characters).
+MAX_VALUE = 40
+#: Most parameters one request may carry.
+MAX_PARAMS = 12
+ROUTE_PARAMS = ("start", "goal", "lam", "risk", "perception", "snap")
+LAYER_PARAMS = ("lam", "risk", "perception")
+FLAGS = {"1": True, "true": True, "yes": True, "0": False, "false": False, "no": False}
+
+
+def params(items: Iterable[tuple[str, str]], allowed: Iterable[str]) -> dict[str, str]:
+    """The parameters as a dict, refusing unknown, repeated, too many or too long ones."""
+    allowed = tuple(allowed)
+    out: dict[str, str] = {}
+    for i, (key, value) in enumerate(items):
+        if i >= MAX_PARAMS:
+            raise SkyrouteError(f"too many parameters (at most {MAX_PARAMS})")
+        if key not in allowed:
+            raise SkyrouteError(f"unknown parameter {key[:MAX_VALUE]!r}; known: "
+                                f"{', '.join(allowed) or 'none'}")
+        if key in out:
+            raise SkyrouteError(f"parameter {key!r} is given twice")
+        if len(value) > MAX_VALUE:
+            raise SkyrouteError(f"parameter {key!r} is too long (at most {MAX_VALUE} "
+                                "characters)")
+        out[key] = value
+    return out
+
+
+def lam_of(p: dict[str, str]) -> float:
+    """λ from `lam` (default: the pipeline's), a number in 0..`LAMBDA_MAX`."""
+    from skyroute.pipeline import DEFAULT_LAMBDA, check_lambda
+
+    if "lam" not in p:
+        return DEFAULT_LAMBDA
+    return check_lambda(parse_number(p["lam"], "lam", minimum=0.0, maximum=LAMBDA_MAX))
+
+
+def cell_of(p: dict[str, str], key: str, viewer: Viewer) -> tuple[int, int]:
+    """A required `row,col` cell inside the photo."""
+    from skyroute.pipeline import check_cell
+
+    if key not in p:
+        raise SkyrouteError(f"missing parameter {key!r} (row,col)")
+    return check_cell(parse_pair(p[key], key), viewer.shape, key)
+
+
+def route_query(items: Iterable[tuple[str, str]], viewer: Viewer,
+                allowed: tuple[str, ...] = ROUTE_PARAMS) -> RouteQuery:
+    """A `RouteQuery` from `start`, `goal` (required), `lam`, `risk`, `perception`, `snap`."""
+    p = params(items, allowed)
+    snap = p.get("snap", "0").lower()
+    if snap not in FLAGS:
+        raise SkyrouteError(f"snap must be 1 or 0, got {p['snap']!r}")
+    q = RouteQuery(perception=perception_of(p, viewer), start=cell_of(p, "start", viewer),
+                   goal=cell_of(p, "goal", viewer), lam=lam_of(p), risk=risk_of(p, viewer),
+                   snap=FLAGS[snap])
+    return q
+
+
+def layer_query(items: Iterable[tuple[str, str]], viewer: Viewer) -> tuple[str, str, float]:
+    """`(perception, risk, lam)` of a layer request."""
+    p = params(items, LAYER_PARAMS)
+    return perception_of(p, viewer), risk_of(p, viewer), lam_of(p)
+
+
+def where_query(items: Iterable[tuple[str, str]], viewer: Viewer) -> tuple[int, int]:
+    """The `cell` of a GET /api/where request."""
+    return cell_of(params(items, ("cell",)), "cell", viewer)
+
+
+def perception_of(p: dict[str, str], viewer: Viewer) -> str:
+    name = p.get("perception", viewer.default_perception)
+    if name not in viewer.perceptions:
+        raise SkyrouteError(f"unknown perception {name!r}; known: "
+                            f"{', '.join(viewer.perceptions)}")
+    return name
+
+
+def risk_of(p: dict[str, str], viewer: Viewer) -> str:
+    risk = p.get("risk", viewer.risks[0])
+    if risk not in viewer.risks:
+        raise SkyrouteError(f"unknown risk measure {risk!r}; known here: "
+                            f"{', '.join(viewer.risks)}")
+    return risk

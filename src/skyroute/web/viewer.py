@@ -1,0 +1,321 @@
+"""What the viewer knows and computes, without HTTP: perceptions made once, cost maps and
+layer pictures cached, routes planned on demand with `skyroute.pipeline.route_on`.
+
+Every answer is a plain value (dict, bytes) so that the web app only translates; files
+come from the same `skyroute.io.outputs.route_files` that `skyroute plan` writes with.
+Safe to call from many threads at once: the caches are locked, and the cached arrays are
+only read (they stay writeable because numba compiles read-only arrays anew).
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import OrderedDict
+from collections.abc import Callable, Hashable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from skyroute.errors import SkyrouteError
+from skyroute.io.frames import MapFrame
+
+#: A route cell counts as on uncertain ground when its U is at least this. At the default
+#: λ = 10⁴ that is where the risk term λ·U reaches 10, the cost of a non-navigable class;
+#: with the shipped segmenter about the top 3-5 % of a city's pixels are above it.
+UNCERTAIN_U = 1e-3
+#: The uncertainty layer is drawn on a log scale from this U (lower values share its colour).
+U_FLOOR = 1e-6
+#: Largest λ a query may ask for (the page's slider stops at 10⁵).
+LAMBDA_MAX = 1e8
+#: Cost maps kept (per perception, risk and λ): 8 MB each at 1024².
+COST_CACHE = 8
+#: Cost-layer pictures kept.
+PICTURE_CACHE = 4
+#: Bytes the per-sample probabilities may take (needed for the CVaR risk) before the viewer
+#: drops them and offers mean-var only: 20 samples of a 1024² image take 0.6 GB.
+SAMPLES_BUDGET = 1 << 30
+
+LAYERS = {
+    "photo": "the photo",
+    "inpainted": "the image the segmenter saw (inpainted, or the photo)",
+    "segmentation": "segmentation (arg-max of the MC mean)",
+    "uncertainty": f"uncertainty U (log scale from {U_FLOOR:g})",
+    "hidden": "hidden ground: the mask that was inpainted",
+    "cost": "cost map (log scale; black: may not be entered)",
+}
+BASE_LAYERS = ("photo", "inpainted")
+
+
+class LRU:
+    """A small thread-safe least-recently-used cache. Two threads asking for the same
+    missing key may both build it; the cache stays consistent."""
+
+    def __init__(self, size: int):
+        self.size = int(size)
+        self._items: OrderedDict[Hashable, Any] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, key: Hashable, make: Callable[[], Any]) -> Any:
+        with self._lock:
+            if key in self._items:
+                self._items.move_to_end(key)
+                return self._items[key]
+        value = make()
+        with self._lock:
+            self._items[key] = value
+            self._items.move_to_end(key)
+            while len(self._items) > self.size:
+                self._items.popitem(last=False)
+        return value
+
+    def __len__(self) -> int:
+        with self._lock:
+            return len(self._items)
+
+
+@dataclass(frozen=True)
+class RouteQuery:
+    """One checked route question (see `skyroute.web.query`)."""
+
+    perception: str
+    start: tuple[int, int]
+    goal: tuple[int, int]
+    lam: float
+    risk: str = "mean-var"
+    snap: bool = False
+
+
+def samples_fit(shape: tuple[int, int], samples: int, budget: int = SAMPLES_BUDGET) -> bool:
+    """Whether keeping `samples` per-sample probability maps of an image of `shape` fits the
+    budget (float32, one map per class)."""
+    from skyroute.classes import NUM_CLASSES
+
+    return samples * NUM_CLASSES * shape[0] * shape[1] * 4 <= budget
+
+
+def route_share(cells: np.ndarray, where: np.ndarray) -> float:
+    """The share of a route's cells (waypoints) that lie where `where` is true."""
+    cells = np.asarray(cells)
+    return float(np.asarray(where)[cells[:, 0], cells[:, 1]].mean())
+
+
+def describe(perception: Any) -> str:
+    """One line saying what a perception is, for the page's perception list."""
+    n = f"{perception.samples} MC samples"
+    if perception.inpainter == "none":
+        return f"raw photo, no inpainting; {n}"
+    return (f"inpainted with {perception.inpainter} over the {perception.masker} mask "
+            f"({100 * float(np.mean(perception.mask)):.1f}% of pixels); {n}")
+
+
+class Viewer:
+    """The perceptions of one photo and everything asked of them.
+
+    Parameters
+    ----------
+    perceptions : name → `skyroute.pipeline.Perception`, all of the same photo; the first
+        is the default.
+    frame : where the pixels are (a GeoTIFF's frame, or the local metric frame).
+    metres_per_pixel, metres_per_pixel_source : the ground sampling distance and where it
+        came from (as `skyroute plan` records it).
+    class_costs, alpha : the cost options (`--costs`, `--alpha`), as for `plan`.
+    image_name : shown on the page (a name, never a path the browser can use).
+    inputs : extra entries for summary.json's "inputs" (image checksum, options).
+    """
+
+    def __init__(self, perceptions: Mapping[str, Any], *, frame: MapFrame,
+                 metres_per_pixel: float, metres_per_pixel_source: str = "given",
+                 class_costs: np.ndarray | None = None, alpha: float | None = None,
+                 image_name: str = "image", inputs: dict | None = None,
+                 cost_cache: int = COST_CACHE):
+        from skyroute.pipeline import RISKS, _class_costs
+
+        if not perceptions:
+            raise SkyrouteError("the viewer needs at least one perception")
+        shapes = {p.image.shape for p in perceptions.values()}
+        if len(shapes) != 1:
+            raise SkyrouteError(f"perceptions of different images: shapes {sorted(shapes)}")
+        self.perceptions = dict(perceptions)
+        self.default_perception = next(iter(self.perceptions))
+        self.shape = tuple(int(v) for v in next(iter(shapes))[:2])
+        self.frame = frame
+        self.metres_per_pixel = float(metres_per_pixel)
+        self.metres_per_pixel_source = metres_per_pixel_source
+        self.class_costs = _class_costs(class_costs)
+        self.alpha = alpha
+        self.image_name = image_name
+        self.inputs = dict(inputs or {})
+        cvar = all(p.prediction.sample_probs is not None for p in self.perceptions.values())
+        self.risks = tuple(r for r in RISKS if r != "cvar" or cvar)
+        self._costs = LRU(cost_cache)
+        self._pictures = LRU(PICTURE_CACHE)
+        self._static = LRU(len(LAYERS) * len(self.perceptions))
+
+    # ------------------------------------------------------------------- questions
+
+    def info(self) -> dict:
+        """What the page needs to set itself up (GET /api/info)."""
+        from skyroute.pipeline import DEFAULT_LAMBDA
+
+        return {
+            "image": {"name": self.image_name, "height": self.shape[0], "width": self.shape[1]},
+            "metres_per_pixel": self.metres_per_pixel,
+            "metres_per_pixel_source": self.metres_per_pixel_source,
+            "frame": {**self.frame.to_dict(), "georeferenced": self.frame.georeferenced},
+            "perceptions": [{"name": k, "label": describe(p)}
+                            for k, p in self.perceptions.items()],
+            "default_perception": self.default_perception,
+            "risks": list(self.risks),
+            "alpha": self.alpha,
+            "default_lam": DEFAULT_LAMBDA,
+            "lam_max": LAMBDA_MAX,
+            "uncertain_threshold": UNCERTAIN_U,
+            "layers": [{"name": k, "title": v, "base": k in BASE_LAYERS}
+                       for k, v in LAYERS.items()],
+            "files": list(_download_files()),
+        }
+
+    def cost(self, perception: str, risk: str, lam: float) -> np.ndarray:
+        """The cost map, built once per (perception, risk, λ) while it stays in the cache
+        (CVaR does not depend on λ)."""
+        from skyroute.pipeline import risk_cost
+
+        p = self._perception(perception)
+        key = (perception, risk, float(lam) if risk == "mean-var" else None)
+        return self._costs.get(key, lambda: risk_cost(p, lam, risk, self.class_costs,
+                                                      self.alpha))
+
+    def route(self, q: RouteQuery) -> Any:
+        """The `RouteResult` of a query (`NoPathError` when the goal cannot be reached)."""
+        from skyroute.pipeline import route_on
+
+        self._check_risk(q.risk)
+        return route_on(self._perception(q.perception), q.start, q.goal, lam=q.lam,
+                        risk=q.risk, class_costs=self.class_costs, alpha=self.alpha,
+                        snap=q.snap, cost=self.cost(q.perception, q.risk, q.lam))
+
+    def route_info(self, q: RouteQuery) -> dict:
+        """The route of a query as JSON-ready values (GET /api/route)."""
+        result = self.route(q)
+        path = result.path
+        cells = np.asarray(path.cells)
+        pred = result.prediction
+        finite = result.cost[np.isfinite(result.cost)]
+        return {
+            "perception": q.perception, "lam": result.lam, "risk": result.risk,
+            "start": list(result.start), "goal": list(result.goal),
+            "requested_start": list(result.requested_start),
+            "requested_goal": list(result.requested_goal),
+            "cells": cells.tolist(),
+            "cost": float(path.cost),
+            "length_px": float(path.length),
+            "length_m": float(path.length * self.metres_per_pixel),
+            "waypoints": int(len(cells)),
+            "uncertain_share": route_share(cells, pred.uncertainty >= UNCERTAIN_U),
+            "uncertain_threshold": UNCERTAIN_U,
+            "hidden_share": route_share(cells, result.perception.mask),
+            "mean_uncertainty": float(np.asarray(pred.uncertainty)[cells[:, 0],
+                                                                  cells[:, 1]].mean()),
+            "cost_range": [float(finite.min()), float(finite.max())] if finite.size else None,
+            "notes": list(result.notes),
+            "start_where": self.where(result.start),
+            "goal_where": self.where(result.goal),
+            "timings_s": {k: round(float(result.timings[k]), 5) for k in ("cost", "plan")},
+        }
+
+    def where(self, cell: tuple[int, int]) -> dict:
+        """A cell's centre in map coordinates (and lon/lat for a georeferenced photo)."""
+        from skyroute.pipeline import check_cell
+
+        r, c = check_cell(cell, self.shape, "cell")
+        xy = self.frame.cells_to_xy(np.array([[r, c]]))
+        out = {"cell": [r, c], "x": float(xy[0, 0]), "y": float(xy[0, 1]),
+               "units": self.frame.units, "crs": self.frame.crs, "lon": None, "lat": None}
+        if self.frame.georeferenced:
+            lon, lat = self.frame.to_wgs84(xy)[0]
+            out["lon"], out["lat"] = float(lon), float(lat)
+        return out
+
+    def layer_png(self, name: str, perception: str | None = None, risk: str = "mean-var",
+                  lam: float = 0.0) -> bytes:
+        """PNG of one layer (GET /api/layers/NAME.png); `risk` and `lam` only for "cost"."""
+        from skyroute.io.images import encode_png
+
+        if name not in LAYERS:
+            raise SkyrouteError(f"unknown layer {name!r}; known: {', '.join(LAYERS)}")
+        perception = self.default_perception if perception is None else perception
+        p = self._perception(perception)
+        if name == "cost":
+            self._check_risk(risk)
+            key = (perception, risk, float(lam) if risk == "mean-var" else None)
+            return self._pictures.get(key, lambda: encode_png(
+                cost_picture(self.cost(perception, risk, lam))))
+        key = (None if name == "photo" else perception, name)
+        return self._static.get(key, lambda: encode_png(layer_picture(name, p)))
+
+    def file(self, name: str, q: RouteQuery) -> bytes:
+        """One of `skyroute plan`'s output files for the route of a query, built by the same
+        `route_files` (GET /api/files/NAME)."""
+        from skyroute.io.outputs import route_files
+
+        if name not in _download_files():
+            raise SkyrouteError(f"unknown file {name!r}; known: {', '.join(_download_files())}")
+        result = self.route(q)
+        inputs = {**self.inputs, "coords": "pixel", "start_given": list(q.start),
+                  "goal_given": list(q.goal), "snap": q.snap, "perception": q.perception,
+                  "metres_per_pixel_source": self.metres_per_pixel_source}
+        return route_files(result, frame=self.frame, metres_per_pixel=self.metres_per_pixel,
+                           inputs=inputs, names=[name])[name]
+
+    # ------------------------------------------------------------------- checks
+
+    def _perception(self, name: str) -> Any:
+        try:
+            return self.perceptions[name]
+        except KeyError:
+            raise SkyrouteError(f"unknown perception {name!r}; known: "
+                                f"{', '.join(self.perceptions)}") from None
+
+    def _check_risk(self, risk: str) -> None:
+        if risk not in self.risks:
+            raise SkyrouteError(f"unknown risk measure {risk!r}; known here: "
+                                f"{', '.join(self.risks)}")
+
+
+def _download_files() -> tuple[str, ...]:
+    from skyroute.io.outputs import FILES
+
+    return FILES
+
+
+def cost_picture(cost: np.ndarray) -> np.ndarray:
+    """RGB picture of a cost map as panels.png draws it: viridis on a log scale when every
+    finite cost is positive; cells that may not be entered are black."""
+    from skyroute.figures import colour_scalar
+
+    finite = np.isfinite(cost)
+    return colour_scalar(cost, log=bool(finite.any() and cost[finite].min() > 0))
+
+
+def layer_picture(name: str, perception: Any) -> np.ndarray:
+    """`uint8` RGB (or RGBA for "hidden") picture of a layer that depends only on the
+    perception."""
+    from skyroute.classes import colorize
+    from skyroute.figures import colour_scalar
+
+    pred = perception.prediction
+    if name == "photo":
+        return perception.image
+    if name == "inpainted":
+        return perception.inpainted
+    if name == "segmentation":
+        return colorize(pred.labels)
+    if name == "uncertainty":
+        u = np.maximum(np.asarray(pred.uncertainty, dtype=np.float64), U_FLOOR)
+        return colour_scalar(u, U_FLOOR, max(float(u.max()), 10 * U_FLOOR), log=True)
+    if name == "hidden":
+        out = np.zeros(perception.mask.shape + (4,), np.uint8)
+        out[perception.mask] = (255, 140, 0, 255)
+        return out
+    raise SkyrouteError(f"layer {name!r} is not a perception layer")
