@@ -63,8 +63,10 @@ def view_command(args: argparse.Namespace) -> int:
         warning = host_warning(args.host)
         if warning:
             print(f"skyroute: warning: {warning}", file=sys.stderr, flush=True)
+        imports = _import_in_background("skyroute.web.app", "uvicorn")
         viewer = build_viewer(image, frame, opts, image_path=args.image,
                               progress=_progress(args.quiet))
+        imports.join()
         if not args.quiet:
             if "cvar" not in viewer.risks:
                 _note(f"CVaR is off: keeping {opts.samples} MC samples of this image would "
@@ -126,6 +128,20 @@ def _display_name(path: str) -> str:
     from pathlib import Path
 
     return Path(path).name
+
+
+def _import_in_background(*modules: str):
+    """Import the server's modules on a thread while the networks run (they release the
+    GIL): the page is up about 0.3 s sooner."""
+    import threading
+
+    def work() -> None:
+        for name in modules:
+            importlib.import_module(name)
+
+    thread = threading.Thread(target=work, name="skyroute-view-imports", daemon=True)
+    thread.start()
+    return thread
 
 
 def _need_web_extra() -> None:

@@ -27,7 +27,7 @@
 
   const $ = (id) => document.getElementById(id);
   const state = { start: null, goal: null, lam: 10000, risk: "mean-var", perception: null,
-                  snap: false };
+                  snap: false, base: "photo", overlays: [] };
   const layers = {};
   const markers = { start: null, goal: null };
   let info = null, map = null, H = 0, W = 0;
@@ -78,6 +78,10 @@
       state.perception = h.get("perception");
     }
     state.snap = h.get("snap") === "1";
+    const bases = info.layers.filter((l) => l.base).map((l) => l.name);
+    const overlays = info.layers.filter((l) => !l.base).map((l) => l.name);
+    if (bases.includes(h.get("base"))) state.base = h.get("base");
+    state.overlays = (h.get("layers") || "").split(",").filter((n) => overlays.includes(n));
   }
 
   function writeHash() {
@@ -88,6 +92,8 @@
     p.set("risk", state.risk);
     p.set("perception", state.perception);
     if (state.snap) p.set("snap", "1");
+    if (state.base !== "photo") p.set("base", state.base);
+    if (state.overlays.length) p.set("layers", state.overlays.join(","));
     history.replaceState(null, "", "#" + p.toString());
   }
 
@@ -309,8 +315,16 @@
       title.textContent = l.name;
       (l.base ? base : over)[title.outerHTML] = layer;
     }
-    layers.photo.addTo(map);
+    layers[state.base].addTo(map);
+    for (const name of state.overlays) layers[name].addTo(map);
     L.control.layers(base, over, { collapsed: false }).addTo(map);
+    const nameOf = (layer) => Object.keys(layers).find((k) => layers[k] === layer);
+    map.on("baselayerchange", (e) => { state.base = nameOf(e.layer); writeHash(); });
+    map.on("overlayadd overlayremove", () => {
+      state.overlays = info.layers.filter((l) => !l.base && map.hasLayer(layers[l.name]))
+        .map((l) => l.name);
+      writeHash();
+    });
     map.fitBounds(bounds);
     map.on("click", onClick);
     map.on("mousemove", onMove);

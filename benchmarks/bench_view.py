@@ -1,0 +1,176 @@
+"""Speed of `skyroute view`: time to first page and route query latency.
+
+* Time to first page: from starting `skyroute view IMAGE --port 0 --no-browser` in a fresh
+  process (as a user does) until GET / answers, then until the photo layer and a first
+  route have come back. Baseline, in the same run: `skyroute plan` on the same image (the
+  same perception, then one route and its files). Goals: page within 5 s at 512², 12 s at
+  1024².
+* Route latency: GET /api/route on a real uvicorn server at 1024², for 6 pairs of far-apart
+  road points × 5 λ, against the same route through `skyroute.pipeline.route_on` called
+  directly in this process (which builds the cost map every time). "after a λ change" is
+  the first query at a new λ (cost map not cached yet: a slider move); "same λ" the others
+  (a marker drag). Goal: median ≤ 0.3 s.
+
+    .venv/bin/python benchmarks/bench_view.py [--sizes 512,1024] [--seed 200003]
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import os
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+LAMS = (0.0, 10.0, 1000.0, 10000.0, 100000.0)
+LAYER_LAMS = (1.0, 100.0, 3000.0, 30000.0, 50000.0)  # not in LAMS: each builds its cost map
+SKYROUTE = [sys.executable, "-m", "skyroute.cli"]
+
+
+def get(url: str, timeout: float = 60.0) -> bytes:
+    with urllib.request.urlopen(url, timeout=timeout) as r:
+        return r.read()
+
+
+def wait_get(url: str, deadline: float) -> bytes:
+    while True:
+        try:
+            return get(url)
+        except (ConnectionError, urllib.error.URLError):
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.02)
+
+
+def first_page(image: Path, start, goal) -> dict[str, float]:
+    """Seconds from launching `skyroute view` to the page, the photo and a first route."""
+    t0 = time.perf_counter()
+    proc = subprocess.Popen([*SKYROUTE, "view", str(image), "--port", "0", "--no-browser",
+                             "--quiet"], stdout=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        if "viewer at " not in line:
+            raise RuntimeError(f"skyroute view did not start: {line!r}")
+        url = line.split("viewer at ")[1].split()[0]
+        deadline = time.monotonic() + 120
+        wait_get(url, deadline)
+        out = {"page": time.perf_counter() - t0}
+        get(url + "api/layers/photo.png")
+        out["photo"] = time.perf_counter() - t0
+        get(url + f"api/route?start={start[0]},{start[1]}&goal={goal[0]},{goal[1]}&snap=1")
+        out["route"] = time.perf_counter() - t0
+        return out
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=30)
+
+
+def plan_wall(image: Path, start, goal) -> float:
+    with tempfile.TemporaryDirectory() as tmp:
+        t = time.perf_counter()
+        subprocess.run([*SKYROUTE, "plan", str(image), "--start", f"{start[0]},{start[1]}",
+                        "--goal", f"{goal[0]},{goal[1]}", "--snap", "--quiet",
+                        "--out", str(Path(tmp) / "o")], check=True)
+        return time.perf_counter() - t
+
+
+def latency(image: Path, pairs) -> dict[str, list[float]]:
+    """Per-query seconds over HTTP and through `route_on`, at each λ for every pair."""
+    from skyroute import pipeline
+    from skyroute.cli import build_parser
+    from skyroute.io.images import read_image
+    from skyroute.pipeline_commands import parse_perception_options
+    from skyroute.web.app import create_app
+    from skyroute.web.commands import build_viewer
+    from skyroute.web.server import running
+
+    opts = parse_perception_options(build_parser().parse_args(["view", str(image)]))
+    viewer = build_viewer(read_image(image), None, opts, image_path=str(image))
+    perception = viewer.perceptions[viewer.default_perception]
+    for s, g in pairs[:1]:  # compile/load the planner's kernels before timing
+        pipeline.route_on(perception, s, g, lam=1.0, snap=True)
+    times: dict[str, list[float]] = {"cold": [], "warm": [], "direct": [], "layer": []}
+    with running(create_app(viewer)) as url:
+        for lam in LAYER_LAMS:
+            t = time.perf_counter()
+            get(url + f"api/layers/cost.png?lam={lam:g}")
+            times["layer"].append(time.perf_counter() - t)
+        for lam in LAMS:
+            for i, (s, g) in enumerate(pairs):
+                q = f"start={s[0]},{s[1]}&goal={g[0]},{g[1]}&lam={lam:g}&snap=1"
+                t = time.perf_counter()
+                d = json.loads(get(url + "api/route?" + q))
+                times["cold" if i == 0 else "warm"].append(time.perf_counter() - t)
+                t = time.perf_counter()
+                r = pipeline.route_on(perception, s, g, lam=lam, snap=True)
+                times["direct"].append(time.perf_counter() - t)
+                if d["cells"] != r.path.cells.tolist():
+                    raise RuntimeError(f"the API's route differs from route_on's for {q}")
+    return times
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", default="512,1024")
+    ap.add_argument("--seed", type=int, default=200003)
+    args = ap.parse_args()
+    from skyroute.io.images import write_png
+    from skyroute.pipeline_commands import pick_points
+    from skyroute.world import make_scene
+
+    rows = []
+    sizes = [int(v) for v in args.sizes.split(",")]
+    with tempfile.TemporaryDirectory() as tmp:
+        scenes = {}
+        for n in sizes:
+            scene = make_scene(args.seed, n)
+            path = Path(tmp) / f"city{n}.png"
+            write_png(path, scene.image)
+            scenes[n] = (scene, path)
+        for n in sizes:
+            scene, path = scenes[n]
+            s, g = pick_points(scene, 2, args.seed)
+            base = plan_wall(path, s, g)
+            view = first_page(path, s, g)
+            goal = 5.0 if n <= 512 else 12.0
+            rows.append((f"time to first page (s), {n}²", view["page"],
+                         "skyroute plan", base, f"<= {goal:g}"))
+            rows.append((f"  ... with photo and first route (s), {n}²", view["route"],
+                         "skyroute plan", base, ""))
+        n = max(sizes)
+        scene, path = scenes[n]
+        pts = pick_points(scene, 4, args.seed)
+        pairs = list(itertools.combinations(pts, 2))
+        t = latency(path, pairs)
+        direct = statistics.median(t["direct"])
+        both = t["cold"] + t["warm"]
+        rows.append((f"route query, median (s), {n}², {len(both)} queries",
+                     statistics.median(both), "route_on", direct, "<= 0.3"))
+        rows.append((f"  ... after a λ change (s), {len(t['cold'])} queries",
+                     statistics.median(t["cold"]), "route_on", direct, ""))
+        rows.append((f"  ... at the same λ (s), {len(t['warm'])} queries",
+                     statistics.median(t["warm"]), "route_on", direct, ""))
+        rows.append(("  ... slowest (s)", max(both), "route_on", max(t["direct"]), ""))
+        rows.append((f"cost layer PNG after a λ change, median (s), {n}²",
+                     statistics.median(t["layer"]), "", float("nan"), ""))
+
+    print("| measure | skyroute view | baseline | baseline s | view / baseline | goal |")
+    print("|---|---|---|---|---|---|")
+    for name, value, bname, bvalue, goal in rows:
+        ratio = "" if bvalue != bvalue else f"{value / bvalue:.2f}"
+        bval = "" if bvalue != bvalue else f"{bvalue:.3f}"
+        print(f"| {name} | {value:.3f} | {bname} | {bval} | {ratio} | {goal} |")
+
+
+if __name__ == "__main__":
+    main()
