@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from skyroute.classes import CLASSES
 from skyroute.errors import SkyrouteError
 from skyroute.io.frames import MapFrame
 
@@ -174,6 +175,9 @@ class Viewer:
             "layers": [{"name": k, "title": v, "base": k in BASE_LAYERS}
                        for k, v in LAYERS.items()],
             "files": list(_download_files()),
+            "classes": [{"name": c.name, "colour": list(c.colour), "cost": float(cost),
+                         "navigable": c.navigable}
+                        for c, cost in zip(CLASSES, self.class_costs, strict=True)],
         }
 
     def cost(self, perception: str, risk: str, lam: float) -> np.ndarray:

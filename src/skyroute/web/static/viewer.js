@@ -294,6 +294,14 @@
     $("lam").max = String(LAST);
     $("lam").value = String(posOf(state.lam));
     $("snap").checked = state.snap;
+    for (const c of info.classes) {
+      const item = document.createElement("span");
+      const swatch = document.createElement("i");
+      swatch.style.background = `rgb(${c.colour.join(",")})`;
+      item.append(swatch, c.name);
+      item.title = `cost ${c.cost}` + (c.navigable ? ", navigable" : "");
+      $("legend").appendChild(item);
+    }
     for (const name of info.files) {
       const a = document.createElement("a");
       a.dataset.name = name;
