@@ -144,7 +144,9 @@ def test_snap_and_notes(client):
     ({"start": "12,30", "goal": "52,52", "perception": "amodal"}, "unknown perception"),
     ({"start": "12,30", "goal": "52,52", "snap": "maybe"}, "snap must be 1 or 0"),
     ({"start": "12,30", "goal": "52,52", "path": "/etc/passwd"}, "unknown parameter 'path'"),
-    ({"start": "12,30", "goal": "5" * 50}, "parameter 'goal' is too long"),
+    ({"start": "12,30", "goal": "5" * 70}, "parameter 'goal' is too long"),
+    ({"start": "12,30", "goal": "52,52", "coords": "map"}, "needs a georeferenced GeoTIFF"),
+    ({"start": "12,30", "goal": "52,52", "coords": "utm"}, "coords must be pixel or map"),
 ])
 def test_bad_queries_are_400_with_a_message(client, params, words):
     status, d = route(client, **params)
@@ -264,6 +266,11 @@ def test_georeferenced_photo_gives_lon_lat(perception):
     assert 13.3 < w["lon"] < 13.5 and 52.4 < w["lat"] < 52.6
     _, d = route(c, start=cell_param(START), goal=cell_param(GOAL), lam=0)
     assert d["goal_where"]["lon"] > d["start_where"]["lon"]
+    xy = [f"{w['x']},{w['y']}" for w in (d["start_where"], d["goal_where"])]
+    _, m = route(c, start=xy[0], goal=xy[1], coords="map", lam=0)
+    assert m["cells"] == d["cells"]
+    status, e = route(c, start="0,0", goal=xy[1], coords="map")
+    assert status == 400 and "outside the raster" in e["error"]
 
 
 def test_host_warning():

@@ -196,6 +196,17 @@ def parse_number(text: str | None, what: str, *, minimum: float | None = None,
     return value
 
 
+def map_cell(frame, xy: tuple[float, float], shape: tuple[int, int], what: str
+             ) -> tuple[int, int]:
+    """The `(row, col)` of the raster pixel holding map point `xy`; an error off the raster."""
+    cell = frame.xy_to_cell(*xy)
+    h, w = shape
+    if not (0 <= cell[0] < h and 0 <= cell[1] < w):
+        raise SkyrouteError(f"{what} {xy[0]:g},{xy[1]:g} is outside the raster "
+                            f"(it falls on pixel row {cell[0]}, col {cell[1]} of {h}x{w})")
+    return cell
+
+
 def read_camera(path: str | None):
     """A `Camera` from JSON: a camera dict or a scene JSON holding one under "camera"."""
     if path is None:
@@ -296,12 +307,8 @@ def plan_command(args: argparse.Namespace) -> int:
         else:
             if frame is None:
                 raise SkyrouteError("--coords map needs a georeferenced GeoTIFF input")
-            start, goal = frame.xy_to_cell(*start_in), frame.xy_to_cell(*goal_in)
-            for name, xy, cell in (("--start", start_in, start), ("--goal", goal_in, goal)):
-                if not (0 <= cell[0] < h and 0 <= cell[1] < w):
-                    raise SkyrouteError(
-                        f"{name} {xy[0]:g},{xy[1]:g} is outside the raster "
-                        f"(it falls on pixel row {cell[0]}, col {cell[1]} of {h}x{w})")
+            start = map_cell(frame, start_in, (h, w), "--start")
+            goal = map_cell(frame, goal_in, (h, w), "--goal")
         warm = _warm_planner_in_background()  # after the cheap checks: errors stay fast
         mpp, mpp_source = _metres_per_pixel(opts.resolution, opts.camera, frame)
         if frame is None:

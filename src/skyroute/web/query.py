@@ -8,14 +8,15 @@ from __future__ import annotations
 from collections.abc import Iterable
 
 from skyroute.errors import SkyrouteError
-from skyroute.pipeline_commands import parse_number, parse_pair
+from skyroute.pipeline_commands import map_cell, parse_number, parse_pair
 from skyroute.web.viewer import LAMBDA_MAX, RouteQuery, Viewer
 
-#: Longest value a parameter may have (a cell "4095,4095" is 9 characters).
-MAX_VALUE = 40
+#: Longest value a parameter may have (a cell "4095,4095" is 9 characters, map
+#: coordinates at full float precision about 36).
+MAX_VALUE = 64
 #: Most parameters one request may carry.
 MAX_PARAMS = 12
-ROUTE_PARAMS = ("start", "goal", "lam", "risk", "perception", "snap")
+ROUTE_PARAMS = ("start", "goal", "coords", "lam", "risk", "perception", "snap")
 LAYER_PARAMS = ("lam", "risk", "perception")
 FLAGS = {"1": True, "true": True, "yes": True, "0": False, "false": False, "no": False}
 
@@ -49,25 +50,33 @@ def lam_of(p: dict[str, str]) -> float:
 
 
 def cell_of(p: dict[str, str], key: str, viewer: Viewer) -> tuple[int, int]:
-    """A required `row,col` cell inside the photo."""
+    """A required cell inside the photo: `row,col`, or with `coords=map` the `x,y` of a
+    georeferenced photo's map coordinates (as `skyroute plan --coords map`)."""
     from skyroute.pipeline import check_cell
 
     if key not in p:
         raise SkyrouteError(f"missing parameter {key!r} (row,col)")
-    return check_cell(parse_pair(p[key], key), viewer.shape, key)
+    coords = p.get("coords", "pixel")
+    if coords == "pixel":
+        return check_cell(parse_pair(p[key], key), viewer.shape, key)
+    if coords != "map":
+        raise SkyrouteError(f"coords must be pixel or map, got {coords!r}")
+    if not viewer.frame.georeferenced:
+        raise SkyrouteError("coords=map needs a georeferenced GeoTIFF photo")
+    return map_cell(viewer.frame, parse_pair(p[key], key, integers=False), viewer.shape, key)
 
 
 def route_query(items: Iterable[tuple[str, str]], viewer: Viewer,
                 allowed: tuple[str, ...] = ROUTE_PARAMS) -> RouteQuery:
-    """A `RouteQuery` from `start`, `goal` (required), `lam`, `risk`, `perception`, `snap`."""
+    """A `RouteQuery` from `start`, `goal` (required), `coords`, `lam`, `risk`,
+    `perception`, `snap`."""
     p = params(items, allowed)
     snap = p.get("snap", "0").lower()
     if snap not in FLAGS:
         raise SkyrouteError(f"snap must be 1 or 0, got {p['snap']!r}")
-    q = RouteQuery(perception=perception_of(p, viewer), start=cell_of(p, "start", viewer),
-                   goal=cell_of(p, "goal", viewer), lam=lam_of(p), risk=risk_of(p, viewer),
-                   snap=FLAGS[snap])
-    return q
+    return RouteQuery(perception=perception_of(p, viewer), start=cell_of(p, "start", viewer),
+                      goal=cell_of(p, "goal", viewer), lam=lam_of(p), risk=risk_of(p, viewer),
+                      snap=FLAGS[snap])
 
 
 def layer_query(items: Iterable[tuple[str, str]], viewer: Viewer) -> tuple[str, str, float]:
