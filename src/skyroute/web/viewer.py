@@ -9,7 +9,9 @@ only read (they stay writeable because numba compiles read-only arrays anew).
 
 from __future__ import annotations
 
+import dataclasses
 import threading
+import time
 from collections import OrderedDict
 from collections.abc import Callable, Hashable, Mapping
 from dataclasses import dataclass
@@ -195,9 +197,13 @@ class Viewer:
         from skyroute.pipeline import route_on
 
         self._check_risk(q.risk)
-        return route_on(self._perception(q.perception), q.start, q.goal, lam=q.lam,
-                        risk=q.risk, class_costs=self.class_costs, alpha=self.alpha,
-                        snap=q.snap, cost=self.cost(q.perception, q.risk, q.lam))
+        t = time.perf_counter()
+        cost = self.cost(q.perception, q.risk, q.lam)
+        t_cost = time.perf_counter() - t
+        result = route_on(self._perception(q.perception), q.start, q.goal, lam=q.lam,
+                          risk=q.risk, class_costs=self.class_costs, alpha=self.alpha,
+                          snap=q.snap, cost=cost)
+        return dataclasses.replace(result, timings={**result.timings, "cost": t_cost})
 
     def route_info(self, q: RouteQuery) -> dict:
         """The route of a query as JSON-ready values (GET /api/route)."""
