@@ -4,14 +4,14 @@
   process (as a user does) until GET / answers, then until the photo layer and a first
   route have come back. Baseline, in the same run: `skyroute plan` on the same image (the
   same perception, then one route and its files). Goals: page within 5 s at 512², 12 s at
-  1024².
+  1024². Each is the median of `--repeat` runs, the two commands taking turns.
 * Route latency: GET /api/route on a real uvicorn server at 1024², for 6 pairs of far-apart
   road points × 5 λ, against the same route through `skyroute.pipeline.route_on` called
   directly in this process (which builds the cost map every time). "after a λ change" is
   the first query at a new λ (cost map not cached yet: a slider move); "same λ" the others
   (a marker drag). Goal: median ≤ 0.3 s.
 
-    .venv/bin/python benchmarks/bench_view.py [--sizes 512,1024] [--seed 200003]
+    .venv/bin/python benchmarks/bench_view.py [--sizes 512,1024] [--seed 200003] [--repeat 3]
 """
 
 from __future__ import annotations
@@ -123,6 +123,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default="512,1024")
     ap.add_argument("--seed", type=int, default=200003)
+    ap.add_argument("--repeat", type=int, default=3, help="runs of each start-up (median)")
     args = ap.parse_args()
     from skyroute.io.images import write_png
     from skyroute.pipeline_commands import pick_points
@@ -140,10 +141,14 @@ def main() -> None:
         for n in sizes:
             scene, path = scenes[n]
             s, g = pick_points(scene, 2, args.seed)
-            base = plan_wall(path, s, g)
-            view = first_page(path, s, g)
+            bases, views = [], []
+            for _ in range(args.repeat):  # interleaved, so that a busy spell hits both
+                bases.append(plan_wall(path, s, g))
+                views.append(first_page(path, s, g))
+            base = statistics.median(bases)
+            view = {k: statistics.median(v[k] for v in views) for k in views[0]}
             goal = 5.0 if n <= 512 else 12.0
-            rows.append((f"time to first page (s), {n}²", view["page"],
+            rows.append((f"time to first page (s), {n}², median of {args.repeat}", view["page"],
                          "skyroute plan", base, f"<= {goal:g}"))
             rows.append((f"  ... with photo and first route (s), {n}²", view["route"],
                          "skyroute plan", base, ""))

@@ -371,3 +371,40 @@ def test_a_real_server_answers_simultaneous_requests(viewer):
             answers = list(pool.map(lambda u: json.loads(_get(base + u)), urls * 2))
     for u, d in zip(urls * 2, answers, strict=True):
         assert d["lam"] == float(u.rsplit("=", 1)[1]) and d["cells"][-1] == [52, 52]
+
+
+def test_without_samples_cvar_is_not_offered(perception):
+    from skyroute.web.viewer import samples_fit
+
+    assert samples_fit((1024, 1024), 20) and not samples_fit((2048, 2048), 20)
+    _, img = loop_city()
+    lean = pipeline.perceive(img, inpainter="none", samples=4, keep_samples=False,
+                             models=pipeline.Models(segmenter=FakeSegmenter()))
+    v = Viewer({"raw": lean}, frame=MapFrame.local(64, MPP), metres_per_pixel=MPP)
+    c = TestClient(create_app(v), base_url="http://127.0.0.1")
+    assert c.get("/api/info").json()["risks"] == ["mean-var"]
+    status, d = route(c, start=cell_param(START), goal=cell_param(GOAL), risk="cvar")
+    assert status == 400 and "unknown risk measure 'cvar'; known here: mean-var" in d["error"]
+
+
+def test_build_viewer_from_a_geotiff(tmp_path):
+    pytest.importorskip("rasterio", reason="GeoTIFF support is the optional [geo] extra")
+    from skyroute.cli import build_parser
+    from skyroute.io.geotiff import write_geotiff
+    from skyroute.pipeline_commands import _read_input, parse_perception_options
+    from skyroute.web.commands import build_viewer
+
+    _, img = loop_city()
+    frame = MapFrame((0.5, 0.0, 390_000.0, 0.0, -0.5, 5_820_000.0), "EPSG:32633", "m")
+    write_geotiff(tmp_path / "city.tif", img, frame)
+    args = build_parser().parse_args(["view", str(tmp_path / "city.tif"), "--inpaint", "telea",
+                                      "--samples", "3"])
+    image, read_frame = _read_input(args.image)
+    v = build_viewer(image, read_frame, parse_perception_options(args), image_path=args.image,
+                     models=pipeline.Models(segmenter=FakeSegmenter()))
+    info = v.info()
+    assert info["image"]["name"] == "city.tif" and info["frame"]["crs"] == "EPSG:32633"
+    assert (v.metres_per_pixel, v.metres_per_pixel_source) == (0.5, "geotiff")
+    assert list(v.perceptions) == ["inpaint"] and v.perceptions["inpaint"].samples == 3
+    assert v.inputs["image_sha256"] and v.risks == ("mean-var", "cvar")
+    assert 13.3 < v.where((0, 0))["lon"] < 13.5

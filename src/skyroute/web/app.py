@@ -22,6 +22,7 @@ from starlette.routing import Mount, Route
 from starlette.staticfiles import StaticFiles
 
 from skyroute.errors import SkyrouteError
+from skyroute.io.outputs import FILES
 from skyroute.io.routes import to_json
 from skyroute.planning.search import NoPathError
 from skyroute.web import query
@@ -88,9 +89,8 @@ def create_app(viewer: Viewer, *, allowed_hosts: Sequence[str] | None = LOCAL_HO
 
     def download(request: Request) -> Response:
         name = request.path_params["name"]
-        if name not in viewer.info()["files"]:
-            raise HTTPException(404, f"no file {name[:40]!r}; known: "
-                                     f"{', '.join(viewer.info()['files'])}")
+        if name not in FILES:
+            raise HTTPException(404, f"no file {name[:40]!r}; known: {', '.join(FILES)}")
         q = query.route_query(request.query_params.multi_items(), viewer)
         data = viewer.file(name, q)
         return Response(data, media_type=MEDIA_TYPES[Path(name).suffix], headers={

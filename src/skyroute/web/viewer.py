@@ -22,6 +22,7 @@ import numpy as np
 from skyroute.classes import CLASSES
 from skyroute.errors import SkyrouteError
 from skyroute.io.frames import MapFrame
+from skyroute.io.outputs import FILES
 
 #: A route cell counts as on uncertain ground when its U is at least this. At the default
 #: λ = 10⁴ that is where the risk term λ·U reaches 10, the cost of a non-navigable class;
@@ -176,7 +177,7 @@ class Viewer:
             "uncertain_threshold": UNCERTAIN_U,
             "layers": [{"name": k, "title": v, "base": k in BASE_LAYERS}
                        for k, v in LAYERS.items()],
-            "files": list(_download_files()),
+            "files": list(FILES),
             "classes": [{"name": c.name, "colour": list(c.colour), "cost": float(cost),
                          "navigable": c.navigable}
                         for c, cost in zip(CLASSES, self.class_costs, strict=True)],
@@ -269,8 +270,8 @@ class Viewer:
         `route_files` (GET /api/files/NAME)."""
         from skyroute.io.outputs import route_files
 
-        if name not in _download_files():
-            raise SkyrouteError(f"unknown file {name!r}; known: {', '.join(_download_files())}")
+        if name not in FILES:
+            raise SkyrouteError(f"unknown file {name!r}; known: {', '.join(FILES)}")
         result = self.route(q)
         inputs = {**self.inputs, "coords": "pixel", "start_given": list(q.start),
                   "goal_given": list(q.goal), "snap": q.snap, "perception": q.perception,
@@ -291,12 +292,6 @@ class Viewer:
         if risk not in self.risks:
             raise SkyrouteError(f"unknown risk measure {risk!r}; known here: "
                                 f"{', '.join(self.risks)}")
-
-
-def _download_files() -> tuple[str, ...]:
-    from skyroute.io.outputs import FILES
-
-    return FILES
 
 
 def cost_picture(cost: np.ndarray) -> np.ndarray:
