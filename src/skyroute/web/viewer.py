@@ -98,12 +98,6 @@ def samples_fit(shape: tuple[int, int], samples: int, budget: int = SAMPLES_BUDG
     return samples * NUM_CLASSES * shape[0] * shape[1] * 4 <= budget
 
 
-def route_share(cells: np.ndarray, where: np.ndarray) -> float:
-    """The share of a route's cells (waypoints) that lie where `where` is true."""
-    cells = np.asarray(cells)
-    return float(np.asarray(where)[cells[:, 0], cells[:, 1]].mean())
-
-
 def describe(perception: Any) -> str:
     """One line saying what a perception is, for the page's perception list."""
     n = f"{perception.samples} MC samples"
@@ -186,12 +180,24 @@ class Viewer:
     def cost(self, perception: str, risk: str, lam: float) -> np.ndarray:
         """The cost map, built once per (perception, risk, λ) while it stays in the cache
         (CVaR does not depend on λ)."""
+        return self._cost_entry(perception, risk, lam)[0]
+
+    def cost_range(self, perception: str, risk: str, lam: float) -> list[float] | None:
+        """`[min, max]` of the cost map's finite costs (`None` if none is finite)."""
+        return self._cost_entry(perception, risk, lam)[1]
+
+    def _cost_entry(self, perception: str, risk: str, lam: float):
         from skyroute.pipeline import risk_cost
 
         p = self._perception(perception)
+
+        def make():
+            cost = risk_cost(p, lam, risk, self.class_costs, self.alpha)
+            finite = cost[np.isfinite(cost)]
+            return cost, [float(finite.min()), float(finite.max())] if finite.size else None
+
         key = (perception, risk, float(lam) if risk == "mean-var" else None)
-        return self._costs.get(key, lambda: risk_cost(p, lam, risk, self.class_costs,
-                                                      self.alpha))
+        return self._costs.get(key, make)
 
     def route(self, q: RouteQuery) -> Any:
         """The `RouteResult` of a query (`NoPathError` when the goal cannot be reached)."""
@@ -211,8 +217,7 @@ class Viewer:
         result = self.route(q)
         path = result.path
         cells = np.asarray(path.cells)
-        pred = result.prediction
-        finite = result.cost[np.isfinite(result.cost)]
+        on_route_u = np.asarray(result.prediction.uncertainty)[cells[:, 0], cells[:, 1]]
         return {
             "perception": q.perception, "lam": result.lam, "risk": result.risk,
             "start": list(result.start), "goal": list(result.goal),
@@ -223,12 +228,11 @@ class Viewer:
             "length_px": float(path.length),
             "length_m": float(path.length * self.metres_per_pixel),
             "waypoints": int(len(cells)),
-            "uncertain_share": route_share(cells, pred.uncertainty >= UNCERTAIN_U),
+            "uncertain_share": float((on_route_u >= UNCERTAIN_U).mean()),
             "uncertain_threshold": UNCERTAIN_U,
-            "hidden_share": route_share(cells, result.perception.mask),
-            "mean_uncertainty": float(np.asarray(pred.uncertainty)[cells[:, 0],
-                                                                  cells[:, 1]].mean()),
-            "cost_range": [float(finite.min()), float(finite.max())] if finite.size else None,
+            "hidden_share": float(result.perception.mask[cells[:, 0], cells[:, 1]].mean()),
+            "mean_uncertainty": float(on_route_u.mean()),
+            "cost_range": self.cost_range(q.perception, q.risk, q.lam),
             "notes": list(result.notes),
             "start_where": self.where(result.start),
             "goal_where": self.where(result.goal),
