@@ -30,7 +30,7 @@ from skyroute.cli import main  # noqa: E402
 from skyroute.io.frames import MapFrame  # noqa: E402
 from skyroute.io.images import write_png  # noqa: E402
 from skyroute.io.outputs import route_files  # noqa: E402
-from skyroute.web.app import create_app  # noqa: E402
+from skyroute.web.app import create_app, host_name  # noqa: E402
 from skyroute.web.server import host_warning, is_loopback  # noqa: E402
 from skyroute.web.viewer import UNCERTAIN_U, RouteQuery, Viewer  # noqa: E402
 from test_pipeline_fakes import FakeSegmenter, loop_city, unsure_on_short_way  # noqa: E402
@@ -240,7 +240,10 @@ def test_errors_are_json_and_hosts_are_checked(client):
     r = client.post("/api/route")
     assert r.status_code == 405 and "error" in r.json()
     r = client.get("/api/health", headers={"host": "attacker.example"})
-    assert r.status_code == 400
+    assert r.status_code == 400 and "answers only to" in r.json()["error"]
+    assert client.get("/api/health", headers={"host": "localhost:8000"}).status_code == 200
+    assert [host_name(h) for h in ("[::1]:8000", "127.0.0.1:80", "LocalHost", "::1")] == \
+        ["::1", "127.0.0.1", "localhost", "::1"]
     r = client.get("/")
     assert r.status_code == 200 and "default-src 'self'" in r.headers["content-security-policy"]
     assert r.headers["x-content-type-options"] == "nosniff"

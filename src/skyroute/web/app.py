@@ -15,7 +15,6 @@ from pathlib import Path
 from starlette.applications import Starlette
 from starlette.exceptions import HTTPException
 from starlette.middleware import Middleware
-from starlette.middleware.trustedhost import TrustedHostMiddleware
 from starlette.requests import Request
 from starlette.responses import JSONResponse, Response
 from starlette.routing import Mount, Route
@@ -31,7 +30,7 @@ from skyroute.web.viewer import Viewer
 STATIC = Path(__file__).parent / "static"
 #: Host names the app answers to when bound to the loopback interface (a page on another
 #: site cannot reach it through a DNS name it controls).
-LOCAL_HOSTS = ("127.0.0.1", "localhost", "[::1]", "::1")
+LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 #: The page may load only what this server serves: nothing from the network.
 CSP = ("default-src 'self'; img-src 'self' data: blob:; style-src 'self' 'unsafe-inline'; "
        "script-src 'self'; connect-src 'self'; object-src 'none'; base-uri 'none'; "
@@ -107,9 +106,7 @@ def create_app(viewer: Viewer, *, allowed_hosts: Sequence[str] | None = LOCAL_HO
         Route("/api/files/{name}", download),
         Mount("/static", app=StaticFiles(directory=STATIC)),
     ]
-    middleware = [Middleware(NoSniff)]
-    if allowed_hosts is not None:
-        middleware.insert(0, Middleware(TrustedHostMiddleware, allowed_hosts=list(allowed_hosts)))
+    middleware = [Middleware(Guard, allowed_hosts=allowed_hosts)]
     return Starlette(routes=routes, middleware=middleware, exception_handlers={
         NoPathError: lambda request, e: _error(422, str(e)),
         SkyrouteError: lambda request, e: _error(400, str(e)),
@@ -127,21 +124,36 @@ def _internal_error(request: Request, e: Exception) -> JSON:
     return _error(500, f"internal error ({type(e).__name__}); the terminal has the details")
 
 
-class NoSniff:
-    """ASGI middleware: every response says `X-Content-Type-Options: nosniff` (a download
-    is never run as a script) and `Referrer-Policy: no-referrer`."""
+def host_name(header: str) -> str:
+    """The name in a Host header, without its port (`[::1]:8000` → `::1`)."""
+    header = header.strip().lower()
+    if header.startswith("["):
+        return header[1:header.find("]")] if "]" in header else header
+    return header.rsplit(":", 1)[0] if header.count(":") == 1 else header
 
-    def __init__(self, app):
+
+class Guard:
+    """ASGI middleware: refuses a Host header not in `allowed_hosts` (`None`: any), and
+    says `X-Content-Type-Options: nosniff` (a download is never run as a script) and
+    `Referrer-Policy: no-referrer` on every response."""
+
+    def __init__(self, app, allowed_hosts: Sequence[str] | None = None):
         self.app = app
+        self.allowed = None if allowed_hosts is None else {h.lower() for h in allowed_hosts}
 
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
+        if self.allowed is not None:
+            host = dict(scope["headers"]).get(b"host", b"").decode("latin-1")
+            if host_name(host) not in self.allowed:
+                response = _error(400, f"this viewer answers only to "
+                                       f"{', '.join(sorted(self.allowed))}, not {host[:60]!r}")
+                return await response(scope, receive, send)
 
         async def send_with_headers(message):
             if message["type"] == "http.response.start":
-                message.setdefault("headers", [])
-                message["headers"] = [*message["headers"],
+                message["headers"] = [*message.get("headers", []),
                                       (b"x-content-type-options", b"nosniff"),
                                       (b"referrer-policy", b"no-referrer")]
             await send(message)
