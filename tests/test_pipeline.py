@@ -97,12 +97,13 @@ def test_manual_mask():
         perceive(img, masker=mask[:10], inpainter="mean", samples=3, models=_models())
 
 
-def test_cvar_uses_the_samples():
+def test_cvar_is_the_cvar_of_the_samples_without_keeping_them():
     _, img = loop_city()
     r = plan_route(img, START, GOAL, risk="cvar", alpha=0.2, inpainter="none", samples=10,
                    models=_models())
-    assert r.prediction.sample_probs is not None
-    assert np.array_equal(r.cost, planning.cvar_cost(r.prediction.sample_probs, alpha=0.2))
+    assert r.prediction.sample_probs is None  # not needed: the mean gives the same map
+    kept = perceive(img, inpainter="none", samples=10, keep_samples=True, models=_models())
+    assert np.allclose(r.cost, planning.cvar_cost(kept.prediction.sample_probs, alpha=0.2))
     assert not unsure_on_short_way()[r.path.cells[:, 0], r.path.cells[:, 1]].any()
 
 

@@ -379,7 +379,7 @@ def perceive(
     samples : MC-dropout samples of the final segmentation (the paper: 20).
     seed : fixes dropout in every network, so the same call gives the same result.
     camera, kernel : geometry for the auto mask's dilation kernel (see `auto_mask`).
-    keep_samples : keep the per-sample probabilities (needed for `risk="cvar"`).
+    keep_samples : keep the per-sample probabilities (`Prediction.sample_probs`).
     models : loaded networks to reuse; what is missing is loaded here.
 
     Returns
@@ -420,10 +420,12 @@ def risk_cost(perception: Perception, lam: float, risk: str = "mean-var",
         return planning.expected_cost(pred.mean_probs, pred.uncertainty, lam=lam,
                                       class_costs=class_costs)
     if risk == "cvar":
-        if getattr(pred, "sample_probs", None) is None:
-            raise SkyrouteError("risk 'cvar' needs the MC samples: perceive(keep_samples=True)")
+        # CVaR of the class cost when a sample and then a class are drawn: its class weights
+        # are the mean over the samples of P(k|x) (`planning.class_weights`), so the mean
+        # probabilities give the same map as the n samples, without keeping them
         kwargs = {} if alpha is None else {"alpha": alpha}
-        return planning.cvar_cost(pred.sample_probs, class_costs=class_costs, **kwargs)
+        return planning.cvar_cost(np.asarray(pred.mean_probs)[None], class_costs=class_costs,
+                                  **kwargs)
     raise SkyrouteError(f"unknown risk measure {risk!r}; known: {', '.join(RISKS)}")
 
 
@@ -561,7 +563,7 @@ def plan_route(
     costs = _class_costs(class_costs)
     seen = perceive(image, perception=perception, masker=masker, inpainter=inpainter,
                     samples=samples, seed=seed, camera=camera, kernel=kernel,
-                    keep_samples=risk == "cvar", models=models, progress=progress)
+                    models=models, progress=progress)
     if progress:
         progress("planning")
     return route_on(seen, start, goal, lam=lam, risk=risk, class_costs=costs,
@@ -599,7 +601,6 @@ def plan_routes(
     if isinstance(image, Perception):
         perception = image
     else:
-        perceive_options.setdefault("keep_samples", risk == "cvar")
         perception = perceive(image, progress=progress, **perceive_options)
     costs = _class_costs(class_costs)
     labels = perception.prediction.labels
