@@ -311,11 +311,14 @@ def test_findings_follow_the_numbers():
 
 
 def test_bad_seeds_and_out_are_errors(tmp_path, capsys):
-    with pytest.raises(Exception, match="held-out test seeds"):
+    with pytest.raises(Exception, match="held-out seeds only"):
         check_seeds([5])
+    with pytest.raises(Exception, match="held-out seeds only"):
+        check_seeds([999_999])  # between the test split and the reserved seeds
+    assert check_seeds([1_000_001, 200_000]) == [1_000_001, 200_000]  # reserved ones too
     target = tmp_path / "r"
     assert main(["evaluate", "--seed", "100000", "--scenes", "1", "--out", str(target)]) == 2
-    assert "held-out test seeds" in capsys.readouterr().err
+    assert "held-out seeds only" in capsys.readouterr().err
     assert not target.exists()
     assert main(["evaluate"]) == 2
     assert main(["evaluate", "--quick", "--size", "8", "--out", str(target)]) == 2

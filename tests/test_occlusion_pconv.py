@@ -150,11 +150,18 @@ def tiny_dataset(tmp_path_factory):
 def test_cli_train_and_evaluate(tiny_dataset, tmp_path, capsys):
     out = tmp_path / "inp.safetensors"
     folders = [str(tiny_dataset / "train"), str(tiny_dataset / "test")]  # two, as allowed
-    code = main(["train", "inpaint", "--data", *folders, "--out", str(out), "--mode", "paired",
-                 "--steps", "3", "--batch", "2", "--crop", "64",
-                 "--val", str(tiny_dataset / "test"), "--val-scenes", "2", "--threads", "1"])
+    args = ["train", "inpaint", "--data", *folders, "--out", str(out), "--mode", "paired",
+            "--steps", "3", "--batch", "2", "--crop", "64",
+            "--val", str(tiny_dataset / "test"), "--val-scenes", "2", "--threads", "1"]
+    # the test folder holds held-out seeds: refused before training, unless asked for
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "held-out seeds (e.g. 200000" in err[0] and not out.exists()
+    code = main([*args, "--allow-test-seeds"])
     assert code == 0
     card = json.loads(out.with_suffix(".json").read_text())
+    assert card["allow_test_seeds"] is True and card["held_out_scenes"] == 4  # 2 data, 2 val
+    assert card["command"].endswith(" --allow-test-seeds")
     assert card["history"]["steps_done"] == 3
     assert card["data"] == {"folders": folders, "scenes": 4, "seeds": [1, 200001]}
     assert f"--data {folders[0]} {folders[1]} " in card["command"]

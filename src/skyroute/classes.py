@@ -66,15 +66,22 @@ def colorize(labels: np.ndarray) -> np.ndarray:
 
 
 def costs_from_mapping(mapping: dict[str, float]) -> np.ndarray:
-    """Default costs with some classes overridden by name (e.g. from a costs TOML file)."""
+    """Default costs with some classes overridden by name (e.g. from a costs TOML file).
+
+    A cost is a number in 0..`limits.MAX_COST`, or inf (lethal: never entered); larger
+    finite costs would overflow a route's sum to inf.
+    """
+    from skyroute.limits import MAX_COST
+
     costs = default_costs()
     for name, value in mapping.items():
         try:
             value = float(value)
         except (TypeError, ValueError):
             raise SkyrouteError(f"cost for class {name!r} is not a number: {value!r}") from None
-        if np.isnan(value) or value < 0:
-            raise SkyrouteError(f"cost for class {name!r} must be >= 0 (or inf), got {value}")
+        if np.isnan(value) or value < 0 or MAX_COST < value < np.inf:
+            raise SkyrouteError(f"cost for class {name!r} must be >= 0 and <= {MAX_COST:g} "
+                                f"(or inf: lethal), got {value:g}")
         costs[id_of(name)] = value
     return costs
 

@@ -6,14 +6,24 @@ PART` to `cli.evaluate`, and options of plain `skyroute evaluate` to `cli.evalua
 Handlers are set with
 `parser.set_defaults(handler=fn)`; `fn(args) -> int | None`. Heavy imports (torch) belong
 inside handlers so that `skyroute --help` stays fast.
+
+The one error policy, for every command: a user's mistake (a `SkyrouteError`, a usage
+error, a file the system refuses, a job too large for the memory) is one line
+`skyroute: error: …` on stderr and exit 2, with no traceback; SIGTERM and Ctrl-C end the
+command cleanly (exit 143 and 130), and output written through `skyroute.io.outdir` or
+`skyroute.io.atomic` is then removed, never left half-written.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import os
+import re
+import signal
 import sys
+import threading
 from dataclasses import dataclass
 
 from skyroute import __version__
@@ -29,6 +39,24 @@ AREAS = (
 )
 
 
+class UsageError(Exception):
+    """A command line argparse cannot parse (printed as one line by `main`)."""
+
+
+class Terminated(BaseException):
+    """SIGTERM arrived: unwinds like Ctrl-C, so that every `finally` and abort runs."""
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse, but a usage mistake is one line (`main` prints it), not the whole usage."""
+
+    def error(self, message: str):
+        hint = ""
+        if "expected one argument" in message:
+            hint = " (a value that starts with '-' is written --option=VALUE)"
+        raise UsageError(f"{message}{hint}; see '{self.prog} --help'")
+
+
 @dataclass
 class Subcommands:
     sub: argparse._SubParsersAction
@@ -38,7 +66,7 @@ class Subcommands:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="skyroute", description="Risk-aware UGV routes from one occluded drone photo."
     )
     parser.add_argument("--version", action="version", version=f"skyroute {__version__}")
@@ -56,8 +84,51 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _missing(parser: argparse.ArgumentParser) -> int:
-    parser.print_help(sys.stderr)
-    return 2
+    choices = next(a.choices for a in parser._actions  # noqa: SLF001 - argparse has no API
+                   if isinstance(a, argparse._SubParsersAction))  # noqa: SLF001
+    raise SkyrouteError(f"{parser.prog} needs one of: {', '.join(choices)}; "
+                        f"see '{parser.prog} --help'")
+
+
+#: A value that looks like a negative number (or pair of them, "-5,-5"), which argparse
+#: would otherwise take for an option.
+_NEGATIVE = re.compile(r"^-\.?\d[\d.,;eE+-]*$")
+
+
+def _join_negative_values(argv: list[str]) -> list[str]:
+    """`--start -5,-5` → `--start=-5,-5`, so that the value reaches its option and the
+    handler can say what is wrong with it."""
+    out: list[str] = []
+    for arg in argv:
+        prev = out[-1] if out else ""
+        if _NEGATIVE.match(arg) and prev.startswith("--") and "=" not in prev and prev != "--":
+            out[-1] = f"{prev}={arg}"
+        else:
+            out.append(arg)
+    return out
+
+
+def _on_sigterm(signum, frame):
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second TERM must not cut the cleanup
+    raise Terminated
+
+
+@contextlib.contextmanager
+def _sigterm_unwinds():
+    """While a command runs, SIGTERM raises `Terminated` (a clean exit with cleanup)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield  # signals reach only the main thread; nothing to install
+        return
+    before = signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, before)
+
+
+def _out_of_memory(e: BaseException) -> bool:
+    return isinstance(e, MemoryError) or (
+        isinstance(e, RuntimeError) and "alloc" in str(e) and "memory" in str(e))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -65,20 +136,38 @@ def main(argv: list[str] | None = None) -> int:
     # faster on shared cores with passive waiting. Must be set before torch is imported.
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     parser = build_parser()
-    args = parser.parse_args(argv)
-    handler = getattr(args, "handler", None)
-    if handler is None:
-        parser.print_help(sys.stderr)
-        return 2
+    argv = sys.argv[1:] if argv is None else list(argv)
     try:
-        code = handler(args)
-    except SkyrouteError as e:
-        print(f"skyroute: error: {e}", file=sys.stderr)
-        return 2
+        with _sigterm_unwinds():
+            args = parser.parse_args(_join_negative_values(argv))
+            handler = getattr(args, "handler", None)
+            if handler is None:
+                parser.print_help(sys.stderr)
+                return 2
+            code = handler(args)
+    except (SkyrouteError, UsageError) as e:
+        return _error(str(e))
+    except OSError as e:  # a file or folder the system refused: the user's to fix
+        where = f": {e.filename}" if e.filename else ""
+        return _error(f"{e.strerror or e}{where}")
+    except (MemoryError, RuntimeError) as e:
+        if not _out_of_memory(e):
+            raise
+        return _error("out of memory; use a smaller image or fewer --samples")
     except KeyboardInterrupt:
         print("skyroute: interrupted", file=sys.stderr)
         return 130
+    except Terminated:
+        print("skyroute: terminated", file=sys.stderr)
+        return 143
     return int(code or 0)
+
+
+def _error(message: str) -> int:
+    """Print the one line of a user error; the exit code is 2."""
+    line = " ".join(message.split())  # one line, whatever the message held
+    print(f"skyroute: error: {line}", file=sys.stderr)
+    return 2
 
 
 def run() -> None:

@@ -141,13 +141,16 @@ class RouteResult:
 
 
 def check_lambda(lam: float) -> float:
-    """λ as a float; negative, NaN or infinite λ is a user error (Eq. 1 needs λ ≥ 0)."""
+    """λ as a float; negative, NaN, infinite or absurdly large λ is a user error (Eq. 1
+    needs λ ≥ 0; past `limits.MAX_LAMBDA` route costs lose every other difference)."""
+    from skyroute.limits import MAX_LAMBDA
+
     try:
         value = float(lam)
     except (TypeError, ValueError):
         raise SkyrouteError(f"lambda must be a number, got {lam!r}") from None
-    if not math.isfinite(value) or value < 0:
-        raise SkyrouteError(f"lambda must be a finite number >= 0, got {lam!r}")
+    if not math.isfinite(value) or not 0 <= value <= MAX_LAMBDA:
+        raise SkyrouteError(f"lambda must be a finite number in 0..{MAX_LAMBDA:g}, got {lam!r}")
     return value
 
 
@@ -233,6 +236,9 @@ def perceive(
 
         models.inpainter = load_inpainter(pconv_weights(masker))
     timings["load_models"] = time.perf_counter() - t
+    from skyroute.perception.predict import check_predict_memory
+
+    check_predict_memory(image.shape[:2], samples, keep_samples)  # before any network runs
     seg = models.segmenter
     mask = np.zeros(image.shape[:2], dtype=bool)
     inpainted = image

@@ -118,6 +118,8 @@ def parse_pair(text: str, what: str, *, integers: bool = True) -> tuple:
 def parse_number(text: str | None, what: str, *, minimum: float | None = None,
                  integer: bool = False, positive: bool = False, maximum: float | None = None):
     """A number option as int/float, checked; `None` stays `None`."""
+    from skyroute.limits import check_range
+
     if text is None:
         return None
     try:
@@ -125,15 +127,8 @@ def parse_number(text: str | None, what: str, *, minimum: float | None = None,
     except (TypeError, ValueError):
         kind = "a whole number" if integer else "a number"
         raise SkyrouteError(f"{what} must be {kind}, got {text!r}") from None
-    if not integer and not math.isfinite(value):
-        raise SkyrouteError(f"{what} must be finite, got {text!r}")
-    if minimum is not None and value < minimum:
-        raise SkyrouteError(f"{what} must be >= {minimum:g}, got {text}")
-    if positive and value <= 0:
-        raise SkyrouteError(f"{what} must be > 0, got {text}")
-    if maximum is not None and value > maximum:
-        raise SkyrouteError(f"{what} must be <= {maximum:g}, got {text}")
-    return value
+    return check_range(value, what, 0 if positive else minimum, maximum, integer=integer,
+                       above=positive)
 
 
 def read_camera(path: str | None):
@@ -205,6 +200,7 @@ def plan_command(args: argparse.Namespace) -> int:
     """Handler of `skyroute plan`: check everything cheap, then run, then write all files."""
     t0 = time.perf_counter()
     _passive_threads()
+    from skyroute import limits
     from skyroute.io.frames import MapFrame
     from skyroute.io.outdir import StagedDir
     from skyroute.pipeline import DEFAULT_LAMBDA, RISKS, check_lambda
@@ -218,10 +214,13 @@ def plan_command(args: argparse.Namespace) -> int:
     if args.risk not in RISKS:
         raise SkyrouteError(f"--risk must be one of {', '.join(RISKS)}, got {args.risk!r}")
     alpha = parse_number(args.alpha, "--alpha", positive=True, maximum=1.0)
-    samples = parse_number(args.samples, "--samples", integer=True, minimum=1)
-    seed = parse_number(args.seed, "--seed", integer=True, minimum=0)
-    kernel = parse_number(args.kernel, "--kernel", integer=True, minimum=1)
-    resolution = parse_number(args.resolution, "--resolution", positive=True)
+    samples = parse_number(args.samples, "--samples", integer=True, minimum=1,
+                           maximum=limits.MAX_SAMPLES)
+    seed = parse_number(args.seed, "--seed", integer=True, minimum=0, maximum=limits.MAX_SEED)
+    kernel = parse_number(args.kernel, "--kernel", integer=True, minimum=1,
+                          maximum=limits.MAX_KERNEL)
+    resolution = parse_number(args.resolution, "--resolution", minimum=limits.MIN_RESOLUTION_M,
+                              maximum=limits.MAX_RESOLUTION_M)
     _check_inpainter(args.inpaint)
     class_costs = None
     if args.costs is not None:
@@ -344,13 +343,19 @@ def _read_input(path: str):
 
 
 def _metres_per_pixel(resolution, camera, frame) -> tuple[float, str]:
+    from skyroute.limits import MAX_RESOLUTION_M, MIN_RESOLUTION_M, check_range
+
     if resolution is not None:
         return float(resolution), "--resolution"
     if camera is not None:
-        return float(camera.metres_per_pixel), "camera"
-    if frame is not None and frame.units in ("m", "metre", "meter"):
-        return float(frame.pixel_size), "geotiff"
-    return ASSUMED_GSD_M, "assumed"
+        mpp, source = float(camera.metres_per_pixel), "camera"
+    elif frame is not None and frame.units in ("m", "metre", "meter"):
+        mpp, source = float(frame.pixel_size), "geotiff"
+    else:
+        return ASSUMED_GSD_M, "assumed"
+    what = "the --camera's metres per pixel" if source == "camera" else \
+        "the GeoTIFF's pixel size in metres"
+    return check_range(mpp, what, MIN_RESOLUTION_M, MAX_RESOLUTION_M), source
 
 
 def _sha256(path: str) -> str | None:
@@ -374,16 +379,18 @@ def demo_command(args: argparse.Namespace) -> int:
     import random
 
     from skyroute.io.outdir import staged_dir
+    from skyroute.limits import MAX_SAMPLES, MAX_SEED
     from skyroute.world.seeds import TEST
 
     _passive_threads()
     if args.seed is None:
         seed = random.SystemRandom().randrange(TEST.start, TEST.stop)
     else:
-        seed = parse_number(args.seed, "--seed", integer=True, minimum=0)
+        seed = parse_number(args.seed, "--seed", integer=True, minimum=0, maximum=MAX_SEED)
     size = parse_number(args.size, "--size", integer=True, minimum=64, maximum=2048)
     points = parse_number(args.points, "--points", integer=True, minimum=2, maximum=12)
-    samples = parse_number(args.samples, "--samples", integer=True, minimum=1)
+    samples = parse_number(args.samples, "--samples", integer=True, minimum=1,
+                           maximum=MAX_SAMPLES)
     _check_inpainter(args.inpaint)
     if args.inpaint == "none":
         raise SkyrouteError("--inpaint none: the demo compares inpainting with the raw image")

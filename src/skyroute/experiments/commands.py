@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import argparse
 import shlex
-import sys
 from typing import Any
 
 from skyroute.errors import SkyrouteError
+from skyroute.limits import MAX_SAMPLES, MAX_SEED, MAX_SIDE, integer
 
 DEFAULT_SEED = 200_000
 QUICK_SCENES = 2
@@ -19,18 +19,20 @@ def register(cli: Any) -> None:
     p = cli.evaluate_parser
     p.description = ("Without PART: run the paper's experiments (masking, inpainting, "
                      "planning) on held-out test scenes and write a report to --out.")
-    p.add_argument("--scenes", type=int, default=20, help="number of test scenes (default 20)")
-    p.add_argument("--seed", type=int, default=DEFAULT_SEED,
+    p.add_argument("--scenes", type=integer(1, 100_000), default=20,
+                   help="number of test scenes (default 20)")
+    p.add_argument("--seed", type=integer(0, MAX_SEED), default=DEFAULT_SEED,
                    help=f"first test seed (default {DEFAULT_SEED}; held-out range "
-                        "200000-299999)")
+                        "200000-299999, or >= 1000000, reserved for outside evaluation)")
     p.add_argument("--out", default=None, help="report folder (created if missing)")
     p.add_argument("--quick", action="store_true",
                    help=f"{QUICK_SCENES} scenes only (a check that everything runs)")
-    p.add_argument("--size", type=int, default=512, help="scene side in pixels (default 512)")
-    p.add_argument("--samples", type=int, default=20,
+    p.add_argument("--size", type=integer(32, MAX_SIDE), default=512,
+                   help="scene side in pixels (default 512)")
+    p.add_argument("--samples", type=integer(1, MAX_SAMPLES), default=20,
                    help="MC-dropout samples of the segmentations routes are planned on "
                         "(default 20, as the paper)")
-    p.add_argument("--table-samples", type=int, default=8,
+    p.add_argument("--table-samples", type=integer(1, MAX_SAMPLES), default=8,
                    help="MC-dropout samples of the segmentations scored in the masking and "
                         "inpainting tables (default 8)")
     p.add_argument("--lams", default=None,
@@ -39,7 +41,8 @@ def register(cli: Any) -> None:
     p.add_argument("--plan-trees", action=argparse.BooleanOptionalAction, default=True,
                    help="also plan on the image inpainted with the tree-canopy mask "
                         "(default: yes)")
-    p.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
+    p.add_argument("--threads", type=integer(1, 1024), default=2,
+                   help="torch threads (default 2)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(handler=evaluate_command)
 
@@ -60,16 +63,9 @@ def evaluate_command(args: argparse.Namespace, *, models: Any = None) -> int:
     """Handler of plain ``skyroute evaluate``; ``models`` replaces the shipped networks
     (tests)."""
     if args.out is None:
-        print("skyroute evaluate: give --out DIR to run the experiments, or a PART "
-              "(see skyroute evaluate --help)", file=sys.stderr)
-        return 2
+        raise SkyrouteError("give --out DIR to run the experiments, or a PART "
+                            "(see skyroute evaluate --help)")
     n = QUICK_SCENES if args.quick else args.scenes
-    for name, value, low in (("scenes", n, 1), ("size", args.size, 32),
-                             ("samples", args.samples, 1),
-                             ("table-samples", args.table_samples, 1),
-                             ("threads", args.threads, 1)):
-        if value < low:
-            raise SkyrouteError(f"--{name} must be >= {low}, got {value}")
     from skyroute.experiments.run import Config, check_seeds
 
     seeds = check_seeds(range(args.seed, args.seed + n))

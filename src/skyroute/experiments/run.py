@@ -85,18 +85,20 @@ class Evaluation:
 
 
 def check_seeds(seeds: Sequence[int]) -> list[int]:
-    """Held-out test seeds only: numbers measured on training or validation scenes would
-    flatter the networks."""
-    from skyroute.world.seeds import TEST
+    """Held-out seeds only: the test split, or those reserved for outside evaluation
+    (>= 1,000,000). Numbers measured on training or validation scenes would flatter the
+    networks."""
+    from skyroute.limits import MAX_SEED
+    from skyroute.world.seeds import OUTSIDE_START, TEST, held_out
 
     out = [int(s) for s in seeds]
     if not out:
         raise SkyrouteError("need at least one scene")
-    bad = [s for s in out if s not in TEST]
+    bad = [s for s in out if not (held_out(s) and s <= MAX_SEED)]
     if bad:
         raise SkyrouteError(
-            f"experiments run on held-out test seeds only ({TEST.start}-{TEST.stop - 1}); "
-            f"got {bad[0]}")
+            f"experiments run on held-out seeds only (test {TEST.start}-{TEST.stop - 1}, "
+            f"or reserved {OUTSIDE_START}-{MAX_SEED}); got {bad[0]}")
     return out
 
 

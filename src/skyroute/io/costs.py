@@ -36,8 +36,15 @@ def parse_class_costs(text: str, *, name: str = "<costs>") -> np.ndarray:
     table = doc.get("costs", doc)
     if not isinstance(table, dict):
         raise SkyrouteError(f"costs file {name}: 'costs' must be a table of class = cost")
+    others = [k for k in doc if k != "costs"] if "costs" in doc else []
+    if others:
+        raise SkyrouteError(f"costs file {name}: unknown entry {others[0]!r} beside [costs] "
+                            "(only class = cost entries are read)")
     for key, value in table.items():
-        if isinstance(value, dict | list) or isinstance(value, bool):
+        if isinstance(value, dict):
+            raise SkyrouteError(f"costs file {name}: unknown table [{key}]; class costs go at "
+                                "the top level or in [costs]")
+        if isinstance(value, list) or isinstance(value, bool):
             raise SkyrouteError(
                 f"costs file {name}: {key!r} must be a number (cost of that class), "
                 f"got {type(value).__name__}")

@@ -1,4 +1,5 @@
-"""Reading a user's input file: one place that turns OS errors into one-line messages."""
+"""A user's input files and output folders: one place that turns OS errors into one-line
+messages."""
 
 from __future__ import annotations
 
@@ -27,3 +28,18 @@ def read_input(path: str | os.PathLike, what: str, *, max_bytes: int | None = No
         raise SkyrouteError(f"{what} is not readable (permission denied): {path}") from None
     except OSError as e:
         raise SkyrouteError(f"cannot read {what} {path}: {e.strerror or e}") from None
+
+
+def make_folder(path: str | os.PathLike, what: str) -> Path:
+    """Create a folder (and its parents) unless it exists; a `SkyrouteError` naming `what`
+    when it cannot be (a file is in the way, no permission, a read-only file system)."""
+    if not os.fspath(path).strip():
+        raise SkyrouteError(f"{what} name is empty")
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise SkyrouteError(f"{what} exists and is not a folder: {path}")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise SkyrouteError(f"cannot create {what} {path}: {e.strerror or e}") from None
+    return path

@@ -6,15 +6,21 @@ Images become `uint8 (H,W,3)` RGB arrays, the convention all of skyroute works o
 
 from __future__ import annotations
 
+import contextlib
 import io
 import os
 import warnings
+from collections.abc import Iterator
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from skyroute.errors import SkyrouteError
 from skyroute.io.atomic import atomic_path
 from skyroute.io.files import read_input
+
+if TYPE_CHECKING:
+    from PIL import Image
 
 #: The most pixels an input image may have (4096²): larger images would need gigabytes for
 #: the per-class probability maps; crop or downsample them first.
@@ -34,43 +40,65 @@ def read_image(path: str | os.PathLike, *, max_pixels: int = MAX_PIXELS) -> np.n
     return decode_image(data, name=str(path), max_pixels=max_pixels)
 
 
-def decode_image(data: bytes, *, name: str = "<bytes>", max_pixels: int = MAX_PIXELS
-                 ) -> np.ndarray:
-    """Decode image bytes to `uint8 (H,W,3)` RGB; see `read_image`."""
+@contextlib.contextmanager
+def open_checked(source: str | os.PathLike | bytes, *, name: str, what: str = "image",
+                 max_pixels: int = MAX_PIXELS, min_side: int = 1) -> Iterator[Image.Image]:
+    """An untrusted image file (a path or its bytes) opened with Pillow, its size checked
+    from the header before any pixel is decoded (at most `max_pixels`, at least `min_side`
+    along each side): a tiny file that claims a huge size (a decompression bomb) is refused
+    cheaply. Pillow's own warning for such files is one `SkyrouteError` line here, never a
+    warning on stderr. Decoding errors inside the block become `SkyrouteError` too.
+    """
     from PIL import Image, UnidentifiedImageError
 
-    if not data:
-        raise SkyrouteError(f"image file is empty: {name}")
+    bomb = (Image.DecompressionBombError, Image.DecompressionBombWarning)
     with warnings.catch_warnings():
         warnings.simplefilter("error", Image.DecompressionBombWarning)
         try:
-            img = Image.open(io.BytesIO(data))
+            img = Image.open(io.BytesIO(source) if isinstance(source, bytes) else source)
+        except FileNotFoundError:
+            raise SkyrouteError(f"{what} file not found: {name}") from None
         except UnidentifiedImageError:
-            raise SkyrouteError(f"not an image file (unknown format): {name}") from None
-        except (Image.DecompressionBombError, Image.DecompressionBombWarning):
-            raise SkyrouteError(f"image is too large: {name}") from None
+            raise SkyrouteError(f"cannot read {what} {name}: not an image file (unknown "
+                                "format)") from None
+        except bomb:
+            raise SkyrouteError(f"{what} is too large: {name}") from None
         except (OSError, ValueError, SyntaxError) as e:
-            raise SkyrouteError(f"cannot read image {name}: {e}") from None
-        width, height = img.size
-        if width * height > max_pixels:
-            raise SkyrouteError(
-                f"image is too large: {name} is {width}x{height} pixels, at most {max_pixels} "
-                "pixels are allowed; crop or downsample it"
-            )
-        if min(width, height) < MIN_SIDE:
-            raise SkyrouteError(
-                f"image is too small: {name} is {width}x{height} pixels, need at least "
-                f"{MIN_SIDE} along each side"
-            )
-        try:
-            if getattr(img, "n_frames", 1) > 1:
-                img.seek(0)
-            img.load()
-            arr = _to_rgb(img)
-        except (Image.DecompressionBombError, Image.DecompressionBombWarning):
-            raise SkyrouteError(f"image is too large: {name}") from None
-        except (OSError, ValueError, SyntaxError, EOFError) as e:
-            raise SkyrouteError(f"image file is truncated or corrupt: {name} ({e})") from None
+            raise SkyrouteError(f"cannot read {what} {name}: {e}") from None
+        with img:
+            width, height = img.size
+            if width * height > max_pixels:
+                raise SkyrouteError(
+                    f"{what} is too large: {name} is {width}x{height} pixels, at most "
+                    f"{max_pixels} pixels are allowed; crop or downsample it"
+                )
+            if min(width, height) < min_side:
+                raise SkyrouteError(
+                    f"{what} is too small: {name} is {width}x{height} pixels, need at least "
+                    f"{min_side} along each side"
+                )
+            try:
+                yield img
+            except SkyrouteError:
+                raise
+            except bomb:
+                raise SkyrouteError(f"{what} is too large: {name}") from None
+            except (OSError, ValueError, SyntaxError, EOFError) as e:
+                raise SkyrouteError(
+                    f"{what} file is truncated or corrupt: {name} ({e})") from None
+
+
+def decode_image(data: bytes, *, name: str = "<bytes>", max_pixels: int = MAX_PIXELS
+                 ) -> np.ndarray:
+    """Decode image bytes to `uint8 (H,W,3)` RGB; see `read_image`."""
+    if not data:
+        raise SkyrouteError(f"image file is empty: {name}")
+    with open_checked(data, name=name, max_pixels=max_pixels, min_side=MIN_SIDE) as img:
+        height, width = img.height, img.width
+        if getattr(img, "n_frames", 1) > 1:
+            img.seek(0)
+        img.load()
+        arr = _to_rgb(img)
     if arr.shape != (height, width, 3):
         raise SkyrouteError(f"cannot decode image {name}: got pixel array of shape {arr.shape}")
     return arr

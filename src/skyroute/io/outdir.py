@@ -3,12 +3,18 @@
 Files are written into a hidden staging folder inside the target (same file system, so the
 final renames are atomic); `commit` moves them in, and on any error `abort` removes the
 staging folder and any folder this run created, leaving the target as it was.
+
+A run killed outright (SIGKILL, power loss) cannot clean up. The staging folder's name
+carries the process id (`.skyroute-staging-PID-XXXX`), so the next run into the same
+folder recognises a staging folder whose process is gone as its own leftover and removes
+it.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import re
 import shutil
 import tempfile
 from collections.abc import Iterator
@@ -16,11 +22,16 @@ from pathlib import Path
 
 from skyroute.errors import SkyrouteError
 
+PREFIX = ".skyroute-staging-"
+_STAGING = re.compile(re.escape(PREFIX) + r"(\d+)-")
+
 
 class StagedDir:
     """Collect output files in a staging folder; move them into `target` on `commit`."""
 
     def __init__(self, target: str | os.PathLike):
+        if not os.fspath(target).strip():
+            raise SkyrouteError("output folder name is empty: give a folder, e.g. --out out")
         self.target = Path(target)
         self._created: list[Path] = []
         self.staging: Path | None = None
@@ -43,7 +54,8 @@ class StagedDir:
             for d in reversed(missing):
                 d.mkdir()
                 self._created.append(d)
-            self.staging = Path(tempfile.mkdtemp(prefix=".skyroute-staging-", dir=t))
+            remove_stale_staging(t)
+            self.staging = Path(tempfile.mkdtemp(prefix=f"{PREFIX}{os.getpid()}-", dir=t))
         except PermissionError:
             self._remove_created()
             raise SkyrouteError(f"output folder is not writable (permission denied): {t}") \
@@ -109,6 +121,35 @@ class StagedDir:
             with contextlib.suppress(OSError):
                 d.rmdir()
         self._created = []
+
+
+def remove_stale_staging(folder: Path) -> list[Path]:
+    """Remove the staging folders in `folder` left by skyroute runs that no longer exist
+    (killed before they could clean up); returns what was removed."""
+    removed = []
+    try:
+        entries = list(folder.iterdir())
+    except OSError:
+        return removed
+    for p in entries:
+        m = _STAGING.match(p.name)
+        if m and p.is_dir() and not p.is_symlink() and not _alive(int(m.group(1))):
+            shutil.rmtree(p, ignore_errors=True)
+            removed.append(p)
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    """Whether a process with this id runs on this machine (unsure counts as alive)."""
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, OSError):
+        return True
+    return True
 
 
 @contextlib.contextmanager

@@ -1,7 +1,10 @@
 """Shipped model weights: `.safetensors` plus a JSON model card that carries a checksum.
 
 Never a pickle: safetensors holds only tensors, so an untrusted file cannot run code.
-Weights live in `skyroute/weights/NAME.safetensors` with `NAME.json` beside them.
+Weights live in `skyroute/weights/NAME.safetensors` with `NAME.json` beside them. The card's
+checksum only catches a damaged file (a changed file with a changed card would pass), so
+the checksum of every shipped file is also pinned here, in the code: `SHIPPED_SHA256`.
+Retraining a shipped network means updating its entry.
 """
 
 from __future__ import annotations
@@ -9,12 +12,23 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from skyroute.errors import SkyrouteError
 from skyroute.io.atomic import atomic_path, write_text
 
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
+
+#: SHA-256 of every shipped weight file, by name. Loading a shipped file checks it.
+SHIPPED_SHA256: dict[str, str] = {
+    "inpainter-auto": "74806dd6bf5799030f495e51f83b8bc9cf1cbeeec1047b9de6ca95482cbad75c",
+    "inpainter-default": "88f1a342155daeeff2a0fc66c5f9f9efdaa1b71c22c69daa0d48f6dbf51476e3",
+    "inpainter-random": "0ad4003478b3469131fadb53ae457457d6d9bebc93ad568b9ce1e513fa1f508e",
+    "segmenter-default": "b2da29bb713a4142af78321fa57b200743e86dbe810c717a0f9a0f5208e02111",
+}
+_HEX = frozenset("0123456789abcdef")
 
 
 def sha256_of(path: str | os.PathLike) -> str:
@@ -31,6 +45,12 @@ def resolve(name_or_path: str | os.PathLike) -> tuple[Path, Path]:
     if p.suffix != ".safetensors":
         p = WEIGHTS_DIR / f"{p.name}.safetensors"
     return p, p.with_suffix(".json")
+
+
+def shipped_sha256(path: str | os.PathLike) -> str | None:
+    """The pinned checksum when `path` is one of the shipped weight files, else `None`."""
+    p = Path(path).resolve()
+    return SHIPPED_SHA256.get(p.stem) if p.parent == WEIGHTS_DIR else None
 
 
 def save_weights(state: dict, path: str | os.PathLike, card: dict) -> Path:
@@ -65,16 +85,59 @@ def load_weights(name_or_path: str | os.PathLike) -> tuple[dict, dict]:
         card = json.loads(card_path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise SkyrouteError(f"model card {card_path} is not valid JSON: {e}") from None
-    if not isinstance(card, dict) or "sha256" not in card:
-        raise SkyrouteError(f"model card {card_path} has no sha256 checksum")
+    if not isinstance(card, dict):
+        raise SkyrouteError(f"model card {card_path} must hold a JSON object")
+    expected = card.get("sha256")
+    if not (isinstance(expected, str) and len(expected) == 64 and set(expected) <= _HEX):
+        raise SkyrouteError(f"model card {card_path} has no valid sha256 checksum "
+                            f"(64 hex digits), got {str(expected)[:70]!r}")
     actual = sha256_of(path)
-    if actual != card["sha256"]:
+    if actual != expected:
         raise SkyrouteError(
             f"checksum mismatch for {path.name}: file is corrupt or was changed "
-            f"(expected {card['sha256'][:12]}…, got {actual[:12]}…)"
+            f"(expected {expected[:12]}…, got {actual[:12]}…)"
         )
+    pinned = shipped_sha256(path)
+    if pinned is not None and actual != pinned:
+        raise SkyrouteError(
+            f"{path.name} is not the shipped file (its SHA-256 {actual[:12]}… differs from "
+            f"the {pinned[:12]}… pinned in skyroute.io.weights); reinstall skyroute, or "
+            "update SHIPPED_SHA256 after retraining")
     try:
         tensors = load_file(str(path))
     except (SafetensorError, OSError, ValueError) as e:
         raise SkyrouteError(f"cannot read weights {path}: {e}") from None
     return tensors, card
+
+
+def check_fits(build: Callable[[], Any], tensors: dict, what: str) -> None:
+    """Refuse weights whose model card describes another network than the file holds.
+
+    The network is built on torch's meta device (shapes only, no memory), so a card with
+    absurd sizes is refused before anything is allocated; its tensor names and shapes must
+    be those in the file.
+    """
+    import torch
+
+    try:
+        with torch.device("meta"):
+            net = build()
+    except (RuntimeError, ValueError, TypeError, OverflowError, IndexError) as e:
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise SkyrouteError(f"{what}: the model card describes no valid network ({first})") \
+            from None
+    want = {k: tuple(v.shape) for k, v in net.state_dict().items()}
+    got = {k: tuple(v.shape) for k, v in tensors.items()}
+    if want == got:
+        return
+    missing = sorted(set(want) - set(got))
+    extra = sorted(set(got) - set(want))
+    if missing or extra:
+        name = (missing or extra)[0]
+        why = "missing from the file" if missing else "not in the network"
+        raise SkyrouteError(f"{what}: the weights do not fit the model card's network "
+                            f"(tensor {name!r} {why})")
+    name = next(k for k in want if want[k] != got[k])
+    raise SkyrouteError(f"{what}: the weights do not fit the model card's network (tensor "
+                        f"{name!r} is {list(got[name])} in the file, {list(want[name])} in "
+                        "the network)")

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from skyroute.errors import SkyrouteError
+from skyroute.limits import MAX_KERNEL, MAX_SAMPLES, MAX_SEED, MAX_SIDE, integer, number
 
 
 def register(cli: Any) -> None:
@@ -31,12 +32,15 @@ def register(cli: Any) -> None:
     p.add_argument("--holes", choices=("both", "hidden", "auto"), default="both",
                    help="paired only: train on the true hidden ground, the automated mask, "
                         "or both (default)")
-    p.add_argument("--epochs", type=int, default=40, help="crops per scene (default 40)")
-    p.add_argument("--steps", type=int, default=None, help="exact step count (overrides --epochs)")
-    p.add_argument("--batch", type=int, default=8)
-    p.add_argument("--crop", type=int, default=128)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--lr", type=float, default=5e-4, help="Adam learning rate (default 5e-4)")
+    p.add_argument("--epochs", type=integer(1, 100_000), default=40,
+                   help="crops per scene (default 40)")
+    p.add_argument("--steps", type=integer(1, 10_000_000), default=None,
+                   help="exact step count (overrides --epochs)")
+    p.add_argument("--batch", type=integer(1, 4096), default=8)
+    p.add_argument("--crop", type=integer(16, MAX_SIDE), default=128)
+    p.add_argument("--seed", type=integer(0, MAX_SEED), default=0)
+    p.add_argument("--lr", type=number(0, 10, above=True), default=5e-4,
+                   help="Adam learning rate (default 5e-4)")
     p.add_argument("--base", choices=("telea", "none"), default="telea",
                    help="refine a Telea diffusion fill (default) or paint from scratch")
     p.add_argument("--init", default=None,
@@ -45,53 +49,59 @@ def register(cli: Any) -> None:
                    help="segmenter (name or file) whose cross-entropy against the ground labels "
                         "inside the hole is added to the loss (paired mode: the ground labels; "
                         "random: the orthographic labels)")
-    p.add_argument("--w-seg", type=float, default=0.5, help="weight of the critic's loss")
-    p.add_argument("--w-nav", type=float, default=0.0,
+    p.add_argument("--w-seg", type=number(0, 1e6), default=0.5,
+                   help="weight of the critic's loss")
+    p.add_argument("--w-nav", type=number(0, 1e6), default=0.0,
                    help="weight of the critic's navigable-or-not loss (default 0)")
-    p.add_argument("--scenes", type=int, default=None,
+    p.add_argument("--scenes", type=integer(1), default=None,
                    help="use only the first N scenes of each folder")
-    p.add_argument("--time-limit", type=float, default=None, metavar="MIN",
+    p.add_argument("--time-limit", type=number(0, None, above=True), default=None,
+                   metavar="MIN",
                    help="stop after MIN minutes and save (the card records the steps done)")
     p.add_argument("--val", default=None, help="validation folder: L1/PSNR recorded in the card")
-    p.add_argument("--val-scenes", type=int, default=20)
-    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--val-scenes", type=integer(1), default=20)
+    p.add_argument("--allow-test-seeds", action="store_true",
+                   help="train even on scenes with held-out seeds (test 200000-299999, "
+                        "reserved >= 1000000); recorded in the model card")
+    p.add_argument("--threads", type=integer(1, 1024), default=2)
     p.set_defaults(handler=_train)
 
     e = cli.evaluate.add_parser(
         "inpaint", help="score inpainters on held-out scenes (L1, PSNR, road IoU, uncertainty)",
     )
     e.add_argument("--data", required=True, help="held-out dataset folder (e.g. data/test)")
-    e.add_argument("--scenes", type=int, default=30, help="first N scenes (default 30)")
+    e.add_argument("--scenes", type=integer(1), default=30, help="first N scenes (default 30)")
     e.add_argument("--methods", default="none,mean,patch,navier-stokes,telea,pconv",
                    help="comma-separated; 'none' scores the unfilled image, 'pconv-mc' "
                         "pools the segmentations of several pconv samples")
-    e.add_argument("--pconv-samples", type=int, default=4,
+    e.add_argument("--pconv-samples", type=integer(1, MAX_SAMPLES), default=4,
                    help="pconv fills pooled by 'pconv-mc' (default 4)")
     e.add_argument("--weights", default="default", help="pconv weights: shipped name or file")
     e.add_argument("--mask", choices=("true", "auto"), default="true",
                    help="fill the true hidden ground, or the automated mask (default true)")
     e.add_argument("--segmenter", default="default",
                    help="segmenter name for road IoU and uncertainty, or 'none'")
-    e.add_argument("--samples", type=int, default=8, help="MC-dropout samples of the segmenter")
-    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--samples", type=integer(1, MAX_SAMPLES), default=8,
+                   help="MC-dropout samples of the segmenter")
+    e.add_argument("--seed", type=integer(0, MAX_SEED), default=0)
     e.add_argument("--json", default=None, help="also write the rows as JSON here")
     e.add_argument("--figure", default=None, help="write a comparison figure (PNG) of scene 0")
-    e.add_argument("--threads", type=int, default=2)
+    e.add_argument("--threads", type=integer(1, 1024), default=2)
     e.set_defaults(handler=_evaluate_inpaint)
 
     m = cli.evaluate.add_parser(
         "mask", help="recall/precision of the automated mask on held-out scenes")
     m.add_argument("--data", required=True)
-    m.add_argument("--scenes", type=int, default=100)
+    m.add_argument("--scenes", type=integer(1), default=100)
     m.add_argument("--kernels", default="camera,61,91,121,151",
                    help="comma-separated kernel sides; 'camera' = derived from geometry")
     m.add_argument("--labels", choices=("truth", "segmenter"), default="truth",
                    help="build masks from ground-truth perspective labels or a segmentation")
     m.add_argument("--segmenter", default="default")
-    m.add_argument("--samples", type=int, default=8)
+    m.add_argument("--samples", type=integer(1, MAX_SAMPLES), default=8)
     m.add_argument("--trees", action="store_true", help="count tree canopy as an occluder")
     m.add_argument("--vehicles", action="store_true", help="count vehicles as occluders")
-    m.add_argument("--lean-height", type=float, default=None, metavar="M",
+    m.add_argument("--lean-height", type=number(0, 1e4), default=None, metavar="M",
                    help="height of the buildings' lean band, metres (default "
                         "LEAN_HEIGHT_M; 0: whole buildings, as in the paper)")
     m.add_argument("--hard-labels", action="store_true",
@@ -141,9 +151,7 @@ def _train(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.suffix != ".safetensors":
         raise SkyrouteError(f"--out must end in .safetensors: {out}")
-    for name in ("epochs", "batch", "crop", "threads"):
-        if getattr(args, name) < 1:
-            raise SkyrouteError(f"--{name} must be >= 1")
+    held_out = _check_seeds(args)
     torch.set_num_threads(args.threads)
     from skyroute.occlusion.pconv import DEFAULT_CONFIG
 
@@ -169,6 +177,8 @@ def _train(args: argparse.Namespace) -> int:
     command = _command(args, ["data", "out", "mode", "target", "holes", "base", "epochs", "steps",
                               "batch", "crop", "seed", "lr", "init", "critic", "w_seg", "w_nav",
                               "scenes", "time_limit", "val", "val_scenes", "threads"])
+    if args.allow_test_seeds:
+        command += " --allow-test-seeds"
     card: dict[str, Any] = {
         "model": "pconv-unet inpainter (partial convolutions, Liu et al. 2018), GAN-trained",
         "mode": args.mode,
@@ -177,6 +187,8 @@ def _train(args: argparse.Namespace) -> int:
         "data": {"folders": args.data, "scenes": len(samples),
                  "seeds": [min(seeds), max(seeds)]},
         "seed": args.seed,
+        "allow_test_seeds": bool(args.allow_test_seeds),
+        "held_out_scenes": held_out,
         "config": cfg.net,
         "train": {k: v for k, v in vars(cfg).items() if k != "net"},
         "torch": torch.__version__,
@@ -209,6 +221,23 @@ def _train(args: argparse.Namespace) -> int:
     save_weights(state, out, card)
     print(f"wrote {out} ({history['steps_done']} steps, {history['seconds']:.0f} s)")
     return 0
+
+
+def _check_seeds(args: argparse.Namespace) -> int:
+    """Refuse held-out seeds in the training and validation folders (unless
+    --allow-test-seeds), before any scene is loaded; returns how many there are."""
+    from skyroute.world.dataset import read_dataset
+    from skyroute.world.seeds import check_training_seeds
+
+    allow = args.allow_test_seeds
+    n = 0
+    for folder in args.data:
+        seeds = read_dataset(folder).seeds()[:args.scenes]
+        n += check_training_seeds(seeds, f"training data {folder}", allow=allow)
+    if args.val:
+        seeds = read_dataset(args.val).seeds()[:args.val_scenes]
+        n += check_training_seeds(seeds, f"validation data {args.val}", allow=allow)
+    return n
 
 
 def _critic(name: str) -> Any:
@@ -282,6 +311,8 @@ def _evaluate_mask(args: argparse.Namespace) -> int:
                 kernels.append(int(k))
             except ValueError:
                 raise SkyrouteError(f"kernel {k!r} is neither an integer nor 'camera'") from None
+            if not 1 <= kernels[-1] <= MAX_KERNEL:
+                raise SkyrouteError(f"kernel {k} must be in 1..{MAX_KERNEL} pixels")
     scenes = load_scenes(args.data, args.scenes)
     label_maps = None
     if args.labels == "segmenter":

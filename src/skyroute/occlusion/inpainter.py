@@ -10,7 +10,7 @@ import torch
 import torch.nn.functional as F
 
 from skyroute.errors import SkyrouteError
-from skyroute.io.weights import load_weights
+from skyroute.io.weights import check_fits, load_weights
 from skyroute.occlusion.pconv import DEFAULT_CONFIG, PConvUNet, base_fill, rgb_tensor, to_tensor
 
 
@@ -22,6 +22,19 @@ def make_generator(seed: int | None) -> torch.Generator:
     else:
         g.manual_seed(int(seed))
     return g
+
+
+#: Peak memory per pixel of one pconv fill with the default channels, measured at 512² to
+#: 2048² (`ru_maxrss`: 343-411 bytes); other widths scale it linearly.
+BYTES_PER_PX = 420
+
+
+def inpaint_bytes(shape: tuple[int, int], samples: int = 1,
+                  channels: list[int] | None = None) -> int:
+    """Estimated peak memory (bytes) of `samples` pconv fills of an image of `shape`."""
+    first = (channels or DEFAULT_CONFIG["channels"])[0]
+    h, w = int(shape[0]), int(shape[1])
+    return int(h * w * (BYTES_PER_PX * first / DEFAULT_CONFIG["channels"][0] + 15 * samples))
 
 
 class Inpainter:
@@ -75,6 +88,11 @@ class Inpainter:
         if not mask.any():
             res = np.repeat(image[None], samples, axis=0)
         else:
+            from skyroute.limits import check_memory
+
+            check_memory(inpaint_bytes(mask.shape, int(samples), self.net.channels),
+                         f"inpainting {mask.shape[1]}x{mask.shape[0]} pixels (pconv)",
+                         "use a smaller image or a classical inpainter (--inpaint telea)")
             res = self.run(image, mask, make_generator(seed), int(samples))
         return res[0] if samples == 1 else res
 
@@ -94,7 +112,11 @@ def load_inpainter(name: str | os.PathLike = "default") -> Inpainter:
     if not key.endswith(".safetensors") and not key.startswith("inpainter-"):
         key = f"inpainter-{key}"
     tensors, card = load_weights(key)
-    net = build(card.get("config"))
+    config = card.get("config")
+    if config is not None and not isinstance(config, dict):
+        raise SkyrouteError(f"weights {key}: the model card's config must be a JSON object")
+    check_fits(lambda: build(config), tensors, f"weights {key}")
+    net = build(config)
     try:
         net.load_state_dict(tensors, strict=True)
     except RuntimeError as e:

@@ -210,7 +210,7 @@ def auto_mask(
         raise SkyrouteError(f"kernel must be a positive integer (pixels), got {kernel!r}")
     kernel = int(kernel)
     lanes = _class_maps(labels, ("lane_marking",), LANE_P).astype(np.uint8)
-    near_road = cv2.dilate(lanes, np.ones((kernel, kernel), np.uint8)) > 0
+    near_road = _dilate_square(lanes, kernel)
     occluder = _class_maps(labels, ("building",), OCCLUDER_P)
     if camera is not None and lean_height_m:
         occluder = lean_band(occluder, camera, lean_height_m)
@@ -218,6 +218,17 @@ def auto_mask(
     if others:
         occluder |= _class_maps(labels, others, OCCLUDER_P)
     return near_road & occluder
+
+
+def _dilate_square(image: np.ndarray, side: int) -> np.ndarray:
+    """Bool dilation by a `side`² square (OpenCV's anchor: the centre, or right of it when
+    `side` is even). A square that reaches past every edge from every pixel marks the
+    whole image wherever anything is set: that case needs no `side`² kernel in memory
+    (a camera high up or a wide --kernel can ask for millions of pixels)."""
+    reach = min(side // 2, side - 1 - side // 2)  # the shorter arm of the square
+    if reach >= max(image.shape) - 1:
+        return np.full(image.shape, bool(image.any()))
+    return cv2.dilate(image, np.ones((side, side), np.uint8)) > 0
 
 
 def read_mask(path: str | os.PathLike, shape: tuple[int, ...]) -> np.ndarray:
@@ -228,25 +239,20 @@ def read_mask(path: str | os.PathLike, shape: tuple[int, ...]) -> np.ndarray:
     resized, since a stretched mask would cover the wrong pixels. The size is checked from
     the header before any pixel is decoded, so a huge file is refused cheaply.
     """
-    from PIL import Image, UnidentifiedImageError
+    from skyroute.io.images import open_checked
 
     want = tuple(int(s) for s in shape[:2])
     if not os.path.isfile(path):
         raise SkyrouteError(f"mask file not found: {path}")
-    try:
-        with Image.open(path) as img:
-            if (img.height, img.width) != want:
-                raise SkyrouteError(
-                    f"mask {path} is {img.width}x{img.height} pixels, the image is "
-                    f"{want[1]}x{want[0]}"
-                )
-            if img.mode in ("RGBA", "LA", "PA") or "transparency" in img.info:
-                img = img.convert("RGBA").convert("RGB")
-            data = np.asarray(img.convert("I") if img.mode.startswith("I") else img.convert("RGB"))
-    except UnidentifiedImageError:
-        raise SkyrouteError(f"cannot read mask {path}: not an image file") from None
-    except (OSError, ValueError, Image.DecompressionBombError) as e:
-        raise SkyrouteError(f"cannot read mask {path}: {e}") from None
+    with open_checked(path, name=str(path), what="mask") as img:
+        if (img.height, img.width) != want:
+            raise SkyrouteError(
+                f"mask {path} is {img.width}x{img.height} pixels, the image is "
+                f"{want[1]}x{want[0]}"
+            )
+        if img.mode in ("RGBA", "LA", "PA") or "transparency" in img.info:
+            img = img.convert("RGBA").convert("RGB")
+        data = np.asarray(img.convert("I") if img.mode.startswith("I") else img.convert("RGB"))
     if data.ndim == 3:
         data = data.max(axis=2)
     return data > 0

@@ -6,6 +6,8 @@ import argparse
 import shlex
 import sys
 
+from skyroute.limits import MAX_SAMPLES, MAX_SEED, MAX_SIDE, integer, number
+
 DEFAULT_OUT = "src/skyroute/weights/segmenter-default.safetensors"
 
 
@@ -21,25 +23,32 @@ def register(cli) -> None:
     p.add_argument("--data", required=True, help="training dataset folder")
     p.add_argument("--out", required=True, help="output .safetensors (card written beside)")
     p.add_argument("--val", default=None, help="validation folder (default: 10%% of --data)")
-    p.add_argument("--epochs", type=int, default=12)
-    p.add_argument("--batch", type=int, default=8)
-    p.add_argument("--crop", type=int, default=256, help="training crop side (multiple of 16)")
-    p.add_argument("--lr", type=float, default=3e-3)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--steps-per-epoch", type=int, default=None,
+    p.add_argument("--epochs", type=integer(1, 100_000), default=12)
+    p.add_argument("--batch", type=integer(1, 4096), default=8)
+    p.add_argument("--crop", type=integer(16, MAX_SIDE), default=256,
+                   help="training crop side (multiple of 16)")
+    p.add_argument("--lr", type=number(0, 10, above=True), default=3e-3)
+    p.add_argument("--seed", type=integer(0, MAX_SEED), default=0)
+    p.add_argument("--steps-per-epoch", type=integer(1, 10_000_000), default=None,
                    help="default: one crop per training image")
-    p.add_argument("--val-limit", type=int, default=40, help="validate on at most N images")
-    p.add_argument("--class-weight-power", type=float, default=0.25,
+    p.add_argument("--val-limit", type=integer(1), default=40,
+                   help="validate on at most N images")
+    p.add_argument("--class-weight-power", type=number(0, 4), default=0.25,
                    help="loss weight per class = frequency^-power (0: plain cross-entropy)")
-    p.add_argument("--dropout", type=float, default=None, help="MC-dropout rate (default 0.3)")
+    p.add_argument("--dropout", type=number(0, 1), default=None,
+                   help="MC-dropout rate in [0, 1) (default 0.3)")
     p.add_argument("--init", default=None, metavar="FILE",
                    help="start from this .safetensors checkpoint (warm restart)")
     p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto")
-    p.add_argument("--time-limit", type=float, default=None, metavar="MIN",
+    p.add_argument("--time-limit", type=number(0, None, above=True), default=None,
+                   metavar="MIN",
                    help="stop after MIN minutes (the best checkpoint so far is kept)")
     p.add_argument("--no-calibrate", action="store_true",
                    help="skip fitting the softmax temperature on validation data")
-    p.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    p.add_argument("--allow-test-seeds", action="store_true",
+                   help="train even on scenes with held-out seeds (test 200000-299999, "
+                        "reserved >= 1000000); recorded in the model card")
+    p.add_argument("--threads", type=integer(1, 1024), default=2, help="torch CPU threads")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(handler=_train)
 
@@ -52,16 +61,16 @@ def register(cli) -> None:
     )
     e.add_argument("--data", required=True, help="held-out dataset folder, e.g. data/test")
     e.add_argument("--weights", default="default", help="shipped name or .safetensors path")
-    e.add_argument("--samples", type=int, default=20)
-    e.add_argument("--seed", type=int, default=0)
-    e.add_argument("--limit", type=int, default=None, help="at most N images")
+    e.add_argument("--samples", type=integer(1, MAX_SAMPLES), default=20)
+    e.add_argument("--seed", type=integer(0, MAX_SEED), default=0)
+    e.add_argument("--limit", type=integer(1), default=None, help="at most N images")
     e.add_argument("--no-timing", action="store_true")
     e.add_argument("--json", default=None, metavar="FILE", help="also write the figures here")
     e.add_argument("--write-card", action="store_true",
                    help="store the figures in the weights' model card (key test_metrics)")
     e.add_argument("--figure", default=None, metavar="PNG",
                    help="save image | truth | prediction / errors | U | MI for the first image")
-    e.add_argument("--threads", type=int, default=2)
+    e.add_argument("--threads", type=integer(1, 1024), default=2)
     e.add_argument("--quiet", action="store_true")
     e.set_defaults(handler=_evaluate)
 
@@ -87,7 +96,8 @@ def _train(args: argparse.Namespace) -> int:
     if ncfg is not None:
         ncfg = NetConfig.from_dict(ncfg.to_dict())  # validates the dropout rate
     train_segmenter(args.data, args.out, val=args.val, config=cfg, net_config=ncfg,
-                    init=args.init, command=_command_line(), progress=not args.quiet)
+                    init=args.init, command=_command_line(), progress=not args.quiet,
+                    allow_test_seeds=args.allow_test_seeds)
     return 0
 
 
@@ -96,14 +106,11 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     import torch
 
-    from skyroute.errors import SkyrouteError
     from skyroute.io.atomic import write_text
     from skyroute.io.weights import resolve
     from skyroute.perception.evaluate import evaluate_segmenter, format_report
     from skyroute.perception.predict import load_segmenter
 
-    if args.samples < 1:
-        raise SkyrouteError("--samples must be >= 1")
     torch.set_num_threads(max(1, args.threads))
     seg = load_segmenter(args.weights)
     result = evaluate_segmenter(seg, args.data, samples=args.samples, seed=args.seed,

@@ -18,10 +18,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from PIL import Image, UnidentifiedImageError
 
 from skyroute.classes import CLASSES, NUM_CLASSES
 from skyroute.errors import SkyrouteError
+from skyroute.io.images import open_checked
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
 
@@ -52,25 +52,19 @@ def _check_classes(path: Path) -> None:
 
 def read_image(path: str | os.PathLike) -> np.ndarray:
     """An image file as `(H,W,3)` uint8 RGB (grayscale, palette and RGBA are converted)."""
-    try:
-        with Image.open(path) as im:
-            return np.asarray(im.convert("RGB"), dtype=np.uint8).copy()
-    except (UnidentifiedImageError, OSError) as e:
-        raise SkyrouteError(f"cannot read image {path}: {e}") from None
+    with open_checked(path, name=str(path)) as im:
+        return np.asarray(im.convert("RGB"), dtype=np.uint8).copy()
 
 
 def read_labels(path: str | os.PathLike) -> np.ndarray:
     """A label PNG as `(H,W)` uint8 class ids; RGB colour pictures are refused."""
-    try:
-        with Image.open(path) as im:
-            if im.mode not in ("L", "P", "I", "I;16", "1"):
-                raise SkyrouteError(
-                    f"labels {path} must be a single-channel PNG of class ids, got mode "
-                    f"{im.mode} (a colour picture of labels cannot be read back reliably)"
-                )
-            arr = np.asarray(im)
-    except (UnidentifiedImageError, OSError) as e:
-        raise SkyrouteError(f"cannot read labels {path}: {e}") from None
+    with open_checked(path, name=str(path), what="labels") as im:
+        if im.mode not in ("L", "P", "I", "I;16", "1"):
+            raise SkyrouteError(
+                f"labels {path} must be a single-channel PNG of class ids, got mode "
+                f"{im.mode} (a colour picture of labels cannot be read back reliably)"
+            )
+        arr = np.asarray(im)
     if arr.size and int(arr.max()) >= NUM_CLASSES:
         raise SkyrouteError(
             f"labels {path} hold class id {int(arr.max())}; ids must be < {NUM_CLASSES}"

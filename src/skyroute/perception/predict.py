@@ -20,6 +20,14 @@ from skyroute.errors import SkyrouteError
 from skyroute.perception.network import STRIDE, NetConfig, SegNet, normalize
 
 DEFAULT_WEIGHTS = "segmenter-default"
+#: Tiles of at most this side are segmented at once (larger images are tiled with overlap).
+TILE = 1024
+#: Peak memory per pixel of `predict`, measured with the default `NetConfig` (256² to
+#: 1536², 1 to 400 samples; `ru_maxrss`): the trunk's features once per tile, the dropout
+#: branch once per sample and tile pixel, the full-size output maps, and with
+#: `keep_samples` the kept samples (twice: tiled blending, CVaR's per-class weights).
+TRUNK_BYTES_PER_PX = 1000
+SAMPLE_BYTES_PER_PX = 12
 
 
 @dataclass(frozen=True)
@@ -108,6 +116,34 @@ def _ramp(n: int, overlap: int) -> np.ndarray:
     return np.minimum(1.0, np.minimum((i + 0.5) / r, (n - i - 0.5) / r)).astype(np.float32)
 
 
+def predict_bytes(shape: tuple[int, int], samples: int, keep_samples: bool = False,
+                  config: NetConfig | None = None, tile: int = TILE) -> int:
+    """Estimated peak memory (bytes) of segmenting an image of `shape` with `samples` MC
+    samples; widths other than the default scale the measured figures linearly."""
+    cfg = config or NetConfig()
+    base = NetConfig()
+    h, w = int(shape[0]), int(shape[1])
+    tile_px = min(h, tile) * min(w, tile)
+    k = cfg.num_classes
+    trunk = TRUNK_BYTES_PER_PX * cfg.widths[0] / base.widths[0]
+    per_sample = SAMPLE_BYTES_PER_PX * (cfg.branch_width + cfg.widths[4] / 4) \
+        / (base.branch_width + base.widths[4] / 4)
+    need = tile_px * (trunk + samples * per_sample) + h * w * 4 * (k + 3)
+    if keep_samples:
+        need += 2 * samples * k * h * w * 4
+    return int(need)
+
+
+def check_predict_memory(shape: tuple[int, int], samples: int, keep_samples: bool = False,
+                         config: NetConfig | None = None, tile: int = TILE) -> None:
+    """Refuse (`SkyrouteError`) a segmentation that would not fit in the memory left."""
+    from skyroute.limits import check_memory
+
+    check_memory(predict_bytes(shape, samples, keep_samples, config, tile),
+                 f"segmenting {shape[1]}x{shape[0]} pixels with {samples} MC samples",
+                 "use fewer samples (--samples) or a smaller image")
+
+
 class Segmenter:
     """A trained Bayesian segmentation network with its model card.
 
@@ -116,7 +152,7 @@ class Segmenter:
     """
 
     def __init__(
-        self, net: SegNet, card: dict | None = None, *, tile: int = 1024, overlap: int = 128
+        self, net: SegNet, card: dict | None = None, *, tile: int = TILE, overlap: int = 128
     ) -> None:
         if tile < STRIDE or tile % STRIDE or not 0 <= overlap < tile:
             raise SkyrouteError(
@@ -153,6 +189,7 @@ class Segmenter:
         if isinstance(samples, bool) or not isinstance(samples, int | np.integer) or samples < 1:
             raise SkyrouteError(f"samples must be an integer >= 1, got {samples!r}")
         samples = int(samples)
+        check_predict_memory(rgb.shape[:2], samples, keep_samples, self.net.config, self.tile)
         if seed is None:
             seed = int.from_bytes(os.urandom(8), "little") >> 1
         elif isinstance(seed, bool) or not isinstance(seed, int | np.integer):
@@ -268,6 +305,9 @@ def build_segmenter(tensors: dict, card: dict) -> Segmenter:
     classes = card.get("classes")
     if classes is not None and list(classes) != list(NAMES):
         raise SkyrouteError(f"weights were trained for classes {classes}, not {list(NAMES)}")
+    from skyroute.io.weights import check_fits
+
+    check_fits(lambda: SegNet(config), tensors, "segmenter weights")
     net = SegNet(config)
     try:
         net.load_state_dict(tensors, strict=True)

@@ -26,6 +26,7 @@ from skyroute.errors import SkyrouteError
 from skyroute.perception.data import SegmentationFolder, open_folder
 from skyroute.perception.metrics import CalibrationBins, confusion, iou_from_confusion, mean_iou
 from skyroute.perception.network import STRIDE, NetConfig, SegNet, normalize
+from skyroute.world.seeds import check_training_seeds
 
 
 @dataclass(frozen=True)
@@ -231,6 +232,7 @@ def train_segmenter(
     command: str | None = None,
     progress: bool = True,
     log: Callable[[str], None] | None = None,
+    allow_test_seeds: bool = False,
 ) -> dict:
     """Train a segmenter on a dataset folder and save the best checkpoint to `out`.
 
@@ -239,6 +241,9 @@ def train_segmenter(
     restart of the schedule), and the card records that checkpoint's checksum and command.
     The saved model card holds the data, seeds, hyper-parameters, the command, the per-epoch
     history and the validation metrics of the kept checkpoint. Returns the card.
+
+    Scenes from held-out seeds (test split, reserved; `world.seeds.check_training_seeds`)
+    in the training or validation data are refused unless `allow_test_seeds`.
     """
     from skyroute.io.weights import load_weights, save_weights
 
@@ -260,6 +265,11 @@ def train_segmenter(
     t_start = time.monotonic()
 
     train_folder = open_folder(data)
+    held_out = check_training_seeds(train_folder.seeds(), f"training data {data}",
+                                    allow=allow_test_seeds)
+    if val is not None:
+        held_out += check_training_seeds(open_folder(val).seeds(), f"validation data {val}",
+                                         allow=allow_test_seeds)
     rng = np.random.default_rng(cfg.seed)
     train_idx = np.arange(len(train_folder))
     if val is not None:
@@ -327,6 +337,8 @@ def train_segmenter(
             "val_images": len(val_samples),
             "val_names": val_names if len(val_names) <= 12 else None,
             "val_seeds": seeds_summary(val_seeds),
+            "allow_test_seeds": bool(allow_test_seeds),
+            "held_out_scenes": held_out,
             "class_weights": [round(float(x), 4) for x in weights],
             "steps_per_epoch": steps_per_epoch,
             "torch": torch.__version__,

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from skyroute.limits import integer, number
+
 
 def register(cli) -> None:
     """Add the planning subcommands to the ``skyroute`` command (see skyroute.cli)."""
@@ -16,8 +18,9 @@ def register(cli) -> None:
     )
     p.add_argument("map", help="Moving AI .map file")
     p.add_argument("scen", help="Moving AI .scen file")
-    p.add_argument("--rtol", type=float, default=1e-6, help="relative tolerance (1e-6)")
-    p.add_argument("--limit", type=int, default=None, help="only the first N instances")
+    p.add_argument("--rtol", type=number(0, 1), default=1e-6,
+                   help="relative tolerance in 0..1 (1e-6)")
+    p.add_argument("--limit", type=integer(1), default=None, help="only the first N instances")
     p.add_argument("--corner-cutting", action="store_true",
                    help="allow diagonals past blocked cells (not Moving AI's rule)")
     p.set_defaults(handler=_movingai)
@@ -25,6 +28,7 @@ def register(cli) -> None:
 
 def _movingai(args: argparse.Namespace) -> int:
     import time
+    from pathlib import Path
 
     import numpy as np
 
@@ -32,13 +36,14 @@ def _movingai(args: argparse.Namespace) -> int:
     from skyroute.planning.movingai import read_map, read_scen, run_scenarios
     from skyroute.planning.search import warmup
 
-    if args.limit is not None and args.limit < 1:
-        raise SkyrouteError("--limit must be >= 1")
+    cost = read_map(args.map)
+    scen = read_scen(args.scen)
+    map_name = Path(args.map).name
+    if Path(scen.map_name.replace("\\", "/")).name != map_name:
+        raise SkyrouteError(f"{args.scen} is a scenario for {scen.map_name}, not for {map_name}")
     t0 = time.perf_counter()
     warmup()
     startup = (time.perf_counter() - t0) * 1e3
-    cost = read_map(args.map)
-    scen = read_scen(args.scen)
     idx = np.arange(len(scen) if args.limit is None else min(args.limit, len(scen)))
     res = run_scenarios(cost, scen, indices=idx, rtol=args.rtol,
                         corner_cutting=args.corner_cutting)
@@ -47,7 +52,7 @@ def _movingai(args: argparse.Namespace) -> int:
         (sr, sc), (gr, gc) = scen.start[i], scen.goal[i]
         print(f"mismatch: instance {i} start x={sc} y={sr} goal x={gc} y={gr}: "
               f"got {res.cost[j]:.8f}, optimal {res.optimal[j]:.8f}")
-    print(f"{scen.map_name}: {len(idx)} instances, {res.mismatches} mismatches, "
+    print(f"{map_name}: {len(idx)} instances, {res.mismatches} mismatches, "
           f"{res.ms.mean():.3f} ms per instance (median {np.median(res.ms):.3f} ms), "
           f"start-up {startup:.0f} ms")
     return 1 if res.mismatches else 0

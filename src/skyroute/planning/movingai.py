@@ -20,15 +20,31 @@ from skyroute.planning.search import plan_path
 __all__ = ["Scenario", "ScenarioResult", "read_map", "read_scen", "run_scenarios"]
 
 PASSABLE = frozenset(".G")
+#: Every terrain character of the format: out of bounds (@, O), trees (T), swamp (S) and
+#: water (W) are blocked; anything else is not a Moving AI map.
+TERRAIN = frozenset(".G@OTSW")
+#: Largest file read (the largest benchmark maps are 1-2 MB).
+MAX_BYTES = 256 << 20
+
+
+def _read_lines(path: FsPath, what: str) -> list[str]:
+    from skyroute.io.files import read_input
+
+    data = read_input(path, what, max_bytes=MAX_BYTES)
+    try:
+        return data.decode("ascii").splitlines()
+    except UnicodeDecodeError:
+        raise SkyrouteError(f"{path} is not a Moving AI {what} (not ASCII text)") from None
 
 
 def read_map(path: str | FsPath) -> np.ndarray:
-    """A Moving AI ``.map`` as a float64 cost grid: 1 where passable, ``inf`` elsewhere."""
+    """A Moving AI ``.map`` as a float64 cost grid: 1 where passable, ``inf`` elsewhere.
+
+    Strict: the header must give a positive height and width, exactly that many rows of
+    exactly that width must follow, and every character must be a Moving AI terrain.
+    """
     p = FsPath(path)
-    try:
-        lines = p.read_text().splitlines()
-    except OSError as e:
-        raise SkyrouteError(f"cannot read map {p}: {e.strerror}") from None
+    lines = _read_lines(p, "map")
     header: dict[str, str] = {}
     i = 0
     while i < len(lines) and lines[i].strip() != "map":
@@ -40,10 +56,24 @@ def read_map(path: str | FsPath) -> np.ndarray:
         h, w = int(header["height"]), int(header["width"])
     except (KeyError, ValueError):
         raise SkyrouteError(f"{p} is not a Moving AI map (no height/width header)") from None
+    if h < 1 or w < 1:
+        raise SkyrouteError(f"{p}: height and width must be >= 1, got {h} and {w}")
     rows = lines[i + 1:i + 1 + h]
-    if i == len(lines) or len(rows) != h or any(len(r) < w for r in rows):
-        raise SkyrouteError(f"{p}: expected {h} map rows of width {w}")
-    grid = np.array([[ch in PASSABLE for ch in r[:w]] for r in rows], dtype=bool)
+    if i == len(lines) or len(rows) != h:
+        raise SkyrouteError(f"{p}: expected {h} map rows of width {w}, found {len(rows)} rows")
+    for n, r in enumerate(rows):
+        if len(r) != w:
+            raise SkyrouteError(f"{p}: map row {n} has {len(r)} characters, the header says "
+                                f"width {w}")
+        unknown = set(r) - TERRAIN
+        if unknown:
+            ch = sorted(unknown)[0]
+            raise SkyrouteError(f"{p}: map row {n} holds {ch!r} at column {r.index(ch)}, not a "
+                                f"Moving AI terrain ({''.join(sorted(TERRAIN))})")
+    extra = [n for n in range(i + 1 + h, len(lines)) if lines[n].strip()]
+    if extra:
+        raise SkyrouteError(f"{p}: line {extra[0] + 1} follows the {h} rows the header gives")
+    grid = np.array([[ch in PASSABLE for ch in r] for r in rows], dtype=bool)
     return np.where(grid, 1.0, np.inf)
 
 
@@ -64,12 +94,13 @@ class Scenario:
 
 
 def read_scen(path: str | FsPath) -> Scenario:
-    """A Moving AI ``.scen`` file (version 1): x is the column, y the row."""
+    """A Moving AI ``.scen`` file (version 1): x is the column, y the row.
+
+    Strict: every instance names the same map and size, its cells lie inside that size, and
+    its optimal length is a finite number >= 0.
+    """
     p = FsPath(path)
-    try:
-        lines = p.read_text().splitlines()
-    except OSError as e:
-        raise SkyrouteError(f"cannot read scenario {p}: {e.strerror}") from None
+    lines = _read_lines(p, "scenario")
     rows = []
     for n, line in enumerate(lines, 1):
         if not line.strip() or line.startswith("version"):
@@ -77,18 +108,30 @@ def read_scen(path: str | FsPath) -> Scenario:
         parts = line.split("\t") if "\t" in line else line.split()
         if len(parts) != 9:
             raise SkyrouteError(f"{p}:{n}: expected 9 fields, got {len(parts)}")
-        rows.append(parts)
+        try:
+            ints = [int(x) for x in (parts[0], *parts[2:8])]
+            opt = float(parts[8])
+        except ValueError:
+            raise SkyrouteError(f"{p}:{n}: non-numeric field") from None
+        width, height, sx, sy, gx, gy = ints[1:]
+        if width < 1 or height < 1:
+            raise SkyrouteError(f"{p}:{n}: map size must be >= 1, got {width}x{height}")
+        if not all(0 <= x < width for x in (sx, gx)) or not all(0 <= y < height for y in (sy, gy)):
+            raise SkyrouteError(f"{p}:{n}: start or goal lies outside the {width}x{height} map")
+        if not (np.isfinite(opt) and opt >= 0):
+            raise SkyrouteError(f"{p}:{n}: optimal length must be a finite number >= 0")
+        if rows and (parts[1], width, height) != (rows[0][0], rows[0][2], rows[0][3]):
+            raise SkyrouteError(f"{p}:{n}: instance is for {parts[1]} ({width}x{height}), the "
+                                f"first for {rows[0][0]} ({rows[0][2]}x{rows[0][3]})")
+        rows.append((parts[1], ints[0], width, height, sx, sy, gx, gy, opt))
     if not rows:
         raise SkyrouteError(f"{p} holds no scenario instances")
-    try:
-        num = np.array([[float(x) for x in r[2:]] for r in rows])
-        bucket = np.array([int(r[0]) for r in rows])
-    except ValueError:
-        raise SkyrouteError(f"{p}: non-numeric field") from None
+    num = np.array([r[4:8] for r in rows], dtype=np.int64)
     return Scenario(
-        map_name=rows[0][1], width=int(num[0, 0]), height=int(num[0, 1]), bucket=bucket,
-        start=num[:, [3, 2]].astype(np.int64), goal=num[:, [5, 4]].astype(np.int64),
-        optimal=num[:, 6],
+        map_name=rows[0][0], width=rows[0][2], height=rows[0][3],
+        bucket=np.array([r[1] for r in rows], dtype=np.int64),
+        start=num[:, [1, 0]], goal=num[:, [3, 2]],
+        optimal=np.array([r[8] for r in rows], dtype=np.float64),
     )
 
 
@@ -115,6 +158,8 @@ def run_scenarios(
     corner_cutting: bool = False,
 ) -> ScenarioResult:
     """Plan every instance (or those in ``indices``) and compare with the optimal length."""
+    if not (np.isfinite(rtol) and rtol >= 0):
+        raise SkyrouteError(f"rtol must be a finite number >= 0, got {rtol}")
     if cost.shape != (scen.height, scen.width):
         raise SkyrouteError(
             f"scenario is for a {scen.width}x{scen.height} map, map is "

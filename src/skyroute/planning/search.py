@@ -37,6 +37,7 @@ import numpy as np
 from numba import njit
 
 from skyroute.errors import SkyrouteError
+from skyroute.limits import check_memory
 
 __all__ = [
     "NoPathError",
@@ -567,6 +568,8 @@ def _search(cost, sources_flat, goals_flat, corner_cutting, method, heuristic, p
     single = goals_flat.shape[0] == 1
     _, cmin, cmax = _scan(cost) if scan is None else scan
     method, hscale = _choose(cmin, cmax, method, heuristic, single)
+    check_memory(n * workspace_bytes_per_cell(method), f"planning on a {h}x{w} cost map",
+                 "use a smaller image")
     cf = cost.ravel()
     dist = np.empty(n)
     par = np.empty(n, dtype=np.int8)

@@ -6,6 +6,12 @@ import argparse
 from pathlib import Path
 
 from skyroute.errors import SkyrouteError
+from skyroute.limits import MAX_SEED, MAX_SIDE, MIN_SIDE, integer, number
+
+#: Scenes per `dataset make` (the size of the training split), and the highest camera (an
+#: aircraft's ceiling: higher, the city is a few pixels).
+MAX_COUNT = 100_000
+MAX_ALTITUDE_M = 20_000.0
 
 
 def register(cli) -> None:
@@ -15,24 +21,27 @@ def register(cli) -> None:
     ds.set_defaults(handler=lambda args: _help(ds))
     mk = ds_sub.add_parser("make", help="render scenes of seeds S..S+N-1 into a folder")
     mk.add_argument("--out", required=True, help="dataset folder to write")
-    mk.add_argument("--count", type=int, required=True, help="number of scenes N")
-    mk.add_argument("--seed", type=int, required=True, help="first seed S")
-    mk.add_argument("--size", type=int, default=512, help="image side in pixels (512)")
-    mk.add_argument("--altitude", type=float, default=None, help="camera altitude, m (100)")
+    mk.add_argument("--count", type=integer(1, MAX_COUNT), required=True,
+                    help="number of scenes N")
+    mk.add_argument("--seed", type=integer(0, MAX_SEED), required=True, help="first seed S")
+    mk.add_argument("--size", type=integer(MIN_SIDE, MAX_SIDE), default=512,
+                    help=f"image side in pixels, {MIN_SIDE}..{MAX_SIDE} (512)")
+    mk.add_argument("--altitude", type=number(0, MAX_ALTITUDE_M, above=True), default=None,
+                    help="camera altitude, m (100)")
     mk.add_argument("--quiet", action="store_true", help="no progress bar")
     mk.set_defaults(handler=_dataset_make)
 
     rd = cli.sub.add_parser("render", help="figure of one scene: every view side by side")
-    rd.add_argument("--seed", type=int, required=True)
+    rd.add_argument("--seed", type=integer(0, MAX_SEED), required=True)
     rd.add_argument("--out", required=True, help="PNG file to write")
-    rd.add_argument("--size", type=int, default=512)
-    rd.add_argument("--altitude", type=float, default=None, help="camera altitude, m (100)")
+    rd.add_argument("--size", type=integer(MIN_SIDE, MAX_SIDE), default=512)
+    rd.add_argument("--altitude", type=number(0, MAX_ALTITUDE_M, above=True), default=None,
+                    help="camera altitude, m (100)")
     rd.set_defaults(handler=_render)
 
 
 def _help(parser: argparse.ArgumentParser) -> int:
-    parser.print_help()
-    return 2
+    raise SkyrouteError(f"{parser.prog} needs an ACTION: make; see '{parser.prog} --help'")
 
 
 def _opts(args) -> dict:
@@ -42,12 +51,8 @@ def _opts(args) -> dict:
 def _dataset_make(args) -> int:
     from skyroute.world.dataset import make_dataset
 
-    if args.count < 1:
-        raise SkyrouteError(f"--count must be >= 1, got {args.count}")
-    if args.seed < 0:
-        raise SkyrouteError(f"--seed must be >= 0, got {args.seed}")
-    if args.size <= 0:
-        raise SkyrouteError(f"--size must be > 0, got {args.size}")
+    if args.seed + args.count - 1 > MAX_SEED:
+        raise SkyrouteError(f"--seed + --count - 1 must be <= {MAX_SEED}")
     make_dataset(args.out, range(args.seed, args.seed + args.count), size=args.size,
                  progress=not args.quiet, **_opts(args))
     print(f"wrote {args.count} scenes to {args.out}")
@@ -55,15 +60,17 @@ def _dataset_make(args) -> int:
 
 
 def _render(args) -> int:
+    from skyroute.io.files import make_folder
     from skyroute.world.figure import render_figure
     from skyroute.world.scene import make_scene
 
     out = Path(args.out)
     if out.suffix.lower() != ".png":
         raise SkyrouteError(f"--out must be a .png file, got {out}")
-    if not out.parent.exists():
-        out.parent.mkdir(parents=True, exist_ok=True)
+    if out.is_dir():
+        raise SkyrouteError(f"--out is a folder, not a .png file: {out}")
     scene = make_scene(args.seed, args.size, **_opts(args))
+    make_folder(out.parent, "folder of --out")
     render_figure(scene, out)
     print(f"wrote {out}")
     return 0

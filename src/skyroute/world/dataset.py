@@ -86,13 +86,13 @@ def make_dataset(out: str | os.PathLike, seeds: Iterable[int], size: int = 512,
     """
     from tqdm import tqdm
 
+    from skyroute.io.files import make_folder
     from skyroute.world.scene import make_scene
 
-    out = Path(out)
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise SkyrouteError("count must be >= 1")
-    out.mkdir(parents=True, exist_ok=True)
+    out = make_folder(out, "dataset folder")
     write_text(out / "classes.json", classes_json())
     names = []
     for s in tqdm(seeds, desc=f"scenes → {out}", unit="scene", disable=not progress):
@@ -177,7 +177,9 @@ class Dataset:
         path = self.root / folder / f"{name}.png"
         if not path.exists():
             return None
-        with Image.open(path) as im:
+        from skyroute.io.images import open_checked
+
+        with open_checked(path, name=str(path), what=folder) as im:
             if folder in VIEWS_RGB:
                 return np.asarray(im.convert("RGB"))
             arr = np.asarray(im)
@@ -214,6 +216,20 @@ class Dataset:
     def __iter__(self):
         for i in range(len(self)):
             yield self.load(i)
+
+    def seeds(self) -> list[int]:
+        """The scene seeds, in the order of `names` (read from scenes/NAME.json without
+        loading any image); users' own data has none."""
+        out = []
+        for name in self.names:
+            path = self.root / "scenes" / f"{name}.json"
+            if not path.exists():
+                continue
+            try:
+                out.append(int(json.loads(path.read_text())["seed"]))
+            except (OSError, ValueError, KeyError, TypeError) as e:
+                raise SkyrouteError(f"{path}: no readable seed ({e})") from None
+        return out
 
 
 def read_dataset(root: str | os.PathLike) -> Dataset:

@@ -34,3 +34,24 @@ def seeds(split: str, count: int, start: int = 0) -> range:
     if count < 0 or start < 0 or start + count > len(rng):
         raise SkyrouteError(f"split {split!r} has {len(rng)} seeds; asked {start}+{count}")
     return range(rng.start + start, rng.start + start + count)
+
+
+def held_out(seed: int) -> bool:
+    """Whether a seed is for measuring only: the test split or reserved for outside use."""
+    return seed in TEST or seed >= OUTSIDE_START
+
+
+def check_training_seeds(seeds, what: str, *, allow: bool = False) -> int:
+    """How many of ``seeds`` are held out; a `SkyrouteError` when any is, unless ``allow``.
+
+    Training or tuning on test scenes would flatter every number measured on them, so it
+    takes an explicit ``--allow-test-seeds``, which the model card then records.
+    """
+    held = [int(s) for s in (seeds or ()) if held_out(int(s))]
+    if held and not allow:
+        raise SkyrouteError(
+            f"{what} holds scenes with held-out seeds (e.g. {held[0]}, "
+            f"{split_of(held[0])}): test seeds {TEST.start}-{TEST.stop - 1} and seeds >= "
+            f"{OUTSIDE_START} are for measuring, not training; pass --allow-test-seeds to "
+            "train on them anyway (the model card records it)")
+    return len(held)
