@@ -17,3 +17,27 @@ def one_torch_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(before)
+
+
+@pytest.fixture
+def fake(monkeypatch):
+    """`pipeline.load_models` gives the contract-keeping fake segmenter of
+    test_pipeline_fakes (unsure on the loop city's short way), so CLI tests run fast."""
+    import skyroute.pipeline as pipeline
+    from test_pipeline_fakes import FakeSegmenter, unsure_on_short_way
+
+    seg = FakeSegmenter(unsure_on_short_way())
+    monkeypatch.setattr(pipeline, "load_models", lambda inpainter="pconv", **k:
+                        pipeline.Models(segmenter=seg))
+    return seg
+
+
+@pytest.fixture
+def city(tmp_path):
+    """The 64² loop city of test_pipeline_fakes as a PNG: `(path, labels)`."""
+    from skyroute.io.images import write_png
+    from test_pipeline_fakes import loop_city
+
+    lab, img = loop_city()
+    write_png(tmp_path / "city.png", img)
+    return tmp_path / "city.png", lab

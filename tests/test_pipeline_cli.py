@@ -1,6 +1,7 @@
 """`skyroute plan`: every output file, and every kind of bad input (one line, exit 2, no
 partial files). The networks are replaced by the contract-keeping fake of
-test_pipeline_fakes (the real ones: test_pipeline_real.py)."""
+test_pipeline_fakes (fixtures `fake` and `city` in conftest.py; the real networks:
+test_pipeline_real.py)."""
 
 import csv
 import io
@@ -13,30 +14,13 @@ import numpy as np
 import pytest
 from PIL import Image
 
-import skyroute.pipeline as pipeline
 from skyroute import planning
 from skyroute.cli import main
-from skyroute.io.images import write_png
 from skyroute.io.rosmap import LETHAL, CostScale, costs_from_values, decode_pgm, parse_costmap_yaml
-from test_pipeline_fakes import FakeSegmenter, loop_city, unsure_on_short_way
+from test_pipeline_fakes import loop_city, unsure_on_short_way
 
 FILES = {"route.png", "panels.png", "route.geojson", "route.csv", "costmap.pgm",
          "costmap.yaml", "summary.json"}
-
-
-@pytest.fixture
-def fake(monkeypatch):
-    seg = FakeSegmenter(unsure_on_short_way())
-    monkeypatch.setattr(pipeline, "load_models", lambda inpainter="pconv", **k:
-                        pipeline.Models(segmenter=seg))
-    return seg
-
-
-@pytest.fixture
-def city(tmp_path):
-    lab, img = loop_city()
-    write_png(tmp_path / "city.png", img)
-    return tmp_path / "city.png", lab
 
 
 def plan(capsys, *args):

@@ -31,7 +31,7 @@ class FakeSegmenter:
         h, w = labels.shape
         rng = np.random.default_rng(seed)
         ids = np.repeat(labels[None], samples, axis=0)
-        if self.unsure is not None:
+        if self.unsure is not None and self.unsure.shape == (h, w):  # other images: sure
             flip = (rng.random((samples, h, w)) < 0.3) & self.unsure[None]
             ids[flip] = id_of("building")
         sp = np.zeros((samples, NUM_CLASSES, h, w), np.float32)

@@ -36,7 +36,7 @@ MAX_RESOLUTION_M = 1e4
 MAX_COST = 1e6
 MAX_LAMBDA = 1e9
 #: Memory below this needs no check (reading the free memory costs more than it saves).
-_SMALL_JOB_BYTES = 256 << 20
+SMALL_JOB_BYTES = 256 << 20
 
 
 def check_range(value, what: str, lo: float | None = None, hi: float | None = None, *,
@@ -126,16 +126,15 @@ def available_bytes() -> int | None:
     return min(found) if found else None
 
 
-def check_memory(need_bytes: float, job: str, hint: str, *,
-                 available: Callable[[], int | None] = available_bytes) -> None:
+def check_memory(need_bytes: float, job: str, hint: str) -> None:
     """Refuse, before it starts, a job whose estimated memory exceeds what is available.
 
     `job` says what would run ("segmenting 4096x4096 pixels with 1000 MC samples"), `hint`
     what to change ("use fewer --samples or a smaller image").
     """
-    if need_bytes < _SMALL_JOB_BYTES:
+    if need_bytes < SMALL_JOB_BYTES:
         return
-    have = available()
+    have = available_bytes()
     if have is not None and need_bytes > have:
         raise SkyrouteError(
             f"not enough memory: {job} needs about {_size(need_bytes)}, this machine has "

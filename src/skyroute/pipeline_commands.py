@@ -345,17 +345,17 @@ def _read_input(path: str):
 def _metres_per_pixel(resolution, camera, frame) -> tuple[float, str]:
     from skyroute.limits import MAX_RESOLUTION_M, MIN_RESOLUTION_M, check_range
 
+    if camera is not None:  # its geometry shapes the mask even beside --resolution
+        check_range(float(camera.metres_per_pixel), "the --camera's metres per pixel",
+                    MIN_RESOLUTION_M, MAX_RESOLUTION_M)
     if resolution is not None:
         return float(resolution), "--resolution"
     if camera is not None:
-        mpp, source = float(camera.metres_per_pixel), "camera"
-    elif frame is not None and frame.units in ("m", "metre", "meter"):
-        mpp, source = float(frame.pixel_size), "geotiff"
-    else:
-        return ASSUMED_GSD_M, "assumed"
-    what = "the --camera's metres per pixel" if source == "camera" else \
-        "the GeoTIFF's pixel size in metres"
-    return check_range(mpp, what, MIN_RESOLUTION_M, MAX_RESOLUTION_M), source
+        return float(camera.metres_per_pixel), "camera"
+    if frame is not None and frame.units in ("m", "metre", "meter"):
+        return check_range(float(frame.pixel_size), "the GeoTIFF's pixel size in metres",
+                           MIN_RESOLUTION_M, MAX_RESOLUTION_M), "geotiff"
+    return ASSUMED_GSD_M, "assumed"
 
 
 def _sha256(path: str) -> str | None:

@@ -37,7 +37,7 @@ def make_folder(path: str | os.PathLike, what: str) -> Path:
         raise SkyrouteError(f"{what} name is empty")
     path = Path(path)
     if path.exists() and not path.is_dir():
-        raise SkyrouteError(f"{what} exists and is not a folder: {path}")
+        raise SkyrouteError(f"cannot use {path} as the {what}: it exists and is not a folder")
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as e:

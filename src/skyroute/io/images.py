@@ -62,7 +62,9 @@ def open_checked(source: str | os.PathLike | bytes, *, name: str, what: str = "i
             raise SkyrouteError(f"cannot read {what} {name}: not an image file (unknown "
                                 "format)") from None
         except bomb:
-            raise SkyrouteError(f"{what} is too large: {name}") from None
+            raise SkyrouteError(
+                f"{what} is too large: {name} has over {Image.MAX_IMAGE_PIXELS} pixels, at "
+                f"most {max_pixels} are allowed; crop or downsample it") from None
         except (OSError, ValueError, SyntaxError) as e:
             raise SkyrouteError(f"cannot read {what} {name}: {e}") from None
         with img:
