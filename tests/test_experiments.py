@@ -310,6 +310,17 @@ def test_findings_follow_the_numbers():
     assert "the paper's claim does not hold over its λ range" in b
 
 
+def test_seeds_reserved_for_outside_evaluation_are_accepted(tmp_path, capsys):
+    """`evaluate --seed 1000001` passes the seed check (and stops only at the next one, an
+    output path that is a file, before any scene is rendered)."""
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    for seed, match in (("999999", "held-out seeds only"),
+                        ("1000001", "output path exists and is not a folder")):
+        code = main(["evaluate", "--scenes", "2", "--seed", seed, "--out", str(blocker)])
+        assert code == 2 and match in capsys.readouterr().err
+
+
 def test_bad_seeds_and_out_are_errors(tmp_path, capsys):
     with pytest.raises(Exception, match="held-out seeds only"):
         check_seeds([5])

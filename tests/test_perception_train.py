@@ -192,6 +192,39 @@ def test_tiny_training_run_saves_a_loadable_best_checkpoint(tmp_path):
     assert p.labels.shape == image.shape[:2]
 
 
+def _with_seeds(root, seeds):
+    """Give a folder's scenes synthetic seeds (scenes/NAME.json), as `dataset make` does."""
+    (root / "scenes").mkdir()
+    for name, seed in zip(open_folder(root).names, seeds, strict=True):
+        (root / "scenes" / f"{name}.json").write_text(json.dumps({"seed": seed}))
+    return root
+
+
+def test_held_out_seeds_are_refused_unless_allowed(tmp_path, capsys):
+    train = _with_seeds(make_folder(tmp_path / "train", n=3), [5, 6, 200_007])
+    reserved = _with_seeds(make_folder(tmp_path / "val", n=2, seed=5), [1_000_000, 7])
+    clean = _with_seeds(make_folder(tmp_path / "clean", n=3, seed=2), [1, 2, 100_003])
+    out = tmp_path / "m.safetensors"
+    kw = dict(config=tiny_config(epochs=1, calibrate=False), net_config=TINY, progress=False,
+              log=lambda m: None)
+    with pytest.raises(SkyrouteError, match=r"training data .* held-out seeds \(e.g. 200007"):
+        train_segmenter(train, out, **kw)
+    with pytest.raises(SkyrouteError, match=r"validation data .* \(e.g. 1000000, outside"):
+        train_segmenter(clean, out, val=reserved, **kw)
+    assert not out.exists()
+    rc = main(["train", "segment", "--data", str(train), "--out", str(out), "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "--allow-test-seeds" in err[0] and not out.exists()
+    card = train_segmenter(train, out, val=reserved, allow_test_seeds=True, **kw)
+    assert card["training"]["allow_test_seeds"] is True
+    assert card["training"]["held_out_scenes"] == 2  # 200007 in training, 1000000 in val
+    saved = json.loads(out.with_suffix(".json").read_text())["training"]
+    assert saved["allow_test_seeds"] is True and saved["held_out_scenes"] == 2
+    card = train_segmenter(clean, out, **kw)  # validation seeds are fine for training
+    assert card["training"]["allow_test_seeds"] is False
+    assert card["training"]["held_out_scenes"] == 0
+
+
 def test_training_is_seeded_and_learns_something(tmp_path):
     data = make_folder(tmp_path / "train", n=6)
     cfg = tiny_config(epochs=1, steps_per_epoch=2, calibrate=False)

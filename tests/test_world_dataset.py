@@ -101,6 +101,21 @@ def test_seed_ranges_are_disjoint():
         seeds.seeds("test", 200_000)
 
 
+def test_training_refuses_held_out_seeds_unless_allowed():
+    ok = [0, 99_999, 100_000, 199_999, 300_000, 999_999]  # train, val, unassigned
+    assert seeds.check_training_seeds(ok, "data") == 0
+    assert seeds.check_training_seeds(None, "data") == 0  # a user's own photos: no seeds
+    for bad in (200_000, 299_999, 1_000_000, 2**64 - 1):
+        with pytest.raises(SkyrouteError, match=f"held-out seeds \\(e.g. {bad}"):
+            seeds.check_training_seeds([*ok, bad], "data")
+    assert seeds.check_training_seeds([5, 200_000, 1_000_001], "data", allow=True) == 2
+
+
+def test_dataset_seeds_are_read_without_the_images(tmp_path):
+    make_dataset(tmp_path / "d", [7, 3], size=32, progress=False)
+    assert read_dataset(tmp_path / "d").seeds() == [3, 7]  # in the order of the names
+
+
 def test_cli_dataset_make(tmp_path, capsys):
     out = tmp_path / "cli_ds"
     code = main(["dataset", "make", "--out", str(out), "--count", "2", "--seed", "5",
