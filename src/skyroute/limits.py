@@ -20,8 +20,9 @@ MAX_SEED = 2**64 - 1
 #: MC-dropout samples: the paper uses 20; past a thousand the mean and variance no longer
 #: change in the third digit, and memory grows with every sample.
 MAX_SAMPLES = 1000
-#: Image side in pixels of a rendered scene (the largest input image is 4096², see
-#: `skyroute.io.images.MAX_PIXELS`).
+#: Image side in pixels: of an input image (at most `MAX_SIDE`² pixels; larger ones would
+#: need gigabytes for the per-class probability maps) and of a rendered scene. The networks
+#: need some context to see a road.
 MIN_SIDE = 16
 MAX_SIDE = 4096
 #: Mask dilation kernel side: past twice the largest image side every kernel covers the

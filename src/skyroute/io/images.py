@@ -18,15 +18,14 @@ import numpy as np
 from skyroute.errors import SkyrouteError
 from skyroute.io.atomic import atomic_path
 from skyroute.io.files import read_input
+from skyroute.limits import MAX_SIDE, MIN_SIDE
 
 if TYPE_CHECKING:
     from PIL import Image
 
 #: The most pixels an input image may have (4096²): larger images would need gigabytes for
 #: the per-class probability maps; crop or downsample them first.
-MAX_PIXELS = 4096 * 4096
-#: The fewest pixels along a side: the networks need some context to see a road.
-MIN_SIDE = 16
+MAX_PIXELS = MAX_SIDE * MAX_SIDE
 
 
 def read_image(path: str | os.PathLike, *, max_pixels: int = MAX_PIXELS) -> np.ndarray:

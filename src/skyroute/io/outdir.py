@@ -99,10 +99,12 @@ class StagedDir:
                     dst = self.target / name
                     os.replace(src, dst)
                     done.append(dst)
-        except OSError as e:
+        except BaseException as e:  # a full disk, or SIGTERM between two renames
             for p in done:
                 p.unlink(missing_ok=True)
             self.abort()
+            if not isinstance(e, OSError):
+                raise
             raise SkyrouteError(f"cannot move results into {self.target}: {e.strerror or e}") \
                 from None
         shutil.rmtree(self.staging, ignore_errors=True)
