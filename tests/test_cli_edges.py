@@ -620,3 +620,24 @@ def test_fuzz_plan_keeps_the_promise(tmp_path, capsys, fake, city, image, start,
         assert not out.exists()
     else:
         assert [p.name for p in out.iterdir()] == ["mine.txt"]
+
+
+def test_sigterm_between_two_renames_leaves_nothing(tmp_path, monkeypatch):
+    import skyroute.io.outdir as outdir
+    from skyroute.cli import Terminated
+
+    real, calls = os.replace, []
+
+    def replace_then_term(src, dst):
+        calls.append(dst)
+        if len(calls) == 3:
+            raise Terminated
+        real(src, dst)
+
+    sd = StagedDir(tmp_path / "o").open()
+    for name in ("a", "b", "c", "d"):
+        sd.write_text(name, name)
+    monkeypatch.setattr(outdir.os, "replace", replace_then_term)
+    with pytest.raises(Terminated):
+        sd.commit()
+    assert len(calls) == 3 and not (tmp_path / "o").exists()
