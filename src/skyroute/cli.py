@@ -73,20 +73,18 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     train = sub.add_parser("train", help="train a model (reproduces the shipped weights)")
     train_sub = train.add_subparsers(dest="train_command", metavar="MODEL")
-    train.set_defaults(handler=lambda args: _missing(train))
+    train.set_defaults(handler=lambda args: _missing(train, train_sub))
     evaluate = sub.add_parser("evaluate", help="measure quality on held-out scenes")
     evaluate_sub = evaluate.add_subparsers(dest="evaluate_command", metavar="PART")
-    evaluate.set_defaults(handler=lambda args: _missing(evaluate))
+    evaluate.set_defaults(handler=lambda args: _missing(evaluate, evaluate_sub))
     cli = Subcommands(sub, train_sub, evaluate_sub, evaluate)
     for area in AREAS:
         importlib.import_module(area).register(cli)
     return parser
 
 
-def _missing(parser: argparse.ArgumentParser) -> int:
-    choices = next(a.choices for a in parser._actions  # noqa: SLF001 - argparse has no API
-                   if isinstance(a, argparse._SubParsersAction))  # noqa: SLF001
-    raise SkyrouteError(f"{parser.prog} needs one of: {', '.join(choices)}; "
+def _missing(parser: argparse.ArgumentParser, sub: argparse._SubParsersAction) -> int:
+    raise SkyrouteError(f"{parser.prog} needs one of: {', '.join(sub.choices)}; "
                         f"see '{parser.prog} --help'")
 
 

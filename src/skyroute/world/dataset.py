@@ -179,7 +179,7 @@ class Dataset:
             return None
         from skyroute.io.images import open_checked
 
-        with open_checked(path, name=str(path), what=folder) as im:
+        with open_checked(path, name=str(path)) as im:
             if folder in VIEWS_RGB:
                 return np.asarray(im.convert("RGB"))
             arr = np.asarray(im)
