@@ -60,9 +60,12 @@ def test_plan_route_with_the_real_networks(scene, models):
     assert np.array_equal(again.path.cells, cells)
 
 
-def test_amodal_network_sees_more_of_the_hidden_ground_than_the_photo(scene, models):
+def test_amodal_network_sees_more_of_the_hidden_ground_than_the_photo(models):
     from skyroute.classes import navigable
     from skyroute.pipeline import perceive
+    from skyroute.world import make_scene
+
+    scene = make_scene(200_002, 128)  # 800 px of road hidden under trees and walls
 
     amodal = perceive(scene.image, perception="amodal", samples=3, seed=0, models=models)
     raw = perceive(scene.image, perception="raw", samples=3, seed=0, models=models)

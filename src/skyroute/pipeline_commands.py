@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from skyroute import limits
 from skyroute.errors import SkyrouteError
 
 #: Ground sampling distance assumed when neither --resolution, --camera nor a projected
@@ -148,10 +149,13 @@ class PerceptionOptions:
 def parse_perception_options(args: argparse.Namespace) -> PerceptionOptions:
     """Check the options of `add_perception_options` before any network runs."""
     alpha = parse_number(args.alpha, "--alpha", positive=True, maximum=1.0)
-    samples = parse_number(args.samples, "--samples", integer=True, minimum=1)
-    seed = parse_number(args.seed, "--seed", integer=True, minimum=0)
-    kernel = parse_number(args.kernel, "--kernel", integer=True, minimum=1)
-    resolution = parse_number(args.resolution, "--resolution", positive=True)
+    samples = parse_number(args.samples, "--samples", integer=True, minimum=1,
+                           maximum=limits.MAX_SAMPLES)
+    seed = parse_number(args.seed, "--seed", integer=True, minimum=0, maximum=limits.MAX_SEED)
+    kernel = parse_number(args.kernel, "--kernel", integer=True, minimum=1,
+                          maximum=limits.MAX_KERNEL)
+    resolution = parse_number(args.resolution, "--resolution", minimum=limits.MIN_RESOLUTION_M,
+                              maximum=limits.MAX_RESOLUTION_M)
     from skyroute.pipeline import resolve_perception
 
     if args.inpaint is not None:
@@ -199,6 +203,8 @@ def parse_pair(text: str, what: str, *, integers: bool = True) -> tuple:
 def parse_number(text: str | None, what: str, *, minimum: float | None = None,
                  integer: bool = False, positive: bool = False, maximum: float | None = None):
     """A number option as int/float, checked; `None` stays `None`."""
+    from skyroute.limits import check_range
+
     if text is None:
         return None
     try:
@@ -206,15 +212,8 @@ def parse_number(text: str | None, what: str, *, minimum: float | None = None,
     except (TypeError, ValueError):
         kind = "a whole number" if integer else "a number"
         raise SkyrouteError(f"{what} must be {kind}, got {text!r}") from None
-    if not integer and not math.isfinite(value):
-        raise SkyrouteError(f"{what} must be finite, got {text!r}")
-    if minimum is not None and value < minimum:
-        raise SkyrouteError(f"{what} must be >= {minimum:g}, got {text}")
-    if positive and value <= 0:
-        raise SkyrouteError(f"{what} must be > 0, got {text}")
-    if maximum is not None and value > maximum:
-        raise SkyrouteError(f"{what} must be <= {maximum:g}, got {text}")
-    return value
+    return check_range(value, what, 0 if positive else minimum, maximum, integer=integer,
+                       above=positive)
 
 
 def map_cell(frame, xy: tuple[float, float], shape: tuple[int, int], what: str
@@ -420,12 +419,18 @@ def _read_input(path: str):
 
 
 def _metres_per_pixel(resolution, camera, frame) -> tuple[float, str]:
+    from skyroute.limits import MAX_RESOLUTION_M, MIN_RESOLUTION_M, check_range
+
+    if camera is not None:  # its geometry shapes the mask even beside --resolution
+        check_range(float(camera.metres_per_pixel), "the --camera's metres per pixel",
+                    MIN_RESOLUTION_M, MAX_RESOLUTION_M)
     if resolution is not None:
         return float(resolution), "--resolution"
     if camera is not None:
         return float(camera.metres_per_pixel), "camera"
     if frame is not None and frame.units in ("m", "metre", "meter"):
-        return float(frame.pixel_size), "geotiff"
+        return check_range(float(frame.pixel_size), "the GeoTIFF's pixel size in metres",
+                           MIN_RESOLUTION_M, MAX_RESOLUTION_M), "geotiff"
     return ASSUMED_GSD_M, "assumed"
 
 
@@ -450,16 +455,18 @@ def demo_command(args: argparse.Namespace) -> int:
     import random
 
     from skyroute.io.outdir import staged_dir
+    from skyroute.limits import MAX_SAMPLES, MAX_SEED
     from skyroute.world.seeds import TEST
 
     _passive_threads()
     if args.seed is None:
         seed = random.SystemRandom().randrange(TEST.start, TEST.stop)
     else:
-        seed = parse_number(args.seed, "--seed", integer=True, minimum=0)
+        seed = parse_number(args.seed, "--seed", integer=True, minimum=0, maximum=MAX_SEED)
     size = parse_number(args.size, "--size", integer=True, minimum=64, maximum=2048)
     points = parse_number(args.points, "--points", integer=True, minimum=2, maximum=12)
-    samples = parse_number(args.samples, "--samples", integer=True, minimum=1)
+    samples = parse_number(args.samples, "--samples", integer=True, minimum=1,
+                           maximum=MAX_SAMPLES)
     _check_inpainter(args.inpaint)
     if args.inpaint == "none":
         raise SkyrouteError("--inpaint none: the demo compares inpainting with the raw image")
