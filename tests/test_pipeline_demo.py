@@ -23,20 +23,22 @@ SEED = 200_004
 @pytest.fixture(scope="module")
 def report():
     files = run_demo(seed=SEED, size=128, points=4, lams=[0.0, 500.0], samples=3,
-                     inpainter="telea", models=pipeline.Models(segmenter=FakeSegmenter()))
+                     inpainter="telea", models=pipeline.Models(segmenter=FakeSegmenter(),
+                                                               amodal=FakeSegmenter()))
     return files
 
 
 def test_report_files(report):
-    assert set(report) == {"index.html", "scene.png", "metrics.png", "routes_telea.png",
-                           "routes_none.png", "routes.csv", "results.json"}
-    for name in ("scene.png", "metrics.png", "routes_telea.png", "routes_none.png"):
+    assert set(report) == {"index.html", "scene.png", "metrics.png", "routes_amodal.png",
+                           "routes_telea.png", "routes_none.png", "routes.csv", "results.json"}
+    for name in ("scene.png", "metrics.png", "routes_amodal.png", "routes_telea.png",
+                 "routes_none.png"):
         assert report[name].startswith(b"\x89PNG")
     page = report["index.html"].decode()
     for img in re.findall(r'src="([^"]+)"', page):
         assert img in report
-    # 4 points -> 6 pairs, x 2 lambda x 2 images = 24 routes in the full table
-    assert page.count("<tr>") == 1 + 2 * 2 + 1 + 24
+    # 4 points -> 6 pairs, x 2 lambda x 3 perceptions = 36 routes in the full table
+    assert page.count("<tr>") == 1 + 2 * 3 + 1 + 36
     assert f"seed {SEED}" in page
     for key, card in json.loads(report["results.json"])["models"].items():
         assert f"{key}: {card.get('name') or card['file']}" in page  # no "?" for a model
@@ -44,11 +46,13 @@ def test_report_files(report):
 
 def test_report_numbers_match_ground_truth(report):
     doc = json.loads(report["results.json"])
-    assert doc["seed"] == SEED and doc["split"] == "test" and len(doc["routes"]) == 24
+    assert doc["seed"] == SEED and doc["split"] == "test" and len(doc["routes"]) == 36
+    assert doc["images"] == ["amodal", "telea", "none"]
+    assert {r["perception"] for r in doc["routes"]} == {"amodal", "inpaint", "raw"}
     scene = make_scene(SEED, 128)
     true_cost = planning.cost_map(scene.ground_labels)
     rows = list(csv.DictReader(io.StringIO(report["routes.csv"].decode())))
-    assert len(rows) == 24
+    assert len(rows) == 36
     for r in doc["routes"]:
         assert r["regret"] >= 1.0 - 1e-9 and 0.0 <= r["offroad"] <= 1.0
         assert np.isfinite(r["true_cost"]) and r["true_cost"] > 0
@@ -58,7 +62,7 @@ def test_report_numbers_match_ground_truth(report):
     assert r["true_cost"] / best == pytest.approx(r["regret"])
     for s in doc["summary"]:
         sel = [x["surprise"] for x in doc["routes"]
-               if x["inpainter"] == s["inpainter"] and x["lam"] == s["lam"]]
+               if x["image"] == s["image"] and x["lam"] == s["lam"]]
         assert s["surprise_mean"] == pytest.approx(np.mean(sel))
 
 
@@ -76,12 +80,13 @@ def test_points_are_spread_on_visible_road():
 
 def test_demo_command(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(pipeline, "load_models", lambda inpainter="pconv", **k:
-                        pipeline.Models(segmenter=FakeSegmenter()))
+                        pipeline.Models(segmenter=FakeSegmenter(), amodal=FakeSegmenter()))
     out = tmp_path / "demo"
     rc = main(["demo", "--out", str(out), "--seed", "200000", "--size", "64", "--points", "3",
                "--lams", "0,100", "--samples", "2", "--inpaint", "mean", "--quiet"])
     assert rc == 0
     assert (out / "index.html").exists() and (out / "routes_mean.png").exists()
+    assert (out / "routes_amodal.png").exists()
     assert not [p for p in out.iterdir() if p.name.startswith(".")]
 
 

@@ -123,6 +123,7 @@ def test_demo_with_the_real_networks(models):
     files = run_demo(seed=SEED, size=SIZE, points=3, lams=[0.0, 1000.0], samples=2,
                      models=models)
     doc = json.loads(files["results.json"])
-    assert len(doc["routes"]) == 3 * 2 * 2
+    assert len(doc["routes"]) == 3 * 2 * 3  # pairs x lambda x perceptions
     assert all(r["regret"] >= 1.0 - 1e-9 for r in doc["routes"])
     assert "routes_pconv.png" in files and b"<table>" in files["index.html"]
+    assert "routes_amodal.png" in files
