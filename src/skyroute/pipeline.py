@@ -30,17 +30,22 @@ from skyroute.classes import NAMES, navigable
 from skyroute.errors import SkyrouteError
 
 #: Default risk weight λ. U (variance of probabilities averaged over the classes) is small,
-#: so λ must be in the thousands to weigh against the class costs 1 and 10.
-#: Chosen on validation scenes (docs/pipeline.md, "Choosing the defaults").
-DEFAULT_LAMBDA = 10000.0
+#: so λ must be in the hundreds to thousands to weigh against the class costs 1 and 10.
+#: Chosen with the default perception and risk measure on validation scenes 100020-100039
+#: (`skyroute evaluate perception`; docs/pipeline.md, "Choosing the defaults"): lowest
+#: mean regret of the λ sweep for both λ-weighted measures.
+DEFAULT_LAMBDA = 1000.0
 #: MC samples of the first segmentation, whose labels only feed the auto mask, and of the
 #: visible-label segmentation beside the amodal one (the hidden-ground estimate).
 MASK_SAMPLES = 2
 RISKS = ("mean-var", "expected", "cvar")
 MASKERS = ("auto", "auto-trees", "auto-vehicles", "auto-trees-vehicles")
-#: Default perception and risk measure, chosen on validation scenes (docs/pipeline.md).
+#: Default perception and risk measure, chosen on validation scenes 100020-100039
+#: (docs/pipeline.md, "Choosing the defaults"): amodal routed best of the three modes under
+#: every risk measure; the expected class cost keeps λ as the user's knob and was within
+#: 0.006 of the lowest regret there (CVaR at α = 0.5, which ignores λ).
 DEFAULT_PERCEPTION = "amodal"
-DEFAULT_RISK = "mean-var"
+DEFAULT_RISK = "expected"
 #: The fill of `perception="inpaint"` when no inpainter is named.
 DEFAULT_INPAINTER = "pconv"
 Progress = Callable[[str], None]

@@ -26,7 +26,7 @@ SHIPPED_SHA256: dict[str, str] = {
     "inpainter-auto": "74806dd6bf5799030f495e51f83b8bc9cf1cbeeec1047b9de6ca95482cbad75c",
     "inpainter-default": "88f1a342155daeeff2a0fc66c5f9f9efdaa1b71c22c69daa0d48f6dbf51476e3",
     "inpainter-random": "0ad4003478b3469131fadb53ae457457d6d9bebc93ad568b9ce1e513fa1f508e",
-    "segmenter-amodal": "f54e0fedcf2f9877c257550b7600b17784bd04d7b845582f63eabe01162feaa7",
+    "segmenter-amodal": "f4173d1a2ed92d177256459010500a57d7e778c30c04d6575ffb1f2d237e3f81",
     "segmenter-default": "b2da29bb713a4142af78321fa57b200743e86dbe810c717a0f9a0f5208e02111",
 }
 _HEX = frozenset("0123456789abcdef")
