@@ -73,7 +73,8 @@ def test_health_and_info(client):
     assert r.status_code == 200 and r.json() == {"status": "ok", "perceptions": ["inpaint"]}
     info = client.get("/api/info").json()
     assert info["image"] == {"name": "city.png", "height": 64, "width": 64}
-    assert info["risks"] == ["mean-var", "expected", "cvar"]
+    assert info["risks"][0] == pipeline.DEFAULT_RISK  # what plan uses, first
+    assert sorted(info["risks"]) == sorted(pipeline.RISKS)
     assert [p["name"] for p in info["perceptions"]] == ["inpaint"]
     assert "telea" in info["perceptions"][0]["label"]
     assert {l["name"] for l in info["layers"]} == {"photo", "inpainted", "segmentation",
@@ -406,5 +407,5 @@ def test_build_viewer_from_a_geotiff(tmp_path):
     assert info["image"]["name"] == "city.tif" and info["frame"]["crs"] == "EPSG:32633"
     assert (v.metres_per_pixel, v.metres_per_pixel_source) == (0.5, "geotiff")
     assert list(v.perceptions) == ["inpaint"] and v.perceptions["inpaint"].samples == 3
-    assert v.inputs["image_sha256"] and v.risks == ("mean-var", "expected", "cvar")
+    assert v.inputs["image_sha256"] and v.risks[0] == pipeline.DEFAULT_RISK
     assert 13.3 < v.where((0, 0))["lon"] < 13.5

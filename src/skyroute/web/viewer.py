@@ -120,7 +120,7 @@ class Viewer:
                  class_costs: np.ndarray | None = None, alpha: float | None = None,
                  image_name: str = "image", inputs: dict | None = None,
                  cost_cache: int = COST_CACHE):
-        from skyroute.pipeline import RISKS, _class_costs
+        from skyroute.pipeline import DEFAULT_RISK, RISKS, _class_costs
 
         if not perceptions:
             raise SkyrouteError("the viewer needs at least one perception")
@@ -137,7 +137,8 @@ class Viewer:
         self.alpha = alpha
         self.image_name = image_name
         self.inputs = dict(inputs or {})
-        self.risks = tuple(RISKS)
+        # the default first: the page and the API start from what `plan` would use
+        self.risks = (DEFAULT_RISK, *(r for r in RISKS if r != DEFAULT_RISK))
         self._costs = LRU(cost_cache)
         self._pictures = LRU(PICTURE_CACHE)
         self._static = LRU(len(LAYERS) * len(self.perceptions))
