@@ -23,8 +23,10 @@ AREAS = (
     "skyroute.world.commands",
     "skyroute.planning.commands",
     "skyroute.perception.commands",
+    "skyroute.perception.ood_commands",
     "skyroute.occlusion.commands",
     "skyroute.pipeline_commands",
+    "skyroute.grid_command",
     "skyroute.experiments.commands",
 )
 

@@ -156,11 +156,102 @@ def grid_picture(tiles: Sequence[tuple[str, np.ndarray]], columns: int = 3,
     return np.asarray(canvas, dtype=np.uint8)
 
 
+def class_legend(width: int) -> np.ndarray:
+    """A white strip, `width` pixels wide, with one colour swatch and name per class."""
+    from PIL import Image, ImageDraw
+
+    from skyroute.classes import CLASSES
+
+    font = _font(15)
+    items = [(c.colour, c.name.replace("_", " ")) for c in CLASSES]
+    sizes = [22 + int(font.getlength(name)) + 16 for _, name in items]
+    rows, x, row = [], 0, []
+    for item, size in zip(items, sizes, strict=True):
+        if row and x + size > width - 16:
+            rows.append(row)
+            row, x = [], 0
+        row.append((item, x))
+        x += size
+    rows.append(row)
+    canvas = Image.new("RGB", (width, 8 + 24 * len(rows)), (255, 255, 255))
+    draw = ImageDraw.Draw(canvas)
+    for i, row in enumerate(rows):
+        y = 4 + 24 * i
+        for ((colour, name), x0) in row:
+            draw.rectangle((8 + x0, y + 2, 8 + x0 + 16, y + 18), fill=tuple(colour),
+                           outline=(0, 0, 0))
+            draw.text((8 + x0 + 22, y + 2), name, fill=(0, 0, 0), font=font)
+    return np.asarray(canvas, dtype=np.uint8)
+
+
+def titled(picture: np.ndarray, title: str, *, colour=(0, 0, 0)) -> np.ndarray:
+    """The picture below a line of title text (wrapped to the picture's width)."""
+    from PIL import Image, ImageDraw
+
+    font = _font(17)
+    width = picture.shape[1]
+    lines, line = [], ""
+    for word in title.split(" "):
+        trial = f"{line} {word}".strip()
+        if line and font.getlength(trial) > width - 16:
+            lines.append(line)
+            line = word
+        else:
+            line = trial
+    lines.append(line)
+    head = 10 + 22 * len(lines)
+    canvas = Image.new("RGB", (width, head + picture.shape[0]), (255, 255, 255))
+    draw = ImageDraw.Draw(canvas)
+    for i, text in enumerate(lines):
+        draw.text((8, 6 + 22 * i), text, fill=tuple(colour), font=font)
+    canvas.paste(Image.fromarray(np.ascontiguousarray(picture, dtype=np.uint8)), (0, head))
+    return np.asarray(canvas, dtype=np.uint8)
+
+
+def coordinate_grid(image: np.ndarray, step: int | None = None) -> np.ndarray:
+    """The image inside a white frame with a labelled coordinate grid, for picking points.
+
+    Lines every `step` pixels (default: about eight across the longer side, rounded to 10,
+    25, 50, 100, …). The top and bottom edges are labelled with x (= column), the left and
+    right edges with y (= row), origin top-left; `skyroute plan` takes either convention
+    (`--start R,C` or `--start-xy X,Y`).
+    """
+    from PIL import Image, ImageDraw
+
+    img = np.ascontiguousarray(image, dtype=np.uint8)
+    h, w = img.shape[:2]
+    if step is None:
+        raw = max(h, w) / 8
+        step = next((s for s in (10, 25, 50, 100, 250, 500, 1000, 2500) if s >= raw), 5000)
+    font = _font(14)
+    label = max(int(font.getlength(str(max(h, w)))), 20)
+    pad_x, pad_top, pad_bottom = label + 12, 24, 26
+    canvas = Image.new("RGB", (w + 2 * pad_x, h + pad_top + pad_bottom), (255, 255, 255))
+    canvas.paste(Image.fromarray(img), (pad_x, pad_top))
+    draw = ImageDraw.Draw(canvas, "RGBA")
+    for x in range(0, w, step):
+        px = pad_x + x
+        draw.line((px, pad_top, px, pad_top + h - 1), fill=(255, 255, 0, 150), width=1)
+        draw.text((px, pad_top - 4), str(x), fill=(0, 0, 0), font=font, anchor="mb")
+        draw.text((px, pad_top + h + 4), str(x), fill=(0, 0, 0), font=font, anchor="mt")
+    for y in range(0, h, step):
+        py = pad_top + y
+        draw.line((pad_x, py, pad_x + w - 1, py), fill=(255, 255, 0, 150), width=1)
+        draw.text((pad_x - 4, py), str(y), fill=(0, 0, 0), font=font, anchor="rm")
+        draw.text((pad_x + w + 4, py), str(y), fill=(0, 0, 0), font=font, anchor="lm")
+    return titled(np.asarray(canvas.convert("RGB"), dtype=np.uint8),
+                  f"x = column (top, bottom), y = row (left, right), origin top-left, lines "
+                  f"every {step} px. skyroute plan takes --start ROW,COL (= y,x) or "
+                  "--start-xy X,Y")
+
+
 def panels_picture(image: np.ndarray, mask: np.ndarray | None, inpainted: np.ndarray,
                    labels: np.ndarray, uncertainty: np.ndarray, cost: np.ndarray,
                    cells: np.ndarray, *, title_suffix: str = "", mode: str = "inpaint",
-                   visible_labels: np.ndarray | None = None) -> np.ndarray:
-    """panels.png: the stages of the pipeline side by side (the paper's Fig. 2).
+                   visible_labels: np.ndarray | None = None, title: str | None = None,
+                   warning: str | None = None) -> np.ndarray:
+    """panels.png: the stages of the pipeline side by side (the paper's Fig. 2), a class
+    legend below them and, when given, a `title` line above (and a `warning` in red).
 
     Only the stages of the perception `mode` are drawn: inpaint shows the mask and the fill,
     amodal the visible labels and the hidden-ground estimate (`mask`), raw neither.
@@ -188,4 +279,10 @@ def panels_picture(image: np.ndarray, mask: np.ndarray | None, inpainted: np.nda
         (f"uncertainty U (0 to {u_max:.3g})", colour_scalar(uncertainty, 0.0, u_max or None)),
         (f"cost {cmin:.3g} to {cmax:.3g} (log), route", cost_tile),
     ]
-    return grid_picture(tiles)
+    grid = grid_picture(tiles)
+    out = np.concatenate([grid, class_legend(grid.shape[1])], axis=0)
+    if warning:
+        out = titled(out, "WARNING: " + warning, colour=(200, 0, 0))
+    if title:
+        out = titled(out, title)
+    return out

@@ -105,6 +105,8 @@ class Perception:
     segmentation of `inpainted`. With "amodal", `mask` is the hidden-ground estimate (where
     the ground label differs from the label of what is seen, `visible`) and `inpainted` is
     the input. With "raw", `mask` is all False and `inpainted` is the input.
+    `ood` (a `perception.ood.DomainCheck`) says whether the photo looks like the training
+    data: `ood.in_domain`, `ood.score`, and `ood.reasons` when it does not.
     """
 
     image: np.ndarray
@@ -119,6 +121,7 @@ class Perception:
     models: dict[str, dict] = field(default_factory=dict)
     perception: str = "inpaint"
     visible: Any = None
+    ood: Any = None
 
 
 @dataclass(frozen=True)
@@ -155,6 +158,11 @@ class RouteResult:
     def prediction(self) -> Any:
         return self.perception.prediction
 
+    @property
+    def ood(self) -> Any:
+        """The perception's out-of-domain check (`Perception.ood`)."""
+        return self.perception.ood
+
 
 # --------------------------------------------------------------------------- checks
 
@@ -184,6 +192,12 @@ def check_cell(cell: Sequence[int], shape: tuple[int, int], what: str) -> tuple[
             f"{what} ({r}, {c}) is outside the image: rows 0..{h - 1}, columns 0..{w - 1}"
         )
     return r, c
+
+
+def cell_text(cell: Sequence[int]) -> str:
+    """A cell in both conventions, for messages: `(row, col) [x,y X,Y]`."""
+    r, c = (int(v) for v in cell)
+    return f"({r}, {c}) [x,y {c},{r}]"
 
 
 def resolve_perception(perception: str | None, inpainter: str | None) -> tuple[str, str]:
@@ -402,7 +416,20 @@ def perceive(
     return Perception(image=image, mask=mask, inpainted=inpainted, prediction=prediction,
                       masker=masker_name, inpainter=inpainter, samples=int(samples),
                       seed=int(seed), timings=timings, models=models.cards(),
-                      perception=mode, visible=visible)
+                      perception=mode, visible=visible,
+                      ood=_domain_check(mode, mask, prediction, visible))
+
+
+def _domain_check(mode: str, mask: np.ndarray, prediction: Any, visible: Any):
+    """The out-of-domain check: the feature score of the segmenter that saw the photo (the
+    visible labels' beside the amodal network, else the prediction's) and the sanity checks
+    on the mask and the labels planned on."""
+    from skyroute.perception.ood import check_domain
+
+    score = getattr(visible, "ood", None) or getattr(prediction, "ood", None)
+    what = "hidden-ground estimate" if mode == "amodal" else "inpainting mask"
+    return check_domain(score, prediction.labels, mask if mode != "raw" else None,
+                        what_mask=what)
 
 
 def risk_cost(perception: Perception, lam: float, risk: str = "mean-var",
@@ -450,7 +477,7 @@ def snap_cell(cost: np.ndarray, labels: np.ndarray, cell: tuple[int, int], what:
     was = NAMES[int(labels[r, c])]
     now = NAMES[int(labels[new])]
     dist = math.hypot(new[0] - r, new[1] - c)
-    return new, (f"{what} moved from ({r}, {c}) on {was} ({why}) to ({new[0]}, {new[1]}) "
+    return new, (f"{what} moved from {cell_text(cell)} on {was} ({why}) to {cell_text(new)} "
                  f"on {now}, {dist:.1f} px away")
 
 
@@ -464,11 +491,11 @@ def _endpoints(cost, labels, start, goal, snap: bool):
                 notes.append(note)
         elif not np.isfinite(cost[cell]):
             raise SkyrouteError(
-                f"{what} ({cell[0]}, {cell[1]}) is on a lethal cell "
+                f"{what} {cell_text(cell)} is on a lethal cell "
                 f"({NAMES[int(labels[cell])]}, cost inf); move it or use --snap"
             )
         elif not navigable()[int(labels[cell])]:
-            notes.append(f"{what} ({cell[0]}, {cell[1]}) is on {NAMES[int(labels[cell])]} "
+            notes.append(f"{what} {cell_text(cell)} is on {NAMES[int(labels[cell])]} "
                          "(predicted not navigable); --snap would move it to the nearest road")
         cells.append(cell)
     return cells[0], cells[1], notes

@@ -36,10 +36,16 @@ def register(cli) -> None:
                     "Writes route.png, panels.png, route.geojson, route.csv, costmap.pgm + "
                     "costmap.yaml (ROS map_server / nav2) and summary.json into --out.")
     p.add_argument("image", metavar="IMAGE", help="RGB image (PNG, JPEG, …) or GeoTIFF")
-    p.add_argument("--start", required=True, metavar="R,C",
-                   help="start cell as row,col (or x,y with --coords map)")
-    p.add_argument("--goal", required=True, metavar="R,C",
+    p.add_argument("--start", default=None, metavar="R,C",
+                   help="start cell as row,col (or x,y with --coords map); "
+                        "`skyroute grid IMAGE` draws both on the photo")
+    p.add_argument("--goal", default=None, metavar="R,C",
                    help="goal cell as row,col (or x,y with --coords map)")
+    p.add_argument("--start-xy", default=None, metavar="X,Y",
+                   help="start as pixel x,y (x = column, y = row, origin top-left, as image "
+                        "viewers show it) instead of --start")
+    p.add_argument("--goal-xy", default=None, metavar="X,Y",
+                   help="goal as pixel x,y instead of --goal")
     p.add_argument("--coords", default="pixel", metavar="pixel|map",
                    help="pixel: --start/--goal are row,col (default); map: x,y in the "
                         "GeoTIFF's map coordinates")
@@ -72,7 +78,9 @@ def register(cli) -> None:
     p.add_argument("--camera", default=None, metavar="FILE.json",
                    help="camera JSON (altitude_m, fov_deg, size), e.g. a dataset's scenes/*.json")
     p.add_argument("--resolution", default=None, metavar="M",
-                   help=f"metres per pixel (default: camera or GeoTIFF, else {ASSUMED_GSD_M})")
+                   help="metres per pixel; it only labels lengths and the cost map's scale: "
+                        "the photo is not resampled, so the route stays the same (default: "
+                        f"camera or GeoTIFF, else {ASSUMED_GSD_M})")
     p.add_argument("--snap", action="store_true",
                    help="move a start/goal on a lethal or non-navigable cell to the nearest "
                         "navigable one")
@@ -103,11 +111,12 @@ def register(cli) -> None:
 # --------------------------------------------------------------------------- parsing
 
 
-def parse_pair(text: str, what: str, *, integers: bool = True) -> tuple:
+def parse_pair(text: str, what: str, *, integers: bool = True, form: str | None = None
+               ) -> tuple:
     """`"R,C"` → `(R, C)`; one clear line when it is not two numbers."""
     parts = [p.strip() for p in str(text).replace(";", ",").split(",")]
     if len(parts) != 2 or not all(parts):
-        form = "row,col" if integers else "x,y"
+        form = form or ("row,col" if integers else "x,y")
         raise SkyrouteError(f"{what} must be {form}, e.g. 120,45; got {text!r}")
     try:
         if integers:
@@ -119,6 +128,21 @@ def parse_pair(text: str, what: str, *, integers: bool = True) -> tuple:
     if not all(math.isfinite(v) for v in vals):
         raise SkyrouteError(f"{what} must be finite numbers, got {text!r}")
     return vals
+
+
+def _point(rc: str | None, xy: str | None, what: str, pixel: bool
+           ) -> tuple[tuple, tuple[int, int] | None]:
+    """`(row, col)` (or map x, y) from --start/--goal or `(row, col)` and `(x, y)` from
+    --start-xy/--goal-xy; exactly one of the two must be given."""
+    if (rc is None) == (xy is None):
+        raise SkyrouteError(f"give the {what} as --{what} ROW,COL or as --{what}-xy X,Y "
+                            "(exactly one of them)")
+    if rc is not None:
+        return parse_pair(rc, f"--{what}", integers=pixel), None
+    if not pixel:
+        raise SkyrouteError(f"--{what}-xy is pixel x,y; with --coords map give --{what} X,Y")
+    x, y = parse_pair(xy, f"--{what}-xy", integers=True, form="x,y")
+    return (y, x), (x, y)
 
 
 def parse_number(text: str | None, what: str, *, minimum: float | None = None,
@@ -225,8 +249,8 @@ def plan_command(args: argparse.Namespace) -> int:
     if args.coords not in ("pixel", "map"):
         raise SkyrouteError(f"--coords must be pixel or map, got {args.coords!r}")
     pixel = args.coords == "pixel"
-    start_in = parse_pair(args.start, "--start", integers=pixel)
-    goal_in = parse_pair(args.goal, "--goal", integers=pixel)
+    start_in, start_xy = _point(args.start, args.start_xy, "start", pixel)
+    goal_in, goal_xy = _point(args.goal, args.goal_xy, "goal", pixel)
     risk = DEFAULT_RISK if args.risk is None else args.risk
     if risk not in RISKS:
         raise SkyrouteError(f"--risk must be one of {', '.join(RISKS)}, got {args.risk!r}")
@@ -263,6 +287,10 @@ def plan_command(args: argparse.Namespace) -> int:
         image, frame = _read_input(args.image)
         t_read = time.perf_counter() - t
         h, w = image.shape[:2]
+        for name, xy in (("--start-xy", start_xy), ("--goal-xy", goal_xy)):
+            if xy and not (0 <= xy[0] < w and 0 <= xy[1] < h):
+                raise SkyrouteError(f"{name} {xy[0]},{xy[1]} is outside the image: "
+                                    f"x 0..{w - 1}, y 0..{h - 1}")
         if pixel:
             start, goal = start_in, goal_in
         else:
@@ -296,7 +324,10 @@ def plan_command(args: argparse.Namespace) -> int:
 
         inputs = {"image": str(args.image), "image_sha256": _sha256(args.image),
                   "coords": args.coords, "start_given": list(start_in),
-                  "goal_given": list(goal_in), "alpha": alpha, "costs_file": args.costs,
+                  "goal_given": list(goal_in),
+                  "start_xy_given": list(start_xy) if start_xy else None,
+                  "goal_xy_given": list(goal_xy) if goal_xy else None,
+                  "alpha": alpha, "costs_file": args.costs,
                   "camera": camera.to_dict() if camera is not None else None,
                   "kernel": kernel, "snap": bool(args.snap),
                   "mask_file": args.mask, "metres_per_pixel_source": mpp_source}
@@ -320,17 +351,26 @@ def plan_command(args: argparse.Namespace) -> int:
     finally:
         if warm is not None:
             warm.join(timeout=5.0)
+    warning = result.ood.warning() if result.ood is not None else None
+    if warning:  # printed even with --quiet: the route may be wrong where it looks sure
+        print(f"skyroute: warning: {warning}", file=sys.stderr)
     if args.quiet:  # the notes are in summary.json too
         return 0
     for note in result.notes:
         _note(note)
+    if result.ood is not None and result.ood.in_domain is None:
+        _note("cannot tell whether the photo is like the training data: no out-of-domain "
+              "statistics for this segmenter (fit them with `skyroute train ood`)")
     if risk == "cvar" and args.lam is not None:
         _note("--lam is not used with --risk cvar (the risk is in the CVaR of the samples)")
     if mpp_source == "assumed":
         _note(f"resolution unknown: assumed {mpp} m per pixel (give --resolution or --camera)")
     p = result.path
+    from skyroute.pipeline import cell_text
+
     print(f"route: cost {p.cost:.2f}, length {p.length * mpp:.1f} m ({p.length:.0f} px), "
-          f"{len(p.cells)} waypoints; wrote {len(files)} files to {args.out}")
+          f"{len(p.cells)} waypoints from {cell_text(result.start)} to "
+          f"{cell_text(result.goal)}; wrote {len(files)} files to {args.out}")
     return 0
 
 

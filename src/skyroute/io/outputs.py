@@ -55,15 +55,25 @@ def route_summary(result: Any, *, inputs: dict | None = None, frame: MapFrame | 
         "waypoints": int(len(cells)),
         "start": list(result.start),
         "goal": list(result.goal),
+        "start_xy": [int(result.start[1]), int(result.start[0])],
+        "goal_xy": [int(result.goal[1]), int(result.goal[0])],
         "predicted_navigable_fraction": float(navigable()[on_path].mean()),
         "mean_uncertainty_on_route": float(unc.mean()),
         "expanded_cells": int(getattr(path, "expanded", 0)),
     }
+    ood = getattr(perception, "ood", None)
     return {
         "skyroute_version": __version__,
+        "in_domain": None if ood is None else ood.in_domain,
+        "ood_score": None if ood is None else ood.score,
+        "ood": None if ood is None else ood.to_dict(),
+        "coordinates": "cells are [row, col] from the top-left; *_xy are [x, y] = [col, row]",
         "inputs": {
             "requested_start": list(result.requested_start),
             "requested_goal": list(result.requested_goal),
+            "requested_start_xy": [int(result.requested_start[1]),
+                                   int(result.requested_start[0])],
+            "requested_goal_xy": [int(result.requested_goal[1]), int(result.requested_goal[0])],
             "lam": result.lam,
             "risk": result.risk,
             "perception": perception.perception,
@@ -89,6 +99,18 @@ def route_summary(result: Any, *, inputs: dict | None = None, frame: MapFrame | 
     }
 
 
+def panels_title(result: Any) -> str:
+    """panels.png's title: perception, risk measure and lambda, start and goal."""
+    perception = result.perception
+    fill = f" ({perception.inpainter})" if perception.inpainter != "none" else ""
+    risk = ("risk cvar (lambda not used)" if result.risk == "cvar" else
+            f"risk {result.risk}, lambda = {result.lam:g}")
+    (r0, c0), (r1, c1) = result.start, result.goal
+    return (f"perception {perception.perception}{fill}, {risk}, {perception.samples} MC "
+            f"samples; start row,col {r0},{c0} (x,y {c0},{r0}), goal row,col {r1},{c1} "
+            f"(x,y {c1},{r1})")
+
+
 def route_files(result: Any, *, frame: MapFrame, metres_per_pixel: float,
                 inputs: dict | None = None, timings: dict | None = None) -> dict[str, bytes]:
     """Every output file of a route as bytes, keyed by file name (see `FILES`)."""
@@ -109,12 +131,15 @@ def route_files(result: Any, *, frame: MapFrame, metres_per_pixel: float,
     pred = result.prediction
     suffix = f" ({perception.inpainter})" if perception.inpainter != "none" else ""
     visible = getattr(perception.visible, "labels", None)
+    ood = getattr(perception, "ood", None)
+    warning = ood.headline() if ood is not None else None
     return {
         "route.png": encode_png(route_picture(perception.image, cells)),
         "panels.png": encode_png(panels_picture(
             perception.image, perception.mask, perception.inpainted, pred.labels,
             pred.uncertainty, result.cost, cells, title_suffix=suffix,
-            mode=perception.perception, visible_labels=visible)),
+            mode=perception.perception, visible_labels=visible,
+            title=panels_title(result), warning=warning)),
         "route.geojson": route_geojson(cells, frame, props).encode(),
         "route.csv": route_csv(cells, frame, metres_per_pixel).encode(),
         "costmap.pgm": encode_pgm(values, "skyroute cost map: 0 free ... 254 lethal"),

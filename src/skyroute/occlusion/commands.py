@@ -33,9 +33,10 @@ def register(cli: Any) -> None:
                         "or both (default)")
     p.add_argument("--epochs", type=int, default=40, help="crops per scene (default 40)")
     p.add_argument("--steps", type=int, default=None, help="exact step count (overrides --epochs)")
-    p.add_argument("--batch", type=int, default=8)
-    p.add_argument("--crop", type=int, default=128)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--batch", type=int, default=8, help="crops per training step (8)")
+    p.add_argument("--crop", type=int, default=128, help="training crop side in pixels (128)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of crops, holes, dropout and initial weights (0)")
     p.add_argument("--lr", type=float, default=5e-4, help="Adam learning rate (default 5e-4)")
     p.add_argument("--base", choices=("telea", "none"), default="telea",
                    help="refine a Telea diffusion fill (default) or paint from scratch")
@@ -53,8 +54,9 @@ def register(cli: Any) -> None:
     p.add_argument("--time-limit", type=float, default=None, metavar="MIN",
                    help="stop after MIN minutes and save (the card records the steps done)")
     p.add_argument("--val", default=None, help="validation folder: L1/PSNR recorded in the card")
-    p.add_argument("--val-scenes", type=int, default=20)
-    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--val-scenes", type=int, default=20,
+                   help="validation scenes scored from --val (20)")
+    p.add_argument("--threads", type=int, default=2, help="torch CPU threads (2)")
     p.set_defaults(handler=_train)
 
     e = cli.evaluate.add_parser(
@@ -73,22 +75,24 @@ def register(cli: Any) -> None:
     e.add_argument("--segmenter", default="default",
                    help="segmenter name for road IoU and uncertainty, or 'none'")
     e.add_argument("--samples", type=int, default=8, help="MC-dropout samples of the segmenter")
-    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--seed", type=int, default=0, help="seed of the fills and of dropout (0)")
     e.add_argument("--json", default=None, help="also write the rows as JSON here")
     e.add_argument("--figure", default=None, help="write a comparison figure (PNG) of scene 0")
-    e.add_argument("--threads", type=int, default=2)
+    e.add_argument("--threads", type=int, default=2, help="torch CPU threads (2)")
     e.set_defaults(handler=_evaluate_inpaint)
 
     m = cli.evaluate.add_parser(
         "mask", help="recall/precision of the automated mask on held-out scenes")
-    m.add_argument("--data", required=True)
-    m.add_argument("--scenes", type=int, default=100)
+    m.add_argument("--data", required=True,
+                   help="held-out synthetic dataset folder (e.g. data/test)")
+    m.add_argument("--scenes", type=int, default=100, help="first N scenes (100)")
     m.add_argument("--kernels", default="camera,61,91,121,151",
                    help="comma-separated kernel sides; 'camera' = derived from geometry")
     m.add_argument("--labels", choices=("truth", "segmenter"), default="truth",
                    help="build masks from ground-truth perspective labels or a segmentation")
-    m.add_argument("--segmenter", default="default")
-    m.add_argument("--samples", type=int, default=8)
+    m.add_argument("--segmenter", default="default",
+                   help="segmenter for --labels segmenter: shipped name or file (default)")
+    m.add_argument("--samples", type=int, default=8, help="MC-dropout samples of the segmenter (8)")
     m.add_argument("--trees", action="store_true", help="count tree canopy as an occluder")
     m.add_argument("--vehicles", action="store_true", help="count vehicles as occluders")
     m.add_argument("--lean-height", type=float, default=None, metavar="M",
@@ -96,7 +100,7 @@ def register(cli: Any) -> None:
                         "LEAN_HEIGHT_M; 0: whole buildings, as in the paper)")
     m.add_argument("--hard-labels", action="store_true",
                    help="--labels segmenter: build masks from its labels, not its probabilities")
-    m.add_argument("--json", default=None)
+    m.add_argument("--json", default=None, help="also write the rows as JSON here")
     m.set_defaults(handler=_evaluate_mask)
 
 

@@ -22,11 +22,12 @@ def register(cli) -> None:
     p.add_argument("--data", required=True, help="training dataset folder")
     p.add_argument("--out", required=True, help="output .safetensors (card written beside)")
     p.add_argument("--val", default=None, help="validation folder (default: 10%% of --data)")
-    p.add_argument("--epochs", type=int, default=12)
-    p.add_argument("--batch", type=int, default=8)
+    p.add_argument("--epochs", type=int, default=12, help="training epochs (12)")
+    p.add_argument("--batch", type=int, default=8, help="crops per training step (8)")
     p.add_argument("--crop", type=int, default=256, help="training crop side (multiple of 16)")
-    p.add_argument("--lr", type=float, default=3e-3)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--lr", type=float, default=3e-3, help="peak learning rate (3e-3)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of crops, augmentation, dropout and initial weights (0)")
     p.add_argument("--steps-per-epoch", type=int, default=None,
                    help="default: one crop per training image")
     p.add_argument("--val-limit", type=int, default=40, help="validate on at most N images")
@@ -38,7 +39,8 @@ def register(cli) -> None:
                         "(default 0; with --init, new blocks start as the identity)")
     p.add_argument("--init", default=None, metavar="FILE",
                    help="start from this .safetensors checkpoint (warm restart)")
-    p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto")
+    p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto",
+                   help="auto: bf16 where the CPU runs it natively, else fp32 (auto)")
     p.add_argument("--time-limit", type=float, default=None, metavar="MIN",
                    help="stop after MIN minutes (the best checkpoint so far is kept)")
     p.add_argument("--no-calibrate", action="store_true",
@@ -61,17 +63,18 @@ def register(cli) -> None:
     )
     e.add_argument("--data", required=True, help="held-out dataset folder, e.g. data/test")
     e.add_argument("--weights", default="default", help="shipped name or .safetensors path")
-    e.add_argument("--samples", type=int, default=20)
-    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--samples", type=int, default=20, help="MC-dropout samples (20)")
+    e.add_argument("--seed", type=int, default=0, help="dropout seed (0)")
     e.add_argument("--limit", type=int, default=None, help="at most N images")
-    e.add_argument("--no-timing", action="store_true")
+    e.add_argument("--no-timing", action="store_true",
+                   help="skip timing one pass against n MC samples at 512x512")
     e.add_argument("--json", default=None, metavar="FILE", help="also write the figures here")
     e.add_argument("--write-card", action="store_true",
                    help="store the figures in the weights' model card (key test_metrics)")
     e.add_argument("--figure", default=None, metavar="PNG",
                    help="save image | truth | prediction / errors | U | MI for the first image")
-    e.add_argument("--threads", type=int, default=2)
-    e.add_argument("--quiet", action="store_true")
+    e.add_argument("--threads", type=int, default=2, help="torch CPU threads (2)")
+    e.add_argument("--quiet", action="store_true", help="no progress bar")
     e.set_defaults(handler=_evaluate)
 
 

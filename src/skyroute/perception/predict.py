@@ -18,6 +18,7 @@ import torch.nn.functional as F
 from skyroute.classes import NAMES, NUM_CLASSES
 from skyroute.errors import SkyrouteError
 from skyroute.perception.network import STRIDE, NetConfig, SegNet, normalize
+from skyroute.perception.ood import FeatureGaussian, OODScore, window_features
 
 DEFAULT_WEIGHTS = "segmenter-default"
 
@@ -40,6 +41,9 @@ class Prediction:
         Entropy minus the mean per-sample entropy (BALD), in nats: the model's own doubt.
     sample_probs : (n,K,H,W) float32 or None
         The samples themselves, kept only with `keep_samples=True`.
+    ood : OODScore or None
+        How unlike the training photos the image looks, from the network's own features
+        (`skyroute.perception.ood`); None when no statistics were fitted for the network.
     """
 
     mean_probs: np.ndarray
@@ -48,6 +52,7 @@ class Prediction:
     entropy: np.ndarray
     mutual_information: np.ndarray
     sample_probs: np.ndarray | None = None
+    ood: OODScore | None = None
 
     @property
     def samples(self) -> int | None:
@@ -112,11 +117,14 @@ class Segmenter:
     """A trained Bayesian segmentation network with its model card.
 
     Build one with `load_segmenter`; `predict` is a pure function of its arguments (no
-    global RNG state is read or changed).
+    global RNG state is read or changed). `ood` holds the statistics of its training
+    features (or None, with the reason in `ood_problem`); with them every prediction is
+    scored for being out of domain, at no extra network pass.
     """
 
     def __init__(
-        self, net: SegNet, card: dict | None = None, *, tile: int = 1024, overlap: int = 128
+        self, net: SegNet, card: dict | None = None, *, tile: int = 1024, overlap: int = 128,
+        ood: FeatureGaussian | None = None, ood_problem: str | None = None,
     ) -> None:
         if tile < STRIDE or tile % STRIDE or not 0 <= overlap < tile:
             raise SkyrouteError(
@@ -127,6 +135,8 @@ class Segmenter:
         self.card = dict(card or {})
         self.tile = tile
         self.overlap = overlap
+        self.ood = ood
+        self.ood_problem = ood_problem
 
     @property
     def num_classes(self) -> int:
@@ -161,11 +171,13 @@ class Segmenter:
 
         h, w = rgb.shape[:2]
         k = self.num_classes
+        windows: list[torch.Tensor] = []
+        kw = {} if self.ood is None else {"windows": windows}
         with torch.inference_mode():
             # torch.tensor copies: the caller's array may be read-only
             x = torch.tensor(rgb).permute(2, 0, 1)[None].float().contiguous()
             if h <= self.tile and w <= self.tile:
-                mp, u, ment, sp = self._moments(x, samples, gen, keep_samples)
+                mp, u, ment, sp = self._moments(x, samples, gen, keep_samples, **kw)
             else:
                 mp = np.zeros((k, h, w), np.float32)
                 u = np.zeros((h, w), np.float32)
@@ -176,7 +188,8 @@ class Segmenter:
                     for c0 in _windows(w, self.tile, self.overlap):
                         r1, c1 = min(r0 + self.tile, h), min(c0 + self.tile, w)
                         wt = np.outer(_ramp(r1 - r0, self.overlap), _ramp(c1 - c0, self.overlap))
-                        t = self._moments(x[..., r0:r1, c0:c1], samples, gen, keep_samples)
+                        t = self._moments(x[..., r0:r1, c0:c1], samples, gen, keep_samples,
+                                          **kw)
                         mp[:, r0:r1, c0:c1] += t[0] * wt
                         u[r0:r1, c0:c1] += t[1] * wt
                         ment[r0:r1, c0:c1] += t[2] * wt
@@ -188,20 +201,40 @@ class Segmenter:
                 ment /= norm
                 if sp is not None:
                     sp /= norm
-        return _finish(mp, u, ment, sp)
+        ood = self.ood.score(torch.cat(windows).double().numpy()) if windows else None
+        return _finish(mp, u, ment, sp, ood)
+
+    def features(self, image: np.ndarray) -> np.ndarray:
+        """`(N, D)` float64 window vectors of the trunk's features (`ood.window_features`),
+        tile by tile as `predict` computes them: what the out-of-domain statistics fit."""
+        rgb = as_rgb(image)
+        h, w = rgb.shape[:2]
+        out = []
+        with torch.inference_mode():
+            x = torch.tensor(rgb).permute(2, 0, 1)[None].float().contiguous()
+            for r0 in _windows(h, self.tile, self.overlap):
+                for c0 in _windows(w, self.tile, self.overlap):
+                    tile = x[..., r0:r0 + self.tile, c0:c0 + self.tile]
+                    _, f3, f4 = self.net.trunk(_pad_to_stride(normalize(tile)))
+                    out.append(window_features(f3, f4))
+        return torch.cat(out).double().numpy()
 
     def _moments(
-        self, x: torch.Tensor, n: int, gen: torch.Generator, keep: bool
+        self, x: torch.Tensor, n: int, gen: torch.Generator, keep: bool,
+        windows: list | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
         """Per-pixel moments for one tile `(1,3,h,w)`.
 
         Returns the mean of p, U (variance over samples, ddof=0, averaged over classes), the
         mean per-sample entropy and, with `keep`, the samples. Tiles blend these linearly.
+        With `windows` (a list), the tile's feature windows are appended to it.
         """
         h, w = x.shape[-2:]
         xp = _pad_to_stride(normalize(x))
         inv_t = 1.0 / float(self.net.temperature)
         fine, f3, f4 = self.net.trunk(xp)
+        if windows is not None:
+            windows.append(window_features(f3, f4))
         fine = fine[..., :h, :w].mul_(inv_t)
         coarse = self.net.branch(f3, f4, n, gen).mul_(inv_t)
         size = xp.shape[-2:]
@@ -239,7 +272,8 @@ class Segmenter:
 
 
 def _finish(
-    mp: np.ndarray, u: np.ndarray, ment: np.ndarray, sp: np.ndarray | None
+    mp: np.ndarray, u: np.ndarray, ment: np.ndarray, sp: np.ndarray | None,
+    ood: OODScore | None = None,
 ) -> Prediction:
     """Turn (blended) per-pixel moments into the public maps."""
     uncertainty = u.astype(np.float32, copy=False)
@@ -255,10 +289,12 @@ def _finish(
         entropy=ent,
         mutual_information=mi,
         sample_probs=sp,
+        ood=ood,
     )
 
 
-def build_segmenter(tensors: dict, card: dict) -> Segmenter:
+def build_segmenter(tensors: dict, card: dict, *, ood: FeatureGaussian | None = None,
+                    ood_problem: str | None = None) -> Segmenter:
     """A Segmenter from loaded tensors and their model card; clear errors on a mismatch."""
     config = NetConfig.from_dict(card.get("config") or {})
     if config.num_classes != NUM_CLASSES:
@@ -274,20 +310,35 @@ def build_segmenter(tensors: dict, card: dict) -> Segmenter:
     except RuntimeError as e:
         first = str(e).strip().splitlines()[0:3]
         raise SkyrouteError(f"weights do not fit the network: {' '.join(first)}") from None
-    return Segmenter(net, card)
+    return Segmenter(net, card, ood=ood, ood_problem=ood_problem)
 
 
 def load_segmenter(name: str | os.PathLike = "default") -> Segmenter:
     """Load a segmenter: a shipped name ("default") or a path to a `.safetensors` file.
 
     The checksum in the model card is verified before anything is read (never a pickle).
+    The out-of-domain statistics beside the weights (`NAME.ood.safetensors`) are loaded
+    too when they exist and were fitted to these weights; else `ood` is None and
+    `ood_problem` says why.
     """
-    from skyroute.io.weights import load_weights
+    from skyroute.io.weights import load_weights, resolve
+    from skyroute.perception.ood import load_gaussian, stats_path
 
     ref = str(name)
     if not ref.endswith(".safetensors") and os.sep not in ref and "/" not in ref:
         ref = ref if ref.startswith("segmenter-") else f"segmenter-{ref}"
     elif not ref.endswith(".safetensors"):
         raise SkyrouteError(f"weights path must end in .safetensors: {name}")
-    tensors, card = load_weights(Path(ref) if ref.endswith(".safetensors") else ref)
-    return build_segmenter(tensors, card)
+    target = Path(ref) if ref.endswith(".safetensors") else ref
+    tensors, card = load_weights(target)
+    stats = stats_path(resolve(target)[0])
+    ood, problem = None, None
+    if stats.is_file():
+        try:
+            ood = load_gaussian(stats, card.get("sha256"))
+        except SkyrouteError as e:
+            problem = str(e)
+    else:
+        problem = (f"no out-of-domain statistics for {Path(resolve(target)[0]).name} "
+                   f"(fit them with `skyroute train ood`)")
+    return build_segmenter(tensors, card, ood=ood, ood_problem=problem)

@@ -16,16 +16,22 @@ def register(cli) -> None:
     mk = ds_sub.add_parser("make", help="render scenes of seeds S..S+N-1 into a folder")
     mk.add_argument("--out", required=True, help="dataset folder to write")
     mk.add_argument("--count", type=int, required=True, help="number of scenes N")
-    mk.add_argument("--seed", type=int, required=True, help="first seed S")
+    mk.add_argument("--seed", type=int, required=True,
+                    help="first seed S (train 0-99999, validation 100000-199999, test "
+                         "200000-299999)")
     mk.add_argument("--size", type=int, default=512, help="image side in pixels (512)")
     mk.add_argument("--altitude", type=float, default=None, help="camera altitude, m (100)")
     mk.add_argument("--quiet", action="store_true", help="no progress bar")
     mk.set_defaults(handler=_dataset_make)
 
     rd = cli.sub.add_parser("render", help="figure of one scene: every view side by side")
-    rd.add_argument("--seed", type=int, required=True)
-    rd.add_argument("--out", required=True, help="PNG file to write")
-    rd.add_argument("--size", type=int, default=512)
+    rd.add_argument("--seed", type=int, required=True,
+                    help="scene seed (train 0-99999, validation 100000-199999, test "
+                         "200000-299999)")
+    rd.add_argument("--out", required=True,
+                    help="PNG file to write: the 5-panel figure, not a photo to plan on "
+                         "(examples/make_examples.py writes those)")
+    rd.add_argument("--size", type=int, default=512, help="image side in pixels (512)")
     rd.add_argument("--altitude", type=float, default=None, help="camera altitude, m (100)")
     rd.set_defaults(handler=_render)
 

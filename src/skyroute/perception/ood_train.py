@@ -1,0 +1,135 @@
+"""Fitting the out-of-domain statistics of a segmenter (`skyroute train ood`).
+
+Training windows come from the segmenter's own training distribution: synthetic scenes of
+the training seeds, rendered on the fly, plus any folders of photos it was trained on. The
+threshold is a quantile of the scores of validation photos only (validation seeds, plus
+any held-out photo folders); test seeds and the photos that measure the check are never
+used (docs/perception.md).
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from skyroute.errors import SkyrouteError
+from skyroute.perception.ood import (
+    QUANTILE,
+    SHRINK,
+    WINDOW_CELLS,
+    FeatureGaussian,
+    fit_gaussian,
+    pick_threshold,
+    save_gaussian,
+)
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff")
+
+
+def folder_images(folders: Sequence[str | Path]) -> list[Path]:
+    """Every image file in the folders (sorted; not recursive); a folder without any is an
+    error."""
+    out = []
+    for folder in folders:
+        p = Path(folder)
+        if not p.is_dir():
+            raise SkyrouteError(f"image folder not found: {p}")
+        files = sorted(f for f in p.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES)
+        if not files:
+            raise SkyrouteError(f"no images ({', '.join(IMAGE_SUFFIXES)}) in {p}")
+        out += files
+    return out
+
+
+def scene_images(seeds: Iterable[int], size: int) -> Iterable[np.ndarray]:
+    """Perspective photos of synthetic scenes, rendered one at a time."""
+    from skyroute.world import make_scene
+
+    for seed in seeds:
+        yield make_scene(int(seed), size).image
+
+
+def file_images(paths: Sequence[Path]) -> Iterable[np.ndarray]:
+    from skyroute.io.images import read_image
+
+    for p in paths:
+        yield read_image(p)
+
+
+def fit_ood(segmenter, *, train_seeds: Sequence[int], val_seeds: Sequence[int],
+            size: int = 512, train_folders: Sequence[str | Path] = (),
+            val_folders: Sequence[str | Path] = (), shrink: float = SHRINK,
+            quantile: float = QUANTILE, command: str | None = None,
+            progress: Callable[[str], None] | None = None) -> tuple[FeatureGaussian, dict]:
+    """Fit the statistics on training photos and pick the threshold on validation photos.
+
+    Returns the statistics and their model card (without the checksum, which saving adds).
+    """
+    from skyroute.world.seeds import TRAIN, VAL
+
+    say = progress or (lambda _m: None)
+    bad = [s for s in train_seeds if s not in TRAIN] + [s for s in val_seeds if s not in VAL]
+    if bad:
+        raise SkyrouteError(f"seeds must be training ({TRAIN.start}-{TRAIN.stop - 1}) and "
+                            f"validation ({VAL.start}-{VAL.stop - 1}) seeds; got {bad[:3]}")
+    if not train_seeds and not train_folders:
+        raise SkyrouteError("need training photos: --train-scenes > 0 or --train-images")
+    if not val_seeds and not val_folders:
+        raise SkyrouteError("need validation photos: --val-scenes > 0 or --val-images")
+    train_files, val_files = folder_images(train_folders), folder_images(val_folders)
+    t0 = time.perf_counter()
+    vectors = []
+    photos = itertools.chain(scene_images(train_seeds, size), file_images(train_files))
+    for i, image in enumerate(photos):
+        vectors.append(segmenter.features(image))
+        if (i + 1) % 20 == 0:
+            say(f"training features: {i + 1} photos")
+    x = np.concatenate(vectors)
+    mean, precision = fit_gaussian(x, shrink)
+    stats = FeatureGaussian(mean=mean, precision=precision, threshold=np.inf)
+    say(f"fitted on {len(x)} windows of {len(vectors)} photos; scoring validation photos")
+    scores = np.array([stats.score(segmenter.features(im)).score for im in
+                       itertools.chain(scene_images(val_seeds, size), file_images(val_files))])
+    threshold = pick_threshold(scores, quantile)
+    card = {
+        "name": "segmenter-ood",
+        "kind": "ood-statistics",
+        "description": "Gaussian of the segmenter's trunk features (f4 and f3 averaged over "
+                       f"{16 * WINDOW_CELLS} px windows) on its training photos; a photo's "
+                       "out-of-domain score is the mean Mahalanobis distance / sqrt(D) of its "
+                       "windows, held to a threshold chosen on validation photos",
+        "segmenter": segmenter.card.get("name"),
+        "segmenter_sha256": segmenter.card.get("sha256"),
+        "window_px": 16 * WINDOW_CELLS,
+        "dims": int(x.shape[1]),
+        "shrink": shrink,
+        "quantile": quantile,
+        "threshold": threshold,
+        "train": {"synthetic_seeds": _span(train_seeds), "size": size,
+                  "folders": [str(f) for f in train_folders], "photos": len(vectors),
+                  "windows": int(len(x))},
+        "threshold_data": {"synthetic_seeds": _span(val_seeds), "size": size,
+                           "folders": [str(f) for f in val_folders],
+                           "photos": int(len(scores))},
+        "val_scores": {"min": float(scores.min()), "median": float(np.median(scores)),
+                       "max": float(scores.max())},
+        "minutes": round((time.perf_counter() - t0) / 60, 2),
+        "command": command,
+    }
+    return FeatureGaussian(mean=mean, precision=precision, threshold=threshold, card=card), card
+
+
+def save_ood(stats: FeatureGaussian, path: str | Path) -> Path:
+    """Write fitted statistics and their card (see `ood.save_gaussian`)."""
+    return save_gaussian(path, stats.mean, stats.precision, stats.card)
+
+
+def _span(seeds: Sequence[int]) -> dict | None:
+    seeds = list(seeds)
+    if not seeds:
+        return None
+    return {"count": len(seeds), "min": int(min(seeds)), "max": int(max(seeds))}

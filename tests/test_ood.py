@@ -1,0 +1,189 @@
+"""The out-of-domain check: the feature Gaussian, the sanity checks, the files, and how a
+segmenter and the pipeline carry the score (skyroute.perception.ood)."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from skyroute.classes import NAMES, colorize, id_of
+from skyroute.errors import SkyrouteError
+from skyroute.io.weights import resolve, save_weights
+from skyroute.perception import Segmenter, load_segmenter
+from skyroute.perception.network import NetConfig, SegNet
+from skyroute.perception.ood import (
+    MAX_MASK_FRACTION,
+    WINDOW_CELLS,
+    FeatureGaussian,
+    OODScore,
+    check_domain,
+    fit_gaussian,
+    load_gaussian,
+    pick_threshold,
+    save_gaussian,
+    stats_path,
+    window_features,
+)
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+TINY = NetConfig(widths=(4, 4, 8, 8, 8), branch_width=4, dropout=0.3)
+
+
+def test_fitted_gaussian_scores_its_own_data_near_one_and_outliers_far():
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(6, 6))
+    cov = a @ a.T + np.eye(6)
+    x = rng.multivariate_normal(np.arange(6.0), cov, size=4000)
+    mean, precision = fit_gaussian(x, shrink=1e-3)
+    np.testing.assert_allclose(mean, np.arange(6.0), atol=0.15)
+    np.testing.assert_allclose(np.linalg.inv(precision), cov, rtol=0.15, atol=0.3)
+    g = FeatureGaussian(mean, precision, threshold=1.5)
+    d = g.distances(rng.multivariate_normal(np.arange(6.0), cov, size=2000))
+    assert 0.9 < float(np.mean(d ** 2)) < 1.1  # E[d²/D] = 1 for the fitted distribution
+    far = g.score((np.arange(6.0) + 10 * np.sqrt(np.diag(cov)))[None])
+    assert far.score > 5 and not far.in_domain and far.windows == 1
+    assert g.score(np.arange(6.0)[None]).in_domain
+
+
+def test_shrinkage_keeps_few_samples_invertible():
+    x = np.random.default_rng(1).normal(size=(5, 20))  # fewer samples than dimensions
+    _, precision = fit_gaussian(x, shrink=0.1)
+    assert np.isfinite(precision).all()
+    with pytest.raises(SkyrouteError, match="shrink"):
+        fit_gaussian(x, shrink=0.0)
+    with pytest.raises(SkyrouteError, match="at least 2"):
+        fit_gaussian(x[:1])
+    with pytest.raises(SkyrouteError, match=r"\(N, 20\)"):
+        FeatureGaussian(np.zeros(20), np.eye(20), 1.0).distances(np.zeros((3, 5)))
+
+
+def test_threshold_is_the_validation_quantile():
+    scores = np.arange(1, 101, dtype=float)
+    assert pick_threshold(scores, 0.9) == pytest.approx(np.quantile(scores, 0.9))
+    with pytest.raises(SkyrouteError):
+        pick_threshold(np.array([1.0, np.nan]))
+
+
+def test_windows_average_the_features_over_128_px():
+    w = WINDOW_CELLS
+    f4 = torch.arange(2 * 3 * w * 2 * w, dtype=torch.float32).reshape(1, 2, 3 * w, 2 * w)
+    f3 = torch.ones(1, 5, 6 * w, 4 * w)
+    v = window_features(f3, f4)
+    assert v.shape == (6, 7)  # 3 x 2 windows, 2 + 5 channels
+    np.testing.assert_allclose(v[1, :2].numpy(), f4[0, :, :w, w:].mean((1, 2)).numpy())
+    np.testing.assert_allclose(v[:, 2:].numpy(), 1.0)
+    # a partial window at the edge still gives one vector
+    assert window_features(f3[..., :20, :20], f4[..., :10, :10]).shape == (4, 7)
+
+
+def test_sanity_checks_and_their_reasons():
+    labels = np.full((20, 20), id_of("road"), np.uint8)
+    ok = check_domain(OODScore(0.3, 0.5, 4), labels, np.zeros((20, 20), bool))
+    assert ok.in_domain is True and ok.reasons == () and ok.warning() is None
+    unknown = check_domain(None, labels, None)
+    assert unknown.in_domain is None and unknown.score is None
+    far = check_domain(OODScore(0.9, 0.5, 4), labels, None)
+    assert far.in_domain is False and "0.900 > threshold 0.500" in far.reasons[0]
+    mask = np.zeros((20, 20), bool)
+    mask[: int(20 * (MAX_MASK_FRACTION + 0.1))] = True
+    masked = check_domain(None, labels, mask, what_mask="hidden-ground estimate")
+    assert masked.in_domain is False and "hidden-ground estimate covers" in masked.reasons[0]
+    no_road = check_domain(OODScore(0.3, 0.5, 4),
+                           np.full((20, 20), id_of("building"), np.uint8), None)
+    assert no_road.in_domain is False and "predicted road" in no_road.reasons[0]
+    text = no_road.warning()
+    assert "unlike anything the models were trained on" in text and "--resolution" in text
+    assert "\n" not in text
+    assert no_road.to_dict()["in_domain"] is False
+
+
+def _tiny(path, seed=0) -> tuple[Segmenter, str]:
+    with torch.random.fork_rng():
+        torch.manual_seed(seed)
+        net = SegNet(TINY)
+        with torch.no_grad():
+            for _ in range(2):
+                net(torch.rand(2, 3, 32, 32) * 2 - 1, generator=torch.Generator())
+    card = {"config": TINY.to_dict(), "classes": list(NAMES), "name": "tiny"}
+    save_weights(net.state_dict(), path, card)
+    seg = load_segmenter(path)
+    return seg, seg.card["sha256"]
+
+
+def test_statistics_load_with_their_segmenter_and_score_every_prediction(tmp_path):
+    weights = tmp_path / "seg.safetensors"
+    seg, sha = _tiny(weights)
+    assert seg.ood is None and "no out-of-domain statistics" in seg.ood_problem
+    rng = np.random.default_rng(0)
+    images = [rng.integers(0, 256, (64, 96, 3), dtype=np.uint8) for _ in range(3)]
+    x = np.concatenate([seg.features(im) for im in images])
+    assert x.shape == (3 * 1 * 1, 8 + 8)  # a 64x96 photo is one (partial) 128 px window
+    mean, precision = fit_gaussian(x, shrink=0.5)
+    save_gaussian(stats_path(weights), mean, precision,
+                  {"threshold": 2.0, "segmenter_sha256": sha})
+    seg = load_segmenter(weights)
+    assert seg.ood is not None and seg.ood_problem is None
+    pred = seg.predict(images[0], samples=2, seed=0)
+    # the score comes from the same features, computed during the prediction
+    expect = seg.ood.score(seg.features(images[0]))
+    assert pred.ood.score == pytest.approx(expect.score, rel=1e-5)
+    assert pred.ood.threshold == 2.0
+    # large images are tiled: the windows of every tile are scored
+    big = Segmenter(seg.net, seg.card, tile=64, overlap=16, ood=seg.ood)
+    assert big.predict(rng.integers(0, 256, (70, 140, 3), dtype=np.uint8), samples=1,
+                       seed=0).ood.windows == 2 * 3
+
+
+def test_statistics_of_another_segmenter_are_refused(tmp_path):
+    weights = tmp_path / "seg.safetensors"
+    _tiny(weights)
+    save_gaussian(stats_path(weights), np.zeros(16), np.eye(16),
+                  {"threshold": 1.0, "segmenter_sha256": "f" * 64})
+    seg = load_segmenter(weights)
+    assert seg.ood is None and "fitted to another segmenter" in seg.ood_problem
+    save_gaussian(tmp_path / "x.ood.safetensors", np.zeros(4), np.eye(4), {})  # no threshold
+    with pytest.raises(SkyrouteError, match="incomplete"):
+        load_gaussian(tmp_path / "x.ood.safetensors")
+
+
+def test_shipped_statistics_belong_to_the_shipped_segmenter():
+    weights, _ = resolve("segmenter-default")
+    card = json.loads(stats_path(weights).with_suffix(".json").read_text())
+    seg_card = json.loads(weights.with_suffix(".json").read_text())
+    assert card["segmenter_sha256"] == seg_card["sha256"], \
+        "segmenter changed: refit with `skyroute train ood`"
+    assert card["command"].startswith("skyroute train ood")
+    assert card["train"]["synthetic_seeds"]["max"] < 100_000  # training seeds only
+    assert 100_000 <= card["threshold_data"]["synthetic_seeds"]["min"]
+    assert card["threshold_data"]["synthetic_seeds"]["max"] < 200_000  # validation only
+    seg = load_segmenter("default")
+    assert seg.ood is not None and seg.ood.threshold == card["threshold"]
+
+
+def test_shipped_check_passes_a_test_scene_and_flags_a_chart():
+    from skyroute.perception.ood_evaluate import chart
+    from skyroute.world import make_scene
+
+    seg = load_segmenter("default")
+    scene = make_scene(200_011, 256)
+    assert seg.predict(scene.image, samples=1, seed=0).ood.in_domain
+    assert not seg.predict(chart("bars"), samples=1, seed=0).ood.in_domain
+
+
+def test_pipeline_carries_the_check(monkeypatch):
+    import skyroute.pipeline as pipeline
+    from test_pipeline_fakes import FakeSegmenter, loop_city
+
+    lab, img = loop_city()
+    seg = FakeSegmenter()
+    models = pipeline.Models(segmenter=seg, amodal=seg)
+    seen = pipeline.perceive(img, perception="raw", samples=2, models=models)
+    assert seen.ood.in_domain is None and seen.ood.score is None  # the fake has no features
+    r = pipeline.route_on(seen, (12, 30), (52, 52))
+    assert r.ood is seen.ood
+    walls = colorize(np.full_like(lab, id_of("building")))
+    walls[12, 30:53] = colorize(np.array([[id_of("road")]]))[0, 0]
+    seen = pipeline.perceive(walls, perception="raw", samples=2, models=models)
+    assert seen.ood.in_domain is False and "predicted road" in seen.ood.reasons[0]
