@@ -13,6 +13,7 @@ from skyroute.io.weights import resolve, save_weights
 from skyroute.perception import Segmenter, load_segmenter
 from skyroute.perception.network import NetConfig, SegNet
 from skyroute.perception.ood import (
+    MAX_HIDDEN_FRACTION,
     MAX_MASK_FRACTION,
     WINDOW_CELLS,
     FeatureGaussian,
@@ -21,6 +22,7 @@ from skyroute.perception.ood import (
     fit_gaussian,
     load_gaussian,
     pick_threshold,
+    pick_thresholds,
     save_gaussian,
     stats_path,
     window_features,
@@ -39,7 +41,7 @@ def test_fitted_gaussian_scores_its_own_data_near_one_and_outliers_far():
     mean, precision = fit_gaussian(x, shrink=1e-3)
     np.testing.assert_allclose(mean, np.arange(6.0), atol=0.15)
     np.testing.assert_allclose(np.linalg.inv(precision), cov, rtol=0.15, atol=0.3)
-    g = FeatureGaussian(mean, precision, threshold=1.5)
+    g = FeatureGaussian(mean, precision, ((1, 1.5),))
     d = g.distances(rng.multivariate_normal(np.arange(6.0), cov, size=2000))
     assert 0.9 < float(np.mean(d ** 2)) < 1.1  # E[d²/D] = 1 for the fitted distribution
     far = g.score((np.arange(6.0) + 10 * np.sqrt(np.diag(cov)))[None])
@@ -56,7 +58,7 @@ def test_shrinkage_keeps_few_samples_invertible():
     with pytest.raises(SkyrouteError, match="at least 2"):
         fit_gaussian(x[:1])
     with pytest.raises(SkyrouteError, match=r"\(N, 20\)"):
-        FeatureGaussian(np.zeros(20), np.eye(20), 1.0).distances(np.zeros((3, 5)))
+        FeatureGaussian(np.zeros(20), np.eye(20), ((1, 1.0),)).distances(np.zeros((3, 5)))
 
 
 def test_threshold_is_the_validation_quantile():
@@ -64,6 +66,22 @@ def test_threshold_is_the_validation_quantile():
     assert pick_threshold(scores, 0.9) == pytest.approx(np.quantile(scores, 0.9))
     with pytest.raises(SkyrouteError):
         pick_threshold(np.array([1.0, np.nan]))
+
+
+def test_small_photos_get_their_own_more_lenient_threshold():
+    rng = np.random.default_rng(0)
+    windows = np.repeat([1, 4, 16], 200)
+    noise = rng.normal(size=600) / np.sqrt(windows)  # the mean of fewer windows is noisier
+    table = pick_thresholds(1.0 + 0.1 * noise, windows, 0.99)
+    assert [k for k, _ in table] == [1, 4, 16]
+    t1, t4, t16 = (t for _, t in table)
+    assert t1 > t4 > t16 > 1.0
+    g = FeatureGaussian(np.zeros(2), np.eye(2), table)
+    assert g.threshold == t16 and g.threshold_for(9) == t4 and g.threshold_for(40) == t16
+    assert g.score(np.zeros((2, 2))).threshold == t1  # 2 windows: held to the 1-window one
+    # never stricter for fewer windows, even when the data say so by chance
+    flat = pick_thresholds(np.array([1.0, 1.0, 2.0, 2.0]), np.array([1, 1, 4, 4]), 0.5)
+    assert flat == ((1, 2.0), (4, 2.0))
 
 
 def test_windows_average_the_features_over_128_px():
@@ -90,9 +108,15 @@ def test_sanity_checks_and_their_reasons():
     mask[: int(20 * (MAX_MASK_FRACTION + 0.1))] = True
     masked = check_domain(None, labels, mask, what_mask="hidden-ground estimate")
     assert masked.in_domain is False and "hidden-ground estimate covers" in masked.reasons[0]
-    no_road = check_domain(OODScore(0.3, 0.5, 4),
-                           np.full((20, 20), id_of("building"), np.uint8), None)
+    mask[:] = False
+    mask[:12] = True  # 60 %: usual for an inpainting mask, not for a hidden-ground estimate
+    assert check_domain(None, labels, mask).in_domain is None
+    assert check_domain(None, labels, mask, max_mask=MAX_HIDDEN_FRACTION).in_domain is False
+    walls = np.full((512, 512), id_of("building"), np.uint8)
+    no_road = check_domain(OODScore(0.3, 0.5, 4), walls, None)
     assert no_road.in_domain is False and "predicted road" in no_road.reasons[0]
+    # a small view may hold no road at all: not a reason on its own
+    assert check_domain(OODScore(0.3, 0.5, 4), walls[:256], None).in_domain is True
     text = no_road.warning()
     assert "unlike anything the models were trained on" in text and "--resolution" in text
     assert "\n" not in text
@@ -183,7 +207,48 @@ def test_pipeline_carries_the_check(monkeypatch):
     assert seen.ood.in_domain is None and seen.ood.score is None  # the fake has no features
     r = pipeline.route_on(seen, (12, 30), (52, 52))
     assert r.ood is seen.ood
-    walls = colorize(np.full_like(lab, id_of("building")))
+    walls = colorize(np.full((512, 512), id_of("building"), np.uint8))
     walls[12, 30:53] = colorize(np.array([[id_of("road")]]))[0, 0]
     seen = pipeline.perceive(walls, perception="raw", samples=2, models=models)
     assert seen.ood.in_domain is False and "predicted road" in seen.ood.reasons[0]
+
+
+class ScoringFake:
+    """The contract-keeping fake, with a 'feature' (the mean colour) and statistics, so that
+    its score tells which image it was computed on."""
+
+    def __init__(self):
+        from test_pipeline_fakes import FakeSegmenter
+
+        self.inner = FakeSegmenter()
+        self.card = self.inner.card
+        self.ood = FeatureGaussian(np.zeros(3), np.eye(3) * 3.0, ((1, 1e9),))
+
+    def features(self, image):
+        return np.asarray(image, np.float64).reshape(-1, 3).mean(0, keepdims=True)
+
+    def predict(self, image, samples=20, seed=None, keep_samples=False):
+        from dataclasses import replace
+
+        pred = self.inner.predict(image, samples, seed, keep_samples)
+        return replace(pred, ood=self.ood.score(self.features(image)))
+
+
+def test_the_photo_itself_is_scored_in_every_mode():
+    import skyroute.pipeline as pipeline
+    from test_pipeline_fakes import loop_city
+
+    _, img = loop_city()
+    seg = ScoringFake()
+    photo = seg.ood.score(seg.features(img)).score
+    models = pipeline.Models(segmenter=seg, amodal=seg)
+    hand = np.zeros(img.shape[:2], bool)
+    hand[10:15, 38:45] = True
+    for kw in ({"perception": "raw"}, {"perception": "amodal"},
+               {"perception": "inpaint", "inpainter": "mean", "masker": "auto-trees"},
+               {"perception": "inpaint", "inpainter": "mean", "masker": hand}):
+        seen = pipeline.perceive(img, samples=2, models=models, **kw)
+        assert seen.ood.score == pytest.approx(photo), kw  # not the inpainted image's
+        assert seen.ood.in_domain is True
+    filled = seg.ood.score(seg.features(seen.inpainted)).score  # the hand-drawn mask's fill
+    assert filled != pytest.approx(photo, rel=1e-3)

@@ -264,6 +264,9 @@ class _Stage:
     kernel: int | None
     say: Progress
     timings: dict[str, float]
+    #: the segmenter's out-of-domain score of the photo itself, set by a mode that
+    #: segments the photo as it is (else `perceive` scores it apart)
+    photo_ood: Any = None
 
     def timed(self, name: str, fn: Callable[[], Any]) -> Any:
         t = time.perf_counter()
@@ -298,6 +301,7 @@ def _perceive_amodal(st: _Stage) -> tuple:
         st.image, samples=st.samples, seed=st.seed, keep_samples=st.keep_samples))
     visible = st.timed("segment_visible", lambda: st.models.segmenter.predict(
         st.image, samples=min(st.samples, MASK_SAMPLES), seed=st.seed))
+    st.photo_ood = visible.ood
     return pred.labels != visible.labels, st.image, pred, visible, "none"
 
 
@@ -311,6 +315,7 @@ def _perceive_inpaint(st: _Stage) -> tuple:
         st.say("segmenting for the mask")
         pre = st.timed("segment_for_mask", lambda: seg.predict(
             st.image, samples=min(st.samples, MASK_SAMPLES), seed=st.seed))
+        st.photo_ood = pre.ood
         mask = st.timed("mask", lambda: auto_mask(
             pre.mean_probs, kernel=st.kernel, camera=st.camera,
             trees="trees" in st.masker, vehicles="vehicles" in st.masker))
@@ -329,7 +334,9 @@ def _perceive_inpaint(st: _Stage) -> tuple:
 @register_perception("raw", ("segmenter",))
 def _perceive_raw(st: _Stage) -> tuple:
     """The paper's baseline: segment the photo as it is."""
-    return np.zeros(st.image.shape[:2], bool), st.image, _segment(st, st.image), None, "none"
+    pred = _segment(st, st.image)
+    st.photo_ood = pred.ood
+    return np.zeros(st.image.shape[:2], bool), st.image, pred, None, "none"
 
 
 def _segment(st: _Stage, image: np.ndarray):
@@ -417,19 +424,24 @@ def perceive(
                       masker=masker_name, inpainter=inpainter, samples=int(samples),
                       seed=int(seed), timings=timings, models=models.cards(),
                       perception=mode, visible=visible,
-                      ood=_domain_check(mode, mask, prediction, visible))
+                      ood=_domain_check(stage, mode, mask, prediction))
 
 
-def _domain_check(mode: str, mask: np.ndarray, prediction: Any, visible: Any):
-    """The out-of-domain check: the feature score of the segmenter that saw the photo (the
-    visible labels' beside the amodal network, else the prediction's) and the sanity checks
-    on the mask and the labels planned on."""
-    from skyroute.perception.ood import check_domain
+def _domain_check(st: _Stage, mode: str, mask: np.ndarray, prediction: Any):
+    """The out-of-domain check: the segmenter's feature score of the photo as it is (from
+    the mode's own pass over it, else from one trunk pass here) and the sanity checks on
+    the mask and the labels planned on."""
+    from skyroute.perception import ood
 
-    score = getattr(visible, "ood", None) or getattr(prediction, "ood", None)
-    what = "hidden-ground estimate" if mode == "amodal" else "inpainting mask"
-    return check_domain(score, prediction.labels, mask if mode != "raw" else None,
-                        what_mask=what)
+    score, seg = st.photo_ood, st.models.segmenter
+    if score is None and getattr(seg, "ood", None) is not None:
+        score = st.timed("ood", lambda: seg.ood.score(seg.features(st.image)))
+    if mode == "amodal":
+        return ood.check_domain(score, prediction.labels, mask, what_mask="hidden-ground "
+                                "estimate", max_mask=ood.MAX_HIDDEN_FRACTION)
+    if mode == "inpaint" and isinstance(st.masker, str):
+        return ood.check_domain(score, prediction.labels, mask, what_mask="inpainting mask")
+    return ood.check_domain(score, prediction.labels, None)  # raw, or a hand-drawn mask
 
 
 def risk_cost(perception: Perception, lam: float, risk: str = "mean-var",

@@ -10,7 +10,8 @@ How. The trunk's 1/8 and 1/16 features (`SegNet.trunk`: f3, f4) are averaged ove
 (mean and a covariance shrunk towards its average variance) is fitted to the windows of
 training images (`fit_gaussian`); a photo's score is the mean over its windows of the
 Mahalanobis distance, divided by √D so that it stays near 1 whatever the width. The
-threshold is a high quantile of the scores of validation photos. Windows of 128 px, not
+threshold is a high quantile of the scores of validation photos, one per photo size: a
+small photo has few windows and so a noisier mean (`pick_thresholds`). Windows of 128 px, not
 single positions: one position of a city (a patch of roof, of tree) looks like a patch of
 anything, while the mix inside 128 px (a road beside roofs and trees) is what only aerial
 photos share; measured in docs/perception.md.
@@ -36,12 +37,18 @@ WINDOW_CELLS = 8
 SHRINK = 0.1
 #: The threshold is this quantile of the validation photos' scores.
 QUANTILE = 0.99
-#: Sanity checks (the share of the image): a hidden-ground estimate or inpainting mask over
-#: more than this, or less than `MIN_NAVIGABLE_FRACTION` predicted road, marks the photo as
-#: out of domain. On 100 synthetic validation scenes the mask covered at most 27 % and road
-#: at least 4 % (docs/perception.md).
-MAX_MASK_FRACTION = 0.5
+#: Sanity checks (shares of the image): a hidden-ground estimate (amodal perception) over
+#: `MAX_HIDDEN_FRACTION`, an automated inpainting mask over `MAX_MASK_FRACTION`, or, in a
+#: photo of at least `ROAD_CHECK_PIXELS`, less than `MIN_NAVIGABLE_FRACTION` predicted road
+#: marks the photo as out of domain. On 40 synthetic validation scenes (seeds
+#: 100000-100039) at 512² the hidden-ground estimate covered at most 25 %, the inpainting
+#: mask at most 57 % (it dilates buildings by up to 151 px) and road at least 10 %; at 256²
+#: one scene in 40, at 128² six, showed under 1 % road (a 32-64 m view may hold none), so
+#: smaller photos skip that check (docs/perception.md).
+MAX_HIDDEN_FRACTION = 0.5
+MAX_MASK_FRACTION = 0.85
 MIN_NAVIGABLE_FRACTION = 0.01
+ROAD_CHECK_PIXELS = 512 * 512
 
 
 def window_features(f3, f4):
@@ -98,12 +105,25 @@ class OODScore:
 
 @dataclass(frozen=True, eq=False)
 class FeatureGaussian:
-    """The fitted statistics of a segmenter's training windows, and the threshold."""
+    """The fitted statistics of a segmenter's training windows, and the thresholds.
+
+    `thresholds` holds `(windows, threshold)` pairs, fewest windows first: a photo with n
+    windows is held to the threshold of the largest count <= n (the first one below it).
+    """
 
     mean: np.ndarray
     precision: np.ndarray
-    threshold: float
+    thresholds: tuple[tuple[int, float], ...]
     card: dict = field(default_factory=dict)
+
+    @property
+    def threshold(self) -> float:
+        """The threshold of large photos (the most windows)."""
+        return self.thresholds[-1][1]
+
+    def threshold_for(self, windows: int) -> float:
+        fit = [t for n, t in self.thresholds if n <= windows]
+        return fit[-1] if fit else self.thresholds[0][1]
 
     def distances(self, vectors: np.ndarray) -> np.ndarray:
         """Mahalanobis distance / √D of each `(N, D)` window vector."""
@@ -120,7 +140,7 @@ class FeatureGaussian:
         d = self.distances(vectors)
         if d.size == 0:
             raise SkyrouteError("no feature windows to score")
-        return OODScore(score=float(d.mean()), threshold=float(self.threshold),
+        return OODScore(score=float(d.mean()), threshold=float(self.threshold_for(d.size)),
                         windows=int(d.size))
 
 
@@ -130,6 +150,19 @@ def pick_threshold(scores: np.ndarray, quantile: float = QUANTILE) -> float:
     if s.size == 0 or not np.isfinite(s).all():
         raise SkyrouteError("need finite validation scores to pick a threshold")
     return float(np.quantile(s, quantile))
+
+
+def pick_thresholds(scores: np.ndarray, windows: np.ndarray, quantile: float = QUANTILE
+                    ) -> tuple[tuple[int, float], ...]:
+    """One threshold per window count of the validation photos (`pick_threshold` of the
+    photos with that many windows), never lower for fewer windows than for more."""
+    s, n = np.asarray(scores, dtype=np.float64), np.asarray(windows)
+    if s.shape != n.shape:
+        raise SkyrouteError("need one window count per validation score")
+    keys = sorted({int(k) for k in n})
+    raw = [pick_threshold(s[n == k], quantile) for k in keys]
+    steady = np.maximum.accumulate(raw[::-1])[::-1]  # fewer windows: at least as lenient
+    return tuple((k, float(t)) for k, t in zip(keys, steady, strict=True))
 
 
 # --------------------------------------------------------------------------- the check
@@ -176,7 +209,8 @@ class DomainCheck:
 
 
 def check_domain(score: OODScore | None, labels: np.ndarray, mask: np.ndarray | None,
-                 *, what_mask: str = "mask") -> DomainCheck:
+                 *, what_mask: str = "mask", max_mask: float = MAX_MASK_FRACTION
+                 ) -> DomainCheck:
     """The feature score plus the sanity checks on one perception.
 
     Parameters
@@ -185,6 +219,8 @@ def check_domain(score: OODScore | None, labels: np.ndarray, mask: np.ndarray | 
     labels : (H, W) predicted class ids of the ground the route is planned on.
     mask : (H, W) bool, the inpainting mask or hidden-ground estimate (None: no mask).
     what_mask : how to name the mask in a reason.
+    max_mask : the largest share of the image the mask may cover in a photo like the
+        training ones.
     """
     from skyroute.classes import navigable
 
@@ -193,9 +229,9 @@ def check_domain(score: OODScore | None, labels: np.ndarray, mask: np.ndarray | 
     reasons = []
     if score is not None and not score.in_domain:
         reasons.append(f"out-of-domain score {score.score:.3f} > threshold {score.threshold:.3f}")
-    if masked > MAX_MASK_FRACTION:
+    if masked > max_mask:
         reasons.append(f"the {what_mask} covers {100 * masked:.0f}% of the image")
-    if nav < MIN_NAVIGABLE_FRACTION:
+    if nav < MIN_NAVIGABLE_FRACTION and np.size(labels) >= ROAD_CHECK_PIXELS:
         reasons.append(f"only {100 * nav:.1f}% of the image is predicted road")
     if reasons:
         in_domain: bool | None = False
@@ -237,15 +273,17 @@ def load_gaussian(path: str | os.PathLike, segmenter_sha256: str | None = None
     try:
         mean = tensors["mean"].double().numpy()
         precision = tensors["precision"].double().numpy()
-        threshold = float(card["threshold"])
-    except (KeyError, TypeError, ValueError) as e:
+        table = card.get("thresholds_by_windows") or {"1": card["threshold"]}
+        thresholds = tuple(sorted((int(k), float(v)) for k, v in table.items()))
+    except (KeyError, TypeError, ValueError, AttributeError) as e:
         raise SkyrouteError(f"out-of-domain statistics {path} are incomplete: {e}") from None
-    if mean.ndim != 1 or precision.shape != (mean.size, mean.size) or not np.isfinite(threshold):
-        raise SkyrouteError(f"out-of-domain statistics {path} have bad shapes")
+    if mean.ndim != 1 or precision.shape != (mean.size, mean.size) or not thresholds \
+            or not all(np.isfinite(t) for _, t in thresholds):
+        raise SkyrouteError(f"out-of-domain statistics {path} have bad shapes or thresholds")
     fitted_to = card.get("segmenter_sha256")
     if segmenter_sha256 is not None and fitted_to != segmenter_sha256:
         raise SkyrouteError(
             f"out-of-domain statistics {Path(path).name} were fitted to another segmenter "
             f"({str(fitted_to)[:12]}…, this one is {segmenter_sha256[:12]}…); "
             "refit them with `skyroute train ood`")
-    return FeatureGaussian(mean=mean, precision=precision, threshold=threshold, card=card)
+    return FeatureGaussian(mean=mean, precision=precision, thresholds=thresholds, card=card)

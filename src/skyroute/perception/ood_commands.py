@@ -23,7 +23,11 @@ def register(cli) -> None:
     t.add_argument("--val-scenes", default="100", metavar="N",
                    help="synthetic validation scenes for the threshold, seeds "
                         "100000..100000+N-1 (100)")
-    t.add_argument("--size", default="512", metavar="PX", help="scene side in pixels (512)")
+    t.add_argument("--size", default="512", metavar="PX",
+                   help="side of the training scenes in pixels (512)")
+    t.add_argument("--val-sizes", default="128,256,512", metavar="PX,…",
+                   help="sides of the validation scenes; one threshold each, since small "
+                        "photos score noisier (128,256,512)")
     t.add_argument("--train-images", nargs="*", default=[], metavar="DIR",
                    help="folders of photos the segmenter was trained on (none)")
     t.add_argument("--val-images", nargs="*", default=[], metavar="DIR",
@@ -43,8 +47,8 @@ def register(cli) -> None:
                     "navigability errors on the real photos.")
     e.add_argument("--test-scenes", default="40", metavar="N",
                    help="synthetic test scenes, seeds 200000..200000+N-1 (40)")
-    e.add_argument("--sizes", default="512,256", metavar="PX,…",
-                   help="scene sides to render the test scenes at (512,256)")
+    e.add_argument("--sizes", default="512,256,128", metavar="PX,…",
+                   help="scene sides to render the test scenes at (512,256,128)")
     e.add_argument("--real", default=None, metavar="DIR",
                    help="a folder in the Dubai layout (tileN/images, tileN/masks), e.g. "
                         "../shared/realdata/dubai (default: none)")
@@ -78,6 +82,9 @@ def _train(args: argparse.Namespace) -> int:
     n_val = parse_number(args.val_scenes, "--val-scenes", integer=True, minimum=0)
     size = parse_number(args.size, "--size", integer=True, minimum=64, maximum=2048)
     threads = parse_number(args.threads, "--threads", integer=True, minimum=1)
+    val_sizes = _ints(args.val_sizes, "--val-sizes")
+    if not val_sizes or min(val_sizes) < 64:
+        raise SkyrouteError(f"--val-sizes must be sides >= 64, got {args.val_sizes!r}")
     if args.out is not None and not str(args.out).endswith(".ood.safetensors"):
         raise SkyrouteError(f"--out must end in .ood.safetensors, got {args.out}")
     import torch
@@ -94,7 +101,8 @@ def _train(args: argparse.Namespace) -> int:
         name = name if name.startswith("segmenter-") else f"segmenter-{name}"
     out = args.out or stats_path(resolve(name)[0])
     stats, _ = fit_ood(seg, train_seeds=range(n_train), val_seeds=range(100_000, 100_000 + n_val),
-                       size=size, train_folders=args.train_images, val_folders=args.val_images,
+                       size=size, val_sizes=val_sizes, train_folders=args.train_images,
+                       val_folders=args.val_images,
                        command="skyroute " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
                        progress=_say(args.quiet))
     path = save_ood(stats, out)

@@ -25,7 +25,13 @@ SKIMAGE_SAMPLES = (
     "immunohistochemistry", "logo", "microaneurysms", "moon", "page", "retina", "rocket",
     "shepp_logan_phantom", "text",
 )
-CHARTS = ("line", "bars", "scatter", "pie", "histogram", "heatmap", "text", "table")
+#: Bundled too, but not looked at while the check was designed (`SKIMAGE_SAMPLES` were:
+#: they compared window sizes and layers, docs/perception.md), like every chart.
+SKIMAGE_UNSEEN = ("motorcycle left", "motorcycle right", "binary blobs", "faces")
+CHARTS = ("line", "bars", "scatter", "pie", "histogram", "heatmap", "text", "table",
+          "contour", "boxplot", "area", "polar")
+GROUP_SEEN = "not aerial: scikit-image samples (seen in design)"
+GROUP_UNSEEN = "not aerial: unseen (more scikit-image, charts)"
 #: Colours of the Dubai masks (shared/realdata/dubai/README.md): road, and what to ignore.
 DUBAI_ROAD = (110, 193, 228)
 DUBAI_IGNORE = ((155, 155, 155), (0, 0, 0))
@@ -47,15 +53,24 @@ def as_uint8_rgb(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(a[:, :, :3])
 
 
-def skimage_samples() -> Iterable[tuple[str, np.ndarray]]:
-    """`(name, image)` for `SKIMAGE_SAMPLES` (needs scikit-image, the `test` extra)."""
+def skimage_samples() -> Iterable[tuple[str, str, np.ndarray]]:
+    """`(group, name, image)` for `SKIMAGE_SAMPLES` and `SKIMAGE_UNSEEN` (needs
+    scikit-image, the `test` extra)."""
     try:
         import skimage.data as data
     except ImportError:
         raise SkyrouteError("evaluate ood needs scikit-image for its sample photos: "
                             "pip install 'skyroute[test]'") from None
     for name in SKIMAGE_SAMPLES:
-        yield f"skimage {name}", as_uint8_rgb(getattr(data, name)())
+        yield GROUP_SEEN, f"skimage {name}", as_uint8_rgb(getattr(data, name)())
+    left, right, _ = data.stereo_motorcycle()
+    faces = data.lfw_subset()[:16]  # 25x25 faces, tiled 4x4 and enlarged to 400x400
+    mosaic = np.concatenate([np.concatenate(list(faces[i:i + 4]), axis=1)
+                             for i in range(0, 16, 4)], axis=0)
+    mosaic = np.kron(mosaic, np.ones((4, 4)))
+    for name, image in zip(SKIMAGE_UNSEEN, (left, right, data.binary_blobs(rng=0), mosaic),
+                           strict=True):
+        yield GROUP_UNSEEN, f"skimage {name}", as_uint8_rgb(image)
 
 
 def chart(kind: str, seed: int = 0) -> np.ndarray:
@@ -96,6 +111,18 @@ def chart(kind: str, seed: int = 0) -> np.ndarray:
         ax.axis("off")
         cells = [[f"{v:.2f}" for v in row] for row in rng.uniform(0, 100, (12, 5))]
         ax.table(cellText=cells, colLabels=list("ABCDE"), loc="center")
+    elif kind == "contour":
+        gx, gy = np.meshgrid(np.linspace(-3, 3, 80), np.linspace(-2, 2, 60))
+        ax.contourf(gx, gy, np.sin(gx * rng.uniform(1, 2)) * np.cos(gy), levels=12)
+    elif kind == "boxplot":
+        ax.boxplot([rng.normal(i, 1 + i / 3, 100) for i in range(6)])
+    elif kind == "area":
+        ax.stackplot(x, *rng.uniform(0, 3, (4, 30)).cumsum(axis=1))
+    elif kind == "polar":
+        ax.remove()
+        ax = fig.add_subplot(projection="polar")
+        t = np.linspace(0, 2 * np.pi, 200)
+        ax.plot(t, 1 + 0.3 * np.sin(5 * t + rng.uniform(0, 3)))
     else:
         raise SkyrouteError(f"unknown chart {kind!r}; known: {', '.join(CHARTS)}")
     ax.set_title(f"{kind} chart")
@@ -105,10 +132,11 @@ def chart(kind: str, seed: int = 0) -> np.ndarray:
     return decode_image(buf.getvalue(), name=f"{kind} chart")
 
 
-def non_aerial() -> Iterable[tuple[str, np.ndarray]]:
+def non_aerial() -> Iterable[tuple[str, str, np.ndarray]]:
+    """`(group, name, image)` of every photo that is not aerial."""
     yield from skimage_samples()
     for i, kind in enumerate(CHARTS):
-        yield f"chart {kind}", chart(kind, seed=i)
+        yield GROUP_UNSEEN, f"chart {kind}", chart(kind, seed=i)
 
 
 def dubai_pairs(root: str | Path, tiles: Iterable[int]) -> list[tuple[str, Path, Path]]:
@@ -199,9 +227,9 @@ def evaluate_ood(*, models, perception: str | None = None, samples: int = 8,
             "road_iou_planner": inter / max(union, 1),
             "water_read_as_road": water_road / max(water_px, 1),
         }
-    say(f"non-aerial: {len(SKIMAGE_SAMPLES) + len(CHARTS)} photos")
-    for name, image in non_aerial():
-        run("not aerial (skimage samples, charts)", name, image)
+    say(f"not aerial: {len(SKIMAGE_SAMPLES) + len(SKIMAGE_UNSEEN) + len(CHARTS)} photos")
+    for group, name, image in non_aerial():
+        run(group, name, image)
     groups: dict[str, dict] = {}
     for r in rows:
         g = groups.setdefault(r["group"], {"photos": 0, "flagged": 0, "feature_flagged": 0,
@@ -235,6 +263,10 @@ def format_report(result: dict) -> str:
                  f"{g['score_median']:.3f} ({g['score_min']:.3f}-{g['score_max']:.3f})")
         lines.append(f"| {name} | {g['photos']} | {100 * g['share_flagged']:.1f} % | "
                      f"{g['feature_flagged']} | {score} |")
+    aerial = [g for n, g in result["groups"].items() if n.startswith("not aerial")]
+    if aerial:
+        n, f = sum(g["photos"] for g in aerial), sum(g["flagged"] for g in aerial)
+        lines.append(f"| not aerial, all | {n} | {100 * f / n:.1f} % | | |")
     missed = [r for r in result["rows"] if r["group"].startswith("not aerial")
               and r["in_domain"] is not False]
     if missed:

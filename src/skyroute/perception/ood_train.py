@@ -23,9 +23,12 @@ from skyroute.perception.ood import (
     WINDOW_CELLS,
     FeatureGaussian,
     fit_gaussian,
-    pick_threshold,
+    pick_thresholds,
     save_gaussian,
 )
+
+#: Sides of the validation scenes that pick the thresholds (1, 4 and 16 windows).
+VAL_SIZES = (128, 256, 512)
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff")
 
@@ -61,11 +64,14 @@ def file_images(paths: Sequence[Path]) -> Iterable[np.ndarray]:
 
 
 def fit_ood(segmenter, *, train_seeds: Sequence[int], val_seeds: Sequence[int],
-            size: int = 512, train_folders: Sequence[str | Path] = (),
+            size: int = 512, val_sizes: Sequence[int] = VAL_SIZES,
+            train_folders: Sequence[str | Path] = (),
             val_folders: Sequence[str | Path] = (), shrink: float = SHRINK,
             quantile: float = QUANTILE, command: str | None = None,
             progress: Callable[[str], None] | None = None) -> tuple[FeatureGaussian, dict]:
-    """Fit the statistics on training photos and pick the threshold on validation photos.
+    """Fit the statistics on training photos (scenes at `size`) and pick the thresholds on
+    validation photos: the validation scenes at each of `val_sizes` (one threshold per
+    size, since small photos have noisier scores) and the photos in `val_folders`.
 
     Returns the statistics and their model card (without the checksum, which saving adds).
     """
@@ -90,13 +96,17 @@ def fit_ood(segmenter, *, train_seeds: Sequence[int], val_seeds: Sequence[int],
             say(f"training features: {i + 1} photos")
     x = np.concatenate(vectors)
     mean, precision = fit_gaussian(x, shrink)
-    stats = FeatureGaussian(mean=mean, precision=precision, threshold=np.inf)
+    stats = FeatureGaussian(mean=mean, precision=precision, thresholds=((1, np.inf),))
     say(f"fitted on {len(x)} windows of {len(vectors)} photos; scoring validation photos")
-    scores = np.array([stats.score(segmenter.features(im)).score for im in
-                       itertools.chain(scene_images(val_seeds, size), file_images(val_files))])
-    threshold = pick_threshold(scores, quantile)
+    photos = itertools.chain(*(scene_images(val_seeds, s) for s in val_sizes),
+                             file_images(val_files))
+    scored = [stats.score(segmenter.features(im)) for im in photos]
+    scores = np.array([s.score for s in scored])
+    windows = np.array([s.windows for s in scored])
+    thresholds = pick_thresholds(scores, _bucket(windows, val_sizes), quantile)
+    threshold = thresholds[-1][1]
     card = {
-        "name": "segmenter-ood",
+        "name": f"{segmenter.card.get('name') or 'segmenter'}.ood",
         "kind": "ood-statistics",
         "description": "Gaussian of the segmenter's trunk features (f4 and f3 averaged over "
                        f"{16 * WINDOW_CELLS} px windows) on its training photos; a photo's "
@@ -109,10 +119,11 @@ def fit_ood(segmenter, *, train_seeds: Sequence[int], val_seeds: Sequence[int],
         "shrink": shrink,
         "quantile": quantile,
         "threshold": threshold,
+        "thresholds_by_windows": {str(k): t for k, t in thresholds},
         "train": {"synthetic_seeds": _span(train_seeds), "size": size,
                   "folders": [str(f) for f in train_folders], "photos": len(vectors),
                   "windows": int(len(x))},
-        "threshold_data": {"synthetic_seeds": _span(val_seeds), "size": size,
+        "threshold_data": {"synthetic_seeds": _span(val_seeds), "sizes": list(val_sizes),
                            "folders": [str(f) for f in val_folders],
                            "photos": int(len(scores))},
         "val_scores": {"min": float(scores.min()), "median": float(np.median(scores)),
@@ -120,7 +131,16 @@ def fit_ood(segmenter, *, train_seeds: Sequence[int], val_seeds: Sequence[int],
         "minutes": round((time.perf_counter() - t0) / 60, 2),
         "command": command,
     }
-    return FeatureGaussian(mean=mean, precision=precision, threshold=threshold, card=card), card
+    return FeatureGaussian(mean=mean, precision=precision, thresholds=thresholds,
+                           card=card), card
+
+
+def _bucket(windows: np.ndarray, sizes: Sequence[int]) -> np.ndarray:
+    """Each photo's window count rounded down to that of a square scene of one of `sizes`
+    (photos with fewer windows than the smallest go with the smallest)."""
+    keys = np.array(sorted({(-(-s // (16 * WINDOW_CELLS))) ** 2 for s in sizes}))
+    idx = np.searchsorted(keys, windows, side="right") - 1
+    return keys[np.clip(idx, 0, None)]
 
 
 def save_ood(stats: FeatureGaussian, path: str | Path) -> Path:
