@@ -171,10 +171,12 @@ def evaluate_ood(*, models, perception: str | None = None, samples: int = 8,
                  test_seeds: Iterable[int] = range(200_000, 200_040),
                  sizes: Iterable[int] = (512,), real: str | Path | None = None,
                  real_tiles: Iterable[int] = (1, 5),
+                 not_aerial: Iterable[tuple[str, str, np.ndarray]] | None = None,
                  progress: Callable[[str], None] | None = None) -> dict:
     """Run the pipeline's perception on every group of photos and record its domain check.
 
-    Returns ``{"rows": [...], "groups": {...}, "real_auroc": {...} | None}``.
+    `not_aerial` yields `(group, name, image)`; by default `non_aerial()`.
+    Returns ``{"rows", "groups", "real", "threshold", "samples", "perception"}``.
     """
     from skyroute.classes import navigable
     from skyroute.io.images import read_image
@@ -227,8 +229,8 @@ def evaluate_ood(*, models, perception: str | None = None, samples: int = 8,
             "road_iou_planner": inter / max(union, 1),
             "water_read_as_road": water_road / max(water_px, 1),
         }
-    say(f"not aerial: {len(SKIMAGE_SAMPLES) + len(SKIMAGE_UNSEEN) + len(CHARTS)} photos")
-    for group, name, image in non_aerial():
+    say("photos that are not aerial")
+    for group, name, image in (non_aerial() if not_aerial is None else not_aerial):
         run(group, name, image)
     groups: dict[str, dict] = {}
     for r in rows:
