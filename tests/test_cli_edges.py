@@ -83,7 +83,7 @@ def test_bad_plan_options(tmp_path, capsys, fake, city, monkeypatch, extra, matc
 
 def test_missing_required_option_is_one_line(tmp_path, capsys, city):
     rc, out, err = run(capsys, "plan", city[0], "--goal", "1,1")
-    one_line_error(rc, err, "the following arguments are required: --start")
+    one_line_error(rc, err, "give the start as --start ROW,COL or as --start-xy X,Y")
 
 
 def test_largest_seed_and_extreme_resolutions_are_accepted(tmp_path, capsys, fake, city):
@@ -383,7 +383,7 @@ def test_dataset_onto_an_existing_file(tmp_path, capsys):
 
 
 EVERY_COMMAND = [
-    (["train"], "skyroute train needs one of: segment, inpaint"),
+    (["train"], "skyroute train needs one of: segment, ood, inpaint"),
     (["dataset"], "skyroute dataset needs an ACTION: make"),
     (["train", "segment", "--data", "d", "--out", "x.safetensors", "--epochs", "0"],
      "argument --epochs: must be >= 1"),
@@ -416,7 +416,7 @@ EVERY_COMMAND = [
     (["demo", "--samples", "100000"], "--samples must be <= 1000"),
     (["demo", "--seed", str(2**64)], "--seed must be <= 18446744073709551615"),
     (["demo", "--out", ""], "output folder name is empty"),
-    (["plan", "x.png"], "the following arguments are required: --start, --goal"),
+    (["plan", "x.png"], "give the start as --start ROW,COL or as --start-xy X,Y"),
 ]
 
 

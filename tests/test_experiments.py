@@ -262,10 +262,12 @@ def test_cvar_map_equals_the_pipelines_over_samples():
                      masker="none", inpainter="none", samples=6, seed=0, timings={})
     maps = xplan.risk_maps(per, [2.0], [0.5, 0.1])
     assert maps[0][0] == "mean-var"
-    assert np.array_equal(maps[0][2], risk_cost(per, 2.0))
+    assert np.array_equal(maps[0][2], risk_cost(per, 2.0, "mean-var"))
     for (_, a, cost), alpha in zip(maps[1:], (0.5, 0.1), strict=True):
         assert a == alpha
         np.testing.assert_allclose(cost, risk_cost(per, 0.0, "cvar", alpha=alpha), rtol=1e-5)
+        # ...and the CVaR of the n samples themselves
+        np.testing.assert_allclose(cost, planning.cvar_cost(sp, alpha=alpha), rtol=1e-5)
 
 
 def test_paired_differences_and_summary():

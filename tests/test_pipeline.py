@@ -28,7 +28,8 @@ def _on_road(cells, lab):
 def test_baseline_plans_on_the_raw_image():
     lab, img = loop_city()
     m = _models()
-    r = plan_route(img, START, GOAL, lam=0.0, inpainter="none", samples=6, models=m)
+    r = plan_route(img, START, GOAL, lam=0.0, inpainter="none", samples=6, risk="mean-var",
+                   models=m)
     assert m.segmenter.calls == [6]  # no mask pass without inpainting
     assert not r.mask.any() and np.array_equal(r.inpainted, img)
     cells = r.path.cells

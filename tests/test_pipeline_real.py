@@ -38,7 +38,7 @@ def test_plan_route_with_the_real_networks(scene, models):
 
     a, b = pick_points(scene, 2, SEED)
     r = plan_route(scene.image, a, b, lam=100.0, samples=3, seed=1, camera=scene.camera,
-                   perception="inpaint", models=models)
+                   perception="inpaint", risk="mean-var", models=models)
     p = r.prediction
     assert p.mean_probs.shape == (7, SIZE, SIZE) and p.labels.shape == (SIZE, SIZE)
     assert np.allclose(p.mean_probs.sum(0), 1.0, atol=1e-3)
@@ -56,7 +56,7 @@ def test_plan_route_with_the_real_networks(scene, models):
     assert cards["inpainter"]["sha256"] == models.inpainter.card["sha256"]
     # same seed, same route
     again = plan_route(scene.image, a, b, lam=100.0, samples=3, seed=1, camera=scene.camera,
-                       perception="inpaint", models=models)
+                       perception="inpaint", risk="mean-var", models=models)
     assert np.array_equal(again.path.cells, cells)
 
 

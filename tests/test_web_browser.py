@@ -133,8 +133,10 @@ def test_click_two_points_then_move_the_slider(browser, page_url):
     _, cautious_d, cautious_len = route_shown(browser)
     assert cautious_d and " m (" in cautious_len
     assert browser.execute_script("return window.skyrouteView.state.goal") == [52, 52]
-    assert "lam=10000" in browser.find_element(By.CSS_SELECTOR, "#downloads a").get_attribute(
-        "href")
+    from skyroute.pipeline import DEFAULT_LAMBDA
+
+    href = browser.find_element(By.CSS_SELECTOR, "#downloads a").get_attribute("href")
+    assert f"lam={DEFAULT_LAMBDA:g}&" in href
 
     slider = browser.find_element(By.ID, "lam")
     ActionChains(browser).click_and_hold(slider).move_by_offset(

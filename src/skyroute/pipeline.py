@@ -110,6 +110,8 @@ class Perception:
     segmentation of `inpainted`. With "amodal", `mask` is the hidden-ground estimate (where
     the ground label differs from the label of what is seen, `visible`) and `inpainted` is
     the input. With "raw", `mask` is all False and `inpainted` is the input.
+    `ood` (a `perception.ood.DomainCheck`) says whether the photo looks like the training
+    data: `ood.in_domain`, `ood.score`, and `ood.reasons` when it does not.
     """
 
     image: np.ndarray
@@ -124,6 +126,7 @@ class Perception:
     models: dict[str, dict] = field(default_factory=dict)
     perception: str = "inpaint"
     visible: Any = None
+    ood: Any = None
 
 
 @dataclass(frozen=True)
@@ -160,6 +163,11 @@ class RouteResult:
     def prediction(self) -> Any:
         return self.perception.prediction
 
+    @property
+    def ood(self) -> Any:
+        """The perception's out-of-domain check (`Perception.ood`)."""
+        return self.perception.ood
+
 
 # --------------------------------------------------------------------------- checks
 
@@ -192,6 +200,12 @@ def check_cell(cell: Sequence[int], shape: tuple[int, int], what: str) -> tuple[
             f"{what} ({r}, {c}) is outside the image: rows 0..{h - 1}, columns 0..{w - 1}"
         )
     return r, c
+
+
+def cell_text(cell: Sequence[int]) -> str:
+    """A cell in both conventions, for messages: `(row, col) [x,y X,Y]`."""
+    r, c = (int(v) for v in cell)
+    return f"({r}, {c}) [x,y {c},{r}]"
 
 
 def resolve_perception(perception: str | None, inpainter: str | None) -> tuple[str, str]:
@@ -258,6 +272,9 @@ class _Stage:
     kernel: int | None
     say: Progress
     timings: dict[str, float]
+    #: the segmenter's out-of-domain score of the photo itself, set by a mode that
+    #: segments the photo as it is (else `perceive` scores it apart)
+    photo_ood: Any = None
 
     def timed(self, name: str, fn: Callable[[], Any]) -> Any:
         t = time.perf_counter()
@@ -292,6 +309,7 @@ def _perceive_amodal(st: _Stage) -> tuple:
         st.image, samples=st.samples, seed=st.seed, keep_samples=st.keep_samples))
     visible = st.timed("segment_visible", lambda: st.models.segmenter.predict(
         st.image, samples=min(st.samples, MASK_SAMPLES), seed=st.seed))
+    st.photo_ood = visible.ood
     return pred.labels != visible.labels, st.image, pred, visible, "none"
 
 
@@ -305,6 +323,7 @@ def _perceive_inpaint(st: _Stage) -> tuple:
         st.say("segmenting for the mask")
         pre = st.timed("segment_for_mask", lambda: seg.predict(
             st.image, samples=min(st.samples, MASK_SAMPLES), seed=st.seed))
+        st.photo_ood = pre.ood
         mask = st.timed("mask", lambda: auto_mask(
             pre.mean_probs, kernel=st.kernel, camera=st.camera,
             trees="trees" in st.masker, vehicles="vehicles" in st.masker))
@@ -323,7 +342,9 @@ def _perceive_inpaint(st: _Stage) -> tuple:
 @register_perception("raw", ("segmenter",))
 def _perceive_raw(st: _Stage) -> tuple:
     """The paper's baseline: segment the photo as it is."""
-    return np.zeros(st.image.shape[:2], bool), st.image, _segment(st, st.image), None, "none"
+    pred = _segment(st, st.image)
+    st.photo_ood = pred.ood
+    return np.zeros(st.image.shape[:2], bool), st.image, pred, None, "none"
 
 
 def _segment(st: _Stage, image: np.ndarray):
@@ -413,10 +434,28 @@ def perceive(
     return Perception(image=image, mask=mask, inpainted=inpainted, prediction=prediction,
                       masker=masker_name, inpainter=inpainter, samples=int(samples),
                       seed=int(seed), timings=timings, models=models.cards(),
-                      perception=mode, visible=visible)
+                      perception=mode, visible=visible,
+                      ood=_domain_check(stage, mode, mask, prediction))
 
 
-def risk_cost(perception: Perception, lam: float, risk: str = "mean-var",
+def _domain_check(st: _Stage, mode: str, mask: np.ndarray, prediction: Any):
+    """The out-of-domain check: the segmenter's feature score of the photo as it is (from
+    the mode's own pass over it, else from one trunk pass here) and the sanity checks on
+    the mask and the labels planned on."""
+    from skyroute.perception import ood
+
+    score, seg = st.photo_ood, st.models.segmenter
+    if score is None and getattr(seg, "ood", None) is not None:
+        score = st.timed("ood", lambda: seg.ood.score(seg.features(st.image)))
+    if mode == "amodal":
+        return ood.check_domain(score, prediction.labels, mask, what_mask="hidden-ground "
+                                "estimate", max_mask=ood.MAX_HIDDEN_FRACTION)
+    if mode == "inpaint" and isinstance(st.masker, str):
+        return ood.check_domain(score, prediction.labels, mask, what_mask="inpainting mask")
+    return ood.check_domain(score, prediction.labels, None)  # raw, or a hand-drawn mask
+
+
+def risk_cost(perception: Perception, lam: float, risk: str = DEFAULT_RISK,
               class_costs: np.ndarray | None = None, alpha: float | None = None) -> np.ndarray:
     """The planner's cost map: Eq. 1 `C(label) + λ·U` ("mean-var"), the expected class cost
     `Σ p_k C_k + λ·U` ("expected"), or CVaR of the class cost over the MC samples
@@ -463,7 +502,7 @@ def snap_cell(cost: np.ndarray, labels: np.ndarray, cell: tuple[int, int], what:
     was = NAMES[int(labels[r, c])]
     now = NAMES[int(labels[new])]
     dist = math.hypot(new[0] - r, new[1] - c)
-    return new, (f"{what} moved from ({r}, {c}) on {was} ({why}) to ({new[0]}, {new[1]}) "
+    return new, (f"{what} moved from {cell_text(cell)} on {was} ({why}) to {cell_text(new)} "
                  f"on {now}, {dist:.1f} px away")
 
 
@@ -477,11 +516,11 @@ def _endpoints(cost, labels, start, goal, snap: bool):
                 notes.append(note)
         elif not np.isfinite(cost[cell]):
             raise SkyrouteError(
-                f"{what} ({cell[0]}, {cell[1]}) is on a lethal cell "
+                f"{what} {cell_text(cell)} is on a lethal cell "
                 f"({NAMES[int(labels[cell])]}, cost inf); move it or use --snap"
             )
         elif not navigable()[int(labels[cell])]:
-            notes.append(f"{what} ({cell[0]}, {cell[1]}) is on {NAMES[int(labels[cell])]} "
+            notes.append(f"{what} {cell_text(cell)} is on {NAMES[int(labels[cell])]} "
                          "(predicted not navigable); --snap would move it to the nearest road")
         cells.append(cell)
     return cells[0], cells[1], notes

@@ -48,7 +48,7 @@ def risk_maps(perception: Any, lams: Sequence[float], alphas: Sequence[float]
     """
     from skyroute.pipeline import risk_cost
 
-    out = [("mean-var", float(lam), risk_cost(perception, lam)) for lam in lams]
+    out = [("mean-var", float(lam), risk_cost(perception, lam, "mean-var")) for lam in lams]
     probs = np.asarray(perception.prediction.mean_probs)[None]
     out += [("cvar", float(a), planning.cvar_cost(probs, alpha=a)) for a in alphas]
     return out

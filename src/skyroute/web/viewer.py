@@ -189,7 +189,7 @@ class Viewer:
             finite = cost[np.isfinite(cost)]
             return cost, [float(finite.min()), float(finite.max())] if finite.size else None
 
-        key = (perception, risk, float(lam) if risk == "mean-var" else None)
+        key = (perception, risk, float(lam) if risk != "cvar" else None)
         return self._costs.get(key, make)
 
     def route(self, q: RouteQuery) -> Any:
@@ -256,7 +256,7 @@ class Viewer:
         p = self._perception(perception)
         if name == "cost":
             self._check_risk(risk)
-            key = (perception, risk, float(lam) if risk == "mean-var" else None)
+            key = (perception, risk, float(lam) if risk != "cvar" else None)
             return self._pictures.get(key, lambda: encode_png(
                 cost_picture(self.cost(perception, risk, lam))))
         key = (None if name == "photo" else perception, name)

@@ -21,20 +21,26 @@ def register(cli) -> None:
     ds.set_defaults(handler=lambda args: _help(ds))
     mk = ds_sub.add_parser("make", help="render scenes of seeds S..S+N-1 into a folder")
     mk.add_argument("--out", required=True, help="dataset folder to write")
-    mk.add_argument("--count", type=integer(1, MAX_COUNT), required=True,
-                    help="number of scenes N")
-    mk.add_argument("--seed", type=integer(0, MAX_SEED), required=True, help="first seed S")
+    mk.add_argument("--count", type=integer(1, MAX_COUNT), required=True, help="number of scenes N")
+    mk.add_argument("--seed", type=integer(0, MAX_SEED), required=True,
+                    help="first seed S (train 0-99999, validation 100000-199999, test "
+                         "200000-299999)")
     mk.add_argument("--size", type=integer(MIN_SIDE, MAX_SIDE), default=512,
-                    help=f"image side in pixels, {MIN_SIDE}..{MAX_SIDE} (512)")
+                    help="image side in pixels (512)")
     mk.add_argument("--altitude", type=number(0, MAX_ALTITUDE_M, above=True), default=None,
                     help="camera altitude, m (100)")
     mk.add_argument("--quiet", action="store_true", help="no progress bar")
     mk.set_defaults(handler=_dataset_make)
 
     rd = cli.sub.add_parser("render", help="figure of one scene: every view side by side")
-    rd.add_argument("--seed", type=integer(0, MAX_SEED), required=True)
-    rd.add_argument("--out", required=True, help="PNG file to write")
-    rd.add_argument("--size", type=integer(MIN_SIDE, MAX_SIDE), default=512)
+    rd.add_argument("--seed", type=integer(0, MAX_SEED), required=True,
+                    help="scene seed (train 0-99999, validation 100000-199999, test "
+                         "200000-299999)")
+    rd.add_argument("--out", required=True,
+                    help="PNG file to write: the 5-panel figure, not a photo to plan on "
+                         "(examples/make_examples.py writes those)")
+    rd.add_argument("--size", type=integer(MIN_SIDE, MAX_SIDE), default=512,
+                    help="image side in pixels (512)")
     rd.add_argument("--altitude", type=number(0, MAX_ALTITUDE_M, above=True), default=None,
                     help="camera altitude, m (100)")
     rd.set_defaults(handler=_render)

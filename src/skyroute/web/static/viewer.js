@@ -26,7 +26,7 @@
   }
 
   const $ = (id) => document.getElementById(id);
-  const state = { start: null, goal: null, lam: 10000, risk: "mean-var", perception: null,
+  const state = { start: null, goal: null, lam: 1000, risk: "expected", perception: null,
                   snap: false, base: "photo", overlays: [] };
   const layers = {};
   const markers = { start: null, goal: null };
