@@ -385,3 +385,16 @@ def test_context_blocks_grow_a_trained_network_without_changing_it(tmp_path):
                            progress=False, log=lambda m: None)
     assert card["config"]["context_blocks"] == 2
     assert load_segmenter(tmp_path / "grown.safetensors").net.config.context_blocks == 2
+
+
+def test_amodal_training_keeps_a_checkpoint_when_validation_shows_no_hidden_ground(tmp_path):
+    data = add_ground(make_folder(tmp_path / "train", n=4))
+    val = add_ground(make_folder(tmp_path / "val", n=2, seed=5))
+    for p in (val / "occluded").iterdir():  # nothing hidden: the hidden IoU is undefined
+        Image.fromarray(np.zeros((40, 48), np.uint8)).save(p)
+    out = tmp_path / "amodal.safetensors"
+    card = train_segmenter(data, out, val=val,
+                           config=tiny_config(target="ground_labels", calibrate=False),
+                           net_config=TINY, progress=False, log=lambda m: None)
+    assert out.is_file() and card["metrics"]["best_epoch"] in (1, 2)
+    assert all(np.isnan(h["val_hidden_nav_iou"]) for h in card["history"])

@@ -124,8 +124,13 @@ class Perception:
     seed: int
     timings: dict[str, float]
     models: dict[str, dict] = field(default_factory=dict)
-    perception: str = "inpaint"
+    perception: str | None = None
     visible: Any = None
+
+    def __post_init__(self) -> None:
+        if self.perception is None:  # built by hand: the mode its inpainter implies
+            object.__setattr__(self, "perception",
+                               "raw" if self.inpainter == "none" else "inpaint")
     ood: Any = None
 
 

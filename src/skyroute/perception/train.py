@@ -463,7 +463,11 @@ def train_segmenter(
             + " ".join(f"{n}={v:.3f}" for n, v in zip(NAMES, iou, strict=True))
             + f"  ({row['minutes']:.1f} min)")
         # an amodal network is kept for the ground it sees and the ground it must infer
-        score = 0.5 * (miou + row["val_hidden_nav_iou"]) if amodal else miou
+        # (validation images with no hidden ground give NaN: then mIoU alone decides)
+        hidden_iou = row.get("val_hidden_nav_iou", float("nan"))
+        score = 0.5 * (miou + hidden_iou) if amodal and math.isfinite(hidden_iou) else miou
+        if not math.isfinite(score):
+            score = -0.5  # still keep a checkpoint (better than none)
         if score > best_score:
             best_score, best_miou = score, miou
             best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
@@ -482,6 +486,8 @@ def train_segmenter(
     card["training"]["stopped_early"] = stopped_early
     card["training"]["total_steps_planned"] = total
     card["training"]["minutes"] = round((time.monotonic() - t_start) / 60, 2)
+    if best_state is None:  # only when every epoch scored NaN and -1 never beat -1
+        raise SkyrouteError("no checkpoint was kept: validation gave no score")
     net.load_state_dict(best_state)
     if cfg.calibrate:
         t, before, after = fit_temperature(net, val_samples, cfg.calib_samples, cfg.seed)
