@@ -53,10 +53,7 @@ def inpaint_figure(
     ``mask_source="auto"`` builds the hole as `evaluate_inpainters` does: from the
     segmenter's probabilities when there is a segmenter, else from the true labels.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # no pyplot: a notebook's backend stays as it was
 
     image = np.asarray(scene.image)
     if mask_source == "true":
@@ -72,8 +69,8 @@ def inpaint_figure(
             panels.append((m, inpaint(image, hole, m, seed=seed, inpainter=inpainter)))
     panels.append(("orthographic truth", np.asarray(scene.ortho_image)))
     rows = 2 if segmenter is not None else 1
-    fig, axes = plt.subplots(rows, len(panels), figsize=(2.4 * len(panels), 2.6 * rows),
-                             squeeze=False)
+    fig = Figure(figsize=(2.4 * len(panels), 2.6 * rows))
+    axes = fig.subplots(rows, len(panels), squeeze=False)
     for j, (title, img) in enumerate(panels):
         axes[0, j].imshow(img)
         axes[0, j].set_title(title, fontsize=9)
@@ -87,4 +84,3 @@ def inpaint_figure(
         ax.set_axis_off()
     fig.tight_layout()
     fig.savefig(path, dpi=80)
-    plt.close(fig)

@@ -75,15 +75,13 @@ def skimage_samples() -> Iterable[tuple[str, str, np.ndarray]]:
 
 def chart(kind: str, seed: int = 0) -> np.ndarray:
     """A chart, table or page of text drawn with matplotlib (640×480 RGB)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # no pyplot: a notebook's backend stays as it was
 
     from skyroute.io.images import decode_image
 
     rng = np.random.default_rng(seed)
-    fig, ax = plt.subplots(figsize=(6.4, 4.8), dpi=100)
+    fig = Figure(figsize=(6.4, 4.8), dpi=100)
+    ax = fig.subplots()
     x = np.arange(30)
     if kind == "line":
         for i in range(3):
@@ -128,7 +126,6 @@ def chart(kind: str, seed: int = 0) -> np.ndarray:
     ax.set_title(f"{kind} chart")
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
-    plt.close(fig)
     return decode_image(buf.getvalue(), name=f"{kind} chart")
 
 

@@ -11,10 +11,7 @@ from skyroute.classes import CLASSES, colorize
 
 def render_figure(scene, out: str | os.PathLike, dpi: int = 110) -> None:
     """Save the paper's Fig. 4 with exact ground truth, five panels side by side (PNG)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # no pyplot: a notebook's backend stays as it was
     from matplotlib.patches import Patch
 
     from skyroute.io.atomic import atomic_path
@@ -31,7 +28,8 @@ def render_figure(scene, out: str | os.PathLike, dpi: int = 110) -> None:
         (colorize(scene.ground_labels), "ground labels (truth under everything)"),
         (occ, f"occluded (orange: hidden road, {100 * hidden_road:.1f}% of road)"),
     ]
-    fig, axes = plt.subplots(1, 5, figsize=(20, 4.6))
+    fig = Figure(figsize=(20, 4.6))
+    axes = fig.subplots(1, 5)
     for ax, (img, title) in zip(axes, panels, strict=True):
         ax.imshow(img, interpolation="nearest")
         ax.set_title(title, fontsize=10)
@@ -49,4 +47,3 @@ def render_figure(scene, out: str | os.PathLike, dpi: int = 110) -> None:
     fig.tight_layout(rect=(0, 0.06, 1, 0.95))
     with atomic_path(out) as tmp:
         fig.savefig(tmp, dpi=dpi, format="png")
-    plt.close(fig)
