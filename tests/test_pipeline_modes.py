@@ -131,3 +131,12 @@ def test_expected_cost_keeps_lethal_classes_lethal_only_where_most_likely():
         planning.expected_cost(p[:3], class_costs=costs)
     with pytest.raises(SkyrouteError, match="lam"):
         planning.expected_cost(p, lam=-1)
+
+
+def test_the_pipeline_is_the_packages_public_face():
+    import skyroute
+    import skyroute.pipeline as pipeline
+
+    assert skyroute.plan_route is pipeline.plan_route
+    assert skyroute.perceive is pipeline.perceive
+    assert set(skyroute.__all__) >= {"plan_route", "plan_routes", "perceive", "route_on"}
