@@ -409,3 +409,26 @@ def test_build_viewer_from_a_geotiff(tmp_path):
     assert list(v.perceptions) == ["inpaint"] and v.perceptions["inpaint"].samples == 3
     assert v.inputs["image_sha256"] and v.risks[0] == pipeline.DEFAULT_RISK
     assert 13.3 < v.where((0, 0))["lon"] < 13.5
+
+
+def test_compare_serves_every_perception(tmp_path):
+    from skyroute.cli import build_parser
+    from skyroute.io.images import write_png
+    from skyroute.pipeline_commands import _read_input, parse_perception_options
+    from skyroute.web.commands import build_viewer
+
+    _, img = loop_city()
+    write_png(tmp_path / "city.png", img)
+    args = build_parser().parse_args(["view", str(tmp_path / "city.png"), "--compare",
+                                      "--samples", "3"])
+    image, frame = _read_input(args.image)
+    fake = FakeSegmenter(unsure_on_short_way())
+    v = build_viewer(image, frame, parse_perception_options(args), image_path=args.image,
+                     compare=True, models=pipeline.Models(segmenter=fake, amodal=fake))
+    assert list(v.perceptions) == ["amodal", "inpaint", "raw"]  # the default first
+    assert v.perceptions["inpaint"].inpainter == "pconv"
+    c = TestClient(create_app(v), base_url="http://127.0.0.1")
+    assert [p["name"] for p in c.get("/api/info").json()["perceptions"]] == list(v.perceptions)
+    for name in v.perceptions:
+        status, d = route(c, start=cell_param(START), goal=cell_param(GOAL), perception=name)
+        assert status == 200 and d["perception"] == name and d["cells"][0] == list(START)

@@ -46,6 +46,9 @@ def register(cli) -> None:
                    help="address to listen on (127.0.0.1: this machine only)")
     v.add_argument("--no-browser", action="store_true", help="do not open a browser")
     add_perception_options(v)
+    v.add_argument("--compare", action="store_true",
+                   help="also perceive with the other modes (amodal, inpaint, raw), so the "
+                        "page can switch between them (each costs its own network time)")
     v.add_argument("--quiet", action="store_true", help="no progress or note lines")
     v.set_defaults(handler=view_command)
 
@@ -66,7 +69,7 @@ def view_command(args: argparse.Namespace) -> int:
             print(f"skyroute: warning: {warning}", file=sys.stderr, flush=True)
         imports = _import_in_background("skyroute.web.app", "uvicorn")
         viewer = build_viewer(image, frame, opts, image_path=args.image,
-                              progress=_progress(args.quiet))
+                              progress=_progress(args.quiet), compare=args.compare)
         imports.join()
         if not args.quiet:
             if "cvar" not in viewer.risks:
@@ -96,10 +99,11 @@ def perception_name(opts: PerceptionOptions) -> str:
 
 
 def build_viewer(image: Any, frame: Any, opts: PerceptionOptions, *, image_path: str,
-                 progress=None, models=None):
+                 progress=None, models=None, compare: bool = False):
     """Perceive `image` as `skyroute plan` would with `opts` and wrap it in a `Viewer`.
 
-    The viewer holds perceptions by name; today one, built with `plan`'s defaults.
+    The viewer holds perceptions by name: the one `opts` asks for first, and with
+    `compare` every other mode too (inpaint with `opts`' fill or the default one).
     """
     from skyroute.io.frames import MapFrame
     from skyroute.pipeline import perceive
@@ -116,6 +120,15 @@ def build_viewer(image: Any, frame: Any, opts: PerceptionOptions, *, image_path:
                   models=models,
                   progress=progress)
     perceptions = {perception_name(opts): perceive(image, **kwargs)}
+    if compare:
+        from skyroute.pipeline import PERCEPTIONS
+
+        for mode in PERCEPTIONS:
+            if mode not in perceptions:
+                fill = opts.inpainter if mode == "inpaint" and opts.inpainter != "none" \
+                    else None
+                perceptions[mode] = perceive(image, **{**kwargs, "perception": mode,
+                                                        "inpainter": fill})
     warm.join(timeout=30.0)
     if progress:
         progress("starting the viewer")
