@@ -17,6 +17,8 @@ QUICK_SCENES = 2
 
 def register(cli: Any) -> None:
     """Add the options of plain ``skyroute evaluate`` (``evaluate PART`` belongs to others)."""
+    from skyroute.experiments.perceptions import FILLS
+
     p = cli.evaluate_parser
     p.description = ("Without PART: run the paper's experiments (masking, inpainting, "
                      "planning) on held-out test scenes and write a report to --out.")
@@ -60,15 +62,13 @@ def register(cli: Any) -> None:
     q.add_argument("--points", type=int, default=5,
                    help="route end points per scene; every ordered pair is planned (5)")
     q.add_argument("--samples", type=int, default=20, help="MC-dropout samples (20)")
-    q.add_argument("--fills", default=",".join(FILLS_DEFAULT),
+    q.add_argument("--fills", default=",".join(FILLS),
                    help="inpainters compared in the inpaint mode (default pconv,navier-stokes)")
     q.add_argument("--out", required=True, help="folder for perceptions.json, .md and .png")
     q.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
     q.add_argument("--quiet", action="store_true", help="no progress bar")
     q.set_defaults(handler=perception_command)
 
-
-FILLS_DEFAULT = ("pconv", "navier-stokes")
 
 
 def perception_command(args: argparse.Namespace) -> int:
@@ -101,7 +101,6 @@ def perception_command(args: argparse.Namespace) -> int:
         from skyroute.io.images import encode_png
         from skyroute.io.routes import to_json
         from skyroute.pipeline import DEFAULT_LAMBDA, DEFAULT_RISK, load_models
-        from skyroute.world import make_scene
 
         torch.set_num_threads(args.threads)
         config = ex.PerceptionConfig(samples=args.samples, points=args.points, fills=fills)
@@ -113,9 +112,10 @@ def perception_command(args: argparse.Namespace) -> int:
             ["evaluate", "perception"] else ""
         md = ex.markdown_report(result, risk=DEFAULT_RISK, lam=DEFAULT_LAMBDA,
                                 command=command)
-        fig = ex.routes_figure(make_scene(args.seed), models, config, lam=DEFAULT_LAMBDA,
+        scene, perceptions = result["first_scene"]
+        fig = ex.routes_figure(scene, perceptions, config, lam=DEFAULT_LAMBDA,
                                risk=DEFAULT_RISK)
-        doc = {k: v for k, v in result.items() if k != "rows"}
+        doc = {k: v for k, v in result.items() if k not in ("rows", "first_scene")}
         out.write_bytes("perceptions.json", (to_json(doc, indent=2) + "\n").encode())
         out.write_bytes("routes.json", (to_json(result["rows"]) + "\n").encode())
         out.write_bytes("perceptions.md", md.encode())

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
@@ -113,21 +113,9 @@ def scene_perceptions(scene: Any, models: Any, config: PerceptionConfig) -> dict
     return out
 
 
-def _risk_maps(perception: Any, lams: Sequence[float], alphas: Sequence[float]):
-    """`(risk, parameter, cost map)` for every λ of mean-var and expected, and α of CVaR."""
-    from skyroute import planning
-    from skyroute.pipeline import risk_cost
-
-    out = [(risk, float(lam), risk_cost(perception, lam, risk))
-           for risk in ("mean-var", "expected") for lam in lams]
-    probs = np.asarray(perception.prediction.mean_probs)[None]
-    out += [("cvar", float(a), planning.cvar_cost(probs, alpha=a)) for a in alphas]
-    return out
-
-
 def evaluate_scene(scene: Any, models: Any, config: PerceptionConfig
-                   ) -> tuple[list[dict], list[dict]]:
-    """Route rows and ground-score rows of one scene."""
+                   ) -> tuple[list[dict], list[dict], dict[str, Any]]:
+    """Route rows and ground-score rows of one scene, and its perceptions (for figures)."""
     from skyroute.experiments import planning as exp_planning
     from skyroute.perception.metrics import confusion, mean_iou
     from skyroute.pipeline_commands import pick_points
@@ -136,7 +124,8 @@ def evaluate_scene(scene: Any, models: Any, config: PerceptionConfig
     points = pick_points(scene, config.points, int(scene.seed))
     rows = exp_planning.plan_scene(
         scene, perceptions, points,
-        maps=lambda p: _risk_maps(p, config.lams, config.alphas))
+        maps=lambda p: exp_planning.risk_maps(p, config.lams, config.alphas,
+                                              ("mean-var", "expected")))
     scores = []
     for name, p in perceptions.items():
         rec = {"seed": int(scene.seed), "perception": name,
@@ -146,7 +135,7 @@ def evaluate_scene(scene: Any, models: Any, config: PerceptionConfig
             rec["visible_miou"] = mean_iou(confusion(np.asarray(scene.labels),
                                                      np.asarray(vis.labels)))
         scores.append(rec)
-    return rows, scores
+    return rows, scores, perceptions
 
 
 def bootstrap_ci(values: np.ndarray, seed: int = 0, draws: int = 2000,
@@ -234,25 +223,22 @@ def run(seeds: Sequence[int], models: Any = None, config: PerceptionConfig = Per
         models = load_models("pconv", amodal=True)
     rows: list[dict] = []
     scores: list[dict] = []
-    for s in tqdm(list(seeds), desc="perceptions", unit="scene", disable=not progress,
-                  file=sys.stderr):
-        r, sc = evaluate_scene(make_scene(int(s), config.size), models, config)
+    first = None
+    for i, s in enumerate(tqdm(list(seeds), desc="perceptions", unit="scene",
+                               disable=not progress, file=sys.stderr)):
+        scene = make_scene(int(s), config.size)
+        r, sc, perceptions = evaluate_scene(scene, models, config)
         rows += r
         scores += sc
-    return {"seeds": [int(s) for s in seeds], "config": config.__dict__ | {},
+        if i == 0:  # kept for the figure, so that it needs no second network pass
+            first = (scene, perceptions)
+    return {"seeds": [int(s) for s in seeds], "config": asdict(config),
             "rows": rows, "scores": scores, "summary": summary(rows),
-            "score_summary": score_summary(scores), "models": models.cards()}
+            "score_summary": score_summary(scores), "models": models.cards(),
+            "first_scene": first}
 
 
 # --------------------------------------------------------------------------- report
-
-
-def _f(v: Any, nd: int = 3) -> str:
-    try:
-        v = float(v)
-    except (TypeError, ValueError):
-        return "–"
-    return "–" if not np.isfinite(v) else f"{v:.{nd}f}"
 
 
 def _pval(p: Any) -> str:
@@ -268,6 +254,7 @@ def _pval(p: Any) -> str:
 def markdown_report(result: dict[str, Any], *, risk: str, lam: float, command: str = "") -> str:
     """The comparison as Markdown: routes at the given (risk, λ) with intervals and paired
     tests, the best (risk, parameter) of each perception, and the ground scores."""
+    from skyroute.experiments.common import fmt
     from skyroute.experiments.report import markdown_table
 
     summ = result["summary"]
@@ -276,9 +263,9 @@ def markdown_report(result: dict[str, Any], *, risk: str, lam: float, command: s
             "scenes worse than raw by > 0.05"]
 
     def line(r):
-        return [r["perception"], f"{_f(r['regret'])} [{_f(r['regret_lo'])}, "
-                f"{_f(r['regret_hi'])}]", f"{100 * r['offroad']:.1f} %",
-                _f(r.get("vs_raw_diff")), _pval(r.get("vs_raw_p")),
+        return [r["perception"], f"{fmt(r['regret'])} [{fmt(r['regret_lo'])}, "
+                f"{fmt(r['regret_hi'])}]", f"{100 * r['offroad']:.1f} %",
+                fmt(r.get("vs_raw_diff")), _pval(r.get("vs_raw_p")),
                 "–" if "vs_raw_worse_share" not in r else
                 f"{100 * r['vs_raw_worse_share']:.0f} %"]
 
@@ -298,29 +285,29 @@ def markdown_report(result: dict[str, Any], *, risk: str, lam: float, command: s
               "fact: an upper bound, not a default):", "",
               markdown_table(["perception", "risk", "λ or α", "mean regret [95% CI]"],
                              [[b["perception"], b["risk"], f"{b['param']:g}",
-                               f"{_f(b['regret'])} [{_f(b['regret_lo'])}, "
-                               f"{_f(b['regret_hi'])}]"] for b in best.values()]), ""]
+                               f"{fmt(b['regret'])} [{fmt(b['regret_lo'])}, "
+                               f"{fmt(b['regret_hi'])}]"] for b in best.values()]), ""]
     parts += ["**The ground where the camera cannot see it** (`Scene.hidden_ground`), mean "
               "over scenes:", "",
               markdown_table(["perception", "navigable IoU, hidden", "ECE, hidden",
                               "AUROC of U for errors, hidden", "mIoU vs ground labels",
                               "visible mIoU"],
-                             [[s["perception"], _f(s["hidden_nav_iou"]), _f(s["hidden_ece"]),
-                               _f(s["hidden_auroc_u"]), _f(s["ground_miou"]),
-                               _f(s["visible_miou"])] for s in result["score_summary"]]), ""]
+                             [[s["perception"], fmt(s["hidden_nav_iou"]), fmt(s["hidden_ece"]),
+                               fmt(s["hidden_auroc_u"]), fmt(s["ground_miou"]),
+                               fmt(s["visible_miou"])] for s in result["score_summary"]]), ""]
     return "\n".join(parts)
 
 
-def routes_figure(scene: Any, models: Any, config: PerceptionConfig, *, lam: float,
-                  risk: str) -> np.ndarray:
-    """Routes of every perception between the same points on one scene, and the truth."""
+def routes_figure(scene: Any, perceptions: dict[str, Any], config: PerceptionConfig, *,
+                  lam: float, risk: str) -> np.ndarray:
+    """Routes of every perception (`scene_perceptions`, or `run`'s "first_scene") between
+    the same points on one scene, and the truth."""
     from skyroute import planning
     from skyroute.classes import colorize
     from skyroute.figures import draw_points, draw_routes, grid_picture
     from skyroute.pipeline import risk_cost
     from skyroute.pipeline_commands import pick_points
 
-    perceptions = scene_perceptions(scene, models, config)
     points = pick_points(scene, config.points, int(scene.seed))
     pairs = [(points[i], points[j]) for i in range(len(points))
              for j in range(len(points)) if i < j]

@@ -36,11 +36,12 @@ LAMBDAS: tuple[float, ...] = PAPER_LAMBDAS + EXTRA_LAMBDAS
 ALPHAS: tuple[float, ...] = (1.0, 0.5, 0.2, 0.1, 0.05)
 
 
-def risk_maps(perception: Any, lams: Sequence[float], alphas: Sequence[float]
-              ) -> list[tuple[str, float, np.ndarray]]:
-    """``(risk, parameter, cost map)`` for every λ (mean-var) and α (CVaR) of a perception.
+def risk_maps(perception: Any, lams: Sequence[float], alphas: Sequence[float],
+              risks: Sequence[str] = ("mean-var",)) -> list[tuple[str, float, np.ndarray]]:
+    """``(risk, parameter, cost map)`` for every λ of each λ-weighted measure in `risks`
+    ("mean-var", "expected") and every α of CVaR, of one perception.
 
-    Mean-var maps are the pipeline's own (`pipeline.risk_cost`). The CVaR map is
+    λ-weighted maps are the pipeline's own (`pipeline.risk_cost`). The CVaR map is
     `planning.cvar_cost` of the mean probabilities as a single sample: for probability
     samples its class weights are the mean over the samples of P(k|x) (`class_weights`),
     so this is the same map as the pipeline's CVaR of the n samples (tested), without
@@ -48,7 +49,8 @@ def risk_maps(perception: Any, lams: Sequence[float], alphas: Sequence[float]
     """
     from skyroute.pipeline import risk_cost
 
-    out = [("mean-var", float(lam), risk_cost(perception, lam, "mean-var")) for lam in lams]
+    out = [(risk, float(lam), risk_cost(perception, lam, risk))
+           for risk in risks for lam in lams]
     probs = np.asarray(perception.prediction.mean_probs)[None]
     out += [("cvar", float(a), planning.cvar_cost(probs, alpha=a)) for a in alphas]
     return out
