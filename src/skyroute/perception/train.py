@@ -466,9 +466,8 @@ def train_segmenter(
         # (validation images with no hidden ground give NaN: then mIoU alone decides)
         hidden_iou = row.get("val_hidden_nav_iou", float("nan"))
         score = 0.5 * (miou + hidden_iou) if amodal and math.isfinite(hidden_iou) else miou
-        if not math.isfinite(score):
-            score = -0.5  # still keep a checkpoint (better than none)
-        if score > best_score:
+        score = score if math.isfinite(score) else -math.inf  # any real score beats none
+        if best_state is None or score > best_score:  # the first epoch is always kept
             best_score, best_miou = score, miou
             best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
             card["metrics"] = {
@@ -486,8 +485,6 @@ def train_segmenter(
     card["training"]["stopped_early"] = stopped_early
     card["training"]["total_steps_planned"] = total
     card["training"]["minutes"] = round((time.monotonic() - t_start) / 60, 2)
-    if best_state is None:  # only when every epoch scored NaN and -1 never beat -1
-        raise SkyrouteError("no checkpoint was kept: validation gave no score")
     net.load_state_dict(best_state)
     if cfg.calibrate:
         t, before, after = fit_temperature(net, val_samples, cfg.calib_samples, cfg.seed)
