@@ -89,14 +89,24 @@ def load_models(inpainter: str = "pconv", *, segmenter_name: str = "default",
                 amodal_name: str = "amodal") -> Models:
     """Load the segmenter, the pconv network when `inpainter` is "pconv" (by default the
     one for automated masks, `pconv_weights`), and the amodal network when `amodal`."""
+    return _load_missing(Models(), segmenter_name=segmenter_name, inpainter=inpainter,
+                         inpainter_name=inpainter_name, amodal=amodal,
+                         amodal_name=amodal_name)
+
+
+def _load_missing(models: Models, *, segmenter_name: str = "default",
+                  inpainter: str = "none", inpainter_name: str = "auto",
+                  amodal: bool = False, amodal_name: str = "amodal") -> Models:
+    """Fill in the networks asked for that `models` lacks (networks already there stay)."""
     from skyroute.perception import load_segmenter
 
-    models = Models(segmenter=load_segmenter(segmenter_name))
-    if inpainter == "pconv":
+    if models.segmenter is None:
+        models.segmenter = load_segmenter(segmenter_name)
+    if inpainter == "pconv" and models.inpainter is None:
         from skyroute.occlusion import load_inpainter
 
         models.inpainter = load_inpainter(inpainter_name)
-    if amodal:
+    if amodal and models.amodal is None:
         models.amodal = load_segmenter(amodal_name)
     return models
 
@@ -362,23 +372,17 @@ def _ensure_models(models: Models | None, mode: str, inpainter: str, masker,
                    say: Progress, timings: dict[str, float]) -> Models:
     """Load what `mode` needs and is not loaded yet (all of it when `models` is None)."""
     needs = _PERCEPTIONS[mode][1]
+    wanted = {"inpainter": inpainter if "inpainter" in needs else "none",
+              "inpainter_name": pconv_weights(masker), "amodal": "amodal" in needs}
     t = time.perf_counter()
     if models is None:
         say("loading models")
         importlib.import_module("skyroute.perception.predict")  # torch, timed apart
         timings["import_torch"] = time.perf_counter() - t
         t = time.perf_counter()
-        models = load_models(inpainter if "inpainter" in needs else "none",
-                             inpainter_name=pconv_weights(masker), amodal="amodal" in needs)
+        models = load_models(**wanted)
     else:
-        if "inpainter" in needs and inpainter == "pconv" and models.inpainter is None:
-            from skyroute.occlusion import load_inpainter
-
-            models.inpainter = load_inpainter(pconv_weights(masker))
-        if "amodal" in needs and models.amodal is None:
-            from skyroute.perception import load_segmenter
-
-            models.amodal = load_segmenter("amodal")
+        _load_missing(models, **wanted)
     timings["load_models"] = time.perf_counter() - t
     return models
 
