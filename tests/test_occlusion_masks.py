@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from skyroute.classes import id_of
+from skyroute.classes import NUM_CLASSES, id_of
 from skyroute.errors import SkyrouteError
 from skyroute.occlusion import auto_mask, kernel_from_camera, lean_band, random_mask, read_mask
 from skyroute.occlusion.masks import LANE_P, MARKING_REACH_M, PAPER_KERNEL
@@ -121,7 +121,7 @@ def test_auto_mask_with_a_camera_masks_only_the_lean():
 
 
 def probs_of(labels: np.ndarray) -> np.ndarray:
-    return np.eye(7, dtype=np.float32)[labels].transpose(2, 0, 1).copy()
+    return np.eye(NUM_CLASSES, dtype=np.float32)[labels].transpose(2, 0, 1).copy()
 
 
 def test_auto_mask_from_probabilities_masks_unsure_occluder_edges():

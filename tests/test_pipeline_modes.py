@@ -103,7 +103,11 @@ def test_expected_risk_weighs_every_class():
     lam = 50.0
     cost = risk_cost(p, lam, "expected")
     probs = p.prediction.mean_probs.astype(np.float64)
-    want = np.tensordot(default_costs(), probs, axes=1) + lam * p.prediction.uncertainty
+    costs = default_costs()
+    lethal = ~np.isfinite(costs)
+    assert not probs[lethal].any()  # the fake never says water: the plain sum applies
+    want = np.tensordot(np.where(lethal, 0.0, costs), probs, axes=1) \
+        + lam * p.prediction.uncertainty
     assert np.allclose(cost, want)
     # where the samples disagree, the expected cost lies strictly between 1 and 10
     u = unsure_on_short_way()

@@ -8,6 +8,7 @@ import sys
 import numpy as np
 import pytest
 
+from skyroute.classes import NUM_CLASSES
 from skyroute.io.weights import resolve
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -40,7 +41,7 @@ def test_plan_route_with_the_real_networks(scene, models):
     r = plan_route(scene.image, a, b, lam=100.0, samples=3, seed=1, camera=scene.camera,
                    perception="inpaint", risk="mean-var", models=models)
     p = r.prediction
-    assert p.mean_probs.shape == (7, SIZE, SIZE) and p.labels.shape == (SIZE, SIZE)
+    assert p.mean_probs.shape == (NUM_CLASSES, SIZE, SIZE) and p.labels.shape == (SIZE, SIZE)
     assert np.allclose(p.mean_probs.sum(0), 1.0, atol=1e-3)
     assert (p.uncertainty >= 0).all() and p.uncertainty.max() <= 0.25 + 1e-6
     assert r.mask.dtype == bool and r.mask.shape == (SIZE, SIZE)

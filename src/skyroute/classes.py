@@ -1,6 +1,12 @@
 """The class table: the one place that says which ids mean what and what they cost.
 
-Ids are stable: label PNGs, shipped weights and datasets depend on them.
+Ids are stable: label PNGs, shipped weights and datasets depend on them. New classes are
+only ever appended, so a network trained on an older, shorter table still loads (its
+missing classes get probability 0, `perception.network.grow_classes`).
+
+Water is lethal by default (no route may cross it); bare ground (sand, dirt, unpaved lots)
+is passable off-road, cheaper than the paper's 10 for non-navigable classes but dearer than
+road.
 """
 
 from __future__ import annotations
@@ -30,6 +36,9 @@ CLASSES: tuple[ClassInfo, ...] = (
     ClassInfo(4, "tree", (0, 110, 0), 10.0, False),
     ClassInfo(5, "building", (70, 70, 70), 10.0, False),
     ClassInfo(6, "vehicle", (0, 0, 142), 10.0, False),
+    # appended for real photos (ids above stay as they were)
+    ClassInfo(7, "water", (0, 120, 255), float("inf"), False),
+    ClassInfo(8, "bare_ground", (190, 150, 100), 3.0, False),
 )
 
 NAMES: tuple[str, ...] = tuple(c.name for c in CLASSES)
@@ -45,7 +54,8 @@ def id_of(name: str) -> int:
 
 
 def default_costs() -> np.ndarray:
-    """`(K,)` float64 cost per class id: the paper's 1 for navigable classes, 10 for the rest."""
+    """`(K,)` float64 cost per class id: the paper's 1 for navigable classes, 10 for the rest,
+    with water lethal (inf) and bare ground 3."""
     return np.array([c.cost for c in CLASSES], dtype=np.float64)
 
 

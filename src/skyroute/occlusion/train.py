@@ -302,7 +302,7 @@ def navigable_loss(logits: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
     the part of the critic's verdict that moves routes; the 7-class loss also asks for
     sidewalk against grass under a tree, which no route cares about.
     """
-    nav = torch.from_numpy(NAVIGABLE)
+    nav = torch.from_numpy(NAVIGABLE[: logits.shape[1]])  # a critic from a shorter table
     seen = labels != 255
     log_p = torch.log_softmax(logits, 1)
     log_nav = torch.logsumexp(log_p[:, nav], 1)

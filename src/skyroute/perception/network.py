@@ -22,7 +22,7 @@ so the same seed gives the same samples.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import torch
 import torch.nn.functional as F
@@ -191,6 +191,41 @@ class SegNet(nn.Module):
         """One MC sample per image: logits `(B,K,H,W)` (before the temperature)."""
         fine, f3, f4 = self.trunk(x)
         return self.fuse(fine, self.branch(f3, f4, 1, generator, p))
+
+
+#: Bias given to the output of a class a network was not trained on: its probability is
+#: e^-30 of the others', 0 in float32 after the softmax.
+ABSENT_CLASS_BIAS = -30.0
+
+
+def grow_classes(tensors: dict[str, torch.Tensor], config: NetConfig, num_classes: int
+                 ) -> tuple[dict[str, torch.Tensor], NetConfig]:
+    """Tensors and config of the same network with output classes appended up to
+    `num_classes`: the new classes get zero weights and a bias of `ABSENT_CLASS_BIAS`, so
+    the grown network predicts exactly what the old one did (ids are only ever appended to
+    the class table). Training then starts the new classes from there.
+
+    Examples
+    --------
+    >>> net = SegNet(NetConfig(num_classes=2))
+    >>> t, cfg = grow_classes(net.state_dict(), net.config, 3)
+    >>> cfg.num_classes, tuple(t["head.weight"].shape)
+    (3, (3, 24, 1, 1))
+    """
+    old = config.num_classes
+    if num_classes < old:
+        raise SkyrouteError(f"network has {old} classes, cannot shrink to {num_classes}")
+    if num_classes == old:
+        return tensors, config
+    out = dict(tensors)
+    for name in ("head", "ctx_head"):
+        w, b = tensors[f"{name}.weight"], tensors[f"{name}.bias"]
+        extra = num_classes - old
+        out[f"{name}.weight"] = torch.cat([w, w.new_zeros((extra,) + tuple(w.shape[1:]))])
+        # the bias counts once in the fused logits: put it on the fine head only
+        fill = ABSENT_CLASS_BIAS if name == "head" else 0.0
+        out[f"{name}.bias"] = torch.cat([b, b.new_full((extra,), fill)])
+    return out, replace(config, num_classes=num_classes)
 
 
 def normalize(images: torch.Tensor) -> torch.Tensor:

@@ -17,7 +17,7 @@ import torch.nn.functional as F
 
 from skyroute.classes import NAMES, NUM_CLASSES
 from skyroute.errors import SkyrouteError
-from skyroute.perception.network import STRIDE, NetConfig, SegNet, normalize
+from skyroute.perception.network import STRIDE, NetConfig, SegNet, grow_classes, normalize
 from skyroute.perception.ood import FeatureGaussian, OODScore, window_features
 
 DEFAULT_WEIGHTS = "segmenter-default"
@@ -334,16 +334,18 @@ def build_segmenter(tensors: dict, card: dict, *, ood: FeatureGaussian | None = 
                     ood_problem: str | None = None) -> Segmenter:
     """A Segmenter from loaded tensors and their model card; clear errors on a mismatch."""
     config = NetConfig.from_dict(card.get("config") or {})
-    if config.num_classes != NUM_CLASSES:
+    if config.num_classes > NUM_CLASSES:
         raise SkyrouteError(
             f"weights are for {config.num_classes} classes, skyroute has {NUM_CLASSES}"
         )
     classes = card.get("classes")
-    if classes is not None and list(classes) != list(NAMES):
+    if classes is not None and list(classes) != list(NAMES[: len(classes)]):
         raise SkyrouteError(f"weights were trained for classes {classes}, not {list(NAMES)}")
     from skyroute.io.weights import check_fits
 
     check_fits(lambda: SegNet(config), tensors, "segmenter weights")
+    # a network from an older, shorter class table: the appended classes get probability 0
+    tensors, config = grow_classes(tensors, config, NUM_CLASSES)
     net = SegNet(config)
     try:
         net.load_state_dict(tensors, strict=True)

@@ -90,8 +90,10 @@ def cvar_cost(
     CVaR_α is the mean of the worst (most expensive) α fraction of the distribution: α = 1
     is the mean cost, α → 0 the worst sampled cost. With n samples and α·n not a whole
     number, the boundary sample counts with its fractional weight (the exact CVaR of the
-    empirical distribution). A lethal (``inf``) class anywhere in the tail makes the pixel
-    ``inf``.
+    empirical distribution). With sampled labels, a lethal (``inf``) class anywhere in
+    the tail makes the pixel ``inf``; with probabilities, a pixel is lethal where a lethal
+    class is the most likely one, and elsewhere the lethal classes drop out (as in
+    `costmap.expected_cost`: a softmax gives every class some probability).
 
     Parameters
     ----------
@@ -107,6 +109,9 @@ def cvar_cost(
         raise SkyrouteError(f"alpha must be in (0, 1], got {alpha}")
     costs = check_class_costs(class_costs)
     w = class_weights(samples, costs.size)
+    lethal_argmax = None
+    if np.asarray(samples).ndim == 4 and not np.isfinite(costs).all():
+        w, lethal_argmax = _drop_lethal(w, costs)
     order = np.argsort(-costs, kind="stable")  # most expensive class first
     out = np.zeros(w.shape[1:], dtype=np.float64)
     taken = np.zeros(w.shape[1:], dtype=np.float64)
@@ -117,4 +122,19 @@ def cvar_cost(
         elif costs[k] != 0:
             out = out + share * costs[k]
         taken = taken + share
-    return out / alpha
+    out = out / alpha
+    if lethal_argmax is not None:
+        out[lethal_argmax] = np.inf
+    return out
+
+
+def _drop_lethal(w: np.ndarray, costs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Class weights without the lethal classes (renormalised) and where a lethal class is
+    the most likely: the arg-max rule of `costmap.expected_cost`, so that a softmax's faint
+    chance of water does not make every pixel lethal."""
+    finite = np.isfinite(costs)
+    lethal = ~finite[w.argmax(axis=0)]
+    kept = np.where(finite[:, None, None], w, 0.0)
+    tot = kept.sum(axis=0)
+    kept = np.divide(kept, tot, out=np.zeros_like(kept), where=tot > 0)
+    return kept, lethal | (tot <= 0)
