@@ -7,6 +7,7 @@ import shlex
 import sys
 from dataclasses import replace
 
+from skyroute.errors import SkyrouteError
 from skyroute.limits import MAX_SAMPLES, MAX_SEED, MAX_SIDE, integer, number
 
 DEFAULT_OUT = "src/skyroute/weights/segmenter-default.safetensors"
@@ -21,7 +22,8 @@ def register(cli) -> None:
         "classes.json); the best checkpoint by validation mIoU is written to --out with "
         "its model card.",
     )
-    p.add_argument("--data", required=True, help="training dataset folder")
+    p.add_argument("--data", required=True,
+                   help="training dataset folder, or several joined by commas")
     p.add_argument("--out", required=True, help="output .safetensors (card written beside)")
     p.add_argument("--val", default=None, help="validation folder (default: 10%% of --data)")
     p.add_argument("--epochs", type=integer(1, 100_000), default=12, help="training epochs (12)")
@@ -57,6 +59,24 @@ def register(cli) -> None:
     p.add_argument("--hidden-weight", type=number(0, 100, above=True), default=1.0,
                    metavar="W", help="loss weight of pixels whose ground is hidden "
                    "(needs occluded/)")
+    p.add_argument("--photometric", type=number(0, 2), default=0.0, metavar="S",
+                   help="strength of sim-to-real photometric augmentation: hue, gamma, haze, "
+                   "blur, noise, JPEG (0: off)")
+    p.add_argument("--real", default=None, metavar="DIR",
+                   help="also train on this colour-mask dataset of real photos "
+                   "(docs/perception.md), e.g. ../shared/realdata/dubai")
+    p.add_argument("--mapping", default="dubai", metavar="FILE",
+                   help="the real set's colour mapping: a .toml file or a shipped name (dubai)")
+    p.add_argument("--real-groups", default=None, metavar="G,G",
+                   help="the real set's groups (areas) that train, e.g. tile2,tile3")
+    p.add_argument("--real-val-groups", default=None, metavar="G,G",
+                   help="the real set's groups that validate (never the ones that train)")
+    p.add_argument("--real-share", type=number(0, 1, above=True), default=0.5, metavar="F",
+                   help="share of each batch drawn from the real set (0.5)")
+    p.add_argument("--real-scale", default="0.6,1.6", metavar="LO,HI",
+                   help="random scale range of real crops (0.6,1.6)")
+    p.add_argument("--scale", default="0.75,1.33", metavar="LO,HI",
+                   help="random scale range of synthetic crops (0.75,1.33; < 1 zooms out)")
     p.add_argument("--allow-test-seeds", action="store_true",
                    help="train even on scenes with held-out seeds (test 200000-299999, "
                         "reserved >= 1000000); recorded in the model card")
@@ -84,6 +104,11 @@ def register(cli) -> None:
                    help="store the figures in the weights' model card (key test_metrics)")
     e.add_argument("--figure", default=None, metavar="PNG",
                    help="save image | truth | prediction / errors | U | MI for the first image")
+    e.add_argument("--mapping", default=None, metavar="FILE",
+                   help="--data is a colour-mask dataset of real photos read with this "
+                   "mapping (a .toml file or a shipped name: dubai); IoU in coarse classes")
+    e.add_argument("--groups", default=None, metavar="G,G",
+                   help="with --mapping: only these groups (areas) of the dataset")
     e.add_argument("--threads", type=integer(1, 1024), default=2, help="torch CPU threads (2)")
     e.add_argument("--quiet", action="store_true", help="no progress bar")
     e.set_defaults(handler=_evaluate)
@@ -93,6 +118,25 @@ def _command_line() -> str:
     return "skyroute " + " ".join(shlex.quote(a) for a in sys.argv[1:])
 
 
+def _pair(text: str, flag: str) -> tuple[float, float]:
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        raise SkyrouteError(f"{flag} must be two numbers LO,HI, got {text!r}") from None
+    if not (0 < lo <= hi < 100):
+        raise SkyrouteError(f"{flag} needs 0 < LO <= HI, got {text!r}")
+    return lo, hi
+
+
+def _names(text: str | None) -> list[str] | None:
+    if text is None:
+        return None
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        raise SkyrouteError(f"expected comma-separated group names, got {text!r}")
+    return names
+
+
 def _train(args: argparse.Namespace) -> int:
     import torch
 
@@ -100,12 +144,23 @@ def _train(args: argparse.Namespace) -> int:
     from skyroute.perception.train import TrainConfig, train_segmenter
 
     torch.set_num_threads(max(1, args.threads))
+    real_scale = _pair(args.real_scale, "--real-scale")
+    scale = _pair(args.scale, "--scale")
+    if args.real_share >= 1:
+        raise SkyrouteError("--real-share must be below 1 (the synthetic city trains too)")
+    groups = _names(args.real_groups)
+    val_groups = _names(args.real_val_groups)
+    if (groups or val_groups) and args.real is None:
+        raise SkyrouteError("--real-groups and --real-val-groups need --real DIR")
     cfg = TrainConfig(
         epochs=args.epochs, batch=args.batch, crop=args.crop, lr=args.lr, seed=args.seed,
         steps_per_epoch=args.steps_per_epoch, val_limit=args.val_limit,
         class_weight_power=args.class_weight_power, precision=args.precision,
         time_limit_min=args.time_limit, calibrate=not args.no_calibrate,
-        target=args.target, hidden_weight=args.hidden_weight,
+        target=args.target, hidden_weight=args.hidden_weight, photometric=args.photometric,
+        real_share=args.real_share if args.real_share < 1 else 0.5,
+        real_scale_min=real_scale[0], real_scale_max=real_scale[1],
+        scale_min=scale[0], scale_max=scale[1],
     )
     ncfg = None
     if args.dropout is not None or args.context_blocks is not None:
@@ -118,9 +173,12 @@ def _train(args: argparse.Namespace) -> int:
                                                   ("context_blocks", args.context_blocks))
                                 if v is not None})
         ncfg = NetConfig.from_dict(ncfg.to_dict() | {"context_blocks": ncfg.context_blocks})
-    train_segmenter(args.data, args.out, val=args.val, config=cfg, net_config=ncfg,
+    data = _names(args.data)
+    train_segmenter(data if len(data) > 1 else data[0], args.out, val=args.val, config=cfg,
+                    net_config=ncfg,
                     init=args.init, command=_command_line(), progress=not args.quiet,
-                    allow_test_seeds=args.allow_test_seeds)
+                    allow_test_seeds=args.allow_test_seeds, real=args.real,
+                    mapping=args.mapping, real_groups=groups, real_val_groups=val_groups)
     return 0
 
 
@@ -136,6 +194,10 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     torch.set_num_threads(max(1, args.threads))
     seg = load_segmenter(args.weights)
+    if args.mapping is not None:
+        return _evaluate_real(args, seg)
+    if args.groups is not None:
+        raise SkyrouteError("--groups needs --mapping (a colour-mask dataset)")
     result = evaluate_segmenter(seg, args.data, samples=args.samples, seed=args.seed,
                                 limit=args.limit, timing=not args.no_timing,
                                 progress=not args.quiet)
@@ -167,4 +229,40 @@ def _evaluate(args: argparse.Namespace) -> int:
         card["test_metrics"] = result
         write_text(card_path, json.dumps(card, indent=2, sort_keys=True) + "\n")
         print(f"figures stored in {card_path}")
+    return 0
+
+
+def _evaluate_real(args: argparse.Namespace, seg) -> int:
+    import json
+
+    import numpy as np
+    import torch
+
+    from skyroute.io.atomic import write_text
+    from skyroute.perception.evaluate import evaluate_real, format_real_report
+
+    result = evaluate_real(seg, args.data, args.mapping, groups=_names(args.groups),
+                           samples=args.samples, seed=args.seed, progress=not args.quiet)
+    result.update(weights=str(args.weights), command=_command_line(),
+                  threads=torch.get_num_threads())
+    print(format_real_report(result))
+    if args.figure:
+        from PIL import Image
+
+        from skyroute.io.atomic import atomic_path
+        from skyroute.perception.colourmasks import open_colour_dataset
+        from skyroute.perception.evaluate import real_figure
+
+        ds = open_colour_dataset(args.data, args.mapping, _names(args.groups))
+        picks = np.linspace(0, len(ds) - 1, min(3, len(ds))).round().astype(int)
+        loaded = [ds.load(int(i)) for i in picks]
+        pic = real_figure(seg, [a for a, _ in loaded], [b for _, b in loaded],
+                          samples=args.samples, seed=args.seed)
+        with atomic_path(args.figure) as tmp:
+            Image.fromarray(pic).save(tmp, format="PNG", optimize=True)
+        print(f"figure written to {args.figure}")
+    if args.json:
+        write_text(args.json, json.dumps(result, indent=2) + "\n")
+    if args.write_card:
+        raise SkyrouteError("--write-card stores synthetic test figures; not with --mapping")
     return 0

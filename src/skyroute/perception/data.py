@@ -158,3 +158,52 @@ def open_folder(path: str | os.PathLike, target: str = "labels") -> Segmentation
             f"{len(missing)} image(s) have no {target}/NAME.png: {', '.join(missing[:3])}{more}"
         )
     return SegmentationFolder(root, tuple(stems), tuple(images), target)
+
+
+@dataclass(frozen=True)
+class FolderUnion:
+    """Several dataset folders read as one (for example the classic city and a randomised
+    one): the same `len`, `names`, `load`, `load_occluded` and `seeds` as one folder."""
+
+    folders: tuple[SegmentationFolder, ...]
+
+    def _at(self, i: int) -> tuple[SegmentationFolder, int]:
+        for f in self.folders:
+            if i < len(f):
+                return f, i
+            i -= len(f)
+        raise IndexError(i)
+
+    def __len__(self) -> int:
+        return sum(len(f) for f in self.folders)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        if len(self.folders) == 1:
+            return self.folders[0].names
+        return tuple(f"{f.root.name}/{n}" for f in self.folders for n in f.names)
+
+    def load(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        f, j = self._at(i)
+        return f.load(j)
+
+    def load_occluded(self, i: int) -> np.ndarray:
+        f, j = self._at(i)
+        return f.load_occluded(j)
+
+    def seeds(self) -> list[int] | None:
+        out = []
+        for f in self.folders:
+            s = f.seeds()
+            if s is None:
+                return None
+            out += s
+        return out
+
+
+def open_folders(paths: str | os.PathLike | list, target: str = "labels") -> FolderUnion:
+    """`open_folder` for one path or a list of them, read as one dataset."""
+    items = [paths] if isinstance(paths, str | os.PathLike) else list(paths)
+    if not items:
+        raise SkyrouteError("no dataset folder given")
+    return FolderUnion(tuple(open_folder(p, target) for p in items))

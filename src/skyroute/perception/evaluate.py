@@ -193,3 +193,123 @@ def figure(seg: Segmenter, image: np.ndarray, labels: np.ndarray, *, samples: in
                              heat(p.mutual_information)], axis=1)
     hgap = np.full((6, top.shape[1], 3), 255, np.uint8)
     return np.concatenate([top, hgap, bottom], axis=0)
+
+
+#: Goals for real photos (issue 13): IoU of the coarse road and building classes.
+REAL_GOALS = {"road": 0.6, "building": 0.6}
+
+
+def evaluate_real(
+    seg: Segmenter,
+    data: str,
+    mapping: str = "dubai",
+    *,
+    groups: list[str] | None = None,
+    samples: int = 4,
+    seed: int = 0,
+    progress: bool = True,
+) -> dict:
+    """Measure a segmenter on a colour-mask dataset of real photos, in coarse classes.
+
+    Each photo is segmented as users call it (`predict(photo, samples=samples)` at its own
+    resolution); classes are compared by name in coarse groups
+    (`colourmasks.coarse_groups`: road + lane marking, building, vegetation + tree, water,
+    bare ground). Returns per-class IoU over all pixels, the coarse mIoU over the classes
+    the truth holds, the ECE of the coarse probabilities, and per-image IoU.
+    """
+    from skyroute.perception.colourmasks import coarse_confusion, coarse_groups, open_colour_dataset
+
+    ds = open_colour_dataset(data, mapping, groups)
+    cg = coarse_groups()
+    member = np.stack([m for _, m in cg])  # (G, K)
+    cm = np.zeros((len(cg) + 1,) * 2, np.int64)
+    cal = CalibrationBins()
+    per_image = []
+    for i in tqdm(range(len(ds)), desc="evaluating", disable=not progress, file=sys.stderr,
+                  mininterval=2.0):
+        image, sets = ds.load(i)
+        pred = seg.predict(image, samples=samples, seed=seed + i)
+        c = coarse_confusion(sets, pred.labels)
+        cm += c
+        truth = _coarse_truth(sets, member)
+        keep = truth < len(cg)
+        probs = np.tensordot(member.astype(np.float32), pred.mean_probs, axes=1)  # (G,H,W)
+        cal.add(probs[:, keep][:, None, :], truth[keep][None, :])
+        iou = iou_from_confusion(c)
+        per_image.append({"name": ds.names[i], "size": [int(image.shape[1]),
+                                                        int(image.shape[0])],
+                          **{n: (None if np.isnan(iou[g]) or c[g].sum() == 0
+                                 else round(float(iou[g]), 4))
+                             for g, (n, _) in enumerate(cg)}})
+    iou = iou_from_confusion(cm)
+    present = [g for g in range(len(cg)) if cm[g].sum() > 0]
+    return {
+        "data": str(data),
+        "mapping": str(mapping),
+        "groups": sorted(set(ds.groups)),
+        "images": len(ds),
+        "samples": samples,
+        "seed": seed,
+        "iou": {n: (round(float(iou[g]), 4) if g in present else None)
+                for g, (n, _) in enumerate(cg)},
+        "coarse_miou": round(float(np.mean([iou[g] for g in present])), 4),
+        "pixel_accuracy": round(float(np.trace(cm) / max(cm.sum(), 1)), 4),
+        "ece": round(cal.ece(), 4),
+        "per_image": per_image,
+    }
+
+
+def _coarse_truth(sets: np.ndarray, member: np.ndarray) -> np.ndarray:
+    """`(H,W)` coarse class index of each pixel's class set (len(groups) = ignored/none)."""
+    s = sets.astype(np.int64)
+    out = np.full(s.shape, member.shape[0], np.int64)
+    for g in range(member.shape[0]):
+        bits = sum(1 << int(k) for k in np.flatnonzero(member[g]))
+        out[(s != 0) & ((s & ~bits) == 0)] = g
+    return out
+
+
+def format_real_report(r: dict) -> str:
+    """Plain-text table of a real-photo evaluation, with the goals."""
+    lines = [f"real photos in {r['data']} (groups {', '.join(r['groups'])}): {r['images']} "
+             f"images, mapping {r['mapping']}, n={r['samples']} MC samples, seed {r['seed']}",
+             "", f"{'coarse class':<14}{'IoU':>8}   goal"]
+    for name, v in r["iou"].items():
+        goal = REAL_GOALS.get(name)
+        g = "" if goal is None or v is None else \
+            f"   >= {goal}: {'met' if v >= goal else 'MISSED'}"
+        lines.append(f"{name:<14}{'-' if v is None else f'{v:.4f}':>8}{g}")
+    lines += ["", f"coarse mIoU              {r['coarse_miou']:.4f}",
+              f"pixel accuracy           {r['pixel_accuracy']:.4f}",
+              f"ECE (coarse classes)     {r['ece']:.4f}"]
+    return "\n".join(lines)
+
+
+def real_figure(seg: Segmenter, images: list[np.ndarray], sets: list[np.ndarray], *,
+                samples: int = 4, seed: int = 0, width: int = 384) -> np.ndarray:
+    """Rows of photo | labels | prediction | uncertainty, one row per image (each scaled to
+    `width` pixels wide); ignored label pixels are grey."""
+    import cv2
+
+    from skyroute.classes import colorize
+
+    rows = []
+    for i, (image, st) in enumerate(zip(images, sets, strict=True)):
+        p = seg.predict(image, samples=samples, seed=seed + i)
+        low = np.zeros(st.shape, np.uint8)  # the lowest class of each set stands for it
+        for k in range(NUM_CLASSES - 1, -1, -1):
+            low[(st.astype(np.int64) >> k) & 1 == 1] = k
+        truth = colorize(low)
+        truth[st == 0] = 128
+        u = p.uncertainty / max(float(np.quantile(p.uncertainty, 0.995)), 1e-9)
+        u8 = (np.clip(u, 0, 1) * 255).astype(np.uint8)
+        heat = cv2.applyColorMap(u8, cv2.COLORMAP_INFERNO)[..., ::-1]
+        h = round(image.shape[0] * width / image.shape[1])
+        panels = [cv2.resize(a, (width, h), interpolation=cv2.INTER_AREA if k == 0
+                             else cv2.INTER_NEAREST)
+                  for k, a in enumerate((image, truth, colorize(p.labels), heat))]
+        gap = np.full((h, 6, 3), 255, np.uint8)
+        rows.append(np.concatenate([panels[0], gap, panels[1], gap, panels[2], gap,
+                                    panels[3]], axis=1))
+        rows.append(np.full((6, rows[-1].shape[1], 3), 255, np.uint8))
+    return np.concatenate(rows[:-1], axis=0)

@@ -21,6 +21,8 @@ from skyroute.perception.network import STRIDE, NetConfig, SegNet, grow_classes,
 from skyroute.perception.ood import FeatureGaussian, OODScore, window_features
 
 DEFAULT_WEIGHTS = "segmenter-default"
+#: Ground sampling distance of the synthetic city's default camera (`world.scene`), m/px.
+SYNTHETIC_GSD_M = 0.25
 #: Tiles of at most this side are segmented at once (larger images are tiled with overlap).
 TILE = 1024
 #: Peak memory per pixel of `predict`, measured with the default `NetConfig` (256² to
@@ -184,6 +186,7 @@ class Segmenter:
         samples: int = 20,
         seed: int | None = None,
         keep_samples: bool = False,
+        resolution: float | None = None,
     ) -> Prediction:
         """Segment one image with `samples` MC-dropout draws.
 
@@ -194,8 +197,15 @@ class Segmenter:
         samples : number of MC samples n >= 1 (the paper uses 20).
         seed : same seed, same samples; None draws fresh randomness from the OS.
         keep_samples : also return the `(n,K,H,W)` sample probabilities.
+        resolution : the photo's ground sampling distance in metres per pixel, if known.
+            A photo finer or coarser than the network's `gsd_range` is resampled to its
+            nearest end, segmented there, and the maps resampled back: the result always
+            has the input's pixels. None (unknown) segments the photo as it is.
         """
         rgb = as_rgb(image)
+        factor = self.resample_factor(resolution)
+        if factor != 1.0:
+            return self._predict_resampled(rgb, factor, samples, seed, keep_samples)
         if isinstance(samples, bool) or not isinstance(samples, int | np.integer) or samples < 1:
             raise SkyrouteError(f"samples must be an integer >= 1, got {samples!r}")
         samples = int(samples)
@@ -240,6 +250,58 @@ class Segmenter:
                     sp /= norm
         ood = self.ood.score(torch.cat(windows).double().numpy()) if windows else None
         return _finish(mp, u, ment, sp, ood)
+
+    @property
+    def gsd_range(self) -> tuple[float, float]:
+        """Ground sampling distances (m/px) the network was trained at: the card's
+        `gsd_range_m`, else the synthetic camera's 0.25 m spread by the training's scale
+        augmentation."""
+        rng = self.card.get("gsd_range_m")
+        if rng is not None:
+            return float(rng[0]), float(rng[1])
+        t = self.card.get("training") or {}
+        lo, hi = float(t.get("scale_min", 0.75)), float(t.get("scale_max", 1.33))
+        return SYNTHETIC_GSD_M / hi, SYNTHETIC_GSD_M / lo
+
+    def resample_factor(self, resolution: float | None) -> float:
+        """Scale (output side / input side) that brings a photo of `resolution` m/px into
+        `gsd_range`; 1 when unknown or already inside.
+
+        Examples
+        --------
+        >>> seg = Segmenter(SegNet(), {"gsd_range_m": [0.2, 0.5]})
+        >>> seg.resample_factor(0.1), seg.resample_factor(0.3), seg.resample_factor(1.0)
+        (0.5, 1.0, 2.0)
+        """
+        if resolution is None:
+            return 1.0
+        r = float(resolution)
+        if not (np.isfinite(r) and r > 0):
+            raise SkyrouteError(f"resolution must be > 0 metres per pixel, got {resolution!r}")
+        lo, hi = self.gsd_range
+        return r / min(max(r, lo), hi)
+
+    def _predict_resampled(self, rgb: np.ndarray, factor: float, samples: int,
+                           seed: int | None, keep: bool) -> Prediction:
+        import cv2
+
+        h, w = rgb.shape[:2]
+        sh, sw = max(1, round(h * factor)), max(1, round(w * factor))
+        small = cv2.resize(rgb, (sw, sh), interpolation=cv2.INTER_AREA if factor < 1
+                           else cv2.INTER_LINEAR)
+        p = self.predict(small, samples=samples, seed=seed, keep_samples=keep)
+
+        def back(a: np.ndarray) -> np.ndarray:  # (..., sh, sw) -> (..., h, w), bilinear
+            flat = a.reshape(-1, sh, sw)
+            out = np.stack([cv2.resize(m, (w, h), interpolation=cv2.INTER_LINEAR)
+                            for m in flat])
+            return out.reshape(a.shape[:-2] + (h, w))
+
+        mp = back(p.mean_probs)
+        mp /= mp.sum(axis=0, keepdims=True)
+        ment = back(p.entropy - p.mutual_information)  # the mean per-sample entropy
+        sp = None if p.sample_probs is None else back(p.sample_probs)
+        return _finish(mp, back(p.uncertainty), ment, sp, p.ood)
 
     def features(self, image: np.ndarray) -> np.ndarray:
         """`(N, D)` float64 window vectors of the trunk's features (`ood.window_features`),

@@ -23,9 +23,15 @@ from tqdm import tqdm
 
 from skyroute.classes import NAMES, NUM_CLASSES, navigable
 from skyroute.errors import SkyrouteError
-from skyroute.perception.data import TARGETS, SegmentationFolder, open_folder
+from skyroute.perception.data import (
+    TARGETS,
+    FolderUnion,
+    SegmentationFolder,
+    open_folder,
+    open_folders,
+)
 from skyroute.perception.metrics import CalibrationBins, confusion, iou_from_confusion, mean_iou
-from skyroute.perception.network import STRIDE, NetConfig, SegNet, normalize
+from skyroute.perception.network import STRIDE, NetConfig, SegNet, grow_classes, normalize
 from skyroute.world.seeds import check_training_seeds
 
 BUILDING_ID = NAMES.index("building")
@@ -52,6 +58,10 @@ class TrainConfig:
     calib_samples: int = 8
     target: str = "labels"  # labels (what is seen) | ground_labels (amodal: what is under)
     hidden_weight: float = 1.0  # loss weight of pixels whose ground is hidden (amodal)
+    photometric: float = 0.0  # strength of blur, noise, JPEG, haze, gamma and hue (0 = off)
+    real_share: float = 0.5  # share of each batch drawn from the real set (when one is given)
+    real_scale_min: float = 0.6  # scale range of real crops (they are at their own GSD)
+    real_scale_max: float = 1.6
 
     def check(self) -> None:
         if self.epochs < 1 or self.batch < 1:
@@ -68,6 +78,12 @@ class TrainConfig:
             raise SkyrouteError(f"target must be one of {', '.join(TARGETS)}, got {self.target!r}")
         if not (math.isfinite(self.hidden_weight) and self.hidden_weight > 0):
             raise SkyrouteError(f"hidden_weight must be > 0, got {self.hidden_weight}")
+        if not (math.isfinite(self.photometric) and 0 <= self.photometric <= 2):
+            raise SkyrouteError(f"photometric must be in [0, 2], got {self.photometric}")
+        if not 0 < self.real_share < 1:
+            raise SkyrouteError(f"real_share must be in (0, 1), got {self.real_share}")
+        if not 0 < self.real_scale_min <= self.real_scale_max:
+            raise SkyrouteError("need 0 < real_scale_min <= real_scale_max")
 
 
 def bf16_available() -> bool:
@@ -86,6 +102,7 @@ def augment_crop(
     rng: np.random.Generator,
     scale: tuple[float, float] = (0.75, 1.33),
     extra: np.ndarray | None = None,
+    photometric: float = 0.0,
 ) -> tuple[torch.Tensor, ...]:
     """One augmented training crop: `(3,crop,crop)` float in [0,255] and `(crop,crop)` int64.
 
@@ -93,7 +110,9 @@ def augment_crop(
     (a drone photo has no preferred heading) and colour jitter (brightness, contrast,
     saturation, per-channel gain: sun, haze and cameras differ). `extra`, an `(H,W)`
     integer map aligned with the labels (the occlusion mask), gets the same geometry and is
-    returned third; the random draws are the same with or without it.
+    returned third; the random draws are the same with or without it. `photometric` > 0
+    adds what separates a rendered city from a real photo (`photometric_jitter`); at 0 the
+    draws are exactly those of earlier versions, so old training commands still reproduce.
     """
     h, w = labels.shape
     s = math.exp(rng.uniform(math.log(scale[0]), math.log(scale[1])))
@@ -122,22 +141,101 @@ def augment_crop(
     mean = img.mean()
     img = ((img - mean) * float(c) + mean) * float(b) * gain
     img = img.clamp_(0.0, 255.0).contiguous()
+    if photometric > 0:
+        img = photometric_jitter(img, rng, photometric)
     if extra is None:
         return img, lab[0].contiguous()
     return img, lab[0].contiguous(), lab[1].contiguous()
+
+
+def photometric_jitter(img: torch.Tensor, rng: np.random.Generator, strength: float = 1.0
+                       ) -> torch.Tensor:
+    """Sim-to-real photometric augmentation of a `(3,H,W)` float [0,255] crop.
+
+    Hue rotation, gamma, haze (a veil towards a bright colour), Gaussian blur, sensor noise
+    and JPEG compression, each drawn with a probability and an amount scaled by
+    `strength`: real cameras, atmospheres and compressions differ far more than the
+    renderer's one look.
+    """
+    import cv2
+
+    s = float(strength)
+    x = img
+    if rng.random() < 0.5 * min(s, 1.0):  # hue: rotate the chroma around the grey axis
+        ang = rng.uniform(-0.35, 0.35) * s
+        gray = x.mean(0, keepdim=True)
+        d = x - gray
+        cos, sin = math.cos(ang), math.sin(ang) / math.sqrt(3.0)
+        r, g, b = d[0], d[1], d[2]
+        d = torch.stack([cos * r + sin * (b - g), cos * g + sin * (r - b),
+                         cos * b + sin * (g - r)])
+        x = (gray + d).clamp(0.0, 255.0)
+    if rng.random() < 0.5 * min(s, 1.0):
+        gamma = math.exp(rng.uniform(-0.35, 0.35) * s)
+        x = 255.0 * (x / 255.0).clamp_min(1e-6) ** gamma
+    if rng.random() < 0.3 * min(s, 1.0):
+        veil = torch.from_numpy(rng.uniform(170, 255, size=(3, 1, 1)).astype(np.float32))
+        a = float(rng.uniform(0.0, 0.35 * s))
+        x = x * (1 - a) + veil * a
+    arr = x.permute(1, 2, 0).numpy().astype(np.float32)
+    if rng.random() < 0.4 * min(s, 1.0):
+        sigma = float(rng.uniform(0.3, 1.5 * s))
+        arr = cv2.GaussianBlur(arr, (0, 0), sigma)
+    if rng.random() < 0.4 * min(s, 1.0):
+        arr = arr + rng.normal(0.0, rng.uniform(1.0, 6.0 * s), arr.shape).astype(np.float32)
+    arr = np.clip(arr, 0.0, 255.0)
+    if rng.random() < 0.5 * min(s, 1.0):
+        q = int(rng.integers(max(10, int(90 - 60 * s)), 96))
+        ok, enc = cv2.imencode(".jpg", arr.astype(np.uint8)[..., ::-1],
+                               [cv2.IMWRITE_JPEG_QUALITY, q])
+        if ok:
+            arr = cv2.imdecode(enc, cv2.IMREAD_COLOR)[..., ::-1].astype(np.float32)
+    return torch.from_numpy(np.ascontiguousarray(arr)).permute(2, 0, 1).contiguous()
+
+
+def partial_label_loss(logits: torch.Tensor, sets: torch.Tensor, class_weights: torch.Tensor,
+                       pixel_weights: torch.Tensor | None = None) -> torch.Tensor:
+    """Weighted mean of `-log Σ_{k∈S} p_k` over pixels, S the pixel's set of allowed classes.
+
+    `sets` `(B,H,W)` int64 holds bit masks (bit k = class k, 0 = ignored): a fine label is a
+    one-class set, where this is the cross-entropy; a coarse label ("vegetation" for trees
+    and grass) lets the network split its probability among the classes it stands for.
+    A pixel weighs the mean class weight of its set (times `pixel_weights`).
+
+    Examples
+    --------
+    >>> logits = torch.zeros(1, 3, 1, 2)
+    >>> sets = torch.tensor([[[0b001, 0b011]]])  # class 0; class 0 or 1
+    >>> loss = partial_label_loss(logits, sets, torch.ones(3))
+    >>> round(loss.item(), 4) == round((math.log(3) + math.log(1.5)) / 2, 4)
+    True
+    """
+    k = logits.shape[1]
+    bits = ((sets[:, None] >> torch.arange(k, device=sets.device)[None, :, None, None]) & 1)
+    bits = bits.bool()
+    logp = torch.log_softmax(logits.float(), 1)
+    valid = sets != 0
+    ll = torch.logsumexp(logp.masked_fill(~bits, -math.inf), 1)
+    ll = torch.where(valid, ll, torch.zeros_like(ll))
+    w = (bits.float() * class_weights[None, :, None, None]).sum(1) \
+        / bits.sum(1).clamp_min(1).float()
+    if pixel_weights is not None:
+        w = w * pixel_weights
+    w = w * valid
+    return -(ll * w).sum() / w.sum().clamp_min(1e-12)
 
 
 # -- evaluation helpers used during training --------------------------------------------------
 Sample = tuple[np.ndarray, np.ndarray, np.ndarray | None]  # image, labels, hidden mask
 
 
-def _load(folder: SegmentationFolder, i: int, hidden: bool) -> Sample:
+def _load(folder: SegmentationFolder | FolderUnion, i: int, hidden: bool) -> Sample:
     """`(image, labels, hidden)`; `hidden` (where the ground is out of sight) only when asked."""
     image, labels = folder.load(i)
     return image, labels, folder.load_occluded(i) if hidden else None
 
 
-def _load_all(folder: SegmentationFolder, indices, what: str, progress: bool,
+def _load_all(folder: SegmentationFolder | FolderUnion, indices, what: str, progress: bool,
               hidden: bool) -> list[Sample]:
     return [_load(folder, int(i), hidden) for i in
             tqdm(indices, desc=f"loading {what}", disable=not progress, file=sys.stderr,
@@ -188,6 +286,24 @@ def validate(net: SegNet, samples: list[Sample], hidden: bool = False
     return (cm, nav_cm) if hidden else cm
 
 
+def validate_coarse(net: SegNet, samples: list[Sample]) -> dict[str, float]:
+    """Coarse-class IoU (`colourmasks.coarse_groups`) of the deterministic network on real
+    photos with class-set labels; classes absent from the truth are left out."""
+    from skyroute.perception.colourmasks import coarse_confusion, coarse_groups
+
+    was_training = net.training
+    net.eval()
+    groups = coarse_groups()
+    cm = np.zeros((len(groups) + 1,) * 2, np.int64)
+    with torch.inference_mode():
+        for image, sets, _ in samples:
+            pred = _image_logits(net, image, 1, None, 0.0)[0].argmax(0).numpy()
+            cm += coarse_confusion(sets, pred)
+    net.train(was_training)
+    iou = iou_from_confusion(cm)
+    return {name: float(iou[g]) for g, (name, _) in enumerate(groups) if cm[g].sum() > 0}
+
+
 def fit_temperature(
     net: SegNet,
     samples: list[Sample],
@@ -235,10 +351,18 @@ def fit_temperature(
 
 
 # -- the trainer -----------------------------------------------------------------------------
-def _class_weights(labels: list[np.ndarray], power: float) -> torch.Tensor:
+def _class_weights(labels: list[np.ndarray], power: float,
+                   sets: list[np.ndarray] = ()) -> torch.Tensor:
+    """Loss weight per class ∝ frequency^-power; a coarse set counts 1/|S| to each member."""
     counts = np.zeros(NUM_CLASSES, np.float64)
     for lab in labels:
         counts += np.bincount(lab.ravel(), minlength=NUM_CLASSES)[:NUM_CLASSES]
+    for st in sets:
+        codes, n = np.unique(st, return_counts=True)
+        for code, c in zip(codes.tolist(), n.tolist(), strict=True):
+            members = [k for k in range(NUM_CLASSES) if code >> k & 1]
+            for k in members:
+                counts[k] += c / len(members)
     freq = counts / max(counts.sum(), 1.0)
     w = np.where(freq > 0, np.maximum(freq, 1e-4) ** -power, 0.0)
     w = w / max((w * freq).sum(), 1e-12)  # frequency-weighted mean 1: the loss scale stays
@@ -255,7 +379,7 @@ def _lr_factor(step: int, total: int) -> float:
 
 
 def train_segmenter(
-    data: str | Path,
+    data: str | Path | list[str | Path],
     out: str | Path,
     *,
     val: str | Path | None = None,
@@ -266,6 +390,10 @@ def train_segmenter(
     progress: bool = True,
     log: Callable[[str], None] | None = None,
     allow_test_seeds: bool = False,
+    real: str | Path | None = None,
+    mapping: str | Path = "dubai",
+    real_groups: list[str] | None = None,
+    real_val_groups: list[str] | None = None,
 ) -> dict:
     """Train a segmenter on a dataset folder and save the best checkpoint to `out`.
 
@@ -277,15 +405,27 @@ def train_segmenter(
 
     Scenes from held-out seeds (test split, reserved; `world.seeds.check_training_seeds`)
     in the training or validation data are refused unless `allow_test_seeds`.
+
+    `real` adds a colour-mask dataset of real photos (`perception.colourmasks`, read with
+    `mapping`): its `real_groups` train (a `real_share` of every batch, with the
+    partial-label loss), its `real_val_groups` validate (coarse-class IoU), and the kept
+    checkpoint is the one best on the mean of synthetic mIoU and real coarse mIoU.
     """
     from skyroute.io.weights import load_weights, save_weights
 
     cfg = config or TrainConfig()
     cfg.check()
+    if net_config is not None and net_config.num_classes < NUM_CLASSES:
+        net_config = replace(net_config, num_classes=NUM_CLASSES)  # from an older card
     init_tensors, init_card = None, None
     if init is not None:
         init_tensors, init_card = load_weights(Path(init))
         init_cfg = NetConfig.from_dict(init_card.get("config") or {})
+        if init_cfg.num_classes > NUM_CLASSES:
+            raise SkyrouteError(f"--init {init} has {init_cfg.num_classes} classes, skyroute "
+                                f"{NUM_CLASSES}")
+        # a network from an older, shorter class table learns the appended classes
+        init_tensors, init_cfg = grow_classes(init_tensors, init_cfg, NUM_CLASSES)
         grown = replace(init_cfg, context_blocks=net_config.context_blocks) \
             if net_config is not None else init_cfg
         if net_config is not None and (net_config != grown
@@ -302,7 +442,8 @@ def train_segmenter(
     t_start = time.monotonic()
 
     amodal = cfg.target == "ground_labels"
-    train_folder = open_folder(data, cfg.target)
+    train_folder = open_folders(data, cfg.target)
+    data = data if isinstance(data, str | Path) else ",".join(str(d) for d in data)
     held_out = check_training_seeds(train_folder.seeds(), f"training data {data}",
                                     allow=allow_test_seeds)
     if val is not None:
@@ -334,10 +475,29 @@ def train_segmenter(
     all_seeds = train_folder.seeds()
     train_seeds = [all_seeds[int(i)] for i in train_idx] if all_seeds else None
 
+    real_train: list[Sample] = []
+    real_val: list[Sample] = []
+    if real is not None:
+        from skyroute.perception.colourmasks import open_colour_dataset
+
+        if not real_groups:
+            raise SkyrouteError("--real needs --real-groups (the groups that train)")
+        overlap = set(real_groups) & set(real_val_groups or [])
+        if overlap:
+            raise SkyrouteError(f"real group {sorted(overlap)[0]!r} both trains and validates")
+        rt = open_colour_dataset(real, mapping, list(real_groups))
+        real_train = [(*rt.load(i), None) for i in
+                      tqdm(range(len(rt)), desc="loading real data", disable=not progress,
+                           file=sys.stderr, mininterval=2.0, leave=False)]
+        if real_val_groups:
+            rv = open_colour_dataset(real, mapping, list(real_val_groups))
+            real_val = [(*rv.load(i), None) for i in range(len(rv))]
+
     precision = cfg.precision
     if precision == "auto":
         precision = "bf16" if bf16_available() else "fp32"
-    weights = _class_weights([lab for _, lab, _ in train_samples], cfg.class_weight_power)
+    weights = _class_weights([lab for _, lab, _ in train_samples], cfg.class_weight_power,
+                             [st for _, st, _ in real_train])
     with torch.random.fork_rng():
         torch.manual_seed(cfg.seed)
         net = SegNet(ncfg)
@@ -383,6 +543,10 @@ def train_segmenter(
             "val_seeds": seeds_summary(val_seeds),
             "allow_test_seeds": bool(allow_test_seeds),
             "held_out_scenes": held_out,
+            "real": None if real is None else {
+                "data": str(real), "mapping": str(mapping), "groups": list(real_groups),
+                "val_groups": list(real_val_groups or []), "train_images": len(real_train),
+                "val_images": len(real_val)},
             "class_weights": [round(float(x), 4) for x in weights],
             "steps_per_epoch": steps_per_epoch,
             "torch": torch.__version__,
@@ -417,21 +581,29 @@ def train_segmenter(
         losses = []
         for j in bar:
             batch = []
-            for i in order[j * cfg.batch : (j + 1) * cfg.batch]:
+            picks = order[j * cfg.batch : (j + 1) * cfg.batch]
+            n_real = round(cfg.real_share * len(picks)) if real_train else 0
+            for i in picks[: len(picks) - n_real]:
                 image, labels, occ = train_samples[i]
-                batch.append(augment_crop(image, labels, cfg.crop, rng,
-                                          (cfg.scale_min, cfg.scale_max),
-                                          None if occ is None else occ.view(np.uint8)))
+                crop = augment_crop(image, labels, cfg.crop, rng, (cfg.scale_min, cfg.scale_max),
+                                    None if occ is None else occ.view(np.uint8),
+                                    photometric=cfg.photometric)
+                hidden = crop[2] if occ is not None else torch.zeros_like(crop[1])
+                batch.append((crop[0], 1 << crop[1], hidden))  # ids as one-class sets
+            for i in rng.integers(0, len(real_train), n_real):
+                image, sets, _ = real_train[int(i)]
+                img, st = augment_crop(image, sets, cfg.crop, rng,
+                                       (cfg.real_scale_min, cfg.real_scale_max),
+                                       photometric=cfg.photometric)
+                batch.append((img, st, torch.zeros_like(st)))
             x = normalize(torch.stack([b[0] for b in batch]))
             y = torch.stack([b[1] for b in batch])
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
                 logits = net(x, generator=gen)
+            occ_w = None
             if weigh_hidden:
                 occ_w = torch.stack([b[2] for b in batch]).float() * (cfg.hidden_weight - 1.0) + 1
-                per_px = F.cross_entropy(logits.float(), y, weight=weights, reduction="none")
-                loss = (per_px * occ_w).sum() / (weights[y] * occ_w).sum()
-            else:
-                loss = F.cross_entropy(logits.float(), y, weight=weights)
+            loss = partial_label_loss(logits, y, weights, occ_w)
             if not torch.isfinite(loss):
                 raise SkyrouteError(f"training diverged (loss {loss.item()}); try a lower --lr")
             opt.zero_grad(set_to_none=True)
@@ -455,6 +627,12 @@ def train_segmenter(
         row = {"epoch": epoch + 1, "steps": step, "loss": round(float(np.mean(losses)), 4),
                "val_miou": round(miou, 4),
                "minutes": round((time.monotonic() - t_start) / 60, 2)}
+        real_iou = validate_coarse(net, real_val) if real_val else None
+        if real_iou is not None:
+            row["val_real_coarse_miou"] = round(float(np.nanmean(list(real_iou.values()))), 4)
+            row["val_real_iou"] = {n: round(v, 4) for n, v in real_iou.items()}
+            say(f"  real validation: coarse mIoU {row['val_real_coarse_miou']:.4f}  "
+                + " ".join(f"{n}={v:.3f}" for n, v in real_iou.items()))
         if nav_cm is not None:
             row["val_hidden_nav_iou"] = round(float(iou_from_confusion(nav_cm)[1]), 4)
         card["history"].append(row)
@@ -466,6 +644,8 @@ def train_segmenter(
         # (validation images with no hidden ground give NaN: then mIoU alone decides)
         hidden_iou = row.get("val_hidden_nav_iou", float("nan"))
         score = 0.5 * (miou + hidden_iou) if amodal and math.isfinite(hidden_iou) else miou
+        if real_iou is not None:  # real photos count as much as the synthetic city
+            score = 0.5 * (score + row["val_real_coarse_miou"])
         score = score if math.isfinite(score) else -math.inf  # any real score beats none
         if best_state is None or score > best_score:  # the first epoch is always kept
             best_score, best_miou = score, miou
@@ -474,6 +654,8 @@ def train_segmenter(
                 "best_epoch": epoch + 1,
                 "val_miou_deterministic": round(miou, 4),
                 **({"val_hidden_nav_iou": row["val_hidden_nav_iou"]} if amodal else {}),
+                **({"val_real_coarse_miou": row["val_real_coarse_miou"],
+                    "val_real_iou": row["val_real_iou"]} if real_iou is not None else {}),
                 "val_iou": {n: (None if np.isnan(v) else round(float(v), 4))
                             for n, v in zip(NAMES, iou, strict=True)},
             }

@@ -1,0 +1,241 @@
+"""Real photos: colour-mask datasets read through a mapping file, the partial-label loss,
+training on synthetic and real together, coarse-class evaluation, and older networks."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+from PIL import Image
+
+from skyroute.classes import NUM_CLASSES, id_of
+from skyroute.cli import main
+from skyroute.errors import SkyrouteError
+from skyroute.perception.colourmasks import (
+    coarse_confusion,
+    masks_to_sets,
+    open_colour_dataset,
+    read_mapping,
+    sets_of_labels,
+)
+from skyroute.perception.network import NetConfig, SegNet, grow_classes
+from skyroute.perception.train import (
+    TrainConfig,
+    augment_crop,
+    partial_label_loss,
+    photometric_jitter,
+    train_segmenter,
+)
+from test_perception_train import TINY, make_folder
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+BUILDING, LAND, ROAD, VEG, WATER, UNLAB = ((60, 16, 152), (132, 41, 246), (110, 193, 228),
+                                           (254, 221, 58), (226, 169, 41), (155, 155, 155))
+WATER_ID = id_of("water")
+
+
+def make_real(root, groups=("g1", "g2"), n=2, size=(48, 56), palette=False, seed=0):
+    """A colour-mask dataset in the Dubai layout: a road band, a building, land, water."""
+    rng = np.random.default_rng(seed)
+    for g in groups:
+        (root / g / "images").mkdir(parents=True)
+        (root / g / "masks").mkdir()
+        for i in range(n):
+            mask = np.empty((*size, 3), np.uint8)
+            mask[:] = LAND
+            r = int(rng.integers(0, size[0] - 10))
+            mask[r:r + 8] = ROAD
+            mask[:12, :12] = BUILDING
+            mask[-10:, -10:] = WATER
+            mask[0, -1] = UNLAB
+            mask[-1, 0] = (0, 0, 0)
+            img = np.zeros((*size, 3), np.uint8)
+            for colour, shade in ((LAND, 200), (ROAD, 70), (BUILDING, 140), (WATER, 20)):
+                img[(mask == colour).all(-1)] = shade
+            name = f"image_part_{i:03d}"
+            Image.fromarray(img).save(root / g / "images" / f"{name}.jpg", quality=95)
+            m = Image.fromarray(mask)
+            (m.quantize(8) if palette else m).save(root / g / "masks" / f"{name}.png")
+    return root
+
+
+# -- mapping files and colour masks -------------------------------------------------------------
+def test_shipped_mapping_turns_colours_into_class_sets():
+    m = read_mapping("dubai")
+    assert m.sets[ROAD] == (1 << id_of("road")) | (1 << id_of("lane_marking"))
+    assert m.sets[VEG] == (1 << id_of("vegetation")) | (1 << id_of("tree"))
+    assert m.sets[LAND] == 1 << id_of("bare_ground") and m.sets[WATER] == 1 << WATER_ID
+    assert m.sets[UNLAB] == 0 and m.sets[(0, 0, 0)] == 0
+
+
+
+def test_unknown_colours_and_bad_mappings_are_clear_errors(tmp_path):
+    m = read_mapping("dubai")
+    mask = np.zeros((2, 3, 3), np.uint8)
+    mask[0, 0] = (1, 2, 3)
+    with pytest.raises(SkyrouteError, match=r"1 pixels have colours .*#010203"):
+        masks_to_sets(mask, m)
+    bad = tmp_path / "bad.toml"
+    for text, match in ((
+            '[colours]\n"#12345" = "road"\n', "#RRGGBB"),
+            ('[colours]\n"#123456" = "lava"\n', "unknown class 'lava'"),
+            ('[colours]\n"#123456" = 3\n', "must name a class"),
+            ('name = "x"\n', r"\[colours\]"),
+            ("[colours\n", "not valid TOML")):
+        bad.write_text(text)
+        with pytest.raises(SkyrouteError, match=match):
+            read_mapping(bad)
+    with pytest.raises(SkyrouteError, match="no shipped mapping named 'nope'"):
+        read_mapping("nope")
+
+
+def test_dataset_reads_groups_palette_masks_and_refuses_gaps(tmp_path):
+    root = make_real(tmp_path / "r", palette=True)
+    ds = open_colour_dataset(root, "dubai")
+    assert ds.names == ("g1/image_part_000", "g1/image_part_001", "g2/image_part_000",
+                        "g2/image_part_001")
+    assert len(open_colour_dataset(root, "dubai", ["g2"])) == 2
+    image, sets = ds.load(0)
+    assert image.shape == (48, 56, 3) and sets.dtype == np.uint16
+    assert sets[0, 0] == 1 << id_of("building") and sets[-1, -1] == 1 << WATER_ID
+    assert sets[0, -1] == 0 and sets[-1, 0] == 0  # unlabeled and black are ignored
+    with pytest.raises(SkyrouteError, match="no group 'g9'"):
+        open_colour_dataset(root, "dubai", ["g9"])
+    (root / "g1" / "masks" / "image_part_001.png").unlink()
+    with pytest.raises(SkyrouteError, match="has no mask"):
+        open_colour_dataset(root, "dubai")
+
+
+def test_coarse_confusion_groups_fine_classes_and_skips_ignored_pixels():
+    sets = sets_of_labels(np.array([[id_of("road"), id_of("tree"), id_of("sidewalk")]]))
+    sets = np.concatenate([sets, np.zeros((1, 3), np.uint16)])
+    pred = np.array([[id_of("lane_marking"), id_of("vegetation"), id_of("road")],
+                     [id_of("road")] * 3], np.uint8)
+    cm = coarse_confusion(sets, pred)
+    assert cm.sum() == 3  # the ignored row does not count
+    assert cm[0, 0] == 1 and cm[2, 2] == 1  # road as lane marking, tree as vegetation: right
+    assert cm[-1, 0] == 1  # sidewalk belongs to no coarse class
+
+
+# -- the partial-label loss -------------------------------------------------------------------
+def test_partial_label_loss_is_weighted_cross_entropy_for_single_classes():
+    rng = np.random.default_rng(0)
+    logits = torch.tensor(rng.normal(size=(2, NUM_CLASSES, 5, 4)), dtype=torch.float32)
+    labels = torch.tensor(rng.integers(0, NUM_CLASSES, (2, 5, 4)))
+    w = torch.tensor(rng.uniform(0.5, 2, NUM_CLASSES), dtype=torch.float32)
+    got = partial_label_loss(logits, 1 << labels, w)
+    assert got.item() == pytest.approx(F.cross_entropy(logits, labels, weight=w).item(),
+                                       rel=1e-5)
+
+
+def test_partial_label_loss_sums_the_probability_of_the_allowed_classes():
+    logits = torch.zeros(1, NUM_CLASSES, 1, 3)
+    logits[0, id_of("tree"), 0, 0] = 3.0
+    veg = (1 << id_of("vegetation")) | (1 << id_of("tree"))
+    sets = torch.tensor([[[veg, 1 << id_of("vegetation"), 0]]])
+    p = torch.softmax(logits[0, :, 0, 0], 0)
+    want0 = -math.log(p[id_of("vegetation")] + p[id_of("tree")])
+    want1 = -math.log(1 / NUM_CLASSES)
+    got = partial_label_loss(logits, sets, torch.ones(NUM_CLASSES))
+    assert got.item() == pytest.approx((want0 + want1) / 2, rel=1e-5)  # ignored pixel out
+    # a coarse label does not care how its classes split: more tree, same loss
+    logits2 = logits.clone()
+    logits2[0, id_of("tree"), 0, 0], logits2[0, id_of("vegetation"), 0, 0] = 0.0, 3.0
+    assert partial_label_loss(logits2[..., :1], sets[..., :1], torch.ones(NUM_CLASSES)) \
+        .item() == pytest.approx(want0, rel=1e-5)
+
+
+def test_photometric_jitter_is_seeded_and_keeps_the_range():
+    img = torch.rand(3, 32, 32) * 255
+    a = photometric_jitter(img, np.random.default_rng(4), 1.5)
+    b = photometric_jitter(img, np.random.default_rng(4), 1.5)
+    assert torch.equal(a, b) and a.shape == img.shape
+    assert float(a.min()) >= 0 and float(a.max()) <= 255
+    assert not torch.equal(a, img)
+    # strength 0 leaves augment_crop's draws as they were (old commands reproduce)
+    image = np.random.default_rng(1).integers(0, 255, (40, 40, 3), dtype=np.uint8)
+    labels = np.zeros((40, 40), np.uint8)
+    x0 = augment_crop(image, labels, 16, np.random.default_rng(2))[0]
+    x1 = augment_crop(image, labels, 16, np.random.default_rng(2), photometric=0.0)[0]
+    assert torch.equal(x0, x1)
+
+
+# -- networks from a shorter class table ---------------------------------------------------
+def test_grown_network_predicts_what_the_old_one_did_and_never_a_new_class():
+    old = SegNet(NetConfig(num_classes=NUM_CLASSES - 2, widths=TINY.widths,
+                           branch_width=TINY.branch_width)).eval()
+    t, cfg = grow_classes(old.state_dict(), old.config, NUM_CLASSES)
+    new = SegNet(cfg).eval()
+    new.load_state_dict(t)
+    x = torch.rand(1, 3, 32, 32)
+    with torch.no_grad():
+        a, b = old(x, p=0.0), new(x, p=0.0)
+    assert torch.allclose(torch.softmax(a, 1), torch.softmax(b, 1)[:, :NUM_CLASSES - 2],
+                          atol=1e-6)
+    assert torch.softmax(b, 1)[:, NUM_CLASSES - 2:].max() < 1e-9
+    with pytest.raises(SkyrouteError, match="cannot shrink"):
+        grow_classes(t, cfg, NUM_CLASSES - 1)
+
+
+# -- training on synthetic and real together ------------------------------------------------
+def test_training_with_a_real_set_learns_its_classes_and_records_it(tmp_path):
+    syn = make_folder(tmp_path / "syn", n=4)
+    real = make_real(tmp_path / "real", groups=("g1", "g2", "g3"), n=2)
+    out = tmp_path / "m.safetensors"
+    card = train_segmenter(syn, out, config=TrainConfig(
+        epochs=4, batch=4, crop=32, steps_per_epoch=12, lr=1e-2, calibrate=False,
+        photometric=0.5), net_config=TINY, real=real, real_groups=["g1", "g2"],
+        real_val_groups=["g3"], progress=False, log=lambda m: None)
+    assert card["training"]["real"]["train_images"] == 4
+    assert card["training"]["real"]["val_groups"] == ["g3"]
+    hist = card["history"]
+    assert all("val_real_coarse_miou" in h for h in hist)
+    assert hist[-1]["val_real_iou"]["bare_ground"] > 0.5  # land is learnt as bare ground
+    with pytest.raises(SkyrouteError, match="both trains and validates"):
+        train_segmenter(syn, tmp_path / "x.safetensors", net_config=TINY, real=real,
+                        real_groups=["g1"], real_val_groups=["g1"], progress=False)
+
+
+def test_cli_evaluates_real_photos_in_coarse_classes(tmp_path, capsys):
+    syn = make_folder(tmp_path / "syn", n=3)
+    real = make_real(tmp_path / "real", groups=("g1", "g2"), n=1)
+    w = tmp_path / "m.safetensors"
+    assert main(["train", "segment", "--data", str(syn), "--out", str(w), "--epochs", "1",
+                 "--steps-per-epoch", "2", "--crop", "32", "--batch", "2", "--threads", "1",
+                 "--real", str(real), "--real-groups", "g1", "--no-calibrate",
+                 "--quiet"]) == 0
+    capsys.readouterr()
+    fig, js = tmp_path / "f.png", tmp_path / "r.json"
+    assert main(["evaluate", "segment", "--data", str(real), "--mapping", "dubai", "--groups",
+                 "g2", "--weights", str(w), "--samples", "2", "--figure", str(fig),
+                 "--json", str(js), "--quiet", "--threads", "1"]) == 0
+    text = capsys.readouterr().out
+    assert "road" in text and "goal" in text
+    doc = json.loads(js.read_text())
+    assert doc["groups"] == ["g2"] and doc["images"] == 1
+    assert set(doc["iou"]) == {"road", "building", "vegetation", "water", "bare_ground"}
+    assert doc["iou"]["vegetation"] is None  # absent from the truth
+    assert Image.open(fig).size[0] > 4 * 300
+    assert main(["evaluate", "segment", "--data", str(real), "--groups", "g2"]) == 2
+    assert "--groups needs --mapping" in capsys.readouterr().err
+    assert main(["train", "segment", "--data", str(syn), "--out", str(w),
+                 "--real-groups", "g1"]) == 2
+    assert "need --real" in capsys.readouterr().err
+
+
+def test_training_reads_several_dataset_folders_as_one(tmp_path, capsys):
+    from skyroute.perception.data import open_folders
+
+    a, b = make_folder(tmp_path / "a", n=2), make_folder(tmp_path / "b", n=3, seed=1)
+    both = open_folders([a, b])
+    assert len(both) == 5 and both.names[2] == "b/s000"
+    assert np.array_equal(both.load(2)[1], open_folders(b).load(0)[1])
+    w = tmp_path / "m.safetensors"
+    assert main(["train", "segment", "--data", f"{a},{b}", "--out", str(w), "--epochs", "1",
+                 "--steps-per-epoch", "1", "--crop", "32", "--batch", "2", "--threads", "1",
+                 "--no-calibrate", "--quiet"]) == 0
+    card = json.loads(w.with_suffix(".json").read_text())
+    assert card["training"]["train_images"] + card["training"]["val_images"] == 5
