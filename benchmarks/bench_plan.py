@@ -92,8 +92,8 @@ def main() -> int:
     ap.add_argument("--samples", type=int, default=20)
     args = ap.parse_args()
 
+    from skyroute.experiments.common import pick_points
     from skyroute.io.images import write_png
-    from skyroute.pipeline_commands import pick_points
     from skyroute.world import make_scene
 
     modes = [m.strip() for m in args.perceptions.split(",") if m.strip()]

@@ -88,10 +88,10 @@ def latency(image: Path, pairs) -> dict[str, list[float]]:
     """Per-query seconds over HTTP and through `route_on`, at each λ for every pair."""
     from skyroute import pipeline
     from skyroute.cli import build_parser
+    from skyroute.cli.options import parse_perception_options
+    from skyroute.cli.view import build_viewer
     from skyroute.io.images import read_image
-    from skyroute.pipeline_commands import parse_perception_options
     from skyroute.web.app import create_app
-    from skyroute.web.commands import build_viewer
     from skyroute.web.server import running
 
     opts = parse_perception_options(build_parser().parse_args(["view", str(image)]))
@@ -125,8 +125,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=200003)
     ap.add_argument("--repeat", type=int, default=3, help="runs of each start-up (median)")
     args = ap.parse_args()
+    from skyroute.experiments.common import pick_points
     from skyroute.io.images import write_png
-    from skyroute.pipeline_commands import pick_points
     from skyroute.world import make_scene
 
     rows = []

@@ -430,7 +430,7 @@ def test_every_command_keeps_the_error_policy(tmp_path, capsys, monkeypatch, arg
 
 
 def test_system_errors_and_exhausted_memory_are_one_line(tmp_path, capsys, monkeypatch):
-    import skyroute.world.commands as wc
+    import skyroute.cli.world as wc
 
     def fail(error):
         def handler(args):

@@ -343,9 +343,9 @@ def test_other_evaluate_parts_keep_their_handlers():
 
     p = build_parser()
     a = p.parse_args(["evaluate", "inpaint", "--data", "d"])
-    assert a.handler.__module__ == "skyroute.occlusion.commands" and a.scenes == 30
+    assert a.handler.__module__ == "skyroute.cli.occlusion" and a.scenes == 30
     a = p.parse_args(["evaluate", "--quick", "--out", "o"])
-    assert a.handler.__module__ == "skyroute.experiments.commands" and a.quick
+    assert a.handler.__module__ == "skyroute.cli.experiments" and a.quick
 
 
 def test_config_defaults_are_the_papers():

@@ -13,7 +13,8 @@ import skyroute.pipeline as pipeline
 from skyroute import planning
 from skyroute.classes import navigable
 from skyroute.cli import main
-from skyroute.pipeline_commands import pick_points, run_demo
+from skyroute.experiments.common import pick_points
+from skyroute.experiments.demo import run_demo
 from skyroute.world import make_scene
 from test_pipeline_fakes import FakeSegmenter
 

@@ -34,8 +34,8 @@ def models():
 
 def test_plan_route_with_the_real_networks(scene, models):
     from skyroute import planning
+    from skyroute.experiments.common import pick_points
     from skyroute.pipeline import plan_route
-    from skyroute.pipeline_commands import pick_points
 
     a, b = pick_points(scene, 2, SEED)
     r = plan_route(scene.image, a, b, lam=100.0, samples=3, seed=1, camera=scene.camera,
@@ -97,8 +97,8 @@ def test_real_networks_segment_the_city_sensibly(scene, models):
 
 
 def test_skyroute_plan_from_the_shell(tmp_path, scene):
+    from skyroute.experiments.common import pick_points
     from skyroute.io.images import write_png
-    from skyroute.pipeline_commands import pick_points
 
     write_png(tmp_path / "city.png", scene.image)
     a, b = pick_points(scene, 2, SEED)
@@ -119,7 +119,7 @@ def test_skyroute_plan_from_the_shell(tmp_path, scene):
 
 
 def test_demo_with_the_real_networks(models):
-    from skyroute.pipeline_commands import run_demo
+    from skyroute.experiments.demo import run_demo
 
     files = run_demo(seed=SEED, size=SIZE, points=3, lams=[0.0, 1000.0], samples=2,
                      models=models)

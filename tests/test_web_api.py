@@ -391,16 +391,16 @@ def test_cvar_needs_no_kept_samples(perception):
 def test_build_viewer_from_a_geotiff(tmp_path):
     pytest.importorskip("rasterio", reason="GeoTIFF support is the optional [geo] extra")
     from skyroute.cli import build_parser
+    from skyroute.cli.options import parse_perception_options, read_photo
+    from skyroute.cli.view import build_viewer
     from skyroute.io.geotiff import write_geotiff
-    from skyroute.pipeline_commands import _read_input, parse_perception_options
-    from skyroute.web.commands import build_viewer
 
     _, img = loop_city()
     frame = MapFrame((0.5, 0.0, 390_000.0, 0.0, -0.5, 5_820_000.0), "EPSG:32633", "m")
     write_geotiff(tmp_path / "city.tif", img, frame)
     args = build_parser().parse_args(["view", str(tmp_path / "city.tif"), "--inpaint", "telea",
                                       "--samples", "3"])
-    image, read_frame = _read_input(args.image)
+    image, read_frame = read_photo(args.image)
     v = build_viewer(image, read_frame, parse_perception_options(args), image_path=args.image,
                      models=pipeline.Models(segmenter=FakeSegmenter()))
     info = v.info()
@@ -413,15 +413,15 @@ def test_build_viewer_from_a_geotiff(tmp_path):
 
 def test_compare_serves_every_perception(tmp_path):
     from skyroute.cli import build_parser
+    from skyroute.cli.options import parse_perception_options, read_photo
+    from skyroute.cli.view import build_viewer
     from skyroute.io.images import write_png
-    from skyroute.pipeline_commands import _read_input, parse_perception_options
-    from skyroute.web.commands import build_viewer
 
     _, img = loop_city()
     write_png(tmp_path / "city.png", img)
     args = build_parser().parse_args(["view", str(tmp_path / "city.png"), "--compare",
                                       "--samples", "3"])
-    image, frame = _read_input(args.image)
+    image, frame = read_photo(args.image)
     fake = FakeSegmenter(unsure_on_short_way())
     v = build_viewer(image, frame, parse_perception_options(args), image_path=args.image,
                      compare=True, models=pipeline.Models(segmenter=fake, amodal=fake))

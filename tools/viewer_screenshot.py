@@ -33,10 +33,11 @@ def main() -> int:
         print("needs chromium: apt-get install chromium", file=sys.stderr)
         return 2
     from skyroute.cli import build_parser
+    from skyroute.cli.options import parse_perception_options
+    from skyroute.cli.view import build_viewer
+    from skyroute.experiments.common import pick_points
     from skyroute.io.images import write_png
-    from skyroute.pipeline_commands import parse_perception_options, pick_points
     from skyroute.web.app import create_app
-    from skyroute.web.commands import build_viewer
     from skyroute.web.server import running
     from skyroute.world import make_scene
 

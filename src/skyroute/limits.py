@@ -7,11 +7,9 @@ reads its limits from this module, so the CLI, the library and docs/pipeline.md 
 
 from __future__ import annotations
 
-import argparse
 import math
 import numbers
 import os
-from collections.abc import Callable
 
 from skyroute.errors import SkyrouteError
 
@@ -44,7 +42,7 @@ def check_range(value, what: str, lo: float | None = None, hi: float | None = No
                 integer: bool = False, above: bool = False):
     """`value` itself when it is a finite number in ``[lo, hi]`` (``(lo, hi]`` with
     `above`), else a `SkyrouteError` naming `what` and the range."""
-    problem = _problem(value, lo, hi, integer=integer, above=above)
+    problem = range_problem(value, lo, hi, integer=integer, above=above)
     if problem:
         raise SkyrouteError(f"{what} {problem}, got {value!r}")
     return value
@@ -55,33 +53,7 @@ def check_seed(seed, what: str = "seed") -> int:
     return int(check_range(seed, what, 0, MAX_SEED, integer=True))
 
 
-def integer(lo: int | None = None, hi: int | None = None) -> Callable[[str], int]:
-    """An argparse `type`: a whole number in ``[lo, hi]``, else a one-line usage error."""
-    return _argparse_type(int, lo, hi, False)
-
-
-def number(lo: float | None = None, hi: float | None = None, *, above: bool = False
-           ) -> Callable[[str], float]:
-    """An argparse `type`: a finite number in ``[lo, hi]`` (``(lo, hi]`` with `above`)."""
-    return _argparse_type(float, lo, hi, above)
-
-
-def _argparse_type(kind: type, lo, hi, above: bool) -> Callable[[str], float]:
-    def parse(text: str):
-        try:
-            value = kind(text)
-        except ValueError:
-            value = None
-        problem = _problem(value, lo, hi, integer=kind is int, above=above)
-        if problem:
-            raise argparse.ArgumentTypeError(f"{problem}, got {text!r}")
-        return value
-
-    parse.__name__ = kind.__name__  # argparse names the type in its messages
-    return parse
-
-
-def _problem(value, lo, hi, *, integer: bool, above: bool) -> str | None:
+def range_problem(value, lo, hi, *, integer: bool, above: bool) -> str | None:
     """What is wrong with `value` for the range, or None."""
     ok_type = numbers.Integral if integer else numbers.Real
     if isinstance(value, bool) or not isinstance(value, ok_type) \

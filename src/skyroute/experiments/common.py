@@ -142,3 +142,34 @@ def fmt_pm(mean: float, sd: float, digits: int = 3) -> str:
     if mean is None or not math.isfinite(mean):
         return "-"
     return f"{mean:.{digits}f} ± {sd:.{digits}f}"
+
+
+def pick_points(scene, count: int, seed: int):
+    """`count` well-spread route end points on visible road (farthest-point sampling).
+
+    Visible road in both the ground truth and the perspective view, so a user looking at
+    the photo would pick such points; away from the border.
+    """
+    from skyroute.classes import id_of, navigable
+
+    nav = navigable()
+    margin = max(4, scene.labels.shape[0] // 32)
+    inner = np.zeros(scene.labels.shape, bool)
+    inner[margin:-margin, margin:-margin] = True
+    # visible road; else any road; else any open ground (a tiny scene may have no road)
+    for ok in (nav[scene.ground_labels] & nav[scene.labels] & ~scene.occluded,
+               nav[scene.ground_labels],
+               scene.ground_labels != id_of("building")):
+        rr, cc = np.nonzero(ok & inner)
+        if len(rr) >= count:
+            break
+    else:
+        raise SkyrouteError(f"scene {scene.seed} has too little open ground for {count} points")
+    cand = np.stack([rr, cc], axis=1)
+    rng = np.random.default_rng(seed)
+    chosen = [int(rng.integers(len(cand)))]
+    d = np.full(len(cand), np.inf)
+    for _ in range(count - 1):
+        d = np.minimum(d, ((cand - cand[chosen[-1]]) ** 2).sum(axis=1))
+        chosen.append(int(np.argmax(d)))
+    return [tuple(int(v) for v in cand[i]) for i in chosen]

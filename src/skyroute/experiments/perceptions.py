@@ -117,8 +117,8 @@ def evaluate_scene(scene: Any, models: Any, config: PerceptionConfig
                    ) -> tuple[list[dict], list[dict], dict[str, Any]]:
     """Route rows and ground-score rows of one scene, and its perceptions (for figures)."""
     from skyroute.experiments import planning as exp_planning
+    from skyroute.experiments.common import pick_points
     from skyroute.perception.metrics import confusion, mean_iou
-    from skyroute.pipeline_commands import pick_points
 
     perceptions = scene_perceptions(scene, models, config)
     points = pick_points(scene, config.points, int(scene.seed))
@@ -304,9 +304,9 @@ def routes_figure(scene: Any, perceptions: dict[str, Any], config: PerceptionCon
     the same points on one scene, and the truth."""
     from skyroute import planning
     from skyroute.classes import colorize
+    from skyroute.experiments.common import pick_points
     from skyroute.figures import draw_points, draw_routes, grid_picture
     from skyroute.pipeline import risk_cost
-    from skyroute.pipeline_commands import pick_points
 
     points = pick_points(scene, config.points, int(scene.seed))
     pairs = [(points[i], points[j]) for i in range(len(points))

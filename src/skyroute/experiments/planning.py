@@ -1,7 +1,7 @@
 """Experiment 3, planning: surprise, true cost, regret and off-road share of risk-aware routes.
 
 As in the paper's Sec. IV: five points per scene (on visible road, well spread:
-`skyroute.pipeline_commands.pick_points`), every ordered source–goal pair, planned on the
+`skyroute.experiments.common.pick_points`), every ordered source–goal pair, planned on the
 segmentation of the raw image ("none") and of the inpainted image, for each λ of Eq. 1 and
 for the CVaR risk measure at several tail fractions α. Each perception (one segmentation)
 is reused for every λ, α and pair; each cost map needs one multi-goal search per source.

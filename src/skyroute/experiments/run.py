@@ -122,8 +122,8 @@ def _method(label: str) -> str:
 def evaluate_scene(scene: Any, models: ExperimentModels, config: Config,
                    *, keep_figure: bool = False) -> SceneResult:
     """All three experiments on one scene (see the module docstring)."""
+    from skyroute.experiments.common import pick_points
     from skyroute.pipeline import MASK_SAMPLES, perceive
-    from skyroute.pipeline_commands import pick_points
 
     t0 = time.perf_counter()
     seed = int(scene.seed)

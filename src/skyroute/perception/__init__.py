@@ -2,7 +2,7 @@
 
 `load_segmenter(name="default") -> Segmenter`; `Segmenter.predict(image, samples=20,
 seed=None, keep_samples=False) -> Prediction`. The names are loaded on first use so that
-the CLI (which imports `skyroute.perception.commands`) does not pay for importing torch.
+the CLI (`skyroute.cli.perception`) does not pay for importing torch.
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 
 from skyroute.errors import SkyrouteError
-from skyroute.pipeline_commands import map_cell, parse_number, parse_pair
+from skyroute.parsing import map_cell, parse_number, parse_pair
 from skyroute.web.viewer import LAMBDA_MAX, RouteQuery, Viewer
 
 #: Longest value a parameter may have (a cell "4095,4095" is 9 characters, map

@@ -8,8 +8,9 @@ import shlex
 import sys
 from typing import Any
 
+from skyroute.cli.options import integer
 from skyroute.errors import SkyrouteError
-from skyroute.limits import MAX_SAMPLES, MAX_SEED, MAX_SIDE, integer
+from skyroute.limits import MAX_SAMPLES, MAX_SEED, MAX_SIDE
 
 DEFAULT_SEED = 200_000
 QUICK_SCENES = 2

@@ -1,6 +1,6 @@
-"""The `skyroute` command. Each area registers its own subcommands; this file only routes.
+"""The `skyroute` command: every argument parser and handler lives in this package.
 
-Area modules (`skyroute.<area>.commands`) expose `register(cli: Subcommands)`: add
+Each module here (`skyroute.cli.<area>`) exposes `register(cli: Subcommands)`: add
 top-level commands to `cli.sub`, `skyroute train MODEL` to `cli.train`, `skyroute evaluate
 PART` to `cli.evaluate`, and options of plain `skyroute evaluate` to `cli.evaluate_parser`.
 Handlers are set with
@@ -30,15 +30,16 @@ from skyroute import __version__
 from skyroute.errors import SkyrouteError
 
 AREAS = (
-    "skyroute.world.commands",
-    "skyroute.planning.commands",
-    "skyroute.perception.commands",
-    "skyroute.perception.ood_commands",
-    "skyroute.occlusion.commands",
-    "skyroute.pipeline_commands",
-    "skyroute.grid_command",
-    "skyroute.experiments.commands",
-    "skyroute.web.commands",
+    "skyroute.cli.world",
+    "skyroute.cli.movingai",
+    "skyroute.cli.perception",
+    "skyroute.cli.ood",
+    "skyroute.cli.occlusion",
+    "skyroute.cli.plan",
+    "skyroute.cli.demo",
+    "skyroute.cli.grid",
+    "skyroute.cli.experiments",
+    "skyroute.cli.view",
 )
 
 

@@ -12,20 +12,20 @@ import importlib.util
 import sys
 from typing import Any
 
-from skyroute.errors import SkyrouteError
-from skyroute.pipeline_commands import (
+from skyroute.cli.options import (
     PerceptionOptions,
-    _metres_per_pixel,
-    _note,
-    _passive_threads,
-    _progress,
-    _read_input,
-    _sha256,
-    _warm_planner_in_background,
     add_perception_options,
-    parse_number,
+    metres_per_pixel,
+    note,
     parse_perception_options,
+    passive_threads,
+    progress_printer,
+    read_photo,
+    sha256_of_file,
+    warm_planner_in_background,
 )
+from skyroute.errors import SkyrouteError
+from skyroute.parsing import parse_number
 
 DEFAULT_PORT = 8000
 
@@ -55,13 +55,13 @@ def register(cli) -> None:
 
 def view_command(args: argparse.Namespace) -> int:
     """Handler of `skyroute view`: check, bind, perceive, then serve until Ctrl-C."""
-    _passive_threads()
+    passive_threads()
     port = parse_number(args.port, "--port", integer=True, minimum=0, maximum=65535)
     opts = parse_perception_options(args)
     _need_web_extra()
     from skyroute.web.server import bind, host_warning, is_loopback, serve, url_of
 
-    image, frame = _read_input(args.image)
+    image, frame = read_photo(args.image)
     sock = bind(args.host, port)
     try:
         warning = host_warning(args.host)
@@ -69,14 +69,14 @@ def view_command(args: argparse.Namespace) -> int:
             print(f"skyroute: warning: {warning}", file=sys.stderr, flush=True)
         imports = _import_in_background("skyroute.web.app", "uvicorn")
         viewer = build_viewer(image, frame, opts, image_path=args.image,
-                              progress=_progress(args.quiet), compare=args.compare)
+                              progress=progress_printer(args.quiet), compare=args.compare)
         imports.join()
         if not args.quiet:
             if "cvar" not in viewer.risks:
-                _note(f"CVaR is off: keeping {opts.samples} MC samples of this image would "
+                note(f"CVaR is off: keeping {opts.samples} MC samples of this image would "
                       "take over 1 GiB; lower --samples to have it")
             if viewer.metres_per_pixel_source == "assumed":
-                _note(f"resolution unknown: assumed {viewer.metres_per_pixel} m per pixel "
+                note(f"resolution unknown: assumed {viewer.metres_per_pixel} m per pixel "
                       "(give --resolution or --camera)")
         from skyroute.web.app import LOCAL_HOSTS, create_app
 
@@ -110,10 +110,10 @@ def build_viewer(image: Any, frame: Any, opts: PerceptionOptions, *, image_path:
     from skyroute.web.viewer import Viewer
 
     shape = image.shape[:2]
-    mpp, mpp_source = _metres_per_pixel(opts.resolution, opts.camera, frame)
+    mpp, mpp_source = metres_per_pixel(opts.resolution, opts.camera, frame)
     if frame is None:
         frame = MapFrame.local(shape[0], mpp)
-    warm = _warm_planner_in_background()
+    warm = warm_planner_in_background()
     kwargs = dict(perception=opts.perception, masker=opts.masker(shape),
                   inpainter=opts.inpainter, samples=opts.samples,
                   seed=opts.seed, camera=opts.camera, kernel=opts.kernel,
@@ -132,7 +132,7 @@ def build_viewer(image: Any, frame: Any, opts: PerceptionOptions, *, image_path:
     warm.join(timeout=30.0)
     if progress:
         progress("starting the viewer")
-    inputs = {"image": str(image_path), "image_sha256": _sha256(image_path),
+    inputs = {"image": str(image_path), "image_sha256": sha256_of_file(image_path),
               **opts.summary_inputs()}
     return Viewer(perceptions, frame=frame, metres_per_pixel=mpp,
                   metres_per_pixel_source=mpp_source, class_costs=opts.class_costs,

@@ -9,8 +9,9 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from skyroute.cli.options import integer, number
 from skyroute.errors import SkyrouteError
-from skyroute.limits import MAX_KERNEL, MAX_SAMPLES, MAX_SEED, MAX_SIDE, integer, number
+from skyroute.limits import MAX_KERNEL, MAX_SAMPLES, MAX_SEED, MAX_SIDE
 
 
 def register(cli: Any) -> None:

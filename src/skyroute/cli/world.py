@@ -5,8 +5,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from skyroute.cli.options import integer, number
 from skyroute.errors import SkyrouteError
-from skyroute.limits import MAX_SEED, MAX_SIDE, MIN_SIDE, integer, number
+from skyroute.limits import MAX_SEED, MAX_SIDE, MIN_SIDE
 
 #: Scenes per `dataset make` (the size of the training split), and the highest camera (an
 #: aircraft's ceiling: higher, the city is a few pixels).

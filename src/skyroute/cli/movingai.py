@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from skyroute.limits import integer, number
+from skyroute.cli.options import integer, number
 
 
 def register(cli) -> None:

@@ -7,7 +7,8 @@ import shlex
 import sys
 from dataclasses import replace
 
-from skyroute.limits import MAX_SAMPLES, MAX_SEED, MAX_SIDE, integer, number
+from skyroute.cli.options import integer, number
+from skyroute.limits import MAX_SAMPLES, MAX_SEED, MAX_SIDE
 
 DEFAULT_OUT = "src/skyroute/weights/segmenter-default.safetensors"
 

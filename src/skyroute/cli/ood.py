@@ -69,14 +69,14 @@ def _say(quiet: bool):
 
 
 def _ints(text: str, what: str) -> list[int]:
-    from skyroute.pipeline_commands import parse_number
+    from skyroute.parsing import parse_number
 
     return [parse_number(v, what, integer=True, minimum=0) for v in str(text).split(",") if v]
 
 
 def _train(args: argparse.Namespace) -> int:
     from skyroute.errors import SkyrouteError
-    from skyroute.pipeline_commands import parse_number
+    from skyroute.parsing import parse_number
 
     n_train = parse_number(args.train_scenes, "--train-scenes", integer=True, minimum=0)
     n_val = parse_number(args.val_scenes, "--val-scenes", integer=True, minimum=0)
@@ -116,7 +116,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     import json
 
     from skyroute.errors import SkyrouteError
-    from skyroute.pipeline_commands import parse_number
+    from skyroute.parsing import parse_number
 
     n_test = parse_number(args.test_scenes, "--test-scenes", integer=True, minimum=0)
     sizes = _ints(args.sizes, "--sizes")

@@ -26,7 +26,7 @@ def register(cli) -> None:
 def grid_command(args: argparse.Namespace) -> int:
     from skyroute.figures import coordinate_grid
     from skyroute.io.images import read_image, write_png
-    from skyroute.pipeline_commands import parse_number
+    from skyroute.parsing import parse_number
 
     out = Path(args.out)
     if out.suffix.lower() != ".png":

@@ -1,0 +1,5 @@
+"""`python -m skyroute.cli`: the same as the `skyroute` command."""
+
+from skyroute.cli import run
+
+run()

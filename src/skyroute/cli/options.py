@@ -1,0 +1,281 @@
+"""The options shared by several commands, and the checks of what they name.
+
+Every argument is parsed here, not by argparse types, so that a mistake is one line
+(`skyroute: error: …`, exit 2) and is found before any network runs (the integer and number
+argparse types below say the same in one line too). Heavy modules are imported inside the
+functions.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from skyroute import limits
+from skyroute.errors import SkyrouteError
+from skyroute.parsing import parse_number, parse_pair
+
+#: Ground sampling distance assumed when neither --resolution, --camera nor a projected
+#: GeoTIFF gives one: skyroute's default drone camera (100 m up, 0.25 m/pixel).
+ASSUMED_GSD_M = 0.25
+
+
+def integer(lo: int | None = None, hi: int | None = None) -> Callable[[str], int]:
+    """An argparse `type`: a whole number in ``[lo, hi]``, else a one-line usage error."""
+    return _argparse_type(int, lo, hi, False)
+
+
+def number(lo: float | None = None, hi: float | None = None, *, above: bool = False
+           ) -> Callable[[str], float]:
+    """An argparse `type`: a finite number in ``[lo, hi]`` (``(lo, hi]`` with `above`)."""
+    return _argparse_type(float, lo, hi, above)
+
+
+def _argparse_type(kind: type, lo, hi, above: bool) -> Callable[[str], float]:
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            value = None
+        problem = limits.range_problem(value, lo, hi, integer=kind is int, above=above)
+        if problem:
+            raise argparse.ArgumentTypeError(f"{problem}, got {text!r}")
+        return value
+
+    parse.__name__ = kind.__name__  # argparse names the type in its messages
+    return parse
+
+
+def add_perception_options(p: argparse.ArgumentParser) -> None:
+    """The options that decide what the networks see and what a step costs, shared by
+    `plan` and `view`; `parse_perception_options` checks them."""
+    p.add_argument("--perception", default=None, metavar="amodal|inpaint|raw",
+                   help="amodal: one network labels the ground under trees, leaning walls "
+                        "and cars (default); inpaint: the paper's mask, fill, segment; raw: "
+                        "segment the photo as it is")
+    p.add_argument("--inpaint", default=None, metavar="METHOD",
+                   help="the fill of --perception inpaint: pconv (default), navier-stokes, "
+                        "telea, mean, patch; naming one implies --perception inpaint, and "
+                        "'none' means --perception raw")
+    p.add_argument("--mask", default=None, metavar="FILE",
+                   help="hand-drawn mask image (non-black = inpaint) instead of the auto mask")
+    p.add_argument("--trees", action="store_true", help="auto mask: trees occlude roads too")
+    p.add_argument("--vehicles", action="store_true",
+                   help="auto mask: vehicles occlude roads too")
+    p.add_argument("--kernel", default=None, metavar="PX",
+                   help="auto mask dilation kernel in pixels (default from --camera, else 151)")
+    p.add_argument("--alpha", default=None, metavar="A",
+                   help="CVaR tail fraction in (0, 1] (risk cvar; default 0.1)")
+    p.add_argument("--costs", default=None, metavar="FILE.toml",
+                   help="class costs by name, e.g. 'building = inf' (others keep defaults)")
+    p.add_argument("--samples", default="20", metavar="N", help="MC-dropout samples (20)")
+    p.add_argument("--seed", default="0", metavar="S", help="random seed for dropout (0)")
+    p.add_argument("--camera", default=None, metavar="FILE.json",
+                   help="camera JSON (altitude_m, fov_deg, size), e.g. a dataset's scenes/*.json")
+    p.add_argument("--resolution", default=None, metavar="M",
+                   help="metres per pixel; it only labels lengths and the cost map's scale: "
+                        "the photo is not resampled, so the route stays the same (default: "
+                        f"camera or GeoTIFF, else {ASSUMED_GSD_M})")
+
+
+@dataclass(frozen=True)
+class PerceptionOptions:
+    """The checked options of `add_perception_options` (files read, numbers parsed).
+
+    `perception` is what the user asked for (None: the default or what `--inpaint`
+    implies); `mode` is the perception mode that will run (`resolve_perception`)."""
+
+    perception: str | None
+    mode: str
+    inpainter: str | None
+    mask_file: str | None
+    trees: bool
+    vehicles: bool
+    kernel: int | None
+    alpha: float | None
+    costs_file: str | None
+    class_costs: Any
+    samples: int
+    seed: int
+    camera: Any
+    resolution: float | None
+
+    def masker(self, shape: tuple[int, int]) -> Any:
+        """What `perceive` takes as `masker`: the hand-drawn mask read for an image of
+        `shape`, else the name of the auto mask."""
+        if self.mask_file is not None:
+            from skyroute.occlusion import read_mask
+
+            return read_mask(self.mask_file, shape)
+        return "auto" + ("-trees" if self.trees else "") + ("-vehicles" if self.vehicles else "")
+
+    def summary_inputs(self) -> dict:
+        """What summary.json records of these options (beside what the result holds)."""
+        return {"alpha": self.alpha, "costs_file": self.costs_file,
+                "camera": self.camera.to_dict() if self.camera is not None else None,
+                "kernel": self.kernel, "mask_file": self.mask_file}
+
+
+def parse_perception_options(args: argparse.Namespace) -> PerceptionOptions:
+    """Check the options of `add_perception_options` before any network runs."""
+    alpha = parse_number(args.alpha, "--alpha", positive=True, maximum=1.0)
+    samples = parse_number(args.samples, "--samples", integer=True, minimum=1,
+                           maximum=limits.MAX_SAMPLES)
+    seed = parse_number(args.seed, "--seed", integer=True, minimum=0, maximum=limits.MAX_SEED)
+    kernel = parse_number(args.kernel, "--kernel", integer=True, minimum=1,
+                          maximum=limits.MAX_KERNEL)
+    resolution = parse_number(args.resolution, "--resolution", minimum=limits.MIN_RESOLUTION_M,
+                              maximum=limits.MAX_RESOLUTION_M)
+    from skyroute.pipeline import resolve_perception
+
+    if args.inpaint is not None:
+        check_inpainter(args.inpaint)
+    try:
+        mode, _ = resolve_perception(args.perception, args.inpaint)
+    except SkyrouteError as e:
+        raise SkyrouteError(f"--perception/--inpaint: {e}") from None
+    if mode != "inpaint" and (args.mask or args.trees or args.vehicles or args.kernel):
+        raise SkyrouteError(f"--mask, --trees, --vehicles and --kernel shape the inpainting "
+                            f"mask; they need --perception inpaint, not {mode}")
+    class_costs = None
+    if args.costs is not None:
+        from skyroute.io.costs import read_class_costs
+
+        class_costs = read_class_costs(args.costs)
+    return PerceptionOptions(
+        perception=args.perception, mode=mode, inpainter=args.inpaint, mask_file=args.mask,
+        trees=bool(args.trees), vehicles=bool(args.vehicles), kernel=kernel, alpha=alpha,
+        costs_file=args.costs, class_costs=class_costs, samples=samples, seed=seed,
+        camera=read_camera(args.camera), resolution=resolution)
+
+
+
+def parse_point(rc: str | None, xy: str | None, what: str, pixel: bool
+           ) -> tuple[tuple, tuple[int, int] | None]:
+    """`(row, col)` (or map x, y) from --start/--goal or `(row, col)` and `(x, y)` from
+    --start-xy/--goal-xy; exactly one of the two must be given."""
+    if (rc is None) == (xy is None):
+        raise SkyrouteError(f"give the {what} as --{what} ROW,COL or as --{what}-xy X,Y "
+                            "(exactly one of them)")
+    if rc is not None:
+        return parse_pair(rc, f"--{what}", integers=pixel), None
+    if not pixel:
+        raise SkyrouteError(f"--{what}-xy is pixel x,y; with --coords map give --{what} X,Y")
+    x, y = parse_pair(xy, f"--{what}-xy", integers=True, form="x,y")
+    return (y, x), (x, y)
+
+
+
+def read_camera(path: str | None):
+    """A `Camera` from JSON: a camera dict or a scene JSON holding one under "camera"."""
+    if path is None:
+        return None
+    from skyroute.io.files import read_input
+    from skyroute.world import Camera
+
+    p = Path(path)
+    try:
+        doc = json.loads(read_input(p, "camera file", max_bytes=1 << 20).decode("utf-8"))
+    except UnicodeDecodeError as e:
+        raise SkyrouteError(f"cannot read camera file {p}: {e}") from None
+    except json.JSONDecodeError as e:
+        raise SkyrouteError(f"camera file {p} is not valid JSON: {e}") from None
+    if isinstance(doc, dict) and isinstance(doc.get("camera"), dict):
+        doc = doc["camera"]
+    if not isinstance(doc, dict):
+        raise SkyrouteError(f"camera file {p} must hold a JSON object")
+    return Camera.from_dict(doc)
+
+
+def passive_threads() -> None:
+    """Let idle OpenMP threads sleep instead of spinning (unless the user chose otherwise).
+
+    Must run before torch is first imported. On a machine whose cores are busy (other jobs,
+    training), spinning threads fight over the cores: measured here, the pconv inpainter on
+    512² took 2.2-2.7 s with spinning threads and 0.3 s with passive ones, the 20-sample
+    segmentation 3.5 s and 1.6 s.
+    """
+    import os
+
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+
+def warm_planner_in_background():
+    """Import the planner and load its compiled kernels (numba, ~0.5 s) on a thread while
+    the main thread imports torch and runs the networks (which release the GIL)."""
+    import threading
+
+    def work() -> None:
+        try:
+            from skyroute import planning
+
+            planning.warmup()
+        except Exception:  # noqa: BLE001 - only a speed-up; the real call reports errors
+            pass
+
+    thread = threading.Thread(target=work, name="skyroute-planner-warmup", daemon=True)
+    thread.start()
+    return thread
+
+
+def progress_printer(quiet: bool):
+    if quiet or not sys.stderr.isatty():
+        return None
+    return lambda msg: print(f"skyroute: {msg} …", file=sys.stderr, flush=True)
+
+
+def note(msg: str) -> None:
+    print(f"skyroute: note: {msg}", file=sys.stderr)
+
+
+
+def check_inpainter(name: str) -> None:
+    from skyroute.occlusion import INPAINTERS
+
+    if name != "none" and name not in INPAINTERS:
+        raise SkyrouteError(
+            f"--inpaint must be one of none, {', '.join(INPAINTERS)}; got {name!r}")
+
+
+def read_photo(path: str):
+    """Image and (for a georeferenced GeoTIFF with the `[geo]` extra) its map frame."""
+    from skyroute.io.geotiff import have_rasterio, is_geotiff_path, read_geotiff
+    from skyroute.io.images import read_image
+
+    if is_geotiff_path(path) and have_rasterio():
+        return read_geotiff(path)
+    return read_image(path), None
+
+
+def metres_per_pixel(resolution, camera, frame) -> tuple[float, str]:
+    from skyroute.limits import MAX_RESOLUTION_M, MIN_RESOLUTION_M, check_range
+
+    if camera is not None:  # its geometry shapes the mask even beside --resolution
+        check_range(float(camera.metres_per_pixel), "the --camera's metres per pixel",
+                    MIN_RESOLUTION_M, MAX_RESOLUTION_M)
+    if resolution is not None:
+        return float(resolution), "--resolution"
+    if camera is not None:
+        return float(camera.metres_per_pixel), "camera"
+    if frame is not None and frame.units in ("m", "metre", "meter"):
+        return check_range(float(frame.pixel_size), "the GeoTIFF's pixel size in metres",
+                           MIN_RESOLUTION_M, MAX_RESOLUTION_M), "geotiff"
+    return ASSUMED_GSD_M, "assumed"
+
+
+def sha256_of_file(path: str) -> str | None:
+    try:
+        h = hashlib.sha256()
+        with open(path, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                h.update(block)
+        return h.hexdigest()
+    except OSError:
+        return None
+
