@@ -12,9 +12,9 @@ from PIL import Image
 import skyroute.pipeline as pipeline
 from skyroute.classes import CLASSES
 from skyroute.cli import build_parser, main
-from skyroute.figures import class_legend, coordinate_grid, panels_picture
 from skyroute.io.images import write_png
 from skyroute.perception.ood import OODScore
+from skyroute.viz.pictures import class_legend, coordinate_grid, panels_picture
 from test_pipeline_cli import plan
 from test_pipeline_fakes import FakeSegmenter, loop_city
 

@@ -99,10 +99,8 @@ def test_segment_fills_pools_the_samples_of_several_fills():
     assert (labels1 == ROAD).all() and unc1.max() == 0
 
 
-def test_mask_figure_colours_hits_false_alarms_and_misses(tmp_path):
-    from PIL import Image
-
-    from skyroute.occlusion.figure import FALSE, HIT, MISSED, mask_figure, mask_tile
+def test_mask_figure_colours_hits_false_alarms_and_misses():
+    from skyroute.viz.occlusion import FALSE, HIT, MISSED, mask_figure, mask_tile
 
     s = toy_scene()
     mask = np.zeros((32, 32), bool)
@@ -114,6 +112,5 @@ def test_mask_figure_colours_hits_false_alarms_and_misses(tmp_path):
     assert tile[12, 4, 1] > s.image[12, 4, 1]  # hidden road on row 12, missed: yellow
     assert MISSED[1] > MISSED[2]
     np.testing.assert_array_equal(tile[25], s.image[25])  # visible ground, unmasked: as is
-    mask_figure(s, {"mask": mask}, tmp_path / "m.png")
-    with Image.open(tmp_path / "m.png") as img:
-        assert img.width > 2 * 32
+    picture = mask_figure(s, {"mask": mask})
+    assert picture.dtype == np.uint8 and picture.shape[1] > 2 * 32

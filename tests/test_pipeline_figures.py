@@ -1,6 +1,6 @@
 import numpy as np
 
-from skyroute.figures import (
+from skyroute.viz.pictures import (
     colour_scalar,
     draw_points,
     draw_routes,

@@ -30,6 +30,7 @@ from skyroute.cli import main  # noqa: E402
 from skyroute.io.frames import MapFrame  # noqa: E402
 from skyroute.io.images import write_png  # noqa: E402
 from skyroute.io.outputs import route_files  # noqa: E402
+from skyroute.viz.route import route_pictures  # noqa: E402
 from skyroute.web.app import create_app, host_name  # noqa: E402
 from skyroute.web.server import host_warning, is_loopback  # noqa: E402
 from skyroute.web.viewer import UNCERTAIN_U, RouteQuery, Viewer  # noqa: E402
@@ -194,7 +195,8 @@ def test_layers_are_pngs_of_the_photo(client, perception):
 def test_downloads_are_what_plan_writes(client, perception):
     q = {"start": cell_param(START), "goal": cell_param(GOAL), "lam": 30}
     result = pipeline.route_on(perception, START, GOAL, lam=30)
-    expected = route_files(result, frame=MapFrame.local(64, MPP), metres_per_pixel=MPP)
+    expected = route_files(result, pictures=route_pictures(result), frame=MapFrame.local(64, MPP),
+                           metres_per_pixel=MPP)
     for name in ("route.geojson", "route.csv", "costmap.pgm", "costmap.yaml", "route.png"):
         r = client.get(f"/api/files/{name}", params=q)
         assert r.status_code == 200 and r.content == expected[name], name

@@ -27,6 +27,8 @@ EXAMPLE = str(Path(__file__).resolve().parents[1] / "examples" / "synthetic.jpg"
 #: What is measured, not computed: left out by the second comparison.
 TIMING_KEYS = {"timings_s", "seconds", "seconds_per_scene", "written_at_unix"}
 TIMING_LINE = re.compile(r"Timings:|seconds|timings", re.IGNORECASE)
+#: The evaluation's report states its run time in its first paragraph ("12 s in all").
+RUN_TIME = re.compile(r"\d+ s in all")
 
 COMMANDS = {
     "render": ["render", "--seed", "200003", "--size", "256", "--out", "render.png"],
@@ -106,7 +108,7 @@ def _untimed(data: bytes, suffix: str):
         lines = data.decode().splitlines()
     except UnicodeDecodeError:
         return data
-    return [line for line in lines if not TIMING_LINE.search(line)]
+    return [RUN_TIME.sub("N s in all", line) for line in lines if not TIMING_LINE.search(line)]
 
 
 if __name__ == "__main__":

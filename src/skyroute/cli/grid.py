@@ -24,9 +24,9 @@ def register(cli) -> None:
 
 
 def grid_command(args: argparse.Namespace) -> int:
-    from skyroute.figures import coordinate_grid
     from skyroute.io.images import read_image, write_png
     from skyroute.parsing import parse_number
+    from skyroute.viz.pictures import coordinate_grid
 
     out = Path(args.out)
     if out.suffix.lower() != ".png":

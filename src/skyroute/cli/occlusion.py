@@ -298,10 +298,12 @@ def _evaluate_inpaint(args: argparse.Namespace) -> int:
         write_text(args.json, json.dumps({"args": vars(args) | {"handler": None}, "rows": rows},
                                          indent=2, default=str) + "\n")
     if args.figure:
-        from skyroute.occlusion.figure import inpaint_figure
+        from skyroute.io.atomic import write_bytes
+        from skyroute.viz.occlusion import inpaint_figure
 
-        inpaint_figure(scenes[0], methods, args.figure, inpainter=inpainter,
-                       segmenter=segmenter, mask_source=args.mask, seed=args.seed)
+        write_bytes(args.figure, inpaint_figure(scenes[0], methods, inpainter=inpainter,
+                                                segmenter=segmenter, mask_source=args.mask,
+                                                seed=args.seed))
         print(f"wrote {args.figure}")
     return 0
 

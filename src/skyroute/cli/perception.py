@@ -149,10 +149,11 @@ def _evaluate(args: argparse.Namespace) -> int:
 
         from skyroute.io.atomic import atomic_path
         from skyroute.perception.data import open_folder
-        from skyroute.perception.evaluate import figure
+        from skyroute.viz.perception import segmentation_figure
 
         image, labels = open_folder(args.data).load(0)
-        pic = figure(seg, image, labels, samples=args.samples, seed=args.seed)
+        pic = segmentation_figure(image, labels,
+                                  seg.predict(image, samples=args.samples, seed=args.seed))
         with atomic_path(args.figure) as tmp:  # 256-colour PNG: a third of the bytes
             Image.fromarray(pic).quantize(256, method=Image.Quantize.MEDIANCUT).save(
                 tmp, format="PNG", optimize=True)

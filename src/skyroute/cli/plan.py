@@ -128,6 +128,7 @@ def plan_command(args: argparse.Namespace) -> int:
             say("writing results")
         t = time.perf_counter()
         from skyroute.io.outputs import route_files
+        from skyroute.viz.route import route_pictures
 
         inputs = {"image": str(args.image), "image_sha256": sha256_of_file(args.image),
                   "coords": args.coords, "start_given": list(start_in),
@@ -137,8 +138,8 @@ def plan_command(args: argparse.Namespace) -> int:
                   **opts.summary_inputs(),
                   "snap": bool(args.snap), "metres_per_pixel_source": mpp_source}
         timings = {"import_cv2": t_import, "read": t_read, **result.timings}
-        files = route_files(result, frame=frame, metres_per_pixel=mpp, inputs=inputs,
-                            timings=timings)
+        files = route_files(result, pictures=route_pictures(result), frame=frame,
+                            metres_per_pixel=mpp, inputs=inputs, timings=timings)
         timings["write"] = time.perf_counter() - t
         timings["total_in_process"] = time.perf_counter() - t0
         # summary.json is rebuilt with the final timings (writing is measured too)

@@ -67,8 +67,9 @@ def _dataset_make(args) -> int:
 
 
 def _render(args) -> int:
+    from skyroute.io.atomic import write_bytes
     from skyroute.io.files import make_folder
-    from skyroute.world.figure import render_figure
+    from skyroute.viz.scene import render_figure
     from skyroute.world.scene import make_scene
 
     out = Path(args.out)
@@ -78,6 +79,6 @@ def _render(args) -> int:
         raise SkyrouteError(f"--out is a folder, not a .png file: {out}")
     scene = make_scene(args.seed, args.size, **_opts(args))
     make_folder(out.parent, "folder of --out")
-    render_figure(scene, out)
+    write_bytes(out, render_figure(scene))
     print(f"wrote {out}")
     return 0

@@ -172,7 +172,7 @@ def summary(rows: Sequence[dict], baseline: str = "raw", worse_by: float = 0.05
     """One row per (perception, risk, param): mean regret over scenes with a bootstrap 95 %
     interval, off-road share, and the paired comparison with `baseline` at the same risk
     and parameter (Wilcoxon p, share of scenes worse than it by more than `worse_by`)."""
-    from skyroute.experiments.report import wilcoxon_p
+    from skyroute.experiments.stats import wilcoxon_p
 
     regret = scene_means(rows, "regret")
     offroad = scene_means(rows, "offroad")
@@ -255,7 +255,7 @@ def markdown_report(result: dict[str, Any], *, risk: str, lam: float, command: s
     """The comparison as Markdown: routes at the given (risk, λ) with intervals and paired
     tests, the best (risk, parameter) of each perception, and the ground scores."""
     from skyroute.experiments.common import fmt
-    from skyroute.experiments.report import markdown_table
+    from skyroute.viz.report import markdown_table
 
     summ = result["summary"]
     seeds = result["seeds"]
@@ -305,8 +305,8 @@ def routes_figure(scene: Any, perceptions: dict[str, Any], config: PerceptionCon
     from skyroute import planning
     from skyroute.classes import colorize
     from skyroute.experiments.common import pick_points
-    from skyroute.figures import draw_points, draw_routes, grid_picture
     from skyroute.pipeline import risk_cost
+    from skyroute.viz.pictures import draw_points, draw_routes, grid_picture
 
     points = pick_points(scene, config.points, int(scene.seed))
     pairs = [(points[i], points[j]) for i in range(len(points))

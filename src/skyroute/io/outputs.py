@@ -1,8 +1,8 @@
 """The files of one planned route, all or none: route.png, panels.png, route.geojson,
 route.csv, costmap.pgm + costmap.yaml and summary.json.
 
-`route_files` builds the files' bytes in memory from a `RouteResult` (pure: no disk; the
-viewer serves them as downloads);
+`route_files` builds the files' bytes in memory from a `RouteResult` and its pictures,
+drawn by `skyroute.viz.route` (pure: no disk; the viewer serves them as downloads);
 `write_route_files` stages them in the output folder and moves them in only when all
 were written, so an error never leaves a partial set behind.
 """
@@ -10,7 +10,7 @@ were written, so an error never leaves a partial set behind.
 from __future__ import annotations
 
 import os
-from collections.abc import Collection
+from collections.abc import Collection, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +19,6 @@ import numpy as np
 from skyroute.classes import NAMES, navigable
 from skyroute.errors import SkyrouteError
 from skyroute.io.frames import MapFrame
-from skyroute.io.images import encode_png
 from skyroute.io.outdir import staged_dir
 from skyroute.io.rosmap import costmap_values, costmap_yaml, encode_pgm
 from skyroute.io.routes import route_csv, route_geojson, to_json
@@ -102,25 +101,13 @@ def route_summary(result: Any, *, inputs: dict | None = None, frame: MapFrame | 
     }
 
 
-def panels_title(result: Any) -> str:
-    """panels.png's title: perception, risk measure and lambda, start and goal."""
-    perception = result.perception
-    fill = f" ({perception.inpainter})" if perception.inpainter != "none" else ""
-    risk = ("risk cvar (lambda not used)" if result.risk == "cvar" else
-            f"risk {result.risk}, lambda = {result.lam:g}")
-    (r0, c0), (r1, c1) = result.start, result.goal
-    return (f"perception {perception.perception}{fill}, {risk}, {perception.samples} MC "
-            f"samples; start row,col {r0},{c0} (x,y {c0},{r0}), goal row,col {r1},{c1} "
-            f"(x,y {c1},{r1})")
-
-
-def route_files(result: Any, *, frame: MapFrame, metres_per_pixel: float,
-                inputs: dict | None = None, timings: dict | None = None,
-                names: Collection[str] = FILES) -> dict[str, bytes]:
+def route_files(result: Any, *, pictures: Mapping[str, bytes], frame: MapFrame,
+                metres_per_pixel: float, inputs: dict | None = None,
+                timings: dict | None = None, names: Collection[str] = FILES
+                ) -> dict[str, bytes]:
     """Output files of a route as bytes, keyed by file name: those in `names` (default all
-    of `FILES`), so that one download builds one file."""
-    from skyroute.figures import panels_picture, route_picture
-
+    of `FILES`), so that one download builds one file. The pictures (route.png, panels.png)
+    come drawn, as PNG bytes in `pictures` (`skyroute.viz.route.route_pictures`)."""
     unknown = sorted(set(names) - set(FILES))
     if unknown:
         raise SkyrouteError(f"unknown route file {unknown[0]!r}; known: {', '.join(FILES)}")
@@ -131,11 +118,6 @@ def route_files(result: Any, *, frame: MapFrame, metres_per_pixel: float,
     props = {"cost": float(result.path.cost), "lam": result.lam, "risk": result.risk,
              "perception": perception.perception, "inpainter": perception.inpainter,
              "length_m": float(result.path.length * metres_per_pixel)}
-    pred = result.prediction
-    suffix = f" ({perception.inpainter})" if perception.inpainter != "none" else ""
-    visible = getattr(perception.visible, "labels", None)
-    ood = getattr(perception, "ood", None)
-    warning = ood.headline() if ood is not None else None
 
     def summary() -> bytes:
         doc = route_summary(result, inputs=inputs, frame=frame,
@@ -146,12 +128,8 @@ def route_files(result: Any, *, frame: MapFrame, metres_per_pixel: float,
         return (to_json(doc, indent=2) + "\n").encode()
 
     makers = {
-        "route.png": lambda: encode_png(route_picture(perception.image, cells)),
-        "panels.png": lambda: encode_png(panels_picture(
-            perception.image, perception.mask, perception.inpainted, pred.labels,
-            pred.uncertainty, result.cost, cells, title_suffix=suffix,
-            mode=perception.perception, visible_labels=visible,
-            title=panels_title(result), warning=warning)),
+        "route.png": lambda: pictures["route.png"],
+        "panels.png": lambda: pictures["panels.png"],
         "route.geojson": lambda: route_geojson(cells, frame, props).encode(),
         "route.csv": lambda: route_csv(cells, frame, metres_per_pixel).encode(),
         "costmap.pgm": lambda: encode_pgm(values, "skyroute cost map: 0 free ... 254 lethal"),
@@ -161,12 +139,9 @@ def route_files(result: Any, *, frame: MapFrame, metres_per_pixel: float,
     return {name: makers[name]() for name in FILES if name in names}
 
 
-def write_route_files(result: Any, directory: str | os.PathLike, *, frame: MapFrame,
-                      metres_per_pixel: float, inputs: dict | None = None,
-                      timings: dict | None = None) -> list[Path]:
-    """Write all route files into `directory`, all or none (see module docstring)."""
-    files = route_files(result, frame=frame, metres_per_pixel=metres_per_pixel,
-                        inputs=inputs, timings=timings)
+def write_route_files(files: Mapping[str, bytes], directory: str | os.PathLike) -> list[Path]:
+    """Write the files (`route_files`) into `directory`, all or none (see module
+    docstring)."""
     with staged_dir(directory) as out:
         for name, data in files.items():
             out.write_bytes(name, data)

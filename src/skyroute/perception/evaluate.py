@@ -165,31 +165,3 @@ def format_report(r: dict) -> str:
             f"{t['ratio_median']:.2f})   goal <= {GOALS['ratio']}: {mark(t['ratio'] <= 3.0)}"
         )
     return "\n".join(lines)
-
-
-def figure(seg: Segmenter, image: np.ndarray, labels: np.ndarray, *, samples: int = 20,
-           seed: int = 0) -> np.ndarray:
-    """One RGB picture: image | true labels | predicted labels, then errors (red) | U | MI.
-
-    U and the mutual information are drawn on a log scale (1e-5 … their 99.5th percentile)
-    so that both the faint noise on confident pixels and the bright boundaries show.
-    """
-    from skyroute.classes import colorize
-
-    p = seg.predict(image, samples=samples, seed=seed)
-
-    def heat(m: np.ndarray) -> np.ndarray:
-        u = np.log10(np.maximum(m, 1e-5))
-        hi = max(float(np.quantile(u, 0.995)), -4.9)
-        u8 = (np.clip((u + 5.0) / (hi + 5.0), 0, 1) * 255).astype(np.uint8)
-        return np.stack([u8, (u8.astype(np.float32) ** 2 / 255).astype(np.uint8),
-                         np.zeros_like(u8)], axis=2)
-
-    wrong = p.labels != labels
-    err = np.where(wrong[..., None], np.array([255, 40, 40], np.uint8), image // 3)
-    gap = np.full((image.shape[0], 6, 3), 255, np.uint8)
-    top = np.concatenate([image, gap, colorize(labels), gap, colorize(p.labels)], axis=1)
-    bottom = np.concatenate([err.astype(np.uint8), gap, heat(p.uncertainty), gap,
-                             heat(p.mutual_information)], axis=1)
-    hgap = np.full((6, top.shape[1], 3), 255, np.uint8)
-    return np.concatenate([top, hgap, bottom], axis=0)

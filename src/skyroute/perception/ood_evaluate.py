@@ -9,7 +9,6 @@ how well the uncertainty U finds the pixels whose navigability is predicted wron
 
 from __future__ import annotations
 
-import io
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
@@ -75,12 +74,11 @@ def skimage_samples() -> Iterable[tuple[str, str, np.ndarray]]:
 
 def chart(kind: str, seed: int = 0) -> np.ndarray:
     """A chart, table or page of text drawn with matplotlib (640×480 RGB)."""
-    from matplotlib.figure import Figure  # no pyplot: a notebook's backend stays as it was
-
     from skyroute.io.images import decode_image
+    from skyroute.viz.canvas import new_figure, png_bytes
 
     rng = np.random.default_rng(seed)
-    fig = Figure(figsize=(6.4, 4.8), dpi=100)
+    fig = new_figure(6.4, 4.8, dpi=100)
     ax = fig.subplots()
     x = np.arange(30)
     if kind == "line":
@@ -124,9 +122,7 @@ def chart(kind: str, seed: int = 0) -> np.ndarray:
     else:
         raise SkyrouteError(f"unknown chart {kind!r}; known: {', '.join(CHARTS)}")
     ax.set_title(f"{kind} chart")
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    return decode_image(buf.getvalue(), name=f"{kind} chart")
+    return decode_image(png_bytes(fig), name=f"{kind} chart")
 
 
 def non_aerial() -> Iterable[tuple[str, str, np.ndarray]]:

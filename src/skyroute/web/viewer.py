@@ -266,6 +266,7 @@ class Viewer:
         """One of `skyroute plan`'s output files for the route of a query, built by the same
         `route_files` (GET /api/files/NAME)."""
         from skyroute.io.outputs import route_files
+        from skyroute.viz.route import route_pictures
 
         if name not in FILES:
             raise SkyrouteError(f"unknown file {name!r}; known: {', '.join(FILES)}")
@@ -273,8 +274,9 @@ class Viewer:
         inputs = {**self.inputs, "coords": "pixel", "start_given": list(q.start),
                   "goal_given": list(q.goal), "snap": q.snap, "perception": q.perception,
                   "metres_per_pixel_source": self.metres_per_pixel_source}
-        return route_files(result, frame=self.frame, metres_per_pixel=self.metres_per_pixel,
-                           inputs=inputs, names=[name])[name]
+        return route_files(result, pictures=route_pictures(result, [name]), frame=self.frame,
+                           metres_per_pixel=self.metres_per_pixel, inputs=inputs,
+                           names=[name])[name]
 
     # ------------------------------------------------------------------- checks
 
@@ -294,7 +296,7 @@ class Viewer:
 def cost_picture(cost: np.ndarray) -> np.ndarray:
     """RGB picture of a cost map as panels.png draws it: viridis on a log scale when every
     finite cost is positive; cells that may not be entered are black."""
-    from skyroute.figures import colour_scalar
+    from skyroute.viz.pictures import colour_scalar
 
     finite = np.isfinite(cost)
     return colour_scalar(cost, log=bool(finite.any() and cost[finite].min() > 0))
@@ -304,7 +306,7 @@ def layer_picture(name: str, perception: Any) -> np.ndarray:
     """`uint8` RGB (or RGBA for "hidden") picture of a layer that depends only on the
     perception."""
     from skyroute.classes import colorize
-    from skyroute.figures import colour_scalar
+    from skyroute.viz.pictures import colour_scalar
 
     pred = perception.prediction
     if name == "photo":

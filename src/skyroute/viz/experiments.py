@@ -5,35 +5,19 @@ Each function takes arrays or result rows and returns PNG bytes.
 
 from __future__ import annotations
 
-import io
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 from skyroute.classes import colorize
+from skyroute.viz.canvas import new_figure, png_bytes
+from skyroute.viz.pictures import draw_routes, overlay_mask
 
 IMAGE_COLOURS = ("#7f7f7f", "#d62728", "#1f77b4", "#2ca02c")
 
 
-def _figure(w: float, h: float):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(w, h))
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def _png(fig, dpi: int = 100) -> bytes:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi)
-    return buf.getvalue()
-
-
 def _overlay(image: np.ndarray, mask: np.ndarray, colour=(255, 0, 0), alpha=0.55) -> np.ndarray:
-    from skyroute.figures import overlay_mask
-
     return overlay_mask(image, mask, colour, alpha)
 
 
@@ -42,7 +26,7 @@ def _panels(rows: Sequence[Sequence[tuple[str, np.ndarray, dict]]], side: float 
     """A grid of titled image panels; each entry is (title, array, imshow keywords)."""
     nr = len(rows)
     nc = max(len(r) for r in rows)
-    fig = _figure(side * nc, side * nr + 0.3)
+    fig = new_figure(side * nc, side * nr + 0.3)
     for i, row in enumerate(rows):
         for j in range(nc):
             ax = fig.add_subplot(nr, nc, i * nc + j + 1)
@@ -52,7 +36,7 @@ def _panels(rows: Sequence[Sequence[tuple[str, np.ndarray, dict]]], side: float 
                 ax.imshow(arr, interpolation="nearest", **kw)
                 ax.set_title(title, fontsize=8)
     fig.tight_layout(pad=0.4)
-    return _png(fig)
+    return png_bytes(fig, 100)
 
 
 def stages_figure(image: np.ndarray, stages: dict[str, np.ndarray], hidden: np.ndarray,
@@ -130,7 +114,7 @@ def surprise_figure(rows: Sequence[dict], lams: Sequence[float], alphas: Sequenc
                     images: Sequence[str]) -> bytes:
     """The paper's Fig. 8: surprise per λ with and without inpainting (box plots over every
     route of every scene), and the same for CVaR over α."""
-    fig = _figure(12, 4.2)
+    fig = new_figure(12, 4.2)
     ax = fig.add_subplot(1, 2, 1)
     _box_axis(ax, rows, "mean-var", lams, images, "surprise", "λ (cost C + λ·U)")
     ax.set_ylabel("surprise  Σ(C_true − C_pred) / length")
@@ -139,7 +123,7 @@ def surprise_figure(rows: Sequence[dict], lams: Sequence[float], alphas: Sequenc
     _box_axis(ax, rows, "cvar", alphas, images, "surprise", "CVaR tail fraction α")
     ax.set_title("CVaR_α of the class cost", fontsize=10)
     fig.tight_layout()
-    return _png(fig)
+    return png_bytes(fig, 100)
 
 
 def metrics_figure(summary: Sequence[dict], lams: Sequence[float], alphas: Sequence[float],
@@ -147,7 +131,7 @@ def metrics_figure(summary: Sequence[dict], lams: Sequence[float], alphas: Seque
     """Mean regret, off-road share and true cost against λ (top) and α (bottom)."""
     keys = (("regret", "regret (1 = optimal)"), ("offroad", "off-road share"),
             ("surprise", "surprise"))
-    fig = _figure(12, 6.4)
+    fig = new_figure(12, 6.4)
     for row, (risk, params, xlabel) in enumerate((("mean-var", lams, "λ"),
                                                   ("cvar", alphas, "CVaR α"))):
         for col, (key, label) in enumerate(keys):
@@ -167,7 +151,7 @@ def metrics_figure(summary: Sequence[dict], lams: Sequence[float], alphas: Seque
             if row == 0 and col == 0:
                 ax.legend(fontsize=8)
     fig.tight_layout()
-    return _png(fig)
+    return png_bytes(fig, 100)
 
 
 def _route_groups(routes: Sequence[np.ndarray], lams: Sequence[float]
@@ -190,13 +174,12 @@ def routes_figure(scene: Any, images: dict[str, np.ndarray], routes: dict[str, l
     from matplotlib import colormaps
     from matplotlib.lines import Line2D
 
-    from skyroute.figures import draw_routes
 
     cmap = colormaps["plasma"]
     shade = [tuple(int(255 * c) for c in cmap(0.9 * i / max(len(lams) - 1, 1))[:3])
              for i in range(len(lams))]
     cols = len(images)
-    fig = _figure(4.6 * cols, 9.8)
+    fig = new_figure(4.6 * cols, 9.8)
     for j, (name, img) in enumerate(images.items()):
         groups = _route_groups(routes[name], lams)
         cells = [g[0] for g in groups]
@@ -214,4 +197,4 @@ def routes_figure(scene: Any, images: dict[str, np.ndarray], routes: dict[str, l
                   fontsize=7, ncol=2, frameon=False)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout(rect=(0, 0.06, 1, 0.97))
-    return _png(fig)
+    return png_bytes(fig, 100)

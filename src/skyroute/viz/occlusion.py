@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
 from typing import Any
 
@@ -12,6 +11,8 @@ from skyroute.classes import colorize
 from skyroute.occlusion.api import INPAINTERS, inpaint
 from skyroute.occlusion.evaluate import NAVIGABLE, hidden_ground
 from skyroute.occlusion.masks import auto_mask
+from skyroute.viz.canvas import new_figure, png_bytes
+from skyroute.viz.pictures import grid_picture, overlay_mask
 
 HIT, FALSE, MISSED = (40, 200, 60), (230, 40, 40), (250, 210, 0)
 
@@ -19,8 +20,6 @@ HIT, FALSE, MISSED = (40, 200, 60), (230, 40, 40), (250, 210, 0)
 def mask_tile(image: np.ndarray, mask: np.ndarray, scene: Any) -> np.ndarray:
     """The photo tinted where a mask is right (green: over hidden ground), wrong (red:
     over ground that is not hidden) and where it misses hidden road (yellow)."""
-    from skyroute.figures import overlay_mask
-
     hidden = hidden_ground(scene)
     road = hidden & NAVIGABLE[np.asarray(scene.ground_labels)]
     out = overlay_mask(image, mask & hidden, HIT)
@@ -28,33 +27,28 @@ def mask_tile(image: np.ndarray, mask: np.ndarray, scene: Any) -> np.ndarray:
     return overlay_mask(out, road & ~mask, MISSED)
 
 
-def mask_figure(scene: Any, masks: dict[str, np.ndarray], path: str | os.PathLike) -> None:
-    """One tile per mask (`mask_tile`) beside the photo, written as a PNG."""
-    from skyroute.figures import grid_picture
-    from skyroute.io.images import write_png
-
+def mask_figure(scene: Any, masks: dict[str, np.ndarray]) -> np.ndarray:
+    """One tile per mask (`mask_tile`) beside the photo, as one RGB picture."""
     image = np.asarray(scene.image)
     tiles = [("photo", image)] + [(name, mask_tile(image, m, scene)) for name, m in masks.items()]
-    write_png(path, grid_picture(tiles, columns=len(tiles), tile_side=320))
+    return grid_picture(tiles, columns=len(tiles), tile_side=320)
 
 
 def inpaint_figure(
     scene: Any,
     methods: Sequence[str],
-    path: str | os.PathLike,
     *,
     inpainter: Any = None,
     segmenter: Any = None,
     mask_source: str = "true",
     seed: int = 0,
-) -> None:
-    """Row 1: input, hole, each method's fill, orthographic truth; row 2: segmentations.
+) -> bytes:
+    """Row 1: input, hole, each method's fill, orthographic truth; row 2: segmentations
+    (PNG bytes).
 
     ``mask_source="auto"`` builds the hole as `evaluate_inpainters` does: from the
     segmenter's probabilities when there is a segmenter, else from the true labels.
     """
-    from matplotlib.figure import Figure  # no pyplot: a notebook's backend stays as it was
-
     image = np.asarray(scene.image)
     if mask_source == "true":
         hole = hidden_ground(scene)
@@ -69,7 +63,7 @@ def inpaint_figure(
             panels.append((m, inpaint(image, hole, m, seed=seed, inpainter=inpainter)))
     panels.append(("orthographic truth", np.asarray(scene.ortho_image)))
     rows = 2 if segmenter is not None else 1
-    fig = Figure(figsize=(2.4 * len(panels), 2.6 * rows))
+    fig = new_figure(2.4 * len(panels), 2.6 * rows)
     axes = fig.subplots(rows, len(panels), squeeze=False)
     for j, (title, img) in enumerate(panels):
         axes[0, j].imshow(img)
@@ -83,4 +77,4 @@ def inpaint_figure(
     for ax in axes.ravel():
         ax.set_axis_off()
     fig.tight_layout()
-    fig.savefig(path, dpi=80)
+    return png_bytes(fig, 80)

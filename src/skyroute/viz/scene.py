@@ -2,19 +2,15 @@
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 
 from skyroute.classes import CLASSES, colorize
+from skyroute.viz.canvas import new_figure, png_bytes
 
 
-def render_figure(scene, out: str | os.PathLike, dpi: int = 110) -> None:
-    """Save the paper's Fig. 4 with exact ground truth, five panels side by side (PNG)."""
-    from matplotlib.figure import Figure  # no pyplot: a notebook's backend stays as it was
+def render_figure(scene, dpi: int = 110) -> bytes:
+    """The paper's Fig. 4 with exact ground truth, five panels side by side, as PNG bytes."""
     from matplotlib.patches import Patch
-
-    from skyroute.io.atomic import atomic_path
 
     road = np.isin(scene.ground_labels, [0, 1])
     hidden_road = float((scene.occluded & road).sum() / max(1, road.sum()))
@@ -28,7 +24,7 @@ def render_figure(scene, out: str | os.PathLike, dpi: int = 110) -> None:
         (colorize(scene.ground_labels), "ground labels (truth under everything)"),
         (occ, f"occluded (orange: hidden road, {100 * hidden_road:.1f}% of road)"),
     ]
-    fig = Figure(figsize=(20, 4.6))
+    fig = new_figure(20, 4.6)
     axes = fig.subplots(1, 5)
     for ax, (img, title) in zip(axes, panels, strict=True):
         ax.imshow(img, interpolation="nearest")
@@ -45,5 +41,4 @@ def render_figure(scene, out: str | os.PathLike, dpi: int = 110) -> None:
     fig.legend(handles=handles, loc="lower center", ncol=len(CLASSES), fontsize=9,
                frameon=False)
     fig.tight_layout(rect=(0, 0.06, 1, 0.95))
-    with atomic_path(out) as tmp:
-        fig.savefig(tmp, dpi=dpi, format="png")
+    return png_bytes(fig, dpi)
