@@ -117,8 +117,8 @@ def evaluate_scene(scene: Any, models: Any, config: PerceptionConfig
                    ) -> tuple[list[dict], list[dict], dict[str, Any]]:
     """Route rows and ground-score rows of one scene, and its perceptions (for figures)."""
     from skyroute.experiments import planning as exp_planning
+    from skyroute.experiments.common import pick_points
     from skyroute.perception.metrics import confusion, mean_iou
-    from skyroute.pipeline_commands import pick_points
 
     perceptions = scene_perceptions(scene, models, config)
     points = pick_points(scene, config.points, int(scene.seed))
@@ -172,7 +172,7 @@ def summary(rows: Sequence[dict], baseline: str = "raw", worse_by: float = 0.05
     """One row per (perception, risk, param): mean regret over scenes with a bootstrap 95 %
     interval, off-road share, and the paired comparison with `baseline` at the same risk
     and parameter (Wilcoxon p, share of scenes worse than it by more than `worse_by`)."""
-    from skyroute.experiments.report import wilcoxon_p
+    from skyroute.experiments.stats import wilcoxon_p
 
     regret = scene_means(rows, "regret")
     offroad = scene_means(rows, "offroad")
@@ -255,7 +255,7 @@ def markdown_report(result: dict[str, Any], *, risk: str, lam: float, command: s
     """The comparison as Markdown: routes at the given (risk, λ) with intervals and paired
     tests, the best (risk, parameter) of each perception, and the ground scores."""
     from skyroute.experiments.common import fmt
-    from skyroute.experiments.report import markdown_table
+    from skyroute.viz.report import markdown_table
 
     summ = result["summary"]
     seeds = result["seeds"]
@@ -304,9 +304,9 @@ def routes_figure(scene: Any, perceptions: dict[str, Any], config: PerceptionCon
     the same points on one scene, and the truth."""
     from skyroute import planning
     from skyroute.classes import colorize
-    from skyroute.figures import draw_points, draw_routes, grid_picture
+    from skyroute.experiments.common import pick_points
     from skyroute.pipeline import risk_cost
-    from skyroute.pipeline_commands import pick_points
+    from skyroute.viz.pictures import draw_points, draw_routes, grid_picture
 
     points = pick_points(scene, config.points, int(scene.seed))
     pairs = [(points[i], points[j]) for i in range(len(points))

@@ -7,8 +7,9 @@ import shlex
 import sys
 from dataclasses import replace
 
+from skyroute.cli.options import integer, number
 from skyroute.errors import SkyrouteError
-from skyroute.limits import MAX_SAMPLES, MAX_SEED, MAX_SIDE, integer, number
+from skyroute.limits import MAX_SAMPLES, MAX_SEED, MAX_SIDE
 
 DEFAULT_OUT = "src/skyroute/weights/segmenter-default.safetensors"
 
@@ -210,10 +211,11 @@ def _evaluate(args: argparse.Namespace) -> int:
 
         from skyroute.io.atomic import atomic_path
         from skyroute.perception.data import open_folder
-        from skyroute.perception.evaluate import figure
+        from skyroute.viz.perception import segmentation_figure
 
         image, labels = open_folder(args.data).load(0)
-        pic = figure(seg, image, labels, samples=args.samples, seed=args.seed)
+        pic = segmentation_figure(image, labels,
+                                  seg.predict(image, samples=args.samples, seed=args.seed))
         with atomic_path(args.figure) as tmp:  # 256-colour PNG: a third of the bytes
             Image.fromarray(pic).quantize(256, method=Image.Quantize.MEDIANCUT).save(
                 tmp, format="PNG", optimize=True)
@@ -251,13 +253,14 @@ def _evaluate_real(args: argparse.Namespace, seg) -> int:
 
         from skyroute.io.atomic import atomic_path
         from skyroute.perception.colourmasks import open_colour_dataset
-        from skyroute.perception.evaluate import real_figure
+        from skyroute.viz.perception import real_photos_figure
 
         ds = open_colour_dataset(args.data, args.mapping, _names(args.groups))
         picks = np.linspace(0, len(ds) - 1, min(3, len(ds))).round().astype(int)
         loaded = [ds.load(int(i)) for i in picks]
-        pic = real_figure(seg, [a for a, _ in loaded], [b for _, b in loaded],
-                          samples=args.samples, seed=args.seed)
+        preds = [seg.predict(a, samples=args.samples, seed=args.seed + j)
+                 for j, (a, _) in enumerate(loaded)]
+        pic = real_photos_figure([a for a, _ in loaded], [b for _, b in loaded], preds)
         with atomic_path(args.figure) as tmp:
             Image.fromarray(pic).save(tmp, format="PNG", optimize=True)
         print(f"figure written to {args.figure}")
