@@ -239,3 +239,31 @@ def test_training_reads_several_dataset_folders_as_one(tmp_path, capsys):
                  "--no-calibrate", "--quiet"]) == 0
     card = json.loads(w.with_suffix(".json").read_text())
     assert card["training"]["train_images"] + card["training"]["val_images"] == 5
+
+
+# -- ground sampling distance ----------------------------------------------------------------
+def test_predict_resamples_a_photo_outside_the_networks_gsd_range():
+    from skyroute.perception.predict import Segmenter
+
+    torch.manual_seed(0)
+    seg = Segmenter(SegNet(TINY), {"gsd_range_m": [0.2, 0.5]})
+    rng = np.random.default_rng(0)
+    image = rng.integers(0, 255, (60, 84, 3), dtype=np.uint8)
+    plain = seg.predict(image, samples=3, seed=1)
+    inside = seg.predict(image, samples=3, seed=1, resolution=0.3)
+    assert np.array_equal(plain.mean_probs, inside.mean_probs)  # in range: untouched
+    coarse = seg.predict(image, samples=3, seed=1, resolution=1.0, keep_samples=True)
+    assert coarse.mean_probs.shape == plain.mean_probs.shape  # the input's pixels
+    assert coarse.sample_probs.shape == (3, NUM_CLASSES, 60, 84)
+    np.testing.assert_allclose(coarse.mean_probs.sum(0), 1.0, atol=1e-5)
+    assert not np.allclose(coarse.mean_probs, plain.mean_probs)  # it saw a 2x larger photo
+    with pytest.raises(SkyrouteError, match="resolution must be > 0"):
+        seg.predict(image, samples=1, resolution=-1.0)
+
+
+def test_gsd_range_defaults_to_the_synthetic_camera_and_training_scales():
+    from skyroute.perception.predict import Segmenter
+
+    seg = Segmenter(SegNet(TINY), {"training": {"scale_min": 0.5, "scale_max": 1.25}})
+    assert seg.gsd_range == pytest.approx((0.2, 0.5))
+    assert seg.resample_factor(None) == 1.0 and seg.resample_factor(0.1) == pytest.approx(0.5)

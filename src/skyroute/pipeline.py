@@ -287,9 +287,17 @@ class _Stage:
     kernel: int | None
     say: Progress
     timings: dict[str, float]
+    #: the photo's metres per pixel when known: each network resamples it into its range
+    resolution: float | None = None
     #: the segmenter's out-of-domain score of the photo itself, set by a mode that
     #: segments the photo as it is (else `perceive` scores it apart)
     photo_ood: Any = None
+
+    @property
+    def scale(self) -> dict:
+        """`predict`'s resolution argument, left out when unknown (any segmenter-like
+        object then works)."""
+        return {} if self.resolution is None else {"resolution": self.resolution}
 
     def timed(self, name: str, fn: Callable[[], Any]) -> Any:
         t = time.perf_counter()
@@ -321,9 +329,10 @@ def _perceive_amodal(st: _Stage) -> tuple:
     the segmenter) only mark where the two differ: the hidden-ground estimate."""
     st.say(f"segmenting the ground under the occluders ({st.samples} MC samples)")
     pred = st.timed("segment", lambda: st.models.amodal.predict(
-        st.image, samples=st.samples, seed=st.seed, keep_samples=st.keep_samples))
+        st.image, samples=st.samples, seed=st.seed, keep_samples=st.keep_samples,
+        **st.scale))
     visible = st.timed("segment_visible", lambda: st.models.segmenter.predict(
-        st.image, samples=min(st.samples, MASK_SAMPLES), seed=st.seed))
+        st.image, samples=min(st.samples, MASK_SAMPLES), seed=st.seed, **st.scale))
     st.photo_ood = visible.ood
     return pred.labels != visible.labels, st.image, pred, visible, "none"
 
@@ -337,7 +346,7 @@ def _perceive_inpaint(st: _Stage) -> tuple:
     if isinstance(st.masker, str):
         st.say("segmenting for the mask")
         pre = st.timed("segment_for_mask", lambda: seg.predict(
-            st.image, samples=min(st.samples, MASK_SAMPLES), seed=st.seed))
+            st.image, samples=min(st.samples, MASK_SAMPLES), seed=st.seed, **st.scale))
         st.photo_ood = pre.ood
         mask = st.timed("mask", lambda: auto_mask(
             pre.mean_probs, kernel=st.kernel, camera=st.camera,
@@ -365,7 +374,7 @@ def _perceive_raw(st: _Stage) -> tuple:
 def _segment(st: _Stage, image: np.ndarray):
     st.say(f"segmenting ({st.samples} MC samples)")
     return st.timed("segment", lambda: st.models.segmenter.predict(
-        image, samples=st.samples, seed=st.seed, keep_samples=st.keep_samples))
+        image, samples=st.samples, seed=st.seed, keep_samples=st.keep_samples, **st.scale))
 
 
 def _ensure_models(models: Models | None, mode: str, inpainter: str, masker,
@@ -400,6 +409,7 @@ def perceive(
     keep_samples: bool = False,
     models: Models | None = None,
     progress: Progress | None = None,
+    resolution: float | None = None,
 ) -> Perception:
     """Run the networks of one perception mode: the network half of the pipeline.
 
@@ -419,6 +429,10 @@ def perceive(
     camera, kernel : geometry for the auto mask's dilation kernel (see `auto_mask`).
     keep_samples : keep the per-sample probabilities (`Prediction.sample_probs`).
     models : loaded networks to reuse; what is missing is loaded here.
+    resolution : the photo's ground sampling distance (m/px) when known (`--resolution`, a
+        GeoTIFF's pixel size, a camera file). A network trained at other resolutions
+        segments the photo resampled into its range (`Segmenter.gsd_range`), and its maps
+        come back at the photo's pixels. None segments the photo as it is.
 
     Returns
     -------
@@ -436,9 +450,12 @@ def perceive(
     from skyroute.perception.predict import check_predict_memory
 
     check_predict_memory(image.shape[:2], samples, keep_samples)  # before any network runs
+    if resolution is not None and not (np.isfinite(resolution) and resolution > 0):
+        raise SkyrouteError(f"resolution must be > 0 metres per pixel, got {resolution!r}")
     stage = _Stage(image=image, models=models, samples=int(samples), seed=int(seed),
                    keep_samples=keep_samples, masker=masker, inpainter=inpainter,
-                   camera=camera, kernel=kernel, say=say, timings=timings)
+                   camera=camera, kernel=kernel, say=say, timings=timings,
+                   resolution=None if resolution is None else float(resolution))
     mask, inpainted, prediction, visible, masker_name = _PERCEPTIONS[mode][0](stage)
     return Perception(image=image, mask=mask, inpainted=inpainted, prediction=prediction,
                       masker=masker_name, inpainter=inpainter, samples=int(samples),
@@ -605,6 +622,7 @@ def plan_route(
     snap: bool = False,
     models: Models | None = None,
     progress: Progress | None = None,
+    resolution: float | None = None,
 ) -> RouteResult:
     """Drone photo to route in one call: `perceive` then `route_on`.
 
@@ -622,7 +640,7 @@ def plan_route(
     costs = _class_costs(class_costs)
     seen = perceive(image, perception=perception, masker=masker, inpainter=inpainter,
                     samples=samples, seed=seed, camera=camera, kernel=kernel,
-                    models=models, progress=progress)
+                    models=models, progress=progress, resolution=resolution)
     if progress:
         progress("planning")
     return route_on(seen, start, goal, lam=lam, risk=risk, class_costs=costs,

@@ -76,6 +76,9 @@ def register(cli) -> None:
                    help="share of each batch drawn from the real set (0.5)")
     p.add_argument("--real-scale", default="0.6,1.6", metavar="LO,HI",
                    help="random scale range of real crops (0.6,1.6)")
+    p.add_argument("--real-gsd", default=None, metavar="LO,HI",
+                   help="the real set's metres per pixel, if known (Dubai: about 0.5,1); "
+                   "recorded as the range the network works at")
     p.add_argument("--scale", default="0.75,1.33", metavar="LO,HI",
                    help="random scale range of synthetic crops (0.75,1.33; < 1 zooms out)")
     p.add_argument("--allow-test-seeds", action="store_true",
@@ -162,6 +165,7 @@ def _train(args: argparse.Namespace) -> int:
         real_share=args.real_share if args.real_share < 1 else 0.5,
         real_scale_min=real_scale[0], real_scale_max=real_scale[1],
         scale_min=scale[0], scale_max=scale[1],
+        real_gsd_m=None if args.real_gsd is None else _pair(args.real_gsd, "--real-gsd"),
     )
     ncfg = None
     if args.dropout is not None or args.context_blocks is not None:

@@ -123,7 +123,8 @@ def plan_command(args: argparse.Namespace) -> int:
                        masker=opts.masker(image.shape[:2]), inpainter=opts.inpainter,
                        samples=opts.samples, risk=risk, class_costs=opts.class_costs,
                        seed=opts.seed, camera=opts.camera, kernel=opts.kernel,
-                       alpha=opts.alpha, snap=args.snap, progress=say)
+                       alpha=opts.alpha, snap=args.snap, progress=say,
+                       resolution=None if mpp_source == "assumed" else mpp)
         if say:
             say("writing results")
         t = time.perf_counter()

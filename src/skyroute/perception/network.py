@@ -196,14 +196,18 @@ class SegNet(nn.Module):
 #: Bias given to the output of a class a network was not trained on: its probability is
 #: e^-30 of the others', 0 in float32 after the softmax.
 ABSENT_CLASS_BIAS = -30.0
+#: The same bias when a grown network is trained: a class of about 1 % at the start.
+TRAIN_NEW_CLASS_BIAS = -4.0
 
 
-def grow_classes(tensors: dict[str, torch.Tensor], config: NetConfig, num_classes: int
-                 ) -> tuple[dict[str, torch.Tensor], NetConfig]:
+def grow_classes(tensors: dict[str, torch.Tensor], config: NetConfig, num_classes: int,
+                 bias: float = ABSENT_CLASS_BIAS) -> tuple[dict[str, torch.Tensor], NetConfig]:
     """Tensors and config of the same network with output classes appended up to
     `num_classes`: the new classes get zero weights and a bias of `ABSENT_CLASS_BIAS`, so
     the grown network predicts exactly what the old one did (ids are only ever appended to
-    the class table). Training then starts the new classes from there.
+    the class table). Training starts from a milder `bias` (`TRAIN_NEW_CLASS_BIAS`): Adam
+    moves a bias by about the learning rate per step, so from -30 the network could only
+    reach a new class by distorting its features.
 
     Examples
     --------
@@ -223,7 +227,7 @@ def grow_classes(tensors: dict[str, torch.Tensor], config: NetConfig, num_classe
         extra = num_classes - old
         out[f"{name}.weight"] = torch.cat([w, w.new_zeros((extra,) + tuple(w.shape[1:]))])
         # the bias counts once in the fused logits: put it on the fine head only
-        fill = ABSENT_CLASS_BIAS if name == "head" else 0.0
+        fill = bias if name == "head" else 0.0
         out[f"{name}.bias"] = torch.cat([b, b.new_full((extra,), fill)])
     return out, replace(config, num_classes=num_classes)
 

@@ -31,10 +31,18 @@ from skyroute.perception.data import (
     open_folders,
 )
 from skyroute.perception.metrics import CalibrationBins, confusion, iou_from_confusion, mean_iou
-from skyroute.perception.network import STRIDE, NetConfig, SegNet, grow_classes, normalize
+from skyroute.perception.network import (
+    STRIDE,
+    TRAIN_NEW_CLASS_BIAS,
+    NetConfig,
+    SegNet,
+    grow_classes,
+    normalize,
+)
 from skyroute.world.seeds import check_training_seeds
 
 BUILDING_ID = NAMES.index("building")
+BUILDING_BIT = 1 << BUILDING_ID
 
 
 @dataclass(frozen=True)
@@ -62,6 +70,9 @@ class TrainConfig:
     real_share: float = 0.5  # share of each batch drawn from the real set (when one is given)
     real_scale_min: float = 0.6  # scale range of real crops (they are at their own GSD)
     real_scale_max: float = 1.6
+    #: the real set's ground sampling distance range (m/px) when known: with the
+    #: synthetic camera's, it gives the card's `gsd_range_m` (what `predict` resamples to)
+    real_gsd_m: tuple[float, float] | None = None
 
     def check(self) -> None:
         if self.epochs < 1 or self.batch < 1:
@@ -191,6 +202,24 @@ def photometric_jitter(img: torch.Tensor, rng: np.random.Generator, strength: fl
         if ok:
             arr = cv2.imdecode(enc, cv2.IMREAD_COLOR)[..., ::-1].astype(np.float32)
     return torch.from_numpy(np.ascontiguousarray(arr)).permute(2, 0, 1).contiguous()
+
+
+def under_canopy(sets: np.ndarray) -> np.ndarray:
+    """Class sets of real labels as targets for the ground under everything (amodal): a set
+    that allows a tree allows every class but building there, since the camera saw the
+    canopy, not what is under it. Other labels are ground the camera saw, kept as they are.
+
+    Examples
+    --------
+    >>> from skyroute.classes import id_of
+    >>> s = under_canopy(np.array([1 << id_of("tree")], np.uint16))
+    >>> bool(s[0] >> id_of("road") & 1), bool(s[0] >> id_of("building") & 1)
+    (True, False)
+    """
+    tree = 1 << NAMES.index("tree")
+    anything = (1 << NUM_CLASSES) - 1 - BUILDING_BIT
+    st = np.asarray(sets, np.uint16)
+    return np.where(st & tree, np.uint16(anything), st).astype(np.uint16)
 
 
 def partial_label_loss(logits: torch.Tensor, sets: torch.Tensor, class_weights: torch.Tensor,
@@ -369,6 +398,17 @@ def _class_weights(labels: list[np.ndarray], power: float,
     return torch.tensor(w, dtype=torch.float32)
 
 
+def _gsd_range(cfg: TrainConfig, real: bool) -> list[float]:
+    """Metres per pixel the network saw: the synthetic camera's spread by the scale
+    augmentation, widened by the real set's range when it is known."""
+    from skyroute.perception.predict import SYNTHETIC_GSD_M
+
+    lo, hi = SYNTHETIC_GSD_M / cfg.scale_max, SYNTHETIC_GSD_M / cfg.scale_min
+    if real and cfg.real_gsd_m is not None:
+        lo, hi = min(lo, cfg.real_gsd_m[0]), max(hi, cfg.real_gsd_m[1])
+    return [round(lo, 4), round(hi, 4)]
+
+
 def _lr_factor(step: int, total: int) -> float:
     """Linear warm-up over 3% of the steps, then cosine decay to 2% of the peak."""
     warm = max(1, int(0.03 * total))
@@ -425,7 +465,8 @@ def train_segmenter(
             raise SkyrouteError(f"--init {init} has {init_cfg.num_classes} classes, skyroute "
                                 f"{NUM_CLASSES}")
         # a network from an older, shorter class table learns the appended classes
-        init_tensors, init_cfg = grow_classes(init_tensors, init_cfg, NUM_CLASSES)
+        init_tensors, init_cfg = grow_classes(init_tensors, init_cfg, NUM_CLASSES,
+                                              bias=TRAIN_NEW_CLASS_BIAS)
         grown = replace(init_cfg, context_blocks=net_config.context_blocks) \
             if net_config is not None else init_cfg
         if net_config is not None and (net_config != grown
@@ -489,9 +530,15 @@ def train_segmenter(
         real_train = [(*rt.load(i), None) for i in
                       tqdm(range(len(rt)), desc="loading real data", disable=not progress,
                            file=sys.stderr, mininterval=2.0, leave=False)]
+        if amodal:  # the ground under a canopy may be anything but a building
+            real_train = [(im, under_canopy(st), None) for im, st, _ in real_train]
         if real_val_groups:
             rv = open_colour_dataset(real, mapping, list(real_val_groups))
             real_val = [(*rv.load(i), None) for i in range(len(rv))]
+            if amodal:  # what is under a canopy is not known: not scored
+                tree = np.uint16(1 << NAMES.index("tree"))
+                real_val = [(im, np.where(st & tree, np.uint16(0), st), None)
+                            for im, st, _ in real_val]
 
     precision = cfg.precision
     if precision == "auto":
@@ -531,6 +578,7 @@ def train_segmenter(
                         "Bayesian (MC-dropout) segmentation of perspective drone images"),
         "classes": list(NAMES),
         "config": ncfg.to_dict(),
+        "gsd_range_m": _gsd_range(cfg, real is not None),
         "training": {
             **asdict(cfg),
             "precision_used": precision,
