@@ -267,3 +267,17 @@ def test_gsd_range_defaults_to_the_synthetic_camera_and_training_scales():
     seg = Segmenter(SegNet(TINY), {"training": {"scale_min": 0.5, "scale_max": 1.25}})
     assert seg.gsd_range == pytest.approx((0.2, 0.5))
     assert seg.resample_factor(None) == 1.0 and seg.resample_factor(0.1) == pytest.approx(0.5)
+
+
+def test_plan_resamples_with_resolution_and_keeps_input_pixels(tmp_path):
+    """`plan --resolution` reaches the networks; every output stays in input pixels."""
+    from skyroute.pipeline import perceive
+
+    rng = np.random.default_rng(3)
+    image = rng.integers(0, 255, (96, 80, 3), dtype=np.uint8)
+    seen = perceive(image, perception="raw", samples=2, resolution=2.0)
+    assert seen.prediction.mean_probs.shape == (NUM_CLASSES, 96, 80)
+    plain = perceive(image, perception="raw", samples=2, models=None)
+    assert not np.array_equal(seen.prediction.mean_probs, plain.prediction.mean_probs)
+    with pytest.raises(SkyrouteError, match="resolution must be > 0"):
+        perceive(image, perception="raw", samples=2, resolution=0.0)

@@ -117,8 +117,8 @@ def build_viewer(image: Any, frame: Any, opts: PerceptionOptions, *, image_path:
     kwargs = dict(perception=opts.perception, masker=opts.masker(shape),
                   inpainter=opts.inpainter, samples=opts.samples,
                   seed=opts.seed, camera=opts.camera, kernel=opts.kernel,
-                  models=models,
-                  progress=progress)
+                  models=models, progress=progress,
+                  resolution=None if mpp_source == "assumed" else mpp)
     perceptions = {perception_name(opts): perceive(image, **kwargs)}
     if compare:
         from skyroute.pipeline import PERCEPTIONS
