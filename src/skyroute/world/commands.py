@@ -7,6 +7,7 @@ from pathlib import Path
 
 from skyroute.errors import SkyrouteError
 from skyroute.limits import MAX_SEED, MAX_SIDE, MIN_SIDE, integer, number
+from skyroute.world.style import STYLE_NAMES
 
 #: Scenes per `dataset make` (the size of the training split), and the highest camera (an
 #: aircraft's ceiling: higher, the city is a few pixels).
@@ -29,6 +30,10 @@ def register(cli) -> None:
                     help="image side in pixels (512)")
     mk.add_argument("--altitude", type=number(0, MAX_ALTITUDE_M, above=True), default=None,
                     help="camera altitude, m (100)")
+    mk.add_argument("--style", choices=STYLE_NAMES, default="classic",
+                    help="city style: classic (the original city, default), random (each "
+                         "scene draws a region and its materials, light and camera from "
+                         "its seed), or one region: temperate, arid, dense")
     mk.add_argument("--quiet", action="store_true", help="no progress bar")
     mk.set_defaults(handler=_dataset_make)
 
@@ -60,8 +65,8 @@ def _dataset_make(args) -> int:
     if args.seed + args.count - 1 > MAX_SEED:
         raise SkyrouteError(f"--seed + --count - 1 must be <= {MAX_SEED}")
     make_dataset(args.out, range(args.seed, args.seed + args.count), size=args.size,
-                 progress=not args.quiet, **_opts(args))
-    print(f"wrote {args.count} scenes to {args.out}")
+                 progress=not args.quiet, style=args.style, **_opts(args))
+    print(f"wrote {args.count} {args.style} scenes to {args.out}")
     return 0
 
 

@@ -11,7 +11,7 @@ Layout (``NAME`` is the same in every folder)::
     ground_labels/NAME.png  class ids of the ground under everything
     occluded/NAME.png       0/255: the ground at this pixel is hidden from the camera
     heights/NAME.png        16-bit, centimetres above the ground
-    scenes/NAME.json        camera and seed (written last: a scene is complete once it exists)
+    scenes/NAME.json        camera, seed, style (written last: a scene is complete once it exists)
 
 Users' own drone data need only ``images/``, ``labels/`` and ``classes.json``.
 """
@@ -56,9 +56,10 @@ def _jsonable(options: dict) -> dict:
 
 
 def write_scene(root: str | os.PathLike, scene, name: str | None = None,
-                options: dict | None = None) -> str:
+                options: dict | None = None, style_asked: str | None = None) -> str:
     """Write every view of one scene into a dataset folder; returns its name. ``options``
-    (the make_scene options used) are recorded beside the camera and seed."""
+    (the make_scene options used) are recorded beside the camera and seed, and so are the
+    scene's style and the style asked for (``random`` draws one per scene)."""
     root = Path(root)
     name = scene_name(scene.seed) if name is None else name
     for d in ("images", "labels", *OPTIONAL, "scenes"):
@@ -71,7 +72,8 @@ def write_scene(root: str | os.PathLike, scene, name: str | None = None,
     _save_png(root / "occluded" / f"{name}.png", scene.occluded.astype(np.uint8) * 255)
     cm = np.clip(np.rint(np.asarray(scene.heights, np.float64) * 100), 0, 65535)
     _save_png(root / "heights" / f"{name}.png", cm.astype(np.uint16))
-    meta = {"name": name, "seed": int(scene.seed), "camera": scene.camera.to_dict()}
+    meta = {"name": name, "seed": int(scene.seed), "camera": scene.camera.to_dict(),
+            "style": scene.style, "style_asked": style_asked or scene.style}
     if options:
         meta["options"] = _jsonable(options)
     write_text(root / "scenes" / f"{name}.json", json.dumps(meta, indent=2))
@@ -79,16 +81,20 @@ def write_scene(root: str | os.PathLike, scene, name: str | None = None,
 
 
 def make_dataset(out: str | os.PathLike, seeds: Iterable[int], size: int = 512,
-                 progress: bool = True, **options) -> list[str]:
-    """Render and write the scenes of ``seeds``; scenes already complete are kept (resumable).
+                 progress: bool = True, style: str = "classic", **options) -> list[str]:
+    """Render and write the scenes of ``seeds`` in ``style`` (see `make_scene`); scenes
+    already complete with the same size, options and style are kept (resumable).
 
-    Writes ``classes.json`` first and ``dataset.json`` (seeds, size, options) when done.
+    Writes ``classes.json`` first and ``dataset.json`` (seeds, size, style, options) when
+    done.
     """
     from tqdm import tqdm
 
     from skyroute.io.files import make_folder
     from skyroute.world.scene import make_scene
+    from skyroute.world.style import check_style
 
+    check_style(style)
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise SkyrouteError("count must be >= 1")
@@ -102,15 +108,16 @@ def make_dataset(out: str | os.PathLike, seeds: Iterable[int], size: int = 512,
             try:
                 meta = json.loads(meta_path.read_text())
                 if (meta.get("seed") == s and meta["camera"]["size"] == size
-                        and meta.get("options", {}) == _jsonable(options)):
+                        and meta.get("options", {}) == _jsonable(options)
+                        and meta.get("style_asked", "classic") == style):
                     names.append(name)
                     continue
             except (ValueError, KeyError):
                 pass
-        write_scene(out, make_scene(s, size, **options), name, options)
+        write_scene(out, make_scene(s, size, style=style, **options), name, options, style)
         names.append(name)
     manifest = {"seeds": [seeds[0], seeds[-1]], "count": len(seeds), "size": size,
-                "options": _jsonable(options)}
+                "style": style, "options": _jsonable(options)}
     write_text(out / "dataset.json", json.dumps(manifest, indent=2))
     return names
 
@@ -130,6 +137,7 @@ class Sample:
     heights: np.ndarray | None = None
     camera: Camera | None = None
     seed: int | None = None
+    style: str | None = None
 
     @property
     def hidden_ground(self) -> np.ndarray | None:
@@ -205,13 +213,14 @@ class Dataset:
         if lab is not None and lab.size and int(lab.max()) >= NUM_CLASSES:
             raise SkyrouteError(f"{self.root}: labels/{name}.png has id {int(lab.max())}, "
                                 f"ids must be < {NUM_CLASSES}")
-        camera = seed = None
+        camera = seed = style = None
         meta_path = self.root / "scenes" / f"{name}.json"
         if meta_path.exists():
             meta = json.loads(meta_path.read_text())
             camera = Camera.from_dict(meta["camera"])
             seed = int(meta["seed"])
-        return Sample(name=name, camera=camera, seed=seed, **views)
+            style = str(meta.get("style", "classic"))  # scenes made before styles: classic
+        return Sample(name=name, camera=camera, seed=seed, style=style, **views)
 
     def __iter__(self):
         for i in range(len(self)):

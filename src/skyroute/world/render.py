@@ -21,6 +21,7 @@ import numpy as np
 from skyroute.errors import SkyrouteError
 from skyroute.world.camera import Camera
 from skyroute.world.layout import BUILDING, NONE, TREE, World
+from skyroute.world.style import Look
 
 GROUND, ROOF, WALL, HIGH = 0, 1, 2, 3
 
@@ -265,11 +266,13 @@ def shadow_maps(world: World, camera: Camera) -> tuple[np.ndarray, np.ndarray, n
     return tuple(cv2.GaussianBlur(s, (0, 0), 0.8) for s in out)
 
 
-def _lit(world: World, shadows) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Lit colours of ground, low tops, canopy tops (per ground cell) and the wall factor."""
+def _lit(world: World, shadows, ambient: float = 0.5
+         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Lit colours of ground, low tops, canopy tops (per ground cell) and the wall factor;
+    ``ambient`` is the light left in full shadow."""
     sg, sl, sh = shadows
     el = math.radians(world.sun_elevation_deg)
-    amb = 0.5
+    amb = ambient
     sun = 0.9 + 0.1 * math.sin(el)
     ground = world.ground_rgb * (sun * (1 - (1 - amb) * sg))[..., None]
     low = world.low_rgb * (sun * (1 - (1 - amb) * sl))[..., None]
@@ -281,25 +284,52 @@ def _lit(world: World, shadows) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.
     return ground, low, high, wall
 
 
-def _finish(rgb: np.ndarray, rng: np.random.Generator, tint: np.ndarray) -> np.ndarray:
-    """Camera: slight optical blur, colour balance, sensor noise, 8-bit."""
-    img = cv2.GaussianBlur(rgb.astype(np.float32), (0, 0), 0.55)
-    img = img * tint[None, None, :] + rng.normal(0, 2.2, img.shape).astype(np.float32)
-    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+def _atmosphere(img: np.ndarray, look: Look) -> np.ndarray:
+    """Haze (airlight mixed in), white-balance error and the tone curve, before the
+    sensor adds its noise."""
+    img = img * (1.0 - look.haze) + look.haze * np.asarray(look.haze_rgb, np.float32)
+    img = img * np.asarray(look.gains, np.float32)
+    img = 255.0 * np.power(np.clip(img, 0, 255) / 255.0, look.gamma)
+    return img.astype(np.float32)
 
 
-def render_world(world: World, camera: Camera, rng: np.random.Generator | None = None) -> dict:
+def _jpeg(img: np.ndarray, quality: int) -> np.ndarray:
+    """The photo as it comes back from JPEG compression at ``quality``."""
+    ok, buf = cv2.imencode(".jpg", img[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:  # pragma: no cover - OpenCV always encodes a uint8 RGB array
+        raise SkyrouteError("JPEG encoding failed")
+    return np.ascontiguousarray(cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1])
+
+
+PLAIN = Look()  # the classic camera
+
+
+def _finish(rgb: np.ndarray, rng: np.random.Generator, tint: np.ndarray,
+            look: Look = PLAIN) -> np.ndarray:
+    """Camera: optical blur, atmosphere and colour balance, sensor noise, 8-bit, JPEG."""
+    img = cv2.GaussianBlur(rgb.astype(np.float32), (0, 0), look.blur_px)
+    if not look.is_plain:
+        img = _atmosphere(img, look)
+    img = img * tint[None, None, :] + rng.normal(0, look.noise_sd, img.shape).astype(np.float32)
+    out = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+    return _jpeg(out, look.jpeg_quality) if look.jpeg_quality else out
+
+
+def render_world(world: World, camera: Camera, rng: np.random.Generator | None = None,
+                 look: Look | None = None) -> dict:
     """Render a world: perspective and orthographic images and labels, the occlusion mask.
 
     Returns a dict with the :class:`~skyroute.world.Scene` array fields (``image``,
     ``labels``, ``ortho_image``, ``ortho_labels``, ``ground_labels``, ``occluded``,
     ``heights``). ``rng`` draws the sensor noise and colour balance (default: a fixed seed,
-    so that the output is deterministic).
+    so that the output is deterministic); ``look`` (default: the classic camera) sets
+    shadow strength, haze, white balance, blur, noise and JPEG, the same for both views.
     """
     rng = np.random.default_rng(0) if rng is None else rng
+    look = PLAIN if look is None else look
     t = trace(world, camera)
     kind, hr, hc, hh = t["kind"], t["hit_r"], t["hit_c"], t["hit_h"]
-    ground, low, high, wall = _lit(world, shadow_maps(world, camera))
+    ground, low, high, wall = _lit(world, shadow_maps(world, camera), look.ambient)
 
     # perspective colour and labels
     img = ground.copy()
@@ -336,9 +366,9 @@ def render_world(world: World, camera: Camera, rng: np.random.Generator | None =
 
     tint = (1.0 + rng.uniform(-0.04, 0.04, 3)).astype(np.float32) * rng.uniform(0.92, 1.08)
     return {
-        "image": _finish(img, rng, tint),
+        "image": _finish(img, rng, tint, look),
         "labels": labels,
-        "ortho_image": _finish(ortho, rng, tint),
+        "ortho_image": _finish(ortho, rng, tint, look),
         "ortho_labels": olab,
         "ground_labels": world.ground_labels.copy(),
         "occluded": occluded,

@@ -11,6 +11,7 @@ from skyroute.errors import SkyrouteError
 from skyroute.world.camera import Camera
 from skyroute.world.layout import BUILDING, WORLD_DEFAULTS, World, generate_world
 from skyroute.world.render import render_world
+from skyroute.world.style import Look, check_style, draw_style
 
 #: Default camera: 100 m up, field of view chosen for 0.25 m/pixel on the ground.
 CAMERA_DEFAULTS: dict = {"altitude_m": 100.0, "fov_deg": None, "gsd_m": 0.25}
@@ -34,6 +35,7 @@ class Scene:
     heights: np.ndarray
     camera: Camera
     seed: int
+    style: str = "classic"
 
     @property
     def hidden_ground(self) -> np.ndarray:
@@ -65,18 +67,25 @@ def split_options(options: dict) -> tuple[dict, dict]:
 
 
 def scene_from_world(world: World, camera: Camera, seed: int = -1,
-                     rng: np.random.Generator | None = None) -> Scene:
+                     rng: np.random.Generator | None = None, look: Look | None = None,
+                     style: str = "classic") -> Scene:
     """Render a given (e.g. hand-built) world into a :class:`Scene`."""
-    return Scene(camera=camera, seed=seed, **render_world(world, camera, rng))
+    return Scene(camera=camera, seed=seed, style=style,
+                 **render_world(world, camera, rng, look))
 
 
-def make_scene(seed: int, size: int = 512, **options) -> Scene:
-    """A random city seen by the drone camera; the same seed gives the same scene bit for bit.
+def make_scene(seed: int, size: int = 512, style: str = "classic", **options) -> Scene:
+    """A random city seen by the drone camera; the same seed and style give the same scene
+    bit for bit.
 
+    ``style``: ``classic`` (the original city), a region (``temperate``, ``arid``,
+    ``dense``) with materials and camera drawn from the seed, or ``random`` (the seed also
+    draws the region); see :mod:`skyroute.world.style`. ``Scene.style`` names the region.
     Options: camera ``altitude_m`` (100), ``fov_deg`` (None: derived from ``gsd_m``, 0.25
     m/pixel), world ``height_range_m`` ((5, 40)), ``density``, ``tree_density``,
     ``vehicle_density``, ``rotation_deg``, ``sun_elevation_deg``, ``sun_azimuth_deg``.
     """
+    check_style(style)
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise SkyrouteError(f"seed must be an integer >= 0, got {seed!r}")
     if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size <= 0:
@@ -94,6 +103,7 @@ def make_scene(seed: int, size: int = 512, **options) -> Scene:
             f"({top} m, height_range_m)")
     if not math.isfinite(camera.metres_per_pixel):
         raise SkyrouteError("camera has no finite ground sampling distance")
+    drawn = draw_style(style, int(seed))
     rng = np.random.default_rng(int(seed))
-    world = generate_world(rng, int(size), camera.metres_per_pixel, **world_opts)
-    return scene_from_world(world, camera, int(seed), rng)
+    world = generate_world(rng, int(size), camera.metres_per_pixel, style=drawn, **world_opts)
+    return scene_from_world(world, camera, int(seed), rng, drawn.look, drawn.name)
