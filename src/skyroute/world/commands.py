@@ -48,6 +48,8 @@ def register(cli) -> None:
                     help="image side in pixels (512)")
     rd.add_argument("--altitude", type=number(0, MAX_ALTITUDE_M, above=True), default=None,
                     help="camera altitude, m (100)")
+    rd.add_argument("--style", choices=STYLE_NAMES, default="classic",
+                    help="city style, as for 'dataset make' (classic)")
     rd.set_defaults(handler=_render)
 
 
@@ -80,7 +82,7 @@ def _render(args) -> int:
         raise SkyrouteError(f"--out must be a .png file, got {out}")
     if out.is_dir():
         raise SkyrouteError(f"--out is a folder, not a .png file: {out}")
-    scene = make_scene(args.seed, args.size, **_opts(args))
+    scene = make_scene(args.seed, args.size, style=args.style, **_opts(args))
     make_folder(out.parent, "folder of --out")
     render_figure(scene, out)
     print(f"wrote {out}")

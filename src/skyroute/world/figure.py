@@ -9,6 +9,36 @@ import numpy as np
 from skyroute.classes import CLASSES, colorize
 
 
+def styles_figure(seed: int, out: str | os.PathLike, size: int = 512,
+                  styles: tuple[str, ...] = ("classic", "temperate", "arid", "dense"),
+                  dpi: int = 100) -> None:
+    """One scene per style, the same seed: photo above, perspective labels below (PNG)."""
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Patch
+
+    from skyroute.io.atomic import atomic_path
+    from skyroute.world.scene import make_scene
+
+    fig = Figure(figsize=(4.2 * len(styles), 8.9))
+    axes = fig.subplots(2, len(styles), squeeze=False)
+    for k, style in enumerate(styles):
+        scene = make_scene(seed, size, style=style)
+        for ax, img in zip(axes[:, k], (scene.image, colorize(scene.labels)), strict=True):
+            ax.imshow(img, interpolation="nearest")
+            ax.set_xticks([])
+            ax.set_yticks([])
+        axes[0, k].set_title(f"--style {style}", fontsize=11)
+    fig.suptitle(f"seed {seed}, {size}² px: the same seed in each style "
+                 "(photo, perspective labels)", fontsize=11)
+    handles = [Patch(facecolor=np.array(c.colour) / 255, edgecolor="0.3", label=c.name)
+               for c in CLASSES]
+    fig.legend(handles=handles, loc="lower center", ncol=len(CLASSES), fontsize=9,
+               frameon=False)
+    fig.tight_layout(rect=(0, 0.04, 1, 0.96))
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, dpi=dpi, format="png")
+
+
 def render_figure(scene, out: str | os.PathLike, dpi: int = 110) -> None:
     """Save the paper's Fig. 4 with exact ground truth, five panels side by side (PNG)."""
     from matplotlib.figure import Figure  # no pyplot: a notebook's backend stays as it was
@@ -37,7 +67,7 @@ def render_figure(scene, out: str | os.PathLike, dpi: int = 110) -> None:
         ax.set_yticks([])
     cam = scene.camera
     fig.suptitle(
-        f"seed {scene.seed}: {cam.size}² px, altitude {cam.altitude_m:.0f} m, "
+        f"seed {scene.seed} ({scene.style}): {cam.size}² px, altitude {cam.altitude_m:.0f} m, "
         f"fov {cam.fov_deg:.1f}°, {cam.metres_per_pixel:.2f} m/px, "
         f"tallest {float(scene.heights.max()):.1f} m", fontsize=11)
     handles = [Patch(facecolor=np.array(c.colour) / 255, edgecolor="0.3", label=c.name)

@@ -200,6 +200,10 @@ DENSE_ROOFS = (
 DENSE_WALLS = ((190, 175, 150), (170, 160, 150), (160, 120, 95), (200, 195, 185))
 
 
+#: Open water: clear, algae-green, muddy, deep blue.
+WATERS = ((45.0, 75.0, 85.0), (55.0, 85.0, 60.0), (95.0, 88.0, 65.0), (35.0, 60.0, 105.0))
+
+
 def _road_material(rng: np.random.Generator, p: tuple[float, float, float]):
     name = ("asphalt", "concrete", "dusty")[int(rng.choice(3, p=p))]
     (lo, hi), tone = ROAD_MATERIALS[name]
@@ -231,7 +235,7 @@ def _common(rng: np.random.Generator, name: str, road_p, dryness: Range,
         grass=_lerp_ranges(GREEN, DRY, dry),
         leaves=_lerp_ranges(CLASSIC.leaves, LEAF_DRY, 0.8 * dry),
         dirt=_jitter(rng, (125.0, 108.0, 82.0), 0.08), bare=_jitter(rng, bare, 0.08),
-        water=_jitter(rng, (45.0, 75.0, 85.0), 0.25),
+        water=_jitter(rng, WATERS[int(rng.integers(len(WATERS)))], 0.12),
         pool=_jitter(rng, (90.0, 185.0, 210.0), 0.1),
         sun_elevation_deg=(20.0, 80.0), look=_look(rng),
         markings=bool(rng.random() < 0.85),
@@ -249,7 +253,7 @@ def _arid(rng: np.random.Generator) -> Style:
     c = _common(rng, "arid", (0.45, 0.2, 0.35), (0.55, 1.0), (205.0, 180.0, 138.0))
     return replace(CLASSIC, **c, roofs=ARID_ROOFS, walls=ARID_WALLS,
                    gravel_p=_u(rng, 0.1, 0.5), open_ground=BARE, pond_p=0.15, pool_p=0.4,
-                   setback_m=(2.0, 6.5), setback_p=1.0, paved_p=0.25,
+                   setback_m=(1.5, 5.0), setback_p=1.0, paved_p=0.25,
                    block_p=(0.62, 0.08, 0.12, 0.18), tree_k=_u(rng, 0.15, 0.45),
                    vehicle_k=_u(rng, 0.5, 1.0))
 
