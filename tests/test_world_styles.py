@@ -231,3 +231,17 @@ def test_cli_dataset_make_style(tmp_path, capsys):
 
 def test_style_names_are_the_cli_choices():
     assert STYLE_NAMES[:2] == ("classic", "random") and set(STYLE_NAMES[2:]) == set(REGIONS)
+
+
+def test_styles_figure_and_render_style(tmp_path):
+    from PIL import Image
+
+    from skyroute.world.figure import styles_figure
+
+    styles_figure(3, tmp_path / "styles.png", size=48, styles=("classic", "arid"))
+    with Image.open(tmp_path / "styles.png") as im:
+        assert im.size[0] > 0 and im.size[1] > 0
+    out = tmp_path / "fig.png"
+    assert main(["render", "--seed", "3", "--out", str(out), "--size", "48",
+                 "--style", "arid"]) == 0
+    assert out.stat().st_size > 0
