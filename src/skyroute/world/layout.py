@@ -240,8 +240,8 @@ class _Frame:
         return y / self.mpp + cen, x / self.mpp + cen
 
     def rect(self, u0: float, u1: float, v0: float, v1: float, pad: float = 1.0):
-        """The window of cells around the (u, v) rectangle and which of them lie inside it:
-        ``(sub, inside)``, or ``None`` when the rectangle misses the image."""
+        """The window of cells (a pair of slices) around the (u, v) rectangle, padded by
+        ``pad`` pixels, or ``None`` when the rectangle misses the image."""
         rr, cc = self.to_px(np.array([u0, u0, u1, u1]), np.array([v0, v1, v0, v1]))
         n = self.n
         r0 = max(0, int(math.floor(rr.min() - pad)))

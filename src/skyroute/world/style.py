@@ -117,25 +117,6 @@ class Style:
     sun_elevation_deg: Range = (35.0, 70.0)
     look: Look = field(default_factory=Look)
 
-    def to_dict(self) -> dict:
-        """The drawn values as plain JSON types (recorded beside each scene)."""
-        out = {}
-        for key, value in self.__dict__.items():
-            if isinstance(value, Look):
-                value = dict(value.__dict__)
-            out[key] = _plain(value)
-        return out
-
-
-def _plain(value):
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, (tuple, list, np.ndarray)):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
-
 
 CLASSIC = Style()
 
@@ -200,8 +181,13 @@ DENSE_ROOFS = (
 DENSE_WALLS = ((190, 175, 150), (170, 160, 150), (160, 120, 95), (200, 195, 185))
 
 
-#: Open water: clear, algae-green, muddy, deep blue.
-WATERS = ((45.0, 75.0, 85.0), (55.0, 85.0, 60.0), (95.0, 88.0, 65.0), (35.0, 60.0, 105.0))
+#: Open water: clear, algae-green, muddy, deep blue, dark (deep sea seen from above).
+WATERS = ((45.0, 75.0, 85.0), (55.0, 85.0, 60.0), (95.0, 88.0, 65.0), (35.0, 60.0, 105.0),
+          (22.0, 30.0, 38.0))
+#: Sand and bare soil: orange desert sand, pale grey-beige fill, beige, grey dust.
+SANDS = ((205.0, 180.0, 138.0), (196.0, 186.0, 168.0), (210.0, 196.0, 170.0),
+         (178.0, 168.0, 152.0))
+DIRTS = ((140.0, 122.0, 95.0), (150.0, 130.0, 100.0), (120.0, 108.0, 92.0))
 
 
 def _road_material(rng: np.random.Generator, p: tuple[float, float, float]):
@@ -224,7 +210,7 @@ def _look(rng: np.random.Generator) -> Look:
 
 
 def _common(rng: np.random.Generator, name: str, road_p, dryness: Range,
-            bare: tuple[float, float, float]) -> dict:
+            bares: tuple[tuple[float, float, float], ...]) -> dict:
     road_base, road_tone = _road_material(rng, road_p)
     dry = _u(rng, *dryness)
     walk_lo = _u(rng, 125.0, 175.0)
@@ -234,7 +220,8 @@ def _common(rng: np.random.Generator, name: str, road_p, dryness: Range,
         walk_tone=_jitter(rng, (1.0, 0.98, 0.93), 0.03),
         grass=_lerp_ranges(GREEN, DRY, dry),
         leaves=_lerp_ranges(CLASSIC.leaves, LEAF_DRY, 0.8 * dry),
-        dirt=_jitter(rng, (125.0, 108.0, 82.0), 0.08), bare=_jitter(rng, bare, 0.08),
+        dirt=_jitter(rng, (125.0, 108.0, 82.0), 0.08),
+        bare=_jitter(rng, bares[int(rng.integers(len(bares)))], 0.06),
         water=_jitter(rng, WATERS[int(rng.integers(len(WATERS)))], 0.12),
         pool=_jitter(rng, (90.0, 185.0, 210.0), 0.1),
         sun_elevation_deg=(20.0, 80.0), look=_look(rng),
@@ -243,14 +230,14 @@ def _common(rng: np.random.Generator, name: str, road_p, dryness: Range,
 
 
 def _temperate(rng: np.random.Generator) -> Style:
-    c = _common(rng, "temperate", (0.6, 0.2, 0.2), (0.0, 0.55), (140.0, 122.0, 95.0))
+    c = _common(rng, "temperate", (0.6, 0.2, 0.2), (0.0, 0.55), DIRTS)
     return replace(CLASSIC, **c, roofs=TEMPERATE_ROOFS, gravel_p=_u(rng, 0.0, 0.3),
                    canal_p=0.35, pond_p=0.5, bare_patches=True, pool_p=0.04,
                    block_p=(0.68, 0.14, 0.12, 0.06))
 
 
 def _arid(rng: np.random.Generator) -> Style:
-    c = _common(rng, "arid", (0.45, 0.2, 0.35), (0.55, 1.0), (205.0, 180.0, 138.0))
+    c = _common(rng, "arid", (0.45, 0.2, 0.35), (0.55, 1.0), SANDS)
     return replace(CLASSIC, **c, roofs=ARID_ROOFS, walls=ARID_WALLS,
                    gravel_p=_u(rng, 0.1, 0.5), open_ground=BARE, pond_p=0.15, pool_p=0.4,
                    setback_m=(1.5, 5.0), setback_p=1.0, paved_p=0.25,
@@ -259,7 +246,7 @@ def _arid(rng: np.random.Generator) -> Style:
 
 
 def _dense(rng: np.random.Generator) -> Style:
-    c = _common(rng, "dense", (0.3, 0.2, 0.5), (0.3, 0.9), (150.0, 125.0, 95.0))
+    c = _common(rng, "dense", (0.3, 0.2, 0.5), (0.3, 0.9), DIRTS + SANDS[1:2])
     c["markings"] = bool(rng.random() < 0.3)
     return replace(CLASSIC, **c, roofs=DENSE_ROOFS, walls=DENSE_WALLS, informal=True,
                    road_widths=(4.0, 5.0, 6.0, 7.0, 8.0), road_width_p=(0.2, 0.3, 0.25, 0.15, 0.1),
