@@ -8,6 +8,9 @@ from skyroute.lazy import lazy_exports
 
 _EXPORTS = {
     "Camera": "camera",
+    "Look": "style",
+    "Style": "style",
+    "draw_style": "style",
     "World": "layout",
     "generate_world": "layout",
     "Scene": "scene",
@@ -16,8 +19,11 @@ _EXPORTS = {
 }
 __all__ = [
     "Camera",
+    "Look",
     "Scene",
+    "Style",
     "World",
+    "draw_style",
     "generate_world",
     "make_scene",
     "scene_from_world",
@@ -28,3 +34,4 @@ if TYPE_CHECKING:
     from skyroute.world.camera import Camera
     from skyroute.world.layout import World, generate_world
     from skyroute.world.scene import Scene, make_scene, scene_from_world
+    from skyroute.world.style import Look, Style, draw_style

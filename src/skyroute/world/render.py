@@ -308,7 +308,7 @@ def _finish(rgb: np.ndarray, rng: np.random.Generator, tint: np.ndarray,
             look: Look = PLAIN) -> np.ndarray:
     """Camera: optical blur, atmosphere and colour balance, sensor noise, 8-bit, JPEG."""
     img = cv2.GaussianBlur(rgb.astype(np.float32), (0, 0), look.blur_px)
-    if not look.is_plain:
+    if not look.clear_air:
         img = _atmosphere(img, look)
     img = img * tint[None, None, :] + rng.normal(0, look.noise_sd, img.shape).astype(np.float32)
     out = np.clip(np.rint(img), 0, 255).astype(np.uint8)

@@ -1,11 +1,12 @@
 """Regional styles and domain randomisation of the synthetic city.
 
-A :class:`Style` holds every choice the city generator and the camera make that is not the
-street plan itself: materials and colour ranges (roads, sidewalks, roofs, grass, bare
-ground, water), how blocks are built (ordinary lots or tightly packed informal housing),
-water features (canals, ponds, pools), the sun's range, and a :class:`Look` (shadow
-strength, haze, white balance, gamma, blur, sensor noise, JPEG). Networks trained on one
-fixed look learn its colours; drawing the look per scene makes them learn shapes instead.
+A :class:`Style` holds every choice the city generator and the camera make beyond the random
+layout of one city: street widths and spacing, materials and colour ranges (roads,
+sidewalks, roofs, grass, bare ground, water), how blocks are built (ordinary lots or
+tightly packed informal housing), water features (canals, ponds, pools), the sun's range,
+and a :class:`Look` (shadow strength, haze, white balance, gamma, blur, sensor noise,
+JPEG). Networks trained on one fixed look learn its colours; drawing the look per scene
+makes them learn shapes instead.
 
 ``classic`` is the original city, value for value (its scenes are bit-identical to those
 made before styles existed). Every other style is *drawn* from a seed: ``draw_style(name,
@@ -24,7 +25,6 @@ from skyroute.errors import SkyrouteError
 
 VEG = id_of("vegetation")
 BARE = id_of("bare_ground")
-ROAD = id_of("road")
 
 #: Regional styles a ``random`` scene draws from (equally likely).
 REGIONS: tuple[str, ...] = ("temperate", "arid", "dense")
@@ -55,10 +55,10 @@ class Look:
     jpeg_quality: int = 0
 
     @property
-    def is_plain(self) -> bool:
-        """No haze, white balance, tone curve or JPEG: the classic camera."""
-        return (self.haze == 0 and self.gains == (1.0, 1.0, 1.0) and self.gamma == 1.0
-                and self.jpeg_quality == 0)
+    def clear_air(self) -> bool:
+        """No haze, white-balance error or tone curve (the classic camera): the step that
+        applies them is skipped, so classic photos stay bit-identical."""
+        return self.haze == 0 and self.gains == (1.0, 1.0, 1.0) and self.gamma == 1.0
 
 
 CLASSIC_ROOFS = (
@@ -72,7 +72,7 @@ CLASSIC_WALLS = (
 
 @dataclass(frozen=True)
 class Style:
-    """Everything about a city that is not its street plan; see the module docstring.
+    """What a city is made of and how it is photographed; see the module docstring.
 
     Defaults are the classic city. Ranges are ``(low, high)`` of a uniform draw made by the
     city generator; colours are RGB albedo (0–255) before lighting.
@@ -103,7 +103,7 @@ class Style:
     # materials
     road_base: Range = (72.0, 108.0)
     road_tone: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    road_blue: float = 3.0
+    road_blue: float = 3.0  # added to the blue channel of roads (grey levels)
     walk_base: Range = (150.0, 195.0)
     walk_tone: tuple[float, float, float] = (1.0, 0.98, 0.93)
     grass: RGBRange = ((70.0, 105.0), (110.0, 145.0), (45.0, 70.0))
@@ -191,12 +191,14 @@ DIRTS = ((140.0, 122.0, 95.0), (150.0, 130.0, 100.0), (120.0, 108.0, 92.0))
 
 
 def _road_material(rng: np.random.Generator, p: tuple[float, float, float]):
+    """Asphalt, concrete or dusty (with chances ``p``): brightness range and tone."""
     name = ("asphalt", "concrete", "dusty")[int(rng.choice(3, p=p))]
     (lo, hi), tone = ROAD_MATERIALS[name]
     return (lo, hi), _jitter(rng, tone, 0.03)
 
 
 def _look(rng: np.random.Generator) -> Look:
+    """A camera and light drawn for one photo."""
     return Look(
         ambient=_u(rng, 0.3, 0.75),
         haze=_u(rng, 0.0, 0.28) if rng.random() < 0.5 else 0.0,
@@ -211,6 +213,8 @@ def _look(rng: np.random.Generator) -> Look:
 
 def _common(rng: np.random.Generator, name: str, road_p, dryness: Range,
             bares: tuple[tuple[float, float, float], ...]) -> dict:
+    """The draws every region makes: road material (chances ``road_p``), dryness of the
+    vegetation (in ``dryness``), bare-ground colour (one of ``bares``), water, the look."""
     road_base, road_tone = _road_material(rng, road_p)
     dry = _u(rng, *dryness)
     walk_lo = _u(rng, 125.0, 175.0)
@@ -252,8 +256,7 @@ def _dense(rng: np.random.Generator) -> Style:
                    road_widths=(4.0, 5.0, 6.0, 7.0, 8.0), road_width_p=(0.2, 0.3, 0.25, 0.15, 0.1),
                    block_m=(25.0, 60.0), sidewalk_m=(0.6, 1.6), open_ground=BARE,
                    canal_p=0.15, block_p=(0.9, 0.03, 0.02, 0.05), paved_p=0.1,
-                   tree_k=_u(rng, 0.1, 0.4),
-                   vehicle_k=_u(rng, 0.2, 0.6))
+                   tree_k=_u(rng, 0.1, 0.4), vehicle_k=_u(rng, 0.2, 0.6))
 
 
 _REGION = {"temperate": _temperate, "arid": _arid, "dense": _dense}
