@@ -5,8 +5,8 @@ layout of one city: street widths and spacing, materials and colour ranges (road
 sidewalks, roofs, grass, bare ground, water), how blocks are built (ordinary lots or
 tightly packed informal housing), water features (canals, ponds, pools), the sun's range,
 and a :class:`Look` (shadow strength, haze, white balance, gamma, blur, sensor noise,
-JPEG). Networks trained on one fixed look learn its colours; drawing the look per scene
-makes them learn shapes instead.
+JPEG). Drawn per scene, they keep a network from seeing only one city's colours and one
+camera (whether that helps on real photos is for training to measure).
 
 ``classic`` is the original city, value for value (its scenes are bit-identical to those
 made before styles existed). Every other style is *drawn* from a seed: ``draw_style(name,
