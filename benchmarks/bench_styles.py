@@ -3,8 +3,9 @@
 For each style, the same seeds are rendered at one size and written as a dataset folder
 (every view as PNG plus JSON, as `dataset make` does, one scene after the other in one
 process). Columns: seconds per scene (wall / CPU), the ratio of CPU time against
-``classic`` measured in the same run, and buildings per scene (informal housing has many
-small ones). The numba kernels are compiled before the timings.
+``classic`` measured in the same run (classic runs first and again last, so that a warm-up
+or a change of load shows; the ratio is against the mean of the two), and the regions
+drawn. The numba kernels are compiled before the timings.
 
     .venv/bin/python benchmarks/bench_styles.py [--count 8] [--size 512] [--seed 0]
 """
@@ -33,19 +34,20 @@ def main() -> None:
     seeds = range(args.seed, args.seed + args.count)
     rows = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for style in STYLE_NAMES:
-            out = Path(tmp) / style
+        for key in (*STYLE_NAMES, "classic again"):
+            style = key.split()[0]
+            out = Path(tmp) / key.replace(" ", "_")
             t, c = time.perf_counter(), time.process_time()
             make_dataset(out, seeds, size=args.size, progress=False, style=style)
-            rows[style] = ((time.perf_counter() - t) / args.count,
+            rows[key] = ((time.perf_counter() - t) / args.count,
                            (time.process_time() - c) / args.count,
                            sorted({json.loads(p.read_text())["style"]
                                    for p in (out / "scenes").glob("*.json")}))
-    base = rows["classic"][1]
+    base = (rows["classic"][1] + rows["classic again"][1]) / 2
     print(f"{args.count} scenes of {args.size}² px from seed {args.seed}, written as a dataset")
-    print(f"{'style':>10} {'s/scene wall':>12} {'s/scene cpu':>12} {'cpu/classic':>11}  drawn")
-    for style, (wall, cpu, drawn) in rows.items():
-        print(f"{style:>10} {wall:>12.3f} {cpu:>12.3f} {cpu / base:>11.2f}  {', '.join(drawn)}")
+    print(f"{'style':>13} {'s/scene wall':>12} {'s/scene cpu':>12} {'cpu/classic':>11}  drawn")
+    for key, (wall, cpu, drawn) in rows.items():
+        print(f"{key:>13} {wall:>12.3f} {cpu:>12.3f} {cpu / base:>11.2f}  {', '.join(drawn)}")
 
 
 if __name__ == "__main__":
