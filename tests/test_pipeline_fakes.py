@@ -22,7 +22,7 @@ class FakeSegmenter:
         self.unsure = unsure
         self.calls: list[int] = []
 
-    def predict(self, image, samples=20, seed=None, keep_samples=False):
+    def predict(self, image, samples=20, seed=None, keep_samples=False, resolution=None):
         self.calls.append(samples)
         img = np.asarray(image).astype(np.int64)
         pal = palette().astype(np.int64)

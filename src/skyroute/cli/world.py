@@ -8,6 +8,7 @@ from pathlib import Path
 from skyroute.cli.options import integer, number
 from skyroute.errors import SkyrouteError
 from skyroute.limits import MAX_SEED, MAX_SIDE, MIN_SIDE
+from skyroute.world.style import STYLE_NAMES
 
 #: Scenes per `dataset make` (the size of the training split), and the highest camera (an
 #: aircraft's ceiling: higher, the city is a few pixels).
@@ -30,6 +31,10 @@ def register(cli) -> None:
                     help="image side in pixels (512)")
     mk.add_argument("--altitude", type=number(0, MAX_ALTITUDE_M, above=True), default=None,
                     help="camera altitude, m (100)")
+    mk.add_argument("--style", choices=STYLE_NAMES, default="classic",
+                    help="city style: classic (the original city, default), random (each "
+                         "scene draws a region and its materials, light and camera from "
+                         "its seed), or one region: temperate, arid, dense")
     mk.add_argument("--quiet", action="store_true", help="no progress bar")
     mk.set_defaults(handler=_dataset_make)
 
@@ -44,6 +49,8 @@ def register(cli) -> None:
                     help="image side in pixels (512)")
     rd.add_argument("--altitude", type=number(0, MAX_ALTITUDE_M, above=True), default=None,
                     help="camera altitude, m (100)")
+    rd.add_argument("--style", choices=STYLE_NAMES, default="classic",
+                    help="city style, as for 'dataset make' (classic)")
     rd.set_defaults(handler=_render)
 
 
@@ -61,8 +68,8 @@ def _dataset_make(args) -> int:
     if args.seed + args.count - 1 > MAX_SEED:
         raise SkyrouteError(f"--seed + --count - 1 must be <= {MAX_SEED}")
     make_dataset(args.out, range(args.seed, args.seed + args.count), size=args.size,
-                 progress=not args.quiet, **_opts(args))
-    print(f"wrote {args.count} scenes to {args.out}")
+                 progress=not args.quiet, style=args.style, **_opts(args))
+    print(f"wrote {args.count} {args.style} scenes to {args.out}")
     return 0
 
 
@@ -77,7 +84,7 @@ def _render(args) -> int:
         raise SkyrouteError(f"--out must be a .png file, got {out}")
     if out.is_dir():
         raise SkyrouteError(f"--out is a folder, not a .png file: {out}")
-    scene = make_scene(args.seed, args.size, **_opts(args))
+    scene = make_scene(args.seed, args.size, style=args.style, **_opts(args))
     make_folder(out.parent, "folder of --out")
     write_bytes(out, render_figure(scene))
     print(f"wrote {out}")

@@ -21,6 +21,10 @@ from skyroute.perception.network import STRIDE, NetConfig, SegNet, grow_classes,
 from skyroute.perception.ood import FeatureGaussian, OODScore, window_features
 
 DEFAULT_WEIGHTS = "segmenter-default"
+#: Resampling into a network's GSD range enlarges a photo at most this much, and shrinks
+#: none below this side (pixels).
+MAX_UPSAMPLE = 2.0
+MIN_RESAMPLED_SIDE = 64
 #: Ground sampling distance of the synthetic city's default camera (`world.scene`), m/px.
 SYNTHETIC_GSD_M = 0.25
 #: Tiles of at most this side are segmented at once (larger images are tiled with overlap).
@@ -265,7 +269,8 @@ class Segmenter:
 
     def resample_factor(self, resolution: float | None) -> float:
         """Scale (output side / input side) that brings a photo of `resolution` m/px into
-        `gsd_range`; 1 when unknown or already inside.
+        `gsd_range`; 1 when unknown or already inside. A photo coarser than the range is
+        enlarged at most `MAX_UPSAMPLE` times (more invents no detail and costs memory).
 
         Examples
         --------
@@ -279,14 +284,17 @@ class Segmenter:
         if not (np.isfinite(r) and r > 0):
             raise SkyrouteError(f"resolution must be > 0 metres per pixel, got {resolution!r}")
         lo, hi = self.gsd_range
-        return r / min(max(r, lo), hi)
+        return min(r / min(max(r, lo), hi), MAX_UPSAMPLE)
 
     def _predict_resampled(self, rgb: np.ndarray, factor: float, samples: int,
                            seed: int | None, keep: bool) -> Prediction:
         import cv2
 
         h, w = rgb.shape[:2]
+        factor = max(factor, min(1.0, MIN_RESAMPLED_SIDE / min(h, w)))
         sh, sw = max(1, round(h * factor)), max(1, round(w * factor))
+        if (sh, sw) == (h, w):
+            return self.predict(rgb, samples=samples, seed=seed, keep_samples=keep)
         small = cv2.resize(rgb, (sw, sh), interpolation=cv2.INTER_AREA if factor < 1
                            else cv2.INTER_LINEAR)
         p = self.predict(small, samples=samples, seed=seed, keep_samples=keep)

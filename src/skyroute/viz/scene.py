@@ -8,6 +8,34 @@ from skyroute.classes import CLASSES, colorize
 from skyroute.viz.canvas import new_figure, png_bytes
 
 
+def styles_figure(seed: int, size: int = 512,
+                  styles: tuple[str, ...] = ("classic", "temperate", "arid", "dense"),
+                  dpi: int = 100) -> bytes:
+    """One scene per style, the same seed: photo above, perspective labels below (PNG
+    bytes)."""
+    from matplotlib.patches import Patch
+
+    from skyroute.world.scene import make_scene
+
+    fig = new_figure(4.2 * len(styles), 8.9, dpi=dpi)
+    axes = fig.subplots(2, len(styles), squeeze=False)
+    for k, style in enumerate(styles):
+        scene = make_scene(seed, size, style=style)
+        for ax, img in zip(axes[:, k], (scene.image, colorize(scene.labels)), strict=True):
+            ax.imshow(img, interpolation="nearest")
+            ax.set_xticks([])
+            ax.set_yticks([])
+        axes[0, k].set_title(f"--style {style}", fontsize=11)
+    fig.suptitle(f"seed {seed}, {size}² px: the same seed in each style "
+                 "(photo, perspective labels)", fontsize=11)
+    handles = [Patch(facecolor=np.array(c.colour) / 255, edgecolor="0.3", label=c.name)
+               for c in CLASSES]
+    fig.legend(handles=handles, loc="lower center", ncol=len(CLASSES), fontsize=9,
+               frameon=False)
+    fig.tight_layout(rect=(0, 0.04, 1, 0.96))
+    return png_bytes(fig)
+
+
 def render_figure(scene, dpi: int = 110) -> bytes:
     """The paper's Fig. 4 with exact ground truth, five panels side by side, as PNG bytes."""
     from matplotlib.patches import Patch
@@ -33,7 +61,7 @@ def render_figure(scene, dpi: int = 110) -> bytes:
         ax.set_yticks([])
     cam = scene.camera
     fig.suptitle(
-        f"seed {scene.seed}: {cam.size}² px, altitude {cam.altitude_m:.0f} m, "
+        f"seed {scene.seed} ({scene.style}): {cam.size}² px, altitude {cam.altitude_m:.0f} m, "
         f"fov {cam.fov_deg:.1f}°, {cam.metres_per_pixel:.2f} m/px, "
         f"tallest {float(scene.heights.max()):.1f} m", fontsize=11)
     handles = [Patch(facecolor=np.array(c.colour) / 255, edgecolor="0.3", label=c.name)
