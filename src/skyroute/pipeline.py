@@ -28,6 +28,7 @@ import numpy as np
 
 from skyroute.classes import NAMES, navigable
 from skyroute.errors import SkyrouteError
+from skyroute.planning.costmap import check_lambda
 
 #: Default risk weight λ. U (variance of probabilities averaged over the classes) is small,
 #: so λ must be in the hundreds to thousands to weigh against the class costs 1 and 10.
@@ -185,20 +186,6 @@ class RouteResult:
 
 
 # --------------------------------------------------------------------------- checks
-
-
-def check_lambda(lam: float) -> float:
-    """λ as a float; negative, NaN, infinite or absurdly large λ is a user error (Eq. 1
-    needs λ ≥ 0; past `limits.MAX_LAMBDA` route costs lose every other difference)."""
-    from skyroute.limits import MAX_LAMBDA
-
-    try:
-        value = float(lam)
-    except (TypeError, ValueError):
-        raise SkyrouteError(f"lambda must be a number, got {lam!r}") from None
-    if not math.isfinite(value) or not 0 <= value <= MAX_LAMBDA:
-        raise SkyrouteError(f"lambda must be a finite number in 0..{MAX_LAMBDA:g}, got {lam!r}")
-    return value
 
 
 def check_cell(cell: Sequence[int], shape: tuple[int, int], what: str) -> tuple[int, int]:

@@ -135,7 +135,9 @@ def _out_of_memory(e: BaseException) -> bool:
 
 def main(argv: list[str] | None = None) -> int:
     # Idle OpenMP threads that spin steal the cores a busy machine has left: torch ran 2-9x
-    # faster on shared cores with passive waiting. Must be set before torch is imported.
+    # faster on shared cores with passive waiting (measured: the pconv inpainter on 512²
+    # 2.2-2.7 s spinning, 0.3 s passive; the 20-sample segmentation 3.5 s and 1.6 s). Must
+    # be set before torch is imported; every command goes through here, so once is enough.
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     parser = build_parser()
     argv = sys.argv[1:] if argv is None else list(argv)

@@ -7,7 +7,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from skyroute.cli.options import check_inpainter, passive_threads
+from skyroute.cli.options import check_inpainter
 from skyroute.errors import SkyrouteError
 from skyroute.parsing import parse_number
 
@@ -44,7 +44,6 @@ def demo_command(args: argparse.Namespace) -> int:
     from skyroute.limits import MAX_SAMPLES, MAX_SEED
     from skyroute.world.seeds import TEST
 
-    passive_threads()
     if args.seed is None:
         seed = random.SystemRandom().randrange(TEST.start, TEST.stop)
     else:

@@ -9,7 +9,6 @@ functions.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import sys
 from collections.abc import Callable
@@ -193,19 +192,6 @@ def read_camera(path: str | None):
     return Camera.from_dict(doc)
 
 
-def passive_threads() -> None:
-    """Let idle OpenMP threads sleep instead of spinning (unless the user chose otherwise).
-
-    Must run before torch is first imported. On a machine whose cores are busy (other jobs,
-    training), spinning threads fight over the cores: measured here, the pconv inpainter on
-    512² took 2.2-2.7 s with spinning threads and 0.3 s with passive ones, the 20-sample
-    segmentation 3.5 s and 1.6 s.
-    """
-    import os
-
-    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
-
 def warm_planner_in_background():
     """Import the planner and load its compiled kernels (numba, ~0.5 s) on a thread while
     the main thread imports torch and runs the networks (which release the GIL)."""
@@ -270,12 +256,10 @@ def metres_per_pixel(resolution, camera, frame) -> tuple[float, str]:
 
 
 def sha256_of_file(path: str) -> str | None:
+    """The input's SHA-256 for summary.json; None where it cannot be read again."""
+    from skyroute.io.files import sha256_of
+
     try:
-        h = hashlib.sha256()
-        with open(path, "rb") as f:
-            for block in iter(lambda: f.read(1 << 20), b""):
-                h.update(block)
-        return h.hexdigest()
+        return sha256_of(path)
     except OSError:
         return None
-

@@ -14,7 +14,6 @@ from skyroute.cli.options import (
     note,
     parse_perception_options,
     parse_point,
-    passive_threads,
     progress_printer,
     read_photo,
     sha256_of_file,
@@ -71,7 +70,6 @@ def register(cli) -> None:
 def plan_command(args: argparse.Namespace) -> int:
     """Handler of `skyroute plan`: check everything cheap, then run, then write all files."""
     t0 = time.perf_counter()
-    passive_threads()
     from skyroute.io.frames import MapFrame
     from skyroute.io.outdir import StagedDir
     from skyroute.pipeline import (

@@ -18,7 +18,6 @@ from skyroute.cli.options import (
     metres_per_pixel,
     note,
     parse_perception_options,
-    passive_threads,
     progress_printer,
     read_photo,
     sha256_of_file,
@@ -55,7 +54,6 @@ def register(cli) -> None:
 
 def view_command(args: argparse.Namespace) -> int:
     """Handler of `skyroute view`: check, bind, perceive, then serve until Ctrl-C."""
-    passive_threads()
     port = parse_number(args.port, "--port", integer=True, minimum=0, maximum=65535)
     opts = parse_perception_options(args)
     _need_web_extra()

@@ -8,38 +8,11 @@ against the exact ground truth (true cost, regret, surprise, off-road share).
 from __future__ import annotations
 
 import time
-from typing import Any
 
 from skyroute.experiments.common import pick_points
 from skyroute.viz.report import html_page
 
 DEMO_LAMS = (0.0, 100.0, 1000.0, 10000.0, 100000.0)
-
-
-def score_routes(results, scene, class_costs=None) -> list[dict]:
-    """True cost, regret, surprise and off-road fraction of each route, from the scene's
-    ground truth (what a UGV would really drive on)."""
-    from skyroute import planning
-
-    true_cost = planning.cost_map(scene.ground_labels, class_costs=class_costs)
-    rows = []
-    pred_costs: dict[int, Any] = {}
-    for r in results:
-        key = id(r.perception)
-        if key not in pred_costs:
-            pred_costs[key] = planning.cost_map(r.prediction.labels, class_costs=class_costs)
-        cells = r.path.cells
-        rows.append({
-            "perception": r.perception.perception, "inpainter": r.perception.inpainter,
-            "lam": r.lam,
-            "start": list(r.start), "goal": list(r.goal),
-            "planned_cost": float(r.path.cost), "length_px": float(r.path.length),
-            "true_cost": planning.route_cost(cells, true_cost),
-            "regret": planning.regret(cells, true_cost),
-            "surprise": planning.surprise(cells, true_cost, pred_costs[key]),
-            "offroad": planning.offroad_fraction(cells, scene.ground_labels),
-        })
-    return rows
 
 
 DEMO_LABELS = {"amodal": "amodal network (the ground under everything; the default)",
@@ -56,11 +29,10 @@ def run_demo(*, seed: int, size: int = 512, points: int = 5, lams=DEMO_LAMS,
     default), the image inpainted with `inpainter` (the paper) and the raw image (its
     baseline), each named in the rows' "image" ("amodal", the inpainter, "none").
     """
-    import itertools
-
+    from skyroute.experiments.planning import plan_scene
     from skyroute.io.images import encode_png
     from skyroute.io.routes import to_json
-    from skyroute.pipeline import load_models, perceive, plan_routes
+    from skyroute.pipeline import DEFAULT_RISK, load_models, perceive, risk_cost
     from skyroute.viz import demo as viz
     from skyroute.world import make_scene
     from skyroute.world.seeds import split_of
@@ -72,7 +44,7 @@ def run_demo(*, seed: int, size: int = 512, points: int = 5, lams=DEMO_LAMS,
     scene = make_scene(seed, size)
     times["render"] = time.perf_counter() - t
     pts = pick_points(scene, points, seed)
-    pairs = list(itertools.combinations(pts, 2))
+    pairs = len(pts) * (len(pts) - 1) // 2
     t = time.perf_counter()
     say("loading models")
     models = models or load_models(inpainter, amodal=True)
@@ -87,26 +59,27 @@ def run_demo(*, seed: int, size: int = 512, points: int = 5, lams=DEMO_LAMS,
                                      models=models)
         times[f"perceive_{name}"] = time.perf_counter() - t
     t = time.perf_counter()
-    say(f"planning {len(pairs)} pairs x {len(lams)} lambda x {len(perceptions)}")
-    results = {name: plan_routes(p, pairs, lams) for name, p in perceptions.items()}
-    times["plan"] = time.perf_counter() - t
-    t = time.perf_counter()
-    say("scoring against ground truth and writing the report")
-    rows = [{"image": name, **row} for name in perceptions
-            for row in score_routes(results[name], scene)]
-    times["score"] = time.perf_counter() - t
+    say(f"planning {pairs} pairs x {len(lams)} lambda x {len(perceptions)} and scoring them "
+        "against the ground truth")
+    planned = plan_scene(scene, perceptions, pts, keep_cells=True, ordered=False, maps=lambda p: [
+        (DEFAULT_RISK, float(lam), risk_cost(p, lam, DEFAULT_RISK)) for lam in lams])
+    rows = [{"image": r["image"], "perception": perceptions[r["image"]].perception,
+             "inpainter": perceptions[r["image"]].inpainter, "lam": r["param"],
+             "start": list(r["start"]), "goal": list(r["goal"]),
+             **{k: r[k] for k in ("planned_cost", "length_px", "true_cost", "regret",
+                                  "surprise", "offroad")}} for r in planned]
+    times["plan_and_score"] = time.perf_counter() - t
 
     files: dict[str, bytes] = {"scene.png": encode_png(
         viz.scene_picture(scene, perceptions, inpainter, pts))}
     for name in perceptions:
-        by_lam = [[r.path.cells for r in results[name][i * len(pairs):(i + 1) * len(pairs)]]
-                  for i in range(len(lams))]
+        by_lam = [[r["cells"] for r in planned if r["image"] == name and r["param"] == lam]
+                  for lam in lams]
         files[f"routes_{name}.png"] = encode_png(viz.routes_picture(scene.image, by_lam, lams))
     images = list(perceptions)
     files["metrics.png"] = viz.metrics_chart(rows, lams, images)
     files["routes.csv"] = _rows_csv(rows).encode()
     summary = _summarise(rows, lams, images)
-    from skyroute.pipeline import DEFAULT_RISK
 
     doc = {"seed": seed, "inpainter": inpainter, "images": images, "risk": DEFAULT_RISK,
            "labels": {name: DEMO_LABELS[mode].format(fill=fill)
@@ -140,17 +113,20 @@ def _summarise(rows: list[dict], lams, images: list[str]) -> list[dict]:
     return out
 
 
+#: routes.csv: its columns, and the format of each number.
+CSV_COLUMNS = ("image", "perception", "inpainter", "lam", "start_row", "start_col", "goal_row",
+               "goal_col", "planned_cost", "true_cost", "regret", "surprise", "offroad",
+               "length_px")
+CSV_FORMATS = {"planned_cost": ".4f", "true_cost": ".4f", "regret": ".5f", "surprise": ".5f",
+               "offroad": ".4f", "length_px": ".3f", "lam": ""}
+
+
 def _rows_csv(rows: list[dict]) -> str:
-    head = ["image", "perception", "inpainter", "lam", "start_row", "start_col", "goal_row",
-            "goal_col", "planned_cost", "true_cost", "regret", "surprise", "offroad",
-            "length_px"]
-    lines = [",".join(head)]
-    for r in rows:
-        lines.append(",".join(str(v) for v in (
-            r["image"], r["perception"], r["inpainter"], r["lam"], *r["start"], *r["goal"],
-            f"{r['planned_cost']:.4f}", f"{r['true_cost']:.4f}", f"{r['regret']:.5f}",
-            f"{r['surprise']:.5f}", f"{r['offroad']:.4f}", f"{r['length_px']:.3f}")))
-    return "\n".join(lines) + "\n"
+    from skyroute.io.tables import csv_text
+
+    flat = [{**r, "start_row": r["start"][0], "start_col": r["start"][1],
+             "goal_row": r["goal"][0], "goal_col": r["goal"][1]} for r in rows]
+    return csv_text(flat, CSV_COLUMNS, CSV_FORMATS)
 
 
 def demo_sections(doc: dict) -> list[tuple]:

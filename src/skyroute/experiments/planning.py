@@ -41,18 +41,14 @@ def risk_maps(perception: Any, lams: Sequence[float], alphas: Sequence[float],
     """``(risk, parameter, cost map)`` for every λ of each λ-weighted measure in `risks`
     ("mean-var", "expected") and every α of CVaR, of one perception.
 
-    λ-weighted maps are the pipeline's own (`pipeline.risk_cost`). The CVaR map is
-    `planning.cvar_cost` of the mean probabilities as a single sample: for probability
-    samples its class weights are the mean over the samples of P(k|x) (`class_weights`),
-    so this is the same map as the pipeline's CVaR of the n samples (tested), without
-    keeping n full-size probability maps.
+    Every map is the pipeline's own (`pipeline.risk_cost`, which alone knows the risk
+    measures), the CVaR maps included.
     """
     from skyroute.pipeline import risk_cost
 
     out = [(risk, float(lam), risk_cost(perception, lam, risk))
            for risk in risks for lam in lams]
-    probs = np.asarray(perception.prediction.mean_probs)[None]
-    out += [("cvar", float(a), planning.cvar_cost(probs, alpha=a)) for a in alphas]
+    out += [("cvar", float(a), risk_cost(perception, 0.0, "cvar", alpha=a)) for a in alphas]
     return out
 
 
@@ -65,9 +61,10 @@ def optimal_true_costs(true_cost: np.ndarray, points: Sequence[tuple[int, int]])
 
 def plan_scene(scene: Any, perceptions: dict[str, Any], points: Sequence[tuple[int, int]],
                lams: Sequence[float] = LAMBDAS, alphas: Sequence[float] = ALPHAS,
-               *, keep_cells: bool = False, maps: Callable[[Any], list] | None = None
-               ) -> list[dict[str, Any]]:
-    """Plan and score every ordered pair of ``points`` on each perception, λ and α.
+               *, keep_cells: bool = False, maps: Callable[[Any], list] | None = None,
+               ordered: bool = True) -> list[dict[str, Any]]:
+    """Plan and score every ordered pair of ``points`` on each perception, λ and α (with
+    ``ordered=False``, each pair once: from the earlier point to the later one).
 
     Parameters
     ----------
@@ -99,7 +96,7 @@ def plan_scene(scene: Any, perceptions: dict[str, Any], points: Sequence[tuple[i
             paths = planning.plan_paths(cost, pts, pts)
             for i, row in enumerate(paths):
                 for j, path in enumerate(row):
-                    if i == j:
+                    if i == j or (not ordered and j < i):
                         continue
                     cells = path.cells
                     # the metrics only read the route's cells: score on its bounding box

@@ -5,10 +5,6 @@ and the figures (`viz.experiments`), and rendered by `viz.report`.
 
 from __future__ import annotations
 
-import csv
-import io
-import json
-import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -22,31 +18,14 @@ from skyroute.experiments.stats import (
     planning_summary,
     summarize_by,
 )
+from skyroute.io.routes import to_json
+from skyroute.io.tables import csv_text
 from skyroute.viz.report import html_page, markdown_page
 
 REPORT_TITLE = "skyroute experiments: the paper's Sec. IV, quantified"
 
 
 # --------------------------------------------------------------------------- tables
-
-
-def csv_text(rows: Sequence[dict], columns: Sequence[str] | None = None) -> str:
-    """Rows as CSV (floats with full precision; tuples as ``r c``)."""
-    cols = list(columns or (rows[0].keys() if rows else []))
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(cols)
-    for r in rows:
-        vals = []
-        for c in cols:
-            v = r.get(c)
-            if isinstance(v, tuple | list):
-                v = " ".join(str(int(x)) for x in v)
-            elif isinstance(v, float | np.floating):
-                v = repr(float(v))
-            vals.append("" if v is None else v)
-        w.writerow(vals)
-    return buf.getvalue()
 
 
 def masking_table(mask_sum: list[dict], kernels: dict[str, str]) -> tuple[list, list]:
@@ -96,29 +75,6 @@ def headline_table(plan_sum: list[dict], images: Sequence[str], risk: str = "mea
 
 
 # --------------------------------------------------------------------------- the report
-
-
-def _json_default(v: Any) -> Any:
-    if isinstance(v, np.integer):
-        return int(v)
-    if isinstance(v, np.floating):
-        return float(v)
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    if isinstance(v, tuple):
-        return list(v)
-    return str(v)
-
-
-def _clean(v: Any) -> Any:
-    """JSON has no NaN/inf: write them as strings."""
-    if isinstance(v, dict):
-        return {k: _clean(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [_clean(x) for x in v]
-    if isinstance(v, float | np.floating) and not math.isfinite(float(v)):
-        return "nan" if math.isnan(float(v)) else ("inf" if v > 0 else "-inf")
-    return v
 
 
 def build_report(ev: Any, *, command: str = "") -> dict[str, bytes]:
@@ -178,8 +134,7 @@ def build_report(ev: Any, *, command: str = "") -> dict[str, bytes]:
            "u_stats": [s.u_stats for s in ev.scenes], "notes": ev.notes, "findings": text,
            "masking": mask_sum, "inpainting": fill_sum,
            "planning": plan_sum}
-    files["results.json"] = (json.dumps(_clean(doc), indent=1, default=_json_default)
-                             + "\n").encode()
+    files["results.json"] = (to_json(doc, indent=1, default=str) + "\n").encode()
     sections = _sections(ev, mask_sum, fill_sum, plan_sum, kernels, text, images, command)
     files["report.md"] = markdown_page(REPORT_TITLE, sections).encode()
     files["index.html"] = html_page("skyroute experiments", REPORT_TITLE, sections).encode()

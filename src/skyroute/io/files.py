@@ -3,6 +3,7 @@ messages."""
 
 from __future__ import annotations
 
+import hashlib
 import os
 from pathlib import Path
 
@@ -43,3 +44,12 @@ def make_folder(path: str | os.PathLike, what: str) -> Path:
     except OSError as e:
         raise SkyrouteError(f"cannot create {what} {path}: {e.strerror or e}") from None
     return path
+
+
+def sha256_of(path: str | os.PathLike) -> str:
+    """The SHA-256 hex digest of a file's bytes, read in 1 MiB blocks."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()

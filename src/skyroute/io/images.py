@@ -120,16 +120,44 @@ def _to_rgb(img) -> np.ndarray:
     return np.array(img, dtype=np.uint8)  # a writable copy (np.asarray of PIL is read-only)
 
 
-def check_image_array(image: np.ndarray) -> np.ndarray:
-    """Validate an in-memory image for the pipeline: `uint8 (H,W,3)`, big enough."""
-    image = np.asarray(image)
+def check_image_array(image: np.ndarray, *, min_side: int = MIN_SIDE,
+                      any_channels: bool = False) -> np.ndarray:
+    """The one check of an in-memory image: `uint8 (H,W,3)` RGB, at least `min_side`
+    pixels on each side, returned C-contiguous.
+
+    With `any_channels`, grey `(H,W)` or `(H,W,1)` is repeated to three channels and RGBA
+    drops its alpha (both common for drone frames read with other tools).
+
+    Examples
+    --------
+    >>> check_image_array(np.zeros((2, 2), np.uint8), min_side=1, any_channels=True).shape
+    (2, 2, 3)
+    >>> check_image_array(np.zeros((20, 20, 3), np.float32))
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: image must be uint8 (0-255 RGB), got dtype float32; \
+convert it, e.g. (img * 255).round().astype(np.uint8) for floats in [0, 1]
+    """
+    if not isinstance(image, np.ndarray):
+        raise SkyrouteError(f"image must be a numpy array, got {type(image).__name__}")
+    if image.dtype != np.uint8:
+        raise SkyrouteError(
+            f"image must be uint8 (0-255 RGB), got dtype {image.dtype}; "
+            "convert it, e.g. (img * 255).round().astype(np.uint8) for floats in [0, 1]")
+    if any_channels:
+        if image.ndim == 2:
+            image = image[:, :, None]
+        if image.ndim != 3 or image.shape[2] not in (1, 3, 4):
+            raise SkyrouteError(
+                f"image must have shape (H,W), (H,W,1), (H,W,3) or (H,W,4), got {image.shape}")
+        image = np.repeat(image, 3, axis=2) if image.shape[2] == 1 else image[:, :, :3]
     if image.ndim != 3 or image.shape[2] != 3:
         raise SkyrouteError(f"image must be an RGB array of shape (H,W,3), got {image.shape}")
-    if image.dtype != np.uint8:
-        raise SkyrouteError(f"image must be uint8, got {image.dtype}")
-    if min(image.shape[:2]) < MIN_SIDE:
+    if min(image.shape[:2]) < 1:
+        raise SkyrouteError(f"image is empty: shape {image.shape}")
+    if min(image.shape[:2]) < min_side:
         raise SkyrouteError(f"image is too small: {image.shape[1]}x{image.shape[0]} pixels")
-    return image
+    return np.ascontiguousarray(image)
 
 
 def encode_png(array: np.ndarray) -> bytes:

@@ -9,7 +9,6 @@ Retraining a shipped network means updating its entry.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 from collections.abc import Callable
@@ -18,6 +17,7 @@ from typing import Any
 
 from skyroute.errors import SkyrouteError
 from skyroute.io.atomic import atomic_path, write_text
+from skyroute.io.files import sha256_of
 
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
 
@@ -31,14 +31,6 @@ SHIPPED_SHA256: dict[str, str] = {
     "segmenter-default.ood": "a9ff1bf8de84cc553a99b4b7a02560f3ae4e802e9a8c1560278058910254dc9f",
 }
 _HEX = frozenset("0123456789abcdef")
-
-
-def sha256_of(path: str | os.PathLike) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def resolve(name_or_path: str | os.PathLike) -> tuple[Path, Path]:

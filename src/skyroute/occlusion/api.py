@@ -21,12 +21,10 @@ def check_inputs(image: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.nd
     The mask may be bool or integers holding only 0/1 (or 0/255, as a PNG would). Anything
     else (floats, other values, other sizes) is refused: guessing would fill wrong pixels.
     """
-    image = np.asarray(image)
+    from skyroute.io.images import check_image_array
+
+    image = check_image_array(np.asarray(image), min_side=1)
     mask = np.asarray(mask)
-    if image.dtype != np.uint8:
-        raise SkyrouteError(f"image must be uint8 RGB, got dtype {image.dtype}")
-    if image.ndim != 3 or image.shape[2] != 3:
-        raise SkyrouteError(f"image must have shape (H,W,3), got {image.shape}")
     if mask.ndim != 2:
         raise SkyrouteError(f"mask must have shape (H,W), got {mask.shape}")
     if mask.shape != image.shape[:2]:
@@ -41,7 +39,7 @@ def check_inputs(image: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.nd
         if not (set(values.tolist()) <= {0, 1} or set(values.tolist()) <= {0, 255}):
             raise SkyrouteError(f"integer mask must hold only 0 and 1 (or 0 and 255): {values[:5]}")
         mask = mask > 0
-    return np.ascontiguousarray(image), mask
+    return image, mask
 
 
 def inpaint(

@@ -24,8 +24,10 @@ NAVIGABLE = navigable()
 
 
 def hidden_ground(scene: Any) -> np.ndarray:
-    """DESIGN.md's hidden ground: occluded pixels whose ground is not a building footprint."""
-    return np.asarray(scene.occluded, bool) & (np.asarray(scene.ground_labels) != BUILDING)
+    """DESIGN.md's hidden ground of a scene (`skyroute.ground.hidden_ground`)."""
+    from skyroute.ground import hidden_ground as of
+
+    return of(scene.occluded, scene.ground_labels)
 
 
 @dataclass

@@ -68,31 +68,11 @@ class Prediction:
 
 
 def as_rgb(image: np.ndarray) -> np.ndarray:
-    """Validate an image and return it as `(H,W,3)` uint8 RGB.
+    """Validate an image and return it as `(H,W,3)` uint8 RGB (`io.images.check_image_array`
+    with grey and RGBA accepted: both are common for drone frames read with other tools)."""
+    from skyroute.io.images import check_image_array
 
-    Grayscale `(H,W)` or `(H,W,1)` is repeated to three channels and RGBA drops its alpha:
-    both are common for drone frames read with other tools. Anything else is a user error.
-    """
-    if not isinstance(image, np.ndarray):
-        raise SkyrouteError(f"image must be a numpy array, got {type(image).__name__}")
-    if image.dtype != np.uint8:
-        raise SkyrouteError(
-            f"image must be uint8 (0-255 RGB), got dtype {image.dtype}; "
-            "convert it, e.g. (img * 255).round().astype(np.uint8) for floats in [0, 1]"
-        )
-    if image.ndim == 2:
-        image = image[:, :, None]
-    if image.ndim != 3 or image.shape[2] not in (1, 3, 4):
-        raise SkyrouteError(
-            f"image must have shape (H,W), (H,W,1), (H,W,3) or (H,W,4), got {image.shape}"
-        )
-    if image.shape[0] < 1 or image.shape[1] < 1:
-        raise SkyrouteError(f"image is empty: shape {image.shape}")
-    if image.shape[2] == 1:
-        image = np.repeat(image, 3, axis=2)
-    elif image.shape[2] == 4:
-        image = image[:, :, :3]
-    return np.ascontiguousarray(image)
+    return check_image_array(image, min_side=1, any_channels=True)
 
 
 def _pad_to_stride(x: torch.Tensor) -> torch.Tensor:

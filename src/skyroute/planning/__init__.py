@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 from skyroute.lazy import lazy_exports
 
 _EXPORTS = {
+    "check_lambda": "costmap",
     "cost_map": "costmap",
     "expected_cost": "costmap",
     "label_costs": "costmap",
@@ -33,6 +34,7 @@ _EXPORTS = {
 __all__ = [
     "NoPathError",
     "Path",
+    "check_lambda",
     "class_weights",
     "cost_map",
     "cvar_cost",
@@ -53,7 +55,7 @@ __all__ = [
 __getattr__ = lazy_exports(__name__, _EXPORTS)
 
 if TYPE_CHECKING:
-    from skyroute.planning.costmap import cost_map, expected_cost, label_costs
+    from skyroute.planning.costmap import check_lambda, cost_map, expected_cost, label_costs
     from skyroute.planning.metrics import (
         offroad_fraction,
         regret,

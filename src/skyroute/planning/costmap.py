@@ -4,6 +4,8 @@ the arg-max alone."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from skyroute.errors import SkyrouteError
@@ -30,27 +32,56 @@ def check_class_costs(class_costs: np.ndarray | None) -> np.ndarray:
     return costs
 
 
+def check_labels(labels: np.ndarray, num_classes: int, what: str = "labels",
+                 of: str = "classes") -> np.ndarray:
+    """The one check of a label map (any shape): integer class ids in ``0..num_classes-1``
+    (`of` names what the ids index, for the message).
+
+    Examples
+    --------
+    >>> check_labels(np.array([[0, 7]]), 7)
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: labels hold ids 0..7 but there are only 7 classes (ids 0..6)
+    """
+    lab = np.asarray(labels)
+    if not np.issubdtype(lab.dtype, np.integer):
+        raise SkyrouteError(f"{what} must be integer class ids, got dtype {lab.dtype}")
+    if lab.size and (lab.min() < 0 or lab.max() >= num_classes):
+        raise SkyrouteError(
+            f"{what} hold ids {int(lab.min())}..{int(lab.max())} but there are only "
+            f"{num_classes} {of} (ids 0..{num_classes - 1})")
+    return lab
+
+
 def label_costs(labels: np.ndarray, class_costs: np.ndarray | None = None) -> np.ndarray:
     """``C(l_x)``: the class cost of every pixel of an integer label map (any shape)."""
     costs = check_class_costs(class_costs)
-    lab = np.asarray(labels)
-    if not np.issubdtype(lab.dtype, np.integer):
-        raise SkyrouteError(f"labels must be integer class ids, got dtype {lab.dtype}")
-    if lab.size and (lab.min() < 0 or lab.max() >= costs.size):
-        raise SkyrouteError(
-            f"labels hold ids {int(lab.min())}..{int(lab.max())} but only {costs.size} "
-            "class costs are given")
-    return costs[lab]
+    return costs[check_labels(labels, costs.size, of="class costs")]
 
 
-def _check_lam(lam: float) -> float:
+def check_lambda(lam: float) -> float:
+    """λ as a float; negative, NaN, infinite or absurdly large λ is a user error (Eq. 1
+    needs λ ≥ 0; past `limits.MAX_LAMBDA` route costs lose every other difference).
+
+    Examples
+    --------
+    >>> check_lambda("1000")
+    1000.0
+    >>> check_lambda(-1)
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: lambda must be a finite number in 0..1e+09, got -1
+    """
+    from skyroute.limits import MAX_LAMBDA
+
     try:
-        lam = float(lam)
+        value = float(lam)
     except (TypeError, ValueError):
-        raise SkyrouteError(f"lam must be a number, got {lam!r}") from None
-    if not np.isfinite(lam) or lam < 0:
-        raise SkyrouteError(f"lam must be a finite number >= 0, got {lam}")
-    return lam
+        raise SkyrouteError(f"lambda must be a number, got {lam!r}") from None
+    if not math.isfinite(value) or not 0 <= value <= MAX_LAMBDA:
+        raise SkyrouteError(f"lambda must be a finite number in 0..{MAX_LAMBDA:g}, got {lam!r}")
+    return value
 
 
 def _check_uncertainty(uncertainty, shape: tuple[int, ...]) -> np.ndarray:
@@ -85,7 +116,7 @@ def cost_map(
     lab = np.asarray(labels)
     if lab.ndim != 2:
         raise SkyrouteError(f"labels must be a 2-D (H, W) array, got shape {lab.shape}")
-    lam = _check_lam(lam)
+    lam = check_lambda(lam)
     base = label_costs(lab, class_costs).astype(np.float64, copy=False)
     return _add_risk(base, uncertainty, lam)
 
@@ -135,7 +166,7 @@ def expected_cost(
                             "costs are given")
     if not np.isfinite(p).all() or (p < 0).any():
         raise SkyrouteError("mean_probs must be finite probabilities >= 0")
-    lam = _check_lam(lam)
+    lam = check_lambda(lam)
     finite = np.isfinite(costs)
     num = np.tensordot(costs[finite], p[finite].astype(np.float64), axes=1)
     den = p[finite].astype(np.float64).sum(axis=0)

@@ -99,11 +99,10 @@ def offroad_fraction(cells: np.ndarray, true_labels_or_navigable: np.ndarray) ->
         nav = m
     elif np.issubdtype(m.dtype, np.integer):
         from skyroute.classes import navigable
+        from skyroute.planning.costmap import check_labels
 
         table = navigable()
-        if m.size and (m.min() < 0 or m.max() >= table.size):
-            raise SkyrouteError(f"label ids must be in 0..{table.size - 1}")
-        nav = table[m]
+        nav = table[check_labels(m, table.size)]
     else:
         raise SkyrouteError(f"expected integer labels or a bool mask, got dtype {m.dtype}")
     arr = check_route(cells, nav.shape)

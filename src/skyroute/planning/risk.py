@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from skyroute.errors import SkyrouteError
-from skyroute.planning.costmap import check_class_costs
+from skyroute.planning.costmap import check_class_costs, check_labels
 
 __all__ = ["class_weights", "cvar_cost", "mc_uncertainty"]
 
@@ -52,14 +52,9 @@ def class_weights(samples: np.ndarray, num_classes: int) -> np.ndarray:
     ``(n, K, H, W)``: draw an MC sample, then a class from it)."""
     s = np.asarray(samples)
     if s.ndim == 3:
-        if not np.issubdtype(s.dtype, np.integer):
-            raise SkyrouteError(f"sample labels must be integer ids, got dtype {s.dtype}")
+        check_labels(s, num_classes, "sample labels", of="class costs")
         if s.shape[0] == 0:
             raise SkyrouteError("need at least one sample")
-        if s.min() < 0 or s.max() >= num_classes:
-            raise SkyrouteError(
-                f"sample labels hold ids {int(s.min())}..{int(s.max())}, "
-                f"but only {num_classes} class costs are given")
         w = np.empty((num_classes,) + s.shape[1:], dtype=np.float64)
         for k in range(num_classes):
             w[k] = np.count_nonzero(s == k, axis=0)

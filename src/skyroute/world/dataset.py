@@ -38,7 +38,6 @@ OPTIONAL = ("ortho_images", "ortho_labels", "ground_labels", "occluded", "height
 FIELD_OF = {"images": "image", "labels": "labels", "ortho_images": "ortho_image",
             "ortho_labels": "ortho_labels", "ground_labels": "ground_labels",
             "occluded": "occluded", "heights": "heights"}
-BUILDING_ID = NAMES.index("building")
 
 
 def scene_name(seed: int) -> str:
@@ -135,7 +134,9 @@ class Sample:
     def hidden_ground(self) -> np.ndarray | None:
         if self.occluded is None or self.ground_labels is None:
             return None
-        return self.occluded & (self.ground_labels != BUILDING_ID)
+        from skyroute.ground import hidden_ground
+
+        return hidden_ground(self.occluded, self.ground_labels)
 
 
 def _check_classes(root: Path) -> None:

@@ -8,8 +8,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from skyroute.errors import SkyrouteError
+from skyroute.ground import hidden_ground
 from skyroute.world.camera import Camera
-from skyroute.world.layout import BUILDING, WORLD_DEFAULTS, World, generate_world
+from skyroute.world.layout import WORLD_DEFAULTS, World, generate_world
 from skyroute.world.render import render_world
 
 #: Default camera: 100 m up, field of view chosen for 0.25 m/pixel on the ground.
@@ -39,7 +40,7 @@ class Scene:
     def hidden_ground(self) -> np.ndarray:
         """Occluded ground that is not a building footprint: what masks and inpainters must
         recover."""
-        return self.occluded & (self.ground_labels != BUILDING)
+        return hidden_ground(self.occluded, self.ground_labels)
 
 
 def _camera_from(size: int, opts: dict) -> Camera:
