@@ -5,6 +5,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from skyroute.camera import Camera
 from skyroute.classes import NUM_CLASSES, id_of
 from skyroute.occlusion.evaluate import (
     evaluate_inpainters,
@@ -12,7 +13,6 @@ from skyroute.occlusion.evaluate import (
     format_table,
     segment_fills,
 )
-from skyroute.world.camera import Camera
 
 ROAD, LANE, BUILDING, GRASS = (id_of(n) for n in ("road", "lane_marking", "building",
                                                    "vegetation"))

@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from skyroute.camera import Camera
 from skyroute.classes import NUM_CLASSES, id_of
 from skyroute.errors import SkyrouteError
 from skyroute.occlusion import auto_mask, kernel_from_camera, lean_band, random_mask, read_mask
 from skyroute.occlusion.masks import LANE_P, MARKING_REACH_M, PAPER_KERNEL
-from skyroute.world.camera import Camera
 
 ROAD, LANE, BUILDING, TREE, VEHICLE, GRASS = (id_of(n) for n in (
     "road", "lane_marking", "building", "tree", "vehicle", "vegetation"))

@@ -302,6 +302,13 @@ def register_perception(name: str, needs: Sequence[str]):
     return add
 
 
+def mask_pass(segmenter: Any, image: np.ndarray, *, samples: int, seed: int) -> Any:
+    """The pipeline's first pass: the segmenter on the photo with at most `MASK_SAMPLES`
+    MC samples. The automated masks are built from it (inpaint), and it gives the visible
+    labels beside the amodal ones (amodal)."""
+    return segmenter.predict(image, samples=min(samples, MASK_SAMPLES), seed=seed)
+
+
 @register_perception("amodal", ("amodal", "segmenter"))
 def _perceive_amodal(st: _Stage) -> tuple:
     """The ground under everything from one network; the visible labels (a few samples of
@@ -309,8 +316,8 @@ def _perceive_amodal(st: _Stage) -> tuple:
     st.say(f"segmenting the ground under the occluders ({st.samples} MC samples)")
     pred = st.timed("segment", lambda: st.models.amodal.predict(
         st.image, samples=st.samples, seed=st.seed, keep_samples=st.keep_samples))
-    visible = st.timed("segment_visible", lambda: st.models.segmenter.predict(
-        st.image, samples=min(st.samples, MASK_SAMPLES), seed=st.seed))
+    visible = st.timed("segment_visible", lambda: mask_pass(
+        st.models.segmenter, st.image, samples=st.samples, seed=st.seed))
     st.photo_ood = visible.ood
     return pred.labels != visible.labels, st.image, pred, visible, "none"
 
@@ -323,8 +330,8 @@ def _perceive_inpaint(st: _Stage) -> tuple:
     seg = st.models.segmenter
     if isinstance(st.masker, str):
         st.say("segmenting for the mask")
-        pre = st.timed("segment_for_mask", lambda: seg.predict(
-            st.image, samples=min(st.samples, MASK_SAMPLES), seed=st.seed))
+        pre = st.timed("segment_for_mask", lambda: mask_pass(
+            seg, st.image, samples=st.samples, seed=st.seed))
         st.photo_ood = pre.ood
         mask = st.timed("mask", lambda: auto_mask(
             pre.mean_probs, kernel=st.kernel, camera=st.camera,

@@ -175,8 +175,8 @@ def read_camera(path: str | None):
     """A `Camera` from JSON: a camera dict or a scene JSON holding one under "camera"."""
     if path is None:
         return None
+    from skyroute.camera import Camera
     from skyroute.io.files import read_input
-    from skyroute.world import Camera
 
     p = Path(path)
     try:

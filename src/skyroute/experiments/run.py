@@ -123,14 +123,14 @@ def evaluate_scene(scene: Any, models: ExperimentModels, config: Config,
                    *, keep_figure: bool = False) -> SceneResult:
     """All three experiments on one scene (see the module docstring)."""
     from skyroute.experiments.common import pick_points
-    from skyroute.pipeline import MASK_SAMPLES, perceive
+    from skyroute.pipeline import mask_pass, perceive
 
     t0 = time.perf_counter()
     seed = int(scene.seed)
     image = np.asarray(scene.image)
     seg = models.segmenter
-    # The pipeline's first pass: labels for the automated masks (perceive does the same).
-    pre = seg.predict(image, samples=min(config.samples, MASK_SAMPLES), seed=seed)
+    # The pipeline's first pass, whose labels the automated mask variants are built from.
+    pre = mask_pass(seg, image, samples=config.samples, seed=seed)
     masks = masking.mask_variants(pre.labels, scene, pre.mean_probs)
     plan_label = models.planning_inpainter
     n_table = config.table_samples

@@ -21,9 +21,9 @@ from typing import Any
 import cv2
 import numpy as np
 
+from skyroute.camera import Camera
 from skyroute.classes import NUM_CLASSES, id_of
 from skyroute.errors import SkyrouteError
-from skyroute.world.camera import Camera
 
 #: How far from a lane marking hidden road may lie, metres: half the widest road of the
 #: synthetic city (15 m kerb to kerb) plus 5 m for markings off the road's centre or broken
