@@ -249,7 +249,7 @@ def test_paper_kernel_scales_with_ground_distance():
 def test_cvar_map_equals_the_pipelines_over_samples():
     """The experiment's CVaR map (from the mean probabilities) is the pipeline's CVaR of the
     n samples."""
-    from skyroute.pipeline import Perception, risk_cost
+    from skyroute.pipeline import PerceptionResult, risk_cost
 
     rng = np.random.default_rng(3)
     logits = rng.normal(size=(6, NUM_CLASSES, 12, 12))
@@ -257,7 +257,7 @@ def test_cvar_map_equals_the_pipelines_over_samples():
     mean = sp.mean(0)
     pred = Prediction(mean, mean.argmax(0).astype(np.uint8),
                        sp.var(0).mean(0).astype(np.float32), mean[0], mean[0], sp)
-    per = Perception(image=np.zeros((12, 12, 3), np.uint8), mask=np.zeros((12, 12), bool),
+    per = PerceptionResult(image=np.zeros((12, 12, 3), np.uint8), mask=np.zeros((12, 12), bool),
                      inpainted=np.zeros((12, 12, 3), np.uint8), prediction=pred,
                      masker="none", inpainter="none", samples=6, seed=0, timings={})
     maps = xplan.risk_maps(per, [2.0], [0.5, 0.1])

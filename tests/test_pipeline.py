@@ -131,7 +131,7 @@ def test_plan_routes_segments_once_and_searches_once_per_source(monkeypatch):
             r = res[i * len(pairs) + j]
             assert r.lam == lam and r.start == s and r.goal == g
             assert r.path.cost == pytest.approx(one.path.cost)
-    # a Perception can be reused directly
+    # a PerceptionResult can be reused directly
     again = plan_routes(res[0].perception, pairs[:1], [0.0])
     assert again[0].path.cost == pytest.approx(res[0].path.cost)
 

@@ -29,6 +29,7 @@ import numpy as np
 from skyroute.classes import NAMES, navigable
 from skyroute.errors import SkyrouteError
 from skyroute.planning.costmap import check_lambda
+from skyroute.protocols import Inpainter, Segmenter
 
 #: Default risk weight λ. U (variance of probabilities averaged over the classes) is small,
 #: so λ must be in the hundreds to thousands to weigh against the class costs 1 and 10.
@@ -39,7 +40,6 @@ DEFAULT_LAMBDA = 1000.0
 #: MC samples of the first segmentation, whose labels only feed the auto mask, and of the
 #: visible-label segmentation beside the amodal one (the hidden-ground estimate).
 MASK_SAMPLES = 2
-RISKS = ("mean-var", "expected", "cvar")
 MASKERS = ("auto", "auto-trees", "auto-vehicles", "auto-trees-vehicles")
 #: Default perception and risk measure, chosen on validation scenes 100020-100039
 #: (docs/pipeline.md, "Choosing the defaults"): amodal routed best of the three modes under
@@ -57,9 +57,9 @@ class Models:
     """The loaded networks, so that repeated calls do not reload weights. Load lazily with
     `load_models`; pass the same object to many `perceive`/`plan_route` calls."""
 
-    segmenter: Any = None
-    inpainter: Any = None
-    amodal: Any = None
+    segmenter: Segmenter | None = None
+    inpainter: Inpainter | None = None
+    amodal: Segmenter | None = None
 
     def cards(self) -> dict[str, dict]:
         """Short model cards (name, version, checksum, …) for summary files."""
@@ -113,7 +113,7 @@ def _load_missing(models: Models, *, segmenter_name: str = "default",
 
 
 @dataclass(frozen=True)
-class Perception:
+class PerceptionResult:
     """What the networks saw: everything the planner needs, for any start, goal and λ.
 
     `prediction` is the `Prediction` of the ground that routes are planned on. `perception`
@@ -145,6 +145,11 @@ class Perception:
     ood: Any = None
 
 
+#: The old name of `PerceptionResult` (it read like the `skyroute.perception` package), kept
+#: for code written against it.
+Perception = PerceptionResult
+
+
 @dataclass(frozen=True)
 class RouteResult:
     """One planned route and everything that led to it.
@@ -163,7 +168,7 @@ class RouteResult:
     risk: str
     cost: np.ndarray
     class_costs: np.ndarray
-    perception: Perception
+    perception: PerceptionResult
     timings: dict[str, float]
     notes: tuple[str, ...] = ()
 
@@ -181,7 +186,7 @@ class RouteResult:
 
     @property
     def ood(self) -> Any:
-        """The perception's out-of-domain check (`Perception.ood`)."""
+        """The perception's out-of-domain check (`PerceptionResult.ood`)."""
         return self.perception.ood
 
 
@@ -250,8 +255,7 @@ def resolve_perception(perception: str | None, inpainter: str | None) -> tuple[s
 def _check_options(masker, risk: str, samples: int) -> None:
     if isinstance(masker, str) and masker not in MASKERS:
         raise SkyrouteError(f"unknown masker {masker!r}; known: {', '.join(MASKERS)}")
-    if risk not in RISKS:
-        raise SkyrouteError(f"unknown risk measure {risk!r}; known: {', '.join(RISKS)}")
+    check_risk(risk)
     if isinstance(samples, bool) or not isinstance(samples, int | np.integer) or samples < 1:
         raise SkyrouteError(f"samples must be a positive integer, got {samples!r}")
 
@@ -394,7 +398,7 @@ def perceive(
     keep_samples: bool = False,
     models: Models | None = None,
     progress: Progress | None = None,
-) -> Perception:
+) -> PerceptionResult:
     """Run the networks of one perception mode: the network half of the pipeline.
 
     Parameters
@@ -416,14 +420,24 @@ def perceive(
 
     Returns
     -------
-    Perception
+    PerceptionResult
         The prediction of the ground and what led to it.
     """
     from skyroute.io.images import check_image_array
 
     image = check_image_array(image)
     mode, inpainter = resolve_perception(perception, inpainter)
-    _check_options(masker, "mean-var", samples)
+    _check_options(masker, DEFAULT_RISK, samples)
+    return _perceive(image, mode=mode, masker=masker, inpainter=inpainter, samples=samples,
+                     seed=seed, camera=camera, kernel=kernel, keep_samples=keep_samples,
+                     models=models, progress=progress)
+
+
+def _perceive(image: np.ndarray, *, mode: str, masker, inpainter: str, samples: int,
+              seed: int, camera, kernel, keep_samples: bool, models: Models | None,
+              progress: Progress | None) -> PerceptionResult:
+    """`perceive` with its arguments already checked (`perceive` and `plan_route` check
+    them once, at the public boundary)."""
     say = progress or (lambda _msg: None)
     timings: dict[str, float] = {}
     models = _ensure_models(models, mode, inpainter, masker, say, timings)
@@ -434,11 +448,11 @@ def perceive(
                    keep_samples=keep_samples, masker=masker, inpainter=inpainter,
                    camera=camera, kernel=kernel, say=say, timings=timings)
     mask, inpainted, prediction, visible, masker_name = _PERCEPTIONS[mode][0](stage)
-    return Perception(image=image, mask=mask, inpainted=inpainted, prediction=prediction,
-                      masker=masker_name, inpainter=inpainter, samples=int(samples),
-                      seed=int(seed), timings=timings, models=models.cards(),
-                      perception=mode, visible=visible,
-                      ood=_domain_check(stage, mode, mask, prediction))
+    return PerceptionResult(
+        image=image, mask=mask, inpainted=inpainted, prediction=prediction, masker=masker_name,
+        inpainter=inpainter, samples=int(samples), seed=int(seed), timings=timings,
+        models=models.cards(), perception=mode, visible=visible,
+        ood=_domain_check(stage, mode, mask, prediction))
 
 
 def _domain_check(st: _Stage, mode: str, mask: np.ndarray, prediction: Any):
@@ -458,28 +472,73 @@ def _domain_check(st: _Stage, mode: str, mask: np.ndarray, prediction: Any):
     return ood.check_domain(score, prediction.labels, None)  # raw, or a hand-drawn mask
 
 
-def risk_cost(perception: Perception, lam: float, risk: str = DEFAULT_RISK,
-              class_costs: np.ndarray | None = None, alpha: float | None = None) -> np.ndarray:
-    """The planner's cost map: Eq. 1 `C(label) + λ·U` ("mean-var"), the expected class cost
-    `Σ p_k C_k + λ·U` ("expected"), or CVaR of the class cost over the MC samples
-    (`risk="cvar"`, at level `alpha`; λ is then not used)."""
+# --------------------------------------------------------------------------- risk measures
+
+#: risk name -> function(prediction, lam, class_costs, alpha) -> cost map
+_RISKS: dict[str, Callable[..., np.ndarray]] = {}
+RISKS: tuple[str, ...] = ()
+
+
+def register_risk(name: str):
+    """Add a risk measure: a function ``fn(prediction, lam, class_costs, alpha)`` returning
+    the planner's cost map (``inf`` where a cell may not be entered); λ comes checked."""
+    def add(fn):
+        global RISKS
+        _RISKS[name] = fn
+        RISKS = tuple(_RISKS)
+        return fn
+    return add
+
+
+@register_risk("mean-var")
+def _risk_mean_var(pred, lam, class_costs, alpha):
+    """The paper's Eq. 1, `C(label) + λ·U`."""
     from skyroute import planning
 
-    lam = check_lambda(lam)
-    pred = perception.prediction
-    if risk == "mean-var":
-        return planning.cost_map(pred.labels, pred.uncertainty, lam=lam, class_costs=class_costs)
-    if risk == "expected":
-        return planning.expected_cost(pred.mean_probs, pred.uncertainty, lam=lam,
-                                      class_costs=class_costs)
-    if risk == "cvar":
-        # CVaR of the class cost when a sample and then a class are drawn: its class weights
-        # are the mean over the samples of P(k|x) (`planning.class_weights`), so the mean
-        # probabilities give the same map as the n samples, without keeping them
-        kwargs = {} if alpha is None else {"alpha": alpha}
-        return planning.cvar_cost(np.asarray(pred.mean_probs)[None], class_costs=class_costs,
-                                  **kwargs)
-    raise SkyrouteError(f"unknown risk measure {risk!r}; known: {', '.join(RISKS)}")
+    return planning.cost_map(pred.labels, pred.uncertainty, lam=lam, class_costs=class_costs)
+
+
+@register_risk("expected")
+def _risk_expected(pred, lam, class_costs, alpha):
+    """The expected class cost `Σ p_k C_k + λ·U`."""
+    from skyroute import planning
+
+    return planning.expected_cost(pred.mean_probs, pred.uncertainty, lam=lam,
+                                  class_costs=class_costs)
+
+
+@register_risk("cvar")
+def _risk_cvar(pred, lam, class_costs, alpha):
+    """CVaR of the class cost when a sample and then a class are drawn, at level `alpha`
+    (λ is not used): its class weights are the mean over the samples of P(k|x)
+    (`planning.class_weights`), so the mean probabilities give the same map as the n
+    samples, without keeping them."""
+    from skyroute import planning
+
+    kwargs = {} if alpha is None else {"alpha": alpha}
+    return planning.cvar_cost(np.asarray(pred.mean_probs)[None], class_costs=class_costs,
+                              **kwargs)
+
+
+def check_risk(risk: str) -> str:
+    """`risk` when it names a registered risk measure, else one clear error."""
+    if risk not in _RISKS:
+        raise SkyrouteError(f"unknown risk measure {risk!r}; known: {', '.join(RISKS)}")
+    return risk
+
+
+def risk_cost(perception: PerceptionResult, lam: float, risk: str = DEFAULT_RISK,
+              class_costs: np.ndarray | None = None, alpha: float | None = None) -> np.ndarray:
+    """The planner's cost map under a registered risk measure (`RISKS`): Eq. 1
+    `C(label) + λ·U` ("mean-var"), the expected class cost `Σ p_k C_k + λ·U` ("expected"),
+    or CVaR of the class cost over the MC samples (`risk="cvar"`, at level `alpha`; λ is
+    then not used)."""
+    return _risk_cost(perception, check_lambda(lam), check_risk(risk), class_costs, alpha)
+
+
+def _risk_cost(perception, lam: float, risk: str, class_costs, alpha) -> np.ndarray:
+    """`risk_cost` with its arguments already checked."""
+    return _RISKS[risk](perception.prediction, lam, class_costs, alpha)
 
 
 def snap_cell(cost: np.ndarray, labels: np.ndarray, cell: tuple[int, int], what: str
@@ -530,7 +589,7 @@ def _endpoints(cost, labels, start, goal, snap: bool):
 
 
 def route_on(
-    perception: Perception,
+    perception: PerceptionResult,
     start: Sequence[int],
     goal: Sequence[int],
     *,
@@ -542,22 +601,28 @@ def route_on(
     corner_cutting: bool = True,
     cost: np.ndarray | None = None,
 ) -> RouteResult:
-    """Plan one route on a `Perception` (the planning half of the pipeline).
+    """Plan one route on a `PerceptionResult` (the planning half of the pipeline).
 
     A start or goal on a lethal (`inf`) cell is an error unless `snap`, which moves it to
     the nearest enterable, predicted-navigable cell and says so in `notes`. An unreachable
     goal raises `skyroute.planning.NoPathError`. `cost` may pass a precomputed cost map.
     """
+    shape = perception.image.shape[:2]
+    return _route_on(perception, check_cell(start, shape, "start"),
+                     check_cell(goal, shape, "goal"), lam=check_lambda(lam),
+                     risk=check_risk(risk), costs=_class_costs(class_costs), alpha=alpha,
+                     snap=snap, corner_cutting=corner_cutting, cost=cost)
+
+
+def _route_on(perception: PerceptionResult, s0: tuple[int, int], g0: tuple[int, int], *,
+              lam: float, risk: str, costs: np.ndarray, alpha: float | None, snap: bool,
+              corner_cutting: bool = True, cost: np.ndarray | None = None) -> RouteResult:
+    """`route_on` with its arguments already checked."""
     from skyroute import planning
 
-    lam = check_lambda(lam)
-    shape = perception.image.shape[:2]
-    s0 = check_cell(start, shape, "start")
-    g0 = check_cell(goal, shape, "goal")
-    costs = _class_costs(class_costs)
     t = time.perf_counter()
     if cost is None:
-        cost = risk_cost(perception, lam, risk, costs, alpha)
+        cost = _risk_cost(perception, lam, risk, costs, alpha)
     t_cost = time.perf_counter() - t
     s, g, notes = _endpoints(cost, perception.prediction.labels, s0, g0, snap)
     t = time.perf_counter()
@@ -609,22 +674,21 @@ def plan_route(
 
     image = check_image_array(image)
     lam = check_lambda(lam)
-    resolve_perception(perception, inpainter)
+    mode, fill = resolve_perception(perception, inpainter)
     _check_options(masker, risk, samples)
-    check_cell(start, image.shape[:2], "start")
-    check_cell(goal, image.shape[:2], "goal")
+    s0 = check_cell(start, image.shape[:2], "start")
+    g0 = check_cell(goal, image.shape[:2], "goal")
     costs = _class_costs(class_costs)
-    seen = perceive(image, perception=perception, masker=masker, inpainter=inpainter,
-                    samples=samples, seed=seed, camera=camera, kernel=kernel,
-                    models=models, progress=progress)
+    seen = _perceive(image, mode=mode, masker=masker, inpainter=fill, samples=samples,
+                     seed=seed, camera=camera, kernel=kernel, keep_samples=False,
+                     models=models, progress=progress)
     if progress:
         progress("planning")
-    return route_on(seen, start, goal, lam=lam, risk=risk, class_costs=costs,
-                    alpha=alpha, snap=snap)
+    return _route_on(seen, s0, g0, lam=lam, risk=risk, costs=costs, alpha=alpha, snap=snap)
 
 
 def plan_routes(
-    image: np.ndarray | Perception,
+    image: np.ndarray | PerceptionResult,
     pairs: Sequence[tuple[Sequence[int], Sequence[int]]],
     lams: Sequence[float] = (DEFAULT_LAMBDA,),
     *,
@@ -639,7 +703,8 @@ def plan_routes(
 
     The image is segmented (and inpainted) once; for each λ the cost map is built once and
     each distinct start needs one multi-goal search (`planning.plan_paths`) for all its
-    goals. `image` may be an image (perceived with `perceive_options`) or a `Perception`.
+    goals. `image` may be an image (perceived with `perceive_options`) or a
+    `PerceptionResult`.
     Returns the results λ-major: `results[i * len(pairs) + j]` is λ `lams[i]`, pair `j`.
     """
     from skyroute import planning
@@ -647,11 +712,11 @@ def plan_routes(
     lams = [check_lambda(v) for v in lams]
     if not lams:
         raise SkyrouteError("plan_routes needs at least one lambda")
-    if risk not in RISKS:
-        raise SkyrouteError(f"unknown risk measure {risk!r}; known: {', '.join(RISKS)}")
-    shape = (image.image if isinstance(image, Perception) else np.asarray(image)).shape[:2]
+    check_risk(risk)
+    shape = (image.image if isinstance(image, PerceptionResult)
+             else np.asarray(image)).shape[:2]
     asked = [(check_cell(s, shape, "start"), check_cell(g, shape, "goal")) for s, g in pairs]
-    if isinstance(image, Perception):
+    if isinstance(image, PerceptionResult):
         perception = image
     else:
         perception = perceive(image, progress=progress, **perceive_options)
@@ -660,7 +725,7 @@ def plan_routes(
     results: list[RouteResult] = []
     for lam in lams:
         t = time.perf_counter()
-        cost = risk_cost(perception, lam, risk, costs, alpha)
+        cost = _risk_cost(perception, lam, risk, costs, alpha)
         t_cost = time.perf_counter() - t
         ends = [_endpoints(cost, labels, s, g, snap) for s, g in asked]
         by_source: dict[tuple[int, int], list[int]] = {}

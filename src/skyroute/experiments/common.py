@@ -10,11 +10,11 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
 from skyroute.errors import SkyrouteError
+from skyroute.protocols import Inpainter, Segmenter
 
 
 @dataclass
@@ -30,8 +30,8 @@ class ExperimentModels:
     fallback : classical inpainter used for "with inpainting" when no pconv weights exist.
     """
 
-    segmenter: Any
-    inpainters: dict[str, Any] = field(default_factory=dict)
+    segmenter: Segmenter
+    inpainters: dict[str, Inpainter] = field(default_factory=dict)
     fallback: str = "telea"
 
     @property

@@ -22,10 +22,11 @@ from typing import Any
 import numpy as np
 
 from skyroute.classes import navigable
+from skyroute.occlusion.api import classical_inpainters
 from skyroute.occlusion.evaluate import FillScore, hidden_ground
 
 #: The classical fillers, the paper's baselines first (pconv networks follow).
-CLASSICAL = ("mean", "patch", "navier-stokes", "telea")
+CLASSICAL = classical_inpainters()
 
 
 def fill_scores(method: str, inpainted: np.ndarray, prediction: Any, scene: Any,

@@ -47,7 +47,7 @@ class PerceptionConfig:
 def oracle_perception(scene: Any) -> Any:
     """The true ground labels as a certain prediction: the best any perception could do."""
     from skyroute.perception.predict import Prediction
-    from skyroute.pipeline import Perception
+    from skyroute.pipeline import PerceptionResult
 
     ground = np.asarray(scene.ground_labels)
     h, w = ground.shape
@@ -57,7 +57,7 @@ def oracle_perception(scene: Any) -> Any:
     pred = Prediction(mean_probs=probs, labels=ground.astype(np.uint8), uncertainty=zero,
                       entropy=zero, mutual_information=zero)
     image = np.asarray(scene.image)
-    return Perception(image=image, mask=np.asarray(scene.hidden_ground), inpainted=image,
+    return PerceptionResult(image=image, mask=np.asarray(scene.hidden_ground), inpainted=image,
                       prediction=pred, masker="none", inpainter="none", samples=1, seed=0,
                       timings={}, perception="oracle")
 

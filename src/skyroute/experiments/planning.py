@@ -69,7 +69,7 @@ def plan_scene(scene: Any, perceptions: dict[str, Any], points: Sequence[tuple[i
     Parameters
     ----------
     scene : a `skyroute.world.Scene` (ground truth for scoring).
-    perceptions : `pipeline.Perception` by image name (e.g. ``{"none": …, "pconv": …}``).
+    perceptions : `pipeline.PerceptionResult` by image name (e.g. ``{"none": …, "pconv": …}``).
     points : route end points ``(row, col)``.
     keep_cells : also keep each route's cells (``"cells"``), for figures.
     maps : ``perception -> [(risk, param, cost map), ...]``; default `risk_maps` over

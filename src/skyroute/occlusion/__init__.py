@@ -12,6 +12,8 @@ from skyroute.lazy import lazy_exports
 _EXPORTS = {
     "INPAINTERS": "api",
     "check_inputs": "api",
+    "classical_inpainters": "api",
+    "register_inpainter": "api",
     "inpaint": "api",
     "load_inpainter": "api",
     "auto_mask": "masks",
@@ -24,17 +26,26 @@ __all__ = [
     "INPAINTERS",
     "auto_mask",
     "check_inputs",
+    "classical_inpainters",
     "inpaint",
     "kernel_from_camera",
     "lean_band",
     "load_inpainter",
     "random_mask",
     "read_mask",
+    "register_inpainter",
 ]
 __getattr__ = lazy_exports(__name__, _EXPORTS)
 
 if TYPE_CHECKING:
-    from skyroute.occlusion.api import INPAINTERS, check_inputs, inpaint, load_inpainter
+    from skyroute.occlusion.api import (
+        INPAINTERS,
+        check_inputs,
+        classical_inpainters,
+        inpaint,
+        load_inpainter,
+        register_inpainter,
+    )
     from skyroute.occlusion.masks import (
         auto_mask,
         kernel_from_camera,

@@ -170,7 +170,7 @@ def pick_thresholds(scores: np.ndarray, windows: np.ndarray, quantile: float = Q
 
 @dataclass(frozen=True)
 class DomainCheck:
-    """Does the photo look like the training data? What `Perception.ood` holds.
+    """Does the photo look like the training data? What `PerceptionResult.ood` holds.
 
     `in_domain` is False when the feature score is over its threshold or a sanity check
     fails, True when the score is under it and every check passes, and None when no

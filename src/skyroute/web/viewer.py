@@ -105,7 +105,7 @@ class Viewer:
 
     Parameters
     ----------
-    perceptions : name → `skyroute.pipeline.Perception`, all of the same photo; the first
+    perceptions : name → `skyroute.pipeline.PerceptionResult`, all of the same photo; the first
         is the default.
     frame : where the pixels are (a GeoTIFF's frame, or the local metric frame).
     metres_per_pixel, metres_per_pixel_source : the ground sampling distance and where it
