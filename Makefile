@@ -18,7 +18,7 @@ setup: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/skyroute demo --out $(OUT)
 
-test: $(STAMP)
+test: $(STAMP)  # pyproject.toml adds the doctests of src/skyroute (--doctest-modules)
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 

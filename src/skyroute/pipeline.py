@@ -422,6 +422,13 @@ def perceive(
     -------
     PerceptionResult
         The prediction of the ground and what led to it.
+
+    Examples
+    --------
+    >>> from skyroute.world import make_scene
+    >>> seen = perceive(make_scene(200003, 64).image, perception="raw", samples=2)
+    >>> seen.perception, seen.prediction.labels.shape, bool(seen.mask.any())
+    ('raw', (64, 64), False)
     """
     from skyroute.io.images import check_image_array
 
@@ -606,6 +613,17 @@ def route_on(
     A start or goal on a lethal (`inf`) cell is an error unless `snap`, which moves it to
     the nearest enterable, predicted-navigable cell and says so in `notes`. An unreachable
     goal raises `skyroute.planning.NoPathError`. `cost` may pass a precomputed cost map.
+
+    Examples
+    --------
+    The networks run once (`perceive`); every route after that is only a search:
+
+    >>> from skyroute.world import make_scene
+    >>> seen = perceive(make_scene(200003, 64).image, samples=2)
+    >>> cautious = route_on(seen, (51, 40), (4, 15), lam=1e5)
+    >>> bold = route_on(seen, (51, 40), (4, 15), lam=0)
+    >>> bold.path.cost <= cautious.path.cost
+    True
     """
     shape = perception.image.shape[:2]
     return _route_on(perception, check_cell(start, shape, "start"),
@@ -669,6 +687,25 @@ def plan_route(
 
     Arguments are checked before any network runs, so a mistake costs no time.
     See `perceive` for the perception options and `route_on` for the planning ones.
+
+    Returns
+    -------
+    RouteResult
+        ``path`` (cells, cost, length), the cost map, the perception, notes and timings.
+
+    Examples
+    --------
+    A small synthetic city (a few seconds: the shipped networks run on it):
+
+    >>> from skyroute.world import make_scene
+    >>> city = make_scene(200003, 64)
+    >>> r = plan_route(city.image, (51, 40), (4, 15), samples=2)
+    >>> r.path.cells[0].tolist(), r.path.cells[-1].tolist(), r.perception.perception
+    ([51, 40], [4, 15], 'amodal')
+    >>> plan_route(city.image, (51, 40), (4, 15), lam=-1)
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: lambda must be a finite number in 0..1e+09, got -1
     """
     from skyroute.io.images import check_image_array
 
@@ -706,6 +743,14 @@ def plan_routes(
     goals. `image` may be an image (perceived with `perceive_options`) or a
     `PerceptionResult`.
     Returns the results λ-major: `results[i * len(pairs) + j]` is λ `lams[i]`, pair `j`.
+
+    Examples
+    --------
+    >>> from skyroute.world import make_scene
+    >>> seen = perceive(make_scene(200003, 64).image, samples=2)
+    >>> rs = plan_routes(seen, [((51, 40), (4, 15)), ((4, 15), (51, 40))], lams=(0, 1000))
+    >>> [(r.lam, r.start) for r in rs]
+    [(0.0, (51, 40)), (0.0, (4, 15)), (1000.0, (51, 40)), (1000.0, (4, 15))]
     """
     from skyroute import planning
 

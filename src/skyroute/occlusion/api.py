@@ -142,6 +142,17 @@ def inpaint(
     -------
     ``uint8 (H,W,3)``. An empty mask returns a copy of the image. A mask covering every
     pixel is an error: no method has anything to fill from.
+
+    Examples
+    --------
+    A white blot on grey asphalt, filled with the mean colour of the visible road:
+
+    >>> image = np.full((8, 8, 3), 90, np.uint8)
+    >>> hole = np.zeros((8, 8), bool); hole[3:5, 3:5] = True
+    >>> image[hole] = 255
+    >>> filled = inpaint(image, hole, "mean")
+    >>> filled[4, 4].tolist(), bool((filled[~hole] == image[~hole]).all())
+    ([90, 90, 90], True)
     """
     image, mask = check_inputs(image, mask)
     if method not in INPAINTERS:

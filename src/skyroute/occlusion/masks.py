@@ -202,6 +202,18 @@ def auto_mask(
     Returns
     -------
     ``(H,W)`` bool, True where a road may be hidden (the pixels to inpaint).
+
+    Examples
+    --------
+    A building beside a lane marking is masked; one far from every marking is not.
+
+    >>> from skyroute.classes import id_of
+    >>> labels = np.full((9, 20), id_of("road"), np.uint8)
+    >>> labels[4, :3] = id_of("lane_marking")
+    >>> labels[3:6, 3:5] = labels[3:6, 16:18] = id_of("building")
+    >>> m = auto_mask(labels, kernel=5)
+    >>> bool(m[3:6, 3:5].all()), bool(m[3:6, 16:18].any())
+    (True, False)
     """
     labels = _check_labels(labels)
     if kernel is None:

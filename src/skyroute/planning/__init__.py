@@ -1,7 +1,8 @@
 """skyroute.planning: risk cost maps, risk measures, exact optimal grid search, route metrics.
 
 Pure numpy in and out (scikit-image style); the search kernels are compiled with numba,
-which is imported on first use of a name below.
+which is imported on first use of a name below. The kernels themselves are private
+(`_dial`, `_heap`, `_kernels`): `plan_path` and `plan_paths` are the way in.
 """
 
 from __future__ import annotations

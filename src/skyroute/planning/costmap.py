@@ -112,6 +112,19 @@ def cost_map(
     lam : λ ≥ 0; larger is more cautious (uncertain pixels cost more).
     class_costs : (K,) cost per class id; ``inf`` makes a class lethal. Defaults to the
         paper's 1 for navigable classes and 10 for the rest.
+
+    Returns
+    -------
+    (H, W) float64 cost per cell (``inf``: may not be entered).
+
+    Examples
+    --------
+    >>> from skyroute.classes import id_of
+    >>> labels = np.array([[id_of("road"), id_of("building")]])
+    >>> cost_map(labels).tolist()
+    [[1.0, 10.0]]
+    >>> cost_map(labels, np.array([[0.001, 0.0]]), lam=1000).tolist()
+    [[2.0, 10.0]]
     """
     lab = np.asarray(labels)
     if lab.ndim != 2:
@@ -153,7 +166,9 @@ def expected_cost(
     Examples
     --------
     >>> import numpy as np
-    >>> p = np.zeros((7, 1, 2), np.float32); p[0] = [[1.0, 0.5]]; p[3] = [[0.0, 0.5]]
+    >>> from skyroute.classes import NUM_CLASSES, id_of
+    >>> p = np.zeros((NUM_CLASSES, 1, 2), np.float32)
+    >>> p[id_of("road")] = [[1.0, 0.5]]; p[id_of("vegetation")] = [[0.0, 0.5]]
     >>> expected_cost(p).round(2).tolist()
     [[1.0, 5.5]]
     """

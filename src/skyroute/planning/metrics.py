@@ -48,7 +48,17 @@ def route_length(cells: np.ndarray) -> float:
 
 def route_cost(cells: np.ndarray, cost: np.ndarray) -> float:
     """Cost of a route under the convention: Σ 0.5·(C[a]+C[b])·d over its steps (inf if it
-    enters an inf cell). Same arithmetic, in the same order, as the planner's ``.cost``."""
+    enters an inf cell). Same arithmetic, in the same order, as the planner's ``.cost``.
+
+    Examples
+    --------
+    One straight step between costs 1 and 3, one diagonal between 3 and 5:
+    ``0.5·(1+3)·1 + 0.5·(3+5)·√2``.
+
+    >>> cost = np.array([[1.0, 3.0, 1.0], [1.0, 1.0, 5.0]])
+    >>> round(route_cost(np.array([[0, 0], [0, 1], [1, 2]]), cost), 3)
+    7.657
+    """
     c = validate_cost(cost)
     arr = check_route(cells, c.shape)
     return route_cost_kernel(arr, c)
@@ -60,6 +70,14 @@ def surprise(cells: np.ndarray, true_cost: np.ndarray, pred_cost: np.ndarray) ->
     The sum runs over the route's cells, start and goal included; ``length`` is the
     geometric length in pixels (as ``Path.length``). Positive means the route was costlier
     than the planner believed. A zero-length route (start = goal) has surprise 0.
+
+    Examples
+    --------
+    The planner thought the middle cell cost 1; it really cost 10.
+
+    >>> route = np.array([[0, 0], [0, 1], [0, 2]])
+    >>> surprise(route, np.array([[1.0, 10.0, 1.0]]), np.ones((1, 3)))
+    4.5
     """
     t = validate_cost(true_cost, "true_cost")
     p = validate_cost(pred_cost, "pred_cost")
@@ -76,6 +94,14 @@ def surprise(cells: np.ndarray, true_cost: np.ndarray, pred_cost: np.ndarray) ->
 def regret(cells: np.ndarray, true_cost: np.ndarray, *, corner_cutting: bool = True) -> float:
     """The route's cost under the true cost map over the optimal true route's cost between
     the same end points: 1.0 is perfect, larger is worse (inf if it enters a true-inf cell).
+
+    Examples
+    --------
+    Straight through a costly cell (11·√2) where going round costs 2 + √2:
+
+    >>> true = np.ones((3, 3)); true[1, 1] = 10.0
+    >>> round(regret(np.array([[0, 0], [1, 1], [2, 2]]), true), 3)
+    4.556
     """
     t = validate_cost(true_cost, "true_cost")
     arr = check_route(cells, t.shape)

@@ -95,6 +95,16 @@ def cvar_cost(
     samples : per-sample labels ``(n, H, W)`` int or probabilities ``(n, K, H, W)`` float.
     alpha : tail fraction in (0, 1].
     class_costs : ``(K,)``; defaults to :func:`skyroute.classes.default_costs`.
+
+    Examples
+    --------
+    Four samples of one pixel, three say road (cost 1), one building (cost 10): the mean is
+    3.25, the worst quarter 10.
+
+    >>> from skyroute.classes import id_of
+    >>> s = np.array([id_of("road")] * 3 + [id_of("building")]).reshape(4, 1, 1)
+    >>> float(cvar_cost(s, alpha=1.0)[0, 0]), float(cvar_cost(s, alpha=0.25)[0, 0])
+    (3.25, 10.0)
     """
     try:
         alpha = float(alpha)

@@ -34,10 +34,17 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from skyroute.errors import SkyrouteError
 from skyroute.limits import check_memory
+from skyroute.planning._dial import _dial, _dial_init
+from skyroute.planning._heap import _heap
+from skyroute.planning._kernels import (
+    _finite_max,
+    _route_cost,
+    _scan_small,
+    _trace_cells,
+)
 
 __all__ = [
     "NoPathError",
@@ -168,371 +175,6 @@ def _scan(cost: np.ndarray) -> tuple[bool, float, float]:
     return True, (0.0 if m == np.inf else float(m)), float(big)
 
 
-@njit(cache=True)
-def _scan_small(a):
-    ok = True
-    cmin = np.inf
-    cmax = 0.0
-    for i in range(a.shape[0]):
-        x = a[i]
-        if not x >= 0.0:
-            ok = False
-        elif x < np.inf:
-            cmin = min(cmin, x)
-            cmax = max(cmax, x)
-    return ok, (0.0 if cmin == np.inf else cmin), cmax
-
-
-@njit(cache=True)
-def _finite_max(a):
-    """Largest finite value (0 if none) of a flat array of values ≥ 0: four independent
-    accumulators, about 5× faster than numpy's masked ``max(where=...)``."""
-    m0 = m1 = m2 = m3 = 0.0
-    n4 = a.shape[0] // 4 * 4
-    for i in range(0, n4, 4):
-        x0 = a[i] if a[i] < np.inf else 0.0
-        x1 = a[i + 1] if a[i + 1] < np.inf else 0.0
-        x2 = a[i + 2] if a[i + 2] < np.inf else 0.0
-        x3 = a[i + 3] if a[i + 3] < np.inf else 0.0
-        m0 = x0 if x0 > m0 else m0
-        m1 = x1 if x1 > m1 else m1
-        m2 = x2 if x2 > m2 else m2
-        m3 = x3 if x3 > m3 else m3
-    m = max(max(m0, m1), max(m2, m3))
-    for i in range(n4, a.shape[0]):
-        if a[i] < np.inf and a[i] > m:
-            m = a[i]
-    return m
-
-
-@njit(cache=True)
-def _moves(w):
-    """Row step, column step and flat offset of the 8 moves; the 4 diagonals last."""
-    dr = np.array([-1, 1, 0, 0, -1, -1, 1, 1], dtype=np.int64)
-    dc = np.array([0, 0, -1, 1, -1, 1, -1, 1], dtype=np.int64)
-    return dr, dc, dr * w + dc
-
-
-@njit(cache=True)
-def _octile(a, b, w, hscale):
-    ar = a // w
-    br = b // w
-    dy = abs(ar - br)
-    dx = abs((a - ar * w) - (b - br * w))
-    if dx < dy:
-        dx, dy = dy, dx
-    return hscale * ((dx - dy) + 1.4142135623730951 * dy)
-
-
-@njit(cache=True)
-def _oct_rc(r, c, gr, gc, hscale):
-    """``_octile`` from rows and columns already known (no integer division)."""
-    dy = abs(r - gr)
-    dx = abs(c - gc)
-    if dx < dy:
-        dx, dy = dy, dx
-    return hscale * ((dx - dy) + 1.4142135623730951 * dy)
-
-
-@njit(cache=True)
-def _dial_init(srcs, g0, w, width, nb, hscale, dist, par, state, head, ecell, enext, loc):
-    """Queue the sources; ``loc`` holds the search's scalars so that it can be resumed."""
-    inv = 1.0 / width
-    for i in range(nb):
-        head[i] = -1
-    bcur = np.int64(1) << 62
-    top = 0
-    for s in srcs:
-        dist[s] = 0.0
-        par[s] = -1
-        key = _octile(s, g0, w, hscale) if hscale > 0.0 else 0.0
-        b = np.int64(key * inv)
-        bcur = min(bcur, b)
-        ecell[top] = s
-        enext[top] = head[b % nb]
-        head[b % nb] = top
-        top += 1
-        state[s] = 1
-    loc[0] = -1  # free list head
-    loc[1] = top  # pool high-water mark
-    loc[2] = top  # live entries (stale ones included)
-    loc[3] = bcur  # current bucket (absolute)
-    loc[4] = 0  # goals[:loc[4]] are settled
-    loc[5] = 0  # expansions
-    loc[6] = 0  # entries on the free list
-    loc[7] = 0  # 1 when finished
-
-
-@njit(cache=True)
-def _dial(cf, h, w, goals, cut, width, nb, hscale, dist, par, state, head, ecell, enext, loc):
-    """Dial's bucket-ring search; returns when done (``loc[7] == 1``) or when the entry pool
-    may run short (the caller grows ``ecell``/``enext`` and calls again: it resumes).
-
-    Buckets are singly linked lists of entries from a pool recycled through a free list.
-    Decrease-key is lazy: a cell whose key moves to another bucket gets a new entry; the
-    first of its entries to be popped expands it, the others are then stale (the cell is
-    no longer open). The pool stays small: it holds the open front, not the grid.
-
-    Dijkstra (``hscale`` = 0): bucket width ≤ the smallest step, so an expanded cell is
-    final (no neighbour can offer it less). A* (``hscale`` > 0, single goal): keys are g + h;
-    reduced step costs may be 0, so a cell improved after its expansion is re-opened. The
-    search stops once the goals' buckets have all been emptied: then every open key exceeds
-    every goal's g, which with an admissible heuristic proves optimality.
-    """
-    dr, dc, off = _moves(w)
-    inv = 1.0 / width
-    d2 = 1.4142135623730951
-    astar = hscale > 0.0
-    g0 = goals[0]
-    gr = g0 // w
-    gc = g0 - gr * w
-    ngoal = goals.shape[0]
-    cap = ecell.shape[0]
-    free, top, count, bcur, jg, expanded, nfree = (loc[0], loc[1], loc[2], loc[3], loc[4],
-                                                   loc[5], loc[6])
-    done = 1
-    while count > 0:
-        while jg < ngoal and state[goals[jg]] != 0 and np.int64(dist[goals[jg]] * inv) < bcur:
-            jg += 1
-        if jg == ngoal:
-            break
-        slot = bcur % nb
-        while head[slot] != -1:
-            if nfree + cap - top < 8:
-                done = 0
-                break
-            e = head[slot]
-            u = ecell[e]
-            head[slot] = enext[e]
-            enext[e] = free
-            free = e
-            nfree += 1
-            count -= 1
-            if state[u] != 1:
-                continue  # stale: expanded since this entry was filed
-            # Open, so its distance is current; keys only fall and are filed no earlier
-            # than the scan, so its key's bucket is this one or an earlier one (rounding):
-            # expanding it now is safe, and any other entry of it is found stale later.
-            du = dist[u]
-            r = u // w
-            c = u - r * w
-            state[u] = 2
-            expanded += 1
-            cu = cf[u]
-            inner = r > 0 and r < h - 1 and c > 0 and c < w - 1
-            for k in range(8):
-                if not inner:
-                    rr = r + dr[k]
-                    cc = c + dc[k]
-                    if rr < 0 or rr >= h or cc < 0 or cc >= w:
-                        continue
-                v = u + off[k]
-                sv = state[v]
-                cv = cf[v]
-                # Few branches (they mispredict): an inf cell gives nd = inf, which never
-                # wins, and an expanded cell never loses its distance in exact arithmetic
-                # (Dijkstra) or is rightly re-opened (A*, or a last-bit rounding tie).
-                if k >= 4:
-                    nd = du + 0.5 * (cu + cv) * d2
-                    if not cut:
-                        blocked = (cf[u + dr[k] * w] == np.inf) | (cf[u + dc[k]] == np.inf)
-                        nd = np.inf if blocked else nd
-                else:
-                    nd = du + 0.5 * (cu + cv) * 1.0
-                old = dist[v] if sv != 0 else np.inf
-                if nd < old:
-                    dist[v] = nd
-                    par[v] = k
-                    if astar:
-                        hv = _oct_rc(r + dr[k], c + dc[k], gr, gc, hscale)
-                        nbk = np.int64((nd + hv) * inv)
-                        obk = np.int64((old + hv) * inv) if sv != 0 else -1
-                    else:
-                        nbk = np.int64(nd * inv)
-                        obk = np.int64(old * inv) if sv != 0 else -1
-                    if nbk < bcur:
-                        nbk = bcur  # rounding only: never file a key behind the scan
-                    if sv == 1 and nbk == obk:
-                        continue  # its live entry is already in that bucket
-                    state[v] = 1
-                    if free != -1:
-                        e = free
-                        free = enext[e]
-                        nfree -= 1
-                    else:
-                        e = top
-                        top += 1
-                    s2 = nbk % nb
-                    ecell[e] = v
-                    enext[e] = head[s2]
-                    head[s2] = e
-                    count += 1
-        if done == 0:
-            break
-        bcur += 1
-    loc[0], loc[1], loc[2], loc[3], loc[4], loc[5], loc[6] = (free, top, count, bcur, jg,
-                                                              expanded, nfree)
-    loc[7] = done
-
-
-@njit(cache=True)
-def _heap_sift_up(hkey, hcell, pos, i, v, key):
-    while i > 0:
-        p = (i - 1) >> 1
-        if hkey[p] <= key:
-            break
-        hkey[i] = hkey[p]
-        hcell[i] = hcell[p]
-        pos[hcell[i]] = i
-        i = p
-    hkey[i] = key
-    hcell[i] = v
-    pos[v] = i
-
-
-@njit(cache=True)
-def _heap_pop(hkey, hcell, pos, size):
-    top = hcell[0]
-    size -= 1
-    if size == 0:
-        return top, size
-    key = hkey[size]
-    cell = hcell[size]
-    i = 0
-    while True:
-        c = 2 * i + 1
-        if c >= size:
-            break
-        if c + 1 < size and hkey[c + 1] < hkey[c]:
-            c += 1
-        if hkey[c] >= key:
-            break
-        hkey[i] = hkey[c]
-        hcell[i] = hcell[c]
-        pos[hcell[i]] = i
-        i = c
-    hkey[i] = key
-    hcell[i] = cell
-    pos[cell] = i
-    return top, size
-
-
-@njit(cache=True)
-def _heap(cf, h, w, srcs, goals, cut, hscale, dist, par, hkey, hcell, pos, state):
-    """Binary-heap Dijkstra / A* with decrease-key (``pos`` is valid while a cell is open).
-    Stops when every goal has been popped; returns the number of expansions."""
-    dr, dc, off = _moves(w)
-    d2 = 1.4142135623730951
-    astar = hscale > 0.0
-    g0 = goals[0]
-    size = 0
-    for s in srcs:
-        dist[s] = 0.0
-        par[s] = -1
-        key = _octile(s, g0, w, hscale) if astar else 0.0
-        _heap_sift_up(hkey, hcell, pos, size, s, key)
-        size += 1
-        state[s] = 1
-    ngoal = goals.shape[0]
-    expanded = 0
-    jg = 0
-    while size > 0:
-        u, size = _heap_pop(hkey, hcell, pos, size)
-        state[u] = 2
-        expanded += 1
-        while jg < ngoal and state[goals[jg]] == 2:
-            jg += 1
-        if jg == ngoal:
-            break
-        du = dist[u]
-        cu = cf[u]
-        r = u // w
-        c = u - r * w
-        inner = r > 0 and r < h - 1 and c > 0 and c < w - 1
-        for k in range(8):
-            if not inner:
-                rr = r + dr[k]
-                cc = c + dc[k]
-                if rr < 0 or rr >= h or cc < 0 or cc >= w:
-                    continue
-            v = u + off[k]
-            sv = state[v]
-            if sv == 2:
-                continue  # popped with a consistent key: final
-            cv = cf[v]
-            if cv == np.inf:
-                continue
-            if k >= 4:
-                if not cut and (cf[u + dr[k] * w] == np.inf or cf[u + dc[k]] == np.inf):
-                    continue
-                nd = du + 0.5 * (cu + cv) * d2
-            else:
-                nd = du + 0.5 * (cu + cv) * 1.0
-            if sv == 0 or nd < dist[v]:
-                dist[v] = nd
-                par[v] = k
-                key = nd + _octile(v, g0, w, hscale) if astar else nd
-                if sv == 0:
-                    state[v] = 1
-                    _heap_sift_up(hkey, hcell, pos, size, v, key)
-                    size += 1
-                else:
-                    _heap_sift_up(hkey, hcell, pos, pos[v], v, key)
-    return expanded
-
-
-@njit(cache=True)
-def _trace(par, w, goal):
-    """Follow parent moves back from ``goal``; returns flat indices, start first."""
-    _, _, off = _moves(w)
-    n = 1
-    v = goal
-    while par[v] != -1:
-        v -= off[par[v]]
-        n += 1
-    out = np.empty(n, dtype=np.int64)
-    v = goal
-    i = n - 1
-    out[i] = v
-    while par[v] != -1:
-        v -= off[par[v]]
-        i -= 1
-        out[i] = v
-    return out
-
-
-@njit(cache=True)
-def _trace_cells(par, w, goal):
-    """The route ending at ``goal`` as (N, 2) (row, col), start first, and its diagonals."""
-    flat = _trace(par, w, goal)
-    n = flat.shape[0]
-    cells = np.empty((n, 2), dtype=np.int64)
-    diag = 0
-    for i in range(n):
-        r = flat[i] // w
-        cells[i, 0] = r
-        cells[i, 1] = flat[i] - r * w
-        if i > 0 and cells[i, 0] != cells[i - 1, 0] and cells[i, 1] != cells[i - 1, 1]:
-            diag += 1
-    return cells, diag
-
-
-@njit(cache=True)
-def _route_cost(cells, cost):
-    """Sum of steps along ``cells`` in order (the same arithmetic as the search)."""
-    total = 0.0
-    for i in range(1, cells.shape[0]):
-        r0, c0 = cells[i - 1, 0], cells[i - 1, 1]
-        r1, c1 = cells[i, 0], cells[i, 1]
-        if r0 != r1 and c0 != c1:
-            total += 0.5 * (cost[r0, c0] + cost[r1, c1]) * 1.4142135623730951
-        else:
-            total += 0.5 * (cost[r0, c0] + cost[r1, c1]) * 1.0
-    return total
-
-
-# --------------------------------------------------------------------------- driver
-
 
 def _choose(cmin: float, cmax: float, method: str, heuristic: bool | None,
             single_goal: bool):
@@ -638,10 +280,26 @@ def plan_path(
     heuristic : A* with octile × min cost (True), plain Dijkstra (False), or chosen from the
         cost range (None). The result is optimal in every case.
 
+    Returns
+    -------
+    Path
+        ``cells`` (N, 2) from start to goal, ``cost`` under the step convention,
+        ``length`` in pixels and ``expanded`` (cells the search expanded).
+
     Raises
     ------
     SkyrouteError for bad input (shape, dtype, NaN, negative, start/goal outside or on inf);
     NoPathError when the goal cannot be reached.
+
+    Examples
+    --------
+    A wall with one gap: the route goes through the gap.
+
+    >>> cost = np.ones((3, 5))
+    >>> cost[:2, 2] = np.inf
+    >>> p = plan_path(cost, (0, 0), (0, 4))
+    >>> p.cells.tolist(), round(p.cost, 3)
+    ([[0, 0], [1, 1], [2, 2], [1, 3], [0, 4]], 5.657)
     """
     c, scan = _prepare(cost)
     s = _check_cell(start, c.shape, "start")
@@ -676,6 +334,12 @@ def plan_paths(
     Returns ``paths[i][j]``, the route from ``sources[i]`` to ``goals[j]``. An unreachable
     goal raises :class:`NoPathError` (``missing="raise"``) or gives ``None``
     (``missing="none"``).
+
+    Examples
+    --------
+    >>> paths = plan_paths(np.ones((4, 4)), [(0, 0)], [(0, 3), (3, 3)])
+    >>> [round(p.cost, 3) for p in paths[0]]
+    [3.0, 4.243]
     """
     c, scan = _prepare(cost)
     src = _check_cells(sources, c.shape, "source")
