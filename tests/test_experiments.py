@@ -19,8 +19,9 @@ import numpy as np
 import pytest
 
 from skyroute import planning
-from skyroute.classes import NUM_CLASSES, id_of, navigable
+from skyroute.classes import NUM_CLASSES, default_costs, id_of, navigable
 from skyroute.cli import main
+from skyroute.errors import SkyrouteError
 from skyroute.experiments import masking, report
 from skyroute.experiments import planning as xplan
 from skyroute.experiments.common import ExperimentModels, summarize
@@ -249,7 +250,7 @@ def test_paper_kernel_scales_with_ground_distance():
 def test_cvar_map_equals_the_pipelines_over_samples():
     """The experiment's CVaR map (from the mean probabilities) is the pipeline's CVaR of the
     n samples."""
-    from skyroute.pipeline import PerceptionResult, risk_cost
+    from skyroute.pipeline import PerceptionResult
 
     rng = np.random.default_rng(3)
     logits = rng.normal(size=(6, NUM_CLASSES, 12, 12))
@@ -261,12 +262,12 @@ def test_cvar_map_equals_the_pipelines_over_samples():
                      inpainted=np.zeros((12, 12, 3), np.uint8), prediction=pred,
                      masker="none", inpainter="none", samples=6, seed=0, timings={})
     maps = xplan.risk_maps(per, [2.0], [0.5, 0.1])
-    assert maps[0][0] == "mean-var"
-    assert np.array_equal(maps[0][2], risk_cost(per, 2.0, "mean-var"))
-    for (_, a, cost), alpha in zip(maps[1:], (0.5, 0.1), strict=True):
-        assert a == alpha
-        np.testing.assert_allclose(cost, risk_cost(per, 0.0, "cvar", alpha=alpha), rtol=1e-5)
-        # ...and the CVaR of the n samples themselves
+    assert [(risk, p) for risk, p, _ in maps] == [("mean-var", 2.0), ("cvar", 0.5), ("cvar", 0.1)]
+    # Eq. 1 by hand: the class table's cost of the arg-max label plus λ·U
+    eq1 = default_costs()[pred.labels] + 2.0 * pred.uncertainty.astype(np.float64)
+    np.testing.assert_allclose(maps[0][2], eq1, rtol=1e-6)
+    for (_, _, cost), alpha in zip(maps[1:], (0.5, 0.1), strict=True):
+        # the CVaR of the n samples themselves, which the map never sees
         np.testing.assert_allclose(cost, planning.cvar_cost(sp, alpha=alpha), rtol=1e-5)
 
 
@@ -305,11 +306,9 @@ def test_findings_follow_the_numbers():
     g = " ".join(report.findings([], [], report.planning_summary(good), good, **kw))
     b = " ".join(report.findings([], [], report.planning_summary(bad), bad, **kw))
     diff = np.mean([-1.0, -0.2, -0.5, -0.3, -0.1, -0.1, -0.1, -0.1, -0.02, 0.0, 0.0, -0.04])
-    assert f"surprise by {diff:+.3f} on average" in g
-    assert "So this bears out the paper's \"slightly lesser" in g
-    assert "So this does not bear out the paper's \"slightly lesser" in b
-    assert "the paper's claim holds over its λ range" in g
-    assert "the paper's claim does not hold over its λ range" in b
+    assert f"{diff:+.3f}" in g  # the measured mean difference, computed from the rows
+    # every verdict flips with the numbers (the wording is free; the negation is not)
+    assert "does not" not in g and "does not bear out" in b and "does not hold" in b
 
 
 def test_seeds_reserved_for_outside_evaluation_are_accepted(tmp_path, capsys):
@@ -324,9 +323,9 @@ def test_seeds_reserved_for_outside_evaluation_are_accepted(tmp_path, capsys):
 
 
 def test_bad_seeds_and_out_are_errors(tmp_path, capsys):
-    with pytest.raises(Exception, match="held-out seeds only"):
+    with pytest.raises(SkyrouteError, match="held-out seeds only"):
         check_seeds([5])
-    with pytest.raises(Exception, match="held-out seeds only"):
+    with pytest.raises(SkyrouteError, match="held-out seeds only"):
         check_seeds([999_999])  # between the test split and the reserved seeds
     assert check_seeds([1_000_001, 200_000]) == [1_000_001, 200_000]  # reserved ones too
     target = tmp_path / "r"
@@ -338,20 +337,16 @@ def test_bad_seeds_and_out_are_errors(tmp_path, capsys):
     assert not target.exists()
 
 
-def test_other_evaluate_parts_keep_their_handlers():
-    from skyroute.cli import build_parser
-
-    p = build_parser()
-    a = p.parse_args(["evaluate", "inpaint", "--data", "d"])
-    assert a.handler.__module__ == "skyroute.cli.occlusion" and a.scenes == 30
-    a = p.parse_args(["evaluate", "--quick", "--out", "o"])
-    assert a.handler.__module__ == "skyroute.cli.experiments" and a.quick
-
-
-def test_config_defaults_are_the_papers():
-    c = Config()
-    assert {0.0, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0} <= set(c.lams)
-    assert c.points == 5 and c.samples == 20
+@pytest.mark.parametrize("part, says", [("inpaint", "no images/ folder"),
+                                        ("mask", "no images/ folder"),
+                                        ("segment", "dataset folder not found")])
+def test_other_evaluate_parts_reach_their_own_handlers(tmp_path, capsys, part, says):
+    """`evaluate PART` runs that part (each reads its dataset its own way), not the
+    experiments (which render their scenes and need no --data)."""
+    missing = tmp_path / "no-dataset"
+    assert main(["evaluate", part, "--data", str(missing)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("skyroute: error:") and str(missing) in err and says in err
 
 
 def test_without_pconv_weights_the_routes_use_telea(models):

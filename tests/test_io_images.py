@@ -144,9 +144,15 @@ def test_too_small():
 
 
 def test_check_image_array():
-    ok = np.zeros((20, 20, 3), np.uint8)
-    assert check_image_array(ok) is not None
-    for bad in (np.zeros((20, 20), np.uint8), np.zeros((20, 20, 3), np.float32),
-                np.zeros((20, 20, 4), np.uint8)):
-        with pytest.raises(SkyrouteError):
+    ok = np.arange(20 * 40 * 3, dtype=np.uint8).reshape(20, 40, 3)
+    checked = check_image_array(ok[:, ::2])  # a strided view comes back contiguous
+    assert checked.flags.c_contiguous and np.array_equal(checked, ok[:, ::2])
+    for bad, match in ((np.zeros((20, 20), np.uint8), r"shape \(H,W,3\), got \(20, 20\)"),
+                       (np.zeros((20, 20, 3), np.float32), "must be uint8.*got dtype float32"),
+                       (np.zeros((20, 20, 4), np.uint8), r"got \(20, 20, 4\)"),
+                       (np.zeros((8, 20, 3), np.uint8), "too small: 20x8 pixels"),
+                       ([[0, 0, 0]], "numpy array, got list")):
+        with pytest.raises(SkyrouteError, match=match):
             check_image_array(bad)
+    grey = np.full((20, 20), 7, np.uint8)
+    assert np.array_equal(check_image_array(grey, any_channels=True), np.full((20, 20, 3), 7))

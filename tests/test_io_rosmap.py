@@ -47,7 +47,7 @@ def test_uniform_and_all_lethal():
 
 def test_refuses_nan_and_negative():
     for bad in (np.array([[np.nan, 1.0]]), np.array([[-1.0, 1.0]])):
-        with pytest.raises(SkyrouteError):
+        with pytest.raises(SkyrouteError, match="NaN or negative costs"):
             costmap_values(bad)
 
 
@@ -82,5 +82,5 @@ def test_yaml_has_map_server_keys():
     assert d["resolution"] == 0.25 and d["origin"] == [10.0, -5.0, 0.0]
     assert 0 <= d["free_thresh"] < d["occupied_thresh"] < 1
     assert 254 / 255 > d["occupied_thresh"] > MAX_FINITE / 255
-    with pytest.raises(SkyrouteError):
+    with pytest.raises(SkyrouteError, match='resolution must be positive, got 0.0'):
         costmap_yaml("c.pgm", 0.0, (0, 0), scale)

@@ -32,9 +32,9 @@ def test_rotated_frame_inverse():
 
 
 def test_bad_resolution():
-    with pytest.raises(SkyrouteError):
+    with pytest.raises(SkyrouteError, match="positive number of metres, got 0.0"):
         MapFrame.local(10, 0.0)
-    with pytest.raises(SkyrouteError):
+    with pytest.raises(SkyrouteError, match="positive number of metres, got nan"):
         MapFrame.local(10, float("nan"))
 
 
@@ -88,5 +88,5 @@ def test_csv_columns_and_distance():
 
 
 def test_bad_cells():
-    with pytest.raises(SkyrouteError):
+    with pytest.raises(SkyrouteError, match='needs \\(N,2\\) cells with N >= 1'):
         route_csv(np.zeros((0, 2)), MapFrame.local(3, 1.0))

@@ -109,9 +109,17 @@ def test_integer_masks_are_accepted_as_0_1_or_0_255():
     np.testing.assert_array_equal(inpaint(img, hole.astype(np.uint8) * 255, "telea"), ref)
 
 
-@pytest.mark.parametrize("case", ["size", "float_image", "grey_image", "float_mask",
-                                  "mask_values", "mask_3d", "method", "labels_shape"])
-def test_bad_input_is_a_clear_error(case):
+@pytest.mark.parametrize("case, match", [
+    ("size", "mask is 64x32 pixels but the image is 64x64"),
+    ("float_image", "image must be uint8"),
+    ("grey_image", r"shape \(H,W,3\)"),
+    ("float_mask", "mask must be bool"),
+    ("mask_values", "integer mask must hold only 0 and 1"),
+    ("mask_3d", r"mask must have shape \(H,W\)"),
+    ("method", "unknown inpainting method 'photoshop'"),
+    ("labels_shape", "labels shape"),
+])
+def test_bad_input_is_a_clear_error(case, match):
     img, labels, hole = scene()
     kwargs = {}
     method = "mean"
@@ -131,7 +139,7 @@ def test_bad_input_is_a_clear_error(case):
         method = "photoshop"
     elif case == "labels_shape":
         kwargs["labels"] = labels[:10]
-    with pytest.raises(SkyrouteError):
+    with pytest.raises(SkyrouteError, match=match):
         inpaint(img, hole, method, **kwargs)
 
 

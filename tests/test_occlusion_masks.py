@@ -81,11 +81,11 @@ def test_kernel_from_camera_follows_ground_resolution():
 
 def test_kernel_from_camera_refuses_bad_geometry():
     cam = Camera.from_gsd(100.0, 0.25, 512)
-    with pytest.raises(SkyrouteError):
+    with pytest.raises(SkyrouteError, match='not below the camera altitude'):
         kernel_from_camera(cam, lean_height_m=120.0)
-    with pytest.raises(SkyrouteError):
+    with pytest.raises(SkyrouteError, match='reach must be > 0'):
         kernel_from_camera(cam, reach_m=0.0)
-    with pytest.raises(SkyrouteError):
+    with pytest.raises(SkyrouteError, match='camera needs altitude_m'):
         kernel_from_camera({"altitude_m": 100})
 
 
@@ -149,16 +149,18 @@ def test_auto_mask_rejects_bad_probabilities(bad):
         auto_mask(bad, kernel=3)
 
 
-@pytest.mark.parametrize("bad", [
-    np.zeros((4, 4), np.float32), np.zeros((4, 4, 3), np.uint8), np.full((4, 4), 9, np.uint8)])
-def test_auto_mask_rejects_bad_labels(bad):
-    with pytest.raises(SkyrouteError):
+@pytest.mark.parametrize("bad, match", [
+    (np.zeros((4, 4), np.float32), "integer class ids, got dtype float32"),
+    (np.zeros((4, 4, 3), np.uint8), r"probabilities must be float \(9,H,W\)"),
+    (np.full((4, 4), 9, np.uint8), "ids outside 0..8")])
+def test_auto_mask_rejects_bad_labels(bad, match):
+    with pytest.raises(SkyrouteError, match=match):
         auto_mask(bad, kernel=3)
 
 
 @pytest.mark.parametrize("kernel", [0, -3, 2.5, True, "151"])
 def test_auto_mask_rejects_bad_kernel(kernel):
-    with pytest.raises(SkyrouteError):
+    with pytest.raises(SkyrouteError, match="kernel must be a positive integer"):
         auto_mask(street(), kernel=kernel)
 
 
@@ -203,5 +205,5 @@ def test_random_masks_cover_the_requested_range_and_repeat_by_seed():
     a = random_mask((64, 64), np.random.default_rng(3))
     b = random_mask((64, 64), np.random.default_rng(3))
     np.testing.assert_array_equal(a, b)
-    with pytest.raises(SkyrouteError):
+    with pytest.raises(SkyrouteError, match="unknown mask kind 'circles'"):
         random_mask((64, 64), np.random.default_rng(0), kinds=("circles",))

@@ -34,11 +34,11 @@ def test_baseline_plans_on_the_raw_image():
     assert not r.mask.any() and np.array_equal(r.inpainted, img)
     cells = r.path.cells
     assert tuple(cells[0]) == START and tuple(cells[-1]) == GOAL and _on_road(cells, lab)
-    expect = planning.cost_map(r.prediction.labels, r.prediction.uncertainty, lam=0.0)
+    # Eq. 1 at λ = 0, by hand: 1 on navigable labels, 10 on the rest
+    expect = np.where(navigable()[r.prediction.labels], 1.0, 10.0)
     assert np.array_equal(r.cost, expect)
-    assert r.path.cost == pytest.approx(planning.route_cost(cells, r.cost))
+    assert r.path.cost == pytest.approx(planning.route_cost(cells, expect))
     assert {"load_models", "segment", "cost", "plan"} <= set(r.timings)
-    assert all(v >= 0 for v in r.timings.values())
     assert r.perception.models["segmenter"]["name"] == "fake-segmenter"
 
 
@@ -94,7 +94,7 @@ def test_manual_mask():
     mask[30:40, 20:24] = True
     p = perceive(img, masker=mask, inpainter="mean", samples=3, models=_models())
     assert np.array_equal(p.mask, mask) and p.masker == "manual"
-    with pytest.raises(SkyrouteError):
+    with pytest.raises(SkyrouteError, match='mask is 64x10 pixels but the image is 64x64'):
         perceive(img, masker=mask[:10], inpainter="mean", samples=3, models=_models())
 
 

@@ -153,7 +153,7 @@ def test_choice_of_queue_and_heuristic():
     assert S._choose(0.0, 10.0, "dial", None, True)[0] == "heap"  # zero steps: no buckets
     assert S._choose(1e-300, 1.0, "dial", None, True)[0] == "heap"  # ring too long
     assert S._choose(1.0, 1000.0, "heap", None, True)[0] == "heap"
-    with pytest.raises(SkyrouteError):
+    with pytest.raises(SkyrouteError, match="unknown search method 'bogus'"):
         S._choose(1.0, 2.0, "bogus", None, True)
 
 
@@ -224,7 +224,7 @@ def test_nearest_free():
     assert nearest_free(cost, (0, 0)) == (0, 0)
     with pytest.raises(NoPathError):
         nearest_free(np.full((3, 3), np.inf), (1, 1))
-    with pytest.raises(SkyrouteError):
+    with pytest.raises(SkyrouteError, match='\\(9, 0\\) is outside the 7x7'):
         nearest_free(cost, (9, 0))
 
 

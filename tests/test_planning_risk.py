@@ -209,7 +209,7 @@ def test_offroad_fraction():
     assert offroad_fraction(cells, labels) == pytest.approx(0.25)
     assert offroad_fraction(cells, navigable()[labels]) == pytest.approx(0.25)
     assert offroad_fraction(cells[2:], labels) == 0.0
-    with pytest.raises(SkyrouteError):
+    with pytest.raises(SkyrouteError, match='integer labels or a bool mask, got dtype float64'):
         offroad_fraction(cells, labels.astype(float))
 
 

@@ -97,7 +97,7 @@ def test_seed_ranges_are_disjoint():
     assert seeds.split_of(500_000) == "unassigned"
     assert list(seeds.seeds("test", 3)) == [200_000, 200_001, 200_002]
     assert not set(seeds.TRAIN) & set(seeds.VAL)
-    with pytest.raises(SkyrouteError):
+    with pytest.raises(SkyrouteError, match="split 'test' has 100000 seeds"):
         seeds.seeds("test", 200_000)
 
 
