@@ -22,9 +22,9 @@ def one_torch_thread():
 @pytest.fixture
 def fake(monkeypatch):
     """`pipeline.load_models` gives the contract-keeping fake segmenter of
-    test_pipeline_fakes (unsure on the loop city's short way), so CLI tests run fast."""
+    fakes.py (unsure on the loop city's short way), so CLI tests run fast."""
     import skyroute.pipeline as pipeline
-    from test_pipeline_fakes import FakeSegmenter, unsure_on_short_way
+    from fakes import FakeSegmenter, unsure_on_short_way
 
     seg = FakeSegmenter(unsure_on_short_way())
     monkeypatch.setattr(pipeline, "load_models", lambda inpainter="pconv", **k:
@@ -34,9 +34,9 @@ def fake(monkeypatch):
 
 @pytest.fixture
 def city(tmp_path):
-    """The 64² loop city of test_pipeline_fakes as a PNG: `(path, labels)`."""
+    """The 64² loop city of fakes.py as a PNG: `(path, labels)`."""
+    from fakes import loop_city
     from skyroute.io.images import write_png
-    from test_pipeline_fakes import loop_city
 
     lab, img = loop_city()
     write_png(tmp_path / "city.png", img)

@@ -21,13 +21,13 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 from PIL import Image
 
+from fakes import FILES
 from skyroute import limits
 from skyroute.cli import main
 from skyroute.errors import SkyrouteError
 from skyroute.io import weights
 from skyroute.io.outdir import PREFIX, StagedDir
 from skyroute.world import Camera
-from test_pipeline_cli import FILES
 
 TESTS = Path(__file__).resolve().parent
 
@@ -212,8 +212,8 @@ def test_square_dilation_is_opencvs_for_every_side():
 
 
 def test_huge_kernels_need_no_memory():
+    from fakes import loop_city
     from skyroute.occlusion.masks import auto_mask, kernel_from_camera
-    from test_pipeline_fakes import loop_city
 
     lab, _ = loop_city()
     whole = auto_mask(lab, kernel=2 * 64 + 1)
@@ -251,7 +251,7 @@ import sys, time
 sys.path.insert(0, {str(TESTS)!r})
 import skyroute.pipeline as pipeline
 from skyroute.cli import main
-from test_pipeline_fakes import FakeSegmenter
+from fakes import FakeSegmenter
 
 class Slow(FakeSegmenter):
     def predict(self, *a, **k):

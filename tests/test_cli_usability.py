@@ -1,6 +1,6 @@
 """What a newcomer meets: x,y points, the coordinate grid, the out-of-domain warning of
 `skyroute plan`, panels.png's legend and title, and help text on every option. Networks are
-the contract-keeping fake of test_pipeline_fakes (the real ones: test_readme, test_ood)."""
+the contract-keeping fake of fakes.py (the real ones: test_readme, test_ood)."""
 
 import argparse
 import json
@@ -10,13 +10,12 @@ import pytest
 from PIL import Image
 
 import skyroute.pipeline as pipeline
+from fakes import FakeSegmenter, loop_city, plan
 from skyroute.classes import CLASSES
 from skyroute.cli import build_parser, main
 from skyroute.io.images import write_png
 from skyroute.perception.ood import OODScore
 from skyroute.viz.pictures import class_legend, coordinate_grid, panels_picture
-from test_pipeline_cli import plan
-from test_pipeline_fakes import FakeSegmenter, loop_city
 
 
 def test_xy_points_plan_the_same_route_as_row_col(tmp_path, capsys, fake, city):  # noqa: F811

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
+from fakes import ColourSegmenter
 from skyroute import planning
 from skyroute.classes import NUM_CLASSES, default_costs, id_of, navigable
 from skyroute.cli import main
@@ -33,36 +34,6 @@ SIZE = 96
 SEEDS = (200_000, 200_001)
 LAMS = (0.0, 5.0, 50.0)
 SAMPLES = 3
-
-
-class ColourSegmenter:
-    """Nearest class-mean colour, fitted on one training scene; each MC sample adds seeded
-    noise to the logits, so U is the variance over samples as the contract says."""
-
-    card = {"name": "colour-test", "sha256": "0" * 64}
-
-    def __init__(self, scene):
-        img = scene.image.reshape(-1, 3).astype(np.float64)
-        lab = scene.labels.ravel()
-        self.means = np.stack([img[lab == k].mean(0) if (lab == k).any() else np.full(3, 1e3)
-                               for k in range(NUM_CLASSES)])
-
-    def predict(self, image, samples=20, seed=None, keep_samples=False):
-        x = np.asarray(image, dtype=np.float64)
-        logits = -((x[:, :, None, :] - self.means[None, None]) ** 2).sum(-1) / 300.0
-        rng = np.random.default_rng(seed)
-        sp = []
-        for _ in range(samples):
-            z = logits + rng.normal(0.0, 1.5, size=logits.shape)
-            z -= z.max(-1, keepdims=True)
-            p = np.exp(z)
-            sp.append((p / p.sum(-1, keepdims=True)).transpose(2, 0, 1))
-        sp = np.stack(sp).astype(np.float32)
-        mean = sp.mean(0)
-        ent = -(mean * np.log(np.clip(mean, 1e-12, 1))).sum(0).astype(np.float32)
-        return Prediction(mean, mean.argmax(0).astype(np.uint8),
-                           sp.var(0).mean(0).astype(np.float32), ent, ent,
-                           sp if keep_samples else None)
 
 
 @pytest.fixture(scope="module")

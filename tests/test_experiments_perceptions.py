@@ -4,9 +4,9 @@ on two tiny held-out scenes with the contract-keeping fake segmenter (fast)."""
 import numpy as np
 import pytest
 
+from fakes import FakeSegmenter
 from skyroute.experiments import perceptions as ex
 from skyroute.pipeline import Models
-from test_pipeline_fakes import FakeSegmenter
 
 SEEDS = (200_001, 200_002)
 

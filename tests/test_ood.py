@@ -198,7 +198,7 @@ def test_shipped_check_passes_a_test_scene_and_flags_a_chart():
 
 def test_pipeline_carries_the_check(monkeypatch):
     import skyroute.pipeline as pipeline
-    from test_pipeline_fakes import FakeSegmenter, loop_city
+    from fakes import FakeSegmenter, loop_city
 
     lab, img = loop_city()
     seg = FakeSegmenter()
@@ -218,7 +218,7 @@ class ScoringFake:
     its score tells which image it was computed on."""
 
     def __init__(self):
-        from test_pipeline_fakes import FakeSegmenter
+        from fakes import FakeSegmenter
 
         self.inner = FakeSegmenter()
         self.card = self.inner.card
@@ -236,7 +236,7 @@ class ScoringFake:
 
 def test_the_photo_itself_is_scored_in_every_mode():
     import skyroute.pipeline as pipeline
-    from test_pipeline_fakes import loop_city
+    from fakes import loop_city
 
     _, img = loop_city()
     seg = ScoringFake()

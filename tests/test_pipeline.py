@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 
+from fakes import FakeSegmenter, loop_city, unsure_on_short_way
 from skyroute import planning
 from skyroute.classes import default_costs, id_of, navigable
 from skyroute.errors import SkyrouteError
@@ -12,7 +13,6 @@ from skyroute.pipeline import (
     plan_routes,
     route_on,
 )
-from test_pipeline_fakes import FakeSegmenter, loop_city, unsure_on_short_way
 
 START, GOAL = (12, 30), (52, 52)
 

@@ -14,19 +14,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from fakes import FILES, loop_city, plan, unsure_on_short_way
 from skyroute import planning
 from skyroute.cli import main
 from skyroute.io.rosmap import LETHAL, CostScale, costs_from_values, decode_pgm, parse_costmap_yaml
-from test_pipeline_fakes import loop_city, unsure_on_short_way
-
-FILES = {"route.png", "panels.png", "route.geojson", "route.csv", "costmap.pgm",
-         "costmap.yaml", "summary.json"}
-
-
-def plan(capsys, *args):
-    rc = main(["plan", *map(str, args)])
-    out, err = capsys.readouterr()
-    return rc, out, err
 
 
 def test_writes_every_file(tmp_path, capsys, fake, city):

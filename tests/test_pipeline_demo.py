@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 
 import skyroute.pipeline as pipeline
+from fakes import FakeSegmenter
 from skyroute import planning
 from skyroute.classes import navigable
 from skyroute.cli import main
 from skyroute.experiments.common import pick_points
 from skyroute.experiments.demo import run_demo
 from skyroute.world import make_scene
-from test_pipeline_fakes import FakeSegmenter
 
 SEED = 200_004
 

@@ -1,9 +1,10 @@
 """Perception modes (amodal, inpaint, raw), their resolution from options, and the
-expected-cost risk measure, on the fake segmenter of test_pipeline_fakes."""
+expected-cost risk measure, on the fake segmenter of fakes.py."""
 
 import numpy as np
 import pytest
 
+from fakes import FakeSegmenter, loop_city, unsure_on_short_way
 from skyroute import planning
 from skyroute.classes import colorize, default_costs, id_of
 from skyroute.errors import SkyrouteError
@@ -16,7 +17,6 @@ from skyroute.pipeline import (
     resolve_perception,
     risk_cost,
 )
-from test_pipeline_fakes import FakeSegmenter, loop_city, unsure_on_short_way
 
 START, GOAL = (12, 30), (52, 52)
 

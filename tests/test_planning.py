@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from skimage.graph import MCP_Geometric, route_through_array
 
+from refs import bellman_ford, random_map, road_map, scipy_costs
 from skyroute.errors import SkyrouteError
 from skyroute.planning import (
     NoPathError,
@@ -19,7 +20,6 @@ from skyroute.planning import (
     route_length,
 )
 from skyroute.planning import search as S
-from test_planning_refs import bellman_ford, random_map, road_map, scipy_costs
 
 METHODS = [("dial", False), ("dial", True), ("heap", False), ("heap", True), ("auto", None)]
 

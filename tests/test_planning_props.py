@@ -10,8 +10,8 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
+from refs import bellman_ford, exhaustive_best
 from skyroute.planning import NoPathError, plan_path, plan_paths, route_cost
-from test_planning_refs import bellman_ford, exhaustive_best
 
 COST = st.one_of(
     st.just(np.inf),

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 import skyroute.pipeline as pipeline
+from fakes import FakeSegmenter, loop_city, unsure_on_short_way
 from skyroute.errors import SkyrouteError
 from skyroute.occlusion import api
 from skyroute.pipeline import Models, perceive, plan_route
-from test_pipeline_fakes import FakeSegmenter, loop_city, unsure_on_short_way
 
 
 @pytest.fixture

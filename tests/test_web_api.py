@@ -1,5 +1,5 @@
 """The viewer's HTTP API (`skyroute view`), through Starlette's test client, on a real
-perception of the small loop city of test_pipeline_fakes (contract-keeping fake segmenter,
+perception of the small loop city of fakes.py (contract-keeping fake segmenter,
 real mask, inpainting, cost maps and planner)."""
 
 import concurrent.futures
@@ -24,6 +24,7 @@ pytest.importorskip("uvicorn", reason="the viewer is the optional [web] extra")
 from starlette.testclient import TestClient  # noqa: E402
 
 import skyroute.pipeline as pipeline  # noqa: E402
+from fakes import FakeSegmenter, loop_city, unsure_on_short_way  # noqa: E402
 from skyroute import planning  # noqa: E402
 from skyroute.classes import costs_from_mapping  # noqa: E402
 from skyroute.cli import main  # noqa: E402
@@ -34,7 +35,6 @@ from skyroute.viz.route import route_pictures  # noqa: E402
 from skyroute.web.app import create_app, host_name  # noqa: E402
 from skyroute.web.server import host_warning, is_loopback  # noqa: E402
 from skyroute.web.viewer import UNCERTAIN_U, RouteQuery, Viewer  # noqa: E402
-from test_pipeline_fakes import FakeSegmenter, loop_city, unsure_on_short_way  # noqa: E402
 
 MPP = 0.5
 START, GOAL = (12, 30), (52, 52)  # short way right-then-down crosses the unsure patch

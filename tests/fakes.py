@@ -1,0 +1,119 @@
+"""The one module of test fakes and helpers the tests share (imported by them and by
+conftest.py's fixtures; test_pipeline_fakes.py checks that the fakes keep the contract).
+
+`FakeSegmenter` is a stand-in segmenter that keeps the perception contract
+(docs/interfaces.md), so the pipeline's composition can be tested exactly and fast. The real
+networks are tested in tests/test_pipeline_real.py.
+
+It reads class ids back from `colorize` pictures (nearest palette colour) and, inside an
+`unsure` region, lets each MC sample flip to "building" with probability 0.3, so mean
+probabilities, labels and uncertainty relate exactly as the contract says.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from skyroute.classes import NUM_CLASSES, colorize, id_of, palette
+from skyroute.perception.predict import Prediction  # the real result type
+
+
+class FakeSegmenter:
+    card = {"name": "fake-segmenter", "version": "test", "sha256": "0" * 64}
+
+    def __init__(self, unsure: np.ndarray | None = None):
+        self.unsure = unsure
+        self.calls: list[int] = []
+
+    def predict(self, image, samples=20, seed=None, keep_samples=False):
+        self.calls.append(samples)
+        img = np.asarray(image).astype(np.int64)
+        pal = palette().astype(np.int64)
+        d = ((img[:, :, None, :] - pal[None, None]) ** 2).sum(-1)
+        labels = d.argmin(-1)
+        h, w = labels.shape
+        rng = np.random.default_rng(seed)
+        ids = np.repeat(labels[None], samples, axis=0)
+        if self.unsure is not None and self.unsure.shape == (h, w):  # other images: sure
+            flip = (rng.random((samples, h, w)) < 0.3) & self.unsure[None]
+            ids[flip] = id_of("building")
+        sp = np.zeros((samples, NUM_CLASSES, h, w), np.float32)
+        np.put_along_axis(sp, ids[:, None], 1.0, axis=1)
+        mean = sp.mean(0)
+        ent = -(mean * np.log(np.clip(mean, 1e-12, 1))).sum(0)
+        return Prediction(
+            mean_probs=mean, labels=mean.argmax(0).astype(np.uint8),
+            uncertainty=sp.var(0).mean(0).astype(np.float32), entropy=ent.astype(np.float32),
+            mutual_information=ent.astype(np.float32),
+            sample_probs=sp if keep_samples else None)
+
+
+def loop_city(size: int = 64) -> tuple[np.ndarray, np.ndarray]:
+    """Labels of a small test city and its picture.
+
+    A road loop (top rows 10-14 with a lane marking on row 12, right cols 50-54, bottom
+    rows 50-54, left cols 10-14) on vegetation; a building block just below the top road;
+    an island of road (rows 30-33, cols 30-33) inside the loop. From (12, 30) to (52, 52)
+    the short way is right-then-down (62 px), the long way left-down-right (98 px).
+    """
+    lab = np.full((size, size), id_of("vegetation"), np.uint8)
+    road = id_of("road")
+    lab[10:15, :] = road
+    lab[12, :] = id_of("lane_marking")
+    lab[:, 50:55] = road
+    lab[50:55, :] = road
+    lab[:, 10:15] = road
+    lab[17:23, 20:29] = id_of("building")
+    lab[30:34, 30:34] = road
+    return lab, colorize(lab)
+
+
+def unsure_on_short_way(size: int = 64) -> np.ndarray:
+    u = np.zeros((size, size), bool)
+    u[10:15, 38:45] = True
+    return u
+
+
+class ColourSegmenter:
+    """A segmenter of rendered scenes: nearest class-mean colour, fitted on one training
+    scene; each MC sample adds seeded
+    noise to the logits, so U is the variance over samples as the contract says."""
+
+    card = {"name": "colour-test", "sha256": "0" * 64}
+
+    def __init__(self, scene):
+        img = scene.image.reshape(-1, 3).astype(np.float64)
+        lab = scene.labels.ravel()
+        self.means = np.stack([img[lab == k].mean(0) if (lab == k).any() else np.full(3, 1e3)
+                               for k in range(NUM_CLASSES)])
+
+    def predict(self, image, samples=20, seed=None, keep_samples=False):
+        x = np.asarray(image, dtype=np.float64)
+        logits = -((x[:, :, None, :] - self.means[None, None]) ** 2).sum(-1) / 300.0
+        rng = np.random.default_rng(seed)
+        sp = []
+        for _ in range(samples):
+            z = logits + rng.normal(0.0, 1.5, size=logits.shape)
+            z -= z.max(-1, keepdims=True)
+            p = np.exp(z)
+            sp.append((p / p.sum(-1, keepdims=True)).transpose(2, 0, 1))
+        sp = np.stack(sp).astype(np.float32)
+        mean = sp.mean(0)
+        ent = -(mean * np.log(np.clip(mean, 1e-12, 1))).sum(0).astype(np.float32)
+        return Prediction(mean, mean.argmax(0).astype(np.uint8),
+                           sp.var(0).mean(0).astype(np.float32), ent, ent,
+                           sp if keep_samples else None)
+
+
+#: The files of every `skyroute plan` run.
+FILES = {"route.png", "panels.png", "route.geojson", "route.csv", "costmap.pgm",
+         "costmap.yaml", "summary.json"}
+
+
+def plan(capsys, *args):
+    """`skyroute plan ARGS` in process: (exit code, stdout, stderr)."""
+    from skyroute.cli import main
+
+    rc = main(["plan", *map(str, args)])
+    out, err = capsys.readouterr()
+    return rc, out, err
