@@ -216,3 +216,20 @@ def test_automated_masks_are_filled_by_the_network_trained_for_them():
     assert "--holes hidden" in manual.card["command"]
     assert "--holes" not in auto.card["command"]  # both kinds of hole, the default
     assert auto.card["sha256"] != manual.card["sha256"]
+
+
+def test_resegment_is_the_last_stage_at_another_sample_count():
+    from skyroute.pipeline import resegment
+
+    _, img = loop_city()
+    m = _models()
+    mask = np.zeros(img.shape[:2], bool)
+    mask[30:40, 20:24] = True
+    few = perceive(img, masker=mask, inpainter="mean", samples=3, seed=4, models=m)
+    many = perceive(img, masker=mask, inpainter="mean", samples=9, seed=4, models=m)
+    again = resegment(few, m.segmenter, 9)
+    assert again.samples == 9 and np.array_equal(again.inpainted, few.inpainted)
+    np.testing.assert_array_equal(again.prediction.uncertainty, many.prediction.uncertainty)
+    assert resegment(few, m.segmenter, 3) is few
+    with pytest.raises(SkyrouteError, match="samples must be a positive integer"):
+        resegment(few, m.segmenter, 0)

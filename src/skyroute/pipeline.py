@@ -366,6 +366,22 @@ def _segment(st: _Stage, image: np.ndarray):
         image, samples=st.samples, seed=st.seed, keep_samples=st.keep_samples))
 
 
+def resegment(perception: PerceptionResult, segmenter: Segmenter, samples: int
+              ) -> PerceptionResult:
+    """The same perception with its last stage (the segmentation of `inpainted`) run again
+    at another number of MC samples, with the same seed: the mask and the fill are kept.
+    For "raw" and "inpaint" perceptions (the amodal network segments the photo itself)."""
+    _check_options("auto", DEFAULT_RISK, samples)
+    if perception.perception == "amodal":
+        raise SkyrouteError("resegment needs a raw or inpaint perception, not amodal")
+    if samples == perception.samples:
+        return perception
+    from dataclasses import replace
+
+    pred = segmenter.predict(perception.inpainted, samples=samples, seed=perception.seed)
+    return replace(perception, prediction=pred, samples=samples)
+
+
 def _ensure_models(models: Models | None, mode: str, inpainter: str, masker,
                    say: Progress, timings: dict[str, float]) -> Models:
     """Load what `mode` needs and is not loaded yet (all of it when `models` is None)."""

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -123,7 +123,7 @@ def evaluate_scene(scene: Any, models: ExperimentModels, config: Config,
                    *, keep_figure: bool = False) -> SceneResult:
     """All three experiments on one scene (see the module docstring)."""
     from skyroute.experiments.common import pick_points
-    from skyroute.pipeline import mask_pass, perceive
+    from skyroute.pipeline import mask_pass, perceive, resegment
 
     t0 = time.perf_counter()
     seed = int(scene.seed)
@@ -145,10 +145,7 @@ def evaluate_scene(scene: Any, models: ExperimentModels, config: Config,
     def for_planning(p):
         """The same perception segmented with the planning sample count (the inpainted
         image is the same: same mask, same seed)."""
-        if config.samples == p.samples:
-            return p
-        pred = seg.predict(p.inpainted, samples=config.samples, seed=seed)
-        return replace(p, prediction=pred, samples=config.samples)
+        return resegment(p, seg, config.samples)
 
     raw = run(None, "none")
     by_mask = {name: run(m, plan_label) for name, m in masks.items()}
