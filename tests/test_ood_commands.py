@@ -109,7 +109,7 @@ def test_evaluate_ood_counts_who_is_flagged(tmp_path):
 
 def test_evaluate_ood_bad_real_folder(tmp_path, capsys):
     assert main(["evaluate", "ood", "--real", str(tmp_path), "--tiles", "3"]) == 2
-    assert "no images in" in capsys.readouterr().err
+    assert "has no images/ folder" in capsys.readouterr().err
 
 
 def _examples():

@@ -10,6 +10,7 @@ import torch
 import torch.nn.functional as F
 from PIL import Image
 
+from fakes import TINY, make_folder
 from skyroute.classes import NUM_CLASSES, id_of
 from skyroute.cli import main
 from skyroute.errors import SkyrouteError
@@ -28,7 +29,6 @@ from skyroute.perception.train import (
     photometric_jitter,
     train_segmenter,
 )
-from test_perception_train import TINY, make_folder
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -281,3 +281,36 @@ def test_plan_resamples_with_resolution_and_keeps_input_pixels(tmp_path):
     assert not np.array_equal(seen.prediction.mean_probs, plain.prediction.mean_probs)
     with pytest.raises(SkyrouteError, match="resolution must be > 0"):
         perceive(image, perception="raw", samples=2, resolution=0.0)
+
+
+def test_amodal_network_from_an_older_table_takes_water_from_the_segmenter():
+    """An amodal network that never learnt water (a 7-class card) gets the segmenter's
+    water; one that knows every class is left alone."""
+    from fakes import FakeSegmenter
+    from skyroute.classes import colorize
+    from skyroute.pipeline import Models, perceive
+
+    lab = np.full((32, 32), id_of("road"), np.uint8)
+    lab[:, 20:] = WATER_ID
+    image = colorize(lab)
+
+    class OldAmodal(FakeSegmenter):
+        card = {"name": "old-amodal", "classes": ["road", "lane_marking", "sidewalk",
+                                                  "vegetation", "tree", "building", "vehicle"]}
+
+        def predict(self, image, **kw):
+            p = super().predict(image, **kw)
+            mp = p.mean_probs.copy()
+            mp[WATER_ID:] = 0.0
+            mp[id_of("road")] = 1.0 - mp[: WATER_ID].sum(0) + mp[id_of("road")]
+            from skyroute.perception.predict import _finish
+            return _finish(mp, p.uncertainty, p.entropy - p.mutual_information, None)
+
+    seen = perceive(image, perception="amodal", samples=2,
+                    models=Models(segmenter=FakeSegmenter(), amodal=OldAmodal()))
+    assert (seen.prediction.labels[:, 20:] == WATER_ID).all()
+    assert (seen.prediction.labels[:, :20] == id_of("road")).all()
+    np.testing.assert_allclose(seen.prediction.mean_probs.sum(0), 1.0, atol=1e-5)
+    plain = perceive(image, perception="amodal", samples=2,
+                     models=Models(segmenter=FakeSegmenter(), amodal=FakeSegmenter()))
+    assert np.array_equal(plain.prediction.labels, lab)  # knows water itself: untouched

@@ -7,7 +7,8 @@ import pytest
 import torch
 from PIL import Image
 
-from skyroute.classes import NUM_CLASSES, classes_json
+from fakes import TINY, make_folder
+from skyroute.classes import NUM_CLASSES
 from skyroute.cli import main
 from skyroute.errors import SkyrouteError
 from skyroute.perception import load_segmenter
@@ -17,29 +18,6 @@ from skyroute.perception.network import NetConfig
 from skyroute.perception.train import TrainConfig, augment_crop, train_segmenter
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
-
-TINY = NetConfig(widths=(4, 4, 8, 8, 8), branch_width=4, dropout=0.2)
-
-
-
-
-def make_folder(root, n=6, size=(40, 48), seed=0, gray=False):
-    """A dataset in the documented layout: bright squares (class 5) on a road (class 0)."""
-    rng = np.random.default_rng(seed)
-    (root / "images").mkdir(parents=True)
-    (root / "labels").mkdir()
-    (root / "classes.json").write_text(classes_json())
-    for i in range(n):
-        lab = np.zeros(size, np.uint8)
-        r, c = rng.integers(0, size[0] - 16), rng.integers(0, size[1] - 16)
-        lab[r : r + 16, c : c + 16] = 5
-        img = np.where(lab[..., None] == 5, 200, 60).astype(np.uint8)
-        img = np.clip(img + rng.integers(-10, 10, (*size, 1)), 0, 255).astype(np.uint8)
-        img = np.repeat(img, 3, axis=2)
-        Image.fromarray(img[:, :, 0] if gray else img).save(root / "images" / f"s{i:03d}.png")
-        Image.fromarray(lab).save(root / "labels" / f"s{i:03d}.png")
-    return root
-
 
 # -- dataset folders ----------------------------------------------------------------------------
 def test_folder_reads_images_and_labels(tmp_path):

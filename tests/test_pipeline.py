@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 
+from fakes import FakeSegmenter, loop_city, unsure_on_short_way
 from skyroute import planning
 from skyroute.classes import default_costs, id_of, navigable
 from skyroute.errors import SkyrouteError
@@ -12,7 +13,6 @@ from skyroute.pipeline import (
     plan_routes,
     route_on,
 )
-from test_pipeline_fakes import FakeSegmenter, loop_city, unsure_on_short_way
 
 START, GOAL = (12, 30), (52, 52)
 
@@ -34,11 +34,11 @@ def test_baseline_plans_on_the_raw_image():
     assert not r.mask.any() and np.array_equal(r.inpainted, img)
     cells = r.path.cells
     assert tuple(cells[0]) == START and tuple(cells[-1]) == GOAL and _on_road(cells, lab)
-    expect = planning.cost_map(r.prediction.labels, r.prediction.uncertainty, lam=0.0)
+    # Eq. 1 at λ = 0, by hand: 1 on navigable labels, 10 on the rest
+    expect = np.where(navigable()[r.prediction.labels], 1.0, 10.0)
     assert np.array_equal(r.cost, expect)
-    assert r.path.cost == pytest.approx(planning.route_cost(cells, r.cost))
+    assert r.path.cost == pytest.approx(planning.route_cost(cells, expect))
     assert {"load_models", "segment", "cost", "plan"} <= set(r.timings)
-    assert all(v >= 0 for v in r.timings.values())
     assert r.perception.models["segmenter"]["name"] == "fake-segmenter"
 
 
@@ -94,7 +94,7 @@ def test_manual_mask():
     mask[30:40, 20:24] = True
     p = perceive(img, masker=mask, inpainter="mean", samples=3, models=_models())
     assert np.array_equal(p.mask, mask) and p.masker == "manual"
-    with pytest.raises(SkyrouteError):
+    with pytest.raises(SkyrouteError, match='mask is 64x10 pixels but the image is 64x64'):
         perceive(img, masker=mask[:10], inpainter="mean", samples=3, models=_models())
 
 
@@ -131,7 +131,7 @@ def test_plan_routes_segments_once_and_searches_once_per_source(monkeypatch):
             r = res[i * len(pairs) + j]
             assert r.lam == lam and r.start == s and r.goal == g
             assert r.path.cost == pytest.approx(one.path.cost)
-    # a Perception can be reused directly
+    # a PerceptionResult can be reused directly
     again = plan_routes(res[0].perception, pairs[:1], [0.0])
     assert again[0].path.cost == pytest.approx(res[0].path.cost)
 
@@ -216,3 +216,20 @@ def test_automated_masks_are_filled_by_the_network_trained_for_them():
     assert "--holes hidden" in manual.card["command"]
     assert "--holes" not in auto.card["command"]  # both kinds of hole, the default
     assert auto.card["sha256"] != manual.card["sha256"]
+
+
+def test_resegment_is_the_last_stage_at_another_sample_count():
+    from skyroute.pipeline import resegment
+
+    _, img = loop_city()
+    m = _models()
+    mask = np.zeros(img.shape[:2], bool)
+    mask[30:40, 20:24] = True
+    few = perceive(img, masker=mask, inpainter="mean", samples=3, seed=4, models=m)
+    many = perceive(img, masker=mask, inpainter="mean", samples=9, seed=4, models=m)
+    again = resegment(few, m.segmenter, 9)
+    assert again.samples == 9 and np.array_equal(again.inpainted, few.inpainted)
+    np.testing.assert_array_equal(again.prediction.uncertainty, many.prediction.uncertainty)
+    assert resegment(few, m.segmenter, 3) is few
+    with pytest.raises(SkyrouteError, match="samples must be a positive integer"):
+        resegment(few, m.segmenter, 0)

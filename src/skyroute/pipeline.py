@@ -28,6 +28,8 @@ import numpy as np
 
 from skyroute.classes import NAMES, navigable
 from skyroute.errors import SkyrouteError
+from skyroute.planning.costmap import check_lambda
+from skyroute.protocols import Inpainter, Segmenter
 
 #: Default risk weight λ. U (variance of probabilities averaged over the classes) is small,
 #: so λ must be in the hundreds to thousands to weigh against the class costs 1 and 10.
@@ -38,7 +40,6 @@ DEFAULT_LAMBDA = 1000.0
 #: MC samples of the first segmentation, whose labels only feed the auto mask, and of the
 #: visible-label segmentation beside the amodal one (the hidden-ground estimate).
 MASK_SAMPLES = 2
-RISKS = ("mean-var", "expected", "cvar")
 MASKERS = ("auto", "auto-trees", "auto-vehicles", "auto-trees-vehicles")
 #: Default perception and risk measure, chosen on validation scenes 100020-100039
 #: (docs/pipeline.md, "Choosing the defaults"): amodal routed best of the three modes under
@@ -56,9 +57,9 @@ class Models:
     """The loaded networks, so that repeated calls do not reload weights. Load lazily with
     `load_models`; pass the same object to many `perceive`/`plan_route` calls."""
 
-    segmenter: Any = None
-    inpainter: Any = None
-    amodal: Any = None
+    segmenter: Segmenter | None = None
+    inpainter: Inpainter | None = None
+    amodal: Segmenter | None = None
 
     def cards(self) -> dict[str, dict]:
         """Short model cards (name, version, checksum, …) for summary files."""
@@ -112,7 +113,7 @@ def _load_missing(models: Models, *, segmenter_name: str = "default",
 
 
 @dataclass(frozen=True)
-class Perception:
+class PerceptionResult:
     """What the networks saw: everything the planner needs, for any start, goal and λ.
 
     `prediction` is the `Prediction` of the ground that routes are planned on. `perception`
@@ -144,6 +145,11 @@ class Perception:
     ood: Any = None
 
 
+#: The old name of `PerceptionResult` (it read like the `skyroute.perception` package), kept
+#: for code written against it.
+Perception = PerceptionResult
+
+
 @dataclass(frozen=True)
 class RouteResult:
     """One planned route and everything that led to it.
@@ -162,7 +168,7 @@ class RouteResult:
     risk: str
     cost: np.ndarray
     class_costs: np.ndarray
-    perception: Perception
+    perception: PerceptionResult
     timings: dict[str, float]
     notes: tuple[str, ...] = ()
 
@@ -180,25 +186,11 @@ class RouteResult:
 
     @property
     def ood(self) -> Any:
-        """The perception's out-of-domain check (`Perception.ood`)."""
+        """The perception's out-of-domain check (`PerceptionResult.ood`)."""
         return self.perception.ood
 
 
 # --------------------------------------------------------------------------- checks
-
-
-def check_lambda(lam: float) -> float:
-    """λ as a float; negative, NaN, infinite or absurdly large λ is a user error (Eq. 1
-    needs λ ≥ 0; past `limits.MAX_LAMBDA` route costs lose every other difference)."""
-    from skyroute.limits import MAX_LAMBDA
-
-    try:
-        value = float(lam)
-    except (TypeError, ValueError):
-        raise SkyrouteError(f"lambda must be a number, got {lam!r}") from None
-    if not math.isfinite(value) or not 0 <= value <= MAX_LAMBDA:
-        raise SkyrouteError(f"lambda must be a finite number in 0..{MAX_LAMBDA:g}, got {lam!r}")
-    return value
 
 
 def check_cell(cell: Sequence[int], shape: tuple[int, int], what: str) -> tuple[int, int]:
@@ -263,8 +255,7 @@ def resolve_perception(perception: str | None, inpainter: str | None) -> tuple[s
 def _check_options(masker, risk: str, samples: int) -> None:
     if isinstance(masker, str) and masker not in MASKERS:
         raise SkyrouteError(f"unknown masker {masker!r}; known: {', '.join(MASKERS)}")
-    if risk not in RISKS:
-        raise SkyrouteError(f"unknown risk measure {risk!r}; known: {', '.join(RISKS)}")
+    check_risk(risk)
     if isinstance(samples, bool) or not isinstance(samples, int | np.integer) or samples < 1:
         raise SkyrouteError(f"samples must be a positive integer, got {samples!r}")
 
@@ -323,6 +314,15 @@ def register_perception(name: str, needs: Sequence[str]):
     return add
 
 
+def mask_pass(segmenter: Any, image: np.ndarray, *, samples: int, seed: int,
+              resolution: float | None = None) -> Any:
+    """The pipeline's first pass: the segmenter on the photo with at most `MASK_SAMPLES`
+    MC samples. The automated masks are built from it (inpaint), and it gives the visible
+    labels beside the amodal ones (amodal)."""
+    scale = {} if resolution is None else {"resolution": resolution}
+    return segmenter.predict(image, samples=min(samples, MASK_SAMPLES), seed=seed, **scale)
+
+
 @register_perception("amodal", ("amodal", "segmenter"))
 def _perceive_amodal(st: _Stage) -> tuple:
     """The ground under everything from one network; the visible labels (a few samples of
@@ -331,10 +331,29 @@ def _perceive_amodal(st: _Stage) -> tuple:
     pred = st.timed("segment", lambda: st.models.amodal.predict(
         st.image, samples=st.samples, seed=st.seed, keep_samples=st.keep_samples,
         **st.scale))
-    visible = st.timed("segment_visible", lambda: st.models.segmenter.predict(
-        st.image, samples=min(st.samples, MASK_SAMPLES), seed=st.seed, **st.scale))
+    visible = st.timed("segment_visible", lambda: mask_pass(
+        st.models.segmenter, st.image, samples=st.samples, seed=st.seed,
+        resolution=st.resolution))
     st.photo_ood = visible.ood
+    known = _trained_classes(st.models.amodal)
+    if known < _trained_classes(st.models.segmenter):
+        # an amodal network from an older class table: water and bare ground are flat
+        # ground the camera sees, so the segmenter's word on them stands
+        from skyroute.perception.predict import fill_classes
+
+        pred = fill_classes(pred, visible, known)
     return pred.labels != visible.labels, st.image, pred, visible, "none"
+
+
+def _trained_classes(model: Any) -> int:
+    """Classes a model learnt (the first ones of the table); a model without a card
+    (a user's own) is taken to know them all."""
+    from skyroute.classes import NUM_CLASSES
+
+    card = getattr(model, "card", None)
+    if not isinstance(card, dict) or not card.get("classes"):
+        return NUM_CLASSES
+    return len(card["classes"])
 
 
 @register_perception("inpaint", ("segmenter", "inpainter"))
@@ -345,8 +364,8 @@ def _perceive_inpaint(st: _Stage) -> tuple:
     seg = st.models.segmenter
     if isinstance(st.masker, str):
         st.say("segmenting for the mask")
-        pre = st.timed("segment_for_mask", lambda: seg.predict(
-            st.image, samples=min(st.samples, MASK_SAMPLES), seed=st.seed, **st.scale))
+        pre = st.timed("segment_for_mask", lambda: mask_pass(
+            seg, st.image, samples=st.samples, seed=st.seed, resolution=st.resolution))
         st.photo_ood = pre.ood
         mask = st.timed("mask", lambda: auto_mask(
             pre.mean_probs, kernel=st.kernel, camera=st.camera,
@@ -375,6 +394,22 @@ def _segment(st: _Stage, image: np.ndarray):
     st.say(f"segmenting ({st.samples} MC samples)")
     return st.timed("segment", lambda: st.models.segmenter.predict(
         image, samples=st.samples, seed=st.seed, keep_samples=st.keep_samples, **st.scale))
+
+
+def resegment(perception: PerceptionResult, segmenter: Segmenter, samples: int
+              ) -> PerceptionResult:
+    """The same perception with its last stage (the segmentation of `inpainted`) run again
+    at another number of MC samples, with the same seed: the mask and the fill are kept.
+    For "raw" and "inpaint" perceptions (the amodal network segments the photo itself)."""
+    _check_options("auto", DEFAULT_RISK, samples)
+    if perception.perception == "amodal":
+        raise SkyrouteError("resegment needs a raw or inpaint perception, not amodal")
+    if samples == perception.samples:
+        return perception
+    from dataclasses import replace
+
+    pred = segmenter.predict(perception.inpainted, samples=samples, seed=perception.seed)
+    return replace(perception, prediction=pred, samples=samples)
 
 
 def _ensure_models(models: Models | None, mode: str, inpainter: str, masker,
@@ -410,7 +445,7 @@ def perceive(
     models: Models | None = None,
     progress: Progress | None = None,
     resolution: float | None = None,
-) -> Perception:
+) -> PerceptionResult:
     """Run the networks of one perception mode: the network half of the pipeline.
 
     Parameters
@@ -436,14 +471,32 @@ def perceive(
 
     Returns
     -------
-    Perception
+    PerceptionResult
         The prediction of the ground and what led to it.
+
+    Examples
+    --------
+    >>> from skyroute.world import make_scene
+    >>> seen = perceive(make_scene(200003, 64).image, perception="raw", samples=2)
+    >>> seen.perception, seen.prediction.labels.shape, bool(seen.mask.any())
+    ('raw', (64, 64), False)
     """
     from skyroute.io.images import check_image_array
 
     image = check_image_array(image)
     mode, inpainter = resolve_perception(perception, inpainter)
-    _check_options(masker, "mean-var", samples)
+    _check_options(masker, DEFAULT_RISK, samples)
+    return _perceive(image, mode=mode, masker=masker, inpainter=inpainter, samples=samples,
+                     seed=seed, camera=camera, kernel=kernel, keep_samples=keep_samples,
+                     models=models, progress=progress, resolution=resolution)
+
+
+def _perceive(image: np.ndarray, *, mode: str, masker, inpainter: str, samples: int,
+              seed: int, camera, kernel, keep_samples: bool, models: Models | None,
+              progress: Progress | None, resolution: float | None = None
+              ) -> PerceptionResult:
+    """`perceive` with its arguments already checked (`perceive` and `plan_route` check
+    them once, at the public boundary)."""
     say = progress or (lambda _msg: None)
     timings: dict[str, float] = {}
     models = _ensure_models(models, mode, inpainter, masker, say, timings)
@@ -457,11 +510,11 @@ def perceive(
                    camera=camera, kernel=kernel, say=say, timings=timings,
                    resolution=None if resolution is None else float(resolution))
     mask, inpainted, prediction, visible, masker_name = _PERCEPTIONS[mode][0](stage)
-    return Perception(image=image, mask=mask, inpainted=inpainted, prediction=prediction,
-                      masker=masker_name, inpainter=inpainter, samples=int(samples),
-                      seed=int(seed), timings=timings, models=models.cards(),
-                      perception=mode, visible=visible,
-                      ood=_domain_check(stage, mode, mask, prediction))
+    return PerceptionResult(
+        image=image, mask=mask, inpainted=inpainted, prediction=prediction, masker=masker_name,
+        inpainter=inpainter, samples=int(samples), seed=int(seed), timings=timings,
+        models=models.cards(), perception=mode, visible=visible,
+        ood=_domain_check(stage, mode, mask, prediction))
 
 
 def _domain_check(st: _Stage, mode: str, mask: np.ndarray, prediction: Any):
@@ -481,28 +534,73 @@ def _domain_check(st: _Stage, mode: str, mask: np.ndarray, prediction: Any):
     return ood.check_domain(score, prediction.labels, None)  # raw, or a hand-drawn mask
 
 
-def risk_cost(perception: Perception, lam: float, risk: str = DEFAULT_RISK,
-              class_costs: np.ndarray | None = None, alpha: float | None = None) -> np.ndarray:
-    """The planner's cost map: Eq. 1 `C(label) + λ·U` ("mean-var"), the expected class cost
-    `Σ p_k C_k + λ·U` ("expected"), or CVaR of the class cost over the MC samples
-    (`risk="cvar"`, at level `alpha`; λ is then not used)."""
+# --------------------------------------------------------------------------- risk measures
+
+#: risk name -> function(prediction, lam, class_costs, alpha) -> cost map
+_RISKS: dict[str, Callable[..., np.ndarray]] = {}
+RISKS: tuple[str, ...] = ()
+
+
+def register_risk(name: str):
+    """Add a risk measure: a function ``fn(prediction, lam, class_costs, alpha)`` returning
+    the planner's cost map (``inf`` where a cell may not be entered); λ comes checked."""
+    def add(fn):
+        global RISKS
+        _RISKS[name] = fn
+        RISKS = tuple(_RISKS)
+        return fn
+    return add
+
+
+@register_risk("mean-var")
+def _risk_mean_var(pred, lam, class_costs, alpha):
+    """The paper's Eq. 1, `C(label) + λ·U`."""
     from skyroute import planning
 
-    lam = check_lambda(lam)
-    pred = perception.prediction
-    if risk == "mean-var":
-        return planning.cost_map(pred.labels, pred.uncertainty, lam=lam, class_costs=class_costs)
-    if risk == "expected":
-        return planning.expected_cost(pred.mean_probs, pred.uncertainty, lam=lam,
-                                      class_costs=class_costs)
-    if risk == "cvar":
-        # CVaR of the class cost when a sample and then a class are drawn: its class weights
-        # are the mean over the samples of P(k|x) (`planning.class_weights`), so the mean
-        # probabilities give the same map as the n samples, without keeping them
-        kwargs = {} if alpha is None else {"alpha": alpha}
-        return planning.cvar_cost(np.asarray(pred.mean_probs)[None], class_costs=class_costs,
-                                  **kwargs)
-    raise SkyrouteError(f"unknown risk measure {risk!r}; known: {', '.join(RISKS)}")
+    return planning.cost_map(pred.labels, pred.uncertainty, lam=lam, class_costs=class_costs)
+
+
+@register_risk("expected")
+def _risk_expected(pred, lam, class_costs, alpha):
+    """The expected class cost `Σ p_k C_k + λ·U`."""
+    from skyroute import planning
+
+    return planning.expected_cost(pred.mean_probs, pred.uncertainty, lam=lam,
+                                  class_costs=class_costs)
+
+
+@register_risk("cvar")
+def _risk_cvar(pred, lam, class_costs, alpha):
+    """CVaR of the class cost when a sample and then a class are drawn, at level `alpha`
+    (λ is not used): its class weights are the mean over the samples of P(k|x)
+    (`planning.class_weights`), so the mean probabilities give the same map as the n
+    samples, without keeping them."""
+    from skyroute import planning
+
+    kwargs = {} if alpha is None else {"alpha": alpha}
+    return planning.cvar_cost(np.asarray(pred.mean_probs)[None], class_costs=class_costs,
+                              **kwargs)
+
+
+def check_risk(risk: str) -> str:
+    """`risk` when it names a registered risk measure, else one clear error."""
+    if risk not in _RISKS:
+        raise SkyrouteError(f"unknown risk measure {risk!r}; known: {', '.join(RISKS)}")
+    return risk
+
+
+def risk_cost(perception: PerceptionResult, lam: float, risk: str = DEFAULT_RISK,
+              class_costs: np.ndarray | None = None, alpha: float | None = None) -> np.ndarray:
+    """The planner's cost map under a registered risk measure (`RISKS`): Eq. 1
+    `C(label) + λ·U` ("mean-var"), the expected class cost `Σ p_k C_k + λ·U` ("expected"),
+    or CVaR of the class cost over the MC samples (`risk="cvar"`, at level `alpha`; λ is
+    then not used)."""
+    return _risk_cost(perception, check_lambda(lam), check_risk(risk), class_costs, alpha)
+
+
+def _risk_cost(perception, lam: float, risk: str, class_costs, alpha) -> np.ndarray:
+    """`risk_cost` with its arguments already checked."""
+    return _RISKS[risk](perception.prediction, lam, class_costs, alpha)
 
 
 def snap_cell(cost: np.ndarray, labels: np.ndarray, cell: tuple[int, int], what: str
@@ -553,7 +651,7 @@ def _endpoints(cost, labels, start, goal, snap: bool):
 
 
 def route_on(
-    perception: Perception,
+    perception: PerceptionResult,
     start: Sequence[int],
     goal: Sequence[int],
     *,
@@ -565,22 +663,39 @@ def route_on(
     corner_cutting: bool = True,
     cost: np.ndarray | None = None,
 ) -> RouteResult:
-    """Plan one route on a `Perception` (the planning half of the pipeline).
+    """Plan one route on a `PerceptionResult` (the planning half of the pipeline).
 
     A start or goal on a lethal (`inf`) cell is an error unless `snap`, which moves it to
     the nearest enterable, predicted-navigable cell and says so in `notes`. An unreachable
     goal raises `skyroute.planning.NoPathError`. `cost` may pass a precomputed cost map.
+
+    Examples
+    --------
+    The networks run once (`perceive`); every route after that is only a search:
+
+    >>> from skyroute.world import make_scene
+    >>> seen = perceive(make_scene(200003, 64).image, samples=2)
+    >>> cautious = route_on(seen, (51, 40), (4, 15), lam=1e5)
+    >>> bold = route_on(seen, (51, 40), (4, 15), lam=0)
+    >>> bold.path.cost <= cautious.path.cost
+    True
     """
+    shape = perception.image.shape[:2]
+    return _route_on(perception, check_cell(start, shape, "start"),
+                     check_cell(goal, shape, "goal"), lam=check_lambda(lam),
+                     risk=check_risk(risk), costs=_class_costs(class_costs), alpha=alpha,
+                     snap=snap, corner_cutting=corner_cutting, cost=cost)
+
+
+def _route_on(perception: PerceptionResult, s0: tuple[int, int], g0: tuple[int, int], *,
+              lam: float, risk: str, costs: np.ndarray, alpha: float | None, snap: bool,
+              corner_cutting: bool = True, cost: np.ndarray | None = None) -> RouteResult:
+    """`route_on` with its arguments already checked."""
     from skyroute import planning
 
-    lam = check_lambda(lam)
-    shape = perception.image.shape[:2]
-    s0 = check_cell(start, shape, "start")
-    g0 = check_cell(goal, shape, "goal")
-    costs = _class_costs(class_costs)
     t = time.perf_counter()
     if cost is None:
-        cost = risk_cost(perception, lam, risk, costs, alpha)
+        cost = _risk_cost(perception, lam, risk, costs, alpha)
     t_cost = time.perf_counter() - t
     s, g, notes = _endpoints(cost, perception.prediction.labels, s0, g0, snap)
     t = time.perf_counter()
@@ -628,27 +743,45 @@ def plan_route(
 
     Arguments are checked before any network runs, so a mistake costs no time.
     See `perceive` for the perception options and `route_on` for the planning ones.
+
+    Returns
+    -------
+    RouteResult
+        ``path`` (cells, cost, length), the cost map, the perception, notes and timings.
+
+    Examples
+    --------
+    A small synthetic city (a few seconds: the shipped networks run on it):
+
+    >>> from skyroute.world import make_scene
+    >>> city = make_scene(200003, 64)
+    >>> r = plan_route(city.image, (51, 40), (4, 15), samples=2)
+    >>> r.path.cells[0].tolist(), r.path.cells[-1].tolist(), r.perception.perception
+    ([51, 40], [4, 15], 'amodal')
+    >>> plan_route(city.image, (51, 40), (4, 15), lam=-1)
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: lambda must be a finite number in 0..1e+09, got -1
     """
     from skyroute.io.images import check_image_array
 
     image = check_image_array(image)
     lam = check_lambda(lam)
-    resolve_perception(perception, inpainter)
+    mode, fill = resolve_perception(perception, inpainter)
     _check_options(masker, risk, samples)
-    check_cell(start, image.shape[:2], "start")
-    check_cell(goal, image.shape[:2], "goal")
+    s0 = check_cell(start, image.shape[:2], "start")
+    g0 = check_cell(goal, image.shape[:2], "goal")
     costs = _class_costs(class_costs)
-    seen = perceive(image, perception=perception, masker=masker, inpainter=inpainter,
-                    samples=samples, seed=seed, camera=camera, kernel=kernel,
-                    models=models, progress=progress, resolution=resolution)
+    seen = _perceive(image, mode=mode, masker=masker, inpainter=fill, samples=samples,
+                     seed=seed, camera=camera, kernel=kernel, keep_samples=False,
+                     models=models, progress=progress, resolution=resolution)
     if progress:
         progress("planning")
-    return route_on(seen, start, goal, lam=lam, risk=risk, class_costs=costs,
-                    alpha=alpha, snap=snap)
+    return _route_on(seen, s0, g0, lam=lam, risk=risk, costs=costs, alpha=alpha, snap=snap)
 
 
 def plan_routes(
-    image: np.ndarray | Perception,
+    image: np.ndarray | PerceptionResult,
     pairs: Sequence[tuple[Sequence[int], Sequence[int]]],
     lams: Sequence[float] = (DEFAULT_LAMBDA,),
     *,
@@ -663,19 +796,28 @@ def plan_routes(
 
     The image is segmented (and inpainted) once; for each λ the cost map is built once and
     each distinct start needs one multi-goal search (`planning.plan_paths`) for all its
-    goals. `image` may be an image (perceived with `perceive_options`) or a `Perception`.
+    goals. `image` may be an image (perceived with `perceive_options`) or a
+    `PerceptionResult`.
     Returns the results λ-major: `results[i * len(pairs) + j]` is λ `lams[i]`, pair `j`.
+
+    Examples
+    --------
+    >>> from skyroute.world import make_scene
+    >>> seen = perceive(make_scene(200003, 64).image, samples=2)
+    >>> rs = plan_routes(seen, [((51, 40), (4, 15)), ((4, 15), (51, 40))], lams=(0, 1000))
+    >>> [(r.lam, r.start) for r in rs]
+    [(0.0, (51, 40)), (0.0, (4, 15)), (1000.0, (51, 40)), (1000.0, (4, 15))]
     """
     from skyroute import planning
 
     lams = [check_lambda(v) for v in lams]
     if not lams:
         raise SkyrouteError("plan_routes needs at least one lambda")
-    if risk not in RISKS:
-        raise SkyrouteError(f"unknown risk measure {risk!r}; known: {', '.join(RISKS)}")
-    shape = (image.image if isinstance(image, Perception) else np.asarray(image)).shape[:2]
+    check_risk(risk)
+    shape = (image.image if isinstance(image, PerceptionResult)
+             else np.asarray(image)).shape[:2]
     asked = [(check_cell(s, shape, "start"), check_cell(g, shape, "goal")) for s, g in pairs]
-    if isinstance(image, Perception):
+    if isinstance(image, PerceptionResult):
         perception = image
     else:
         perception = perceive(image, progress=progress, **perceive_options)
@@ -684,7 +826,7 @@ def plan_routes(
     results: list[RouteResult] = []
     for lam in lams:
         t = time.perf_counter()
-        cost = risk_cost(perception, lam, risk, costs, alpha)
+        cost = _risk_cost(perception, lam, risk, costs, alpha)
         t_cost = time.perf_counter() - t
         ends = [_endpoints(cost, labels, s, g, snap) for s, g in asked]
         by_source: dict[tuple[int, int], list[int]] = {}

@@ -126,9 +126,10 @@ def _evaluate(args: argparse.Namespace) -> int:
     samples = parse_number(args.samples, "--samples", integer=True, minimum=1)
     threads = parse_number(args.threads, "--threads", integer=True, minimum=1)
     if args.real is not None:
-        from skyroute.perception.ood_evaluate import dubai_pairs
+        from skyroute.perception.colourmasks import open_colour_dataset
 
-        dubai_pairs(args.real, tiles)  # a bad folder fails before any network runs
+        # a bad folder fails before any network runs
+        open_colour_dataset(args.real, "dubai", [f"tile{t}" for t in tiles])
     from skyroute.pipeline import resolve_perception
 
     mode, inpainter = resolve_perception(args.perception, None)

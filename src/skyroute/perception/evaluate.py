@@ -20,6 +20,7 @@ from skyroute.perception.metrics import (
     confusion,
     iou_from_confusion,
     mean_iou,
+    mean_iou_of_truth_classes,
 )
 from skyroute.perception.predict import Segmenter
 
@@ -103,6 +104,9 @@ def evaluate_segmenter(
         "samples": samples,
         "seed": seed,
         "miou": round(mean_iou(cm), 4),
+        # the goal's measure: the classes this split holds (see mean_iou_of_truth_classes)
+        "miou_truth_classes": round(mean_iou_of_truth_classes(cm), 4),
+        "absent_class_share": round(float(cm[:, cm.sum(1) == 0].sum() / max(cm.sum(), 1)), 6),
         "iou": {name: (None if np.isnan(v) else round(float(v), 4))
                 for name, v in zip(NAMES, iou, strict=True)},
         "pixel_accuracy": round(float(np.trace(cm) / max(cm.sum(), 1)), 4),
@@ -143,8 +147,10 @@ def format_report(r: dict) -> str:
     road = r["iou"].get("road") or 0.0
     lines += [
         "",
-        f"mIoU                     {r['miou']:.4f}   goal >= {GOALS['miou']}: "
-        f"{mark(r['miou'] >= GOALS['miou'])}",
+        f"mIoU (classes in truth)  {r['miou_truth_classes']:.4f}   goal >= {GOALS['miou']}: "
+        f"{mark(r['miou_truth_classes'] >= GOALS['miou'])}",
+        f"mIoU (truth or predicted) {r['miou']:.4f}; pixels predicted as a class the "
+        f"truth never holds: {100 * r['absent_class_share']:.3f} %",
         f"road IoU                 {road:.4f}   goal >= {GOALS['road_iou']}: "
         f"{mark(road >= GOALS['road_iou'])}",
         f"pixel accuracy           {r['pixel_accuracy']:.4f}",

@@ -31,6 +31,24 @@ def mean_iou(cm: np.ndarray) -> float:
     return float(np.nanmean(iou)) if np.any(~np.isnan(iou)) else float("nan")
 
 
+def mean_iou_of_truth_classes(cm: np.ndarray) -> float:
+    """Mean IoU over the classes the truth holds (rows with pixels).
+
+    The measure for a split that cannot hold some classes (the classic synthetic city has
+    no water or bare ground): a false prediction of such a class still lowers the IoU of
+    the class it replaced, but it does not add a class whose IoU is 0 by construction.
+
+    Examples
+    --------
+    >>> cm = np.array([[8, 0, 2], [0, 10, 0], [0, 0, 0]])  # class 2 never true
+    >>> round(mean_iou_of_truth_classes(cm), 3), round(mean_iou(cm), 3)
+    (0.9, 0.6)
+    """
+    iou = iou_from_confusion(cm)
+    present = np.asarray(cm).sum(axis=1) > 0
+    return float(np.mean(iou[present])) if present.any() else float("nan")
+
+
 class CalibrationBins:
     """Top-label expected calibration error, equal-width confidence bins (Guo et al. 2017)."""
 

@@ -31,12 +31,6 @@ CHARTS = ("line", "bars", "scatter", "pie", "histogram", "heatmap", "text", "tab
           "contour", "boxplot", "area", "polar")
 GROUP_SEEN = "not aerial: scikit-image samples (seen in design)"
 GROUP_UNSEEN = "not aerial: unseen (more scikit-image, charts)"
-#: Colours of the Dubai masks (shared/realdata/dubai/README.md): road, and what to ignore.
-DUBAI_ROAD = (110, 193, 228)
-DUBAI_IGNORE = ((155, 155, 155), (0, 0, 0))
-DUBAI_WATER = (226, 169, 41)
-
-
 def as_uint8_rgb(a: np.ndarray) -> np.ndarray:
     """Any grey/RGB/RGBA, bool/float/int image as `uint8 (H,W,3)`."""
     a = np.asarray(a)
@@ -132,32 +126,15 @@ def non_aerial() -> Iterable[tuple[str, str, np.ndarray]]:
         yield GROUP_UNSEEN, f"chart {kind}", chart(kind, seed=i)
 
 
-def dubai_pairs(root: str | Path, tiles: Iterable[int]) -> list[tuple[str, Path, Path]]:
-    """`(name, image, mask)` of the given tiles of a Dubai-layout folder."""
-    root = Path(root)
-    out = []
-    for t in tiles:
-        folder = root / f"tile{t}"
-        images = sorted((folder / "images").glob("*.jpg"))
-        if not images:
-            raise SkyrouteError(f"no images in {folder / 'images'}")
-        for im in images:
-            mask = folder / "masks" / f"{im.stem}.png"
-            if not mask.is_file():
-                raise SkyrouteError(f"mask missing for {im}: {mask}")
-            out.append((f"tile{t}/{im.name}", im, mask))
-    return out
+def real_truth(sets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`(navigable, valid, water)` bool maps of class-set labels (`perception.colourmasks`):
+    a pixel is navigable where every class its label allows is."""
+    from skyroute.classes import id_of, navigable
 
-
-def dubai_truth(mask_rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """`(road, valid, water)` bool maps of a Dubai mask (RGB)."""
-    m = np.asarray(mask_rgb)[:, :, :3]
-
-    def colour(c):
-        return (m == np.asarray(c, np.uint8)).all(axis=2)
-
-    valid = ~(colour(DUBAI_IGNORE[0]) | colour(DUBAI_IGNORE[1]))
-    return colour(DUBAI_ROAD), valid, colour(DUBAI_WATER)
+    nav_bits = sum(1 << int(k) for k in np.flatnonzero(navigable()))
+    s = sets.astype(np.int64)
+    valid = s != 0
+    return valid & ((s & ~nav_bits) == 0), valid, s == (1 << id_of("water"))
 
 
 def evaluate_ood(*, models, perception: str | None = None, samples: int = 8,
@@ -172,7 +149,6 @@ def evaluate_ood(*, models, perception: str | None = None, samples: int = 8,
     Returns ``{"rows", "groups", "real", "threshold", "samples", "perception"}``.
     """
     from skyroute.classes import navigable
-    from skyroute.io.images import read_image
     from skyroute.perception.metrics import auroc
     from skyroute.pipeline import perceive
     from skyroute.world import make_scene
@@ -195,14 +171,16 @@ def evaluate_ood(*, models, perception: str | None = None, samples: int = 8,
     if real is not None:
         tiles = list(real_tiles)
         group = "real aerial (Dubai tiles " + ",".join(map(str, tiles)) + ")"
-        pairs = dubai_pairs(real, tiles)
-        say(f"{group}: {len(pairs)} photos")
+        from skyroute.perception.colourmasks import open_colour_dataset
+
+        ds = open_colour_dataset(real, "dubai", [f"tile{t}" for t in tiles])
+        say(f"{group}: {len(ds)} photos")
         nav = navigable()
         u_plan, u_raw, e_plan, e_raw = [], [], [], []
         inter = union = water_px = water_road = 0
-        for name, im_path, mask_path in pairs:
-            image = read_image(im_path)
-            road, valid, water = dubai_truth(read_image(mask_path))
+        for i, name in enumerate(ds.names):
+            image, sets = ds.load(i)
+            road, valid, water = real_truth(sets)
             seen = run(group, name, image)
             raw = models.segmenter.predict(image, samples=samples, seed=0)
             for pred, us, es in ((seen.prediction, u_plan, e_plan), (raw, u_raw, e_raw)):
@@ -215,7 +193,7 @@ def evaluate_ood(*, models, perception: str | None = None, samples: int = 8,
             water_px += int(water.sum())
             water_road += int((pr & water).sum())
         aur = {
-            "photos": len(pairs),
+            "photos": len(ds),
             "auroc_u_planner": auroc(np.concatenate(u_plan), np.concatenate(e_plan)),
             "auroc_u_segmenter": auroc(np.concatenate(u_raw), np.concatenate(e_raw)),
             "error_rate_planner": float(np.concatenate(e_plan).mean()),

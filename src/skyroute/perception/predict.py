@@ -74,31 +74,11 @@ class Prediction:
 
 
 def as_rgb(image: np.ndarray) -> np.ndarray:
-    """Validate an image and return it as `(H,W,3)` uint8 RGB.
+    """Validate an image and return it as `(H,W,3)` uint8 RGB (`io.images.check_image_array`
+    with grey and RGBA accepted: both are common for drone frames read with other tools)."""
+    from skyroute.io.images import check_image_array
 
-    Grayscale `(H,W)` or `(H,W,1)` is repeated to three channels and RGBA drops its alpha:
-    both are common for drone frames read with other tools. Anything else is a user error.
-    """
-    if not isinstance(image, np.ndarray):
-        raise SkyrouteError(f"image must be a numpy array, got {type(image).__name__}")
-    if image.dtype != np.uint8:
-        raise SkyrouteError(
-            f"image must be uint8 (0-255 RGB), got dtype {image.dtype}; "
-            "convert it, e.g. (img * 255).round().astype(np.uint8) for floats in [0, 1]"
-        )
-    if image.ndim == 2:
-        image = image[:, :, None]
-    if image.ndim != 3 or image.shape[2] not in (1, 3, 4):
-        raise SkyrouteError(
-            f"image must have shape (H,W), (H,W,1), (H,W,3) or (H,W,4), got {image.shape}"
-        )
-    if image.shape[0] < 1 or image.shape[1] < 1:
-        raise SkyrouteError(f"image is empty: shape {image.shape}")
-    if image.shape[2] == 1:
-        image = np.repeat(image, 3, axis=2)
-    elif image.shape[2] == 4:
-        image = image[:, :, :3]
-    return np.ascontiguousarray(image)
+    return check_image_array(image, min_side=1, any_channels=True)
 
 
 def _pad_to_stride(x: torch.Tensor) -> torch.Tensor:
@@ -398,6 +378,45 @@ def _finish(
         sample_probs=sp,
         ood=ood,
     )
+
+
+def fill_classes(pred: Prediction, other: Prediction, first_unknown: int) -> Prediction:
+    """`pred` with the classes from id `first_unknown` on taken from `other`.
+
+    For a network trained on an older, shorter class table (it gives those classes
+    probability 0): where `other` (a network that knows them) gives them mass m, `pred`'s
+    own classes share 1 − m. The amodal network of the synthetic city knows no water, but
+    water is flat ground that the camera sees, so the visible segmenter's word on it stands.
+    U and the mutual information mix the same way; the entropy is that of the result.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> a = _finish(np.array([[[0.9]], [[0.1]], [[0.0]]], np.float32), *[np.zeros((1, 1),
+    ...             np.float32)] * 2, None)
+    >>> b = _finish(np.array([[[0.2]], [[0.2]], [[0.6]]], np.float32), *[np.zeros((1, 1),
+    ...             np.float32)] * 2, None)
+    >>> [round(float(v), 2) for v in fill_classes(a, b, 2).mean_probs[:, 0, 0]]
+    [0.36, 0.04, 0.6]
+    """
+    m = other.mean_probs[first_unknown:].sum(axis=0)  # (H,W)
+    keep = 1.0 - m
+    mp = np.concatenate([pred.mean_probs[:first_unknown] * keep,
+                         other.mean_probs[first_unknown:]]).astype(np.float32)
+    u = keep * pred.uncertainty + m * other.uncertainty
+    mi = keep * pred.mutual_information + m * other.mutual_information
+    sp = None
+    if pred.sample_probs is not None:
+        sp = np.concatenate([pred.sample_probs[:, :first_unknown] * keep,
+                             np.broadcast_to(other.mean_probs[first_unknown:],
+                                             (pred.sample_probs.shape[0],)
+                                             + other.mean_probs[first_unknown:].shape)],
+                            axis=1).astype(np.float32)
+    out = _finish(mp, u.astype(np.float32), np.zeros_like(u, dtype=np.float32), sp, pred.ood)
+    return Prediction(mean_probs=out.mean_probs, labels=out.labels,
+                      uncertainty=out.uncertainty, entropy=out.entropy,
+                      mutual_information=np.clip(mi, 0.0, None).astype(np.float32),
+                      sample_probs=sp, ood=pred.ood)
 
 
 def build_segmenter(tensors: dict, card: dict, *, ood: FeatureGaussian | None = None,

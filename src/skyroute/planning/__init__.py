@@ -1,7 +1,8 @@
 """skyroute.planning: risk cost maps, risk measures, exact optimal grid search, route metrics.
 
 Pure numpy in and out (scikit-image style); the search kernels are compiled with numba,
-which is imported on first use of a name below.
+which is imported on first use of a name below. The kernels themselves are private
+(`_dial`, `_heap`, `_kernels`): `plan_path` and `plan_paths` are the way in.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from typing import TYPE_CHECKING
 from skyroute.lazy import lazy_exports
 
 _EXPORTS = {
+    "check_lambda": "costmap",
     "cost_map": "costmap",
     "expected_cost": "costmap",
     "label_costs": "costmap",
@@ -33,6 +35,7 @@ _EXPORTS = {
 __all__ = [
     "NoPathError",
     "Path",
+    "check_lambda",
     "class_weights",
     "cost_map",
     "cvar_cost",
@@ -53,7 +56,7 @@ __all__ = [
 __getattr__ = lazy_exports(__name__, _EXPORTS)
 
 if TYPE_CHECKING:
-    from skyroute.planning.costmap import cost_map, expected_cost, label_costs
+    from skyroute.planning.costmap import check_lambda, cost_map, expected_cost, label_costs
     from skyroute.planning.metrics import (
         offroad_fraction,
         regret,
