@@ -547,12 +547,15 @@ def route_on(
     snap: bool = False,
     corner_cutting: bool = True,
     cost: np.ndarray | None = None,
+    planner: Callable[..., Any] | None = None,
 ) -> RouteResult:
     """Plan one route on a `Perception` (the planning half of the pipeline).
 
     A start or goal on a lethal (`inf`) cell is an error unless `snap`, which moves it to
     the nearest enterable, predicted-navigable cell and says so in `notes`. An unreachable
-    goal raises `skyroute.planning.NoPathError`. `cost` may pass a precomputed cost map.
+    goal raises `skyroute.planning.NoPathError`. `cost` may pass a precomputed cost map;
+    `planner(cost, start, goal, corner_cutting=…)` replaces the exact `planning.plan_path`
+    (the tiled path's coarse-to-fine option).
     """
     from skyroute import planning
 
@@ -567,7 +570,7 @@ def route_on(
     t_cost = time.perf_counter() - t
     s, g, notes = _endpoints(cost, perception.prediction.labels, s0, g0, snap)
     t = time.perf_counter()
-    path = planning.plan_path(cost, s, g, corner_cutting=corner_cutting)
+    path = (planner or planning.plan_path)(cost, s, g, corner_cutting=corner_cutting)
     t_plan = time.perf_counter() - t
     timings = {**perception.timings, "cost": t_cost, "plan": t_plan}
     return RouteResult(path=path, start=s, goal=g, requested_start=s0, requested_goal=g0,

@@ -65,6 +65,9 @@ def register(cli) -> None:
                         "navigable one")
     p.add_argument("--out", default="route_out", metavar="DIR", help="output folder (route_out)")
     p.add_argument("--quiet", action="store_true", help="no progress or result lines")
+    from skyroute.tiled.command import add_tiled_options
+
+    add_tiled_options(p)
     p.set_defaults(handler=plan_command)
 
     d = cli.sub.add_parser(
@@ -322,6 +325,10 @@ def _note(msg: str) -> None:
 
 def plan_command(args: argparse.Namespace) -> int:
     """Handler of `skyroute plan`: check everything cheap, then run, then write all files."""
+    from skyroute.tiled.command import plan_tiled_command, tiled_requested
+
+    if tiled_requested(args):  # survey-sized images: windows, tiles on Dask, disk-backed
+        return plan_tiled_command(args)
     t0 = time.perf_counter()
     _passive_threads()
     from skyroute.io.frames import MapFrame

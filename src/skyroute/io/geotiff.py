@@ -72,12 +72,7 @@ def read_geotiff(path: str | os.PathLike, *, max_pixels: int = MAX_PIXELS
                 raise SkyrouteError(f"image is too small: {path} is {w}x{h} pixels")
             bands = [1, 1, 1] if src.count < 3 else [1, 2, 3]
             data = src.read(bands, masked=True)
-            crs = src.crs
-            t = src.transform
-            frame = None
-            if crs is not None:
-                units = "degree" if crs.is_geographic else (crs.linear_units or "m")
-                frame = MapFrame((t.a, t.b, t.c, t.d, t.e, t.f), crs.to_string(), units)
+            frame = frame_of(src)
     except SkyrouteError:
         raise
     except (RasterioError, OSError, ValueError) as e:
@@ -85,14 +80,31 @@ def read_geotiff(path: str | os.PathLike, *, max_pixels: int = MAX_PIXELS
     return _to_uint8_rgb(data), frame
 
 
-def _to_uint8_rgb(data: np.ma.MaskedArray) -> np.ndarray:
-    """`(3,H,W)` masked band data → `(H,W,3)` uint8."""
+def frame_of(src) -> MapFrame | None:
+    """The `MapFrame` of an open rasterio dataset (`None` when it has no CRS)."""
+    crs, t = src.crs, src.transform
+    if crs is None:
+        return None
+    units = "degree" if crs.is_geographic else (crs.linear_units or "m")
+    return MapFrame((t.a, t.b, t.c, t.d, t.e, t.f), crs.to_string(), units)
+
+
+def value_range(data: np.ma.MaskedArray) -> tuple[float, float]:
+    """Finite min and max of masked band data (0, 1 when there is none)."""
+    valid = data.compressed().astype(np.float64)
+    valid = valid[np.isfinite(valid)]
+    return (float(valid.min()), float(valid.max())) if valid.size else (0.0, 1.0)
+
+
+def _to_uint8_rgb(data: np.ma.MaskedArray, lo: float | None = None,
+                  hi: float | None = None) -> np.ndarray:
+    """`(3,H,W)` masked band data → `(H,W,3)` uint8; non-uint8 data is rescaled from
+    `lo…hi` (default: its own finite range; a windowed reader passes the whole image's)."""
     if data.dtype == np.uint8:
         arr = np.ma.filled(data, 0)
     else:
-        valid = data.compressed().astype(np.float64)
-        valid = valid[np.isfinite(valid)]
-        lo, hi = (float(valid.min()), float(valid.max())) if valid.size else (0.0, 1.0)
+        if lo is None or hi is None:
+            lo, hi = value_range(data)
         f = np.ma.filled(data.astype(np.float64), lo)
         f = np.nan_to_num(f, nan=lo, posinf=hi, neginf=lo)
         arr = np.zeros(f.shape) if hi <= lo else (f - lo) / (hi - lo) * 255.0

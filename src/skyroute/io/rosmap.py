@@ -39,10 +39,13 @@ class CostScale:
                 "max_finite_value": MAX_FINITE, "lethal_value": LETHAL}
 
 
-def costmap_values(cost: np.ndarray) -> tuple[np.ndarray, CostScale]:
+def costmap_values(cost: np.ndarray, scale: CostScale | None = None
+                   ) -> tuple[np.ndarray, CostScale]:
     """`uint8 (H,W)` map_server pixel values of a cost grid, and the scale used.
 
-    NaN or negative costs are refused: they are a bug upstream, not a map.
+    `scale` (default: the grid's own finite min and max) lets a large map be converted
+    band by band on one scale. NaN or negative costs are refused: they are a bug
+    upstream, not a map.
     """
     cost = np.asarray(cost, dtype=np.float64)
     if cost.ndim != 2:
@@ -50,7 +53,9 @@ def costmap_values(cost: np.ndarray) -> tuple[np.ndarray, CostScale]:
     if np.isnan(cost).any() or (cost < 0).any():
         raise SkyrouteError("cost map has NaN or negative costs")
     finite = np.isfinite(cost)
-    if finite.any():
+    if scale is not None:
+        lo, hi = scale.cost_min, scale.cost_max
+    elif finite.any():
         lo, hi = float(cost[finite].min()), float(cost[finite].max())
     else:
         lo = hi = 0.0

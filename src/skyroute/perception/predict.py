@@ -105,8 +105,12 @@ def _pad_to_stride(x: torch.Tensor) -> torch.Tensor:
     return F.pad(x, (0, pw, 0, ph), mode=mode)
 
 
-def _windows(size: int, tile: int, overlap: int) -> list[int]:
-    """Start offsets of tiles of `tile` pixels covering `size` with at least `overlap`."""
+def tile_starts(size: int, tile: int, overlap: int) -> list[int]:
+    """Start offsets of tiles of `tile` pixels covering `size` with at least `overlap`.
+
+    Shared by `Segmenter.predict` (tiles in memory) and `skyroute.tiled` (tiles as Dask
+    tasks), so both cut and blend an image the same way.
+    """
     if size <= tile:
         return [0]
     step = tile - overlap
@@ -114,8 +118,9 @@ def _windows(size: int, tile: int, overlap: int) -> list[int]:
     return sorted(set(starts))
 
 
-def _ramp(n: int, overlap: int) -> np.ndarray:
-    """1-D blending weight: 1 inside, falling linearly towards the tile ends (never 0)."""
+def blend_ramp(n: int, overlap: int) -> np.ndarray:
+    """1-D blending weight: 1 inside, falling linearly towards the tile ends (never 0).
+    A tile's weight is the outer product of its row and column ramps."""
     i = np.arange(n, dtype=np.float32)
     r = max(overlap, 1)
     return np.minimum(1.0, np.minimum((i + 0.5) / r, (n - i - 0.5) / r)).astype(np.float32)
@@ -221,10 +226,11 @@ class Segmenter:
                 ment = np.zeros((h, w), np.float32)
                 sp = np.zeros((samples, k, h, w), np.float32) if keep_samples else None
                 norm = np.zeros((h, w), np.float32)
-                for r0 in _windows(h, self.tile, self.overlap):
-                    for c0 in _windows(w, self.tile, self.overlap):
+                for r0 in tile_starts(h, self.tile, self.overlap):
+                    for c0 in tile_starts(w, self.tile, self.overlap):
                         r1, c1 = min(r0 + self.tile, h), min(c0 + self.tile, w)
-                        wt = np.outer(_ramp(r1 - r0, self.overlap), _ramp(c1 - c0, self.overlap))
+                        wt = np.outer(blend_ramp(r1 - r0, self.overlap),
+                                      blend_ramp(c1 - c0, self.overlap))
                         t = self._moments(x[..., r0:r1, c0:c1], samples, gen, keep_samples,
                                           **kw)
                         mp[:, r0:r1, c0:c1] += t[0] * wt
@@ -249,8 +255,8 @@ class Segmenter:
         out = []
         with torch.inference_mode():
             x = torch.tensor(rgb).permute(2, 0, 1)[None].float().contiguous()
-            for r0 in _windows(h, self.tile, self.overlap):
-                for c0 in _windows(w, self.tile, self.overlap):
+            for r0 in tile_starts(h, self.tile, self.overlap):
+                for c0 in tile_starts(w, self.tile, self.overlap):
                     tile = x[..., r0:r0 + self.tile, c0:c0 + self.tile]
                     _, f3, f4 = self.net.trunk(_pad_to_stride(normalize(tile)))
                     out.append(window_features(f3, f4))

@@ -1,0 +1,218 @@
+"""The tiled path of `skyroute plan`: its options and its handler.
+
+`plan` hands over to `plan_tiled_command` when `tiled_requested` (an image of more than
+`AUTO_PIXELS`, or any of --tiled, --workers, --scheduler, --coarse). The hook in `plan` is
+two lines (`add_tiled_options`, `tiled_requested`), so it moves with the command.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from skyroute.errors import SkyrouteError
+
+#: Images of more pixels than this take the tiled path by default (the in-memory path
+#: needed 6.5 GB at 4096²).
+AUTO_PIXELS = 2048 * 2048
+
+
+def add_tiled_options(p: argparse.ArgumentParser) -> None:
+    """The options of the tiled path (survey-sized orthomosaics), added to `plan`."""
+    g = p.add_argument_group(
+        "large images (tiled, on Dask)",
+        f"images over {AUTO_PIXELS} pixels are read by windows, segmented in overlapping "
+        "tiles on Dask workers and blended into disk-backed maps in a temporary folder "
+        "(TMPDIR); the files are those above plus costmap.tif (Cloud-Optimized GeoTIFF)")
+    g.add_argument("--tiled", action="store_true", help="take the tiled path for any size")
+    g.add_argument("--workers", default=None, metavar="N",
+                   help="local Dask worker processes (default: one per core)")
+    g.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run the tiles on an existing Dask distributed cluster, e.g. "
+                        "tcp://10.0.0.5:8786 (its workers need skyroute installed)")
+    g.add_argument("--tile", default=None, metavar="PX", help="tile side in pixels (512)")
+    g.add_argument("--overlap", default=None, metavar="PX",
+                   help="overlap of neighbouring tiles in pixels (64)")
+    g.add_argument("--coarse", default=None, metavar="F",
+                   help="plan coarse to fine: first on F×F block means, then exactly in a "
+                        "corridor around that route (less memory, not optimal; default: "
+                        "the exact planner on the full map)")
+
+
+def tiled_requested(args: argparse.Namespace) -> bool:
+    """Whether `plan` should take the tiled path for these arguments."""
+    if args.tiled or any(getattr(args, n) is not None
+                         for n in ("workers", "scheduler", "tile", "overlap", "coarse")):
+        return True
+    from skyroute.tiled.source import image_size
+
+    try:
+        h, w = image_size(args.image)
+    except SkyrouteError:  # the in-memory path reports a bad file in its own words
+        return False
+    return h * w > AUTO_PIXELS
+
+
+def plan_tiled_command(args: argparse.Namespace) -> int:
+    """`skyroute plan` on the tiled path: check the options, spool the image, segment its
+    tiles on Dask, plan on the full-resolution cost map, write every file or none."""
+    t0 = time.perf_counter()
+    from skyroute.io.frames import MapFrame
+    from skyroute.io.outdir import StagedDir
+    from skyroute.pipeline import DEFAULT_LAMBDA, DEFAULT_RISK, RISKS, cell_text, check_lambda
+    from skyroute.pipeline_commands import (
+        _metres_per_pixel,
+        _passive_threads,
+        _point,
+        _sha256,
+        map_cell,
+        parse_number,
+        parse_perception_options,
+    )
+    from skyroute.tiled.perceive import OVERLAP, TILE, TILED_MODES, dask_client, perceive_tiled
+    from skyroute.tiled.source import spool_image
+    from skyroute.tiled.store import Scratch
+
+    _passive_threads()
+    lam = check_lambda(DEFAULT_LAMBDA if args.lam is None else parse_number(args.lam, "--lam"))
+    if args.coords not in ("pixel", "map"):
+        raise SkyrouteError(f"--coords must be pixel or map, got {args.coords!r}")
+    pixel = args.coords == "pixel"
+    start_in, start_xy = _point(args.start, args.start_xy, "start", pixel)
+    goal_in, goal_xy = _point(args.goal, args.goal_xy, "goal", pixel)
+    risk = DEFAULT_RISK if args.risk is None else args.risk
+    if risk not in RISKS:
+        raise SkyrouteError(f"--risk must be one of {', '.join(RISKS)}, got {args.risk!r}")
+    opts = parse_perception_options(args)
+    if opts.mode not in TILED_MODES:
+        raise SkyrouteError(f"--perception {opts.mode} does not run tiled (its mask and fill "
+                            f"look across the image); use {' or '.join(TILED_MODES)}, or "
+                            f"an image of at most {AUTO_PIXELS} pixels without --tiled")
+    workers = parse_number(args.workers, "--workers", integer=True, minimum=1, maximum=1024)
+    if workers is not None and args.scheduler is not None:
+        raise SkyrouteError("--workers starts a local cluster; --scheduler uses an existing "
+                            "one: give one of them")
+    if args.scheduler is not None and not str(args.scheduler).strip():
+        raise SkyrouteError("--scheduler needs an address, e.g. tcp://127.0.0.1:8786")
+    tile = parse_number(args.tile, "--tile", integer=True, minimum=32, maximum=4096) or TILE
+    overlap = parse_number(args.overlap, "--overlap", integer=True, minimum=0,
+                           maximum=2048)
+    overlap = OVERLAP if overlap is None else overlap
+    coarse = parse_number(args.coarse, "--coarse", integer=True, minimum=2, maximum=256)
+    show = not args.quiet and sys.stderr.isatty()
+
+    def say(msg: str) -> None:
+        if show:
+            print(f"skyroute: {msg} …", file=sys.stderr, flush=True)
+
+    out = StagedDir(args.out).open()
+    try:
+        with Scratch() as scratch:
+            t = time.perf_counter()
+            spooled = spool_image(args.image, scratch)
+            t_read = time.perf_counter() - t
+            h, w = spooled.shape
+            frame = spooled.frame
+            for name, xy in (("--start-xy", start_xy), ("--goal-xy", goal_xy)):
+                if xy and not (0 <= xy[0] < w and 0 <= xy[1] < h):
+                    raise SkyrouteError(f"{name} {xy[0]},{xy[1]} is outside the image: "
+                                        f"x 0..{w - 1}, y 0..{h - 1}")
+            if pixel:
+                start, goal = start_in, goal_in
+            else:
+                if frame is None:
+                    raise SkyrouteError("--coords map needs a georeferenced GeoTIFF input")
+                start = map_cell(frame, start_in, (h, w), "--start")
+                goal = map_cell(frame, goal_in, (h, w), "--goal")
+            from skyroute.pipeline import check_cell
+
+            check_cell(start, (h, w), "start")
+            check_cell(goal, (h, w), "goal")
+            mpp, mpp_source = _metres_per_pixel(opts.resolution, opts.camera, frame)
+            if frame is None:
+                frame = MapFrame.local(h, mpp)
+            say(f"segmenting {w}x{h} pixels in tiles of {tile} on Dask "
+                f"({opts.samples} MC samples)")
+            t = time.perf_counter()
+            with dask_client(workers, args.scheduler) as client:
+                nworkers = len(client.scheduler_info().get("workers", {}))
+                t_cluster = time.perf_counter() - t
+                perception = perceive_tiled(scratch, (h, w), client, mode=opts.mode,
+                                            samples=opts.samples, seed=opts.seed, tile=tile,
+                                            overlap=overlap, show_progress=show)
+            result = _route(perception, scratch, start, goal, lam=lam, risk=risk,
+                            class_costs=opts.class_costs, alpha=opts.alpha, snap=args.snap,
+                            coarse=coarse, say=say)
+            say("writing results")
+            t = time.perf_counter()
+            from skyroute.tiled.outputs import COG, tiled_route_files, write_cog
+
+            inputs = {"image": str(args.image), "image_sha256": _sha256(args.image),
+                      "coords": args.coords, "start_given": list(start_in),
+                      "goal_given": list(goal_in),
+                      "start_xy_given": list(start_xy) if start_xy else None,
+                      "goal_xy_given": list(goal_xy) if goal_xy else None,
+                      **opts.summary_inputs(), "snap": bool(args.snap),
+                      "metres_per_pixel_source": mpp_source,
+                      "tiled": {"tile": tile, "overlap": overlap, "workers": nworkers,
+                                "scheduler": args.scheduler, "reader": spooled.reader,
+                                "planner": f"coarse-to-fine x{coarse}" if coarse
+                                else "exact"}}
+            write_cog(out.path(COG), result.cost, frame, scratch)
+            timings = {"read": t_read, "cluster": t_cluster, **result.timings}
+            files = tiled_route_files(result, frame=frame, metres_per_pixel=mpp,
+                                      inputs=inputs, timings=timings)
+            timings["write"] = time.perf_counter() - t
+            timings["total_in_process"] = time.perf_counter() - t0
+            from skyroute.pipeline_commands import _with_timings
+
+            files["summary.json"] = _with_timings(files["summary.json"], timings)
+            try:
+                for name, data in files.items():
+                    out.write_bytes(name, data)
+            except OSError as e:
+                raise SkyrouteError(f"cannot write results into {args.out}: "
+                                    f"{e.strerror or e}") from None
+            out.commit()
+            p = result.path
+            line = (f"route: cost {p.cost:.2f}, length {p.length * mpp:.1f} m "
+                    f"({p.length:.0f} px), {len(p.cells)} waypoints from "
+                    f"{cell_text(result.start)} to {cell_text(result.goal)}; wrote "
+                    f"{len(files) + 1} files to {args.out}")
+            warning = result.ood.warning() if result.ood is not None else None
+            notes = list(result.notes)
+    except BaseException:
+        out.abort()
+        raise
+    if warning:
+        print(f"skyroute: warning: {warning}", file=sys.stderr)
+    if not args.quiet:
+        for note in notes:
+            print(f"skyroute: note: {note}", file=sys.stderr)
+        if mpp_source == "assumed":
+            print(f"skyroute: note: resolution unknown: assumed {mpp} m per pixel (give "
+                  "--resolution or --camera)", file=sys.stderr)
+        print(line)
+    return 0
+
+
+def _route(perception, scratch, start, goal, *, lam, risk, class_costs, alpha, snap,
+           coarse, say):
+    """The cost map into `scratch`, then the exact (or coarse-to-fine) route on it."""
+    import functools
+
+    from skyroute.pipeline import route_on
+    from skyroute.tiled.plan import cost_to_scratch, plan_coarse_to_fine
+
+    say("building the cost map")
+    t = time.perf_counter()
+    cost = cost_to_scratch(perception, scratch, lam=lam, risk=risk, class_costs=class_costs,
+                           alpha=alpha)
+    t_cost = time.perf_counter() - t
+    say("planning" + (f" coarse to fine (x{coarse})" if coarse else ""))
+    planner = functools.partial(plan_coarse_to_fine, factor=coarse) if coarse else None
+    result = route_on(perception, start, goal, lam=lam, risk=risk, class_costs=class_costs,
+                      alpha=alpha, snap=snap, cost=cost, planner=planner)
+    result.timings["cost"] = t_cost
+    return result

@@ -1,0 +1,317 @@
+"""Tiled perception: overlapping tiles as Dask tasks, blended into disk-backed maps.
+
+The client (this process) cuts the spooled image into the same overlapping tiles as
+`Segmenter.predict` (`tile_starts`), sends each tile's pixels with its task, and blends
+what comes back with the same linear ramps (`blend_ramp`) into raw arrays in a `Scratch`
+folder: the mean probabilities, U and the hidden-ground mask. Workers only compute: they
+load the networks once (`ModelsPlugin`) and need no shared file system, so the same code
+runs on a `LocalCluster` of this machine's cores or on a remote `distributed` cluster. At
+most a few tiles are in flight per worker, so memory does not grow with the image.
+
+Each tile draws its dropout from its own seed (the run's seed and the tile's corner), so
+the result does not depend on which worker ran which tile or in which order.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+
+from skyroute.errors import SkyrouteError
+from skyroute.tiled.store import Scratch, bands
+
+#: Default tile side and overlap of the tiled path. 512² tiles segment at about 4.4 µs per
+#: pixel on one core against 10 µs at 1024² (measured, 20 samples), and keep each worker
+#: near 0.5 GB; 64 px of overlap costs 31 % more network time than none.
+TILE = 512
+OVERLAP = 64
+#: Tasks in flight per worker: enough to keep every worker busy while the client blends.
+IN_FLIGHT_PER_WORKER = 2
+#: Rows per band when the blended sums are normalised.
+FINISH_ROWS = 256
+#: Modes the tiled path runs: those whose every stage is local to a tile. "inpaint" is
+#: not among them: its auto mask dilates by ~150 px and its fill looks across the image.
+TILED_MODES = ("amodal", "raw")
+PLUGIN = "skyroute-models"
+
+
+@dataclass(frozen=True)
+class Window:
+    """One tile: rows `r0:r1`, columns `c0:c1`."""
+
+    r0: int
+    r1: int
+    c0: int
+    c1: int
+
+
+def tile_grid(shape: tuple[int, int], tile: int, overlap: int) -> list[Window]:
+    """The tiles covering an image of `shape`, row-major, as `Segmenter.predict` cuts them."""
+    from skyroute.perception.predict import tile_starts
+
+    h, w = shape
+    return [Window(r0, min(r0 + tile, h), c0, min(c0 + tile, w))
+            for r0 in tile_starts(h, tile, overlap) for c0 in tile_starts(w, tile, overlap)]
+
+
+def coverage(size: int, tile: int, overlap: int) -> np.ndarray:
+    """Sum of the tiles' 1-D ramps along one axis: the blend's normaliser is the outer
+    product of the row and column coverage (tile weights are separable)."""
+    from skyroute.perception.predict import blend_ramp, tile_starts
+
+    out = np.zeros(size, np.float32)
+    for s in tile_starts(size, tile, overlap):
+        e = min(s + tile, size)
+        out[s:e] += blend_ramp(e - s, overlap)
+    return out
+
+
+def tile_seed(seed: int, window: Window) -> int:
+    """The dropout seed of one tile, from the run's seed and the tile's corner."""
+    state = np.random.SeedSequence([int(seed), window.r0, window.c0]).generate_state(2)
+    return int((int(state[0]) << 32 | int(state[1])) >> 1)
+
+
+def tile_prediction(models, pixels: np.ndarray, mode: str, samples: int, seed: int) -> dict:
+    """One tile through perception `mode` (pure: networks in, numpy out).
+
+    Returns the tile's mean probabilities `(K,h,w)`, U `(h,w)`, the hidden-ground mask
+    (amodal; else None) and the segmenter's out-of-domain score of the tile.
+    """
+    from skyroute.pipeline import MASK_SAMPLES
+
+    if mode == "amodal":
+        pred = models.amodal.predict(pixels, samples=samples, seed=seed)
+        seen = models.segmenter.predict(pixels, samples=min(samples, MASK_SAMPLES), seed=seed)
+        mask, ood = pred.labels != seen.labels, seen.ood
+    elif mode == "raw":
+        pred = models.segmenter.predict(pixels, samples=samples, seed=seed)
+        mask, ood = None, pred.ood
+    else:
+        raise SkyrouteError(f"the tiled path runs perception {', '.join(TILED_MODES)}, "
+                            f"not {mode!r}")
+    return {"probs": pred.mean_probs, "u": pred.uncertainty, "mask": mask, "ood": ood,
+            "cards": models.cards()}
+
+
+def _models_plugin(mode: str):
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    class ModelsPlugin(WorkerPlugin):
+        """Loads the networks of one perception mode once per worker, with torch using
+        as many threads as the worker runs tasks."""
+
+        name = PLUGIN
+
+        def __init__(self, mode: str) -> None:
+            self.mode = mode
+            self.models = None
+
+        def setup(self, worker) -> None:
+            import torch
+
+            torch.set_num_threads(max(1, int(getattr(worker.state, "nthreads", 1))))
+            from skyroute.pipeline import load_models
+
+            self.models = load_models("none", amodal=self.mode == "amodal")
+
+    return ModelsPlugin(mode)
+
+
+def _worker_tile(pixels: np.ndarray, mode: str, samples: int, seed: int) -> dict:
+    """The task: one tile on a Dask worker, with the networks its plugin loaded."""
+    from distributed import get_worker
+
+    plugin = get_worker().plugins[PLUGIN]
+    return tile_prediction(plugin.models, pixels, mode, samples, seed)
+
+
+@contextlib.contextmanager
+def dask_client(workers: int | None = None, scheduler: str | None = None) -> Iterator:
+    """A `distributed.Client`: on an existing cluster at `scheduler`, else on a new
+    `LocalCluster` of `workers` single-threaded worker processes (default: all cores)."""
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise SkyrouteError("tiled processing needs Dask: pip install 'skyroute[tiled]' "
+                            "(dask[distributed])") from None
+    import os
+
+    if scheduler is not None:
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError, ValueError) as e:
+            raise SkyrouteError(f"cannot reach the Dask scheduler at {scheduler}: "
+                                f"{str(e).splitlines()[0] if str(e) else type(e).__name__}"
+                                ) from None
+        with client:
+            yield client
+        return
+    n = workers or os.cpu_count() or 1
+    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                      dashboard_address=None, silence_logs=logging.ERROR) as cluster, \
+            Client(cluster) as client:
+        yield client
+
+
+def perceive_tiled(scratch: Scratch, shape: tuple[int, int], client, *, mode: str,
+                   samples: int, seed: int, tile: int = TILE, overlap: int = OVERLAP,
+                   show_progress: bool = False):
+    """Segment the spooled image "image" of `scratch` tile by tile on `client`.
+
+    Writes "probs" `(H,K,W)` float32, "u" `(H,W)` float32, "labels" `(H,W)` uint8 and
+    "hidden" `(H,W)` bool into `scratch` and returns a `pipeline.Perception` whose arrays
+    are read-only maps of those files (entropy and mutual information are not computed).
+    """
+    from distributed import as_completed
+    from tqdm import tqdm
+
+    from skyroute.classes import NUM_CLASSES
+    from skyroute.perception import ood as ood_mod
+    from skyroute.perception.network import STRIDE
+    from skyroute.perception.predict import Prediction
+    from skyroute.pipeline import Perception
+
+    if mode not in TILED_MODES:
+        raise SkyrouteError(f"the tiled path runs perception {' or '.join(TILED_MODES)}, not "
+                            f"{mode!r} (its mask and fill look across the whole image)")
+    if tile < 2 * STRIDE or tile % STRIDE or not 0 <= overlap < tile // 2:
+        raise SkyrouteError(f"--tile must be a multiple of {STRIDE} of at least {2 * STRIDE} "
+                            f"and --overlap in [0, tile/2), got tile {tile}, overlap {overlap}")
+    timings: dict[str, float] = {}
+    t = time.perf_counter()
+    client.register_plugin(_models_plugin(mode), name=PLUGIN)
+    timings["load_models"] = time.perf_counter() - t
+
+    h, w = shape
+    k = NUM_CLASSES
+    scratch.create("probs", (h, k, w), np.float32)
+    scratch.create("u", (h, w), np.float32)
+    if mode == "amodal":
+        scratch.create("mask_sum", (h, w), np.float32)
+    grid = tile_grid(shape, tile, overlap)
+    nworkers = max(1, len(client.scheduler_info().get("workers", {})))
+    pending = iter(grid)
+    cards: dict = {}
+    scores: list = []
+
+    def submit(win: Window):
+        px = scratch.rows("image", win.r0, win.r1)
+        pixels = np.array(px[:, win.c0:win.c1])
+        del px
+        return client.submit(_worker_tile, pixels, mode, samples, tile_seed(seed, win),
+                             key=f"skyroute-tile-{win.r0}-{win.c0}-{time.time_ns()}",
+                             pure=False)
+
+    t = time.perf_counter()
+    futures = {}
+    for win in [next(pending) for _ in range(min(len(grid), IN_FLIGHT_PER_WORKER * nworkers))]:
+        futures[submit(win)] = win
+    done = as_completed(list(futures))
+    bar = tqdm(total=len(grid), unit="tile", desc="skyroute: tiles", file=sys.stderr,
+               disable=not show_progress, leave=False)
+    try:
+        for fut in done:
+            win = futures.pop(fut)
+            res = fut.result()
+            fut.release()
+            _blend(scratch, win, res, overlap)
+            cards = cards or res["cards"]
+            if res["ood"] is not None:
+                scores.append(res["ood"])
+            bar.update(1)
+            nxt = next(pending, None)
+            if nxt is not None:
+                new = submit(nxt)
+                futures[new] = nxt
+                done.add(new)
+    finally:
+        bar.close()
+        for fut in futures:
+            fut.cancel()
+    timings["segment"] = time.perf_counter() - t
+    t = time.perf_counter()
+    _finish(scratch, shape, tile, overlap, mode)
+    timings["blend"] = time.perf_counter() - t
+
+    labels = scratch.full("labels")
+    hidden = scratch.full("hidden")
+    pred = Prediction(mean_probs=scratch.full("probs").transpose(1, 0, 2), labels=labels,
+                      uncertainty=scratch.full("u"), entropy=None, mutual_information=None,
+                      ood=_combined_score(scores, cards))
+    if mode == "amodal":
+        check = ood_mod.check_domain(pred.ood, labels, hidden, what_mask="hidden-ground "
+                                     "estimate", max_mask=ood_mod.MAX_HIDDEN_FRACTION)
+    else:
+        check = ood_mod.check_domain(pred.ood, labels, None)
+    image = scratch.full("image")
+    return Perception(image=image, mask=hidden, inpainted=image, prediction=pred,
+                      masker="none", inpainter="none", samples=int(samples), seed=int(seed),
+                      timings=timings, models=cards, perception=mode, visible=None,
+                      ood=check)
+
+
+def _blend(scratch: Scratch, win: Window, res: dict, overlap: int) -> None:
+    """Add one tile's maps, weighted by its ramps, into the running sums."""
+    from skyroute.perception.predict import blend_ramp
+
+    wt = np.outer(blend_ramp(win.r1 - win.r0, overlap), blend_ramp(win.c1 - win.c0, overlap))
+    probs = scratch.rows("probs", win.r0, win.r1, write=True)
+    probs[:, :, win.c0:win.c1] += (res["probs"] * wt).transpose(1, 0, 2)
+    probs.flush()
+    del probs
+    names = [("u", res["u"])]
+    if res["mask"] is not None:
+        names.append(("mask_sum", res["mask"].astype(np.float32)))
+    for name, arr in names:
+        out = scratch.rows(name, win.r0, win.r1, write=True)
+        out[:, win.c0:win.c1] += arr * wt
+        out.flush()
+        del out
+
+
+def _finish(scratch: Scratch, shape: tuple[int, int], tile: int, overlap: int,
+            mode: str) -> None:
+    """Divide the sums by the blend's weight band by band; labels and hidden ground."""
+    h, w = shape
+    cov_r, cov_c = coverage(h, tile, overlap), coverage(w, tile, overlap)
+    scratch.create("labels", (h, w), np.uint8)
+    scratch.create("hidden", (h, w), np.bool_)
+    for r0, r1 in bands(h, FINISH_ROWS):
+        norm = np.outer(cov_r[r0:r1], cov_c)
+        probs = scratch.rows("probs", r0, r1, write=True)
+        probs /= norm[:, None, :]
+        lab = scratch.rows("labels", r0, r1, write=True)
+        lab[:] = probs.argmax(axis=1)
+        u = scratch.rows("u", r0, r1, write=True)
+        u /= norm
+        if mode == "amodal":
+            m = scratch.rows("mask_sum", r0, r1)
+            hid = scratch.rows("hidden", r0, r1, write=True)
+            hid[:] = m / norm > 0.5
+            hid.flush()
+            del m, hid
+        for arr in (probs, lab, u):
+            arr.flush()
+        del probs, lab, u
+
+
+def _combined_score(scores: list, cards: dict):
+    """The image's out-of-domain score from its tiles': the mean window distance over all
+    windows (what one pass over the tiles gives), held to the threshold for that count."""
+    if not scores:
+        return None
+    from skyroute.perception.ood import OODScore
+
+    n = sum(s.windows for s in scores)
+    mean = sum(s.score * s.windows for s in scores) / n
+    # the threshold grows stricter with more windows; the tiles' largest count's threshold
+    # is the one the tiles were held to, the image as a whole is held to at least that
+    threshold = min(s.threshold for s in scores)
+    return OODScore(score=float(mean), threshold=float(threshold), windows=int(n))
