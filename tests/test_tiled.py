@@ -1,0 +1,221 @@
+"""The tiled path (issue 15): disk-backed arrays, windowed input, blending, band-wise cost
+maps, coarse-to-fine planning, the COG, and `skyroute plan` on a real Dask LocalCluster
+reached through --scheduler (real networks, a small image, few samples)."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from skyroute import planning
+from skyroute.cli import main
+from skyroute.errors import SkyrouteError
+from skyroute.io.frames import MapFrame
+from skyroute.tiled import perceive as tp
+from skyroute.tiled.plan import coarse_cost, cost_to_scratch, plan_coarse_to_fine
+from skyroute.tiled.source import spool_image
+from skyroute.tiled.store import Scratch
+
+rasterio = pytest.importorskip("rasterio")
+UTM = MapFrame((0.25, 0.0, 500000.0, 0.0, -0.25, 4000000.0), "EPSG:32633", "m")
+
+
+def test_scratch_maps_rows_and_is_removed_even_on_error():
+    with pytest.raises(RuntimeError), Scratch() as s:
+        s.create("a", (10, 3, 4), np.float32)
+        band = s.rows("a", 2, 5, write=True)
+        band[:] = 7.0
+        band.flush()
+        del band
+        full = s.full("a")
+        assert full[2:5].min() == 7.0 and full[:2].max() == 0.0 and full[5:].max() == 0.0
+        folder = s.dir
+        raise RuntimeError("boom")
+    assert not folder.exists()
+
+
+def test_spool_keeps_pixels_and_georeferencing(tmp_path):
+    from skyroute.io.geotiff import read_geotiff, write_geotiff
+    from skyroute.io.images import read_image, write_png
+
+    rng = np.random.default_rng(0)
+    img = rng.integers(0, 256, (300, 170, 3), dtype=np.uint8)
+    write_geotiff(tmp_path / "a.tif", img, UTM)
+    write_png(tmp_path / "a.png", img)
+    for name in ("a.tif", "a.png"):
+        with Scratch() as s:
+            sp = spool_image(tmp_path / name, s)
+            assert sp.shape == (300, 170)
+            assert np.array_equal(s.full("image"), read_image(tmp_path / name)
+                                  if name.endswith("png") else read_geotiff(tmp_path / name)[0])
+            if name.endswith("tif"):
+                assert sp.frame == read_geotiff(tmp_path / name)[1]
+                assert sp.frame.transform == UTM.transform
+            else:
+                assert sp.frame is None
+    # 16-bit data is rescaled by the whole image's range, as the in-memory reader does
+    from affine import Affine
+
+    data = rng.integers(100, 40000, (3, 600, 40)).astype(np.uint16)
+    with rasterio.open(tmp_path / "b.tif", "w", driver="GTiff", height=600, width=40, count=3,
+                       dtype="uint16", crs="EPSG:32633", transform=Affine(*UTM.transform)) as d:
+        d.write(data)
+    with Scratch() as s:
+        spool_image(tmp_path / "b.tif", s)
+        assert np.array_equal(s.full("image"), read_geotiff(tmp_path / "b.tif")[0])
+    with Scratch() as s, pytest.raises(SkyrouteError, match="not found"):
+        spool_image(tmp_path / "missing.tif", s)
+
+
+def test_tiles_blend_seamlessly_and_match_the_in_memory_cut():
+    from skyroute.perception.predict import blend_ramp, tile_starts
+
+    h, w, tile, overlap = 300, 233, 96, 24
+    grid = tp.tile_grid((h, w), tile, overlap)
+    assert {(g.r0, g.c0) for g in grid} == {(r, c) for r in tile_starts(h, tile, overlap)
+                                          for c in tile_starts(w, tile, overlap)}
+    norm = np.zeros((h, w))
+    for g in grid:
+        norm[g.r0:g.r1, g.c0:g.c1] += np.outer(blend_ramp(g.r1 - g.r0, overlap),
+                                               blend_ramp(g.c1 - g.c0, overlap))
+    assert np.allclose(np.outer(tp.coverage(h, tile, overlap), tp.coverage(w, tile, overlap)),
+                       norm)
+    # tiles that agree where they overlap blend back into exactly the field they came from
+    yy, xx = np.mgrid[:h, :w]
+    field = np.stack([np.sin(yy / 17.0 + k) + np.cos(xx / 11.0) + 2.5 for k in range(9)])
+    field = (field / field.sum(0)).astype(np.float32)
+    u = (yy * xx / (h * w)).astype(np.float32)
+    mask = (yy + xx) % 7 < 3
+    with Scratch() as s:
+        for name, shape in (("probs", (h, 9, w)), ("u", (h, w)), ("mask_sum", (h, w))):
+            s.create(name, shape, np.float32)
+        for g in grid:
+            sl = (slice(g.r0, g.r1), slice(g.c0, g.c1))
+            tp._blend(s, g, {"probs": field[(slice(None), *sl)], "u": u[sl],
+                             "mask": mask[sl]}, overlap)
+        tp._finish(s, (h, w), tile, overlap, "amodal")
+        assert np.allclose(s.full("probs").transpose(1, 0, 2), field, atol=1e-6)
+        assert np.allclose(s.full("u"), u, atol=1e-6)
+        assert np.array_equal(s.full("labels"), field.argmax(0))
+        assert np.array_equal(s.full("hidden"), mask)
+
+
+def test_tile_seeds_differ_by_tile_and_repeat_by_seed():
+    a, b = tp.Window(0, 64, 0, 64), tp.Window(0, 64, 48, 112)
+    assert tp.tile_seed(0, a) == tp.tile_seed(0, a) != tp.tile_seed(0, b) != tp.tile_seed(1, b)
+
+
+@pytest.mark.parametrize("risk", ["mean-var", "expected", "cvar"])
+def test_band_cost_map_equals_the_in_memory_one(risk, monkeypatch):
+    from types import SimpleNamespace
+
+    from skyroute.pipeline import risk_cost
+    from skyroute.tiled import plan as tplan
+
+    monkeypatch.setattr(tplan, "COST_ROWS", 7)  # many bands, a ragged last one
+    rng = np.random.default_rng(1)
+    p = rng.dirichlet(np.ones(9), size=(40, 31)).transpose(2, 0, 1).astype(np.float32)
+    u = rng.random((40, 31)).astype(np.float32) * 1e-3
+    pred = SimpleNamespace(mean_probs=p, labels=p.argmax(0).astype(np.uint8), uncertainty=u)
+    with Scratch() as s:
+        got = cost_to_scratch(SimpleNamespace(prediction=pred), s, lam=500.0, risk=risk,
+                              class_costs=None, alpha=0.3)
+        want = risk_cost(SimpleNamespace(prediction=pred), 500.0, risk, None, 0.3)
+        assert np.array_equal(np.asarray(got), want)
+
+
+def test_coarse_to_fine_is_a_valid_route_close_to_optimal():
+    rng = np.random.default_rng(2)
+    cost = np.ones((240, 260))
+    cost[rng.random(cost.shape) < 0.3] = 10.0
+    cost[100:110, 20:200] = np.inf  # a wall with a way round
+    start, goal = (5, 5), (230, 250)
+    exact = planning.plan_path(cost, start, goal)
+    approx = plan_coarse_to_fine(cost, start, goal, factor=8, segment=6)
+    cells = approx.cells
+    assert tuple(cells[0]) == start and tuple(cells[-1]) == goal
+    assert np.abs(np.diff(cells, axis=0)).max() <= 1 and np.isfinite(cost[tuple(cells.T)]).all()
+    assert approx.cost == pytest.approx(planning.route_cost(cells, cost))
+    assert exact.cost <= approx.cost <= 1.10 * exact.cost
+    assert coarse_cost(cost, 8).shape == (30, 33)
+
+
+def test_cog_keeps_costs_and_georeferencing(tmp_path):
+    from skyroute.tiled.outputs import write_cog
+
+    cost = np.random.default_rng(3).random((700, 530)) * 9 + 1
+    cost[5:9, 5:9] = np.inf
+    with Scratch() as s:
+        write_cog(tmp_path / "c.tif", cost, UTM, s)
+    with rasterio.open(tmp_path / "c.tif") as d:
+        assert d.tags(ns="IMAGE_STRUCTURE").get("LAYOUT") == "COG"
+        assert d.crs.to_epsg() == 32633 and tuple(d.transform)[:6] == UTM.transform
+        assert d.overviews(1)
+        assert np.array_equal(d.read(1), cost.astype(np.float32))
+
+
+def test_plan_on_a_real_local_cluster_through_scheduler(tmp_path, capsys):
+    from distributed import LocalCluster
+
+    from skyroute.io.geotiff import write_geotiff
+    from skyroute.world import make_scene
+
+    scene = make_scene(200007, size=160)
+    write_geotiff(tmp_path / "city.tif", scene.image, UTM)
+    out = tmp_path / "out"
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster:
+        rc = main(["plan", str(tmp_path / "city.tif"), "--start", "10,10", "--goal",
+                   "150,150", "--snap", "--samples", "2", "--tile", "64", "--overlap", "16",
+                   "--scheduler", cluster.scheduler_address, "--out", str(out)])
+    stdout, err = capsys.readouterr()
+    assert rc == 0, err
+    names = {p.name for p in out.iterdir()}
+    assert names == {"route.png", "panels.png", "route.geojson", "route.csv", "costmap.pgm",
+                     "costmap.yaml", "summary.json", "costmap.tif"}
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["inputs"]["tiled"]["scheduler"] == cluster.scheduler_address
+    assert summary["inputs"]["tiled"]["workers"] == 1
+    assert summary["frame"]["crs"] == "EPSG:32633"
+    assert summary["models"]["amodal"]["name"]
+    with rasterio.open(out / "costmap.tif") as d:
+        cost = d.read(1).astype(np.float64)
+    cells = np.array([[int(v) for v in line.split(",")[:2]]
+                      for line in (out / "route.csv").read_text().splitlines()[1:]])
+    assert list(cells[0]) == summary["route"]["start"] and list(cells[-1]) == \
+        summary["route"]["goal"]
+    # the route is the optimal one on the cost map written (float32 rounding aside)
+    best = planning.plan_path(cost, tuple(cells[0]), tuple(cells[-1]))
+    assert summary["route"]["cost"] == pytest.approx(best.cost, rel=1e-5)
+    assert "route: cost" in stdout
+    assert not [p for p in os.listdir(tmp_path) if p.startswith(".skyroute")]
+
+
+def test_tiled_refuses_what_it_cannot_do(tmp_path, capsys):
+    from skyroute.io.geotiff import write_geotiff
+
+    write_geotiff(tmp_path / "a.tif", np.zeros((64, 64, 3), np.uint8), UTM)
+    base = ["plan", str(tmp_path / "a.tif"), "--start", "1,1", "--goal", "60,60", "--tiled",
+            "--out", str(tmp_path / "o")]
+    for extra, words in ((["--perception", "inpaint"], "does not run tiled"),
+                         (["--workers", "0"], "--workers"),
+                         (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "one of"),
+                         (["--coarse", "1"], "--coarse")):
+        assert main(base + extra) == 2
+        err = capsys.readouterr().err
+        assert words in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "o").exists()
+
+
+def test_small_images_stay_in_memory(tmp_path):
+    import argparse
+
+    from skyroute.io.images import write_png
+    from skyroute.tiled.command import tiled_requested
+
+    write_png(tmp_path / "a.png", np.zeros((64, 64, 3), np.uint8))
+    args = argparse.Namespace(image=str(tmp_path / "a.png"), tiled=False, workers=None,
+                              scheduler=None, tile=None, overlap=None, coarse=None)
+    assert not tiled_requested(args)
+    assert tiled_requested(argparse.Namespace(**{**vars(args), "workers": "2"}))
