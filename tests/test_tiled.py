@@ -181,7 +181,7 @@ def test_plan_on_a_real_local_cluster_through_scheduler(tmp_path, capsys):
     assert summary["models"]["amodal"]["name"]
     with rasterio.open(out / "costmap.tif") as d:
         cost = d.read(1).astype(np.float64)
-    cells = np.array([[int(v) for v in line.split(",")[:2]]
+    cells = np.array([[int(v) for v in line.split(",")[1:3]]
                       for line in (out / "route.csv").read_text().splitlines()[1:]])
     assert list(cells[0]) == summary["route"]["start"] and list(cells[-1]) == \
         summary["route"]["goal"]
