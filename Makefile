@@ -10,7 +10,7 @@ OUT ?= demo_out
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet "torch==2.13.0"
-	$(BIN)/python -m pip install --quiet -e ".[test,geo,web]"
+	$(BIN)/python -m pip install --quiet -e ".[test,geo,web,tiled]"
 	touch $(STAMP)
 
 setup: $(STAMP)

@@ -119,8 +119,12 @@ def test_band_cost_map_equals_the_in_memory_one(risk, monkeypatch):
     u = rng.random((40, 31)).astype(np.float32) * 1e-3
     pred = SimpleNamespace(mean_probs=p, labels=p.argmax(0).astype(np.uint8), uncertainty=u)
     with Scratch() as s:
-        got = cost_to_scratch(SimpleNamespace(prediction=pred), s, lam=500.0, risk=risk,
-                              class_costs=None, alpha=0.3)
+        for name, arr in (("probs", p.transpose(1, 0, 2)), ("u", u), ("labels", pred.labels)):
+            s.create(name, arr.shape, arr.dtype)
+            m = s.rows(name, 0, arr.shape[0], write=True)
+            m[:] = arr
+            del m
+        got = cost_to_scratch(s, lam=500.0, risk=risk, class_costs=None, alpha=0.3)
         want = risk_cost(SimpleNamespace(prediction=pred), 500.0, risk, None, 0.3)
         assert np.array_equal(np.asarray(got), want)
 

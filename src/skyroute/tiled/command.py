@@ -207,7 +207,7 @@ def _route(perception, scratch, start, goal, *, lam, risk, class_costs, alpha, s
 
     say("building the cost map")
     t = time.perf_counter()
-    cost = cost_to_scratch(perception, scratch, lam=lam, risk=risk, class_costs=class_costs,
+    cost = cost_to_scratch(scratch, lam=lam, risk=risk, class_costs=class_costs,
                            alpha=alpha)
     t_cost = time.perf_counter() - t
     say("planning" + (f" coarse to fine (x{coarse})" if coarse else ""))

@@ -24,22 +24,22 @@ SEGMENT_CELLS = 48
 CORRIDOR_CELLS = 3
 
 
-def cost_to_scratch(perception, scratch: Scratch, *, lam: float, risk: str,
+def cost_to_scratch(scratch: Scratch, *, lam: float, risk: str,
                     class_costs: np.ndarray | None, alpha: float | None,
                     name: str = "cost") -> np.memmap:
-    """Write the risk cost map of a (tiled) `Perception` into `scratch` as float64 `(H,W)`,
-    a band at a time; returns it mapped read-only."""
+    """Write the risk cost map of the tiled perception in `scratch` ("probs" `(H,K,W)`,
+    "u", "labels", as `perceive_tiled` leaves them) into `scratch` as float64 `(H,W)`, a
+    band at a time, each band mapped and unmapped in turn; returns it mapped read-only."""
     from skyroute.pipeline import risk_cost
 
-    pred = perception.prediction
-    h, w = pred.labels.shape
+    h, w = scratch.shape("labels")
     scratch.create(name, (h, w), np.float64)
-    probs = pred.mean_probs  # (K,H,W) view of the (H,K,W) file
     for r0, r1 in bands(h, COST_ROWS):
+        probs, u, lab = (scratch.rows(n, r0, r1) for n in ("probs", "u", "labels"))
         band = SimpleNamespace(prediction=SimpleNamespace(
-            labels=np.asarray(pred.labels[r0:r1]),
-            uncertainty=np.asarray(pred.uncertainty[r0:r1]),
-            mean_probs=np.ascontiguousarray(probs[:, r0:r1])))
+            labels=np.array(lab), uncertainty=np.array(u),
+            mean_probs=np.ascontiguousarray(probs.transpose(1, 0, 2))))
+        del probs, u, lab
         out = scratch.rows(name, r0, r1, write=True)
         out[:] = risk_cost(band, lam, risk, class_costs, alpha)
         out.flush()
