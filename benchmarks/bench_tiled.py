@@ -104,12 +104,19 @@ def run_measured(cmd: list[str]) -> dict:
 
 
 def plan(image: Path, side: int, out: Path, *extra: str) -> dict:
+    """`skyroute plan` on a mosaic, measured; with --keep, a finished measurement of the
+    same command is read back instead of rerun (parts share the default 4096² run)."""
     (r0, c0), (r1, c1) = ENDS
     cmd = [*skyroute_exe(), "plan", str(image), "--start", f"{int(r0 * side)},{int(c0 * side)}",
            "--goal", f"{int(r1 * side)},{int(c1 * side)}", "--snap", "--quiet",
            "--out", str(out), *extra]
+    record = out.with_name(out.name + ".measured.json")
+    if record.exists() and json.loads(record.read_text()).get("cmd") == cmd:
+        return json.loads(record.read_text())
     res = run_measured(cmd)
     res["summary"] = json.loads((out / "summary.json").read_text())
+    res["cmd"] = cmd
+    record.write_text(json.dumps(res))
     return res
 
 
@@ -144,7 +151,9 @@ def part_scaling(tmp: Path, big: int) -> None:
     rows, per = [], {}
     for side in (1024, big):
         img = make_mosaic(side, tmp)
-        r = plan(img, side, tmp / f"scale{side}", "--tiled")
+        # the large image takes the tiled path by default: the memory part's run is reused
+        r = plan(img, side, tmp / f"mem{side}") if side * side > 2048 * 2048 else \
+            plan(img, side, tmp / f"scale{side}", "--tiled")
         px = side * side
         per[side] = (r["wall"] / px, r["cpu"] / px,
                      r["summary"]["timings_s"]["segment"] / px)

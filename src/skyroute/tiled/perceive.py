@@ -151,6 +151,11 @@ def dask_client(workers: int | None = None, scheduler: str | None = None) -> Ite
                                 f"{str(e).splitlines()[0] if str(e) else type(e).__name__}"
                                 ) from None
         with client:
+            try:
+                client.wait_for_workers(1, timeout=60)
+            except TimeoutError:
+                raise SkyrouteError(f"the Dask cluster at {scheduler} has no workers (waited "
+                                    "60 s); start some with `dask worker ADDRESS`") from None
             yield client
         return
     n = workers or os.cpu_count() or 1

@@ -53,12 +53,15 @@ class Scratch:
         return self.dir / f"{name}.raw"
 
     def create(self, name: str, shape: tuple[int, ...], dtype) -> None:
-        """A new zero-filled array (a sparse file: no disk is written until it is used)."""
+        """A new zero-filled array, its disk space reserved (no data is written)."""
         dtype = np.dtype(dtype)
         size = int(np.prod(shape)) * dtype.itemsize
         try:
             with open(self.path(name), "wb") as f:
                 f.truncate(size)
+                if size and hasattr(os, "posix_fallocate"):
+                    # reserve the blocks now: a full disk is this error, not a SIGBUS later
+                    os.posix_fallocate(f.fileno(), 0, size)
         except OSError as e:
             raise SkyrouteError(f"cannot create a {size / 1e9:.1f} GB temporary array in "
                                 f"{self.dir}: {e.strerror or e} (set TMPDIR to a roomier "
