@@ -143,6 +143,8 @@ def test_coarse_to_fine_is_a_valid_route_close_to_optimal():
     assert approx.cost == pytest.approx(planning.route_cost(cells, cost))
     assert exact.cost <= approx.cost <= 1.10 * exact.cost
     assert coarse_cost(cost, 8).shape == (30, 33)
+    near = plan_coarse_to_fine(cost, (1, 1), (6, 4), factor=8)  # both ends in one block
+    assert near.cost == pytest.approx(planning.plan_path(cost, (1, 1), (6, 4)).cost, rel=0.2)
 
 
 def test_cog_keeps_costs_and_georeferencing(tmp_path):

@@ -93,6 +93,7 @@ def plan_coarse_to_fine(cost: np.ndarray, start: tuple[int, int], goal: tuple[in
             coarse[cell] = float(cost[fine])
     route = planning.plan_path(coarse, s_c, g_c, corner_cutting=corner_cutting).cells
     idx = list(range(0, len(route) - 1, segment)) + [len(route) - 1]
+    idx = idx if len(idx) > 1 else [0, 0]  # both ends in one block
     ways = [start] + [_waypoint(cost, route[i], factor) for i in idx[1:-1]] + [goal]
     cells, total, length, expanded = [np.asarray([start])], 0.0, 0.0, 0
     for j, (a, b) in enumerate(zip(ways[:-1], ways[1:], strict=True)):
