@@ -54,6 +54,36 @@ def tiled_requested(args: argparse.Namespace) -> bool:
     return h * w > AUTO_PIXELS
 
 
+def tiled_bytes(shape: tuple[int, int], samples: int, tile: int, local_workers: int) -> int:
+    """Estimated peak memory of the tiled path on this machine: each local worker's
+    segmentation of one tile (`predict_bytes` of both networks' larger pass, plus torch and
+    the networks, ~0.35 GB measured) and the client's exact search (the mapped float64 cost
+    map and the planner's 10 bytes per cell) and costmap.pgm (1 byte per cell)."""
+    from skyroute.perception.predict import predict_bytes
+    from skyroute.planning import workspace_bytes_per_cell
+
+    h, w = shape
+    worker = predict_bytes((tile, tile), samples) + 350 * 2**20
+    return int(local_workers * worker + h * w * (8 + workspace_bytes_per_cell() + 1))
+
+
+def check_tiled_memory(image, samples: int, tile: int, workers: int | None,
+                       scheduler: str | None) -> None:
+    """Refuse (one line) a tiled job whose estimate exceeds the memory available, before
+    any worker starts; remote workers (--scheduler) are not counted."""
+    import os
+
+    from skyroute.limits import check_memory
+    from skyroute.tiled.source import image_size
+
+    h, w = image_size(image)
+    local = 0 if scheduler is not None else (workers or os.cpu_count() or 1)
+    check_memory(tiled_bytes((h, w), samples, tile, local),
+                 f"segmenting {w}x{h} pixels with {samples} MC samples in tiles of {tile}² "
+                 f"on {local} local workers",
+                 "use fewer samples (--samples), a smaller --tile or fewer --workers")
+
+
 def plan_tiled_command(args: argparse.Namespace) -> int:
     """`skyroute plan` on the tiled path: check the options, spool the image, segment its
     tiles on Dask, plan on the full-resolution cost map, write every file or none."""
@@ -106,6 +136,7 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
         if show:
             print(f"skyroute: {msg} …", file=sys.stderr, flush=True)
 
+    check_tiled_memory(args.image, opts.samples, tile, workers, args.scheduler)
     out = StagedDir(args.out).open()
     try:
         with Scratch() as scratch:
