@@ -258,17 +258,20 @@ def part_coarse(tmp: Path, side: int, pairs: int) -> None:
     with rasterio.open(src) as d:
         cost = d.read(1).astype(np.float64)
     labels = np.zeros(cost.shape, np.uint8)  # any enterable cell may be an end here
+    ends = _pairs(cost, labels, pairs, 0)
+    exact, t_exact = [], 0.0
+    for a, b in ends:
+        t = time.perf_counter()
+        exact.append(planning.plan_path(cost, a, b).cost)
+        t_exact += time.perf_counter() - t
     rows = []
     for factor in (4, 8, 16):
-        gaps, t_exact, t_coarse = [], 0.0, 0.0
-        for a, b in _pairs(cost, labels, pairs, factor):
-            t = time.perf_counter()
-            exact = planning.plan_path(cost, a, b)
-            t_exact += time.perf_counter() - t
+        gaps, t_coarse = [], 0.0
+        for (a, b), best in zip(ends, exact, strict=True):
             t = time.perf_counter()
             approx = plan_coarse_to_fine(cost, a, b, factor=factor)
             t_coarse += time.perf_counter() - t
-            gaps.append(approx.cost / exact.cost - 1.0)
+            gaps.append(approx.cost / best - 1.0)
         rows.append([factor, f"{100 * np.mean(gaps):.2f}", f"{100 * np.max(gaps):.2f}",
                      f"{t_exact / pairs:.2f}", f"{t_coarse / pairs:.2f}"])
     table(f"Coarse-to-fine (`--coarse F`) against the exact planner on a {side}² risk cost "
