@@ -23,8 +23,9 @@ from skyroute.tiled.store import Scratch, bands
 
 #: The largest image the tiled path takes: the planner indexes cells with 32-bit integers.
 MAX_TILED_PIXELS = 2**31 - 1
-#: Rows read per band while spooling.
+#: Rows read per band while spooling, and GDAL's block cache meanwhile (MB).
 SPOOL_ROWS = 256
+GDAL_CACHE_MB = 64
 
 
 @dataclass(frozen=True)
@@ -105,8 +106,11 @@ def _spool_rasterio(path: Path, scratch: Scratch, max_pixels: int) -> Spooled:
 
     from skyroute.io.geotiff import _to_uint8_rgb, frame_of, value_range
 
+    import rasterio
+
     try:
-        with _open_rasterio(path) as src:
+        # GDAL's block cache (5 % of RAM by default) would otherwise keep every band read
+        with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB), _open_rasterio(path) as src:
             h, w = int(src.height), int(src.width)
             if h * w > max_pixels:
                 raise SkyrouteError(f"image is too large: {path} is {w}x{h} pixels, at most "
