@@ -170,8 +170,8 @@ def test_plan_on_a_real_local_cluster_through_scheduler(tmp_path, capsys):
     scene = make_scene(200007, size=160)
     write_geotiff(tmp_path / "city.tif", scene.image, UTM)
     out = tmp_path / "out"
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
-                      dashboard_address=None) as cluster:
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address="127.0.0.1:0") as cluster:
         rc = main(["plan", str(tmp_path / "city.tif"), "--start", "10,10", "--goal",
                    "150,150", "--snap", "--samples", "2", "--tile", "64", "--overlap", "16",
                    "--scheduler", cluster.scheduler_address, "--out", str(out)])

@@ -101,12 +101,11 @@ def _open_rasterio(path: Path):
 
 
 def _spool_rasterio(path: Path, scratch: Scratch, max_pixels: int) -> Spooled:
+    import rasterio
     from rasterio.errors import RasterioError
     from rasterio.windows import Window
 
     from skyroute.io.geotiff import _to_uint8_rgb, frame_of, value_range
-
-    import rasterio
 
     try:
         # GDAL's block cache (5 % of RAM by default) would otherwise keep every band read
