@@ -142,7 +142,7 @@ def part_memory(tmp: Path, sizes: list[int]) -> None:
                      f"{r['cpu']:.0f}", f"{t['segment']:.0f}", f"{t['plan']:.1f}",
                      r["summary"]["inputs"]["tiled"]["workers"]])
     table("Peak memory, `skyroute plan IMAGE --start … --goal … --snap` (defaults: amodal, "
-          "20 samples, tiles 512 / overlap 64, one worker per core, exact planner)",
+          "20 samples, tiles 512, one worker per core, exact planner)",
           ["image", "peak RSS GB (tree)", "goal", "met", "wall s", "CPU s", "segment s",
            "plan s", "workers"], rows)
 
@@ -194,55 +194,98 @@ def _pairs(cost: np.ndarray, labels: np.ndarray, count: int, seed: int) -> list:
     return out
 
 
-def part_seams(tmp: Path, scenes: int, pairs: int) -> None:
-    """Tiled vs untiled perception of the same 1024² photos, same seed; and, as the floor,
-    untiled vs untiled with another dropout seed (what MC sampling alone changes)."""
+def _seam_rows(image, ref, other, tiled, pairs: int, seed: int, what: str) -> tuple[list, float]:
+    """Cost maps (expected cost, λ 1000) and optimal route costs of `tiled` and `other`
+    against `ref` on one photo."""
     from skyroute import planning
-    from skyroute.pipeline import load_models, perceive, risk_cost
-    from skyroute.tiled.perceive import dask_client, perceive_tiled
+    from skyroute.pipeline import risk_cost
+
+    base = risk_cost(ref, 1000.0)
+    fin = np.isfinite(base)
+    ends = _pairs(base, ref.prediction.labels, pairs, seed)
+    rows, worst = [], 0.0
+    for name, p in (("tiled", tiled), ("untiled, dropout seed 1", other)):
+        if p is None:
+            continue
+        c = risk_cost(p, 1000.0)
+        both = fin & np.isfinite(c)
+        rel = np.abs(c[both] - base[both]) / base[both]
+        gaps = [abs(planning.plan_path(c, a, b).cost / planning.plan_path(base, a, b).cost - 1)
+                for a, b in ends]
+        if name == "tiled":
+            worst = max(gaps)
+        same = float((np.asarray(p.prediction.labels) == ref.prediction.labels).mean())
+        rows.append([seed, what, name, f"{np.median(rel):.5f}", f"{np.quantile(rel, 0.99):.4f}",
+                     f"{np.quantile(rel, 0.999):.3f}", f"{(np.isfinite(c) == fin).mean():.5f}",
+                     f"{same:.4f}", f"{100 * np.mean(gaps):.3f}", f"{100 * max(gaps):.3f}"])
+    return rows, worst
+
+
+def _tiled_in(image, client, *, samples: int, overlap: int):
+    from skyroute.tiled.perceive import perceive_tiled
     from skyroute.tiled.store import Scratch
+
+    scratch = Scratch().__enter__()
+    scratch.create("image", image.shape, np.uint8)
+    m = scratch.rows("image", 0, image.shape[0], write=True)
+    m[:] = image
+    del m
+    out = perceive_tiled(scratch, image.shape[:2], client, mode="amodal", samples=samples,
+                         seed=0, overlap=overlap)
+    return out, scratch
+
+
+def part_seams(tmp: Path, scenes: int, pairs: int, overlaps: list[int],
+               settings: tuple[str, ...] = ("mc", "det")) -> None:
+    """Tiled vs untiled perception of the same 1024² photos (one 1024² pass: what `plan`
+    does in memory). Two settings: (a) as shipped (20 MC samples), beside the floor that
+    MC sampling alone gives (untiled with another dropout seed); (b) dropout switched off
+    (one deterministic pass; a benchmark-only patch of `network.dropout` in this process,
+    tiles on in-process Dask workers), which leaves nothing but the seams."""
+    from distributed import Client, LocalCluster
+
+    from skyroute.perception import network
+    from skyroute.pipeline import load_models, perceive
+    from skyroute.tiled.perceive import OVERLAP, dask_client
     from skyroute.world import make_scene
 
+    images = {seed: make_scene(seed, size=1024).image for seed in SEEDS[:scenes]}
     models = load_models("none", amodal=True)
-    rows, worst = [], 0.0
-    with dask_client(2) as client:
-        for seed in SEEDS[:scenes]:
-            image = make_scene(seed, size=1024).image
-            ref = perceive(image, models=models, seed=0)
-            other = perceive(image, models=models, seed=1)
-            with Scratch() as scratch:
-                scratch.create("image", image.shape, np.uint8)
-                m = scratch.rows("image", 0, image.shape[0], write=True)
-                m[:] = image
-                del m
-                tiled = perceive_tiled(scratch, image.shape[:2], client, mode="amodal",
-                                       samples=20, seed=0)
-                costs = {name: risk_cost(p, 1000.0) for name, p in
-                         (("untiled", ref), ("tiled", tiled), ("seed 1", other))}
-                labels_same = float((np.asarray(tiled.prediction.labels)
-                                     == ref.prediction.labels).mean())
-            base = costs["untiled"]
-            fin = np.isfinite(base)
-            for name in ("tiled", "seed 1"):
-                c = costs[name]
-                same_inf = float((np.isfinite(c) == fin).mean())
-                rel = np.abs(c[fin & np.isfinite(c)] - base[fin & np.isfinite(c)]) / \
-                    base[fin & np.isfinite(c)]
-                gaps = []
-                for a, b in _pairs(base, ref.prediction.labels, pairs, seed):
-                    pa = planning.plan_path(base, a, b).cost
-                    pb = planning.plan_path(c, a, b).cost
-                    gaps.append(abs(pb - pa) / pa)
-                if name == "tiled":
-                    worst = max(worst, max(gaps))
-                rows.append([seed, name, f"{np.median(rel):.4f}", f"{np.quantile(rel, 0.99):.3f}",
-                             f"{same_inf:.5f}", f"{labels_same:.4f}" if name == "tiled" else "",
-                             f"{100 * np.mean(gaps):.3f}", f"{100 * max(gaps):.3f}"])
-    table("Seams: cost maps (expected cost, λ 1000) and optimal route costs against the untiled "
-          f"pipeline on 1024² photos; {pairs} random road-to-road pairs per photo "
-          f"(goal: route costs within 0.5 %; worst tiled gap {100 * worst:.3f} %)",
-          ["scene", "compared", "median rel. cost diff", "99th pct", "same inf cells",
-           "same labels", "mean route gap %", "max route gap %"], rows)
+    rows, worst = [], {}
+    with dask_client(2) as client:  # (a) as shipped, worker processes
+        for seed, image in images.items() if "mc" in settings else ():
+            tiled, scratch = _tiled_in(image, client, samples=20, overlap=OVERLAP)
+            r, wgap = _seam_rows(image, perceive(image, models=models, seed=0),
+                                 perceive(image, models=models, seed=1), tiled, pairs, seed,
+                                 f"MC n=20, overlap {OVERLAP}")
+            scratch.close()
+            rows += r
+            worst["MC"] = max(worst.get("MC", 0.0), wgap)
+    keep = network.dropout
+    if "det" not in settings:
+        overlaps = []
+    network.dropout = lambda x, p, generator: x  # (b): no dropout anywhere in this process
+    try:
+        with LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
+                          dashboard_address="127.0.0.1:0") as cluster, Client(cluster) as client:
+            for seed, image in images.items():
+                ref = perceive(image, models=models, seed=0, samples=1)
+                for ov in overlaps:
+                    tiled, scratch = _tiled_in(image, client, samples=1, overlap=ov)
+                    r, wgap = _seam_rows(image, ref, None, tiled, pairs, seed,
+                                         f"no dropout, overlap {ov}")
+                    scratch.close()
+                    rows += r
+                    worst[ov] = max(worst.get(ov, 0.0), wgap)
+    finally:
+        network.dropout = keep
+    table("Seams: tiled (512² tiles) against untiled perception of 1024² photos, cost maps "
+          f"(expected cost, λ 1000) and optimal route costs of {pairs} random road-to-road "
+          "pairs per photo (goal: route costs within 0.5 %); worst tiled route gap: "
+          + ", ".join(f"{k}: {100 * v:.3f} %" for k, v in worst.items()),
+          ["scene", "setting", "compared with untiled", "median rel. cost diff", "99th pct",
+           "99.9th pct", "same inf cells", "same labels", "mean route gap %",
+           "max route gap %"], rows)
 
 
 def part_coarse(tmp: Path, side: int, pairs: int) -> None:
@@ -287,6 +330,10 @@ def main() -> None:
     ap.add_argument("--workers-side", type=int, default=2048)
     ap.add_argument("--scenes", type=int, default=3)
     ap.add_argument("--pairs", type=int, default=10)
+    ap.add_argument("--seam-overlaps", default="64,128",
+                    help="overlaps of the deterministic seam comparison")
+    ap.add_argument("--seam-settings", default="mc,det",
+                    help="mc: as shipped, with the MC floor; det: dropout off")
     ap.add_argument("--keep", default=None, help="folder for images and outputs (kept)")
     args = ap.parse_args()
     parts = args.parts.split(",")
@@ -301,7 +348,9 @@ def main() -> None:
         if "workers" in parts:
             part_workers(tmp, args.workers_side)
         if "seams" in parts:
-            part_seams(tmp, args.scenes, args.pairs)
+            part_seams(tmp, args.scenes, args.pairs,
+                       [int(v) for v in args.seam_overlaps.split(",")],
+                       tuple(args.seam_settings.split(",")))
         if "coarse" in parts:
             part_coarse(tmp, args.big, args.pairs)
 

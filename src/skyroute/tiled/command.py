@@ -33,7 +33,7 @@ def add_tiled_options(p: argparse.ArgumentParser) -> None:
                         "tcp://10.0.0.5:8786 (its workers need skyroute installed)")
     g.add_argument("--tile", default=None, metavar="PX", help="tile side in pixels (512)")
     g.add_argument("--overlap", default=None, metavar="PX",
-                   help="overlap of neighbouring tiles in pixels (64)")
+                   help="overlap of neighbouring tiles in pixels (128)")
     g.add_argument("--coarse", default=None, metavar="F",
                    help="plan coarse to fine: first on F×F block means, then exactly in a "
                         "corridor around that route (less memory, not optimal; default: "

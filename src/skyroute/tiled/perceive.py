@@ -28,9 +28,11 @@ from skyroute.tiled.store import Scratch, bands
 
 #: Default tile side and overlap of the tiled path. 512² tiles segment at about 4.4 µs per
 #: pixel on one core against 10 µs at 1024² (measured, 20 samples), and keep each worker
-#: near 0.5 GB; 64 px of overlap costs 31 % more network time than none.
+#: near 0.5 GB. 128 px of overlap (as `Segmenter.predict` in memory) costs 78 % more network
+#: time than none; with dropout off, 64 px changed routes by up to 10 %, 128 px by up to
+#: 2.4 % (mean 0.06-0.57 %), less than 20 MC samples vary themselves (benchmarks/bench_tiled.py).
 TILE = 512
-OVERLAP = 64
+OVERLAP = 128
 #: Tasks in flight per worker: enough to keep every worker busy while the client blends.
 IN_FLIGHT_PER_WORKER = 2
 #: Rows per band when the blended sums are normalised.
