@@ -217,11 +217,20 @@ def test_tiled_refuses_what_it_cannot_do(tmp_path, capsys):
 def test_small_images_stay_in_memory(tmp_path):
     import argparse
 
+    from PIL import Image
+
     from skyroute.io.images import write_png
     from skyroute.tiled.command import tiled_requested
 
     write_png(tmp_path / "a.png", np.zeros((64, 64, 3), np.uint8))
     args = argparse.Namespace(image=str(tmp_path / "a.png"), tiled=False, workers=None,
-                              scheduler=None, tile=None, overlap=None, coarse=None)
+                              scheduler=None, tile=None, overlap=None, coarse=None,
+                              perception=None, inpaint=None)
     assert not tiled_requested(args)
     assert tiled_requested(argparse.Namespace(**{**vars(args), "workers": "2"}))
+    Image.new("RGB", (2100, 2100)).save(tmp_path / "big.png")
+    big = argparse.Namespace(**{**vars(args), "image": str(tmp_path / "big.png")})
+    assert tiled_requested(big)
+    # the paper's pipeline does not tile: it stays on the in-memory path
+    assert not tiled_requested(argparse.Namespace(**{**vars(big), "inpaint": "telea"}))
+    assert not tiled_requested(argparse.Namespace(**{**vars(big), "perception": "inpaint"}))

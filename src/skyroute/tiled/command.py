@@ -45,6 +45,11 @@ def tiled_requested(args: argparse.Namespace) -> bool:
     if args.tiled or any(getattr(args, n) is not None
                          for n in ("workers", "scheduler", "tile", "overlap", "coarse")):
         return True
+    inpaint = getattr(args, "perception", None) == "inpaint" or (
+        getattr(args, "perception", None) is None
+        and getattr(args, "inpaint", None) not in (None, "none"))
+    if inpaint:  # not tiled (see TILED_MODES): such images stay in memory, up to 4096²
+        return False
     from skyroute.tiled.source import image_size
 
     try:
@@ -118,7 +123,7 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
     if opts.mode not in TILED_MODES:
         raise SkyrouteError(f"--perception {opts.mode} does not run tiled (its mask and fill "
                             f"look across the image); use {' or '.join(TILED_MODES)}, or "
-                            f"an image of at most {AUTO_PIXELS} pixels without --tiled")
+                            "leave out the tiling options (images up to 4096² stay in memory)")
     workers = parse_number(args.workers, "--workers", integer=True, minimum=1, maximum=1024)
     if workers is not None and args.scheduler is not None:
         raise SkyrouteError("--workers starts a local cluster; --scheduler uses an existing "
