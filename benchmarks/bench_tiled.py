@@ -68,12 +68,15 @@ def make_mosaic(side: int, folder: Path) -> Path:
 
 def run_measured(cmd: list[str]) -> dict:
     """Run a command; its wall time, CPU time and peak tree RSS (sampled), and summary."""
+    import resource
+
     import psutil
 
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     root = psutil.Process(proc.pid)
-    peak, cpu, stop = [0], {}, threading.Event()
+    peak, stop = [0], threading.Event()
 
     def sample() -> None:
         while not stop.is_set():
@@ -85,8 +88,6 @@ def run_measured(cmd: list[str]) -> dict:
             for p in procs:
                 try:
                     total += p.memory_info().rss
-                    c = p.cpu_times()
-                    cpu[p.pid] = c.user + c.system + c.children_user + c.children_system
                 except psutil.Error:
                     pass
             peak[0] = max(peak[0], total)
@@ -98,9 +99,11 @@ def run_measured(cmd: list[str]) -> dict:
     wall = time.perf_counter() - t
     stop.set()
     th.join()
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)  # the whole tree, each once
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed ({proc.returncode}): {err[-2000:]}")
-    return {"wall": wall, "peak_gb": peak[0] / 1e9, "cpu": sum(cpu.values()), "stdout": out}
+    return {"wall": wall, "peak_gb": peak[0] / 1e9, "cpu": cpu, "stdout": out}
 
 
 def plan(image: Path, side: int, out: Path, *extra: str) -> dict:
