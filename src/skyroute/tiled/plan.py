@@ -75,7 +75,7 @@ def plan_coarse_to_fine(cost: np.ndarray, start: tuple[int, int], goal: tuple[in
     then exact routes on the full-resolution map between waypoints every `segment` coarse
     cells along it, each searched in a window around its piece of the coarse route
     (`corridor` coarse cells to each side; cells of the window outside the corridor are
-    closed). Memory is that of one window, not of the map.
+    closed). The search needs the memory of one window, not of the map.
 
     Not optimal: the route must pass the waypoints and stay in the corridor. The gap to
     the exact route is measured in `benchmarks/bench_tiled.py` (docs/pipeline.md).
