@@ -662,12 +662,15 @@ def route_on(
     snap: bool = False,
     corner_cutting: bool = True,
     cost: np.ndarray | None = None,
+    planner: Callable[..., Any] | None = None,
 ) -> RouteResult:
     """Plan one route on a `PerceptionResult` (the planning half of the pipeline).
 
     A start or goal on a lethal (`inf`) cell is an error unless `snap`, which moves it to
     the nearest enterable, predicted-navigable cell and says so in `notes`. An unreachable
-    goal raises `skyroute.planning.NoPathError`. `cost` may pass a precomputed cost map.
+    goal raises `skyroute.planning.NoPathError`. `cost` may pass a precomputed cost map;
+    `planner(cost, start, goal, corner_cutting=…)` replaces the exact `planning.plan_path`
+    (the tiled path's coarse-to-fine option).
 
     Examples
     --------
@@ -684,12 +687,13 @@ def route_on(
     return _route_on(perception, check_cell(start, shape, "start"),
                      check_cell(goal, shape, "goal"), lam=check_lambda(lam),
                      risk=check_risk(risk), costs=_class_costs(class_costs), alpha=alpha,
-                     snap=snap, corner_cutting=corner_cutting, cost=cost)
+                     snap=snap, corner_cutting=corner_cutting, cost=cost, planner=planner)
 
 
 def _route_on(perception: PerceptionResult, s0: tuple[int, int], g0: tuple[int, int], *,
               lam: float, risk: str, costs: np.ndarray, alpha: float | None, snap: bool,
-              corner_cutting: bool = True, cost: np.ndarray | None = None) -> RouteResult:
+              corner_cutting: bool = True, cost: np.ndarray | None = None,
+              planner: Callable[..., Any] | None = None) -> RouteResult:
     """`route_on` with its arguments already checked."""
     from skyroute import planning
 
@@ -699,7 +703,7 @@ def _route_on(perception: PerceptionResult, s0: tuple[int, int], g0: tuple[int, 
     t_cost = time.perf_counter() - t
     s, g, notes = _endpoints(cost, perception.prediction.labels, s0, g0, snap)
     t = time.perf_counter()
-    path = planning.plan_path(cost, s, g, corner_cutting=corner_cutting)
+    path = (planner or planning.plan_path)(cost, s, g, corner_cutting=corner_cutting)
     t_plan = time.perf_counter() - t
     timings = {**perception.timings, "cost": t_cost, "plan": t_plan}
     return RouteResult(path=path, start=s, goal=g, requested_start=s0, requested_goal=g0,
