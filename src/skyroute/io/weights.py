@@ -27,7 +27,7 @@ SHIPPED_SHA256: dict[str, str] = {
     "inpainter-default": "88f1a342155daeeff2a0fc66c5f9f9efdaa1b71c22c69daa0d48f6dbf51476e3",
     "inpainter-random": "0ad4003478b3469131fadb53ae457457d6d9bebc93ad568b9ce1e513fa1f508e",
     "segmenter-amodal": "f4173d1a2ed92d177256459010500a57d7e778c30c04d6575ffb1f2d237e3f81",
-    "segmenter-default": "b2da29bb713a4142af78321fa57b200743e86dbe810c717a0f9a0f5208e02111",
+    "segmenter-default": "5bcacf52ae590b95fdf4ef6a6b81d0c946bd1d125ec974520e35d6c576d40472",
     "segmenter-default.ood": "a9ff1bf8de84cc553a99b4b7a02560f3ae4e802e9a8c1560278058910254dc9f",
 }
 _HEX = frozenset("0123456789abcdef")
