@@ -67,21 +67,22 @@ def ground_scores(prediction: Any, scene: Any) -> dict[str, float]:
 
     `hidden_nav_iou`: IoU of "navigable" on the hidden ground; `hidden_ece`: calibration
     of the top class there; `hidden_auroc_u`: AUROC of U for finding wrong labels there;
-    `ground_miou`: mIoU against the ground labels over the whole image.
+    `ground_miou`: mIoU against the ground labels over the whole image (over the classes
+    the truth holds, as `evaluate segment`).
     """
     from skyroute.perception.metrics import (
         CalibrationBins,
         auroc,
         confusion,
         iou_from_confusion,
-        mean_iou,
+        mean_iou_of_truth_classes,
     )
 
     truth = np.asarray(scene.ground_labels)
     labels = np.asarray(prediction.labels)
     hidden = np.asarray(scene.hidden_ground)
     nav = navigable()
-    out = {"ground_miou": mean_iou(confusion(truth, labels))}
+    out = {"ground_miou": mean_iou_of_truth_classes(confusion(truth, labels))}
     if not hidden.any():
         return {**out, "hidden_nav_iou": float("nan"), "hidden_ece": float("nan"),
                 "hidden_auroc_u": float("nan"), "hidden_px": 0}
@@ -118,7 +119,7 @@ def evaluate_scene(scene: Any, models: Any, config: PerceptionConfig
     """Route rows and ground-score rows of one scene, and its perceptions (for figures)."""
     from skyroute.experiments import planning as exp_planning
     from skyroute.experiments.common import pick_points
-    from skyroute.perception.metrics import confusion, mean_iou
+    from skyroute.perception.metrics import confusion, mean_iou_of_truth_classes
 
     perceptions = scene_perceptions(scene, models, config)
     points = pick_points(scene, config.points, int(scene.seed))
@@ -132,8 +133,8 @@ def evaluate_scene(scene: Any, models: Any, config: PerceptionConfig
                **ground_scores(p.prediction, scene)}
         vis = p.visible if p.visible is not None else (p.prediction if name == "raw" else None)
         if vis is not None:
-            rec["visible_miou"] = mean_iou(confusion(np.asarray(scene.labels),
-                                                     np.asarray(vis.labels)))
+            rec["visible_miou"] = mean_iou_of_truth_classes(
+                confusion(np.asarray(scene.labels), np.asarray(vis.labels)))
         scores.append(rec)
     return rows, scores, perceptions
 

@@ -28,7 +28,7 @@ SHIPPED_SHA256: dict[str, str] = {
     "inpainter-random": "0ad4003478b3469131fadb53ae457457d6d9bebc93ad568b9ce1e513fa1f508e",
     "segmenter-amodal": "f4173d1a2ed92d177256459010500a57d7e778c30c04d6575ffb1f2d237e3f81",
     "segmenter-default": "5bcacf52ae590b95fdf4ef6a6b81d0c946bd1d125ec974520e35d6c576d40472",
-    "segmenter-default.ood": "a9ff1bf8de84cc553a99b4b7a02560f3ae4e802e9a8c1560278058910254dc9f",
+    "segmenter-default.ood": "088d209fe059508b6b9d31848d5dec73154f400e56adf36539f6d09c96c2292e",
 }
 _HEX = frozenset("0123456789abcdef")
 
