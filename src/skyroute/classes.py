@@ -12,7 +12,9 @@ road.
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -104,3 +106,28 @@ def classes_json() -> str:
         for c in CLASSES
     ]
     return json.dumps({"classes": rows}, indent=2)
+
+
+def check_classes_file(path: str | os.PathLike) -> None:
+    """A dataset's `classes.json` must agree with this table (a subset of it is fine): the
+    one check both dataset readers (`world.dataset`, `perception.data`) make."""
+    path = Path(path)
+    if not path.is_file():
+        raise SkyrouteError(f"dataset has no classes.json: {path} (see docs/world.md)")
+    try:
+        table = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError, OSError) as e:
+        raise SkyrouteError(f"{path} is not valid JSON: {e}") from None
+    rows = table.get("classes") if isinstance(table, dict) else None
+    if not isinstance(rows, list) or not rows:
+        raise SkyrouteError(f'{path} must hold {{"classes": [{{"id": .., "name": ..}}, ...]}}')
+    for row in rows:
+        try:
+            cid, name = int(row["id"]), str(row["name"])
+        except (KeyError, TypeError, ValueError):
+            raise SkyrouteError(f"{path}: bad class entry {row!r}") from None
+        if not 0 <= cid < NUM_CLASSES or CLASSES[cid].name != name:
+            known = ", ".join(f"{c.id}={c.name}" for c in CLASSES)
+            raise SkyrouteError(
+                f"{path}: class {cid}={name!r} does not match skyroute's table ({known}); "
+                "relabel the dataset to these ids")

@@ -22,35 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-from skyroute.classes import CLASSES, NUM_CLASSES
+from skyroute.classes import NUM_CLASSES, check_classes_file
 from skyroute.errors import SkyrouteError
 from skyroute.io.images import open_checked
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
-
-
-def _check_classes(path: Path) -> None:
-    """The dataset's class table must agree with skyroute's ids (a subset is fine)."""
-    if not path.is_file():
-        raise SkyrouteError(f"dataset has no classes.json: {path}")
-    try:
-        table = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise SkyrouteError(f"{path} is not valid JSON: {e}") from None
-    rows = table.get("classes") if isinstance(table, dict) else None
-    if not isinstance(rows, list) or not rows:
-        raise SkyrouteError(f'{path} must hold {{"classes": [{{"id": .., "name": ..}}, ...]}}')
-    for row in rows:
-        try:
-            cid, name = int(row["id"]), str(row["name"])
-        except (KeyError, TypeError, ValueError):
-            raise SkyrouteError(f"{path}: bad class entry {row!r}") from None
-        if not 0 <= cid < NUM_CLASSES or CLASSES[cid].name != name:
-            known = ", ".join(f"{c.id}={c.name}" for c in CLASSES)
-            raise SkyrouteError(
-                f"{path}: class {cid}={name!r} does not match skyroute's table ({known}); "
-                "relabel the dataset to these ids"
-            )
 
 
 def read_image(path: str | os.PathLike) -> np.ndarray:
@@ -138,7 +114,7 @@ def open_folder(path: str | os.PathLike, target: str = "labels") -> Segmentation
     root = Path(path)
     if not root.is_dir():
         raise SkyrouteError(f"dataset folder not found: {root}")
-    _check_classes(root / "classes.json")
+    check_classes_file(root / "classes.json")
     img_dir, lab_dir = root / "images", root / target
     for d in (img_dir, lab_dir):
         if not d.is_dir():

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from skyroute.classes import NAMES, NUM_CLASSES, classes_json
+from skyroute.classes import NUM_CLASSES, check_classes_file, classes_json
 from skyroute.errors import SkyrouteError
 from skyroute.io.atomic import atomic_path, write_text
 from skyroute.world.camera import Camera
@@ -147,23 +147,6 @@ class Sample:
         return hidden_ground(self.occluded, self.ground_labels)
 
 
-def _check_classes(root: Path) -> None:
-    path = root / "classes.json"
-    if not path.exists():
-        raise SkyrouteError(f"{root}: no classes.json (see docs/world.md for the layout)")
-    try:
-        rows = json.loads(path.read_text())["classes"]
-        table = {int(r["id"]): str(r["name"]) for r in rows}
-    except (ValueError, KeyError, TypeError) as e:
-        raise SkyrouteError(f"{path}: not a class table ({e})") from None
-    for cid, name in table.items():
-        if cid >= NUM_CLASSES or NAMES[cid] != name:
-            raise SkyrouteError(
-                f"{path}: class id {cid} is {name!r}, skyroute expects "
-                f"{NAMES[cid] if cid < NUM_CLASSES else 'no such id'!r}; relabel to "
-                f"skyroute's ids ({', '.join(f'{i} {n}' for i, n in enumerate(NAMES))})")
-
-
 class Dataset:
     """A dataset folder: ``len(ds)``, ``ds.names``, ``ds.load(i) -> Sample``."""
 
@@ -171,7 +154,7 @@ class Dataset:
         self.root = Path(root)
         if not (self.root / "images").is_dir():
             raise SkyrouteError(f"{self.root}: no images/ folder (see docs/world.md)")
-        _check_classes(self.root)
+        check_classes_file(self.root / "classes.json")
         names = sorted(p.stem for p in (self.root / "images").glob("*.png")
                        if not p.name.startswith("."))  # skip temp files of atomic writes
         if (self.root / "scenes").is_dir():  # synthetic: only complete scenes
