@@ -28,7 +28,7 @@ SHIPPED_SHA256: dict[str, str] = {
     "inpainter-random": "0ad4003478b3469131fadb53ae457457d6d9bebc93ad568b9ce1e513fa1f508e",
     "segmenter-amodal": "f4173d1a2ed92d177256459010500a57d7e778c30c04d6575ffb1f2d237e3f81",
     "segmenter-default": "5bcacf52ae590b95fdf4ef6a6b81d0c946bd1d125ec974520e35d6c576d40472",
-    "segmenter-default.ood": "088d209fe059508b6b9d31848d5dec73154f400e56adf36539f6d09c96c2292e",
+    "segmenter-default.ood": "e892a24a3583fea8b50efc71fa2398e252b4836275f240d1e93e4f0f97de0e02",
 }
 _HEX = frozenset("0123456789abcdef")
 
