@@ -1,8 +1,8 @@
 """The drone's pinhole camera: straight down from altitude A, square image, given field of view.
 
-All geometry in skyroute derives from one fact: a point at height ``h`` above the ground
-position ``p`` (pixels, relative to the image centre) appears in the image at
-``p * A / (A - h)``. Ground points (``h = 0``) land on the same pixel in the perspective and
+All geometry in skyroute derives from one fact: a point at height `h` above the ground
+position `p` (pixels, relative to the image centre) appears in the image at
+`p * A / (A - h)`. Ground points (`h = 0`) land on the same pixel in the perspective and
 the orthographic view; everything standing up leans outward from the image centre.
 """
 
@@ -46,7 +46,7 @@ class Camera:
 
     @classmethod
     def from_gsd(cls, altitude_m: float, gsd_m: float, size: int) -> Camera:
-        """The camera whose ground sampling distance at height 0 is ``gsd_m`` metres/pixel."""
+        """The camera whose ground sampling distance at height 0 is `gsd_m` metres/pixel."""
         if not (gsd_m > 0):
             raise SkyrouteError(f"gsd_m must be > 0, got {gsd_m}")
         if not (altitude_m > 0):
@@ -62,11 +62,11 @@ class Camera:
 
     @property
     def centre(self) -> float:
-        """Image centre in continuous pixel coordinates (pixel ``i`` spans ``[i, i+1)``)."""
+        """Image centre in continuous pixel coordinates (pixel `i` spans `[i, i+1)`)."""
         return self.size / 2.0
 
     def scale(self, height_m: float | np.ndarray) -> float | np.ndarray:
-        """Magnification ``A / (A - h)`` of a point at height ``h`` relative to the ground."""
+        """Magnification `A / (A - h)` of a point at height `h` relative to the ground."""
         h = np.asarray(height_m, dtype=np.float64)
         if np.any(h >= self.altitude_m):
             raise SkyrouteError(
@@ -78,7 +78,7 @@ class Camera:
     def project(self, r: float | np.ndarray, c: float | np.ndarray,
                 height_m: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Image position (row, col; pixel-centre coordinates) of the world point above the centre
-        of ground pixel (r, c) at height ``height_m``."""
+        of ground pixel (r, c) at height `height_m`."""
         s = self.scale(height_m)
         k = self.centre - 0.5  # pixel-centre coordinate of the optical axis
         r = np.asarray(r, dtype=np.float64)
@@ -87,14 +87,14 @@ class Camera:
 
     def lean_px(self, height_m: float | np.ndarray, r: float | np.ndarray,
                 c: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Displacement (d_row, d_col) in pixels of a point at ``height_m`` above ground pixel
+        """Displacement (d_row, d_col) in pixels of a point at `height_m` above ground pixel
         (r, c): how far its top leans outward. Zero at the image centre, grows with height and
         distance from the centre, shrinks with altitude."""
         pr, pc = self.project(r, c, height_m)
         return pr - np.asarray(r, dtype=np.float64), pc - np.asarray(c, dtype=np.float64)
 
     def max_lean_px(self, height_m: float) -> float:
-        """Largest lean (pixels) of something ``height_m`` tall anywhere in the image (corner)."""
+        """Largest lean (pixels) of something `height_m` tall anywhere in the image (corner)."""
         half_diag = (self.size / 2.0) * math.sqrt(2.0)
         return half_diag * (self.scale(height_m) - 1.0)
 
@@ -107,7 +107,7 @@ class Camera:
 
     @classmethod
     def from_dict(cls, d: dict) -> Camera:
-        """Inverse of :meth:`to_dict` (extra keys such as ``metres_per_pixel`` are ignored)."""
+        """Inverse of `to_dict` (extra keys such as `metres_per_pixel` are ignored)."""
         try:
             return cls(float(d["altitude_m"]), float(d["fov_deg"]), int(d["size"]))
         except (KeyError, TypeError, ValueError) as e:

@@ -1,6 +1,6 @@
 """Hidden ground: the one definition of what the camera cannot see of the ground.
 
-DESIGN.md: ``occluded`` is true where the ray through a pixel meets something above the
+DESIGN.md: `occluded` is true where the ray through a pixel meets something above the
 ground before the ground point; a building's own footprint is occluded too, but its ground
 is the building. The ground that masks and inpainters are scored on is the rest.
 """
@@ -13,7 +13,7 @@ from skyroute.classes import id_of
 
 
 def hidden_ground(occluded: np.ndarray, ground_labels: np.ndarray) -> np.ndarray:
-    """``occluded & (ground_labels != building)`` as a bool ``(H, W)`` array.
+    """`occluded & (ground_labels != building)` as a bool `(H, W)` array.
 
     Examples
     --------

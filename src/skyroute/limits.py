@@ -40,7 +40,7 @@ SMALL_JOB_BYTES = 256 << 20
 
 def check_range(value, what: str, lo: float | None = None, hi: float | None = None, *,
                 integer: bool = False, above: bool = False):
-    """`value` itself when it is a finite number in ``[lo, hi]`` (``(lo, hi]`` with
+    """`value` itself when it is a finite number in `[lo, hi]` (`(lo, hi]` with
     `above`), else a `SkyrouteError` naming `what` and the range."""
     problem = range_problem(value, lo, hi, integer=integer, above=above)
     if problem:

@@ -542,8 +542,8 @@ RISKS: tuple[str, ...] = ()
 
 
 def register_risk(name: str):
-    """Add a risk measure: a function ``fn(prediction, lam, class_costs, alpha)`` returning
-    the planner's cost map (``inf`` where a cell may not be entered); λ comes checked."""
+    """Add a risk measure: a function `fn(prediction, lam, class_costs, alpha)` returning
+    the planner's cost map (`inf` where a cell may not be entered); λ comes checked."""
     def add(fn):
         global RISKS
         _RISKS[name] = fn
@@ -751,7 +751,7 @@ def plan_route(
     Returns
     -------
     RouteResult
-        ``path`` (cells, cost, length), the cost map, the perception, notes and timings.
+        `path` (cells, cost, length), the cost map, the perception, notes and timings.
 
     Examples
     --------

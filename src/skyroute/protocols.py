@@ -21,8 +21,8 @@ class Prediction(Protocol):
 
 
 class Segmenter(Protocol):
-    """A Bayesian segmenter: `predict` runs ``samples`` MC-dropout passes over an
-    ``uint8 (H, W, 3)`` image; the same ``seed`` gives the same prediction. ``card`` is its
+    """A Bayesian segmenter: `predict` runs `samples` MC-dropout passes over an
+    `uint8 (H, W, 3)` image; the same `seed` gives the same prediction. `card` is its
     model card (name, checksum, …) for summary files."""
 
     card: dict[str, Any]
@@ -33,8 +33,8 @@ class Segmenter(Protocol):
 
 
 class Inpainter(Protocol):
-    """A learned inpainter: `inpaint` fills ``mask`` (True = hole) of an ``uint8 (H, W, 3)``
-    image and keeps every other pixel; the same ``seed`` gives the same fill."""
+    """A learned inpainter: `inpaint` fills `mask` (True = hole) of an `uint8 (H, W, 3)`
+    image and keeps every other pixel; the same `seed` gives the same fill."""
 
     card: dict[str, Any]
 

@@ -1,4 +1,4 @@
-"""CLI: plain ``skyroute evaluate --scenes N --seed S --out DIR [--quick]``: the paper's
+"""CLI: plain `skyroute evaluate --scenes N --seed S --out DIR [--quick]`: the paper's
 experiments over held-out scenes, written as a report folder (all files or none)."""
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ QUICK_SCENES = 2
 
 
 def register(cli: Any) -> None:
-    """Add the options of plain ``skyroute evaluate`` (``evaluate PART`` belongs to others)."""
+    """Add the options of plain `skyroute evaluate` (`evaluate PART` belongs to others)."""
     from skyroute.experiments.perceptions import FILLS
 
     p = cli.evaluate_parser
@@ -73,7 +73,7 @@ def register(cli: Any) -> None:
 
 
 def perception_command(args: argparse.Namespace) -> int:
-    """Handler of ``skyroute evaluate perception``."""
+    """Handler of `skyroute evaluate perception`."""
     from skyroute.world.seeds import split_of
 
     for name, value, low in (("scenes", args.scenes, 1), ("points", args.points, 2),
@@ -139,7 +139,7 @@ def _lams(text: str | None) -> tuple[float, ...]:
 
 
 def evaluate_command(args: argparse.Namespace, *, models: Any = None) -> int:
-    """Handler of plain ``skyroute evaluate``; ``models`` replaces the shipped networks
+    """Handler of plain `skyroute evaluate`; `models` replaces the shipped networks
     (tests)."""
     if args.out is None:
         raise SkyrouteError("give --out DIR to run the experiments, or a PART "

@@ -1,4 +1,4 @@
-"""CLI: ``skyroute movingai MAP SCEN`` checks the planner against a Moving AI scenario file."""
+"""CLI: `skyroute movingai MAP SCEN` checks the planner against a Moving AI scenario file."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from skyroute.cli.options import integer, number
 
 
 def register(cli) -> None:
-    """Add the planning subcommands to the ``skyroute`` command (see skyroute.cli)."""
+    """Add the planning subcommands to the `skyroute` command (see skyroute.cli)."""
     p = cli.sub.add_parser(
         "movingai",
         help="run a Moving AI scenario file; print mismatches and ms per instance",

@@ -1,4 +1,4 @@
-"""CLI: ``skyroute train inpaint``, ``skyroute evaluate inpaint``, ``skyroute evaluate mask``."""
+"""CLI: `skyroute train inpaint`, `skyroute evaluate inpaint`, `skyroute evaluate mask`."""
 
 from __future__ import annotations
 
@@ -119,7 +119,7 @@ def register(cli: Any) -> None:
 
 
 def iter_scenes(folder: str, limit: int | None = None) -> Iterator[Any]:
-    """The first ``limit`` scenes of a synthetic dataset folder, one at a time."""
+    """The first `limit` scenes of a synthetic dataset folder, one at a time."""
     from skyroute.world.dataset import read_dataset
 
     ds = read_dataset(folder)
@@ -135,7 +135,7 @@ def iter_scenes(folder: str, limit: int | None = None) -> Iterator[Any]:
 
 
 def load_scenes(folder: str, limit: int | None = None) -> list[Any]:
-    """The first ``limit`` scenes of a synthetic dataset folder, loaded into memory."""
+    """The first `limit` scenes of a synthetic dataset folder, loaded into memory."""
     return list(iter_scenes(folder, limit))
 
 

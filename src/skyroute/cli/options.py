@@ -26,13 +26,13 @@ ASSUMED_GSD_M = 0.25
 
 
 def integer(lo: int | None = None, hi: int | None = None) -> Callable[[str], int]:
-    """An argparse `type`: a whole number in ``[lo, hi]``, else a one-line usage error."""
+    """An argparse `type`: a whole number in `[lo, hi]`, else a one-line usage error."""
     return _argparse_type(int, lo, hi, False)
 
 
 def number(lo: float | None = None, hi: float | None = None, *, above: bool = False
            ) -> Callable[[str], float]:
-    """An argparse `type`: a finite number in ``[lo, hi]`` (``(lo, hi]`` with `above`)."""
+    """An argparse `type`: a finite number in `[lo, hi]` (`(lo, hi]` with `above`)."""
     return _argparse_type(float, lo, hi, above)
 
 

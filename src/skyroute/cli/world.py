@@ -1,4 +1,4 @@
-"""CLI: ``skyroute dataset make`` and ``skyroute render``."""
+"""CLI: `skyroute dataset make` and `skyroute render`."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ MAX_ALTITUDE_M = 20_000.0
 
 
 def register(cli) -> None:
-    """Add the world's subcommands to the ``skyroute`` command (see skyroute.cli)."""
+    """Add the world's subcommands to the `skyroute` command (see skyroute.cli)."""
     ds = cli.sub.add_parser("dataset", help="synthetic datasets (PNG + JSON)")
     ds_sub = ds.add_subparsers(dest="dataset_command", metavar="ACTION")
     ds.set_defaults(handler=lambda args: _help(ds))

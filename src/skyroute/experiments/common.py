@@ -24,9 +24,9 @@ class ExperimentModels:
     Attributes
     ----------
     segmenter : the Bayesian segmenter (`Segmenter.predict` contract of docs/interfaces.md).
-    inpainters : pconv networks by label, e.g. ``{"pconv (auto)": ..., "pconv (random)":
-        ...}``; the first one is what the pipeline fills automated masks with
-        (``inpainter-auto``). May be empty, in which case the inpainted routes use `fallback`.
+    inpainters : pconv networks by label, e.g. `{"pconv (auto)": ..., "pconv (random)":
+        ...}`; the first one is what the pipeline fills automated masks with
+        (`inpainter-auto`). May be empty, in which case the inpainted routes use `fallback`.
     fallback : classical inpainter used for "with inpainting" when no pconv weights exist.
     """
 
@@ -52,7 +52,7 @@ class ExperimentModels:
 
 
 def inpainter_label(card: dict | None, name: str) -> str:
-    """Report label of a pconv weight file: ``pconv (NAME)``, e.g. ``pconv (auto)``."""
+    """Report label of a pconv weight file: `pconv (NAME)`, e.g. `pconv (auto)`."""
     return f"pconv ({name})"
 
 
@@ -105,7 +105,7 @@ def summarize(values: Iterable[float | None]) -> dict[str, float]:
     """Count, mean, sample sd, median, quartiles, min and max of the finite values.
 
     Non-finite values (undefined scores, e.g. precision of an empty mask) are left out and
-    counted in ``n_missing``, so a mean is never silently NaN.
+    counted in `n_missing`, so a mean is never silently NaN.
     """
     raw = list(values)
     v = finite(raw)
@@ -121,13 +121,13 @@ def summarize(values: Iterable[float | None]) -> dict[str, float]:
 
 
 def mean_sd(rows: Sequence[dict], key: str) -> tuple[float, float]:
-    """Mean and sd of ``rows[i][key]`` over the rows (finite values only)."""
+    """Mean and sd of `rows[i][key]` over the rows (finite values only)."""
     s = summarize(r.get(key) for r in rows)
     return s["mean"], s["sd"]
 
 
 def fmt(value: float | None, digits: int = 3) -> str:
-    """A number for a table: fixed digits, ``-`` for missing, ``inf`` spelled out."""
+    """A number for a table: fixed digits, `-` for missing, `inf` spelled out."""
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "-"
     if isinstance(value, float | np.floating) and math.isinf(value):
@@ -138,7 +138,7 @@ def fmt(value: float | None, digits: int = 3) -> str:
 
 
 def fmt_pm(mean: float, sd: float, digits: int = 3) -> str:
-    """``mean ± sd`` for a table cell."""
+    """`mean ± sd` for a table cell."""
     if mean is None or not math.isfinite(mean):
         return "-"
     return f"{mean:.{digits}f} ± {sd:.{digits}f}"

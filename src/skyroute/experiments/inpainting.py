@@ -1,18 +1,18 @@
 """Experiment 2, inpainting: which filler gives the planner the ground that is really there?
 
 All methods fill the same hole, the pipeline's automated mask (`masking.mask_variants`
-``"default"``), as in the paper's Fig. 6. Scored inside the part of the hole whose ground is
+`"default"`), as in the paper's Fig. 6. Scored inside the part of the hole whose ground is
 really hidden (hole ∩ hidden ground), per scene:
 
-* ``l1``, ``psnr``: the fill against the orthographic image (pixel values in [0, 1]);
-* ``road_iou``: navigable-vs-navigable IoU of the segmentation of the filled image against
-  the ground labels, and ``false_road``: the share of truly non-navigable pixels in the hole
+* `l1`, `psnr`: the fill against the orthographic image (pixel values in [0, 1]);
+* `road_iou`: navigable-vs-navigable IoU of the segmentation of the filled image against
+  the ground labels, and `false_road`: the share of truly non-navigable pixels in the hole
   that the segmentation calls navigable (the paper's "over-inpainting");
-* ``u_in``, ``u_out``, ``u_ratio``: the segmenter's mean uncertainty U inside versus outside
+* `u_in`, `u_out`, `u_ratio`: the segmenter's mean uncertainty U inside versus outside
   the hole (the paper expects a good filler to be *more* uncertain inside).
 
-The per-scene sums come from `skyroute.occlusion.evaluate.FillScore`; ``false_road`` and
-``u_ratio`` are added here.
+The per-scene sums come from `skyroute.occlusion.evaluate.FillScore`; `false_road` and
+`u_ratio` are added here.
 """
 
 from __future__ import annotations

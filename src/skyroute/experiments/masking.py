@@ -4,14 +4,14 @@ The paper (Sec. IV) compared a manual mask with its automated mask at two kernel
 (121 and 151 pixels) by eye on one scene. Here every mask is scored against the exact hidden
 ground of each held-out scene:
 
-* ``true``: the hidden ground itself (occluded and not a building footprint), the ideal
+* `true`: the hidden ground itself (occluded and not a building footprint), the ideal
   manual mask;
-* ``paper-121``, ``paper-151``: the automated mask (`skyroute.occlusion.auto_mask`) with the
+* `paper-121`, `paper-151`: the automated mask (`skyroute.occlusion.auto_mask`) with the
   paper's kernels scaled to the camera (`paper_kernel`);
-* ``default``: the automated mask with the geometry-derived kernel (the pipeline's mask);
-* ``default+trees``: the same, with tree canopy counted as an occluder.
+* `default`: the automated mask with the geometry-derived kernel (the pipeline's mask);
+* `default+trees`: the same, with tree canopy counted as an occluder.
 
-Recall, precision and IoU are against the hidden ground; ``road_recall`` is the share of
+Recall, precision and IoU are against the hidden ground; `road_recall` is the share of
 hidden *navigable* ground (road, lane marking) covered, the part that matters for routes.
 """
 
@@ -38,9 +38,9 @@ BUILDING = id_of("building")
 
 
 def paper_kernel(side: int, camera: Any) -> int:
-    """The paper's kernel ``side`` scaled to a camera: same ground width, odd, ≥ 1 pixel.
+    """The paper's kernel `side` scaled to a camera: same ground width, odd, ≥ 1 pixel.
 
-    ``side · REFERENCE_GSD_M / metres_per_pixel``, rounded to the nearest odd integer, so
+    `side · REFERENCE_GSD_M / metres_per_pixel`, rounded to the nearest odd integer, so
     flying twice as high halves the kernel, as the paper says it should ("the size of the
     dilation kernel depends on the UAV altitude").
     """
@@ -54,10 +54,10 @@ def mask_variants(
 ) -> dict[str, np.ndarray]:
     """Every mask of the experiment for one scene, in report order.
 
-    ``labels`` are the segmenter's labels of the perspective image, from which the paper's
-    masks are built (its rule: whole buildings near markings); ``probs``, its mean class
+    `labels` are the segmenter's labels of the perspective image, from which the paper's
+    masks are built (its rule: whole buildings near markings); `probs`, its mean class
     probabilities, from which skyroute's default masks are built, as in the pipeline
-    (labels when not given). ``scene`` gives the camera and the truth.
+    (labels when not given). `scene` gives the camera and the truth.
     """
     cam = scene.camera
     out = {"true": hidden_ground(scene)}
@@ -96,7 +96,7 @@ def mask_stages(labels: np.ndarray, kernel: int) -> dict[str, np.ndarray]:
 
 def mask_scores(mask: np.ndarray, scene: Any) -> dict[str, float]:
     """Recall, precision and IoU of a mask against the scene's hidden ground, plus the share
-    of hidden navigable ground it covers (``road_recall``) and of the image it masks.
+    of hidden navigable ground it covers (`road_recall`) and of the image it masks.
 
     Precision of an empty mask and recall against no hidden ground are undefined (NaN).
     """

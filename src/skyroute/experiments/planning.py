@@ -8,13 +8,13 @@ is reused for every λ, α and pair; each cost map needs one multi-goal search p
 
 Scores of each route, from the scene's ground labels (what a UGV really drives on):
 
-* ``surprise``: DESIGN.md's Σ_path (C_true − C_pred)/length, with C_pred the class cost of
+* `surprise`: DESIGN.md's Σ_path (C_true − C_pred)/length, with C_pred the class cost of
   the labels the planner used (the arg-max labels, also for CVaR, so the two risk measures
-  are scored on the same scale); ``surprise_ortho`` uses the orthographic labels instead
+  are scored on the same scale); `surprise_ortho` uses the orthographic labels instead
   of the ground labels as C_true (the paper's reference view, where canopies hide roads);
-* ``true_cost``, ``regret`` (true cost over the optimal true cost between the same points;
-  the optimum is one search per source on the true cost map), ``offroad`` (share of cells
-  on truly non-navigable ground), ``u_mean`` (mean U along the route).
+* `true_cost`, `regret` (true cost over the optimal true cost between the same points;
+  the optimum is one search per source on the true cost map), `offroad` (share of cells
+  on truly non-navigable ground), `u_mean` (mean U along the route).
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ ALPHAS: tuple[float, ...] = (1.0, 0.5, 0.2, 0.1, 0.05)
 
 def risk_maps(perception: Any, lams: Sequence[float], alphas: Sequence[float],
               risks: Sequence[str] = ("mean-var",)) -> list[tuple[str, float, np.ndarray]]:
-    """``(risk, parameter, cost map)`` for every λ of each λ-weighted measure in `risks`
+    """`(risk, parameter, cost map)` for every λ of each λ-weighted measure in `risks`
     ("mean-var", "expected") and every α of CVaR, of one perception.
 
     Every map is the pipeline's own (`pipeline.risk_cost`, which alone knows the risk
@@ -53,7 +53,7 @@ def risk_maps(perception: Any, lams: Sequence[float], alphas: Sequence[float],
 
 
 def optimal_true_costs(true_cost: np.ndarray, points: Sequence[tuple[int, int]]) -> np.ndarray:
-    """``(P, P)`` optimal route cost between every pair of points on the true cost map (one
+    """`(P, P)` optimal route cost between every pair of points on the true cost map (one
     multi-goal search per source): the denominator of every regret of the scene."""
     paths = planning.plan_paths(true_cost, list(points), list(points))
     return np.array([[p.cost for p in row] for row in paths], dtype=np.float64)
@@ -63,17 +63,17 @@ def plan_scene(scene: Any, perceptions: dict[str, Any], points: Sequence[tuple[i
                lams: Sequence[float] = LAMBDAS, alphas: Sequence[float] = ALPHAS,
                *, keep_cells: bool = False, maps: Callable[[Any], list] | None = None,
                ordered: bool = True) -> list[dict[str, Any]]:
-    """Plan and score every ordered pair of ``points`` on each perception, λ and α (with
-    ``ordered=False``, each pair once: from the earlier point to the later one).
+    """Plan and score every ordered pair of `points` on each perception, λ and α (with
+    `ordered=False`, each pair once: from the earlier point to the later one).
 
     Parameters
     ----------
     scene : a `skyroute.world.Scene` (ground truth for scoring).
-    perceptions : `pipeline.PerceptionResult` by image name (e.g. ``{"none": …, "pconv": …}``).
-    points : route end points ``(row, col)``.
-    keep_cells : also keep each route's cells (``"cells"``), for figures.
-    maps : ``perception -> [(risk, param, cost map), ...]``; default `risk_maps` over
-        ``lams`` and ``alphas``.
+    perceptions : `pipeline.PerceptionResult` by image name (e.g. `{"none": …, "pconv": …}`).
+    points : route end points `(row, col)`.
+    keep_cells : also keep each route's cells (`"cells"`), for figures.
+    maps : `perception -> [(risk, param, cost map), ...]`; default `risk_maps` over
+        `lams` and `alphas`.
 
     Returns
     -------
@@ -128,8 +128,8 @@ def plan_scene(scene: Any, perceptions: dict[str, Any], points: Sequence[tuple[i
 
 def paired_differences(rows: Sequence[dict], key: str, a: str, b: str
                        ) -> dict[tuple[str, float], np.ndarray]:
-    """``rows[key]`` of image ``b`` minus image ``a`` for the same seed, pair, risk and
-    parameter: the per-route effect of inpainting, keyed by ``(risk, param)``."""
+    """`rows[key]` of image `b` minus image `a` for the same seed, pair, risk and
+    parameter: the per-route effect of inpainting, keyed by `(risk, param)`."""
     index: dict[tuple, float] = {}
     for r in rows:
         if r["image"] == a:

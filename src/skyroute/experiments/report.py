@@ -51,7 +51,7 @@ def inpainting_table(fill_sum: list[dict]) -> tuple[list, list]:
 
 def headline_table(plan_sum: list[dict], images: Sequence[str], risk: str = "mean-var",
                    *, true_cost: bool = False) -> tuple[list, list]:
-    """Per λ (or α): surprise, regret and off-road share (and, with ``true_cost``, the mean
+    """Per λ (or α): surprise, regret and off-road share (and, with `true_cost`, the mean
     true cost) for each image ("none" = raw), mean ± sd over the routes."""
     sels = [_sel(plan_sum, risk, img) for img in images]
     p = "λ" if risk == "mean-var" else "α"

@@ -35,7 +35,7 @@ class Config:
         than for planning because the tables need a dozen segmentations per scene).
     points : route end points per scene (the paper: 5).
     plan_trees : also plan on the image inpainted with the tree-canopy mask
-        (``default+trees``), as ``skyroute plan --trees`` would.
+        (`default+trees`), as `skyroute plan --trees` would.
     """
 
     size: int = 512
@@ -55,7 +55,7 @@ class Config:
 
 @dataclass
 class SceneResult:
-    """Everything measured on one scene; ``figure`` holds arrays for the first scene only."""
+    """Everything measured on one scene; `figure` holds arrays for the first scene only."""
 
     seed: int
     masking: list[dict[str, Any]]
@@ -190,7 +190,7 @@ def evaluate_scene(scene: Any, models: ExperimentModels, config: Config,
 def run_evaluation(seeds: Sequence[int], models: ExperimentModels, config: Config = Config(),
                    *, progress: bool = False,
                    on_scene: Callable[[SceneResult], None] | None = None) -> Evaluation:
-    """Render and evaluate each held-out scene in turn (a tqdm bar when ``progress``).
+    """Render and evaluate each held-out scene in turn (a tqdm bar when `progress`).
 
     The first scene keeps its arrays for the report's figures.
     """

@@ -26,8 +26,8 @@ def _group(rows: Sequence[dict], key: str) -> dict[Any, list[dict]]:
 
 
 def summarize_by(rows: Sequence[dict], key: str, metrics: Sequence[str]) -> list[dict]:
-    """Mean and sd over scenes of each metric, one row per value of ``key`` (first-seen
-    order); ``n`` counts the scenes where the metric is defined (the first metric's)."""
+    """Mean and sd over scenes of each metric, one row per value of `key` (first-seen
+    order); `n` counts the scenes where the metric is defined (the first metric's)."""
     out = []
     for name, group in _group(rows, key).items():
         row: dict[str, Any] = {key: name, "scenes": len(group)}

@@ -14,9 +14,9 @@ def csv_text(rows: Sequence[Mapping], columns: Sequence[str] | None = None,
              formats: Mapping[str, str] | None = None) -> str:
     """Rows as CSV text, one column per name in `columns` (default: the first row's keys).
 
-    A float is written with full precision (``repr``) unless `formats` gives its column a
-    format spec (``{"cost": ".4f"}``); a tuple or list as its integers joined by spaces
-    (``r c``); a missing value or None as an empty field.
+    A float is written with full precision (`repr`) unless `formats` gives its column a
+    format spec (`{"cost": ".4f"}`); a tuple or list as its integers joined by spaces
+    (`r c`); a missing value or None as an empty field.
 
     Examples
     --------

@@ -1,4 +1,4 @@
-"""One signature for every inpainter: ``inpaint(image, mask, method=...)``, and the
+"""One signature for every inpainter: `inpaint(image, mask, method=...)`, and the
 registry of methods behind it.
 
 A method is one function registered by name (`register_inpainter`); `INPAINTERS` lists
@@ -30,9 +30,9 @@ INPAINTERS: tuple[str, ...] = ()
 def register_inpainter(name: str, *, network: bool = False):
     """Add an inpainting method under `name`.
 
-    The decorated function is called as ``fn(image, mask, *, seed, labels, inpainter)``
-    with a checked ``uint8 (H,W,3)`` image and a bool hole that has both hole and visible
-    pixels, and returns the filled ``uint8 (H,W,3)`` image. `network` marks a trained
+    The decorated function is called as `fn(image, mask, *, seed, labels, inpainter)`
+    with a checked `uint8 (H,W,3)` image and a bool hole that has both hole and visible
+    pixels, and returns the filled `uint8 (H,W,3)` image. `network` marks a trained
     network (the evaluation lists those apart from the classical fills).
     """
     def add(fn: Callable[..., np.ndarray]) -> Callable[..., np.ndarray]:
@@ -82,7 +82,7 @@ def _pconv(image, mask, *, seed, labels, inpainter):
 
 
 def check_inputs(image: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Validate an RGB image and a hole mask; return them as ``uint8 (H,W,3)`` and bool.
+    """Validate an RGB image and a hole mask; return them as `uint8 (H,W,3)` and bool.
 
     The mask may be bool or integers holding only 0/1 (or 0/255, as a PNG would). Anything
     else (floats, other values, other sizes) is refused: guessing would fill wrong pixels.
@@ -122,25 +122,25 @@ def inpaint(
     Parameters
     ----------
     image
-        ``uint8 (H,W,3)`` RGB.
+        `uint8 (H,W,3)` RGB.
     mask
-        ``(H,W)`` bool, True = to fill (a hidden road may be there).
+        `(H,W)` bool, True = to fill (a hidden road may be there).
     method
-        One of `INPAINTERS` (registered with `register_inpainter`): ``mean`` (mean road
-        colour), ``patch`` (a tiled road patch), ``navier-stokes`` and ``telea`` (OpenCV),
-        ``pconv`` (the trained network).
+        One of `INPAINTERS` (registered with `register_inpainter`): `mean` (mean road
+        colour), `patch` (a tiled road patch), `navier-stokes` and `telea` (OpenCV),
+        `pconv` (the trained network).
     seed
-        ``pconv`` only: fixes its test-time dropout; ``None`` draws a fresh sample.
+        `pconv` only: fixes its test-time dropout; `None` draws a fresh sample.
     labels
-        ``mean``/``patch`` only: class ids of ``image``, to find road pixels by label
+        `mean`/`patch` only: class ids of `image`, to find road pixels by label
         instead of by colour.
     inpainter
-        ``pconv`` only: a loaded `load_inpainter` result (else the default weights are
+        `pconv` only: a loaded `load_inpainter` result (else the default weights are
         loaded on each call).
 
     Returns
     -------
-    ``uint8 (H,W,3)``. An empty mask returns a copy of the image. A mask covering every
+    `uint8 (H,W,3)`. An empty mask returns a copy of the image. A mask covering every
     pixel is an error: no method has anything to fill from.
 
     Examples
@@ -170,7 +170,7 @@ def inpaint(
 
 
 def load_inpainter(name: str | os.PathLike = "default"):
-    """The pconv network, from shipped weights by name or a ``.safetensors`` file."""
+    """The pconv network, from shipped weights by name or a `.safetensors` file."""
     from skyroute.occlusion.inpainter import load_inpainter as _load
 
     return _load(name)

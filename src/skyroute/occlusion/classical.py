@@ -1,6 +1,6 @@
 """Classical inpainters, the paper's baselines: mean colour, a road patch, OpenCV's two.
 
-Each takes a checked ``uint8 (H,W,3)`` image and a bool ``(H,W)`` hole (True = fill) with
+Each takes a checked `uint8 (H,W,3)` image and a bool `(H,W)` hole (True = fill) with
 at least one visible pixel, and returns a new image; pixels outside the hole are kept.
 """
 
@@ -87,7 +87,7 @@ def patch_fill(
 
 
 def opencv_fill(image: np.ndarray, mask: np.ndarray, *, flags: int, radius: int = 5) -> np.ndarray:
-    """OpenCV's diffusion inpainting (``cv2.INPAINT_NS`` Navier-Stokes or ``cv2.INPAINT_TELEA``)."""
+    """OpenCV's diffusion inpainting (`cv2.INPAINT_NS` Navier-Stokes or `cv2.INPAINT_TELEA`)."""
     out = cv2.inpaint(image, mask.astype(np.uint8), radius, flags)
     out[~mask] = image[~mask]
     return out

@@ -68,9 +68,9 @@ def evaluate_masks(
     vehicles: bool = False,
     lean_height_m: float | None = LEAN_HEIGHT_M,
 ) -> list[dict[str, Any]]:
-    """Recall/precision of ``auto_mask`` per kernel (``None`` = derived from the camera).
+    """Recall/precision of `auto_mask` per kernel (`None` = derived from the camera).
 
-    ``label_maps`` are what the mask is built from (a segmentation of each scene's
+    `label_maps` are what the mask is built from (a segmentation of each scene's
     perspective image: labels or mean class probabilities); without them, the scenes'
     ground-truth perspective labels.
     """
@@ -146,11 +146,11 @@ def evaluate_inpainters(
 ) -> list[dict[str, Any]]:
     """Score each method on each scene; rows as in the module docstring.
 
-    ``mask_source``: ``"true"`` fills the true hidden ground (isolates inpainting quality);
-    ``"auto"`` fills the automated mask (camera kernel, trees and vehicles as occluders)
+    `mask_source`: `"true"` fills the true hidden ground (isolates inpainting quality);
+    `"auto"` fills the automated mask (camera kernel, trees and vehicles as occluders)
     built from the segmenter's labels (ground-truth labels without a segmenter). Scores are
-    taken inside the hidden ground that the hole covers. Method ``"none"`` scores the
-    unfilled perspective image; ``"pconv-mc"`` segments ``pconv_samples`` pconv fills and
+    taken inside the hidden ground that the hole covers. Method `"none"` scores the
+    unfilled perspective image; `"pconv-mc"` segments `pconv_samples` pconv fills and
     pools their samples (L1 and PSNR of the first fill).
     """
     import time
@@ -189,7 +189,7 @@ def evaluate_inpainters(
 
 
 def inpaint_samples(image, hole, inpainter, n: int, seed: int) -> np.ndarray:
-    """``(n,H,W,3)`` pconv fills that differ by its test-time dropout."""
+    """`(n,H,W,3)` pconv fills that differ by its test-time dropout."""
     if inpainter is None:
         from skyroute.occlusion.api import load_inpainter
 
@@ -218,7 +218,7 @@ def segment_fills(segmenter, fills: np.ndarray, samples: int, seed: int):
 
 
 def format_table(rows: list[dict[str, Any]], columns: Sequence[str]) -> str:
-    """Plain-text table; floats with 3 decimals, missing values as ``-``."""
+    """Plain-text table; floats with 3 decimals, missing values as `-`."""
     def cell(v: Any) -> str:
         if v is None:
             return "-"

@@ -15,7 +15,7 @@ from skyroute.occlusion.pconv import DEFAULT_CONFIG, PConvUNet, base_fill, rgb_t
 
 
 def make_generator(seed: int | None) -> torch.Generator:
-    """A local generator: ``seed`` fixes it, ``None`` draws fresh OS entropy."""
+    """A local generator: `seed` fixes it, `None` draws fresh OS entropy."""
     g = torch.Generator()
     if seed is None:
         g.seed()
@@ -38,7 +38,7 @@ def inpaint_bytes(shape: tuple[int, int], samples: int = 1,
 
 
 class Inpainter:
-    """A `PConvUNet` with its model card; ``inpaint`` fills holes in uint8 RGB images."""
+    """A `PConvUNet` with its model card; `inpaint` fills holes in uint8 RGB images."""
 
     def __init__(self, net: PConvUNet, card: dict[str, Any] | None = None):
         self.net = net.eval()
@@ -47,7 +47,7 @@ class Inpainter:
     def run(
         self, image: np.ndarray, mask: np.ndarray, generator: torch.Generator, samples: int
     ) -> np.ndarray:
-        """Raw network fill of checked inputs: ``(samples,H,W,3)`` uint8, composited."""
+        """Raw network fill of checked inputs: `(samples,H,W,3)` uint8, composited."""
         h, w = mask.shape
         k = self.net.multiple
         ph, pw = -h % k, -w % k
@@ -71,10 +71,10 @@ class Inpainter:
     def inpaint(
         self, image: np.ndarray, mask: np.ndarray, seed: int | None = None, samples: int = 1
     ) -> np.ndarray:
-        """Fill ``mask`` (True = hole) in ``image``; several samples differ by test-time dropout.
+        """Fill `mask` (True = hole) in `image`; several samples differ by test-time dropout.
 
-        Returns ``(H,W,3)`` uint8 for ``samples == 1``, else ``(samples,H,W,3)``. The same
-        ``seed`` gives the same result; an empty mask returns the image unchanged.
+        Returns `(H,W,3)` uint8 for `samples == 1`, else `(samples,H,W,3)`. The same
+        `seed` gives the same result; an empty mask returns the image unchanged.
         """
         from skyroute.occlusion.api import check_inputs
 
@@ -98,7 +98,7 @@ class Inpainter:
 
 
 def build(config: dict[str, Any] | None = None) -> PConvUNet:
-    """An untrained network from a card's ``config`` (defaults for missing keys)."""
+    """An untrained network from a card's `config` (defaults for missing keys)."""
     cfg = {**DEFAULT_CONFIG, **(config or {})}
     if config is not None and "base" not in config:  # cards written before bases existed
         cfg["base"] = None
@@ -107,7 +107,7 @@ def build(config: dict[str, Any] | None = None) -> PConvUNet:
 
 
 def load_inpainter(name: str | os.PathLike = "default") -> Inpainter:
-    """Load shipped weights by name (``"default"`` = ``inpainter-default``) or from a file."""
+    """Load shipped weights by name (`"default"` = `inpainter-default`) or from a file."""
     key = os.fspath(name)
     if not key.endswith(".safetensors") and not key.startswith("inpainter-"):
         key = f"inpainter-{key}"

@@ -41,8 +41,8 @@ PAPER_KERNEL = 151
 
 
 def _camera(camera: Any) -> Camera:
-    """A `Camera` from a Camera, or from anything with ``altitude_m``, ``size`` and
-    ``metres_per_pixel`` (a dict or an object), so that the lean geometry lives in one place."""
+    """A `Camera` from a Camera, or from anything with `altitude_m`, `size` and
+    `metres_per_pixel` (a dict or an object), so that the lean geometry lives in one place."""
     if isinstance(camera, Camera):
         return camera
     get = camera.get if isinstance(camera, dict) else lambda k, d=None: getattr(camera, k, d)
@@ -72,18 +72,18 @@ def kernel_from_camera(
     Every pixel over a road lies within about half a road width of the lane marking at its
     centre, however far the occluder leans: the lean decides how much of a building covers
     the road, not where the road is. The square kernel's half side is therefore a reach in
-    metres turned into pixels, ``reach_m / metres_per_pixel`` (which is how the kernel
+    metres turned into pixels, `reach_m / metres_per_pixel` (which is how the kernel
     depends on altitude: twice as high, half as many pixels).
 
-    ``lean_height_m`` > 0 adds the largest lean of something that tall (at the image
-    corner, ``rho * h / (A - h)``) for cities whose markings hide under long leans; on the
+    `lean_height_m` > 0 adds the largest lean of something that tall (at the image
+    corner, `rho * h / (A - h)`) for cities whose markings hide under long leans; on the
     synthetic city this costs far more precision than it gains recall (docs/occlusion.md).
 
     Parameters
     ----------
     camera
-        Anything with ``altitude_m``, ``size`` and ``metres_per_pixel`` (a
-        ``skyroute.world.Camera``, or a dict of the same keys).
+        Anything with `altitude_m`, `size` and `metres_per_pixel` (a
+        `skyroute.world.Camera`, or a dict of the same keys).
     reach_m
         Farthest distance of hidden road from its marking, metres.
     lean_height_m
@@ -102,9 +102,9 @@ def lean_band(occluder: np.ndarray, camera: Any, height_m: float = LEAN_HEIGHT_M
 
     Seen from a camera above, a building's roof leans away from the image centre, so it hides
     ground only in a band along its outer side; the rest of it stands over its own
-    footprint. A pixel is kept when a point ``height_m`` tall standing there would lean off
+    footprint. A pixel is kept when a point `height_m` tall standing there would lean off
     the occluder (or out of the image): walking outward from it for the length of that lean
-    leaves the occluder. Buildings up to ``height_m`` tall are then fully covered; taller
+    leaves the occluder. Buildings up to `height_m` tall are then fully covered; taller
     ones lose the far end of their lean.
     """
     occluder = np.asarray(occluder, bool)
@@ -157,7 +157,7 @@ def _check_labels(labels: np.ndarray) -> np.ndarray:
 
 
 def _class_maps(labels: np.ndarray, names: tuple[str, ...], threshold: float) -> np.ndarray:
-    """Where any of ``names`` is the label, or (probabilities) their sum exceeds ``threshold``."""
+    """Where any of `names` is the label, or (probabilities) their sum exceeds `threshold`."""
     ids = [id_of(n) for n in names]
     if labels.ndim == 3:
         return labels[ids].sum(axis=0) > threshold
@@ -178,30 +178,30 @@ def auto_mask(
     Parameters
     ----------
     labels
-        ``(H,W)`` class ids of the perspective image (a segmentation, or ground truth), or
-        the segmenter's ``(K,H,W)`` mean class probabilities. With probabilities a pixel is
+        `(H,W)` class ids of the perspective image (a segmentation, or ground truth), or
+        the segmenter's `(K,H,W)` mean class probabilities. With probabilities a pixel is
         a marking where P(lane_marking) > `LANE_P` and an occluder where the occluders'
         summed probability is > `OCCLUDER_P`, so that occluder edges the network is unsure
         of are masked too (on validation scenes this is what lifts recall from a
         segmentation to that from true labels).
     kernel
-        Side of the square dilation kernel in pixels (the paper used 121 and 151). ``None``:
-        derived from ``camera`` by `kernel_from_camera`, or the paper's 151 without one.
+        Side of the square dilation kernel in pixels (the paper used 121 and 151). `None`:
+        derived from `camera` by `kernel_from_camera`, or the paper's 151 without one.
     camera
-        Camera of the image: the kernel when ``kernel`` is ``None``, and the lean band.
+        Camera of the image: the kernel when `kernel` is `None`, and the lean band.
     trees
         Count tree canopy as an occluder too (the paper names forests as a case).
     vehicles
         Count vehicles as occluders too (a car hides the road beside it; paired-trained
-        ``pconv`` redraws the car where it stands).
+        `pconv` redraws the car where it stands).
     lean_height_m
         With a camera, keep only the buildings' outer band (`lean_band` for this height);
-        ``None`` or 0 keeps whole buildings, as the paper does. Trees and vehicles are kept
+        `None` or 0 keeps whole buildings, as the paper does. Trees and vehicles are kept
         whole: a canopy or a car hides the ground right under it.
 
     Returns
     -------
-    ``(H,W)`` bool, True where a road may be hidden (the pixels to inpaint).
+    `(H,W)` bool, True where a road may be hidden (the pixels to inpaint).
 
     Examples
     --------
@@ -246,8 +246,8 @@ def _dilate_square(image: np.ndarray, side: int) -> np.ndarray:
 def read_mask(path: str | os.PathLike, shape: tuple[int, ...]) -> np.ndarray:
     """A hand-drawn mask from an image file: any non-black pixel is to be inpainted.
 
-    Grey, colour, palette or 16-bit; an alpha channel, if present, is ignored. ``shape`` is
-    the image's ``(H,W)`` (or ``(H,W,3)``); a mask of another size is an error rather than
+    Grey, colour, palette or 16-bit; an alpha channel, if present, is ignored. `shape` is
+    the image's `(H,W)` (or `(H,W,3)`); a mask of another size is an error rather than
     resized, since a stretched mask would cover the wrong pixels. The size is checked from
     the header before any pixel is decoded, so a huge file is refused cheaply.
     """
@@ -321,8 +321,8 @@ def random_mask(
 ) -> np.ndarray:
     """An irregular hole for training: strokes, blobs and leaning-building shapes.
 
-    A target share is drawn uniformly in ``coverage`` and shapes are added until the hole
-    covers it; a shape that would push it past ``coverage[1]`` is dropped and another
+    A target share is drawn uniformly in `coverage` and shapes are added until the hole
+    covers it; a shape that would push it past `coverage[1]` is dropped and another
     drawn, so training sees holes of every size in the range.
     """
     for name in kinds:

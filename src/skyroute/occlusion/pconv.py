@@ -1,12 +1,12 @@
 """The learned inpainter: a small U-Net of partial convolutions (Liu et al., ECCV 2018).
 
-A partial convolution sees only valid (unmasked) pixels: it convolves ``x * m``, rescales
-by ``window / sum(m)`` so that the answer does not depend on how many pixels were valid,
+A partial convolution sees only valid (unmasked) pixels: it convolves `x * m`, rescales
+by `window / sum(m)` so that the answer does not depend on how many pixels were valid,
 and marks its output valid wherever any input in the window was (the mask update). After
 enough layers the whole hole is valid and the decoder fills it from the context.
 
 Noise at test time: the decoder keeps channel dropout, drawn from an explicit
-``torch.Generator``, so one seed gives one inpainting and several seeds give samples whose
+`torch.Generator`, so one seed gives one inpainting and several seeds give samples whose
 spread is the inpainting's own uncertainty (the paper's second source of uncertainty).
 No global random state is read or changed.
 """
@@ -21,14 +21,14 @@ from torch import nn
 #: Architecture defaults; the shipped model card repeats what the weights were trained with.
 DEFAULT_CONFIG = {"channels": [16, 32, 64, 64, 64], "dropout": 0.1, "kernel_first": 5,
                   "base": "telea"}
-#: Coarse fills the network can refine (``base`` in the config); None = paint from scratch.
+#: Coarse fills the network can refine (`base` in the config); None = paint from scratch.
 BASES = (None, "telea")
 
 
 class PartialConv2d(nn.Module):
     """Convolution over valid pixels only, renormalised, with the mask update.
 
-    ``forward(x, m)`` with ``m`` a ``(N,1,H,W)`` float map, 1 = valid. Returns the output and
+    `forward(x, m)` with `m` a `(N,1,H,W)` float map, 1 = valid. Returns the output and
     the updated mask (1 wherever the window saw at least one valid pixel).
     """
 
@@ -52,7 +52,7 @@ class PartialConv2d(nn.Module):
 def channel_dropout(
     x: torch.Tensor, p: float, generator: torch.Generator | None
 ) -> torch.Tensor:
-    """Drop whole channels with probability ``p`` (rescaled), drawing from ``generator``."""
+    """Drop whole channels with probability `p` (rescaled), drawing from `generator`."""
     if p <= 0:
         return x
     keep = torch.rand(x.shape[0], x.shape[1], 1, 1, generator=generator, device=x.device)
@@ -65,8 +65,8 @@ class PConvUNet(nn.Module):
     Input: RGB in [0,1] with holes, and the validity mask. Output: RGB in [0,1] everywhere;
     callers keep the visible pixels and take the output only inside the hole.
 
-    With ``base="telea"`` the network refines a diffusion fill instead of painting from
-    nothing: the output is ``clamp(base + head(h), 0, 1)`` with the head initialised to
+    With `base="telea"` the network refines a diffusion fill instead of painting from
+    nothing: the output is `clamp(base + head(h), 0, 1)` with the head initialised to
     zero, so training starts from OpenCV's Telea fill and learns what diffusion cannot
     (straight road edges and markings, the ground under a canopy).
     """
@@ -108,7 +108,7 @@ class PConvUNet(nn.Module):
         generator: torch.Generator | None = None,
         base: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """``x`` (N,3,H,W) in [0,1], ``m`` (N,1,H,W) 1 = valid; ``base`` the coarse fill."""
+        """`x` (N,3,H,W) in [0,1], `m` (N,1,H,W) 1 = valid; `base` the coarse fill."""
         if (base is None) != (self.base is None):
             raise ValueError(f"this network needs base={self.base!r} fills")
         feats = [(x, m)]
@@ -135,7 +135,7 @@ class PConvUNet(nn.Module):
 
 
 def base_fill(image: np.ndarray, hole: np.ndarray, base: str | None) -> np.ndarray | None:
-    """The coarse fill a network refines: uint8 ``(N,H,W,3)`` for ``(N,H,W,3)`` images."""
+    """The coarse fill a network refines: uint8 `(N,H,W,3)` for `(N,H,W,3)` images."""
     if base is None:
         return None
     import cv2
@@ -151,7 +151,7 @@ def base_fill(image: np.ndarray, hole: np.ndarray, base: str | None) -> np.ndarr
 
 
 def rgb_tensor(image: np.ndarray) -> torch.Tensor:
-    """uint8 ``(N,H,W,3)`` to float ``(N,3,H,W)`` in [0,1]."""
+    """uint8 `(N,H,W,3)` to float `(N,3,H,W)` in [0,1]."""
     return torch.from_numpy(np.array(image, np.uint8)).permute(0, 3, 1, 2).float() / 255.0
 
 
@@ -177,7 +177,7 @@ class PatchDiscriminator(nn.Module):
 
 
 def total_variation(img: torch.Tensor, region: torch.Tensor) -> torch.Tensor:
-    """Mean absolute difference of neighbours where either neighbour is in ``region``."""
+    """Mean absolute difference of neighbours where either neighbour is in `region`."""
     dr = (img[..., 1:, :] - img[..., :-1, :]).abs()
     dc = (img[..., :, 1:] - img[..., :, :-1]).abs()
     rr = torch.maximum(region[..., 1:, :], region[..., :-1, :])
@@ -190,7 +190,7 @@ def reconstruction_losses(
 ) -> dict[str, torch.Tensor]:
     """Liu et al.'s pixel losses: L1 in the hole, L1 outside it, TV of the composite.
 
-    ``hole`` is ``(N,1,H,W)`` with 1 = to fill. Hole and valid L1 are normalised by their own
+    `hole` is `(N,1,H,W)` with 1 = to fill. Hole and valid L1 are normalised by their own
     pixel counts, so the weighting between them does not drift with the hole's size.
     """
     diff = (out - target).abs()
@@ -203,7 +203,7 @@ def reconstruction_losses(
 
 
 def to_tensor(image, hole) -> tuple[torch.Tensor, torch.Tensor]:
-    """uint8 ``(N,H,W,3)`` images and bool ``(N,H,W)`` holes to net inputs ``x, m_valid``."""
+    """uint8 `(N,H,W,3)` images and bool `(N,H,W)` holes to net inputs `x, m_valid`."""
     x = rgb_tensor(image)
     valid = (~torch.as_tensor(hole)).float().unsqueeze(1)
     return x * valid, valid

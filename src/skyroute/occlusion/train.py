@@ -2,9 +2,9 @@
 
 Two modes, both on crops of synthetic scenes held in memory:
 
-- ``random`` (the paper's): an unoccluded orthographic image with a random irregular hole
+- `random` (the paper's): an unoccluded orthographic image with a random irregular hole
   (strokes, blobs, leaning-building shapes); the target is the same orthographic image.
-- ``paired`` (only a renderer allows it): the perspective image with a hole where the
+- `paired` (only a renderer allows it): the perspective image with a hole where the
   ground is really hidden (or where the automated mask says a road may be), and the
   orthographic image as the target inside the hole.
 
@@ -117,9 +117,9 @@ def paired_sample(scene: Any, *, target: str = "ground", holes: str = "both") ->
 
     The auto mask (from the perspective ground-truth labels, camera kernel, trees and
     vehicles as occluders) is what the pipeline gives the network: inside it the target is
-    what a camera straight above sees (road, or the roof or car standing there). ``target``
-    ``"ground"`` also takes tree canopy away (`ground_view`); ``"ortho"`` keeps it.
-    ``holes`` picks the candidate holes: ``"both"``, ``"hidden"`` or ``"auto"``.
+    what a camera straight above sees (road, or the roof or car standing there). `target`
+    `"ground"` also takes tree canopy away (`ground_view`); `"ortho"` keeps it.
+    `holes` picks the candidate holes: `"both"`, `"hidden"` or `"auto"`.
     """
     if holes not in HOLES:
         raise SkyrouteError(f"unknown holes {holes!r}; known: {', '.join(HOLES)}")
@@ -146,8 +146,8 @@ def random_sample(scene: Any) -> Sample:
 def make_batch(
     samples: Sequence[Sample], cfg: TrainConfig, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(images, holes, targets, labels)`` crops: uint8 ``(B,c,c,3)``, bool ``(B,c,c)``,
-    uint8, and the ground labels ``(B,c,c)`` (255 where a sample has none)."""
+    """`(images, holes, targets, labels)` crops: uint8 `(B,c,c,3)`, bool `(B,c,c)`,
+    uint8, and the ground labels `(B,c,c)` (255 where a sample has none)."""
     c = cfg.crop
     imgs, holes, tgts, labs = [], [], [], []
     for _ in range(cfg.batch):
@@ -197,11 +197,11 @@ def train(
 ) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
     """Train a generator; returns its state dict and a history (losses, steps done).
 
-    ``steps`` overrides the epoch count; ``time_limit_s`` stops early (the history says so)
-    so that a run always leaves weights. ``checkpoint(state, history)`` is called every
-    ``checkpoint_every`` steps. ``init`` starts from trained weights (fine-tuning).
+    `steps` overrides the epoch count; `time_limit_s` stops early (the history says so)
+    so that a run always leaves weights. `checkpoint(state, history)` is called every
+    `checkpoint_every` steps. `init` starts from trained weights (fine-tuning).
 
-    ``critic`` (with ``cfg.w_seg`` or ``cfg.w_nav`` > 0) is a frozen segmentation network,
+    `critic` (with `cfg.w_seg` or `cfg.w_nav` > 0) is a frozen segmentation network,
     RGB in [0,1] to class logits: its cross-entropy against the ground labels inside the
     hole (and that of its navigable-or-not verdict, `navigable_loss`) is added to the loss,
     so the fill is pushed to look like what is really there *to a segmenter* (a task loss

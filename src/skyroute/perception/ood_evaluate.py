@@ -146,7 +146,7 @@ def evaluate_ood(*, models, perception: str | None = None, samples: int = 8,
     """Run the pipeline's perception on every group of photos and record its domain check.
 
     `not_aerial` yields `(group, name, image)`; by default `non_aerial()`.
-    Returns ``{"rows", "groups", "real", "threshold", "samples", "perception"}``.
+    Returns `{"rows", "groups", "real", "threshold", "samples", "perception"}`.
     """
     from skyroute.classes import navigable
     from skyroute.perception.metrics import auroc

@@ -11,7 +11,7 @@ from skyroute.planning._kernels import _moves, _oct_rc, _octile
 
 @njit(cache=True)
 def _dial_init(srcs, g0, w, width, nb, hscale, dist, par, state, head, ecell, enext, loc):
-    """Queue the sources; ``loc`` holds the search's scalars so that it can be resumed."""
+    """Queue the sources; `loc` holds the search's scalars so that it can be resumed."""
     inv = 1.0 / width
     for i in range(nb):
         head[i] = -1
@@ -40,16 +40,16 @@ def _dial_init(srcs, g0, w, width, nb, hscale, dist, par, state, head, ecell, en
 
 @njit(cache=True)
 def _dial(cf, h, w, goals, cut, width, nb, hscale, dist, par, state, head, ecell, enext, loc):
-    """Dial's bucket-ring search; returns when done (``loc[7] == 1``) or when the entry pool
-    may run short (the caller grows ``ecell``/``enext`` and calls again: it resumes).
+    """Dial's bucket-ring search; returns when done (`loc[7] == 1`) or when the entry pool
+    may run short (the caller grows `ecell`/`enext` and calls again: it resumes).
 
     Buckets are singly linked lists of entries from a pool recycled through a free list.
     Decrease-key is lazy: a cell whose key moves to another bucket gets a new entry; the
     first of its entries to be popped expands it, the others are then stale (the cell is
     no longer open). The pool stays small: it holds the open front, not the grid.
 
-    Dijkstra (``hscale`` = 0): bucket width ≤ the smallest step, so an expanded cell is
-    final (no neighbour can offer it less). A* (``hscale`` > 0, single goal): keys are g + h;
+    Dijkstra (`hscale` = 0): bucket width ≤ the smallest step, so an expanded cell is
+    final (no neighbour can offer it less). A* (`hscale` > 0, single goal): keys are g + h;
     reduced step costs may be 0, so a cell improved after its expansion is re-opened. The
     search stops once the goals' buckets have all been emptied: then every open key exceeds
     every goal's g, which with an admissible heuristic proves optimality.

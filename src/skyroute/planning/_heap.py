@@ -53,7 +53,7 @@ def _heap_pop(hkey, hcell, pos, size):
 
 @njit(cache=True)
 def _heap(cf, h, w, srcs, goals, cut, hscale, dist, par, hkey, hcell, pos, state):
-    """Binary-heap Dijkstra / A* with decrease-key (``pos`` is valid while a cell is open).
+    """Binary-heap Dijkstra / A* with decrease-key (`pos` is valid while a cell is open).
     Stops when every goal has been popped; returns the number of expansions."""
     dr, dc, off = _moves(w)
     d2 = 1.4142135623730951

@@ -25,7 +25,7 @@ def _scan_small(a):
 @njit(cache=True)
 def _finite_max(a):
     """Largest finite value (0 if none) of a flat array of values ≥ 0: four independent
-    accumulators, about 5× faster than numpy's masked ``max(where=...)``."""
+    accumulators, about 5× faster than numpy's masked `max(where=...)`."""
     m0 = m1 = m2 = m3 = 0.0
     n4 = a.shape[0] // 4 * 4
     for i in range(0, n4, 4):
@@ -65,7 +65,7 @@ def _octile(a, b, w, hscale):
 
 @njit(cache=True)
 def _oct_rc(r, c, gr, gc, hscale):
-    """``_octile`` from rows and columns already known (no integer division)."""
+    """`_octile` from rows and columns already known (no integer division)."""
     dy = abs(r - gr)
     dx = abs(c - gc)
     if dx < dy:
@@ -75,7 +75,7 @@ def _oct_rc(r, c, gr, gc, hscale):
 
 @njit(cache=True)
 def _trace(par, w, goal):
-    """Follow parent moves back from ``goal``; returns flat indices, start first."""
+    """Follow parent moves back from `goal`; returns flat indices, start first."""
     _, _, off = _moves(w)
     n = 1
     v = goal
@@ -95,7 +95,7 @@ def _trace(par, w, goal):
 
 @njit(cache=True)
 def _trace_cells(par, w, goal):
-    """The route ending at ``goal`` as (N, 2) (row, col), start first, and its diagonals."""
+    """The route ending at `goal` as (N, 2) (row, col), start first, and its diagonals."""
     flat = _trace(par, w, goal)
     n = flat.shape[0]
     cells = np.empty((n, 2), dtype=np.int64)
@@ -111,7 +111,7 @@ def _trace_cells(par, w, goal):
 
 @njit(cache=True)
 def _route_cost(cells, cost):
-    """Sum of steps along ``cells`` in order (the same arithmetic as the search)."""
+    """Sum of steps along `cells` in order (the same arithmetic as the search)."""
     total = 0.0
     for i in range(1, cells.shape[0]):
         r0, c0 = cells[i - 1, 0], cells[i - 1, 1]

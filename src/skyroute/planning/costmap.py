@@ -14,9 +14,9 @@ __all__ = ["check_class_costs", "cost_map", "expected_cost", "label_costs"]
 
 
 def check_class_costs(class_costs: np.ndarray | None) -> np.ndarray:
-    """``(K,)`` float64 class costs, defaulting to :func:`skyroute.classes.default_costs`.
+    """`(K,)` float64 class costs, defaulting to `skyroute.classes.default_costs`.
 
-    Costs must be ≥ 0 or ``inf`` (a lethal class); NaN and negatives are refused.
+    Costs must be ≥ 0 or `inf` (a lethal class); NaN and negatives are refused.
     """
     if class_costs is None:
         from skyroute.classes import default_costs
@@ -34,7 +34,7 @@ def check_class_costs(class_costs: np.ndarray | None) -> np.ndarray:
 
 def check_labels(labels: np.ndarray, num_classes: int, what: str = "labels",
                  of: str = "classes") -> np.ndarray:
-    """The one check of a label map (any shape): integer class ids in ``0..num_classes-1``
+    """The one check of a label map (any shape): integer class ids in `0..num_classes-1`
     (`of` names what the ids index, for the message).
 
     Examples
@@ -55,7 +55,7 @@ def check_labels(labels: np.ndarray, num_classes: int, what: str = "labels",
 
 
 def label_costs(labels: np.ndarray, class_costs: np.ndarray | None = None) -> np.ndarray:
-    """``C(l_x)``: the class cost of every pixel of an integer label map (any shape)."""
+    """`C(l_x)`: the class cost of every pixel of an integer label map (any shape)."""
     costs = check_class_costs(class_costs)
     return costs[check_labels(labels, costs.size, of="class costs")]
 
@@ -102,20 +102,20 @@ def cost_map(
     lam: float = 0.0,
     class_costs: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Risk cost map ``Ĉ = C(label) + λ·U`` as float64 ``(H, W)``, ready for ``plan_path``.
+    """Risk cost map `Ĉ = C(label) + λ·U` as float64 `(H, W)`, ready for `plan_path`.
 
     Parameters
     ----------
     labels : (H, W) integer class ids (the arg-max of the mean MC prediction).
     uncertainty : (H, W) U(x) ≥ 0, the variance over MC samples averaged over classes; may be
-        None when ``lam`` is 0.
+        None when `lam` is 0.
     lam : λ ≥ 0; larger is more cautious (uncertain pixels cost more).
-    class_costs : (K,) cost per class id; ``inf`` makes a class lethal. Defaults to the
+    class_costs : (K,) cost per class id; `inf` makes a class lethal. Defaults to the
         paper's 1 for navigable classes and 10 for the rest.
 
     Returns
     -------
-    (H, W) float64 cost per cell (``inf``: may not be entered).
+    (H, W) float64 cost per cell (`inf`: may not be entered).
 
     Examples
     --------
@@ -151,9 +151,9 @@ def expected_cost(
     lam: float = 0.0,
     class_costs: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Expected class cost ``Σ_k p_k C_k + λ·U`` as float64 ``(H, W)``.
+    """Expected class cost `Σ_k p_k C_k + λ·U` as float64 `(H, W)`.
 
-    A pixel whose most probable class is lethal (cost ``inf``) stays lethal; elsewhere the
+    A pixel whose most probable class is lethal (cost `inf`) stays lethal; elsewhere the
     lethal classes drop out and the other probabilities are renormalised, so that a faint
     chance of water does not wall off a road (the arg-max rule decides what is forbidden,
     as in Eq. 1).

@@ -17,7 +17,7 @@ __all__ = ["check_route", "offroad_fraction", "regret", "route_cost", "route_len
 
 
 def check_route(cells: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """``(N, 2)`` int64 route, checked: N ≥ 1, inside ``shape``, each step to an 8-neighbour."""
+    """`(N, 2)` int64 route, checked: N ≥ 1, inside `shape`, each step to an 8-neighbour."""
     arr = np.asarray(cells)
     if arr.ndim != 2 or arr.shape[1] != 2 or arr.shape[0] == 0:
         raise SkyrouteError(f"a route must be a non-empty (N, 2) array, got shape {arr.shape}")
@@ -48,12 +48,12 @@ def route_length(cells: np.ndarray) -> float:
 
 def route_cost(cells: np.ndarray, cost: np.ndarray) -> float:
     """Cost of a route under the convention: Σ 0.5·(C[a]+C[b])·d over its steps (inf if it
-    enters an inf cell). Same arithmetic, in the same order, as the planner's ``.cost``.
+    enters an inf cell). Same arithmetic, in the same order, as the planner's `.cost`.
 
     Examples
     --------
     One straight step between costs 1 and 3, one diagonal between 3 and 5:
-    ``0.5·(1+3)·1 + 0.5·(3+5)·√2``.
+    `0.5·(1+3)·1 + 0.5·(3+5)·√2`.
 
     >>> cost = np.array([[1.0, 3.0, 1.0], [1.0, 1.0, 5.0]])
     >>> round(route_cost(np.array([[0, 0], [0, 1], [1, 2]]), cost), 3)
@@ -65,10 +65,10 @@ def route_cost(cells: np.ndarray, cost: np.ndarray) -> float:
 
 
 def surprise(cells: np.ndarray, true_cost: np.ndarray, pred_cost: np.ndarray) -> float:
-    """The paper's surprise: ``Σ_{x∈path} (C_true(x) − C_pred(x)) / length(path)``.
+    """The paper's surprise: `Σ_{x∈path} (C_true(x) − C_pred(x)) / length(path)`.
 
-    The sum runs over the route's cells, start and goal included; ``length`` is the
-    geometric length in pixels (as ``Path.length``). Positive means the route was costlier
+    The sum runs over the route's cells, start and goal included; `length` is the
+    geometric length in pixels (as `Path.length`). Positive means the route was costlier
     than the planner believed. A zero-length route (start = goal) has surprise 0.
 
     Examples
@@ -116,7 +116,7 @@ def offroad_fraction(cells: np.ndarray, true_labels_or_navigable: np.ndarray) ->
     """Share of the route's cells that lie on ground-truth non-navigable ground.
 
     Pass either a ground-truth label map (integer ids, judged with
-    :func:`skyroute.classes.navigable`) or a boolean ``(H, W)`` navigable mask.
+    `skyroute.classes.navigable`) or a boolean `(H, W)` navigable mask.
     """
     m = np.asarray(true_labels_or_navigable)
     if m.ndim != 2:

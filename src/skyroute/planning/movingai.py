@@ -1,9 +1,9 @@
-"""Moving AI grid benchmarks (Sturtevant 2012): read ``.map``/``.scen`` and check the planner.
+"""Moving AI grid benchmarks (Sturtevant 2012): read `.map`/`.scen` and check the planner.
 
-Maps: ``.`` and ``G`` are passable (cost 1), everything else is blocked (``inf``).
+Maps: `.` and `G` are passable (cost 1), everything else is blocked (`inf`).
 Scenario lines: bucket, map, width, height, start x, start y, goal x, goal y, optimal
 length, where x is the column and y the row. Lengths are octile with no corner cutting,
-which is ``plan_path(cost, (sy, sx), (gy, gx), corner_cutting=False).cost`` on a 1/inf map.
+which is `plan_path(cost, (sy, sx), (gy, gx), corner_cutting=False).cost` on a 1/inf map.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ def _read_lines(path: FsPath, what: str) -> list[str]:
 
 
 def read_map(path: str | FsPath) -> np.ndarray:
-    """A Moving AI ``.map`` as a float64 cost grid: 1 where passable, ``inf`` elsewhere.
+    """A Moving AI `.map` as a float64 cost grid: 1 where passable, `inf` elsewhere.
 
     Strict: the header must give a positive height and width, exactly that many rows of
     exactly that width must follow, and every character must be a Moving AI terrain.
@@ -79,7 +79,7 @@ def read_map(path: str | FsPath) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Scenario:
-    """Scenario instances as arrays: ``start``/``goal`` are ``(N, 2)`` ``(row, col)``."""
+    """Scenario instances as arrays: `start`/`goal` are `(N, 2)` `(row, col)`."""
 
     map_name: str
     width: int
@@ -94,7 +94,7 @@ class Scenario:
 
 
 def read_scen(path: str | FsPath) -> Scenario:
-    """A Moving AI ``.scen`` file (version 1): x is the column, y the row.
+    """A Moving AI `.scen` file (version 1): x is the column, y the row.
 
     Strict: every instance names the same map and size, its cells lie inside that size, and
     its optimal length is a finite number >= 0.
@@ -157,7 +157,7 @@ def run_scenarios(
     rtol: float = 1e-6,
     corner_cutting: bool = False,
 ) -> ScenarioResult:
-    """Plan every instance (or those in ``indices``) and compare with the optimal length."""
+    """Plan every instance (or those in `indices`) and compare with the optimal length."""
     if not (np.isfinite(rtol) and rtol >= 0):
         raise SkyrouteError(f"rtol must be a finite number >= 0, got {rtol}")
     if cost.shape != (scen.height, scen.width):

@@ -34,8 +34,8 @@ def _mean_probs(p: np.ndarray, what: str) -> np.ndarray:
 
 
 def mc_uncertainty(sample_probs: np.ndarray) -> np.ndarray:
-    """``U(x) = (1/K) Σ_k Var_n(P(k|x))`` from ``(n, K, H, W)`` MC samples (population
-    variance over the n samples), float64 ``(H, W)``: the U of the paper's Eq. 1."""
+    """`U(x) = (1/K) Σ_k Var_n(P(k|x))` from `(n, K, H, W)` MC samples (population
+    variance over the n samples), float64 `(H, W)`: the U of the paper's Eq. 1."""
     p = np.asarray(sample_probs)
     if p.ndim != 4 or p.shape[0] == 0:
         raise SkyrouteError(f"sample_probs must be (n, K, H, W), n >= 1, got shape {p.shape}")
@@ -47,9 +47,9 @@ def mc_uncertainty(sample_probs: np.ndarray) -> np.ndarray:
 
 
 def class_weights(samples: np.ndarray, num_classes: int) -> np.ndarray:
-    """``(K, H, W)`` probability that a sampled class is k: the share of the n samples that
-    say k (labels ``(n, H, W)``), or the mean over samples of P(k) (probabilities
-    ``(n, K, H, W)``: draw an MC sample, then a class from it)."""
+    """`(K, H, W)` probability that a sampled class is k: the share of the n samples that
+    say k (labels `(n, H, W)`), or the mean over samples of P(k) (probabilities
+    `(n, K, H, W)`: draw an MC sample, then a class from it)."""
     s = np.asarray(samples)
     if s.ndim == 3:
         check_labels(s, num_classes, "sample labels", of="class costs")
@@ -80,21 +80,21 @@ def cvar_cost(
     alpha: float = 0.1,
     class_costs: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Per-pixel CVaR_α of the sampled class cost, float64 ``(H, W)``, usable as a cost map.
+    """Per-pixel CVaR_α of the sampled class cost, float64 `(H, W)`, usable as a cost map.
 
     CVaR_α is the mean of the worst (most expensive) α fraction of the distribution: α = 1
     is the mean cost, α → 0 the worst sampled cost. With n samples and α·n not a whole
     number, the boundary sample counts with its fractional weight (the exact CVaR of the
-    empirical distribution). With sampled labels, a lethal (``inf``) class anywhere in
-    the tail makes the pixel ``inf``; with probabilities, a pixel is lethal where a lethal
+    empirical distribution). With sampled labels, a lethal (`inf`) class anywhere in
+    the tail makes the pixel `inf`; with probabilities, a pixel is lethal where a lethal
     class is the most likely one, and elsewhere the lethal classes drop out (as in
     `costmap.expected_cost`: a softmax gives every class some probability).
 
     Parameters
     ----------
-    samples : per-sample labels ``(n, H, W)`` int or probabilities ``(n, K, H, W)`` float.
+    samples : per-sample labels `(n, H, W)` int or probabilities `(n, K, H, W)` float.
     alpha : tail fraction in (0, 1].
-    class_costs : ``(K,)``; defaults to :func:`skyroute.classes.default_costs`.
+    class_costs : `(K,)`; defaults to `skyroute.classes.default_costs`.
 
     Examples
     --------

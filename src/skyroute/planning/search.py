@@ -1,29 +1,29 @@
 """Exact optimal 8-neighbour grid search (Dijkstra / A*) under skimage's MCP_Geometric cost.
 
-A step between 8-neighbours a→b costs ``0.5·(C[a]+C[b])·d`` (d = 1 straight, √2 diagonal);
-``inf`` cells may not be entered. With ``corner_cutting=False`` a diagonal step is refused
-when either of the two cells it passes is ``inf`` (the Moving AI octile rule).
+A step between 8-neighbours a→b costs `0.5·(C[a]+C[b])·d` (d = 1 straight, √2 diagonal);
+`inf` cells may not be entered. With `corner_cutting=False` a diagonal step is refused
+when either of the two cells it passes is `inf` (the Moving AI octile rule).
 
 Two priority queues, both exact:
 
-* **Dial's bucket ring** (used when the smallest finite cost ``w`` is > 0 and the cost range
-  is moderate). Bucket ``b`` holds the open cells whose key lies in ``[b·w, (b+1)·w)``.
-  Every step costs at least ``w`` (the smallest possible step: both cells cost ≥ ``w``,
-  d ≥ 1), so a cell expanded from bucket ``b`` can only push its neighbours into bucket
-  ``b+1`` or later: no cell of a bucket can improve another of the same bucket. When the
+* **Dial's bucket ring** (used when the smallest finite cost `w` is > 0 and the cost range
+  is moderate). Bucket `b` holds the open cells whose key lies in `[b·w, (b+1)·w)`.
+  Every step costs at least `w` (the smallest possible step: both cells cost ≥ `w`,
+  d ≥ 1), so a cell expanded from bucket `b` can only push its neighbours into bucket
+  `b+1` or later: no cell of a bucket can improve another of the same bucket. When the
   scan reaches a bucket, its cells already hold their final distances and may be expanded
   in any order. Real-valued costs (λ·U noise) are fine: buckets hold ranges, nothing is
   rounded, and distances are the same float64 sums scikit-image forms.
 * **An indexed binary heap** (decrease-key), for zero costs or very wide cost ranges, where
   a ring would be mostly empty buckets.
 
-Either queue can be keyed by ``g`` (Dijkstra) or ``g + h`` (A*), with the admissible and
-consistent heuristic ``h = octile distance × smallest finite cost``. A* pays when the cost
+Either queue can be keyed by `g` (Dijkstra) or `g + h` (A*), with the admissible and
+consistent heuristic `h = octile distance × smallest finite cost`. A* pays when the cost
 map is close to uniform (Moving AI maps); on risk maps (roads 1, rest 10) it barely
-prunes and costs its own overhead, so ``heuristic=None`` picks it from the cost range.
+prunes and costs its own overhead, so `heuristic=None` picks it from the cost range.
 
 The cost map is read in place; the workspace (10 bytes per cell for the ring, 26 for the
-heap, see :func:`workspace_bytes_per_cell`) is allocated with numpy for each call, so
+heap, see `workspace_bytes_per_cell`) is allocated with numpy for each call, so
 nothing is kept between calls.
 """
 
@@ -66,7 +66,7 @@ ASTAR_MAX_RATIO = 2.0
 
 
 class NoPathError(SkyrouteError):
-    """The goal cannot be reached from the start (walled off by ``inf`` cells)."""
+    """The goal cannot be reached from the start (walled off by `inf` cells)."""
 
 
 @dataclass(frozen=True)
@@ -75,7 +75,7 @@ class Path:
 
     Attributes
     ----------
-    cells : (N, 2) int64 array of ``(row, col)``, start to goal inclusive, 8-connected.
+    cells : (N, 2) int64 array of `(row, col)`, start to goal inclusive, 8-connected.
     cost : route cost under the MCP_Geometric convention (sum of its steps).
     length : geometric length in pixels (straight 1, diagonal √2).
     expanded : how many cell expansions the search needed (a measure of work).
@@ -94,17 +94,17 @@ class Path:
 
 
 def validate_cost(cost: np.ndarray, name: str = "cost") -> np.ndarray:
-    """Check a cost map and return it as C-contiguous float64 ``(H, W)`` (no copy if it is
+    """Check a cost map and return it as C-contiguous float64 `(H, W)` (no copy if it is
     one already).
 
-    Costs must be real, ≥ 0 or ``+inf``; NaN and negative costs have no meaning under the
-    convention and are refused with a :class:`SkyrouteError` instead of a silent wrong route.
+    Costs must be real, ≥ 0 or `+inf`; NaN and negative costs have no meaning under the
+    convention and are refused with a `SkyrouteError` instead of a silent wrong route.
     """
     return _prepare(cost, name)[0]
 
 
 def _prepare(cost: np.ndarray, name: str = "cost"):
-    """``validate_cost`` plus the finite min and max, from the same single pass."""
+    """`validate_cost` plus the finite min and max, from the same single pass."""
     arr = np.asarray(cost)
     if arr.dtype == bool or not (np.issubdtype(arr.dtype, np.floating)
                                  or np.issubdtype(arr.dtype, np.integer)):
@@ -117,7 +117,7 @@ def _prepare(cost: np.ndarray, name: str = "cost"):
         raise SkyrouteError(f"{name} has {arr.size} cells; the planner handles < 2**31")
     arr = np.ascontiguousarray(arr, dtype=np.float64)
     scan = _scan(arr)
-    if not scan[0]:  # NaN fails ``>= 0`` too
+    if not scan[0]:  # NaN fails `>= 0` too
         if np.isnan(arr).any():
             raise SkyrouteError(f"{name} contains NaN")
         raise SkyrouteError(f"{name} contains negative values (use inf for impassable)")
@@ -156,13 +156,13 @@ def _check_cells(cells, shape, what: str) -> np.ndarray:
 # --------------------------------------------------------------------------- kernels
 # Flat row-major indices u = r·W + c on the caller's own (H, W) float64 array: no padded
 # copy. Workspace that needs no initialisation (dist, parent, heap arrays) comes from
-# np.empty and ``state`` (0 unseen, 1 open, 2 expanded) from np.zeros, so a search that
+# np.empty and `state` (0 unseen, 1 open, 2 expanded) from np.zeros, so a search that
 # touches a small part of a large map pays for little more than the pages it touches.
 
 
 def _scan(cost: np.ndarray) -> tuple[bool, float, float]:
     """(every value ≥ 0 and not NaN, finite min, finite max). Large maps use numpy's SIMD
-    reductions (NaN propagates through ``min``, so one ``min`` checks NaN and negatives at
+    reductions (NaN propagates through `min`, so one `min` checks NaN and negatives at
     once); small ones one compiled pass, cheaper than three numpy calls."""
     if cost.size <= 1 << 15:
         return _scan_small(cost.ravel())
@@ -267,24 +267,24 @@ def plan_path(
     method: str = "auto",
     heuristic: bool | None = None,
 ) -> Path:
-    """Exactly optimal route from ``start`` to ``goal`` on a cost map.
+    """Exactly optimal route from `start` to `goal` on a cost map.
 
     Parameters
     ----------
     cost : (H, W) array, ≥ 0 or inf (see module doc for the step cost).
-    start, goal : ``(row, col)``.
-    corner_cutting : allow a diagonal past ``inf`` cells (True, scikit-image's behaviour) or
+    start, goal : `(row, col)`.
+    corner_cutting : allow a diagonal past `inf` cells (True, scikit-image's behaviour) or
         refuse it (False, Moving AI's octile rule).
-    method : ``"auto"`` or ``"dial"`` (bucket ring when costs allow: smallest finite cost
-        > 0 and max/min ≤ 10⁴/√2; else the heap), or ``"heap"``.
+    method : `"auto"` or `"dial"` (bucket ring when costs allow: smallest finite cost
+        > 0 and max/min ≤ 10⁴/√2; else the heap), or `"heap"`.
     heuristic : A* with octile × min cost (True), plain Dijkstra (False), or chosen from the
         cost range (None). The result is optimal in every case.
 
     Returns
     -------
     Path
-        ``cells`` (N, 2) from start to goal, ``cost`` under the step convention,
-        ``length`` in pixels and ``expanded`` (cells the search expanded).
+        `cells` (N, 2) from start to goal, `cost` under the step convention,
+        `length` in pixels and `expanded` (cells the search expanded).
 
     Raises
     ------
@@ -331,9 +331,9 @@ def plan_paths(
     Each search is a Dijkstra from one source that stops as soon as every goal is settled,
     so S sources and G goals cost S searches, not S·G.
 
-    Returns ``paths[i][j]``, the route from ``sources[i]`` to ``goals[j]``. An unreachable
-    goal raises :class:`NoPathError` (``missing="raise"``) or gives ``None``
-    (``missing="none"``).
+    Returns `paths[i][j]`, the route from `sources[i]` to `goals[j]`. An unreachable
+    goal raises `NoPathError` (`missing="raise"`) or gives `None`
+    (`missing="none"`).
 
     Examples
     --------
@@ -376,10 +376,10 @@ def plan_paths(
 
 
 def nearest_free(cost: np.ndarray, cell: Sequence[int]) -> tuple[int, int]:
-    """The enterable (finite-cost) cell nearest to ``cell`` in Euclidean distance.
+    """The enterable (finite-cost) cell nearest to `cell` in Euclidean distance.
 
     For snapping a start or goal that a user placed on a building or tree. Ties go to the
-    first cell in row-major order. ``cell`` itself is returned when it is enterable.
+    first cell in row-major order. `cell` itself is returned when it is enterable.
     """
     c = validate_cost(cost)
     r, col = _check_cell(cell, c.shape, "cell")
@@ -393,7 +393,7 @@ def nearest_free(cost: np.ndarray, cell: Sequence[int]) -> tuple[int, int]:
 
 
 def route_cost_kernel(cells: np.ndarray, cost: np.ndarray) -> float:
-    """Route cost with the search's own arithmetic (used by :func:`metrics.route_cost`)."""
+    """Route cost with the search's own arithmetic (used by `metrics.route_cost`)."""
     return float(_route_cost(np.ascontiguousarray(cells, dtype=np.int64),
                              np.ascontiguousarray(cost, dtype=np.float64)))
 

@@ -11,7 +11,7 @@ from typing import Any
 
 
 def new_figure(width: float, height: float, dpi: float | None = None) -> Any:
-    """A `matplotlib.figure.Figure` of ``width`` × ``height`` inches on an Agg canvas.
+    """A `matplotlib.figure.Figure` of `width` × `height` inches on an Agg canvas.
 
     Examples
     --------
@@ -28,7 +28,7 @@ def new_figure(width: float, height: float, dpi: float | None = None) -> Any:
 
 
 def png_bytes(fig: Any, dpi: float | None = None) -> bytes:
-    """The figure as PNG bytes (at ``dpi``, else the figure's own)."""
+    """The figure as PNG bytes (at `dpi`, else the figure's own)."""
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi if dpi is not None else "figure")
     return buf.getvalue()

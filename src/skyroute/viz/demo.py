@@ -21,8 +21,8 @@ from skyroute.viz.pictures import (
 
 def scene_picture(scene: Any, perceptions: Mapping[str, Any], inpainter: str,
                   points: Sequence[tuple[int, int]]) -> np.ndarray:
-    """The scene, its truth and every stage of the three perceptions (``"amodal"``,
-    `inpainter` and ``"none"`` in `perceptions`), one RGB picture; U on one shared scale."""
+    """The scene, its truth and every stage of the three perceptions (`"amodal"`,
+    `inpainter` and `"none"` in `perceptions`), one RGB picture; U on one shared scale."""
     pa, pi, pn = perceptions["amodal"], perceptions[inpainter], perceptions["none"]
     half = scene.image.shape[1] // 2
     u_max = float(max(p.prediction.uncertainty.max() for p in perceptions.values())) or None

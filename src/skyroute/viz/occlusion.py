@@ -46,7 +46,7 @@ def inpaint_figure(
     """Row 1: input, hole, each method's fill, orthographic truth; row 2: segmentations
     (PNG bytes).
 
-    ``mask_source="auto"`` builds the hole as `evaluate_inpainters` does: from the
+    `mask_source="auto"` builds the hole as `evaluate_inpainters` does: from the
     segmenter's probabilities when there is a segmenter, else from the true labels.
     """
     image = np.asarray(scene.image)

@@ -1,7 +1,7 @@
 """Pages of sections as Markdown and HTML: the evaluation's report and the demo's.
 
-A section is ``(title, paragraphs, tables[, images])``: paragraphs are Markdown text (bold
-and code spans only), tables ``(header, rows)`` of strings, images file names beside the
+A section is `(title, paragraphs, tables[, images])`: paragraphs are Markdown text (bold
+and code spans only), tables `(header, rows)` of strings, images file names beside the
 page. One renderer draws every report, so all of them look alike and escape alike.
 """
 

@@ -1,6 +1,6 @@
 """Dataset folders: write synthetic scenes as PNG + JSON, read them (or users' own data) back.
 
-Layout (``NAME`` is the same in every folder)::
+Layout (`NAME` is the same in every folder)::
 
     classes.json            the class table (ids and names must match skyroute's)
     images/NAME.png         RGB drone image (the input)
@@ -13,7 +13,7 @@ Layout (``NAME`` is the same in every folder)::
     heights/NAME.png        16-bit, centimetres above the ground
     scenes/NAME.json        camera, seed, style (written last: a scene is complete once it exists)
 
-Users' own drone data need only ``images/``, ``labels/`` and ``classes.json``.
+Users' own drone data need only `images/`, `labels/` and `classes.json`.
 """
 
 from __future__ import annotations
@@ -56,9 +56,9 @@ def _jsonable(options: dict) -> dict:
 
 def write_scene(root: str | os.PathLike, scene, name: str | None = None,
                 options: dict | None = None, style_asked: str | None = None) -> str:
-    """Write every view of one scene into a dataset folder; returns its name. ``options``
+    """Write every view of one scene into a dataset folder; returns its name. `options`
     (the make_scene options used) are recorded beside the camera and seed, and so are the
-    scene's style and the style asked for (``random`` draws one per scene)."""
+    scene's style and the style asked for (`random` draws one per scene)."""
     root = Path(root)
     name = scene_name(scene.seed) if name is None else name
     for d in ("images", "labels", *OPTIONAL, "scenes"):
@@ -81,10 +81,10 @@ def write_scene(root: str | os.PathLike, scene, name: str | None = None,
 
 def make_dataset(out: str | os.PathLike, seeds: Iterable[int], size: int = 512,
                  progress: bool = True, style: str = "classic", **options) -> list[str]:
-    """Render and write the scenes of ``seeds`` in ``style`` (see `make_scene`); scenes
+    """Render and write the scenes of `seeds` in `style` (see `make_scene`); scenes
     already complete with the same size, options and style are kept (resumable).
 
-    Writes ``classes.json`` first and ``dataset.json`` (seeds, size, style, options) when
+    Writes `classes.json` first and `dataset.json` (seeds, size, style, options) when
     done.
     """
     from tqdm import tqdm
@@ -123,8 +123,8 @@ def make_dataset(out: str | os.PathLike, seeds: Iterable[int], size: int = 512,
 
 @dataclass(frozen=True, eq=False)
 class Sample:
-    """One dataset item with the field names of :class:`~skyroute.world.Scene`; views a
-    dataset lacks are ``None`` (``camera`` and ``seed`` too, for users' own data)."""
+    """One dataset item with the field names of `skyroute.world.Scene`; views a
+    dataset lacks are `None` (`camera` and `seed` too, for users' own data)."""
 
     name: str
     image: np.ndarray
@@ -148,7 +148,7 @@ class Sample:
 
 
 class Dataset:
-    """A dataset folder: ``len(ds)``, ``ds.names``, ``ds.load(i) -> Sample``."""
+    """A dataset folder: `len(ds)`, `ds.names`, `ds.load(i) -> Sample`."""
 
     def __init__(self, root: str | os.PathLike):
         self.root = Path(root)
@@ -184,7 +184,7 @@ class Dataset:
         return arr.astype(np.uint8)
 
     def load(self, i: int) -> Sample:
-        """Read the ``i``-th sample (all views present in the folder)."""
+        """Read the `i`-th sample (all views present in the folder)."""
         name = self.names[i]
         views = {FIELD_OF[f]: self._read(f, name) for f in ("images", "labels", *OPTIONAL)}
         if views["image"] is None:

@@ -1,14 +1,14 @@
 """Procedural city plan → 2.5D world on the ground grid (same resolution as the image).
 
-A :class:`World` holds, per ground cell, what lies on the ground (label, albedo) and up to
-two things standing above it: a *low* solid column from the ground up to ``low_h`` (a
-building, a vehicle, a tree trunk) and a *high* slab between ``high_bot`` and ``high_top``
+A `World` holds, per ground cell, what lies on the ground (label, albedo) and up to
+two things standing above it: a *low* solid column from the ground up to `low_h` (a
+building, a vehicle, a tree trunk) and a *high* slab between `high_bot` and `high_top`
 (a tree canopy, which roads and cars can pass under). That is all the renderer needs to
 trace rays exactly, and it keeps the ground under every occluder known.
 
-:func:`generate_world` draws a random city from a ``numpy.random.Generator``; small
-controlled worlds for tests and experiments are built with :meth:`World.empty` and
-:meth:`World.add_box` / :meth:`World.add_tree`.
+`generate_world` draws a random city from a `numpy.random.Generator`; small
+controlled worlds for tests and experiments are built with `World.empty` and
+`World.add_box` / `World.add_tree`.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ WATER = id_of("water")
 BARE = id_of("bare_ground")
 NONE = 255
 
-#: Default world options (see docs/world.md). Camera options live in ``make_scene``.
+#: Default world options (see docs/world.md). Camera options live in `make_scene`.
 WORLD_DEFAULTS: dict = {
     "height_range_m": (5.0, 40.0),  # building heights, metres (most are low, a few tall)
     "density": 0.85,  # probability that a lot in a built block holds a building
@@ -60,11 +60,11 @@ GROUND_COLOURS = {
 
 @dataclass
 class World:
-    """The 2.5D city on the ground grid; all arrays ``(N, N)`` (colours ``(N, N, 3)`` float32,
+    """The 2.5D city on the ground grid; all arrays `(N, N)` (colours `(N, N, 3)` float32,
     0–255 albedo before lighting).
 
-    Sun direction: ``sun_azimuth_deg`` is measured from the image's "up" (row −1) towards the
-    right (col +1); ``sun_elevation_deg`` above the horizon.
+    Sun direction: `sun_azimuth_deg` is measured from the image's "up" (row −1) towards the
+    right (col +1); `sun_elevation_deg` above the horizon.
     """
 
     ground_labels: np.ndarray
@@ -117,8 +117,8 @@ class World:
     def add_box(self, r0: int, c0: int, r1: int, c1: int, height_m: float,
                 cls: int = BUILDING, roof: tuple[float, float, float] = (150.0, 140.0, 130.0),
                 wall: tuple[float, float, float] | None = None) -> World:
-        """Put a solid axis-aligned box on cells ``[r0:r1, c0:c1]`` (a building or vehicle);
-        its footprint becomes ground label ``cls``. Returns ``self`` for chaining."""
+        """Put a solid axis-aligned box on cells `[r0:r1, c0:c1]` (a building or vehicle);
+        its footprint becomes ground label `cls`. Returns `self` for chaining."""
         if not height_m > 0:
             raise SkyrouteError(f"box height must be > 0, got {height_m}")
         sl = (slice(r0, r1), slice(c0, c1))
@@ -137,7 +137,7 @@ class World:
     def add_tree(self, r: float, c: float, radius_px: float, height_m: float,
                  bottom_m: float | None = None,
                  colour: tuple[float, float, float] = (60.0, 100.0, 45.0)) -> World:
-        """Put a tree (dome canopy between ``bottom_m`` and ``height_m`` over a thin trunk)
+        """Put a tree (dome canopy between `bottom_m` and `height_m` over a thin trunk)
         centred on ground position (r, c) (pixel-centre coordinates)."""
         _paint_tree(self, r, c, radius_px, height_m,
                     0.4 * height_m if bottom_m is None else bottom_m,
@@ -151,7 +151,7 @@ class World:
 
 
 def _noise(rng: np.random.Generator, n: int, cell_px: float) -> np.ndarray:
-    """Smooth value noise in about [-1, 1] with features ``cell_px`` pixels across."""
+    """Smooth value noise in about [-1, 1] with features `cell_px` pixels across."""
     cell_px = max(float(cell_px), 1.0)
     g = max(2, int(math.ceil(n / cell_px)) + 2)
     small = rng.uniform(-1.0, 1.0, (g, g)).astype(np.float32)
@@ -241,7 +241,7 @@ class _Frame:
 
     def rect(self, u0: float, u1: float, v0: float, v1: float, pad: float = 1.0):
         """The window of cells (a pair of slices) around the (u, v) rectangle, padded by
-        ``pad`` pixels, or ``None`` when the rectangle misses the image."""
+        `pad` pixels, or `None` when the rectangle misses the image."""
         rr, cc = self.to_px(np.array([u0, u0, u1, u1]), np.array([v0, v1, v0, v1]))
         n = self.n
         r0 = max(0, int(math.floor(rr.min() - pad)))
@@ -578,7 +578,7 @@ def _lots(rng: np.random.Generator, u0: float, u1: float, v0: float, v1: float,
 
 def _cuts(rng: np.random.Generator, lo: float, hi: float, step: Range,
           lane: Range) -> tuple[list[tuple[float, float]], list[tuple[float, float]]]:
-    """Split [lo, hi] by lanes about every ``step`` metres: (strips, lanes)."""
+    """Split [lo, hi] by lanes about every `step` metres: (strips, lanes)."""
     strips, lanes, pos = [], [], lo
     while True:
         end = pos + float(rng.uniform(*step))
@@ -595,7 +595,7 @@ def _informal(rng: np.random.Generator, u0: float, u1: float, v0: float, v1: flo
               density: float, hhi: float, style: Style) -> tuple[list[tuple], list[tuple]]:
     """One block of dense informal housing: narrow lanes every 10–24 m, and between them
     small houses (3–7 m) packed with gaps of 0–0.6 m. Returns (houses, lanes); a lane is
-    ``(u0, u1, v0, v1, class)``."""
+    `(u0, u1, v0, v1, class)`."""
     roofs = np.array(style.roofs, np.float32)
     walls = np.array(style.walls, np.float32)
     strips_u, lanes_u = _cuts(rng, u0, u1, (10.0, 24.0), (1.2, 2.6))
@@ -895,14 +895,14 @@ def _trees(rng: np.random.Generator, w: World, f: _Frame, s: _Streets, b: _Block
 
 def generate_world(rng: np.random.Generator, size: int, metres_per_pixel: float,
                    style: Style | None = None, **options) -> World:
-    """Draw a random city of ``size``² cells at ``metres_per_pixel``.
+    """Draw a random city of `size`² cells at `metres_per_pixel`.
 
     Streets form a (possibly rotated) grid with varied spacing and widths, some segments
     missing (T-junctions, plazas); blocks hold buildings on lots, parks or parking lots;
     street trees overhang the roads; vehicles park along kerbs, in lots and drive in lanes.
-    ``style`` (a :class:`~skyroute.world.style.Style`; default classic) sets materials,
+    `style` (a `skyroute.world.style.Style`; default classic) sets materials,
     regional building patterns and water; the steps below run in a fixed order, each
-    drawing from ``rng`` in turn, so the same generator state gives the same city.
+    drawing from `rng` in turn, so the same generator state gives the same city.
     """
     style = CLASSIC if style is None else style
     opts = _check_options(options)
@@ -935,7 +935,7 @@ def _paint_tree(w: World, r: float, c: float, radius_px: float, height_m: float,
                 colour: np.ndarray, leaf: np.ndarray | None, sun_h: tuple[float, float],
                 phase: tuple[float, float] | np.ndarray = (0.0, 0.0),
                 elev: float = math.radians(55.0)) -> None:
-    """Rasterise one dome canopy (slab ``[bottom, dome]``) and its trunk into the world."""
+    """Rasterise one dome canopy (slab `[bottom, dome]`) and its trunk into the world."""
     n = w.size
     if radius_px <= 0 or not (0 < bottom_m < height_m):
         raise SkyrouteError("a tree needs radius > 0 and 0 < bottom < height")

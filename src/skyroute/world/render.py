@@ -1,13 +1,13 @@
-"""Perspective and orthographic rendering of a :class:`~skyroute.world.layout.World`, with
+"""Perspective and orthographic rendering of a `skyroute.world.layout.World`, with
 exact occlusion ground truth.
 
 Perspective: for each pixel the ray from the camera is marched down from the tallest
-surface to the ground; a point at height ``h`` above ground position ``p`` (relative to the
-image centre) lies on the ray through image position ``q`` when ``p = q (A - h) / A``. The
+surface to the ground; a point at height `h` above ground position `p` (relative to the
+image centre) lies on the ray through image position `q` when `p = q (A - h) / A`. The
 first cell whose solid column or canopy slab contains the ray is what the pixel sees. The
 march steps at most half a pixel sideways and a quarter metre down, so walls, roofs, canopy
 edges and vehicles are all resolved. Cast shadows are traced the same way towards the sun.
-The inner loops are numba-compiled (``cache=True``), everything else is plain numpy.
+The inner loops are numba-compiled (`cache=True`), everything else is plain numpy.
 """
 
 from __future__ import annotations
@@ -99,8 +99,8 @@ TILE = 8  # empty-space skipping: tile side in pixels
 
 @numba.njit(cache=True, nogil=True)
 def _trace(low_h, high_bot, high_top, tmax3, altitude, hmax, kind, hit_r, hit_c, hit_h):
-    """The march of :func:`_trace_dense`, skipping samples that provably hit nothing: while
-    the ray is higher than everything within one tile of it (``tmax3``: tile maxima dilated
+    """The march of `_trace_dense`, skipping samples that provably hit nothing: while
+    the ray is higher than everything within one tile of it (`tmax3`: tile maxima dilated
     by one tile), it can drop until it has moved one tile sideways or reached that height.
     It evaluates the same samples where anything could be hit, so the result is identical."""
     n = low_h.shape[0]
@@ -234,9 +234,9 @@ def check_camera(world: World, camera: Camera) -> None:
 
 
 def trace(world: World, camera: Camera, dense: bool = False) -> dict[str, np.ndarray]:
-    """What each perspective pixel sees: ``kind`` (0 ground, 1 roof, 2 wall, 3 canopy),
-    the ground cell ``hit_r, hit_c`` of the surface met and the height ``hit_h`` there.
-    ``dense=True`` evaluates every sample of the march (the reference; same result,
+    """What each perspective pixel sees: `kind` (0 ground, 1 roof, 2 wall, 3 canopy),
+    the ground cell `hit_r, hit_c` of the surface met and the height `hit_h` there.
+    `dense=True` evaluates every sample of the march (the reference; same result,
     slower)."""
     check_camera(world, camera)
     n = world.size
@@ -269,7 +269,7 @@ def shadow_maps(world: World, camera: Camera) -> tuple[np.ndarray, np.ndarray, n
 def _lit(world: World, shadows, ambient: float = 0.5
          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Lit colours of ground, low tops, canopy tops (per ground cell) and the wall factor;
-    ``ambient`` is the light left in full shadow."""
+    `ambient` is the light left in full shadow."""
     sg, sl, sh = shadows
     el = math.radians(world.sun_elevation_deg)
     amb = ambient
@@ -294,7 +294,7 @@ def _atmosphere(img: np.ndarray, look: Look) -> np.ndarray:
 
 
 def _jpeg(img: np.ndarray, quality: int) -> np.ndarray:
-    """The photo as it comes back from JPEG compression at ``quality``."""
+    """The photo as it comes back from JPEG compression at `quality`."""
     ok, buf = cv2.imencode(".jpg", img[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
     if not ok:  # pragma: no cover - OpenCV always encodes a uint8 RGB array
         raise SkyrouteError("JPEG encoding failed")
@@ -319,10 +319,10 @@ def render_world(world: World, camera: Camera, rng: np.random.Generator | None =
                  look: Look | None = None) -> dict:
     """Render a world: perspective and orthographic images and labels, the occlusion mask.
 
-    Returns a dict with the :class:`~skyroute.world.Scene` array fields (``image``,
-    ``labels``, ``ortho_image``, ``ortho_labels``, ``ground_labels``, ``occluded``,
-    ``heights``). ``rng`` draws the sensor noise and colour balance (default: a fixed seed,
-    so that the output is deterministic); ``look`` (default: the classic camera) sets
+    Returns a dict with the `skyroute.world.Scene` array fields (`image`,
+    `labels`, `ortho_image`, `ortho_labels`, `ground_labels`, `occluded`,
+    `heights`). `rng` draws the sensor noise and colour balance (default: a fixed seed,
+    so that the output is deterministic); `look` (default: the classic camera) sets
     shadow strength, haze, white balance, blur, noise and JPEG, the same for both views.
     """
     rng = np.random.default_rng(0) if rng is None else rng

@@ -20,11 +20,11 @@ CAMERA_DEFAULTS: dict = {"altitude_m": 100.0, "fov_deg": None, "gsd_m": 0.25}
 
 @dataclass(frozen=True, eq=False)
 class Scene:
-    """One drone photo with exact ground truth; all arrays ``(H, W)`` aligned on the ground.
+    """One drone photo with exact ground truth; all arrays `(H, W)` aligned on the ground.
 
-    ``image``/``labels``: the perspective view (input); ``ortho_image``/``ortho_labels``:
-    straight top-down, no lean; ``ground_labels``: what lies on the ground under everything;
-    ``occluded``: the ground at this pixel is hidden from the camera; ``heights``: metres.
+    `image`/`labels`: the perspective view (input); `ortho_image`/`ortho_labels`:
+    straight top-down, no lean; `ground_labels`: what lies on the ground under everything;
+    `occluded`: the ground at this pixel is hidden from the camera; `heights`: metres.
     """
 
     image: np.ndarray
@@ -70,7 +70,7 @@ def split_options(options: dict) -> tuple[dict, dict]:
 def scene_from_world(world: World, camera: Camera, seed: int = -1,
                      rng: np.random.Generator | None = None, look: Look | None = None,
                      style: str = "classic") -> Scene:
-    """Render a given (e.g. hand-built) world into a :class:`Scene`."""
+    """Render a given (e.g. hand-built) world into a `Scene`."""
     return Scene(camera=camera, seed=seed, style=style,
                  **render_world(world, camera, rng, look))
 
@@ -79,12 +79,12 @@ def make_scene(seed: int, size: int = 512, style: str = "classic", **options) ->
     """A random city seen by the drone camera; the same seed and style give the same scene
     bit for bit.
 
-    ``style``: ``classic`` (the original city), a region (``temperate``, ``arid``,
-    ``dense``) with materials and camera drawn from the seed, or ``random`` (the seed also
-    draws the region); see :mod:`skyroute.world.style`. ``Scene.style`` names the region.
-    Options: camera ``altitude_m`` (100), ``fov_deg`` (None: derived from ``gsd_m``, 0.25
-    m/pixel), world ``height_range_m`` ((5, 40)), ``density``, ``tree_density``,
-    ``vehicle_density``, ``rotation_deg``, ``sun_elevation_deg``, ``sun_azimuth_deg``.
+    `style`: `classic` (the original city), a region (`temperate`, `arid`,
+    `dense`) with materials and camera drawn from the seed, or `random` (the seed also
+    draws the region); see `skyroute.world.style`. `Scene.style` names the region.
+    Options: camera `altitude_m` (100), `fov_deg` (None: derived from `gsd_m`, 0.25
+    m/pixel), world `height_range_m` ((5, 40)), `density`, `tree_density`,
+    `vehicle_density`, `rotation_deg`, `sun_elevation_deg`, `sun_azimuth_deg`.
     """
     check_style(style)
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:

@@ -1,7 +1,7 @@
 """Seed ranges: which scenes are for training, validation and held-out testing.
 
 Keeping them disjoint is what makes validation and test numbers honest. Seeds at or above
-``OUTSIDE_START`` are reserved for outside evaluation: never train or tune on them.
+`OUTSIDE_START` are reserved for outside evaluation: never train or tune on them.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ def split_of(seed: int) -> str:
 
 
 def seeds(split: str, count: int, start: int = 0) -> range:
-    """``count`` consecutive seeds of a split, from its ``start``-th seed on."""
+    """`count` consecutive seeds of a split, from its `start`-th seed on."""
     if split not in SPLITS:
         raise SkyrouteError(f"unknown split {split!r}; known: {', '.join(SPLITS)}")
     rng = SPLITS[split]
@@ -42,10 +42,10 @@ def held_out(seed: int) -> bool:
 
 
 def check_training_seeds(seeds, what: str, *, allow: bool = False) -> int:
-    """How many of ``seeds`` are held out; a `SkyrouteError` when any is, unless ``allow``.
+    """How many of `seeds` are held out; a `SkyrouteError` when any is, unless `allow`.
 
     Training or tuning on test scenes would flatter every number measured on them, so it
-    takes an explicit ``--allow-test-seeds``, which the model card then records.
+    takes an explicit `--allow-test-seeds`, which the model card then records.
     """
     held = [int(s) for s in (seeds or ()) if held_out(int(s))]
     if held and not allow:

@@ -1,16 +1,16 @@
 """Regional styles and domain randomisation of the synthetic city.
 
-A :class:`Style` holds every choice the city generator and the camera make beyond the random
+A `Style` holds every choice the city generator and the camera make beyond the random
 layout of one city: street widths and spacing, materials and colour ranges (roads,
 sidewalks, roofs, grass, bare ground, water), how blocks are built (ordinary lots or
 tightly packed informal housing), water features (canals, ponds, pools), the sun's range,
-and a :class:`Look` (shadow strength, haze, white balance, gamma, blur, sensor noise,
+and a `Look` (shadow strength, haze, white balance, gamma, blur, sensor noise,
 JPEG). Drawn per scene, they keep a network from seeing only one city's colours and one
 camera (whether that helps on real photos is for training to measure).
 
-``classic`` is the original city, value for value (its scenes are bit-identical to those
-made before styles existed). Every other style is *drawn* from a seed: ``draw_style(name,
-seed)`` picks materials from the region's ranges with its own generator, so the same seed
+`classic` is the original city, value for value (its scenes are bit-identical to those
+made before styles existed). Every other style is *drawn* from a seed: `draw_style(name,
+seed)` picks materials from the region's ranges with its own generator, so the same seed
 and style give the same scene, and the city's own random draws are not disturbed.
 """
 
@@ -26,9 +26,9 @@ from skyroute.errors import SkyrouteError
 VEG = id_of("vegetation")
 BARE = id_of("bare_ground")
 
-#: Regional styles a ``random`` scene draws from (equally likely).
+#: Regional styles a `random` scene draws from (equally likely).
 REGIONS: tuple[str, ...] = ("temperate", "arid", "dense")
-#: Every name ``make_scene(style=...)`` and ``skyroute dataset make --style`` accept.
+#: Every name `make_scene(style=...)` and `skyroute dataset make --style` accept.
 STYLE_NAMES: tuple[str, ...] = ("classic", "random", *REGIONS)
 
 Range = tuple[float, float]
@@ -39,10 +39,10 @@ RGBRange = tuple[Range, Range, Range]
 class Look:
     """The camera and the light: applied to the rendered photo, never to the labels.
 
-    ``ambient`` is the light left in a shadow (1 − shadow strength); ``haze`` the share of
-    ``haze_rgb`` mixed in; ``gains`` a white-balance error per channel; ``gamma`` the tone
-    curve; ``blur_px`` the optics; ``noise_sd`` sensor noise (grey levels);
-    ``jpeg_quality`` 0 for none, else the JPEG quality the photo went through.
+    `ambient` is the light left in a shadow (1 − shadow strength); `haze` the share of
+    `haze_rgb` mixed in; `gains` a white-balance error per channel; `gamma` the tone
+    curve; `blur_px` the optics; `noise_sd` sensor noise (grey levels);
+    `jpeg_quality` 0 for none, else the JPEG quality the photo went through.
     """
 
     ambient: float = 0.5
@@ -74,7 +74,7 @@ CLASSIC_WALLS = (
 class Style:
     """What a city is made of and how it is photographed; see the module docstring.
 
-    Defaults are the classic city. Ranges are ``(low, high)`` of a uniform draw made by the
+    Defaults are the classic city. Ranges are `(low, high)` of a uniform draw made by the
     city generator; colours are RGB albedo (0–255) before lighting.
     """
 
@@ -129,8 +129,8 @@ def check_style(name: str) -> str:
 
 
 def draw_style(name: str, seed: int) -> Style:
-    """The style of scene ``seed``: classic as it is, a region's materials and look drawn
-    from the seed, or (``random``) first a region, then its draws. Same seed, same style."""
+    """The style of scene `seed`: classic as it is, a region's materials and look drawn
+    from the seed, or (`random`) first a region, then its draws. Same seed, same style."""
     check_style(name)
     if name == "classic":
         return CLASSIC
@@ -191,7 +191,7 @@ DIRTS = ((140.0, 122.0, 95.0), (150.0, 130.0, 100.0), (120.0, 108.0, 92.0))
 
 
 def _road_material(rng: np.random.Generator, p: tuple[float, float, float]):
-    """Asphalt, concrete or dusty (with chances ``p``): brightness range and tone."""
+    """Asphalt, concrete or dusty (with chances `p`): brightness range and tone."""
     name = ("asphalt", "concrete", "dusty")[int(rng.choice(3, p=p))]
     (lo, hi), tone = ROAD_MATERIALS[name]
     return (lo, hi), _jitter(rng, tone, 0.03)
@@ -213,8 +213,8 @@ def _look(rng: np.random.Generator) -> Look:
 
 def _common(rng: np.random.Generator, name: str, road_p, dryness: Range,
             bares: tuple[tuple[float, float, float], ...]) -> dict:
-    """The draws every region makes: road material (chances ``road_p``), dryness of the
-    vegetation (in ``dryness``), bare-ground colour (one of ``bares``), water, the look."""
+    """The draws every region makes: road material (chances `road_p`), dryness of the
+    vegetation (in `dryness`), bare-ground colour (one of `bares`), water, the look."""
     road_base, road_tone = _road_material(rng, road_p)
     dry = _u(rng, *dryness)
     walk_lo = _u(rng, 125.0, 175.0)
