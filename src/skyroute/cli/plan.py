@@ -7,6 +7,8 @@ import importlib
 import json
 import sys
 import time
+from dataclasses import dataclass
+from typing import Any
 
 from skyroute.cli.options import (
     add_perception_options,
@@ -79,23 +81,9 @@ def plan_command(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     from skyroute.io.frames import MapFrame
     from skyroute.io.outdir import StagedDir
-    from skyroute.pipeline import (
-        DEFAULT_LAMBDA,
-        DEFAULT_RISK,
-        RISKS,
-        check_lambda,
-    )
 
-    lam = check_lambda(DEFAULT_LAMBDA if args.lam is None else parse_number(args.lam, "--lam"))
-    if args.coords not in ("pixel", "map"):
-        raise SkyrouteError(f"--coords must be pixel or map, got {args.coords!r}")
-    pixel = args.coords == "pixel"
-    start_in, start_xy = parse_point(args.start, args.start_xy, "start", pixel)
-    goal_in, goal_xy = parse_point(args.goal, args.goal_xy, "goal", pixel)
-    risk = DEFAULT_RISK if args.risk is None else args.risk
-    if risk not in RISKS:
-        raise SkyrouteError(f"--risk must be one of {', '.join(RISKS)}, got {args.risk!r}")
-    opts = parse_perception_options(args)
+    req = parse_route_request(args)
+    lam, risk, opts = req.lam, req.risk, req.opts
     say = progress_printer(args.quiet)
 
     out = StagedDir(args.out).open()
@@ -109,17 +97,7 @@ def plan_command(args: argparse.Namespace) -> int:
         image, frame = read_photo(args.image)
         t_read = time.perf_counter() - t
         h, w = image.shape[:2]
-        for name, xy in (("--start-xy", start_xy), ("--goal-xy", goal_xy)):
-            if xy and not (0 <= xy[0] < w and 0 <= xy[1] < h):
-                raise SkyrouteError(f"{name} {xy[0]},{xy[1]} is outside the image: "
-                                    f"x 0..{w - 1}, y 0..{h - 1}")
-        if pixel:
-            start, goal = start_in, goal_in
-        else:
-            if frame is None:
-                raise SkyrouteError("--coords map needs a georeferenced GeoTIFF input")
-            start = map_cell(frame, start_in, (h, w), "--start")
-            goal = map_cell(frame, goal_in, (h, w), "--goal")
+        start, goal = req.endpoints((h, w), frame)
         warm = warm_planner_in_background()  # after the cheap checks: errors stay fast
         mpp, mpp_source = metres_per_pixel(opts.resolution, opts.camera, frame)
         if frame is None:
@@ -136,13 +114,7 @@ def plan_command(args: argparse.Namespace) -> int:
         from skyroute.io.outputs import route_files
         from skyroute.viz.route import route_pictures
 
-        inputs = {"image": str(args.image), "image_sha256": sha256_of_file(args.image),
-                  "coords": args.coords, "start_given": list(start_in),
-                  "goal_given": list(goal_in),
-                  "start_xy_given": list(start_xy) if start_xy else None,
-                  "goal_xy_given": list(goal_xy) if goal_xy else None,
-                  **opts.summary_inputs(),
-                  "snap": bool(args.snap), "metres_per_pixel_source": mpp_source}
+        inputs = req.inputs(args, mpp_source)
         timings = {"import_cv2": t_import, "read": t_read, **result.timings}
         files = route_files(result, pictures=route_pictures(result), frame=frame,
                             metres_per_pixel=mpp, inputs=inputs, timings=timings)
@@ -150,13 +122,7 @@ def plan_command(args: argparse.Namespace) -> int:
         timings["total_in_process"] = time.perf_counter() - t0
         # summary.json is rebuilt with the final timings (writing is measured too)
         files["summary.json"] = _with_timings(files["summary.json"], timings)
-        try:
-            for name, data in files.items():
-                out.write_bytes(name, data)
-        except OSError as e:
-            raise SkyrouteError(f"cannot write results into {args.out}: {e.strerror or e}") \
-                from None
-        out.commit()
+        write_all(out, files, args.out)
     except BaseException:
         out.abort()
         raise
@@ -184,6 +150,73 @@ def plan_command(args: argparse.Namespace) -> int:
           f"{len(p.cells)} waypoints from {cell_text(result.start)} to "
           f"{cell_text(result.goal)}; wrote {len(files)} files to {args.out}")
     return 0
+
+
+@dataclass(frozen=True)
+class RouteRequest:
+    """What `plan` was asked for, checked before any file is read: λ, risk, perception
+    options and the two end points as given (pixel rows/columns, x/y, or map coordinates).
+    The in-memory and the tiled `plan` share it."""
+
+    lam: float
+    risk: str
+    opts: Any
+    pixel: bool
+    start_in: tuple
+    start_xy: tuple | None
+    goal_in: tuple
+    goal_xy: tuple | None
+
+    def endpoints(self, shape: tuple[int, int], frame) -> tuple[tuple, tuple]:
+        """Start and goal cells in an image of `shape` (`frame`: its georeferencing)."""
+        h, w = shape
+        for name, xy in (("--start-xy", self.start_xy), ("--goal-xy", self.goal_xy)):
+            if xy and not (0 <= xy[0] < w and 0 <= xy[1] < h):
+                raise SkyrouteError(f"{name} {xy[0]},{xy[1]} is outside the image: "
+                                    f"x 0..{w - 1}, y 0..{h - 1}")
+        if self.pixel:
+            return self.start_in, self.goal_in
+        if frame is None:
+            raise SkyrouteError("--coords map needs a georeferenced GeoTIFF input")
+        return (map_cell(frame, self.start_in, shape, "--start"),
+                map_cell(frame, self.goal_in, shape, "--goal"))
+
+    def inputs(self, args: argparse.Namespace, mpp_source: str) -> dict:
+        """The `inputs` record of summary.json."""
+        return {"image": str(args.image), "image_sha256": sha256_of_file(args.image),
+                "coords": args.coords, "start_given": list(self.start_in),
+                "goal_given": list(self.goal_in),
+                "start_xy_given": list(self.start_xy) if self.start_xy else None,
+                "goal_xy_given": list(self.goal_xy) if self.goal_xy else None,
+                **self.opts.summary_inputs(),
+                "snap": bool(args.snap), "metres_per_pixel_source": mpp_source}
+
+
+def parse_route_request(args: argparse.Namespace) -> RouteRequest:
+    """Check `plan`'s λ, risk, coordinates, end points and perception options."""
+    from skyroute.pipeline import DEFAULT_LAMBDA, DEFAULT_RISK, RISKS, check_lambda
+
+    lam = check_lambda(DEFAULT_LAMBDA if args.lam is None else parse_number(args.lam, "--lam"))
+    if args.coords not in ("pixel", "map"):
+        raise SkyrouteError(f"--coords must be pixel or map, got {args.coords!r}")
+    pixel = args.coords == "pixel"
+    start_in, start_xy = parse_point(args.start, args.start_xy, "start", pixel)
+    goal_in, goal_xy = parse_point(args.goal, args.goal_xy, "goal", pixel)
+    risk = DEFAULT_RISK if args.risk is None else args.risk
+    if risk not in RISKS:
+        raise SkyrouteError(f"--risk must be one of {', '.join(RISKS)}, got {args.risk!r}")
+    return RouteRequest(lam, risk, parse_perception_options(args), pixel, start_in, start_xy,
+                        goal_in, goal_xy)
+
+
+def write_all(out, files: dict[str, bytes], where: str) -> None:
+    """Write every file into the staged output folder and commit it (all or none)."""
+    try:
+        for name, data in files.items():
+            out.write_bytes(name, data)
+    except OSError as e:
+        raise SkyrouteError(f"cannot write results into {where}: {e.strerror or e}") from None
+    out.commit()
 
 
 def _plan(image, start, goal, **kw):

@@ -93,30 +93,18 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
     """`skyroute plan` on the tiled path: check the options, spool the image, segment its
     tiles on Dask, plan on the full-resolution cost map, write every file or none."""
     t0 = time.perf_counter()
-    from skyroute.cli.options import (
-        metres_per_pixel,
-        parse_perception_options,
-        parse_point,
-        sha256_of_file,
-    )
+    from skyroute.cli.options import metres_per_pixel, progress_printer
+    from skyroute.cli.plan import _with_timings, parse_route_request, write_all
     from skyroute.io.frames import MapFrame
     from skyroute.io.outdir import StagedDir
-    from skyroute.parsing import map_cell, parse_number
-    from skyroute.pipeline import DEFAULT_LAMBDA, DEFAULT_RISK, RISKS, cell_text, check_lambda
+    from skyroute.parsing import parse_number
+    from skyroute.pipeline import cell_text
     from skyroute.tiled.perceive import OVERLAP, TILE, TILED_MODES, dask_client, perceive_tiled
     from skyroute.tiled.source import spool_image
     from skyroute.tiled.store import Scratch
 
-    lam = check_lambda(DEFAULT_LAMBDA if args.lam is None else parse_number(args.lam, "--lam"))
-    if args.coords not in ("pixel", "map"):
-        raise SkyrouteError(f"--coords must be pixel or map, got {args.coords!r}")
-    pixel = args.coords == "pixel"
-    start_in, start_xy = parse_point(args.start, args.start_xy, "start", pixel)
-    goal_in, goal_xy = parse_point(args.goal, args.goal_xy, "goal", pixel)
-    risk = DEFAULT_RISK if args.risk is None else args.risk
-    if risk not in RISKS:
-        raise SkyrouteError(f"--risk must be one of {', '.join(RISKS)}, got {args.risk!r}")
-    opts = parse_perception_options(args)
+    req = parse_route_request(args)
+    lam, risk, opts = req.lam, req.risk, req.opts
     if opts.mode not in TILED_MODES:
         raise SkyrouteError(f"--perception {opts.mode} does not run tiled (its mask and fill "
                             f"look across the image); use {' or '.join(TILED_MODES)}, or "
@@ -132,11 +120,12 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
                            maximum=2048)
     overlap = OVERLAP if overlap is None else overlap
     coarse = parse_number(args.coarse, "--coarse", integer=True, minimum=2, maximum=256)
-    show = not args.quiet and sys.stderr.isatty()
+    printer = progress_printer(args.quiet)
+    show = printer is not None
 
     def say(msg: str) -> None:
-        if show:
-            print(f"skyroute: {msg} …", file=sys.stderr, flush=True)
+        if printer:
+            printer(msg)
 
     check_tiled_memory(args.image, opts.samples, tile, workers, args.scheduler)
     out = StagedDir(args.out).open()
@@ -147,17 +136,7 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
             t_read = time.perf_counter() - t
             h, w = spooled.shape
             frame = spooled.frame
-            for name, xy in (("--start-xy", start_xy), ("--goal-xy", goal_xy)):
-                if xy and not (0 <= xy[0] < w and 0 <= xy[1] < h):
-                    raise SkyrouteError(f"{name} {xy[0]},{xy[1]} is outside the image: "
-                                        f"x 0..{w - 1}, y 0..{h - 1}")
-            if pixel:
-                start, goal = start_in, goal_in
-            else:
-                if frame is None:
-                    raise SkyrouteError("--coords map needs a georeferenced GeoTIFF input")
-                start = map_cell(frame, start_in, (h, w), "--start")
-                goal = map_cell(frame, goal_in, (h, w), "--goal")
+            start, goal = req.endpoints((h, w), frame)
             from skyroute.pipeline import check_cell
 
             check_cell(start, (h, w), "start")
@@ -181,13 +160,7 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
             t = time.perf_counter()
             from skyroute.tiled.outputs import COG, tiled_route_files, write_cog
 
-            inputs = {"image": str(args.image), "image_sha256": sha256_of_file(args.image),
-                      "coords": args.coords, "start_given": list(start_in),
-                      "goal_given": list(goal_in),
-                      "start_xy_given": list(start_xy) if start_xy else None,
-                      "goal_xy_given": list(goal_xy) if goal_xy else None,
-                      **opts.summary_inputs(), "snap": bool(args.snap),
-                      "metres_per_pixel_source": mpp_source,
+            inputs = {**req.inputs(args, mpp_source),
                       "tiled": {"tile": tile, "overlap": overlap, "workers": nworkers,
                                 "scheduler": args.scheduler, "reader": spooled.reader,
                                 "planner": f"coarse-to-fine x{coarse}" if coarse
@@ -198,16 +171,8 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
                                       inputs=inputs, timings=timings)
             timings["write"] = time.perf_counter() - t
             timings["total_in_process"] = time.perf_counter() - t0
-            from skyroute.cli.plan import _with_timings
-
             files["summary.json"] = _with_timings(files["summary.json"], timings)
-            try:
-                for name, data in files.items():
-                    out.write_bytes(name, data)
-            except OSError as e:
-                raise SkyrouteError(f"cannot write results into {args.out}: "
-                                    f"{e.strerror or e}") from None
-            out.commit()
+            write_all(out, files, args.out)
             p = result.path
             line = (f"route: cost {p.cost:.2f}, length {p.length * mpp:.1f} m "
                     f"({p.length:.0f} px), {len(p.cells)} waypoints from "
