@@ -286,9 +286,7 @@ class _Stage:
 
     @property
     def scale(self) -> dict:
-        """`predict`'s resolution argument, left out when unknown (any segmenter-like
-        object then works)."""
-        return {} if self.resolution is None else {"resolution": self.resolution}
+        return _scale(self.resolution)
 
     def timed(self, name: str, fn: Callable[[], Any]) -> Any:
         t = time.perf_counter()
@@ -314,13 +312,19 @@ def register_perception(name: str, needs: Sequence[str]):
     return add
 
 
+def _scale(resolution: float | None) -> dict:
+    """`predict`'s resolution argument, left out when unknown (so a segmenter-like object
+    without it still works)."""
+    return {} if resolution is None else {"resolution": resolution}
+
+
 def mask_pass(segmenter: Any, image: np.ndarray, *, samples: int, seed: int,
               resolution: float | None = None) -> Any:
     """The pipeline's first pass: the segmenter on the photo with at most `MASK_SAMPLES`
     MC samples. The automated masks are built from it (inpaint), and it gives the visible
     labels beside the amodal ones (amodal)."""
-    scale = {} if resolution is None else {"resolution": resolution}
-    return segmenter.predict(image, samples=min(samples, MASK_SAMPLES), seed=seed, **scale)
+    return segmenter.predict(image, samples=min(samples, MASK_SAMPLES), seed=seed,
+                             **_scale(resolution))
 
 
 @register_perception("amodal", ("amodal", "segmenter"))

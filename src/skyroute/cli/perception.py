@@ -162,7 +162,7 @@ def _train(args: argparse.Namespace) -> int:
         class_weight_power=args.class_weight_power, precision=args.precision,
         time_limit_min=args.time_limit, calibrate=not args.no_calibrate,
         target=args.target, hidden_weight=args.hidden_weight, photometric=args.photometric,
-        real_share=args.real_share if args.real_share < 1 else 0.5,
+        real_share=args.real_share,
         real_scale_min=real_scale[0], real_scale_max=real_scale[1],
         scale_min=scale[0], scale_max=scale[1],
         real_gsd_m=None if args.real_gsd is None else _pair(args.real_gsd, "--real-gsd"),

@@ -31,6 +31,19 @@ def read_input(path: str | os.PathLike, what: str, *, max_bytes: int | None = No
         raise SkyrouteError(f"cannot read {what} {path}: {e.strerror or e}") from None
 
 
+def check_readable(path: str | os.PathLike, what: str) -> Path:
+    """A path to a readable file, or the same one-line errors `read_input` gives; for
+    readers that open the file themselves (rasterio, GDAL windows)."""
+    path = Path(path)
+    if not path.exists():
+        raise SkyrouteError(f"{what} not found: {path}")
+    if path.is_dir():
+        raise SkyrouteError(f"{what} path is a directory, not a file: {path}")
+    if not os.access(path, os.R_OK):
+        raise SkyrouteError(f"{what} is not readable (permission denied): {path}")
+    return path
+
+
 def make_folder(path: str | os.PathLike, what: str) -> Path:
     """Create a folder (and its parents) unless it exists; a `SkyrouteError` naming `what`
     when it cannot be (a file is in the way, no permission, a read-only file system)."""

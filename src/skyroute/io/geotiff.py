@@ -51,13 +51,9 @@ def read_geotiff(path: str | os.PathLike, *, max_pixels: int = MAX_PIXELS
     rasterio = _rasterio()
     from rasterio.errors import NotGeoreferencedWarning, RasterioError
 
-    path = Path(path)
-    if not path.exists():
-        raise SkyrouteError(f"image file not found: {path}")
-    if path.is_dir():
-        raise SkyrouteError(f"image path is a directory, not a file: {path}")
-    if not os.access(path, os.R_OK):
-        raise SkyrouteError(f"image file is not readable (permission denied): {path}")
+    from skyroute.io.files import check_readable
+
+    path = check_readable(path, "image file")
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", NotGeoreferencedWarning)

@@ -241,6 +241,18 @@ def coarse_groups() -> tuple[tuple[str, np.ndarray], ...]:
     return tuple(out)
 
 
+def coarse_truth(sets: np.ndarray) -> np.ndarray:
+    """Coarse class index of each pixel's class set: the group holding all of the set's
+    classes; `len(coarse_groups())` for an ignored set or one no group holds."""
+    groups = coarse_groups()
+    s = np.asarray(sets).astype(np.int64)
+    out = np.full(s.shape, len(groups), np.int64)
+    for gi, (_, members) in enumerate(groups):
+        bits = sum(1 << int(k) for k in np.flatnonzero(members))
+        out[(s != 0) & ((s & ~bits) == 0)] = gi
+    return out
+
+
 def coarse_confusion(sets: np.ndarray, pred: np.ndarray) -> np.ndarray:
     """`(G+1, G+1)` confusion of coarse classes (rows truth, columns prediction; the last
     index is "none of them"), over pixels whose set is not ignored.
@@ -259,15 +271,11 @@ def coarse_confusion(sets: np.ndarray, pred: np.ndarray) -> np.ndarray:
     """
     groups = coarse_groups()
     g_of_class = np.full(NUM_CLASSES, len(groups), np.int64)
-    bits_of_group = []
     for gi, (_, members) in enumerate(groups):
         g_of_class[members] = gi
-        bits_of_group.append(sum(1 << k for k in np.flatnonzero(members)))
-    s = np.asarray(sets).astype(np.int64).ravel()
+    s = np.asarray(sets).ravel()
     p = g_of_class[np.asarray(pred).astype(np.int64).ravel()]
-    t = np.full(s.shape, len(groups), np.int64)
-    for gi, bits in enumerate(bits_of_group):
-        t[(s != 0) & ((s & ~bits) == 0)] = gi
+    t = coarse_truth(s)
     keep = s != 0
     n = len(groups) + 1
     return np.bincount(t[keep] * n + p[keep], minlength=n * n).reshape(n, n)

@@ -195,7 +195,12 @@ def evaluate_real(
     bare ground). Returns per-class IoU over all pixels, the coarse mIoU over the classes
     the truth holds, the ECE of the coarse probabilities, and per-image IoU.
     """
-    from skyroute.perception.colourmasks import coarse_confusion, coarse_groups, open_colour_dataset
+    from skyroute.perception.colourmasks import (
+        coarse_confusion,
+        coarse_groups,
+        coarse_truth,
+        open_colour_dataset,
+    )
 
     ds = open_colour_dataset(data, mapping, groups)
     cg = coarse_groups()
@@ -209,7 +214,7 @@ def evaluate_real(
         pred = seg.predict(image, samples=samples, seed=seed + i)
         c = coarse_confusion(sets, pred.labels)
         cm += c
-        truth = _coarse_truth(sets, member)
+        truth = coarse_truth(sets)
         keep = truth < len(cg)
         probs = np.tensordot(member.astype(np.float32), pred.mean_probs, axes=1)  # (G,H,W)
         cal.add(probs[:, keep][:, None, :], truth[keep][None, :])
@@ -235,16 +240,6 @@ def evaluate_real(
         "ece": round(cal.ece(), 4),
         "per_image": per_image,
     }
-
-
-def _coarse_truth(sets: np.ndarray, member: np.ndarray) -> np.ndarray:
-    """`(H,W)` coarse class index of each pixel's class set (len(groups) = ignored/none)."""
-    s = sets.astype(np.int64)
-    out = np.full(s.shape, member.shape[0], np.int64)
-    for g in range(member.shape[0]):
-        bits = sum(1 << int(k) for k in np.flatnonzero(member[g]))
-        out[(s != 0) & ((s & ~bits) == 0)] = g
-    return out
 
 
 def format_real_report(r: dict) -> str:

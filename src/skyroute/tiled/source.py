@@ -78,14 +78,9 @@ def spool_image(path: str | os.PathLike, scratch: Scratch, *,
 
 
 def _check_file(path) -> Path:
-    path = Path(path)
-    if not path.exists():
-        raise SkyrouteError(f"image file not found: {path}")
-    if path.is_dir():
-        raise SkyrouteError(f"image path is a directory, not a file: {path}")
-    if not os.access(path, os.R_OK):
-        raise SkyrouteError(f"image file is not readable (permission denied): {path}")
-    return path
+    from skyroute.io.files import check_readable
+
+    return check_readable(path, "image file")
 
 
 def _open_rasterio(path: Path):
