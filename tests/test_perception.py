@@ -162,7 +162,7 @@ def test_tiles_blend_back_to_the_untiled_answer(monkeypatch):
     """With a per-pixel model, tiling (any tile/overlap) must reproduce the whole-image maps."""
     seg = tiny_segmenter(tile=32, overlap=8)
 
-    def per_pixel(self, x, n, gen, keep):
+    def per_pixel(self, x, n, gen, keep, *where, **kw):  # where: nadir, offset
         img = x[0].numpy()  # (3,h,w) in 0..255
         k = NUM_CLASSES
         logits = np.stack([np.cos(img[0] / 40.0 + j) + img[1] / 255.0 * j for j in range(k)])

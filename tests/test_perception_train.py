@@ -376,3 +376,92 @@ def test_amodal_training_keeps_a_checkpoint_when_validation_shows_no_hidden_grou
                            net_config=TINY, progress=False, log=lambda m: None)
     assert out.is_file() and card["metrics"]["best_epoch"] in (1, 2)
     assert all(np.isnan(h["val_hidden_nav_iou"]) for h in card["history"])
+
+
+# -- lean field: each pixel's offset from the nadir ---------------------------------------------
+@pytest.mark.parametrize("seed", range(8))
+def test_lean_field_follows_the_crop_geometry(seed):
+    from skyroute.perception.network import LEAN_SCALE
+
+    # labels encode each pixel's original position, so the crop says where it came from
+    h, w = 48, 64
+    pos = (np.arange(h)[:, None] * w + np.arange(w)[None, :]).astype(np.int64)
+    image = np.zeros((h, w, 3), np.uint8)
+    nadir = (10.0, 41.0)
+    for scale, crop in (((1.0, 1.0), 32), ((2.0, 2.0), 48)):
+        rng = np.random.default_rng(seed)
+        _, lab, field = augment_crop(image, pos, crop, rng, scale, nadir=nadir)
+        r, c = np.divmod(lab.numpy(), w)
+        f = crop / max(8, min(round(crop / scale[0]), h, w))  # how much the window grew
+        dist_before = np.hypot(r - nadir[0], c - nadir[1]) * f
+        dist_after = np.hypot(*field.numpy()) * LEAN_SCALE
+        # the same distance from the nadir after crop, flip and rotation (nearest-pixel
+        # labels place a pixel within half an input pixel)
+        assert np.abs(dist_after - dist_before).max() <= 0.75 * f + 1e-4
+        # and the field is the crop's pixel grid minus one point (a pure translation)
+        gx, gy = np.gradient(field[0].numpy(), axis=1), np.gradient(field[1].numpy(), axis=0)
+        assert np.allclose(gx, 1 / LEAN_SCALE) and np.allclose(gy, 1 / LEAN_SCALE)
+
+
+def test_lean_field_draws_nothing_random_and_grows_a_trained_network(tmp_path):
+    from dataclasses import replace
+
+    from skyroute.perception.network import grow_inputs, lean_field, with_field
+
+    image = np.random.default_rng(0).integers(0, 255, (40, 40, 3), dtype=np.uint8)
+    labels = np.zeros((40, 40), np.int64)
+    a = augment_crop(image, labels, 16, np.random.default_rng(3))
+    b = augment_crop(image, labels, 16, np.random.default_rng(3), nadir=(20.0, 20.0))
+    assert torch.equal(a[0], b[0]) and torch.equal(a[1], b[1]) and len(b) == 3
+
+    data = make_folder(tmp_path / "train", n=4)
+    first = tmp_path / "first.safetensors"
+    train_segmenter(data, first, config=tiny_config(epochs=1, steps_per_epoch=1,
+                                                    calibrate=False),
+                    net_config=TINY, progress=False, log=lambda m: None)
+    small = load_segmenter(first).net
+    from skyroute.perception.network import SegNet
+
+    tensors, cfg = grow_inputs(small.state_dict(), small.config)
+    big = SegNet(cfg).eval()
+    big.load_state_dict(tensors)
+    x = torch.rand(1, 3, 32, 32)
+    field = lean_field((32, 32), (5.0, 30.0))
+    with torch.inference_mode():  # zero weights on the new inputs: the same network
+        assert torch.allclose(small(x, p=0.0), big(with_field(x, cfg, field), p=0.0),
+                              atol=1e-6)
+    card = train_segmenter(data, tmp_path / "lean.safetensors",
+                           config=tiny_config(epochs=1, steps_per_epoch=2, calibrate=False),
+                           net_config=replace(TINY, lean_field=True), init=first,
+                           progress=False, log=lambda m: None)
+    assert card["config"]["lean_field"] is True
+    seg = load_segmenter(tmp_path / "lean.safetensors")
+    photo = np.random.default_rng(1).integers(0, 255, (48, 40, 3), dtype=np.uint8)
+    persp = seg.predict(photo, samples=2, seed=0)
+    ortho = seg.predict(photo, samples=2, seed=0, orthographic=True)
+    assert persp.mean_probs.shape == ortho.mean_probs.shape == (seg.num_classes, 48, 40)
+    # a network without the field ignores `orthographic`
+    plain = load_segmenter(first)
+    assert np.array_equal(plain.predict(photo, samples=2, seed=0).mean_probs,
+                          plain.predict(photo, samples=2, seed=0, orthographic=True).mean_probs)
+
+
+def test_card_names_the_classes_training_never_saw_and_the_pipeline_fills_them(tmp_path):
+    from types import SimpleNamespace
+
+    from skyroute.classes import NAMES
+    from skyroute.pipeline import _trained_classes
+
+    data = make_folder(tmp_path / "train", n=3)  # road (0) and building (5) only
+    card = train_segmenter(data, tmp_path / "m.safetensors",
+                           config=tiny_config(epochs=1, steps_per_epoch=1, calibrate=False),
+                           net_config=TINY, progress=False, log=lambda m: None)
+    assert card["unseen_classes"] == [n for k, n in enumerate(NAMES) if k not in (0, 5)]
+    # only a trailing run of unseen classes can come from another model (ids are appended)
+    assert _trained_classes(load_segmenter(tmp_path / "m.safetensors")) == 6
+    late = SimpleNamespace(card={"classes": list(NAMES), "unseen_classes": ["water"]})
+    assert _trained_classes(late) == len(NAMES)  # bare_ground, the last, was seen
+    both = SimpleNamespace(card={"classes": list(NAMES),
+                                 "unseen_classes": ["water", "bare_ground"]})
+    assert _trained_classes(both) == len(NAMES) - 2
+    assert _trained_classes(SimpleNamespace()) == len(NAMES)

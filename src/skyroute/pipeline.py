@@ -350,14 +350,18 @@ def _perceive_amodal(st: _Stage) -> tuple:
 
 
 def _trained_classes(model: Any) -> int:
-    """Classes a model learnt (the first ones of the table); a model without a card
-    (a user's own) is taken to know them all."""
+    """Classes a model learnt (the first ones of the table): its card's classes less the
+    trailing ones its training never saw (`unseen_classes`); a model without a card (a
+    user's own) is taken to know them all."""
     from skyroute.classes import NUM_CLASSES
 
     card = getattr(model, "card", None)
     if not isinstance(card, dict) or not card.get("classes"):
         return NUM_CLASSES
-    return len(card["classes"])
+    classes, unseen = list(card["classes"]), set(card.get("unseen_classes") or ())
+    while classes and classes[-1] in unseen:
+        classes.pop()
+    return len(classes)
 
 
 @register_perception("inpaint", ("segmenter", "inpainter"))

@@ -46,6 +46,10 @@ def register(cli) -> None:
     p.add_argument("--context-blocks", type=integer(0, 6), default=None, metavar="N",
                    help="dilated residual blocks widening the context branch's view "
                         "(default 0; with --init, new blocks start as the identity)")
+    p.add_argument("--lean-field", action="store_true",
+                   help="give the network each pixel's offset from the photo's nadir (two "
+                        "more inputs: which way things lean; with --init they start at zero "
+                        "weight)")
     p.add_argument("--init", default=None, metavar="FILE",
                    help="start from this .safetensors checkpoint (warm restart)")
     p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto",
@@ -168,14 +172,15 @@ def _train(args: argparse.Namespace) -> int:
         real_gsd_m=None if args.real_gsd is None else _pair(args.real_gsd, "--real-gsd"),
     )
     ncfg = None
-    if args.dropout is not None or args.context_blocks is not None:
+    if args.dropout is not None or args.context_blocks is not None or args.lean_field:
         base = NetConfig()
         if args.init is not None:
             from skyroute.io.weights import load_weights
 
             base = NetConfig.from_dict(load_weights(args.init)[1].get("config") or {})
         ncfg = replace(base, **{k: v for k, v in (("dropout", args.dropout),
-                                                  ("context_blocks", args.context_blocks))
+                                                  ("context_blocks", args.context_blocks),
+                                                  ("lean_field", args.lean_field or None))
                                 if v is not None})
         ncfg = NetConfig.from_dict(ncfg.to_dict() | {"context_blocks": ncfg.context_blocks})
     data = _names(args.data)

@@ -45,13 +45,21 @@ class NetConfig:
     #: dilated residual blocks on the 1/16 features before the context branch (dilations
     #: 1, 2, 4, …): a wider view, for labelling ground that only its surroundings reveal
     context_blocks: int = 0
+    #: two more input channels: each pixel's offset from the photo's nadir (`lean_field`),
+    #: which says which way and how far standing things lean, so what they hide
+    lean_field: bool = False
 
     def to_dict(self) -> dict:
         d = asdict(self)
         d["widths"] = list(self.widths)
-        if not self.context_blocks:  # cards of networks without them stay as they were
-            d.pop("context_blocks")
+        for key in ("context_blocks", "lean_field"):  # cards without them stay as they were
+            if not d[key]:
+                d.pop(key)
         return d
+
+    @property
+    def in_channels(self) -> int:
+        return 5 if self.lean_field else 3
 
     @classmethod
     def from_dict(cls, d: dict) -> NetConfig:
@@ -62,6 +70,7 @@ class NetConfig:
                 branch_width=int(d["branch_width"]),
                 dropout=float(d["dropout"]),
                 context_blocks=int(d.get("context_blocks", 0)),
+                lean_field=_flag(d.get("lean_field", False)),
             )
         except (KeyError, TypeError, ValueError) as e:
             raise SkyrouteError(f"model card has a bad network config {d!r}: {e}") from None
@@ -71,6 +80,12 @@ class NetConfig:
         if not 0.0 <= cfg.dropout < 1.0:
             raise SkyrouteError(f"dropout must be in [0, 1), got {cfg.dropout}")
         return cfg
+
+
+def _flag(value: object) -> bool:
+    if not isinstance(value, bool):
+        raise TypeError(f"lean_field must be true or false, got {value!r}")
+    return value
 
 
 def conv_bn(cin: int, cout: int, stride: int = 1, k: int = 3) -> nn.Sequential:
@@ -117,7 +132,7 @@ class SegNet(nn.Module):
         b = cfg.branch_width
         k = cfg.num_classes
         # encoder
-        self.enc0 = conv_bn(3, w0)
+        self.enc0 = conv_bn(cfg.in_channels, w0)
         self.enc1 = nn.Sequential(conv_bn(w0, w1, 2), conv_bn(w1, w1))
         self.enc2 = nn.Sequential(conv_bn(w1, w2, 2), conv_bn(w2, w2))
         self.enc3 = nn.Sequential(conv_bn(w2, w3, 2), conv_bn(w3, w3))
@@ -142,7 +157,10 @@ class SegNet(nn.Module):
 
     # -- the two halves -------------------------------------------------------------------
     def trunk(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Deterministic part: `(fine_logits (B,K,H,W), f3 (B,C,H/8,W/8), f4 (B,C,H/16,W/16))`."""
+        """Deterministic part: `(fine_logits (B,K,H,W), f3 (B,C,H/8,W/8), f4 (B,C,H/16,W/16))`.
+
+        `x` is `(B, config.in_channels, H, W)`: the normalized image, then the lean field.
+        """
         h, w = x.shape[-2:]
         if h % STRIDE or w % STRIDE:
             raise SkyrouteError(f"network input must be a multiple of {STRIDE}, got {h}x{w}")
@@ -230,6 +248,72 @@ def grow_classes(tensors: dict[str, torch.Tensor], config: NetConfig, num_classe
         fill = bias if name == "head" else 0.0
         out[f"{name}.bias"] = torch.cat([b, b.new_full((extra,), fill)])
     return out, replace(config, num_classes=num_classes)
+
+
+def grow_inputs(tensors: dict[str, torch.Tensor], config: NetConfig
+                ) -> tuple[dict[str, torch.Tensor], NetConfig]:
+    """Tensors and config of the same network with the lean-field inputs added at zero
+    weight: it computes exactly what it did, and training teaches it to use them.
+
+    Examples
+    --------
+    >>> net = SegNet(NetConfig(num_classes=2))
+    >>> t, cfg = grow_inputs(net.state_dict(), net.config)
+    >>> cfg.lean_field, tuple(t["enc0.0.weight"].shape)
+    (True, (24, 5, 3, 3))
+    """
+    if config.lean_field:
+        return tensors, config
+    out = dict(tensors)
+    w = tensors["enc0.0.weight"]
+    out["enc0.0.weight"] = torch.cat([w, w.new_zeros((w.shape[0], 2) + tuple(w.shape[2:]))], 1)
+    return out, replace(config, lean_field=True)
+
+
+#: Pixels of offset per unit of the lean field: about the half side of a training photo.
+LEAN_SCALE = 256.0
+
+
+def lean_field(shape: tuple[int, int], nadir: tuple[float, float] | None,
+               offset: tuple[int, int] = (0, 0)) -> torch.Tensor:
+    """`(1, 2, h, w)` float: (column, row) offset of each pixel from the nadir, in units of
+    `LEAN_SCALE` pixels, for a window at `offset` (row, col) of the photo.
+
+    In a perspective photo everything standing leans away from the nadir (the image point
+    below the camera) by an amount that grows with the distance from it; this is the one
+    input that tells the network which side of a roof its footprint is on. `nadir` None
+    (an orthographic image such as an orthomosaic: nothing leans) gives zeros.
+
+    Examples
+    --------
+    >>> lean_field((1, 3), nadir=(0.0, 1.0)) * LEAN_SCALE
+    tensor([[[[-1.,  0.,  1.]],
+    <BLANKLINE>
+             [[ 0.,  0.,  0.]]]])
+    """
+    h, w = shape
+    if nadir is None:
+        return torch.zeros((1, 2, h, w))
+    cols = (torch.arange(w, dtype=torch.float32) + (offset[1] - nadir[1])) / LEAN_SCALE
+    rows = (torch.arange(h, dtype=torch.float32) + (offset[0] - nadir[0])) / LEAN_SCALE
+    return torch.stack([cols[None, :].expand(h, w), rows[:, None].expand(h, w)])[None]
+
+
+def image_centre(shape: tuple[int, int]) -> tuple[float, float]:
+    """Pixel-centre coordinates (row, col) of an image's centre: the nadir of a nadir
+    photo (`Camera`'s optical axis)."""
+    return (shape[0] - 1) / 2.0, (shape[1] - 1) / 2.0
+
+
+def with_field(x: torch.Tensor, config: NetConfig, field: torch.Tensor | None = None
+               ) -> torch.Tensor:
+    """The network's input from normalized images `x`: with a lean-field network, the
+    `field` `(B or 1, 2, H, W)` appended (zeros, orthographic, when None); else `x`."""
+    if not config.lean_field:
+        return x
+    if field is None:
+        field = torch.zeros((1, 2) + tuple(x.shape[-2:]))
+    return torch.cat([x, field.to(x.dtype).expand(x.shape[0], -1, -1, -1)], 1)
 
 
 def normalize(images: torch.Tensor) -> torch.Tensor:

@@ -17,7 +17,16 @@ import torch.nn.functional as F
 
 from skyroute.classes import NAMES, NUM_CLASSES
 from skyroute.errors import SkyrouteError
-from skyroute.perception.network import STRIDE, NetConfig, SegNet, grow_classes, normalize
+from skyroute.perception.network import (
+    STRIDE,
+    NetConfig,
+    SegNet,
+    grow_classes,
+    image_centre,
+    lean_field,
+    normalize,
+    with_field,
+)
 from skyroute.perception.ood import FeatureGaussian, OODScore, window_features
 
 DEFAULT_WEIGHTS = "segmenter-default"
@@ -176,6 +185,7 @@ class Segmenter:
         seed: int | None = None,
         keep_samples: bool = False,
         resolution: float | None = None,
+        orthographic: bool = False,
     ) -> Prediction:
         """Segment one image with `samples` MC-dropout draws.
 
@@ -190,11 +200,15 @@ class Segmenter:
             A photo finer or coarser than the network's `gsd_range` is resampled to its
             nearest end, segmented there, and the maps resampled back: the result always
             has the input's pixels. None (unknown) segments the photo as it is.
+        orthographic : the image is orthographic (an orthomosaic: nothing leans), not a
+            perspective photo whose nadir is its centre. Only a network with a lean field
+            (`NetConfig.lean_field`) reads it.
         """
         rgb = as_rgb(image)
         factor = self.resample_factor(resolution)
         if factor != 1.0:
-            return self._predict_resampled(rgb, factor, samples, seed, keep_samples)
+            return self._predict_resampled(rgb, factor, samples, seed, keep_samples,
+                                           orthographic)
         if isinstance(samples, bool) or not isinstance(samples, int | np.integer) or samples < 1:
             raise SkyrouteError(f"samples must be an integer >= 1, got {samples!r}")
         samples = int(samples)
@@ -209,11 +223,13 @@ class Segmenter:
         k = self.num_classes
         windows: list[torch.Tensor] = []
         kw = {} if self.ood is None else {"windows": windows}
+        nadir = None if orthographic else image_centre((h, w))
         with torch.inference_mode():
             # torch.tensor copies: the caller's array may be read-only
             x = torch.tensor(rgb).permute(2, 0, 1)[None].float().contiguous()
             if h <= self.tile and w <= self.tile:
-                mp, u, ment, sp = self._moments(x, samples, gen, keep_samples, **kw)
+                mp, u, ment, sp = self._moments(x, samples, gen, keep_samples, nadir, (0, 0),
+                                                **kw)
             else:
                 mp = np.zeros((k, h, w), np.float32)
                 u = np.zeros((h, w), np.float32)
@@ -226,7 +242,7 @@ class Segmenter:
                         wt = np.outer(blend_ramp(r1 - r0, self.overlap),
                                       blend_ramp(c1 - c0, self.overlap))
                         t = self._moments(x[..., r0:r1, c0:c1], samples, gen, keep_samples,
-                                          **kw)
+                                          nadir, (r0, c0), **kw)
                         mp[:, r0:r1, c0:c1] += t[0] * wt
                         u[r0:r1, c0:c1] += t[1] * wt
                         ment[r0:r1, c0:c1] += t[2] * wt
@@ -273,17 +289,19 @@ class Segmenter:
         return min(r / min(max(r, lo), hi), MAX_UPSAMPLE)
 
     def _predict_resampled(self, rgb: np.ndarray, factor: float, samples: int,
-                           seed: int | None, keep: bool) -> Prediction:
+                           seed: int | None, keep: bool, orthographic: bool) -> Prediction:
         import cv2
 
         h, w = rgb.shape[:2]
         factor = max(factor, min(1.0, MIN_RESAMPLED_SIDE / min(h, w)))
         sh, sw = max(1, round(h * factor)), max(1, round(w * factor))
         if (sh, sw) == (h, w):
-            return self.predict(rgb, samples=samples, seed=seed, keep_samples=keep)
+            return self.predict(rgb, samples=samples, seed=seed, keep_samples=keep,
+                                orthographic=orthographic)
         small = cv2.resize(rgb, (sw, sh), interpolation=cv2.INTER_AREA if factor < 1
                            else cv2.INTER_LINEAR)
-        p = self.predict(small, samples=samples, seed=seed, keep_samples=keep)
+        p = self.predict(small, samples=samples, seed=seed, keep_samples=keep,
+                         orthographic=orthographic)
 
         def back(a: np.ndarray) -> np.ndarray:  # (..., sh, sw) -> (..., h, w), bilinear
             flat = a.reshape(-1, sh, sw)
@@ -297,23 +315,35 @@ class Segmenter:
         sp = None if p.sample_probs is None else back(p.sample_probs)
         return _finish(mp, back(p.uncertainty), ment, sp, p.ood)
 
-    def features(self, image: np.ndarray) -> np.ndarray:
+    def features(self, image: np.ndarray, orthographic: bool = False) -> np.ndarray:
         """`(N, D)` float64 window vectors of the trunk's features (`ood.window_features`),
         tile by tile as `predict` computes them: what the out-of-domain statistics fit."""
         rgb = as_rgb(image)
         h, w = rgb.shape[:2]
+        nadir = None if orthographic else image_centre((h, w))
         out = []
         with torch.inference_mode():
             x = torch.tensor(rgb).permute(2, 0, 1)[None].float().contiguous()
             for r0 in tile_starts(h, self.tile, self.overlap):
                 for c0 in tile_starts(w, self.tile, self.overlap):
                     tile = x[..., r0:r0 + self.tile, c0:c0 + self.tile]
-                    _, f3, f4 = self.net.trunk(_pad_to_stride(normalize(tile)))
+                    _, f3, f4 = self.net.trunk(self._input(tile, nadir, (r0, c0)))
                     out.append(window_features(f3, f4))
         return torch.cat(out).double().numpy()
 
+    def _input(self, x: torch.Tensor, nadir: tuple[float, float] | None,
+               offset: tuple[int, int]) -> torch.Tensor:
+        """The network input for one tile `(1,3,h,w)` at `offset` of the photo: normalized,
+        padded to the stride and, for a lean-field network, with the field of the padded
+        window (it goes on linearly into the padding)."""
+        xp = _pad_to_stride(normalize(x))
+        if not self.net.config.lean_field:
+            return xp
+        return with_field(xp, self.net.config, lean_field(tuple(xp.shape[-2:]), nadir, offset))
+
     def _moments(
         self, x: torch.Tensor, n: int, gen: torch.Generator, keep: bool,
+        nadir: tuple[float, float] | None = None, offset: tuple[int, int] = (0, 0),
         windows: list | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
         """Per-pixel moments for one tile `(1,3,h,w)`.
@@ -323,7 +353,7 @@ class Segmenter:
         With `windows` (a list), the tile's feature windows are appended to it.
         """
         h, w = x.shape[-2:]
-        xp = _pad_to_stride(normalize(x))
+        xp = self._input(x, nadir, offset)
         inv_t = 1.0 / float(self.net.temperature)
         fine, f3, f4 = self.net.trunk(xp)
         if windows is not None:

@@ -37,7 +37,11 @@ from skyroute.perception.network import (
     NetConfig,
     SegNet,
     grow_classes,
+    grow_inputs,
+    image_centre,
+    lean_field,
     normalize,
+    with_field,
 )
 from skyroute.world.seeds import check_training_seeds
 
@@ -114,6 +118,7 @@ def augment_crop(
     scale: tuple[float, float] = (0.75, 1.33),
     extra: np.ndarray | None = None,
     photometric: float = 0.0,
+    nadir: tuple[float, float] | None = None,
 ) -> tuple[torch.Tensor, ...]:
     """One augmented training crop: `(3,crop,crop)` float in [0,255] and `(crop,crop)` int64.
 
@@ -124,6 +129,8 @@ def augment_crop(
     returned third; the random draws are the same with or without it. `photometric` > 0
     adds what separates a rendered city from a real photo (`photometric_jitter`); at 0 the
     draws are exactly those of earlier versions, so old training commands still reproduce.
+    With `nadir` (row, col in the image), the crop's `(2,crop,crop)` lean field
+    (`network.lean_field`) comes last: the same geometry, applied to where things lean.
     """
     h, w = labels.shape
     s = math.exp(rng.uniform(math.log(scale[0]), math.log(scale[1])))
@@ -135,6 +142,11 @@ def augment_crop(
     maps = [labels] if extra is None else [labels, extra]
     lab = torch.from_numpy(np.stack([m[r0 : r0 + win, c0 : c0 + win] for m in maps])
                            .astype(np.int64))
+    # the nadir in crop pixels: moved by the window, scaled with it, then flipped and turned
+    # with the image (pixel centres: x -> (x + 0.5) * f - 0.5)
+    f = crop / win
+    nr, nc = (None, None) if nadir is None else \
+        ((nadir[0] - r0 + 0.5) * f - 0.5, (nadir[1] - c0 + 0.5) * f - 0.5)
     if win != crop:
         img = F.interpolate(img[None], size=(crop, crop), mode="bilinear",
                             antialias=win > crop)[0]
@@ -142,9 +154,12 @@ def augment_crop(
         lab = lab.long()
     if rng.random() < 0.5:
         img, lab = img.flip(-1), lab.flip(-1)
+        nc = None if nc is None else crop - 1 - nc
     k = int(rng.integers(0, 4))
     if k:
         img, lab = torch.rot90(img, k, (-2, -1)), torch.rot90(lab, k, (-2, -1))
+        for _ in range(k if nr is not None else 0):  # rot90: (r, c) -> (crop - 1 - c, r)
+            nr, nc = crop - 1 - nc, nr
     b, c, sat = rng.uniform(0.8, 1.2, size=3)
     gain = torch.from_numpy(rng.uniform(0.93, 1.07, size=(3, 1, 1)).astype(np.float32))
     gray = img.mean(0, keepdim=True)
@@ -154,9 +169,10 @@ def augment_crop(
     img = img.clamp_(0.0, 255.0).contiguous()
     if photometric > 0:
         img = photometric_jitter(img, rng, photometric)
-    if extra is None:
-        return img, lab[0].contiguous()
-    return img, lab[0].contiguous(), lab[1].contiguous()
+    out = (img, lab[0].contiguous()) + (() if extra is None else (lab[1].contiguous(),))
+    if nadir is not None:
+        out += (lean_field((crop, crop), (nr, nc))[0],)
+    return out
 
 
 def photometric_jitter(img: torch.Tensor, rng: np.random.Generator, strength: float = 1.0
@@ -281,12 +297,17 @@ def _pad(x: torch.Tensor) -> torch.Tensor:
 
 
 def _image_logits(
-    net: SegNet, image: np.ndarray, samples: int, gen: torch.Generator | None, p: float | None
+    net: SegNet, image: np.ndarray, samples: int, gen: torch.Generator | None, p: float | None,
+    orthographic: bool = False,
 ) -> torch.Tensor:
-    """Full-resolution logits `(samples,K,H,W)` for one image (before the temperature)."""
+    """Full-resolution logits `(samples,K,H,W)` for one image (before the temperature); a
+    synthetic photo's nadir is its centre, a real photo is taken as `orthographic`."""
     h, w = image.shape[:2]
     x = torch.from_numpy(image).permute(2, 0, 1)[None].float().contiguous()
     xp = _pad(normalize(x))
+    if net.config.lean_field:
+        nadir = None if orthographic else image_centre((h, w))
+        xp = with_field(xp, net.config, lean_field(tuple(xp.shape[-2:]), nadir))
     fine, f3, f4 = net.trunk(xp)
     coarse = net.branch(f3, f4, samples, gen, p)
     return net.fuse(fine.expand(samples, -1, -1, -1), coarse)[..., :h, :w]
@@ -326,7 +347,7 @@ def validate_coarse(net: SegNet, samples: list[Sample]) -> dict[str, float]:
     cm = np.zeros((len(groups) + 1,) * 2, np.int64)
     with torch.inference_mode():
         for image, sets, _ in samples:
-            pred = _image_logits(net, image, 1, None, 0.0)[0].argmax(0).numpy()
+            pred = _image_logits(net, image, 1, None, 0.0, orthographic=True)[0].argmax(0).numpy()
             cm += coarse_confusion(sets, pred)
     net.train(was_training)
     iou = iou_from_confusion(cm)
@@ -467,13 +488,15 @@ def train_segmenter(
         # a network from an older, shorter class table learns the appended classes
         init_tensors, init_cfg = grow_classes(init_tensors, init_cfg, NUM_CLASSES,
                                               bias=TRAIN_NEW_CLASS_BIAS)
+        if net_config is not None and net_config.lean_field and not init_cfg.lean_field:
+            init_tensors, init_cfg = grow_inputs(init_tensors, init_cfg)
         grown = replace(init_cfg, context_blocks=net_config.context_blocks) \
             if net_config is not None else init_cfg
         if net_config is not None and (net_config != grown
                                        or grown.context_blocks < init_cfg.context_blocks):
             raise SkyrouteError(f"--init {init} has network config {init_cfg.to_dict()}, "
-                                f"not {net_config.to_dict()} (only context blocks can be "
-                                "added)")
+                                f"not {net_config.to_dict()} (only context blocks and the "
+                                "lean field can be added)")
         net_config = grown
     ncfg = net_config or NetConfig()
     out = Path(out)
@@ -577,6 +600,9 @@ def train_segmenter(
                         "everything in a perspective drone image" if amodal else
                         "Bayesian (MC-dropout) segmentation of perspective drone images"),
         "classes": list(NAMES),
+        # classes no training pixel allows: the network has outputs for them but never
+        # learnt them (the pipeline takes another model's word there)
+        "unseen_classes": [NAMES[k] for k in range(NUM_CLASSES) if float(weights[k]) == 0.0],
         "config": ncfg.to_dict(),
         "gsd_range_m": _gsd_range(cfg, real is not None),
         "training": {
@@ -631,11 +657,15 @@ def train_segmenter(
             batch = []
             picks = order[j * cfg.batch : (j + 1) * cfg.batch]
             n_real = round(cfg.real_share * len(picks)) if real_train else 0
+            fields = []  # lean fields of the crops (a lean-field network only)
             for i in picks[: len(picks) - n_real]:
                 image, labels, occ = train_samples[i]
                 crop = augment_crop(image, labels, cfg.crop, rng, (cfg.scale_min, cfg.scale_max),
                                     None if occ is None else occ.view(np.uint8),
-                                    photometric=cfg.photometric)
+                                    photometric=cfg.photometric,
+                                    nadir=image_centre(labels.shape) if ncfg.lean_field else None)
+                if ncfg.lean_field:
+                    fields.append(crop[-1])
                 hidden = crop[2] if occ is not None else torch.zeros_like(crop[1])
                 batch.append((crop[0], 1 << crop[1], hidden))  # ids as one-class sets
             for i in rng.integers(0, len(real_train), n_real):
@@ -644,7 +674,10 @@ def train_segmenter(
                                        (cfg.real_scale_min, cfg.real_scale_max),
                                        photometric=cfg.photometric)
                 batch.append((img, st, torch.zeros_like(st)))
-            x = normalize(torch.stack([b[0] for b in batch]))
+                if ncfg.lean_field:  # real photos are near-orthographic: nothing leans
+                    fields.append(lean_field((cfg.crop, cfg.crop), None)[0])
+            x = with_field(normalize(torch.stack([b[0] for b in batch])), ncfg,
+                           torch.stack(fields) if fields else None)
             y = torch.stack([b[1] for b in batch])
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
                 logits = net(x, generator=gen)
