@@ -308,16 +308,14 @@ def test_bad_seeds_and_out_are_errors(tmp_path, capsys):
     assert not target.exists()
 
 
-@pytest.mark.parametrize("part, says", [("inpaint", "no images/ folder"),
-                                        ("mask", "no images/ folder"),
-                                        ("segment", "dataset folder not found")])
-def test_other_evaluate_parts_reach_their_own_handlers(tmp_path, capsys, part, says):
-    """`evaluate PART` runs that part (each reads its dataset its own way), not the
-    experiments (which render their scenes and need no --data)."""
+@pytest.mark.parametrize("part", ["inpaint", "mask", "segment"])
+def test_other_evaluate_parts_reach_their_own_handlers(tmp_path, capsys, part):
+    """`evaluate PART` runs that part (each reads its --data folder), not the experiments
+    (which render their scenes and need no --data)."""
     missing = tmp_path / "no-dataset"
     assert main(["evaluate", part, "--data", str(missing)]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("skyroute: error:") and str(missing) in err and says in err
+    assert err == f"skyroute: error: dataset folder not found: {missing}\n"
 
 
 def test_without_pconv_weights_the_routes_use_telea(models):

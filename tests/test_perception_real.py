@@ -227,12 +227,8 @@ def test_cli_evaluates_real_photos_in_coarse_classes(tmp_path, capsys):
 
 
 def test_training_reads_several_dataset_folders_as_one(tmp_path, capsys):
-    from skyroute.perception.data import open_folders
-
+    """The command joins folders given with commas (their reader: test_datasets.py)."""
     a, b = make_folder(tmp_path / "a", n=2), make_folder(tmp_path / "b", n=3, seed=1)
-    both = open_folders([a, b])
-    assert len(both) == 5 and both.names[2] == "b/s000"
-    assert np.array_equal(both.load(2)[1], open_folders(b).load(0)[1])
     w = tmp_path / "m.safetensors"
     assert main(["train", "segment", "--data", f"{a},{b}", "--out", str(w), "--epochs", "1",
                  "--steps-per-epoch", "1", "--crop", "32", "--batch", "2", "--threads", "1",

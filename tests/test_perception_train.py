@@ -1,4 +1,5 @@
-"""Perception: dataset folders, augmentation, metrics, a tiny training run and the CLI."""
+"""Perception: augmentation, metrics, a tiny training run and the CLI (the dataset reader is
+tested in test_datasets.py)."""
 
 import json
 
@@ -18,62 +19,6 @@ from skyroute.perception.network import NetConfig
 from skyroute.perception.train import TrainConfig, augment_crop, train_segmenter
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
-
-# -- dataset folders ----------------------------------------------------------------------------
-def test_folder_reads_images_and_labels(tmp_path):
-    folder = open_folder(make_folder(tmp_path / "d", n=3, gray=True))
-    assert len(folder) == 3 and folder.names == ("s000", "s001", "s002")
-    image, labels = folder.load(1)
-    assert image.shape == (40, 48, 3) and image.dtype == np.uint8  # grayscale converted
-    assert labels.shape == (40, 48) and set(np.unique(labels)) == {0, 5}
-    assert folder.seeds() is None
-
-
-def test_folder_reports_scene_seeds(tmp_path):
-    root = make_folder(tmp_path / "d", n=2)
-    (root / "scenes").mkdir()
-    for i, name in enumerate(("s000", "s001")):
-        (root / "scenes" / f"{name}.json").write_text(json.dumps({"seed": 200000 + i}))
-    assert open_folder(root).seeds() == [200000, 200001]
-
-
-def test_missing_parts_are_clear_errors(tmp_path):
-    with pytest.raises(SkyrouteError, match="not found"):
-        open_folder(tmp_path / "nothing")
-    root = make_folder(tmp_path / "a", n=2)
-    (root / "labels" / "s001.png").unlink()
-    with pytest.raises(SkyrouteError, match="no labels/NAME.png: s001"):
-        open_folder(root)
-    root = make_folder(tmp_path / "b", n=2)
-    (root / "classes.json").unlink()
-    with pytest.raises(SkyrouteError, match="classes.json"):
-        open_folder(root)
-    root = make_folder(tmp_path / "c", n=2)
-    (root / "classes.json").write_text('{"classes": [{"id": 0, "name": "water"}]}')
-    with pytest.raises(SkyrouteError, match="does not match"):
-        open_folder(root)
-    root = make_folder(tmp_path / "e", n=1)
-    for p in (root / "images").iterdir():
-        p.unlink()
-    with pytest.raises(SkyrouteError, match="no images"):
-        open_folder(root)
-
-
-def test_bad_labels_are_clear_errors(tmp_path):
-    root = make_folder(tmp_path / "a", n=2)
-    Image.fromarray(np.full((40, 48), NUM_CLASSES, np.uint8)).save(root / "labels" / "s000.png")
-    with pytest.raises(SkyrouteError, match=f"ids must be < {NUM_CLASSES}"):
-        open_folder(root).load(0)
-    Image.fromarray(np.zeros((40, 40), np.uint8)).save(root / "labels" / "s001.png")
-    with pytest.raises(SkyrouteError, match="image is 48x40 but labels are 40x40"):
-        open_folder(root).load(1)
-    Image.fromarray(np.zeros((40, 48, 3), np.uint8)).save(root / "labels" / "s001.png")
-    with pytest.raises(SkyrouteError, match="single-channel"):
-        open_folder(root).load(1)
-    (root / "images" / "s001.png").write_bytes(b"not a png")
-    with pytest.raises(SkyrouteError, match="cannot read image"):
-        open_folder(root).load(1)
-
 
 # -- augmentation -------------------------------------------------------------------------------
 def test_augmented_crops_keep_labels_and_image_range():
@@ -172,8 +117,9 @@ def test_tiny_training_run_saves_a_loadable_best_checkpoint(tmp_path):
 
 def _with_seeds(root, seeds):
     """Give a folder's scenes synthetic seeds (scenes/NAME.json), as `dataset make` does."""
+    names = open_folder(root).names
     (root / "scenes").mkdir()
-    for name, seed in zip(open_folder(root).names, seeds, strict=True):
+    for name, seed in zip(names, seeds, strict=True):
         (root / "scenes" / f"{name}.json").write_text(json.dumps({"seed": seed}))
     return root
 

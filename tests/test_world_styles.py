@@ -14,10 +14,11 @@ from scipy import ndimage
 
 from skyroute.classes import NUM_CLASSES, id_of
 from skyroute.cli import main
+from skyroute.datasets import read_dataset, scene_name
 from skyroute.errors import SkyrouteError
 from skyroute.world import make_scene
 from skyroute.world.camera import Camera
-from skyroute.world.dataset import make_dataset, read_dataset, scene_name
+from skyroute.world.dataset import make_dataset
 from skyroute.world.layout import generate_world
 from skyroute.world.render import render_world
 from skyroute.world.style import REGIONS, STYLE_NAMES, Look, draw_style

@@ -110,7 +110,7 @@ def classes_json() -> str:
 
 def check_classes_file(path: str | os.PathLike) -> None:
     """A dataset's `classes.json` must agree with this table (a subset of it is fine): the
-    one check both dataset readers (`world.dataset`, `perception.data`) make."""
+    check `datasets.read_dataset` makes of every dataset folder."""
     path = Path(path)
     if not path.is_file():
         raise SkyrouteError(f"dataset has no classes.json: {path} (see docs/world.md)")

@@ -120,7 +120,7 @@ def register(cli: Any) -> None:
 
 def iter_scenes(folder: str, limit: int | None = None) -> Iterator[Any]:
     """The first `limit` scenes of a synthetic dataset folder, one at a time."""
-    from skyroute.world.dataset import read_dataset
+    from skyroute.datasets import read_dataset
 
     ds = read_dataset(folder)
     n = len(ds) if limit is None else min(limit, len(ds))
@@ -234,16 +234,16 @@ def _train(args: argparse.Namespace) -> int:
 def _check_seeds(args: argparse.Namespace) -> int:
     """Refuse held-out seeds in the training and validation folders (unless
     --allow-test-seeds), before any scene is loaded; returns how many there are."""
-    from skyroute.world.dataset import read_dataset
+    from skyroute.datasets import read_dataset
     from skyroute.world.seeds import check_training_seeds
 
     allow = args.allow_test_seeds
     n = 0
     for folder in args.data:
-        seeds = read_dataset(folder).seeds()[:args.scenes]
+        seeds = (read_dataset(folder).seeds() or [])[:args.scenes]
         n += check_training_seeds(seeds, f"training data {folder}", allow=allow)
     if args.val:
-        seeds = read_dataset(args.val).seeds()[:args.val_scenes]
+        seeds = (read_dataset(args.val).seeds() or [])[:args.val_scenes]
         n += check_training_seeds(seeds, f"validation data {args.val}", allow=allow)
     return n
 

@@ -26,6 +26,8 @@ if TYPE_CHECKING:
 #: The most pixels an input image may have (4096²): larger images would need gigabytes for
 #: the per-class probability maps; crop or downsample them first.
 MAX_PIXELS = MAX_SIDE * MAX_SIDE
+#: File suffixes listed as images when a folder of them is read (compared in lower case).
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
 
 
 def read_image(path: str | os.PathLike, *, max_pixels: int = MAX_PIXELS) -> np.ndarray:

@@ -39,8 +39,7 @@ import numpy as np
 
 from skyroute.classes import NAMES, NUM_CLASSES, id_of
 from skyroute.errors import SkyrouteError
-from skyroute.io.images import open_checked
-from skyroute.perception.data import IMAGE_SUFFIXES, read_image
+from skyroute.io.images import IMAGE_SUFFIXES, open_checked, read_image
 
 MAPPINGS_DIR = Path(__file__).resolve().parent.parent / "mappings"
 IGNORE = "ignore"

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from skyroute.errors import SkyrouteError
+from skyroute.io.images import IMAGE_SUFFIXES
 from skyroute.perception.ood import (
     QUANTILE,
     SHRINK,
@@ -29,8 +30,6 @@ from skyroute.perception.ood import (
 
 #: Sides of the validation scenes that pick the thresholds (1, 4 and 16 windows).
 VAL_SIZES = (128, 256, 512)
-
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff")
 
 
 def folder_images(folders: Sequence[str | Path]) -> list[Path]:
