@@ -76,6 +76,11 @@ def test_users_own_data_reads_through_both_faces(tmp_path):
     assert x.camera is None and x.seed is None and x.hidden_ground is None
     with pytest.raises(SkyrouteError, match="occluded/s001.png is missing"):
         open_folder(root).load_occluded(1)
+    ds, seen = read_dataset(root), open_folder(root)
+    (root / "labels" / "s002.png").unlink()  # gone after the folder was opened
+    for load in (ds.load, seen.load):
+        with pytest.raises(SkyrouteError, match="labels/s002.png is missing"):
+            load(2)
 
 
 def test_listing_takes_image_suffixes_and_skips_temp_files(tmp_path):

@@ -175,9 +175,9 @@ class Dataset:
         path = self.root / folder / f"{self.names[i]}.png"
         if not path.is_file():
             return None
-        arr = _decode(path, folder)
-        if arr.shape[:2] != self._image_size(i):
-            (h, w), (ih, iw) = arr.shape[:2], self._image_size(i)
+        arr, size = _decode(path, folder), self._image_size(i)
+        if arr.shape[:2] != size:
+            (h, w), (ih, iw) = arr.shape[:2], size
             raise SkyrouteError(f"{path} is {w}x{h} but its image is {iw}x{ih}; every view "
                                 "must have the image's size")
         return arr
@@ -188,8 +188,8 @@ class Dataset:
         if target not in LABEL_FOLDERS:
             raise SkyrouteError(f"unknown label folder {target!r}; known: "
                                 f"{', '.join(LABEL_FOLDERS)}")
-        labels = self.required(i, target)
-        return self.view(i, "images"), labels
+        image = self.view(i, "images")
+        return image, self.required(i, target)
 
     def required(self, i: int, folder: str) -> np.ndarray:
         """`view(i, folder)`, with a clear error where the folder lacks it."""
@@ -201,10 +201,12 @@ class Dataset:
 
     def load(self, i: int) -> Sample:
         """Sample `i` with every view the folder holds, its camera, seed and style."""
-        views = {field: self.view(i, folder) for folder, field in VIEWS.items()}
+        image, labels = self.pair(i)
+        views = {field: self.view(i, folder) for folder, field in VIEWS.items()
+                 if folder != "labels"}
         scene = self._scene(i)
         seed, camera, style = scene if scene is not None else (None, None, None)
-        return Sample(name=self.names[i], image=self.view(i, "images"), camera=camera,
+        return Sample(name=self.names[i], image=image, labels=labels, camera=camera,
                       seed=seed, style=style, **views)
 
     def _scene(self, i: int) -> tuple[int, Camera | None, str] | None:
