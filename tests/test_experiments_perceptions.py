@@ -72,6 +72,7 @@ def test_bootstrap_interval_is_seeded_and_drops_nan():
     (["--seed", "5"], "not training ones"),
     (["--seed", "100000", "--fills", "magic"], "unknown inpainter 'magic'"),
     (["--seed", "100000", "--points", "1"], "--points must be >= 2"),
+    (["--seed", "100000", "--amodal", "no-such.safetensors"], "no-such"),
 ])
 def test_cli_refuses_before_any_network(tmp_path, capsys, args, match):
     from skyroute.cli import main

@@ -66,6 +66,12 @@ def register(cli: Any) -> None:
     q.add_argument("--fills", default=",".join(FILLS),
                    help="inpainters compared in the inpaint mode (default pconv,navier-stokes)")
     q.add_argument("--out", required=True, help="folder for perceptions.json, .md and .png")
+    q.add_argument("--segmenter", default="default", metavar="NAME|FILE",
+                   help="segmentation network: a shipped name or a .safetensors checkpoint "
+                        "(default: the shipped one)")
+    q.add_argument("--amodal", default="amodal", metavar="NAME|FILE",
+                   help="amodal network, likewise (compare a checkpoint on validation seeds "
+                        "before shipping it)")
     q.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
     q.add_argument("--quiet", action="store_true", help="no progress bar")
     q.set_defaults(handler=perception_command)
@@ -105,7 +111,8 @@ def perception_command(args: argparse.Namespace) -> int:
 
         torch.set_num_threads(args.threads)
         config = ex.PerceptionConfig(samples=args.samples, points=args.points, fills=fills)
-        models = load_models("pconv", amodal=True)
+        models = load_models("pconv", amodal=True, segmenter_name=args.segmenter,
+                             amodal_name=args.amodal)
         seeds = range(args.seed, args.seed + args.scenes)
         result = ex.run(seeds, models, config, progress=not args.quiet)
         command = "skyroute evaluate perception " + " ".join(
