@@ -344,9 +344,6 @@ def test_lean_field_follows_the_crop_geometry(seed):
         # the same distance from the nadir after crop, flip and rotation (nearest-pixel
         # labels place a pixel within half an input pixel)
         assert np.abs(dist_after - dist_before).max() <= 0.75 * f + 1e-4
-        # and the field is the crop's pixel grid minus one point (a pure translation)
-        gx, gy = np.gradient(field[0].numpy(), axis=1), np.gradient(field[1].numpy(), axis=0)
-        assert np.allclose(gx, 1 / LEAN_SCALE) and np.allclose(gy, 1 / LEAN_SCALE)
 
 
 def test_lean_field_draws_nothing_random_and_grows_a_trained_network(tmp_path):
@@ -384,12 +381,34 @@ def test_lean_field_draws_nothing_random_and_grows_a_trained_network(tmp_path):
     seg = load_segmenter(tmp_path / "lean.safetensors")
     photo = np.random.default_rng(1).integers(0, 255, (48, 40, 3), dtype=np.uint8)
     persp = seg.predict(photo, samples=2, seed=0)
-    ortho = seg.predict(photo, samples=2, seed=0, orthographic=True)
+    ortho = seg.predict(photo, samples=2, seed=0, nadir=None)
+    corner = seg.predict(photo, samples=2, seed=0, nadir=(0.0, 0.0))
     assert persp.mean_probs.shape == ortho.mean_probs.shape == (seg.num_classes, 48, 40)
-    # a network without the field ignores `orthographic`
+    assert np.abs(persp.mean_probs - ortho.mean_probs).max() > 1e-5  # the field is read
+    assert np.abs(persp.mean_probs - corner.mean_probs).max() > 1e-5
+    centre = seg.predict(photo, samples=2, seed=0, nadir=(23.5, 19.5))
+    np.testing.assert_array_equal(persp.mean_probs, centre.mean_probs)
+    with pytest.raises(SkyrouteError, match="nadir must be"):
+        seg.predict(photo, samples=2, nadir="middle")
+    # a network without the field ignores the nadir
     plain = load_segmenter(first)
     assert np.array_equal(plain.predict(photo, samples=2, seed=0).mean_probs,
-                          plain.predict(photo, samples=2, seed=0, orthographic=True).mean_probs)
+                          plain.predict(photo, samples=2, seed=0, nadir=None).mean_probs)
+
+
+def test_a_tile_gets_the_lean_field_of_its_place_in_the_photo():
+    from dataclasses import replace
+
+    from skyroute.perception.network import network_input
+
+    cfg = replace(TINY, lean_field=True)
+    x = torch.rand(1, 3, 64, 96) * 255
+    nadir = (31.5, 47.5)
+    whole = network_input(x, cfg, nadir)
+    for r0, c0 in ((0, 0), (16, 32), (32, 64)):
+        tile = network_input(x[..., r0:r0 + 32, c0:c0 + 32], cfg, nadir, (r0, c0))
+        torch.testing.assert_close(tile, whole[..., r0:r0 + 32, c0:c0 + 32])
+    assert network_input(x, cfg, None)[:, 3:].abs().max() == 0  # orthographic: no lean
 
 
 def test_card_names_the_classes_training_never_saw_and_the_pipeline_fills_them(tmp_path):

@@ -99,6 +99,12 @@ def perception_command(args: argparse.Namespace) -> int:
     if bad:
         raise SkyrouteError(f"--fills: unknown inpainter {bad[0]!r}; known: "
                             f"{', '.join(INPAINTERS)}")
+    from skyroute.perception.predict import segmenter_file
+
+    for flag, name in (("--segmenter", args.segmenter), ("--amodal", args.amodal)):
+        if not segmenter_file(name).is_file():
+            raise SkyrouteError(f"{flag}: no network {name!r} (a shipped name or a "
+                                ".safetensors file)")
     from skyroute.io.outdir import staged_dir
 
     with staged_dir(args.out) as out:

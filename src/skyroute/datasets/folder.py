@@ -16,9 +16,9 @@ Layout (`NAME` is the same in every folder)::
                             exists)
 
 A user's own drone data need only `images/`, `labels/` and `classes.json`. Every reader
-(the experiments and evaluations through `Dataset.load`, training through
-`perception.data.open_folder`) goes through `read_dataset`, so all of them list the same
-samples and refuse the same faults.
+(`evaluate inpaint|mask` and `train inpaint` through `Dataset.load`, training and
+`evaluate segment` through `perception.data.open_folder`) goes through `read_dataset`,
+so all of them list the same samples and refuse the same faults.
 """
 
 from __future__ import annotations
@@ -229,7 +229,13 @@ class Dataset:
         loading any image; `None` for a folder without `scenes/` (users' own data)."""
         if not (self.root / "scenes").is_dir():
             return None
-        return [self._scene(i)[0] for i in range(len(self))]
+        out = []
+        for i in range(len(self)):
+            scene = self._scene(i)
+            if scene is None:  # listed as complete, gone since
+                raise SkyrouteError(f"{self.root}: scenes/{self.names[i]}.json is missing")
+            out.append(scene[0])
+        return out
 
 
 def read_dataset(root: str | os.PathLike, *, need: tuple[str, ...] = ()) -> Dataset:

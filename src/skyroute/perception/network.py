@@ -301,19 +301,62 @@ def lean_field(shape: tuple[int, int], nadir: tuple[float, float] | None,
 
 def image_centre(shape: tuple[int, int]) -> tuple[float, float]:
     """Pixel-centre coordinates (row, col) of an image's centre: the nadir of a nadir
-    photo (`Camera`'s optical axis)."""
+    photo (`Camera`'s optical axis).
+
+    Examples
+    --------
+    >>> image_centre((512, 640))
+    (255.5, 319.5)
+    """
     return (shape[0] - 1) / 2.0, (shape[1] - 1) / 2.0
 
 
 def with_field(x: torch.Tensor, config: NetConfig, field: torch.Tensor | None = None
                ) -> torch.Tensor:
     """The network's input from normalized images `x`: with a lean-field network, the
-    `field` `(B or 1, 2, H, W)` appended (zeros, orthographic, when None); else `x`."""
+    `field` `(B or 1, 2, H, W)` appended (zeros, orthographic, when None); else `x`.
+
+    Examples
+    --------
+    >>> x = torch.zeros(2, 3, 16, 16)
+    >>> tuple(with_field(x, NetConfig(lean_field=True)).shape), with_field(x, NetConfig()) is x
+    ((2, 5, 16, 16), True)
+    """
     if not config.lean_field:
         return x
     if field is None:
         field = torch.zeros((1, 2) + tuple(x.shape[-2:]))
     return torch.cat([x, field.to(x.dtype).expand(x.shape[0], -1, -1, -1)], 1)
+
+
+def pad_to_stride(x: torch.Tensor) -> torch.Tensor:
+    """Pad `(B,C,h,w)` on the bottom/right to a multiple of the network stride (mirror)."""
+    h, w = x.shape[-2:]
+    ph, pw = (-h) % STRIDE, (-w) % STRIDE
+    if ph == 0 and pw == 0:
+        return x
+    mode = "reflect" if ph < h and pw < w else "replicate"
+    return F.pad(x, (0, pw, 0, ph), mode=mode)
+
+
+def network_input(images: torch.Tensor, config: NetConfig,
+                  nadir: tuple[float, float] | None = None,
+                  offset: tuple[int, int] = (0, 0)) -> torch.Tensor:
+    """What the network reads for uint8-range images `(B,3,h,w)`, a window at `offset`
+    of a photo whose nadir is `nadir` (None: orthographic): normalized, padded to the
+    stride and, for a lean-field network, with the field of the padded window (it goes on
+    linearly into the padding).
+
+    Examples
+    --------
+    >>> x = torch.zeros(1, 3, 20, 30)
+    >>> tuple(network_input(x, NetConfig(lean_field=True), (9.5, 14.5)).shape)
+    (1, 5, 32, 32)
+    """
+    xp = pad_to_stride(normalize(images))
+    if not config.lean_field:
+        return xp
+    return with_field(xp, config, lean_field(tuple(xp.shape[-2:]), nadir, offset))
 
 
 def normalize(images: torch.Tensor) -> torch.Tensor:

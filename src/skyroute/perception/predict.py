@@ -23,9 +23,7 @@ from skyroute.perception.network import (
     SegNet,
     grow_classes,
     image_centre,
-    lean_field,
-    normalize,
-    with_field,
+    network_input,
 )
 from skyroute.perception.ood import FeatureGaussian, OODScore, window_features
 
@@ -88,16 +86,6 @@ def as_rgb(image: np.ndarray) -> np.ndarray:
     from skyroute.io.images import check_image_array
 
     return check_image_array(image, min_side=1, any_channels=True)
-
-
-def _pad_to_stride(x: torch.Tensor) -> torch.Tensor:
-    """Pad `(1,3,h,w)` on the bottom/right to a multiple of the network stride (mirror)."""
-    h, w = x.shape[-2:]
-    ph, pw = (-h) % STRIDE, (-w) % STRIDE
-    if ph == 0 and pw == 0:
-        return x
-    mode = "reflect" if ph < h and pw < w else "replicate"
-    return F.pad(x, (0, pw, 0, ph), mode=mode)
 
 
 def tile_starts(size: int, tile: int, overlap: int) -> list[int]:
@@ -185,7 +173,7 @@ class Segmenter:
         seed: int | None = None,
         keep_samples: bool = False,
         resolution: float | None = None,
-        orthographic: bool = False,
+        nadir: tuple[float, float] | str | None = "centre",
     ) -> Prediction:
         """Segment one image with `samples` MC-dropout draws.
 
@@ -200,15 +188,16 @@ class Segmenter:
             A photo finer or coarser than the network's `gsd_range` is resampled to its
             nearest end, segmented there, and the maps resampled back: the result always
             has the input's pixels. None (unknown) segments the photo as it is.
-        orthographic : the image is orthographic (an orthomosaic: nothing leans), not a
-            perspective photo whose nadir is its centre. Only a network with a lean field
+        nadir : where the photo's nadir (the image point below the camera) is: "centre"
+            (a nadir photo), `(row, col)` in its pixels, or None for an orthographic image
+            (an orthomosaic: nothing leans). Only a network with a lean field
             (`NetConfig.lean_field`) reads it.
         """
         rgb = as_rgb(image)
         factor = self.resample_factor(resolution)
         if factor != 1.0:
             return self._predict_resampled(rgb, factor, samples, seed, keep_samples,
-                                           orthographic)
+                                           nadir)
         if isinstance(samples, bool) or not isinstance(samples, int | np.integer) or samples < 1:
             raise SkyrouteError(f"samples must be an integer >= 1, got {samples!r}")
         samples = int(samples)
@@ -223,7 +212,7 @@ class Segmenter:
         k = self.num_classes
         windows: list[torch.Tensor] = []
         kw = {} if self.ood is None else {"windows": windows}
-        nadir = None if orthographic else image_centre((h, w))
+        nadir = _nadir(nadir, (h, w))
         with torch.inference_mode():
             # torch.tensor copies: the caller's array may be read-only
             x = torch.tensor(rgb).permute(2, 0, 1)[None].float().contiguous()
@@ -289,7 +278,8 @@ class Segmenter:
         return min(r / min(max(r, lo), hi), MAX_UPSAMPLE)
 
     def _predict_resampled(self, rgb: np.ndarray, factor: float, samples: int,
-                           seed: int | None, keep: bool, orthographic: bool) -> Prediction:
+                           seed: int | None, keep: bool,
+                           nadir: tuple[float, float] | str | None) -> Prediction:
         import cv2
 
         h, w = rgb.shape[:2]
@@ -297,11 +287,12 @@ class Segmenter:
         sh, sw = max(1, round(h * factor)), max(1, round(w * factor))
         if (sh, sw) == (h, w):
             return self.predict(rgb, samples=samples, seed=seed, keep_samples=keep,
-                                orthographic=orthographic)
+                                nadir=nadir)
         small = cv2.resize(rgb, (sw, sh), interpolation=cv2.INTER_AREA if factor < 1
                            else cv2.INTER_LINEAR)
-        p = self.predict(small, samples=samples, seed=seed, keep_samples=keep,
-                         orthographic=orthographic)
+        if isinstance(nadir, tuple):  # pixel centres: x -> (x + 0.5) * f - 0.5
+            nadir = ((nadir[0] + 0.5) * sh / h - 0.5, (nadir[1] + 0.5) * sw / w - 0.5)
+        p = self.predict(small, samples=samples, seed=seed, keep_samples=keep, nadir=nadir)
 
         def back(a: np.ndarray) -> np.ndarray:  # (..., sh, sw) -> (..., h, w), bilinear
             flat = a.reshape(-1, sh, sw)
@@ -315,31 +306,23 @@ class Segmenter:
         sp = None if p.sample_probs is None else back(p.sample_probs)
         return _finish(mp, back(p.uncertainty), ment, sp, p.ood)
 
-    def features(self, image: np.ndarray, orthographic: bool = False) -> np.ndarray:
+    def features(self, image: np.ndarray,
+                 nadir: tuple[float, float] | str | None = "centre") -> np.ndarray:
         """`(N, D)` float64 window vectors of the trunk's features (`ood.window_features`),
         tile by tile as `predict` computes them: what the out-of-domain statistics fit."""
         rgb = as_rgb(image)
         h, w = rgb.shape[:2]
-        nadir = None if orthographic else image_centre((h, w))
+        nadir = _nadir(nadir, (h, w))
         out = []
         with torch.inference_mode():
             x = torch.tensor(rgb).permute(2, 0, 1)[None].float().contiguous()
             for r0 in tile_starts(h, self.tile, self.overlap):
                 for c0 in tile_starts(w, self.tile, self.overlap):
                     tile = x[..., r0:r0 + self.tile, c0:c0 + self.tile]
-                    _, f3, f4 = self.net.trunk(self._input(tile, nadir, (r0, c0)))
+                    xp = network_input(tile, self.net.config, nadir, (r0, c0))
+                    _, f3, f4 = self.net.trunk(xp)
                     out.append(window_features(f3, f4))
         return torch.cat(out).double().numpy()
-
-    def _input(self, x: torch.Tensor, nadir: tuple[float, float] | None,
-               offset: tuple[int, int]) -> torch.Tensor:
-        """The network input for one tile `(1,3,h,w)` at `offset` of the photo: normalized,
-        padded to the stride and, for a lean-field network, with the field of the padded
-        window (it goes on linearly into the padding)."""
-        xp = _pad_to_stride(normalize(x))
-        if not self.net.config.lean_field:
-            return xp
-        return with_field(xp, self.net.config, lean_field(tuple(xp.shape[-2:]), nadir, offset))
 
     def _moments(
         self, x: torch.Tensor, n: int, gen: torch.Generator, keep: bool,
@@ -353,7 +336,7 @@ class Segmenter:
         With `windows` (a list), the tile's feature windows are appended to it.
         """
         h, w = x.shape[-2:]
-        xp = self._input(x, nadir, offset)
+        xp = network_input(x, self.net.config, nadir, offset)
         inv_t = 1.0 / float(self.net.temperature)
         fine, f3, f4 = self.net.trunk(xp)
         if windows is not None:
@@ -392,6 +375,25 @@ class Segmenter:
             (sum_plogp / -n).numpy(),
             None if keep_buf is None else keep_buf.numpy(),
         )
+
+
+def _nadir(nadir: tuple[float, float] | str | None, shape: tuple[int, int]
+           ) -> tuple[float, float] | None:
+    """`predict`'s nadir argument as pixel coordinates (or None: orthographic)."""
+    if nadir is None:
+        return None
+    if isinstance(nadir, str):
+        if nadir != "centre":
+            raise SkyrouteError(f"nadir must be 'centre', (row, col) or None, got {nadir!r}")
+        return image_centre(shape)
+    try:
+        r, c = (float(v) for v in nadir)
+    except (TypeError, ValueError):
+        raise SkyrouteError(f"nadir must be 'centre', (row, col) or None, got {nadir!r}"
+                            ) from None
+    if not (np.isfinite(r) and np.isfinite(c)):
+        raise SkyrouteError(f"nadir must be finite, got {nadir!r}")
+    return r, c
 
 
 def _finish(
@@ -480,6 +482,25 @@ def build_segmenter(tensors: dict, card: dict, *, ood: FeatureGaussian | None = 
     return Segmenter(net, card, ood=ood, ood_problem=ood_problem)
 
 
+def segmenter_file(name: str | os.PathLike) -> Path:
+    """The weights file of a segmenter: a shipped name ("default", "amodal",
+    "segmenter-default") or a path to a `.safetensors` file (which may not exist).
+
+    Examples
+    --------
+    >>> segmenter_file("amodal").name, str(segmenter_file("runs/x.safetensors"))
+    ('segmenter-amodal.safetensors', 'runs/x.safetensors')
+    """
+    from skyroute.io.weights import resolve
+
+    ref = str(name)
+    if not ref.endswith(".safetensors") and os.sep not in ref and "/" not in ref:
+        ref = ref if ref.startswith("segmenter-") else f"segmenter-{ref}"
+    elif not ref.endswith(".safetensors"):
+        raise SkyrouteError(f"weights path must end in .safetensors: {name}")
+    return resolve(ref)[0]
+
+
 def load_segmenter(name: str | os.PathLike = "default") -> Segmenter:
     """Load a segmenter: a shipped name ("default") or a path to a `.safetensors` file.
 
@@ -488,17 +509,12 @@ def load_segmenter(name: str | os.PathLike = "default") -> Segmenter:
     too when they exist and were fitted to these weights; else `ood` is None and
     `ood_problem` says why.
     """
-    from skyroute.io.weights import load_weights, resolve
+    from skyroute.io.weights import load_weights
     from skyroute.perception.ood import load_gaussian, stats_path
 
-    ref = str(name)
-    if not ref.endswith(".safetensors") and os.sep not in ref and "/" not in ref:
-        ref = ref if ref.startswith("segmenter-") else f"segmenter-{ref}"
-    elif not ref.endswith(".safetensors"):
-        raise SkyrouteError(f"weights path must end in .safetensors: {name}")
-    target = Path(ref) if ref.endswith(".safetensors") else ref
+    target = segmenter_file(name)
     tensors, card = load_weights(target)
-    stats = stats_path(resolve(target)[0])
+    stats = stats_path(target)
     ood, problem = None, None
     if stats.is_file():
         try:
@@ -506,6 +522,6 @@ def load_segmenter(name: str | os.PathLike = "default") -> Segmenter:
         except SkyrouteError as e:
             problem = str(e)
     else:
-        problem = (f"no out-of-domain statistics for {Path(resolve(target)[0]).name} "
+        problem = (f"no out-of-domain statistics for {target.name} "
                    f"(fit them with `skyroute train ood`)")
     return build_segmenter(tensors, card, ood=ood, ood_problem=problem)

@@ -40,6 +40,7 @@ from skyroute.perception.network import (
     grow_inputs,
     image_centre,
     lean_field,
+    network_input,
     normalize,
     with_field,
 )
@@ -287,15 +288,6 @@ def _load_all(folder: SegmentationFolder | FolderUnion, indices, what: str, prog
                  mininterval=2.0, leave=False)]
 
 
-def _pad(x: torch.Tensor) -> torch.Tensor:
-    h, w = x.shape[-2:]
-    ph, pw = (-h) % STRIDE, (-w) % STRIDE
-    if ph or pw:
-        mode = "reflect" if ph < h and pw < w else "replicate"
-        x = F.pad(x, (0, pw, 0, ph), mode=mode)
-    return x
-
-
 def _image_logits(
     net: SegNet, image: np.ndarray, samples: int, gen: torch.Generator | None, p: float | None,
     orthographic: bool = False,
@@ -304,10 +296,7 @@ def _image_logits(
     synthetic photo's nadir is its centre, a real photo is taken as `orthographic`."""
     h, w = image.shape[:2]
     x = torch.from_numpy(image).permute(2, 0, 1)[None].float().contiguous()
-    xp = _pad(normalize(x))
-    if net.config.lean_field:
-        nadir = None if orthographic else image_centre((h, w))
-        xp = with_field(xp, net.config, lean_field(tuple(xp.shape[-2:]), nadir))
+    xp = network_input(x, net.config, None if orthographic else image_centre((h, w)))
     fine, f3, f4 = net.trunk(xp)
     coarse = net.branch(f3, f4, samples, gen, p)
     return net.fuse(fine.expand(samples, -1, -1, -1), coarse)[..., :h, :w]
