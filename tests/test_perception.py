@@ -262,3 +262,23 @@ def test_missing_weights_and_bad_names_are_clear_errors(tmp_path):
         load_segmenter("no-such-model")
     with pytest.raises(SkyrouteError, match=".safetensors"):
         load_segmenter(tmp_path / "model.pt")
+
+
+def test_keyed_dropout_gives_a_tile_the_masks_of_the_whole_image():
+    """Dropout is a field over the image: a tile cut at column 64 (on the 16-grid) and told
+    its offset agrees with the whole image away from its edge; told nothing, it draws other
+    masks and differs by MC noise."""
+    from skyroute.world import make_scene
+
+    seg = tiny_segmenter()
+    img = make_scene(200007, size=192).image[:64]
+    whole = seg.predict(img, samples=4, seed=3)
+    tile = seg.predict(img[:, 64:], samples=4, seed=3, offset=(0, 64))
+    other = seg.predict(img[:, 64:], samples=4, seed=3)
+    far = np.s_[..., 48:]  # 48 px from the cut: the tiny network's context is inside
+    same = np.abs(whole.mean_probs[..., 64:][far] - tile.mean_probs[far]).max()
+    mc = np.abs(whole.mean_probs[..., 64:][far] - other.mean_probs[far]).max()
+    assert mc > 1e-3 and same < 0.01 * mc
+    np.testing.assert_allclose(whole.uncertainty[:, 112:], tile.uncertainty[:, 48:],
+                               atol=0.01 * np.abs(whole.uncertainty[:, 112:]
+                                                  - other.uncertainty[:, 48:]).max())

@@ -13,6 +13,7 @@ from skyroute.cli import main
 from skyroute.errors import SkyrouteError
 from skyroute.io.frames import MapFrame
 from skyroute.tiled import perceive as tp
+from skyroute.tiled.perceive import perceive_tiled
 from skyroute.tiled.plan import coarse_cost, cost_to_scratch, plan_coarse_to_fine
 from skyroute.tiled.source import spool_image
 from skyroute.tiled.store import Scratch
@@ -68,42 +69,79 @@ def test_spool_keeps_pixels_and_georeferencing(tmp_path):
         spool_image(tmp_path / "missing.tif", s)
 
 
-def test_tiles_blend_seamlessly_and_match_the_in_memory_cut():
-    from skyroute.perception.predict import blend_ramp, tile_starts
+@pytest.mark.parametrize("margin", [0, 8])
+def test_tiles_blend_seamlessly_and_match_the_in_memory_cut(margin):
+    from skyroute.perception.predict import _finish, blend_ramp, tile_starts
 
     h, w, tile, overlap = 300, 233, 96, 24
     grid = tp.tile_grid((h, w), tile, overlap)
     assert {(g.r0, g.c0) for g in grid} == {(r, c) for r in tile_starts(h, tile, overlap)
                                           for c in tile_starts(w, tile, overlap)}
+    assert all(g.r0 % 16 == 0 and g.c0 % 16 == 0 for g in grid)  # the keyed noise's grid
     norm = np.zeros((h, w))
     for g in grid:
-        norm[g.r0:g.r1, g.c0:g.c1] += np.outer(blend_ramp(g.r1 - g.r0, overlap),
-                                               blend_ramp(g.c1 - g.c0, overlap))
-    assert np.allclose(np.outer(tp.coverage(h, tile, overlap), tp.coverage(w, tile, overlap)),
-                       norm)
+        norm[g.r0:g.r1, g.c0:g.c1] += np.outer(blend_ramp(g.r1 - g.r0, overlap, margin),
+                                               blend_ramp(g.c1 - g.c0, overlap, margin))
+    assert np.allclose(np.outer(tp.coverage(h, tile, overlap, margin),
+                                tp.coverage(w, tile, overlap, margin)), norm)
     # tiles that agree where they overlap blend back into exactly the field they came from
     yy, xx = np.mgrid[:h, :w]
     field = np.stack([np.sin(yy / 17.0 + k) + np.cos(xx / 11.0) + 2.5 for k in range(9)])
     field = (field / field.sum(0)).astype(np.float32)
     u = (yy * xx / (h * w)).astype(np.float32)
+    ment = (0.5 + 0.4 * np.sin(xx / 9.0)).astype(np.float32)
     mask = (yy + xx) % 7 < 3
     with Scratch() as s:
-        for name, shape in (("probs", (h, 9, w)), ("u", (h, w)), ("mask_sum", (h, w))):
+        for name, shape in (("probs", (h, 9, w)), ("u", (h, w)), ("mi", (h, w)),
+                            ("mask_sum", (h, w))):
             s.create(name, shape, np.float32)
         for g in grid:
             sl = (slice(g.r0, g.r1), slice(g.c0, g.c1))
             tp._blend(s, g, {"probs": field[(slice(None), *sl)], "u": u[sl],
-                             "mask": mask[sl]}, overlap)
-        tp._finish(s, (h, w), tile, overlap, "amodal")
+                             "ment": ment[sl], "mask": mask[sl]}, overlap, margin)
+        tp._finish(s, (h, w), tile, overlap, "amodal", margin)
+        want = _finish(field, u, ment, None)  # what predict makes of untiled moments
         assert np.allclose(s.full("probs").transpose(1, 0, 2), field, atol=1e-6)
         assert np.allclose(s.full("u"), u, atol=1e-6)
+        assert np.allclose(s.full("entropy"), want.entropy, atol=1e-5)
+        assert np.allclose(s.full("mi"), want.mutual_information, atol=1e-5)
         assert np.array_equal(s.full("labels"), field.argmax(0))
         assert np.array_equal(s.full("hidden"), mask)
 
 
-def test_tile_seeds_differ_by_tile_and_repeat_by_seed():
-    a, b = tp.Window(0, 64, 0, 64), tp.Window(0, 64, 48, 112)
-    assert tp.tile_seed(0, a) == tp.tile_seed(0, a) != tp.tile_seed(0, b) != tp.tile_seed(1, b)
+def test_a_discarded_margin_takes_each_pixel_from_the_tile_that_saw_it_in_context():
+    from skyroute.perception.predict import MARGIN_WEIGHT, blend_ramp
+
+    ramp = blend_ramp(96, 24, 8)
+    assert ramp[:8].max() == MARGIN_WEIGHT and ramp[-8:].max() == MARGIN_WEIGHT
+    assert ramp[12] == pytest.approx(4.5 / 8) and ramp[24:-24].min() == 1.0
+    # two tiles overlapping by 24 px: in the first/last 8 of the overlap one tile stands
+    a, b = np.zeros(96, np.float32), np.ones(96, np.float32)
+    total, weight = np.zeros(168), np.zeros(168)
+    for start, vals in ((0, a), (72, b)):
+        total[start:start + 96] += vals * ramp
+        weight[start:start + 96] += ramp
+    blended = total / weight
+    assert blended[72:80].max() < 1e-5 and blended[88:96].min() > 1 - 1e-5
+    assert np.all(np.diff(blended) >= -1e-9)
+
+
+def test_tile_starts_stay_on_the_network_grid():
+    from skyroute.perception.predict import tile_starts
+
+    for size, tile, overlap in ((1000, 512, 128), (1031, 512, 100), (4099, 512, 192),
+                                (600, 512, 0)):
+        starts = tile_starts(size, tile, overlap)
+        assert all(s % 16 == 0 for s in starts) and starts[0] == 0
+        ends = [min(s + tile, size) for s in starts]
+        assert ends[-1] == size and size - starts[-1] > tile - 16
+        assert all(e - s2 >= overlap for e, s2 in zip(ends[:-1], starts[1:], strict=True))
+
+
+def test_input_tiling_makes_network_sized_tiles():
+    assert tp.input_tiling(512, 128, 0, 1.0) == (512, 128, 0)
+    assert tp.input_tiling(512, 128, 32, 2.0) == (256, 64, 16)  # a coarse photo, enlarged
+    assert tp.input_tiling(512, 128, 0, 0.01)[0] == tp.MAX_INPUT_TILE
 
 
 @pytest.mark.parametrize("risk", ["mean-var", "expected", "cvar"])
@@ -234,3 +272,80 @@ def test_small_images_stay_in_memory(tmp_path):
     # the paper's pipeline does not tile: it stays on the in-memory path
     assert not tiled_requested(argparse.Namespace(**{**vars(big), "inpaint": "telea"}))
     assert not tiled_requested(argparse.Namespace(**{**vars(big), "perception": "inpaint"}))
+
+
+def test_tiled_perception_resamples_and_has_the_in_memory_fields():
+    """With a resolution the network resamples each tile into its GSD range and maps it back
+    to the tile's pixels, as the in-memory path does with the whole photo; entropy and
+    mutual information come from the blended moments."""
+    from distributed import Client, LocalCluster
+
+    from skyroute.pipeline import load_models, perceive
+    from skyroute.world import make_scene
+
+    image = make_scene(200007, size=192).image
+    models = load_models("none", amodal=True)
+    fine = 0.125  # m/px: finer than the amodal network's range, shrunk by about 2/3
+
+    def tiled(client, resolution):
+        s = Scratch().__enter__()
+        s.create("image", image.shape, np.uint8)
+        m = s.rows("image", 0, image.shape[0], write=True)
+        m[:] = image
+        del m
+        return perceive_tiled(s, image.shape[:2], client, mode="amodal", samples=2, seed=0,
+                              tile=64, overlap=16, resolution=resolution)
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                      dashboard_address="127.0.0.1:0") as cluster, Client(cluster) as client:
+        got = {r: tiled(client, r).prediction for r in (None, fine)}
+    want = {r: perceive(image, samples=2, seed=0, models=models, resolution=r).prediction
+            for r in (None, fine)}
+
+    def agree(a, b):
+        return float((np.asarray(a.labels) == b.labels).mean())
+
+    assert got[fine].labels.shape == image.shape[:2]
+    assert agree(got[fine], want[fine]) > agree(got[fine], want[None]) + 0.01
+    assert agree(got[fine], want[fine]) > 0.95 and agree(got[None], want[None]) > 0.95
+    for p in got.values():
+        ent, mi = np.asarray(p.entropy), np.asarray(p.mutual_information)
+        assert ent.shape == mi.shape == image.shape[:2]
+        assert np.all(mi >= 0) and np.all(mi <= ent + 1e-6) and ent.max() > 0.1
+    assert np.abs(np.asarray(got[fine].entropy) - want[fine].entropy).mean() < \
+        np.abs(np.asarray(got[fine].entropy) - want[None].entropy).mean()
+
+
+def test_plan_gives_the_tiles_the_photos_resolution(tmp_path, monkeypatch):
+    """`plan --tiled` hands the tiles what the in-memory `plan` hands `predict`: the
+    resolution from --resolution or the GeoTIFF's pixel size; none when it is assumed."""
+    import contextlib
+    from types import SimpleNamespace
+
+    from skyroute.io.geotiff import write_geotiff
+    from skyroute.io.images import write_png
+
+    class Stop(Exception):
+        pass
+
+    seen = {}
+
+    @contextlib.contextmanager
+    def no_cluster(workers, scheduler):
+        yield SimpleNamespace(scheduler_info=lambda: {"workers": {}})
+
+    def record(scratch, shape, client, **kw):
+        seen.update(kw)
+        raise Stop
+
+    monkeypatch.setattr(tp, "dask_client", no_cluster)
+    monkeypatch.setattr(tp, "perceive_tiled", record)
+    image = np.zeros((64, 64, 3), np.uint8)
+    write_png(tmp_path / "a.png", image)
+    write_geotiff(tmp_path / "a.tif", image, UTM)
+    for name, extra, want in (("a.png", [], None), ("a.png", ["--resolution", "0.1"], 0.1),
+                              ("a.tif", [], 0.25)):
+        with pytest.raises(Stop):
+            main(["plan", str(tmp_path / name), "--start", "1,1", "--goal", "60,60",
+                  "--tiled", "--quiet", "--out", str(tmp_path / "o"), *extra])
+        assert seen["resolution"] == want

@@ -280,13 +280,15 @@ class _Stage:
     timings: dict[str, float]
     #: the photo's metres per pixel when known: each network resamples it into its range
     resolution: float | None = None
+    #: the photo's top-left pixel in a larger image (a tile): dropout is keyed to it
+    offset: tuple[int, int] = (0, 0)
     #: the segmenter's out-of-domain score of the photo itself, set by a mode that
     #: segments the photo as it is (else `perceive` scores it apart)
     photo_ood: Any = None
 
     @property
     def scale(self) -> dict:
-        return _scale(self.resolution)
+        return _scale(self.resolution, self.offset)
 
     def timed(self, name: str, fn: Callable[[], Any]) -> Any:
         t = time.perf_counter()
@@ -312,19 +314,22 @@ def register_perception(name: str, needs: Sequence[str]):
     return add
 
 
-def _scale(resolution: float | None) -> dict:
-    """`predict`'s resolution argument, left out when unknown (so a segmenter-like object
-    without it still works)."""
-    return {} if resolution is None else {"resolution": resolution}
+def _scale(resolution: float | None, offset: tuple[int, int] = (0, 0)) -> dict:
+    """`predict`'s resolution and offset arguments, left out when unknown or (0, 0) (so a
+    segmenter-like object without them still works)."""
+    out = {} if resolution is None else {"resolution": resolution}
+    if tuple(offset) != (0, 0):
+        out["offset"] = tuple(offset)
+    return out
 
 
 def mask_pass(segmenter: Any, image: np.ndarray, *, samples: int, seed: int,
-              resolution: float | None = None) -> Any:
+              resolution: float | None = None, offset: tuple[int, int] = (0, 0)) -> Any:
     """The pipeline's first pass: the segmenter on the photo with at most `MASK_SAMPLES`
     MC samples. The automated masks are built from it (inpaint), and it gives the visible
     labels beside the amodal ones (amodal)."""
     return segmenter.predict(image, samples=min(samples, MASK_SAMPLES), seed=seed,
-                             **_scale(resolution))
+                             **_scale(resolution, offset))
 
 
 @register_perception("amodal", ("amodal", "segmenter"))
@@ -337,7 +342,7 @@ def _perceive_amodal(st: _Stage) -> tuple:
         **st.scale))
     visible = st.timed("segment_visible", lambda: mask_pass(
         st.models.segmenter, st.image, samples=st.samples, seed=st.seed,
-        resolution=st.resolution))
+        resolution=st.resolution, offset=st.offset))
     st.photo_ood = visible.ood
     known = _trained_classes(st.models.amodal)
     if known < _trained_classes(st.models.segmenter):
@@ -369,7 +374,8 @@ def _perceive_inpaint(st: _Stage) -> tuple:
     if isinstance(st.masker, str):
         st.say("segmenting for the mask")
         pre = st.timed("segment_for_mask", lambda: mask_pass(
-            seg, st.image, samples=st.samples, seed=st.seed, resolution=st.resolution))
+            seg, st.image, samples=st.samples, seed=st.seed, resolution=st.resolution,
+            offset=st.offset))
         st.photo_ood = pre.ood
         mask = st.timed("mask", lambda: auto_mask(
             pre.mean_probs, kernel=st.kernel, camera=st.camera,
@@ -449,6 +455,7 @@ def perceive(
     models: Models | None = None,
     progress: Progress | None = None,
     resolution: float | None = None,
+    offset: tuple[int, int] = (0, 0),
 ) -> PerceptionResult:
     """Run the networks of one perception mode: the network half of the pipeline.
 
@@ -472,6 +479,9 @@ def perceive(
         GeoTIFF's pixel size, a camera file). A network trained at other resolutions
         segments the photo resampled into its range (`Segmenter.gsd_range`), and its maps
         come back at the photo's pixels. None segments the photo as it is.
+    offset : `(row, col)` of the image's top-left pixel when it is a tile of a larger image
+        (`skyroute.tiled`): dropout masks are keyed to absolute cells, so a tile gets the
+        masks the whole image gets there (`Segmenter.predict`).
 
     Returns
     -------
@@ -492,13 +502,13 @@ def perceive(
     _check_options(masker, DEFAULT_RISK, samples)
     return _perceive(image, mode=mode, masker=masker, inpainter=inpainter, samples=samples,
                      seed=seed, camera=camera, kernel=kernel, keep_samples=keep_samples,
-                     models=models, progress=progress, resolution=resolution)
+                     models=models, progress=progress, resolution=resolution, offset=offset)
 
 
 def _perceive(image: np.ndarray, *, mode: str, masker, inpainter: str, samples: int,
               seed: int, camera, kernel, keep_samples: bool, models: Models | None,
-              progress: Progress | None, resolution: float | None = None
-              ) -> PerceptionResult:
+              progress: Progress | None, resolution: float | None = None,
+              offset: tuple[int, int] = (0, 0)) -> PerceptionResult:
     """`perceive` with its arguments already checked (`perceive` and `plan_route` check
     them once, at the public boundary)."""
     say = progress or (lambda _msg: None)
@@ -512,7 +522,8 @@ def _perceive(image: np.ndarray, *, mode: str, masker, inpainter: str, samples: 
     stage = _Stage(image=image, models=models, samples=int(samples), seed=int(seed),
                    keep_samples=keep_samples, masker=masker, inpainter=inpainter,
                    camera=camera, kernel=kernel, say=say, timings=timings,
-                   resolution=None if resolution is None else float(resolution))
+                   resolution=None if resolution is None else float(resolution),
+                   offset=(int(offset[0]), int(offset[1])))
     mask, inpainted, prediction, visible, masker_name = _PERCEPTIONS[mode][0](stage)
     return PerceptionResult(
         image=image, mask=mask, inpainted=inpainted, prediction=prediction, masker=masker_name,

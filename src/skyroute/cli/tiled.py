@@ -152,7 +152,9 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
                 t_cluster = time.perf_counter() - t
                 perception = perceive_tiled(scratch, (h, w), client, mode=opts.mode,
                                             samples=opts.samples, seed=opts.seed, tile=tile,
-                                            overlap=overlap, show_progress=show)
+                                            overlap=overlap, show_progress=show,
+                                            resolution=None if mpp_source == "assumed"
+                                            else mpp)
             result = _route(perception, scratch, start, goal, lam=lam, risk=risk,
                             class_costs=opts.class_costs, alpha=opts.alpha, snap=args.snap,
                             coarse=coarse, say=say)

@@ -16,8 +16,9 @@ deep features directly: all long-range context goes through the dropout branch, 
 network cannot learn to ignore the noise, and the sample variance is large where context
 decides the label (boundaries, occluded or unusual regions) and small where it does not.
 
-Dropout uses explicit masks drawn from a caller's `torch.Generator`, never the global RNG,
-so the same seed gives the same samples.
+Dropout uses explicit masks drawn from a caller's `torch.Generator` (training), or at
+inference keyed to absolute image cells by a `noise.NoiseField`, never the global RNG, so
+the same seed gives the same samples, and a tile gets the masks the whole image gets there.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from torch import nn
 
 from skyroute.classes import NUM_CLASSES
 from skyroute.errors import SkyrouteError
+from skyroute.perception.noise import NoiseField
 
 STRIDE = 16  # the input side must be a multiple of this (predict pads)
 
@@ -99,11 +101,17 @@ class ContextBlock(nn.Module):
         return F.relu(x + self.bn2(self.conv2(y)))
 
 
-def dropout(x: torch.Tensor, p: float, generator: torch.Generator | None) -> torch.Tensor:
-    """Inverted element-wise dropout with masks from `generator` (always on: MC dropout)."""
+def dropout(x: torch.Tensor, p: float, generator: torch.Generator | NoiseField | None,
+            site: int = 0, stride: int = STRIDE) -> torch.Tensor:
+    """Inverted element-wise dropout (always on: MC dropout), masks from `generator`; a
+    `NoiseField` keys them to the absolute cells of features of `stride` px (`site`: the
+    layer, so that layers at one stride get different masks)."""
     if p <= 0.0:
         return x
-    keep = torch.rand(x.shape, generator=generator, device=x.device, dtype=x.dtype) >= p
+    if isinstance(generator, NoiseField):
+        keep = generator.keep(x.shape, p, site, stride).to(x.device)
+    else:
+        keep = torch.rand(x.shape, generator=generator, device=x.device, dtype=x.dtype) >= p
     return x * keep / (1.0 - p)
 
 
@@ -161,12 +169,13 @@ class SegNet(nn.Module):
         f3: torch.Tensor,
         f4: torch.Tensor,
         samples: int,
-        generator: torch.Generator | None,
+        generator: torch.Generator | NoiseField | None,
         p: float | None = None,
     ) -> torch.Tensor:
         """Stochastic part: coarse logits `(B*samples, K, H/8, W/8)`, one dropout draw each.
 
-        Sample s of batch item b is row `b*samples + s`. `p=0` gives the deterministic
+        Sample s of batch item b is row `b*samples + s` (a `NoiseField` keys row n's masks
+        as sample n: give it one image at a time). `p=0` gives the deterministic
         (weight-averaged) approximation used for fast validation.
         """
         p = self.config.dropout if p is None else p
@@ -174,10 +183,10 @@ class SegNet(nn.Module):
         if samples > 1:
             c3 = c3.repeat_interleave(samples, dim=0)
             f4 = f4.repeat_interleave(samples, dim=0)
-        c4 = self.ctx4(dropout(f4, p, generator))
-        c3 = dropout(c3, p, generator)
+        c4 = self.ctx4(dropout(f4, p, generator, 0, STRIDE))
+        c3 = dropout(c3, p, generator, 1, STRIDE // 2)
         c = self.ctx3(F.relu(c3 + F.interpolate(c4, scale_factor=2.0, mode="bilinear")))
-        return self.ctx_head(dropout(c, p, generator))
+        return self.ctx_head(dropout(c, p, generator, 2, STRIDE // 2))
 
     @staticmethod
     def fuse(fine: torch.Tensor, coarse: torch.Tensor) -> torch.Tensor:

@@ -18,6 +18,7 @@ import torch.nn.functional as F
 from skyroute.classes import NAMES, NUM_CLASSES
 from skyroute.errors import SkyrouteError
 from skyroute.perception.network import STRIDE, NetConfig, SegNet, grow_classes, normalize
+from skyroute.perception.noise import NoiseField
 from skyroute.perception.ood import FeatureGaussian, OODScore, window_features
 
 DEFAULT_WEIGHTS = "segmenter-default"
@@ -95,21 +96,38 @@ def tile_starts(size: int, tile: int, overlap: int) -> list[int]:
     """Start offsets of tiles of `tile` pixels covering `size` with at least `overlap`.
 
     Shared by `Segmenter.predict` (tiles in memory) and `skyroute.tiled` (tiles as Dask
-    tasks), so both cut and blend an image the same way.
+    tasks), so both cut and blend an image the same way. Every start is a multiple of the
+    network stride, so a tile's feature cells are the whole image's and its dropout masks
+    (keyed to absolute cells, `noise.NoiseField`) are the same; the last tile therefore
+    ends at the image's end up to `STRIDE` − 1 pixels short of `tile` (padded as the
+    image's end is).
+
+    Examples
+    --------
+    >>> tile_starts(1000, 512, 128)
+    [0, 384, 496]
     """
     if size <= tile:
         return [0]
-    step = tile - overlap
-    starts = list(range(0, size - tile, step)) + [size - tile]
-    return sorted(set(starts))
+    step = max(STRIDE, (tile - overlap) // STRIDE * STRIDE)
+    last = -(-(size - tile) // STRIDE) * STRIDE
+    return sorted(set(range(0, last, step)) | {last})
 
 
-def blend_ramp(n: int, overlap: int) -> np.ndarray:
-    """1-D blending weight: 1 inside, falling linearly towards the tile ends (never 0).
-    A tile's weight is the outer product of its row and column ramps."""
+#: Blend weight of a tile's discarded margin: not 0, so that the image's own borders
+#: (which only one tile covers) still normalise.
+MARGIN_WEIGHT = 1e-6
+
+
+def blend_ramp(n: int, overlap: int, margin: int = 0) -> np.ndarray:
+    """1-D blending weight: 1 inside, rising linearly over `overlap` − 2·`margin` pixels
+    after a `margin` at each end that is all but discarded (weight `MARGIN_WEIGHT`: there
+    the tile saw its own border, not the image). A tile's weight is the outer product of
+    its row and column ramps."""
     i = np.arange(n, dtype=np.float32)
-    r = max(overlap, 1)
-    return np.minimum(1.0, np.minimum((i + 0.5) / r, (n - i - 0.5) / r)).astype(np.float32)
+    r = max(overlap - 2 * margin, 1)
+    ramp = np.minimum(1.0, np.minimum((i + 0.5 - margin) / r, (n - i - 0.5 - margin) / r))
+    return np.maximum(ramp, MARGIN_WEIGHT).astype(np.float32)
 
 
 def predict_bytes(shape: tuple[int, int], samples: int, keep_samples: bool = False,
@@ -176,6 +194,7 @@ class Segmenter:
         seed: int | None = None,
         keep_samples: bool = False,
         resolution: float | None = None,
+        offset: tuple[int, int] = (0, 0),
     ) -> Prediction:
         """Segment one image with `samples` MC-dropout draws.
 
@@ -190,11 +209,15 @@ class Segmenter:
             A photo finer or coarser than the network's `gsd_range` is resampled to its
             nearest end, segmented there, and the maps resampled back: the result always
             has the input's pixels. None (unknown) segments the photo as it is.
+        offset : `(row, col)` of the image's top-left pixel in a larger image it was cut
+            from (a tile). Dropout masks are keyed to absolute cells (`noise.NoiseField`),
+            so with the same seed a tile gets the masks the whole image gets there (exactly
+            when the offset is a multiple of 16, as `tile_starts` makes it).
         """
         rgb = as_rgb(image)
         factor = self.resample_factor(resolution)
         if factor != 1.0:
-            return self._predict_resampled(rgb, factor, samples, seed, keep_samples)
+            return self._predict_resampled(rgb, factor, samples, seed, keep_samples, offset)
         if isinstance(samples, bool) or not isinstance(samples, int | np.integer) or samples < 1:
             raise SkyrouteError(f"samples must be an integer >= 1, got {samples!r}")
         samples = int(samples)
@@ -203,7 +226,8 @@ class Segmenter:
             seed = int.from_bytes(os.urandom(8), "little") >> 1
         elif isinstance(seed, bool) or not isinstance(seed, int | np.integer):
             raise SkyrouteError(f"seed must be an integer or None, got {seed!r}")
-        gen = torch.Generator().manual_seed(int(seed) % (1 << 63))
+        r_off, c_off = (int(v) for v in offset)
+        noise = NoiseField(int(seed) % (1 << 63), r_off, c_off)
 
         h, w = rgb.shape[:2]
         k = self.num_classes
@@ -213,7 +237,7 @@ class Segmenter:
             # torch.tensor copies: the caller's array may be read-only
             x = torch.tensor(rgb).permute(2, 0, 1)[None].float().contiguous()
             if h <= self.tile and w <= self.tile:
-                mp, u, ment, sp = self._moments(x, samples, gen, keep_samples, **kw)
+                mp, u, ment, sp = self._moments(x, samples, noise, keep_samples, **kw)
             else:
                 mp = np.zeros((k, h, w), np.float32)
                 u = np.zeros((h, w), np.float32)
@@ -225,8 +249,8 @@ class Segmenter:
                         r1, c1 = min(r0 + self.tile, h), min(c0 + self.tile, w)
                         wt = np.outer(blend_ramp(r1 - r0, self.overlap),
                                       blend_ramp(c1 - c0, self.overlap))
-                        t = self._moments(x[..., r0:r1, c0:c1], samples, gen, keep_samples,
-                                          **kw)
+                        t = self._moments(x[..., r0:r1, c0:c1], samples,
+                                          noise.shifted(r0, c0), keep_samples, **kw)
                         mp[:, r0:r1, c0:c1] += t[0] * wt
                         u[r0:r1, c0:c1] += t[1] * wt
                         ment[r0:r1, c0:c1] += t[2] * wt
@@ -273,17 +297,21 @@ class Segmenter:
         return min(r / min(max(r, lo), hi), MAX_UPSAMPLE)
 
     def _predict_resampled(self, rgb: np.ndarray, factor: float, samples: int,
-                           seed: int | None, keep: bool) -> Prediction:
+                           seed: int | None, keep: bool,
+                           offset: tuple[int, int] = (0, 0)) -> Prediction:
         import cv2
 
         h, w = rgb.shape[:2]
         factor = max(factor, min(1.0, MIN_RESAMPLED_SIDE / min(h, w)))
         sh, sw = max(1, round(h * factor)), max(1, round(w * factor))
         if (sh, sw) == (h, w):
-            return self.predict(rgb, samples=samples, seed=seed, keep_samples=keep)
+            return self.predict(rgb, samples=samples, seed=seed, keep_samples=keep,
+                                offset=offset)
         small = cv2.resize(rgb, (sw, sh), interpolation=cv2.INTER_AREA if factor < 1
                            else cv2.INTER_LINEAR)
-        p = self.predict(small, samples=samples, seed=seed, keep_samples=keep)
+        # a tile's place in the resampled image (on the 16-grid only if the factor allows)
+        p = self.predict(small, samples=samples, seed=seed, keep_samples=keep,
+                         offset=(round(offset[0] * sh / h), round(offset[1] * sw / w)))
 
         def back(a: np.ndarray) -> np.ndarray:  # (..., sh, sw) -> (..., h, w), bilinear
             flat = a.reshape(-1, sh, sw)
@@ -313,7 +341,7 @@ class Segmenter:
         return torch.cat(out).double().numpy()
 
     def _moments(
-        self, x: torch.Tensor, n: int, gen: torch.Generator, keep: bool,
+        self, x: torch.Tensor, n: int, noise: NoiseField, keep: bool,
         windows: list | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
         """Per-pixel moments for one tile `(1,3,h,w)`.
@@ -329,7 +357,7 @@ class Segmenter:
         if windows is not None:
             windows.append(window_features(f3, f4))
         fine = fine[..., :h, :w].mul_(inv_t)
-        coarse = self.net.branch(f3, f4, n, gen).mul_(inv_t)
+        coarse = self.net.branch(f3, f4, n, noise).mul_(inv_t)
         size = xp.shape[-2:]
         k = fine.shape[1]
         sum_p = torch.zeros((k, h, w))

@@ -3,13 +3,18 @@
 The client (this process) cuts the spooled image into the same overlapping tiles as
 `Segmenter.predict` (`tile_starts`), sends each tile's pixels with its task, and blends
 what comes back with the same linear ramps (`blend_ramp`) into raw arrays in a `Scratch`
-folder: the mean probabilities, U and the hidden-ground mask. Workers only compute: they
+folder: the mean probabilities, U, the mean per-sample entropy (for the entropy and the
+mutual information) and the hidden-ground mask. Workers only compute: they
 load the networks once (`ModelsPlugin`) and need no shared file system, so the same code
 runs on a `LocalCluster` of this machine's cores or on a remote `distributed` cluster. At
 most a few tiles are in flight per worker, so memory does not grow with the image.
 
-Each tile draws its dropout from its own seed (the run's seed and the tile's corner), so
-the result does not depend on which worker ran which tile or in which order.
+Dropout masks are keyed to absolute image cells (`perception.noise.NoiseField`: the run's
+seed and the tile's corner), so a tile gets the masks the untiled pass gets there, and the
+result does not depend on which worker ran which tile or in which order. With a known
+resolution each network resamples its tile into its GSD range and maps the result back to
+the tile's pixels (`Segmenter.predict(..., resolution=)`), as the in-memory path does with
+the whole photo.
 """
 
 from __future__ import annotations
@@ -26,17 +31,26 @@ import numpy as np
 from skyroute.errors import SkyrouteError
 from skyroute.tiled.store import Scratch, bands
 
-#: Default tile side and overlap of the tiled path. 512² tiles segment at about 4.4 µs per
-#: pixel on one core against 10 µs at 1024² (measured, 20 samples), and keep each worker
-#: near 0.5 GB. 128 px of overlap (as `Segmenter.predict` in memory) costs 78 % more network
-#: time than none; with dropout off, 64 px changed routes by up to 10 %, 128 px by up to
-#: 2.4 % (mean 0.06-0.57 %), less than 20 MC samples vary themselves (benchmarks/bench_tiled.py).
+#: Default tile side and overlap of the tiled path, in the network's pixels (a photo that
+#: is resampled into the network's GSD range is cut in tiles that become these). 512²
+#: tiles segment at about 4.4 µs per pixel on one core against 10 µs at 1024² (measured,
+#: 20 samples), and keep each worker near 0.5 GB. The overlap and the discarded `MARGIN`
+#: were chosen on validation scenes (benchmarks/bench_tiled.py --parts seams,
+#: docs/pipeline.md).
 TILE = 512
 OVERLAP = 128
+#: Pixels at each inner tile edge left out of the blend (weight `MARGIN_WEIGHT`): there the
+#: network saw the tile's border instead of the image.
+MARGIN = 0
+#: Largest tile side in input pixels when a fine photo is cut into tiles that the network
+#: sees shrunk (the tile's maps come back at input pixels: 9 classes × 4 B per pixel).
+MAX_INPUT_TILE = 2048
 #: Tasks in flight per worker: enough to keep every worker busy while the client blends.
 IN_FLIGHT_PER_WORKER = 2
-#: Rows per band when the blended sums are normalised.
+#: Rows per band when the blended sums are normalised (fewer for very wide images: at
+#: most `FINISH_PIXELS` per band).
 FINISH_ROWS = 256
+FINISH_PIXELS = 2**20
 #: Modes the tiled path runs: those whose every stage is local to a tile. "inpaint" is
 #: not among them: its auto mask dilates by ~150 px and its fill looks across the image.
 TILED_MODES = ("amodal", "raw")
@@ -62,7 +76,7 @@ def tile_grid(shape: tuple[int, int], tile: int, overlap: int) -> list[Window]:
             for r0 in tile_starts(h, tile, overlap) for c0 in tile_starts(w, tile, overlap)]
 
 
-def coverage(size: int, tile: int, overlap: int) -> np.ndarray:
+def coverage(size: int, tile: int, overlap: int, margin: int = 0) -> np.ndarray:
     """Sum of the tiles' 1-D ramps along one axis: the blend's normaliser is the outer
     product of the row and column coverage (tile weights are separable)."""
     from skyroute.perception.predict import blend_ramp, tile_starts
@@ -70,35 +84,52 @@ def coverage(size: int, tile: int, overlap: int) -> np.ndarray:
     out = np.zeros(size, np.float32)
     for s in tile_starts(size, tile, overlap):
         e = min(s + tile, size)
-        out[s:e] += blend_ramp(e - s, overlap)
+        out[s:e] += blend_ramp(e - s, overlap, margin)
     return out
 
 
-def tile_seed(seed: int, window: Window) -> int:
-    """The dropout seed of one tile, from the run's seed and the tile's corner."""
-    state = np.random.SeedSequence([int(seed), window.r0, window.c0]).generate_state(2)
-    return int((int(state[0]) << 32 | int(state[1])) >> 1)
+def input_tiling(tile: int, overlap: int, margin: int, factor: float) -> tuple[int, int, int]:
+    """Tile, overlap and margin in input pixels for a photo the network sees resampled by
+    `factor` (`Segmenter.resample_factor`): tiles that become `tile` network pixels, on the
+    16-grid, at most `MAX_INPUT_TILE`; overlap and margin scaled alike.
 
-
-def tile_prediction(models, pixels: np.ndarray, mode: str, samples: int, seed: int) -> dict:
-    """One tile through perception `mode` (pure: networks in, numpy out).
-
-    Returns the tile's mean probabilities `(K,h,w)`, U `(h,w)`, the hidden-ground mask
-    (amodal; else None) and the segmenter's out-of-domain score of the tile.
+    Examples
+    --------
+    >>> input_tiling(512, 128, 32, 1.0), input_tiling(512, 128, 32, 0.5)
+    ((512, 128, 32), (1024, 256, 64))
     """
-    from skyroute.pipeline import MASK_SAMPLES
+    from skyroute.perception.network import STRIDE
 
-    if mode == "amodal":
-        pred = models.amodal.predict(pixels, samples=samples, seed=seed)
-        seen = models.segmenter.predict(pixels, samples=min(samples, MASK_SAMPLES), seed=seed)
-        mask, ood = pred.labels != seen.labels, seen.ood
-    elif mode == "raw":
-        pred = models.segmenter.predict(pixels, samples=samples, seed=seed)
-        mask, ood = None, pred.ood
-    else:
+    if factor == 1.0:
+        return tile, overlap, margin
+    t = min(MAX_INPUT_TILE, max(2 * STRIDE, round(tile / factor / STRIDE) * STRIDE))
+    scale = t / tile
+    ov = min(round(overlap * scale), t // 2 - 1)
+    return t, ov, min(round(margin * scale), ov // 2)
+
+
+def tile_prediction(models, pixels: np.ndarray, mode: str, samples: int, seed: int,
+                    offset: tuple[int, int] = (0, 0),
+                    resolution: float | None = None) -> dict:
+    """One tile through perception `mode`, the in-memory pipeline's `perceive` (pure:
+    networks in, numpy out), its dropout keyed to the tile's `offset` in the image.
+
+    Returns the tile's mean probabilities `(K,h,w)`, U `(h,w)`, the mean per-sample entropy
+    `(h,w)` ("ment"), the hidden-ground mask (amodal; else None) and the segmenter's
+    out-of-domain score of the tile.
+    """
+    from skyroute.pipeline import perceive
+
+    if mode not in TILED_MODES:
         raise SkyrouteError(f"the tiled path runs perception {', '.join(TILED_MODES)}, "
                             f"not {mode!r}")
-    return {"probs": pred.mean_probs, "u": pred.uncertainty, "mask": mask, "ood": ood,
+    p = perceive(pixels, perception=mode, samples=samples, seed=seed, models=models,
+                 resolution=resolution, offset=offset)
+    pred = p.prediction
+    seen = p.visible if mode == "amodal" else pred
+    return {"probs": pred.mean_probs, "u": pred.uncertainty,
+            "ment": pred.entropy - pred.mutual_information,
+            "mask": p.mask if mode == "amodal" else None, "ood": seen.ood,
             "cards": models.cards()}
 
 
@@ -126,12 +157,22 @@ def _models_plugin(mode: str):
     return ModelsPlugin(mode)
 
 
-def _worker_tile(pixels: np.ndarray, mode: str, samples: int, seed: int) -> dict:
+def _worker_tile(pixels: np.ndarray, mode: str, samples: int, seed: int,
+                 offset: tuple[int, int], resolution: float | None) -> dict:
     """The task: one tile on a Dask worker, with the networks its plugin loaded."""
     from distributed import get_worker
 
     plugin = get_worker().plugins[PLUGIN]
-    return tile_prediction(plugin.models, pixels, mode, samples, seed)
+    return tile_prediction(plugin.models, pixels, mode, samples, seed, offset, resolution)
+
+
+def _worker_factor(mode: str, resolution: float | None) -> float:
+    """The resampling factor of the main network of `mode` on a worker (its model card)."""
+    from distributed import get_worker
+
+    models = get_worker().plugins[PLUGIN].models
+    return float((models.amodal if mode == "amodal" else models.segmenter)
+                 .resample_factor(resolution))
 
 
 @contextlib.contextmanager
@@ -170,12 +211,18 @@ def dask_client(workers: int | None = None, scheduler: str | None = None) -> Ite
 
 def perceive_tiled(scratch: Scratch, shape: tuple[int, int], client, *, mode: str,
                    samples: int, seed: int, tile: int = TILE, overlap: int = OVERLAP,
+                   margin: int = MARGIN, resolution: float | None = None,
                    show_progress: bool = False):
     """Segment the spooled image "image" of `scratch` tile by tile on `client`.
 
-    Writes "probs" `(H,K,W)` float32, "u" `(H,W)` float32, "labels" `(H,W)` uint8 and
-    "hidden" `(H,W)` bool into `scratch` and returns a `pipeline.Perception` whose arrays
-    are read-only maps of those files (entropy and mutual information are not computed).
+    `tile`, `overlap` and `margin` are in the network's pixels: with a `resolution` that
+    the network resamples by a factor f, tiles are cut at `input_tiling`'s sizes.
+
+    Writes "probs" `(H,K,W)` float32, "u", "entropy", "mi" `(H,W)` float32, "labels"
+    `(H,W)` uint8 and "hidden" `(H,W)` bool into `scratch` and returns a
+    `pipeline.Perception` whose arrays are read-only maps of those files, with the fields
+    of the in-memory path's (the entropy and mutual information of the blended moments, as
+    `Segmenter.predict` blends its own tiles).
     """
     from distributed import as_completed
     from tqdm import tqdm
@@ -192,15 +239,20 @@ def perceive_tiled(scratch: Scratch, shape: tuple[int, int], client, *, mode: st
     if tile < 2 * STRIDE or tile % STRIDE or not 0 <= overlap < tile // 2:
         raise SkyrouteError(f"--tile must be a multiple of {STRIDE} of at least {2 * STRIDE} "
                             f"and --overlap in [0, tile/2), got tile {tile}, overlap {overlap}")
+    if not 0 <= margin <= overlap // 2:
+        raise SkyrouteError(f"the tile margin must be in [0, overlap/2], got {margin}")
     timings: dict[str, float] = {}
     t = time.perf_counter()
     client.register_plugin(_models_plugin(mode), name=PLUGIN)
     timings["load_models"] = time.perf_counter() - t
+    factor = client.submit(_worker_factor, mode, resolution, pure=False).result()
+    tile, overlap, margin = input_tiling(tile, overlap, margin, factor)
 
     h, w = shape
     k = NUM_CLASSES
     scratch.create("probs", (h, k, w), np.float32)
     scratch.create("u", (h, w), np.float32)
+    scratch.create("mi", (h, w), np.float32)  # the mean per-sample entropy until _finish
     if mode == "amodal":
         scratch.create("mask_sum", (h, w), np.float32)
     grid = tile_grid(shape, tile, overlap)
@@ -213,8 +265,8 @@ def perceive_tiled(scratch: Scratch, shape: tuple[int, int], client, *, mode: st
         px = scratch.rows("image", win.r0, win.r1)
         pixels = np.array(px[:, win.c0:win.c1])
         del px
-        return client.submit(_worker_tile, pixels, mode, samples, tile_seed(seed, win),
-                             key=f"skyroute-tile-{win.r0}-{win.c0}-{time.time_ns()}",
+        return client.submit(_worker_tile, pixels, mode, samples, seed, (win.r0, win.c0),
+                             resolution, key=f"skyroute-tile-{win.r0}-{win.c0}-{time.time_ns()}",
                              pure=False)
 
     t = time.perf_counter()
@@ -229,7 +281,7 @@ def perceive_tiled(scratch: Scratch, shape: tuple[int, int], client, *, mode: st
             win = futures.pop(fut)
             res = fut.result()
             fut.release()
-            _blend(scratch, win, res, overlap)
+            _blend(scratch, win, res, overlap, margin)
             cards = cards or res["cards"]
             if res["ood"] is not None:
                 scores.append(res["ood"])
@@ -245,13 +297,14 @@ def perceive_tiled(scratch: Scratch, shape: tuple[int, int], client, *, mode: st
             fut.cancel()
     timings["segment"] = time.perf_counter() - t
     t = time.perf_counter()
-    _finish(scratch, shape, tile, overlap, mode)
+    _finish(scratch, shape, tile, overlap, mode, margin)
     timings["blend"] = time.perf_counter() - t
 
     labels = scratch.full("labels")
     hidden = scratch.full("hidden")
     pred = Prediction(mean_probs=scratch.full("probs").transpose(1, 0, 2), labels=labels,
-                      uncertainty=scratch.full("u"), entropy=None, mutual_information=None,
+                      uncertainty=scratch.full("u"), entropy=scratch.full("entropy"),
+                      mutual_information=scratch.full("mi"),
                       ood=_combined_score(scores, cards))
     if mode == "amodal":
         check = ood_mod.check_domain(pred.ood, labels, hidden, what_mask="hidden-ground "
@@ -265,16 +318,17 @@ def perceive_tiled(scratch: Scratch, shape: tuple[int, int], client, *, mode: st
                       ood=check)
 
 
-def _blend(scratch: Scratch, win: Window, res: dict, overlap: int) -> None:
+def _blend(scratch: Scratch, win: Window, res: dict, overlap: int, margin: int = 0) -> None:
     """Add one tile's maps, weighted by its ramps, into the running sums."""
     from skyroute.perception.predict import blend_ramp
 
-    wt = np.outer(blend_ramp(win.r1 - win.r0, overlap), blend_ramp(win.c1 - win.c0, overlap))
+    wt = np.outer(blend_ramp(win.r1 - win.r0, overlap, margin),
+                  blend_ramp(win.c1 - win.c0, overlap, margin))
     probs = scratch.rows("probs", win.r0, win.r1, write=True)
     probs[:, :, win.c0:win.c1] += (res["probs"] * wt).transpose(1, 0, 2)
     probs.flush()
     del probs
-    names = [("u", res["u"])]
+    names = [("u", res["u"]), ("mi", res["ment"])]
     if res["mask"] is not None:
         names.append(("mask_sum", res["mask"].astype(np.float32)))
     for name, arr in names:
@@ -285,20 +339,33 @@ def _blend(scratch: Scratch, win: Window, res: dict, overlap: int) -> None:
 
 
 def _finish(scratch: Scratch, shape: tuple[int, int], tile: int, overlap: int,
-            mode: str) -> None:
-    """Divide the sums by the blend's weight band by band; labels and hidden ground."""
+            mode: str, margin: int = 0) -> None:
+    """Divide the sums by the blend's weight band by band; labels, entropy and mutual
+    information (`predict`'s own formulas, on the blended moments) and hidden ground."""
+    from skyroute.perception.predict import _finish as moments_to_maps
+
     h, w = shape
-    cov_r, cov_c = coverage(h, tile, overlap), coverage(w, tile, overlap)
+    cov_r, cov_c = coverage(h, tile, overlap, margin), coverage(w, tile, overlap, margin)
     scratch.create("labels", (h, w), np.uint8)
     scratch.create("hidden", (h, w), np.bool_)
-    for r0, r1 in bands(h, FINISH_ROWS):
+    scratch.create("entropy", (h, w), np.float32)
+    for r0, r1 in bands(h, max(1, min(FINISH_ROWS, FINISH_PIXELS // w))):
         norm = np.outer(cov_r[r0:r1], cov_c)
         probs = scratch.rows("probs", r0, r1, write=True)
         probs /= norm[:, None, :]
-        lab = scratch.rows("labels", r0, r1, write=True)
-        lab[:] = probs.argmax(axis=1)
         u = scratch.rows("u", r0, r1, write=True)
         u /= norm
+        mi = scratch.rows("mi", r0, r1, write=True)
+        mi /= norm
+        maps = moments_to_maps(probs.transpose(1, 0, 2), u, mi, None)
+        lab = scratch.rows("labels", r0, r1, write=True)
+        lab[:] = maps.labels
+        ent = scratch.rows("entropy", r0, r1, write=True)
+        ent[:] = maps.entropy
+        mi[:] = maps.mutual_information
+        ent.flush()
+        mi.flush()
+        del ent, mi, maps
         if mode == "amodal":
             m = scratch.rows("mask_sum", r0, r1)
             hid = scratch.rows("hidden", r0, r1, write=True)
