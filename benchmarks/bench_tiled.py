@@ -197,98 +197,112 @@ def _pairs(cost: np.ndarray, labels: np.ndarray, count: int, seed: int) -> list:
     return out
 
 
-def _seam_rows(image, ref, other, tiled, pairs: int, seed: int, what: str) -> tuple[list, float]:
-    """Cost maps (expected cost, λ 1000) and optimal route costs of `tiled` and `other`
-    against `ref` on one photo."""
+VAL_SEEDS = tuple(range(100000, 100040))
+
+
+def _seam_gaps(base: np.ndarray, cost: np.ndarray, ends: list) -> tuple[list, list]:
+    """Per route: (i) |optimal cost on `cost` / optimal cost on `base` − 1|; (ii) the route
+    planned on `cost`, costed on `base`, over the optimum on `base`, − 1 (≥ 0)."""
     from skyroute import planning
-    from skyroute.pipeline import risk_cost
 
-    base = risk_cost(ref, 1000.0)
-    fin = np.isfinite(base)
-    ends = _pairs(base, ref.prediction.labels, pairs, seed)
-    rows, worst = [], 0.0
-    for name, p in (("tiled", tiled), ("untiled, dropout seed 1", other)):
-        if p is None:
-            continue
-        c = risk_cost(p, 1000.0)
-        both = fin & np.isfinite(c)
-        rel = np.abs(c[both] - base[both]) / base[both]
-        gaps = [abs(planning.plan_path(c, a, b).cost / planning.plan_path(base, a, b).cost - 1)
-                for a, b in ends]
-        if name == "tiled":
-            worst = max(gaps)
-        same = float((np.asarray(p.prediction.labels) == ref.prediction.labels).mean())
-        rows.append([seed, what, name, f"{np.median(rel):.5f}", f"{np.quantile(rel, 0.99):.4f}",
-                     f"{np.quantile(rel, 0.999):.3f}", f"{(np.isfinite(c) == fin).mean():.5f}",
-                     f"{same:.4f}", f"{100 * np.mean(gaps):.3f}", f"{100 * max(gaps):.3f}"])
-    return rows, worst
+    opt, route_gap = [], []
+    for a, b in ends:
+        best = planning.plan_path(base, a, b).cost
+        p = planning.plan_path(cost, a, b)
+        opt.append(abs(p.cost / best - 1.0))
+        route_gap.append(planning.route_cost(p.cells, base) / best - 1.0)
+    return opt, route_gap
 
 
-def _tiled_in(image, client, *, samples: int, overlap: int):
-    from skyroute.tiled.perceive import perceive_tiled
+def _blended(tiles: list, shape: tuple[int, int], tile: int, overlap: int, margin: int):
+    """The tiled path's blend (`perceive._blend`, `_finish`) of tile results in memory-mapped
+    scratch arrays: a prediction-like object with mean probs, labels and U."""
+    from types import SimpleNamespace
+
+    from skyroute.classes import NUM_CLASSES
+    from skyroute.tiled import perceive as tp
     from skyroute.tiled.store import Scratch
 
-    scratch = Scratch().__enter__()
-    scratch.create("image", image.shape, np.uint8)
-    m = scratch.rows("image", 0, image.shape[0], write=True)
-    m[:] = image
-    del m
-    out = perceive_tiled(scratch, image.shape[:2], client, mode="amodal", samples=samples,
-                         seed=0, overlap=overlap)
-    return out, scratch
+    h, w = shape
+    with Scratch() as s:
+        for name, shp in (("probs", (h, NUM_CLASSES, w)), ("u", (h, w)), ("mi", (h, w)),
+                          ("mask_sum", (h, w))):
+            s.create(name, shp, np.float32)
+        for win, res in tiles:
+            tp._blend(s, win, res, overlap, margin)
+        tp._finish(s, shape, tile, overlap, "raw", margin)
+        pred = SimpleNamespace(mean_probs=np.array(s.full("probs")).transpose(1, 0, 2),
+                               labels=np.array(s.full("labels")),
+                               uncertainty=np.array(s.full("u")))
+    return SimpleNamespace(prediction=pred)
 
 
-def part_seams(tmp: Path, scenes: int, pairs: int, overlaps: list[int],
-               settings: tuple[str, ...] = ("mc", "det")) -> None:
-    """Tiled vs untiled perception of the same 1024² photos (one 1024² pass: what `plan`
-    does in memory). Two settings: (a) as shipped (20 MC samples), beside the floor that
-    MC sampling alone gives (untiled with another dropout seed); (b) dropout switched off
-    (one deterministic pass; a benchmark-only patch of `network.dropout` in this process,
-    tiles on in-process Dask workers), which leaves nothing but the seams."""
-    from distributed import Client, LocalCluster
-
-    from skyroute.perception import network
-    from skyroute.pipeline import load_models, perceive
-    from skyroute.tiled.perceive import OVERLAP, dask_client
+def part_seams(tmp: Path, scenes: int, pairs: int, overlaps: list[int], margins: list[int],
+               samples: int = 20) -> None:
+    """Tiled against untiled perception of the same 1024² VALIDATION photos (seeds from
+    100000; the untiled pass is what `plan` does in memory: one 1024² tile). Dropout is
+    keyed to absolute cells, so both draw the same masks and differ only where a tile's
+    network saw its border instead of the image. Tiles run in this process
+    (`tiled.perceive.tile_prediction`, what a Dask worker runs); each overlap's tiles are
+    blended once per margin. Beside them, the MC floor: untiled with another seed."""
+    from skyroute.pipeline import load_models, perceive, risk_cost
+    from skyroute.tiled.perceive import TILE, tile_grid, tile_prediction
     from skyroute.world import make_scene
 
-    images = {seed: make_scene(seed, size=1024).image for seed in SEEDS[:scenes]}
     models = load_models("none", amodal=True)
     rows, worst = [], {}
-    with dask_client(2) as client:  # (a) as shipped, worker processes
-        for seed, image in images.items() if "mc" in settings else ():
-            tiled, scratch = _tiled_in(image, client, samples=20, overlap=OVERLAP)
-            r, wgap = _seam_rows(image, perceive(image, models=models, seed=0),
-                                 perceive(image, models=models, seed=1), tiled, pairs, seed,
-                                 f"MC n=20, overlap {OVERLAP}")
-            scratch.close()
-            rows += r
-            worst["MC"] = max(worst.get("MC", 0.0), wgap)
-    keep = network.dropout
-    if "det" not in settings:
-        overlaps = []
-    network.dropout = lambda x, p, generator: x  # (b): no dropout anywhere in this process
-    try:
-        with LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
-                          dashboard_address="127.0.0.1:0") as cluster, Client(cluster) as client:
-            for seed, image in images.items():
-                ref = perceive(image, models=models, seed=0, samples=1)
-                for ov in overlaps:
-                    tiled, scratch = _tiled_in(image, client, samples=1, overlap=ov)
-                    r, wgap = _seam_rows(image, ref, None, tiled, pairs, seed,
-                                         f"no dropout, overlap {ov}")
-                    scratch.close()
-                    rows += r
-                    worst[ov] = max(worst.get(ov, 0.0), wgap)
-    finally:
-        network.dropout = keep
-    table("Seams: tiled (512² tiles) against untiled perception of 1024² photos, cost maps "
-          f"(expected cost, λ 1000) and optimal route costs of {pairs} random road-to-road "
-          "pairs per photo (goal: route costs within 0.5 %); worst tiled route gap: "
-          + ", ".join(f"{k}: {100 * v:.3f} %" for k, v in worst.items()),
-          ["scene", "setting", "compared with untiled", "median rel. cost diff", "99th pct",
-           "99.9th pct", "same inf cells", "same labels", "mean route gap %",
-           "max route gap %"], rows)
+    for seed in VAL_SEEDS[:scenes]:
+        image = make_scene(seed, size=1024).image
+        shape = image.shape[:2]
+        ref = perceive(image, models=models, seed=0, samples=samples)
+        base = risk_cost(ref, 1000.0)
+        fin = np.isfinite(base)
+        ends = _pairs(base, ref.prediction.labels, pairs, seed)
+        settings = [("untiled, dropout seed 1", perceive(image, models=models, seed=1,
+                                                         samples=samples))]
+        for ov in overlaps:
+            t = time.perf_counter()
+            tiles = [(win, tile_prediction(models, image[win.r0:win.r1, win.c0:win.c1],
+                                           "amodal", samples, 0, (win.r0, win.c0)))
+                     for win in tile_grid(shape, TILE, ov)]
+            print(f"  scene {seed}, overlap {ov}: {len(tiles)} tiles in "
+                  f"{time.perf_counter() - t:.0f} s", file=sys.stderr)
+            settings += [(f"tiled, overlap {ov}, margin {m}",
+                          _blended(tiles, shape, TILE, ov, m))
+                         for m in margins if m <= ov // 2]
+        for name, p in settings:
+            c = risk_cost(p, 1000.0)
+            both = fin & np.isfinite(c)
+            rel = np.abs(c[both] - base[both]) / base[both]
+            opt, route = _seam_gaps(base, c, ends)
+            w = worst.setdefault(name, [0.0, 0.0, 0.0, 0.0, 0])
+            w[0], w[1] = max(w[0], max(opt)), max(w[1], max(route))
+            w[2] += sum(opt)
+            w[3] += sum(route)
+            w[4] += len(opt)
+            same = float((np.asarray(p.prediction.labels) == ref.prediction.labels).mean())
+            rows.append([seed, name, f"{np.median(rel):.5f}", f"{np.quantile(rel, 0.99):.4f}",
+                         f"{np.quantile(rel, 0.999):.3f}",
+                         f"{(np.isfinite(c) == fin).mean():.5f}", f"{same:.4f}",
+                         f"{100 * np.mean(opt):.3f}", f"{100 * max(opt):.3f}",
+                         f"{100 * np.mean(route):.3f}", f"{100 * max(route):.3f}"])
+    table(f"Seams: tiled ({TILE}² tiles) against untiled perception of 1024² validation "
+          f"photos ({samples} MC samples, keyed dropout), cost maps (expected cost, λ 1000) "
+          f"and {pairs} random road-to-road routes per photo; (i) optimal cost on the tiled "
+          "map vs on the untiled map; (ii) the tiled map's route costed on the untiled map "
+          "vs the untiled optimum",
+          ["scene", "compared with untiled (seed 0)", "median rel. cost diff", "99th pct",
+           "99.9th pct", "same inf cells", "same labels", "(i) mean %", "(i) max %",
+           "(ii) mean %", "(ii) max %"], rows)
+    step = {ov: TILE - ov for ov in overlaps}
+    table(f"Seams over all {scenes} scenes × {pairs} routes (goal: every route within 0.5 %); "
+          "network pixels per image pixel on a large image = (tile / step)²",
+          ["setting", "(i) mean %", "(i) worst %", "(ii) mean %", "(ii) worst %",
+           "network px per px"],
+          [[k, f"{100 * v[2] / v[4]:.3f}", f"**{100 * v[0]:.3f}**", f"{100 * v[3] / v[4]:.3f}",
+            f"**{100 * v[1]:.3f}**",
+            f"{(TILE / step[int(k.split()[2].rstrip(','))]) ** 2:.2f}" if k.startswith("tiled")
+            else ""] for k, v in worst.items()])
 
 
 def part_coarse(tmp: Path, side: int, pairs: int) -> None:
@@ -332,11 +346,11 @@ def main() -> None:
     ap.add_argument("--big", type=int, default=4096, help="large side of the scaling part")
     ap.add_argument("--workers-side", type=int, default=2048)
     ap.add_argument("--scenes", type=int, default=3)
-    ap.add_argument("--pairs", type=int, default=10)
-    ap.add_argument("--seam-overlaps", default="64,128",
-                    help="overlaps of the deterministic seam comparison")
-    ap.add_argument("--seam-settings", default="mc,det",
-                    help="mc: as shipped, with the MC floor; det: dropout off")
+    ap.add_argument("--pairs", type=int, default=8)
+    ap.add_argument("--seam-overlaps", default="128,192,224",
+                    help="overlaps of the seam comparison")
+    ap.add_argument("--seam-margins", default="0,32,64",
+                    help="discarded margins of the seam comparison")
     ap.add_argument("--keep", default=None, help="folder for images and outputs (kept)")
     args = ap.parse_args()
     parts = args.parts.split(",")
@@ -353,7 +367,7 @@ def main() -> None:
         if "seams" in parts:
             part_seams(tmp, args.scenes, args.pairs,
                        [int(v) for v in args.seam_overlaps.split(",")],
-                       tuple(args.seam_settings.split(",")))
+                       [int(v) for v in args.seam_margins.split(",")])
         if "coarse" in parts:
             part_coarse(tmp, args.big, args.pairs)
 
