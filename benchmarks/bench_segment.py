@@ -2,11 +2,17 @@
 
     .venv/bin/python benchmarks/bench_segment.py [--weights default] [--samples 20]
         [--sizes 256,512,1024] [--threads 2] [--repeats 5]
+    .venv/bin/python benchmarks/bench_segment.py --noise [--weights amodal] [--sizes 512]
 
 Prints one row per size: best-of-repeats wall time for n=1 and n=samples and their ratio
 (the goal is n=20 <= 3x one pass at 512x512). Images come from `skyroute.world.make_scene`
 (held-out test seeds) when the world part is installed, else from random pixels. Quality
 figures come from `skyroute evaluate segment --data data/test`.
+
+`--noise` prices the keyed dropout noise instead (`perception.noise.NoiseField`: a hash of
+the absolute cell per mask element): n=`samples` with it against the same call with masks
+from `torch.rand` and a generator (what `predict` drew before, restored in this process
+only), interleaved, with their ratio.
 """
 
 from __future__ import annotations
@@ -31,6 +37,35 @@ def test_image(size: int) -> np.ndarray:
     return np.ascontiguousarray(np.tile(image, reps)[:size, :size])
 
 
+def noise_ratio(seg, sizes: list[int], n: int, repeats: int) -> None:
+    """Best-of-`repeats` wall time of `predict` with keyed noise and with generator noise."""
+    import time
+
+    from skyroute.perception import predict
+
+    keyed = predict.NoiseField
+
+    def generator_noise(seed, row=0, col=0):  # dropout() draws torch.rand from a generator
+        return torch.Generator().manual_seed(int(seed))
+
+    print(f"{'size':>10} {'keyed (s)':>10} {'torch.rand (s)':>15} {'ratio':>7}")
+    for size in sizes:
+        image = test_image(size)
+        best = {"keyed": [], "rand": []}
+        for r in range(repeats + 1):
+            for name, field in (("keyed", keyed), ("rand", generator_noise)):
+                predict.NoiseField = field
+                try:
+                    t = time.perf_counter()
+                    seg.predict(image, samples=n, seed=r)
+                    if r:  # the first round warms up
+                        best[name].append(time.perf_counter() - t)
+                finally:
+                    predict.NoiseField = keyed
+        k, g = min(best["keyed"]), min(best["rand"])
+        print(f"{size:>5}x{size:<4} {k:>10.3f} {g:>15.3f} {k / g:>7.3f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--weights", default="default")
@@ -38,10 +73,17 @@ def main() -> None:
     ap.add_argument("--sizes", default="256,512,1024")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--noise", action="store_true",
+                    help="keyed dropout noise against torch.rand masks, n=samples")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     seg = load_segmenter(args.weights)
     n = args.samples
+    if args.noise:
+        print(f"weights {args.weights}, {torch.get_num_threads()} threads, n={n}, best of "
+              f"{args.repeats}")
+        noise_ratio(seg, [int(s) for s in args.sizes.split(",")], n, args.repeats)
+        return
     print(f"weights {args.weights}, {torch.get_num_threads()} threads, best of {args.repeats}")
     print(f"{'size':>10} {'n=1 (s)':>9} {f'n={n} (s)':>10} {'ratio':>7} {'median ratio':>13}")
     for size in (int(s) for s in args.sizes.split(",")):

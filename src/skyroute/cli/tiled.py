@@ -31,9 +31,12 @@ def add_tiled_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run the tiles on an existing Dask distributed cluster, e.g. "
                         "tcp://10.0.0.5:8786 (its workers need skyroute installed)")
-    g.add_argument("--tile", default=None, metavar="PX", help="tile side in pixels (512)")
+    g.add_argument("--tile", default=None, metavar="PX",
+                   help="tile side in the network's pixels (512; with a known resolution "
+                        "outside the network's range the photo's tiles are cut to become "
+                        "this size)")
     g.add_argument("--overlap", default=None, metavar="PX",
-                   help="overlap of neighbouring tiles in pixels (128)")
+                   help="overlap of neighbouring tiles in the network's pixels (128)")
     g.add_argument("--coarse", default=None, metavar="F",
                    help="plan coarse to fine: first on F×F block means, then exactly in a "
                         "corridor around that route (less memory, not optimal; default: "

@@ -13,35 +13,39 @@ off the grid is floored to the cell it falls in; its cells then straddle two of 
 image's, and the masks match none of them (the result is as good as independent noise).
 
 The hash is Wellons' `lowbias32` (a 32-bit integer mixer with low bias), applied once per
-key part; torch computes it on int64 tensors masked to 32 bits (a product's low 32 bits
-are exact even where int64 wraps).
+key part, in numpy `uint32` arithmetic.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
+import numpy as np
 import torch
 
 M32 = 0xFFFFFFFF
-SIGN = 1 << 31
-#: the multipliers of `mix32` as signed 32-bit numbers (for in-place int32 products)
-_C1, _C2 = 0x7FEB352D, 0x846CA68B - (1 << 32)
 
 
 def mix32(x):
-    """Wellons' `lowbias32` on a Python int or an int64 tensor of values in [0, 2³²).
+    """Wellons' `lowbias32` on a Python int in [0, 2³²) or a numpy `uint32` array (whose
+    products wrap; call it under `np.errstate(over="ignore")`).
 
     Examples
     --------
-    >>> mix32(1), int(mix32(torch.tensor([1]))[0])
+    >>> mix32(1), int(mix32(np.array([1], np.uint32))[0])
     (1753845952, 1753845952)
     """
-    x = x ^ (x >> 16)
-    x = (x * 0x7FEB352D) & M32
-    x = x ^ (x >> 15)
-    x = (x * 0x846CA68B) & M32
-    return x ^ (x >> 16)
+    if isinstance(x, int):
+        x ^= x >> 16
+        x = (x * 0x7FEB352D) & M32
+        x ^= x >> 15
+        x = (x * 0x846CA68B) & M32
+        return x ^ (x >> 16)
+    x = x ^ (x >> np.uint32(16))
+    x = x * np.uint32(0x7FEB352D)
+    x ^= x >> np.uint32(15)
+    x = x * np.uint32(0x846CA68B)
+    return x ^ (x >> np.uint32(16))
 
 
 @dataclass(frozen=True)
@@ -75,21 +79,23 @@ class NoiseField:
         `stride` pixels: element `(n,c,i,j)` is kept with probability 1 − p, keyed to sample
         n, channel c and the absolute cell `(row // stride + i, col // stride + j)`.
 
-        The key parts are mixed on the small `(N,C,h)` and `(w,)` tensors; the full-size
-        step is one xor and two multiply-xorshift rounds in int32 (a 512² tile's masks for
-        20 samples cost about as much as drawing them with `torch.rand`)."""
+        Computed in numpy `uint32` (products wrap, shifts are logical; one thread, so no
+        parallel region waits for a busy core): the key parts are mixed on the small
+        `(N,C,h)` and `(w,)` arrays, the full-size step is one xor and two multiply-xorshift
+        rounds, done in place."""
         n, c, h, w = (int(v) for v in shape)
         s = int(self.seed) & ((1 << 64) - 1)
-        key = mix32(mix32(mix32(int(site) & M32) ^ (s >> 32)) ^ (s & M32))
+        key = np.uint32(mix32(mix32(mix32(int(site) & M32) ^ (s >> 32)) ^ (s & M32)))
         r0, c0 = self.row // stride, self.col // stride
-        a = mix32(torch.arange(n, dtype=torch.int64).view(n, 1, 1) ^ key)
-        a = mix32(a ^ torch.arange(c, dtype=torch.int64).view(1, c, 1))
-        a = mix32(a ^ (torch.arange(r0, r0 + h, dtype=torch.int64) & M32).view(1, 1, h))
-        b = mix32(mix32(torch.arange(c0, c0 + w, dtype=torch.int64) & M32) ^ key)
-        # as int32 (offset by 2³¹, which the xor cancels); products wrap to their low 32 bits
-        x = (a - SIGN).to(torch.int32).view(n, c, h, 1) ^ (b - SIGN).to(torch.int32).view(w)
-        x.mul_(_C1)
-        x.bitwise_xor_((x >> 15) & 0x1FFFF)  # a logical shift: drop the sign's copies
-        x.mul_(_C2)
-        # x is uniform on [-2³¹, 2³¹): kept with probability 1 − p
-        return x >= min(int(round(float(p) * 2.0 ** 32)), 1 << 32) - SIGN
+        u32 = np.uint32
+        with np.errstate(over="ignore"):
+            a = mix32(np.arange(n, dtype=u32).reshape(n, 1, 1) ^ key)
+            a = mix32(a ^ np.arange(c, dtype=u32).reshape(1, c, 1))
+            a = mix32(a ^ np.arange(r0, r0 + h).astype(u32).reshape(1, 1, h))
+            b = mix32(mix32(np.arange(c0, c0 + w).astype(u32)) ^ key)
+            x = np.bitwise_xor(a[..., None], b)
+            np.multiply(x, u32(0x7FEB352D), out=x)
+            x ^= x >> u32(15)
+            np.multiply(x, u32(0x846CA68B), out=x)
+        threshold = min(int(round(float(p) * 2.0 ** 32)), 1 << 32)
+        return torch.from_numpy(x >= threshold)
