@@ -10,6 +10,10 @@ its descendants (Dask nanny and worker processes), sampled every 0.1 s, an upper
 "how much memory the job needed". CPU time (user + sys of the whole tree) is given beside
 wall time: on a shared machine wall time measures the neighbours as much as the job.
 
+The seams part compares tiled and untiled perception on 1024² VALIDATION scenes (seeds
+100000-, the range of data/val, rendered at 1024²), not test scenes: its numbers choose
+the default overlap and margin.
+
     .venv/bin/python benchmarks/bench_tiled.py                    # every part
     .venv/bin/python benchmarks/bench_tiled.py --parts memory --sizes 4096,8192
     .venv/bin/python benchmarks/bench_tiled.py --parts scaling,workers,seams,coarse
@@ -17,7 +21,7 @@ wall time: on a shared machine wall time measures the neighbours as much as the 
 Goals (issue 15): peak ≤ 2 GB at 4096² and ≤ 3 GB at 8192² with the default settings;
 time per pixel at 4096² ≤ 1.2 × that at 1024²; --workers 2 ≥ 1.5 × faster than 1; on 1024²
 images the tiled cost map matches the untiled one within the tolerance of docs/pipeline.md
-and optimal route costs agree within 0.5 %.
+and route costs agree within 0.5 % (both measures: see `part_seams`).
 """
 
 from __future__ import annotations

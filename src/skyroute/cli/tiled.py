@@ -36,7 +36,8 @@ def add_tiled_options(p: argparse.ArgumentParser) -> None:
                         "outside the network's range the photo's tiles are cut to become "
                         "this size)")
     g.add_argument("--overlap", default=None, metavar="PX",
-                   help="overlap of neighbouring tiles in the network's pixels (128)")
+                   help="overlap of neighbouring tiles in the network's pixels (128; up to "
+                        "32 px at each tile edge are left out of the blend)")
     g.add_argument("--coarse", default=None, metavar="F",
                    help="plan coarse to fine: first on F×F block means, then exactly in a "
                         "corridor around that route (less memory, not optimal; default: "
@@ -102,7 +103,14 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
     from skyroute.io.outdir import StagedDir
     from skyroute.parsing import parse_number
     from skyroute.pipeline import cell_text
-    from skyroute.tiled.perceive import OVERLAP, TILE, TILED_MODES, dask_client, perceive_tiled
+    from skyroute.tiled.perceive import (
+        MARGIN,
+        OVERLAP,
+        TILE,
+        TILED_MODES,
+        dask_client,
+        perceive_tiled,
+    )
     from skyroute.tiled.source import spool_image
     from skyroute.tiled.store import Scratch
 
@@ -155,7 +163,8 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
                 t_cluster = time.perf_counter() - t
                 perception = perceive_tiled(scratch, (h, w), client, mode=opts.mode,
                                             samples=opts.samples, seed=opts.seed, tile=tile,
-                                            overlap=overlap, show_progress=show,
+                                            overlap=overlap, margin=min(MARGIN, overlap // 2),
+                                            show_progress=show,
                                             resolution=None if mpp_source == "assumed"
                                             else mpp)
             result = _route(perception, scratch, start, goal, lam=lam, risk=risk,
@@ -166,7 +175,8 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
             from skyroute.tiled.outputs import COG, tiled_route_files, write_cog
 
             inputs = {**req.inputs(args, mpp_source),
-                      "tiled": {"tile": tile, "overlap": overlap, "workers": nworkers,
+                      "tiled": {"tile": tile, "overlap": overlap,
+                                "margin": min(MARGIN, overlap // 2), "workers": nworkers,
                                 "scheduler": args.scheduler, "reader": spooled.reader,
                                 "planner": f"coarse-to-fine x{coarse}" if coarse
                                 else "exact"}}
