@@ -280,13 +280,18 @@ class _Stage:
     timings: dict[str, float]
     #: the photo's metres per pixel when known: each network resamples it into its range
     resolution: float | None = None
+    #: the photo's top-left pixel in a larger image (a tile): dropout is keyed to it
+    offset: tuple[int, int] = (0, 0)
+    #: where the photo's nadir is, for a network with a lean field ("centre", a pixel,
+    #: None: orthographic)
+    nadir: tuple[float, float] | str | None = "centre"
     #: the segmenter's out-of-domain score of the photo itself, set by a mode that
     #: segments the photo as it is (else `perceive` scores it apart)
     photo_ood: Any = None
 
     @property
     def scale(self) -> dict:
-        return _scale(self.resolution)
+        return _scale(self.resolution, self.offset, self.nadir)
 
     def timed(self, name: str, fn: Callable[[], Any]) -> Any:
         t = time.perf_counter()
@@ -312,19 +317,26 @@ def register_perception(name: str, needs: Sequence[str]):
     return add
 
 
-def _scale(resolution: float | None) -> dict:
-    """`predict`'s resolution argument, left out when unknown (so a segmenter-like object
-    without it still works)."""
-    return {} if resolution is None else {"resolution": resolution}
+def _scale(resolution: float | None, offset: tuple[int, int] = (0, 0),
+           nadir: tuple[float, float] | str | None = "centre") -> dict:
+    """`predict`'s resolution, offset and nadir arguments, left out at their defaults (so a
+    segmenter-like object without them still works)."""
+    out = {} if resolution is None else {"resolution": resolution}
+    if tuple(offset) != (0, 0):
+        out["offset"] = tuple(offset)
+    if nadir != "centre":
+        out["nadir"] = nadir
+    return out
 
 
 def mask_pass(segmenter: Any, image: np.ndarray, *, samples: int, seed: int,
-              resolution: float | None = None) -> Any:
+              resolution: float | None = None, offset: tuple[int, int] = (0, 0),
+              nadir: tuple[float, float] | str | None = "centre") -> Any:
     """The pipeline's first pass: the segmenter on the photo with at most `MASK_SAMPLES`
     MC samples. The automated masks are built from it (inpaint), and it gives the visible
     labels beside the amodal ones (amodal)."""
     return segmenter.predict(image, samples=min(samples, MASK_SAMPLES), seed=seed,
-                             **_scale(resolution))
+                             **_scale(resolution, offset, nadir))
 
 
 @register_perception("amodal", ("amodal", "segmenter"))
@@ -337,7 +349,7 @@ def _perceive_amodal(st: _Stage) -> tuple:
         **st.scale))
     visible = st.timed("segment_visible", lambda: mask_pass(
         st.models.segmenter, st.image, samples=st.samples, seed=st.seed,
-        resolution=st.resolution))
+        resolution=st.resolution, offset=st.offset, nadir=st.nadir))
     st.photo_ood = visible.ood
     known = _trained_classes(st.models.amodal)
     if known < _trained_classes(st.models.segmenter):
@@ -373,7 +385,8 @@ def _perceive_inpaint(st: _Stage) -> tuple:
     if isinstance(st.masker, str):
         st.say("segmenting for the mask")
         pre = st.timed("segment_for_mask", lambda: mask_pass(
-            seg, st.image, samples=st.samples, seed=st.seed, resolution=st.resolution))
+            seg, st.image, samples=st.samples, seed=st.seed, resolution=st.resolution,
+            offset=st.offset, nadir=st.nadir))
         st.photo_ood = pre.ood
         mask = st.timed("mask", lambda: auto_mask(
             pre.mean_probs, kernel=st.kernel, camera=st.camera,
@@ -453,6 +466,8 @@ def perceive(
     models: Models | None = None,
     progress: Progress | None = None,
     resolution: float | None = None,
+    offset: tuple[int, int] = (0, 0),
+    nadir: tuple[float, float] | str | None = "centre",
 ) -> PerceptionResult:
     """Run the networks of one perception mode: the network half of the pipeline.
 
@@ -476,6 +491,12 @@ def perceive(
         GeoTIFF's pixel size, a camera file). A network trained at other resolutions
         segments the photo resampled into its range (`Segmenter.gsd_range`), and its maps
         come back at the photo's pixels. None segments the photo as it is.
+    offset : `(row, col)` of the image's top-left pixel when it is a tile of a larger image
+        (`skyroute.tiled`): dropout masks are keyed to absolute cells, so a tile gets the
+        masks the whole image gets there (`Segmenter.predict`).
+    nadir : where the photo's nadir is for a network with a lean field (which way things
+        lean): "centre" (a nadir photo), `(row, col)` in its pixels, or None for an
+        orthographic image such as an orthomosaic (`Segmenter.predict`).
 
     Returns
     -------
@@ -496,13 +517,15 @@ def perceive(
     _check_options(masker, DEFAULT_RISK, samples)
     return _perceive(image, mode=mode, masker=masker, inpainter=inpainter, samples=samples,
                      seed=seed, camera=camera, kernel=kernel, keep_samples=keep_samples,
-                     models=models, progress=progress, resolution=resolution)
+                     models=models, progress=progress, resolution=resolution, offset=offset,
+                     nadir=nadir)
 
 
 def _perceive(image: np.ndarray, *, mode: str, masker, inpainter: str, samples: int,
               seed: int, camera, kernel, keep_samples: bool, models: Models | None,
-              progress: Progress | None, resolution: float | None = None
-              ) -> PerceptionResult:
+              progress: Progress | None, resolution: float | None = None,
+              offset: tuple[int, int] = (0, 0),
+              nadir: tuple[float, float] | str | None = "centre") -> PerceptionResult:
     """`perceive` with its arguments already checked (`perceive` and `plan_route` check
     them once, at the public boundary)."""
     say = progress or (lambda _msg: None)
@@ -516,7 +539,8 @@ def _perceive(image: np.ndarray, *, mode: str, masker, inpainter: str, samples: 
     stage = _Stage(image=image, models=models, samples=int(samples), seed=int(seed),
                    keep_samples=keep_samples, masker=masker, inpainter=inpainter,
                    camera=camera, kernel=kernel, say=say, timings=timings,
-                   resolution=None if resolution is None else float(resolution))
+                   resolution=None if resolution is None else float(resolution),
+                   offset=(int(offset[0]), int(offset[1])), nadir=nadir)
     mask, inpainted, prediction, visible, masker_name = _PERCEPTIONS[mode][0](stage)
     return PerceptionResult(
         image=image, mask=mask, inpainted=inpainted, prediction=prediction, masker=masker_name,
@@ -750,6 +774,7 @@ def plan_route(
     models: Models | None = None,
     progress: Progress | None = None,
     resolution: float | None = None,
+    nadir: tuple[float, float] | str | None = "centre",
 ) -> RouteResult:
     """Drone photo to route in one call: `perceive` then `route_on`.
 
@@ -786,7 +811,8 @@ def plan_route(
     costs = _class_costs(class_costs)
     seen = _perceive(image, mode=mode, masker=masker, inpainter=fill, samples=samples,
                      seed=seed, camera=camera, kernel=kernel, keep_samples=False,
-                     models=models, progress=progress, resolution=resolution)
+                     models=models, progress=progress, resolution=resolution,
+                     nadir=nadir)
     if progress:
         progress("planning")
     return _route_on(seen, s0, g0, lam=lam, risk=risk, costs=costs, alpha=alpha, snap=snap)
