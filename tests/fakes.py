@@ -26,9 +26,12 @@ class FakeSegmenter:
     def __init__(self, unsure: np.ndarray | None = None):
         self.unsure = unsure
         self.calls: list[int] = []
+        self.nadirs: list = []  # what each call was told of the nadir
 
-    def predict(self, image, samples=20, seed=None, keep_samples=False, resolution=None):
+    def predict(self, image, samples=20, seed=None, keep_samples=False, resolution=None,
+                offset=(0, 0), nadir="centre"):
         self.calls.append(samples)
+        self.nadirs.append(nadir)
         img = np.asarray(image).astype(np.int64)
         pal = palette().astype(np.int64)
         d = ((img[:, :, None, :] - pal[None, None]) ** 2).sum(-1)
@@ -89,7 +92,8 @@ class ColourSegmenter:
         self.means = np.stack([img[lab == k].mean(0) if (lab == k).any() else np.full(3, 1e3)
                                for k in range(NUM_CLASSES)])
 
-    def predict(self, image, samples=20, seed=None, keep_samples=False, resolution=None):
+    def predict(self, image, samples=20, seed=None, keep_samples=False, resolution=None,
+                offset=(0, 0), nadir="centre"):
         x = np.asarray(image, dtype=np.float64)
         logits = -((x[:, :, None, :] - self.means[None, None]) ** 2).sum(-1) / 300.0
         rng = np.random.default_rng(seed)

@@ -154,8 +154,9 @@ def test_every_option_of_every_command_has_help():
     assert not missing, f"options without help: {missing}"
 
 
-def test_resolution_help_says_it_only_relabels(capsys):
+def test_resolution_help_says_what_it_changes(capsys):
     with pytest.raises(SystemExit):
         main(["plan", "--help"])
     text = " ".join(capsys.readouterr().out.split())
-    assert "only labels lengths" in text and "not resampled" in text
+    assert "resampled into its range" in text and "segmented as it is" in text
+    assert "--orthographic" in text

@@ -76,6 +76,13 @@ def test_quiet_prints_nothing(tmp_path, capsys, fake, city):
     assert rc == 0 and out == "" and err == ""
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert summary["inputs"]["metres_per_pixel_source"] == "assumed"
+    assert summary["inputs"]["orthographic"] is False and set(fake.nadirs) == {"centre"}
+    fake.nadirs.clear()  # an orthophoto: a network with a lean field reads no lean
+    rc, _, err = plan(capsys, city[0], "--start", "12,30", "--goal", "52,52", "--samples",
+                      "2", "--out", tmp_path / "o2", "--quiet", "--orthographic")
+    assert rc == 0, err
+    summary = json.loads((tmp_path / "o2" / "summary.json").read_text())
+    assert summary["inputs"]["orthographic"] is True and set(fake.nadirs) == {None}
 
 
 def test_snap_moves_and_says_so(tmp_path, capsys, fake, city):
@@ -254,6 +261,7 @@ def test_geotiff_map_coordinates(tmp_path, capsys, fake):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["route"]["start"] == [12, 30] and summary["route"]["goal"] == [52, 52]
     assert summary["inputs"]["metres_per_pixel_source"] == "geotiff"
+    assert set(fake.nadirs) == {None}  # a georeferenced GeoTIFF is an orthomosaic
     lon, lat = json.loads((out / "route.geojson").read_text())["features"][0]["geometry"][
         "coordinates"][0]
     assert 13.3 < lon < 13.5 and 52.4 < lat < 52.6

@@ -23,13 +23,16 @@ class Prediction(Protocol):
 class Segmenter(Protocol):
     """A Bayesian segmenter: `predict` runs `samples` MC-dropout passes over an
     `uint8 (H, W, 3)` image; the same `seed` gives the same prediction. `card` is its
-    model card (name, checksum, …) for summary files."""
+    model card (name, checksum, …) for summary files. The pipeline passes `offset` (a
+    tile's place) and `nadir` (where things lean from) only when they are not the
+    defaults, so a segmenter without them works on whole photos."""
 
     card: dict[str, Any]
 
     def predict(self, image: np.ndarray, samples: int = 20, seed: int | None = None,
-                keep_samples: bool = False, resolution: float | None = None
-                ) -> Prediction: ...
+                keep_samples: bool = False, resolution: float | None = None,
+                offset: tuple[int, int] = (0, 0),
+                nadir: tuple[float, float] | str | None = "centre") -> Prediction: ...
 
 
 class Inpainter(Protocol):

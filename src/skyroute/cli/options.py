@@ -78,9 +78,14 @@ def add_perception_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--camera", default=None, metavar="FILE.json",
                    help="camera JSON (altitude_m, fov_deg, size), e.g. a dataset's scenes/*.json")
     p.add_argument("--resolution", default=None, metavar="M",
-                   help="metres per pixel; it only labels lengths and the cost map's scale: "
-                        "the photo is not resampled, so the route stays the same (default: "
-                        f"camera or GeoTIFF, else {ASSUMED_GSD_M})")
+                   help="metres per pixel: lengths and the cost map's scale, and a network "
+                        "trained at other resolutions segments the photo resampled into its "
+                        f"range (default: camera or GeoTIFF, else {ASSUMED_GSD_M}, assumed: "
+                        "then the photo is segmented as it is)")
+    p.add_argument("--orthographic", action="store_true",
+                   help="the image is an orthophoto or orthomosaic: nothing in it leans "
+                        "away from a nadir (read by networks with a lean field; a "
+                        "georeferenced GeoTIFF counts as one)")
 
 
 @dataclass(frozen=True)
@@ -104,6 +109,13 @@ class PerceptionOptions:
     seed: int
     camera: Any
     resolution: float | None
+    orthographic: bool = False
+
+    def nadir(self, frame: Any) -> str | None:
+        """`perceive`'s nadir: None (orthographic) for `--orthographic` or a georeferenced
+        image (an orthomosaic), else "centre" (a nadir photo)."""
+        geo = frame is not None and getattr(frame, "georeferenced", False)
+        return None if self.orthographic or geo else "centre"
 
     def masker(self, shape: tuple[int, int]) -> Any:
         """What `perceive` takes as `masker`: the hand-drawn mask read for an image of
@@ -118,7 +130,8 @@ class PerceptionOptions:
         """What summary.json records of these options (beside what the result holds)."""
         return {"alpha": self.alpha, "costs_file": self.costs_file,
                 "camera": self.camera.to_dict() if self.camera is not None else None,
-                "kernel": self.kernel, "mask_file": self.mask_file}
+                "kernel": self.kernel, "mask_file": self.mask_file,
+                "orthographic": self.orthographic}
 
 
 def parse_perception_options(args: argparse.Namespace) -> PerceptionOptions:
@@ -151,7 +164,8 @@ def parse_perception_options(args: argparse.Namespace) -> PerceptionOptions:
         perception=args.perception, mode=mode, inpainter=args.inpaint, mask_file=args.mask,
         trees=bool(args.trees), vehicles=bool(args.vehicles), kernel=kernel, alpha=alpha,
         costs_file=args.costs, class_costs=class_costs, samples=samples, seed=seed,
-        camera=read_camera(args.camera), resolution=resolution)
+        camera=read_camera(args.camera), resolution=resolution,
+        orthographic=bool(getattr(args, "orthographic", False)))
 
 
 

@@ -100,6 +100,7 @@ def plan_command(args: argparse.Namespace) -> int:
         start, goal = req.endpoints((h, w), frame)
         warm = warm_planner_in_background()  # after the cheap checks: errors stay fast
         mpp, mpp_source = metres_per_pixel(opts.resolution, opts.camera, frame)
+        nadir = opts.nadir(frame)
         if frame is None:
             frame = MapFrame.local(h, mpp)
         result = _plan(image, start, goal, lam=lam, perception=opts.perception,
@@ -107,7 +108,7 @@ def plan_command(args: argparse.Namespace) -> int:
                        samples=opts.samples, risk=risk, class_costs=opts.class_costs,
                        seed=opts.seed, camera=opts.camera, kernel=opts.kernel,
                        alpha=opts.alpha, snap=args.snap, progress=say,
-                       resolution=None if mpp_source == "assumed" else mpp)
+                       resolution=None if mpp_source == "assumed" else mpp, nadir=nadir)
         if say:
             say("writing results")
         t = time.perf_counter()

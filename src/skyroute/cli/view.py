@@ -109,6 +109,7 @@ def build_viewer(image: Any, frame: Any, opts: PerceptionOptions, *, image_path:
 
     shape = image.shape[:2]
     mpp, mpp_source = metres_per_pixel(opts.resolution, opts.camera, frame)
+    nadir = opts.nadir(frame)
     if frame is None:
         frame = MapFrame.local(shape[0], mpp)
     warm = warm_planner_in_background()
@@ -116,7 +117,7 @@ def build_viewer(image: Any, frame: Any, opts: PerceptionOptions, *, image_path:
                   inpainter=opts.inpainter, samples=opts.samples,
                   seed=opts.seed, camera=opts.camera, kernel=opts.kernel,
                   models=models, progress=progress,
-                  resolution=None if mpp_source == "assumed" else mpp)
+                  resolution=None if mpp_source == "assumed" else mpp, nadir=nadir)
     perceptions = {perception_name(opts): perceive(image, **kwargs)}
     if compare:
         from skyroute.pipeline import PERCEPTIONS
