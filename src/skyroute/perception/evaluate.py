@@ -211,7 +211,9 @@ def evaluate_real(
     for i in tqdm(range(len(ds)), desc="evaluating", disable=not progress, file=sys.stderr,
                   mininterval=2.0):
         image, sets = ds.load(i)
-        pred = seg.predict(image, samples=samples, seed=seed + i)
+        # real colour-mask photos are satellite or orthophotos: nothing leans (read only by
+        # a network with a lean field; training gave them the same zero field)
+        pred = seg.predict(image, samples=samples, seed=seed + i, nadir=None)
         c = coarse_confusion(sets, pred.labels)
         cm += c
         truth = coarse_truth(sets)

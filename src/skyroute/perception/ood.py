@@ -203,9 +203,10 @@ class DomainCheck:
         head = self.headline()
         if head is None:
             return None
-        return (head + ". The models know synthetic drone photos at about 0.25 m per pixel: "
-                "resample the photo to that scale (and give --resolution, which only labels "
-                "metres), or train on your own labelled photos (docs/perception.md)")
+        return (head + ". The models know drone photos of the synthetic city at about "
+                "0.25 m per pixel and a few real ones: give --resolution (the photo is then "
+                "resampled to what each network knows), --orthographic for an orthophoto, "
+                "or train on your own labelled photos (docs/perception.md)")
 
 
 def check_domain(score: OODScore | None, labels: np.ndarray, mask: np.ndarray | None,
