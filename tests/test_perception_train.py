@@ -358,6 +358,9 @@ def test_lean_field_draws_nothing_random_and_grows_a_trained_network(tmp_path):
     assert torch.equal(a[0], b[0]) and torch.equal(a[1], b[1]) and len(b) == 3
 
     data = make_folder(tmp_path / "train", n=4)
+    (data / "scenes").mkdir()  # whole synthetic photos: what --lean-field trains on
+    for k, image in enumerate(sorted((data / "images").iterdir())):
+        (data / "scenes" / f"{image.stem}.json").write_text(json.dumps({"seed": k}))
     first = tmp_path / "first.safetensors"
     train_segmenter(data, first, config=tiny_config(epochs=1, steps_per_epoch=1,
                                                     calibrate=False),
@@ -378,6 +381,11 @@ def test_lean_field_draws_nothing_random_and_grows_a_trained_network(tmp_path):
                            net_config=replace(TINY, lean_field=True), init=first,
                            progress=False, log=lambda m: None)
     assert card["config"]["lean_field"] is True
+    with pytest.raises(SkyrouteError, match="no scenes/ records"):  # a user's own photos
+        train_segmenter(make_folder(tmp_path / "own", n=3), tmp_path / "x.safetensors",
+                        config=tiny_config(epochs=1, steps_per_epoch=1, calibrate=False),
+                        net_config=replace(TINY, lean_field=True), progress=False,
+                        log=lambda m: None)
     seg = load_segmenter(tmp_path / "lean.safetensors")
     photo = np.random.default_rng(1).integers(0, 255, (48, 40, 3), dtype=np.uint8)
     persp = seg.predict(photo, samples=2, seed=0)

@@ -499,6 +499,10 @@ def train_segmenter(
     data = data if isinstance(data, str | Path) else ",".join(str(d) for d in data)
     held_out = check_training_seeds(train_folder.seeds(), f"training data {data}",
                                     allow=allow_test_seeds)
+    if ncfg.lean_field and train_folder.seeds() is None:
+        raise SkyrouteError(f"--lean-field trains on whole photos whose nadir is their centre "
+                            f"(synthetic scenes from 'skyroute dataset make'); {data} has no "
+                            "scenes/ records")
     if val is not None:
         held_out += check_training_seeds(open_folder(val, cfg.target).seeds(),
                                          f"validation data {val}", allow=allow_test_seeds)
