@@ -50,12 +50,24 @@ _WHAT = {"labels": "labels", "ortho_labels": "labels", "ground_labels": "labels"
 
 
 def scene_name(seed: int) -> str:
-    """File stem of a synthetic scene: the seed, zero-padded so names sort by seed."""
+    """File stem of a synthetic scene: the seed, zero-padded so names sort by seed.
+
+    Examples
+    --------
+    >>> scene_name(42), sorted([scene_name(100000), scene_name(7)])
+    ('0000042', ['0000007', '0100000'])
+    """
     return f"{int(seed):07d}"
 
 
 def record_options(options: dict) -> dict:
-    """`make_scene` options as `scenes/NAME.json` records them (tuples as lists, sorted)."""
+    """`make_scene` options as `scenes/NAME.json` records them (tuples as lists, sorted).
+
+    Examples
+    --------
+    >>> record_options({"size": 512, "gsd": (0.2, 0.3)})
+    {'gsd': [0.2, 0.3], 'size': 512}
+    """
     return {k: list(v) if isinstance(v, tuple) else v for k, v in sorted(options.items())}
 
 

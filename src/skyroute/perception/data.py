@@ -61,6 +61,20 @@ def open_folder(path: str | os.PathLike, target: str = "labels") -> Segmentation
 
     `target` is the label folder to read (`TARGETS`); "ground_labels" needs a synthetic
     dataset (`skyroute dataset make`).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from skyroute.world.dataset import make_dataset
+    >>> root = tempfile.mkdtemp()
+    >>> _ = make_dataset(root, [3, 1], size=32, progress=False)
+    >>> folder = open_folder(root, "ground_labels")
+    >>> len(folder), folder.seeds(), folder.load(0)[1].shape
+    (2, [1, 3], (32, 32))
+    >>> open_folder(root, "heights")
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: unknown label target 'heights'; known: labels, ground_labels
     """
     if target not in TARGETS:
         raise SkyrouteError(f"unknown label target {target!r}; known: {', '.join(TARGETS)}")
