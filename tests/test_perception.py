@@ -183,6 +183,32 @@ def test_tiles_blend_back_to_the_untiled_answer(monkeypatch):
                                    err_msg=name)
 
 
+def test_in_memory_tiles_leave_their_inner_margin_to_the_neighbour(monkeypatch):
+    """Each tile answers its own constant: pixels within `MARGIN` of a tile's inner edge take
+    the neighbour's answer, as the tiled path blends (docs/pipeline.md, seams)."""
+    from skyroute.perception.predict import MARGIN
+
+    seg = tiny_segmenter(tile=256, overlap=128)
+    calls = []
+
+    def constant(self, x, n, noise, keep, nadir=None, offset=(0, 0), windows=None):
+        calls.append(offset)
+        h, w = x.shape[-2:]
+        u = np.full((h, w), float(len(calls)), np.float32)
+        p = np.full((NUM_CLASSES, h, w), 1.0 / NUM_CLASSES, np.float32)
+        return p, u, np.zeros((h, w), np.float32), None
+
+    monkeypatch.setattr(Segmenter, "_moments", constant)
+    img = np.zeros((256, 384, 3), np.uint8)  # two tiles side by side, columns 0 and 128
+    u = seg.predict(img, samples=2, seed=0).uncertainty
+    assert calls == [(0, 0), (0, 128)]
+    first_end = 256  # tile 1 covers columns 0-255, tile 2 columns 128-383
+    np.testing.assert_allclose(u[:, first_end - MARGIN:first_end], 2.0, atol=1e-4)
+    np.testing.assert_allclose(u[:, 128:128 + MARGIN], 1.0, atol=1e-4)
+    mid = u[0, 128 + MARGIN:first_end - MARGIN]
+    assert (np.diff(mid) >= 0).all() and 1.0 < mid.mean() < 2.0  # a ramp in between
+
+
 def test_large_images_are_tiled_with_a_real_network():
     seg = tiny_segmenter(tile=32, overlap=8)
     img = np.random.default_rng(2).integers(0, 256, (50, 75, 3), dtype=np.uint8)

@@ -102,9 +102,9 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
     from skyroute.io.frames import MapFrame
     from skyroute.io.outdir import StagedDir
     from skyroute.parsing import parse_number
+    from skyroute.perception.predict import MARGIN
     from skyroute.pipeline import cell_text
     from skyroute.tiled.perceive import (
-        MARGIN,
         OVERLAP,
         TILE,
         TILED_MODES,

@@ -111,6 +111,10 @@ def tile_starts(size: int, tile: int, overlap: int) -> list[int]:
     return sorted(set(range(0, last, step)) | {last})
 
 
+#: Pixels at each inner tile edge left out of the blend (weight `MARGIN_WEIGHT`): there the
+#: network saw the tile's border instead of the image. Chosen with the tiled path's overlap
+#: on validation scenes (benchmarks/bench_tiled.py --parts seams, docs/pipeline.md).
+MARGIN = 32
 #: Blend weight of a tile's discarded margin: not 0, so that the image's own borders
 #: (which only one tile covers) still normalise.
 MARGIN_WEIGHT = 1e-6
@@ -252,8 +256,9 @@ class Segmenter:
                 for r0 in tile_starts(h, self.tile, self.overlap):
                     for c0 in tile_starts(w, self.tile, self.overlap):
                         r1, c1 = min(r0 + self.tile, h), min(c0 + self.tile, w)
-                        wt = np.outer(blend_ramp(r1 - r0, self.overlap),
-                                      blend_ramp(c1 - c0, self.overlap))
+                        margin = min(MARGIN, self.overlap // 2)
+                        wt = np.outer(blend_ramp(r1 - r0, self.overlap, margin),
+                                      blend_ramp(c1 - c0, self.overlap, margin))
                         t = self._moments(x[..., r0:r1, c0:c1], samples,
                                           noise.shifted(r0, c0), keep_samples, nadir,
                                           (r0, c0), **kw)

@@ -41,9 +41,8 @@ from skyroute.tiled.store import Scratch, bands
 #: at the network time of 128 px without a margin (1.78 x that of no overlap).
 TILE = 512
 OVERLAP = 128
-#: Pixels at each inner tile edge left out of the blend (weight `MARGIN_WEIGHT`): there the
-#: network saw the tile's border instead of the image.
-MARGIN = 32
+#: `MARGIN` (from `perception.predict`, which blends its in-memory tiles the same way):
+#: pixels at each inner tile edge left out of the blend.
 #: Largest tile side in input pixels when a fine photo is cut into tiles that the network
 #: sees shrunk (the tile's maps come back at input pixels: 9 classes × 4 B per pixel).
 MAX_INPUT_TILE = 2048
@@ -243,6 +242,8 @@ def perceive_tiled(scratch: Scratch, shape: tuple[int, int], client, *, mode: st
     if tile < 2 * STRIDE or tile % STRIDE or not 0 <= overlap < tile // 2:
         raise SkyrouteError(f"--tile must be a multiple of {STRIDE} of at least {2 * STRIDE} "
                             f"and --overlap in [0, tile/2), got tile {tile}, overlap {overlap}")
+    from skyroute.perception.predict import MARGIN
+
     margin = min(MARGIN, overlap // 2) if margin is None else margin
     if not 0 <= margin <= overlap // 2:
         raise SkyrouteError(f"the tile margin must be in [0, overlap/2], got {margin}")
