@@ -22,6 +22,7 @@ from skyroute.perception.predict import Prediction  # the real result type
 
 class FakeSegmenter:
     card = {"name": "fake-segmenter", "version": "test", "sha256": "0" * 64}
+    reads_nadir = True  # as a network with a lean field: the pipeline passes it the nadir
 
     def __init__(self, unsure: np.ndarray | None = None):
         self.unsure = unsure

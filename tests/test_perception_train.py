@@ -344,6 +344,9 @@ def test_lean_field_follows_the_crop_geometry(seed):
         # the same distance from the nadir after crop, flip and rotation (nearest-pixel
         # labels place a pixel within half an input pixel)
         assert np.abs(dist_after - dist_before).max() <= 0.75 * f + 1e-4
+        # and a pure translation of the pixel grid, as `lean_field` gives at prediction
+        gx, gy = np.gradient(field[0].numpy(), axis=1), np.gradient(field[1].numpy(), axis=0)
+        assert np.allclose(gx, 1 / LEAN_SCALE) and np.allclose(gy, 1 / LEAN_SCALE)
 
 
 def test_lean_field_draws_nothing_random_and_grows_a_trained_network(tmp_path):
@@ -396,6 +399,15 @@ def test_lean_field_draws_nothing_random_and_grows_a_trained_network(tmp_path):
     assert np.abs(persp.mean_probs - corner.mean_probs).max() > 1e-5
     centre = seg.predict(photo, samples=2, seed=0, nadir=(23.5, 19.5))
     np.testing.assert_array_equal(persp.mean_probs, centre.mean_probs)
+    # a list is a point too, also where the photo is resampled first (resolution)
+    big = np.random.default_rng(2).integers(0, 255, (160, 192, 3), dtype=np.uint8)
+    assert seg.resample_factor(0.1) < 0.75  # so 0.1 m/px is segmented at a smaller size
+    for res in (None, 0.1):
+        a_ = seg.predict(big, samples=2, seed=0, nadir=(5.0, 6.0), resolution=res)
+        b_ = seg.predict(big, samples=2, seed=0, nadir=[5.0, 6.0], resolution=res)
+        np.testing.assert_array_equal(a_.mean_probs, b_.mean_probs)
+    with pytest.raises(SkyrouteError, match="nadir must be"):
+        seg.predict(photo, samples=2, nadir=("a", "b"), resolution=0.1)
     with pytest.raises(SkyrouteError, match="nadir must be"):
         seg.predict(photo, samples=2, nadir="middle")
     # a network without the field ignores the nadir

@@ -144,3 +144,28 @@ def test_the_pipeline_is_the_packages_public_face():
     assert skyroute.plan_route is pipeline.plan_route
     assert skyroute.perceive is pipeline.perceive
     assert set(skyroute.__all__) >= {"plan_route", "plan_routes", "perceive", "route_on"}
+
+
+def test_a_segmenter_without_the_new_arguments_runs_on_orthographic_and_tiled_photos():
+    """The nadir goes only to a model that reads one (`reads_nadir`), the offset only to a
+    tile: a user's stand-in with the oldest `predict` signature still works."""
+    from skyroute.pipeline import Models
+
+    class Oldest(FakeSegmenter):
+        reads_nadir = False
+
+        def predict(self, image, samples=20, seed=None, keep_samples=False):
+            return super().predict(image, samples, seed, keep_samples)
+
+    photo = colorize(loop_city()[0])
+    for nadir in ("centre", None, (3.0, 4.0)):
+        for mode in ("raw", "amodal"):
+            seg = Oldest()
+            p = perceive(photo, perception=mode, samples=2, nadir=nadir,
+                         models=Models(segmenter=seg, amodal=seg))
+            assert p.prediction.labels.shape == photo.shape[:2]
+    # one that reads the nadir gets it, as given, in every pass
+    seen = FakeSegmenter()
+    perceive(photo, perception="amodal", samples=2, nadir=None,
+             models=Models(segmenter=seen, amodal=seen))
+    assert seen.nadirs == [None, None]

@@ -289,9 +289,9 @@ class _Stage:
     #: segments the photo as it is (else `perceive` scores it apart)
     photo_ood: Any = None
 
-    @property
-    def scale(self) -> dict:
-        return _scale(self.resolution, self.offset, self.nadir)
+    def options(self, model: Any) -> dict:
+        """`predict`'s optional arguments for `model` (the nadir only if it reads one)."""
+        return _scale(self.resolution, self.offset, self.nadir, model)
 
     def timed(self, name: str, fn: Callable[[], Any]) -> Any:
         t = time.perf_counter()
@@ -318,13 +318,15 @@ def register_perception(name: str, needs: Sequence[str]):
 
 
 def _scale(resolution: float | None, offset: tuple[int, int] = (0, 0),
-           nadir: tuple[float, float] | str | None = "centre") -> dict:
-    """`predict`'s resolution, offset and nadir arguments, left out at their defaults (so a
-    segmenter-like object without them still works)."""
+           nadir: Any = "centre", model: Any = None) -> dict:
+    """`predict`'s resolution, offset and nadir arguments, left out at their defaults, and
+    the nadir left out for a model that does not read one (`Segmenter.reads_nadir`), so a
+    segmenter-like object without these arguments still works on any photo."""
     out = {} if resolution is None else {"resolution": resolution}
     if tuple(offset) != (0, 0):
         out["offset"] = tuple(offset)
-    if nadir != "centre":
+    if getattr(model, "reads_nadir", False) and not (isinstance(nadir, str)
+                                                     and nadir == "centre"):
         out["nadir"] = nadir
     return out
 
@@ -336,7 +338,7 @@ def mask_pass(segmenter: Any, image: np.ndarray, *, samples: int, seed: int,
     MC samples. The automated masks are built from it (inpaint), and it gives the visible
     labels beside the amodal ones (amodal)."""
     return segmenter.predict(image, samples=min(samples, MASK_SAMPLES), seed=seed,
-                             **_scale(resolution, offset, nadir))
+                             **_scale(resolution, offset, nadir, segmenter))
 
 
 @register_perception("amodal", ("amodal", "segmenter"))
@@ -346,7 +348,7 @@ def _perceive_amodal(st: _Stage) -> tuple:
     st.say(f"segmenting the ground under the occluders ({st.samples} MC samples)")
     pred = st.timed("segment", lambda: st.models.amodal.predict(
         st.image, samples=st.samples, seed=st.seed, keep_samples=st.keep_samples,
-        **st.scale))
+        **st.options(st.models.amodal)))
     visible = st.timed("segment_visible", lambda: mask_pass(
         st.models.segmenter, st.image, samples=st.samples, seed=st.seed,
         resolution=st.resolution, offset=st.offset, nadir=st.nadir))
@@ -414,7 +416,8 @@ def _perceive_raw(st: _Stage) -> tuple:
 def _segment(st: _Stage, image: np.ndarray):
     st.say(f"segmenting ({st.samples} MC samples)")
     return st.timed("segment", lambda: st.models.segmenter.predict(
-        image, samples=st.samples, seed=st.seed, keep_samples=st.keep_samples, **st.scale))
+        image, samples=st.samples, seed=st.seed, keep_samples=st.keep_samples,
+        **st.options(st.models.segmenter)))
 
 
 def resegment(perception: PerceptionResult, segmenter: Segmenter, samples: int
@@ -557,7 +560,8 @@ def _domain_check(st: _Stage, mode: str, mask: np.ndarray, prediction: Any):
 
     score, seg = st.photo_ood, st.models.segmenter
     if score is None and getattr(seg, "ood", None) is not None:
-        score = st.timed("ood", lambda: seg.ood.score(seg.features(st.image)))
+        nadir = {"nadir": st.nadir} if getattr(seg, "reads_nadir", False) else {}
+        score = st.timed("ood", lambda: seg.ood.score(seg.features(st.image, **nadir)))
     if mode == "amodal":
         return ood.check_domain(score, prediction.labels, mask, what_mask="hidden-ground "
                                 "estimate", max_mask=ood.MAX_HIDDEN_FRACTION)

@@ -24,8 +24,8 @@ class Segmenter(Protocol):
     """A Bayesian segmenter: `predict` runs `samples` MC-dropout passes over an
     `uint8 (H, W, 3)` image; the same `seed` gives the same prediction. `card` is its
     model card (name, checksum, …) for summary files. The pipeline passes `offset` (a
-    tile's place) and `nadir` (where things lean from) only when they are not the
-    defaults, so a segmenter without them works on whole photos."""
+    tile's place) only for tiles, and `nadir` (where things lean from) only to a model
+    whose `reads_nadir` is true, so a segmenter without them works on any whole photo."""
 
     card: dict[str, Any]
 

@@ -267,8 +267,8 @@ def _evaluate_real(args: argparse.Namespace, seg) -> int:
         ds = open_colour_dataset(args.data, args.mapping, _names(args.groups))
         picks = np.linspace(0, len(ds) - 1, min(3, len(ds))).round().astype(int)
         loaded = [ds.load(int(i)) for i in picks]
-        preds = [seg.predict(a, samples=args.samples, seed=args.seed + j)
-                 for j, (a, _) in enumerate(loaded)]
+        preds = [seg.predict(a, samples=args.samples, seed=args.seed + j, nadir=None)
+                 for j, (a, _) in enumerate(loaded)]  # as evaluate_real scores them
         pic = real_photos_figure([a for a, _ in loaded], [b for _, b in loaded], preds)
         with atomic_path(args.figure) as tmp:
             Image.fromarray(pic).save(tmp, format="PNG", optimize=True)

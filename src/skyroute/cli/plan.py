@@ -115,7 +115,7 @@ def plan_command(args: argparse.Namespace) -> int:
         from skyroute.io.outputs import route_files
         from skyroute.viz.route import route_pictures
 
-        inputs = req.inputs(args, mpp_source)
+        inputs = {**req.inputs(args, mpp_source), "orthographic": nadir is None}
         timings = {"import_cv2": t_import, "read": t_read, **result.timings}
         files = route_files(result, pictures=route_pictures(result), frame=frame,
                             metres_per_pixel=mpp, inputs=inputs, timings=timings)

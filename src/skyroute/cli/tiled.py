@@ -174,7 +174,7 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
             t = time.perf_counter()
             from skyroute.tiled.outputs import COG, tiled_route_files, write_cog
 
-            inputs = {**req.inputs(args, mpp_source),
+            inputs = {**req.inputs(args, mpp_source), "orthographic": True,
                       "tiled": {"tile": tile, "overlap": overlap,
                                 "margin": min(MARGIN, overlap // 2), "workers": nworkers,
                                 "scheduler": args.scheduler, "reader": spooled.reader,

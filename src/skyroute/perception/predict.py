@@ -188,6 +188,11 @@ class Segmenter:
     def num_classes(self) -> int:
         return self.net.config.num_classes
 
+    @property
+    def reads_nadir(self) -> bool:
+        """Whether `predict`'s `nadir` matters: a network with a lean field."""
+        return bool(self.net.config.lean_field)
+
     def predict(
         self,
         image: np.ndarray,
@@ -212,15 +217,17 @@ class Segmenter:
             nearest end, segmented there, and the maps resampled back: the result always
             has the input's pixels. None (unknown) segments the photo as it is.
         nadir : where the photo's nadir (the image point below the camera) is: "centre"
-            (a nadir photo), `(row, col)` in its pixels, or None for an orthographic image
-            (an orthomosaic: nothing leans). Only a network with a lean field
-            (`NetConfig.lean_field`) reads it.
+            (a nadir photo), `(row, col)` in this image's pixels (whatever `offset` is:
+            the offset only keys the dropout), or None for an orthographic image (an
+            orthomosaic: nothing leans). Only a network with a lean field
+            (`NetConfig.lean_field`, `reads_nadir`) reads it.
         offset : `(row, col)` of the image's top-left pixel in a larger image it was cut
             from (a tile). Dropout masks are keyed to absolute cells (`noise.NoiseField`),
             so with the same seed a tile gets the masks the whole image gets there (exactly
             when the offset is a multiple of 16, as `tile_starts` makes it).
         """
         rgb = as_rgb(image)
+        nadir = _nadir(nadir, rgb.shape[:2])
         factor = self.resample_factor(resolution)
         if factor != 1.0:
             return self._predict_resampled(rgb, factor, samples, seed, keep_samples,
@@ -321,7 +328,7 @@ class Segmenter:
                                 nadir=nadir, offset=offset)
         small = cv2.resize(rgb, (sw, sh), interpolation=cv2.INTER_AREA if factor < 1
                            else cv2.INTER_LINEAR)
-        if isinstance(nadir, tuple):  # pixel centres: x -> (x + 0.5) * f - 0.5
+        if nadir is not None and not isinstance(nadir, str):  # x -> (x + 0.5) * f - 0.5
             nadir = ((nadir[0] + 0.5) * sh / h - 0.5, (nadir[1] + 0.5) * sw / w - 0.5)
         # a tile's place in the resampled image (on the 16-grid only if the factor allows)
         p = self.predict(small, samples=samples, seed=seed, keep_samples=keep, nadir=nadir,
