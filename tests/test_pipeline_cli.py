@@ -262,6 +262,7 @@ def test_geotiff_map_coordinates(tmp_path, capsys, fake):
     assert summary["route"]["start"] == [12, 30] and summary["route"]["goal"] == [52, 52]
     assert summary["inputs"]["metres_per_pixel_source"] == "geotiff"
     assert set(fake.nadirs) == {None}  # a georeferenced GeoTIFF is an orthomosaic
+    assert summary["inputs"]["orthographic"] is True  # as used, not only as asked
     lon, lat = json.loads((out / "route.geojson").read_text())["features"][0]["geometry"][
         "coordinates"][0]
     assert 13.3 < lon < 13.5 and 52.4 < lat < 52.6

@@ -222,6 +222,7 @@ def test_plan_on_a_real_local_cluster_through_scheduler(tmp_path, capsys):
     assert summary["inputs"]["tiled"]["scheduler"] == cluster.scheduler_address
     assert summary["inputs"]["tiled"]["workers"] == 1
     assert summary["inputs"]["tiled"]["margin"] == 8  # the default's 32, at most overlap/2
+    assert summary["inputs"]["orthographic"] is True  # tiles of an orthomosaic: no lean
     assert summary["frame"]["crs"] == "EPSG:32633"
     assert summary["models"]["amodal"]["name"]
     with rasterio.open(out / "costmap.tif") as d:
