@@ -7,6 +7,7 @@ import os
 
 import numpy as np
 import pytest
+import torch
 
 from skyroute import planning
 from skyroute.cli import main
@@ -351,3 +352,25 @@ def test_plan_gives_the_tiles_the_photos_resolution(tmp_path, monkeypatch):
             main(["plan", str(tmp_path / name), "--start", "1,1", "--goal", "60,60",
                   "--tiled", "--quiet", "--out", str(tmp_path / "o"), *extra])
         assert seen["resolution"] == want
+    # and the nadir: an orthomosaic (georeferenced, or --orthographic) has none, one big
+    # photo leans away from its centre
+    for name, extra, want in (("a.png", [], (31.5, 31.5)), ("a.tif", [], None),
+                              ("a.png", ["--orthographic"], None)):
+        with pytest.raises(Stop):
+            main(["plan", str(tmp_path / name), "--start", "1,1", "--goal", "60,60",
+                  "--tiled", "--quiet", "--out", str(tmp_path / "o"), *extra])
+        assert seen["nadir"] == want
+
+
+def test_a_tile_gets_the_photos_nadir_in_its_own_pixels():
+    from skyroute.perception.network import NetConfig, network_input
+    from skyroute.tiled.perceive import Window, tile_nadir
+
+    cfg = NetConfig(lean_field=True)
+    x = torch.rand(1, 3, 96, 128) * 255
+    nadir = (47.5, 63.5)
+    whole = network_input(x, cfg, nadir)
+    win = Window(32, 96, 64, 128)
+    tile = network_input(x[..., win.r0:win.r1, win.c0:win.c1], cfg, tile_nadir(nadir, win))
+    torch.testing.assert_close(tile[:, 3:], whole[:, 3:, win.r0:win.r1, win.c0:win.c1])
+    assert tile_nadir(None, win) is None

@@ -153,6 +153,9 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
             check_cell(start, (h, w), "start")
             check_cell(goal, (h, w), "goal")
             mpp, mpp_source = metres_per_pixel(opts.resolution, opts.camera, frame)
+            # an orthomosaic (georeferenced, or --orthographic) has no lean; one big photo
+            # leans away from its centre, in every tile alike
+            nadir = None if opts.nadir(frame) is None else ((h - 1) / 2.0, (w - 1) / 2.0)
             if frame is None:
                 frame = MapFrame.local(h, mpp)
             say(f"segmenting {w}x{h} pixels in tiles of {tile} on Dask "
@@ -164,7 +167,7 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
                 perception = perceive_tiled(scratch, (h, w), client, mode=opts.mode,
                                             samples=opts.samples, seed=opts.seed, tile=tile,
                                             overlap=overlap, margin=min(MARGIN, overlap // 2),
-                                            show_progress=show,
+                                            show_progress=show, nadir=nadir,
                                             resolution=None if mpp_source == "assumed"
                                             else mpp)
             result = _route(perception, scratch, start, goal, lam=lam, risk=risk,
@@ -174,7 +177,7 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
             t = time.perf_counter()
             from skyroute.tiled.outputs import COG, tiled_route_files, write_cog
 
-            inputs = {**req.inputs(args, mpp_source), "orthographic": True,
+            inputs = {**req.inputs(args, mpp_source), "orthographic": nadir is None,
                       "tiled": {"tile": tile, "overlap": overlap,
                                 "margin": min(MARGIN, overlap // 2), "workers": nworkers,
                                 "scheduler": args.scheduler, "reader": spooled.reader,

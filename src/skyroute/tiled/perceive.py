@@ -111,9 +111,12 @@ def input_tiling(tile: int, overlap: int, margin: int, factor: float) -> tuple[i
 
 def tile_prediction(models, pixels: np.ndarray, mode: str, samples: int, seed: int,
                     offset: tuple[int, int] = (0, 0),
-                    resolution: float | None = None) -> dict:
+                    resolution: float | None = None,
+                    nadir: tuple[float, float] | None = None) -> dict:
     """One tile through perception `mode`, the in-memory pipeline's `perceive` (pure:
-    networks in, numpy out), its dropout keyed to the tile's `offset` in the image.
+    networks in, numpy out), its dropout keyed to the tile's `offset` in the image and,
+    for a network with a lean field, the whole image's `nadir` in the tile's pixels (None:
+    an orthomosaic, nothing leans), so a tile sees what the untiled pass sees there.
 
     Returns the tile's mean probabilities `(K,h,w)`, U `(h,w)`, the mean per-sample entropy
     `(h,w)` ("ment"), the hidden-ground mask (amodal; else None) and the segmenter's
@@ -124,9 +127,8 @@ def tile_prediction(models, pixels: np.ndarray, mode: str, samples: int, seed: i
     if mode not in TILED_MODES:
         raise SkyrouteError(f"the tiled path runs perception {', '.join(TILED_MODES)}, "
                             f"not {mode!r}")
-    # an orthomosaic: nothing leans (a network with a lean field reads zeros)
     p = perceive(pixels, perception=mode, samples=samples, seed=seed, models=models,
-                 resolution=resolution, offset=offset, nadir=None)
+                 resolution=resolution, offset=offset, nadir=nadir)
     pred = p.prediction
     seen = p.visible if mode == "amodal" else pred
     return {"probs": pred.mean_probs, "u": pred.uncertainty,
@@ -160,12 +162,26 @@ def _models_plugin(mode: str):
 
 
 def _worker_tile(pixels: np.ndarray, mode: str, samples: int, seed: int,
-                 offset: tuple[int, int], resolution: float | None) -> dict:
+                 offset: tuple[int, int], resolution: float | None,
+                 nadir: tuple[float, float] | None = None) -> dict:
     """The task: one tile on a Dask worker, with the networks its plugin loaded."""
     from distributed import get_worker
 
     plugin = get_worker().plugins[PLUGIN]
-    return tile_prediction(plugin.models, pixels, mode, samples, seed, offset, resolution)
+    return tile_prediction(plugin.models, pixels, mode, samples, seed, offset, resolution,
+                           nadir)
+
+
+def tile_nadir(nadir: tuple[float, float] | None, win: Window
+               ) -> tuple[float, float] | None:
+    """The image's nadir in a tile's own pixels (None stays None: orthographic).
+
+    Examples
+    --------
+    >>> tile_nadir((511.5, 511.5), Window(384, 896, 0, 512))
+    (127.5, 511.5)
+    """
+    return None if nadir is None else (nadir[0] - win.r0, nadir[1] - win.c0)
 
 
 def _worker_factor(mode: str, resolution: float | None) -> float:
@@ -214,8 +230,11 @@ def dask_client(workers: int | None = None, scheduler: str | None = None) -> Ite
 def perceive_tiled(scratch: Scratch, shape: tuple[int, int], client, *, mode: str,
                    samples: int, seed: int, tile: int = TILE, overlap: int = OVERLAP,
                    margin: int | None = None, resolution: float | None = None,
-                   show_progress: bool = False):
+                   nadir: tuple[float, float] | None = None, show_progress: bool = False):
     """Segment the spooled image "image" of `scratch` tile by tile on `client`.
+
+    `nadir` is the image's nadir in its pixels for a network with a lean field (the
+    image centre for one big perspective photo), None for an orthomosaic.
 
     `tile`, `overlap` and `margin` (default `MARGIN`, at most half the overlap) are in the
     network's pixels: with a `resolution` that the network resamples by a factor f, tiles
@@ -272,7 +291,8 @@ def perceive_tiled(scratch: Scratch, shape: tuple[int, int], client, *, mode: st
         pixels = np.array(px[:, win.c0:win.c1])
         del px
         return client.submit(_worker_tile, pixels, mode, samples, seed, (win.r0, win.c0),
-                             resolution, key=f"skyroute-tile-{win.r0}-{win.c0}-{time.time_ns()}",
+                             resolution, tile_nadir(nadir, win),
+                             key=f"skyroute-tile-{win.r0}-{win.c0}-{time.time_ns()}",
                              pure=False)
 
     t = time.perf_counter()
