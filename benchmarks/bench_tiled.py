@@ -249,8 +249,9 @@ def part_seams(tmp: Path, scenes: int, pairs: int, overlaps: list[int], margins:
     network saw its border instead of the image. Tiles run in this process
     (`tiled.perceive.tile_prediction`, what a Dask worker runs); each overlap's tiles are
     blended once per margin. Beside them, the MC floor: untiled with another seed."""
+    from skyroute.perception.network import image_centre
     from skyroute.pipeline import load_models, perceive, risk_cost
-    from skyroute.tiled.perceive import TILE, tile_grid, tile_prediction
+    from skyroute.tiled.perceive import TILE, tile_grid, tile_nadir, tile_prediction
     from skyroute.world import make_scene
 
     models = load_models("none", amodal=True)
@@ -266,8 +267,11 @@ def part_seams(tmp: Path, scenes: int, pairs: int, overlaps: list[int], margins:
                                                          samples=samples))]
         for ov in overlaps:
             t = time.perf_counter()
+            # the photo's nadir (its centre) in each tile's pixels, as `plan --tiled` gives a
+            # non-georeferenced photo and as the untiled pass sees it
             tiles = [(win, tile_prediction(models, image[win.r0:win.r1, win.c0:win.c1],
-                                           "amodal", samples, 0, (win.r0, win.c0)))
+                                           "amodal", samples, 0, (win.r0, win.c0), None,
+                                           tile_nadir(image_centre(shape), win)))
                      for win in tile_grid(shape, TILE, ov)]
             print(f"  scene {seed}, overlap {ov}: {len(tiles)} tiles in "
                   f"{time.perf_counter() - t:.0f} s", file=sys.stderr)
