@@ -188,7 +188,9 @@ def test_in_memory_tiles_leave_their_inner_margin_to_the_neighbour(monkeypatch):
     the neighbour's answer, as the tiled path blends (docs/pipeline.md, seams)."""
     from skyroute.perception.predict import MARGIN
 
-    seg = tiny_segmenter(tile=256, overlap=128)
+    overlap = 2 * MARGIN + 64  # a 64 px ramp between the two margins
+    tile = overlap + 128
+    seg = tiny_segmenter(tile=tile, overlap=overlap)
     calls = []
 
     def constant(self, x, n, noise, keep, nadir=None, offset=(0, 0), windows=None):
@@ -199,14 +201,13 @@ def test_in_memory_tiles_leave_their_inner_margin_to_the_neighbour(monkeypatch):
         return p, u, np.zeros((h, w), np.float32), None
 
     monkeypatch.setattr(Segmenter, "_moments", constant)
-    img = np.zeros((256, 384, 3), np.uint8)  # two tiles side by side, columns 0 and 128
+    img = np.zeros((64, tile + 128, 3), np.uint8)  # two tiles side by side
     u = seg.predict(img, samples=2, seed=0).uncertainty
-    assert calls == [(0, 0), (0, 128)]
-    first_end = 256  # tile 1 covers columns 0-255, tile 2 columns 128-383
-    np.testing.assert_allclose(u[:, first_end - MARGIN:first_end], 2.0, atol=1e-4)
+    assert calls == [(0, 0), (0, 128)]  # tile 1: columns 0..tile-1, tile 2: 128..tile+127
+    np.testing.assert_allclose(u[:, tile - MARGIN:tile], 2.0, atol=1e-4)
     np.testing.assert_allclose(u[:, 128:128 + MARGIN], 1.0, atol=1e-4)
-    mid = u[0, 128 + MARGIN:first_end - MARGIN]
-    assert (np.diff(mid) >= 0).all() and 1.0 < mid.mean() < 2.0  # a ramp in between
+    mid = u[0, 128 + MARGIN:tile - MARGIN]
+    assert mid.size == 64 and (np.diff(mid) >= 0).all() and 1.0 < mid.mean() < 2.0
 
 
 def test_large_images_are_tiled_with_a_real_network():

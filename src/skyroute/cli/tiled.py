@@ -36,8 +36,8 @@ def add_tiled_options(p: argparse.ArgumentParser) -> None:
                         "outside the network's range the photo's tiles are cut to become "
                         "this size)")
     g.add_argument("--overlap", default=None, metavar="PX",
-                   help="overlap of neighbouring tiles in the network's pixels (128; up to "
-                        "32 px at each tile edge are left out of the blend)")
+                   help="overlap of neighbouring tiles in the network's pixels (192; up to "
+                        "64 px at each tile edge are left out of the blend)")
     g.add_argument("--coarse", default=None, metavar="F",
                    help="plan coarse to fine: first on F×F block means, then exactly in a "
                         "corridor around that route (less memory, not optimal; default: "
@@ -102,10 +102,9 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
     from skyroute.io.frames import MapFrame
     from skyroute.io.outdir import StagedDir
     from skyroute.parsing import parse_number
-    from skyroute.perception.predict import MARGIN
+    from skyroute.perception.predict import MARGIN, OVERLAP
     from skyroute.pipeline import cell_text
     from skyroute.tiled.perceive import (
-        OVERLAP,
         TILE,
         TILED_MODES,
         dask_client,

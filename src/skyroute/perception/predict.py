@@ -111,10 +111,13 @@ def tile_starts(size: int, tile: int, overlap: int) -> list[int]:
     return sorted(set(range(0, last, step)) | {last})
 
 
-#: Pixels at each inner tile edge left out of the blend (weight `MARGIN_WEIGHT`): there the
-#: network saw the tile's border instead of the image. Chosen with the tiled path's overlap
-#: on validation scenes (benchmarks/bench_tiled.py --parts seams, docs/pipeline.md).
-MARGIN = 32
+#: Overlap of neighbouring tiles and the pixels at each inner tile edge left out of the
+#: blend (weight `MARGIN_WEIGHT`: there the network saw the tile's border instead of the
+#: image), for the in-memory tiles and the tiled path alike. Chosen on validation scenes
+#: 100000-100004 with the shipped networks (benchmarks/bench_tiled.py --parts seams,
+#: docs/pipeline.md): 192 and 64 kept all 40 routes within 0.16 % (128 and 32: 5.1 %).
+OVERLAP = 192
+MARGIN = 64
 #: Blend weight of a tile's discarded margin: not 0, so that the image's own borders
 #: (which only one tile covers) still normalise.
 MARGIN_WEIGHT = 1e-6
@@ -169,7 +172,8 @@ class Segmenter:
     """
 
     def __init__(
-        self, net: SegNet, card: dict | None = None, *, tile: int = TILE, overlap: int = 128,
+        self, net: SegNet, card: dict | None = None, *, tile: int = TILE,
+        overlap: int = OVERLAP,
         ood: FeatureGaussian | None = None, ood_problem: str | None = None,
     ) -> None:
         if tile < STRIDE or tile % STRIDE or not 0 <= overlap < tile:

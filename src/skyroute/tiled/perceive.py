@@ -34,15 +34,10 @@ from skyroute.tiled.store import Scratch, bands
 #: Default tile side and overlap of the tiled path, in the network's pixels (a photo that
 #: is resampled into the network's GSD range is cut in tiles that become these). 512²
 #: tiles segment at about 4.4 µs per pixel on one core against 10 µs at 1024² (measured,
-#: 20 samples), and keep each worker near 0.5 GB. The overlap and the discarded `MARGIN`
-#: were chosen on validation scenes (benchmarks/bench_tiled.py --parts seams,
-#: docs/pipeline.md): with keyed dropout, 128 px of overlap of which 32 px at each edge
-#: are discarded kept all 40 routes within 0.18 % of the untiled optimum (margin 0: 0.67 %)
-#: at the network time of 128 px without a margin (1.78 x that of no overlap).
+#: 20 samples), and keep each worker near 0.5 GB. The overlap and the discarded margin
+#: (`perception.predict.OVERLAP`, `MARGIN`, shared with the in-memory tiles) were chosen on
+#: validation scenes (benchmarks/bench_tiled.py --parts seams, docs/pipeline.md).
 TILE = 512
-OVERLAP = 128
-#: `MARGIN` (from `perception.predict`, which blends its in-memory tiles the same way):
-#: pixels at each inner tile edge left out of the blend.
 #: Largest tile side in input pixels when a fine photo is cut into tiles that the network
 #: sees shrunk (the tile's maps come back at input pixels: 9 classes × 4 B per pixel).
 MAX_INPUT_TILE = 2048
@@ -228,7 +223,7 @@ def dask_client(workers: int | None = None, scheduler: str | None = None) -> Ite
 
 
 def perceive_tiled(scratch: Scratch, shape: tuple[int, int], client, *, mode: str,
-                   samples: int, seed: int, tile: int = TILE, overlap: int = OVERLAP,
+                   samples: int, seed: int, tile: int = TILE, overlap: int | None = None,
                    margin: int | None = None, resolution: float | None = None,
                    nadir: tuple[float, float] | None = None, show_progress: bool = False):
     """Segment the spooled image "image" of `scratch` tile by tile on `client`.
@@ -236,7 +231,8 @@ def perceive_tiled(scratch: Scratch, shape: tuple[int, int], client, *, mode: st
     `nadir` is the image's nadir in its pixels for a network with a lean field (the
     image centre for one big perspective photo), None for an orthomosaic.
 
-    `tile`, `overlap` and `margin` (default `MARGIN`, at most half the overlap) are in the
+    `tile`, `overlap` (default `OVERLAP`) and `margin` (default `MARGIN`, at most half the
+    overlap) are in the
     network's pixels: with a `resolution` that the network resamples by a factor f, tiles
     are cut at `input_tiling`'s sizes.
 
@@ -252,17 +248,16 @@ def perceive_tiled(scratch: Scratch, shape: tuple[int, int], client, *, mode: st
     from skyroute.classes import NUM_CLASSES
     from skyroute.perception import ood as ood_mod
     from skyroute.perception.network import STRIDE
-    from skyroute.perception.predict import Prediction
+    from skyroute.perception.predict import MARGIN, OVERLAP, Prediction
     from skyroute.pipeline import Perception
 
+    overlap = OVERLAP if overlap is None else overlap
     if mode not in TILED_MODES:
         raise SkyrouteError(f"the tiled path runs perception {' or '.join(TILED_MODES)}, not "
                             f"{mode!r} (its mask and fill look across the whole image)")
     if tile < 2 * STRIDE or tile % STRIDE or not 0 <= overlap < tile // 2:
         raise SkyrouteError(f"--tile must be a multiple of {STRIDE} of at least {2 * STRIDE} "
                             f"and --overlap in [0, tile/2), got tile {tile}, overlap {overlap}")
-    from skyroute.perception.predict import MARGIN
-
     margin = min(MARGIN, overlap // 2) if margin is None else margin
     if not 0 <= margin <= overlap // 2:
         raise SkyrouteError(f"the tile margin must be in [0, overlap/2], got {margin}")
