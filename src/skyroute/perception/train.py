@@ -497,24 +497,25 @@ def train_segmenter(
     amodal = cfg.target == "ground_labels"
     train_folder = open_folders(data, cfg.target)
     data = data if isinstance(data, str | Path) else ",".join(str(d) for d in data)
-    held_out = check_training_seeds(train_folder.seeds(), f"training data {data}",
+    all_seeds = train_folder.seeds()  # read once: one scenes/*.json per image
+    held_out = check_training_seeds(all_seeds, f"training data {data}",
                                     allow=allow_test_seeds)
-    if ncfg.lean_field and train_folder.seeds() is None:
+    if ncfg.lean_field and all_seeds is None:
         raise SkyrouteError(f"--lean-field trains on whole photos whose nadir is their centre "
                             f"(synthetic scenes from 'skyroute dataset make'); {data} has no "
                             "scenes/ records")
-    if val is not None:
-        held_out += check_training_seeds(open_folder(val, cfg.target).seeds(),
-                                         f"validation data {val}", allow=allow_test_seeds)
+    val_folder = None if val is None else open_folder(val, cfg.target)
+    val_all_seeds = None if val_folder is None else val_folder.seeds()
+    if val_folder is not None:
+        held_out += check_training_seeds(val_all_seeds, f"validation data {val}",
+                                         allow=allow_test_seeds)
     rng = np.random.default_rng(cfg.seed)
     train_idx = np.arange(len(train_folder))
-    if val is not None:
-        val_folder = open_folder(val, cfg.target)
+    if val_folder is not None:
         n_val = len(val_folder) if cfg.val_limit is None else min(cfg.val_limit, len(val_folder))
         val_samples = _load_all(val_folder, range(n_val), "validation", progress, amodal)
         val_names = list(val_folder.names[: len(val_samples)])
-        val_seeds = val_folder.seeds()
-        val_seeds = val_seeds[: len(val_samples)] if val_seeds else None
+        val_seeds = val_all_seeds[: len(val_samples)] if val_all_seeds else None
     else:
         if len(train_folder) < 2:
             raise SkyrouteError("need at least 2 training images to hold one out (or --val)")
@@ -525,11 +526,9 @@ def train_segmenter(
         train_idx = np.setdiff1d(train_idx, held)
         val_samples = [_load(train_folder, int(i), amodal) for i in held]
         val_names = [train_folder.names[int(i)] for i in held]
-        all_seeds = train_folder.seeds()
         val_seeds = [all_seeds[int(i)] for i in held] if all_seeds else None
     weigh_hidden = cfg.hidden_weight != 1.0
     train_samples = _load_all(train_folder, train_idx, "training data", progress, weigh_hidden)
-    all_seeds = train_folder.seeds()
     train_seeds = [all_seeds[int(i)] for i in train_idx] if all_seeds else None
 
     real_train: list[Sample] = []
