@@ -102,7 +102,8 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
     from skyroute.io.frames import MapFrame
     from skyroute.io.outdir import StagedDir
     from skyroute.parsing import parse_number
-    from skyroute.perception.predict import MARGIN, OVERLAP
+    from skyroute.perception.network import image_centre
+    from skyroute.perception.predict import OVERLAP, blend_margin
     from skyroute.pipeline import cell_text
     from skyroute.tiled.perceive import (
         TILE,
@@ -154,7 +155,7 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
             mpp, mpp_source = metres_per_pixel(opts.resolution, opts.camera, frame)
             # an orthomosaic (georeferenced, or --orthographic) has no lean; one big photo
             # leans away from its centre, in every tile alike
-            nadir = None if opts.nadir(frame) is None else ((h - 1) / 2.0, (w - 1) / 2.0)
+            nadir = None if opts.nadir(frame) is None else image_centre((h, w))
             if frame is None:
                 frame = MapFrame.local(h, mpp)
             say(f"segmenting {w}x{h} pixels in tiles of {tile} on Dask "
@@ -165,7 +166,7 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
                 t_cluster = time.perf_counter() - t
                 perception = perceive_tiled(scratch, (h, w), client, mode=opts.mode,
                                             samples=opts.samples, seed=opts.seed, tile=tile,
-                                            overlap=overlap, margin=min(MARGIN, overlap // 2),
+                                            overlap=overlap, margin=blend_margin(overlap),
                                             show_progress=show, nadir=nadir,
                                             resolution=None if mpp_source == "assumed"
                                             else mpp)
@@ -178,7 +179,7 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
 
             inputs = {**req.inputs(args, mpp_source), "orthographic": nadir is None,
                       "tiled": {"tile": tile, "overlap": overlap,
-                                "margin": min(MARGIN, overlap // 2), "workers": nworkers,
+                                "margin": blend_margin(overlap), "workers": nworkers,
                                 "scheduler": args.scheduler, "reader": spooled.reader,
                                 "planner": f"coarse-to-fine x{coarse}" if coarse
                                 else "exact"}}

@@ -118,6 +118,18 @@ def tile_starts(size: int, tile: int, overlap: int) -> list[int]:
 #: docs/pipeline.md): 192 and 64 kept all 40 routes within 0.16 % (128 and 32: 5.1 %).
 OVERLAP = 192
 MARGIN = 64
+
+
+def blend_margin(overlap: int) -> int:
+    """The margin blended away at each inner tile edge for an `overlap`: `MARGIN`, at most
+    half the overlap (a user's smaller `--overlap` keeps a hard cut at its middle).
+
+    Examples
+    --------
+    >>> blend_margin(192), blend_margin(16)
+    (64, 8)
+    """
+    return min(MARGIN, overlap // 2)
 #: Blend weight of a tile's discarded margin: not 0, so that the image's own borders
 #: (which only one tile covers) still normalise.
 MARGIN_WEIGHT = 1e-6
@@ -251,7 +263,6 @@ class Segmenter:
         k = self.num_classes
         windows: list[torch.Tensor] = []
         kw = {} if self.ood is None else {"windows": windows}
-        nadir = _nadir(nadir, (h, w))
         with torch.inference_mode():
             # torch.tensor copies: the caller's array may be read-only
             x = torch.tensor(rgb).permute(2, 0, 1)[None].float().contiguous()
@@ -267,7 +278,7 @@ class Segmenter:
                 for r0 in tile_starts(h, self.tile, self.overlap):
                     for c0 in tile_starts(w, self.tile, self.overlap):
                         r1, c1 = min(r0 + self.tile, h), min(c0 + self.tile, w)
-                        margin = min(MARGIN, self.overlap // 2)
+                        margin = blend_margin(self.overlap)
                         wt = np.outer(blend_ramp(r1 - r0, self.overlap, margin),
                                       blend_ramp(c1 - c0, self.overlap, margin))
                         t = self._moments(x[..., r0:r1, c0:c1], samples,
@@ -320,7 +331,7 @@ class Segmenter:
 
     def _predict_resampled(self, rgb: np.ndarray, factor: float, samples: int,
                            seed: int | None, keep: bool,
-                           nadir: tuple[float, float] | str | None = "centre",
+                           nadir: tuple[float, float] | None,
                            offset: tuple[int, int] = (0, 0)) -> Prediction:
         import cv2
 
@@ -332,7 +343,7 @@ class Segmenter:
                                 nadir=nadir, offset=offset)
         small = cv2.resize(rgb, (sw, sh), interpolation=cv2.INTER_AREA if factor < 1
                            else cv2.INTER_LINEAR)
-        if nadir is not None and not isinstance(nadir, str):  # x -> (x + 0.5) * f - 0.5
+        if nadir is not None:  # pixel centres: x -> (x + 0.5) * f - 0.5
             nadir = ((nadir[0] + 0.5) * sh / h - 0.5, (nadir[1] + 0.5) * sw / w - 0.5)
         # a tile's place in the resampled image (on the 16-grid only if the factor allows)
         p = self.predict(small, samples=samples, seed=seed, keep_samples=keep, nadir=nadir,

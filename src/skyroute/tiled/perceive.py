@@ -231,8 +231,7 @@ def perceive_tiled(scratch: Scratch, shape: tuple[int, int], client, *, mode: st
     `nadir` is the image's nadir in its pixels for a network with a lean field (the
     image centre for one big perspective photo), None for an orthomosaic.
 
-    `tile`, `overlap` (default `OVERLAP`) and `margin` (default `MARGIN`, at most half the
-    overlap) are in the
+    `tile`, `overlap` (default `OVERLAP`) and `margin` (default `blend_margin(overlap)`) are in the
     network's pixels: with a `resolution` that the network resamples by a factor f, tiles
     are cut at `input_tiling`'s sizes.
 
@@ -248,7 +247,7 @@ def perceive_tiled(scratch: Scratch, shape: tuple[int, int], client, *, mode: st
     from skyroute.classes import NUM_CLASSES
     from skyroute.perception import ood as ood_mod
     from skyroute.perception.network import STRIDE
-    from skyroute.perception.predict import MARGIN, OVERLAP, Prediction
+    from skyroute.perception.predict import OVERLAP, Prediction, blend_margin
     from skyroute.pipeline import Perception
 
     overlap = OVERLAP if overlap is None else overlap
@@ -258,7 +257,7 @@ def perceive_tiled(scratch: Scratch, shape: tuple[int, int], client, *, mode: st
     if tile < 2 * STRIDE or tile % STRIDE or not 0 <= overlap < tile // 2:
         raise SkyrouteError(f"--tile must be a multiple of {STRIDE} of at least {2 * STRIDE} "
                             f"and --overlap in [0, tile/2), got tile {tile}, overlap {overlap}")
-    margin = min(MARGIN, overlap // 2) if margin is None else margin
+    margin = blend_margin(overlap) if margin is None else margin
     if not 0 <= margin <= overlap // 2:
         raise SkyrouteError(f"the tile margin must be in [0, overlap/2], got {margin}")
     timings: dict[str, float] = {}
