@@ -374,3 +374,26 @@ def test_a_tile_gets_the_photos_nadir_in_its_own_pixels():
     tile = network_input(x[..., win.r0:win.r1, win.c0:win.c1], cfg, tile_nadir(nadir, win))
     torch.testing.assert_close(tile[:, 3:], whole[:, 3:, win.r0:win.r1, win.c0:win.c1])
     assert tile_nadir(None, win) is None
+
+
+def test_image_size_reads_headers_of_every_kind(tmp_path):
+    """`plan` asks every photo its size: Pillow answers for PNG and JPEG, rasterio for a
+    TIFF (and for what Pillow cannot open), and a file that is no image is a one-line
+    error."""
+    from PIL import Image
+
+    from skyroute.io.frames import MapFrame
+    from skyroute.io.geotiff import write_geotiff
+    from skyroute.tiled.source import image_size
+
+    Image.new("RGB", (37, 21)).save(tmp_path / "a.png")
+    Image.new("RGB", (40, 30)).save(tmp_path / "a.jpg")
+    frame = MapFrame((0.5, 0, 1000, 0, -0.5, 2000), "EPSG:32633")
+    write_geotiff(tmp_path / "a.tif", np.zeros((25, 33, 3), np.uint8), frame)
+    assert image_size(tmp_path / "a.png") == (21, 37)
+    assert image_size(tmp_path / "a.jpg") == (30, 40)
+    assert image_size(tmp_path / "a.tif") == (25, 33)
+    (tmp_path / "bad.png").write_bytes(b"not an image")
+    with pytest.raises(SkyrouteError) as e:
+        image_size(tmp_path / "bad.png")
+    assert "bad.png" in str(e.value) and "\n" not in str(e.value)

@@ -38,20 +38,23 @@ class Spooled:
 
 
 def image_size(path: str | os.PathLike) -> tuple[int, int]:
-    """`(height, width)` from the file's header only (rasterio if installed, else Pillow)."""
+    """`(height, width)` from the file's header only: Pillow for a PNG or JPEG (`plan`
+    asks this of every photo, and importing rasterio alone costs more than reading the
+    header), rasterio for a TIFF or what Pillow cannot open, when it is installed."""
     path = _check_file(path)
-    from skyroute.io.geotiff import have_rasterio
-
-    if have_rasterio():
-        with _open_rasterio(path) as src:
-            return int(src.height), int(src.width)
     from PIL import Image
 
-    try:
-        with Image.open(path) as im:
-            return int(im.height), int(im.width)
-    except (OSError, ValueError, Image.DecompressionBombError) as e:
-        raise SkyrouteError(f"cannot read image {path}: {e}") from None
+    from skyroute.io.geotiff import have_rasterio, is_geotiff_path
+
+    if not (is_geotiff_path(path) and have_rasterio()):
+        try:
+            with Image.open(path) as im:
+                return int(im.height), int(im.width)
+        except (OSError, ValueError, Image.DecompressionBombError) as e:
+            if not have_rasterio():
+                raise SkyrouteError(f"cannot read image {path}: {e}") from None
+    with _open_rasterio(path) as src:
+        return int(src.height), int(src.width)
 
 
 def spool_image(path: str | os.PathLike, scratch: Scratch, *,
