@@ -62,10 +62,24 @@ def world_of(style, seed=5, size=128):
 @pytest.mark.parametrize("row", json.loads(RECORDED.read_text())["scenes"],
                          ids=lambda r: f"{r['seed']}-{r['size']}")
 def test_classic_scenes_are_bit_identical_to_before_styles(row):
-    assert digest(make_scene(row["seed"], row["size"], **row["options"])) == row["sha256"]
+    key = recorded_key()
+    want = row[key]
+    assert digest(make_scene(row["seed"], row["size"], **row["options"])) == want
     if not row["options"] and row["size"] <= 128:
         s = make_scene(row["seed"], row["size"], style="classic")
-        assert digest(s) == row["sha256"] and s.style == "classic"
+        assert digest(s) == want and s.style == "classic"
+
+
+def recorded_key() -> str:
+    """Which recorded digest this machine must reproduce: numpy's and OpenCV's sin, exp and
+    friends give other last bits on AVX-512 than on AVX2 (the same old code gives both)."""
+    from numpy._core._multiarray_umath import __cpu_features__ as cpu
+
+    if cpu.get("AVX512F"):
+        return "sha256"
+    if cpu.get("AVX2"):
+        return "sha256_avx2"
+    pytest.skip("classic scenes were recorded on x86-64 with AVX-512 and with AVX2 only")
 
 
 # ----------------------------------------------------------------------------- drawing
