@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import resource
 import shutil
 import statistics
@@ -25,6 +24,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from machine import describe
 
 
 def skyroute_exe() -> list[str]:
@@ -105,8 +106,7 @@ def main() -> int:
         img = tmp / "photo.png"
         write_png(img, scene.image)
         print(f"# skyroute plan on a {args.size}x{args.size} image (seed {args.seed}), "
-              f"{args.samples} MC samples; {os.cpu_count()} CPUs, "
-              f"load average {os.getloadavg()[0]:.1f}")
+              f"{args.samples} MC samples; {describe()}")
         for mode in modes:
             cmd = [*skyroute_exe(), "plan", str(img), "--start", f"{a[0]},{a[1]}",
                    "--goal", f"{b[0]},{b[1]}", "--perception", mode,

@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 from scipy.ndimage import gaussian_filter
 
+from machine import describe
 from skyroute.planning import plan_path, route_cost, warmup, workspace_bytes_per_cell
 from skyroute.planning.movingai import read_map, read_scen
 
@@ -219,8 +220,7 @@ def main() -> int:
         warmup()
     missing = [n for n, m in (("scikit-image", route_through_array), ("pyastar2d", pyastar2d))
                if m is None]
-    print(f"# skyroute planner benchmark ({os.cpu_count()} CPUs, load "
-          f"{os.getloadavg()[0]:.1f})\n")
+    print(f"# skyroute planner benchmark ({describe()})\n")
     if missing:
         print(f"(not installed, column skipped: {', '.join(missing)})\n")
     print(f"one-off start-up: cold JIT compile {fmt(cold, '.0f')} ms; "

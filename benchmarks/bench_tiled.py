@@ -38,6 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
+from machine import describe
+
 SEEDS = (200001, 200002, 200003, 200004)
 #: start and goal as fractions of the side (on road after --snap)
 ENDS = ((0.05, 0.05), (0.95, 0.95))
@@ -365,7 +367,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="bench-tiled-") as t:
         tmp = Path(args.keep or t)
         tmp.mkdir(parents=True, exist_ok=True)
-        print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}")
+        print(f"machine: {describe()}")
         if "memory" in parts:
             part_memory(tmp, [int(s) for s in args.sizes.split(",")])
         if "scaling" in parts:
