@@ -376,10 +376,12 @@ def test_a_tile_gets_the_photos_nadir_in_its_own_pixels():
     assert tile_nadir(None, win) is None
 
 
-def test_image_size_reads_headers_of_every_kind(tmp_path):
+def test_image_size_reads_headers_of_every_kind(tmp_path, monkeypatch):
     """`plan` asks every photo its size: Pillow answers for PNG and JPEG, rasterio for a
     TIFF (and for what Pillow cannot open), and a file that is no image is a one-line
     error."""
+    import warnings
+
     from PIL import Image
 
     from skyroute.io.frames import MapFrame
@@ -397,3 +399,12 @@ def test_image_size_reads_headers_of_every_kind(tmp_path):
     with pytest.raises(SkyrouteError) as e:
         image_size(tmp_path / "bad.png")
     assert "bad.png" in str(e.value) and "\n" not in str(e.value)
+    # a survey-sized PNG is past Pillow's decompression-bomb limits: no warning for a
+    # header, and past the hard limit rasterio answers
+    monkeypatch.setattr(Image, "MAX_IMAGE_PIXELS", 1000)
+    Image.new("RGB", (40, 30)).save(tmp_path / "warn.png")
+    Image.new("RGB", (50, 50)).save(tmp_path / "bomb.png")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert image_size(tmp_path / "warn.png") == (30, 40)
+        assert image_size(tmp_path / "bomb.png") == (50, 50)

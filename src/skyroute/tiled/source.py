@@ -48,8 +48,10 @@ def image_size(path: str | os.PathLike) -> tuple[int, int]:
 
     if not (is_geotiff_path(path) and have_rasterio()):
         try:
-            with Image.open(path) as im:
-                return int(im.height), int(im.width)
+            with warnings.catch_warnings():  # a header only: the size limits come later
+                warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+                with Image.open(path) as im:
+                    return int(im.height), int(im.width)
         except (OSError, ValueError, Image.DecompressionBombError) as e:
             if not have_rasterio():
                 raise SkyrouteError(f"cannot read image {path}: {e}") from None
