@@ -1,8 +1,8 @@
 """One line on the machine a benchmark ran on, for its header.
 
 Timings from two machines only compare when the line agrees: the CPU model and whether it
-has AVX-512 change torch's import and convolution times (the sixth session's machine, an
-AVX2-only EPYC, imported torch in 2.2–2.5 s against 1.6 s on the AVX-512 machine before).
+has AVX-512 change torch's import and convolution times (`plan`'s import of torch took
+3.09 s on the sixth session's AVX2-only EPYC against 1.65 s on the AVX-512 machine before).
 """
 
 from __future__ import annotations
@@ -22,8 +22,10 @@ def describe() -> str:
     except OSError:
         pass
     try:
-        from numpy._core._multiarray_umath import __cpu_features__ as cpu
-
+        try:
+            from numpy._core._multiarray_umath import __cpu_features__ as cpu
+        except ImportError:  # numpy 1.x
+            from numpy.core._multiarray_umath import __cpu_features__ as cpu
         vector = "AVX-512" if cpu.get("AVX512F") else ("AVX2, no AVX-512" if cpu.get("AVX2")
                                                        else "no AVX2")
     except ImportError:

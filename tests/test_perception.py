@@ -309,3 +309,27 @@ def test_keyed_dropout_gives_a_tile_the_masks_of_the_whole_image():
     np.testing.assert_allclose(whole.uncertainty[:, 112:], tile.uncertainty[:, 48:],
                                atol=0.01 * np.abs(whole.uncertainty[:, 112:]
                                                   - other.uncertainty[:, 48:]).max())
+
+
+def test_the_channels_last_trunk_computes_the_nchw_trunk():
+    """`predict` and `features` run the trunk on channels-last input for speed; it must
+    give what the plain pass gives, as contiguous maps, and the windows the OOD statistics
+    fit must be the ones `predict` scores."""
+    torch.manual_seed(0)
+    net = SegNet(NetConfig(num_classes=NUM_CLASSES)).eval()
+    seg = Segmenter(net)
+    x = torch.randn(1, 3, 64, 96)
+    with torch.inference_mode():
+        fast = seg._trunk(x)
+        plain = net.trunk(x)
+    for a, b in zip(fast, plain, strict=True):
+        assert a.is_contiguous() and a.shape == b.shape
+        assert torch.allclose(a, b, atol=1e-5, rtol=1e-5)
+    rgb = np.random.default_rng(1).integers(0, 256, (64, 96, 3), dtype=np.uint8)
+    from skyroute.perception.network import network_input
+    from skyroute.perception.ood import window_features
+
+    with torch.inference_mode():
+        xp = network_input(torch.tensor(rgb).permute(2, 0, 1)[None].float(), net.config)
+        want = window_features(*net.trunk(xp)[1:]).double().numpy()
+    assert np.allclose(seg.features(rgb), want, atol=1e-5)

@@ -386,15 +386,26 @@ def test_image_size_reads_headers_of_every_kind(tmp_path, monkeypatch):
 
     from skyroute.io.frames import MapFrame
     from skyroute.io.geotiff import write_geotiff
+    from skyroute.tiled import source
     from skyroute.tiled.source import image_size
 
     Image.new("RGB", (37, 21)).save(tmp_path / "a.png")
     Image.new("RGB", (40, 30)).save(tmp_path / "a.jpg")
     frame = MapFrame((0.5, 0, 1000, 0, -0.5, 2000), "EPSG:32633")
     write_geotiff(tmp_path / "a.tif", np.zeros((25, 33, 3), np.uint8), frame)
+    opened = []
+    real_open = source._open_rasterio
+    monkeypatch.setattr(source, "_open_rasterio",
+                        lambda p: opened.append(p.suffix) or real_open(p))
     assert image_size(tmp_path / "a.png") == (21, 37)
     assert image_size(tmp_path / "a.jpg") == (30, 40)
+    assert opened == []  # no rasterio for a PNG or JPEG
     assert image_size(tmp_path / "a.tif") == (25, 33)
+    assert opened == [".tif"]
+    with monkeypatch.context() as m:  # without rasterio, Pillow reads the TIFF's header
+        m.setattr("skyroute.io.geotiff.have_rasterio", lambda: False)
+        assert image_size(tmp_path / "a.tif") == (25, 33)
+    assert opened == [".tif"]
     (tmp_path / "bad.png").write_bytes(b"not an image")
     with pytest.raises(SkyrouteError) as e:
         image_size(tmp_path / "bad.png")

@@ -73,7 +73,10 @@ def test_classic_scenes_are_bit_identical_to_before_styles(row):
 def recorded_key() -> str:
     """Which recorded digest this machine must reproduce: numpy's and OpenCV's sin, exp and
     friends give other last bits on AVX-512 than on AVX2 (the same old code gives both)."""
-    from numpy._core._multiarray_umath import __cpu_features__ as cpu
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__ as cpu
+    except ImportError:  # numpy 1.x keeps it elsewhere
+        from numpy.core._multiarray_umath import __cpu_features__ as cpu
 
     if cpu.get("AVX512F"):
         return "sha256"

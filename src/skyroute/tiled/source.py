@@ -38,9 +38,10 @@ class Spooled:
 
 
 def image_size(path: str | os.PathLike) -> tuple[int, int]:
-    """`(height, width)` from the file's header only: Pillow for a PNG or JPEG (`plan`
-    asks this of every photo, and importing rasterio alone costs more than reading the
-    header), rasterio for a TIFF or what Pillow cannot open, when it is installed."""
+    """`(height, width)` from the file's header only: Pillow first for anything but a
+    TIFF (`plan` asks this of every photo, and importing rasterio alone costs more than
+    reading a PNG's header), rasterio for a TIFF or what Pillow cannot open, when it is
+    installed."""
     path = _check_file(path)
     from PIL import Image
 
