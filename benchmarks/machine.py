@@ -8,28 +8,14 @@ has AVX-512 change torch's import and convolution times (`plan`'s import of torc
 from __future__ import annotations
 
 import os
-from pathlib import Path
+
+from skyroute.machine import cpu_model, vector_extension
+
+_VECTOR = {"avx512": "AVX-512", "avx2": "AVX2, no AVX-512", None: "no AVX2"}
 
 
 def describe() -> str:
     """`"2 CPUs (AMD EPYC, AVX2, no AVX-512), load average 0.9"` or as much as is known."""
-    model = None
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    try:
-        try:
-            from numpy._core._multiarray_umath import __cpu_features__ as cpu
-        except ImportError:  # numpy 1.x
-            from numpy.core._multiarray_umath import __cpu_features__ as cpu
-        vector = "AVX-512" if cpu.get("AVX512F") else ("AVX2, no AVX-512" if cpu.get("AVX2")
-                                                       else "no AVX2")
-    except ImportError:
-        vector = None
-    what = ", ".join(v for v in (model, vector) if v)
+    what = ", ".join(v for v in (cpu_model(), _VECTOR[vector_extension()]) if v)
     load = f", load average {os.getloadavg()[0]:.1f}" if hasattr(os, "getloadavg") else ""
-    return f"{os.cpu_count()} CPUs" + (f" ({what})" if what else "") + load
+    return f"{os.cpu_count()} CPUs ({what}){load}"

@@ -16,6 +16,7 @@ from skyroute.classes import NUM_CLASSES, id_of
 from skyroute.cli import main
 from skyroute.datasets import read_dataset, scene_name
 from skyroute.errors import SkyrouteError
+from skyroute.machine import vector_extension
 from skyroute.world import make_scene
 from skyroute.world.camera import Camera
 from skyroute.world.dataset import make_dataset
@@ -62,27 +63,17 @@ def world_of(style, seed=5, size=128):
 @pytest.mark.parametrize("row", json.loads(RECORDED.read_text())["scenes"],
                          ids=lambda r: f"{r['seed']}-{r['size']}")
 def test_classic_scenes_are_bit_identical_to_before_styles(row):
-    key = recorded_key()
+    # numpy's and OpenCV's sin, exp and friends give other last bits on AVX-512 than on
+    # AVX2 (commit 16d882e's own code gives both): each kind has its recorded digest
+    key = {"avx512": "sha256", "avx2": "sha256_avx2"}.get(vector_extension())
+    if key is None:
+        pytest.skip("classic scenes were recorded on x86-64 with AVX-512 and with AVX2 only")
     want = row[key]
     assert digest(make_scene(row["seed"], row["size"], **row["options"])) == want
     if not row["options"] and row["size"] <= 128:
         s = make_scene(row["seed"], row["size"], style="classic")
         assert digest(s) == want and s.style == "classic"
 
-
-def recorded_key() -> str:
-    """Which recorded digest this machine must reproduce: numpy's and OpenCV's sin, exp and
-    friends give other last bits on AVX-512 than on AVX2 (the same old code gives both)."""
-    try:
-        from numpy._core._multiarray_umath import __cpu_features__ as cpu
-    except ImportError:  # numpy 1.x keeps it elsewhere
-        from numpy.core._multiarray_umath import __cpu_features__ as cpu
-
-    if cpu.get("AVX512F"):
-        return "sha256"
-    if cpu.get("AVX2"):
-        return "sha256_avx2"
-    pytest.skip("classic scenes were recorded on x86-64 with AVX-512 and with AVX2 only")
 
 
 # ----------------------------------------------------------------------------- drawing
