@@ -3,6 +3,7 @@
     .venv/bin/python benchmarks/bench_segment.py [--weights default] [--samples 20]
         [--sizes 256,512,1024] [--threads 2] [--repeats 5]
     .venv/bin/python benchmarks/bench_segment.py --noise [--weights amodal] [--sizes 512]
+    .venv/bin/python benchmarks/bench_segment.py --layout [--weights amodal] [--sizes 512]
 
 Prints one row per size: best-of-repeats wall time for n=1 and n=samples and their ratio
 (the goal is n=20 <= 3x one pass at 512x512). Images come from `skyroute.world.make_scene`
@@ -13,6 +14,10 @@ figures come from `skyroute evaluate segment --data data/test`.
 the absolute cell per mask element): n=`samples` with it against the same call with masks
 from `torch.rand` and a generator (what `predict` drew before, restored in this process
 only), interleaved, with their ratio.
+
+`--layout` prices the trunk's input layout: the trunk as `predict` runs it
+(`Segmenter._trunk`, channels-last input) against the plain NCHW pass, interleaved, median
+of `repeats` each, with their ratio.
 """
 
 from __future__ import annotations
@@ -66,6 +71,29 @@ def noise_ratio(seg, sizes: list[int], n: int, repeats: int) -> None:
         print(f"{size:>5}x{size:<4} {k:>10.3f} {g:>15.3f} {k / g:>7.3f}")
 
 
+def layout_ratio(seg, sizes: list[int], repeats: int) -> None:
+    """Median wall time of the trunk on channels-last input and on NCHW input."""
+    import time
+
+    from skyroute.perception.network import network_input
+
+    nadir = (0.0, 0.0) if seg.reads_nadir else None
+    print(f"{'size':>10} {'channels-last (s)':>18} {'NCHW (s)':>9} {'ratio':>7}")
+    for size in sizes:
+        x = torch.tensor(test_image(size)).permute(2, 0, 1)[None].float()
+        with torch.inference_mode():
+            xp = network_input(x, seg.net.config, nadir)
+            times = {"last": [], "nchw": []}
+            for r in range(repeats + 1):
+                for name, run in (("last", seg._trunk), ("nchw", seg.net.trunk)):
+                    t = time.perf_counter()
+                    run(xp)
+                    if r:  # the first round warms up
+                        times[name].append(time.perf_counter() - t)
+        cl, nc = (float(np.median(times[k])) for k in ("last", "nchw"))
+        print(f"{size:>5}x{size:<4} {cl:>18.3f} {nc:>9.3f} {cl / nc:>7.3f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--weights", default="default")
@@ -75,10 +103,17 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--noise", action="store_true",
                     help="keyed dropout noise against torch.rand masks, n=samples")
+    ap.add_argument("--layout", action="store_true",
+                    help="the trunk on channels-last input against NCHW input")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     seg = load_segmenter(args.weights)
     n = args.samples
+    if args.layout:
+        print(f"weights {args.weights}, {torch.get_num_threads()} threads, median of "
+              f"{args.repeats}")
+        layout_ratio(seg, [int(v) for v in args.sizes.split(",")], args.repeats)
+        return
     if args.noise:
         print(f"weights {args.weights}, {torch.get_num_threads()} threads, n={n}, best of "
               f"{args.repeats}")

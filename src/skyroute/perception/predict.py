@@ -380,9 +380,10 @@ class Segmenter:
         return torch.cat(out).double().numpy()
 
     def _trunk(self, xp: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """The trunk on channels-last input: oneDNN runs it in 0.86 × the time so (both
-        shipped networks at 512², an AVX2 CPU; logits within 1e-5 of the NCHW pass), and
-        what follows wants contiguous maps. One place, so `predict` and `features` agree."""
+        """The trunk on channels-last input: oneDNN runs it faster so (0.87 × and 0.94 ×
+        the time for the shipped networks at 512² on an AVX2 CPU, `bench_segment.py
+        --layout`; logits within 1e-5 of the NCHW pass), and what follows wants contiguous
+        maps. One place, so `predict` and `features` agree."""
         return tuple(t.contiguous() for t in self.net.trunk(
             xp.contiguous(memory_format=torch.channels_last)))
 
