@@ -23,71 +23,23 @@ the same seed gives the same samples, and a tile gets the masks the whole image 
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
+from dataclasses import replace
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from skyroute.classes import NUM_CLASSES
 from skyroute.errors import SkyrouteError
+from skyroute.perception.netconfig import (  # noqa: F401 (re-exported)
+    LEAN_SCALE,
+    STRIDE,
+    NetConfig,
+    image_centre,
+    input_array,
+    lean_field_array,
+)
 from skyroute.perception.noise import NoiseField
-
-STRIDE = 16  # the input side must be a multiple of this (predict pads)
-
-
-@dataclass(frozen=True)
-class NetConfig:
-    """Architecture hyper-parameters, stored in the model card so that loading can rebuild it."""
-
-    num_classes: int = NUM_CLASSES
-    widths: tuple[int, int, int, int, int] = (24, 48, 96, 128, 160)  # at 1, 1/2, 1/4, 1/8, 1/16
-    branch_width: int = 32
-    dropout: float = 0.3
-    #: dilated residual blocks on the 1/16 features before the context branch (dilations
-    #: 1, 2, 4, …): a wider view, for labelling ground that only its surroundings reveal
-    context_blocks: int = 0
-    #: two more input channels: each pixel's offset from the photo's nadir (`lean_field`),
-    #: which says which way and how far standing things lean, so what they hide
-    lean_field: bool = False
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["widths"] = list(self.widths)
-        for key in ("context_blocks", "lean_field"):  # cards without them stay as they were
-            if not d[key]:
-                d.pop(key)
-        return d
-
-    @property
-    def in_channels(self) -> int:
-        return 5 if self.lean_field else 3
-
-    @classmethod
-    def from_dict(cls, d: dict) -> NetConfig:
-        try:
-            cfg = cls(
-                num_classes=int(d["num_classes"]),
-                widths=tuple(int(w) for w in d["widths"]),
-                branch_width=int(d["branch_width"]),
-                dropout=float(d["dropout"]),
-                context_blocks=int(d.get("context_blocks", 0)),
-                lean_field=_flag(d.get("lean_field", False)),
-            )
-        except (KeyError, TypeError, ValueError) as e:
-            raise SkyrouteError(f"model card has a bad network config {d!r}: {e}") from None
-        if len(cfg.widths) != 5 or min(cfg.widths) < 1 or cfg.branch_width < 1 \
-                or not 0 <= cfg.context_blocks <= 6:
-            raise SkyrouteError(f"model card has a bad network config {d!r}")
-        if not 0.0 <= cfg.dropout < 1.0:
-            raise SkyrouteError(f"dropout must be in [0, 1), got {cfg.dropout}")
-        return cfg
-
-
-def _flag(value: object) -> bool:
-    if not isinstance(value, bool):
-        raise TypeError(f"lean_field must be true or false, got {value!r}")
-    return value
 
 
 def conv_bn(cin: int, cout: int, stride: int = 1, k: int = 3) -> nn.Sequential:
@@ -279,19 +231,9 @@ def grow_inputs(tensors: dict[str, torch.Tensor], config: NetConfig
     return out, replace(config, lean_field=True)
 
 
-#: Pixels of offset per unit of the lean field: about the half side of a training photo.
-LEAN_SCALE = 256.0
-
-
 def lean_field(shape: tuple[int, int], nadir: tuple[float, float] | None,
                offset: tuple[int, int] = (0, 0)) -> torch.Tensor:
-    """`(1, 2, h, w)` float: (column, row) offset of each pixel from the nadir, in units of
-    `LEAN_SCALE` pixels, for a window at `offset` (row, col) of the photo.
-
-    In a perspective photo everything standing leans away from the nadir (the image point
-    below the camera) by an amount that grows with the distance from it; this is the one
-    input that tells the network which side of a roof its footprint is on. `nadir` None
-    (an orthographic image such as an orthomosaic: nothing leans) gives zeros.
+    """`netconfig.lean_field_array` as a torch tensor (for training batches).
 
     Examples
     --------
@@ -300,24 +242,7 @@ def lean_field(shape: tuple[int, int], nadir: tuple[float, float] | None,
     <BLANKLINE>
              [[ 0.,  0.,  0.]]]])
     """
-    h, w = shape
-    if nadir is None:
-        return torch.zeros((1, 2, h, w))
-    cols = (torch.arange(w, dtype=torch.float32) + (offset[1] - nadir[1])) / LEAN_SCALE
-    rows = (torch.arange(h, dtype=torch.float32) + (offset[0] - nadir[0])) / LEAN_SCALE
-    return torch.stack([cols[None, :].expand(h, w), rows[:, None].expand(h, w)])[None]
-
-
-def image_centre(shape: tuple[int, int]) -> tuple[float, float]:
-    """Pixel-centre coordinates (row, col) of an image's centre: the nadir of a nadir
-    photo (`Camera`'s optical axis).
-
-    Examples
-    --------
-    >>> image_centre((512, 640))
-    (255.5, 319.5)
-    """
-    return (shape[0] - 1) / 2.0, (shape[1] - 1) / 2.0
+    return torch.from_numpy(np.ascontiguousarray(lean_field_array(shape, nadir, offset)))
 
 
 def with_field(x: torch.Tensor, config: NetConfig, field: torch.Tensor | None = None
@@ -338,23 +263,10 @@ def with_field(x: torch.Tensor, config: NetConfig, field: torch.Tensor | None = 
     return torch.cat([x, field.to(x.dtype).expand(x.shape[0], -1, -1, -1)], 1)
 
 
-def pad_to_stride(x: torch.Tensor) -> torch.Tensor:
-    """Pad `(B,C,h,w)` on the bottom/right to a multiple of the network stride (mirror)."""
-    h, w = x.shape[-2:]
-    ph, pw = (-h) % STRIDE, (-w) % STRIDE
-    if ph == 0 and pw == 0:
-        return x
-    mode = "reflect" if ph < h and pw < w else "replicate"
-    return F.pad(x, (0, pw, 0, ph), mode=mode)
-
-
 def network_input(images: torch.Tensor, config: NetConfig,
                   nadir: tuple[float, float] | None = None,
                   offset: tuple[int, int] = (0, 0)) -> torch.Tensor:
-    """What the network reads for uint8-range images `(B,3,h,w)`, a window at `offset`
-    of a photo whose nadir is `nadir` (None: orthographic): normalized, padded to the
-    stride and, for a lean-field network, with the field of the padded window (it goes on
-    linearly into the padding).
+    """`netconfig.input_array` for a torch batch `(B,3,h,w)` of uint8-range images.
 
     Examples
     --------
@@ -362,10 +274,8 @@ def network_input(images: torch.Tensor, config: NetConfig,
     >>> tuple(network_input(x, NetConfig(lean_field=True), (9.5, 14.5)).shape)
     (1, 5, 32, 32)
     """
-    xp = pad_to_stride(normalize(images))
-    if not config.lean_field:
-        return xp
-    return with_field(xp, config, lean_field(tuple(xp.shape[-2:]), nadir, offset))
+    x = input_array(images.detach().cpu().numpy(), config, nadir, offset)
+    return torch.from_numpy(x).to(images.device)
 
 
 def normalize(images: torch.Tensor) -> torch.Tensor:

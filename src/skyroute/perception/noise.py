@@ -21,7 +21,6 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-import torch
 
 M32 = 0xFFFFFFFF
 
@@ -74,7 +73,14 @@ class NoiseField:
         """The field seen from `rows`, `cols` pixels further down and right (a tile)."""
         return replace(self, row=self.row + int(rows), col=self.col + int(cols))
 
-    def keep(self, shape: tuple[int, ...], p: float, site: int, stride: int) -> torch.Tensor:
+    def keep(self, shape: tuple[int, ...], p: float, site: int, stride: int):
+        """`keep_array` as a torch tensor (the torch network's dropout)."""
+        import torch
+
+        return torch.from_numpy(self.keep_array(shape, p, site, stride))
+
+    def keep_array(self, shape: tuple[int, ...], p: float, site: int, stride: int
+                   ) -> np.ndarray:
         """Bool keep-mask `(N,C,h,w)` for dropout of rate `p` at layer `site` on features of
         `stride` pixels: element `(n,c,i,j)` is kept with probability 1 − p, keyed to sample
         n, channel c and the absolute cell `(row // stride + i, col // stride + j)`.
@@ -98,4 +104,4 @@ class NoiseField:
             x ^= x >> u32(15)
             np.multiply(x, u32(0x846CA68B), out=x)
         threshold = min(int(round(float(p) * 2.0 ** 32)), 1 << 32)
-        return torch.from_numpy(x >= threshold)
+        return x >= threshold
