@@ -86,12 +86,12 @@ def test_small_photos_get_their_own_more_lenient_threshold():
 
 def test_windows_average_the_features_over_128_px():
     w = WINDOW_CELLS
-    f4 = torch.arange(2 * 3 * w * 2 * w, dtype=torch.float32).reshape(1, 2, 3 * w, 2 * w)
-    f3 = torch.ones(1, 5, 6 * w, 4 * w)
+    f4 = np.arange(2 * 3 * w * 2 * w, dtype=np.float32).reshape(1, 2, 3 * w, 2 * w)
+    f3 = np.ones((1, 5, 6 * w, 4 * w), np.float32)
     v = window_features(f3, f4)
     assert v.shape == (6, 7)  # 3 x 2 windows, 2 + 5 channels
-    np.testing.assert_allclose(v[1, :2].numpy(), f4[0, :, :w, w:].mean((1, 2)).numpy())
-    np.testing.assert_allclose(v[:, 2:].numpy(), 1.0)
+    np.testing.assert_allclose(v[1, :2], f4[0, :, :w, w:].mean((1, 2)))
+    np.testing.assert_allclose(v[:, 2:], 1.0)
     # a partial window at the edge still gives one vector
     assert window_features(f3[..., :20, :20], f4[..., :10, :10]).shape == (4, 7)
 

@@ -163,7 +163,7 @@ def test_tiles_blend_back_to_the_untiled_answer(monkeypatch):
     seg = tiny_segmenter(tile=32, overlap=8)
 
     def per_pixel(self, x, n, gen, keep, *where, **kw):  # where: nadir, offset
-        img = x[0].numpy()  # (3,h,w) in 0..255
+        img = np.asarray(x[0], np.float64)  # (3,h,w) in 0..255
         k = NUM_CLASSES
         logits = np.stack([np.cos(img[0] / 40.0 + j) + img[1] / 255.0 * j for j in range(k)])
         p = np.exp(logits) / np.exp(logits).sum(0)
@@ -311,25 +311,33 @@ def test_keyed_dropout_gives_a_tile_the_masks_of_the_whole_image():
                                                   - other.uncertainty[:, 48:]).max())
 
 
-def test_the_channels_last_trunk_computes_the_nchw_trunk():
-    """`predict` and `features` run the trunk on channels-last input for speed; it must
-    give what the plain pass gives, as contiguous maps, and the windows the OOD statistics
-    fit must be the ones `predict` scores."""
-    torch.manual_seed(0)
-    net = SegNet(NetConfig(num_classes=NUM_CLASSES)).eval()
-    seg = Segmenter(net)
-    x = torch.randn(1, 3, 64, 96)
-    with torch.inference_mode():
-        fast = seg._trunk(x)
-        plain = net.trunk(x)
-    for a, b in zip(fast, plain, strict=True):
-        assert a.is_contiguous() and a.shape == b.shape
-        assert torch.allclose(a, b, atol=1e-5, rtol=1e-5)
-    rgb = np.random.default_rng(1).integers(0, 256, (64, 96, 3), dtype=np.uint8)
+def test_the_torch_runtime_trunk_computes_the_plain_trunk():
+    """The torch runtime runs the trunk on channels-last input for speed and divides the
+    fine logits by the temperature; it must give what the plain pass gives, and the windows
+    the OOD statistics fit must be the ones `predict` scores (numpy pooling = torch's)."""
+    import torch.nn.functional as F
+
     from skyroute.perception.network import network_input
     from skyroute.perception.ood import window_features
 
+    torch.manual_seed(0)
+    net = SegNet(NetConfig(num_classes=NUM_CLASSES)).eval()
+    net.temperature.fill_(0.8)
+    seg = Segmenter(net)
+    x = torch.randn(1, 3, 64, 96)
+    fast = seg.runtime.trunk(x.numpy())
+    with torch.inference_mode():
+        plain = net.trunk(x)
+    plain = (plain[0] / 0.8,) + plain[1:]
+    for a, b in zip(fast, plain, strict=True):
+        assert a.flags.c_contiguous and a.shape == tuple(b.shape)
+        assert np.allclose(a, b.numpy(), atol=1e-5, rtol=1e-5)
+    rgb = np.random.default_rng(1).integers(0, 256, (64, 96, 3), dtype=np.uint8)
     with torch.inference_mode():
         xp = network_input(torch.tensor(rgb).permute(2, 0, 1)[None].float(), net.config)
-        want = window_features(*net.trunk(xp)[1:]).double().numpy()
+        f3, f4 = net.trunk(xp)[1:]
+        want = torch.cat([F.avg_pool2d(f4, 8, ceil_mode=True),
+                          F.avg_pool2d(f3, 16, ceil_mode=True)], 1)
+    want = want.permute(0, 2, 3, 1).reshape(-1, want.shape[1]).double().numpy()
+    assert np.allclose(window_features(f3.numpy(), f4.numpy()), want, atol=1e-5)
     assert np.allclose(seg.features(rgb), want, atol=1e-5)

@@ -445,8 +445,11 @@ def _ensure_models(models: Models | None, mode: str, inpainter: str, masker,
     t = time.perf_counter()
     if models is None:
         say("loading models")
-        importlib.import_module("skyroute.perception.predict")  # torch, timed apart
-        timings["import_torch"] = time.perf_counter() - t
+        from skyroute.perception.predict import pick_runtime
+
+        # the network runtime's own import, timed apart (torch's is seconds, onnxruntime's not)
+        importlib.import_module("onnxruntime" if pick_runtime() == "onnx" else "torch")
+        timings["import_runtime"] = time.perf_counter() - t
         t = time.perf_counter()
         models = load_models(**wanted)
     else:

@@ -43,3 +43,36 @@ class Inpainter(Protocol):
 
     def inpaint(self, image: np.ndarray, mask: np.ndarray, seed: int | None = None
                 ) -> np.ndarray: ...
+
+
+class NetRuntime(Protocol):
+    """What runs a segmentation network's two halves for `perception.predict.Segmenter`:
+    torch (`perception.torch_runtime`, also training's network) or ONNX Runtime
+    (`perception.onnx_runtime`, no torch import: `skyroute plan` starts in a fraction of
+    the time). numpy float32 in and out; logits come divided by the softmax temperature.
+    A new runtime is one file with these methods."""
+
+    config: Any  # perception.netconfig.NetConfig
+    temperature: float
+
+    def trunk(self, xp: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """`(1, C_in, H, W)` network input (`netconfig.input_array`) → fine logits
+        `(1, K, H, W)`, features f3 `(1, C3, H/8, W/8)` and f4 `(1, C4, H/16, W/16)`."""
+        ...
+
+    def branch(self, f3: np.ndarray, f4: np.ndarray, n: int, noise: Any) -> np.ndarray:
+        """n MC-dropout draws of the context branch, masks from `noise`
+        (`perception.noise.NoiseField`): coarse logits `(n, K, H/8, W/8)`."""
+        ...
+
+    def fuse(self, coarse: np.ndarray, fine: np.ndarray, p0: np.ndarray | None
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Probabilities of m samples `coarse (m, K, hc, wc)` fused with the fine logits
+        cropped to the image `(1, K, h, w)`: `p (m, K, h, w)`, their sum `(K, h, w)`,
+        Σ (p − p0)² over samples and classes `(h, w)` (zeros when `p0` is None) and
+        Σ p log p over samples and classes `(h, w)`."""
+        ...
+
+    def torch_module(self) -> Any:
+        """The network as a torch `SegNet` (imports torch): for training-side code."""
+        ...

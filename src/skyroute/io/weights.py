@@ -65,10 +65,20 @@ def save_weights(state: dict, path: str | os.PathLike, card: dict) -> Path:
     return path
 
 
-def load_weights(name_or_path: str | os.PathLike) -> tuple[dict, dict]:
-    """Load `(tensors, card)`, verifying the card's checksum; clear errors for bad files."""
+def load_weights(name_or_path: str | os.PathLike, framework: str = "torch"
+                 ) -> tuple[dict, dict]:
+    """Load `(tensors, card)`, verifying the card's checksum; clear errors for bad files.
+
+    `framework` "torch" gives torch tensors, "numpy" numpy arrays (no torch import: what
+    the ONNX runtime reads)."""
     from safetensors import SafetensorError
-    from safetensors.torch import load_file
+
+    if framework == "numpy":
+        from safetensors.numpy import load_file
+    elif framework == "torch":
+        from safetensors.torch import load_file
+    else:
+        raise SkyrouteError(f"framework must be 'torch' or 'numpy', got {framework!r}")
 
     path, card_path = resolve(name_or_path)
     if not path.is_file():

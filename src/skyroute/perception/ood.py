@@ -51,21 +51,35 @@ MIN_NAVIGABLE_FRACTION = 0.01
 ROAD_CHECK_PIXELS = 512 * 512
 
 
-def window_features(f3, f4):
-    """`(N, D)` torch tensor: f4 and f3 averaged over windows of `WINDOW_CELLS` f4 cells.
+def window_features(f3: np.ndarray, f4: np.ndarray) -> np.ndarray:
+    """`(N, D)` float64: f4 and f3 averaged over windows of `WINDOW_CELLS` f4 cells.
 
-    `f3 (B,C3,H/8,W/8)` and `f4 (B,C4,H/16,W/16)` from `SegNet.trunk`; windows at the
-    right and bottom edges may be partial. Rows run batch-major, then row by row.
+    `f3 (B,C3,H/8,W/8)` and `f4 (B,C4,H/16,W/16)` from the network's trunk; windows at the
+    right and bottom edges may be partial (they average the cells they hold, as torch's
+    `avg_pool2d(ceil_mode=True)` does). Rows run batch-major, then row by row.
+
+    Examples
+    --------
+    >>> f4 = np.arange(2 * 9, dtype=np.float32).reshape(1, 1, 2, 9)
+    >>> window_features(np.zeros((1, 2, 4, 18), np.float32), f4)[:, 0].tolist()
+    [8.0, 12.5]
     """
-    import torch
-    import torch.nn.functional as F
-
     w = WINDOW_CELLS
-    a = F.avg_pool2d(f4, w, ceil_mode=True)
-    b = F.avg_pool2d(f3, 2 * w, ceil_mode=True)
+    a, b = _window_means(f4, w), _window_means(f3, 2 * w)
     h, wd = min(a.shape[2], b.shape[2]), min(a.shape[3], b.shape[3])
-    v = torch.cat([a[..., :h, :wd], b[..., :h, :wd]], dim=1)
-    return v.permute(0, 2, 3, 1).reshape(-1, v.shape[1])
+    v = np.concatenate([a[..., :h, :wd], b[..., :h, :wd]], axis=1)
+    return v.transpose(0, 2, 3, 1).reshape(-1, v.shape[1])
+
+
+def _window_means(x: np.ndarray, k: int) -> np.ndarray:
+    """Means of `(B,C,H,W)` over k × k windows from the top left, partial ones at the
+    right and bottom averaging what they hold."""
+    hh, ww = x.shape[-2:]
+    rows, cols = np.arange(0, hh, k), np.arange(0, ww, k)
+    sums = np.add.reduceat(np.add.reduceat(np.asarray(x, np.float64), rows, axis=2),
+                           cols, axis=3)
+    count = (np.minimum(rows + k, hh) - rows)[:, None] * (np.minimum(cols + k, ww) - cols)
+    return sums / count
 
 
 def fit_gaussian(vectors: np.ndarray, shrink: float = SHRINK) -> tuple[np.ndarray, np.ndarray]:
@@ -270,10 +284,10 @@ def load_gaussian(path: str | os.PathLike, segmenter_sha256: str | None = None
     with `segmenter_sha256` (statistics of another network would mean nothing)."""
     from skyroute.io.weights import load_weights
 
-    tensors, card = load_weights(path)
+    tensors, card = load_weights(path, framework="numpy")
     try:
-        mean = tensors["mean"].double().numpy()
-        precision = tensors["precision"].double().numpy()
+        mean = np.asarray(tensors["mean"], np.float64)
+        precision = np.asarray(tensors["precision"], np.float64)
         table = card.get("thresholds_by_windows") or {"1": card["threshold"]}
         thresholds = tuple(sorted((int(k), float(v)) for k, v in table.items()))
     except (KeyError, TypeError, ValueError, AttributeError) as e:

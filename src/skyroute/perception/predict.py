@@ -2,29 +2,23 @@
 
 The trunk runs once per image (or tile); only the dropout branch is drawn n times, in one
 batch, and its coarse logits are fused with the trunk's at full resolution one sample at a
-time, accumulating running moments so that memory stays at a few `(K,H,W)` arrays.
+time (a few at once), accumulating running moments so that memory stays at a few `(K,H,W)`
+arrays. The network itself runs on a `protocols.NetRuntime`: ONNX Runtime where it is
+installed (no torch import: `skyroute plan` starts seconds sooner), else torch.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import torch
-import torch.nn.functional as F
 
 from skyroute.classes import NAMES, NUM_CLASSES
 from skyroute.errors import SkyrouteError
-from skyroute.perception.network import (
-    STRIDE,
-    NetConfig,
-    SegNet,
-    grow_classes,
-    image_centre,
-    network_input,
-)
+from skyroute.perception.netconfig import STRIDE, NetConfig, image_centre, input_array
 from skyroute.perception.noise import NoiseField
 from skyroute.perception.ood import FeatureGaussian, OODScore, window_features
 
@@ -184,7 +178,7 @@ class Segmenter:
     """
 
     def __init__(
-        self, net: SegNet, card: dict | None = None, *, tile: int = TILE,
+        self, net, card: dict | None = None, *, tile: int = TILE,
         overlap: int = OVERLAP,
         ood: FeatureGaussian | None = None, ood_problem: str | None = None,
     ) -> None:
@@ -193,7 +187,11 @@ class Segmenter:
                 f"tile must be a positive multiple of {STRIDE} and overlap in [0, tile), "
                 f"got tile={tile}, overlap={overlap}"
             )
-        self.net = net.eval()
+        if hasattr(net, "state_dict"):  # a torch SegNet
+            from skyroute.perception.torch_runtime import TorchRuntime
+
+            net = TorchRuntime(net)
+        self.runtime = net
         self.card = dict(card or {})
         self.tile = tile
         self.overlap = overlap
@@ -201,13 +199,23 @@ class Segmenter:
         self.ood_problem = ood_problem
 
     @property
+    def config(self) -> NetConfig:
+        return self.runtime.config
+
+    @property
+    def net(self):
+        """The network as a torch `SegNet` (imports torch; built from the ONNX runtime's
+        weights when that runs it): for training-side code and tests."""
+        return self.runtime.torch_module()
+
+    @property
     def num_classes(self) -> int:
-        return self.net.config.num_classes
+        return self.config.num_classes
 
     @property
     def reads_nadir(self) -> bool:
         """Whether `predict`'s `nadir` matters: a network with a lean field."""
-        return bool(self.net.config.lean_field)
+        return bool(self.config.lean_field)
 
     def predict(
         self,
@@ -251,7 +259,7 @@ class Segmenter:
         if isinstance(samples, bool) or not isinstance(samples, int | np.integer) or samples < 1:
             raise SkyrouteError(f"samples must be an integer >= 1, got {samples!r}")
         samples = int(samples)
-        check_predict_memory(rgb.shape[:2], samples, keep_samples, self.net.config, self.tile)
+        check_predict_memory(rgb.shape[:2], samples, keep_samples, self.config, self.tile)
         if seed is None:
             seed = int.from_bytes(os.urandom(8), "little") >> 1
         elif isinstance(seed, bool) or not isinstance(seed, int | np.integer):
@@ -261,41 +269,39 @@ class Segmenter:
 
         h, w = rgb.shape[:2]
         k = self.num_classes
-        windows: list[torch.Tensor] = []
+        windows: list[np.ndarray] = []
         kw = {} if self.ood is None else {"windows": windows}
-        with torch.inference_mode():
-            # torch.tensor copies: the caller's array may be read-only
-            x = torch.tensor(rgb).permute(2, 0, 1)[None].float().contiguous()
-            if h <= self.tile and w <= self.tile:
-                mp, u, ment, sp = self._moments(x, samples, noise, keep_samples, nadir,
-                                                (0, 0), **kw)
-            else:
-                mp = np.zeros((k, h, w), np.float32)
-                u = np.zeros((h, w), np.float32)
-                ment = np.zeros((h, w), np.float32)
-                sp = np.zeros((samples, k, h, w), np.float32) if keep_samples else None
-                norm = np.zeros((h, w), np.float32)
-                for r0 in tile_starts(h, self.tile, self.overlap):
-                    for c0 in tile_starts(w, self.tile, self.overlap):
-                        r1, c1 = min(r0 + self.tile, h), min(c0 + self.tile, w)
-                        margin = blend_margin(self.overlap)
-                        wt = np.outer(blend_ramp(r1 - r0, self.overlap, margin),
-                                      blend_ramp(c1 - c0, self.overlap, margin))
-                        t = self._moments(x[..., r0:r1, c0:c1], samples,
-                                          noise.shifted(r0, c0), keep_samples, nadir,
-                                          (r0, c0), **kw)
-                        mp[:, r0:r1, c0:c1] += t[0] * wt
-                        u[r0:r1, c0:c1] += t[1] * wt
-                        ment[r0:r1, c0:c1] += t[2] * wt
-                        if sp is not None:
-                            sp[:, :, r0:r1, c0:c1] += t[3] * wt
-                        norm[r0:r1, c0:c1] += wt
-                mp /= norm
-                u /= norm
-                ment /= norm
-                if sp is not None:
-                    sp /= norm
-        ood = self.ood.score(torch.cat(windows).double().numpy()) if windows else None
+        x = rgb.transpose(2, 0, 1)[None]  # input_array makes the float copy
+        if h <= self.tile and w <= self.tile:
+            mp, u, ment, sp = self._moments(x, samples, noise, keep_samples, nadir,
+                                            (0, 0), **kw)
+        else:
+            mp = np.zeros((k, h, w), np.float32)
+            u = np.zeros((h, w), np.float32)
+            ment = np.zeros((h, w), np.float32)
+            sp = np.zeros((samples, k, h, w), np.float32) if keep_samples else None
+            norm = np.zeros((h, w), np.float32)
+            for r0 in tile_starts(h, self.tile, self.overlap):
+                for c0 in tile_starts(w, self.tile, self.overlap):
+                    r1, c1 = min(r0 + self.tile, h), min(c0 + self.tile, w)
+                    margin = blend_margin(self.overlap)
+                    wt = np.outer(blend_ramp(r1 - r0, self.overlap, margin),
+                                  blend_ramp(c1 - c0, self.overlap, margin))
+                    t = self._moments(x[..., r0:r1, c0:c1], samples,
+                                      noise.shifted(r0, c0), keep_samples, nadir,
+                                      (r0, c0), **kw)
+                    mp[:, r0:r1, c0:c1] += t[0] * wt
+                    u[r0:r1, c0:c1] += t[1] * wt
+                    ment[r0:r1, c0:c1] += t[2] * wt
+                    if sp is not None:
+                        sp[:, :, r0:r1, c0:c1] += t[3] * wt
+                    norm[r0:r1, c0:c1] += wt
+            mp /= norm
+            u /= norm
+            ment /= norm
+            if sp is not None:
+                sp /= norm
+        ood = self.ood.score(np.concatenate(windows).astype(np.float64)) if windows else None
         return _finish(mp, u, ment, sp, ood)
 
     @property
@@ -317,6 +323,7 @@ class Segmenter:
 
         Examples
         --------
+        >>> from skyroute.perception.network import SegNet
         >>> seg = Segmenter(SegNet(), {"gsd_range_m": [0.2, 0.5]})
         >>> seg.resample_factor(0.1), seg.resample_factor(0.3), seg.resample_factor(1.0)
         (0.5, 1.0, 2.0)
@@ -369,75 +376,57 @@ class Segmenter:
         h, w = rgb.shape[:2]
         nadir = _nadir(nadir, (h, w))
         out = []
-        with torch.inference_mode():
-            x = torch.tensor(rgb).permute(2, 0, 1)[None].float().contiguous()
-            for r0 in tile_starts(h, self.tile, self.overlap):
-                for c0 in tile_starts(w, self.tile, self.overlap):
-                    tile = x[..., r0:r0 + self.tile, c0:c0 + self.tile]
-                    xp = network_input(tile, self.net.config, nadir, (r0, c0))
-                    _, f3, f4 = self._trunk(xp)
-                    out.append(window_features(f3, f4))
-        return torch.cat(out).double().numpy()
-
-    def _trunk(self, xp: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """The trunk on channels-last input: oneDNN runs it faster so (0.87 × and 0.94 ×
-        the time for the shipped networks at 512² on an AVX2 CPU, `bench_segment.py
-        --layout`; logits within 1e-5 of the NCHW pass), and what follows wants contiguous
-        maps. One place, so `predict` and `features` agree."""
-        return tuple(t.contiguous() for t in self.net.trunk(
-            xp.contiguous(memory_format=torch.channels_last)))
+        x = rgb.transpose(2, 0, 1)[None]
+        for r0 in tile_starts(h, self.tile, self.overlap):
+            for c0 in tile_starts(w, self.tile, self.overlap):
+                tile = x[..., r0:r0 + self.tile, c0:c0 + self.tile]
+                _, f3, f4 = self.runtime.trunk(input_array(tile, self.config, nadir, (r0, c0)))
+                out.append(window_features(f3, f4))
+        return np.concatenate(out).astype(np.float64)
 
     def _moments(
-        self, x: torch.Tensor, n: int, noise: NoiseField, keep: bool,
+        self, x: np.ndarray, n: int, noise: NoiseField, keep: bool,
         nadir: tuple[float, float] | None = None, offset: tuple[int, int] = (0, 0),
         windows: list | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
-        """Per-pixel moments for one tile `(1,3,h,w)`.
+        """Per-pixel moments for one tile `(1,3,h,w)` (uint8-range).
 
         Returns the mean of p, U (variance over samples, ddof=0, averaged over classes), the
         mean per-sample entropy and, with `keep`, the samples. Tiles blend these linearly.
         With `windows` (a list), the tile's feature windows are appended to it.
         """
         h, w = x.shape[-2:]
-        xp = network_input(x, self.net.config, nadir, offset)
-        inv_t = 1.0 / float(self.net.temperature)
-        fine, f3, f4 = self._trunk(xp)
+        rt = self.runtime
+        fine, f3, f4 = rt.trunk(input_array(x, self.config, nadir, offset))
         if windows is not None:
             windows.append(window_features(f3, f4))
-        fine = fine[..., :h, :w].mul_(inv_t)
-        coarse = self.net.branch(f3, f4, n, noise).mul_(inv_t)
-        size = xp.shape[-2:]
+        fine = np.ascontiguousarray(fine[..., :h, :w])
+        coarse = rt.branch(f3, f4, n, noise)
         k = fine.shape[1]
-        sum_p = torch.zeros((k, h, w))
-        sum_d2 = torch.zeros((h, w))  # sum over samples and classes of (p - p_0)^2
-        sum_plogp = torch.zeros((h, w))
-        keep_buf = torch.empty((n, k, h, w)) if keep else None
-        p0 = None
-        for s in range(n):
-            logits = F.interpolate(coarse[s : s + 1], size=size, mode="bilinear")
-            logits = logits[0, :, :h, :w].add_(fine[0])
-            logp = torch.log_softmax(logits, 0)
-            p = logp.exp()
-            sum_plogp += (p * logp).sum(0)
-            sum_p += p
-            if p0 is None:
-                p0 = p
-            else:
-                d = p - p0
-                sum_d2 += (d * d).sum(0)
+        # the first sample alone: the others' variance is taken about it (no float32
+        # cancellation for tiny variances): Var = E[(p - p0)^2] - (E[p] - p0)^2
+        p0, sum_p, sum_d2, sum_plogp = rt.fuse(coarse[:1], fine, None)
+        sum_p, sum_plogp = sum_p.copy(), sum_plogp.copy()
+        keep_buf = np.empty((n, k, h, w), np.float32) if keep else None
+        if keep_buf is not None:
+            keep_buf[0] = p0[0]
+        chunk = max(1, FUSE_PIXELS // (h * w))
+        for s0 in range(1, n, chunk):
+            p, sp, d2, plogp = rt.fuse(coarse[s0:s0 + chunk], fine, p0)
+            sum_p += sp
+            sum_d2 += d2
+            sum_plogp += plogp
             if keep_buf is not None:
-                keep_buf[s] = p
+                keep_buf[s0:s0 + len(p)] = p
         mean_p = sum_p / n
-        # variance about the first sample (no float32 cancellation for tiny variances):
-        # Var = E[(p - p0)^2] - (E[p] - p0)^2, averaged over the K classes
-        shift = mean_p - p0
-        u = (sum_d2 / n).sub_((shift * shift).sum(0)).div_(k).clamp_(min=0.0)
-        return (
-            mean_p.numpy(),
-            u.numpy(),
-            (sum_plogp / -n).numpy(),
-            None if keep_buf is None else keep_buf.numpy(),
-        )
+        shift = mean_p - p0[0]
+        u = np.clip((sum_d2 / n - np.einsum("khw,khw->hw", shift, shift)) / k, 0.0, None)
+        return mean_p, u.astype(np.float32), sum_plogp / -n, keep_buf
+
+
+#: Pixels × samples fused at once (`NetRuntime.fuse`): 4 samples of a 512² tile, one of a
+#: 1024² tile, so the fused maps cost no more memory than one sample of the largest tile.
+FUSE_PIXELS = 4 * 512 * 512
 
 
 def _nadir(nadir: tuple[float, float] | str | None, shape: tuple[int, int]
@@ -520,9 +509,32 @@ def fill_classes(pred: Prediction, other: Prediction, first_unknown: int) -> Pre
                       sample_probs=sp, ood=pred.ood)
 
 
+RUNTIMES = ("auto", "onnx", "torch")
+
+
+def pick_runtime(runtime: str = "auto") -> str:
+    """The runtime that will run a network: "onnx" (ONNX Runtime, no torch import) when
+    asked for or, with "auto", when onnxruntime is installed; else "torch".
+
+    Examples
+    --------
+    >>> pick_runtime("torch")
+    'torch'
+    """
+    if runtime not in RUNTIMES:
+        raise SkyrouteError(f"runtime must be one of {', '.join(RUNTIMES)}, got {runtime!r}")
+    if runtime != "auto":
+        if runtime == "onnx" and importlib.util.find_spec("onnxruntime") is None:
+            raise SkyrouteError("runtime 'onnx' needs the onnxruntime package "
+                                "(pip install onnxruntime)")
+        return runtime
+    return "onnx" if importlib.util.find_spec("onnxruntime") is not None else "torch"
+
+
 def build_segmenter(tensors: dict, card: dict, *, ood: FeatureGaussian | None = None,
-                    ood_problem: str | None = None) -> Segmenter:
-    """A Segmenter from loaded tensors and their model card; clear errors on a mismatch."""
+                    ood_problem: str | None = None, runtime: str = "torch") -> Segmenter:
+    """A Segmenter from loaded tensors (torch tensors for `runtime` "torch", numpy arrays
+    for "onnx") and their model card; clear errors on a mismatch."""
     config = NetConfig.from_dict(card.get("config") or {})
     if config.num_classes > NUM_CLASSES:
         raise SkyrouteError(
@@ -531,7 +543,13 @@ def build_segmenter(tensors: dict, card: dict, *, ood: FeatureGaussian | None = 
     classes = card.get("classes")
     if classes is not None and list(classes) != list(NAMES[: len(classes)]):
         raise SkyrouteError(f"weights were trained for classes {classes}, not {list(NAMES)}")
+    if runtime == "onnx":
+        from skyroute.perception.onnx_runtime import OrtRuntime
+
+        return Segmenter(OrtRuntime.from_tensors(tensors, config, NUM_CLASSES), card,
+                         ood=ood, ood_problem=ood_problem)
     from skyroute.io.weights import check_fits
+    from skyroute.perception.network import SegNet, grow_classes
 
     check_fits(lambda: SegNet(config), tensors, "segmenter weights")
     # a network from an older, shorter class table: the appended classes get probability 0
@@ -564,19 +582,21 @@ def segmenter_file(name: str | os.PathLike) -> Path:
     return resolve(ref)[0]
 
 
-def load_segmenter(name: str | os.PathLike = "default") -> Segmenter:
+def load_segmenter(name: str | os.PathLike = "default", runtime: str = "auto") -> Segmenter:
     """Load a segmenter: a shipped name ("default") or a path to a `.safetensors` file.
 
     The checksum in the model card is verified before anything is read (never a pickle).
     The out-of-domain statistics beside the weights (`NAME.ood.safetensors`) are loaded
     too when they exist and were fitted to these weights; else `ood` is None and
-    `ood_problem` says why.
+    `ood_problem` says why. `runtime` (`pick_runtime`): what runs the network; "auto"
+    takes ONNX Runtime where it is installed (the same numbers as torch to about 1e-5).
     """
     from skyroute.io.weights import load_weights
     from skyroute.perception.ood import load_gaussian, stats_path
 
+    use = pick_runtime(runtime)
     target = segmenter_file(name)
-    tensors, card = load_weights(target)
+    tensors, card = load_weights(target, framework="numpy" if use == "onnx" else "torch")
     stats = stats_path(target)
     ood, problem = None, None
     if stats.is_file():
@@ -587,4 +607,4 @@ def load_segmenter(name: str | os.PathLike = "default") -> Segmenter:
     else:
         problem = (f"no out-of-domain statistics for {target.name} "
                    f"(fit them with `skyroute train ood`)")
-    return build_segmenter(tensors, card, ood=ood, ood_problem=problem)
+    return build_segmenter(tensors, card, ood=ood, ood_problem=problem, runtime=use)

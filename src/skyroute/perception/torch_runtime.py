@@ -1,0 +1,75 @@
+"""The segmentation network run by torch: where onnxruntime is missing, or asked for.
+
+Same numbers as `onnx_runtime` to about 1e-5 (tests/test_onnx_runtime.py); torch stays the
+network of training and of every tool that needs gradients.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from skyroute.perception.network import SegNet
+from skyroute.perception.noise import NoiseField
+
+
+class TorchRuntime:
+    """`protocols.NetRuntime` over a torch `SegNet` (put in eval mode).
+
+    Examples
+    --------
+    >>> from skyroute.perception.netconfig import NetConfig
+    >>> rt = TorchRuntime(SegNet(NetConfig(num_classes=3, widths=(4, 4, 8, 8, 8),
+    ...                                    branch_width=4)))
+    >>> fine, f3, f4 = rt.trunk(np.zeros((1, 3, 32, 48), np.float32))
+    >>> fine.shape, f3.shape, f4.shape
+    ((1, 3, 32, 48), (1, 8, 4, 6), (1, 8, 2, 3))
+    """
+
+    def __init__(self, net: SegNet) -> None:
+        self.net = net.eval()
+
+    @property
+    def config(self):
+        return self.net.config
+
+    @property
+    def temperature(self) -> float:
+        return float(self.net.temperature)
+
+    def torch_module(self) -> SegNet:
+        return self.net
+
+    def trunk(self, xp: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The trunk on channels-last input: oneDNN runs it faster so (0.87 × and 0.94 ×
+        the time for the shipped networks at 512² on an AVX2 CPU, `bench_segment.py
+        --layout`; logits within 1e-5 of the NCHW pass)."""
+        with torch.inference_mode():
+            x = torch.from_numpy(xp).contiguous(memory_format=torch.channels_last)
+            fine, f3, f4 = self.net.trunk(x)
+            fine = fine.mul(1.0 / self.temperature)
+            return tuple(np.ascontiguousarray(t.contiguous().numpy()) for t in (fine, f3, f4))
+
+    def branch(self, f3: np.ndarray, f4: np.ndarray, n: int, noise: NoiseField
+               ) -> np.ndarray:
+        with torch.inference_mode():
+            coarse = self.net.branch(torch.from_numpy(f3), torch.from_numpy(f4), n, noise)
+            return coarse.mul_(1.0 / self.temperature).contiguous().numpy()
+
+    def fuse(self, coarse: np.ndarray, fine: np.ndarray, p0: np.ndarray | None
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        with torch.inference_mode():
+            c, f = torch.from_numpy(coarse), torch.from_numpy(fine)
+            h, w = f.shape[-2:]
+            size = (c.shape[-2] * 8, c.shape[-1] * 8)
+            logits = F.interpolate(c, size=size, mode="bilinear")[..., :h, :w].add_(f)
+            logp = torch.log_softmax(logits, 1)
+            p = logp.exp()
+            plogp = (p * logp).sum((0, 1))
+            if p0 is None:
+                d2 = torch.zeros((h, w))
+            else:
+                d = p - torch.from_numpy(p0)
+                d2 = (d * d).sum((0, 1))
+            return (p.contiguous().numpy(), p.sum(0).numpy(), d2.numpy(), plogp.numpy())
