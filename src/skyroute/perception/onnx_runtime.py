@@ -1,0 +1,400 @@
+"""The segmentation network on ONNX Runtime, without torch (fast inference for `skyroute plan`).
+
+Why. `skyroute plan` must answer in 3 s on a 512² photo, and `import torch` alone takes
+2.5–3 s on a small machine (`import onnxruntime` 0.23 s). So the network's three inference
+steps (`network.SegNet.trunk`, `SegNet.branch` with `NoiseField` masks, and the per-sample
+fusion of `predict.Segmenter._moments`) are built here as ONNX graphs straight from the
+`NetConfig` and the weights as numpy arrays. The model bytes come from our own protobuf
+writer (`_onnx_proto`): `import onnx` costs 1.6 s more, and nothing here imports it.
+
+What differs from the torch module, on purpose:
+
+* every BatchNorm (eval mode) is folded into the convolution before it, in float64;
+* the softmax temperature is folded into `head` and `ctx_head`, so the graphs give
+  logits / T, what inference uses;
+* the dropout masks are graph inputs (`NoiseField.keep_array` × 1/(1 − p)), so the same
+  seed gives the same samples as the torch network, and a tile the whole image's masks.
+
+Bilinear ×2 and ×8 upsampling is ONNX `Resize` (mode "linear", "half_pixel"): torch's
+`F.interpolate(mode="bilinear")` with `align_corners=False` for an integer factor (both
+clamp source coordinates below 0 to the first pixel).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+
+import numpy as np
+
+from skyroute.errors import SkyrouteError
+from skyroute.perception import _onnx_proto as pb
+from skyroute.perception.netconfig import STRIDE, NetConfig
+from skyroute.perception.noise import NoiseField
+
+BN_EPS = 1e-5  # torch's BatchNorm2d default, what SegNet uses
+#: Bias of a class a network was not trained on (`network.ABSENT_CLASS_BIAS`).
+ABSENT_CLASS_BIAS = -30.0
+
+
+def _conv_bn_shapes(out: dict, prefix: str, cin: int, cout: int, k: int = 3) -> None:
+    out[f"{prefix}.0.weight"] = (cout, cin, k, k)
+    _bn_shapes(out, f"{prefix}.1", cout)
+
+
+def _bn_shapes(out: dict, prefix: str, c: int) -> None:
+    for name in ("weight", "bias", "running_mean", "running_var"):
+        out[f"{prefix}.{name}"] = (c,)
+    out[f"{prefix}.num_batches_tracked"] = ()
+
+
+def param_shapes(config: NetConfig) -> dict[str, tuple[int, ...]]:
+    """Names and shapes of `SegNet(config).state_dict()`, in its order, without torch: what
+    weights must hold to be loaded (checked before any graph is built).
+
+    Examples
+    --------
+    >>> shapes = param_shapes(NetConfig(num_classes=9))
+    >>> len(shapes), shapes["head.weight"], shapes["temperature"]
+    (97, (9, 24, 1, 1), ())
+    """
+    w0, w1, w2, w3, w4 = config.widths
+    b, k = config.branch_width, config.num_classes
+    out: dict[str, tuple[int, ...]] = {"temperature": ()}
+    _conv_bn_shapes(out, "enc0", config.in_channels, w0)
+    for i, (cin, cout) in enumerate(((w0, w1), (w1, w2), (w2, w3), (w3, w4)), start=1):
+        _conv_bn_shapes(out, f"enc{i}.0", cin, cout)
+        _conv_bn_shapes(out, f"enc{i}.1", cout, cout)
+    for i in range(config.context_blocks):
+        for j in (1, 2):
+            out[f"context.{i}.conv{j}.weight"] = (w4, w4, 3, 3)
+            _bn_shapes(out, f"context.{i}.bn{j}", w4)
+    for name, cin, cout, dec in (("lat3d", w3, w2, "dec2"), ("lat2", w2, w1, "dec1"),
+                                 ("lat1", w1, w0, "dec0")):
+        out[f"{name}.weight"] = (cout, cin, 1, 1)
+        out[f"{name}.bias"] = (cout,)
+        _conv_bn_shapes(out, dec, cout, cout)
+    out["head.weight"] = (k, w0, 1, 1)
+    out["head.bias"] = (k,)
+    _conv_bn_shapes(out, "ctx4", w4, b)
+    out["lat3.weight"] = (b, w3, 1, 1)
+    out["lat3.bias"] = (b,)
+    _conv_bn_shapes(out, "ctx3", b, b)
+    out["ctx_head.weight"] = (k, b, 1, 1)
+    out["ctx_head.bias"] = (k,)
+    return out
+
+
+def check_tensors(tensors: Mapping[str, np.ndarray], config: NetConfig) -> None:
+    """Refuse (`SkyrouteError`, naming the first bad tensor) weights that are not
+    `SegNet(config)`'s, or whose temperature is not a positive number.
+
+    Examples
+    --------
+    >>> cfg = NetConfig(num_classes=2, widths=(2, 2, 2, 2, 2), branch_width=2)
+    >>> t = {k: np.zeros(s, np.float32) for k, s in param_shapes(cfg).items()}
+    >>> t["head.bias"] = np.zeros(3, np.float32)
+    >>> check_tensors(t, cfg)
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: segmenter weights: tensor 'head.bias' is [3], not [2]
+    """
+    want = param_shapes(config)
+    for name, shape in want.items():
+        if name not in tensors:
+            raise SkyrouteError(f"segmenter weights: tensor {name!r} is missing")
+        got = tuple(np.shape(tensors[name]))
+        if got != shape:
+            raise SkyrouteError(f"segmenter weights: tensor {name!r} is {list(got)}, "
+                                f"not {list(shape)}")
+    extra = [name for name in tensors if name not in want]
+    if extra:
+        raise SkyrouteError(f"segmenter weights: tensor {extra[0]!r} is not in the network")
+    t = float(np.asarray(tensors["temperature"]))
+    if not (np.isfinite(t) and t > 0):
+        raise SkyrouteError(f"segmenter weights: temperature must be > 0, got {t}")
+
+
+def grow_class_arrays(tensors: Mapping[str, np.ndarray], config: NetConfig, num_classes: int,
+                      bias: float = ABSENT_CLASS_BIAS
+                      ) -> tuple[dict[str, np.ndarray], NetConfig]:
+    """`network.grow_classes` on numpy arrays: output classes appended up to `num_classes`
+    (zero weights; `bias` on the fine head, 0 on the coarse one), so the grown network
+    predicts what the old one did. Loaders call it before `OrtRuntime`, which takes the
+    tensors of the grown network.
+
+    Examples
+    --------
+    >>> cfg = NetConfig(num_classes=2)
+    >>> t = {k: np.zeros(s, np.float32) for k, s in param_shapes(cfg).items()}
+    >>> t3, cfg3 = grow_class_arrays(t, cfg, 3)
+    >>> cfg3.num_classes, t3["head.weight"].shape, t3["head.bias"].tolist()
+    (3, (3, 24, 1, 1), [0.0, 0.0, -30.0])
+    """
+    from dataclasses import replace
+
+    old = config.num_classes
+    if num_classes < old:
+        raise SkyrouteError(f"network has {old} classes, cannot shrink to {num_classes}")
+    if num_classes == old:
+        return dict(tensors), config
+    out = dict(tensors)
+    extra = num_classes - old
+    for name in ("head", "ctx_head"):
+        w, b = np.asarray(tensors[f"{name}.weight"]), np.asarray(tensors[f"{name}.bias"])
+        out[f"{name}.weight"] = np.concatenate([w, np.zeros((extra,) + w.shape[1:], w.dtype)])
+        fill = bias if name == "head" else 0.0
+        out[f"{name}.bias"] = np.concatenate([b, np.full(extra, fill, b.dtype)])
+    return out, replace(config, num_classes=num_classes)
+
+
+class _Graph:
+    """Nodes and initializers of one graph being built, with the network's folded layers."""
+
+    def __init__(self, tensors: Mapping[str, np.ndarray]) -> None:
+        self.t = tensors
+        self.nodes: list[bytes] = []
+        self.inits: list[bytes] = []
+        self._names: set[str] = set()
+        self._count = 0
+
+    def const(self, name: str, array: np.ndarray) -> str:
+        if name not in self._names:
+            self._names.add(name)
+            self.inits.append(pb.tensor(name, array))
+        return name
+
+    def op(self, op_type: str, inputs: list[str], out: str | None = None, **attrs) -> str:
+        self._count += 1
+        out = out or f"{op_type.lower()}_{self._count}"
+        self.nodes.append(pb.node(op_type, inputs, [out], f"n{self._count}", **attrs))
+        return out
+
+    def _f64(self, name: str) -> np.ndarray:
+        return np.asarray(self.t[name], dtype=np.float64)
+
+    def conv(self, x: str, weight: np.ndarray, bias: np.ndarray, name: str, stride: int = 1,
+             dilation: int = 1, out: str | None = None) -> str:
+        """A convolution (float64 weights cast to float32), padding `dilation * (k // 2)`."""
+        k = weight.shape[-1]
+        pad = dilation * (k // 2)
+        w = self.const(f"{name}.w", weight.astype(np.float32))
+        b = self.const(f"{name}.b", bias.astype(np.float32))
+        return self.op("Conv", [x, w, b], out, kernel_shape=[k, k], pads=[pad] * 4,
+                       strides=[stride, stride], dilations=[dilation, dilation])
+
+    def conv_bn(self, x: str, conv: str, bn: str, stride: int = 1, dilation: int = 1,
+                relu: bool = True) -> str:
+        """Conv (no bias) + eval BatchNorm folded into one Conv, then ReLU."""
+        gamma, beta = self._f64(f"{bn}.weight"), self._f64(f"{bn}.bias")
+        mean, var = self._f64(f"{bn}.running_mean"), self._f64(f"{bn}.running_var")
+        scale = gamma / np.sqrt(var + BN_EPS)
+        w = self._f64(f"{conv}.weight") * scale[:, None, None, None]
+        y = self.conv(x, w, beta - mean * scale, conv, stride, dilation)
+        return self.op("Relu", [y]) if relu else y
+
+    def seq(self, x: str, prefix: str, stride: int = 1) -> str:
+        """`network.conv_bn` module `prefix` (its conv at `.0`, its BN at `.1`)."""
+        return self.conv_bn(x, f"{prefix}.0", f"{prefix}.1", stride)
+
+    def linear(self, x: str, name: str, scale: float = 1.0, out: str | None = None) -> str:
+        """A 1×1 convolution with bias, weights and bias times `scale` (the temperature)."""
+        return self.conv(x, self._f64(f"{name}.weight") * scale,
+                         self._f64(f"{name}.bias") * scale, name, out=out)
+
+    def up(self, x: str, factor: int) -> str:
+        """Bilinear ×`factor`, torch's `F.interpolate(mode="bilinear")` (align_corners=False)."""
+        scales = self.const(f"scales{factor}", np.array([1, 1, factor, factor], np.float32))
+        return self.op("Resize", [x, "", scales], mode="linear",
+                       coordinate_transformation_mode="half_pixel")
+
+    def model(self, name: str, inputs: list[bytes], outputs: list[bytes]) -> bytes:
+        return pb.model(self.nodes, name, inputs, outputs, self.inits)
+
+
+def _inv_t(tensors: Mapping[str, np.ndarray]) -> float:
+    return 1.0 / float(np.asarray(tensors["temperature"], dtype=np.float64))
+
+
+def trunk_model(config: NetConfig, tensors: Mapping[str, np.ndarray]) -> bytes:
+    """ONNX model of `SegNet.trunk`: `x` (1,Cin,H,W) → `fine` (1,K,H,W) logits / T,
+    `f3` (1,C3,H/8,W/8), `f4` (1,C4,H/16,W/16); H and W dynamic (multiples of 16)."""
+    g = _Graph(tensors)
+    f0 = g.seq("x", "enc0")
+    f1 = g.seq(g.seq(f0, "enc1.0", 2), "enc1.1")
+    f2 = g.seq(g.seq(f1, "enc2.0", 2), "enc2.1")
+    f3 = g.seq(g.seq(f2, "enc3.0", 2), "enc3.1")
+    f4 = g.seq(g.seq(f3, "enc4.0", 2), "enc4.1")
+    for i in range(config.context_blocks):
+        d, c = 2 ** i, f"context.{i}"
+        y = g.conv_bn(f4, f"{c}.conv1", f"{c}.bn1", dilation=d)
+        y = g.conv_bn(y, f"{c}.conv2", f"{c}.bn2", dilation=d, relu=False)
+        f4 = g.op("Relu", [g.op("Add", [f4, y])])
+    g.op("Identity", [f3], "f3")
+    g.op("Identity", [f4], "f4")
+    d = g.seq(g.op("Add", [f2, g.up(g.linear(f3, "lat3d"), 2)]), "dec2")
+    d = g.seq(g.op("Add", [f1, g.up(g.linear(d, "lat2"), 2)]), "dec1")
+    d = g.seq(g.op("Add", [f0, g.up(g.linear(d, "lat1"), 2)]), "dec0")
+    g.linear(d, "head", _inv_t(tensors), out="fine")
+    w0, _, _, w3, w4 = config.widths
+    k = config.num_classes
+    return g.model("skyroute_trunk", [pb.value_info("x", [1, config.in_channels, "H", "W"])],
+                   [pb.value_info("fine", [1, k, "H", "W"]),
+                    pb.value_info("f3", [1, w3, "h3", "w3"]),
+                    pb.value_info("f4", [1, w4, "h4", "w4"])])
+
+
+def branch_model(config: NetConfig, tensors: Mapping[str, np.ndarray]) -> bytes:
+    """ONNX model of `SegNet.branch` with given masks: `f3`, `f4` (the trunk's, batch 1) and,
+    when `config.dropout` > 0, float masks `m4` (n,C4,h4,w4), `m3` and `mc` (n,b,h3,w3)
+    holding keep / (1 − p) → `coarse` (n,K,h3,w3) logits / T. The repeat over the n
+    samples is the broadcast of the batch-1 features against the masks."""
+    g = _Graph(tensors)
+    c3 = g.linear("f3", "lat3")
+    f4 = "f4"
+    masked = config.dropout > 0
+    if masked:
+        f4 = g.op("Mul", [f4, "m4"])
+        c3 = g.op("Mul", [c3, "m3"])
+    c4 = g.seq(f4, "ctx4")
+    c = g.seq(g.op("Relu", [g.op("Add", [c3, g.up(c4, 2)])]), "ctx3")
+    if masked:
+        c = g.op("Mul", [c, "mc"])
+    g.linear(c, "ctx_head", _inv_t(tensors), out="coarse")
+    _, _, _, w3, w4 = config.widths
+    b, k = config.branch_width, config.num_classes
+    inputs = [pb.value_info("f3", [1, w3, "h3", "w3"]), pb.value_info("f4", [1, w4, "h4", "w4"])]
+    if masked:
+        inputs += [pb.value_info("m4", ["n", w4, "h4", "w4"]),
+                   pb.value_info("m3", ["n", b, "h3", "w3"]),
+                   pb.value_info("mc", ["n", b, "h3", "w3"])]
+    return g.model("skyroute_branch", inputs,
+                   [pb.value_info("coarse", ["n" if masked else 1, k, "h3", "w3"])])
+
+
+def fuse_model(config: NetConfig) -> bytes:
+    """ONNX model of the fusion in `predict.Segmenter._moments`, for m samples at once:
+    `coarse` (m,K,hc,wc), `fine` (1,K,h,w) (cropped, h ≤ 8·hc, w ≤ 8·wc), `p0` (1,K,h,w) →
+    `p` = softmax over K of (coarse ×8 bilinear, cropped, + fine) (m,K,h,w),
+    `sum_p` (K,h,w) = Σ_m p, `sum_d2` (h,w) = Σ_m Σ_k (p − p0)², `sum_plogp` (h,w) =
+    Σ_m Σ_k p·log p (log p from log-softmax)."""
+    g = _Graph({})
+    k = config.num_classes
+    hw = g.op("Shape", ["fine"], start=2, end=4)
+    zeros = g.const("zeros2", np.zeros(2, np.int64))
+    axes23 = g.const("axes23", np.array([2, 3], np.int64))
+    logits = g.op("Add", [g.op("Slice", [g.up("coarse", 8), zeros, hw, axes23]), "fine"])
+    logp = g.op("LogSoftmax", [logits], axis=1)
+    p = g.op("Exp", [logp], "p")
+    axes0 = g.const("axes0", np.array([0], np.int64))
+    axes01 = g.const("axes01", np.array([0, 1], np.int64))
+    g.op("ReduceSum", [p, axes0], "sum_p", keepdims=0)
+    d = g.op("Sub", [p, "p0"])
+    g.op("ReduceSum", [g.op("Mul", [d, d]), axes01], "sum_d2", keepdims=0)
+    g.op("ReduceSum", [g.op("Mul", [p, logp]), axes01], "sum_plogp", keepdims=0)
+    return g.model("skyroute_fuse",
+                   [pb.value_info("coarse", ["m", k, "hc", "wc"]),
+                    pb.value_info("fine", [1, k, "h", "w"]),
+                    pb.value_info("p0", [1, k, "h", "w"])],
+                   [pb.value_info("p", ["m", k, "h", "w"]), pb.value_info("sum_p", [k, "h", "w"]),
+                    pb.value_info("sum_d2", ["h", "w"]), pb.value_info("sum_plogp", ["h", "w"])])
+
+
+def _f32(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float32)
+
+
+class OrtRuntime:
+    """`SegNet`'s inference steps on ONNX Runtime (CPU), built from the network's tensors
+    (numpy arrays, or anything `np.asarray` reads) and its config, with no torch.
+
+    `threads` is the intra-op thread count (None: the CPUs this process may use). The
+    sessions are sequential and do not spin while waiting (on a shared, busy core spinning
+    threads only steal time from the one that works).
+
+    Examples
+    --------
+    >>> cfg = NetConfig(num_classes=3, widths=(4, 4, 4, 4, 4), branch_width=4)
+    >>> rng = np.random.default_rng(0)
+    >>> t = {k: rng.uniform(0.5, 1.0, s).astype(np.float32) for k, s in
+    ...      param_shapes(cfg).items()}
+    >>> rt = OrtRuntime(t, cfg, threads=1)
+    >>> fine, f3, f4 = rt.trunk(np.zeros((1, 3, 32, 48), np.float32))
+    >>> coarse = rt.branch(f3, f4, 5, NoiseField(seed=1))
+    >>> p, sum_p, sum_d2, sum_plogp = rt.fuse(coarse, fine[..., :30, :40], None)
+    >>> fine.shape, f4.shape, coarse.shape, p.shape, sum_d2.shape
+    ((1, 3, 32, 48), (1, 4, 2, 3), (5, 3, 4, 6), (5, 3, 30, 40), (30, 40))
+    >>> bool(np.allclose(sum_p.sum(0), 5.0))
+    True
+    """
+
+    def __init__(self, tensors: Mapping[str, np.ndarray], config: NetConfig,
+                 threads: int | None = None) -> None:
+        import onnxruntime as ort
+
+        check_tensors(tensors, config)
+        arrays = {k: np.asarray(v) for k, v in tensors.items()}
+        self.config = config
+        self.temperature = float(arrays["temperature"])
+        opts = ort.SessionOptions()
+        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        opts.intra_op_num_threads = int(threads or len(os.sched_getaffinity(0)))
+        opts.inter_op_num_threads = 1
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+        opts.log_severity_level = 3
+
+        def session(model: bytes) -> ort.InferenceSession:
+            return ort.InferenceSession(model, opts, providers=["CPUExecutionProvider"])
+
+        self._trunk = session(trunk_model(config, arrays))
+        self._branch = session(branch_model(config, arrays))
+        self._fuse = session(fuse_model(config))
+
+    def trunk(self, xp: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """`(fine (1,K,H,W) logits / T, f3, f4)` of the network input `xp` (1,Cin,H,W)
+        (`netconfig.input_array`; H, W multiples of 16)."""
+        shape = np.shape(xp)
+        if len(shape) != 4 or shape[:2] != (1, self.config.in_channels):
+            raise SkyrouteError(f"network input must be (1, {self.config.in_channels}, H, W), "
+                                f"got {shape}")
+        if shape[2] % STRIDE or shape[3] % STRIDE:
+            raise SkyrouteError(f"network input must be a multiple of {STRIDE}, "
+                                f"got {shape[2]}x{shape[3]}")
+        fine, f3, f4 = self._trunk.run(None, {"x": _f32(xp)})
+        return _f32(fine), _f32(f3), _f32(f4)
+
+    def branch(self, f3: np.ndarray, f4: np.ndarray, n: int, noise: NoiseField) -> np.ndarray:
+        """Coarse logits / T `(n,K,H/8,W/8)`, sample s with the masks `noise` keys as sample
+        s (`SegNet.branch(f3, f4, n, noise)`); without dropout the n rows are the same."""
+        p = self.config.dropout
+        feeds = {"f3": _f32(f3), "f4": _f32(f4)}
+        if p <= 0:
+            coarse = self._branch.run(None, feeds)[0]
+            return np.ascontiguousarray(np.broadcast_to(coarse, (n,) + coarse.shape[1:]))
+        h3, w3 = feeds["f3"].shape[-2:]
+        h4, w4 = feeds["f4"].shape[-2:]
+        b, c4 = self.config.branch_width, self.config.widths[4]
+        scale = np.float32(1.0 / (1.0 - p))
+
+        def mask(shape: tuple[int, ...], site: int, stride: int) -> np.ndarray:
+            return np.multiply(noise.keep_array(shape, p, site, stride), scale,
+                               dtype=np.float32)
+
+        feeds["m4"] = mask((n, c4, h4, w4), 0, STRIDE)
+        feeds["m3"] = mask((n, b, h3, w3), 1, STRIDE // 2)
+        feeds["mc"] = mask((n, b, h3, w3), 2, STRIDE // 2)
+        return _f32(self._branch.run(None, feeds)[0])
+
+    def fuse(self, coarse: np.ndarray, fine: np.ndarray, p0: np.ndarray | None
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """`(p (m,K,h,w), sum_p (K,h,w), sum_d2 (h,w), sum_plogp (h,w))` for coarse logits
+        `(m,K,hc,wc)` and the trunk's `fine` logits cropped to the image `(1,K,h,w)`; see
+        `fuse_model`. `p0` None (no reference sample yet): `sum_d2` is zeros."""
+        fine = _f32(fine)
+        ref = np.zeros_like(fine) if p0 is None else _f32(p0).reshape(fine.shape)
+        p, sum_p, sum_d2, sum_plogp = self._fuse.run(
+            None, {"coarse": _f32(coarse), "fine": fine, "p0": ref})
+        if p0 is None:
+            sum_d2 = np.zeros(fine.shape[-2:], np.float32)
+        return _f32(p), _f32(sum_p), _f32(sum_d2), _f32(sum_plogp)
