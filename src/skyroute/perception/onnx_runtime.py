@@ -277,15 +277,21 @@ def fuse_model(config: NetConfig) -> bytes:
     `coarse` (m,K,hc,wc), `fine` (1,K,h,w) (cropped, h ≤ 8·hc, w ≤ 8·wc), `p0` (1,K,h,w) →
     `p` = softmax over K of (coarse ×8 bilinear, cropped, + fine) (m,K,h,w),
     `sum_p` (K,h,w) = Σ_m p, `sum_d2` (h,w) = Σ_m Σ_k (p − p0)², `sum_plogp` (h,w) =
-    Σ_m Σ_k p·log p (log p from log-softmax)."""
+    Σ_m Σ_k p·log p (log p = z − log Σ exp z, z the logits less their maximum)."""
     g = _Graph({})
     k = config.num_classes
     hw = g.op("Shape", ["fine"], start=2, end=4)
     zeros = g.const("zeros2", np.zeros(2, np.int64))
     axes23 = g.const("axes23", np.array([2, 3], np.int64))
     logits = g.op("Add", [g.op("Slice", [g.up("coarse", 8), zeros, hw, axes23]), "fine"])
-    logp = g.op("LogSoftmax", [logits], axis=1)
-    p = g.op("Exp", [logp], "p")
+    # log-softmax over K by hand: ORT's LogSoftmax on a non-last axis transposes the maps
+    # (it took 337 of 470 ms of a 4-sample fusion at 512²; by hand the fusion takes half)
+    axes1 = g.const("axes1", np.array([1], np.int64))
+    z = g.op("Sub", [logits, g.op("ReduceMax", [logits], axes=[1], keepdims=1)])
+    e = g.op("Exp", [z])
+    total = g.op("ReduceSum", [e, axes1], keepdims=1)
+    logp = g.op("Sub", [z, g.op("Log", [total])])
+    p = g.op("Div", [e, total], "p")
     axes0 = g.const("axes0", np.array([0], np.int64))
     axes01 = g.const("axes01", np.array([0, 1], np.int64))
     g.op("ReduceSum", [p, axes0], "sum_p", keepdims=0)
