@@ -291,7 +291,7 @@ def fuse_model(config: NetConfig) -> bytes:
     e = g.op("Exp", [z])
     total = g.op("ReduceSum", [e, axes1], keepdims=1)
     logp = g.op("Sub", [z, g.op("Log", [total])])
-    p = g.op("Div", [e, total], "p")
+    p = g.op("Exp", [logp], "p")  # as torch's exp(log_softmax); faster than e / total
     axes0 = g.const("axes0", np.array([0], np.int64))
     axes01 = g.const("axes01", np.array([0, 1], np.int64))
     g.op("ReduceSum", [p, axes0], "sum_p", keepdims=0)
