@@ -20,7 +20,6 @@ import pytest
 pytest.importorskip("onnxruntime")
 torch = pytest.importorskip("torch")
 
-import torch.nn.functional as F  # noqa: E402
 
 import skyroute  # noqa: E402
 from skyroute.classes import NUM_CLASSES  # noqa: E402
@@ -80,29 +79,14 @@ def shipped(name: str) -> tuple[SegNet, dict[str, np.ndarray], NetConfig]:
     return load_segmenter(name).net.eval(), tensors, cfg
 
 
-def torch_fuse(coarse: torch.Tensor, fine: torch.Tensor, size: tuple[int, int]):
-    """Per-sample p and log p as `Segmenter._moments` computes them (fine cropped)."""
-    h, w = fine.shape[-2:]
-    ps, logps = [], []
-    for s in range(coarse.shape[0]):
-        logits = F.interpolate(coarse[s:s + 1], size=size, mode="bilinear")
-        logp = torch.log_softmax(logits[0, :, :h, :w] + fine[0], 0)
-        ps.append(logp.exp())
-        logps.append(logp)
-    return torch.stack(ps).numpy(), torch.stack(logps).numpy()
-
-
-def compare(net: SegNet, rt: orx.OrtRuntime, x: np.ndarray, crop: tuple[int, int],
-            n: int, noise: NoiseField) -> None:
-    """trunk, branch and fuse of `rt` against `net` (torch, eval, inference mode)."""
+def compare(net: SegNet, rt: orx.OrtRuntime, x: np.ndarray, n: int, noise: NoiseField
+            ) -> None:
+    """trunk and branch of `rt` against `net` (torch, eval, inference mode)."""
     with torch.inference_mode():
         fine, f3, f4 = net.trunk(torch.from_numpy(x))
         inv_t = 1.0 / float(net.temperature)
         fine = fine * inv_t
         coarse = net.branch(f3, f4, n, noise) * inv_t
-        h, w = crop
-        fine_c = fine[..., :h, :w]
-        p, logp = torch_fuse(coarse, fine_c, tuple(x.shape[-2:]))
     o_fine, o_f3, o_f4 = rt.trunk(x)
     for ours, theirs in ((o_fine, fine), (o_f3, f3), (o_f4, f4)):
         assert ours.dtype == np.float32 and ours.flags.c_contiguous
@@ -110,15 +94,6 @@ def compare(net: SegNet, rt: orx.OrtRuntime, x: np.ndarray, crop: tuple[int, int
     o_coarse = rt.branch(f3.numpy(), f4.numpy(), n, noise)
     assert o_coarse.shape == tuple(coarse.shape) and o_coarse.flags.c_contiguous
     np.testing.assert_allclose(o_coarse, coarse.numpy(), rtol=0, atol=LOGIT_TOL)
-    p0 = p[:1]
-    o_p, o_sum_p, o_d2, o_plogp = rt.fuse(coarse.numpy(), fine_c.numpy(), p0)
-    np.testing.assert_allclose(o_p, p, rtol=0, atol=PROB_TOL)
-    np.testing.assert_allclose(o_sum_p, p.sum(0), rtol=0, atol=n * PROB_TOL)
-    np.testing.assert_allclose(o_d2, ((p - p0) ** 2).sum((0, 1)), rtol=0, atol=n * PROB_TOL)
-    np.testing.assert_allclose(o_plogp, (p * logp).sum((0, 1)), rtol=0, atol=n * 1e-4)
-    first = rt.fuse(coarse.numpy()[:1], fine_c.numpy(), None)
-    np.testing.assert_array_equal(first[2], 0.0)
-    np.testing.assert_allclose(first[0], p[:1], rtol=0, atol=PROB_TOL)
 
 
 @pytest.mark.parametrize("cfg", [*CONFIGS.values(), NetConfig(num_classes=2)],
@@ -136,9 +111,9 @@ def test_random_networks_match_torch(name):
     rt = orx.OrtRuntime(arrays(net), cfg, threads=1)
     assert rt.temperature == pytest.approx(0.8) and rt.config == cfg
     rng = np.random.default_rng(3)
-    for shape, crop in (((48, 64), (41, 64)), ((16, 32), (16, 29))):  # 16²: f4 is 1×2
+    for shape in ((48, 64), (16, 32)):  # 16 × 32: f4 is 1 × 2
         x = rng.uniform(-1, 1, (1, cfg.in_channels) + shape).astype(np.float32)
-        compare(net, rt, x, crop, 3, NoiseField(11, 32, 16))
+        compare(net, rt, x, 3, NoiseField(11, 32, 16))
 
 
 def test_default_width_random_network_matches_torch():
@@ -146,7 +121,7 @@ def test_default_width_random_network_matches_torch():
     net = random_net(cfg, seed=4)
     rt = orx.OrtRuntime(arrays(net), cfg, threads=1)
     x = np.random.default_rng(5).uniform(-1, 1, (1, 3, 32, 48)).astype(np.float32)
-    compare(net, rt, x, (32, 45), 4, NoiseField(2))
+    compare(net, rt, x, 4, NoiseField(2))
 
 
 def test_without_dropout_the_samples_are_one():
@@ -165,30 +140,36 @@ def test_shipped_networks_match_torch(name):
     rgb = np.random.default_rng(7).integers(0, 256, (1, 3, 90, 120)).astype(np.float32)
     x = input_array(rgb, cfg, (40.0, 70.0))
     assert x.shape[-2:] == (96, 128)
-    compare(net, rt, x, (90, 120), 5, NoiseField(123, 64, 48))
+    compare(net, rt, x, 5, NoiseField(123, 64, 48))
 
 
-def test_fused_moments_are_segmenters():
-    """The ORT steps, chained as `Segmenter._moments` chains torch's, give its maps."""
-    from skyroute.perception.predict import Segmenter
+@pytest.mark.parametrize("name", ["default", "amodal"])
+def test_both_runtimes_give_the_same_prediction(name):
+    """`load_segmenter(runtime=...)`: ONNX Runtime and torch give one `Prediction`, tiles
+    and out-of-domain score included (the tolerance is the folded weights' rounding)."""
+    from skyroute.perception.predict import Segmenter, load_segmenter
 
-    net, tensors, cfg = shipped("default")
-    rt = orx.OrtRuntime(tensors, cfg)
-    rgb = np.random.default_rng(8).integers(0, 256, (1, 3, 70, 100)).astype(np.float32)
-    n, noise = 6, NoiseField(9)
-    with torch.inference_mode():
-        mp, u, ment, _ = Segmenter(net)._moments(torch.from_numpy(rgb), n, noise, False)
-    fine, f3, f4 = rt.trunk(input_array(rgb, cfg))
-    fine = fine[..., :70, :100]
-    coarse = rt.branch(f3, f4, n, noise)
-    p0, sum_p, _, sum_plogp = rt.fuse(coarse[:1], fine, None)
-    _, sp, sum_d2, spl = rt.fuse(coarse[1:], fine, p0[:1])
-    mean_p = (sum_p + sp) / n
-    shift = mean_p - p0[0]
-    ours_u = np.clip((sum_d2 / n - (shift * shift).sum(0)) / cfg.num_classes, 0, None)
-    np.testing.assert_allclose(mean_p, mp, rtol=0, atol=PROB_TOL)
-    np.testing.assert_allclose(ours_u, u, rtol=0, atol=PROB_TOL)
-    np.testing.assert_allclose((sum_plogp + spl) / -n, ment, rtol=0, atol=1e-4)
+    rgb = np.random.default_rng(8).integers(0, 256, (150, 200, 3), dtype=np.uint8)
+    fast, slow = load_segmenter(name, runtime="onnx"), load_segmenter(name, runtime="torch")
+    assert isinstance(fast.runtime, orx.OrtRuntime)
+    assert not isinstance(slow.runtime, orx.OrtRuntime)
+    for tile in (1024, 96):  # whole, and in-memory tiles
+        a = Segmenter(fast.runtime, fast.card, tile=tile, overlap=32, ood=fast.ood)
+        b = Segmenter(slow.runtime, slow.card, tile=tile, overlap=32, ood=slow.ood)
+        pa = a.predict(rgb, samples=5, seed=3, keep_samples=True)
+        pb = b.predict(rgb, samples=5, seed=3, keep_samples=True)
+        for field in ("mean_probs", "uncertainty", "sample_probs"):
+            np.testing.assert_allclose(getattr(pa, field), getattr(pb, field), rtol=0,
+                                       atol=PROB_TOL, err_msg=field)
+        for field in ("entropy", "mutual_information"):
+            np.testing.assert_allclose(getattr(pa, field), getattr(pb, field), rtol=0,
+                                       atol=1e-4, err_msg=field)
+        assert (pa.labels != pb.labels).mean() < 1e-3
+        if a.ood is not None:
+            assert pa.ood.score == pytest.approx(pb.ood.score, abs=1e-4)
+    # the torch network of an ONNX runtime is the same network
+    np.testing.assert_allclose(fast.net.state_dict()["head.weight"].numpy(),
+                               slow.net.state_dict()["head.weight"].numpy())
 
 
 def test_grow_class_arrays_is_grow_classes():
@@ -207,12 +188,13 @@ def test_bad_tensors_are_refused():
     cfg = CONFIGS["odd_p0"]
     good = arrays(random_net(cfg))
     bad = dict(good, **{"enc2.1.1.running_var": np.ones(3, np.float32)})
-    with pytest.raises(SkyrouteError, match=r"'enc2\.1\.1\.running_var' is \[3\], not \[9\]"):
+    with pytest.raises(SkyrouteError,
+                       match=r"'enc2\.1\.1\.running_var' is \[3\] in the file, \[9\]"):
         orx.OrtRuntime(bad, cfg)
     missing = {k: v for k, v in good.items() if k != "ctx3.0.weight"}
-    with pytest.raises(SkyrouteError, match="'ctx3.0.weight' is missing"):
+    with pytest.raises(SkyrouteError, match="'ctx3.0.weight' missing from the file"):
         orx.OrtRuntime(missing, cfg)
-    with pytest.raises(SkyrouteError, match="'extra' is not in the network"):
+    with pytest.raises(SkyrouteError, match="'extra' not in the network"):
         orx.OrtRuntime(dict(good, extra=np.zeros(1)), cfg)
     with pytest.raises(SkyrouteError, match="temperature must be > 0"):
         orx.OrtRuntime(dict(good, temperature=np.float32(0.0)), cfg)
@@ -227,28 +209,24 @@ def test_models_pass_the_onnx_checker():
     onnx = pytest.importorskip("onnx")
     cfg = CONFIGS["amodal_like"]
     t = arrays(random_net(cfg))
-    for model in (orx.trunk_model(cfg, t), orx.branch_model(cfg, t), orx.fuse_model(cfg)):
+    for model in (orx.trunk_model(cfg, t), orx.branch_model(cfg, t)):
         proto = onnx.load_from_string(model)
         onnx.checker.check_model(proto, full_check=True)
         assert proto.ir_version == 8 and proto.opset_import[0].version == 17
 
 
-def test_runtime_imports_neither_torch_nor_onnx():
+def test_a_default_segmenter_imports_neither_torch_nor_onnx():
     program = (
         "import sys, numpy as np\n"
-        "from skyroute.perception.netconfig import NetConfig\n"
-        "from skyroute.perception.noise import NoiseField\n"
-        "from skyroute.perception.onnx_runtime import OrtRuntime, param_shapes\n"
-        "cfg = NetConfig(num_classes=3, widths=(4, 4, 4, 4, 4), branch_width=4)\n"
-        "t = {k: np.full(s, 0.5, np.float32) for k, s in param_shapes(cfg).items()}\n"
-        "rt = OrtRuntime(t, cfg, threads=1)\n"
-        "fine, f3, f4 = rt.trunk(np.zeros((1, 3, 32, 32), np.float32))\n"
-        "out = rt.fuse(rt.branch(f3, f4, 2, NoiseField(0)), fine, None)\n"
-        "print(sorted(m for m in ('torch', 'onnx') if m in sys.modules), out[0].shape)\n"
+        "from skyroute.perception import load_segmenter\n"
+        "seg = load_segmenter('amodal')\n"
+        "p = seg.predict(np.zeros((40, 50, 3), np.uint8), samples=2, seed=0)\n"
+        "print(sorted(m for m in ('torch', 'onnx') if m in sys.modules), p.mean_probs.shape,\n"
+        "      type(seg.runtime).__name__)\n"
     )
     src = str(Path(skyroute.__file__).resolve().parent.parent)
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(
         [src] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
     out = subprocess.run([sys.executable, "-c", program], capture_output=True, text=True,
                          env=env, timeout=60, check=True)
-    assert out.stdout.strip() == "[] (2, 3, 32, 32)"
+    assert out.stdout.strip() == f"[] ({NUM_CLASSES}, 40, 50) OrtRuntime"

@@ -236,11 +236,13 @@ def _save(seg: Segmenter, path, **card):
 
 def test_saved_weights_load_back_to_the_same_predictions(tmp_path, seg, image):
     path = _save(seg, tmp_path / "seg.safetensors", note="test")
-    loaded = load_segmenter(path)
+    loaded = load_segmenter(path, runtime="torch")
     assert loaded.card["note"] == "test" and "sha256" in loaded.card
     a = seg.predict(image, samples=3, seed=9)
     b = loaded.predict(image, samples=3, seed=9)
     np.testing.assert_array_equal(a.mean_probs, b.mean_probs)
+    fast = load_segmenter(path).predict(image, samples=3, seed=9)  # ONNX Runtime
+    np.testing.assert_allclose(fast.mean_probs, a.mean_probs, atol=1e-5)
 
 
 def test_checksum_mismatch_is_a_clear_error(tmp_path, seg):
@@ -341,3 +343,29 @@ def test_the_torch_runtime_trunk_computes_the_plain_trunk():
     want = want.permute(0, 2, 3, 1).reshape(-1, want.shape[1]).double().numpy()
     assert np.allclose(window_features(f3.numpy(), f4.numpy()), want, atol=1e-5)
     assert np.allclose(seg.features(rgb), want, atol=1e-5)
+
+
+@pytest.mark.parametrize("shape", [(37, 50), (8, 8), (1, 3)])
+def test_fused_moments_are_the_per_sample_fusion(shape):
+    """One pass per pixel (`_moments.fused_moments`) gives what fusing each sample with
+    torch gives: ×8 bilinear upsampling (edges clamped), crop, log-softmax, moments."""
+    import torch.nn.functional as F
+
+    from skyroute.perception._moments import fused_moments
+
+    rng = np.random.default_rng(2)
+    h, w = shape
+    hc, wc = -(-h // 8), -(-w // 8)
+    coarse = rng.normal(0, 3, (6, 5, hc, wc)).astype(np.float32)
+    fine = rng.normal(0, 3, (5, h, w)).astype(np.float32)
+    keep = np.empty((6, 5, h, w), np.float32)
+    mean_p, u, ment = fused_moments(coarse, fine, keep)
+    logits = F.interpolate(torch.from_numpy(coarse), size=(8 * hc, 8 * wc), mode="bilinear")
+    logp = torch.log_softmax(logits[..., :h, :w] + torch.from_numpy(fine), 1)
+    p = logp.exp()
+    np.testing.assert_allclose(keep, p.numpy(), atol=1e-6)
+    np.testing.assert_allclose(mean_p, p.mean(0).numpy(), atol=1e-6)
+    np.testing.assert_allclose(u, p.var(0, unbiased=False).mean(0).numpy(), atol=1e-7)
+    np.testing.assert_allclose(ment, -(p * logp).sum(1).mean(0).numpy(), atol=1e-5)
+    none = np.empty((0, 5, h, w), np.float32)
+    np.testing.assert_array_equal(fused_moments(coarse, fine, none)[0], mean_p)

@@ -65,14 +65,6 @@ class NetRuntime(Protocol):
         (`perception.noise.NoiseField`): coarse logits `(n, K, H/8, W/8)`."""
         ...
 
-    def fuse(self, coarse: np.ndarray, fine: np.ndarray, p0: np.ndarray | None
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Probabilities of m samples `coarse (m, K, hc, wc)` fused with the fine logits
-        cropped to the image `(1, K, h, w)`: `p (m, K, h, w)`, their sum `(K, h, w)`,
-        Σ (p − p0)² over samples and classes `(h, w)` (zeros when `p0` is None) and
-        Σ p log p over samples and classes `(h, w)`."""
-        ...
-
     def torch_module(self) -> Any:
         """The network as a torch `SegNet` (imports torch): for training-side code."""
         ...

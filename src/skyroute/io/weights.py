@@ -130,8 +130,22 @@ def check_fits(build: Callable[[], Any], tensors: dict, what: str) -> None:
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         raise SkyrouteError(f"{what}: the model card describes no valid network ({first})") \
             from None
-    want = {k: tuple(v.shape) for k, v in net.state_dict().items()}
-    got = {k: tuple(v.shape) for k, v in tensors.items()}
+    check_shapes({k: tuple(v.shape) for k, v in net.state_dict().items()},
+                 {k: tuple(v.shape) for k, v in tensors.items()}, what)
+
+
+def check_shapes(want: dict[str, tuple[int, ...]], got: dict[str, tuple[int, ...]],
+                 what: str) -> None:
+    """Refuse (`SkyrouteError`, naming the first bad tensor) tensor shapes `got` from a
+    file that are not the network's `want`.
+
+    Examples
+    --------
+    >>> check_shapes({"w": (2, 3)}, {"w": (2, 4)}, "weights")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: weights: ... (tensor 'w' is [2, 4] in the file, [2, 3] ...)
+    """
     if want == got:
         return
     missing = sorted(set(want) - set(got))

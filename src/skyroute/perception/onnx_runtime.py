@@ -2,8 +2,8 @@
 
 Why. `skyroute plan` must answer in 3 s on a 512² photo, and `import torch` alone takes
 2.5–3 s on a small machine (`import onnxruntime` 0.23 s). So the network's three inference
-steps (`network.SegNet.trunk`, `SegNet.branch` with `NoiseField` masks, and the per-sample
-fusion of `predict.Segmenter._moments`) are built here as ONNX graphs straight from the
+steps (`network.SegNet.trunk` and `SegNet.branch` with `NoiseField` masks; the per-sample
+fusion is `_moments.fused_moments`, shared with torch) are built here as ONNX graphs from the
 `NetConfig` and the weights as numpy arrays. The model bytes come from our own protobuf
 writer (`_onnx_proto`): `import onnx` costs 1.6 s more, and nothing here imports it.
 
@@ -94,22 +94,15 @@ def check_tensors(tensors: Mapping[str, np.ndarray], config: NetConfig) -> None:
     >>> cfg = NetConfig(num_classes=2, widths=(2, 2, 2, 2, 2), branch_width=2)
     >>> t = {k: np.zeros(s, np.float32) for k, s in param_shapes(cfg).items()}
     >>> t["head.bias"] = np.zeros(3, np.float32)
-    >>> check_tensors(t, cfg)
+    >>> check_tensors(t, cfg)  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    skyroute.errors.SkyrouteError: segmenter weights: tensor 'head.bias' is [3], not [2]
+    skyroute.errors.SkyrouteError: segmenter weights: ... (tensor 'head.bias' is [3] in the file, ...)
     """
-    want = param_shapes(config)
-    for name, shape in want.items():
-        if name not in tensors:
-            raise SkyrouteError(f"segmenter weights: tensor {name!r} is missing")
-        got = tuple(np.shape(tensors[name]))
-        if got != shape:
-            raise SkyrouteError(f"segmenter weights: tensor {name!r} is {list(got)}, "
-                                f"not {list(shape)}")
-    extra = [name for name in tensors if name not in want]
-    if extra:
-        raise SkyrouteError(f"segmenter weights: tensor {extra[0]!r} is not in the network")
+    from skyroute.io.weights import check_shapes
+
+    check_shapes(param_shapes(config), {k: tuple(np.shape(v)) for k, v in tensors.items()},
+                 "segmenter weights")
     t = float(np.asarray(tensors["temperature"]))
     if not (np.isfinite(t) and t > 0):
         raise SkyrouteError(f"segmenter weights: temperature must be > 0, got {t}")
@@ -272,40 +265,6 @@ def branch_model(config: NetConfig, tensors: Mapping[str, np.ndarray]) -> bytes:
                    [pb.value_info("coarse", ["n" if masked else 1, k, "h3", "w3"])])
 
 
-def fuse_model(config: NetConfig) -> bytes:
-    """ONNX model of the fusion in `predict.Segmenter._moments`, for m samples at once:
-    `coarse` (m,K,hc,wc), `fine` (1,K,h,w) (cropped, h ≤ 8·hc, w ≤ 8·wc), `p0` (1,K,h,w) →
-    `p` = softmax over K of (coarse ×8 bilinear, cropped, + fine) (m,K,h,w),
-    `sum_p` (K,h,w) = Σ_m p, `sum_d2` (h,w) = Σ_m Σ_k (p − p0)², `sum_plogp` (h,w) =
-    Σ_m Σ_k p·log p (log p = z − log Σ exp z, z the logits less their maximum)."""
-    g = _Graph({})
-    k = config.num_classes
-    hw = g.op("Shape", ["fine"], start=2, end=4)
-    zeros = g.const("zeros2", np.zeros(2, np.int64))
-    axes23 = g.const("axes23", np.array([2, 3], np.int64))
-    logits = g.op("Add", [g.op("Slice", [g.up("coarse", 8), zeros, hw, axes23]), "fine"])
-    # log-softmax over K by hand: ORT's LogSoftmax on a non-last axis transposes the maps
-    # (it took 337 of 470 ms of a 4-sample fusion at 512²; by hand the fusion takes half)
-    axes1 = g.const("axes1", np.array([1], np.int64))
-    z = g.op("Sub", [logits, g.op("ReduceMax", [logits], axes=[1], keepdims=1)])
-    e = g.op("Exp", [z])
-    total = g.op("ReduceSum", [e, axes1], keepdims=1)
-    logp = g.op("Sub", [z, g.op("Log", [total])])
-    p = g.op("Exp", [logp], "p")  # as torch's exp(log_softmax); faster than e / total
-    axes0 = g.const("axes0", np.array([0], np.int64))
-    axes01 = g.const("axes01", np.array([0, 1], np.int64))
-    g.op("ReduceSum", [p, axes0], "sum_p", keepdims=0)
-    d = g.op("Sub", [p, "p0"])
-    g.op("ReduceSum", [g.op("Mul", [d, d]), axes01], "sum_d2", keepdims=0)
-    g.op("ReduceSum", [g.op("Mul", [p, logp]), axes01], "sum_plogp", keepdims=0)
-    return g.model("skyroute_fuse",
-                   [pb.value_info("coarse", ["m", k, "hc", "wc"]),
-                    pb.value_info("fine", [1, k, "h", "w"]),
-                    pb.value_info("p0", [1, k, "h", "w"])],
-                   [pb.value_info("p", ["m", k, "h", "w"]), pb.value_info("sum_p", [k, "h", "w"]),
-                    pb.value_info("sum_d2", ["h", "w"]), pb.value_info("sum_plogp", ["h", "w"])])
-
-
 def _f32(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.float32)
 
@@ -327,11 +286,8 @@ class OrtRuntime:
     >>> rt = OrtRuntime(t, cfg, threads=1)
     >>> fine, f3, f4 = rt.trunk(np.zeros((1, 3, 32, 48), np.float32))
     >>> coarse = rt.branch(f3, f4, 5, NoiseField(seed=1))
-    >>> p, sum_p, sum_d2, sum_plogp = rt.fuse(coarse, fine[..., :30, :40], None)
-    >>> fine.shape, f4.shape, coarse.shape, p.shape, sum_d2.shape
-    ((1, 3, 32, 48), (1, 4, 2, 3), (5, 3, 4, 6), (5, 3, 30, 40), (30, 40))
-    >>> bool(np.allclose(sum_p.sum(0), 5.0))
-    True
+    >>> fine.shape, f4.shape, coarse.shape
+    ((1, 3, 32, 48), (1, 4, 2, 3), (5, 3, 4, 6))
     """
 
     def __init__(self, tensors: Mapping[str, np.ndarray], config: NetConfig,
@@ -340,6 +296,7 @@ class OrtRuntime:
 
         check_tensors(tensors, config)
         arrays = {k: np.asarray(v) for k, v in tensors.items()}
+        self._tensors = arrays
         self.config = config
         self.temperature = float(arrays["temperature"])
         opts = ort.SessionOptions()
@@ -355,7 +312,6 @@ class OrtRuntime:
 
         self._trunk = session(trunk_model(config, arrays))
         self._branch = session(branch_model(config, arrays))
-        self._fuse = session(fuse_model(config))
 
     def trunk(self, xp: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """`(fine (1,K,H,W) logits / T, f3, f4)` of the network input `xp` (1,Cin,H,W)
@@ -392,15 +348,14 @@ class OrtRuntime:
         feeds["mc"] = mask((n, b, h3, w3), 2, STRIDE // 2)
         return _f32(self._branch.run(None, feeds)[0])
 
-    def fuse(self, coarse: np.ndarray, fine: np.ndarray, p0: np.ndarray | None
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """`(p (m,K,h,w), sum_p (K,h,w), sum_d2 (h,w), sum_plogp (h,w))` for coarse logits
-        `(m,K,hc,wc)` and the trunk's `fine` logits cropped to the image `(1,K,h,w)`; see
-        `fuse_model`. `p0` None (no reference sample yet): `sum_d2` is zeros."""
-        fine = _f32(fine)
-        ref = np.zeros_like(fine) if p0 is None else _f32(p0).reshape(fine.shape)
-        p, sum_p, sum_d2, sum_plogp = self._fuse.run(
-            None, {"coarse": _f32(coarse), "fine": fine, "p0": ref})
-        if p0 is None:
-            sum_d2 = np.zeros(fine.shape[-2:], np.float32)
-        return _f32(p), _f32(sum_p), _f32(sum_d2), _f32(sum_plogp)
+    def torch_module(self):
+        """The same network as a torch `SegNet` (imports torch), built from the weights
+        this runtime was given: for training-side code."""
+        import torch
+
+        from skyroute.perception.network import SegNet
+
+        net = SegNet(self.config)
+        net.load_state_dict({k: torch.from_numpy(np.array(v)) for k, v in
+                             self._tensors.items()}, strict=True)
+        return net.eval()

@@ -2,8 +2,8 @@
 
 The trunk runs once per image (or tile); only the dropout branch is drawn n times, in one
 batch, and its coarse logits are fused with the trunk's at full resolution one sample at a
-time (a few at once), accumulating running moments so that memory stays at a few `(K,H,W)`
-arrays. The network itself runs on a `protocols.NetRuntime`: ONNX Runtime where it is
+time in one pass per pixel (`_moments.fused_moments`), so that memory stays at a few
+`(K,H,W)` arrays. The network itself runs on a `protocols.NetRuntime`: ONNX Runtime where it is
 installed (no torch import: `skyroute plan` starts seconds sooner), else torch.
 """
 
@@ -18,6 +18,7 @@ import numpy as np
 
 from skyroute.classes import NAMES, NUM_CLASSES
 from skyroute.errors import SkyrouteError
+from skyroute.perception._moments import fused_moments
 from skyroute.perception.netconfig import STRIDE, NetConfig, image_centre, input_array
 from skyroute.perception.noise import NoiseField
 from skyroute.perception.ood import FeatureGaussian, OODScore, window_features
@@ -402,31 +403,9 @@ class Segmenter:
             windows.append(window_features(f3, f4))
         fine = np.ascontiguousarray(fine[..., :h, :w])
         coarse = rt.branch(f3, f4, n, noise)
-        k = fine.shape[1]
-        # the first sample alone: the others' variance is taken about it (no float32
-        # cancellation for tiny variances): Var = E[(p - p0)^2] - (E[p] - p0)^2
-        p0, sum_p, sum_d2, sum_plogp = rt.fuse(coarse[:1], fine, None)
-        sum_p, sum_plogp = sum_p.copy(), sum_plogp.copy()
-        keep_buf = np.empty((n, k, h, w), np.float32) if keep else None
-        if keep_buf is not None:
-            keep_buf[0] = p0[0]
-        chunk = max(1, FUSE_PIXELS // (h * w))
-        for s0 in range(1, n, chunk):
-            p, sp, d2, plogp = rt.fuse(coarse[s0:s0 + chunk], fine, p0)
-            sum_p += sp
-            sum_d2 += d2
-            sum_plogp += plogp
-            if keep_buf is not None:
-                keep_buf[s0:s0 + len(p)] = p
-        mean_p = sum_p / n
-        shift = mean_p - p0[0]
-        u = np.clip((sum_d2 / n - np.einsum("khw,khw->hw", shift, shift)) / k, 0.0, None)
-        return mean_p, u.astype(np.float32), sum_plogp / -n, keep_buf
-
-
-#: Pixels × samples fused at once (`NetRuntime.fuse`): 4 samples of a 512² tile, one of a
-#: 1024² tile, so the fused maps cost no more memory than one sample of the largest tile.
-FUSE_PIXELS = 4 * 512 * 512
+        keep_buf = np.empty((n if keep else 0,) + fine.shape[1:], np.float32)
+        mean_p, u, ment = fused_moments(coarse, fine[0], keep_buf)
+        return mean_p, u, ment, keep_buf if keep else None
 
 
 def _nadir(nadir: tuple[float, float] | str | None, shape: tuple[int, int]
@@ -543,15 +522,16 @@ def build_segmenter(tensors: dict, card: dict, *, ood: FeatureGaussian | None = 
     classes = card.get("classes")
     if classes is not None and list(classes) != list(NAMES[: len(classes)]):
         raise SkyrouteError(f"weights were trained for classes {classes}, not {list(NAMES)}")
-    if runtime == "onnx":
-        from skyroute.perception.onnx_runtime import OrtRuntime
+    from skyroute.perception.onnx_runtime import check_tensors  # torch-free
 
-        return Segmenter(OrtRuntime.from_tensors(tensors, config, NUM_CLASSES), card,
-                         ood=ood, ood_problem=ood_problem)
-    from skyroute.io.weights import check_fits
+    check_tensors(tensors, config)
+    if runtime == "onnx":
+        from skyroute.perception.onnx_runtime import OrtRuntime, grow_class_arrays
+
+        tensors, config = grow_class_arrays(tensors, config, NUM_CLASSES)
+        return Segmenter(OrtRuntime(tensors, config), card, ood=ood, ood_problem=ood_problem)
     from skyroute.perception.network import SegNet, grow_classes
 
-    check_fits(lambda: SegNet(config), tensors, "segmenter weights")
     # a network from an older, shorter class table: the appended classes get probability 0
     tensors, config = grow_classes(tensors, config, NUM_CLASSES)
     net = SegNet(config)

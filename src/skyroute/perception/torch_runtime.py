@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from skyroute.perception.network import SegNet
 from skyroute.perception.noise import NoiseField
@@ -56,20 +55,3 @@ class TorchRuntime:
         with torch.inference_mode():
             coarse = self.net.branch(torch.from_numpy(f3), torch.from_numpy(f4), n, noise)
             return coarse.mul_(1.0 / self.temperature).contiguous().numpy()
-
-    def fuse(self, coarse: np.ndarray, fine: np.ndarray, p0: np.ndarray | None
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        with torch.inference_mode():
-            c, f = torch.from_numpy(coarse), torch.from_numpy(fine)
-            h, w = f.shape[-2:]
-            size = (c.shape[-2] * 8, c.shape[-1] * 8)
-            logits = F.interpolate(c, size=size, mode="bilinear")[..., :h, :w].add_(f)
-            logp = torch.log_softmax(logits, 1)
-            p = logp.exp()
-            plogp = (p * logp).sum((0, 1))
-            if p0 is None:
-                d2 = torch.zeros((h, w))
-            else:
-                d = p - torch.from_numpy(p0)
-                d2 = (d * d).sum((0, 1))
-            return (p.contiguous().numpy(), p.sum(0).numpy(), d2.numpy(), plogp.numpy())
