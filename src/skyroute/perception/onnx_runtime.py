@@ -97,7 +97,7 @@ def check_tensors(tensors: Mapping[str, np.ndarray], config: NetConfig) -> None:
     >>> check_tensors(t, cfg)  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    skyroute.errors.SkyrouteError: segmenter weights: ... (tensor 'head.bias' is [3] in the file, ...)
+    skyroute.errors.SkyrouteError: segmenter weights: ... (tensor 'head.bias' is [3] in the file...)
     """
     from skyroute.io.weights import check_shapes
 
