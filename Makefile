@@ -11,7 +11,8 @@ $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet "torch==2.13.0"
 	$(BIN)/python -m pip install --quiet -e ".[test,geo,web,tiled]"
-	touch $(STAMP)
+	$(BIN)/python -m compileall -q src  # bytecode now: an editable install has none, and
+	touch $(STAMP)                      # with PYTHONDONTWRITEBYTECODE every command recompiles
 
 setup: $(STAMP)
 

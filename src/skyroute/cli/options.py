@@ -207,14 +207,17 @@ def read_camera(path: str | None):
 
 
 def warm_planner_in_background():
-    """Import the planner and load its compiled kernels (numba, ~0.5 s) on a thread while
-    the main thread imports torch and runs the networks (which release the GIL)."""
+    """Load the compiled kernels (numba, ~0.5 s each in a fresh process) on a thread while
+    the main thread loads and runs the networks (which release the GIL): the segmenter's
+    moments first (`perception._moments`, needed first), then the planner's."""
     import threading
 
     def work() -> None:
         try:
             from skyroute import planning
+            from skyroute.perception import _moments
 
+            _moments.warmup()
             planning.warmup()
         except Exception:  # noqa: BLE001 - only a speed-up; the real call reports errors
             pass

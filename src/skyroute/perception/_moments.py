@@ -3,8 +3,9 @@
 Fusing a sample means upsampling its coarse logits ×8 to full resolution and adding the
 fine ones; a sample's probabilities are then only needed for the running sums. Done one
 array operation at a time (torch, ONNX Runtime) that is a dozen passes over `(K, H, W)`
-maps per sample, memory-bound; here each pixel reads its few coarse cells (they stay in
-cache) and its fine logits once and writes its moments once, on every core.
+maps per sample, memory-bound; here each image row is done on one core, its few coarse
+rows and its fine logits read once and its moments written once, and the loops over the
+row's pixels are SIMD (the exponential is a polynomial, `_exp`, so that they vectorize).
 """
 
 from __future__ import annotations
@@ -14,20 +15,37 @@ from numba import njit, prange
 
 #: The coarse logits' stride in pixels (the context branch works at 1/8 resolution).
 UP = 8
+_LOG2E = np.float32(1.4426950408889634)
+_LN2 = np.float32(0.6931471805599453)
 
 
-@njit(cache=True, parallel=True)
-def fused_moments(coarse: np.ndarray, fine: np.ndarray, keep: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover (jit)
-    """Moments of n MC samples: `coarse (n, K, hc, wc)` logits upsampled ×8 (bilinear,
-    torch's `align_corners=False`: source `(i + 0.5) / 8 - 0.5`, clamped to the edges),
-    cropped to `fine (K, h, w)` and added to it; `log p = log_softmax`, `p = exp(log p)`.
+@njit(cache=True, fastmath=True, inline="always")
+def _exp_into(x, out, bits):  # pragma: no cover (jit)
+    """out = e**x for float32 x <= 0 (a softmax's shifted logits), relative error about
+    1e-7: 2**(x log2 e) split into an integer power n, written straight into the float's
+    exponent bits, and 2**f, f in [-0.5, 0.5], by its degree-7 Taylor polynomial.
+    Branch-free and table-free, so the loops vectorize (numba has no vector `exp`). x
+    below -87 gives about 1e-38: 0 next to the maximum's 1. `bits` is int32 scratch."""
+    for j in range(x.shape[0]):
+        t = max(x[j] * _LOG2E, np.float32(-126.0))
+        nf = np.floor(t + np.float32(0.5))
+        f = (t - nf) * _LN2
+        q = np.float32(1.0 / 5040.0)
+        q = q * f + np.float32(1.0 / 720.0)
+        q = q * f + np.float32(1.0 / 120.0)
+        q = q * f + np.float32(1.0 / 24.0)
+        q = q * f + np.float32(1.0 / 6.0)
+        q = q * f + np.float32(0.5)
+        q = q * f + np.float32(1.0)
+        out[j] = q * f + np.float32(1.0)
+        bits[j] = (np.int32(nf) + np.int32(127)) << np.int32(23)
+    scale = bits.view(np.float32)
+    for j in range(x.shape[0]):
+        out[j] *= scale[j]
 
-    Returns `mean_p (K, h, w)`, U `(h, w)` (the variance over samples, ddof=0, averaged
-    over classes, taken about the first sample so that tiny variances survive) and the mean
-    per-sample entropy `(h, w)`, float32, sums in float64. `keep (n, K, h, w)` receives the
-    samples' p; give it zero rows to keep none.
-    """
+
+@njit(cache=True, parallel=True, fastmath=True)
+def _fused_moments(coarse, fine, keep):  # pragma: no cover (jit)
     n, k, hc, wc = coarse.shape
     h, w = fine.shape[1], fine.shape[2]
     mean_p = np.empty((k, h, w), np.float32)
@@ -48,47 +66,128 @@ def fused_moments(coarse: np.ndarray, fine: np.ndarray, keep: np.ndarray
         y0 = int(y)
         y1 = min(y0 + 1, hc - 1)
         wy = np.float32(y - y0)
-        logit = np.empty(k, np.float32)
-        ex = np.empty(k, np.float32)
-        p0 = np.empty(k, np.float64)
-        sp = np.empty(k, np.float64)
-        for j in range(w):
-            a0, a1, b = x0[j], x1[j], wx[j]
-            sp[:] = 0.0
-            d2 = 0.0
-            plogp = 0.0
-            for s in range(n):
-                top = np.float32(-np.inf)
-                for c in range(k):
-                    v = (np.float32(1.0) - wy) * ((np.float32(1.0) - b) * coarse[s, c, y0, a0]
-                                                 + b * coarse[s, c, y0, a1]) \
-                        + wy * ((np.float32(1.0) - b) * coarse[s, c, y1, a0]
-                                + b * coarse[s, c, y1, a1]) + fine[c, i, j]
-                    logit[c] = v
-                    top = max(top, v)
-                total = np.float32(0.0)
-                for c in range(k):
-                    logit[c] -= top
-                    e = np.exp(logit[c])
-                    ex[c] = e
-                    total += e
-                log_total = np.log(total)
-                inv_total = np.float32(1.0) / total
-                for c in range(k):
-                    p = np.float64(ex[c] * inv_total)
-                    plogp += p * (logit[c] - log_total)
-                    sp[c] += p
-                    if s == 0:
-                        p0[c] = p
-                    else:
-                        d2 += (p - p0[c]) ** 2
-                    if store:
-                        keep[s, c, i, j] = p
-            shift = 0.0
+        row = np.empty(wc, np.float32)
+        z = np.empty((k, w), np.float32)
+        e = np.empty((k, w), np.float32)
+        bits = np.empty(w, np.int32)
+        top = np.empty(w, np.float32)
+        total = np.empty(w, np.float32)
+        inv = np.empty(w, np.float32)
+        p0 = np.empty((k, w), np.float32)
+        sp = np.zeros((k, w), np.float32)
+        d2 = np.zeros(w, np.float32)
+        plogp = np.zeros(w, np.float32)
+        for s in range(n):
             for c in range(k):
-                m = sp[c] / n
+                for q in range(wc):
+                    row[q] = (np.float32(1.0) - wy) * coarse[s, c, y0, q] \
+                        + wy * coarse[s, c, y1, q]
+                for j in range(w):
+                    z[c, j] = (np.float32(1.0) - wx[j]) * row[x0[j]] + wx[j] * row[x1[j]] \
+                        + fine[c, i, j]
+            top[:] = z[0]
+            for c in range(1, k):
+                for j in range(w):
+                    top[j] = max(top[j], z[c, j])
+            total[:] = 0.0
+            for c in range(k):
+                for j in range(w):
+                    z[c, j] -= top[j]
+                _exp_into(z[c], e[c], bits)
+                for j in range(w):
+                    total[j] += e[c, j]
+            for j in range(w):
+                inv[j] = np.float32(1.0) / total[j]
+                total[j] = np.log(total[j])
+            for c in range(k):
+                for j in range(w):
+                    p = e[c, j] * inv[j]
+                    e[c, j] = p
+                    plogp[j] += p * (z[c, j] - total[j])
+                    sp[c, j] += p
+            if s == 0:
+                p0[:] = e
+            else:
+                for c in range(k):
+                    for j in range(w):
+                        d = e[c, j] - p0[c, j]
+                        d2[j] += d * d
+            if store:
+                for c in range(k):
+                    for j in range(w):
+                        keep[s, c, i, j] = e[c, j]
+        for j in range(w):
+            shift = np.float32(0.0)
+            for c in range(k):
+                m = sp[c, j] / n
                 mean_p[c, i, j] = m
-                shift += (m - p0[c]) ** 2
-            u[i, j] = max((d2 / n - shift) / k, 0.0)
-            ment[i, j] = -plogp / n
+                shift += (m - p0[c, j]) ** 2
+            u[i, j] = max((d2[j] / n - shift) / k, np.float32(0.0))
+            ment[i, j] = -plogp[j] / n
     return mean_p, u, ment
+
+
+def fused_moments(coarse: np.ndarray, fine: np.ndarray, keep: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Moments of n MC samples: `coarse (n, K, hc, wc)` logits upsampled ×8 (bilinear,
+    torch's `align_corners=False`: source `(i + 0.5) / 8 - 0.5`, clamped to the edges),
+    cropped to `fine (K, h, w)` and added to it; `log p = log_softmax`, `p = exp(log p)`.
+
+    Returns `mean_p (K, h, w)`, U `(h, w)` (the variance over samples, ddof=0, averaged
+    over classes, taken about the first sample so that tiny variances survive) and the mean
+    per-sample entropy `(h, w)`, float32. `keep (n, K, h, w)` receives the samples' p; give
+    it zero rows to keep none.
+
+    Examples
+    --------
+    >>> coarse = np.zeros((3, 2, 1, 1), np.float32)
+    >>> mean_p, u, ment = fused_moments(coarse, np.zeros((2, 4, 4), np.float32),
+    ...                                 np.empty((0, 2, 4, 4), np.float32))
+    >>> float(mean_p[0, 0, 0]), float(u.max()), round(float(ment[0, 0]), 4)
+    (0.5, 0.0, 0.6931)
+    """
+    return _fused_moments(np.ascontiguousarray(coarse, np.float32),
+                          np.ascontiguousarray(fine, np.float32), keep)
+
+
+def warmup() -> None:
+    """Load the compiled kernels from numba's cache (about 0.5 s in a fresh process; the
+    first compile takes seconds) on a tiny input of the real call's types, so that a
+    command can pay it on a thread while it reads its photo and loads its networks."""
+    mean_p, _, _ = fused_moments(np.zeros((1, 2, 1, 1), np.float32),
+                                 np.zeros((2, 2, 2), np.float32),
+                                 np.empty((0, 2, 2, 2), np.float32))
+    labels_and_entropy(mean_p)
+
+
+@njit(cache=True, parallel=True)
+def _labels_entropy(mp):  # pragma: no cover (jit)
+    k, h, w = mp.shape
+    labels = np.empty((h, w), np.uint8)
+    ent = np.empty((h, w), np.float32)
+    for i in prange(h):
+        for j in range(w):
+            best, arg, total = mp[0, i, j], 0, 0.0
+            for c in range(k):
+                p = mp[c, i, j]
+                if p > best:
+                    best, arg = p, c
+                if p > 0:
+                    total -= p * np.log(np.float64(p))
+            labels[i, j] = arg
+            ent[i, j] = total
+    return labels, ent
+
+
+def labels_and_entropy(mean_p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Arg-max labels `(H, W)` uint8 (the first class on ties, as `np.argmax`) and the
+    predictive entropy `(H, W)` float32 in nats (0 log 0 = 0) of `mean_p (K, H, W)`, in one
+    pass on every core.
+
+    Examples
+    --------
+    >>> labels, ent = labels_and_entropy(np.array([[[0.5, 1.0]], [[0.5, 0.0]]], np.float32))
+    >>> labels.tolist(), [round(float(v), 4) for v in ent[0]]
+    ([[0, 0]], [0.6931, 0.0])
+    """
+    return _labels_entropy(np.ascontiguousarray(mean_p, np.float32))

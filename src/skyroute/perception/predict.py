@@ -18,7 +18,6 @@ import numpy as np
 
 from skyroute.classes import NAMES, NUM_CLASSES
 from skyroute.errors import SkyrouteError
-from skyroute.perception._moments import fused_moments
 from skyroute.perception.netconfig import STRIDE, NetConfig, image_centre, input_array
 from skyroute.perception.noise import NoiseField
 from skyroute.perception.ood import FeatureGaussian, OODScore, window_features
@@ -403,6 +402,9 @@ class Segmenter:
             windows.append(window_features(f3, f4))
         fine = np.ascontiguousarray(fine[..., :h, :w])
         coarse = rt.branch(f3, f4, n, noise)
+        # numba's import and kernel load are paid on `warm_planner_in_background`'s thread
+        from skyroute.perception._moments import fused_moments
+
         keep_buf = np.empty((n if keep else 0,) + fine.shape[1:], np.float32)
         mean_p, u, ment = fused_moments(coarse, fine[0], keep_buf)
         return mean_p, u, ment, keep_buf if keep else None
@@ -432,15 +434,15 @@ def _finish(
     ood: OODScore | None = None,
 ) -> Prediction:
     """Turn (blended) per-pixel moments into the public maps."""
+    from skyroute.perception._moments import labels_and_entropy
+
     uncertainty = u.astype(np.float32, copy=False)
     mp = mp.astype(np.float32, copy=False)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ent = -np.sum(np.where(mp > 0, mp * np.log(np.where(mp > 0, mp, 1.0)), 0.0), axis=0)
-    ent = ent.astype(np.float32)
+    labels, ent = labels_and_entropy(mp)
     mi = np.clip(ent - ment, 0.0, None).astype(np.float32)
     return Prediction(
         mean_probs=mp,
-        labels=np.argmax(mp, axis=0).astype(np.uint8),
+        labels=labels,
         uncertainty=uncertainty,
         entropy=ent,
         mutual_information=mi,
