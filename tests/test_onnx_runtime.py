@@ -167,6 +167,12 @@ def test_both_runtimes_give_the_same_prediction(name):
         assert (pa.labels != pb.labels).mean() < 1e-3
         if a.ood is not None:
             assert pa.ood.score == pytest.approx(pb.ood.score, abs=1e-4)
+    # a Segmenter on ONNX Runtime pickles (another process rebuilds its sessions)
+    import pickle
+
+    again = pickle.loads(pickle.dumps(fast))
+    np.testing.assert_array_equal(again.predict(rgb, samples=2, seed=1).mean_probs,
+                                  fast.predict(rgb, samples=2, seed=1).mean_probs)
     # the torch network of an ONNX runtime is the same network
     np.testing.assert_allclose(fast.net.state_dict()["head.weight"].numpy(),
                                slow.net.state_dict()["head.weight"].numpy())

@@ -87,28 +87,31 @@ def pconv_weights(masker: Any) -> str:
 
 def load_models(inpainter: str = "pconv", *, segmenter_name: str = "default",
                 inpainter_name: str = "auto", amodal: bool = False,
-                amodal_name: str = "amodal") -> Models:
+                amodal_name: str = "amodal", threads: int | None = None) -> Models:
     """Load the segmenter, the pconv network when `inpainter` is "pconv" (by default the
-    one for automated masks, `pconv_weights`), and the amodal network when `amodal`."""
+    one for automated masks, `pconv_weights`), and the amodal network when `amodal`.
+    `threads`: the segmenters' ONNX Runtime threads (None: every CPU this process may
+    use)."""
     return _load_missing(Models(), segmenter_name=segmenter_name, inpainter=inpainter,
                          inpainter_name=inpainter_name, amodal=amodal,
-                         amodal_name=amodal_name)
+                         amodal_name=amodal_name, threads=threads)
 
 
 def _load_missing(models: Models, *, segmenter_name: str = "default",
                   inpainter: str = "none", inpainter_name: str = "auto",
-                  amodal: bool = False, amodal_name: str = "amodal") -> Models:
+                  amodal: bool = False, amodal_name: str = "amodal",
+                  threads: int | None = None) -> Models:
     """Fill in the networks asked for that `models` lacks (networks already there stay)."""
     from skyroute.perception import load_segmenter
 
     if models.segmenter is None:
-        models.segmenter = load_segmenter(segmenter_name)
+        models.segmenter = load_segmenter(segmenter_name, threads=threads)
     if inpainter == "pconv" and models.inpainter is None:
         from skyroute.occlusion import load_inpainter
 
         models.inpainter = load_inpainter(inpainter_name)
     if amodal and models.amodal is None:
-        models.amodal = load_segmenter(amodal_name)
+        models.amodal = load_segmenter(amodal_name, threads=threads)
     return models
 
 

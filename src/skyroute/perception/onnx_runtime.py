@@ -297,6 +297,7 @@ class OrtRuntime:
         check_tensors(tensors, config)
         arrays = {k: np.asarray(v) for k, v in tensors.items()}
         self._tensors = arrays
+        self._threads = threads
         self.config = config
         self.temperature = float(arrays["temperature"])
         opts = ort.SessionOptions()
@@ -347,6 +348,11 @@ class OrtRuntime:
         feeds["m3"] = mask((n, b, h3, w3), 1, STRIDE // 2)
         feeds["mc"] = mask((n, b, h3, w3), 2, STRIDE // 2)
         return _f32(self._branch.run(None, feeds)[0])
+
+    def __reduce__(self):
+        """Pickled as its weights, config and thread count (sessions are rebuilt): a
+        Segmenter can go to another process."""
+        return (OrtRuntime, (self._tensors, self.config, self._threads))
 
     def torch_module(self):
         """The same network as a torch `SegNet` (imports torch), built from the weights

@@ -513,9 +513,11 @@ def pick_runtime(runtime: str = "auto") -> str:
 
 
 def build_segmenter(tensors: dict, card: dict, *, ood: FeatureGaussian | None = None,
-                    ood_problem: str | None = None, runtime: str = "torch") -> Segmenter:
+                    ood_problem: str | None = None, runtime: str = "torch",
+                    threads: int | None = None) -> Segmenter:
     """A Segmenter from loaded tensors (torch tensors for `runtime` "torch", numpy arrays
-    for "onnx") and their model card; clear errors on a mismatch."""
+    for "onnx") and their model card; clear errors on a mismatch. `threads`: ONNX
+    Runtime's (None: every CPU this process may use; torch keeps its own setting)."""
     config = NetConfig.from_dict(card.get("config") or {})
     if config.num_classes > NUM_CLASSES:
         raise SkyrouteError(
@@ -531,7 +533,8 @@ def build_segmenter(tensors: dict, card: dict, *, ood: FeatureGaussian | None = 
         from skyroute.perception.onnx_runtime import OrtRuntime, grow_class_arrays
 
         tensors, config = grow_class_arrays(tensors, config, NUM_CLASSES)
-        return Segmenter(OrtRuntime(tensors, config), card, ood=ood, ood_problem=ood_problem)
+        return Segmenter(OrtRuntime(tensors, config, threads), card, ood=ood,
+                         ood_problem=ood_problem)
     from skyroute.perception.network import SegNet, grow_classes
 
     # a network from an older, shorter class table: the appended classes get probability 0
@@ -564,14 +567,16 @@ def segmenter_file(name: str | os.PathLike) -> Path:
     return resolve(ref)[0]
 
 
-def load_segmenter(name: str | os.PathLike = "default", runtime: str = "auto") -> Segmenter:
+def load_segmenter(name: str | os.PathLike = "default", runtime: str = "auto",
+                   threads: int | None = None) -> Segmenter:
     """Load a segmenter: a shipped name ("default") or a path to a `.safetensors` file.
 
     The checksum in the model card is verified before anything is read (never a pickle).
     The out-of-domain statistics beside the weights (`NAME.ood.safetensors`) are loaded
     too when they exist and were fitted to these weights; else `ood` is None and
     `ood_problem` says why. `runtime` (`pick_runtime`): what runs the network; "auto"
-    takes ONNX Runtime where it is installed (the same numbers as torch to about 1e-5).
+    takes ONNX Runtime where it is installed (the same numbers as torch to about 1e-5);
+    `threads` its thread count (None: every CPU this process may use).
     """
     from skyroute.io.weights import load_weights
     from skyroute.perception.ood import load_gaussian, stats_path
@@ -589,4 +594,5 @@ def load_segmenter(name: str | os.PathLike = "default", runtime: str = "auto") -
     else:
         problem = (f"no out-of-domain statistics for {target.name} "
                    f"(fit them with `skyroute train ood`)")
-    return build_segmenter(tensors, card, ood=ood, ood_problem=problem, runtime=use)
+    return build_segmenter(tensors, card, ood=ood, ood_problem=problem, runtime=use,
+                           threads=threads)

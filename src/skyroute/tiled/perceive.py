@@ -136,22 +136,28 @@ def _models_plugin(mode: str):
     from distributed.diagnostics.plugin import WorkerPlugin
 
     class ModelsPlugin(WorkerPlugin):
-        """Loads the networks of one perception mode once per worker, with torch using
-        as many threads as the worker runs tasks."""
+        """Loads the networks of one perception mode once per worker, their runtime
+        (ONNX Runtime or torch) and the moments kernel (numba) using as many threads as
+        the worker runs tasks, so that workers do not oversubscribe the cores."""
 
         name = PLUGIN
 
         def __init__(self, mode: str) -> None:
             self.mode = mode
             self.models = None
+            self.threads = 1
 
         def setup(self, worker) -> None:
-            import torch
-
-            torch.set_num_threads(max(1, int(getattr(worker.state, "nthreads", 1))))
+            from skyroute.perception.predict import pick_runtime
             from skyroute.pipeline import load_models
 
-            self.models = load_models("none", amodal=self.mode == "amodal")
+            self.threads = max(1, int(getattr(worker.state, "nthreads", 1)))
+            if pick_runtime() == "torch":
+                import torch
+
+                torch.set_num_threads(self.threads)
+            self.models = load_models("none", amodal=self.mode == "amodal",
+                                      threads=self.threads)
 
     return ModelsPlugin(mode)
 
@@ -161,8 +167,10 @@ def _worker_tile(pixels: np.ndarray, mode: str, samples: int, seed: int,
                  nadir: tuple[float, float] | None = None) -> dict:
     """The task: one tile on a Dask worker, with the networks its plugin loaded."""
     from distributed import get_worker
+    from numba import set_num_threads  # per calling thread: this task's
 
     plugin = get_worker().plugins[PLUGIN]
+    set_num_threads(plugin.threads)
     return tile_prediction(plugin.models, pixels, mode, samples, seed, offset, resolution,
                            nadir)
 
