@@ -51,7 +51,7 @@ def out(tmp_path_factory, models):
 
     d = tmp_path_factory.mktemp("eval") / "report"
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(common, "load_experiment_models", lambda: models)
+        mp.setattr(common, "load_experiment_models", lambda threads=None: models)
         code = main(["evaluate", "--quick", "--seed", str(SEEDS[0]), "--size", str(SIZE),
                      "--samples", str(SAMPLES), "--table-samples", "2",
                      "--lams", ",".join(map(str, LAMS)),

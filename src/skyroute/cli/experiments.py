@@ -8,7 +8,7 @@ import shlex
 import sys
 from typing import Any
 
-from skyroute.cli.options import integer
+from skyroute.cli.options import integer, set_compute_threads
 from skyroute.errors import SkyrouteError
 from skyroute.limits import MAX_SAMPLES, MAX_SEED, MAX_SIDE
 
@@ -46,7 +46,7 @@ def register(cli: Any) -> None:
                    help="also plan on the image inpainted with the tree-canopy mask "
                         "(default: yes)")
     p.add_argument("--threads", type=integer(1, 1024), default=2,
-                   help="torch threads (default 2)")
+                   help="CPU threads (default 2)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(handler=evaluate_command)
 
@@ -72,7 +72,7 @@ def register(cli: Any) -> None:
     q.add_argument("--amodal", default="amodal", metavar="NAME|FILE",
                    help="amodal network, likewise (compare a checkpoint on validation seeds "
                         "before shipping it)")
-    q.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
+    q.add_argument("--threads", type=int, default=2, help="CPU threads (default 2)")
     q.add_argument("--quiet", action="store_true", help="no progress bar")
     q.set_defaults(handler=perception_command)
 
@@ -108,17 +108,16 @@ def perception_command(args: argparse.Namespace) -> int:
     from skyroute.io.outdir import staged_dir
 
     with staged_dir(args.out) as out:
-        import torch
 
         from skyroute.experiments import perceptions as ex
         from skyroute.io.images import encode_png
         from skyroute.io.routes import to_json
         from skyroute.pipeline import DEFAULT_LAMBDA, DEFAULT_RISK, load_models
 
-        torch.set_num_threads(args.threads)
+        set_compute_threads(args.threads)
         config = ex.PerceptionConfig(samples=args.samples, points=args.points, fills=fills)
         models = load_models("pconv", amodal=True, segmenter_name=args.segmenter,
-                             amodal_name=args.amodal)
+                             amodal_name=args.amodal, threads=args.threads)
         seeds = range(args.seed, args.seed + args.scenes)
         result = ex.run(seeds, models, config, progress=not args.quiet)
         command = "skyroute evaluate perception " + " ".join(
@@ -166,14 +165,13 @@ def evaluate_command(args: argparse.Namespace, *, models: Any = None) -> int:
     from skyroute.io.outdir import staged_dir
 
     with staged_dir(args.out) as out:  # a bad folder fails before any network runs
-        import torch
 
         from skyroute.experiments.common import load_experiment_models
         from skyroute.experiments.report import build_report
         from skyroute.experiments.run import run_evaluation
 
-        torch.set_num_threads(args.threads)
-        models = models or load_experiment_models()
+        set_compute_threads(args.threads)
+        models = models or load_experiment_models(threads=args.threads)
         ev = run_evaluation(seeds, models, config, progress=not args.quiet)
         command = "skyroute evaluate " + " ".join(
             shlex.quote(a) for a in _argv(args, n))

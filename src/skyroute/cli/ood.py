@@ -7,6 +7,8 @@ import argparse
 import shlex
 import sys
 
+from skyroute.cli.options import set_compute_threads
+
 
 def register(cli) -> None:
     """Add the out-of-domain subcommands to the CLI router (see `skyroute.cli`)."""
@@ -34,7 +36,7 @@ def register(cli) -> None:
                    help="folders of held-out photos of the same kind, for the threshold (none)")
     t.add_argument("--out", default=None, metavar="FILE",
                    help="output .ood.safetensors (default: beside the segmenter's weights)")
-    t.add_argument("--threads", default="2", metavar="N", help="torch CPU threads (2)")
+    t.add_argument("--threads", default="2", metavar="N", help="CPU threads (2)")
     t.add_argument("--quiet", action="store_true", help="no progress lines")
     t.set_defaults(handler=_train)
 
@@ -58,7 +60,7 @@ def register(cli) -> None:
                    help="perception mode, as in `skyroute plan` (default amodal)")
     e.add_argument("--samples", default="8", metavar="N", help="MC-dropout samples (8)")
     e.add_argument("--json", default=None, metavar="FILE", help="also write every row here")
-    e.add_argument("--threads", default="2", metavar="N", help="torch CPU threads (2)")
+    e.add_argument("--threads", default="2", metavar="N", help="CPU threads (2)")
     e.add_argument("--quiet", action="store_true", help="no progress lines")
     e.set_defaults(handler=_evaluate)
 
@@ -87,15 +89,14 @@ def _train(args: argparse.Namespace) -> int:
         raise SkyrouteError(f"--val-sizes must be sides >= 64, got {args.val_sizes!r}")
     if args.out is not None and not str(args.out).endswith(".ood.safetensors"):
         raise SkyrouteError(f"--out must end in .ood.safetensors, got {args.out}")
-    import torch
 
     from skyroute.io.weights import resolve
     from skyroute.perception.ood import stats_path
     from skyroute.perception.ood_train import fit_ood, save_ood
     from skyroute.perception.predict import load_segmenter
 
-    torch.set_num_threads(threads)
-    seg = load_segmenter(args.weights)
+    set_compute_threads(threads)
+    seg = load_segmenter(args.weights, threads=threads)
     name = str(args.weights)
     if not name.endswith(".safetensors"):
         name = name if name.startswith("segmenter-") else f"segmenter-{name}"
@@ -133,14 +134,13 @@ def _evaluate(args: argparse.Namespace) -> int:
     from skyroute.pipeline import resolve_perception
 
     mode, inpainter = resolve_perception(args.perception, None)
-    import torch
 
     from skyroute.io.atomic import write_text
     from skyroute.perception.ood_evaluate import evaluate_ood, format_report
     from skyroute.pipeline import load_models
 
-    torch.set_num_threads(threads)
-    models = load_models(inpainter, amodal=mode == "amodal")
+    set_compute_threads(threads)
+    models = load_models(inpainter, amodal=mode == "amodal", threads=threads)
     result = evaluate_ood(models=models, perception=mode, samples=samples,
                           test_seeds=range(200_000, 200_000 + n_test), sizes=sizes,
                           real=args.real, real_tiles=tiles, progress=_say(args.quiet))

@@ -206,6 +206,17 @@ def read_camera(path: str | None):
     return Camera.from_dict(doc)
 
 
+def set_compute_threads(n: int) -> None:
+    """`--threads` for torch (training, the inpainter, the torch runtime) and numba (the
+    segmenter's moments); ONNX Runtime takes its count when a network is loaded
+    (`load_segmenter(threads=)`)."""
+    import numba
+    import torch
+
+    torch.set_num_threads(max(1, int(n)))
+    numba.set_num_threads(max(1, min(int(n), numba.config.NUMBA_NUM_THREADS)))
+
+
 def warm_planner_in_background():
     """Load the compiled kernels (numba, ~0.5 s each in a fresh process) on a thread while
     the main thread loads and runs the networks (which release the GIL): the segmenter's

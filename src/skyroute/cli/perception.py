@@ -7,7 +7,7 @@ import shlex
 import sys
 from dataclasses import replace
 
-from skyroute.cli.options import integer, number
+from skyroute.cli.options import integer, number, set_compute_threads
 from skyroute.errors import SkyrouteError
 from skyroute.limits import MAX_SAMPLES, MAX_SEED, MAX_SIDE
 
@@ -202,8 +202,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     from skyroute.perception.evaluate import evaluate_segmenter, format_report
     from skyroute.perception.predict import load_segmenter
 
-    torch.set_num_threads(max(1, args.threads))
-    seg = load_segmenter(args.weights)
+    set_compute_threads(args.threads)
+    seg = load_segmenter(args.weights, threads=args.threads)
     if args.mapping is not None:
         return _evaluate_real(args, seg)
     if args.groups is not None:

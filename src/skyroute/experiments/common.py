@@ -56,8 +56,9 @@ def inpainter_label(card: dict | None, name: str) -> str:
     return f"pconv ({name})"
 
 
-def load_experiment_models() -> ExperimentModels:
-    """The shipped segmenter and every shipped pconv inpainter (the pipeline's first).
+def load_experiment_models(threads: int | None = None) -> ExperimentModels:
+    """The shipped segmenter (its runtime on `threads`; None: every CPU) and every shipped
+    pconv inpainter (the pipeline's first).
 
     A missing segmenter is an error (nothing can be measured without it); missing pconv
     weights only drop pconv from the comparison.
@@ -75,7 +76,7 @@ def load_experiment_models() -> ExperimentModels:
 
     from skyroute.pipeline import pconv_weights
 
-    models = ExperimentModels(segmenter=load_segmenter("default"))
+    models = ExperimentModels(segmenter=load_segmenter("default", threads=threads))
     first = f"inpainter-{pconv_weights('auto')}"  # what the pipeline fills its masks with
     names = [first] + sorted(p.stem for p in WEIGHTS_DIR.glob("inpainter-*.safetensors")
                              if p.stem != first)
