@@ -1,15 +1,15 @@
 """Speed of the segmentation network on ONNX Runtime (`perception.onnx_runtime`) against torch.
 
     .venv/bin/python benchmarks/bench_runtime.py [--weights default,amodal]
-        [--sizes 512,1024] [--samples 20] [--chunk 5] [--threads N] [--repeats 5]
+        [--sizes 512,1024] [--samples 20] [--threads N] [--repeats 5]
 
 Prints one row per shipped network, image size and step: the median wall time over
 `repeats` (after one warm-up) of torch (`SegNet`, the trunk on channels-last input as
-`Segmenter._trunk` runs it, the fusion sample by sample as `Segmenter._moments` does) and
-of `OrtRuntime` (the fusion of the first sample alone, then `chunk` samples a call), and
-their ratio; then the time to build an `OrtRuntime` (graphs and sessions). Both use
-`threads` threads (default: the CPUs this process may use). Images are random pixels: the
-work does not depend on them.
+`TorchRuntime` runs it; the fusion of the samples one at a time in torch, as `predict` did
+before the moments kernel) and of the runtime `predict` uses now (`OrtRuntime`'s trunk and
+branch; the fusion in one numba pass, `_moments.fused_moments`), and their ratio; then the
+time to build an `OrtRuntime` (graphs and sessions). Both use `threads` threads (default:
+the CPUs this process may use). Images are random pixels: the work does not depend on them.
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ import torch  # noqa: E402
 import torch.nn.functional as F  # noqa: E402
 
 from skyroute.classes import NUM_CLASSES  # noqa: E402
+from skyroute.perception._moments import fused_moments  # noqa: E402
 from skyroute.perception.netconfig import NetConfig, input_array  # noqa: E402
 from skyroute.perception.noise import NoiseField  # noqa: E402
 from skyroute.perception.onnx_runtime import OrtRuntime, grow_class_arrays  # noqa: E402
@@ -72,17 +73,13 @@ def torch_fuse(fine: torch.Tensor, coarse: torch.Tensor, size: tuple[int, int]) 
             sum_d2 += (d * d).sum(0)
 
 
-def ort_fuse(rt: OrtRuntime, fine: np.ndarray, coarse: np.ndarray, chunk: int) -> None:
-    p, sum_p, sum_d2, sum_plogp = rt.fuse(coarse[:1], fine, None)
-    p0 = p[:1]
-    for i in range(1, coarse.shape[0], chunk):
-        _, sp, sd, spl = rt.fuse(coarse[i:i + chunk], fine, p0)
-        sum_p += sp
-        sum_d2 += sd
-        sum_plogp += spl
+def fused(fine: np.ndarray, coarse: np.ndarray) -> None:
+    """The fusion as `predict` runs it now: one numba pass (no kept samples)."""
+    k, h, w = fine.shape[1:]
+    fused_moments(coarse, fine[0], np.empty((0, k, h, w), np.float32))
 
 
-def bench_size(net: torch.nn.Module, rt: OrtRuntime, size: int, n: int, chunk: int,
+def bench_size(net: torch.nn.Module, rt: OrtRuntime, size: int, n: int,
                repeats: int) -> list[tuple[str, float, float]]:
     """`(step, torch s, ORT s)` rows of one network at `size`²."""
     rgb = np.random.default_rng(size).integers(0, 256, (1, 3, size, size), np.uint8)
@@ -106,12 +103,12 @@ def bench_size(net: torch.nn.Module, rt: OrtRuntime, size: int, n: int, chunk: i
     o_coarse = rt.branch(o_f3, o_f4, n, noise)
     ot = median_time(lambda: rt.trunk(xp), repeats)
     ob = median_time(lambda: rt.branch(o_f3, o_f4, n, noise), repeats)
-    of = median_time(lambda: ort_fuse(rt, o_fine, o_coarse, chunk), repeats)
+    of = median_time(lambda: fused(o_fine, o_coarse), repeats)
     return [("trunk", tt, ot), (f"branch (n={n})", tb, ob),
-            (f"fuse (n={n}, chunk {chunk})", tf, of), ("total", tt + tb + tf, ot + ob + of)]
+            (f"fuse (n={n})", tf, of), ("total", tt + tb + tf, ot + ob + of)]
 
 
-def bench(name: str, sizes: list[int], n: int, chunk: int, threads: int, repeats: int
+def bench(name: str, sizes: list[int], n: int, threads: int, repeats: int
           ) -> list[tuple[str, int, str, float, float]]:
     """Rows `(network, size, step, torch s, ORT s)`; size 0: the session creation."""
     net = load_segmenter(name).net.eval()
@@ -120,7 +117,7 @@ def bench(name: str, sizes: list[int], n: int, chunk: int, threads: int, repeats
     rt = OrtRuntime(tensors, cfg, threads)
     rows = [(name, 0, "create session", float("nan"), create)]
     for size in sizes:
-        rows += [(name, size, *r) for r in bench_size(net, rt, size, n, chunk, repeats)]
+        rows += [(name, size, *r) for r in bench_size(net, rt, size, n, repeats)]
     return rows
 
 
@@ -129,17 +126,19 @@ def main() -> None:
     ap.add_argument("--weights", default="default,amodal")
     ap.add_argument("--sizes", default="512,1024")
     ap.add_argument("--samples", type=int, default=20)
-    ap.add_argument("--chunk", type=int, default=5)
     ap.add_argument("--threads", type=int, default=len(os.sched_getaffinity(0)))
     ap.add_argument("--repeats", type=int, default=5)
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
+    import numba
+
+    numba.set_num_threads(min(a.threads, numba.config.NUMBA_NUM_THREADS))
     print(f"threads {a.threads}, median of {a.repeats}, torch {torch.__version__}")
-    print(f"{'network':>8} {'size':>5} {'step':<24} {'torch (s)':>10} {'ORT (s)':>9} "
-          f"{'ORT/torch':>9}")
+    print(f"{'network':>8} {'size':>5} {'step':<24} {'torch (s)':>10} {'now (s)':>9} "
+          f"{'now/torch':>9}")
     for name in a.weights.split(","):
         for net, size, step, t, o in bench(name, [int(s) for s in a.sizes.split(",")],
-                                           a.samples, a.chunk, a.threads, a.repeats):
+                                           a.samples, a.threads, a.repeats):
             side = f"{size}²" if size else ""
             ratio = f"{o / t:9.2f}" if np.isfinite(t) else f"{'':>9}"
             tcol = f"{t:10.3f}" if np.isfinite(t) else f"{'':>10}"

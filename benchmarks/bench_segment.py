@@ -15,9 +15,12 @@ the absolute cell per mask element): n=`samples` with it against the same call w
 from `torch.rand` and a generator (what `predict` drew before, restored in this process
 only), interleaved, with their ratio.
 
-`--layout` prices the trunk's input layout: the trunk as `predict` runs it
-(`Segmenter._trunk`, channels-last input) against the plain NCHW pass, interleaved, median
-of `repeats` each, with their ratio.
+`--layout` prices the trunk's input layout: the trunk as the torch runtime runs it
+(`TorchRuntime.trunk`, channels-last input) against the plain NCHW pass, interleaved,
+median of `repeats` each, with their ratio.
+
+`--runtime` picks what runs the network for the main table (`load_segmenter`'s: auto, onnx
+or torch); `--noise` and `--layout` price torch details, so they always run torch.
 """
 
 from __future__ import annotations
@@ -83,11 +86,13 @@ def layout_ratio(seg, sizes: list[int], repeats: int) -> None:
         x = torch.tensor(test_image(size)).permute(2, 0, 1)[None].float()
         with torch.inference_mode():
             xp = network_input(x, seg.net.config, nadir)
+            xn = xp.numpy()
             times = {"last": [], "nchw": []}
             for r in range(repeats + 1):
-                for name, run in (("last", seg._trunk), ("nchw", seg.net.trunk)):
+                for name, run, arg in (("last", seg.runtime.trunk, xn),
+                                       ("nchw", seg.net.trunk, xp)):
                     t = time.perf_counter()
-                    run(xp)
+                    run(arg)
                     if r:  # the first round warms up
                         times[name].append(time.perf_counter() - t)
         cl, nc = (float(np.median(times[k])) for k in ("last", "nchw"))
@@ -105,9 +110,11 @@ def main() -> None:
                     help="keyed dropout noise against torch.rand masks, n=samples")
     ap.add_argument("--layout", action="store_true",
                     help="the trunk on channels-last input against NCHW input")
+    ap.add_argument("--runtime", default="auto", choices=("auto", "onnx", "torch"))
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    seg = load_segmenter(args.weights)
+    runtime = "torch" if args.layout or args.noise else args.runtime
+    seg = load_segmenter(args.weights, runtime=runtime, threads=args.threads)
     n = args.samples
     if args.layout:
         print(f"weights {args.weights}, {torch.get_num_threads()} threads, median of "
@@ -119,7 +126,8 @@ def main() -> None:
               f"{args.repeats}")
         noise_ratio(seg, [int(s) for s in args.sizes.split(",")], n, args.repeats)
         return
-    print(f"weights {args.weights}, {torch.get_num_threads()} threads, best of {args.repeats}")
+    print(f"weights {args.weights} on {type(seg.runtime).__name__}, {args.threads} threads, "
+          f"best of {args.repeats}")
     print(f"{'size':>10} {'n=1 (s)':>9} {f'n={n} (s)':>10} {'ratio':>7} {'median ratio':>13}")
     for size in (int(s) for s in args.sizes.split(",")):
         t = time_predict(seg, test_image(size), samples=n, repeats=args.repeats)
