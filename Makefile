@@ -11,8 +11,11 @@ $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet "torch==2.13.0"
 	$(BIN)/python -m pip install --quiet -e ".[test,geo,web,tiled]"
-	$(BIN)/python -m compileall -q src  # bytecode now: an editable install has none, and
-	touch $(STAMP)                      # with PYTHONDONTWRITEBYTECODE every command recompiles
+# bytecode now: an editable install has none, and with PYTHONDONTWRITEBYTECODE every
+# command would compile it again; numba's kernels compiled once and cached (about 30 s)
+	$(BIN)/python -m compileall -q src
+	$(BIN)/python -c "import skyroute.perception._moments as m, skyroute.planning as p; m.warmup(); p.warmup()"
+	touch $(STAMP)
 
 setup: $(STAMP)
 

@@ -24,9 +24,10 @@ torch = pytest.importorskip("torch")
 import skyroute  # noqa: E402
 from skyroute.classes import NUM_CLASSES  # noqa: E402
 from skyroute.errors import SkyrouteError  # noqa: E402
+from skyroute.perception import netconfig  # noqa: E402
 from skyroute.perception import onnx_runtime as orx  # noqa: E402
 from skyroute.perception.netconfig import NetConfig, input_array  # noqa: E402
-from skyroute.perception.network import SegNet, grow_classes  # noqa: E402
+from skyroute.perception.network import SegNet  # noqa: E402
 from skyroute.perception.noise import NoiseField  # noqa: E402
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -74,7 +75,7 @@ def shipped(name: str) -> tuple[SegNet, dict[str, np.ndarray], NetConfig]:
 
     card = json.loads((WEIGHTS / f"segmenter-{name}.json").read_text())
     tensors = load_file(str(WEIGHTS / f"segmenter-{name}.safetensors"))
-    tensors, cfg = orx.grow_class_arrays(tensors, NetConfig.from_dict(card["config"]),
+    tensors, cfg = netconfig.grow_class_arrays(tensors, NetConfig.from_dict(card["config"]),
                                          NUM_CLASSES)
     return load_segmenter(name).net.eval(), tensors, cfg
 
@@ -101,7 +102,7 @@ def compare(net: SegNet, rt: orx.OrtRuntime, x: np.ndarray, n: int, noise: Noise
 def test_param_shapes_are_the_state_dicts(cfg):
     with torch.device("meta"):
         want = [(k, tuple(v.shape)) for k, v in SegNet(cfg).state_dict().items()]
-    assert list(orx.param_shapes(cfg).items()) == want
+    assert list(netconfig.param_shapes(cfg).items()) == want
 
 
 @pytest.mark.parametrize("name", [k for k in CONFIGS if k != "default"])
@@ -178,16 +179,22 @@ def test_both_runtimes_give_the_same_prediction(name):
                                slow.net.state_dict()["head.weight"].numpy())
 
 
-def test_grow_class_arrays_is_grow_classes():
+def test_a_grown_network_predicts_what_it_did():
+    """Classes appended by `grow_class_arrays` get probability 0 and change nothing else."""
     cfg = replace(CONFIGS["lean"], num_classes=3)
     net = random_net(cfg)
-    want, want_cfg = grow_classes(net.state_dict(), cfg, 6)
-    got, got_cfg = orx.grow_class_arrays(arrays(net), cfg, 6)
-    assert got_cfg == want_cfg and list(got) == list(want)
-    for k in want:
-        np.testing.assert_array_equal(got[k], want[k].numpy())
+    grown, gcfg = netconfig.grow_class_arrays(arrays(net), cfg, 6)
+    assert gcfg.num_classes == 6
+    small, big = orx.OrtRuntime(arrays(net), cfg), orx.OrtRuntime(grown, gcfg)
+    x = np.random.default_rng(0).uniform(-1, 1, (1, 5, 32, 32)).astype(np.float32)
+    (fa, a3, a4), (fb, _, _) = small.trunk(x), big.trunk(x)
+    np.testing.assert_array_equal(fb[:, :3], fa)
+    assert (fb[:, 3:] < fa.min() - 20).all()  # about e^-30 of the others after softmax
+    ca, cb = small.branch(a3, a4, 2, NoiseField(1)), big.branch(a3, a4, 2, NoiseField(1))
+    np.testing.assert_allclose(cb[:, :3], ca, atol=1e-6)
+    np.testing.assert_array_equal(cb[:, 3:], 0.0)
     with pytest.raises(SkyrouteError, match="cannot shrink"):
-        orx.grow_class_arrays(arrays(net), cfg, 2)
+        netconfig.grow_class_arrays(arrays(net), cfg, 2)
 
 
 def test_bad_tensors_are_refused():
@@ -202,12 +209,13 @@ def test_bad_tensors_are_refused():
         orx.OrtRuntime(missing, cfg)
     with pytest.raises(SkyrouteError, match="'extra' not in the network"):
         orx.OrtRuntime(dict(good, extra=np.zeros(1)), cfg)
-    with pytest.raises(SkyrouteError, match="temperature must be > 0"):
-        orx.OrtRuntime(dict(good, temperature=np.float32(0.0)), cfg)
+    for t in (0.0, np.nan):
+        with pytest.raises(SkyrouteError, match="temperature must be > 0"):
+            orx.OrtRuntime(dict(good, temperature=np.float32(t)), cfg)
     rt = orx.OrtRuntime(good, cfg, threads=1)
     with pytest.raises(SkyrouteError, match="multiple of 16"):
         rt.trunk(np.zeros((1, 3, 24, 32), np.float32))
-    with pytest.raises(SkyrouteError, match=r"must be \(1, 3, H, W\)"):
+    with pytest.raises(SkyrouteError, match=r"must be \(B, 3, H, W\)"):
         rt.trunk(np.zeros((1, 5, 32, 32), np.float32))
 
 
@@ -236,3 +244,74 @@ def test_a_default_segmenter_imports_neither_torch_nor_onnx():
     out = subprocess.run([sys.executable, "-c", program], capture_output=True, text=True,
                          env=env, timeout=60, check=True)
     assert out.stdout.strip() == f"[] ({NUM_CLASSES}, 40, 50) OrtRuntime"
+
+
+def test_pick_runtime_and_its_errors(monkeypatch):
+    from skyroute.perception import predict
+
+    assert predict.pick_runtime() == "onnx" and predict.pick_runtime("torch") == "torch"
+    with pytest.raises(SkyrouteError, match="runtime must be one of"):
+        predict.pick_runtime("tensorrt")
+    real = predict.importlib.util.find_spec
+    monkeypatch.setattr(predict.importlib.util, "find_spec",
+                        lambda name: None if name == "onnxruntime" else real(name))
+    assert predict.pick_runtime() == "torch"  # auto falls back
+    with pytest.raises(SkyrouteError, match="needs the onnxruntime package"):
+        predict.pick_runtime("onnx")
+
+
+def test_threads_reach_onnx_runtime_and_are_checked():
+    from skyroute.perception.predict import load_segmenter
+
+    seg = load_segmenter("default", threads=1)
+    assert seg.runtime._trunk.get_session_options().intra_op_num_threads == 1
+    for bad in (0, -2, 1.5, True):
+        with pytest.raises(SkyrouteError, match="threads must be an integer >= 1"):
+            orx.usable_threads(bad)
+
+
+def test_dropout_zero_with_one_sample_runs_the_cached_kernel():
+    """Read-only or broadcast arrays must not reach numba (a second compile, seconds)."""
+    from skyroute.perception._moments import _fused_moments
+    from skyroute.perception.predict import Segmenter
+
+    cfg = CONFIGS["odd_p0"]
+    seg = Segmenter(orx.OrtRuntime(arrays(random_net(cfg)), cfg, threads=1))
+    before = len(_fused_moments.signatures)
+    seg.predict(np.zeros((20, 30, 3), np.uint8), samples=1, seed=0)
+    assert len(_fused_moments.signatures) == max(before, 1)
+
+
+def test_bfloat16_weights_load_as_float32(tmp_path, monkeypatch):
+    from skyroute.io.weights import load_weights, save_weights
+    from skyroute.perception.predict import load_segmenter
+
+    cfg = CONFIGS["lean"]
+    net = random_net(cfg)
+    state = {k: v.to(torch.bfloat16) if v.is_floating_point() else v
+             for k, v in net.state_dict().items()}
+    path = tmp_path / "bf16.safetensors"
+    from safetensors.torch import save_file
+
+    save_weights(net.state_dict(), path, {"config": cfg.to_dict()})  # the card
+    save_file(state, str(path))  # the same network in bfloat16
+    card = json.loads(path.with_suffix(".json").read_text())
+    from skyroute.io.files import sha256_of
+
+    card["sha256"] = sha256_of(path)
+    path.with_suffix(".json").write_text(json.dumps(card))
+    arrays_, _ = load_weights(path, framework="numpy")
+    assert arrays_["head.weight"].dtype == np.float32
+    import safetensors.numpy
+
+    def no_bf16(*args, **kwargs):  # numpy without ml_dtypes
+        raise TypeError("data type 'bfloat16' not understood")
+
+    with monkeypatch.context() as mp:
+        mp.setattr(safetensors.numpy, "load_file", no_bf16)
+        again, _ = load_weights(path, framework="numpy")
+    np.testing.assert_array_equal(again["head.weight"], arrays_["head.weight"])
+    rgb = np.random.default_rng(0).integers(0, 256, (40, 50, 3), dtype=np.uint8)
+    a = load_segmenter(path).predict(rgb, samples=2, seed=0)
+    b = load_segmenter(path, runtime="torch").predict(rgb, samples=2, seed=0)
+    np.testing.assert_allclose(a.mean_probs, b.mean_probs, atol=PROB_TOL)

@@ -369,3 +369,54 @@ def test_fused_moments_are_the_per_sample_fusion(shape):
     np.testing.assert_allclose(ment, -(p * logp).sum(1).mean(0).numpy(), atol=1e-5)
     none = np.empty((0, 5, h, w), np.float32)
     np.testing.assert_array_equal(fused_moments(coarse, fine, none)[0], mean_p)
+
+
+def test_fused_moments_stay_accurate_over_many_samples():
+    """Sums over up to MAX_SAMPLES samples: against float64, U and the mean entropy stay
+    within what the float32 samples themselves carry."""
+    import torch.nn.functional as F
+
+    from skyroute.limits import MAX_SAMPLES
+    from skyroute.perception._moments import fused_moments
+
+    rng = np.random.default_rng(5)
+    n, k, h, w = MAX_SAMPLES, 19, 16, 24
+    coarse = rng.normal(0, 4, (n, k, 2, 3)).astype(np.float32)
+    fine = rng.normal(0, 4, (k, h, w)).astype(np.float32)
+    mean_p, u, ment = fused_moments(coarse, fine, np.empty((0, k, h, w), np.float32))
+    logits = F.interpolate(torch.from_numpy(coarse).double(), size=(16, 24), mode="bilinear")
+    logp = torch.log_softmax(logits + torch.from_numpy(fine).double(), 1)
+    p = logp.exp()
+    np.testing.assert_allclose(mean_p, p.mean(0).numpy(), atol=1e-6)
+    want_u = p.var(0, unbiased=False).mean(0).numpy()
+    np.testing.assert_allclose(u, want_u, rtol=2e-5, atol=1e-8)
+    np.testing.assert_allclose(ment, -(p * logp).sum(1).mean(0).numpy(), atol=3e-6)
+
+
+def test_labels_and_entropy_are_numpys():
+    from skyroute.perception._moments import labels_and_entropy
+
+    rng = np.random.default_rng(4)
+    mp = rng.dirichlet(np.full(6, 0.3), (30, 40)).transpose(2, 0, 1).astype(np.float32)
+    mp[:, 0, 0] = [0.5, 0.5, 0, 0, 0, 0]  # a tie: the first class
+    mp[:, 0, 1] = [0, 0, 1, 0, 0, 0]  # 0 log 0 = 0
+    labels, ent = labels_and_entropy(mp)
+    np.testing.assert_array_equal(labels, np.argmax(mp, axis=0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        want = -np.nansum(mp.astype(np.float64) * np.log(mp), axis=0)
+    np.testing.assert_allclose(ent, want, atol=1e-6)
+    assert ent[0, 1] == 0.0
+    with pytest.raises(SkyrouteError, match="need \\(K, H, W\\)"):
+        labels_and_entropy(mp[0])
+
+
+def test_fused_moments_refuses_shapes_that_would_read_out_of_bounds():
+    from skyroute.perception._moments import fused_moments
+
+    coarse = np.zeros((2, 3, 2, 2), np.float32)
+    for fine, keep in ((np.zeros((4, 8, 8), np.float32), None),   # another K
+                       (np.zeros((3, 17, 8), np.float32), None),  # taller than 8 hc
+                       (np.zeros((3, 8, 8), np.float32), np.empty((1, 3, 8, 8), np.float32))):
+        with pytest.raises(SkyrouteError, match="fused_moments"):
+            fused_moments(coarse, fine, keep if keep is not None
+                          else np.empty((0,) + fine.shape, np.float32))

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -207,14 +208,18 @@ def read_camera(path: str | None):
 
 
 def set_compute_threads(n: int) -> None:
-    """`--threads` for torch (training, the inpainter, the torch runtime) and numba (the
-    segmenter's moments); ONNX Runtime takes its count when a network is loaded
-    (`load_segmenter(threads=)`)."""
+    """`--threads` for numba (the segmenter's moments) and torch (training, the inpainter,
+    the torch runtime); ONNX Runtime takes its count when a network is loaded
+    (`load_segmenter(threads=)`). torch is not imported for it: where it is not loaded yet,
+    its OpenMP pool is sized by `OMP_NUM_THREADS` when it is."""
     import numba
-    import torch
 
-    torch.set_num_threads(max(1, int(n)))
-    numba.set_num_threads(max(1, min(int(n), numba.config.NUMBA_NUM_THREADS)))
+    n = max(1, int(n))
+    numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(n)
+    else:
+        os.environ["OMP_NUM_THREADS"] = str(n)
 
 
 def warm_planner_in_background():

@@ -88,7 +88,7 @@ def register(cli) -> None:
     p.add_argument("--allow-test-seeds", action="store_true",
                    help="train even on scenes with held-out seeds (test 200000-299999, "
                         "reserved >= 1000000); recorded in the model card")
-    p.add_argument("--threads", type=integer(1, 1024), default=2, help="torch CPU threads")
+    p.add_argument("--threads", type=integer(1, 1024), default=2, help="CPU threads")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(handler=_train)
 
@@ -117,7 +117,7 @@ def register(cli) -> None:
                    "mapping (a .toml file or a shipped name: dubai); IoU in coarse classes")
     e.add_argument("--groups", default=None, metavar="G,G",
                    help="with --mapping: only these groups (areas) of the dataset")
-    e.add_argument("--threads", type=integer(1, 1024), default=2, help="torch CPU threads (2)")
+    e.add_argument("--threads", type=integer(1, 1024), default=2, help="CPU threads (2)")
     e.add_argument("--quiet", action="store_true", help="no progress bar")
     e.set_defaults(handler=_evaluate)
 

@@ -15,6 +15,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from skyroute.errors import SkyrouteError
 from skyroute.io.atomic import atomic_path, write_text
 from skyroute.io.files import sha256_of
@@ -108,10 +110,27 @@ def load_weights(name_or_path: str | os.PathLike, framework: str = "torch"
             f"the {pinned[:12]}… pinned in skyroute.io.weights); reinstall skyroute, or "
             "update SHIPPED_SHA256 after retraining")
     try:
-        tensors = load_file(str(path))
-    except (SafetensorError, OSError, ValueError) as e:
+        try:
+            tensors = load_file(str(path))
+        except TypeError:
+            if framework != "numpy":
+                raise
+            tensors = _numpy_through_torch(path)  # a dtype numpy lacks: bfloat16
+    except (SafetensorError, OSError, ValueError, TypeError) as e:
         raise SkyrouteError(f"cannot read weights {path}: {e}") from None
+    if framework == "numpy":  # bfloat16 as ml_dtypes reads it, where it is installed
+        tensors = {k: v.astype(np.float32) if v.dtype.name == "bfloat16" else v
+                   for k, v in tensors.items()}
     return tensors, card
+
+
+def _numpy_through_torch(path: Path) -> dict:
+    """Arrays of a file that numpy cannot read as it is (bfloat16 tensors: torch reads them,
+    floats become float32)."""
+    from safetensors.torch import load_file
+
+    return {k: (v.float() if v.is_floating_point() else v).numpy()
+            for k, v in load_file(str(path)).items()}
 
 
 def check_fits(build: Callable[[], Any], tensors: dict, what: str) -> None:

@@ -10,8 +10,17 @@ row's pixels are SIMD (the exponential is a polynomial, `_exp`, so that they vec
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 from numba import njit, prange
+
+from skyroute.errors import SkyrouteError
+
+#: numba's parallel kernels may not run on two threads at once where its only threading
+#: layer is "workqueue" (no OpenMP or TBB: the process aborts); each call holds this.
+#: Nothing is lost elsewhere: one call already uses every core.
+_PARALLEL = threading.Lock()
 
 #: The coarse logits' stride in pixels (the context branch works at 1/8 resolution).
 UP = 8
@@ -21,11 +30,13 @@ _LN2 = np.float32(0.6931471805599453)
 
 @njit(cache=True, fastmath=True, inline="always")
 def _exp_into(x, out, bits):  # pragma: no cover (jit)
-    """out = e**x for float32 x <= 0 (a softmax's shifted logits), relative error about
-    1e-7: 2**(x log2 e) split into an integer power n, written straight into the float's
-    exponent bits, and 2**f, f in [-0.5, 0.5], by its degree-7 Taylor polynomial.
-    Branch-free and table-free, so the loops vectorize (numba has no vector `exp`). x
-    below -87 gives about 1e-38: 0 next to the maximum's 1. `bits` is int32 scratch."""
+    """out = e**x for float32 x <= 0 (a softmax's shifted logits): 2**(x log2 e) split into
+    an integer power n, written straight into the float's exponent bits, and 2**f, f in
+    [-0.5, 0.5], by its degree-7 Taylor polynomial. Relative error about |x| · 6e-8 (the
+    float32 rounding of x log2 e), so at most 4e-8 in the probabilities it makes (for x
+    near 0, where p is large, it is 1e-7 of p). Branch-free and table-free, so the loops
+    vectorize (numba has no vector `exp`). x below -87 (-inf included) gives 6e-39 to
+    1.2e-38 instead of 0: nothing next to the maximum's 1. `bits` is int32 scratch."""
     for j in range(x.shape[0]):
         t = max(x[j] * _LOG2E, np.float32(-126.0))
         nf = np.floor(t + np.float32(0.5))
@@ -74,9 +85,9 @@ def _fused_moments(coarse, fine, keep):  # pragma: no cover (jit)
         total = np.empty(w, np.float32)
         inv = np.empty(w, np.float32)
         p0 = np.empty((k, w), np.float32)
-        sp = np.zeros((k, w), np.float32)
-        d2 = np.zeros(w, np.float32)
-        plogp = np.zeros(w, np.float32)
+        sp = np.zeros((k, w), np.float64)  # sums over up to MAX_SAMPLES samples
+        d2 = np.zeros(w, np.float64)
+        plogp = np.zeros(w, np.float64)
         for s in range(n):
             for c in range(k):
                 for q in range(wc):
@@ -117,12 +128,12 @@ def _fused_moments(coarse, fine, keep):  # pragma: no cover (jit)
                     for j in range(w):
                         keep[s, c, i, j] = e[c, j]
         for j in range(w):
-            shift = np.float32(0.0)
+            shift = 0.0
             for c in range(k):
                 m = sp[c, j] / n
                 mean_p[c, i, j] = m
                 shift += (m - p0[c, j]) ** 2
-            u[i, j] = max((d2[j] / n - shift) / k, np.float32(0.0))
+            u[i, j] = max((d2[j] / n - shift) / k, 0.0)
             ment[i, j] = -plogp[j] / n
     return mean_p, u, ment
 
@@ -131,12 +142,13 @@ def fused_moments(coarse: np.ndarray, fine: np.ndarray, keep: np.ndarray
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Moments of n MC samples: `coarse (n, K, hc, wc)` logits upsampled ×8 (bilinear,
     torch's `align_corners=False`: source `(i + 0.5) / 8 - 0.5`, clamped to the edges),
-    cropped to `fine (K, h, w)` and added to it; `log p = log_softmax`, `p = exp(log p)`.
+    cropped to `fine (K, h, w)` (h ≤ 8 hc, w ≤ 8 wc) and added to it; the softmax
+    `p = e / Σ e` of the logits less their maximum, `log p = z − log Σ e`.
 
     Returns `mean_p (K, h, w)`, U `(h, w)` (the variance over samples, ddof=0, averaged
     over classes, taken about the first sample so that tiny variances survive) and the mean
-    per-sample entropy `(h, w)`, float32. `keep (n, K, h, w)` receives the samples' p; give
-    it zero rows to keep none.
+    per-sample entropy `(h, w)`, float32 (sums over samples in float64). `keep`, float32
+    `(n, K, h, w)`, receives the samples' p; give it zero rows to keep none.
 
     Examples
     --------
@@ -146,14 +158,30 @@ def fused_moments(coarse: np.ndarray, fine: np.ndarray, keep: np.ndarray
     >>> float(mean_p[0, 0, 0]), float(u.max()), round(float(ment[0, 0]), 4)
     (0.5, 0.0, 0.6931)
     """
-    return _fused_moments(np.ascontiguousarray(coarse, np.float32),
-                          np.ascontiguousarray(fine, np.float32), keep)
+    coarse = np.require(coarse, np.float32, ["C", "W"])  # one compiled type: C, writeable
+    fine = np.require(fine, np.float32, ["C", "W"])
+    n, k, hc, wc = coarse.shape
+    if fine.ndim != 3 or fine.shape[0] != k or not (0 < fine.shape[1] <= 8 * hc) \
+            or not (0 < fine.shape[2] <= 8 * wc) or n < 1:
+        raise SkyrouteError(f"fused_moments: fine logits {fine.shape} do not fit coarse "
+                            f"logits {coarse.shape}")
+    if keep.dtype != np.float32 or not keep.flags.c_contiguous or not keep.flags.writeable \
+            or keep.shape not in ((n,) + fine.shape, (0,) + fine.shape):
+        raise SkyrouteError(f"fused_moments: keep must be writeable float32 {(n,) + fine.shape}"
+                            f" or {(0,) + fine.shape}, got {keep.dtype} {keep.shape}")
+    with _PARALLEL:
+        return _fused_moments(coarse, fine, keep)
 
 
 def warmup() -> None:
     """Load the compiled kernels from numba's cache (about 0.5 s in a fresh process; the
     first compile takes seconds) on a tiny input of the real call's types, so that a
-    command can pay it on a thread while it reads its photo and loads its networks."""
+    command can pay it on a thread while it reads its photo and loads its networks.
+
+    Examples
+    --------
+    >>> warmup()
+    """
     mean_p, _, _ = fused_moments(np.zeros((1, 2, 1, 1), np.float32),
                                  np.zeros((2, 2, 2), np.float32),
                                  np.empty((0, 2, 2, 2), np.float32))
@@ -180,9 +208,9 @@ def _labels_entropy(mp):  # pragma: no cover (jit)
 
 
 def labels_and_entropy(mean_p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Arg-max labels `(H, W)` uint8 (the first class on ties, as `np.argmax`) and the
-    predictive entropy `(H, W)` float32 in nats (0 log 0 = 0) of `mean_p (K, H, W)`, in one
-    pass on every core.
+    """Arg-max labels `(H, W)` uint8 (the first class on ties, as `np.argmax`; a NaN is
+    passed over, where `np.argmax` would pick it) and the predictive entropy `(H, W)`
+    float32 in nats (0 log 0 = 0) of `mean_p (K, H, W)`, in one pass on every core.
 
     Examples
     --------
@@ -190,4 +218,9 @@ def labels_and_entropy(mean_p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     >>> labels.tolist(), [round(float(v), 4) for v in ent[0]]
     ([[0, 0]], [0.6931, 0.0])
     """
-    return _labels_entropy(np.ascontiguousarray(mean_p, np.float32))
+    mean_p = np.require(mean_p, np.float32, ["C", "W"])
+    if mean_p.ndim != 3 or mean_p.shape[0] < 1:
+        raise SkyrouteError(f"labels_and_entropy: need (K, H, W) probabilities, got "
+                            f"{mean_p.shape}")
+    with _PARALLEL:
+        return _labels_entropy(mean_p)

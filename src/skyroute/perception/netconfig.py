@@ -8,7 +8,8 @@ so they live apart from torch.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -116,6 +117,30 @@ def image_centre(shape: tuple[int, int]) -> tuple[float, float]:
     return (shape[0] - 1) / 2.0, (shape[1] - 1) / 2.0
 
 
+def normalize(images):
+    """uint8-range images (numpy or torch, float) → roughly zero-mean unit-range input."""
+    return images * (1.0 / 127.5) - 1.0
+
+
+def check_input(shape: tuple[int, ...], config: NetConfig) -> None:
+    """Refuse (`SkyrouteError`) a network input `(B, C, H, W)` of the wrong channels or
+    sides that are not multiples of `STRIDE` (`input_array` pads them).
+
+    Examples
+    --------
+    >>> check_input((1, 3, 24, 32), NetConfig())
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: network input must be a multiple of 16, got 24x32
+    """
+    if len(shape) != 4 or shape[1] != config.in_channels:
+        raise SkyrouteError(f"network input must be (B, {config.in_channels}, H, W), "
+                            f"got {tuple(shape)}")
+    if shape[2] % STRIDE or shape[3] % STRIDE:
+        raise SkyrouteError(f"network input must be a multiple of {STRIDE}, "
+                            f"got {shape[2]}x{shape[3]}")
+
+
 def input_array(images: np.ndarray, config: NetConfig,
                 nadir: tuple[float, float] | None = None,
                 offset: tuple[int, int] = (0, 0)) -> np.ndarray:
@@ -131,7 +156,7 @@ def input_array(images: np.ndarray, config: NetConfig,
     >>> input_array(x, NetConfig(lean_field=True), (9.5, 14.5)).shape
     (1, 5, 32, 32)
     """
-    x = np.asarray(images, dtype=np.float32) * np.float32(1.0 / 127.5) - np.float32(1.0)
+    x = normalize(np.asarray(images, dtype=np.float32))
     h, w = x.shape[-2:]
     ph, pw = (-h) % STRIDE, (-w) % STRIDE
     if ph or pw:
@@ -141,3 +166,113 @@ def input_array(images: np.ndarray, config: NetConfig,
         field = lean_field_array(tuple(x.shape[-2:]), nadir, offset)
         x = np.concatenate([x, np.broadcast_to(field, (x.shape[0],) + field.shape[1:])], 1)
     return np.ascontiguousarray(x, dtype=np.float32)
+
+
+#: Bias given to the output of a class a network was not trained on: its probability is
+#: e^-30 of the others', 0 in float32 after the softmax.
+ABSENT_CLASS_BIAS = -30.0
+
+
+def _conv_bn_shapes(out: dict, prefix: str, cin: int, cout: int, k: int = 3) -> None:
+    out[f"{prefix}.0.weight"] = (cout, cin, k, k)
+    _bn_shapes(out, f"{prefix}.1", cout)
+
+
+def _bn_shapes(out: dict, prefix: str, c: int) -> None:
+    for name in ("weight", "bias", "running_mean", "running_var"):
+        out[f"{prefix}.{name}"] = (c,)
+    out[f"{prefix}.num_batches_tracked"] = ()
+
+
+def param_shapes(config: NetConfig) -> dict[str, tuple[int, ...]]:
+    """Names and shapes of `SegNet(config).state_dict()`, in its order, without torch: what
+    weights must hold to be loaded (checked before any graph is built).
+
+    Examples
+    --------
+    >>> shapes = param_shapes(NetConfig(num_classes=9))
+    >>> len(shapes), shapes["head.weight"], shapes["temperature"]
+    (97, (9, 24, 1, 1), ())
+    """
+    w0, w1, w2, w3, w4 = config.widths
+    b, k = config.branch_width, config.num_classes
+    out: dict[str, tuple[int, ...]] = {"temperature": ()}
+    _conv_bn_shapes(out, "enc0", config.in_channels, w0)
+    for i, (cin, cout) in enumerate(((w0, w1), (w1, w2), (w2, w3), (w3, w4)), start=1):
+        _conv_bn_shapes(out, f"enc{i}.0", cin, cout)
+        _conv_bn_shapes(out, f"enc{i}.1", cout, cout)
+    for i in range(config.context_blocks):
+        for j in (1, 2):
+            out[f"context.{i}.conv{j}.weight"] = (w4, w4, 3, 3)
+            _bn_shapes(out, f"context.{i}.bn{j}", w4)
+    for name, cin, cout, dec in (("lat3d", w3, w2, "dec2"), ("lat2", w2, w1, "dec1"),
+                                 ("lat1", w1, w0, "dec0")):
+        out[f"{name}.weight"] = (cout, cin, 1, 1)
+        out[f"{name}.bias"] = (cout,)
+        _conv_bn_shapes(out, dec, cout, cout)
+    out["head.weight"] = (k, w0, 1, 1)
+    out["head.bias"] = (k,)
+    _conv_bn_shapes(out, "ctx4", w4, b)
+    out["lat3.weight"] = (b, w3, 1, 1)
+    out["lat3.bias"] = (b,)
+    _conv_bn_shapes(out, "ctx3", b, b)
+    out["ctx_head.weight"] = (k, b, 1, 1)
+    out["ctx_head.bias"] = (k,)
+    return out
+
+
+def check_tensors(tensors: Mapping[str, np.ndarray], config: NetConfig) -> None:
+    """Refuse (`SkyrouteError`, naming the first bad tensor) weights (numpy arrays or torch
+    tensors) that are not `SegNet(config)`'s, or whose temperature is not a positive
+    number: no network is built before they pass.
+
+    Examples
+    --------
+    >>> cfg = NetConfig(num_classes=2, widths=(2, 2, 2, 2, 2), branch_width=2)
+    >>> t = {k: np.zeros(s, np.float32) for k, s in param_shapes(cfg).items()}
+    >>> t["head.bias"] = np.zeros(3, np.float32)
+    >>> check_tensors(t, cfg)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: segmenter weights: ... (tensor 'head.bias' is [3] in the file...)
+    """
+    from skyroute.io.weights import check_shapes
+
+    check_shapes(param_shapes(config), {k: tuple(np.shape(v)) for k, v in tensors.items()},
+                 "segmenter weights")
+    t = float(tensors["temperature"])
+    if not (np.isfinite(t) and t > 0):
+        raise SkyrouteError(f"segmenter weights: temperature must be > 0, got {t}")
+
+
+def grow_class_arrays(tensors: Mapping[str, np.ndarray], config: NetConfig, num_classes: int,
+                      bias: float = ABSENT_CLASS_BIAS
+                      ) -> tuple[dict[str, np.ndarray], NetConfig]:
+    """Arrays and config of the same network with output classes appended up to
+    `num_classes`: the new classes get zero weights and a bias of `ABSENT_CLASS_BIAS` on
+    the fine head (0 on the coarse one: it counts once in the fused logits), so the grown
+    network predicts exactly what the old one did (ids are only ever appended to the class
+    table). `network.grow_classes` is this on torch tensors; loaders call it before
+    `OrtRuntime`, which takes the grown network.
+
+    Examples
+    --------
+    >>> cfg = NetConfig(num_classes=2)
+    >>> t = {k: np.zeros(s, np.float32) for k, s in param_shapes(cfg).items()}
+    >>> t3, cfg3 = grow_class_arrays(t, cfg, 3)
+    >>> cfg3.num_classes, t3["head.weight"].shape, t3["head.bias"].tolist()
+    (3, (3, 24, 1, 1), [0.0, 0.0, -30.0])
+    """
+    old = config.num_classes
+    if num_classes < old:
+        raise SkyrouteError(f"network has {old} classes, cannot shrink to {num_classes}")
+    if num_classes == old:
+        return dict(tensors), config
+    out = dict(tensors)
+    extra = num_classes - old
+    for name in ("head", "ctx_head"):
+        w, b = np.asarray(tensors[f"{name}.weight"]), np.asarray(tensors[f"{name}.bias"])
+        out[f"{name}.weight"] = np.concatenate([w, np.zeros((extra,) + w.shape[1:], w.dtype)])
+        fill = bias if name == "head" else 0.0
+        out[f"{name}.bias"] = np.concatenate([b, np.full(extra, fill, b.dtype)])
+    return out, replace(config, num_classes=num_classes)

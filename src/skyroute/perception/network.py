@@ -30,14 +30,17 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from skyroute.errors import SkyrouteError
 from skyroute.perception.netconfig import (  # noqa: F401 (re-exported)
+    ABSENT_CLASS_BIAS,
     LEAN_SCALE,
     STRIDE,
     NetConfig,
+    check_input,
+    grow_class_arrays,
     image_centre,
     input_array,
     lean_field_array,
+    normalize,
 )
 from skyroute.perception.noise import NoiseField
 
@@ -121,9 +124,7 @@ class SegNet(nn.Module):
 
         `x` is `(B, config.in_channels, H, W)`: the normalized image, then the lean field.
         """
-        h, w = x.shape[-2:]
-        if h % STRIDE or w % STRIDE:
-            raise SkyrouteError(f"network input must be a multiple of {STRIDE}, got {h}x{w}")
+        check_input(tuple(x.shape), self.config)
         f0 = self.enc0(x)
         f1 = self.enc1(f0)
         f2 = self.enc2(f1)
@@ -172,21 +173,15 @@ class SegNet(nn.Module):
         return self.fuse(fine, self.branch(f3, f4, 1, generator, p))
 
 
-#: Bias given to the output of a class a network was not trained on: its probability is
-#: e^-30 of the others', 0 in float32 after the softmax.
-ABSENT_CLASS_BIAS = -30.0
-#: The same bias when a grown network is trained: a class of about 1 % at the start.
+#: The bias of a new class when a grown network is trained: about 1 % at the start.
 TRAIN_NEW_CLASS_BIAS = -4.0
 
 
 def grow_classes(tensors: dict[str, torch.Tensor], config: NetConfig, num_classes: int,
                  bias: float = ABSENT_CLASS_BIAS) -> tuple[dict[str, torch.Tensor], NetConfig]:
-    """Tensors and config of the same network with output classes appended up to
-    `num_classes`: the new classes get zero weights and a bias of `ABSENT_CLASS_BIAS`, so
-    the grown network predicts exactly what the old one did (ids are only ever appended to
-    the class table). Training starts from a milder `bias` (`TRAIN_NEW_CLASS_BIAS`): Adam
-    moves a bias by about the learning rate per step, so from -30 the network could only
-    reach a new class by distorting its features.
+    """`netconfig.grow_class_arrays` on torch tensors. Training starts from a milder `bias`
+    (`TRAIN_NEW_CLASS_BIAS`): Adam moves a bias by about the learning rate per step, so
+    from -30 the network could only reach a new class by distorting its features.
 
     Examples
     --------
@@ -195,20 +190,16 @@ def grow_classes(tensors: dict[str, torch.Tensor], config: NetConfig, num_classe
     >>> cfg.num_classes, tuple(t["head.weight"].shape)
     (3, (3, 24, 1, 1))
     """
-    old = config.num_classes
-    if num_classes < old:
-        raise SkyrouteError(f"network has {old} classes, cannot shrink to {num_classes}")
-    if num_classes == old:
+    if num_classes == config.num_classes:
         return tensors, config
+    changed = {k: tensors[k] for k in ("head.weight", "head.bias", "ctx_head.weight",
+                                        "ctx_head.bias")}
+    grown, config = grow_class_arrays({k: v.detach().cpu().numpy() for k, v in
+                                       changed.items()}, config, num_classes, bias)
     out = dict(tensors)
-    for name in ("head", "ctx_head"):
-        w, b = tensors[f"{name}.weight"], tensors[f"{name}.bias"]
-        extra = num_classes - old
-        out[f"{name}.weight"] = torch.cat([w, w.new_zeros((extra,) + tuple(w.shape[1:]))])
-        # the bias counts once in the fused logits: put it on the fine head only
-        fill = bias if name == "head" else 0.0
-        out[f"{name}.bias"] = torch.cat([b, b.new_full((extra,), fill)])
-    return out, replace(config, num_classes=num_classes)
+    for k in changed:
+        out[k] = torch.from_numpy(grown[k]).to(changed[k].device)
+    return out, config
 
 
 def grow_inputs(tensors: dict[str, torch.Tensor], config: NetConfig
@@ -276,8 +267,3 @@ def network_input(images: torch.Tensor, config: NetConfig,
     """
     x = input_array(images.detach().cpu().numpy(), config, nadir, offset)
     return torch.from_numpy(x).to(images.device)
-
-
-def normalize(images: torch.Tensor) -> torch.Tensor:
-    """uint8-range `(B,3,H,W)` float → roughly zero-mean unit-range input."""
-    return images * (1.0 / 127.5) - 1.0

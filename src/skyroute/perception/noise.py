@@ -19,8 +19,12 @@ key part, in numpy `uint32` arithmetic.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    import torch
 
 M32 = 0xFFFFFFFF
 
@@ -73,7 +77,7 @@ class NoiseField:
         """The field seen from `rows`, `cols` pixels further down and right (a tile)."""
         return replace(self, row=self.row + int(rows), col=self.col + int(cols))
 
-    def keep(self, shape: tuple[int, ...], p: float, site: int, stride: int):
+    def keep(self, shape: tuple[int, ...], p: float, site: int, stride: int) -> torch.Tensor:
         """`keep_array` as a torch tensor (the torch network's dropout)."""
         import torch
 

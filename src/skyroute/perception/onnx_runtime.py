@@ -1,11 +1,12 @@
 """The segmentation network on ONNX Runtime, without torch (fast inference for `skyroute plan`).
 
 Why. `skyroute plan` must answer in 3 s on a 512² photo, and `import torch` alone takes
-2.5–3 s on a small machine (`import onnxruntime` 0.23 s). So the network's three inference
-steps (`network.SegNet.trunk` and `SegNet.branch` with `NoiseField` masks; the per-sample
-fusion is `_moments.fused_moments`, shared with torch) are built here as ONNX graphs from the
-`NetConfig` and the weights as numpy arrays. The model bytes come from our own protobuf
-writer (`_onnx_proto`): `import onnx` costs 1.6 s more, and nothing here imports it.
+2.5–3 s on a small machine (`import onnxruntime` 0.23 s). So the network's two inference
+steps (`network.SegNet.trunk`, and `SegNet.branch` with `NoiseField` masks; the per-sample
+fusion after them is `_moments.fused_moments`, shared with torch) are built here as ONNX
+graphs from the `NetConfig` and the weights as numpy arrays. The model bytes come from our
+own protobuf writer (`_onnx_proto`): `import onnx` costs 1.6 s more, and nothing here
+imports it.
 
 What differs from the torch module, on purpose:
 
@@ -15,132 +16,28 @@ What differs from the torch module, on purpose:
 * the dropout masks are graph inputs (`NoiseField.keep_array` × 1/(1 − p)), so the same
   seed gives the same samples as the torch network, and a tile the whole image's masks.
 
-Bilinear ×2 and ×8 upsampling is ONNX `Resize` (mode "linear", "half_pixel"): torch's
-`F.interpolate(mode="bilinear")` with `align_corners=False` for an integer factor (both
-clamp source coordinates below 0 to the first pixel).
+The decoder's bilinear ×2 upsampling is ONNX `Resize` (mode "linear", "half_pixel"):
+torch's `F.interpolate(mode="bilinear")` with `align_corners=False` for an integer factor
+(both clamp source coordinates below 0 to the first pixel).
 """
 
 from __future__ import annotations
 
 import os
 from collections.abc import Mapping
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from skyroute.errors import SkyrouteError
 from skyroute.perception import _onnx_proto as pb
-from skyroute.perception.netconfig import STRIDE, NetConfig
+from skyroute.perception.netconfig import STRIDE, NetConfig, check_input, check_tensors
 from skyroute.perception.noise import NoiseField
 
+if TYPE_CHECKING:
+    from skyroute.perception.network import SegNet
+
 BN_EPS = 1e-5  # torch's BatchNorm2d default, what SegNet uses
-#: Bias of a class a network was not trained on (`network.ABSENT_CLASS_BIAS`).
-ABSENT_CLASS_BIAS = -30.0
-
-
-def _conv_bn_shapes(out: dict, prefix: str, cin: int, cout: int, k: int = 3) -> None:
-    out[f"{prefix}.0.weight"] = (cout, cin, k, k)
-    _bn_shapes(out, f"{prefix}.1", cout)
-
-
-def _bn_shapes(out: dict, prefix: str, c: int) -> None:
-    for name in ("weight", "bias", "running_mean", "running_var"):
-        out[f"{prefix}.{name}"] = (c,)
-    out[f"{prefix}.num_batches_tracked"] = ()
-
-
-def param_shapes(config: NetConfig) -> dict[str, tuple[int, ...]]:
-    """Names and shapes of `SegNet(config).state_dict()`, in its order, without torch: what
-    weights must hold to be loaded (checked before any graph is built).
-
-    Examples
-    --------
-    >>> shapes = param_shapes(NetConfig(num_classes=9))
-    >>> len(shapes), shapes["head.weight"], shapes["temperature"]
-    (97, (9, 24, 1, 1), ())
-    """
-    w0, w1, w2, w3, w4 = config.widths
-    b, k = config.branch_width, config.num_classes
-    out: dict[str, tuple[int, ...]] = {"temperature": ()}
-    _conv_bn_shapes(out, "enc0", config.in_channels, w0)
-    for i, (cin, cout) in enumerate(((w0, w1), (w1, w2), (w2, w3), (w3, w4)), start=1):
-        _conv_bn_shapes(out, f"enc{i}.0", cin, cout)
-        _conv_bn_shapes(out, f"enc{i}.1", cout, cout)
-    for i in range(config.context_blocks):
-        for j in (1, 2):
-            out[f"context.{i}.conv{j}.weight"] = (w4, w4, 3, 3)
-            _bn_shapes(out, f"context.{i}.bn{j}", w4)
-    for name, cin, cout, dec in (("lat3d", w3, w2, "dec2"), ("lat2", w2, w1, "dec1"),
-                                 ("lat1", w1, w0, "dec0")):
-        out[f"{name}.weight"] = (cout, cin, 1, 1)
-        out[f"{name}.bias"] = (cout,)
-        _conv_bn_shapes(out, dec, cout, cout)
-    out["head.weight"] = (k, w0, 1, 1)
-    out["head.bias"] = (k,)
-    _conv_bn_shapes(out, "ctx4", w4, b)
-    out["lat3.weight"] = (b, w3, 1, 1)
-    out["lat3.bias"] = (b,)
-    _conv_bn_shapes(out, "ctx3", b, b)
-    out["ctx_head.weight"] = (k, b, 1, 1)
-    out["ctx_head.bias"] = (k,)
-    return out
-
-
-def check_tensors(tensors: Mapping[str, np.ndarray], config: NetConfig) -> None:
-    """Refuse (`SkyrouteError`, naming the first bad tensor) weights that are not
-    `SegNet(config)`'s, or whose temperature is not a positive number.
-
-    Examples
-    --------
-    >>> cfg = NetConfig(num_classes=2, widths=(2, 2, 2, 2, 2), branch_width=2)
-    >>> t = {k: np.zeros(s, np.float32) for k, s in param_shapes(cfg).items()}
-    >>> t["head.bias"] = np.zeros(3, np.float32)
-    >>> check_tensors(t, cfg)  # doctest: +ELLIPSIS
-    Traceback (most recent call last):
-    ...
-    skyroute.errors.SkyrouteError: segmenter weights: ... (tensor 'head.bias' is [3] in the file...)
-    """
-    from skyroute.io.weights import check_shapes
-
-    check_shapes(param_shapes(config), {k: tuple(np.shape(v)) for k, v in tensors.items()},
-                 "segmenter weights")
-    t = float(np.asarray(tensors["temperature"]))
-    if not (np.isfinite(t) and t > 0):
-        raise SkyrouteError(f"segmenter weights: temperature must be > 0, got {t}")
-
-
-def grow_class_arrays(tensors: Mapping[str, np.ndarray], config: NetConfig, num_classes: int,
-                      bias: float = ABSENT_CLASS_BIAS
-                      ) -> tuple[dict[str, np.ndarray], NetConfig]:
-    """`network.grow_classes` on numpy arrays: output classes appended up to `num_classes`
-    (zero weights; `bias` on the fine head, 0 on the coarse one), so the grown network
-    predicts what the old one did. Loaders call it before `OrtRuntime`, which takes the
-    tensors of the grown network.
-
-    Examples
-    --------
-    >>> cfg = NetConfig(num_classes=2)
-    >>> t = {k: np.zeros(s, np.float32) for k, s in param_shapes(cfg).items()}
-    >>> t3, cfg3 = grow_class_arrays(t, cfg, 3)
-    >>> cfg3.num_classes, t3["head.weight"].shape, t3["head.bias"].tolist()
-    (3, (3, 24, 1, 1), [0.0, 0.0, -30.0])
-    """
-    from dataclasses import replace
-
-    old = config.num_classes
-    if num_classes < old:
-        raise SkyrouteError(f"network has {old} classes, cannot shrink to {num_classes}")
-    if num_classes == old:
-        return dict(tensors), config
-    out = dict(tensors)
-    extra = num_classes - old
-    for name in ("head", "ctx_head"):
-        w, b = np.asarray(tensors[f"{name}.weight"]), np.asarray(tensors[f"{name}.bias"])
-        out[f"{name}.weight"] = np.concatenate([w, np.zeros((extra,) + w.shape[1:], w.dtype)])
-        fill = bias if name == "head" else 0.0
-        out[f"{name}.bias"] = np.concatenate([b, np.full(extra, fill, b.dtype)])
-    return out, replace(config, num_classes=num_classes)
-
-
 class _Graph:
     """Nodes and initializers of one graph being built, with the network's folded layers."""
 
@@ -265,6 +162,24 @@ def branch_model(config: NetConfig, tensors: Mapping[str, np.ndarray]) -> bytes:
                    [pb.value_info("coarse", ["n" if masked else 1, k, "h3", "w3"])])
 
 
+def usable_threads(threads: int | None = None) -> int:
+    """`threads`, checked (>= 1), or with None the CPUs this process may use.
+
+    Examples
+    --------
+    >>> usable_threads(3), usable_threads() >= 1
+    (3, True)
+    """
+    if threads is None:
+        try:
+            return len(os.sched_getaffinity(0))
+        except AttributeError:  # macOS, Windows
+            return os.cpu_count() or 1
+    if isinstance(threads, bool) or not isinstance(threads, int | np.integer) or threads < 1:
+        raise SkyrouteError(f"threads must be an integer >= 1, got {threads!r}")
+    return int(threads)
+
+
 def _f32(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.float32)
 
@@ -279,10 +194,11 @@ class OrtRuntime:
 
     Examples
     --------
+    >>> from skyroute.perception import netconfig
     >>> cfg = NetConfig(num_classes=3, widths=(4, 4, 4, 4, 4), branch_width=4)
     >>> rng = np.random.default_rng(0)
     >>> t = {k: rng.uniform(0.5, 1.0, s).astype(np.float32) for k, s in
-    ...      param_shapes(cfg).items()}
+    ...      netconfig.param_shapes(cfg).items()}
     >>> rt = OrtRuntime(t, cfg, threads=1)
     >>> fine, f3, f4 = rt.trunk(np.zeros((1, 3, 32, 48), np.float32))
     >>> coarse = rt.branch(f3, f4, 5, NoiseField(seed=1))
@@ -298,12 +214,13 @@ class OrtRuntime:
         arrays = {k: np.asarray(v) for k, v in tensors.items()}
         self._tensors = arrays
         self._threads = threads
+        self._module: SegNet | None = None
         self.config = config
         self.temperature = float(arrays["temperature"])
         opts = ort.SessionOptions()
         opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-        opts.intra_op_num_threads = int(threads or len(os.sched_getaffinity(0)))
+        opts.intra_op_num_threads = usable_threads(threads)
         opts.inter_op_num_threads = 1
         opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
         opts.log_severity_level = 3
@@ -317,13 +234,9 @@ class OrtRuntime:
     def trunk(self, xp: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """`(fine (1,K,H,W) logits / T, f3, f4)` of the network input `xp` (1,Cin,H,W)
         (`netconfig.input_array`; H, W multiples of 16)."""
-        shape = np.shape(xp)
-        if len(shape) != 4 or shape[:2] != (1, self.config.in_channels):
-            raise SkyrouteError(f"network input must be (1, {self.config.in_channels}, H, W), "
-                                f"got {shape}")
-        if shape[2] % STRIDE or shape[3] % STRIDE:
-            raise SkyrouteError(f"network input must be a multiple of {STRIDE}, "
-                                f"got {shape[2]}x{shape[3]}")
+        if np.shape(xp)[:1] != (1,):
+            raise SkyrouteError(f"network input must be one image, got {np.shape(xp)}")
+        check_input(np.shape(xp), self.config)
         fine, f3, f4 = self._trunk.run(None, {"x": _f32(xp)})
         return _f32(fine), _f32(f3), _f32(f4)
 
@@ -334,7 +247,7 @@ class OrtRuntime:
         feeds = {"f3": _f32(f3), "f4": _f32(f4)}
         if p <= 0:
             coarse = self._branch.run(None, feeds)[0]
-            return np.ascontiguousarray(np.broadcast_to(coarse, (n,) + coarse.shape[1:]))
+            return np.repeat(_f32(coarse), n, axis=0)  # n rows of their own, writeable
         h3, w3 = feeds["f3"].shape[-2:]
         h4, w4 = feeds["f4"].shape[-2:]
         b, c4 = self.config.branch_width, self.config.widths[4]
@@ -349,19 +262,21 @@ class OrtRuntime:
         feeds["mc"] = mask((n, b, h3, w3), 2, STRIDE // 2)
         return _f32(self._branch.run(None, feeds)[0])
 
-    def __reduce__(self):
+    def __reduce__(self) -> tuple:
         """Pickled as its weights, config and thread count (sessions are rebuilt): a
         Segmenter can go to another process."""
         return (OrtRuntime, (self._tensors, self.config, self._threads))
 
-    def torch_module(self):
-        """The same network as a torch `SegNet` (imports torch), built from the weights
-        this runtime was given: for training-side code."""
-        import torch
+    def torch_module(self) -> SegNet:
+        """The same network as a torch `SegNet` (imports torch), built once from the
+        weights this runtime was given: for training-side code."""
+        if self._module is None:
+            import torch
 
-        from skyroute.perception.network import SegNet
+            from skyroute.perception.network import SegNet
 
-        net = SegNet(self.config)
-        net.load_state_dict({k: torch.from_numpy(np.array(v)) for k, v in
-                             self._tensors.items()}, strict=True)
-        return net.eval()
+            net = SegNet(self.config)
+            net.load_state_dict({k: torch.from_numpy(np.array(v)) for k, v in
+                                 self._tensors.items()}, strict=True)
+            self._module = net.eval()
+        return self._module

@@ -13,14 +13,26 @@ import importlib.util
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from skyroute.classes import NAMES, NUM_CLASSES
 from skyroute.errors import SkyrouteError
-from skyroute.perception.netconfig import STRIDE, NetConfig, image_centre, input_array
+from skyroute.perception.netconfig import (
+    STRIDE,
+    NetConfig,
+    check_tensors,
+    grow_class_arrays,
+    image_centre,
+    input_array,
+)
 from skyroute.perception.noise import NoiseField
 from skyroute.perception.ood import FeatureGaussian, OODScore, window_features
+
+if TYPE_CHECKING:
+    from skyroute.perception.network import SegNet
+    from skyroute.protocols import NetRuntime
 
 DEFAULT_WEIGHTS = "segmenter-default"
 #: Resampling into a network's GSD range enlarges a photo at most this much, and shrinks
@@ -178,7 +190,7 @@ class Segmenter:
     """
 
     def __init__(
-        self, net, card: dict | None = None, *, tile: int = TILE,
+        self, net: NetRuntime | SegNet, card: dict | None = None, *, tile: int = TILE,
         overlap: int = OVERLAP,
         ood: FeatureGaussian | None = None, ood_problem: str | None = None,
     ) -> None:
@@ -203,7 +215,7 @@ class Segmenter:
         return self.runtime.config
 
     @property
-    def net(self):
+    def net(self) -> SegNet:
         """The network as a torch `SegNet` (imports torch; built from the ONNX runtime's
         weights when that runs it): for training-side code and tests."""
         return self.runtime.torch_module()
@@ -526,11 +538,9 @@ def build_segmenter(tensors: dict, card: dict, *, ood: FeatureGaussian | None = 
     classes = card.get("classes")
     if classes is not None and list(classes) != list(NAMES[: len(classes)]):
         raise SkyrouteError(f"weights were trained for classes {classes}, not {list(NAMES)}")
-    from skyroute.perception.onnx_runtime import check_tensors  # torch-free
-
     check_tensors(tensors, config)
     if runtime == "onnx":
-        from skyroute.perception.onnx_runtime import OrtRuntime, grow_class_arrays
+        from skyroute.perception.onnx_runtime import OrtRuntime
 
         tensors, config = grow_class_arrays(tensors, config, NUM_CLASSES)
         return Segmenter(OrtRuntime(tensors, config, threads), card, ood=ood,

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from skyroute.perception.netconfig import NetConfig
 from skyroute.perception.network import SegNet
 from skyroute.perception.noise import NoiseField
 
@@ -30,7 +31,7 @@ class TorchRuntime:
         self.net = net.eval()
 
     @property
-    def config(self):
+    def config(self) -> NetConfig:
         return self.net.config
 
     @property

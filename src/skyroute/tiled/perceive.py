@@ -137,8 +137,9 @@ def _models_plugin(mode: str):
 
     class ModelsPlugin(WorkerPlugin):
         """Loads the networks of one perception mode once per worker, their runtime
-        (ONNX Runtime or torch) and the moments kernel (numba) using as many threads as
-        the worker runs tasks, so that workers do not oversubscribe the cores."""
+        (ONNX Runtime or torch) and each task's moments kernel (numba) using as many
+        threads as the worker runs tasks (the local cluster's workers run one each, so
+        they share the cores without oversubscribing them)."""
 
         name = PLUGIN
 
