@@ -420,3 +420,19 @@ def test_fused_moments_refuses_shapes_that_would_read_out_of_bounds():
         with pytest.raises(SkyrouteError, match="fused_moments"):
             fused_moments(coarse, fine, keep if keep is not None
                           else np.empty((0,) + fine.shape, np.float32))
+
+
+def test_keep_cells_is_the_numpy_hash():
+    """The compiled full-size step of the dropout masks computes the uint32 arithmetic."""
+    from skyroute.perception._moments import keep_cells
+
+    rng = np.random.default_rng(6)
+    a = rng.integers(0, 2**32, (3, 4, 5), dtype=np.uint32)
+    b = rng.integers(0, 2**32, 7, dtype=np.uint32)
+    x = np.bitwise_xor(a[..., None], b)
+    with np.errstate(over="ignore"):
+        x = x * np.uint32(0x7FEB352D)
+        x ^= x >> np.uint32(15)
+        x = x * np.uint32(0x846CA68B)
+    for threshold in (0, 1 << 31, 1288490189, 1 << 32):
+        np.testing.assert_array_equal(keep_cells(a, b, threshold), x >= threshold)

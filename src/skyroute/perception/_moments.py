@@ -1,4 +1,5 @@
-"""The MC samples' per-pixel moments in one pass: fuse, softmax, accumulate (numba).
+"""Perception's compiled kernels (numba): the MC samples' per-pixel moments in one pass
+(fuse, softmax, accumulate), labels and entropy, and the dropout masks' last hash rounds.
 
 Fusing a sample means upsampling its coarse logits ×8 to full resolution and adding the
 fine ones; a sample's probabilities are then only needed for the running sums. Done one
@@ -173,6 +174,39 @@ def fused_moments(coarse: np.ndarray, fine: np.ndarray, keep: np.ndarray
         return _fused_moments(coarse, fine, keep)
 
 
+@njit(cache=True)
+def _keep_cells(a, b, threshold):  # pragma: no cover (jit)
+    n, c, h = a.shape
+    w = b.shape[0]
+    out = np.empty((n, c, h, w), np.bool_)
+    m32 = np.uint64(0xFFFFFFFF)
+    for i in range(n):
+        for j in range(c):
+            for r in range(h):
+                x0 = np.uint64(a[i, j, r])
+                for q in range(w):
+                    x = x0 ^ np.uint64(b[q])
+                    x = (x * np.uint64(0x7FEB352D)) & m32
+                    x ^= x >> np.uint64(15)
+                    x = (x * np.uint64(0x846CA68B)) & m32
+                    out[i, j, r, q] = x >= threshold
+    return out
+
+
+def keep_cells(a: np.ndarray, b: np.ndarray, threshold: int) -> np.ndarray:
+    """`(N, C, h, w)` bool: `mix(a[n, c, i] ^ b[j]) >= threshold`, where mix is two of
+    `noise.mix32`'s multiply-xorshift rounds in uint32 arithmetic (the full-size step of
+    `NoiseField.keep_array`; one thread, like the numpy it replaces, at a fifth of its time).
+
+    Examples
+    --------
+    >>> keep_cells(np.zeros((1, 1, 2), np.uint32), np.arange(3, dtype=np.uint32), 0).shape
+    (1, 1, 2, 3)
+    """
+    return _keep_cells(np.require(a, np.uint32, ["C", "W"]), np.require(b, np.uint32,
+                       ["C", "W"]), np.uint64(threshold))
+
+
 def warmup() -> None:
     """Load the compiled kernels from numba's cache (about 0.5 s in a fresh process; the
     first compile takes seconds) on a tiny input of the real call's types, so that a
@@ -186,6 +220,7 @@ def warmup() -> None:
                                  np.zeros((2, 2, 2), np.float32),
                                  np.empty((0, 2, 2, 2), np.float32))
     labels_and_entropy(mean_p)
+    keep_cells(np.zeros((1, 1, 1), np.uint32), np.zeros(1, np.uint32), 1)
 
 
 @njit(cache=True, parallel=True)

@@ -89,10 +89,10 @@ class NoiseField:
         `stride` pixels: element `(n,c,i,j)` is kept with probability 1 − p, keyed to sample
         n, channel c and the absolute cell `(row // stride + i, col // stride + j)`.
 
-        Computed in numpy `uint32` (products wrap, shifts are logical; one thread, so no
-        parallel region waits for a busy core): the key parts are mixed on the small
-        `(N,C,h)` and `(w,)` arrays, the full-size step is one xor and two multiply-xorshift
-        rounds, done in place."""
+        Computed in `uint32` arithmetic (products wrap, shifts are logical; one thread, so
+        no parallel region waits for a busy core): the key parts are mixed in numpy on the
+        small `(N,C,h)` and `(w,)` arrays, the full-size step (one xor and two
+        multiply-xorshift rounds) is `_moments.keep_cells`."""
         n, c, h, w = (int(v) for v in shape)
         s = int(self.seed) & ((1 << 64) - 1)
         key = np.uint32(mix32(mix32(mix32(int(site) & M32) ^ (s >> 32)) ^ (s & M32)))
@@ -103,9 +103,7 @@ class NoiseField:
             a = mix32(a ^ np.arange(c, dtype=u32).reshape(1, c, 1))
             a = mix32(a ^ np.arange(r0, r0 + h).astype(u32).reshape(1, 1, h))
             b = mix32(mix32(np.arange(c0, c0 + w).astype(u32)) ^ key)
-            x = np.bitwise_xor(a[..., None], b)
-            np.multiply(x, u32(0x7FEB352D), out=x)
-            x ^= x >> u32(15)
-            np.multiply(x, u32(0x846CA68B), out=x)
         threshold = min(int(round(float(p) * 2.0 ** 32)), 1 << 32)
-        return x >= threshold
+        from skyroute.perception._moments import keep_cells  # numba: loaded on first use
+
+        return keep_cells(a, b, threshold)
