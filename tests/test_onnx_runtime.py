@@ -272,14 +272,17 @@ def test_threads_reach_onnx_runtime_and_are_checked():
 
 def test_dropout_zero_with_one_sample_runs_the_cached_kernel():
     """Read-only or broadcast arrays must not reach numba (a second compile, seconds)."""
-    from skyroute.perception._moments import _fused_moments
+    from skyroute.perception import _moments
     from skyroute.perception.predict import Segmenter
 
     cfg = CONFIGS["odd_p0"]
     seg = Segmenter(orx.OrtRuntime(arrays(random_net(cfg)), cfg, threads=1))
-    before = len(_fused_moments.signatures)
+    _moments.warmup()  # the types every real call has
+    kernels = (_moments._fused_moments, _moments._labels_entropy, _moments._keep_cells)
+    before = [len(k.signatures) for k in kernels]
+    assert min(before) >= 1
     seg.predict(np.zeros((20, 30, 3), np.uint8), samples=1, seed=0)
-    assert len(_fused_moments.signatures) == max(before, 1)
+    assert [len(k.signatures) for k in kernels] == before
 
 
 def test_bfloat16_weights_load_as_float32(tmp_path, monkeypatch):
@@ -315,3 +318,15 @@ def test_bfloat16_weights_load_as_float32(tmp_path, monkeypatch):
     a = load_segmenter(path).predict(rgb, samples=2, seed=0)
     b = load_segmenter(path, runtime="torch").predict(rgb, samples=2, seed=0)
     np.testing.assert_allclose(a.mean_probs, b.mean_probs, atol=PROB_TOL)
+
+
+def test_grow_classes_keeps_a_bfloat16_files_dtype():
+    from skyroute.perception.network import grow_classes
+
+    cfg = replace(CONFIGS["lean"], num_classes=3)
+    state = {k: v.to(torch.bfloat16) if v.is_floating_point() else v
+             for k, v in random_net(cfg).state_dict().items()}
+    grown, gcfg = grow_classes(state, cfg, 5)
+    assert gcfg.num_classes == 5 and grown["head.bias"].dtype == torch.bfloat16
+    assert grown["head.bias"][3:].tolist() == [-30.0, -30.0]
+    assert torch.equal(grown["ctx_head.weight"][:3], state["ctx_head.weight"])

@@ -387,7 +387,7 @@ def test_fused_moments_stay_accurate_over_many_samples():
     logits = F.interpolate(torch.from_numpy(coarse).double(), size=(16, 24), mode="bilinear")
     logp = torch.log_softmax(logits + torch.from_numpy(fine).double(), 1)
     p = logp.exp()
-    np.testing.assert_allclose(mean_p, p.mean(0).numpy(), atol=1e-6)
+    np.testing.assert_allclose(mean_p, p.mean(0).numpy(), atol=2e-7)  # float32 sums: 9e-7
     want_u = p.var(0, unbiased=False).mean(0).numpy()
     np.testing.assert_allclose(u, want_u, rtol=2e-5, atol=1e-8)
     np.testing.assert_allclose(ment, -(p * logp).sum(1).mean(0).numpy(), atol=3e-6)

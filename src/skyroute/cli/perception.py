@@ -195,8 +195,6 @@ def _train(args: argparse.Namespace) -> int:
 def _evaluate(args: argparse.Namespace) -> int:
     import json
 
-    import torch
-
     from skyroute.io.atomic import write_text
     from skyroute.io.weights import resolve
     from skyroute.perception.evaluate import evaluate_segmenter, format_report
@@ -213,7 +211,8 @@ def _evaluate(args: argparse.Namespace) -> int:
                                 progress=not args.quiet)
     result["weights"] = str(args.weights)
     result["command"] = _command_line()
-    result["threads"] = torch.get_num_threads()
+    result["threads"] = args.threads
+    result["runtime"] = type(seg.runtime).__name__
     print(format_report(result))
     if args.figure:
         from PIL import Image
@@ -247,7 +246,6 @@ def _evaluate_real(args: argparse.Namespace, seg) -> int:
     import json
 
     import numpy as np
-    import torch
 
     from skyroute.io.atomic import write_text
     from skyroute.perception.evaluate import evaluate_real, format_real_report
@@ -255,7 +253,7 @@ def _evaluate_real(args: argparse.Namespace, seg) -> int:
     result = evaluate_real(seg, args.data, args.mapping, groups=_names(args.groups),
                            samples=args.samples, seed=args.seed, progress=not args.quiet)
     result.update(weights=str(args.weights), command=_command_line(),
-                  threads=torch.get_num_threads())
+                  threads=args.threads, runtime=type(seg.runtime).__name__)
     print(format_real_report(result))
     if args.figure:
         from PIL import Image

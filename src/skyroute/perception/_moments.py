@@ -161,6 +161,9 @@ def fused_moments(coarse: np.ndarray, fine: np.ndarray, keep: np.ndarray
     """
     coarse = np.require(coarse, np.float32, ["C", "W"])  # one compiled type: C, writeable
     fine = np.require(fine, np.float32, ["C", "W"])
+    if coarse.ndim != 4 or 0 in coarse.shape:
+        raise SkyrouteError(f"fused_moments: coarse logits must be (n, K, hc, wc), got "
+                            f"{coarse.shape}")
     n, k, hc, wc = coarse.shape
     if fine.ndim != 3 or fine.shape[0] != k or not (0 < fine.shape[1] <= 8 * hc) \
             or not (0 < fine.shape[2] <= 8 * wc) or n < 1:
@@ -216,11 +219,11 @@ def warmup() -> None:
     --------
     >>> warmup()
     """
+    keep_cells(np.zeros((1, 1, 1), np.uint32), np.zeros(1, np.uint32), 1)  # needed first
     mean_p, _, _ = fused_moments(np.zeros((1, 2, 1, 1), np.float32),
                                  np.zeros((2, 2, 2), np.float32),
                                  np.empty((0, 2, 2, 2), np.float32))
     labels_and_entropy(mean_p)
-    keep_cells(np.zeros((1, 1, 1), np.uint32), np.zeros(1, np.uint32), 1)
 
 
 @njit(cache=True, parallel=True)

@@ -194,11 +194,11 @@ def grow_classes(tensors: dict[str, torch.Tensor], config: NetConfig, num_classe
         return tensors, config
     changed = {k: tensors[k] for k in ("head.weight", "head.bias", "ctx_head.weight",
                                         "ctx_head.bias")}
-    grown, config = grow_class_arrays({k: v.detach().cpu().numpy() for k, v in
+    grown, config = grow_class_arrays({k: v.detach().cpu().float().numpy() for k, v in
                                        changed.items()}, config, num_classes, bias)
     out = dict(tensors)
-    for k in changed:
-        out[k] = torch.from_numpy(grown[k]).to(changed[k].device)
+    for k, v in changed.items():  # back in the file's dtype (bfloat16 has no numpy twin)
+        out[k] = torch.from_numpy(grown[k]).to(device=v.device, dtype=v.dtype)
     return out, config
 
 

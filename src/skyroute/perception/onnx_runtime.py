@@ -1,7 +1,7 @@
 """The segmentation network on ONNX Runtime, without torch (fast inference for `skyroute plan`).
 
 Why. `skyroute plan` must answer in 3 s on a 512² photo, and `import torch` alone takes
-2.5–3 s on a small machine (`import onnxruntime` 0.23 s). So the network's two inference
+2.5–3.3 s on a small machine (`import onnxruntime` 0.1–0.25 s). So the network's two inference
 steps (`network.SegNet.trunk`, and `SegNet.branch` with `NoiseField` masks; the per-sample
 fusion after them is `_moments.fused_moments`, shared with torch) are built here as ONNX
 graphs from the `NetConfig` and the weights as numpy arrays. The model bytes come from our

@@ -167,11 +167,11 @@ def _worker_tile(pixels: np.ndarray, mode: str, samples: int, seed: int,
                  offset: tuple[int, int], resolution: float | None,
                  nadir: tuple[float, float] | None = None) -> dict:
     """The task: one tile on a Dask worker, with the networks its plugin loaded."""
+    import numba  # its thread count is per calling thread: this task's
     from distributed import get_worker
-    from numba import set_num_threads  # per calling thread: this task's
 
     plugin = get_worker().plugins[PLUGIN]
-    set_num_threads(plugin.threads)
+    numba.set_num_threads(min(plugin.threads, numba.config.NUMBA_NUM_THREADS))
     return tile_prediction(plugin.models, pixels, mode, samples, seed, offset, resolution,
                            nadir)
 
