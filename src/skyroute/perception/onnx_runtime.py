@@ -224,6 +224,11 @@ class OrtRuntime:
         opts.inter_op_num_threads = 1
         opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
         opts.log_severity_level = 3
+        # no memory pattern: it pre-plans one block for every intermediate of the largest
+        # run and keeps it (a 512² tile pair, amodal n = 20 and segmenter n = 2: peak RSS
+        # 0.72 GB with it, 0.48 GB without, and 0.51 s against 0.67-0.76 s on 2 threads;
+        # tiled 4096²: 2.38 GB with it, over the 2 GB goal)
+        opts.enable_mem_pattern = False
 
         def session(model: bytes) -> ort.InferenceSession:
             return ort.InferenceSession(model, opts, providers=["CPUExecutionProvider"])
