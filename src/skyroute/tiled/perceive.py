@@ -355,15 +355,15 @@ def _blend(scratch: Scratch, win: Window, res: dict, overlap: int, margin: int =
                   blend_ramp(win.c1 - win.c0, overlap, margin))
     probs = scratch.rows("probs", win.r0, win.r1, write=True)
     probs[:, :, win.c0:win.c1] += (res["probs"] * wt).transpose(1, 0, 2)
-    probs.flush()
-    del probs
+    del probs  # unmapped without a flush: the page cache holds the sums for the next
+    # tile and `_finish`, and the kernel writes them back in its own time (a flush per tile
+    # wrote every mapped full-width row: 0.12 s of the client's 0.2 s per tile at 2048²)
     names = [("u", res["u"]), ("mi", res["ment"])]
     if res["mask"] is not None:
         names.append(("mask_sum", res["mask"].astype(np.float32)))
     for name, arr in names:
         out = scratch.rows(name, win.r0, win.r1, write=True)
         out[:, win.c0:win.c1] += arr * wt
-        out.flush()
         del out
 
 
