@@ -15,7 +15,6 @@ the CPUs this process may use). Images are random pixels: the work does not depe
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import time
 from collections.abc import Callable
@@ -46,13 +45,10 @@ def median_time(fn: Callable[[], object], repeats: int) -> float:
 
 
 def shipped_arrays(name: str) -> tuple[dict[str, np.ndarray], NetConfig]:
-    from safetensors.numpy import load_file
+    from skyroute.io.weights import load_weights
 
-    from skyroute.io.weights import resolve
-
-    path, card = resolve(f"segmenter-{name}")
-    config = NetConfig.from_dict(json.loads(card.read_text())["config"])
-    return grow_class_arrays(load_file(str(path)), config, NUM_CLASSES)
+    tensors, card = load_weights(f"segmenter-{name}", framework="numpy")  # checksummed
+    return grow_class_arrays(tensors, NetConfig.from_dict(card["config"]), NUM_CLASSES)
 
 
 def torch_fuse(fine: torch.Tensor, coarse: torch.Tensor, size: tuple[int, int]) -> None:

@@ -43,7 +43,6 @@ CONFIGS = {
     "amodal_like": NetConfig(lean_field=True, context_blocks=3, widths=(6, 10, 14, 18, 22),
                              branch_width=7, dropout=0.5),
 }
-WEIGHTS = Path(skyroute.__file__).parent / "weights"
 
 
 def random_net(cfg: NetConfig, seed: int = 0) -> SegNet:
@@ -69,14 +68,12 @@ def arrays(net: SegNet) -> dict[str, np.ndarray]:
 
 def shipped(name: str) -> tuple[SegNet, dict[str, np.ndarray], NetConfig]:
     """The torch network and the grown numpy tensors of a shipped segmenter."""
-    from safetensors.numpy import load_file
-
+    from skyroute.io.weights import load_weights
     from skyroute.perception.predict import load_segmenter
 
-    card = json.loads((WEIGHTS / f"segmenter-{name}.json").read_text())
-    tensors = load_file(str(WEIGHTS / f"segmenter-{name}.safetensors"))
+    tensors, card = load_weights(f"segmenter-{name}", framework="numpy")  # checksummed
     tensors, cfg = netconfig.grow_class_arrays(tensors, NetConfig.from_dict(card["config"]),
-                                         NUM_CLASSES)
+                                               NUM_CLASSES)
     return load_segmenter(name).net.eval(), tensors, cfg
 
 

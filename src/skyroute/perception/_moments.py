@@ -6,7 +6,7 @@ fine ones; a sample's probabilities are then only needed for the running sums. D
 array operation at a time (torch, ONNX Runtime) that is a dozen passes over `(K, H, W)`
 maps per sample, memory-bound; here each image row is done on one core, its few coarse
 rows and its fine logits read once and its moments written once, and the loops over the
-row's pixels are SIMD (the exponential is a polynomial, `_exp`, so that they vectorize).
+row's pixels are SIMD (the exponential is a polynomial, `_exp_into`, so that they vectorize).
 """
 
 from __future__ import annotations
@@ -33,9 +33,9 @@ _LN2 = np.float32(0.6931471805599453)
 def _exp_into(x, out, bits):  # pragma: no cover (jit)
     """out = e**x for float32 x <= 0 (a softmax's shifted logits): 2**(x log2 e) split into
     an integer power n, written straight into the float's exponent bits, and 2**f, f in
-    [-0.5, 0.5], by its degree-7 Taylor polynomial. Relative error about |x| · 6e-8 (the
-    float32 rounding of x log2 e), so at most 4e-8 in the probabilities it makes (for x
-    near 0, where p is large, it is 1e-7 of p). Branch-free and table-free, so the loops
+    [-0.5, 0.5], by its degree-7 Taylor polynomial (the probabilities it makes agree with
+    torch's float32 softmax to 1e-6: tests/test_perception.py). Branch-free and
+    table-free, so the loops
     vectorize (numba has no vector `exp`). x below -87 (-inf included) gives 6e-39 to
     1.2e-38 instead of 0: nothing next to the maximum's 1. `bits` is int32 scratch."""
     for j in range(x.shape[0]):

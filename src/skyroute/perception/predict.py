@@ -412,13 +412,12 @@ class Segmenter:
         fine, f3, f4 = rt.trunk(input_array(x, self.config, nadir, offset))
         if windows is not None:
             windows.append(window_features(f3, f4))
-        fine = np.ascontiguousarray(fine[..., :h, :w])
         coarse = rt.branch(f3, f4, n, noise)
         # numba's import and kernel load are paid on `warm_planner_in_background`'s thread
         from skyroute.perception._moments import fused_moments
 
-        keep_buf = np.empty((n if keep else 0,) + fine.shape[1:], np.float32)
-        mean_p, u, ment = fused_moments(coarse, fine[0], keep_buf)
+        keep_buf = np.empty((n if keep else 0, fine.shape[1], h, w), np.float32)
+        mean_p, u, ment = fused_moments(coarse, fine[0, :, :h, :w], keep_buf)
         return mean_p, u, ment, keep_buf if keep else None
 
 
