@@ -239,6 +239,35 @@ def test_plan_on_a_real_local_cluster_through_scheduler(tmp_path, capsys):
     assert not [p for p in os.listdir(tmp_path) if p.startswith(".skyroute")]
 
 
+def test_tiled_plan_imports_torch_neither_in_the_client_nor_in_its_workers(tmp_path):
+    """On ONNX Runtime the tiled path needs no torch: `import torch` costs 2.5-3.3 s of
+    serial time on a 2-core machine (measured: it was 9 % of a 2048² run with 2 workers)."""
+    import subprocess
+    import sys
+
+    from skyroute.io.geotiff import write_geotiff
+    from skyroute.world import make_scene
+
+    write_geotiff(tmp_path / "city.tif", make_scene(200007, size=96).image, UTM)
+    program = (
+        "import sys\n"
+        "from distributed import Client, LocalCluster\n"
+        "from skyroute.cli import main\n"
+        "with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,\n"
+        "                  host='127.0.0.1', dashboard_address='127.0.0.1:0') as cluster,\\\n"
+        "        Client(cluster) as client:\n"
+        f"    rc = main(['plan', {str(tmp_path / 'city.tif')!r}, '--start', '5,5', '--goal',\n"
+        "               '90,90', '--snap', '--samples', '2', '--tile', '64', '--overlap',\n"
+        f"               '16', '--quiet', '--out', {str(tmp_path / 'out')!r},\n"
+        "               '--scheduler', cluster.scheduler_address])\n"
+        "    workers = client.run(lambda: 'torch' in sys.modules)\n"
+        "print(rc, 'torch' in sys.modules, sorted(workers.values()))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", program], capture_output=True, text=True,
+                         timeout=120, check=True)
+    assert out.stdout.strip().splitlines()[-1] == "0 False [False]", out.stderr[-2000:]
+
+
 def test_tiled_refuses_what_it_cannot_do(tmp_path, capsys):
     from skyroute.io.geotiff import write_geotiff
 

@@ -102,7 +102,7 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
     from skyroute.io.frames import MapFrame
     from skyroute.io.outdir import StagedDir
     from skyroute.parsing import parse_number
-    from skyroute.perception.network import image_centre
+    from skyroute.perception.netconfig import image_centre
     from skyroute.perception.predict import OVERLAP, blend_margin
     from skyroute.pipeline import cell_text
     from skyroute.tiled.perceive import (

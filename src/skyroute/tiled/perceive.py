@@ -94,7 +94,7 @@ def input_tiling(tile: int, overlap: int, margin: int, factor: float) -> tuple[i
     >>> input_tiling(512, 128, 32, 1.0), input_tiling(512, 128, 32, 0.5)
     ((512, 128, 32), (1024, 256, 64))
     """
-    from skyroute.perception.network import STRIDE
+    from skyroute.perception.netconfig import STRIDE
 
     if factor == 1.0:
         return tile, overlap, margin
@@ -165,15 +165,16 @@ def _models_plugin(mode: str):
 
 def _worker_tile(pixels: np.ndarray, mode: str, samples: int, seed: int,
                  offset: tuple[int, int], resolution: float | None,
-                 nadir: tuple[float, float] | None = None) -> dict:
-    """The task: one tile on a Dask worker, with the networks its plugin loaded."""
+                 nadir: tuple[float, float] | None, overlap: int, margin: int) -> dict:
+    """The task: one tile on a Dask worker, with the networks its plugin loaded, its maps
+    weighed for the blend (`weigh_tile`) so that the client only adds them."""
     import numba  # its thread count is per calling thread: this task's
     from distributed import get_worker
 
     plugin = get_worker().plugins[PLUGIN]
     numba.set_num_threads(min(plugin.threads, numba.config.NUMBA_NUM_THREADS))
-    return tile_prediction(plugin.models, pixels, mode, samples, seed, offset, resolution,
-                           nadir)
+    return weigh_tile(tile_prediction(plugin.models, pixels, mode, samples, seed, offset,
+                                      resolution, nadir), overlap, margin)
 
 
 def tile_nadir(nadir: tuple[float, float] | None, win: Window
@@ -255,7 +256,7 @@ def perceive_tiled(scratch: Scratch, shape: tuple[int, int], client, *, mode: st
 
     from skyroute.classes import NUM_CLASSES
     from skyroute.perception import ood as ood_mod
-    from skyroute.perception.network import STRIDE
+    from skyroute.perception.netconfig import STRIDE
     from skyroute.perception.predict import OVERLAP, Prediction, blend_margin
     from skyroute.pipeline import Perception
 
@@ -294,7 +295,7 @@ def perceive_tiled(scratch: Scratch, shape: tuple[int, int], client, *, mode: st
         pixels = np.array(px[:, win.c0:win.c1])
         del px
         return client.submit(_worker_tile, pixels, mode, samples, seed, (win.r0, win.c0),
-                             resolution, tile_nadir(nadir, win),
+                             resolution, tile_nadir(nadir, win), overlap, margin,
                              key=f"skyroute-tile-{win.r0}-{win.c0}-{time.time_ns()}",
                              pure=False)
 
@@ -310,7 +311,7 @@ def perceive_tiled(scratch: Scratch, shape: tuple[int, int], client, *, mode: st
             win = futures.pop(fut)
             res = fut.result()
             fut.release()
-            _blend(scratch, win, res, overlap, margin)
+            _add_tile(scratch, win, res)
             cards = cards or res["cards"]
             if res["ood"] is not None:
                 scores.append(res["ood"])
@@ -347,24 +348,44 @@ def perceive_tiled(scratch: Scratch, shape: tuple[int, int], client, *, mode: st
                       ood=check)
 
 
-def _blend(scratch: Scratch, win: Window, res: dict, overlap: int, margin: int = 0) -> None:
-    """Add one tile's maps, weighted by its ramps, into the running sums."""
+def weigh_tile(res: dict, overlap: int, margin: int = 0) -> dict:
+    """A tile's maps (`tile_prediction`'s) times its blend ramps, in the layout of the
+    running sums: "probs" `(h,K,w)`, and "maps" `(2 or 3,h,w)` (U, the mean per-sample
+    entropy and, for amodal, the hidden-ground mask), all float32.
+
+    Dask workers run this, so that the client, which blends every tile in turn, only adds
+    (measured: the weighing and transposing were most of the client's time per tile).
+    """
     from skyroute.perception.predict import blend_ramp
 
-    wt = np.outer(blend_ramp(win.r1 - win.r0, overlap, margin),
-                  blend_ramp(win.c1 - win.c0, overlap, margin))
+    h, w = res["u"].shape
+    wt = np.outer(blend_ramp(h, overlap, margin), blend_ramp(w, overlap, margin)
+                  ).astype(np.float32)
+    probs = np.multiply(np.asarray(res["probs"], np.float32).transpose(1, 0, 2),
+                        wt[:, None, :], dtype=np.float32)
+    maps = [res["u"], res["ment"]] + ([] if res["mask"] is None else [res["mask"]])
+    weighed = np.stack([np.multiply(m, wt, dtype=np.float32) for m in maps])
+    rest = {k: v for k, v in res.items() if k not in ("probs", "u", "ment", "mask")}
+    return {**rest, "probs": probs, "maps": weighed}
+
+
+def _add_tile(scratch: Scratch, win: Window, weighed: dict) -> None:
+    """Add one weighed tile (`weigh_tile`) into the running sums."""
     probs = scratch.rows("probs", win.r0, win.r1, write=True)
-    probs[:, :, win.c0:win.c1] += (res["probs"] * wt).transpose(1, 0, 2)
+    probs[:, :, win.c0:win.c1] += weighed["probs"]
     del probs  # unmapped without a flush: the page cache holds the sums for the next
     # tile and `_finish`, and the kernel writes them back in its own time (a flush per tile
     # wrote every mapped full-width row: 0.12 s of the client's 0.2 s per tile at 2048²)
-    names = [("u", res["u"]), ("mi", res["ment"])]
-    if res["mask"] is not None:
-        names.append(("mask_sum", res["mask"].astype(np.float32)))
-    for name, arr in names:
+    for name, arr in zip(("u", "mi", "mask_sum"), weighed["maps"], strict=False):
         out = scratch.rows(name, win.r0, win.r1, write=True)
-        out[:, win.c0:win.c1] += arr * wt
+        out[:, win.c0:win.c1] += arr
         del out
+
+
+def _blend(scratch: Scratch, win: Window, res: dict, overlap: int, margin: int = 0) -> None:
+    """Add one tile's maps (`tile_prediction`'s), weighted by its ramps, into the running
+    sums: what a worker and the client do between them."""
+    _add_tile(scratch, win, weigh_tile(res, overlap, margin))
 
 
 def _finish(scratch: Scratch, shape: tuple[int, int], tile: int, overlap: int,
