@@ -107,6 +107,23 @@ def test_evaluate_ood_counts_who_is_flagged(tmp_path):
     assert "| not aerial: charts | 2 | 100.0 % |" in text and "AUROC of U" in text
 
 
+def test_ood_report_names_a_photo_without_a_score():
+    """Without statistics for the segmenter (its .ood file missing, or not the shipped one)
+    a photo has no feature score; the report says so instead of failing."""
+    from skyroute.perception.ood_evaluate import format_report
+
+    row = {"group": "not aerial: charts", "name": "chart bars", "in_domain": None,
+           "ood_score": None, "threshold": None, "reasons": []}
+    result = {"threshold": None, "rows": [row], "real": None,
+              "groups": {"not aerial: charts": {"photos": 1, "flagged": 0,
+                                                "feature_flagged": 0, "share_flagged": 0.0,
+                                                "score_median": None, "score_min": None,
+                                                "score_max": None}}}
+    text = format_report(result)
+    assert "no feature statistics" in text
+    assert "not flagged although not aerial: chart bars (no score)" in text
+
+
 def test_evaluate_ood_bad_real_folder(tmp_path, capsys):
     assert main(["evaluate", "ood", "--real", str(tmp_path), "--tiles", "3"]) == 2
     assert "has no images/ folder" in capsys.readouterr().err

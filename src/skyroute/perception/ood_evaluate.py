@@ -224,6 +224,11 @@ def evaluate_ood(*, models, perception: str | None = None, samples: int = 8,
             "samples": samples, "perception": perception}
 
 
+def _score_text(score: float | None) -> str:
+    """A photo's feature score for the report ("no score" without fitted statistics)."""
+    return "no score" if score is None else f"{score:.3f}"
+
+
 def format_report(result: dict) -> str:
     """The table `skyroute evaluate ood` prints."""
     thr = result["threshold"]
@@ -244,7 +249,7 @@ def format_report(result: dict) -> str:
               and r["in_domain"] is not False]
     if missed:
         lines += ["", "not flagged although not aerial: " + ", ".join(
-            f"{r['name']} ({r['ood_score']:.3f})" for r in missed)]
+            f"{r['name']} ({_score_text(r['ood_score'])})" for r in missed)]
     flagged = [r for r in result["rows"] if r["group"].startswith("synthetic")
                and r["in_domain"] is False]
     if flagged:
