@@ -175,18 +175,31 @@ def part_scaling(tmp: Path, big: int) -> None:
           ["image", "wall s", "wall µs/px", "CPU µs/px", "segment µs/px"], rows)
 
 
-def part_workers(tmp: Path, side: int) -> None:
+def part_workers(tmp: Path, side: int, repeat: int = 3) -> None:
+    """`--workers 1` against `--workers 2`, in `repeat` interleaved pairs (1, 2, 2, 1, 1, 2,
+    …) so that a slow spell of the shared machine falls on both settings; the speed-up is
+    the ratio of the median wall times, each pair's ratio beside it."""
     img = make_mosaic(side, tmp)
-    rows, walls = [], {}
+    runs: dict[int, list] = {1: [], 2: []}
+    for k in range(repeat):
+        for n in ((1, 2) if k % 2 == 0 else (2, 1)):
+            r = plan(img, side, tmp / f"workers{n}-{k}", "--workers", str(n))
+            runs[n].append((r["wall"], r["summary"]["timings_s"]["segment"], r["cpu"]))
+    rows = []
     for n in (1, 2):
-        r = plan(img, side, tmp / f"workers{n}", "--workers", str(n))
-        walls[n] = (r["wall"], r["summary"]["timings_s"]["segment"])
-        rows.append([n, f"{r['wall']:.1f}", f"{walls[n][1]:.1f}", f"{r['cpu']:.0f}"])
-    rows.append(["speed-up 2 vs 1", f"**{walls[1][0] / walls[2][0]:.2f}**",
-                 f"**{walls[1][1] / walls[2][1]:.2f}**", ""])
-    table(f"`plan --workers N` on {side}² (goal: ≥ 1.5 × with 2 workers on 2 cores; load "
-          f"average at start {os.getloadavg()[0]:.1f})",
-          ["workers", "wall s", "segment s", "CPU s"], rows)
+        w, sg, cpu = (np.array([x[i] for x in runs[n]]) for i in range(3))
+        rows.append([n, ", ".join(f"{v:.1f}" for v in w), f"{np.median(w):.1f}",
+                     ", ".join(f"{v:.1f}" for v in sg), f"{np.median(sg):.1f}",
+                     ", ".join(f"{v:.0f}" for v in cpu)])
+    med = {n: (np.median([x[0] for x in runs[n]]), np.median([x[1] for x in runs[n]]))
+           for n in (1, 2)}
+    pairs = [a[0] / b[0] for a, b in zip(runs[1], runs[2], strict=True)]
+    rows.append(["speed-up 2 vs 1", "pairs: " + ", ".join(f"{v:.2f}" for v in pairs),
+                 f"**{med[1][0] / med[2][0]:.2f}**", "",
+                 f"**{med[1][1] / med[2][1]:.2f}**", ""])
+    table(f"`plan --workers N` on {side}², {repeat} interleaved pairs (goal: ≥ 1.5 × with 2 "
+          f"workers on 2 cores; load average at the end {os.getloadavg()[0]:.1f})",
+          ["workers", "wall s", "median", "segment s", "median", "CPU s"], rows)
 
 
 def _pairs(cost: np.ndarray, labels: np.ndarray, count: int, seed: int) -> list:
@@ -355,6 +368,8 @@ def main() -> None:
     ap.add_argument("--sizes", default="4096,8192", help="sides for the memory part")
     ap.add_argument("--big", type=int, default=4096, help="large side of the scaling part")
     ap.add_argument("--workers-side", type=int, default=2048)
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="interleaved pairs of the workers part (1 vs 2 workers)")
     ap.add_argument("--scenes", type=int, default=3)
     ap.add_argument("--pairs", type=int, default=8)
     ap.add_argument("--seam-overlaps", default="128,192,224",
@@ -373,7 +388,7 @@ def main() -> None:
         if "scaling" in parts:
             part_scaling(tmp, args.big)
         if "workers" in parts:
-            part_workers(tmp, args.workers_side)
+            part_workers(tmp, args.workers_side, args.repeat)
         if "seams" in parts:
             part_seams(tmp, args.scenes, args.pairs,
                        [int(v) for v in args.seam_overlaps.split(",")],
