@@ -29,8 +29,8 @@ SHIPPED_SHA256: dict[str, str] = {
     "inpainter-default": "88f1a342155daeeff2a0fc66c5f9f9efdaa1b71c22c69daa0d48f6dbf51476e3",
     "inpainter-random": "0ad4003478b3469131fadb53ae457457d6d9bebc93ad568b9ce1e513fa1f508e",
     "segmenter-amodal": "311b1ee3c18452a4b53a1c3e5ddd9421a04b43dd8da62bf1737d5adaf29094be",
-    "segmenter-default": "5bcacf52ae590b95fdf4ef6a6b81d0c946bd1d125ec974520e35d6c576d40472",
-    "segmenter-default.ood": "e892a24a3583fea8b50efc71fa2398e252b4836275f240d1e93e4f0f97de0e02",
+    "segmenter-default": "ddbd2565dd99ac2e0e6e0d76aaf3e01f304dfc0ccbfb9bdcb252e83caa91d8e0",
+    "segmenter-default.ood": "7e12ace80b4e41d34dc7fccbc041dca6c4f29f332a62fd4b65a8aa41106e987a",
 }
 _HEX = frozenset("0123456789abcdef")
 
