@@ -185,17 +185,17 @@ def part_workers(tmp: Path, side: int, repeat: int = 3) -> None:
         for n in ((1, 2) if k % 2 == 0 else (2, 1)):
             r = plan(img, side, tmp / f"workers{n}-{k}", "--workers", str(n))
             runs[n].append((r["wall"], r["summary"]["timings_s"]["segment"], r["cpu"]))
-    rows = []
+    rows, med = [], {}
     for n in (1, 2):
         w, sg, cpu = (np.array([x[i] for x in runs[n]]) for i in range(3))
-        rows.append([n, ", ".join(f"{v:.1f}" for v in w), f"{np.median(w):.1f}",
-                     ", ".join(f"{v:.1f}" for v in sg), f"{np.median(sg):.1f}",
+        med[n] = (np.median(w), np.median(sg))
+        rows.append([n, ", ".join(f"{v:.1f}" for v in w), f"{med[n][0]:.1f}",
+                     ", ".join(f"{v:.1f}" for v in sg), f"{med[n][1]:.1f}",
                      ", ".join(f"{v:.0f}" for v in cpu)])
-    med = {n: (np.median([x[0] for x in runs[n]]), np.median([x[1] for x in runs[n]]))
-           for n in (1, 2)}
-    pairs = [a[0] / b[0] for a, b in zip(runs[1], runs[2], strict=True)]
-    rows.append(["speed-up 2 vs 1", "pairs: " + ", ".join(f"{v:.2f}" for v in pairs),
-                 f"**{med[1][0] / med[2][0]:.2f}**", "",
+    pairs = [(a[0] / b[0], a[1] / b[1]) for a, b in zip(runs[1], runs[2], strict=True)]
+    rows.append(["speed-up 2 vs 1", "pairs: " + ", ".join(f"{v[0]:.2f}" for v in pairs),
+                 f"**{med[1][0] / med[2][0]:.2f}**",
+                 "pairs: " + ", ".join(f"{v[1]:.2f}" for v in pairs),
                  f"**{med[1][1] / med[2][1]:.2f}**", ""])
     table(f"`plan --workers N` on {side}², {repeat} interleaved pairs (goal: ≥ 1.5 × with 2 "
           f"workers on 2 cores; load average at the end {os.getloadavg()[0]:.1f})",
@@ -378,6 +378,8 @@ def main() -> None:
                     help="discarded margins of the seam comparison")
     ap.add_argument("--keep", default=None, help="folder for images and outputs (kept)")
     args = ap.parse_args()
+    if args.repeat < 1:
+        ap.error("--repeat must be at least 1")
     parts = args.parts.split(",")
     with tempfile.TemporaryDirectory(prefix="bench-tiled-") as t:
         tmp = Path(args.keep or t)

@@ -70,8 +70,8 @@ def test_spool_keeps_pixels_and_georeferencing(tmp_path):
         spool_image(tmp_path / "missing.tif", s)
 
 
-@pytest.mark.parametrize("margin", [0, 8])
-def test_tiles_blend_seamlessly_and_match_the_in_memory_cut(margin):
+@pytest.mark.parametrize(("margin", "mode"), [(0, "amodal"), (8, "amodal"), (8, "raw")])
+def test_tiles_blend_seamlessly_and_match_the_in_memory_cut(margin, mode):
     from skyroute.perception.predict import _finish, blend_ramp, tile_starts
 
     h, w, tile, overlap = 300, 233, 96, 24
@@ -91,23 +91,34 @@ def test_tiles_blend_seamlessly_and_match_the_in_memory_cut(margin):
     field = (field / field.sum(0)).astype(np.float32)
     u = (yy * xx / (h * w)).astype(np.float32)
     ment = (0.5 + 0.4 * np.sin(xx / 9.0)).astype(np.float32)
-    mask = (yy + xx) % 7 < 3
+    stripes = (yy + xx) % 7 < 3
+    mask = stripes if mode == "amodal" else None  # raw has no hidden-ground estimate
     with Scratch() as s:
         for name, shape in (("probs", (h, 9, w)), ("u", (h, w)), ("mi", (h, w)),
                             ("mask_sum", (h, w))):
-            s.create(name, shape, np.float32)
+            if name != "mask_sum" or mode == "amodal":
+                s.create(name, shape, np.float32)
         for g in grid:
             sl = (slice(g.r0, g.r1), slice(g.c0, g.c1))
-            tp._blend(s, g, {"probs": field[(slice(None), *sl)], "u": u[sl],
-                             "ment": ment[sl], "mask": mask[sl]}, overlap, margin)
-        tp._finish(s, (h, w), tile, overlap, "amodal", margin)
+            res = {"probs": field[(slice(None), *sl)], "u": u[sl], "ment": ment[sl],
+                   "mask": None if mask is None else mask[sl]}
+            weighted = tp.weight_tile(res, overlap, margin)  # what a worker sends back
+            assert weighted["probs"].flags.c_contiguous
+            assert weighted["probs"].shape == (g.r1 - g.r0, 9, g.c1 - g.c0)
+            tp._blend(s, g, res, overlap, margin)
+        tp._finish(s, (h, w), tile, overlap, mode, margin)
         want = _finish(field, u, ment, None)  # what predict makes of untiled moments
         assert np.allclose(s.full("probs").transpose(1, 0, 2), field, atol=1e-6)
         assert np.allclose(s.full("u"), u, atol=1e-6)
         assert np.allclose(s.full("entropy"), want.entropy, atol=1e-5)
         assert np.allclose(s.full("mi"), want.mutual_information, atol=1e-5)
         assert np.array_equal(s.full("labels"), field.argmax(0))
-        assert np.array_equal(s.full("hidden"), mask)
+        assert np.array_equal(s.full("hidden"), np.zeros((h, w), bool) if mask is None
+                              else mask)
+        # a tile whose maps do not fit this perception's sums (a worker of another version)
+        res["mask"] = None if mode == "amodal" else stripes[sl]
+        with pytest.raises(SkyrouteError, match="same skyroute installed on every worker"):
+            tp._blend(s, grid[-1], res, overlap, margin)
 
 
 def test_a_discarded_margin_takes_each_pixel_from_the_tile_that_saw_it_in_context():

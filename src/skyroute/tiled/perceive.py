@@ -167,13 +167,13 @@ def _worker_tile(pixels: np.ndarray, mode: str, samples: int, seed: int,
                  offset: tuple[int, int], resolution: float | None,
                  nadir: tuple[float, float] | None, overlap: int, margin: int) -> dict:
     """The task: one tile on a Dask worker, with the networks its plugin loaded, its maps
-    weighed for the blend (`weigh_tile`) so that the client only adds them."""
+    weighted for the blend (`weight_tile`) so that the client only adds them."""
     import numba  # its thread count is per calling thread: this task's
     from distributed import get_worker
 
     plugin = get_worker().plugins[PLUGIN]
     numba.set_num_threads(min(plugin.threads, numba.config.NUMBA_NUM_THREADS))
-    return weigh_tile(tile_prediction(plugin.models, pixels, mode, samples, seed, offset,
+    return weight_tile(tile_prediction(plugin.models, pixels, mode, samples, seed, offset,
                                       resolution, nadir), overlap, margin)
 
 
@@ -348,7 +348,7 @@ def perceive_tiled(scratch: Scratch, shape: tuple[int, int], client, *, mode: st
                       ood=check)
 
 
-def weigh_tile(res: dict, overlap: int, margin: int = 0) -> dict:
+def weight_tile(res: dict, overlap: int, margin: int = 0) -> dict:
     """A tile's maps (`tile_prediction`'s) times its blend ramps, in the layout of the
     running sums: "probs" `(h,K,w)`, and "maps" `(2 or 3,h,w)` (U, the mean per-sample
     entropy and, for amodal, the hidden-ground mask), all float32.
@@ -359,24 +359,28 @@ def weigh_tile(res: dict, overlap: int, margin: int = 0) -> dict:
     from skyroute.perception.predict import blend_ramp
 
     h, w = res["u"].shape
-    wt = np.outer(blend_ramp(h, overlap, margin), blend_ramp(w, overlap, margin)
-                  ).astype(np.float32)
+    wt = np.outer(blend_ramp(h, overlap, margin), blend_ramp(w, overlap, margin))
     probs = np.multiply(np.asarray(res["probs"], np.float32).transpose(1, 0, 2),
-                        wt[:, None, :], dtype=np.float32)
+                        wt[:, None, :], dtype=np.float32, order="C")
     maps = [res["u"], res["ment"]] + ([] if res["mask"] is None else [res["mask"]])
-    weighed = np.stack([np.multiply(m, wt, dtype=np.float32) for m in maps])
+    weighted = np.stack([np.multiply(m, wt, dtype=np.float32) for m in maps])
     rest = {k: v for k, v in res.items() if k not in ("probs", "u", "ment", "mask")}
-    return {**rest, "probs": probs, "maps": weighed}
+    return {**rest, "probs": probs, "maps": weighted}
 
 
-def _add_tile(scratch: Scratch, win: Window, weighed: dict) -> None:
-    """Add one weighed tile (`weigh_tile`) into the running sums."""
+def _add_tile(scratch: Scratch, win: Window, weighted: dict) -> None:
+    """Add one weighted tile (`weight_tile`) into the running sums."""
     probs = scratch.rows("probs", win.r0, win.r1, write=True)
-    probs[:, :, win.c0:win.c1] += weighed["probs"]
+    probs[:, :, win.c0:win.c1] += weighted["probs"]
     del probs  # unmapped without a flush: the page cache holds the sums for the next
     # tile and `_finish`, and the kernel writes them back in its own time (a flush per tile
     # wrote every mapped full-width row: 0.12 s of the client's 0.2 s per tile at 2048²)
-    for name, arr in zip(("u", "mi", "mask_sum"), weighed["maps"], strict=False):
+    names = ("u", "mi") + (("mask_sum",) if "mask_sum" in scratch else ())
+    maps = weighted["maps"]
+    if len(maps) != len(names):
+        raise SkyrouteError(f"a worker returned {len(maps)} maps for the {len(names)} sums of "
+                            "this perception: is the same skyroute installed on every worker?")
+    for name, arr in zip(names, maps, strict=True):
         out = scratch.rows(name, win.r0, win.r1, write=True)
         out[:, win.c0:win.c1] += arr
         del out
@@ -385,7 +389,7 @@ def _add_tile(scratch: Scratch, win: Window, weighed: dict) -> None:
 def _blend(scratch: Scratch, win: Window, res: dict, overlap: int, margin: int = 0) -> None:
     """Add one tile's maps (`tile_prediction`'s), weighted by its ramps, into the running
     sums: what a worker and the client do between them."""
-    _add_tile(scratch, win, weigh_tile(res, overlap, margin))
+    _add_tile(scratch, win, weight_tile(res, overlap, margin))
 
 
 def _finish(scratch: Scratch, shape: tuple[int, int], tile: int, overlap: int,

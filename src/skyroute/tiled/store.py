@@ -68,6 +68,9 @@ class Scratch:
                                 "folder)") from None
         self._arrays[name] = (tuple(int(v) for v in shape), dtype)
 
+    def __contains__(self, name: str) -> bool:
+        return name in self._arrays
+
     def shape(self, name: str) -> tuple[int, ...]:
         return self._arrays[name][0]
 
