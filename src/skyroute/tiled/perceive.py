@@ -354,7 +354,7 @@ def weight_tile(res: dict, overlap: int, margin: int = 0) -> dict:
     entropy and, for amodal, the hidden-ground mask), all float32.
 
     Dask workers run this, so that the client, which blends every tile in turn, only adds
-    (measured: the weighing and transposing were most of the client's time per tile).
+    (measured: the weighting and transposing were most of the client's time per tile).
     """
     from skyroute.perception.predict import blend_ramp
 
