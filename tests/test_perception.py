@@ -436,3 +436,33 @@ def test_keep_cells_is_the_numpy_hash():
         x = x * np.uint32(0x846CA68B)
     for threshold in (0, 1 << 31, 1288490189, 1 << 32):
         np.testing.assert_array_equal(keep_cells(a, b, threshold), x >= threshold)
+
+
+def test_filling_unlearnt_classes_gives_probabilities_the_risk_measures_accept():
+    """An older network's small mass on the classes it never learnt (here 2 %) must not
+    leave the mixture short of 1: CVaR and the expected cost refuse such samples."""
+    from skyroute.classes import default_costs
+    from skyroute.perception.predict import _finish, fill_classes
+    from skyroute.planning.risk import class_weights
+
+    rng = np.random.default_rng(0)
+    k, known = NUM_CLASSES, NUM_CLASSES - 2
+    own = rng.random((5, k, 4, 3)).astype(np.float32)
+    own[:, known:] = 0.0
+    own[:, :known] *= 0.98 / own[:, :known].sum(axis=1, keepdims=True)
+    own[:, known:] = 0.01  # what the network says of water and bare ground
+    zero = np.zeros((4, 3), np.float32)
+    pred = _finish(own.mean(axis=0), zero, zero, own)
+    other_p = rng.random((k, 4, 3)).astype(np.float32)
+    other_p /= other_p.sum(axis=0, keepdims=True)
+    other = _finish(other_p, zero, zero, None)
+    out = fill_classes(pred, other, known)
+    np.testing.assert_allclose(out.mean_probs.sum(axis=0), 1.0, atol=1e-5)
+    np.testing.assert_allclose(out.sample_probs.sum(axis=1), 1.0, atol=1e-5)
+    np.testing.assert_allclose(out.mean_probs, out.sample_probs.mean(axis=0), atol=1e-6)
+    np.testing.assert_allclose(out.mean_probs[known:], other_p[known:], atol=1e-6)
+    # the known classes keep their proportions
+    ratio = out.mean_probs[0] / out.mean_probs[1]
+    np.testing.assert_allclose(ratio, own[:, 0].mean(0) / own[:, 1].mean(0), rtol=1e-4)
+    w = class_weights(out.sample_probs, len(default_costs()))
+    np.testing.assert_allclose(w.sum(axis=0), 1.0, atol=1e-6)

@@ -469,7 +469,10 @@ def fill_classes(pred: Prediction, other: Prediction, first_unknown: int) -> Pre
     probability 0): where `other` (a network that knows them) gives them mass m, `pred`'s
     own classes share 1 − m. The amodal network of the synthetic city knows no water, but
     water is flat ground that the camera sees, so the visible segmenter's word on it stands.
-    U and the mutual information mix the same way; the entropy is that of the result.
+    `pred`'s own classes are renormalised first: its outputs for the classes it never learnt
+    are small but not zero (more so at a higher temperature), and a mixture that summed to
+    less than 1 would be refused by the risk measures. U and the mutual information mix the
+    same way; the entropy is that of the result.
 
     Examples
     --------
@@ -483,17 +486,20 @@ def fill_classes(pred: Prediction, other: Prediction, first_unknown: int) -> Pre
     """
     m = other.mean_probs[first_unknown:].sum(axis=0)  # (H,W)
     keep = 1.0 - m
-    mp = np.concatenate([pred.mean_probs[:first_unknown] * keep,
+    own = pred.mean_probs[:first_unknown]
+    mp = np.concatenate([own * (keep / np.maximum(own.sum(axis=0), 1e-12)),
                          other.mean_probs[first_unknown:]]).astype(np.float32)
     u = keep * pred.uncertainty + m * other.uncertainty
     mi = keep * pred.mutual_information + m * other.mutual_information
     sp = None
     if pred.sample_probs is not None:
-        sp = np.concatenate([pred.sample_probs[:, :first_unknown] * keep,
+        own_s = pred.sample_probs[:, :first_unknown]
+        sp = np.concatenate([own_s * (keep / np.maximum(own_s.sum(axis=1), 1e-12))[:, None],
                              np.broadcast_to(other.mean_probs[first_unknown:],
                                              (pred.sample_probs.shape[0],)
                                              + other.mean_probs[first_unknown:].shape)],
                             axis=1).astype(np.float32)
+        mp = sp.mean(axis=0)  # the mean of the samples, as everywhere
     out = _finish(mp, u.astype(np.float32), np.zeros_like(u, dtype=np.float32), sp, pred.ood)
     return Prediction(mean_probs=out.mean_probs, labels=out.labels,
                       uncertainty=out.uncertainty, entropy=out.entropy,
