@@ -221,6 +221,22 @@ def test_cli_evaluates_real_photos_in_coarse_classes(tmp_path, capsys):
     assert Image.open(fig).size[0] > 4 * 300
     assert main(["evaluate", "segment", "--data", str(real), "--groups", "g2"]) == 2
     assert "--groups needs --mapping" in capsys.readouterr().err
+    # what a route sees: the pipeline's labels; raw is the segmenter's own, and an amodal
+    # network that knows every class is left alone by the pipeline
+    for mode in ("raw", "amodal"):
+        js2 = tmp_path / f"{mode}.json"
+        assert main(["evaluate", "segment", "--data", str(real), "--mapping", "dubai",
+                     "--groups", "g2", "--weights", str(w), "--amodal", str(w),
+                     "--perception", mode, "--samples", "2", "--json", str(js2), "--quiet",
+                     "--threads", "1"]) == 0
+        assert f"plan --perception {mode}" in capsys.readouterr().out
+        got = json.loads(js2.read_text())
+        assert got["perception"] == mode and got["iou"] == doc["iou"]
+    assert main(["evaluate", "segment", "--data", str(real), "--mapping", "dubai",
+                 "--weights", str(w), "--perception", "nope", "--quiet"]) == 2
+    assert "unknown perception 'nope'" in capsys.readouterr().err
+    assert main(["evaluate", "segment", "--data", str(real), "--perception", "raw"]) == 2
+    assert "--perception needs --mapping" in capsys.readouterr().err
     assert main(["train", "segment", "--data", str(syn), "--out", str(w),
                  "--real-groups", "g1"]) == 2
     assert "need --real" in capsys.readouterr().err

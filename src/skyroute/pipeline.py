@@ -576,6 +576,42 @@ def _domain_check(st: _Stage, mode: str, mask: np.ndarray, prediction: Any):
     return ood.check_domain(score, prediction.labels, None)  # raw, or a hand-drawn mask
 
 
+class PerceptionPredictor:
+    """A perception mode behind a segmenter's `predict`: the probabilities and labels that
+    `plan --perception MODE` routes on, for measures written for one segmenter (real
+    photos in coarse classes, `perception.evaluate.evaluate_real`). With "amodal" that is
+    the amodal network's ground, with the segmenter's word on the classes it never learnt.
+
+    Examples
+    --------
+    >>> from skyroute.perception import Segmenter
+    >>> from skyroute.perception.network import NetConfig, SegNet
+    >>> net = Segmenter(SegNet(NetConfig(widths=(8, 8, 8, 8, 8), branch_width=8)))
+    >>> p = PerceptionPredictor("raw", Models(segmenter=net))
+    >>> p.predict(np.zeros((32, 48, 3), np.uint8), samples=2, seed=0).labels.shape
+    (32, 48)
+    """
+
+    def __init__(self, perception: str, models: Models | None = None, *,
+                 inpainter: str | None = None) -> None:
+        if perception not in _PERCEPTIONS:
+            raise SkyrouteError(f"unknown perception {perception!r}; known: "
+                                f"{', '.join(PERCEPTIONS)}")
+        self.perception = perception
+        self.inpainter = inpainter
+        needs = _PERCEPTIONS[perception][1]
+        self.models = _load_missing(models or Models(), amodal="amodal" in needs,
+                                    inpainter=(inpainter or DEFAULT_INPAINTER)
+                                    if "inpainter" in needs else "none")
+
+    def predict(self, image: np.ndarray, samples: int = 20, seed: int | None = 0,
+                nadir: tuple[float, float] | str | None = "centre") -> Any:
+        """The mode's `Prediction` of `image` (as `perceive(...).prediction`)."""
+        return perceive(image, perception=self.perception, inpainter=self.inpainter,
+                        samples=samples, seed=0 if seed is None else seed,
+                        models=self.models, nadir=nadir).prediction
+
+
 # --------------------------------------------------------------------------- risk measures
 
 #: risk name -> function(prediction, lam, class_costs, alpha) -> cost map

@@ -249,6 +249,9 @@ def format_real_report(r: dict) -> str:
     lines = [f"real photos in {r['data']} (groups {', '.join(r['groups'])}): {r['images']} "
              f"images, mapping {r['mapping']}, n={r['samples']} MC samples, seed {r['seed']}",
              "", f"{'coarse class':<14}{'IoU':>8}   goal"]
+    if r.get("perception"):  # the goals are the segmenter's; this measures a route's view
+        lines.insert(1, f"labels of `plan --perception {r['perception']}` (the pipeline), "
+                        "not the segmenter alone")
     for name, v in r["iou"].items():
         goal = REAL_GOALS.get(name)
         g = "" if goal is None or v is None else \
