@@ -31,7 +31,7 @@ def _amodal_models():
 
 
 @pytest.mark.parametrize("perception, inpainter, want", [
-    (None, None, ("amodal", "none")),
+    (None, None, ("auto", "none")),
     (None, "none", ("raw", "none")),
     (None, "telea", ("inpaint", "telea")),
     ("inpaint", None, ("inpaint", "pconv")),
@@ -84,6 +84,53 @@ def test_amodal_plans_on_the_ground_and_marks_the_hidden_part():
     raw = plan_route(photo, START, GOAL, lam=0.0, perception="raw", samples=4, models=models)
     assert amodal.path.length < raw.path.length
     assert amodal.perception.models["amodal"]["name"] == "fake-segmenter"
+
+
+class ScoredSegmenter(FakeSegmenter):
+    """The visible stand-in with an out-of-domain score of the photo (`score` against a
+    threshold of 0.5)."""
+
+    def __init__(self, score: float):
+        super().__init__()
+        self.score = score
+
+    def predict(self, image, **kw):
+        from dataclasses import replace
+
+        from skyroute.perception.ood import OODScore
+
+        return replace(super().predict(image, **kw),
+                       ood=OODScore(score=self.score, threshold=0.5, windows=16))
+
+
+@pytest.mark.parametrize("score, want", [(0.2, "amodal"), (0.9, "raw"), (None, "amodal")])
+def test_auto_runs_amodal_on_a_photo_like_the_synthetic_city_else_raw(score, want):
+    """The default: the segmenter's out-of-domain score of the photo decides (no score: a
+    segmenter without statistics, amodal). What ran is `perception`; routes say why."""
+    models, photo, truth = _amodal_models()
+    if score is not None:
+        models.segmenter = ScoredSegmenter(score)
+    truth_pic = colorize(truth)
+
+    class GroundSeer(FakeSegmenter):
+        def predict(self, image, **kw):
+            return super().predict(truth_pic, **kw)
+
+    models.amodal = GroundSeer()
+    p = perceive(photo, samples=4, models=models)  # the default perception
+    assert p.perception == want and p.chosen_by.startswith(f"auto: {want}, because")
+    same = perceive(photo, perception=want, samples=4, models=models)
+    assert np.array_equal(p.prediction.mean_probs, same.prediction.mean_probs)
+    assert np.array_equal(p.mask, same.mask)
+    assert models.amodal.calls == [4] * (2 if want == "amodal" else 0)
+    route = plan_route(photo, START, GOAL, lam=0.0, samples=4, models=models)
+    if want == "raw":
+        assert "0.900 > 0.500" in p.chosen_by and p.ood.in_domain is False
+        assert any("perception auto ran raw" in n for n in route.notes)
+        assert route.perception.perception == "raw"
+    else:
+        assert not any("perception auto" in n for n in route.notes)
+        assert same.chosen_by is None  # a mode asked for by name decides nothing
 
 
 def test_raw_mode_is_inpainter_none():

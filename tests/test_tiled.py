@@ -359,6 +359,39 @@ def test_tiled_perception_resamples_and_has_the_in_memory_fields():
         np.abs(np.asarray(got[fine].entropy) - want[None].entropy).mean()
 
 
+def test_tiled_auto_decides_once_for_the_whole_image():
+    """"auto" on the tiled path: the segmenter's out-of-domain score of a few tiles picks
+    one mode for every tile (no seams between modes); the result is that mode's."""
+    from distributed import Client, LocalCluster
+
+    from skyroute.world import make_scene
+
+    rng = np.random.default_rng(0)
+    photos = {"amodal": make_scene(200007, size=192).image,
+              "raw": rng.integers(0, 256, (192, 192, 3), dtype=np.uint8)}  # no city at all
+
+    def tiled(client, image, mode):
+        s = Scratch().__enter__()
+        s.create("image", image.shape, np.uint8)
+        m = s.rows("image", 0, image.shape[0], write=True)
+        m[:] = image
+        del m
+        return perceive_tiled(s, image.shape[:2], client, mode=mode, samples=2, seed=0,
+                              tile=64, overlap=16)
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                      dashboard_address="127.0.0.1:0") as cluster, Client(cluster) as client:
+        for want, image in photos.items():
+            got = tiled(client, image, "auto")
+            assert got.perception == want and got.chosen_by.startswith(f"auto: {want}")
+            assert "choose_mode" in got.timings
+            assert bool(got.notes) == (want == "raw")
+            same = tiled(client, image, want)
+            assert same.chosen_by is None
+            assert np.array_equal(np.asarray(got.prediction.labels),
+                                  np.asarray(same.prediction.labels))
+
+
 def test_plan_gives_the_tiles_the_photos_resolution(tmp_path, monkeypatch):
     """`plan --tiled` hands the tiles what the in-memory `plan` hands `predict`: the
     resolution from --resolution or the GeoTIFF's pixel size; none when it is assumed."""

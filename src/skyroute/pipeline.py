@@ -45,7 +45,7 @@ MASKERS = ("auto", "auto-trees", "auto-vehicles", "auto-trees-vehicles")
 #: (docs/pipeline.md, "Choosing the defaults"): amodal routed best of the three modes under
 #: every risk measure; the expected class cost keeps λ as the user's knob and was within
 #: 0.006 of the lowest regret there (CVaR at α = 0.5, which ignores λ).
-DEFAULT_PERCEPTION = "amodal"
+DEFAULT_PERCEPTION = "auto"
 DEFAULT_RISK = "expected"
 #: The fill of `perception="inpaint"` when no inpainter is named.
 DEFAULT_INPAINTER = "pconv"
@@ -120,7 +120,7 @@ class PerceptionResult:
     """What the networks saw: everything the planner needs, for any start, goal and λ.
 
     `prediction` is the `Prediction` of the ground that routes are planned on. `perception`
-    names the mode. With "inpaint", `mask` is the inpainted region and `prediction` the
+    names the mode that ran ("auto" runs amodal or raw: `chosen_by` says which and why). With "inpaint", `mask` is the inpainted region and `prediction` the
     segmentation of `inpainted`. With "amodal", `mask` is the hidden-ground estimate (where
     the ground label differs from the label of what is seen, `visible`) and `inpainted` is
     the input. With "raw", `mask` is all False and `inpainted` is the input.
@@ -146,6 +146,10 @@ class PerceptionResult:
             object.__setattr__(self, "perception",
                                "raw" if self.inpainter == "none" else "inpaint")
     ood: Any = None
+    #: with a mode that decides ("auto"): which mode ran and why, in words; else None
+    chosen_by: str | None = None
+    #: what the user should know of this perception (every route on it repeats them)
+    notes: tuple[str, ...] = ()
 
 
 #: The old name of `PerceptionResult` (it read like the `skyroute.perception` package), kept
@@ -228,7 +232,7 @@ def resolve_perception(perception: str | None, inpainter: str | None) -> tuple[s
     Examples
     --------
     >>> resolve_perception(None, None)
-    ('amodal', 'none')
+    ('auto', 'none')
     >>> resolve_perception(None, "none"), resolve_perception("inpaint", None)
     (('raw', 'none'), ('inpaint', 'pconv'))
     """
@@ -291,6 +295,11 @@ class _Stage:
     #: the segmenter's out-of-domain score of the photo itself, set by a mode that
     #: segments the photo as it is (else `perceive` scores it apart)
     photo_ood: Any = None
+    #: the mode a deciding mode ("auto") ran, and why (else None: the mode asked for)
+    chosen: str | None = None
+    chosen_because: str | None = None
+    #: for the user, beside each route's own notes
+    notes: list[str] = field(default_factory=list)
 
     def options(self, model: Any) -> dict:
         """`predict`'s optional arguments for `model` (the nadir only if it reads one)."""
@@ -344,18 +353,51 @@ def mask_pass(segmenter: Any, image: np.ndarray, *, samples: int, seed: int,
                              **_scale(resolution, offset, nadir, segmenter))
 
 
-@register_perception("amodal", ("amodal", "segmenter"))
-def _perceive_amodal(st: _Stage) -> tuple:
-    """The ground under everything from one network; the visible labels (a few samples of
-    the segmenter) only mark where the two differ: the hidden-ground estimate."""
-    st.say(f"segmenting the ground under the occluders ({st.samples} MC samples)")
-    pred = st.timed("segment", lambda: st.models.amodal.predict(
-        st.image, samples=st.samples, seed=st.seed, keep_samples=st.keep_samples,
-        **st.options(st.models.amodal)))
+def _visible_pass(st: _Stage) -> Any:
+    """The segmenter's few-sample labels of the photo as it is, and its out-of-domain score."""
     visible = st.timed("segment_visible", lambda: mask_pass(
         st.models.segmenter, st.image, samples=st.samples, seed=st.seed,
         resolution=st.resolution, offset=st.offset, nadir=st.nadir))
     st.photo_ood = visible.ood
+    return visible
+
+
+@register_perception("amodal", ("amodal", "segmenter"))
+def _perceive_amodal(st: _Stage) -> tuple:
+    """The ground under everything from one network; the visible labels (a few samples of
+    the segmenter) only mark where the two differ: the hidden-ground estimate."""
+    return _amodal_beside(st, _visible_pass(st))
+
+
+@register_perception("auto", ("amodal", "segmenter"))
+def _perceive_auto(st: _Stage) -> tuple:
+    """The amodal network on a photo like the synthetic city it learnt from; on one unlike
+    it (the segmenter's out-of-domain score over its threshold, `perception.ood`) the
+    segmenter on the photo as it is (raw): the segmenter has also learnt real photos, the
+    amodal network none. Without fitted statistics (a user's own segmenter), amodal."""
+    visible = _visible_pass(st)
+    score = visible.ood
+    if score is None or score.in_domain:
+        st.chosen = "amodal"
+        st.chosen_because = ("the photo looks like the synthetic city" if score is not None
+                             else "no out-of-domain statistics to tell")
+        return _amodal_beside(st, visible)
+    st.chosen = "raw"
+    st.chosen_because = (f"the photo looks unlike the synthetic city the amodal network "
+                         f"learnt from (out-of-domain score {score.score:.3f} > "
+                         f"{score.threshold:.3f})")
+    st.say(f"{st.chosen_because}: segmenting it as it is")
+    st.notes.append(f"perception auto ran raw: {st.chosen_because}; the segmenter has seen "
+                    "real photos, the amodal network none (--perception amodal forces it)")
+    return np.zeros(st.image.shape[:2], bool), st.image, _segment(st, st.image), None, "none"
+
+
+def _amodal_beside(st: _Stage, visible: Any) -> tuple:
+    """The amodal network's ground, with the visible labels beside it (`visible`)."""
+    st.say(f"segmenting the ground under the occluders ({st.samples} MC samples)")
+    pred = st.timed("segment", lambda: st.models.amodal.predict(
+        st.image, samples=st.samples, seed=st.seed, keep_samples=st.keep_samples,
+        **st.options(st.models.amodal)))
     known = _trained_classes(st.models.amodal)
     if known < _trained_classes(st.models.segmenter):
         # an amodal network from an older class table: water and bare ground are flat
@@ -551,11 +593,14 @@ def _perceive(image: np.ndarray, *, mode: str, masker, inpainter: str, samples: 
                    resolution=None if resolution is None else float(resolution),
                    offset=(int(offset[0]), int(offset[1])), nadir=nadir)
     mask, inpainted, prediction, visible, masker_name = _PERCEPTIONS[mode][0](stage)
+    used = stage.chosen or mode
     return PerceptionResult(
         image=image, mask=mask, inpainted=inpainted, prediction=prediction, masker=masker_name,
         inpainter=inpainter, samples=int(samples), seed=int(seed), timings=timings,
-        models=models.cards(), perception=mode, visible=visible,
-        ood=_domain_check(stage, mode, mask, prediction))
+        models=models.cards(), perception=used, visible=visible,
+        ood=_domain_check(stage, used, mask, prediction),
+        chosen_by=None if stage.chosen is None else f"{mode}: {used}, because "
+        f"{stage.chosen_because}", notes=tuple(stage.notes))
 
 
 def _domain_check(st: _Stage, mode: str, mask: np.ndarray, prediction: Any):
@@ -780,6 +825,7 @@ def _route_on(perception: PerceptionResult, s0: tuple[int, int], g0: tuple[int, 
         cost = _risk_cost(perception, lam, risk, costs, alpha)
     t_cost = time.perf_counter() - t
     s, g, notes = _endpoints(cost, perception.prediction.labels, s0, g0, snap)
+    notes = [*perception.notes, *notes]
     t = time.perf_counter()
     path = (planner or planning.plan_path)(cost, s, g, corner_cutting=corner_cutting)
     t_plan = time.perf_counter() - t

@@ -56,8 +56,8 @@ def register(cli) -> None:
                         "../shared/realdata/dubai (default: none)")
     e.add_argument("--tiles", default="1,5", metavar="T,…",
                    help="the real validation tiles of --real (1,5)")
-    e.add_argument("--perception", default=None, metavar="amodal|inpaint|raw",
-                   help="perception mode, as in `skyroute plan` (default amodal)")
+    e.add_argument("--perception", default=None, metavar="auto|amodal|inpaint|raw",
+                   help="perception mode, as in `skyroute plan` (default auto)")
     e.add_argument("--samples", default="8", metavar="N", help="MC-dropout samples (8)")
     e.add_argument("--json", default=None, metavar="FILE", help="also write every row here")
     e.add_argument("--threads", default="2", metavar="N", help="CPU threads (2)")
@@ -140,7 +140,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     from skyroute.pipeline import load_models
 
     set_compute_threads(threads)
-    models = load_models(inpainter, amodal=mode == "amodal", threads=threads)
+    models = load_models(inpainter, amodal=mode in ("auto", "amodal"), threads=threads)
     result = evaluate_ood(models=models, perception=mode, samples=samples,
                           test_seeds=range(200_000, 200_000 + n_test), sizes=sizes,
                           real=args.real, real_tiles=tiles, progress=_say(args.quiet))

@@ -55,10 +55,12 @@ def _argparse_type(kind: type, lo, hi, above: bool) -> Callable[[str], float]:
 def add_perception_options(p: argparse.ArgumentParser) -> None:
     """The options that decide what the networks see and what a step costs, shared by
     `plan` and `view`; `parse_perception_options` checks them."""
-    p.add_argument("--perception", default=None, metavar="amodal|inpaint|raw",
-                   help="amodal: one network labels the ground under trees, leaning walls "
-                        "and cars (default); inpaint: the paper's mask, fill, segment; raw: "
-                        "segment the photo as it is")
+    p.add_argument("--perception", default=None, metavar="auto|amodal|inpaint|raw",
+                   help="auto (default): amodal on a photo like the synthetic city, raw on "
+                        "one the out-of-domain check flags (a real photo); amodal: one "
+                        "network labels the ground under trees, leaning walls and cars; "
+                        "inpaint: the paper's mask, fill, segment; raw: segment the photo as "
+                        "it is")
     p.add_argument("--inpaint", default=None, metavar="METHOD",
                    help="the fill of --perception inpaint: pconv (default), navier-stokes, "
                         "telea, mean, patch; naming one implies --perception inpaint, and "

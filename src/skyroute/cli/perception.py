@@ -122,7 +122,7 @@ def register(cli) -> None:
                    "(amodal, inpaint, raw) instead of the segmenter alone; --weights then "
                    "names the pipeline's segmenter")
     e.add_argument("--amodal", default="amodal", metavar="NAME|FILE",
-                   help="with --perception amodal: the amodal network (amodal)")
+                   help="with --perception auto or amodal: the amodal network (amodal)")
     e.add_argument("--threads", type=integer(1, 1024), default=2, help="CPU threads (2)")
     e.add_argument("--quiet", action="store_true", help="no progress bar")
     e.set_defaults(handler=_evaluate)
@@ -216,7 +216,7 @@ def _evaluate(args: argparse.Namespace) -> int:
             from skyroute.pipeline import Models, PerceptionPredictor
 
             amodal = load_segmenter(args.amodal, threads=args.threads) \
-                if args.perception == "amodal" else None
+                if args.perception in ("auto", "amodal") else None
             seg = PerceptionPredictor(args.perception, Models(segmenter=seg, amodal=amodal))
         return _evaluate_real(args, seg)
     if args.groups is not None:
@@ -271,7 +271,7 @@ def _evaluate_real(args: argparse.Namespace, seg) -> int:
     result.update(weights=str(args.weights), command=_command_line(),
                   threads=args.threads, runtime=type(runtime).__name__,
                   perception=args.perception,
-                  amodal=str(args.amodal) if args.perception == "amodal" else None)
+                  amodal=str(args.amodal) if args.perception in ("auto", "amodal") else None)
     print(format_real_report(result))
     if args.figure:
         from PIL import Image

@@ -91,9 +91,10 @@ def view_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def perception_name(opts: PerceptionOptions) -> str:
-    """The name a perception goes by in the page and the API (`perception=`)."""
-    return opts.mode
+def perception_name(opts: PerceptionOptions, result: Any = None) -> str:
+    """The name a perception goes by in the page and the API (`perception=`): the mode
+    that ran (what "auto" chose, once `result` holds it)."""
+    return result.perception if result is not None and opts.mode == "auto" else opts.mode
 
 
 def build_viewer(image: Any, frame: Any, opts: PerceptionOptions, *, image_path: str,
@@ -118,12 +119,13 @@ def build_viewer(image: Any, frame: Any, opts: PerceptionOptions, *, image_path:
                   seed=opts.seed, camera=opts.camera, kernel=opts.kernel,
                   models=models, progress=progress,
                   resolution=None if mpp_source == "assumed" else mpp, nadir=nadir)
-    perceptions = {perception_name(opts): perceive(image, **kwargs)}
+    first = perceive(image, **kwargs)
+    perceptions = {perception_name(opts, first): first}
     if compare:
         from skyroute.pipeline import PERCEPTIONS
 
         for mode in PERCEPTIONS:
-            if mode not in perceptions:
+            if mode not in perceptions and mode != "auto":  # auto is one of the others
                 fill = opts.inpainter if mode == "inpaint" and opts.inpainter != "none" \
                     else None
                 perceptions[mode] = perceive(image, **{**kwargs, "perception": mode,

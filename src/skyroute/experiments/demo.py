@@ -15,7 +15,8 @@ from skyroute.viz.report import html_page
 DEMO_LAMS = (0.0, 100.0, 1000.0, 10000.0, 100000.0)
 
 
-DEMO_LABELS = {"amodal": "amodal network (the ground under everything; the default)",
+DEMO_LABELS = {"amodal": "amodal network (the ground under everything; what the default runs "
+                         "on photos like the synthetic city)",
                "inpaint": "inpainted with {fill} (the paper's method)",
                "raw": "raw photo (the paper's baseline)"}
 

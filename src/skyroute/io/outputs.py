@@ -79,6 +79,7 @@ def route_summary(result: Any, *, inputs: dict | None = None, frame: MapFrame | 
             "lam": result.lam,
             "risk": result.risk,
             "perception": perception.perception,
+            "perception_chosen_by": perception.chosen_by,
             "inpainter": perception.inpainter,
             "masker": perception.masker,
             "samples": perception.samples,

@@ -49,8 +49,11 @@ FINISH_ROWS = 256
 FINISH_PIXELS = 2**20
 #: Modes the tiled path runs: those whose every stage is local to a tile. "inpaint" is
 #: not among them: its auto mask dilates by ~150 px and its fill looks across the image.
-TILED_MODES = ("amodal", "raw")
+#: "auto" is decided before the tiles run, from up to `AUTO_TILES` of them (`choose_mode`).
+TILED_MODES = ("auto", "amodal", "raw")
 PLUGIN = "skyroute-models"
+#: Tiles, spread over the image, whose out-of-domain score decides "auto".
+AUTO_TILES = 4
 
 
 @dataclass(frozen=True)
@@ -119,9 +122,8 @@ def tile_prediction(models, pixels: np.ndarray, mode: str, samples: int, seed: i
     """
     from skyroute.pipeline import perceive
 
-    if mode not in TILED_MODES:
-        raise SkyrouteError(f"the tiled path runs perception {', '.join(TILED_MODES)}, "
-                            f"not {mode!r}")
+    if mode not in ("amodal", "raw"):  # "auto" is decided for the whole image first
+        raise SkyrouteError(f"a tile runs perception amodal or raw, not {mode!r}")
     p = perceive(pixels, perception=mode, samples=samples, seed=seed, models=models,
                  resolution=resolution, offset=offset, nadir=nadir)
     pred = p.prediction
@@ -175,6 +177,51 @@ def _worker_tile(pixels: np.ndarray, mode: str, samples: int, seed: int,
     numba.set_num_threads(min(plugin.threads, numba.config.NUMBA_NUM_THREADS))
     return weight_tile(tile_prediction(plugin.models, pixels, mode, samples, seed, offset,
                                       resolution, nadir), overlap, margin)
+
+
+def _worker_ood(pixels: np.ndarray, seed: int, offset: tuple[int, int],
+                resolution: float | None, nadir: tuple[float, float] | None):
+    """The segmenter's out-of-domain score of one tile (one MC sample: the score reads
+    only the trunk's features), as the in-memory visible pass scores the photo."""
+    from distributed import get_worker
+
+    from skyroute.pipeline import mask_pass
+
+    seg = get_worker().plugins[PLUGIN].models.segmenter
+    return mask_pass(seg, pixels, samples=1, seed=seed, resolution=resolution,
+                     offset=offset, nadir=nadir).ood
+
+
+def choose_mode(scratch: Scratch, shape: tuple[int, int], client, *, seed: int, tile: int,
+                overlap: int, resolution: float | None,
+                nadir: tuple[float, float] | None) -> tuple[str, str]:
+    """What "auto" runs on the whole image, and why: amodal when the segmenter's
+    out-of-domain score of up to `AUTO_TILES` tiles spread over it says it looks like the
+    synthetic city (or cannot tell), else raw (as `pipeline`'s "auto" decides for a photo
+    in memory from the whole photo). The scored windows are at least `TILE` pixels on a
+    side whatever `tile` is: the score of a small window has too little context (a
+    synthetic 192² photo scores in domain, each of its 64² tiles out of it). Needs the
+    amodal mode's models on the workers."""
+    grid = tile_grid(shape, max(tile, TILE), overlap)
+    picks = sorted({int(i) for i in np.linspace(0, len(grid) - 1, min(AUTO_TILES, len(grid)))
+                    .round()})
+    futures = []
+    for i in picks:
+        win = grid[i]
+        px = scratch.rows("image", win.r0, win.r1)
+        pixels = np.array(px[:, win.c0:win.c1])
+        del px
+        futures.append(client.submit(_worker_ood, pixels, seed, (win.r0, win.c0), resolution,
+                                     tile_nadir(nadir, win), pure=False))
+    scores = [s for s in client.gather(futures) if s is not None]
+    score = _combined_score(scores, {})
+    if score is None:
+        return "amodal", "no out-of-domain statistics to tell"
+    if score.in_domain:
+        return "amodal", f"{len(picks)} of its tiles look like the synthetic city"
+    return "raw", (f"{len(picks)} of its tiles look unlike the synthetic city the amodal "
+                   f"network learnt from (out-of-domain score {score.score:.3f} > "
+                   f"{score.threshold:.3f})")
 
 
 def tile_nadir(nadir: tuple[float, float] | None, win: Window
@@ -272,8 +319,19 @@ def perceive_tiled(scratch: Scratch, shape: tuple[int, int], client, *, mode: st
         raise SkyrouteError(f"the tile margin must be in [0, overlap/2], got {margin}")
     timings: dict[str, float] = {}
     t = time.perf_counter()
-    client.register_plugin(_models_plugin(mode), name=PLUGIN)
+    asked = mode
+    client.register_plugin(_models_plugin("amodal" if mode == "auto" else mode), name=PLUGIN)
     timings["load_models"] = time.perf_counter() - t
+    chosen_by, notes = None, ()
+    if mode == "auto":
+        t = time.perf_counter()
+        mode, why = choose_mode(scratch, shape, client, seed=seed, tile=tile, overlap=overlap,
+                                resolution=resolution, nadir=nadir)
+        timings["choose_mode"] = time.perf_counter() - t
+        chosen_by = f"{asked}: {mode}, because {why}"
+        if mode == "raw":
+            notes = (f"perception auto ran raw: {why}; the segmenter has seen real photos, "
+                     "the amodal network none (--perception amodal forces it)",)
     factor = client.submit(_worker_factor, mode, resolution, pure=False).result()
     tile, overlap, margin = input_tiling(tile, overlap, margin, factor)
 
@@ -345,7 +403,7 @@ def perceive_tiled(scratch: Scratch, shape: tuple[int, int], client, *, mode: st
     return Perception(image=image, mask=hidden, inpainted=image, prediction=pred,
                       masker="none", inpainter="none", samples=int(samples), seed=int(seed),
                       timings=timings, models=cards, perception=mode, visible=None,
-                      ood=check)
+                      ood=check, chosen_by=chosen_by, notes=notes)
 
 
 def weight_tile(res: dict, overlap: int, margin: int = 0) -> dict:
