@@ -120,10 +120,11 @@ class PerceptionResult:
     """What the networks saw: everything the planner needs, for any start, goal and λ.
 
     `prediction` is the `Prediction` of the ground that routes are planned on. `perception`
-    names the mode that ran ("auto" runs amodal or raw: `chosen_by` says which and why). With "inpaint", `mask` is the inpainted region and `prediction` the
-    segmentation of `inpainted`. With "amodal", `mask` is the hidden-ground estimate (where
-    the ground label differs from the label of what is seen, `visible`) and `inpainted` is
-    the input. With "raw", `mask` is all False and `inpainted` is the input.
+    names the mode that ran ("auto" runs amodal or raw: `chosen_by` says which and why).
+    With "inpaint", `mask` is the inpainted region and `prediction` the segmentation of
+    `inpainted`. With "amodal", `mask` is the hidden-ground estimate (where the ground label
+    differs from the label of what is seen, `visible`) and `inpainted` is the input. With
+    "raw", `mask` is all False and `inpainted` is the input.
     `ood` (a `perception.ood.DomainCheck`) says whether the photo looks like the training
     data: `ood.in_domain`, `ood.score`, and `ood.reasons` when it does not.
     """
