@@ -881,10 +881,13 @@ def plan_route(
 
     Examples
     --------
-    A small synthetic city (a few seconds: the shipped networks run on it):
+    A small synthetic city (a few seconds: the shipped networks run on it). The default
+    perception, "auto", ran the amodal network: the photo looks like the city it learnt
+    from (a photo of 64² has too little context for the out-of-domain score, and is
+    segmented as it is):
 
     >>> from skyroute.world import make_scene
-    >>> city = make_scene(200003, 64)
+    >>> city = make_scene(200003, 96)
     >>> r = plan_route(city.image, (51, 40), (4, 15), samples=2)
     >>> r.path.cells[0].tolist(), r.path.cells[-1].tolist(), r.perception.perception
     ([51, 40], [4, 15], 'amodal')
