@@ -4,9 +4,10 @@ Renders a held-out synthetic city (test seeds), writes it as a PNG, runs the com
 user would (a fresh process each time) and prints the per-stage breakdown that the command
 records in summary.json, plus what start-up (interpreter, CLI, imports) costs, for each
 perception mode in the same run, with the ratio to the paper's pipeline (inpaint, the
-default before the amodal network). Goal: ≤ 3 s wall with the default (amodal) at n = 20.
+default before the amodal network). Goal: ≤ 3 s wall with the default (auto, which runs
+the amodal network on this synthetic photo) at n = 20.
 
-    .venv/bin/python benchmarks/bench_plan.py [--runs 3] [--size 512] [--perceptions amodal,inpaint]
+    .venv/bin/python benchmarks/bench_plan.py [--runs 3] [--size 512] [--perceptions auto,inpaint]
 
 (Regret per λ and risk measure, formerly `--sweep-lambda` here, is `skyroute evaluate
 perception` on validation seeds.)
@@ -88,8 +89,9 @@ def main() -> int:
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--size", type=int, default=512)
     ap.add_argument("--seed", type=int, default=200_000)
-    ap.add_argument("--perceptions", default="amodal,inpaint",
-                    help="modes to time; the last one is the baseline of the ratio")
+    ap.add_argument("--perceptions", default="auto,inpaint",
+                    help="modes to time (the first is held to the goal: the default); the "
+                         "last one is the baseline of the ratio")
     ap.add_argument("--samples", type=int, default=20)
     args = ap.parse_args()
 
