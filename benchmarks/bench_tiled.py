@@ -150,7 +150,7 @@ def part_memory(tmp: Path, sizes: list[int]) -> None:
                      "yes" if r["peak_gb"] <= goal else "NO", f"{r['wall']:.0f}",
                      f"{r['cpu']:.0f}", f"{t['segment']:.0f}", f"{t['plan']:.1f}",
                      r["summary"]["inputs"]["tiled"]["workers"]])
-    table("Peak memory, `skyroute plan IMAGE --start … --goal … --snap` (defaults: amodal, "
+    table("Peak memory, `skyroute plan IMAGE --start … --goal … --snap` (defaults: auto, "
           "20 samples, tiles 512, one worker per core, exact planner)",
           ["image", "peak RSS GB (tree)", "goal", "met", "wall s", "CPU s", "segment s",
            "plan s", "workers"], rows)

@@ -99,6 +99,7 @@ def test_evaluate_ood_counts_who_is_flagged(tmp_path):
     flagged = sum(row["in_domain"] is False for row in r["rows"][2:])
     assert g["photos"] == 2 and g["flagged"] == flagged and g["share_flagged"] == flagged / 2
     assert g["flagged"] == 2  # charts look nothing like a city
+    assert {row["perception"] for row in r["rows"]} == {"raw"}  # the mode that ran
     assert r["groups"]["synthetic test 128²"]["flagged"] == 0
     real = r["real"]
     assert real["photos"] == 1 and 0.0 <= real["error_rate_planner"] <= 1.0

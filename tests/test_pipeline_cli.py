@@ -319,3 +319,28 @@ def test_bad_perception_options(tmp_path, capsys, fake, city, args, match):
                       "--out", tmp_path / "o")
     assert rc == 2 and match in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "o").exists() and fake.calls == []
+
+
+def test_the_default_routes_a_real_photo_on_the_segmenter(tmp_path, capsys):
+    """The example Dubai photo is out of domain for the amodal network (it has seen no real
+    photo): the default (auto) plans on the segmenter's labels, and says so."""
+    from pathlib import Path
+
+    photo = Path(__file__).resolve().parents[1] / "examples/dubai.jpg"
+    runs = {}
+    for mode in (None, "amodal"):
+        out = tmp_path / str(mode)
+        extra = [] if mode is None else ["--perception", mode]
+        assert main(["plan", str(photo), "--start-xy", "131,451", "--goal-xy", "392,510",
+                     "--samples", "2", "--out", str(out), *extra]) == 0
+        runs[mode] = (json.loads((out / "summary.json").read_text()), capsys.readouterr().err)
+    auto, err = runs[None]
+    assert auto["inputs"]["perception"] == "raw" and auto["in_domain"] is False
+    assert auto["inputs"]["perception_chosen_by"].startswith("auto: raw, because the photo "
+                                                             "looks unlike the synthetic city")
+    assert auto["notes"][0].startswith("perception auto ran raw")
+    assert "note: perception auto ran raw" in err
+    forced, err = runs["amodal"]
+    assert forced["inputs"]["perception"] == "amodal"
+    assert forced["inputs"]["perception_chosen_by"] is None
+    assert "perception auto" not in err and not any("auto" in n for n in forced["notes"])

@@ -359,37 +359,60 @@ def test_tiled_perception_resamples_and_has_the_in_memory_fields():
         np.abs(np.asarray(got[fine].entropy) - want[None].entropy).mean()
 
 
-def test_tiled_auto_decides_once_for_the_whole_image():
+def test_tiled_auto_decides_once_for_the_whole_image(monkeypatch):
     """"auto" on the tiled path: the segmenter's out-of-domain score of a few tiles picks
     one mode for every tile (no seams between modes); the result is that mode's."""
     from distributed import Client, LocalCluster
 
     from skyroute.world import make_scene
 
+    import cv2
+
+    import skyroute.tiled.perceive as tp
+    from skyroute.perception import load_segmenter
+    from skyroute.tiled.perceive import choose_mode
+
     rng = np.random.default_rng(0)
-    photos = {"amodal": make_scene(200007, size=192).image,
+    city = make_scene(200007, size=192).image
+    photos = {"amodal": city,
               "raw": rng.integers(0, 256, (192, 192, 3), dtype=np.uint8)}  # no city at all
 
-    def tiled(client, image, mode):
-        s = Scratch().__enter__()
+    def spooled(s, image):
         s.create("image", image.shape, np.uint8)
         m = s.rows("image", 0, image.shape[0], write=True)
         m[:] = image
         del m
-        return perceive_tiled(s, image.shape[:2], client, mode=mode, samples=2, seed=0,
-                              tile=64, overlap=16)
 
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
                       dashboard_address="127.0.0.1:0") as cluster, Client(cluster) as client:
         for want, image in photos.items():
-            got = tiled(client, image, "auto")
+            runs = {}
+            for mode in ("auto", want):
+                with Scratch() as s:
+                    spooled(s, image)
+                    p = perceive_tiled(s, image.shape[:2], client, mode=mode, samples=2,
+                                       seed=0, tile=64, overlap=16)
+                    runs[mode] = (p, np.array(p.prediction.labels))
+            got, same = runs["auto"][0], runs[want][0]
             assert got.perception == want and got.chosen_by.startswith(f"auto: {want}")
             assert "choose_mode" in got.timings
             assert bool(got.notes) == (want == "raw")
-            same = tiled(client, image, want)
             assert same.chosen_by is None
-            assert np.array_equal(np.asarray(got.prediction.labels),
-                                  np.asarray(same.prediction.labels))
+            assert np.array_equal(runs["auto"][1], runs[want][1])
+        # a fine photo (4x the city's resolution) is scored in windows of network pixels:
+        # in input pixels each 64 px window would shrink to 16 px, too little to tell
+        fine = cv2.resize(city, (768, 768), interpolation=cv2.INTER_LINEAR)
+        sides = []
+        grid = tp.tile_grid
+        monkeypatch.setattr(tp, "tile_grid",
+                            lambda shape, side, ov: sides.append(side) or grid(shape, side, ov))
+        with Scratch() as s:
+            spooled(s, fine)
+            mode, why, _ = choose_mode(s, fine.shape[:2], client, seed=0, tile=64, overlap=16,
+                                       resolution=0.0625, nadir=None)
+        factor = load_segmenter().resample_factor(0.0625)
+        assert factor < 0.5 and sides == [tp.input_tiling(512, 16, 0, factor)[0]]
+        assert mode == "amodal", why
 
 
 def test_plan_gives_the_tiles_the_photos_resolution(tmp_path, monkeypatch):

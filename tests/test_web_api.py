@@ -434,3 +434,17 @@ def test_compare_serves_every_perception(tmp_path):
     for name in v.perceptions:
         status, d = route(c, start=cell_param(START), goal=cell_param(GOAL), perception=name)
         assert status == 200 and d["perception"] == name and d["cells"][0] == list(START)
+    # a photo the out-of-domain check flags: the default ran raw, which comes first
+    from dataclasses import replace
+
+    from skyroute.perception.ood import OODScore
+
+    class Flagged(FakeSegmenter):
+        def predict(self, image, **kw):
+            return replace(super().predict(image, **kw),
+                           ood=OODScore(score=0.9, threshold=0.5, windows=16))
+
+    w = build_viewer(image, frame, parse_perception_options(args), image_path=args.image,
+                     compare=True, models=pipeline.Models(segmenter=Flagged(), amodal=fake))
+    assert list(w.perceptions) == ["raw", "amodal", "inpaint"]
+    assert w.perceptions["raw"].chosen_by.startswith("auto: raw")

@@ -6,6 +6,9 @@ Three perception modes give the same `Prediction` of the ground (DESIGN.md):
     inpaint: segment ─► auto mask ─► inpaint ─► segment (MC, n samples)   (the paper)
     raw:     segment the photo as it is (MC, n samples)                   (its baseline)
 
+and the default, auto, runs amodal on a photo like the synthetic city and raw on one the
+out-of-domain check flags (`auto_choice`).
+
 then the cost map (Eq. 1 `C(label) + λ·U`, the expected class cost `Σ p_k C_k + λ·U`, or
 CVaR over the samples) and the exact optimal grid search. `perceive` runs the networks
 once; `route_on` plans on its result for any start, goal and λ; `plan_route` is both in one
@@ -41,10 +44,12 @@ DEFAULT_LAMBDA = 1000.0
 #: visible-label segmentation beside the amodal one (the hidden-ground estimate).
 MASK_SAMPLES = 2
 MASKERS = ("auto", "auto-trees", "auto-vehicles", "auto-trees-vehicles")
-#: Default perception and risk measure, chosen on validation scenes 100020-100039
-#: (docs/pipeline.md, "Choosing the defaults"): amodal routed best of the three modes under
-#: every risk measure; the expected class cost keeps λ as the user's knob and was within
-#: 0.006 of the lowest regret there (CVaR at α = 0.5, which ignores λ).
+#: Default perception and risk measure, chosen on validation data (docs/pipeline.md,
+#: "Choosing the defaults"): amodal routed best of the three modes under every risk measure
+#: on the synthetic scenes 100020-100039, but has seen no real photo, on which (Dubai
+#: validation tiles) the segmenter's labels are far better: auto takes each where it is
+#: good. The expected class cost keeps λ as the user's knob and was within 0.006 of the
+#: lowest regret there (CVaR at α = 0.5, which ignores λ).
 DEFAULT_PERCEPTION = "auto"
 DEFAULT_RISK = "expected"
 #: The fill of `perception="inpaint"` when no inpainter is named.
@@ -377,20 +382,55 @@ def _perceive_auto(st: _Stage) -> tuple:
     segmenter on the photo as it is (raw): the segmenter has also learnt real photos, the
     amodal network none. Without fitted statistics (a user's own segmenter), amodal."""
     visible = _visible_pass(st)
-    score = visible.ood
-    if score is None or score.in_domain:
-        st.chosen = "amodal"
-        st.chosen_because = ("the photo looks like the synthetic city" if score is not None
-                             else "no out-of-domain statistics to tell")
+    st.chosen, st.chosen_because, notes = auto_choice(visible.ood)
+    st.notes.extend(notes)
+    if st.chosen == "amodal":
         return _amodal_beside(st, visible)
-    st.chosen = "raw"
-    st.chosen_because = (f"the photo looks unlike the synthetic city the amodal network "
-                         f"learnt from (out-of-domain score {score.score:.3f} > "
-                         f"{score.threshold:.3f})")
     st.say(f"{st.chosen_because}: segmenting it as it is")
-    st.notes.append(f"perception auto ran raw: {st.chosen_because}; the segmenter has seen "
-                    "real photos, the amodal network none (--perception amodal forces it)")
     return np.zeros(st.image.shape[:2], bool), st.image, _segment(st, st.image), None, "none"
+
+
+def auto_choice(score: Any, what: str = "the photo") -> tuple[str, str, tuple[str, ...]]:
+    """What "auto" runs for an out-of-domain score (`perception.ood.OODScore`, None when
+    the segmenter has no statistics): `(mode, why, notes for the user)`. The one rule of
+    the in-memory path (the photo's score) and the tiled path (a few windows' score).
+
+    Examples
+    --------
+    >>> from skyroute.perception.ood import OODScore
+    >>> auto_choice(OODScore(score=0.3, threshold=0.5, windows=16))[0]
+    'amodal'
+    >>> mode, why, notes = auto_choice(OODScore(score=0.9, threshold=0.5, windows=16))
+    >>> mode, why.endswith("(out-of-domain score 0.900 > 0.500)"), len(notes)
+    ('raw', True, 1)
+    """
+    if score is None:
+        return "amodal", "no out-of-domain statistics to tell", ()
+    if score.in_domain:
+        return "amodal", f"{what} looks like the synthetic city", ()
+    why = (f"{what} looks unlike the synthetic city the amodal network learnt from "
+           f"(out-of-domain score {score.score:.3f} > {score.threshold:.3f})")
+    return "raw", why, (f"perception auto ran raw: {why}; the segmenter has seen real "
+                        "photos, the amodal network none (perception amodal forces it)",)
+
+
+def chosen_by_text(asked: str, ran: str, why: str) -> str:
+    """`PerceptionResult.chosen_by`: which mode a deciding mode ran, and why."""
+    return f"{asked}: {ran}, because {why}"
+
+
+def perception_needs(mode: str) -> frozenset[str]:
+    """The models a registered perception mode runs: a subset of {"segmenter",
+    "inpainter", "amodal"}.
+
+    Examples
+    --------
+    >>> sorted(perception_needs("auto"))
+    ['amodal', 'segmenter']
+    """
+    if mode not in _PERCEPTIONS:
+        raise SkyrouteError(f"unknown perception {mode!r}; known: {', '.join(PERCEPTIONS)}")
+    return _PERCEPTIONS[mode][1]
 
 
 def _amodal_beside(st: _Stage, visible: Any) -> tuple:
@@ -485,7 +525,7 @@ def resegment(perception: PerceptionResult, segmenter: Segmenter, samples: int
 def _ensure_models(models: Models | None, mode: str, inpainter: str, masker,
                    say: Progress, timings: dict[str, float]) -> Models:
     """Load what `mode` needs and is not loaded yet (all of it when `models` is None)."""
-    needs = _PERCEPTIONS[mode][1]
+    needs = perception_needs(mode)
     wanted = {"inpainter": inpainter if "inpainter" in needs else "none",
               "inpainter_name": pconv_weights(masker), "amodal": "amodal" in needs}
     t = time.perf_counter()
@@ -526,9 +566,11 @@ def perceive(
     Parameters
     ----------
     image : `uint8 (H,W,3)` RGB.
-    perception : "amodal" (the ground under everything, from one network), "inpaint" (the
-        paper: mask, fill, segment) or "raw" (segment the photo as it is); `None` takes
-        `DEFAULT_PERCEPTION`, or the mode an `inpainter` implies (`resolve_perception`).
+    perception : "auto" (amodal on a photo like the synthetic city, raw on one the
+        out-of-domain check flags: `auto_choice`), "amodal" (the ground under everything,
+        from one network), "inpaint" (the paper: mask, fill, segment) or "raw" (segment the
+        photo as it is); `None` takes `DEFAULT_PERCEPTION` ("auto"), or the mode an
+        `inpainter` implies (`resolve_perception`).
     masker : for "inpaint": "auto" (the paper's mask: buildings near lane markings),
         "auto-trees" (tree canopy counts as an occluder too), "auto-vehicles" (vehicles
         too), "auto-trees-vehicles", or a bool `(H,W)` array (a hand-drawn mask).
@@ -600,8 +642,9 @@ def _perceive(image: np.ndarray, *, mode: str, masker, inpainter: str, samples: 
         inpainter=inpainter, samples=int(samples), seed=int(seed), timings=timings,
         models=models.cards(), perception=used, visible=visible,
         ood=_domain_check(stage, used, mask, prediction),
-        chosen_by=None if stage.chosen is None else f"{mode}: {used}, because "
-        f"{stage.chosen_because}", notes=tuple(stage.notes))
+        chosen_by=None if stage.chosen is None else chosen_by_text(mode, used,
+                                                                   stage.chosen_because),
+        notes=tuple(stage.notes))
 
 
 def _domain_check(st: _Stage, mode: str, mask: np.ndarray, prediction: Any):
@@ -640,22 +683,22 @@ class PerceptionPredictor:
 
     def __init__(self, perception: str, models: Models | None = None, *,
                  inpainter: str | None = None) -> None:
-        if perception not in _PERCEPTIONS:
-            raise SkyrouteError(f"unknown perception {perception!r}; known: "
-                                f"{', '.join(PERCEPTIONS)}")
-        self.perception = perception
-        self.inpainter = inpainter
-        needs = _PERCEPTIONS[perception][1]
+        self.perception, self.inpainter = resolve_perception(perception, inpainter)
+        needs = perception_needs(self.perception)
         self.models = _load_missing(models or Models(), amodal="amodal" in needs,
-                                    inpainter=(inpainter or DEFAULT_INPAINTER)
-                                    if "inpainter" in needs else "none")
+                                    inpainter=self.inpainter)
 
-    def predict(self, image: np.ndarray, samples: int = 20, seed: int | None = 0,
+    @property
+    def runtime(self) -> Any:
+        """The pipeline segmenter's network runtime (what `Segmenter.runtime` reports)."""
+        return getattr(self.models.segmenter, "runtime", None)
+
+    def predict(self, image: np.ndarray, samples: int = 20, seed: int = 0,
                 nadir: tuple[float, float] | str | None = "centre") -> Any:
         """The mode's `Prediction` of `image` (as `perceive(...).prediction`)."""
-        return perceive(image, perception=self.perception, inpainter=self.inpainter,
-                        samples=samples, seed=0 if seed is None else seed,
-                        models=self.models, nadir=nadir).prediction
+        inpainter = None if self.inpainter == "none" else self.inpainter
+        return perceive(image, perception=self.perception, inpainter=inpainter,
+                        samples=samples, seed=seed, models=self.models, nadir=nadir).prediction
 
 
 # --------------------------------------------------------------------------- risk measures
@@ -754,8 +797,11 @@ def snap_cell(cost: np.ndarray, labels: np.ndarray, cell: tuple[int, int], what:
                  f"on {now}, {dist:.1f} px away")
 
 
-def _endpoints(cost, labels, start, goal, snap: bool):
-    notes = []
+def _endpoints(cost, perception: PerceptionResult, start, goal, snap: bool):
+    """The route's end cells (snapped when asked) and its notes: the perception's, then
+    what was moved or is doubtful."""
+    labels = perception.prediction.labels
+    notes = list(perception.notes)
     cells = []
     for cell, what in ((start, "start"), (goal, "goal")):
         if snap:
@@ -801,7 +847,7 @@ def route_on(
     The networks run once (`perceive`); every route after that is only a search:
 
     >>> from skyroute.world import make_scene
-    >>> seen = perceive(make_scene(200003, 64).image, samples=2)
+    >>> seen = perceive(make_scene(200003, 96).image, samples=2)
     >>> cautious = route_on(seen, (51, 40), (4, 15), lam=1e5)
     >>> bold = route_on(seen, (51, 40), (4, 15), lam=0)
     >>> bold.path.cost <= cautious.path.cost
@@ -825,8 +871,7 @@ def _route_on(perception: PerceptionResult, s0: tuple[int, int], g0: tuple[int, 
     if cost is None:
         cost = _risk_cost(perception, lam, risk, costs, alpha)
     t_cost = time.perf_counter() - t
-    s, g, notes = _endpoints(cost, perception.prediction.labels, s0, g0, snap)
-    notes = [*perception.notes, *notes]
+    s, g, notes = _endpoints(cost, perception, s0, g0, snap)
     t = time.perf_counter()
     path = (planner or planning.plan_path)(cost, s, g, corner_cutting=corner_cutting)
     t_plan = time.perf_counter() - t
@@ -937,7 +982,7 @@ def plan_routes(
     Examples
     --------
     >>> from skyroute.world import make_scene
-    >>> seen = perceive(make_scene(200003, 64).image, samples=2)
+    >>> seen = perceive(make_scene(200003, 96).image, samples=2)
     >>> rs = plan_routes(seen, [((51, 40), (4, 15)), ((4, 15), (51, 40))], lams=(0, 1000))
     >>> [(r.lam, r.start) for r in rs]
     [(0.0, (51, 40)), (0.0, (4, 15)), (1000.0, (51, 40)), (1000.0, (4, 15))]
@@ -956,13 +1001,12 @@ def plan_routes(
     else:
         perception = perceive(image, progress=progress, **perceive_options)
     costs = _class_costs(class_costs)
-    labels = perception.prediction.labels
     results: list[RouteResult] = []
     for lam in lams:
         t = time.perf_counter()
         cost = _risk_cost(perception, lam, risk, costs, alpha)
         t_cost = time.perf_counter() - t
-        ends = [_endpoints(cost, labels, s, g, snap) for s, g in asked]
+        ends = [_endpoints(cost, perception, s, g, snap) for s, g in asked]
         by_source: dict[tuple[int, int], list[int]] = {}
         for j, (s, _, _) in enumerate(ends):
             by_source.setdefault(s, []).append(j)

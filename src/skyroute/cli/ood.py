@@ -137,10 +137,10 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     from skyroute.io.atomic import write_text
     from skyroute.perception.ood_evaluate import evaluate_ood, format_report
-    from skyroute.pipeline import load_models
+    from skyroute.pipeline import load_models, perception_needs
 
     set_compute_threads(threads)
-    models = load_models(inpainter, amodal=mode in ("auto", "amodal"), threads=threads)
+    models = load_models(inpainter, amodal="amodal" in perception_needs(mode), threads=threads)
     result = evaluate_ood(models=models, perception=mode, samples=samples,
                           test_seeds=range(200_000, 200_000 + n_test), sizes=sizes,
                           real=args.real, real_tiles=tiles, progress=_say(args.quiet))

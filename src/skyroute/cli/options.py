@@ -96,7 +96,8 @@ class PerceptionOptions:
     """The checked options of `add_perception_options` (files read, numbers parsed).
 
     `perception` is what the user asked for (None: the default or what `--inpaint`
-    implies); `mode` is the perception mode that will run (`resolve_perception`)."""
+    implies); `mode` is the mode asked for (`resolve_perception`; "auto" decides between
+    amodal and raw once it sees the photo)."""
 
     perception: str | None
     mode: str

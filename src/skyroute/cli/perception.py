@@ -119,8 +119,8 @@ def register(cli) -> None:
                    help="with --mapping: only these groups (areas) of the dataset")
     e.add_argument("--perception", default=None, metavar="MODE",
                    help="with --mapping: measure what `plan --perception MODE` routes on "
-                   "(amodal, inpaint, raw) instead of the segmenter alone; --weights then "
-                   "names the pipeline's segmenter")
+                   "(auto, amodal, inpaint, raw) instead of the segmenter alone; --weights "
+                   "then names the pipeline's segmenter")
     e.add_argument("--amodal", default="amodal", metavar="NAME|FILE",
                    help="with --perception auto or amodal: the amodal network (amodal)")
     e.add_argument("--threads", type=integer(1, 1024), default=2, help="CPU threads (2)")
@@ -207,16 +207,23 @@ def _evaluate(args: argparse.Namespace) -> int:
     from skyroute.perception.predict import load_segmenter
 
     set_compute_threads(args.threads)
-    if args.perception is not None and args.mapping is None:
-        raise SkyrouteError("--perception needs --mapping (real photos); on synthetic scenes "
-                            "compare perceptions with `skyroute evaluate perception`")
+    needs_amodal = False
+    if args.perception is not None:
+        if args.mapping is None:
+            raise SkyrouteError("--perception needs --mapping (real photos); on synthetic "
+                                "scenes compare perceptions with `skyroute evaluate perception`")
+        from skyroute.pipeline import perception_needs
+
+        needs_amodal = "amodal" in perception_needs(args.perception)  # a bad MODE: now
+    if args.amodal != "amodal" and not needs_amodal:
+        raise SkyrouteError("--amodal needs --perception auto or amodal")
     seg = load_segmenter(args.weights, threads=args.threads)
     if args.mapping is not None:
         if args.perception is not None:
             from skyroute.pipeline import Models, PerceptionPredictor
 
-            amodal = load_segmenter(args.amodal, threads=args.threads) \
-                if args.perception in ("auto", "amodal") else None
+            amodal = load_segmenter(args.amodal, threads=args.threads) if needs_amodal \
+                else None
             seg = PerceptionPredictor(args.perception, Models(segmenter=seg, amodal=amodal))
         return _evaluate_real(args, seg)
     if args.groups is not None:
@@ -267,11 +274,11 @@ def _evaluate_real(args: argparse.Namespace, seg) -> int:
 
     result = evaluate_real(seg, args.data, args.mapping, groups=_names(args.groups),
                            samples=args.samples, seed=args.seed, progress=not args.quiet)
-    runtime = getattr(seg, "runtime", None) or seg.models.segmenter.runtime
     result.update(weights=str(args.weights), command=_command_line(),
-                  threads=args.threads, runtime=type(runtime).__name__,
+                  threads=args.threads, runtime=type(seg.runtime).__name__,
                   perception=args.perception,
-                  amodal=str(args.amodal) if args.perception in ("auto", "amodal") else None)
+                  amodal=str(args.amodal) if args.perception is not None
+                  and hasattr(seg, "models") and seg.models.amodal is not None else None)
     print(format_real_report(result))
     if args.figure:
         from PIL import Image

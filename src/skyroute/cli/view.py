@@ -34,7 +34,8 @@ def register(cli) -> None:
     v = cli.sub.add_parser(
         "view", help="explore risk-aware routes on a drone photo in the browser",
         description="Perceive a drone photo once (as `skyroute plan` does; by default "
-                    "the amodal network labels the ground under everything), then serve a "
+                    "the amodal network labels the ground under everything, or on a photo "
+                    "unlike the synthetic city the segmenter labels what is seen), then serve a "
                     "local page: click start and goal, move lambda, change the risk "
                     "measure, switch layers, download the route files. Listens on "
                     "127.0.0.1 unless --host says otherwise.")

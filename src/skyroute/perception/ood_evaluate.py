@@ -158,7 +158,8 @@ def evaluate_ood(*, models, perception: str | None = None, samples: int = 8,
 
     def run(group: str, name: str, image: np.ndarray):
         seen = perceive(image, perception=perception, samples=samples, seed=0, models=models)
-        rows.append({"group": group, "name": name, **seen.ood.to_dict()})
+        rows.append({"group": group, "name": name, "perception": seen.perception,
+                     **seen.ood.to_dict()})  # the mode that ran ("auto" decides per photo)
         return seen
 
     test_seeds = list(test_seeds)

@@ -465,8 +465,8 @@ def _finish(
 def fill_classes(pred: Prediction, other: Prediction, first_unknown: int) -> Prediction:
     """`pred` with the classes from id `first_unknown` on taken from `other`.
 
-    For a network trained on an older, shorter class table (it gives those classes
-    probability 0): where `other` (a network that knows them) gives them mass m, `pred`'s
+    For a network trained on an older, shorter class table (it gives those classes next
+    to no probability): where `other` (a network that knows them) gives them mass m, `pred`'s
     own classes share 1 − m. The amodal network of the synthetic city knows no water, but
     water is flat ground that the camera sees, so the visible segmenter's word on it stands.
     `pred`'s own classes are renormalised first: its outputs for the classes it never learnt

@@ -25,6 +25,7 @@ import sys
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -192,17 +193,34 @@ def _worker_ood(pixels: np.ndarray, seed: int, offset: tuple[int, int],
                      offset=offset, nadir=nadir).ood
 
 
-def choose_mode(scratch: Scratch, shape: tuple[int, int], client, *, seed: int, tile: int,
-                overlap: int, resolution: float | None,
-                nadir: tuple[float, float] | None) -> tuple[str, str]:
-    """What "auto" runs on the whole image, and why: amodal when the segmenter's
-    out-of-domain score of up to `AUTO_TILES` tiles spread over it says it looks like the
-    synthetic city (or cannot tell), else raw (as `pipeline`'s "auto" decides for a photo
-    in memory from the whole photo). The scored windows are at least `TILE` pixels on a
-    side whatever `tile` is: the score of a small window has too little context (a
-    synthetic 192² photo scores in domain, each of its 64² tiles out of it). Needs the
-    amodal mode's models on the workers."""
-    grid = tile_grid(shape, max(tile, TILE), overlap)
+def choose_mode(scratch: Scratch, shape: tuple[int, int], client: Any, *, seed: int,
+                tile: int, overlap: int, resolution: float | None,
+                nadir: tuple[float, float] | None) -> tuple[str, str, tuple[str, ...]]:
+    """What "auto" runs on the whole image: `pipeline.auto_choice` of the segmenter's
+    out-of-domain score of up to `AUTO_TILES` windows spread over it (the in-memory path
+    scores the whole photo), so that every tile runs the same mode.
+
+    Parameters
+    ----------
+    scratch, shape : the spooled "image" and its `(H, W)`.
+    client : a `distributed.Client` whose workers run the amodal mode's plugin (it loads
+        the segmenter too).
+    seed, resolution, nadir : as for the tiles.
+    tile, overlap : the tiling in network pixels. The scored windows are at least `TILE`
+        network pixels on a side whatever `tile` is (in input pixels, `input_tiling` at the
+        segmenter's resampling factor): a small window has too little context (a synthetic
+        192² photo scores in domain, each of its 64² tiles out of it).
+
+    Returns
+    -------
+    `(mode, why, notes)`, as `auto_choice`.
+    """
+    from skyroute.pipeline import auto_choice
+
+    factor = client.submit(_worker_factor, "raw", resolution, pure=False).result()
+    side, ov, _ = input_tiling(max(tile, TILE), min(overlap, max(tile, TILE) // 2 - 1), 0,
+                               factor)
+    grid = tile_grid(shape, side, ov)
     picks = sorted({int(i) for i in np.linspace(0, len(grid) - 1, min(AUTO_TILES, len(grid)))
                     .round()})
     futures = []
@@ -214,14 +232,8 @@ def choose_mode(scratch: Scratch, shape: tuple[int, int], client, *, seed: int, 
         futures.append(client.submit(_worker_ood, pixels, seed, (win.r0, win.c0), resolution,
                                      tile_nadir(nadir, win), pure=False))
     scores = [s for s in client.gather(futures) if s is not None]
-    score = _combined_score(scores, {})
-    if score is None:
-        return "amodal", "no out-of-domain statistics to tell"
-    if score.in_domain:
-        return "amodal", f"{len(picks)} of its tiles look like the synthetic city"
-    return "raw", (f"{len(picks)} of its tiles look unlike the synthetic city the amodal "
-                   f"network learnt from (out-of-domain score {score.score:.3f} > "
-                   f"{score.threshold:.3f})")
+    what = "the image" if len(picks) == 1 else f"the image ({len(picks)} windows of it)"
+    return auto_choice(_combined_score(scores, {}), what)
 
 
 def tile_nadir(nadir: tuple[float, float] | None, win: Window
@@ -320,18 +332,18 @@ def perceive_tiled(scratch: Scratch, shape: tuple[int, int], client, *, mode: st
     timings: dict[str, float] = {}
     t = time.perf_counter()
     asked = mode
-    client.register_plugin(_models_plugin("amodal" if mode == "auto" else mode), name=PLUGIN)
+    from skyroute.pipeline import chosen_by_text, perception_needs
+
+    plugin_mode = "amodal" if "amodal" in perception_needs(mode) else mode
+    client.register_plugin(_models_plugin(plugin_mode), name=PLUGIN)
     timings["load_models"] = time.perf_counter() - t
     chosen_by, notes = None, ()
     if mode == "auto":
         t = time.perf_counter()
-        mode, why = choose_mode(scratch, shape, client, seed=seed, tile=tile, overlap=overlap,
-                                resolution=resolution, nadir=nadir)
+        mode, why, notes = choose_mode(scratch, shape, client, seed=seed, tile=tile,
+                                       overlap=overlap, resolution=resolution, nadir=nadir)
         timings["choose_mode"] = time.perf_counter() - t
-        chosen_by = f"{asked}: {mode}, because {why}"
-        if mode == "raw":
-            notes = (f"perception auto ran raw: {why}; the segmenter has seen real photos, "
-                     "the amodal network none (--perception amodal forces it)",)
+        chosen_by = chosen_by_text(asked, mode, why)
     factor = client.submit(_worker_factor, mode, resolution, pure=False).result()
     tile, overlap, margin = input_tiling(tile, overlap, margin, factor)
 
