@@ -362,15 +362,13 @@ def test_tiled_perception_resamples_and_has_the_in_memory_fields():
 def test_tiled_auto_decides_once_for_the_whole_image(monkeypatch):
     """"auto" on the tiled path: the segmenter's out-of-domain score of a few tiles picks
     one mode for every tile (no seams between modes); the result is that mode's."""
-    from distributed import Client, LocalCluster
-
-    from skyroute.world import make_scene
-
     import cv2
+    from distributed import Client, LocalCluster
 
     import skyroute.tiled.perceive as tp
     from skyroute.perception import load_segmenter
     from skyroute.tiled.perceive import choose_mode
+    from skyroute.world import make_scene
 
     rng = np.random.default_rng(0)
     city = make_scene(200007, size=192).image
