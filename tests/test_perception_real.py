@@ -225,8 +225,9 @@ def test_cli_evaluates_real_photos_in_coarse_classes(tmp_path, capsys):
     # network that knows every class is left alone by the pipeline
     for mode in ("raw", "amodal"):
         js2 = tmp_path / f"{mode}.json"
+        amodal = ["--amodal", str(w)] if mode == "amodal" else []
         assert main(["evaluate", "segment", "--data", str(real), "--mapping", "dubai",
-                     "--groups", "g2", "--weights", str(w), "--amodal", str(w),
+                     "--groups", "g2", "--weights", str(w), *amodal,
                      "--perception", mode, "--samples", "2", "--json", str(js2), "--quiet",
                      "--threads", "1"]) == 0
         assert f"plan --perception {mode}" in capsys.readouterr().out
@@ -237,6 +238,9 @@ def test_cli_evaluates_real_photos_in_coarse_classes(tmp_path, capsys):
     assert "unknown perception 'nope'" in capsys.readouterr().err
     assert main(["evaluate", "segment", "--data", str(real), "--perception", "raw"]) == 2
     assert "--perception needs --mapping" in capsys.readouterr().err
+    assert main(["evaluate", "segment", "--data", str(real), "--mapping", "dubai",
+                 "--perception", "raw", "--amodal", str(w)]) == 2
+    assert "--amodal needs --perception auto or amodal" in capsys.readouterr().err
     assert main(["train", "segment", "--data", str(syn), "--out", str(w),
                  "--real-groups", "g1"]) == 2
     assert "need --real" in capsys.readouterr().err

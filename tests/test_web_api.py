@@ -448,3 +448,7 @@ def test_compare_serves_every_perception(tmp_path):
                      compare=True, models=pipeline.Models(segmenter=Flagged(), amodal=fake))
     assert list(w.perceptions) == ["raw", "amodal", "inpaint"]
     assert w.perceptions["raw"].chosen_by.startswith("auto: raw")
+    from skyroute.web.viewer import describe
+
+    assert "the default, auto: raw, because" in describe(w.perceptions["raw"])
+    assert "default" not in describe(w.perceptions["amodal"])

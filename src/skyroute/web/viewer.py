@@ -92,10 +92,12 @@ def describe(perception: Any) -> str:
     """One line saying what a perception is, for the page's perception list."""
     n = f"{perception.samples} MC samples"
     share = f"{100 * float(np.mean(perception.mask)):.1f}% of pixels"
+    why = "" if getattr(perception, "chosen_by", None) is None else \
+        f" (the default, {perception.chosen_by})"
     if perception.perception == "amodal":
-        return f"amodal: the ground under everything; hidden-ground estimate {share}; {n}"
+        return f"amodal: the ground under everything; hidden-ground estimate {share}; {n}{why}"
     if perception.perception == "raw":
-        return f"raw photo, no inpainting; {n}"
+        return f"raw photo, no inpainting; {n}{why}"
     return (f"inpainted with {perception.inpainter} over the {perception.masker} mask "
             f"({share}); {n}")
 
