@@ -126,6 +126,9 @@ def test_auto_runs_amodal_on_a_photo_like_the_synthetic_city_else_raw(score, wan
     assert models.amodal.calls == [4] * (2 if want == "amodal" else 0)
     route = plan_route(photo, START, GOAL, lam=0.0, samples=4, models=models)
     many = plan_routes(p, [(START, GOAL), (GOAL, START)], lams=(0.0, 10.0))
+    from skyroute.viz.route import panels_title
+
+    assert panels_title(route).startswith(f"perception {want} (auto's choice), ")
     assert all(r.notes[:len(p.notes)] == p.notes for r in [route, *many])
     if want == "raw":
         assert "0.900 > 0.500" in p.chosen_by and p.ood.in_domain is False
