@@ -330,11 +330,13 @@ def test_view_refuses_bad_options_before_perceiving(capsys, fake, city, tmp_path
 
 
 def test_view_command_serves_until_interrupted(tmp_path, city):
-    """The real command in its own process, with the shipped segmenter on a small photo."""
+    """The real command in its own process, with the shipped networks on a small photo: a
+    flat-coloured drawing of a city, which the default (auto) segments as it is, saying so
+    and warning as `plan` does."""
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
     proc = subprocess.Popen(
         [sys.executable, "-m", "skyroute.cli", "view", str(city), "--port", "0", "--no-browser",
-         "--inpaint", "none", "--samples", "2", "--resolution", "0.5"],
+         "--samples", "2", "--resolution", "0.5"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     try:
         line = proc.stdout.readline()
@@ -348,7 +350,10 @@ def test_view_command_serves_until_interrupted(tmp_path, city):
         assert _get(url).startswith(b"<!doctype html>")
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=20) == 0
-        assert "Traceback" not in proc.stderr.read()
+        err = proc.stderr.read()
+        assert "Traceback" not in err
+        assert "skyroute: warning: this photo looks unlike anything" in err
+        assert "skyroute: note: perception auto ran raw" in err
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -70,7 +70,13 @@ def view_command(args: argparse.Namespace) -> int:
         viewer = build_viewer(image, frame, opts, image_path=args.image,
                               progress=progress_printer(args.quiet), compare=args.compare)
         imports.join()
+        first = next(iter(viewer.perceptions.values()))
+        ood = getattr(first, "ood", None)
+        if ood is not None and ood.warning():  # as `plan` says it, even with --quiet
+            print(f"skyroute: warning: {ood.warning()}", file=sys.stderr, flush=True)
         if not args.quiet:
+            for msg in first.notes:  # what auto chose, as `plan`'s notes say it
+                note(msg)
             if "cvar" not in viewer.risks:
                 note(f"CVaR is off: keeping {opts.samples} MC samples of this image would "
                       "take over 1 GiB; lower --samples to have it")
