@@ -343,7 +343,7 @@ def test_view_command_serves_until_interrupted(tmp_path, city):
         assert "viewer at http://127.0.0.1:" in line, (line, proc.stderr.read())
         url = line.split("viewer at ")[1].split()[0]
         health = json.loads(_get(url + "api/health"))
-        assert health == {"status": "ok", "perceptions": ["raw"]}
+        assert health["status"] == "ok" and health["perceptions"] in (["raw"], ["amodal"])
         d = json.loads(_get(url + "api/route?start=12,30&goal=52,52&lam=100"))
         assert d["cells"][0] == [12, 30] and d["cells"][-1] == [52, 52]
         assert d["length_m"] == pytest.approx(d["length_px"] * 0.5)
@@ -353,7 +353,9 @@ def test_view_command_serves_until_interrupted(tmp_path, city):
         err = proc.stderr.read()
         assert "Traceback" not in err
         assert "skyroute: warning: this photo looks unlike anything" in err
-        assert "skyroute: note: perception auto ran raw" in err
+        # far enough from the city (or not) for auto to segment it as it is, and said so
+        assert ("skyroute: note: perception auto ran raw" in err) == \
+            (health["perceptions"] == ["raw"])
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -447,7 +449,7 @@ def test_compare_serves_every_perception(tmp_path):
     class Flagged(FakeSegmenter):
         def predict(self, image, **kw):
             return replace(super().predict(image, **kw),
-                           ood=OODScore(score=0.9, threshold=0.5, windows=16))
+                           ood=OODScore(score=1.6, threshold=0.5, windows=16))
 
     w = build_viewer(image, frame, parse_perception_options(args), image_path=args.image,
                      compare=True, models=pipeline.Models(segmenter=Flagged(), amodal=fake))

@@ -390,26 +390,37 @@ def _perceive_auto(st: _Stage) -> tuple:
     return np.zeros(st.image.shape[:2], bool), st.image, _segment(st, st.image), None, "none"
 
 
+#: "auto" runs raw when the out-of-domain score is over this many times its threshold:
+#: the warning's threshold (≤ 5 % of synthetic photos at 128²–512²) also catches synthetic
+#: photos of 1024² (validation seeds 100000-100007 score 0.86-1.07 times it), while the
+#: real Dubai validation photos score 3.3 times it and more. Chosen on those validation
+#: photos (docs/pipeline.md, "Choosing the defaults").
+AUTO_RAW_FACTOR = 2.0
+
+
 def auto_choice(score: Any, what: str = "the photo") -> tuple[str, str, tuple[str, ...]]:
     """What "auto" runs for an out-of-domain score (`perception.ood.OODScore`, None when
     the segmenter has no statistics): `(mode, why, notes for the user)`. The one rule of
-    the in-memory path (the photo's score) and the tiled path (a few windows' score).
+    the in-memory path (the photo's score) and the tiled path (a few windows' score): raw
+    when the score is over `AUTO_RAW_FACTOR` times its threshold, else amodal.
 
     Examples
     --------
     >>> from skyroute.perception.ood import OODScore
-    >>> auto_choice(OODScore(score=0.3, threshold=0.5, windows=16))[0]
+    >>> auto_choice(OODScore(score=0.7, threshold=0.5, windows=16))[0]  # just flagged
     'amodal'
-    >>> mode, why, notes = auto_choice(OODScore(score=0.9, threshold=0.5, windows=16))
-    >>> mode, why.endswith("(out-of-domain score 0.900 > 0.500)"), len(notes)
+    >>> mode, why, notes = auto_choice(OODScore(score=1.5, threshold=0.5, windows=16))
+    >>> mode, why.endswith("(out-of-domain score 1.500 > 2 x 0.500)"), len(notes)
     ('raw', True, 1)
     """
     if score is None:
         return "amodal", "no out-of-domain statistics to tell", ()
-    if score.in_domain:
-        return "amodal", f"{what} looks like the synthetic city", ()
+    limit = AUTO_RAW_FACTOR * score.threshold
+    if score.score <= limit:
+        return "amodal", f"{what} looks enough like the synthetic city", ()
     why = (f"{what} looks unlike the synthetic city the amodal network learnt from "
-           f"(out-of-domain score {score.score:.3f} > {score.threshold:.3f})")
+           f"(out-of-domain score {score.score:.3f} > {AUTO_RAW_FACTOR:g} x "
+           f"{score.threshold:.3f})")
     return "raw", why, (f"perception auto ran raw: {why}; the segmenter has seen real "
                         "photos, the amodal network none (perception amodal forces it)",)
 
@@ -928,8 +939,7 @@ def plan_route(
     --------
     A small synthetic city (a few seconds: the shipped networks run on it). The default
     perception, "auto", ran the amodal network: the photo looks like the city it learnt
-    from (a photo of 64² has too little context for the out-of-domain score, and is
-    segmented as it is):
+    from:
 
     >>> from skyroute.world import make_scene
     >>> city = make_scene(200003, 96)

@@ -209,7 +209,7 @@ def choose_mode(scratch: Scratch, shape: tuple[int, int], client: Any, *, seed: 
     tile, overlap : the tiling in network pixels. The scored windows are at least `TILE`
         network pixels on a side whatever `tile` is (in input pixels, `input_tiling` at the
         segmenter's resampling factor): a small window has too little context (a synthetic
-        192² photo scores in domain, each of its 64² tiles out of it).
+        192² photo scores 0.96 times the threshold, each of its 64² tiles 1.25–1.5 times).
 
     Returns
     -------
