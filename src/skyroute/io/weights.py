@@ -28,7 +28,7 @@ SHIPPED_SHA256: dict[str, str] = {
     "inpainter-auto": "74806dd6bf5799030f495e51f83b8bc9cf1cbeeec1047b9de6ca95482cbad75c",
     "inpainter-default": "88f1a342155daeeff2a0fc66c5f9f9efdaa1b71c22c69daa0d48f6dbf51476e3",
     "inpainter-random": "0ad4003478b3469131fadb53ae457457d6d9bebc93ad568b9ce1e513fa1f508e",
-    "segmenter-amodal": "5f00e44c40b162b30b660c0e8d9b7ef530e3b1ea95b238e3625b107023432f2b",
+    "segmenter-amodal": "814ae63525501dcd2ad9eea624b195b0dcdcc9a4e07182872f0ba5bf6af50d1a",
     "segmenter-default": "ddbd2565dd99ac2e0e6e0d76aaf3e01f304dfc0ccbfb9bdcb252e83caa91d8e0",
     "segmenter-default.ood": "7e12ace80b4e41d34dc7fccbc041dca6c4f29f332a62fd4b65a8aa41106e987a",
 }
