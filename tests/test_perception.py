@@ -466,3 +466,23 @@ def test_filling_unlearnt_classes_gives_probabilities_the_risk_measures_accept()
     np.testing.assert_allclose(ratio, own[:, 0].mean(0) / own[:, 1].mean(0), rtol=1e-4)
     w = class_weights(out.sample_probs, len(default_costs()))
     np.testing.assert_allclose(w.sum(axis=0), 1.0, atol=1e-6)
+
+
+def test_half_precision_weights_are_half_the_bytes_and_load_as_float32(tmp_path, seg, image):
+    from skyroute.io.weights import load_weights
+
+    state = seg.net.state_dict()
+    full = save_weights(state, tmp_path / "full.safetensors", {"config": seg.config.to_dict()})
+    half = save_weights(state, tmp_path / "half.safetensors", {"config": seg.config.to_dict()},
+                        half=True)
+    assert half.stat().st_size < 0.65 * full.stat().st_size  # the header stays as it is
+    for framework in ("torch", "numpy"):
+        t, _ = load_weights(half, framework=framework)
+        w = t["head.weight"]
+        assert str(w.dtype).endswith("float32")
+        ref = state["head.weight"].numpy()
+        np.testing.assert_allclose(np.asarray(w), ref, rtol=1e-3, atol=1e-4)
+    a = Segmenter(SegNet(seg.config))
+    a.net.load_state_dict(load_weights(half)[0])
+    p, q = a.predict(image, samples=2, seed=0), seg.predict(image, samples=2, seed=0)
+    assert np.abs(p.mean_probs - q.mean_probs).max() < 0.02

@@ -28,7 +28,7 @@ SHIPPED_SHA256: dict[str, str] = {
     "inpainter-auto": "74806dd6bf5799030f495e51f83b8bc9cf1cbeeec1047b9de6ca95482cbad75c",
     "inpainter-default": "88f1a342155daeeff2a0fc66c5f9f9efdaa1b71c22c69daa0d48f6dbf51476e3",
     "inpainter-random": "0ad4003478b3469131fadb53ae457457d6d9bebc93ad568b9ce1e513fa1f508e",
-    "segmenter-amodal": "814ae63525501dcd2ad9eea624b195b0dcdcc9a4e07182872f0ba5bf6af50d1a",
+    "segmenter-amodal": "74dc45f7e14e15179b9d5ddad486a496be78e49c34eb823b99c4541110820d4f",
     "segmenter-default": "ddbd2565dd99ac2e0e6e0d76aaf3e01f304dfc0ccbfb9bdcb252e83caa91d8e0",
     "segmenter-default.ood": "7e12ace80b4e41d34dc7fccbc041dca6c4f29f332a62fd4b65a8aa41106e987a",
 }
@@ -49,8 +49,12 @@ def shipped_sha256(path: str | os.PathLike) -> str | None:
     return SHIPPED_SHA256.get(p.stem) if p.parent == WEIGHTS_DIR else None
 
 
-def save_weights(state: dict, path: str | os.PathLike, card: dict) -> Path:
-    """Write tensors and a card (checksum added) atomically; returns the weights path."""
+def save_weights(state: dict, path: str | os.PathLike, card: dict, *,
+                 half: bool = False) -> Path:
+    """Write tensors and a card (checksum added) atomically; returns the weights path.
+
+    `half` stores the floats as float16 (half the bytes: what ships when a float32 file
+    would be too large); `load_weights` gives float32 back either way."""
     import torch
     from safetensors.torch import save_file
 
@@ -58,7 +62,8 @@ def save_weights(state: dict, path: str | os.PathLike, card: dict) -> Path:
     if path.suffix != ".safetensors":
         raise SkyrouteError(f"weights file must end in .safetensors: {path}")
     path.parent.mkdir(parents=True, exist_ok=True)
-    tensors = {k: v.detach().to("cpu", torch.float32).contiguous() if v.is_floating_point()
+    dtype = torch.float16 if half else torch.float32
+    tensors = {k: v.detach().to("cpu", dtype).contiguous() if v.is_floating_point()
                else v.detach().cpu().contiguous() for k, v in state.items()}
     with atomic_path(path) as tmp:
         save_file(tensors, str(tmp))
@@ -118,10 +123,11 @@ def load_weights(name_or_path: str | os.PathLike, framework: str = "torch"
             tensors = _numpy_through_torch(path)  # a dtype numpy lacks: bfloat16
     except (SafetensorError, OSError, ValueError, TypeError) as e:
         raise SkyrouteError(f"cannot read weights {path}: {e}") from None
-    if framework == "numpy":  # bfloat16 as ml_dtypes reads it, where it is installed
-        tensors = {k: v.astype(np.float32) if v.dtype.name == "bfloat16" else v
-                   for k, v in tensors.items()}
-    return tensors, card
+    if framework == "numpy":  # float16, and bfloat16 as ml_dtypes reads it: float32
+        return {k: v.astype(np.float32, copy=False) if v.dtype.kind == "f"
+                or v.dtype.name == "bfloat16"
+                else v for k, v in tensors.items()}, card
+    return {k: v.float() if v.is_floating_point() else v for k, v in tensors.items()}, card
 
 
 def _numpy_through_torch(path: Path) -> dict:
