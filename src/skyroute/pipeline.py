@@ -377,10 +377,10 @@ def _perceive_amodal(st: _Stage) -> tuple:
 
 @register_perception("auto", ("amodal", "segmenter"))
 def _perceive_auto(st: _Stage) -> tuple:
-    """The amodal network on a photo like the synthetic city it learnt from; on one unlike
-    it (the segmenter's out-of-domain score over its threshold, `perception.ood`) the
-    segmenter on the photo as it is (raw): the segmenter has also learnt real photos, the
-    amodal network none. Without fitted statistics (a user's own segmenter), amodal."""
+    """The amodal network on a photo like the synthetic city it learnt from; on one far
+    from it (`auto_choice`: the segmenter's out-of-domain score over `AUTO_RAW_FACTOR`
+    times its threshold) the segmenter on the photo as it is (raw): the segmenter has also
+    learnt real photos, the amodal network none."""
     visible = _visible_pass(st)
     st.chosen, st.chosen_because, notes = auto_choice(visible.ood)
     st.notes.extend(notes)

@@ -98,12 +98,6 @@ def view_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def perception_name(opts: PerceptionOptions, result: Any = None) -> str:
-    """The name a perception goes by in the page and the API (`perception=`): the mode
-    that ran (what "auto" chose, once `result` holds it)."""
-    return result.perception if result is not None and opts.mode == "auto" else opts.mode
-
-
 def build_viewer(image: Any, frame: Any, opts: PerceptionOptions, *, image_path: str,
                  progress=None, models=None, compare: bool = False):
     """Perceive `image` as `skyroute plan` would with `opts` and wrap it in a `Viewer`.
@@ -127,7 +121,7 @@ def build_viewer(image: Any, frame: Any, opts: PerceptionOptions, *, image_path:
                   models=models, progress=progress,
                   resolution=None if mpp_source == "assumed" else mpp, nadir=nadir)
     first = perceive(image, **kwargs)
-    perceptions = {perception_name(opts, first): first}
+    perceptions = {first.perception: first}  # named by the mode that ran (auto's choice)
     if compare:
         from skyroute.pipeline import PERCEPTIONS
 
