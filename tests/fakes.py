@@ -151,3 +151,29 @@ def make_folder(root, n=6, size=(40, 48), seed=0, gray=False):
 
 
 
+
+
+#: a segmenter small enough to train, fit and export in a test
+TINY_NET = NetConfig(widths=(4, 4, 8, 8, 8), branch_width=4, dropout=0.3)
+
+
+def tiny_segmenter_file(path, seed: int = 0, temperature: float | None = None, **card):
+    """Write a randomly initialised `TINY_NET` segmenter (batch-norm statistics settled by
+    two passes) with a card to `path`; returns `path`."""
+    import torch
+
+    from skyroute.classes import NAMES
+    from skyroute.io.weights import save_weights
+    from skyroute.perception.network import SegNet
+
+    with torch.random.fork_rng():
+        torch.manual_seed(seed)
+        net = SegNet(TINY_NET)
+        with torch.no_grad():
+            for _ in range(2):
+                net(torch.rand(2, 3, 32, 32) * 2 - 1, generator=torch.Generator())
+            if temperature is not None:
+                net.temperature.fill_(temperature)
+    save_weights(net.state_dict(), path, {"config": TINY_NET.to_dict(),
+                                          "classes": list(NAMES), **card})
+    return path

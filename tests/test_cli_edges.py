@@ -383,12 +383,16 @@ def test_dataset_onto_an_existing_file(tmp_path, capsys):
 
 
 EVERY_COMMAND = [
-    (["train"], "skyroute train needs one of: segment, ood, inpaint"),
+    (["train"], "skyroute train needs one of: segment, calibrate, ood, inpaint"),
     (["dataset"], "skyroute dataset needs an ACTION: make"),
     (["train", "segment", "--data", "d", "--out", "x.safetensors", "--epochs", "0"],
      "argument --epochs: must be >= 1"),
     (["train", "segment", "--data", "d", "--out", "x.safetensors", "--lr", "nan"],
      "argument --lr: must be a finite number"),
+    (["train", "calibrate", "--weights", "w", "--val", "d", "--out", "x.safetensors",
+      "--images", "0"], "argument --images: must be >= 1"),
+    (["train", "calibrate", "--weights", "w", "--val", "d", "--out", "x.safetensors",
+      "--pixels", "some"], "argument --pixels: invalid choice"),
     (["train", "inpaint", "--data", "d", "--out", "x.safetensors", "--seed", "-3"],
      "argument --seed: must be >= 0"),
     (["train", "inpaint", "--data", "d", "--out", "x.safetensors", "--w-seg", "inf"],

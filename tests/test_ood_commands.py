@@ -6,34 +6,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 from PIL import Image
 
-from skyroute.classes import NAMES
+from fakes import tiny_segmenter_file
 from skyroute.cli import main
-from skyroute.io.weights import save_weights
 from skyroute.perception import load_segmenter
-from skyroute.perception.network import NetConfig, SegNet
 from skyroute.perception.ood import stats_path
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 ROOT = Path(__file__).resolve().parent.parent
-TINY = NetConfig(widths=(4, 4, 8, 8, 8), branch_width=4, dropout=0.3)
-
-
 @pytest.fixture
 def tiny_weights(tmp_path):
-    with torch.random.fork_rng():
-        torch.manual_seed(0)
-        net = SegNet(TINY)
-        with torch.no_grad():
-            for _ in range(2):
-                net(torch.rand(2, 3, 32, 32) * 2 - 1, generator=torch.Generator())
-    path = tmp_path / "seg.safetensors"
-    save_weights(net.state_dict(), path, {"config": TINY.to_dict(), "classes": list(NAMES),
-                                          "name": "tiny"})
-    return path
+    return tiny_segmenter_file(tmp_path / "seg.safetensors", name="tiny")
 
 
 def test_train_ood_writes_statistics_the_segmenter_then_loads(tiny_weights, tmp_path, capsys):

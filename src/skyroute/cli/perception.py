@@ -92,6 +92,32 @@ def register(cli) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(handler=_train)
 
+    c = cli.train.add_parser(
+        "calibrate",
+        help="fit a trained network's two temperatures (trunk and context branch)",
+        description="Fit one temperature for the trunk's logits and one for the context "
+        "branch's by the NLL of the MC-mean probabilities on validation images (every "
+        "pixel, or the hidden ground), and write the calibrated weights with their card "
+        "(docs/perception.md). Test seeds are refused.")
+    c.add_argument("--weights", required=True, help="shipped name or .safetensors path")
+    c.add_argument("--val", required=True, help="validation dataset folder, e.g. data/val")
+    c.add_argument("--out", required=True, help="output .safetensors (card written beside)")
+    c.add_argument("--target", choices=("labels", "ground_labels"), default="labels",
+                   help="the labels the network predicts (ground_labels: the amodal network)")
+    c.add_argument("--pixels", choices=("all", "hidden"), default="all",
+                   help="where the NLL is measured: every pixel, or the hidden ground "
+                   "(needs --target ground_labels)")
+    c.add_argument("--images", type=integer(1, 100_000), default=20,
+                   help="validation images used, the first N (20)")
+    c.add_argument("--samples", type=integer(1, MAX_SAMPLES), default=8,
+                   help="MC-dropout samples (8)")
+    c.add_argument("--seed", type=integer(0, MAX_SEED), default=0,
+                   help="seed of the pixels and dropout (0)")
+    c.add_argument("--half", action="store_true", help="store the floats as float16")
+    c.add_argument("--threads", type=integer(1, 1024), default=2, help="CPU threads")
+    c.add_argument("--quiet", action="store_true", help="no progress bar")
+    c.set_defaults(handler=_calibrate)
+
     e = cli.evaluate.add_parser(
         "segment",
         help="segmentation quality, calibration, uncertainty AUROC and MC speed",
@@ -195,6 +221,22 @@ def _train(args: argparse.Namespace) -> int:
                     init=args.init, command=_command_line(), progress=not args.quiet,
                     allow_test_seeds=args.allow_test_seeds, real=args.real,
                     mapping=args.mapping, real_groups=groups, real_val_groups=val_groups)
+    return 0
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    import torch
+
+    from skyroute.perception.calibrate import calibrate_file
+
+    torch.set_num_threads(max(1, args.threads))
+    r = calibrate_file(args.weights, args.val, args.out, target=args.target,
+                       pixels=args.pixels, images=args.images, mc=args.samples,
+                       seed=args.seed, half=args.half, command=_command_line(),
+                       progress=not args.quiet)
+    print(f"temperatures: trunk {r['fine_temperature']}, branch {r['branch_temperature']}; "
+          f"NLL on {r['pixels']} pixels of {r['images']} images {r['nll_before']} -> "
+          f"{r['nll_after']}; wrote {args.out}")
     return 0
 
 

@@ -28,9 +28,9 @@ SHIPPED_SHA256: dict[str, str] = {
     "inpainter-auto": "74806dd6bf5799030f495e51f83b8bc9cf1cbeeec1047b9de6ca95482cbad75c",
     "inpainter-default": "88f1a342155daeeff2a0fc66c5f9f9efdaa1b71c22c69daa0d48f6dbf51476e3",
     "inpainter-random": "0ad4003478b3469131fadb53ae457457d6d9bebc93ad568b9ce1e513fa1f508e",
-    "segmenter-amodal": "74dc45f7e14e15179b9d5ddad486a496be78e49c34eb823b99c4541110820d4f",
-    "segmenter-default": "ddbd2565dd99ac2e0e6e0d76aaf3e01f304dfc0ccbfb9bdcb252e83caa91d8e0",
-    "segmenter-default.ood": "7e12ace80b4e41d34dc7fccbc041dca6c4f29f332a62fd4b65a8aa41106e987a",
+    "segmenter-amodal": "a604067762293f8654ac87a4516b3258275751656f4fcaaee063859892e077ed",
+    "segmenter-default": "05c08bc937788ebb8c1c629458b8fa76286106ce0b8dde38f74e27f14beec0ab",
+    "segmenter-default.ood": "b32c2bec95c19b39f61c474706a611e5cfa008dd64975fc986585009e550aa7b",
 }
 _HEX = frozenset("0123456789abcdef")
 

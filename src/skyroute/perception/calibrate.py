@@ -1,0 +1,174 @@
+"""Two temperatures: one for the trunk's logits, one for the context branch's.
+
+Why. Training fits one softmax temperature on all validation pixels. For the amodal network
+that is not enough where it matters: on the hidden ground the trunk, which sees only what is
+near, is confidently wrong (a canopy says "tree", the ground under it is road), while the
+context branch carries what lies beneath. Dividing the two kinds of logits by their own
+temperatures, fitted by the NLL of the MC-mean probabilities on validation pixels (a proper
+scoring rule), fixes much of that; docs/perception.md gives the figures.
+
+The pair is folded into the weights (`fold_temperatures`): `temperature` becomes the
+trunk's and `ctx_head` is scaled by `t_fine / t_branch`, so both runtimes (ONNX Runtime and
+torch) run the result unchanged and older files stay valid.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Mapping
+
+import numpy as np
+
+from skyroute.errors import SkyrouteError
+
+#: where the NLL is measured: every pixel, or the hidden ground (`ground.hidden_ground`)
+PIXELS = ("all", "hidden")
+
+#: temperatures tried, each (log-spaced, 8 % apart)
+GRID = tuple(float(t) for t in np.exp(np.linspace(np.log(0.3), np.log(3.0), 31)))
+
+
+def fit_temperatures(fine, coarse, labels, grid: tuple[float, ...] = GRID
+                     ) -> tuple[float, float, float]:
+    """`(t_fine, t_branch, nll)` minimising the NLL of `softmax(fine/t_fine +
+    coarse/t_branch)` averaged over the MC samples, on the given pixels.
+
+    Parameters
+    ----------
+    fine : torch tensor `(1, K, P)`, the trunk's logits before any temperature.
+    coarse : torch tensor `(n, K, P)`, the branch's (upsampled) logits, one row a sample.
+    labels : torch int64 tensor `(P,)`, the true class of each pixel.
+
+    Examples
+    --------
+    >>> import torch
+    >>> g = torch.Generator().manual_seed(0)
+    >>> labels = torch.randint(0, 3, (2000,), generator=g)
+    >>> onehot = torch.nn.functional.one_hot(labels, 3).T[None].float()
+    >>> fine = 8.0 * onehot + 4.0 * torch.randn(1, 3, 2000, generator=g)  # overconfident
+    >>> coarse = 2.0 * onehot + 0.1 * torch.randn(4, 3, 2000, generator=g)
+    >>> t_fine, t_branch, _ = fit_temperatures(fine, coarse, labels)
+    >>> t_fine > t_branch
+    True
+    """
+    import torch
+
+    def nll(tf: float, tc: float) -> float:
+        p = torch.softmax(fine / tf + coarse / tc, 1).mean(0).gather(0, labels[None])[0]
+        return float(-torch.log(p.clamp_min(1e-12)).mean())
+
+    best = min((nll(a, b), a, b) for a in grid for b in grid)
+    return best[1], best[2], best[0]
+
+
+def fold_temperatures(tensors: Mapping, t_fine: float, t_branch: float) -> dict:
+    """The weights with the two temperatures folded in (see the module docstring).
+
+    Examples
+    --------
+    >>> import torch
+    >>> t = {"temperature": torch.tensor(0.5), "ctx_head.weight": torch.ones(2, 1, 1, 1),
+    ...      "ctx_head.bias": torch.ones(2), "head.bias": torch.ones(2)}
+    >>> out = fold_temperatures(t, 2.0, 0.5)
+    >>> float(out["temperature"]), out["ctx_head.weight"].flatten().tolist()
+    (2.0, [4.0, 4.0])
+    """
+    import torch
+
+    if not (t_fine > 0 and t_branch > 0):
+        raise SkyrouteError(f"temperatures must be > 0, got {t_fine}, {t_branch}")
+    out = dict(tensors)
+    out["temperature"] = torch.tensor(float(t_fine))
+    for key in ("ctx_head.weight", "ctx_head.bias"):
+        out[key] = tensors[key] * (float(t_fine) / float(t_branch))
+    return out
+
+
+def sample_logits(net, folder, indices, *, pixels: str, mc: int, per_image: int, seed: int,
+                  progress: bool = False):
+    """Raw trunk logits `(1,K,P)`, branch logits `(mc,K,P)` and labels `(P,)` at up to
+    `per_image` random pixels of each image (of its hidden ground with `pixels="hidden"`)."""
+    import torch
+    import torch.nn.functional as F
+    from tqdm import tqdm
+
+    from skyroute.ground import hidden_ground
+    from skyroute.perception.netconfig import image_centre
+    from skyroute.perception.network import network_input
+
+    rng = np.random.default_rng(seed)
+    gen = torch.Generator().manual_seed(seed)
+    fines, coarses, labels = [], [], []
+    net.eval()
+    with torch.inference_mode():
+        for i in tqdm(indices, desc="calibrating", disable=not progress, file=sys.stderr,
+                      mininterval=2.0):
+            image, lab = folder.load(i)
+            h, w = lab.shape
+            where = np.ones((h, w), bool) if pixels == "all" else \
+                hidden_ground(folder.load_occluded(i), lab)
+            flat = np.flatnonzero(where)
+            if flat.size == 0:
+                continue
+            idx = rng.choice(flat, min(per_image, flat.size), replace=False)
+            x = torch.from_numpy(image).permute(2, 0, 1)[None].float().contiguous()
+            fine, f3, f4 = net.trunk(network_input(x, net.config, image_centre((h, w))))
+            coarse = net.branch(f3, f4, mc, gen, None)
+            coarse = F.interpolate(coarse, size=fine.shape[-2:], mode="bilinear")
+            pick = torch.from_numpy(idx)
+            fines.append(fine[..., :h, :w].reshape(1, fine.shape[1], -1)[:, :, pick])
+            coarses.append(coarse[..., :h, :w].reshape(mc, coarse.shape[1], -1)[:, :, pick])
+            labels.append(torch.from_numpy(lab.reshape(-1)[idx].astype(np.int64)))
+    if not labels:
+        raise SkyrouteError(f"no {pixels} pixels to calibrate on in {folder.root}")
+    return torch.cat(fines, -1), torch.cat(coarses, -1), torch.cat(labels)
+
+
+def calibrate_file(weights: str | os.PathLike, val: str | os.PathLike,
+                   out: str | os.PathLike, *, target: str = "labels", pixels: str = "all",
+                   images: int = 20, mc: int = 8, per_image: int = 8192, seed: int = 0,
+                   half: bool = False, command: str | None = None,
+                   progress: bool = False) -> dict:
+    """Fit the two temperatures of a weights file on validation images and write the
+    calibrated file to `out` with its card; returns the card's `calibration` record.
+
+    Refuses test seeds (the validation split chooses, the test split only measures).
+    """
+    from skyroute.io.weights import load_weights, save_weights
+    from skyroute.perception.data import open_folder
+    from skyroute.perception.predict import load_segmenter
+    from skyroute.world.seeds import held_out
+
+    if pixels not in PIXELS:
+        raise SkyrouteError(f"pixels must be one of {', '.join(PIXELS)}, got {pixels!r}")
+    if pixels == "hidden" and target != "ground_labels":
+        raise SkyrouteError("pixels 'hidden' needs target ground_labels (the ground under "
+                            "the occluders)")
+    folder = open_folder(val, target)
+    seeds = folder.seeds() or []
+    if any(held_out(int(s)) for s in seeds[:images]):
+        raise SkyrouteError(f"{val} holds scenes with held-out (test) seeds: calibrate on "
+                            "validation scenes, the test split only measures")
+    net = load_segmenter(weights, runtime="torch").net
+    tensors, card = load_weights(weights, framework="torch")
+    fine, coarse, labels = sample_logits(net, folder, range(min(images, len(folder))),
+                                         pixels=pixels, mc=mc, per_image=per_image,
+                                         seed=seed, progress=progress)
+    t0 = float(tensors["temperature"])
+    t_fine, t_branch, after = fit_temperatures(fine, coarse, labels)
+    before = fit_temperatures(fine, coarse, labels, grid=(t0,))[2]
+    record = {"fine_temperature": round(t_fine, 4), "branch_temperature": round(t_branch, 4),
+              "pixels": pixels, "target": target, "images": min(images, len(folder)),
+              "mc_samples": mc, "pixels_used": int(labels.numel()),
+              "data": str(val),
+              "seeds": [min(seeds[:images]), max(seeds[:images])] if seeds else None,
+              "nll_before": round(before, 4), "nll_after": round(after, 4),
+              "folded": "temperature = fine_temperature; ctx_head scaled by "
+                        "fine_temperature / branch_temperature"}
+    card = {k: v for k, v in card.items() if k not in ("sha256", "file")}
+    card["calibration"] = record
+    if command:
+        card["reproduce"] = [*card.get("reproduce", []), command]
+    save_weights(fold_temperatures(tensors, t_fine, t_branch), out, card, half=half)
+    return record

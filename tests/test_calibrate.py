@@ -1,0 +1,87 @@
+"""Two-temperature calibration (`perception.calibrate`, `skyroute train calibrate`)."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from fakes import tiny_segmenter_file
+from skyroute.cli import main
+from skyroute.errors import SkyrouteError
+from skyroute.io.weights import load_weights, save_weights
+from skyroute.perception import load_segmenter
+from skyroute.perception.calibrate import calibrate_file, fit_temperatures, fold_temperatures
+from skyroute.perception.noise import NoiseField
+from skyroute.world.dataset import make_dataset
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+@pytest.fixture
+def tiny_weights(tmp_path):
+    return tiny_segmenter_file(tmp_path / "seg.safetensors", seed=1, temperature=0.7,
+                               name="tiny", reproduce=["train it"])
+
+
+@pytest.mark.parametrize("runtime", ["torch", "onnx"])
+def test_folded_weights_give_the_two_temperatures_in_either_runtime(tiny_weights, runtime):
+    pytest.importorskip("onnxruntime") if runtime == "onnx" else None
+    raw = load_segmenter(tiny_weights, runtime="torch").net
+    x = torch.rand(1, 3, 32, 32) * 2 - 1
+    with torch.inference_mode():
+        fine, f3, f4 = raw.trunk(x)
+        coarse = raw.branch(f3, f4, 3, NoiseField(seed=4))
+    tensors, card = load_weights(tiny_weights)
+    folded = tiny_weights.parent / "folded.safetensors"
+    save_weights(fold_temperatures(tensors, 1.9, 0.6), folded, card)
+    rt = load_segmenter(folded, runtime=runtime).runtime
+    got_fine, g3, g4 = rt.trunk(x.numpy())
+    got_coarse = rt.branch(g3, g4, 3, NoiseField(seed=4))
+    np.testing.assert_allclose(got_fine, fine.numpy() / 1.9, rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(got_coarse, coarse.numpy() / 0.6, rtol=1e-4, atol=1e-5)
+
+
+def test_fit_recovers_the_temperatures_that_made_the_labels():
+    # labels drawn from softmax(fine / 2 + coarse / 0.5): the fit must find about (2, 0.5)
+    g = torch.Generator().manual_seed(0)
+    fine = 3.0 * torch.randn(1, 4, 20000, generator=g)
+    coarse = torch.randn(1, 4, 20000, generator=g).expand(2, -1, -1)
+    p = torch.softmax(fine / 2.0 + coarse / 0.5, 1)[0]
+    labels = torch.multinomial(p.T, 1, generator=g)[:, 0]
+    tf, tc, nll = fit_temperatures(fine, coarse, labels)
+    assert 1.7 < tf < 2.4 and 0.42 < tc < 0.6
+    assert nll < fit_temperatures(fine, coarse, labels, grid=(1.0,))[2]
+
+
+def test_calibrate_file_writes_a_loadable_card_and_lowers_the_nll(tiny_weights, tmp_path):
+    val = tmp_path / "val"
+    make_dataset(val, [100000, 100001], size=64, progress=False)
+    out = tmp_path / "cal.safetensors"
+    rec = calibrate_file(tiny_weights, val, out, target="ground_labels", pixels="hidden",
+                         images=2, mc=2, per_image=500, command="skyroute train calibrate …")
+    assert rec["nll_after"] <= rec["nll_before"]
+    assert rec["pixels"] == "hidden" and rec["seeds"] == [100000, 100001]
+    card = json.loads(out.with_suffix(".json").read_text())
+    assert card["calibration"] == rec
+    assert card["reproduce"] == ["train it", "skyroute train calibrate …"]
+    assert float(load_segmenter(out).runtime.temperature) == pytest.approx(
+        rec["fine_temperature"], rel=1e-3)
+
+
+def test_calibrate_refuses_test_seeds_and_hidden_pixels_without_ground(tiny_weights,
+                                                                          tmp_path):
+    test = tmp_path / "test"
+    make_dataset(test, [200000], size=32, progress=False)
+    with pytest.raises(SkyrouteError, match="held-out"):
+        calibrate_file(tiny_weights, test, tmp_path / "x.safetensors")
+    with pytest.raises(SkyrouteError, match="needs target ground_labels"):
+        calibrate_file(tiny_weights, test, tmp_path / "x.safetensors", pixels="hidden")
+    assert not (tmp_path / "x.safetensors").exists()
+
+
+def test_cli_calibrate_bad_input_is_one_line_exit_2(tiny_weights, tmp_path, capsys):
+    rc = main(["train", "calibrate", "--weights", str(tiny_weights), "--val",
+               str(tmp_path / "missing"), "--out", str(tmp_path / "x.safetensors"),
+               "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1
