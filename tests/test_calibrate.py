@@ -25,7 +25,8 @@ def tiny_weights(tmp_path):
 
 @pytest.mark.parametrize("runtime", ["torch", "onnx"])
 def test_folded_weights_give_the_two_temperatures_in_either_runtime(tiny_weights, runtime):
-    pytest.importorskip("onnxruntime") if runtime == "onnx" else None
+    if runtime == "onnx":
+        pytest.importorskip("onnxruntime")
     raw = load_segmenter(tiny_weights, runtime="torch").net
     x = torch.rand(1, 3, 32, 32) * 2 - 1
     with torch.inference_mode():
@@ -53,30 +54,67 @@ def test_fit_recovers_the_temperatures_that_made_the_labels():
     assert nll < fit_temperatures(fine, coarse, labels, grid=(1.0,))[2]
 
 
-def test_calibrate_file_writes_a_loadable_card_and_lowers_the_nll(tiny_weights, tmp_path):
+def test_calibrate_file_writes_a_loadable_card_and_lowers_the_nll(tmp_path):
+    tiny_weights = tiny_segmenter_file(tmp_path / "amodal.safetensors", seed=1,
+                                       temperature=0.7, target="ground_labels",
+                                       reproduce=["train it"])
     val = tmp_path / "val"
     make_dataset(val, [100000, 100001], size=64, progress=False)
     out = tmp_path / "cal.safetensors"
-    rec = calibrate_file(tiny_weights, val, out, target="ground_labels", pixels="hidden",
+    rec = calibrate_file(tiny_weights, val, out, pixels="hidden",
                          images=2, mc=2, per_image=500, command="skyroute train calibrate …")
     assert rec["nll_after"] <= rec["nll_before"]
     assert rec["pixels"] == "hidden" and rec["seeds"] == [100000, 100001]
     card = json.loads(out.with_suffix(".json").read_text())
     assert card["calibration"] == rec
+    assert rec["input_sha256"] == json.loads(tiny_weights.with_suffix(".json")
+                                             .read_text())["sha256"]
     assert card["reproduce"] == ["train it", "skyroute train calibrate …"]
-    assert float(load_segmenter(out).runtime.temperature) == pytest.approx(
-        rec["fine_temperature"], rel=1e-3)
+    before, after = load_weights(tiny_weights)[0], load_weights(out)[0]
+    tf, tb = float(after["temperature"]), rec["branch_temperature"]
+    assert tf == pytest.approx(rec["fine_temperature"], rel=1e-3)
+    for key, value in before.items():  # only the branch's head is rescaled
+        want = value * tf / tb if key.startswith("ctx_head.") else value
+        if key != "temperature":
+            torch.testing.assert_close(after[key], want, rtol=1e-3, atol=1e-6)
 
 
-def test_calibrate_refuses_test_seeds_and_hidden_pixels_without_ground(tiny_weights,
-                                                                          tmp_path):
+def test_the_fit_never_leaves_the_network_worse_than_it_was():
+    # logits already calibrated at t = 1, which the grid does not hold
+    g = torch.Generator().manual_seed(3)
+    fine = 2.0 * torch.randn(1, 3, 5000, generator=g)
+    coarse = torch.zeros(2, 3, 5000)
+    labels = torch.multinomial(torch.softmax(fine[0], 0).T, 1, generator=g)[:, 0]
+    at_one = fit_temperatures(fine, coarse, labels, grid=(1.0,))[2]
+    assert 1.0 not in fit_temperatures.__defaults__[0]
+    assert fit_temperatures(fine, coarse, labels, start=1.0)[2] <= at_one
+
+
+def test_cli_calibrate_writes_the_file_and_says_what_it_fitted(tiny_weights, tmp_path,
+                                                               capsys):
+    val = tmp_path / "val"
+    make_dataset(val, [100002], size=32, progress=False)
+    out = tmp_path / "cal.safetensors"
+    rc = main(["train", "calibrate", "--weights", str(tiny_weights), "--val", str(val),
+               "--out", str(out), "--samples", "2", "--threads", "1", "--quiet"])
+    got = capsys.readouterr()
+    assert rc == 0, got.err
+    assert "temperatures: trunk" in got.out and str(out) in got.out
+    assert load_segmenter(out).card["calibration"]["target"] == "labels"  # the card's
+
+
+def test_calibrate_refuses_test_seeds_wrong_targets_and_bad_outputs(tiny_weights, tmp_path):
     test = tmp_path / "test"
     make_dataset(test, [200000], size=32, progress=False)
-    with pytest.raises(SkyrouteError, match="held-out"):
-        calibrate_file(tiny_weights, test, tmp_path / "x.safetensors")
+    out = tmp_path / "x.safetensors"
+    with pytest.raises(SkyrouteError, match="held-out .*200000"):
+        calibrate_file(tiny_weights, test, out)
     with pytest.raises(SkyrouteError, match="needs target ground_labels"):
-        calibrate_file(tiny_weights, test, tmp_path / "x.safetensors", pixels="hidden")
-    assert not (tmp_path / "x.safetensors").exists()
+        calibrate_file(tiny_weights, test, out, pixels="hidden")
+    with pytest.raises(SkyrouteError, match="predicts labels, not ground_labels"):
+        calibrate_file(tiny_weights, test, out, target="ground_labels")
+    with pytest.raises(SkyrouteError, match="must be a .safetensors file"):
+        calibrate_file(tiny_weights, test, tmp_path / "x.bin")
 
 
 def test_cli_calibrate_bad_input_is_one_line_exit_2(tiny_weights, tmp_path, capsys):

@@ -96,14 +96,15 @@ def register(cli) -> None:
         "calibrate",
         help="fit a trained network's two temperatures (trunk and context branch)",
         description="Fit one temperature for the trunk's logits and one for the context "
-        "branch's by the NLL of the MC-mean probabilities on validation images (every "
-        "pixel, or the hidden ground), and write the calibrated weights with their card "
-        "(docs/perception.md). Test seeds are refused.")
+        "branch's by the NLL of the MC-mean probabilities on random pixels of synthetic "
+        "validation images (anywhere, or on the hidden ground), and write the calibrated "
+        "weights with their card (docs/perception.md). Test seeds are refused.")
     c.add_argument("--weights", required=True, help="shipped name or .safetensors path")
     c.add_argument("--val", required=True, help="validation dataset folder, e.g. data/val")
     c.add_argument("--out", required=True, help="output .safetensors (card written beside)")
-    c.add_argument("--target", choices=("labels", "ground_labels"), default="labels",
-                   help="the labels the network predicts (ground_labels: the amodal network)")
+    c.add_argument("--target", choices=("labels", "ground_labels"), default=None,
+                   help="the labels the network predicts (default: its card's; "
+                   "ground_labels: the amodal network)")
     c.add_argument("--pixels", choices=("all", "hidden"), default="all",
                    help="where the NLL is measured: every pixel, or the hidden ground "
                    "(needs --target ground_labels)")
@@ -234,9 +235,13 @@ def _calibrate(args: argparse.Namespace) -> int:
                        pixels=args.pixels, images=args.images, mc=args.samples,
                        seed=args.seed, half=args.half, command=_command_line(),
                        progress=not args.quiet)
+    where = "the hidden ground" if r["pixels"] == "hidden" else "all the ground"
     print(f"temperatures: trunk {r['fine_temperature']}, branch {r['branch_temperature']}; "
-          f"NLL on {r['pixels']} pixels of {r['images']} images {r['nll_before']} -> "
-          f"{r['nll_after']}; wrote {args.out}")
+          f"NLL on {r['pixels_used']} pixels of {where} in {r['images']} images "
+          f"{r['nll_before']} -> {r['nll_after']}; wrote {args.out}")
+    if r["at_grid_edge"]:
+        print("note: a temperature is at the end of the grid tried (0.3-3): the fit may be "
+              "better outside it", file=sys.stderr)
     return 0
 
 

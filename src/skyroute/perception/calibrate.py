@@ -16,11 +16,18 @@ from __future__ import annotations
 
 import os
 import sys
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from skyroute.errors import SkyrouteError
+
+if TYPE_CHECKING:
+    import torch
+
+    from skyroute.perception.data import SegmentationFolder
+    from skyroute.perception.network import SegNet
 
 #: where the NLL is measured: every pixel, or the hidden ground (`ground.hidden_ground`)
 PIXELS = ("all", "hidden")
@@ -29,16 +36,24 @@ PIXELS = ("all", "hidden")
 GRID = tuple(float(t) for t in np.exp(np.linspace(np.log(0.3), np.log(3.0), 31)))
 
 
-def fit_temperatures(fine, coarse, labels, grid: tuple[float, ...] = GRID
+def fit_temperatures(fine: torch.Tensor, coarse: torch.Tensor, labels: torch.Tensor,
+                     grid: tuple[float, ...] = GRID, start: float | None = None
                      ) -> tuple[float, float, float]:
-    """`(t_fine, t_branch, nll)` minimising the NLL of `softmax(fine/t_fine +
-    coarse/t_branch)` averaged over the MC samples, on the given pixels.
+    """The two temperatures minimising the NLL of `softmax(fine/t_fine + coarse/t_branch)`
+    averaged over the MC samples, on the given pixels.
 
     Parameters
     ----------
     fine : torch tensor `(1, K, P)`, the trunk's logits before any temperature.
     coarse : torch tensor `(n, K, P)`, the branch's (upsampled) logits, one row a sample.
     labels : torch int64 tensor `(P,)`, the true class of each pixel.
+    grid : the temperatures tried for each of the two (every pair of them).
+    start : a temperature the pair `(start, start)` is also tried at (the network's own),
+        so that the fit never returns a worse NLL than the weights had.
+
+    Returns
+    -------
+    (t_fine, t_branch, nll) : the best pair and its mean NLL.
 
     Examples
     --------
@@ -58,12 +73,23 @@ def fit_temperatures(fine, coarse, labels, grid: tuple[float, ...] = GRID
         p = torch.softmax(fine / tf + coarse / tc, 1).mean(0).gather(0, labels[None])[0]
         return float(-torch.log(p.clamp_min(1e-12)).mean())
 
-    best = min((nll(a, b), a, b) for a in grid for b in grid)
+    pairs = [(a, b) for a in grid for b in grid] + ([] if start is None else [(start, start)])
+    best = min((nll(a, b), a, b) for a, b in pairs)
     return best[1], best[2], best[0]
 
 
 def fold_temperatures(tensors: Mapping, t_fine: float, t_branch: float) -> dict:
     """The weights with the two temperatures folded in (see the module docstring).
+
+    Parameters
+    ----------
+    tensors : a segmenter's weights (torch tensors by name), which are not changed.
+    t_fine, t_branch : the trunk's and the context branch's temperatures.
+
+    Returns
+    -------
+    dict : new weights whose runtimes divide the trunk's logits by `t_fine` and the
+        branch's by `t_branch`.
 
     Examples
     --------
@@ -85,10 +111,12 @@ def fold_temperatures(tensors: Mapping, t_fine: float, t_branch: float) -> dict:
     return out
 
 
-def sample_logits(net, folder, indices, *, pixels: str, mc: int, per_image: int, seed: int,
-                  progress: bool = False):
+def sample_logits(net: SegNet, folder: SegmentationFolder, indices: Iterable[int], *,
+                  pixels: str, mc: int, per_image: int, seed: int, progress: bool = False
+                  ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Raw trunk logits `(1,K,P)`, branch logits `(mc,K,P)` and labels `(P,)` at up to
-    `per_image` random pixels of each image (of its hidden ground with `pixels="hidden"`)."""
+    `per_image` random pixels of each image (of its hidden ground with `pixels="hidden"`);
+    a synthetic photo's nadir is its centre, as in training."""
     import torch
     import torch.nn.functional as F
     from tqdm import tqdm
@@ -126,44 +154,81 @@ def sample_logits(net, folder, indices, *, pixels: str, mc: int, per_image: int,
 
 
 def calibrate_file(weights: str | os.PathLike, val: str | os.PathLike,
-                   out: str | os.PathLike, *, target: str = "labels", pixels: str = "all",
+                   out: str | os.PathLike, *, target: str | None = None, pixels: str = "all",
                    images: int = 20, mc: int = 8, per_image: int = 8192, seed: int = 0,
                    half: bool = False, command: str | None = None,
                    progress: bool = False) -> dict:
     """Fit the two temperatures of a weights file on validation images and write the
-    calibrated file to `out` with its card; returns the card's `calibration` record.
+    calibrated file to `out` with its card.
 
-    Refuses test seeds (the validation split chooses, the test split only measures).
+    Parameters
+    ----------
+    weights : a shipped name ("default", "amodal") or a `.safetensors` path.
+    val : a synthetic validation dataset folder (`skyroute dataset make`); test seeds are
+        refused (the validation split chooses, the test split only measures).
+    out : the calibrated `.safetensors` (card beside it).
+    target : the labels the network predicts ("labels" or "ground_labels"); None takes
+        the card's.
+    pixels : "all", or "hidden" (the hidden ground; needs target "ground_labels").
+    images, mc, per_image, seed : the first `images` of `val`, `mc` MC samples, up to
+        `per_image` random pixels of each, drawn with `seed`.
+    half : store the floats as float16. command : appended to the card's `reproduce`.
+
+    Returns
+    -------
+    dict : the card's `calibration` record (both temperatures, NLL before and after, the
+        data, and the input file's checksum).
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> calibrate_file("default", pathlib.Path(tempfile.mkdtemp()), "x.bin")
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: calibrated weights must be a .safetensors file: x.bin
     """
     from skyroute.io.weights import load_weights, save_weights
     from skyroute.perception.data import open_folder
-    from skyroute.perception.predict import load_segmenter
+    from skyroute.perception.predict import build_segmenter, segmenter_file
     from skyroute.world.seeds import held_out
 
+    if not str(out).endswith(".safetensors") or os.path.isdir(out):
+        raise SkyrouteError(f"calibrated weights must be a .safetensors file: {out}")
     if pixels not in PIXELS:
         raise SkyrouteError(f"pixels must be one of {', '.join(PIXELS)}, got {pixels!r}")
+    source = segmenter_file(weights)
+    tensors, card = load_weights(source, framework="torch")
+    target = target or card.get("target", "labels")
+    if target != card.get("target", "labels"):
+        raise SkyrouteError(f"{source.name} predicts {card.get('target', 'labels')}, "
+                            f"not {target}")
     if pixels == "hidden" and target != "ground_labels":
         raise SkyrouteError("pixels 'hidden' needs target ground_labels (the ground under "
                             "the occluders)")
     folder = open_folder(val, target)
-    seeds = folder.seeds() or []
-    if any(held_out(int(s)) for s in seeds[:images]):
-        raise SkyrouteError(f"{val} holds scenes with held-out (test) seeds: calibrate on "
-                            "validation scenes, the test split only measures")
-    net = load_segmenter(weights, runtime="torch").net
-    tensors, card = load_weights(weights, framework="torch")
-    fine, coarse, labels = sample_logits(net, folder, range(min(images, len(folder))),
-                                         pixels=pixels, mc=mc, per_image=per_image,
-                                         seed=seed, progress=progress)
+    seeds = folder.seeds()
+    if seeds is None:
+        raise SkyrouteError(f"{val} has no scenes/ records: calibrate on synthetic "
+                            "validation scenes (skyroute dataset make), whose nadir is known")
+    seeds = seeds[:images]
+    test = [int(x) for x in seeds if held_out(int(x))]
+    if test:
+        raise SkyrouteError(f"{val} holds held-out (test) seeds, e.g. {test[0]}: calibrate "
+                            "on validation scenes; the test split only measures")
+    net = build_segmenter(tensors, card, runtime="torch").net
+    fine, coarse, labels = sample_logits(net, folder, range(len(seeds)), pixels=pixels,
+                                         mc=mc, per_image=per_image, seed=seed,
+                                         progress=progress)
     t0 = float(tensors["temperature"])
-    t_fine, t_branch, after = fit_temperatures(fine, coarse, labels)
+    t_fine, t_branch, after = fit_temperatures(fine, coarse, labels, start=t0)
     before = fit_temperatures(fine, coarse, labels, grid=(t0,))[2]
+    edge = {GRID[0], GRID[-1]} & {t_fine, t_branch}
     record = {"fine_temperature": round(t_fine, 4), "branch_temperature": round(t_branch, 4),
-              "pixels": pixels, "target": target, "images": min(images, len(folder)),
-              "mc_samples": mc, "pixels_used": int(labels.numel()),
-              "data": str(val),
-              "seeds": [min(seeds[:images]), max(seeds[:images])] if seeds else None,
+              "pixels": pixels, "target": target, "images": len(seeds), "mc_samples": mc,
+              "pixels_used": int(labels.numel()), "data": str(val),
+              "seeds": [min(seeds), max(seeds)], "seed": seed,
               "nll_before": round(before, 4), "nll_after": round(after, 4),
+              "at_grid_edge": bool(edge), "input_sha256": card.get("sha256"),
               "folded": "temperature = fine_temperature; ctx_head scaled by "
                         "fine_temperature / branch_temperature"}
     card = {k: v for k, v in card.items() if k not in ("sha256", "file")}
