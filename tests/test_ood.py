@@ -5,13 +5,12 @@ import json
 
 import numpy as np
 import pytest
-import torch
 
-from skyroute.classes import NAMES, colorize, id_of
+from fakes import tiny_segmenter_file
+from skyroute.classes import colorize, id_of
 from skyroute.errors import SkyrouteError
-from skyroute.io.weights import resolve, save_weights
+from skyroute.io.weights import resolve
 from skyroute.perception import Segmenter, load_segmenter
-from skyroute.perception.network import NetConfig, SegNet
 from skyroute.perception.ood import (
     MAX_HIDDEN_FRACTION,
     MAX_MASK_FRACTION,
@@ -30,7 +29,6 @@ from skyroute.perception.ood import (
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
-TINY = NetConfig(widths=(4, 4, 8, 8, 8), branch_width=4, dropout=0.3)
 
 
 def test_fitted_gaussian_scores_its_own_data_near_one_and_outliers_far():
@@ -124,15 +122,7 @@ def test_sanity_checks_and_their_reasons():
 
 
 def _tiny(path, seed=0) -> tuple[Segmenter, str]:
-    with torch.random.fork_rng():
-        torch.manual_seed(seed)
-        net = SegNet(TINY)
-        with torch.no_grad():
-            for _ in range(2):
-                net(torch.rand(2, 3, 32, 32) * 2 - 1, generator=torch.Generator())
-    card = {"config": TINY.to_dict(), "classes": list(NAMES), "name": "tiny"}
-    save_weights(net.state_dict(), path, card)
-    seg = load_segmenter(path)
+    seg = load_segmenter(tiny_segmenter_file(path, seed, name="tiny"))
     return seg, seg.card["sha256"]
 
 
