@@ -154,6 +154,8 @@ class PerceptionResult:
     ood: Any = None
     #: with a mode that decides ("auto"): which mode ran and why, in words; else None
     chosen_by: str | None = None
+    #: the mode asked for (None: the one that ran, `perception`)
+    asked: str | None = None
     #: what the user should know of this perception (every route on it repeats them)
     notes: tuple[str, ...] = ()
 
@@ -387,7 +389,7 @@ def _perceive_auto(st: _Stage) -> tuple:
     if st.chosen == "amodal":
         return _amodal_beside(st, visible)
     st.say(f"{st.chosen_because}: segmenting it as it is")
-    return np.zeros(st.image.shape[:2], bool), st.image, _segment(st, st.image), None, "none"
+    return _perceive_raw(st)
 
 
 #: "auto" runs raw when the out-of-domain score is over this many times its threshold:
@@ -655,6 +657,7 @@ def _perceive(image: np.ndarray, *, mode: str, masker, inpainter: str, samples: 
         ood=_domain_check(stage, used, mask, prediction),
         chosen_by=None if stage.chosen is None else chosen_by_text(mode, used,
                                                                    stage.chosen_because),
+        asked=mode,
         notes=tuple(stage.notes))
 
 

@@ -36,6 +36,22 @@ PIXELS = ("all", "hidden")
 GRID = tuple(float(t) for t in np.exp(np.linspace(np.log(0.3), np.log(3.0), 31)))
 
 
+def mc_nll(logits: torch.Tensor, labels: torch.Tensor) -> float:
+    """Mean NLL of the MC-mean probabilities: `logits` `(n, K, P)`, one row a sample
+    (already divided by any temperature), `labels` `(P,)`.
+
+    Examples
+    --------
+    >>> import math, torch
+    >>> round(mc_nll(torch.zeros(2, 4, 3), torch.tensor([0, 1, 3])), 4) == round(math.log(4), 4)
+    True
+    """
+    import torch
+
+    p = torch.softmax(logits, 1).mean(0).gather(0, labels[None])[0]
+    return float(-torch.log(p.clamp_min(1e-12)).mean())
+
+
 def fit_temperatures(fine: torch.Tensor, coarse: torch.Tensor, labels: torch.Tensor,
                      grid: tuple[float, ...] = GRID, start: float | None = None
                      ) -> tuple[float, float, float]:
@@ -67,11 +83,8 @@ def fit_temperatures(fine: torch.Tensor, coarse: torch.Tensor, labels: torch.Ten
     >>> t_fine > t_branch
     True
     """
-    import torch
-
     def nll(tf: float, tc: float) -> float:
-        p = torch.softmax(fine / tf + coarse / tc, 1).mean(0).gather(0, labels[None])[0]
-        return float(-torch.log(p.clamp_min(1e-12)).mean())
+        return mc_nll(fine / tf + coarse / tc, labels)
 
     pairs = [(a, b) for a in grid for b in grid] + ([] if start is None else [(start, start)])
     best = min((nll(a, b), a, b) for a, b in pairs)
@@ -118,12 +131,10 @@ def sample_logits(net: SegNet, folder: SegmentationFolder, indices: Iterable[int
     `per_image` random pixels of each image (of its hidden ground with `pixels="hidden"`);
     a synthetic photo's nadir is its centre, as in training."""
     import torch
-    import torch.nn.functional as F
     from tqdm import tqdm
 
     from skyroute.ground import hidden_ground
-    from skyroute.perception.netconfig import image_centre
-    from skyroute.perception.network import network_input
+    from skyroute.perception.train import image_logit_parts
 
     rng = np.random.default_rng(seed)
     gen = torch.Generator().manual_seed(seed)
@@ -140,13 +151,10 @@ def sample_logits(net: SegNet, folder: SegmentationFolder, indices: Iterable[int
             if flat.size == 0:
                 continue
             idx = rng.choice(flat, min(per_image, flat.size), replace=False)
-            x = torch.from_numpy(image).permute(2, 0, 1)[None].float().contiguous()
-            fine, f3, f4 = net.trunk(network_input(x, net.config, image_centre((h, w))))
-            coarse = net.branch(f3, f4, mc, gen, None)
-            coarse = F.interpolate(coarse, size=fine.shape[-2:], mode="bilinear")
+            fine, coarse = image_logit_parts(net, image, mc, gen)
             pick = torch.from_numpy(idx)
-            fines.append(fine[..., :h, :w].reshape(1, fine.shape[1], -1)[:, :, pick])
-            coarses.append(coarse[..., :h, :w].reshape(mc, coarse.shape[1], -1)[:, :, pick])
+            fines.append(fine.reshape(1, fine.shape[1], -1)[:, :, pick])
+            coarses.append(coarse.reshape(mc, coarse.shape[1], -1)[:, :, pick])
             labels.append(torch.from_numpy(lab.reshape(-1)[idx].astype(np.int64)))
     if not labels:
         raise SkyrouteError(f"no {pixels} pixels to calibrate on in {folder.root}")

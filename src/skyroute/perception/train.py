@@ -288,18 +288,29 @@ def _load_all(folder: SegmentationFolder | FolderUnion, indices, what: str, prog
                  mininterval=2.0, leave=False)]
 
 
-def _image_logits(
-    net: SegNet, image: np.ndarray, samples: int, gen: torch.Generator | None, p: float | None,
-    orthographic: bool = False,
-) -> torch.Tensor:
-    """Full-resolution logits `(samples,K,H,W)` for one image (before the temperature); a
-    synthetic photo's nadir is its centre, a real photo is taken as `orthographic`."""
+def image_logit_parts(
+    net: SegNet, image: np.ndarray, samples: int, gen: torch.Generator | None,
+    p: float | None = None, orthographic: bool = False,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The trunk's logits `(1,K,H,W)` and the branch's, upsampled, `(samples,K,H,W)` for one
+    image, before the temperature (their sum is `SegNet.fuse`'s); a synthetic photo's nadir
+    is its centre, a real photo is taken as `orthographic`."""
     h, w = image.shape[:2]
     x = torch.from_numpy(image).permute(2, 0, 1)[None].float().contiguous()
     xp = network_input(x, net.config, None if orthographic else image_centre((h, w)))
     fine, f3, f4 = net.trunk(xp)
-    coarse = net.branch(f3, f4, samples, gen, p)
-    return net.fuse(fine.expand(samples, -1, -1, -1), coarse)[..., :h, :w]
+    coarse = F.interpolate(net.branch(f3, f4, samples, gen, p), size=fine.shape[-2:],
+                           mode="bilinear")
+    return fine[..., :h, :w], coarse[..., :h, :w]
+
+
+def _image_logits(
+    net: SegNet, image: np.ndarray, samples: int, gen: torch.Generator | None, p: float | None,
+    orthographic: bool = False,
+) -> torch.Tensor:
+    """Full-resolution logits `(samples,K,H,W)` for one image (before the temperature)."""
+    fine, coarse = image_logit_parts(net, image, samples, gen, p, orthographic)
+    return coarse.add_(fine)
 
 
 def validate(net: SegNet, samples: list[Sample], hidden: bool = False
@@ -371,12 +382,13 @@ def fit_temperature(
     logits = torch.cat(logit_rows, dim=-1)  # (n,K,P)
     labels = torch.cat(label_rows)
 
+    from skyroute.perception.calibrate import mc_nll
+
     def mean_probs(t: float) -> torch.Tensor:
         return torch.softmax(logits / t, dim=1).mean(0)  # (K,P)
 
     def nll(t: float) -> float:
-        p = mean_probs(t).gather(0, labels[None])[0]
-        return float(-torch.log(p.clamp_min(1e-12)).mean())
+        return mc_nll(logits / t, labels)
 
     grid = np.exp(np.linspace(np.log(0.4), np.log(3.0), 61))
     best = min(grid, key=nll)

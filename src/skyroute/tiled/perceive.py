@@ -415,7 +415,7 @@ def perceive_tiled(scratch: Scratch, shape: tuple[int, int], client, *, mode: st
     return Perception(image=image, mask=hidden, inpainted=image, prediction=pred,
                       masker="none", inpainter="none", samples=int(samples), seed=int(seed),
                       timings=timings, models=cards, perception=mode, visible=None,
-                      ood=check, chosen_by=chosen_by, notes=notes)
+                      ood=check, chosen_by=chosen_by, notes=notes, asked=asked)
 
 
 def weight_tile(res: dict, overlap: int, margin: int = 0) -> dict:

@@ -18,8 +18,8 @@ def panels_title(result: Any) -> str:
     """panels.png's title: perception, risk measure and lambda, start and goal."""
     perception = result.perception
     fill = f" ({perception.inpainter})" if perception.inpainter != "none" else ""
-    if getattr(perception, "chosen_by", None):  # "auto: raw, because ..." -> "(auto)"
-        fill += f" ({perception.chosen_by.split(':')[0]}'s choice)"
+    if getattr(perception, "chosen_by", None):  # a deciding mode ran this one
+        fill += f" ({perception.asked}'s choice)"
     risk = ("risk cvar (lambda not used)" if result.risk == "cvar" else
             f"risk {result.risk}, lambda = {result.lam:g}")
     (r0, c0), (r1, c1) = result.start, result.goal
