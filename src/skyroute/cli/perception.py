@@ -324,8 +324,8 @@ def _evaluate_real(args: argparse.Namespace, seg) -> int:
     result.update(weights=str(args.weights), command=_command_line(),
                   threads=args.threads, runtime=type(seg.runtime).__name__,
                   perception=args.perception,
-                  amodal=str(args.amodal) if args.perception is not None
-                  and hasattr(seg, "models") and seg.models.amodal is not None else None)
+                  amodal=str(args.amodal)
+                  if getattr(getattr(seg, "models", None), "amodal", None) else None)
     print(format_real_report(result))
     if args.figure:
         from PIL import Image
