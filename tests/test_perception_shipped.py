@@ -28,6 +28,15 @@ def test_shipped_weights_are_small_and_carry_a_complete_card():
     assert test["timing"]["ratio"] > 0
 
 
+@pytest.mark.parametrize("card_path", sorted(WEIGHTS_DIR.glob("segmenter-*.json")),
+                         ids=lambda p: p.stem)
+def test_every_shipped_card_lists_the_commands_that_reproduce_it(card_path):
+    card = json.loads(card_path.read_text())
+    if "reproduce" in card:  # a list of whole commands, not one string split into letters
+        assert isinstance(card["reproduce"], list)
+        assert all(isinstance(line, str) and len(line) > 20 for line in card["reproduce"])
+
+
 def test_shipped_segmenter_loads_by_name():
     a, b = load_segmenter(), load_segmenter("default")
     assert a.card["sha256"] == b.card["sha256"]

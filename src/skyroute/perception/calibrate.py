@@ -161,6 +161,20 @@ def sample_logits(net: SegNet, folder: SegmentationFolder, indices: Iterable[int
     return torch.cat(fines, -1), torch.cat(coarses, -1), torch.cat(labels)
 
 
+def reproduce_lines(card: dict) -> list[str]:
+    """The card's `reproduce` commands as a list; older cards hold one string.
+
+    Examples
+    --------
+    >>> reproduce_lines({"reproduce": "skyroute train segment ..."})
+    ['skyroute train segment ...']
+    >>> reproduce_lines({})
+    []
+    """
+    lines = card.get("reproduce", [])
+    return [lines] if isinstance(lines, str) else list(lines)
+
+
 def calibrate_file(weights: str | os.PathLike, val: str | os.PathLike,
                    out: str | os.PathLike, *, target: str | None = None, pixels: str = "all",
                    images: int = 20, mc: int = 8, per_image: int = 8192, seed: int = 0,
@@ -242,6 +256,6 @@ def calibrate_file(weights: str | os.PathLike, val: str | os.PathLike,
     card = {k: v for k, v in card.items() if k not in ("sha256", "file")}
     card["calibration"] = record
     if command:
-        card["reproduce"] = [*card.get("reproduce", []), command]
+        card["reproduce"] = [*reproduce_lines(card), command]
     save_weights(fold_temperatures(tensors, t_fine, t_branch), out, card, half=half)
     return record
