@@ -9,6 +9,10 @@ the amodal network on this synthetic photo) at n = 20.
 
     .venv/bin/python benchmarks/bench_plan.py [--runs 3] [--size 512] [--perceptions auto,inpaint]
 
+On a photo of your own (`--photo FILE --start R,C --goal R,C`), e.g. a real one, where auto
+runs raw: `--perceptions auto,raw` shows what auto's decision costs (one trunk pass for
+both, `Segmenter.trunk_pass`).
+
 (Regret per λ and risk measure, formerly `--sweep-lambda` here, is `skyroute evaluate
 perception` on validation seeds.)
 """
@@ -93,6 +97,10 @@ def main() -> int:
                     help="modes to time (the first is held to the goal: the default); the "
                          "last one is the baseline of the ratio")
     ap.add_argument("--samples", type=int, default=20)
+    ap.add_argument("--photo", help="time this photo instead of a rendered city")
+    ap.add_argument("--start", help="R,C on --photo (default: near its top-left corner; "
+                                    "both are snapped to a drivable cell)")
+    ap.add_argument("--goal", help="R,C on --photo (default: near its bottom-right corner)")
     args = ap.parse_args()
 
     from skyroute.experiments.common import pick_points
@@ -100,19 +108,29 @@ def main() -> int:
     from skyroute.world import make_scene
 
     modes = [m.strip() for m in args.perceptions.split(",") if m.strip()]
-    scene = make_scene(args.seed, args.size)
-    a, b = pick_points(scene, 2, args.seed)
     tmp = Path(tempfile.mkdtemp(prefix="bench_plan_"))
     results = {}
     try:
-        img = tmp / "photo.png"
-        write_png(img, scene.image)
-        print(f"# skyroute plan on a {args.size}x{args.size} image (seed {args.seed}), "
-              f"{args.samples} MC samples; {describe()}")
+        if args.photo:
+            from skyroute.io.images import read_image
+
+            img = Path(args.photo)
+            h, w = read_image(img).shape[:2]
+            a = tuple(int(v) for v in (args.start or f"{h // 10},{w // 10}").split(","))
+            b = tuple(int(v) for v in (args.goal or f"{h - h // 10},{w - w // 10}").split(","))
+            what = f"{img.name} ({w}x{h})"
+        else:
+            scene = make_scene(args.seed, args.size)
+            a, b = pick_points(scene, 2, args.seed)
+            img = tmp / "photo.png"
+            write_png(img, scene.image)
+            what = f"a {args.size}x{args.size} image (seed {args.seed})"
+        print(f"# skyroute plan on {what}, {args.samples} MC samples; {describe()}")
         for mode in modes:
             cmd = [*skyroute_exe(), "plan", str(img), "--start", f"{a[0]},{a[1]}",
                    "--goal", f"{b[0]},{b[1]}", "--perception", mode,
-                   "--samples", str(args.samples), "--quiet"]
+                   "--samples", str(args.samples), "--quiet",
+                   *(["--snap"] if args.photo else [])]
             print("\n## " + " ".join(Path(c).name if i == 0 else c
                                       for i, c in enumerate(cmd)))
             results[mode] = time_mode(cmd, tmp, args.runs)

@@ -146,8 +146,12 @@ def test_statistics_load_with_their_segmenter_and_score_every_prediction(tmp_pat
     assert pred.ood.threshold == 2.0
     # large images are tiled: the windows of every tile are scored
     big = Segmenter(seg.net, seg.card, tile=64, overlap=16, ood=seg.ood)
-    assert big.predict(rng.integers(0, 256, (70, 140, 3), dtype=np.uint8), samples=1,
-                       seed=0).ood.windows == 2 * 3
+    large = rng.integers(0, 256, (70, 140, 3), dtype=np.uint8)
+    scored = big.predict(large, samples=1, seed=0).ood
+    assert scored.windows == 2 * 3
+    # one trunk pass knows the score before any sample is drawn, and hands it on
+    once = big.trunk_pass(large)
+    assert once.ood == scored and once.predict(samples=3, seed=0).ood == scored
 
 
 def test_statistics_of_another_segmenter_are_refused(tmp_path):
@@ -242,3 +246,41 @@ def test_the_photo_itself_is_scored_in_every_mode():
         assert seen.ood.in_domain is True
     filled = seg.ood.score(seg.features(seen.inpainted)).score  # the hand-drawn mask's fill
     assert filled != pytest.approx(photo, rel=1e-3)
+
+
+@pytest.mark.parametrize("threshold, want", [(1e-6, "raw"), (1e6, "amodal")])
+def test_auto_runs_the_segmenters_trunk_once_and_gives_the_mode_it_chose(tmp_path,
+                                                                         threshold, want):
+    """Auto decides from the trunk's score, then draws a few samples (the visible labels
+    beside the amodal network) or all of them (raw) from the same trunk pass: exactly what
+    the chosen mode gives, for one trunk run instead of two; the amodal network is loaded
+    only when auto runs it."""
+    from fakes import FakeSegmenter
+    from skyroute.pipeline import Models, perceive
+
+    weights = tmp_path / "seg.safetensors"
+    seg, sha = _tiny(weights)
+    rng = np.random.default_rng(4)
+    photo = rng.integers(0, 256, (64, 96, 3), dtype=np.uint8)
+    mean, precision = fit_gaussian(np.concatenate(
+        [seg.features(rng.integers(0, 256, (64, 96, 3), dtype=np.uint8)) for _ in range(3)]),
+        shrink=0.5)
+    save_gaussian(stats_path(weights), mean, precision,
+                  {"threshold": threshold, "segmenter_sha256": sha})
+    seg = load_segmenter(weights)
+    trunks = []
+    run_trunk = seg.runtime.trunk
+    seg.runtime.trunk = lambda xp: (trunks.append(xp.shape), run_trunk(xp))[1]
+    models = Models(segmenter=seg, amodal=FakeSegmenter() if want == "amodal" else None)
+    p = perceive(photo, samples=6, seed=3, models=models)
+    assert p.perception == want and len(trunks) == 1
+    if want == "raw":  # nothing loaded that does not run
+        assert models.amodal is None and "amodal" not in p.models
+    same = perceive(photo, perception=want, samples=6, seed=3, models=models)
+    for name in ("mean_probs", "uncertainty", "entropy"):
+        np.testing.assert_array_equal(getattr(p.prediction, name),
+                                      getattr(same.prediction, name))
+    assert p.ood == same.ood
+    if want == "amodal":
+        np.testing.assert_array_equal(p.visible.mean_probs, same.visible.mean_probs)
+        np.testing.assert_array_equal(p.mask, same.mask)

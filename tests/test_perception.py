@@ -162,8 +162,12 @@ def test_tiles_blend_back_to_the_untiled_answer(monkeypatch):
     """With a per-pixel model, tiling (any tile/overlap) must reproduce the whole-image maps."""
     seg = tiny_segmenter(tile=32, overlap=8)
 
-    def per_pixel(self, x, n, gen, keep, *where, **kw):  # where: nadir, offset
-        img = np.asarray(x[0], np.float64)  # (3,h,w) in 0..255
+    def tile_pixels(self, x, tile, nadir, windows):  # the "trunk" hands on the tile's pixels
+        r0, c0, r1, c1 = tile
+        return x[..., r0:r1, c0:c1]
+
+    def per_pixel(self, trunk, tile, n, noise, keep):
+        img = np.asarray(trunk[0], np.float64)  # (3,h,w) in 0..255
         k = NUM_CLASSES
         logits = np.stack([np.cos(img[0] / 40.0 + j) + img[1] / 255.0 * j for j in range(k)])
         p = np.exp(logits) / np.exp(logits).sum(0)
@@ -172,7 +176,8 @@ def test_tiles_blend_back_to_the_untiled_answer(monkeypatch):
         sp = np.repeat(p[None], n, 0).astype(np.float32) if keep else None
         return p.astype(np.float32), u, ment, sp
 
-    monkeypatch.setattr(Segmenter, "_moments", per_pixel)
+    monkeypatch.setattr(Segmenter, "_trunk", tile_pixels)
+    monkeypatch.setattr(Segmenter, "_sample", per_pixel)
     rng = np.random.default_rng(0)
     img = rng.integers(0, 256, (70, 101, 3), dtype=np.uint8)
     tiled = seg.predict(img, samples=2, seed=0, keep_samples=True)
@@ -193,14 +198,15 @@ def test_in_memory_tiles_leave_their_inner_margin_to_the_neighbour(monkeypatch):
     seg = tiny_segmenter(tile=tile, overlap=overlap)
     calls = []
 
-    def constant(self, x, n, noise, keep, nadir=None, offset=(0, 0), windows=None):
-        calls.append(offset)
-        h, w = x.shape[-2:]
+    def constant(self, trunk, tile, n, noise, keep):
+        calls.append(tile[:2])
+        h, w = tile[2] - tile[0], tile[3] - tile[1]
         u = np.full((h, w), float(len(calls)), np.float32)
         p = np.full((NUM_CLASSES, h, w), 1.0 / NUM_CLASSES, np.float32)
         return p, u, np.zeros((h, w), np.float32), None
 
-    monkeypatch.setattr(Segmenter, "_moments", constant)
+    monkeypatch.setattr(Segmenter, "_trunk", lambda self, x, tile, nadir, windows: None)
+    monkeypatch.setattr(Segmenter, "_sample", constant)
     img = np.zeros((64, tile + 128, 3), np.uint8)  # two tiles side by side
     u = seg.predict(img, samples=2, seed=0).uncertainty
     assert calls == [(0, 0), (0, 128)]  # tile 1: columns 0..tile-1, tile 2: 128..tile+127
@@ -208,6 +214,29 @@ def test_in_memory_tiles_leave_their_inner_margin_to_the_neighbour(monkeypatch):
     np.testing.assert_allclose(u[:, 128:128 + MARGIN], 1.0, atol=1e-4)
     mid = u[0, 128 + MARGIN:tile - MARGIN]
     assert mid.size == 64 and (np.diff(mid) >= 0).all() and 1.0 < mid.mean() < 2.0
+
+
+@pytest.mark.parametrize("resolution", [None, 0.1], ids=["as-is", "resampled"])
+def test_one_trunk_pass_gives_predict_at_every_sample_count(resolution):
+    """`trunk_pass(...).predict(n, ...)` is `predict(..., n, ...)`, tiled or not, resampled
+    or not, offset or not: auto draws a few samples or many from one trunk pass."""
+    seg = tiny_segmenter(tile=32, overlap=8)
+    seg.card["gsd_range_m"] = [0.2, 0.3]
+    img = np.random.default_rng(3).integers(0, 256, (50, 75, 3), dtype=np.uint8)
+    once = seg.trunk_pass(img, resolution=resolution, offset=(16, 32))
+    for n, keep in ((2, False), (5, True)):
+        got = once.predict(samples=n, seed=7, keep_samples=keep)
+        want = seg.predict(img, samples=n, seed=7, keep_samples=keep, resolution=resolution,
+                           offset=(16, 32))
+        assert got.mean_probs.shape == (NUM_CLASSES, 50, 75)
+        for name in ("mean_probs", "uncertainty", "entropy", "mutual_information",
+                     "sample_probs"):
+            a, b = getattr(got, name), getattr(want, name)
+            assert (a is None) == (b is None) == (name == "sample_probs" and not keep)
+            if a is not None:
+                np.testing.assert_array_equal(a, b, err_msg=name)
+    with pytest.raises(SkyrouteError, match="samples must be an integer"):
+        once.predict(samples=0)
 
 
 def test_large_images_are_tiled_with_a_real_network():

@@ -319,19 +319,32 @@ class _Stage:
         self.timings[name] = time.perf_counter() - t
         return out
 
+    def load(self, model: str) -> None:
+        """Load an on-demand model (`register_perception`) if it is not loaded yet; its
+        time counts in `load_models`."""
+        if getattr(self.models, model) is None:
+            self.say(f"loading the {model} network")
+            t = time.perf_counter()
+            _load_missing(self.models, **{model: True})
+            self.timings["load_models"] = (self.timings.get("load_models", 0.0)
+                                           + time.perf_counter() - t)
+
 
 #: mode -> (function(stage) -> (mask, inpainted, prediction, visible, masker name),
-#:          models it needs: a subset of {"segmenter", "inpainter", "amodal"})
-_PERCEPTIONS: dict[str, tuple[Callable[[_Stage], tuple], frozenset[str]]] = {}
+#:          models it needs: a subset of {"segmenter", "inpainter", "amodal"},
+#:          the models of those it loads only if it decides to run them)
+_PERCEPTIONS: dict[str, tuple[Callable[[_Stage], tuple], frozenset[str], frozenset[str]]] = {}
 PERCEPTIONS: tuple[str, ...] = ()
 
 
-def register_perception(name: str, needs: Sequence[str]):
+def register_perception(name: str, needs: Sequence[str], on_demand: Sequence[str] = ()):
     """Add a perception mode: a function of the stage returning
-    `(mask, inpainted, prediction, visible, masker_name)`, and the models it needs."""
+    `(mask, inpainted, prediction, visible, masker_name)`, and the models it needs;
+    `on_demand`: those of them it loads itself (`_Stage.load`) only once it decides to run
+    them ("auto" runs the amodal network on some photos only)."""
     def add(fn):
         global PERCEPTIONS
-        _PERCEPTIONS[name] = (fn, frozenset(needs))
+        _PERCEPTIONS[name] = (fn, frozenset(needs), frozenset(on_demand))
         PERCEPTIONS = tuple(_PERCEPTIONS)
         return fn
     return add
@@ -377,19 +390,44 @@ def _perceive_amodal(st: _Stage) -> tuple:
     return _amodal_beside(st, _visible_pass(st))
 
 
-@register_perception("auto", ("amodal", "segmenter"))
+@register_perception("auto", ("amodal", "segmenter"), on_demand=("amodal",))
 def _perceive_auto(st: _Stage) -> tuple:
     """The amodal network on a photo like the synthetic city it learnt from; on one far
     from it (`auto_choice`: the segmenter's out-of-domain score over `AUTO_RAW_FACTOR`
     times its threshold) the segmenter on the photo as it is (raw): the segmenter has also
-    learnt real photos, the amodal network none."""
-    visible = _visible_pass(st)
-    st.chosen, st.chosen_because, notes = auto_choice(visible.ood)
+    learnt real photos, the amodal network none.
+
+    The segmenter's trunk runs once (`Segmenter.trunk_pass`): its score decides, then a few
+    samples give the visible labels, or `samples` of them the raw mode's, exactly as
+    `perception="raw"` would. A segmenter-like object without `trunk_pass` is run twice.
+    """
+    seg = st.models.segmenter
+    if not hasattr(seg, "trunk_pass"):
+        visible = _visible_pass(st)
+        st.chosen, st.chosen_because, notes = auto_choice(visible.ood)
+        st.notes.extend(notes)
+        if st.chosen == "amodal":
+            st.load("amodal")
+            return _amodal_beside(st, visible)
+        st.say(f"{st.chosen_because}: segmenting it as it is")
+        return _perceive_raw(st)
+    t = time.perf_counter()
+    once = seg.trunk_pass(st.image, **st.options(seg))
+    trunk_s = time.perf_counter() - t
+    st.photo_ood = once.ood
+    st.chosen, st.chosen_because, notes = auto_choice(once.ood)
     st.notes.extend(notes)
     if st.chosen == "amodal":
+        visible = st.timed("segment_visible", lambda: once.predict(
+            samples=min(st.samples, MASK_SAMPLES), seed=st.seed))
+        st.timings["segment_visible"] += trunk_s
+        st.load("amodal")
         return _amodal_beside(st, visible)
-    st.say(f"{st.chosen_because}: segmenting it as it is")
-    return _perceive_raw(st)
+    st.say(f"{st.chosen_because}: segmenting it as it is ({st.samples} MC samples)")
+    pred = st.timed("segment", lambda: once.predict(samples=st.samples, seed=st.seed,
+                                                    keep_samples=st.keep_samples))
+    st.timings["segment"] += trunk_s
+    return np.zeros(st.image.shape[:2], bool), st.image, pred, None, "none"
 
 
 #: "auto" runs raw when the out-of-domain score is over this many times its threshold:
@@ -538,7 +576,7 @@ def resegment(perception: PerceptionResult, segmenter: Segmenter, samples: int
 def _ensure_models(models: Models | None, mode: str, inpainter: str, masker,
                    say: Progress, timings: dict[str, float]) -> Models:
     """Load what `mode` needs and is not loaded yet (all of it when `models` is None)."""
-    needs = perception_needs(mode)
+    needs = perception_needs(mode) - _PERCEPTIONS[mode][2]  # the rest: when it runs them
     wanted = {"inpainter": inpainter if "inpainter" in needs else "none",
               "inpainter_name": pconv_weights(masker), "amodal": "amodal" in needs}
     t = time.perf_counter()

@@ -11,8 +11,14 @@ from typing import TYPE_CHECKING
 
 from skyroute.lazy import lazy_exports
 
-__all__ = ["Prediction", "Segmenter", "as_rgb", "load_segmenter"]
+__all__ = ["Prediction", "Segmenter", "TrunkPass", "as_rgb", "load_segmenter"]
 __getattr__ = lazy_exports(__name__, dict.fromkeys(__all__, "predict"))
 
 if TYPE_CHECKING:
-    from skyroute.perception.predict import Prediction, Segmenter, as_rgb, load_segmenter
+    from skyroute.perception.predict import (
+        Prediction,
+        Segmenter,
+        TrunkPass,
+        as_rgb,
+        load_segmenter,
+    )

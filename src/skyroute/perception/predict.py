@@ -268,53 +268,141 @@ class Segmenter:
         if factor != 1.0:
             return self._predict_resampled(rgb, factor, samples, seed, keep_samples,
                                            nadir, offset)
-        if isinstance(samples, bool) or not isinstance(samples, int | np.integer) or samples < 1:
-            raise SkyrouteError(f"samples must be an integer >= 1, got {samples!r}")
-        samples = int(samples)
+        samples = _check_samples(samples)
         check_predict_memory(rgb.shape[:2], samples, keep_samples, self.config, self.tile)
-        if seed is None:
-            seed = int.from_bytes(os.urandom(8), "little") >> 1
-        elif isinstance(seed, bool) or not isinstance(seed, int | np.integer):
-            raise SkyrouteError(f"seed must be an integer or None, got {seed!r}")
-        r_off, c_off = (int(v) for v in offset)
-        noise = NoiseField(int(seed) % (1 << 63), r_off, c_off)
-
-        h, w = rgb.shape[:2]
-        k = self.num_classes
+        noise = _noise(seed, offset)
         windows: list[np.ndarray] = []
-        kw = {} if self.ood is None else {"windows": windows}
         x = rgb.transpose(2, 0, 1)[None]  # input_array makes the float copy
+        # tile by tile, the trunk's outputs dropped as soon as the tile is sampled
+        scored = windows if self.ood is not None else None
+        parts = ((t, self._sample(self._trunk(x, t, nadir, scored), t, samples, noise,
+                                  keep_samples))
+                 for t in self._tiles(*rgb.shape[:2]))
+        moments = self._blend(rgb.shape[:2], parts, samples, keep_samples)
+        return _finish(*moments, self._score(windows))
+
+    def trunk_pass(self, image: np.ndarray, resolution: float | None = None,
+                   nadir: tuple[float, float] | str | None = "centre",
+                   offset: tuple[int, int] = (0, 0)) -> TrunkPass:
+        """Run the trunk over the photo once and keep its outputs: MC samples at any count
+        are drawn from them later (`TrunkPass.predict`), and the out-of-domain score is known
+        before any is drawn.
+
+        Why: pipeline's "auto" needs the score to decide whether it wants a few samples
+        (the visible labels beside the amodal network) or many (the photo segmented as it
+        is); with one trunk pass it pays for the trunk once either way.
+        `trunk_pass(image, r, nadir, offset).predict(n, seed, keep)` equals
+        `predict(image, n, seed, keep, r, nadir, offset)`; it holds every tile's trunk
+        outputs at once (`predict` holds one tile's).
+
+        Examples
+        --------
+        >>> from skyroute.perception.network import SegNet
+        >>> seg = Segmenter(SegNet())
+        >>> image = np.zeros((32, 48, 3), np.uint8)
+        >>> once = seg.trunk_pass(image)
+        >>> few, many = once.predict(samples=2, seed=0), once.predict(samples=6, seed=0)
+        >>> bool(np.allclose(many.mean_probs, seg.predict(image, 6, seed=0).mean_probs))
+        True
+        """
+        rgb = as_rgb(image)
+        h, w = rgb.shape[:2]
+        nadir = _nadir(nadir, (h, w))
+        factor = self.resample_factor(resolution)
+        back = None
+        if factor != 1.0:
+            small, nadir, offset, back = _resampled(rgb, factor, nadir, offset)
+            rgb = small
+        check_memory_for(trunk_pass_bytes(rgb.shape[:2], self.config, self.tile),
+                         f"keeping the trunk's outputs for {w}x{h} pixels")
+        windows: list[np.ndarray] = []
+        x = rgb.transpose(2, 0, 1)[None]
+        scored = windows if self.ood is not None else None
+        trunks = [(t, self._trunk(x, t, nadir, scored)) for t in self._tiles(*rgb.shape[:2])]
+        return TrunkPass(self, rgb.shape[:2], trunks, self._score(windows), tuple(offset),
+                         back)
+
+    def _score(self, windows: list[np.ndarray]) -> OODScore | None:
+        """The out-of-domain score of a photo's feature windows (None without statistics)."""
+        if self.ood is None or not windows:
+            return None
+        return self.ood.score(np.concatenate(windows).astype(np.float64))
+
+    def _tiles(self, h: int, w: int) -> list[tuple[int, int, int, int]]:
+        """`(r0, c0, r1, c1)` of each tile; one, the whole image, when it fits."""
         if h <= self.tile and w <= self.tile:
-            mp, u, ment, sp = self._moments(x, samples, noise, keep_samples, nadir,
-                                            (0, 0), **kw)
+            return [(0, 0, h, w)]
+        return [(r0, c0, min(r0 + self.tile, h), min(c0 + self.tile, w))
+                for r0 in tile_starts(h, self.tile, self.overlap)
+                for c0 in tile_starts(w, self.tile, self.overlap)]
+
+    def _trunk(self, x: np.ndarray, tile: tuple[int, int, int, int],
+               nadir: tuple[float, float] | None, windows: list | None
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The trunk on one tile of `x` `(1,3,H,W)` (uint8-range); with `windows` (a list),
+        the tile's feature windows are appended to it."""
+        r0, c0, r1, c1 = tile
+        fine, f3, f4 = self.runtime.trunk(
+            input_array(x[..., r0:r1, c0:c1], self.config, nadir, (r0, c0)))
+        if windows is not None:
+            windows.append(window_features(f3, f4))
+        return fine, f3, f4
+
+    def _sample(self, trunk: tuple[np.ndarray, np.ndarray, np.ndarray],
+                tile: tuple[int, int, int, int], n: int, noise: NoiseField, keep: bool
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+        """Per-pixel moments of one tile from its trunk outputs and `n` branch samples.
+
+        Returns the mean of p, U (variance over samples, ddof=0, averaged over classes), the
+        mean per-sample entropy and, with `keep`, the samples. Tiles blend these linearly.
+        """
+        r0, c0, r1, c1 = tile
+        h, w = r1 - r0, c1 - c0
+        fine, f3, f4 = trunk
+        coarse = self.runtime.branch(f3, f4, n, noise.shifted(r0, c0))
+        # numba's import and kernel load are paid on `warm_planner_in_background`'s thread
+        from skyroute.perception._moments import fused_moments
+
+        keep_buf = np.empty((n if keep else 0, fine.shape[1], h, w), np.float32)
+        mean_p, u, ment = fused_moments(coarse, fine[0, :, :h, :w], keep_buf)
+        return mean_p, u, ment, keep_buf if keep else None
+
+    def _blend(self, shape: tuple[int, int], parts, samples: int, keep: bool) -> tuple:
+        """The whole image's moments from `(tile, moments)` pairs: one tile is taken as it
+        is; several are blended with overlap ramps (`blend_ramp`)."""
+        h, w = shape
+        first = None
+        mp = u = ment = sp = norm = None
+        for tile, (t_mp, t_u, t_ment, t_sp) in parts:
+            if tile == (0, 0, h, w):
+                first = (t_mp, t_u, t_ment, t_sp)
+                continue
+            if mp is None:
+                k = t_mp.shape[0]
+                mp = np.zeros((k, h, w), np.float32)
+                u = np.zeros((h, w), np.float32)
+                ment = np.zeros((h, w), np.float32)
+                sp = np.zeros((samples, k, h, w), np.float32) if keep else None
+                norm = np.zeros((h, w), np.float32)
+            r0, c0, r1, c1 = tile
+            margin = blend_margin(self.overlap)
+            wt = np.outer(blend_ramp(r1 - r0, self.overlap, margin),
+                          blend_ramp(c1 - c0, self.overlap, margin))
+            mp[:, r0:r1, c0:c1] += t_mp * wt
+            u[r0:r1, c0:c1] += t_u * wt
+            ment[r0:r1, c0:c1] += t_ment * wt
+            if sp is not None:
+                sp[:, :, r0:r1, c0:c1] += t_sp * wt
+            norm[r0:r1, c0:c1] += wt
+        if first is not None:
+            mp, u, ment, sp = first
         else:
-            mp = np.zeros((k, h, w), np.float32)
-            u = np.zeros((h, w), np.float32)
-            ment = np.zeros((h, w), np.float32)
-            sp = np.zeros((samples, k, h, w), np.float32) if keep_samples else None
-            norm = np.zeros((h, w), np.float32)
-            for r0 in tile_starts(h, self.tile, self.overlap):
-                for c0 in tile_starts(w, self.tile, self.overlap):
-                    r1, c1 = min(r0 + self.tile, h), min(c0 + self.tile, w)
-                    margin = blend_margin(self.overlap)
-                    wt = np.outer(blend_ramp(r1 - r0, self.overlap, margin),
-                                  blend_ramp(c1 - c0, self.overlap, margin))
-                    t = self._moments(x[..., r0:r1, c0:c1], samples,
-                                      noise.shifted(r0, c0), keep_samples, nadir,
-                                      (r0, c0), **kw)
-                    mp[:, r0:r1, c0:c1] += t[0] * wt
-                    u[r0:r1, c0:c1] += t[1] * wt
-                    ment[r0:r1, c0:c1] += t[2] * wt
-                    if sp is not None:
-                        sp[:, :, r0:r1, c0:c1] += t[3] * wt
-                    norm[r0:r1, c0:c1] += wt
             mp /= norm
             u /= norm
             ment /= norm
             if sp is not None:
                 sp /= norm
-        ood = self.ood.score(np.concatenate(windows).astype(np.float64)) if windows else None
-        return _finish(mp, u, ment, sp, ood)
+        return mp, u, ment, sp
 
     @property
     def gsd_range(self) -> tuple[float, float]:
@@ -352,73 +440,119 @@ class Segmenter:
                            seed: int | None, keep: bool,
                            nadir: tuple[float, float] | None,
                            offset: tuple[int, int] = (0, 0)) -> Prediction:
-        import cv2
-
-        h, w = rgb.shape[:2]
-        factor = max(factor, min(1.0, MIN_RESAMPLED_SIDE / min(h, w)))
-        sh, sw = max(1, round(h * factor)), max(1, round(w * factor))
-        if (sh, sw) == (h, w):
-            return self.predict(rgb, samples=samples, seed=seed, keep_samples=keep,
-                                nadir=nadir, offset=offset)
-        small = cv2.resize(rgb, (sw, sh), interpolation=cv2.INTER_AREA if factor < 1
-                           else cv2.INTER_LINEAR)
-        if nadir is not None:  # pixel centres: x -> (x + 0.5) * f - 0.5
-            nadir = ((nadir[0] + 0.5) * sh / h - 0.5, (nadir[1] + 0.5) * sw / w - 0.5)
-        # a tile's place in the resampled image (on the 16-grid only if the factor allows)
+        small, nadir, offset, back = _resampled(rgb, factor, nadir, offset)
         p = self.predict(small, samples=samples, seed=seed, keep_samples=keep, nadir=nadir,
-                         offset=(round(offset[0] * sh / h), round(offset[1] * sw / w)))
-
-        def back(a: np.ndarray) -> np.ndarray:  # (..., sh, sw) -> (..., h, w), bilinear
-            flat = a.reshape(-1, sh, sw)
-            out = np.stack([cv2.resize(m, (w, h), interpolation=cv2.INTER_LINEAR)
-                            for m in flat])
-            return out.reshape(a.shape[:-2] + (h, w))
-
-        mp = back(p.mean_probs)
-        mp /= mp.sum(axis=0, keepdims=True)
-        ment = back(p.entropy - p.mutual_information)  # the mean per-sample entropy
-        sp = None if p.sample_probs is None else back(p.sample_probs)
-        return _finish(mp, back(p.uncertainty), ment, sp, p.ood)
+                         offset=offset)
+        return p if back is None else back(p)
 
     def features(self, image: np.ndarray,
                  nadir: tuple[float, float] | str | None = "centre") -> np.ndarray:
         """`(N, D)` float64 window vectors of the trunk's features (`ood.window_features`),
         tile by tile as `predict` computes them: what the out-of-domain statistics fit."""
         rgb = as_rgb(image)
-        h, w = rgb.shape[:2]
-        nadir = _nadir(nadir, (h, w))
-        out = []
+        nadir = _nadir(nadir, rgb.shape[:2])
+        out: list[np.ndarray] = []
         x = rgb.transpose(2, 0, 1)[None]
-        for r0 in tile_starts(h, self.tile, self.overlap):
-            for c0 in tile_starts(w, self.tile, self.overlap):
-                tile = x[..., r0:r0 + self.tile, c0:c0 + self.tile]
-                _, f3, f4 = self.runtime.trunk(input_array(tile, self.config, nadir, (r0, c0)))
-                out.append(window_features(f3, f4))
+        for t in self._tiles(*rgb.shape[:2]):
+            self._trunk(x, t, nadir, out)
         return np.concatenate(out).astype(np.float64)
 
-    def _moments(
-        self, x: np.ndarray, n: int, noise: NoiseField, keep: bool,
-        nadir: tuple[float, float] | None = None, offset: tuple[int, int] = (0, 0),
-        windows: list | None = None,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
-        """Per-pixel moments for one tile `(1,3,h,w)` (uint8-range).
 
-        Returns the mean of p, U (variance over samples, ddof=0, averaged over classes), the
-        mean per-sample entropy and, with `keep`, the samples. Tiles blend these linearly.
-        With `windows` (a list), the tile's feature windows are appended to it.
-        """
-        h, w = x.shape[-2:]
-        rt = self.runtime
-        fine, f3, f4 = rt.trunk(input_array(x, self.config, nadir, offset))
-        if windows is not None:
-            windows.append(window_features(f3, f4))
-        coarse = rt.branch(f3, f4, n, noise)
-        # numba's import and kernel load are paid on `warm_planner_in_background`'s thread
-        from skyroute.perception._moments import fused_moments
+class TrunkPass:
+    """The trunk's outputs over every tile of one photo (`Segmenter.trunk_pass`), and the
+    photo's out-of-domain score (`ood`): `predict` draws MC samples from them at any count
+    without running the trunk again."""
 
-        keep_buf = np.empty((n if keep else 0, fine.shape[1], h, w), np.float32)
-        mean_p, u, ment = fused_moments(coarse, fine[0, :, :h, :w], keep_buf)
-        return mean_p, u, ment, keep_buf if keep else None
+    def __init__(self, segmenter: Segmenter, shape: tuple[int, int], trunks: list,
+                 ood: OODScore | None, offset: tuple[int, int], back=None) -> None:
+        self._seg = segmenter
+        self._shape = shape
+        self._trunks = trunks
+        self._offset = offset
+        self._back = back
+        self.ood = ood
+
+    def predict(self, samples: int = 20, seed: int | None = None,
+                keep_samples: bool = False) -> Prediction:
+        """What `Segmenter.predict` gives for the photo with these arguments."""
+        samples = _check_samples(samples)
+        check_predict_memory(self._shape, samples, keep_samples, self._seg.config,
+                             self._seg.tile)
+        noise = _noise(seed, self._offset)
+        parts = ((t, self._seg._sample(tr, t, samples, noise, keep_samples))
+                 for t, tr in self._trunks)
+        p = _finish(*self._seg._blend(self._shape, parts, samples, keep_samples), self.ood)
+        return p if self._back is None else self._back(p)
+
+
+def trunk_pass_bytes(shape: tuple[int, int], config: NetConfig | None = None,
+                     tile: int = TILE) -> int:
+    """Estimated memory (bytes) a `TrunkPass` holds and needs to build: every tile's fine
+    logits (float32, K per pixel) and its 1/8 and 1/16 features, and one tile's trunk."""
+    cfg = config or NetConfig()
+    h, w = int(shape[0]), int(shape[1])
+    held = h * w * 4 * (cfg.num_classes + cfg.widths[3] / 64 + cfg.widths[4] / 256)
+    trunk = min(h, tile) * min(w, tile) * TRUNK_BYTES_PER_PX * cfg.widths[0] \
+        / NetConfig().widths[0]
+    return int(held + trunk)
+
+
+def check_memory_for(need: int, what: str) -> None:
+    """Refuse (`SkyrouteError`) what would not fit in the memory left."""
+    from skyroute.limits import check_memory
+
+    check_memory(need, what, "use a smaller image")
+
+
+def _check_samples(samples) -> int:
+    if isinstance(samples, bool) or not isinstance(samples, int | np.integer) or samples < 1:
+        raise SkyrouteError(f"samples must be an integer >= 1, got {samples!r}")
+    return int(samples)
+
+
+def _noise(seed: int | None, offset: tuple[int, int]) -> NoiseField:
+    """The dropout masks' field for `seed` (None: fresh from the OS) at a tile's `offset`."""
+    if seed is None:
+        seed = int.from_bytes(os.urandom(8), "little") >> 1
+    elif isinstance(seed, bool) or not isinstance(seed, int | np.integer):
+        raise SkyrouteError(f"seed must be an integer or None, got {seed!r}")
+    r_off, c_off = (int(v) for v in offset)
+    return NoiseField(int(seed) % (1 << 63), r_off, c_off)
+
+
+def _resampled(rgb: np.ndarray, factor: float, nadir: tuple[float, float] | None,
+               offset: tuple[int, int]):
+    """The photo resampled by `factor` for a network's GSD range, its nadir and offset
+    there, and a function taking the small image's `Prediction` back to the photo's pixels
+    (None when the factor changes no side)."""
+    import cv2
+
+    h, w = rgb.shape[:2]
+    factor = max(factor, min(1.0, MIN_RESAMPLED_SIDE / min(h, w)))
+    sh, sw = max(1, round(h * factor)), max(1, round(w * factor))
+    if (sh, sw) == (h, w):
+        return rgb, nadir, offset, None
+    small = cv2.resize(rgb, (sw, sh), interpolation=cv2.INTER_AREA if factor < 1
+                       else cv2.INTER_LINEAR)
+    if nadir is not None:  # pixel centres: x -> (x + 0.5) * f - 0.5
+        nadir = ((nadir[0] + 0.5) * sh / h - 0.5, (nadir[1] + 0.5) * sw / w - 0.5)
+    # a tile's place in the resampled image (on the 16-grid only if the factor allows)
+    offset = (round(offset[0] * sh / h), round(offset[1] * sw / w))
+
+    def resize(a: np.ndarray) -> np.ndarray:  # (..., sh, sw) -> (..., h, w), bilinear
+        flat = a.reshape(-1, sh, sw)
+        out = np.stack([cv2.resize(m, (w, h), interpolation=cv2.INTER_LINEAR)
+                        for m in flat])
+        return out.reshape(a.shape[:-2] + (h, w))
+
+    def back(p: Prediction) -> Prediction:
+        mp = resize(p.mean_probs)
+        mp /= mp.sum(axis=0, keepdims=True)
+        ment = resize(p.entropy - p.mutual_information)  # the mean per-sample entropy
+        sp = None if p.sample_probs is None else resize(p.sample_probs)
+        return _finish(mp, resize(p.uncertainty), ment, sp, p.ood)
+
+    return small, nadir, offset, back
 
 
 def _nadir(nadir: tuple[float, float] | str | None, shape: tuple[int, int]
