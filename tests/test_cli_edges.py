@@ -117,6 +117,112 @@ def test_camera_too_low_is_one_line(tmp_path, capsys, fake, city):
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("camera, match", [
+    ({"altitude_m": 100, "fov_deg": 60, "size": True}, "size must be a whole number of pixels"),
+    ({"altitude_m": 100, "fov_deg": 60, "size": "64"}, "size must be a whole number of pixels"),
+    ({"altitude_m": 100, "fov_deg": 60, "size": 64.7}, "size must be a whole number of pixels"),
+    ({"altitude_m": 100, "fov_deg": 60, "size": 512},
+     "the --camera is for 512x512 photos, this photo is 64x64"),
+], ids=["true", "string", "fraction", "another-photo"])
+def test_a_camera_that_is_not_this_photos_is_refused(tmp_path, capsys, fake, city, camera,
+                                                       match):
+    """A camera's size is the photo's side in pixels; another photo's camera would give
+    another photo's metres per pixel (lengths 8x off here), so it is refused, not used."""
+    cam = tmp_path / "cam.json"
+    cam.write_text(json.dumps(camera))
+    rc, out, err = run(capsys, *plan_args(city[0], "--camera", cam, out=tmp_path / "o"))
+    one_line_error(rc, err, match)
+    assert not (tmp_path / "o").exists()
+
+
+def _deep_json(depth: int = 100_000) -> str:
+    return "[" * depth
+
+
+@pytest.mark.parametrize("option, name, text, match", [
+    ("--camera", "cam.json", _deep_json(), "is not valid JSON"),
+    ("--costs", "c.toml", "road = " + "[" * 5000 + "]" * 5000 + "\n", "is not valid TOML"),
+], ids=["camera", "costs"])
+def test_deeply_nested_input_files_are_one_line(tmp_path, capsys, fake, city, option, name,
+                                                text, match):
+    """Python's parsers recurse: a file nested deep enough to exhaust the stack is a bad
+    file like any other (one line naming it), not a RecursionError traceback."""
+    (tmp_path / name).write_text(text)
+    rc, out, err = run(capsys, *plan_args(city[0], option, tmp_path / name,
+                                          out=tmp_path / "o"))
+    one_line_error(rc, err, match)
+    assert str(tmp_path / name) in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_deeply_nested_card_mapping_and_dataset_files_are_one_line(tmp_path, capsys):
+    from skyroute.classes import check_classes_file
+    from skyroute.perception.colourmasks import read_mapping
+
+    (tmp_path / "m.toml").write_text("x = " + "[" * 5000 + "]" * 5000 + "\n")
+    with pytest.raises(SkyrouteError, match="is not valid TOML"):
+        read_mapping(tmp_path / "m.toml")
+    (tmp_path / "classes.json").write_text(_deep_json())
+    with pytest.raises(SkyrouteError, match="is not valid JSON"):
+        check_classes_file(tmp_path / "classes.json")
+    w = weights.save_weights({"w": torch.ones(3)}, tmp_path / "m.safetensors", {})
+    w.with_suffix(".json").write_text(_deep_json())
+    with pytest.raises(SkyrouteError, match="is not valid JSON"):
+        weights.load_weights(w)
+
+
+def test_a_card_of_the_wrong_kind_is_refused_when_loaded(tmp_path):
+    from fakes import tiny_segmenter_file
+    from skyroute.perception.predict import load_segmenter
+
+    for field, value, match in (("classes", 5, "classes must be a list of class names"),
+                                ("gsd_range_m", [1.0, -2.0], "gsd_range_m must be two numbers"),
+                                ("gsd_range_m", "abc", "gsd_range_m must be two numbers")):
+        w = tiny_segmenter_file(tmp_path / f"w-{field}.safetensors")
+        card = json.loads(w.with_suffix(".json").read_text())
+        card[field] = value
+        w.with_suffix(".json").write_text(json.dumps(card))
+        with pytest.raises(SkyrouteError, match=match):
+            load_segmenter(w)
+
+
+def test_dataset_make_remakes_a_scene_whose_record_is_malformed(tmp_path, capsys):
+    """Resuming into a folder: a scene record that is not what `dataset make` writes is
+    made again, not a traceback."""
+    args = ["dataset", "make", "--out", tmp_path / "d", "--count", "1", "--seed", "0",
+            "--size", "32", "--quiet"]
+    assert run(capsys, *args)[0] == 0
+    record = tmp_path / "d" / "scenes" / "0000000.json"
+    good = record.read_text()
+    for bad in ("[1]", '{"seed": 0, "camera": null}', _deep_json()):
+        record.write_text(bad)
+        rc, out, err = run(capsys, *args)
+        assert rc == 0, err
+        assert record.read_text() == good
+
+
+@pytest.mark.parametrize("make_bad, match", [
+    (lambda d: d / "afile" / "w.safetensors", "afile is a file, not a folder"),
+    (lambda d: d, "is a folder, not a file"),
+], ids=["under-a-file", "a-folder"])
+def test_training_refuses_an_unwritable_out_before_it_trains(tmp_path, capsys, make_bad,
+                                                             match):
+    """Training writes --out at its end: a path it could not write is refused first, in
+    words that name it (not a temporary file's name, not after the run)."""
+    (tmp_path / "afile").write_text("x")
+    out = make_bad(tmp_path)
+    rc, _, err = run(capsys, "train", "segment", "--data", tmp_path / "no-such-data",
+                     "--out", out, "--epochs", "1")
+    one_line_error(rc, err, match)
+
+
+def test_an_unwritable_json_is_refused_before_the_evaluation(tmp_path, capsys):
+    (tmp_path / "afile").write_text("x")
+    rc, _, err = run(capsys, "evaluate", "segment", "--data", tmp_path / "no-such-data",
+                     "--json", tmp_path / "afile" / "r.json")
+    one_line_error(rc, err, "afile is a file, not a folder")
+
+
 @pytest.mark.parametrize("text, match", [
     ("road = 1e308\n", "must be >= 0 and <= 1e+06 (or inf: lethal), got 1e+308"),
     ("vegetation = 1000001\n", "<= 1e+06"),

@@ -55,3 +55,33 @@ def test_atomic_write_gives_normal_permissions(tmp_path):
     mask = os.umask(0)
     os.umask(mask)
     assert mode == 0o666 & ~mask
+
+
+def test_a_failed_write_names_the_file_asked_for_and_leaves_nothing(tmp_path):
+    """A full disk raises an OSError naming no file (or the temporary one): the error says
+    which output could not be written, and neither the output nor the temporary is left."""
+    import errno
+
+    target = tmp_path / "out" / "a.json"  # its folder is made
+    with pytest.raises(SkyrouteError, match=f"cannot write {target}: No space left"):
+        with atomic_path(target) as tmp:
+            tmp.write_text("half")
+            raise OSError(errno.ENOSPC, "No space left on device")
+    assert list((tmp_path / "out").iterdir()) == []
+
+
+@pytest.mark.parametrize("where, match", [
+    (lambda d: d / "f.txt" / "a.json", "f.txt is a file, not a folder"),
+    (lambda d: d / "sub", "is a folder, not a file"),
+], ids=["under-a-file", "onto-a-folder"])
+def test_an_unwritable_output_is_refused_before_any_work(tmp_path, where, match):
+    from skyroute.io.atomic import check_writable
+
+    (tmp_path / "f.txt").write_text("x")
+    (tmp_path / "sub").mkdir()
+    with pytest.raises(SkyrouteError, match=match):
+        check_writable(where(tmp_path))
+    with pytest.raises(SkyrouteError, match=match):
+        write_text(where(tmp_path), "y")
+    assert check_writable(tmp_path / "new" / "deeper" / "a.json").name == "a.json"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f.txt", "sub"]  # nothing made

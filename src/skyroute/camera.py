@@ -107,8 +107,22 @@ class Camera:
 
     @classmethod
     def from_dict(cls, d: dict) -> Camera:
-        """Inverse of `to_dict` (extra keys such as `metres_per_pixel` are ignored)."""
+        """Inverse of `to_dict` (extra keys such as `metres_per_pixel` are ignored).
+
+        Examples
+        --------
+        >>> Camera.from_dict({"altitude_m": 100, "fov_deg": 60, "size": 512}).size
+        512
+        >>> Camera.from_dict({"altitude_m": 100, "fov_deg": 60, "size": True})
+        Traceback (most recent call last):
+        ...
+        skyroute.errors.SkyrouteError: bad camera description: size must be a whole number ...True
+        """
+        size = d.get("size") if isinstance(d, dict) else None
+        if isinstance(size, bool) or not isinstance(size, int):  # not 128.7, "128", true
+            raise SkyrouteError("bad camera description: size must be a whole number of "
+                                f"pixels, got {size!r}")
         try:
-            return cls(float(d["altitude_m"]), float(d["fov_deg"]), int(d["size"]))
+            return cls(float(d["altitude_m"]), float(d["fov_deg"]), size)
         except (KeyError, TypeError, ValueError) as e:
             raise SkyrouteError(f"bad camera description {d!r}: {e}") from None

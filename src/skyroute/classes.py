@@ -116,7 +116,7 @@ def check_classes_file(path: str | os.PathLike) -> None:
         raise SkyrouteError(f"dataset has no classes.json: {path} (see docs/world.md)")
     try:
         table = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError, OSError) as e:
+    except (json.JSONDecodeError, UnicodeDecodeError, OSError, RecursionError) as e:
         raise SkyrouteError(f"{path} is not valid JSON: {e}") from None
     rows = table.get("classes") if isinstance(table, dict) else None
     if not isinstance(rows, list) or not rows:

@@ -154,6 +154,8 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as e:  # a file or folder the system refused: the user's to fix
         where = f": {e.filename}" if e.filename else ""
         return _error(f"{e.strerror or e}{where}")
+    except RecursionError:  # a reader without its own guard met a deeply nested file
+        return _error("an input file is nested too deeply to read")
     except (MemoryError, RuntimeError) as e:
         if not _out_of_memory(e):
             raise

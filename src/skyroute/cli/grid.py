@@ -36,8 +36,7 @@ def grid_command(args: argparse.Namespace) -> int:
     step = parse_number(args.step, "--step", integer=True, minimum=5)
     image = read_image(args.image)
     try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        write_png(out, coordinate_grid(image, step))
+        write_png(out, coordinate_grid(image, step))  # missing folders are made
     except OSError as e:
         raise SkyrouteError(f"cannot write {out}: {e.strerror or e}") from None
     h, w = image.shape[:2]

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import json
 import shlex
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from skyroute.cli.options import integer, number
+from skyroute.cli.options import check_output_files, integer, number
 from skyroute.errors import SkyrouteError
 from skyroute.limits import MAX_KERNEL, MAX_SAMPLES, MAX_SEED, MAX_SIDE
 
@@ -159,6 +158,7 @@ def _train(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.suffix != ".safetensors":
         raise SkyrouteError(f"--out must end in .safetensors: {out}")
+    check_output_files(args, "out")  # now, not after the training
     held_out = _check_seeds(args)
     torch.set_num_threads(args.threads)
     from skyroute.occlusion.pconv import DEFAULT_CONFIG
@@ -276,6 +276,7 @@ def _evaluate_inpaint(args: argparse.Namespace) -> int:
     from skyroute.occlusion.evaluate import evaluate_inpainters, format_table
 
     torch.set_num_threads(max(1, args.threads))
+    check_output_files(args, "json", "figure")
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     for m in methods:
         if m not in ("none", "pconv-mc") and m not in INPAINTERS:
@@ -294,9 +295,12 @@ def _evaluate_inpaint(args: argparse.Namespace) -> int:
                               "u_out", "s_per_image"]))
     if args.json:
         from skyroute.io.atomic import write_text
+        from skyroute.io.routes import to_json
 
-        write_text(args.json, json.dumps({"args": vars(args) | {"handler": None}, "rows": rows},
-                                         indent=2, default=str) + "\n")
+        write_text(args.json, to_json({"args": {k: v if isinstance(v, int | float | str | None)
+                                                else str(v) for k, v in vars(args).items()
+                                                if k != "handler"}, "rows": rows},
+                                      indent=2) + "\n")
     if args.figure:
         from skyroute.io.atomic import write_bytes
         from skyroute.viz.occlusion import inpaint_figure
@@ -311,6 +315,7 @@ def _evaluate_inpaint(args: argparse.Namespace) -> int:
 def _evaluate_mask(args: argparse.Namespace) -> int:
     from skyroute.occlusion.evaluate import evaluate_masks, format_table
 
+    check_output_files(args, "json")
     kernels: list[int | None] = []
     for k in args.kernels.split(","):
         k = k.strip()
@@ -348,6 +353,7 @@ def _evaluate_mask(args: argparse.Namespace) -> int:
     print(format_table(rows, ["mask", "recall", "precision", "masked_frac"]))
     if args.json:
         from skyroute.io.atomic import write_text
+        from skyroute.io.routes import to_json
 
-        write_text(args.json, json.dumps({"rows": rows}, indent=2) + "\n")
+        write_text(args.json, to_json({"rows": rows}, indent=2) + "\n")
     return 0

@@ -7,7 +7,7 @@ import argparse
 import shlex
 import sys
 
-from skyroute.cli.options import set_compute_threads
+from skyroute.cli.options import check_output_files, set_compute_threads
 
 
 def register(cli) -> None:
@@ -89,6 +89,7 @@ def _train(args: argparse.Namespace) -> int:
         raise SkyrouteError(f"--val-sizes must be sides >= 64, got {args.val_sizes!r}")
     if args.out is not None and not str(args.out).endswith(".ood.safetensors"):
         raise SkyrouteError(f"--out must end in .ood.safetensors, got {args.out}")
+    check_output_files(args, "out")
 
     from skyroute.io.weights import resolve
     from skyroute.perception.ood import stats_path
@@ -114,7 +115,6 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    import json
 
     from skyroute.errors import SkyrouteError
     from skyroute.parsing import parse_number
@@ -124,6 +124,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     if any(s < 64 for s in sizes):
         raise SkyrouteError(f"--sizes must be >= 64, got {args.sizes}")
     tiles = _ints(args.tiles, "--tiles")
+    check_output_files(args, "json")
     samples = parse_number(args.samples, "--samples", integer=True, minimum=1)
     threads = parse_number(args.threads, "--threads", integer=True, minimum=1)
     if args.real is not None:
@@ -136,6 +137,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     mode, inpainter = resolve_perception(args.perception, None)
 
     from skyroute.io.atomic import write_text
+    from skyroute.io.routes import to_json
     from skyroute.perception.ood_evaluate import evaluate_ood, format_report
     from skyroute.pipeline import load_models, perception_needs
 
@@ -146,5 +148,5 @@ def _evaluate(args: argparse.Namespace) -> int:
                           real=args.real, real_tiles=tiles, progress=_say(args.quiet))
     print(format_report(result))
     if args.json:
-        write_text(args.json, json.dumps(result, indent=1) + "\n")
+        write_text(args.json, to_json(result, indent=1) + "\n")
     return 0

@@ -201,13 +201,24 @@ def read_camera(path: str | None):
         doc = json.loads(read_input(p, "camera file", max_bytes=1 << 20).decode("utf-8"))
     except UnicodeDecodeError as e:
         raise SkyrouteError(f"cannot read camera file {p}: {e}") from None
-    except json.JSONDecodeError as e:
+    except (json.JSONDecodeError, RecursionError) as e:
         raise SkyrouteError(f"camera file {p} is not valid JSON: {e}") from None
     if isinstance(doc, dict) and isinstance(doc.get("camera"), dict):
         doc = doc["camera"]
     if not isinstance(doc, dict):
         raise SkyrouteError(f"camera file {p} must hold a JSON object")
     return Camera.from_dict(doc)
+
+
+def check_output_files(args: argparse.Namespace, *names: str) -> None:
+    """Refuse now, before the work, an output file option (`--json`, `--figure`, ...)
+    that could not be written at the end (`io.atomic.check_writable`)."""
+    from skyroute.io.atomic import check_writable
+
+    for name in names:
+        path = getattr(args, name, None)
+        if path:
+            check_writable(path, "--" + name.replace("_", "-"))
 
 
 def set_compute_threads(n: int) -> None:
@@ -275,9 +286,16 @@ def read_photo(path: str):
     return read_image(path), None
 
 
-def metres_per_pixel(resolution, camera, frame) -> tuple[float, str]:
+def metres_per_pixel(resolution, camera, frame, shape: tuple[int, int] | None = None
+                     ) -> tuple[float, str]:
+    """The photo's metres per pixel and where it came from; a `--camera` for photos of
+    another size than `shape` is refused (its metres per pixel would be another photo's)."""
     from skyroute.limits import MAX_RESOLUTION_M, MIN_RESOLUTION_M, check_range
 
+    if camera is not None and shape is not None and tuple(shape) != (camera.size,) * 2:
+        raise SkyrouteError(
+            f"the --camera is for {camera.size}x{camera.size} photos, this photo is "
+            f"{shape[1]}x{shape[0]}; for a photo of another size give --resolution M instead")
     if camera is not None:  # its geometry shapes the mask even beside --resolution
         check_range(float(camera.metres_per_pixel), "the --camera's metres per pixel",
                     MIN_RESOLUTION_M, MAX_RESOLUTION_M)

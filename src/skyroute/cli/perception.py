@@ -7,7 +7,7 @@ import shlex
 import sys
 from dataclasses import replace
 
-from skyroute.cli.options import integer, number, set_compute_threads
+from skyroute.cli.options import check_output_files, integer, number, set_compute_threads
 from skyroute.errors import SkyrouteError
 from skyroute.limits import MAX_SAMPLES, MAX_SEED, MAX_SIDE
 
@@ -193,6 +193,7 @@ def _train(args: argparse.Namespace) -> int:
     val_groups = _names(args.real_val_groups)
     if (groups or val_groups) and args.real is None:
         raise SkyrouteError("--real-groups and --real-val-groups need --real DIR")
+    check_output_files(args, "out")  # now, not after the training
     cfg = TrainConfig(
         epochs=args.epochs, batch=args.batch, crop=args.crop, lr=args.lr, seed=args.seed,
         steps_per_epoch=args.steps_per_epoch, val_limit=args.val_limit,
@@ -231,6 +232,7 @@ def _calibrate(args: argparse.Namespace) -> int:
     from skyroute.perception.calibrate import calibrate_file
 
     torch.set_num_threads(max(1, args.threads))
+    check_output_files(args, "out")
     r = calibrate_file(args.weights, args.val, args.out, target=args.target,
                        pixels=args.pixels, images=args.images, mc=args.samples,
                        seed=args.seed, half=args.half, command=_command_line(),
@@ -249,11 +251,15 @@ def _evaluate(args: argparse.Namespace) -> int:
     import json
 
     from skyroute.io.atomic import write_text
+    from skyroute.io.routes import to_json
     from skyroute.io.weights import resolve
     from skyroute.perception.evaluate import evaluate_segmenter, format_report
     from skyroute.perception.predict import load_segmenter
 
     set_compute_threads(args.threads)
+    if args.write_card and args.mapping is not None:
+        raise SkyrouteError("--write-card stores synthetic test figures; not with --mapping")
+    check_output_files(args, "json", "figure")
     needs_amodal = False
     if args.perception is not None:
         if args.mapping is None:
@@ -298,7 +304,7 @@ def _evaluate(args: argparse.Namespace) -> int:
                 tmp, format="PNG", optimize=True)
         print(f"figure written to {args.figure}")
     if args.json:
-        write_text(args.json, json.dumps(result, indent=2) + "\n")
+        write_text(args.json, to_json(result, indent=2) + "\n")
     if args.write_card:
         name = str(args.weights)
         if not name.endswith(".safetensors"):
@@ -312,11 +318,11 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 
 def _evaluate_real(args: argparse.Namespace, seg) -> int:
-    import json
 
     import numpy as np
 
     from skyroute.io.atomic import write_text
+    from skyroute.io.routes import to_json
     from skyroute.perception.evaluate import evaluate_real, format_real_report
 
     result = evaluate_real(seg, args.data, args.mapping, groups=_names(args.groups),
@@ -344,7 +350,5 @@ def _evaluate_real(args: argparse.Namespace, seg) -> int:
             Image.fromarray(pic).save(tmp, format="PNG", optimize=True)
         print(f"figure written to {args.figure}")
     if args.json:
-        write_text(args.json, json.dumps(result, indent=2) + "\n")
-    if args.write_card:
-        raise SkyrouteError("--write-card stores synthetic test figures; not with --mapping")
+        write_text(args.json, to_json(result, indent=2) + "\n")
     return 0

@@ -99,7 +99,7 @@ def plan_command(args: argparse.Namespace) -> int:
         h, w = image.shape[:2]
         start, goal = req.endpoints((h, w), frame)
         warm = warm_planner_in_background()  # after the cheap checks: errors stay fast
-        mpp, mpp_source = metres_per_pixel(opts.resolution, opts.camera, frame)
+        mpp, mpp_source = metres_per_pixel(opts.resolution, opts.camera, frame, (h, w))
         nadir = opts.nadir(frame)
         if frame is None:
             frame = MapFrame.local(h, mpp)

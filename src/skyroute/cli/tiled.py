@@ -152,7 +152,7 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
 
             check_cell(start, (h, w), "start")
             check_cell(goal, (h, w), "goal")
-            mpp, mpp_source = metres_per_pixel(opts.resolution, opts.camera, frame)
+            mpp, mpp_source = metres_per_pixel(opts.resolution, opts.camera, frame, (h, w))
             # an orthomosaic (georeferenced, or --orthographic) has no lean; one big photo
             # leans away from its centre, in every tile alike
             nadir = None if opts.nadir(frame) is None else image_centre((h, w))

@@ -110,7 +110,7 @@ def build_viewer(image: Any, frame: Any, opts: PerceptionOptions, *, image_path:
     from skyroute.web.viewer import Viewer
 
     shape = image.shape[:2]
-    mpp, mpp_source = metres_per_pixel(opts.resolution, opts.camera, frame)
+    mpp, mpp_source = metres_per_pixel(opts.resolution, opts.camera, frame, shape)
     nadir = opts.nadir(frame)
     if frame is None:
         frame = MapFrame.local(shape[0], mpp)

@@ -232,7 +232,7 @@ class Dataset:
             camera = Camera.from_dict(meta["camera"]) if "camera" in meta else None
             style = str(meta.get("style", "classic"))  # scenes made before styles: classic
         except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError,
-                AttributeError) as e:
+                AttributeError, RecursionError) as e:
             raise SkyrouteError(f"{path}: not a readable scene record ({e})") from None
         return seed, camera, style
 

@@ -15,23 +15,86 @@ from skyroute.errors import SkyrouteError
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary path beside `path` (same suffix); on success it is renamed onto `path`.
 
-    On an exception the temporary file is removed and `path` is left as it was.
+    On an exception the temporary file is removed and `path` is left as it was. Missing
+    folders above `path` are made.
     """
     path = Path(path)
-    if not path.name or path.name in (".", ".."):
-        raise SkyrouteError(f"not a file name: {os.fspath(path)!r}")
-    fd, tmp = tempfile.mkstemp(
-        dir=path.parent, prefix=f".{path.name}.", suffix=f".tmp{path.suffix}"
-    )
-    os.close(fd)
-    tmp = Path(tmp)
+    tmp = _temp_beside(path, make_folders=True)
     try:
-        yield tmp
+        try:
+            yield tmp
+        except OSError as e:
+            if e.filename is not None and Path(e.filename) != tmp:
+                raise
+            # a failed write (a full disk): name the file asked for, not the temporary one
+            raise SkyrouteError(f"cannot write {path}: {e.strerror or e}") from None
         if tmp.exists():
             os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual mode
-        os.replace(tmp, path)
+        if path.is_dir():
+            raise SkyrouteError(f"cannot write {path}: it is a folder, not a file")
+        try:
+            os.replace(tmp, path)
+        except OSError as e:
+            raise SkyrouteError(f"cannot write {path}: {e.strerror or e}") from None
     finally:
         tmp.unlink(missing_ok=True)
+
+
+def check_writable(path: str | os.PathLike, what: str = "output file") -> Path:
+    """Refuse, before any work, a file that could not be written: a file where a folder
+    above it should be, no right to write there, or the path itself a folder (missing
+    folders are fine: writing makes them). Returns the path; nothing is left behind.
+
+    Why: a training run or an evaluation writes its file only at the end; finding then
+    that it cannot loses the work.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> folder = Path(tempfile.mkdtemp())
+    >>> check_writable(folder / "model.safetensors").name
+    'model.safetensors'
+    >>> check_writable(folder)
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: output file ... is a folder, not a file
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise SkyrouteError(f"{what} {path} is a folder, not a file")
+    probe = path
+    while not probe.parent.exists() and probe.parent != probe.parent.parent:
+        probe = probe.parent  # the nearest folder that exists is where writing starts
+    _temp_beside(probe, what, shown=path).unlink()
+    return path
+
+
+def _temp_beside(path: Path, what: str = "output file", make_folders: bool = False,
+                 shown: Path | None = None) -> Path:
+    """An empty temporary file in `path`'s folder (same suffix), or a clear error naming
+    `shown` (default `path`)."""
+    shown = path if shown is None else shown
+    if not path.name or path.name in (".", ".."):
+        raise SkyrouteError(f"not a file name: {os.fspath(path)!r}")
+    parent = path.parent
+    for folder in (parent, *parent.parents):
+        if folder.exists():
+            if not folder.is_dir():
+                raise SkyrouteError(f"cannot write {what} {shown}: {folder} is a file, "
+                                    "not a folder")
+            break
+    if make_folders and not parent.exists():
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise SkyrouteError(f"cannot make the folder {parent}: {e.strerror or e}") from None
+    try:
+        fd, tmp = tempfile.mkstemp(dir=parent, prefix=f".{path.name}.",
+                                   suffix=f".tmp{path.suffix}")
+    except OSError as e:
+        raise SkyrouteError(f"cannot write {what} {shown}: {e.strerror or e}") from None
+    os.close(fd)
+    return Path(tmp)
 
 
 def _umask() -> int:

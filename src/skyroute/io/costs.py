@@ -31,7 +31,7 @@ def parse_class_costs(text: str, *, name: str = "<costs>") -> np.ndarray:
     """Parse costs TOML text; errors name the file and the problem."""
     try:
         doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
+    except (tomllib.TOMLDecodeError, RecursionError) as e:
         raise SkyrouteError(f"costs file {name} is not valid TOML: {e}") from None
     table = doc.get("costs", doc)
     if not isinstance(table, dict):

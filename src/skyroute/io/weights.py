@@ -94,7 +94,7 @@ def load_weights(name_or_path: str | os.PathLike, framework: str = "torch"
         raise SkyrouteError(f"model card not found beside the weights: {card_path}")
     try:
         card = json.loads(card_path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as e:
         raise SkyrouteError(f"model card {card_path} is not valid JSON: {e}") from None
     if not isinstance(card, dict):
         raise SkyrouteError(f"model card {card_path} must hold a JSON object")

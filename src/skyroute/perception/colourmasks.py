@@ -91,7 +91,7 @@ def read_mapping(source: str | os.PathLike) -> ColourMapping:
         raise SkyrouteError(f"mapping file not found: {where}") from None
     except (OSError, UnicodeDecodeError) as e:
         raise SkyrouteError(f"cannot read mapping file {where}: {e}") from None
-    except tomllib.TOMLDecodeError as e:
+    except (tomllib.TOMLDecodeError, RecursionError) as e:
         raise SkyrouteError(f"{where} is not valid TOML: {e}") from None
     colours = doc.get("colours")
     if not isinstance(colours, dict) or not colours:

@@ -663,6 +663,28 @@ def pick_runtime(runtime: str = "auto") -> str:
     return "onnx" if importlib.util.find_spec("onnxruntime") is not None else "torch"
 
 
+def _check_card(card: dict) -> None:
+    """Refuse a card whose fields `Segmenter` reads later are of the wrong kind (a card is
+    a file: untrusted)."""
+    classes = card.get("classes")
+    if classes is not None and not (isinstance(classes, list)
+                                    and all(isinstance(c, str) for c in classes)):
+        raise SkyrouteError(f"model card: classes must be a list of class names, got {classes!r}")
+    pairs = {"gsd_range_m": card.get("gsd_range_m")}
+    training = card.get("training")
+    if isinstance(training, dict) and ("scale_min" in training or "scale_max" in training):
+        pairs["training.scale_min/max"] = [training.get("scale_min", 0.75),
+                                           training.get("scale_max", 1.33)]
+    for name, pair in pairs.items():
+        if pair is None:
+            continue
+        ok = (isinstance(pair, list) and len(pair) == 2
+              and all(isinstance(v, int | float) and not isinstance(v, bool) for v in pair))
+        if not (ok and all(np.isfinite(v) and v > 0 for v in pair) and pair[0] <= pair[1]):
+            raise SkyrouteError(f"model card: {name} must be two numbers 0 < low <= high, "
+                                f"got {pair!r}")
+
+
 def build_segmenter(tensors: dict, card: dict, *, ood: FeatureGaussian | None = None,
                     ood_problem: str | None = None, runtime: str = "torch",
                     threads: int | None = None) -> Segmenter:
@@ -674,6 +696,7 @@ def build_segmenter(tensors: dict, card: dict, *, ood: FeatureGaussian | None = 
         raise SkyrouteError(
             f"weights are for {config.num_classes} classes, skyroute has {NUM_CLASSES}"
         )
+    _check_card(card)
     classes = card.get("classes")
     if classes is not None and list(classes) != list(NAMES[: len(classes)]):
         raise SkyrouteError(f"weights were trained for classes {classes}, not {list(NAMES)}")

@@ -48,7 +48,7 @@ def make_dataset(out: str | os.PathLike, seeds: Iterable[int], size: int = 512,
                         and meta.get("style_asked", "classic") == style):
                     names.append(name)
                     continue
-            except (ValueError, KeyError):
+            except (ValueError, KeyError, TypeError, AttributeError, RecursionError):
                 pass
         write_scene(out, make_scene(s, size, style=style, **options), name, options, style)
         names.append(name)
