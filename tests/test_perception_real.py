@@ -330,3 +330,28 @@ def test_amodal_network_from_an_older_table_takes_water_from_the_segmenter():
     plain = perceive(image, perception="amodal", samples=2,
                      models=Models(segmenter=FakeSegmenter(), amodal=FakeSegmenter()))
     assert np.array_equal(plain.prediction.labels, lab)  # knows water itself: untouched
+
+
+def test_a_set_with_nothing_labelled_is_refused_not_scored_nan(tmp_path):
+    """Masks whose every colour the mapping ignores leave nothing to score: an error naming
+    the set, not an mIoU of NaN (and a JSON report with a bare NaN in it)."""
+    from fakes import tiny_segmenter_file
+    from skyroute.perception.evaluate import evaluate_real
+    from skyroute.perception.predict import load_segmenter
+
+    root = make_real(tmp_path / "r", groups=("g1",), n=1)
+    mask = root / "g1" / "masks" / "image_part_000.png"
+    Image.fromarray(np.full((48, 56, 3), UNLAB, np.uint8)).save(mask)
+    seg = load_segmenter(tiny_segmenter_file(tmp_path / "s.safetensors"))
+    with pytest.raises(SkyrouteError, match="no labelled pixel to score"):
+        evaluate_real(seg, str(root), samples=1, progress=False)
+
+
+def test_a_file_where_a_dataset_folder_should_be_is_named_as_such(tmp_path):
+    (tmp_path / "photo.png").write_bytes(b"x")
+    with pytest.raises(SkyrouteError, match="photo.png is a file, not a dataset folder"):
+        open_colour_dataset(tmp_path / "photo.png", "dubai")
+    from skyroute.io.weights import resolve
+
+    with pytest.raises(SkyrouteError, match="not a weights file"):
+        resolve(tmp_path / "photo.png")

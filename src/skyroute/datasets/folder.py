@@ -49,6 +49,15 @@ _WHAT = {"labels": "labels", "ortho_labels": "labels", "ground_labels": "labels"
          "occluded": "occlusion mask", "heights": "heights"}
 
 
+def check_dataset_folder(root: Path) -> None:
+    """A clear error unless `root` is a folder (a file there is named as such)."""
+    if root.is_dir():
+        return
+    if root.exists():
+        raise SkyrouteError(f"{root} is a file, not a dataset folder")
+    raise SkyrouteError(f"dataset folder not found: {root}")
+
+
 def scene_name(seed: int) -> str:
     """File stem of a synthetic scene: the seed, zero-padded so names sort by seed.
 
@@ -295,8 +304,7 @@ def read_dataset(root: str | os.PathLike, *, need: tuple[str, ...] = ()) -> Data
     >>> shutil.rmtree(root)
     """
     root = Path(root)
-    if not root.is_dir():
-        raise SkyrouteError(f"dataset folder not found: {root}")
+    check_dataset_folder(root)
     need = tuple(dict.fromkeys(("labels", *need)))
     for d in ("images", *need):
         if not (root / d).is_dir():

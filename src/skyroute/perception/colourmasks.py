@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from skyroute.classes import NAMES, NUM_CLASSES, id_of
+from skyroute.datasets.folder import check_dataset_folder
 from skyroute.errors import SkyrouteError
 from skyroute.io.images import IMAGE_SUFFIXES, open_checked, read_image
 
@@ -193,8 +194,7 @@ def open_colour_dataset(root: str | os.PathLike, mapping: str | os.PathLike | Co
     """Open a colour-mask dataset, optionally only some groups; clear errors for gaps."""
     m = mapping if isinstance(mapping, ColourMapping) else read_mapping(mapping)
     root = Path(root)
-    if not root.is_dir():
-        raise SkyrouteError(f"dataset folder not found: {root}")
+    check_dataset_folder(root)
     found = _groups(root, m.images)
     if not found:
         raise SkyrouteError(f"{root} has no {m.images}/ folder, nor groups holding one")

@@ -13,6 +13,7 @@ import numpy as np
 from tqdm import tqdm
 
 from skyroute.classes import NAMES, NUM_CLASSES
+from skyroute.errors import SkyrouteError
 from skyroute.perception.data import open_folder
 from skyroute.perception.metrics import (
     CalibrationBins,
@@ -226,6 +227,9 @@ def evaluate_real(
                           **{n: (None if np.isnan(iou[g]) or c[g].sum() == 0
                                  else round(float(iou[g]), 4))
                              for g, (n, _) in enumerate(cg)}})
+    if cm.sum() == 0:
+        raise SkyrouteError(f"no labelled pixel to score in {data}: every mask colour is one "
+                            "the mapping ignores")
     iou = iou_from_confusion(cm)
     present = [g for g in range(len(cg)) if cm[g].sum() > 0]
     return {

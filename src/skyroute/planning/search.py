@@ -306,7 +306,8 @@ def plan_path(
     g = _check_cell(goal, c.shape, "goal")
     for cell, what in ((s, "start"), (g, "goal")):
         if not c[cell] < np.inf:
-            raise SkyrouteError(f"{what} {cell} is on an impassable (inf) cell; try nearest_free")
+            raise SkyrouteError(f"{what} {cell} is on an impassable (inf) cell "
+                                "(planning.nearest_free finds the nearest passable one)")
     w = c.shape[1]
     sf = np.array([s[0] * w + s[1]], dtype=np.int64)
     gf = np.array([g[0] * w + g[1]], dtype=np.int64)
