@@ -135,6 +135,22 @@ def test_a_camera_that_is_not_this_photos_is_refused(tmp_path, capsys, fake, cit
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("camera, extra", [
+    ({"altitude_m": 100, "fov_deg": 60, "size": 64.0}, []),  # a whole number, written so
+    ({"altitude_m": 100, "fov_deg": 60, "size": 512}, ["--resolution", "0.25"]),
+], ids=["size-64.0", "lengths-from-resolution"])
+def test_a_camera_is_taken_where_its_size_is_this_photos_or_unused(tmp_path, capsys, fake,
+                                                                    city, camera, extra):
+    cam = tmp_path / "cam.json"
+    cam.write_text(json.dumps(camera))
+    rc, out, err = run(capsys, *plan_args(city[0], "--camera", cam, *extra,
+                                          out=tmp_path / "o"))
+    assert rc == 0, err
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["inputs"]["metres_per_pixel_source"] == ("--resolution" if extra
+                                                            else "camera")
+
+
 def _deep_json(depth: int = 100_000) -> str:
     return "[" * depth
 

@@ -276,6 +276,8 @@ def test_auto_runs_the_segmenters_trunk_once_and_gives_the_mode_it_chose(tmp_pat
     assert p.perception == want and len(trunks) == 1
     if want == "raw":  # nothing loaded that does not run
         assert models.amodal is None and "amodal" not in p.models
+    # the trunk's time counts where its outputs went: the visible labels, or raw's segment
+    assert ("segment_visible" in p.timings) == (want == "amodal") and "segment" in p.timings
     same = perceive(photo, perception=want, samples=6, seed=3, models=models)
     for name in ("mean_probs", "uncertainty", "entropy"):
         np.testing.assert_array_equal(getattr(p.prediction, name),

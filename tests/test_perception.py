@@ -222,13 +222,16 @@ def test_one_trunk_pass_gives_predict_at_every_sample_count(resolution):
     or not, offset or not: auto draws a few samples or many from one trunk pass."""
     seg = tiny_segmenter(tile=32, overlap=8)
     seg.card["gsd_range_m"] = [0.2, 0.3]
-    img = np.random.default_rng(3).integers(0, 256, (50, 75, 3), dtype=np.uint8)
+    img = np.random.default_rng(3).integers(0, 256, (150, 170, 3), dtype=np.uint8)
+    as_is = seg.predict(img, samples=2, seed=7, offset=(16, 32)).mean_probs
+    resampled = seg.predict(img, samples=2, seed=7, offset=(16, 32), resolution=resolution)
+    assert np.array_equal(as_is, resampled.mean_probs) == (resolution is None)  # 0.1: halved
     once = seg.trunk_pass(img, resolution=resolution, offset=(16, 32))
     for n, keep in ((2, False), (5, True)):
         got = once.predict(samples=n, seed=7, keep_samples=keep)
         want = seg.predict(img, samples=n, seed=7, keep_samples=keep, resolution=resolution,
                            offset=(16, 32))
-        assert got.mean_probs.shape == (NUM_CLASSES, 50, 75)
+        assert got.mean_probs.shape == (NUM_CLASSES, 150, 170)
         for name in ("mean_probs", "uncertainty", "entropy", "mutual_information",
                      "sample_probs"):
             a, b = getattr(got, name), getattr(want, name)

@@ -118,11 +118,16 @@ class Camera:
         ...
         skyroute.errors.SkyrouteError: bad camera description: size must be a whole number ...True
         """
-        size = d.get("size") if isinstance(d, dict) else None
-        if isinstance(size, bool) or not isinstance(size, int):  # not 128.7, "128", true
+        if not isinstance(d, dict):
+            raise SkyrouteError(f"bad camera description: not an object: {d!r}")
+        if "size" not in d:
+            raise SkyrouteError("bad camera description: no size (the photo's side in pixels)")
+        size = d["size"]
+        whole = isinstance(size, int) or (isinstance(size, float) and size.is_integer())
+        if isinstance(size, bool) or not whole:  # not 128.7, "128", true
             raise SkyrouteError("bad camera description: size must be a whole number of "
                                 f"pixels, got {size!r}")
         try:
-            return cls(float(d["altitude_m"]), float(d["fov_deg"]), size)
+            return cls(float(d["altitude_m"]), float(d["fov_deg"]), int(size))
         except (KeyError, TypeError, ValueError) as e:
             raise SkyrouteError(f"bad camera description {d!r}: {e}") from None

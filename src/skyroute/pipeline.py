@@ -421,6 +421,7 @@ def _perceive_auto(st: _Stage) -> tuple:
         visible = st.timed("segment_visible", lambda: once.predict(
             samples=min(st.samples, MASK_SAMPLES), seed=st.seed))
         st.timings["segment_visible"] += trunk_s
+        del once  # the trunk's outputs, before the amodal network runs
         st.load("amodal")
         return _amodal_beside(st, visible)
     st.say(f"{st.chosen_because}: segmenting it as it is ({st.samples} MC samples)")

@@ -288,14 +288,19 @@ def read_photo(path: str):
 
 def metres_per_pixel(resolution, camera, frame, shape: tuple[int, int] | None = None
                      ) -> tuple[float, str]:
-    """The photo's metres per pixel and where it came from; a `--camera` for photos of
-    another size than `shape` is refused (its metres per pixel would be another photo's)."""
+    """The photo's metres per pixel and where it came from. A `--camera` whose metres per
+    pixel would be used (no `--resolution`, no GeoTIFF pixel size) must describe a photo
+    of this size (`shape`): one side in pixels its `size`; another photo's camera would give
+    that photo's lengths."""
     from skyroute.limits import MAX_RESOLUTION_M, MIN_RESOLUTION_M, check_range
 
-    if camera is not None and shape is not None and tuple(shape) != (camera.size,) * 2:
+    geo = frame is not None and frame.units in ("m", "metre", "meter")
+    if (camera is not None and shape is not None and resolution is None and not geo
+            and camera.size not in tuple(shape)):
         raise SkyrouteError(
             f"the --camera is for {camera.size}x{camera.size} photos, this photo is "
-            f"{shape[1]}x{shape[0]}; for a photo of another size give --resolution M instead")
+            f"{shape[1]}x{shape[0]}: its metres per pixel would be another photo's; give "
+            "this photo's camera, or --resolution M")
     if camera is not None:  # its geometry shapes the mask even beside --resolution
         check_range(float(camera.metres_per_pixel), "the --camera's metres per pixel",
                     MIN_RESOLUTION_M, MAX_RESOLUTION_M)
@@ -303,7 +308,7 @@ def metres_per_pixel(resolution, camera, frame, shape: tuple[int, int] | None = 
         return float(resolution), "--resolution"
     if camera is not None:
         return float(camera.metres_per_pixel), "camera"
-    if frame is not None and frame.units in ("m", "metre", "meter"):
+    if geo:
         return check_range(float(frame.pixel_size), "the GeoTIFF's pixel size in metres",
                            MIN_RESOLUTION_M, MAX_RESOLUTION_M), "geotiff"
     return ASSUMED_GSD_M, "assumed"

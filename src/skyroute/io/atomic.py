@@ -16,7 +16,8 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary path beside `path` (same suffix); on success it is renamed onto `path`.
 
     On an exception the temporary file is removed and `path` is left as it was. Missing
-    folders above `path` are made.
+    folders above `path` are made (and stay, even when the write then fails); an `OSError`
+    of the body that names no other file is reported as a failure to write `path`.
     """
     path = Path(path)
     tmp = _temp_beside(path, make_folders=True)

@@ -39,7 +39,7 @@ def resolve(name_or_path: str | os.PathLike) -> tuple[Path, Path]:
     """`(weights, card)` paths for a shipped name (e.g. "segmenter-default") or a file path."""
     p = Path(name_or_path)
     if p.suffix != ".safetensors":
-        if p.is_file():  # a path to something else, not a shipped name
+        if p.suffix and p.is_file():  # a path to another kind of file, not a shipped name
             raise SkyrouteError(f"not a weights file (.safetensors): {p}")
         p = WEIGHTS_DIR / f"{p.name}.safetensors"
     return p, p.with_suffix(".json")

@@ -313,12 +313,14 @@ class Segmenter:
         if factor != 1.0:
             small, nadir, offset, back = _resampled(rgb, factor, nadir, offset)
             rgb = small
-        check_memory_for(trunk_pass_bytes(rgb.shape[:2], self.config, self.tile),
-                         f"keeping the trunk's outputs for {w}x{h} pixels")
+        tiles = self._tiles(*rgb.shape[:2])
+        check_memory_for(trunk_pass_bytes(tiles, self.config),
+                         f"keeping the trunk's outputs for {rgb.shape[1]}x{rgb.shape[0]} "
+                         "pixels")
         windows: list[np.ndarray] = []
         x = rgb.transpose(2, 0, 1)[None]
         scored = windows if self.ood is not None else None
-        trunks = [(t, self._trunk(x, t, nadir, scored)) for t in self._tiles(*rgb.shape[:2])]
+        trunks = [(t, self._trunk(x, t, nadir, scored)) for t in tiles]
         return TrunkPass(self, rgb.shape[:2], trunks, self._score(windows), tuple(offset),
                          back)
 
@@ -485,15 +487,15 @@ class TrunkPass:
         return p if self._back is None else self._back(p)
 
 
-def trunk_pass_bytes(shape: tuple[int, int], config: NetConfig | None = None,
-                     tile: int = TILE) -> int:
-    """Estimated memory (bytes) a `TrunkPass` holds and needs to build: every tile's fine
-    logits (float32, K per pixel) and its 1/8 and 1/16 features, and one tile's trunk."""
+def trunk_pass_bytes(tiles: list[tuple[int, int, int, int]],
+                     config: NetConfig | None = None) -> int:
+    """Estimated memory (bytes) a `TrunkPass` holds and needs to build: each tile's fine
+    logits (float32, K per pixel) and its 1/8 and 1/16 features (overlaps counted in every
+    tile that holds them), and the largest tile's trunk while it runs."""
     cfg = config or NetConfig()
-    h, w = int(shape[0]), int(shape[1])
-    held = h * w * 4 * (cfg.num_classes + cfg.widths[3] / 64 + cfg.widths[4] / 256)
-    trunk = min(h, tile) * min(w, tile) * TRUNK_BYTES_PER_PX * cfg.widths[0] \
-        / NetConfig().widths[0]
+    px = [(r1 - r0) * (c1 - c0) for r0, c0, r1, c1 in tiles]
+    held = sum(px) * 4 * (cfg.num_classes + cfg.widths[3] / 64 + cfg.widths[4] / 256)
+    trunk = max(px) * TRUNK_BYTES_PER_PX * cfg.widths[0] / NetConfig().widths[0]
     return int(held + trunk)
 
 
@@ -670,11 +672,14 @@ def _check_card(card: dict) -> None:
     if classes is not None and not (isinstance(classes, list)
                                     and all(isinstance(c, str) for c in classes)):
         raise SkyrouteError(f"model card: classes must be a list of class names, got {classes!r}")
-    pairs = {"gsd_range_m": card.get("gsd_range_m")}
     training = card.get("training")
-    if isinstance(training, dict) and ("scale_min" in training or "scale_max" in training):
+    if training is not None and not isinstance(training, dict):
+        raise SkyrouteError(f"model card: training must be an object, got {training!r}")
+    pairs = {"gsd_range_m": card.get("gsd_range_m")}
+    if pairs["gsd_range_m"] is None and training and ("scale_min" in training
+                                                      or "scale_max" in training):
         pairs["training.scale_min/max"] = [training.get("scale_min", 0.75),
-                                           training.get("scale_max", 1.33)]
+                                           training.get("scale_max", 1.33)]  # gsd_range
     for name, pair in pairs.items():
         if pair is None:
             continue
