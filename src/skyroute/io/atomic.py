@@ -20,7 +20,13 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     of the body that names no other file is reported as a failure to write `path`.
     """
     path = Path(path)
-    tmp = _temp_beside(path, make_folders=True)
+    if _nearest_folder(path) != path.parent:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise SkyrouteError(f"cannot make the folder {path.parent}: {e.strerror or e}"
+                                ) from None
+    tmp = _temp_in(path.parent, path)
     try:
         try:
             yield tmp
@@ -63,37 +69,32 @@ def check_writable(path: str | os.PathLike, what: str = "output file") -> Path:
     path = Path(path)
     if path.is_dir():
         raise SkyrouteError(f"{what} {path} is a folder, not a file")
-    probe = path
-    while not probe.parent.exists() and probe.parent != probe.parent.parent:
-        probe = probe.parent  # the nearest folder that exists is where writing starts
-    _temp_beside(probe, what, shown=path).unlink()
+    _temp_in(_nearest_folder(path, what), path, what).unlink()  # where writing would start
     return path
 
 
-def _temp_beside(path: Path, what: str = "output file", make_folders: bool = False,
-                 shown: Path | None = None) -> Path:
-    """An empty temporary file in `path`'s folder (same suffix), or a clear error naming
-    `shown` (default `path`)."""
-    shown = path if shown is None else shown
+def _nearest_folder(path: Path, what: str = "output file") -> Path:
+    """The nearest existing folder above `path`; a file on the way, or no file name, is an
+    error."""
     if not path.name or path.name in (".", ".."):
         raise SkyrouteError(f"not a file name: {os.fspath(path)!r}")
-    parent = path.parent
-    for folder in (parent, *parent.parents):
+    for folder in path.parents:
         if folder.exists():
             if not folder.is_dir():
-                raise SkyrouteError(f"cannot write {what} {shown}: {folder} is a file, "
+                raise SkyrouteError(f"cannot write {what} {path}: {folder} is a file, "
                                     "not a folder")
-            break
-    if make_folders and not parent.exists():
-        try:
-            parent.mkdir(parents=True, exist_ok=True)
-        except OSError as e:
-            raise SkyrouteError(f"cannot make the folder {parent}: {e.strerror or e}") from None
+            return folder
+    return Path(path.anchor or ".")
+
+
+def _temp_in(folder: Path, path: Path, what: str = "output file") -> Path:
+    """An empty temporary file in `folder` named after `path`, or a clear error naming
+    `path`."""
     try:
-        fd, tmp = tempfile.mkstemp(dir=parent, prefix=f".{path.name}.",
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{path.name}.",
                                    suffix=f".tmp{path.suffix}")
     except OSError as e:
-        raise SkyrouteError(f"cannot write {what} {shown}: {e.strerror or e}") from None
+        raise SkyrouteError(f"cannot write {what} {path}: {e.strerror or e}") from None
     os.close(fd)
     return Path(tmp)
 

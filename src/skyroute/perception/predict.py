@@ -313,10 +313,12 @@ class Segmenter:
         if factor != 1.0:
             small, nadir, offset, back = _resampled(rgb, factor, nadir, offset)
             rgb = small
+        from skyroute.limits import check_memory
+
         tiles = self._tiles(*rgb.shape[:2])
-        check_memory_for(trunk_pass_bytes(tiles, self.config),
-                         f"keeping the trunk's outputs for {rgb.shape[1]}x{rgb.shape[0]} "
-                         "pixels")
+        check_memory(trunk_pass_bytes(tiles, self.config),
+                     f"keeping the trunk's outputs for {rgb.shape[1]}x{rgb.shape[0]} pixels",
+                     "use a smaller image")
         windows: list[np.ndarray] = []
         x = rgb.transpose(2, 0, 1)[None]
         scored = windows if self.ood is not None else None
@@ -497,13 +499,6 @@ def trunk_pass_bytes(tiles: list[tuple[int, int, int, int]],
     held = sum(px) * 4 * (cfg.num_classes + cfg.widths[3] / 64 + cfg.widths[4] / 256)
     trunk = max(px) * TRUNK_BYTES_PER_PX * cfg.widths[0] / NetConfig().widths[0]
     return int(held + trunk)
-
-
-def check_memory_for(need: int, what: str) -> None:
-    """Refuse (`SkyrouteError`) what would not fit in the memory left."""
-    from skyroute.limits import check_memory
-
-    check_memory(need, what, "use a smaller image")
 
 
 def _check_samples(samples) -> int:
