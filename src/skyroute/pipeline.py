@@ -402,29 +402,27 @@ def _perceive_auto(st: _Stage) -> tuple:
     `perception="raw"` would. A segmenter-like object without `trunk_pass` is run twice.
     """
     seg = st.models.segmenter
-    if not hasattr(seg, "trunk_pass"):
-        visible = _visible_pass(st)
-        st.chosen, st.chosen_because, notes = auto_choice(visible.ood)
-        st.notes.extend(notes)
-        if st.chosen == "amodal":
-            st.load("amodal")
-            return _amodal_beside(st, visible)
-        st.say(f"{st.chosen_because}: segmenting it as it is")
-        return _perceive_raw(st)
+    once = visible = None
     t = time.perf_counter()
-    once = seg.trunk_pass(st.image, **st.options(seg))
-    trunk_s = time.perf_counter() - t
-    st.photo_ood = once.ood
-    st.chosen, st.chosen_because, notes = auto_choice(once.ood)
+    if hasattr(seg, "trunk_pass"):
+        once = seg.trunk_pass(st.image, **st.options(seg))
+        st.photo_ood = once.ood
+    else:  # a segmenter-like object with `predict` only
+        visible = _visible_pass(st)
+    trunk_s = time.perf_counter() - t if once is not None else 0.0
+    st.chosen, st.chosen_because, notes = auto_choice(st.photo_ood)
     st.notes.extend(notes)
     if st.chosen == "amodal":
-        visible = st.timed("segment_visible", lambda: once.predict(
-            samples=min(st.samples, MASK_SAMPLES), seed=st.seed))
-        st.timings["segment_visible"] += trunk_s
+        if visible is None:
+            visible = st.timed("segment_visible", lambda: once.predict(
+                samples=min(st.samples, MASK_SAMPLES), seed=st.seed))
+            st.timings["segment_visible"] += trunk_s
         del once  # the trunk's outputs, before the amodal network runs
         st.load("amodal")
         return _amodal_beside(st, visible)
     st.say(f"{st.chosen_because}: segmenting it as it is ({st.samples} MC samples)")
+    if once is None:
+        return _perceive_raw(st)
     pred = st.timed("segment", lambda: once.predict(samples=st.samples, seed=st.seed,
                                                     keep_samples=st.keep_samples))
     st.timings["segment"] += trunk_s
