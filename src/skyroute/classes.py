@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from skyroute.errors import SkyrouteError
+from skyroute.io.files import parse_json
 
 
 @dataclass(frozen=True)
@@ -115,9 +116,10 @@ def check_classes_file(path: str | os.PathLike) -> None:
     if not path.is_file():
         raise SkyrouteError(f"dataset has no classes.json: {path} (see docs/world.md)")
     try:
-        table = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError, OSError, RecursionError) as e:
+        text = path.read_text()
+    except (UnicodeDecodeError, OSError) as e:
         raise SkyrouteError(f"{path} is not valid JSON: {e}") from None
+    table = parse_json(text, str(path))
     rows = table.get("classes") if isinstance(table, dict) else None
     if not isinstance(rows, list) or not rows:
         raise SkyrouteError(f'{path} must hold {{"classes": [{{"id": .., "name": ..}}, ...]}}')

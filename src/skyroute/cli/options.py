@@ -9,7 +9,6 @@ functions.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 from collections.abc import Callable
@@ -194,15 +193,14 @@ def read_camera(path: str | None):
     if path is None:
         return None
     from skyroute.camera import Camera
-    from skyroute.io.files import read_input
+    from skyroute.io.files import parse_json, read_input
 
     p = Path(path)
     try:
-        doc = json.loads(read_input(p, "camera file", max_bytes=1 << 20).decode("utf-8"))
+        text = read_input(p, "camera file", max_bytes=1 << 20).decode("utf-8")
     except UnicodeDecodeError as e:
         raise SkyrouteError(f"cannot read camera file {p}: {e}") from None
-    except (json.JSONDecodeError, RecursionError) as e:
-        raise SkyrouteError(f"camera file {p} is not valid JSON: {e}") from None
+    doc = parse_json(text, f"camera file {p}")
     if isinstance(doc, dict) and isinstance(doc.get("camera"), dict):
         doc = doc["camera"]
     if not isinstance(doc, dict):

@@ -6,13 +6,12 @@ Either top-level keys or a `[costs]` table; classes not named keep their default
 from __future__ import annotations
 
 import os
-import tomllib
 
 import numpy as np
 
 from skyroute.classes import costs_from_mapping
 from skyroute.errors import SkyrouteError
-from skyroute.io.files import read_input
+from skyroute.io.files import parse_toml, read_input
 
 MAX_BYTES = 1 << 20
 
@@ -29,10 +28,7 @@ def read_class_costs(path: str | os.PathLike) -> np.ndarray:
 
 def parse_class_costs(text: str, *, name: str = "<costs>") -> np.ndarray:
     """Parse costs TOML text; errors name the file and the problem."""
-    try:
-        doc = tomllib.loads(text)
-    except (tomllib.TOMLDecodeError, RecursionError) as e:
-        raise SkyrouteError(f"costs file {name} is not valid TOML: {e}") from None
+    doc = parse_toml(text, f"costs file {name}")
     table = doc.get("costs", doc)
     if not isinstance(table, dict):
         raise SkyrouteError(f"costs file {name}: 'costs' must be a table of class = cost")

@@ -66,3 +66,41 @@ def sha256_of(path: str | os.PathLike) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
+
+
+def parse_json(text: str, what: str):
+    """`json.loads(text)`, with every way the text can fail to parse one clear error naming
+    `what` (a document nested deeper than Python's parser recurses included).
+
+    Examples
+    --------
+    >>> parse_json('{"a": 1}', "camera file c.json")
+    {'a': 1}
+    >>> parse_json("[" * 100_000, "camera file c.json")
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: camera file c.json is not valid JSON: ...
+    """
+    import json
+
+    try:
+        return json.loads(text)
+    except (json.JSONDecodeError, RecursionError) as e:
+        raise SkyrouteError(f"{what} is not valid JSON: {e}") from None
+
+
+def parse_toml(text: str, what: str) -> dict:
+    """`tomllib.loads(text)`, with every way the text can fail to parse one clear error
+    naming `what`, as `parse_json`.
+
+    Examples
+    --------
+    >>> parse_toml("road = 2", "costs file c.toml")
+    {'road': 2}
+    """
+    import tomllib
+
+    try:
+        return tomllib.loads(text)
+    except (tomllib.TOMLDecodeError, RecursionError) as e:
+        raise SkyrouteError(f"{what} is not valid TOML: {e}") from None

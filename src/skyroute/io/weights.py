@@ -19,7 +19,7 @@ import numpy as np
 
 from skyroute.errors import SkyrouteError
 from skyroute.io.atomic import atomic_path, write_text
-from skyroute.io.files import sha256_of
+from skyroute.io.files import parse_json, sha256_of
 
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
 
@@ -95,9 +95,10 @@ def load_weights(name_or_path: str | os.PathLike, framework: str = "torch"
     if not card_path.is_file():
         raise SkyrouteError(f"model card not found beside the weights: {card_path}")
     try:
-        card = json.loads(card_path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as e:
+        text = card_path.read_text()
+    except UnicodeDecodeError as e:
         raise SkyrouteError(f"model card {card_path} is not valid JSON: {e}") from None
+    card = parse_json(text, f"model card {card_path}")
     if not isinstance(card, dict):
         raise SkyrouteError(f"model card {card_path} must hold a JSON object")
     expected = card.get("sha256")

@@ -31,7 +31,6 @@ A mask colour that the mapping does not list is an error naming it (say "ignore"
 from __future__ import annotations
 
 import os
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -40,6 +39,7 @@ import numpy as np
 from skyroute.classes import NAMES, NUM_CLASSES, id_of
 from skyroute.datasets.folder import check_dataset_folder
 from skyroute.errors import SkyrouteError
+from skyroute.io.files import parse_toml
 from skyroute.io.images import IMAGE_SUFFIXES, open_checked, read_image
 
 MAPPINGS_DIR = Path(__file__).resolve().parent.parent / "mappings"
@@ -87,13 +87,12 @@ def read_mapping(source: str | os.PathLike) -> ColourMapping:
                                 "or give a path to a .toml mapping file")
     where = str(path)
     try:
-        doc = tomllib.loads(path.read_text())
+        text = path.read_text()
     except FileNotFoundError:
         raise SkyrouteError(f"mapping file not found: {where}") from None
     except (OSError, UnicodeDecodeError) as e:
         raise SkyrouteError(f"cannot read mapping file {where}: {e}") from None
-    except (tomllib.TOMLDecodeError, RecursionError) as e:
-        raise SkyrouteError(f"{where} is not valid TOML: {e}") from None
+    doc = parse_toml(text, where)
     colours = doc.get("colours")
     if not isinstance(colours, dict) or not colours:
         raise SkyrouteError(f'{where}: needs a [colours] table ("#RRGGBB" = "class")')
