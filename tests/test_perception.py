@@ -174,7 +174,7 @@ def test_tiles_blend_back_to_the_untiled_answer(monkeypatch):
         u = (img[2] / 255.0).astype(np.float32) * 0.01
         ment = (img[0] / 255.0).astype(np.float32) * 0.1
         sp = np.repeat(p[None], n, 0).astype(np.float32) if keep else None
-        return p.astype(np.float32), u, ment, sp
+        return ((p.astype(np.float32), u, ment, sp),)  # one head
 
     monkeypatch.setattr(Segmenter, "_trunk", tile_pixels)
     monkeypatch.setattr(Segmenter, "_sample", per_pixel)
@@ -203,7 +203,7 @@ def test_in_memory_tiles_leave_their_inner_margin_to_the_neighbour(monkeypatch):
         h, w = tile[2] - tile[0], tile[3] - tile[1]
         u = np.full((h, w), float(len(calls)), np.float32)
         p = np.full((NUM_CLASSES, h, w), 1.0 / NUM_CLASSES, np.float32)
-        return p, u, np.zeros((h, w), np.float32), None
+        return ((p, u, np.zeros((h, w), np.float32), None),)  # one head
 
     monkeypatch.setattr(Segmenter, "_trunk", lambda self, x, tile, nadir, windows: None)
     monkeypatch.setattr(Segmenter, "_sample", constant)

@@ -24,7 +24,7 @@ import importlib
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -316,7 +316,7 @@ class _Stage:
     def timed(self, name: str, fn: Callable[[], Any]) -> Any:
         t = time.perf_counter()
         out = fn()
-        self.timings[name] = time.perf_counter() - t
+        self.timings[name] = self.timings.get(name, 0.0) + time.perf_counter() - t
         return out
 
     def load(self, model: str) -> None:
@@ -383,11 +383,28 @@ def _visible_pass(st: _Stage) -> Any:
     return visible
 
 
+def _segmenter_trunk(st: _Stage) -> tuple[Any, Any]:
+    """The segmenter's trunk on the photo as it is, once (`Segmenter.trunk_pass`): its
+    out-of-domain score is then known, and samples at any count are drawn from it later.
+    Returns `(trunk pass, None)`; a segmenter-like object with `predict` only gives
+    `(None, its few-sample labels)` at once."""
+    seg = st.models.segmenter
+    if not hasattr(seg, "trunk_pass"):
+        return None, _visible_pass(st)
+    once = st.timed("segment_visible", lambda: seg.trunk_pass(st.image, **st.options(seg)))
+    st.photo_ood = once.ood
+    return once, None
+
+
 @register_perception("amodal", ("amodal", "segmenter"))
 def _perceive_amodal(st: _Stage) -> tuple:
-    """The ground under everything from one network; the visible labels (a few samples of
-    the segmenter) only mark where the two differ: the hidden-ground estimate."""
-    return _amodal_beside(st, _visible_pass(st))
+    """The ground under everything from one network, and what the camera sees from its
+    second head (a few segmenter samples for a network without one): where the two differ
+    is the hidden-ground estimate. The segmenter scores the photo (out of domain?)."""
+    once, visible = _segmenter_trunk(st)
+    visible = _segmenter_view(st, once, visible)
+    del once  # the segmenter's trunk outputs, before the amodal network runs
+    return _amodal_beside(st, visible)
 
 
 @register_perception("auto", ("amodal", "segmenter"), on_demand=("amodal",))
@@ -397,35 +414,24 @@ def _perceive_auto(st: _Stage) -> tuple:
     times its threshold) the segmenter on the photo as it is (raw): the segmenter has also
     learnt real photos, the amodal network none.
 
-    The segmenter's trunk runs once (`Segmenter.trunk_pass`): its score decides, then a few
-    samples give the visible labels, or `samples` of them the raw mode's, exactly as
-    `perception="raw"` would. A segmenter-like object without `trunk_pass` is run twice.
+    The segmenter's trunk runs once (`Segmenter.trunk_pass`): its score decides, then
+    `samples` drawn from it give the raw mode's answer, exactly as `perception="raw"`
+    would. A segmenter-like object without `trunk_pass` is run twice.
     """
-    seg = st.models.segmenter
-    once = visible = None
-    t = time.perf_counter()
-    if hasattr(seg, "trunk_pass"):
-        once = seg.trunk_pass(st.image, **st.options(seg))
-        st.photo_ood = once.ood
-    else:  # a segmenter-like object with `predict` only
-        visible = _visible_pass(st)
-    trunk_s = time.perf_counter() - t if once is not None else 0.0
+    once, visible = _segmenter_trunk(st)
     st.chosen, st.chosen_because, notes = auto_choice(st.photo_ood)
     st.notes.extend(notes)
     if st.chosen == "amodal":
-        if visible is None:
-            visible = st.timed("segment_visible", lambda: once.predict(
-                samples=min(st.samples, MASK_SAMPLES), seed=st.seed))
-            st.timings["segment_visible"] += trunk_s
-        del once  # the trunk's outputs, before the amodal network runs
         st.load("amodal")
+        visible = _segmenter_view(st, once, visible)
+        del once  # the segmenter's trunk outputs, before the amodal network runs
         return _amodal_beside(st, visible)
     st.say(f"{st.chosen_because}: segmenting it as it is ({st.samples} MC samples)")
     if once is None:
         return _perceive_raw(st)
     pred = st.timed("segment", lambda: once.predict(samples=st.samples, seed=st.seed,
                                                     keep_samples=st.keep_samples))
-    st.timings["segment"] += trunk_s
+    st.timings["segment"] += st.timings.pop("segment_visible")  # the trunk was raw's
     return np.zeros(st.image.shape[:2], bool), st.image, pred, None, "none"
 
 
@@ -483,20 +489,41 @@ def perception_needs(mode: str) -> frozenset[str]:
     return _PERCEPTIONS[mode][1]
 
 
-def _amodal_beside(st: _Stage, visible: Any) -> tuple:
-    """The amodal network's ground, with the visible labels beside it (`visible`)."""
+def _segmenter_view(st: _Stage, once: Any, visible: Any) -> Any:
+    """The segmenter's few-sample labels of the photo, drawn from its trunk pass `once`,
+    where the amodal network needs them: it has no visible head of its own, or it is from
+    an older class table (`_amodal_beside`); else None. `visible` when already drawn."""
+    amodal = st.models.amodal
+    own = bool(getattr(getattr(amodal, "config", None), "visible_head", False))
+    needed = not own or _trained_classes(amodal) < _trained_classes(st.models.segmenter)
+    if visible is None and needed:
+        visible = st.timed("segment_visible", lambda: once.predict(
+            samples=min(st.samples, MASK_SAMPLES), seed=st.seed))
+    return visible
+
+
+def _amodal_beside(st: _Stage, segmenter_view: Any) -> tuple:
+    """The amodal network's ground, and what the camera sees beside it: the network's own
+    visible head, else the segmenter's few samples (`segmenter_view`)."""
+    amodal = st.models.amodal
     st.say(f"segmenting the ground under the occluders ({st.samples} MC samples)")
-    pred = st.timed("segment", lambda: st.models.amodal.predict(
+    pred = st.timed("segment", lambda: amodal.predict(
         st.image, samples=st.samples, seed=st.seed, keep_samples=st.keep_samples,
-        **st.options(st.models.amodal)))
-    known = _trained_classes(st.models.amodal)
+        **st.options(amodal)))
+    seen = segmenter_view
+    if pred.visible is not None:  # the same network's view of the photo
+        seen = replace(pred.visible, ood=st.photo_ood)
+        pred = replace(pred, visible=None)
+    known = _trained_classes(amodal)
     if known < _trained_classes(st.models.segmenter):
         # an amodal network from an older class table: water and bare ground are flat
         # ground the camera sees, so the segmenter's word on them stands
         from skyroute.perception.predict import fill_classes
 
-        pred = fill_classes(pred, visible, known)
-    return pred.labels != visible.labels, st.image, pred, visible, "none"
+        pred = fill_classes(pred, segmenter_view, known)
+        if seen is not segmenter_view:
+            seen = fill_classes(seen, segmenter_view, known)
+    return pred.labels != seen.labels, st.image, pred, seen, "none"
 
 
 def _trained_classes(model: Any) -> int:

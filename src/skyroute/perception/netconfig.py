@@ -33,11 +33,16 @@ class NetConfig:
     #: two more input channels: each pixel's offset from the photo's nadir (`lean_field`),
     #: which says which way and how far standing things lean, so what they hide
     lean_field: bool = False
+    #: a second pair of heads on the same features (`vis_head`, `vis_ctx_head`): an amodal
+    #: network also labels what the camera sees, at the cost of two 1x1 convolutions.
+    #: The trunk's and the branch's logits then hold `outputs` = 2K channels, the ground's
+    #: K, then the visible labels' K.
+    visible_head: bool = False
 
     def to_dict(self) -> dict:
         d = asdict(self)
         d["widths"] = list(self.widths)
-        for key in ("context_blocks", "lean_field"):  # cards without them stay as they were
+        for key in ("context_blocks", "lean_field", "visible_head"):  # older cards stay
             if not d[key]:
                 d.pop(key)
         return d
@@ -45,6 +50,11 @@ class NetConfig:
     @property
     def in_channels(self) -> int:
         return 5 if self.lean_field else 3
+
+    @property
+    def outputs(self) -> int:
+        """Logit channels of the trunk and the branch: K per head."""
+        return self.num_classes * (2 if self.visible_head else 1)
 
     @classmethod
     def from_dict(cls, d: dict) -> NetConfig:
@@ -55,7 +65,8 @@ class NetConfig:
                 branch_width=int(d["branch_width"]),
                 dropout=float(d["dropout"]),
                 context_blocks=int(d.get("context_blocks", 0)),
-                lean_field=_flag(d.get("lean_field", False)),
+                lean_field=_flag(d.get("lean_field", False), "lean_field"),
+                visible_head=_flag(d.get("visible_head", False), "visible_head"),
             )
         except (KeyError, TypeError, ValueError) as e:
             raise SkyrouteError(f"model card has a bad network config {d!r}: {e}") from None
@@ -67,9 +78,9 @@ class NetConfig:
         return cfg
 
 
-def _flag(value: object) -> bool:
+def _flag(value: object, name: str) -> bool:
     if not isinstance(value, bool):
-        raise TypeError(f"lean_field must be true or false, got {value!r}")
+        raise TypeError(f"{name} must be true or false, got {value!r}")
     return value
 
 
@@ -218,6 +229,11 @@ def param_shapes(config: NetConfig) -> dict[str, tuple[int, ...]]:
     _conv_bn_shapes(out, "ctx3", b, b)
     out["ctx_head.weight"] = (k, b, 1, 1)
     out["ctx_head.bias"] = (k,)
+    if config.visible_head:
+        out["vis_head.weight"] = (k, w0, 1, 1)
+        out["vis_head.bias"] = (k,)
+        out["vis_ctx_head.weight"] = (k, b, 1, 1)
+        out["vis_ctx_head.bias"] = (k,)
     return out
 
 
@@ -270,9 +286,40 @@ def grow_class_arrays(tensors: Mapping[str, np.ndarray], config: NetConfig, num_
         return dict(tensors), config
     out = dict(tensors)
     extra = num_classes - old
-    for name in ("head", "ctx_head"):
+    for name in head_names(config):
         w, b = np.asarray(tensors[f"{name}.weight"]), np.asarray(tensors[f"{name}.bias"])
         out[f"{name}.weight"] = np.concatenate([w, np.zeros((extra,) + w.shape[1:], w.dtype)])
-        fill = bias if name == "head" else 0.0
+        fill = bias if name in ("head", "vis_head") else 0.0
         out[f"{name}.bias"] = np.concatenate([b, np.full(extra, fill, b.dtype)])
     return out, replace(config, num_classes=num_classes)
+
+
+def head_names(config: NetConfig) -> tuple[str, ...]:
+    """The 1x1 output layers, one K-row weight and bias each: the fine and the coarse head
+    of the ground, then, with a visible head, those of what the camera sees.
+
+    Examples
+    --------
+    >>> head_names(NetConfig(visible_head=True))
+    ('head', 'ctx_head', 'vis_head', 'vis_ctx_head')
+    """
+    return ("head", "ctx_head") + (("vis_head", "vis_ctx_head") if config.visible_head
+                                   else ())
+
+
+def without_visible_head(tensors: Mapping, config: NetConfig) -> tuple[dict, NetConfig]:
+    """The same network with its visible head taken off (training the ground network on
+    from it: the visible head is trained apart, on the finished network).
+
+    Examples
+    --------
+    >>> cfg = NetConfig(num_classes=2, visible_head=True)
+    >>> t = {k: np.zeros(s, np.float32) for k, s in param_shapes(cfg).items()}
+    >>> t2, cfg2 = without_visible_head(t, cfg)
+    >>> cfg2.visible_head, "vis_head.weight" in t2, len(t2) == len(param_shapes(cfg2))
+    (False, False, True)
+    """
+    if not config.visible_head:
+        return dict(tensors), config
+    return ({k: v for k, v in tensors.items() if not k.startswith("vis_")},
+            replace(config, visible_head=False))

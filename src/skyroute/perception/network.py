@@ -37,6 +37,7 @@ from skyroute.perception.netconfig import (  # noqa: F401 (re-exported)
     NetConfig,
     check_input,
     grow_class_arrays,
+    head_names,
     image_centre,
     input_array,
     lean_field_array,
@@ -115,6 +116,9 @@ class SegNet(nn.Module):
         self.lat3 = nn.Conv2d(w3, b, 1)
         self.ctx3 = conv_bn(b, b)
         self.ctx_head = nn.Conv2d(b, k, 1)
+        if cfg.visible_head:  # what the camera sees, from the same features
+            self.vis_head = nn.Conv2d(w0, k, 1)
+            self.vis_ctx_head = nn.Conv2d(b, k, 1)
         # softmax temperature, fitted on validation data after training (calibration)
         self.register_buffer("temperature", torch.ones(()))
 
@@ -123,6 +127,7 @@ class SegNet(nn.Module):
         """Deterministic part: `(fine_logits (B,K,H,W), f3 (B,C,H/8,W/8), f4 (B,C,H/16,W/16))`.
 
         `x` is `(B, config.in_channels, H, W)`: the normalized image, then the lean field.
+        With a visible head the logits have `config.outputs` (2K) channels.
         """
         check_input(tuple(x.shape), self.config)
         f0 = self.enc0(x)
@@ -133,7 +138,13 @@ class SegNet(nn.Module):
         d2 = self.dec2(f2 + F.interpolate(self.lat3d(f3), scale_factor=2.0, mode="bilinear"))
         d1 = self.dec1(f1 + F.interpolate(self.lat2(d2), scale_factor=2.0, mode="bilinear"))
         d0 = self.dec0(f0 + F.interpolate(self.lat1(d1), scale_factor=2.0, mode="bilinear"))
-        return self.head(d0), f3, f4
+        return self._heads(d0, "head", "vis_head"), f3, f4
+
+    def _heads(self, x: torch.Tensor, ground: str, visible: str) -> torch.Tensor:
+        out = getattr(self, ground)(x)
+        if self.config.visible_head:
+            out = torch.cat([out, getattr(self, visible)(x)], 1)
+        return out
 
     def branch(
         self,
@@ -143,7 +154,8 @@ class SegNet(nn.Module):
         generator: torch.Generator | NoiseField | None,
         p: float | None = None,
     ) -> torch.Tensor:
-        """Stochastic part: coarse logits `(B*samples, K, H/8, W/8)`, one dropout draw each.
+        """Stochastic part: coarse logits `(B*samples, K, H/8, W/8)`, one dropout draw each
+        (`config.outputs` channels with a visible head).
 
         Sample s of batch item b is row `b*samples + s` (a `NoiseField` keys row n's masks
         as sample n: give it one image at a time). `p=0` gives the deterministic
@@ -157,7 +169,7 @@ class SegNet(nn.Module):
         c4 = self.ctx4(dropout(f4, p, generator, 0, STRIDE))
         c3 = dropout(c3, p, generator, 1, STRIDE // 2)
         c = self.ctx3(F.relu(c3 + F.interpolate(c4, scale_factor=2.0, mode="bilinear")))
-        return self.ctx_head(dropout(c, p, generator, 2, STRIDE // 2))
+        return self._heads(dropout(c, p, generator, 2, STRIDE // 2), "ctx_head", "vis_ctx_head")
 
     @staticmethod
     def fuse(fine: torch.Tensor, coarse: torch.Tensor) -> torch.Tensor:
@@ -192,8 +204,8 @@ def grow_classes(tensors: dict[str, torch.Tensor], config: NetConfig, num_classe
     """
     if num_classes == config.num_classes:
         return tensors, config
-    changed = {k: tensors[k] for k in ("head.weight", "head.bias", "ctx_head.weight",
-                                        "ctx_head.bias")}
+    changed = {f"{h}.{p}": tensors[f"{h}.{p}"] for h in head_names(config)
+               for p in ("weight", "bias")}
     grown, config = grow_class_arrays({k: v.detach().cpu().float().numpy() for k, v in
                                        changed.items()}, config, num_classes, bias)
     out = dict(tensors)

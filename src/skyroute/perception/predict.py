@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import importlib.util
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -72,6 +72,10 @@ class Prediction:
     ood : OODScore or None
         How unlike the training photos the image looks, from the network's own features
         (`skyroute.perception.ood`); None when no statistics were fitted for the network.
+    visible : Prediction or None
+        What the camera sees, from the network's second head (`NetConfig.visible_head`:
+        an amodal network that also labels the photo), with the same MC samples (none
+        kept); None for a network with one head.
     """
 
     mean_probs: np.ndarray
@@ -81,6 +85,7 @@ class Prediction:
     mutual_information: np.ndarray
     sample_probs: np.ndarray | None = None
     ood: OODScore | None = None
+    visible: Prediction | None = None
 
     @property
     def samples(self) -> int | None:
@@ -164,7 +169,8 @@ def predict_bytes(shape: tuple[int, int], samples: int, keep_samples: bool = Fal
     trunk = TRUNK_BYTES_PER_PX * cfg.widths[0] / base.widths[0]
     per_sample = SAMPLE_BYTES_PER_PX * (cfg.branch_width + cfg.widths[4] / 4) \
         / (base.branch_width + base.widths[4] / 4)
-    need = tile_px * (trunk + samples * per_sample) + h * w * 4 * (k + 3)
+    heads = cfg.outputs // k
+    need = tile_px * (trunk + samples * per_sample) + heads * h * w * 4 * (k + 3)
     if keep_samples:
         need += 2 * samples * k * h * w * 4
     return int(need)
@@ -279,7 +285,7 @@ class Segmenter:
                                   keep_samples))
                  for t in self._tiles(*rgb.shape[:2]))
         moments = self._blend(rgb.shape[:2], parts, samples, keep_samples)
-        return _finish(*moments, self._score(windows))
+        return _finish_heads(moments, self._score(windows))
 
     def trunk_pass(self, image: np.ndarray, resolution: float | None = None,
                    nadir: tuple[float, float] | str | None = "centre",
@@ -354,11 +360,13 @@ class Segmenter:
 
     def _sample(self, trunk: tuple[np.ndarray, np.ndarray, np.ndarray],
                 tile: tuple[int, int, int, int], n: int, noise: NoiseField, keep: bool
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
-        """Per-pixel moments of one tile from its trunk outputs and `n` branch samples.
+                ) -> tuple[tuple, ...]:
+        """Per-pixel moments of one tile from its trunk outputs and `n` branch samples, one
+        tuple per head (the ground's, then any visible head's).
 
-        Returns the mean of p, U (variance over samples, ddof=0, averaged over classes), the
-        mean per-sample entropy and, with `keep`, the samples. Tiles blend these linearly.
+        Each holds the mean of p, U (variance over samples, ddof=0, averaged over classes),
+        the mean per-sample entropy and, with `keep` (first head only), the samples. Tiles
+        blend these linearly.
         """
         r0, c0, r1, c1 = tile
         h, w = r1 - r0, c1 - c0
@@ -367,46 +375,43 @@ class Segmenter:
         # numba's import and kernel load are paid on `warm_planner_in_background`'s thread
         from skyroute.perception._moments import fused_moments
 
-        keep_buf = np.empty((n if keep else 0, fine.shape[1], h, w), np.float32)
-        mean_p, u, ment = fused_moments(coarse, fine[0, :, :h, :w], keep_buf)
-        return mean_p, u, ment, keep_buf if keep else None
+        k = self.config.num_classes
+        heads = []
+        for i in range(self.config.outputs // k):
+            part = slice(i * k, (i + 1) * k)
+            kept = keep and i == 0
+            keep_buf = np.empty((n if kept else 0, k, h, w), np.float32)
+            mean_p, u, ment = fused_moments(coarse[:, part], fine[0, part, :h, :w], keep_buf)
+            heads.append((mean_p, u, ment, keep_buf if kept else None))
+        return tuple(heads)
 
-    def _blend(self, shape: tuple[int, int], parts, samples: int, keep: bool) -> tuple:
-        """The whole image's moments from `(tile, moments)` pairs: one tile is taken as it
-        is; several are blended with overlap ramps (`blend_ramp`)."""
+    def _blend(self, shape: tuple[int, int], parts, samples: int, keep: bool
+               ) -> tuple[tuple, ...]:
+        """The whole image's moments, per head, from `(tile, heads' moments)` pairs: one
+        tile is taken as it is; several are blended with overlap ramps (`blend_ramp`)."""
         h, w = shape
-        first = None
-        mp = u = ment = sp = norm = None
-        for tile, (t_mp, t_u, t_ment, t_sp) in parts:
+        sums = norm = None
+        for tile, heads in parts:
             if tile == (0, 0, h, w):
-                first = (t_mp, t_u, t_ment, t_sp)
-                continue
-            if mp is None:
-                k = t_mp.shape[0]
-                mp = np.zeros((k, h, w), np.float32)
-                u = np.zeros((h, w), np.float32)
-                ment = np.zeros((h, w), np.float32)
-                sp = np.zeros((samples, k, h, w), np.float32) if keep else None
+                return heads
+            if sums is None:  # per head: p, U, mean entropy, and any kept samples
+                sums = [[None if a is None else np.zeros(a.shape[:-2] + (h, w), np.float32)
+                         for a in moments] for moments in heads]
                 norm = np.zeros((h, w), np.float32)
             r0, c0, r1, c1 = tile
             margin = blend_margin(self.overlap)
             wt = np.outer(blend_ramp(r1 - r0, self.overlap, margin),
                           blend_ramp(c1 - c0, self.overlap, margin))
-            mp[:, r0:r1, c0:c1] += t_mp * wt
-            u[r0:r1, c0:c1] += t_u * wt
-            ment[r0:r1, c0:c1] += t_ment * wt
-            if sp is not None:
-                sp[:, :, r0:r1, c0:c1] += t_sp * wt
+            for into, moments in zip(sums, heads, strict=True):
+                for acc, a in zip(into, moments, strict=True):
+                    if acc is not None:
+                        acc[..., r0:r1, c0:c1] += a * wt
             norm[r0:r1, c0:c1] += wt
-        if first is not None:
-            mp, u, ment, sp = first
-        else:
-            mp /= norm
-            u /= norm
-            ment /= norm
-            if sp is not None:
-                sp /= norm
-        return mp, u, ment, sp
+        for into in sums:
+            for acc in into:
+                if acc is not None:
+                    acc /= norm
+        return tuple(tuple(into) for into in sums)
 
     @property
     def gsd_range(self) -> tuple[float, float]:
@@ -485,7 +490,8 @@ class TrunkPass:
         noise = _noise(seed, self._offset)
         parts = ((t, self._seg._sample(tr, t, samples, noise, keep_samples))
                  for t, tr in self._trunks)
-        p = _finish(*self._seg._blend(self._shape, parts, samples, keep_samples), self.ood)
+        p = _finish_heads(self._seg._blend(self._shape, parts, samples, keep_samples),
+                          self.ood)
         return p if self._back is None else self._back(p)
 
 
@@ -496,7 +502,7 @@ def trunk_pass_bytes(tiles: list[tuple[int, int, int, int]],
     tile that holds them), and the largest tile's trunk while it runs."""
     cfg = config or NetConfig()
     px = [(r1 - r0) * (c1 - c0) for r0, c0, r1, c1 in tiles]
-    held = sum(px) * 4 * (cfg.num_classes + cfg.widths[3] / 64 + cfg.widths[4] / 256)
+    held = sum(px) * 4 * (cfg.outputs + cfg.widths[3] / 64 + cfg.widths[4] / 256)
     trunk = max(px) * TRUNK_BYTES_PER_PX * cfg.widths[0] / NetConfig().widths[0]
     return int(held + trunk)
 
@@ -547,7 +553,8 @@ def _resampled(rgb: np.ndarray, factor: float, nadir: tuple[float, float] | None
         mp /= mp.sum(axis=0, keepdims=True)
         ment = resize(p.entropy - p.mutual_information)  # the mean per-sample entropy
         sp = None if p.sample_probs is None else resize(p.sample_probs)
-        return _finish(mp, resize(p.uncertainty), ment, sp, p.ood)
+        out = _finish(mp, resize(p.uncertainty), ment, sp, p.ood)
+        return out if p.visible is None else replace(out, visible=back(p.visible))
 
     return small, nadir, offset, back
 
@@ -591,6 +598,14 @@ def _finish(
         sample_probs=sp,
         ood=ood,
     )
+
+
+def _finish_heads(heads: tuple[tuple, ...], ood: OODScore | None) -> Prediction:
+    """The first head's `Prediction`, a second head's as its `visible`."""
+    pred = _finish(*heads[0], ood)
+    if len(heads) > 1:
+        pred = replace(pred, visible=_finish(*heads[1], ood))
+    return pred
 
 
 def fill_classes(pred: Prediction, other: Prediction, first_unknown: int) -> Prediction:
