@@ -505,7 +505,7 @@ def test_dataset_onto_an_existing_file(tmp_path, capsys):
 
 
 EVERY_COMMAND = [
-    (["train"], "skyroute train needs one of: segment, calibrate, ood, inpaint"),
+    (["train"], "skyroute train needs one of: segment, calibrate, visible-head, ood, inpaint"),
     (["dataset"], "skyroute dataset needs an ACTION: make"),
     (["train", "segment", "--data", "d", "--out", "x.safetensors", "--epochs", "0"],
      "argument --epochs: must be >= 1"),
@@ -515,6 +515,10 @@ EVERY_COMMAND = [
       "--images", "0"], "argument --images: must be >= 1"),
     (["train", "calibrate", "--weights", "w", "--val", "d", "--out", "x.safetensors",
       "--pixels", "some"], "argument --pixels: invalid choice"),
+    (["train", "visible-head", "--weights", "w", "--data", "d", "--val", "d", "--out",
+      "x.safetensors", "--crop", "8"], "argument --crop: must be >= 16"),
+    (["train", "visible-head", "--weights", "w", "--data", "d", "--val", "d", "--out",
+      "x.safetensors"], "weights"),
     (["train", "inpaint", "--data", "d", "--out", "x.safetensors", "--seed", "-3"],
      "argument --seed: must be >= 0"),
     (["train", "inpaint", "--data", "d", "--out", "x.safetensors", "--w-seg", "inf"],

@@ -60,6 +60,27 @@ def test_ground_scores_and_report(result):
     assert fig.ndim == 3 and fig.shape[2] == 3
 
 
+def test_pooled_ece_is_the_ece_of_all_scenes_pixels_together(result):
+    """Pooling the scenes' bins is the ECE of their pixels as one set; one scene's bins give
+    that scene's ECE back, and the interval holds the pooled figure."""
+    from skyroute.perception.metrics import CalibrationBins
+
+    res, _ = result
+    rows = [r for r in res["scores"] if r["perception"] == "amodal" and "hidden_bins" in r]
+    assert len(rows) == len(SEEDS)
+    one = ex.pooled_ece([rows[0]["hidden_bins"]])
+    assert one[0] == pytest.approx(rows[0]["hidden_ece"]) and one[1] == one[2] == one[0]
+    both = CalibrationBins()
+    for r in rows:
+        both.count += np.asarray(r["hidden_bins"][0], np.int64)
+        both.conf += r["hidden_bins"][1]
+        both.correct += r["hidden_bins"][2]
+    got = {s["perception"]: s for s in res["score_summary"]}["amodal"]
+    assert got["hidden_ece_pooled"] == pytest.approx(both.ece())
+    assert got["hidden_ece_pooled_lo"] <= got["hidden_ece_pooled"] <= got["hidden_ece_pooled_hi"]
+    assert "all scenes' pixels pooled" in ex.markdown_report(res, risk="expected", lam=100.0)
+
+
 def test_bootstrap_interval_is_seeded_and_drops_nan():
     v = np.array([1.0, 1.2, np.nan, 1.1])
     assert ex.bootstrap_ci(v) == ex.bootstrap_ci(v)

@@ -119,6 +119,38 @@ def register(cli) -> None:
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.set_defaults(handler=_calibrate)
 
+    v = cli.train.add_parser(
+        "visible-head",
+        help="give an amodal network a second head: the labels of what the camera sees",
+        description="Train a visible head (labels of what the camera sees) on a trained "
+        "amodal network's frozen features, choose its checkpoint and fit its two "
+        "temperatures on synthetic validation images, and write the network with it "
+        "(docs/perception.md). The ground outputs do not change. Test seeds are refused.")
+    v.add_argument("--weights", required=True, help="shipped name or .safetensors path "
+                   "of an amodal network (target ground_labels)")
+    v.add_argument("--data", required=True, help="training dataset folder, e.g. data/train")
+    v.add_argument("--val", required=True, help="validation dataset folder, e.g. data/val")
+    v.add_argument("--out", required=True, help="output .safetensors (card written beside)")
+    v.add_argument("--images", type=integer(1, 100_000), default=200,
+                   help="training images whose features are kept (200)")
+    v.add_argument("--steps", type=integer(1, 10_000_000), default=3000,
+                   help="training steps (3000)")
+    v.add_argument("--crop", type=integer(16, 4096), default=256, help="crop side (256)")
+    v.add_argument("--batch", type=integer(1, 1024), default=4, help="crops a step (4)")
+    v.add_argument("--lr", type=number(1e-6, 1.0), default=3e-3,
+                   help="Adam learning rate (3e-3; 0.3 times it from half way)")
+    v.add_argument("--val-images", type=integer(1, 100_000), default=20,
+                   help="validation images that choose the checkpoint and fit the "
+                   "temperatures, the first N (20)")
+    v.add_argument("--every", type=integer(1, 10_000_000), default=250,
+                   help="validate every N steps (250)")
+    v.add_argument("--seed", type=integer(0, MAX_SEED), default=0,
+                   help="seed of the images, crops and dropout (0)")
+    v.add_argument("--half", action="store_true", help="store the floats as float16")
+    v.add_argument("--threads", type=integer(1, 1024), default=2, help="CPU threads")
+    v.add_argument("--quiet", action="store_true", help="no progress bars")
+    v.set_defaults(handler=_visible_head)
+
     e = cli.evaluate.add_parser(
         "segment",
         help="segmentation quality, calibration, uncertainty AUROC and MC speed",
@@ -244,6 +276,24 @@ def _calibrate(args: argparse.Namespace) -> int:
     if r["at_grid_edge"]:
         print("note: a temperature is at the end of the grid tried (0.3-3): the fit may be "
               "better outside it", file=sys.stderr)
+    return 0
+
+
+def _visible_head(args: argparse.Namespace) -> int:
+    import torch
+
+    from skyroute.perception.visible_head import train_visible_head
+
+    torch.set_num_threads(max(1, args.threads))
+    check_output_files(args, "out")
+    r = train_visible_head(args.weights, args.data, args.val, args.out, images=args.images,
+                           steps=args.steps, crop=args.crop, batch=args.batch, lr=args.lr,
+                           val_images=args.val_images, every=args.every, seed=args.seed,
+                           half=args.half, command=_command_line(),
+                           progress=not args.quiet)
+    print(f"visible head: mIoU {r['val_miou']} on {r['val_images']} validation images "
+          f"(step {r['best_step']} of {r['steps']}); temperatures {r['fine_temperature']}, "
+          f"{r['branch_temperature']}; wrote {args.out}")
     return 0
 
 

@@ -66,7 +66,9 @@ def ground_scores(prediction: Any, scene: Any) -> dict[str, float]:
     """How well a prediction knows the ground, on the hidden ground and everywhere.
 
     `hidden_nav_iou`: IoU of "navigable" on the hidden ground; `hidden_ece`: calibration
-    of the top class there; `hidden_auroc_u`: AUROC of U for finding wrong labels there;
+    of the top class there (`hidden_bins`: its bins' pixel counts, summed confidences and
+    hits, which `score_summary` pools over scenes); `hidden_auroc_u`: AUROC of U for
+    finding wrong labels there;
     `ground_miou`: mIoU against the ground labels over the whole image (over the classes
     the truth holds, as `evaluate segment`).
     """
@@ -91,6 +93,7 @@ def ground_scores(prediction: Any, scene: Any) -> dict[str, float]:
     bins = CalibrationBins()
     bins.add(np.asarray(prediction.mean_probs)[:, hidden], t)
     out["hidden_ece"] = bins.ece()
+    out["hidden_bins"] = [bins.count.tolist(), bins.conf.tolist(), bins.correct.tolist()]
     wrong = t != p
     u = np.asarray(prediction.uncertainty)[hidden]
     out["hidden_auroc_u"] = auroc(u, wrong) if 0 < wrong.sum() < wrong.size else float("nan")
@@ -196,8 +199,39 @@ def summary(rows: Sequence[dict], baseline: str = "raw", worse_by: float = 0.05
     return out
 
 
+def pooled_ece(bins: Sequence, seed: int = 0, draws: int = 2000, level: float = 0.95
+               ) -> tuple[float, float, float]:
+    """ECE of every scene's pixels together (Guo et al.'s definition over a whole
+    evaluation set), from each scene's `(counts, summed confidences, hits)` per bin, and a
+    percentile bootstrap interval over scenes: `(ece, lo, hi)`.
+
+    Why beside the mean of per-scene ECEs: a scene the network is overconfident on and
+    one it is underconfident on each add to that mean, while pooled they can cancel; the
+    gap between the two says how much of the miscalibration is from scene to scene, which
+    no global temperature can mend.
+
+    Examples
+    --------
+    >>> over = [[0, 10], [0, 9.0], [0, 5]]   # 10 pixels at 0.9 confidence, 5 right
+    >>> under = [[0, 10], [0, 6.0], [0, 10]]  # 10 pixels at 0.6 confidence, all right
+    >>> round(pooled_ece([over, under])[0], 3)  # the two scenes' ECE: 0.4 and 0.4
+    0.0
+    """
+    b = np.asarray(bins, np.float64)  # (scenes, 3, bins)
+
+    def ece(tot: np.ndarray) -> float:
+        return float(np.abs(tot[1] - tot[2]).sum() / tot[0].sum()) if tot[0].sum() else \
+            float("nan")
+
+    rng = np.random.default_rng(seed)
+    boot = [ece(b[rng.integers(0, len(b), len(b))].sum(0)) for _ in range(draws)]
+    a = (1.0 - level) / 2
+    return ece(b.sum(0)), float(np.nanquantile(boot, a)), float(np.nanquantile(boot, 1 - a))
+
+
 def score_summary(scores: Sequence[dict]) -> list[dict]:
-    """Mean ground scores per perception (hidden-ground figures pooled by scene mean)."""
+    """Mean ground scores per perception (hidden-ground figures pooled by scene mean), and
+    the hidden-ground ECE of all scenes' pixels together (`pooled_ece`)."""
     keys = ("hidden_nav_iou", "hidden_ece", "hidden_auroc_u", "ground_miou", "visible_miou")
     by: dict[str, list[dict]] = {}
     for r in scores:
@@ -208,6 +242,10 @@ def score_summary(scores: Sequence[dict]) -> list[dict]:
         for k in keys:
             v = np.array([r.get(k, np.nan) for r in rs], np.float64)
             rec[k] = float(np.nanmean(v)) if np.isfinite(v).any() else float("nan")
+        bins = [r["hidden_bins"] for r in rs if "hidden_bins" in r]
+        if bins:
+            rec["hidden_ece_pooled"], rec["hidden_ece_pooled_lo"], \
+                rec["hidden_ece_pooled_hi"] = pooled_ece(bins)
         out.append(rec)
     return out
 
@@ -252,6 +290,15 @@ def _pval(p: Any) -> str:
     return "< 1e-4" if p < 1e-4 else f"{p:.2g}"
 
 
+def _pooled(s: dict) -> str:
+    from skyroute.experiments.common import fmt
+
+    if "hidden_ece_pooled" not in s:
+        return "–"
+    return (f"{fmt(s['hidden_ece_pooled'])} [{fmt(s['hidden_ece_pooled_lo'])}, "
+            f"{fmt(s['hidden_ece_pooled_hi'])}]")
+
+
 def markdown_report(result: dict[str, Any], *, risk: str, lam: float, command: str = "") -> str:
     """The comparison as Markdown: routes at the given (risk, λ) with intervals and paired
     tests, the best (risk, parameter) of each perception, and the ground scores."""
@@ -291,10 +338,11 @@ def markdown_report(result: dict[str, Any], *, risk: str, lam: float, command: s
     parts += ["**The ground where the camera cannot see it** (`Scene.hidden_ground`), mean "
               "over scenes:", "",
               markdown_table(["perception", "navigable IoU, hidden", "ECE, hidden",
+                              "ECE, hidden, all scenes' pixels pooled [95% CI]",
                               "AUROC of U for errors, hidden", "mIoU vs ground labels",
                               "visible mIoU"],
                              [[s["perception"], fmt(s["hidden_nav_iou"]), fmt(s["hidden_ece"]),
-                               fmt(s["hidden_auroc_u"]), fmt(s["ground_miou"]),
+                               _pooled(s), fmt(s["hidden_auroc_u"]), fmt(s["ground_miou"]),
                                fmt(s["visible_miou"])] for s in result["score_summary"]]), ""]
     return "\n".join(parts)
 

@@ -238,6 +238,10 @@ def calibrate_file(weights: str | os.PathLike, val: str | os.PathLike,
         raise SkyrouteError(f"{val} holds held-out (test) seeds, e.g. {test[0]}: calibrate "
                             "on validation scenes; the test split only measures")
     net = build_segmenter(tensors, card, runtime="torch").net
+    if net.config.visible_head:
+        raise SkyrouteError(f"{source.name} has a visible head: calibrate the network "
+                            "before its visible head is trained (skyroute train "
+                            "visible-head fits the head's own temperatures)")
     fine, coarse, labels = sample_logits(net, folder, range(len(seeds)), pixels=pixels,
                                          mc=mc, per_image=per_image, seed=seed,
                                          progress=progress)

@@ -33,8 +33,9 @@ class NetConfig:
     #: two more input channels: each pixel's offset from the photo's nadir (`lean_field`),
     #: which says which way and how far standing things lean, so what they hide
     lean_field: bool = False
-    #: a second pair of heads on the same features (`vis_head`, `vis_ctx_head`): an amodal
-    #: network also labels what the camera sees, at the cost of two 1x1 convolutions.
+    #: a second pair of heads on the same features (`vis_dec` and `vis_head` on the
+    #: full-resolution decoder, `vis_ctx_head` on the context branch): an amodal network
+    #: also labels what the camera sees, without a second network's pass.
     #: The trunk's and the branch's logits then hold `outputs` = 2K channels, the ground's
     #: K, then the visible labels' K.
     visible_head: bool = False
@@ -230,6 +231,8 @@ def param_shapes(config: NetConfig) -> dict[str, tuple[int, ...]]:
     out["ctx_head.weight"] = (k, b, 1, 1)
     out["ctx_head.bias"] = (k,)
     if config.visible_head:
+        out["vis_dec.weight"] = (w0, w0, 3, 3)
+        out["vis_dec.bias"] = (w0,)
         out["vis_head.weight"] = (k, w0, 1, 1)
         out["vis_head.bias"] = (k,)
         out["vis_ctx_head.weight"] = (k, b, 1, 1)

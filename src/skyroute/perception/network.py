@@ -117,6 +117,7 @@ class SegNet(nn.Module):
         self.ctx3 = conv_bn(b, b)
         self.ctx_head = nn.Conv2d(b, k, 1)
         if cfg.visible_head:  # what the camera sees, from the same features
+            self.vis_dec = nn.Conv2d(w0, w0, 3, padding=1)
             self.vis_head = nn.Conv2d(w0, k, 1)
             self.vis_ctx_head = nn.Conv2d(b, k, 1)
         # softmax temperature, fitted on validation data after training (calibration)
@@ -129,6 +130,19 @@ class SegNet(nn.Module):
         `x` is `(B, config.in_channels, H, W)`: the normalized image, then the lean field.
         With a visible head the logits have `config.outputs` (2K) channels.
         """
+        d0, f3, f4 = self.features(x)
+        out = self.head(d0)
+        if self.config.visible_head:
+            out = torch.cat([out, self.visible_fine(d0)], 1)
+        return out, f3, f4
+
+    def visible_fine(self, d0: torch.Tensor) -> torch.Tensor:
+        """The visible head's fine logits `(B,K,H,W)` from the decoder's features."""
+        return self.vis_head(F.relu(self.vis_dec(d0)))
+
+    def features(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """What the trunk's heads read: `(d0 (B,C0,H,W), f3, f4)`, the full-resolution
+        decoder's features and the deep ones the branch reads (`trunk` without heads)."""
         check_input(tuple(x.shape), self.config)
         f0 = self.enc0(x)
         f1 = self.enc1(f0)
@@ -138,13 +152,7 @@ class SegNet(nn.Module):
         d2 = self.dec2(f2 + F.interpolate(self.lat3d(f3), scale_factor=2.0, mode="bilinear"))
         d1 = self.dec1(f1 + F.interpolate(self.lat2(d2), scale_factor=2.0, mode="bilinear"))
         d0 = self.dec0(f0 + F.interpolate(self.lat1(d1), scale_factor=2.0, mode="bilinear"))
-        return self._heads(d0, "head", "vis_head"), f3, f4
-
-    def _heads(self, x: torch.Tensor, ground: str, visible: str) -> torch.Tensor:
-        out = getattr(self, ground)(x)
-        if self.config.visible_head:
-            out = torch.cat([out, getattr(self, visible)(x)], 1)
-        return out
+        return d0, f3, f4
 
     def branch(
         self,
@@ -161,6 +169,16 @@ class SegNet(nn.Module):
         as sample n: give it one image at a time). `p=0` gives the deterministic
         (weight-averaged) approximation used for fast validation.
         """
+        c = self.branch_features(f3, f4, samples, generator, p)
+        if self.config.visible_head:
+            return torch.cat([self.ctx_head(c), self.vis_ctx_head(c)], 1)
+        return self.ctx_head(c)
+
+    def branch_features(self, f3: torch.Tensor, f4: torch.Tensor, samples: int,
+                        generator: torch.Generator | NoiseField | None,
+                        p: float | None = None) -> torch.Tensor:
+        """What the branch's heads read: `(B*samples, b, H/8, W/8)`, dropout applied
+        (`branch` without heads)."""
         p = self.config.dropout if p is None else p
         c3 = self.lat3(f3)  # projected once; dropout acts on its units, per sample
         if samples > 1:
@@ -169,7 +187,7 @@ class SegNet(nn.Module):
         c4 = self.ctx4(dropout(f4, p, generator, 0, STRIDE))
         c3 = dropout(c3, p, generator, 1, STRIDE // 2)
         c = self.ctx3(F.relu(c3 + F.interpolate(c4, scale_factor=2.0, mode="bilinear")))
-        return self._heads(dropout(c, p, generator, 2, STRIDE // 2), "ctx_head", "vis_ctx_head")
+        return dropout(c, p, generator, 2, STRIDE // 2)
 
     @staticmethod
     def fuse(fine: torch.Tensor, coarse: torch.Tensor) -> torch.Tensor:

@@ -125,22 +125,19 @@ def trunk_model(config: NetConfig, tensors: Mapping[str, np.ndarray]) -> bytes:
     d = g.seq(g.op("Add", [f2, g.up(g.linear(f3, "lat3d"), 2)]), "dec2")
     d = g.seq(g.op("Add", [f1, g.up(g.linear(d, "lat2"), 2)]), "dec1")
     d = g.seq(g.op("Add", [f0, g.up(g.linear(d, "lat1"), 2)]), "dec0")
-    _heads(g, d, ("head", "vis_head"), config, _inv_t(tensors), "fine")
+    if config.visible_head:  # SegNet.trunk's two heads, channels concatenated
+        v = g.op("Relu", [g.conv(d, g._f64("vis_dec.weight"), g._f64("vis_dec.bias"),
+                                 "vis_dec")])
+        g.op("Concat", [g.linear(d, "head", _inv_t(tensors)),
+                        g.linear(v, "vis_head", _inv_t(tensors))], "fine", axis=1)
+    else:
+        g.linear(d, "head", _inv_t(tensors), out="fine")
     _, _, _, w3, w4 = config.widths
     k = config.outputs
     return g.model("skyroute_trunk", [pb.value_info("x", [1, config.in_channels, "H", "W"])],
                    [pb.value_info("fine", [1, k, "H", "W"]),
                     pb.value_info("f3", [1, w3, "h3", "w3"]),
                     pb.value_info("f4", [1, w4, "h4", "w4"])])
-
-
-def _heads(g: _Graph, x: str, names: tuple[str, str], config: NetConfig, scale: float,
-           out: str) -> str:
-    """The output layer `names[0]` on `x`, and with a visible head `names[1]` beside it
-    (channels concatenated, as `SegNet._heads`), into `out`."""
-    if not config.visible_head:
-        return g.linear(x, names[0], scale, out=out)
-    return g.op("Concat", [g.linear(x, n, scale) for n in names], out, axis=1)
 
 
 def branch_model(config: NetConfig, tensors: Mapping[str, np.ndarray]) -> bytes:
@@ -159,7 +156,11 @@ def branch_model(config: NetConfig, tensors: Mapping[str, np.ndarray]) -> bytes:
     c = g.seq(g.op("Relu", [g.op("Add", [c3, g.up(c4, 2)])]), "ctx3")
     if masked:
         c = g.op("Mul", [c, "mc"])
-    _heads(g, c, ("ctx_head", "vis_ctx_head"), config, _inv_t(tensors), "coarse")
+    if config.visible_head:
+        g.op("Concat", [g.linear(c, "ctx_head", _inv_t(tensors)),
+                        g.linear(c, "vis_ctx_head", _inv_t(tensors))], "coarse", axis=1)
+    else:
+        g.linear(c, "ctx_head", _inv_t(tensors), out="coarse")
     _, _, _, w3, w4 = config.widths
     b, k = config.branch_width, config.outputs
     inputs = [pb.value_info("f3", [1, w3, "h3", "w3"]), pb.value_info("f4", [1, w4, "h4", "w4"])]

@@ -31,6 +31,7 @@ from skyroute.perception.data import (
     open_folders,
 )
 from skyroute.perception.metrics import CalibrationBins, confusion, iou_from_confusion, mean_iou
+from skyroute.perception.netconfig import without_visible_head
 from skyroute.perception.network import (
     STRIDE,
     TRAIN_NEW_CLASS_BIAS,
@@ -487,6 +488,8 @@ def train_segmenter(
             raise SkyrouteError(f"--init {init} has {init_cfg.num_classes} classes, skyroute "
                                 f"{NUM_CLASSES}")
         # a network from an older, shorter class table learns the appended classes
+        # a visible head is trained apart on the finished network (`visible_head`)
+        init_tensors, init_cfg = without_visible_head(init_tensors, init_cfg)
         init_tensors, init_cfg = grow_classes(init_tensors, init_cfg, NUM_CLASSES,
                                               bias=TRAIN_NEW_CLASS_BIAS)
         if net_config is not None and net_config.lean_field and not init_cfg.lean_field:

@@ -1,0 +1,276 @@
+"""Teach a finished amodal network to label what the camera sees: a second head.
+
+Why. The amodal network labels the ground under everything. The figures, the visible
+labels a user checks against the photo, and the hidden-ground estimate (where the ground
+differs from what is seen) also need the labels of what is seen. A second head on the same
+features gives them in the same pass, where a second network would cost a second pass.
+
+Only the head is trained (`vis_dec`, `vis_head` on the full-resolution decoder features,
+`vis_ctx_head` on the dropout branch's): the network's features are frozen, so its ground
+outputs stay exactly what they were, and the features are computed once per training image
+and kept (in float16), which makes training minutes, not hours. The head's two
+temperatures are then fitted by the NLL of the MC-mean probabilities on validation pixels
+(`calibrate.fit_temperatures`) and folded into its weights.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from dataclasses import replace
+
+import numpy as np
+
+from skyroute.errors import SkyrouteError
+
+
+def add_visible_head(net, seed: int = 0):
+    """A copy of `net` (a `SegNet` without a visible head) with one: `vis_dec` drawn with
+    `seed`, `vis_head` zero and `vis_ctx_head` the ground's `ctx_head`, so that it starts
+    from the ground's coarse labels (much of the photo's ground is what is seen).
+
+    Examples
+    --------
+    >>> from skyroute.perception.network import NetConfig, SegNet
+    >>> big = add_visible_head(SegNet(NetConfig(num_classes=3)))
+    >>> big.config.visible_head, tuple(big.vis_head.weight.shape)
+    (True, (3, 24, 1, 1))
+    """
+    import torch
+
+    from skyroute.perception.network import SegNet
+
+    if net.config.visible_head:
+        raise SkyrouteError("the network already has a visible head")
+    out = SegNet(replace(net.config, visible_head=True))
+    missing, unexpected = out.load_state_dict(net.state_dict(), strict=False)
+    assert not unexpected and all(k.startswith("vis_") for k in missing)
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        w = out.vis_dec.weight
+        fan_in = w.shape[1] * w.shape[2] * w.shape[3]
+        w.copy_(torch.randn(w.shape, generator=g) * (2.0 / fan_in) ** 0.5)
+        out.vis_dec.bias.zero_()
+        out.vis_head.weight.zero_()
+        out.vis_head.bias.zero_()
+        out.vis_ctx_head.weight.copy_(net.ctx_head.weight)
+        out.vis_ctx_head.bias.copy_(net.ctx_head.bias)
+    return out.eval()
+
+
+def _features(net, image: np.ndarray):
+    """The frozen network's features of one synthetic photo (nadir at its centre, as in
+    training): `(d0, f3, f4)`, float16."""
+    import torch
+
+    from skyroute.perception.network import image_centre, network_input
+
+    h, w = image.shape[:2]
+    x = torch.from_numpy(image).permute(2, 0, 1)[None].float().contiguous()
+    d0, f3, f4 = net.features(network_input(x, net.config, image_centre((h, w))))
+    return d0[..., :h, :w].half(), f3.half(), f4.half()
+
+
+def _visible_logits(net, d0, f3, f4, gen, p: float | None = None):
+    """`(fine, coarse upsampled)` visible logits, before any temperature; `p=0`: no
+    dropout (one deterministic sample)."""
+    import torch.nn.functional as F
+
+    c = net.branch_features(f3.float(), f4.float(), 1, gen, p)
+    coarse = F.interpolate(net.vis_ctx_head(c), scale_factor=8.0, mode="bilinear")
+    fine = net.visible_fine(d0.float())
+    return fine, coarse[..., :fine.shape[-2], :fine.shape[-1]]
+
+
+def _miou(net, cached) -> float:
+    """Mean over images of the visible mIoU (classes the truth holds), no dropout."""
+    import torch
+
+    from skyroute.perception.metrics import confusion, mean_iou_of_truth_classes
+
+    out = []
+    with torch.no_grad():
+        for d0, f3, f4, lab in cached:
+            fine, coarse = _visible_logits(net, d0, f3, f4, None, 0.0)
+            labels = (fine + coarse)[0].argmax(0).numpy()
+            out.append(mean_iou_of_truth_classes(confusion(lab.numpy(), labels)))
+    return float(np.mean(out))
+
+
+def train_visible_head(weights: str | os.PathLike, data: str | os.PathLike,
+                       val: str | os.PathLike, out: str | os.PathLike, *,
+                       images: int = 200, steps: int = 3000, crop: int = 256, batch: int = 4,
+                       lr: float = 3e-3, val_images: int = 20, every: int = 250,
+                       seed: int = 0, half: bool = False, command: str | None = None,
+                       progress: bool = False) -> dict:
+    """Train and calibrate a visible head on an amodal network's frozen features and
+    write the network with it to `out` (card beside it).
+
+    Parameters
+    ----------
+    weights : a shipped name ("amodal") or a `.safetensors` path of a network predicting
+        `ground_labels`; a visible head it has already is replaced.
+    data, val : synthetic dataset folders (`skyroute dataset make`): `images` training
+        photos drawn with `seed`, and the first `val_images` validation photos, which
+        choose the checkpoint (every `every` steps, by visible mIoU) and fit the
+        temperatures. Test seeds are refused.
+    steps, crop, batch, lr : Adam steps on random `crop`² crops, `batch` a step; the
+        learning rate falls to 0.3 times at half way.
+    half : store the floats as float16. command : appended to the card's `reproduce`.
+
+    Returns
+    -------
+    dict : the card's `visible_head` record.
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> train_visible_head("default", d, d, d / "x.safetensors")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: segmenter-default.safetensors predicts labels: a visible...
+    """
+    import torch
+    import torch.nn.functional as F
+    from tqdm import tqdm
+
+    from skyroute.io.weights import load_weights, save_weights
+    from skyroute.limits import check_memory
+    from skyroute.perception.calibrate import fit_temperatures, reproduce_lines
+    from skyroute.perception.data import open_folder
+    from skyroute.perception.netconfig import STRIDE, NetConfig, without_visible_head
+    from skyroute.perception.network import SegNet
+    from skyroute.perception.predict import segmenter_file
+    from skyroute.world.seeds import held_out
+
+    source = segmenter_file(weights)
+    tensors, card = load_weights(source, framework="torch")
+    if card.get("target", "labels") != "ground_labels":
+        raise SkyrouteError(f"{source.name} predicts {card.get('target', 'labels')}: a "
+                            "visible head goes on an amodal network (ground_labels)")
+    if crop < STRIDE or crop % STRIDE:
+        raise SkyrouteError(f"crop must be a positive multiple of {STRIDE}, got {crop}")
+    tensors, config = without_visible_head(tensors, NetConfig.from_dict(card["config"]))
+    base = SegNet(config)
+    base.load_state_dict(tensors, strict=True)
+    net = add_visible_head(base.eval(), seed)
+    for prm in net.parameters():
+        prm.requires_grad_(False)
+    head = [net.vis_dec.weight, net.vis_dec.bias, net.vis_head.weight, net.vis_head.bias,
+            net.vis_ctx_head.weight, net.vis_ctx_head.bias]
+    train_set, val_set = open_folder(data, "labels"), open_folder(val, "labels")
+    seeds = val_set.seeds()
+    if seeds is None:
+        raise SkyrouteError(f"{val} has no scenes/ records: use synthetic validation "
+                            "scenes (skyroute dataset make)")
+    if any(held_out(int(x)) for x in seeds[:val_images]):
+        raise SkyrouteError(f"{val} holds held-out (test) seeds: choose on validation "
+                            "scenes; the test split only measures")
+    if len(train_set) == 0 or len(val_set) == 0:
+        raise SkyrouteError("no training or no validation images")
+    rng = np.random.default_rng(seed)
+    picked = sorted(rng.choice(len(train_set), min(images, len(train_set)),
+                               replace=False).tolist())
+    h, w = train_set.load(picked[0])[1].shape
+    per_image = h * w * 2 * (config.widths[0] + config.widths[3] / 64 + config.widths[4] / 256)
+    check_memory(int(per_image * (len(picked) + val_images)),
+                 f"keeping the features of {len(picked) + val_images} images",
+                 "use fewer --images")
+
+    def cache(folder, indices, what):
+        kept = []
+        with torch.no_grad():
+            for i in tqdm(indices, desc=f"features ({what})", disable=not progress,
+                          file=sys.stderr, mininterval=2.0):
+                image, lab = folder.load(i)
+                if min(lab.shape) < crop:
+                    raise SkyrouteError(f"crop {crop} is larger than an image "
+                                        f"({lab.shape[1]}x{lab.shape[0]}) of {folder.root}")
+                kept.append((*_features(net, image), torch.from_numpy(lab.astype(np.int64))))
+        return kept
+
+    train = cache(train_set, picked, "train")
+    held = cache(val_set, range(min(val_images, len(val_set))), "val")
+    for prm in head:
+        prm.requires_grad_(True)
+    opt = torch.optim.Adam(head, lr=lr)
+    gen = torch.Generator().manual_seed(seed)
+    history = [{"step": 0, "val_miou": round(_miou(net, held), 4)}]
+    best = (history[0]["val_miou"], 0, [p.detach().clone() for p in head])
+    for step in tqdm(range(1, steps + 1), desc="visible head", disable=not progress,
+                     file=sys.stderr, mininterval=2.0):
+        loss = 0.0
+        for _ in range(batch):
+            d0, f3, f4, lab = train[int(rng.integers(len(train)))]
+            r, c = (int(v) // STRIDE * STRIDE for v in
+                    rng.integers(0, np.array(lab.shape) - crop + 1))
+            e = STRIDE // 2
+            fine, coarse = _visible_logits(
+                net, d0[..., r:r + crop, c:c + crop],
+                f3[..., r // e:(r + crop) // e, c // e:(c + crop) // e],
+                f4[..., r // STRIDE:(r + crop) // STRIDE, c // STRIDE:(c + crop) // STRIDE],
+                gen)
+            loss = loss + F.cross_entropy(fine + coarse, lab[None, r:r + crop, c:c + crop])
+        opt.zero_grad()
+        (loss / batch).backward()
+        opt.step()
+        if step == steps // 2:
+            for group in opt.param_groups:
+                group["lr"] *= 0.3
+        if step % every == 0 or step == steps:
+            score = round(_miou(net, held), 4)
+            mean_loss = round(float(loss.detach()) / batch, 4)
+            history.append({"step": step, "val_miou": score, "loss": mean_loss})
+            if score > best[0]:
+                best = (score, step, [p.detach().clone() for p in head])
+    with torch.no_grad():
+        for prm, v in zip(head, best[2], strict=True):
+            prm.copy_(v)
+            prm.requires_grad_(False)
+    t_fine, t_branch, nll_before, nll_after = _fit(net, held, seed, fit_temperatures)
+    t = float(net.temperature)  # the runtimes divide every logit by it
+    state = net.state_dict()
+    for name, tv in (("vis_head", t_fine), ("vis_ctx_head", t_branch)):
+        for part in ("weight", "bias"):
+            state[f"{name}.{part}"] = state[f"{name}.{part}"] * (t / tv)
+    record = {"data": str(data), "images": len(picked), "val": str(val),
+              "val_images": len(held), "val_seeds": [int(min(seeds[:len(held)])),
+                                                     int(max(seeds[:len(held)]))],
+              "steps": steps, "crop": crop, "batch": batch, "lr": lr, "seed": seed,
+              "best_step": best[1], "val_miou": best[0], "history": history,
+              "fine_temperature": round(t_fine, 4), "branch_temperature": round(t_branch, 4),
+              "nll_before": round(nll_before, 4), "nll_after": round(nll_after, 4),
+              "input_sha256": card.get("sha256"),
+              "folded": "vis_head and vis_ctx_head scaled by temperature / their own"}
+    card = {k: v for k, v in card.items() if k not in ("sha256", "file")}
+    card["config"] = net.config.to_dict()
+    card["visible_head"] = record
+    if command:
+        card["reproduce"] = [*reproduce_lines(card), command]
+    save_weights(state, out, card, half=half)
+    return record
+
+
+def _fit(net, held, seed: int, fit_temperatures, per_image: int = 8192, mc: int = 8):
+    """The visible head's two temperatures by the NLL of its MC-mean probabilities at up
+    to `per_image` random pixels of each validation image: `(t_fine, t_branch, nll at 1,
+    nll after)`."""
+    import torch
+
+    rng = np.random.default_rng(seed)
+    gen = torch.Generator().manual_seed(seed)
+    fines, coarses, labels = [], [], []
+    with torch.no_grad():
+        for d0, f3, f4, lab in held:
+            idx = torch.from_numpy(rng.choice(lab.numel(), min(per_image, lab.numel()),
+                                              replace=False))
+            rows = [_visible_logits(net, d0, f3, f4, gen) for _ in range(mc)]
+            k = rows[0][0].shape[1]
+            fines.append(rows[0][0].reshape(1, k, -1)[:, :, idx])
+            coarses.append(torch.cat([c.reshape(1, k, -1)[:, :, idx] for _, c in rows]))
+            labels.append(lab.reshape(-1)[idx])
+    fine, coarse, y = torch.cat(fines, -1), torch.cat(coarses, -1), torch.cat(labels)
+    t_fine, t_branch, after = fit_temperatures(fine, coarse, y, start=1.0)
+    before = fit_temperatures(fine, coarse, y, grid=(1.0,))[2]
+    return t_fine, t_branch, before, after

@@ -1,0 +1,216 @@
+"""The visible head: an amodal network that also labels what the camera sees
+(`NetConfig.visible_head`, `perception.visible_head`, `skyroute train visible-head`)."""
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from fakes import TINY_NET, tiny_segmenter_file
+from skyroute.cli import main
+from skyroute.errors import SkyrouteError
+from skyroute.io.weights import load_weights, save_weights
+from skyroute.perception import load_segmenter
+from skyroute.perception.netconfig import NetConfig, param_shapes, without_visible_head
+from skyroute.perception.network import SegNet, grow_classes
+from skyroute.perception.noise import NoiseField
+from skyroute.perception.predict import Segmenter
+from skyroute.perception.visible_head import add_visible_head, train_visible_head
+from skyroute.world.dataset import make_dataset
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+VIS = replace(TINY_NET, visible_head=True, lean_field=True)
+
+
+def settled(config, seed=0):
+    """A random network of `config` with batch-norm statistics of two passes."""
+    with torch.random.fork_rng():
+        torch.manual_seed(seed)
+        net = SegNet(config)
+        with torch.no_grad():
+            for _ in range(2):
+                net(torch.rand(2, config.in_channels, 32, 32) * 2 - 1,
+                    generator=torch.Generator())
+            net.ctx_head.weight.normal_(0.0, 2.0)
+    return net.eval()
+
+
+def mirrored(net):
+    """`net`'s visible head set to compute its ground head exactly: `vis_dec` passes the
+    (non-negative, post-ReLU) decoder features through, the two heads copy the ground's."""
+    with torch.no_grad():
+        c = net.vis_dec.weight.shape[0]
+        net.vis_dec.weight.zero_()
+        net.vis_dec.weight[:, :, 1, 1] = torch.eye(c)
+        net.vis_dec.bias.zero_()
+        net.vis_head.load_state_dict(net.head.state_dict())
+        net.vis_ctx_head.load_state_dict(net.ctx_head.state_dict())
+    return net
+
+
+def test_config_round_trip_and_older_cards():
+    assert NetConfig.from_dict(VIS.to_dict()) == VIS
+    assert "visible_head" not in TINY_NET.to_dict()  # older cards stay as they were
+    assert NetConfig.from_dict(TINY_NET.to_dict()).visible_head is False
+    with pytest.raises(SkyrouteError, match="visible_head must be true or false"):
+        NetConfig.from_dict({**VIS.to_dict(), "visible_head": "yes"})
+    assert VIS.outputs == 2 * VIS.num_classes and TINY_NET.outputs == TINY_NET.num_classes
+    shapes = param_shapes(VIS)
+    assert set(shapes) - set(param_shapes(TINY_NET)) == {
+        f"{h}.{p}" for h in ("vis_dec", "vis_head", "vis_ctx_head") for p in ("weight", "bias")}
+    assert shapes == {k: tuple(v.shape) for k, v in SegNet(VIS).state_dict().items()}
+
+
+def test_onnx_runtime_gives_the_torch_networks_two_heads(tmp_path):
+    pytest.importorskip("onnxruntime")
+    net = settled(VIS)
+    with torch.no_grad():
+        net.temperature.fill_(1.3)
+    path = tmp_path / "vis.safetensors"
+    save_weights(net.state_dict(), path, {"config": VIS.to_dict(), "target": "ground_labels"})
+    x = np.random.default_rng(0).normal(size=(1, 5, 48, 64)).astype(np.float32)
+    onnx = load_segmenter(path, runtime="onnx").runtime
+    ref = load_segmenter(path, runtime="torch").runtime
+    a, b = onnx.trunk(x), ref.trunk(x)
+    assert a[0].shape == (1, 2 * VIS.num_classes, 48, 64)
+    for got, want in zip(a, b, strict=True):
+        np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(onnx.branch(a[1], a[2], 3, NoiseField(2)),
+                               ref.branch(b[1], b[2], 3, NoiseField(2)), rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("how", ["whole", "tiled", "resampled", "trunk pass"])
+def test_a_head_that_mirrors_the_ground_gives_the_ground_as_visible(how):
+    net = mirrored(add_visible_head(settled(replace(VIS, visible_head=False))))
+    seg = Segmenter(net, {"config": net.config.to_dict(), "gsd_range_m": [0.2, 0.3]},
+                    **({"tile": 32, "overlap": 8} if how == "tiled" else {}))
+    img = np.random.default_rng(1).integers(0, 256, (50, 70, 3), dtype=np.uint8)
+    kw = {"resolution": 0.4} if how == "resampled" else {}
+    if how == "trunk pass":
+        pred = seg.trunk_pass(img).predict(samples=3, seed=5, keep_samples=True)
+    else:
+        pred = seg.predict(img, samples=3, seed=5, keep_samples=True, **kw)
+    vis = pred.visible
+    assert vis is not None and vis.sample_probs is None and vis.visible is None
+    for name in ("mean_probs", "uncertainty", "entropy", "mutual_information"):
+        np.testing.assert_allclose(getattr(vis, name), getattr(pred, name), atol=1e-5,
+                                   err_msg=name)
+    assert (vis.labels == pred.labels).mean() > 0.999  # ties may fall either way
+
+
+def test_adding_or_removing_a_head_leaves_the_ground_as_it_was():
+    base = settled(replace(VIS, visible_head=False))
+    big = add_visible_head(base, seed=3)
+    img = np.random.default_rng(2).integers(0, 256, (40, 40, 3), dtype=np.uint8)
+    a = Segmenter(base, {"config": base.config.to_dict()}).predict(img, samples=4, seed=1)
+    b = Segmenter(big, {"config": big.config.to_dict()}).predict(img, samples=4, seed=1)
+    assert a.visible is None and b.visible is not None
+    np.testing.assert_array_equal(a.mean_probs, b.mean_probs)
+    np.testing.assert_array_equal(a.uncertainty, b.uncertainty)
+    assert not np.allclose(b.visible.mean_probs, b.mean_probs)  # a head of its own
+    t, cfg = without_visible_head(big.state_dict(), big.config)
+    assert cfg == base.config and t.keys() == base.state_dict().keys()
+    with pytest.raises(SkyrouteError, match="already has a visible head"):
+        add_visible_head(big)
+
+
+def test_growing_the_class_table_grows_both_heads():
+    net = SegNet(replace(VIS, num_classes=7))
+    grown, cfg = grow_classes(net.state_dict(), net.config, 9)
+    assert cfg.num_classes == 9 and cfg.visible_head
+    for name in ("head", "ctx_head", "vis_head", "vis_ctx_head"):
+        assert tuple(grown[f"{name}.weight"].shape)[0] == 9
+    SegNet(cfg).load_state_dict(grown, strict=True)
+
+
+@pytest.fixture(scope="module")
+def scenes(tmp_path_factory):
+    root = tmp_path_factory.mktemp("vh")
+    make_dataset(root / "train", [0, 1, 2], size=64, progress=False)
+    make_dataset(root / "val", [100000, 100001], size=64, progress=False)
+    amodal = tiny_segmenter_file(root / "amodal.safetensors", seed=1, target="ground_labels",
+                                 reproduce=["train it"])
+    return root, amodal
+
+
+def test_training_learns_the_visible_labels_and_writes_a_card(scenes):
+    root, amodal = scenes
+    out = root / "vis.safetensors"
+    rec = train_visible_head(amodal, root / "train", root / "val", out, images=3, steps=60,
+                             crop=32, batch=2, lr=1e-2, val_images=2, every=20,
+                             command="skyroute train visible-head …")
+    assert rec["history"][0]["step"] == 0 and rec["best_step"] > 0
+    assert rec["val_miou"] > rec["history"][0]["val_miou"]  # better than where it began
+    assert rec["nll_after"] <= rec["nll_before"]
+    card = json.loads(out.with_suffix(".json").read_text())
+    assert card["visible_head"] == rec and card["config"]["visible_head"] is True
+    assert card["reproduce"] == ["train it", "skyroute train visible-head …"]
+    before, after = load_weights(amodal)[0], load_weights(out)[0]
+    for key, value in before.items():  # the network itself is untouched
+        torch.testing.assert_close(after[key], value)
+    seg = load_segmenter(out)
+    assert seg.config.visible_head and seg.predict(
+        np.zeros((64, 64, 3), np.uint8), samples=2, seed=0).visible is not None
+    again = root / "again.safetensors"  # from a file with a head: the head is replaced
+    train_visible_head(out, root / "train", root / "val", again, images=3, steps=2, crop=32,
+                       batch=1, val_images=1, every=1)
+    assert load_segmenter(again).config.visible_head
+
+
+def test_the_command_refuses_what_it_cannot_use(scenes, tmp_path, capsys):
+    root, amodal = scenes
+    seg = tiny_segmenter_file(tmp_path / "seg.safetensors")  # predicts labels
+    args = ["train", "visible-head", "--data", str(root / "train"), "--quiet",
+            "--out", str(tmp_path / "o.safetensors"), "--steps", "1", "--crop", "32"]
+    assert main([*args, "--weights", str(seg), "--val", str(root / "val")]) == 2
+    assert "a visible head goes on an amodal network" in capsys.readouterr().err
+    test = tmp_path / "test"
+    make_dataset(test, [200000], size=64, progress=False)
+    assert main([*args, "--weights", str(amodal), "--val", str(test)]) == 2
+    assert "held-out (test) seeds" in capsys.readouterr().err
+    assert main([*args, "--weights", str(amodal), "--val", str(root / "val"),
+                 "--crop", "128"]) == 2
+    assert "larger than an image" in capsys.readouterr().err
+    assert not (tmp_path / "o.safetensors").exists()
+
+
+def test_calibrate_refuses_a_network_with_a_head(scenes, tmp_path):
+    """Calibration would rescale the ground's temperature under the head's folded one."""
+    root, amodal = scenes
+    from skyroute.perception.calibrate import calibrate_file
+
+    out = tmp_path / "vis.safetensors"
+    train_visible_head(amodal, root / "train", root / "val", out, images=3, steps=2,
+                       crop=32, batch=1, val_images=1, every=1)
+    with pytest.raises(SkyrouteError, match="has a visible head"):
+        calibrate_file(out, root / "val", tmp_path / "c.safetensors")
+
+
+@pytest.mark.parametrize("mode", ["amodal", "auto"])
+def test_the_pipeline_takes_the_amodal_networks_own_view(tmp_path, mode):
+    """With a visible head the amodal network's pass gives both maps; the segmenter's trunk
+    only scores the photo (no samples drawn from it)."""
+    from skyroute.pipeline import Models, perceive
+
+    seg = load_segmenter(tiny_segmenter_file(tmp_path / "seg.safetensors", seed=2))
+    base = settled(replace(VIS, visible_head=False), seed=4)
+    vis = Segmenter(add_visible_head(base, seed=1), {"config": VIS.to_dict(),
+                                                     "target": "ground_labels"})
+    with torch.no_grad():  # a head that says something of its own
+        vis.net.vis_head.weight.normal_(0.0, 1.0)
+    branches = []
+    run_branch = seg.runtime.branch
+    seg.runtime.branch = lambda *a: (branches.append(a[2]), run_branch(*a))[1]
+    photo = np.random.default_rng(4).integers(0, 256, (48, 64, 3), dtype=np.uint8)
+    r = perceive(photo, perception=mode, samples=4, seed=3,
+                 models=Models(segmenter=seg, amodal=vis))
+    own = vis.predict(photo, samples=4, seed=3)
+    assert r.perception == "amodal" and branches == []
+    np.testing.assert_array_equal(r.prediction.mean_probs, own.mean_probs)
+    np.testing.assert_array_equal(r.visible.mean_probs, own.visible.mean_probs)
+    assert r.prediction.visible is None  # one place for it: the result's `visible`
+    np.testing.assert_array_equal(r.mask, r.prediction.labels != r.visible.labels)
+    assert r.mask.any() and not r.mask.all()
