@@ -52,6 +52,9 @@ def test_ground_scores_and_report(result):
     scores = {s["perception"]: s for s in res["score_summary"]}
     assert scores["oracle"]["hidden_nav_iou"] == 1.0 and scores["oracle"]["hidden_ece"] == 0.0
     assert 0.0 <= scores["raw"]["hidden_nav_iou"] <= 1.0
+    assert scores["oracle"]["hidden_mask_iou"] == 1.0 and "raw" not in [
+        r["perception"] for r in res["scores"] if "hidden_mask_iou" in r]
+    assert 0.0 <= scores["amodal"]["hidden_mask_iou"] <= 1.0
     md = ex.markdown_report(res, risk="expected", lam=100.0)
     assert "| amodal |" in md and f"Seeds {SEEDS[0]}–{SEEDS[1]}" in md
     scene, perceptions = res["first_scene"]

@@ -16,7 +16,7 @@ from skyroute.perception import load_segmenter
 from skyroute.perception.netconfig import NetConfig, param_shapes, without_visible_head
 from skyroute.perception.network import SegNet, grow_classes
 from skyroute.perception.noise import NoiseField
-from skyroute.perception.predict import Segmenter
+from skyroute.perception.predict import VISIBLE_SAMPLES, Segmenter
 from skyroute.perception.visible_head import add_visible_head, train_visible_head
 from skyroute.world.dataset import make_dataset
 
@@ -84,21 +84,28 @@ def test_onnx_runtime_gives_the_torch_networks_two_heads(tmp_path):
 
 @pytest.mark.parametrize("how", ["whole", "tiled", "resampled", "trunk pass"])
 def test_a_head_that_mirrors_the_ground_gives_the_ground_as_visible(how):
+    """The visible maps are the ground's of the first `VISIBLE_SAMPLES` samples (a
+    dropout sample is keyed to its index, so they are the ground's of a shorter draw)."""
     net = mirrored(add_visible_head(settled(replace(VIS, visible_head=False))))
     seg = Segmenter(net, {"config": net.config.to_dict(), "gsd_range_m": [0.2, 0.3]},
                     **({"tile": 32, "overlap": 8} if how == "tiled" else {}))
     img = np.random.default_rng(1).integers(0, 256, (50, 70, 3), dtype=np.uint8)
     kw = {"resolution": 0.4} if how == "resampled" else {}
+    n = VISIBLE_SAMPLES + 3
     if how == "trunk pass":
-        pred = seg.trunk_pass(img).predict(samples=3, seed=5, keep_samples=True)
+        once = seg.trunk_pass(img, **kw)
+        pred, short = once.predict(n, 5, True), once.predict(VISIBLE_SAMPLES, 5)
     else:
-        pred = seg.predict(img, samples=3, seed=5, keep_samples=True, **kw)
+        pred = seg.predict(img, samples=n, seed=5, keep_samples=True, **kw)
+        short = seg.predict(img, samples=VISIBLE_SAMPLES, seed=5, **kw)
     vis = pred.visible
     assert vis is not None and vis.sample_probs is None and vis.visible is None
+    assert pred.samples == n
     for name in ("mean_probs", "uncertainty", "entropy", "mutual_information"):
-        np.testing.assert_allclose(getattr(vis, name), getattr(pred, name), atol=1e-5,
+        np.testing.assert_allclose(getattr(vis, name), getattr(short, name), atol=1e-5,
                                    err_msg=name)
-    assert (vis.labels == pred.labels).mean() > 0.999  # ties may fall either way
+        assert not np.allclose(getattr(pred, name), getattr(short, name), atol=1e-5), name
+    assert (vis.labels == short.labels).mean() > 0.999  # ties may fall either way
 
 
 def test_adding_or_removing_a_head_leaves_the_ground_as_it_was():

@@ -101,6 +101,19 @@ def ground_scores(prediction: Any, scene: Any) -> dict[str, float]:
     return out
 
 
+def mask_iou(mask: np.ndarray, truth: np.ndarray) -> float:
+    """IoU of two bool masks; NaN when both are empty.
+
+    Examples
+    --------
+    >>> mask_iou(np.array([True, True, False]), np.array([True, False, False]))
+    0.5
+    """
+    m, t = np.asarray(mask, bool), np.asarray(truth, bool)
+    union = int((m | t).sum())
+    return float((m & t).sum() / union) if union else float("nan")
+
+
 def scene_perceptions(scene: Any, models: Any, config: PerceptionConfig) -> dict[str, Any]:
     """Every perception of the scene's photo by name, and the oracle."""
     from skyroute.pipeline import perceive
@@ -134,6 +147,8 @@ def evaluate_scene(scene: Any, models: Any, config: PerceptionConfig
     for name, p in perceptions.items():
         rec = {"seed": int(scene.seed), "perception": name,
                **ground_scores(p.prediction, scene)}
+        if name != "raw":  # its mask: what it took for hidden (raw takes nothing)
+            rec["hidden_mask_iou"] = mask_iou(p.mask, scene.hidden_ground)
         vis = p.visible if p.visible is not None else (p.prediction if name == "raw" else None)
         if vis is not None:
             rec["visible_miou"] = mean_iou_of_truth_classes(
@@ -232,7 +247,8 @@ def pooled_ece(bins: Sequence, seed: int = 0, draws: int = 2000, level: float = 
 def score_summary(scores: Sequence[dict]) -> list[dict]:
     """Mean ground scores per perception (hidden-ground figures pooled by scene mean), and
     the hidden-ground ECE of all scenes' pixels together (`pooled_ece`)."""
-    keys = ("hidden_nav_iou", "hidden_ece", "hidden_auroc_u", "ground_miou", "visible_miou")
+    keys = ("hidden_nav_iou", "hidden_ece", "hidden_auroc_u", "ground_miou", "visible_miou",
+            "hidden_mask_iou")
     by: dict[str, list[dict]] = {}
     for r in scores:
         by.setdefault(r["perception"], []).append(r)
@@ -340,10 +356,13 @@ def markdown_report(result: dict[str, Any], *, risk: str, lam: float, command: s
               markdown_table(["perception", "navigable IoU, hidden", "ECE, hidden",
                               "ECE, hidden, all scenes' pixels pooled [95% CI]",
                               "AUROC of U for errors, hidden", "mIoU vs ground labels",
-                              "visible mIoU"],
+                              "visible mIoU", "IoU of its hidden-ground mask"],
                              [[s["perception"], fmt(s["hidden_nav_iou"]), fmt(s["hidden_ece"]),
                                _pooled(s), fmt(s["hidden_auroc_u"]), fmt(s["ground_miou"]),
-                               fmt(s["visible_miou"])] for s in result["score_summary"]]), ""]
+                               fmt(s["visible_miou"]), fmt(s.get("hidden_mask_iou"))]
+                              for s in result["score_summary"]]), "",
+              "The mask is what a perception took for hidden: inpaint's occluder mask (what "
+              "it filled), amodal's pixels where its ground differs from what it sees.", ""]
     return "\n".join(parts)
 
 

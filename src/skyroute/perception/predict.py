@@ -48,6 +48,11 @@ TILE = 1024
 #: branch once per sample and tile pixel, the full-size output maps, and with
 #: `keep_samples` the kept samples (twice: tiled blending, CVaR's per-class weights).
 TRUNK_BYTES_PER_PX = 1000
+#: A visible head's maps come from the first this many of the MC samples: its labels need
+#: few (the segmenter's visible labels on validation seeds 100000-100019: mIoU 0.8466 with
+#: 4 samples, 0.8474 with 20), and each sample costs a pass over every pixel (0.14 s of
+#: the 0.16 s that 20 cost at 512²).
+VISIBLE_SAMPLES = 2
 SAMPLE_BYTES_PER_PX = 12
 
 
@@ -74,8 +79,8 @@ class Prediction:
         (`skyroute.perception.ood`); None when no statistics were fitted for the network.
     visible : Prediction or None
         What the camera sees, from the network's second head (`NetConfig.visible_head`:
-        an amodal network that also labels the photo), with the same MC samples (none
-        kept); None for a network with one head.
+        an amodal network that also labels the photo), from the first `VISIBLE_SAMPLES`
+        of the same MC samples (none kept); None for a network with one head.
     """
 
     mean_probs: np.ndarray
@@ -365,8 +370,9 @@ class Segmenter:
         tuple per head (the ground's, then any visible head's).
 
         Each holds the mean of p, U (variance over samples, ddof=0, averaged over classes),
-        the mean per-sample entropy and, with `keep` (first head only), the samples. Tiles
-        blend these linearly.
+        the mean per-sample entropy and, with `keep` (first head only), the samples; a
+        visible head's come from the first `VISIBLE_SAMPLES` samples. Tiles blend these
+        linearly.
         """
         r0, c0, r1, c1 = tile
         h, w = r1 - r0, c1 - c0
@@ -381,7 +387,8 @@ class Segmenter:
             part = slice(i * k, (i + 1) * k)
             kept = keep and i == 0
             keep_buf = np.empty((n if kept else 0, k, h, w), np.float32)
-            mean_p, u, ment = fused_moments(coarse[:, part], fine[0, part, :h, :w], keep_buf)
+            drawn = coarse[:, part] if i == 0 else coarse[:VISIBLE_SAMPLES, part]
+            mean_p, u, ment = fused_moments(drawn, fine[0, part, :h, :w], keep_buf)
             heads.append((mean_p, u, ment, keep_buf if kept else None))
         return tuple(heads)
 
