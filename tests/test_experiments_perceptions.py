@@ -52,13 +52,17 @@ def test_ground_scores_and_report(result):
     scores = {s["perception"]: s for s in res["score_summary"]}
     assert scores["oracle"]["hidden_nav_iou"] == 1.0 and scores["oracle"]["hidden_ece"] == 0.0
     assert 0.0 <= scores["raw"]["hidden_nav_iou"] <= 1.0
-    assert scores["oracle"]["hidden_mask_iou"] == 1.0 and "raw" not in [
-        r["perception"] for r in res["scores"] if "hidden_mask_iou" in r]
-    assert 0.0 <= scores["amodal"]["hidden_mask_iou"] <= 1.0
+    assert "raw" not in [r["perception"] for r in res["scores"] if "hidden_mask_iou" in r]
     md = ex.markdown_report(res, risk="expected", lam=100.0)
     assert "| amodal |" in md and f"Seeds {SEEDS[0]}–{SEEDS[1]}" in md
     scene, perceptions = res["first_scene"]
     assert scene.seed == SEEDS[0] and set(perceptions) >= {"raw", "amodal", "oracle"}
+    for name in ("amodal", "inpaint (telea)"):  # each perception's own mask against the truth
+        row = next(r for r in res["scores"] if r["seed"] == scene.seed
+                   and r["perception"] == name)
+        want = ex.mask_iou(perceptions[name].mask, scene.hidden_ground)
+        assert row["hidden_mask_iou"] == pytest.approx(want)
+    assert perceptions["inpaint (telea)"].mask.any()
     fig = ex.routes_figure(scene, perceptions, config, lam=100.0, risk="expected")
     assert fig.ndim == 3 and fig.shape[2] == 3
 

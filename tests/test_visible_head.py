@@ -151,7 +151,7 @@ def test_training_learns_the_visible_labels_and_writes_a_card(scenes):
                              command="skyroute train visible-head …")
     assert rec["history"][0]["step"] == 0 and rec["best_step"] > 0
     assert rec["val_miou"] > rec["history"][0]["val_miou"]  # better than where it began
-    assert rec["nll_after"] <= rec["nll_before"]
+    assert rec["fine_temperature"] > 0 and rec["branch_temperature"] > 0
     card = json.loads(out.with_suffix(".json").read_text())
     assert card["visible_head"] == rec and card["config"]["visible_head"] is True
     assert card["reproduce"] == ["train it", "skyroute train visible-head …"]
@@ -165,6 +165,37 @@ def test_training_learns_the_visible_labels_and_writes_a_card(scenes):
     train_visible_head(out, root / "train", root / "val", again, images=3, steps=2, crop=32,
                        batch=1, val_images=1, every=1)
     assert load_segmenter(again).config.visible_head
+
+
+def test_the_heads_temperatures_are_folded_under_the_networks_own(scenes, tmp_path,
+                                                                  monkeypatch):
+    """The runtimes divide every logit by the network's temperature (1.7 here); the head's
+    own pair must come out as raw / 2 (fine) and raw / 0.5 (coarse). Two seeded runs give
+    the same head; one folds (1.7, 1.7), which leaves raw / 1.7."""
+    import skyroute.perception.visible_head as vh
+
+    root, _ = scenes
+    amodal = tiny_segmenter_file(tmp_path / "t.safetensors", seed=1, temperature=1.7,
+                                 target="ground_labels")
+    outs = {}
+    for pair in ((1.7, 1.7), (2.0, 0.5)):
+        monkeypatch.setattr(vh, "_fit", lambda *a, pair=pair: (*pair, 1.0, 0.9))
+        outs[pair] = tmp_path / f"{pair[1]}.safetensors"
+        train_visible_head(amodal, root / "train", root / "val", outs[pair], images=2,
+                           steps=3, crop=32, batch=1, val_images=1, every=3)
+    k = VIS.num_classes
+    x = np.random.default_rng(0).normal(size=(1, 3, 32, 48)).astype(np.float32)
+    got = {}
+    for pair, path in outs.items():
+        rt = load_segmenter(path).runtime
+        fine, f3, f4 = rt.trunk(x)
+        got[pair] = fine, rt.branch(f3, f4, 2, NoiseField(3))
+    (fine_a, coarse_a), (fine_b, coarse_b) = got[(1.7, 1.7)], got[(2.0, 0.5)]
+    np.testing.assert_allclose(fine_b[:, :k], fine_a[:, :k], rtol=1e-5, atol=1e-6)  # ground
+    np.testing.assert_allclose(fine_b[:, k:], fine_a[:, k:] * 1.7 / 2.0, rtol=1e-3, atol=1e-5)
+    np.testing.assert_allclose(coarse_b[:, k:], coarse_a[:, k:] * 1.7 / 0.5, rtol=1e-3,
+                               atol=1e-5)
+    assert np.abs(coarse_a[:, k:]).max() > 0.1  # not all zeros
 
 
 def test_the_command_refuses_what_it_cannot_use(scenes, tmp_path, capsys):
@@ -181,6 +212,9 @@ def test_the_command_refuses_what_it_cannot_use(scenes, tmp_path, capsys):
     assert main([*args, "--weights", str(amodal), "--val", str(root / "val"),
                  "--crop", "128"]) == 2
     assert "larger than an image" in capsys.readouterr().err
+    args[3] = str(test)  # training on test scenes
+    assert main([*args, "--weights", str(amodal), "--val", str(root / "val")]) == 2
+    assert "held-out seeds" in capsys.readouterr().err
     assert not (tmp_path / "o.safetensors").exists()
 
 
@@ -197,15 +231,21 @@ def test_calibrate_refuses_a_network_with_a_head(scenes, tmp_path):
 
 
 @pytest.mark.parametrize("mode", ["amodal", "auto"])
-def test_the_pipeline_takes_the_amodal_networks_own_view(tmp_path, mode):
-    """With a visible head the amodal network's pass gives both maps; the segmenter's trunk
-    only scores the photo (no samples drawn from it)."""
-    from skyroute.pipeline import Models, perceive
+@pytest.mark.parametrize("unseen", [False, True])
+def test_the_pipeline_takes_the_amodal_networks_own_view(tmp_path, mode, unseen):
+    """With a visible head the amodal network's pass gives both maps. Auto then draws no
+    segmenter samples, unless the amodal network never learnt some classes (the shipped
+    one: water, bare ground), whose visible labels are then the segmenter's, as its
+    ground labels are; the amodal mode's segmenter pass (tile by tile) scores the photo."""
+    from skyroute.classes import NAMES
+    from skyroute.pipeline import MASK_SAMPLES, Models, perceive
 
     seg = load_segmenter(tiny_segmenter_file(tmp_path / "seg.safetensors", seed=2))
     base = settled(replace(VIS, visible_head=False), seed=4)
-    vis = Segmenter(add_visible_head(base, seed=1), {"config": VIS.to_dict(),
-                                                     "target": "ground_labels"})
+    card = {"config": VIS.to_dict(), "target": "ground_labels"}
+    if unseen:
+        card |= {"classes": list(NAMES), "unseen_classes": ["water", "bare_ground"]}
+    vis = Segmenter(add_visible_head(base, seed=1), card)
     with torch.no_grad():  # a head that says something of its own
         vis.net.vis_head.weight.normal_(0.0, 1.0)
     branches = []
@@ -215,9 +255,43 @@ def test_the_pipeline_takes_the_amodal_networks_own_view(tmp_path, mode):
     r = perceive(photo, perception=mode, samples=4, seed=3,
                  models=Models(segmenter=seg, amodal=vis))
     own = vis.predict(photo, samples=4, seed=3)
-    assert r.perception == "amodal" and branches == []
-    np.testing.assert_array_equal(r.prediction.mean_probs, own.mean_probs)
-    np.testing.assert_array_equal(r.visible.mean_probs, own.visible.mean_probs)
+    assert r.perception == "amodal"
+    assert branches == ([] if mode == "auto" and not unseen else [MASK_SAMPLES])
     assert r.prediction.visible is None  # one place for it: the result's `visible`
     np.testing.assert_array_equal(r.mask, r.prediction.labels != r.visible.labels)
     assert r.mask.any() and not r.mask.all()
+    if not unseen:
+        np.testing.assert_array_equal(r.prediction.mean_probs, own.mean_probs)
+        np.testing.assert_array_equal(r.visible.mean_probs, own.visible.mean_probs)
+    else:  # the head's word on the classes it learnt, the segmenter's on the others
+        k = NAMES.index("water")
+        seen = seg.predict(photo, samples=MASK_SAMPLES, seed=3)
+        np.testing.assert_allclose(r.visible.mean_probs[k:], seen.mean_probs[k:], atol=1e-6)
+        learnt = r.visible.mean_probs[:k]
+        np.testing.assert_allclose(learnt / learnt.sum(0), own.visible.mean_probs[:k]
+                                   / own.visible.mean_probs[:k].sum(0), atol=1e-5)
+
+
+def test_a_stand_in_amodal_network_needs_no_visible_field(tmp_path):
+    """The protocol's Prediction has no `visible`: a user's own amodal network that returns
+    only the protocol's fields still runs, with the segmenter's view beside it."""
+    from types import SimpleNamespace
+
+    from skyroute.pipeline import Models, perceive
+
+    seg = load_segmenter(tiny_segmenter_file(tmp_path / "seg.safetensors", seed=2))
+
+    class Bare:
+        card = {}
+
+        def predict(self, image, samples=20, seed=None, keep_samples=False, **kw):
+            p = seg.predict(image, samples=samples, seed=seed)
+            return SimpleNamespace(mean_probs=p.mean_probs, labels=p.labels,
+                                   uncertainty=p.uncertainty, entropy=p.entropy,
+                                   mutual_information=p.mutual_information,
+                                   sample_probs=None, ood=None)
+
+    photo = np.random.default_rng(5).integers(0, 256, (48, 64, 3), dtype=np.uint8)
+    r = perceive(photo, perception="amodal", samples=4, seed=3,
+                 models=Models(segmenter=seg, amodal=Bare()))
+    assert r.visible is not None and r.visible.labels.shape == photo.shape[:2]

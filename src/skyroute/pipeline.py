@@ -41,7 +41,8 @@ from skyroute.protocols import Inpainter, Segmenter
 #: mean regret of the λ sweep for both λ-weighted measures.
 DEFAULT_LAMBDA = 1000.0
 #: MC samples of the first segmentation, whose labels only feed the auto mask, and of the
-#: visible-label segmentation beside the amodal one (the hidden-ground estimate).
+#: visible-label segmentation beside an amodal network without a visible head of its own
+#: (the hidden-ground estimate).
 MASK_SAMPLES = 2
 MASKERS = ("auto", "auto-trees", "auto-vehicles", "auto-trees-vehicles")
 #: Default perception and risk measure, chosen on validation data (docs/pipeline.md,
@@ -383,28 +384,13 @@ def _visible_pass(st: _Stage) -> Any:
     return visible
 
 
-def _segmenter_trunk(st: _Stage) -> tuple[Any, Any]:
-    """The segmenter's trunk on the photo as it is, once (`Segmenter.trunk_pass`): its
-    out-of-domain score is then known, and samples at any count are drawn from it later.
-    Returns `(trunk pass, None)`; a segmenter-like object with `predict` only gives
-    `(None, its few-sample labels)` at once."""
-    seg = st.models.segmenter
-    if not hasattr(seg, "trunk_pass"):
-        return None, _visible_pass(st)
-    once = st.timed("segment_visible", lambda: seg.trunk_pass(st.image, **st.options(seg)))
-    st.photo_ood = once.ood
-    return once, None
-
-
 @register_perception("amodal", ("amodal", "segmenter"))
 def _perceive_amodal(st: _Stage) -> tuple:
     """The ground under everything from one network, and what the camera sees from its
     second head (a few segmenter samples for a network without one): where the two differ
-    is the hidden-ground estimate. The segmenter scores the photo (out of domain?)."""
-    once, visible = _segmenter_trunk(st)
-    visible = _segmenter_view(st, once, visible)
-    del once  # the segmenter's trunk outputs, before the amodal network runs
-    return _amodal_beside(st, visible)
+    is the hidden-ground estimate. The segmenter's few samples, tile by tile, also score
+    the photo (out of domain?) and give the classes the amodal network never learnt."""
+    return _amodal_beside(st, _visible_pass(st))
 
 
 @register_perception("auto", ("amodal", "segmenter"), on_demand=("amodal",))
@@ -418,7 +404,14 @@ def _perceive_auto(st: _Stage) -> tuple:
     `samples` drawn from it give the raw mode's answer, exactly as `perception="raw"`
     would. A segmenter-like object without `trunk_pass` is run twice.
     """
-    once, visible = _segmenter_trunk(st)
+    seg = st.models.segmenter
+    once = visible = None
+    if hasattr(seg, "trunk_pass"):
+        once = st.timed("segment_visible", lambda: seg.trunk_pass(st.image,
+                                                                  **st.options(seg)))
+        st.photo_ood = once.ood
+    else:  # a segmenter-like object with `predict` only
+        visible = _visible_pass(st)
     st.chosen, st.chosen_because, notes = auto_choice(st.photo_ood)
     st.notes.extend(notes)
     if st.chosen == "amodal":
@@ -511,8 +504,9 @@ def _amodal_beside(st: _Stage, segmenter_view: Any) -> tuple:
         st.image, samples=st.samples, seed=st.seed, keep_samples=st.keep_samples,
         **st.options(amodal)))
     seen = segmenter_view
-    if pred.visible is not None:  # the same network's view of the photo
-        seen = replace(pred.visible, ood=st.photo_ood)
+    own = getattr(pred, "visible", None)  # a stand-in's prediction may have no such field
+    if own is not None:  # the same network's view of the photo
+        seen = replace(own, ood=st.photo_ood)
         pred = replace(pred, visible=None)
     known = _trained_classes(amodal)
     if known < _trained_classes(st.models.segmenter):

@@ -198,7 +198,8 @@ class SegNet(nn.Module):
     def forward(
         self, x: torch.Tensor, generator: torch.Generator | None = None, p: float | None = None
     ) -> torch.Tensor:
-        """One MC sample per image: logits `(B,K,H,W)` (before the temperature)."""
+        """One MC sample per image: logits `(B,K,H,W)` (before the temperature); with a
+        visible head `config.outputs` (2K) channels, the ground's K first."""
         fine, f3, f4 = self.trunk(x)
         return self.fuse(fine, self.branch(f3, f4, 1, generator, p))
 

@@ -142,8 +142,10 @@ def train_visible_head(weights: str | os.PathLike, data: str | os.PathLike,
     from skyroute.perception.netconfig import STRIDE, NetConfig, without_visible_head
     from skyroute.perception.network import SegNet
     from skyroute.perception.predict import segmenter_file
-    from skyroute.world.seeds import held_out
+    from skyroute.world.seeds import check_training_seeds, held_out
 
+    if not str(out).endswith(".safetensors") or os.path.isdir(out):
+        raise SkyrouteError(f"weights with a visible head must be a .safetensors file: {out}")
     source = segmenter_file(weights)
     tensors, card = load_weights(source, framework="torch")
     if card.get("target", "labels") != "ground_labels":
@@ -161,9 +163,11 @@ def train_visible_head(weights: str | os.PathLike, data: str | os.PathLike,
             net.vis_ctx_head.weight, net.vis_ctx_head.bias]
     train_set, val_set = open_folder(data, "labels"), open_folder(val, "labels")
     seeds = val_set.seeds()
-    if seeds is None:
-        raise SkyrouteError(f"{val} has no scenes/ records: use synthetic validation "
-                            "scenes (skyroute dataset make)")
+    for folder, held in ((data, train_set.seeds()), (val, seeds)):
+        if held is None:  # a synthetic photo's nadir is its centre, what the network reads
+            raise SkyrouteError(f"{folder} has no scenes/ records: use synthetic scenes "
+                                "(skyroute dataset make)")
+    check_training_seeds(train_set.seeds(), f"training data {data}")
     if any(held_out(int(x)) for x in seeds[:val_images]):
         raise SkyrouteError(f"{val} holds held-out (test) seeds: choose on validation "
                             "scenes; the test split only measures")
@@ -173,25 +177,27 @@ def train_visible_head(weights: str | os.PathLike, data: str | os.PathLike,
     picked = sorted(rng.choice(len(train_set), min(images, len(train_set)),
                                replace=False).tolist())
     h, w = train_set.load(picked[0])[1].shape
-    per_image = h * w * 2 * (config.widths[0] + config.widths[3] / 64 + config.widths[4] / 256)
+    # float16 features at 1, 1/8 and 1/16 of the photo's side, uint8 labels
+    per_image = h * w * (2 * (config.widths[0] + config.widths[3] / 64
+                              + config.widths[4] / 256) + 1)
     check_memory(int(per_image * (len(picked) + val_images)),
                  f"keeping the features of {len(picked) + val_images} images",
                  "use fewer --images")
 
-    def cache(folder, indices, what):
+    def cache(folder, indices, what, cropped):
         kept = []
         with torch.no_grad():
             for i in tqdm(indices, desc=f"features ({what})", disable=not progress,
                           file=sys.stderr, mininterval=2.0):
                 image, lab = folder.load(i)
-                if min(lab.shape) < crop:
+                if cropped and min(lab.shape) < crop:
                     raise SkyrouteError(f"crop {crop} is larger than an image "
                                         f"({lab.shape[1]}x{lab.shape[0]}) of {folder.root}")
-                kept.append((*_features(net, image), torch.from_numpy(lab.astype(np.int64))))
+                kept.append((*_features(net, image), torch.from_numpy(np.asarray(lab, np.uint8))))
         return kept
 
-    train = cache(train_set, picked, "train")
-    held = cache(val_set, range(min(val_images, len(val_set))), "val")
+    train = cache(train_set, picked, "train", True)
+    held = cache(val_set, range(min(val_images, len(val_set))), "val", False)
     for prm in head:
         prm.requires_grad_(True)
     opt = torch.optim.Adam(head, lr=lr)
@@ -211,7 +217,8 @@ def train_visible_head(weights: str | os.PathLike, data: str | os.PathLike,
                 f3[..., r // e:(r + crop) // e, c // e:(c + crop) // e],
                 f4[..., r // STRIDE:(r + crop) // STRIDE, c // STRIDE:(c + crop) // STRIDE],
                 gen)
-            loss = loss + F.cross_entropy(fine + coarse, lab[None, r:r + crop, c:c + crop])
+            target = lab[None, r:r + crop, c:c + crop].long()
+            loss = loss + F.cross_entropy(fine + coarse, target)
         opt.zero_grad()
         (loss / batch).backward()
         opt.step()
@@ -269,7 +276,7 @@ def _fit(net, held, seed: int, fit_temperatures, per_image: int = 8192, mc: int 
             k = rows[0][0].shape[1]
             fines.append(rows[0][0].reshape(1, k, -1)[:, :, idx])
             coarses.append(torch.cat([c.reshape(1, k, -1)[:, :, idx] for _, c in rows]))
-            labels.append(lab.reshape(-1)[idx])
+            labels.append(lab.reshape(-1)[idx].long())
     fine, coarse, y = torch.cat(fines, -1), torch.cat(coarses, -1), torch.cat(labels)
     t_fine, t_branch, after = fit_temperatures(fine, coarse, y, start=1.0)
     before = fit_temperatures(fine, coarse, y, grid=(1.0,))[2]
