@@ -223,3 +223,21 @@ def test_a_segmenter_without_the_new_arguments_runs_on_orthographic_and_tiled_ph
     perceive(photo, perception="amodal", samples=2, nadir=None,
              models=Models(segmenter=seen, amodal=seen))
     assert seen.nadirs == [None, None]
+
+
+def test_a_network_loaded_on_demand_gets_the_callers_threads(monkeypatch):
+    """Auto loads the amodal network only when it runs it, with the threads the caller
+    gave `load_models` for the others."""
+    import skyroute.perception as perception
+
+    asked = []
+
+    def fake_load(name, threads=None, **kw):
+        asked.append((name, threads))
+        return FakeSegmenter()
+
+    monkeypatch.setattr(perception, "load_segmenter", fake_load)
+    models = Models(segmenter=FakeSegmenter(), threads=1)
+    photo = np.zeros((32, 32, 3), np.uint8)
+    p = perceive(photo, perception="auto", samples=2, seed=0, models=models)
+    assert p.perception == "amodal" and asked == [("amodal", 1)]

@@ -66,6 +66,8 @@ class Models:
     segmenter: Segmenter | None = None
     inpainter: Inpainter | None = None
     amodal: Segmenter | None = None
+    #: the segmenters' ONNX Runtime threads, for a network loaded later (on demand)
+    threads: int | None = None
 
     def cards(self) -> dict[str, dict]:
         """Short model cards (name, version, checksum, …) for summary files."""
@@ -98,7 +100,8 @@ def load_models(inpainter: str = "pconv", *, segmenter_name: str = "default",
     one for automated masks, `pconv_weights`), and the amodal network when `amodal`.
     `threads`: the segmenters' ONNX Runtime threads (None: every CPU this process may
     use)."""
-    return _load_missing(Models(), segmenter_name=segmenter_name, inpainter=inpainter,
+    return _load_missing(Models(threads=threads), segmenter_name=segmenter_name,
+                         inpainter=inpainter,
                          inpainter_name=inpainter_name, amodal=amodal,
                          amodal_name=amodal_name, threads=threads)
 
@@ -325,10 +328,8 @@ class _Stage:
         time counts in `load_models`."""
         if getattr(self.models, model) is None:
             self.say(f"loading the {model} network")
-            t = time.perf_counter()
-            _load_missing(self.models, **{model: True})
-            self.timings["load_models"] = (self.timings.get("load_models", 0.0)
-                                           + time.perf_counter() - t)
+            self.timed("load_models", lambda: _load_missing(
+                self.models, threads=self.models.threads, **{model: True}))
 
 
 #: mode -> (function(stage) -> (mask, inpainted, prediction, visible, masker name),
