@@ -41,7 +41,8 @@ QUANTILE = 0.99
 #: `MAX_HIDDEN_FRACTION`, an automated inpainting mask over `MAX_MASK_FRACTION`, or, in a
 #: photo of at least `ROAD_CHECK_PIXELS`, less than `MIN_NAVIGABLE_FRACTION` predicted road
 #: marks the photo as out of domain. On 40 synthetic validation scenes (seeds
-#: 100000-100039) at 512² the hidden-ground estimate covered at most 25 %, the inpainting
+#: 100000-100039) at 512² the hidden-ground estimate covered at most 25 % (29 % since the
+#: amodal network's own visible head draws it; 31 % at 256², 44 % at 128²), the inpainting
 #: mask at most 57 % (it dilates buildings by up to 151 px) and road at least 10 %; at 256²
 #: one scene in 40, at 128² six, showed under 1 % road (a 32-64 m view may hold none), so
 #: smaller photos skip that check (docs/perception.md).
