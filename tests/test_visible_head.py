@@ -246,8 +246,9 @@ def test_the_pipeline_takes_the_amodal_networks_own_view(tmp_path, mode, unseen)
     if unseen:
         card |= {"classes": list(NAMES), "unseen_classes": ["water", "bare_ground"]}
     vis = Segmenter(add_visible_head(base, seed=1), card)
-    with torch.no_grad():  # a head that says something of its own
-        vis.net.vis_head.weight.normal_(0.0, 1.0)
+    with torch.no_grad():  # a head that says something of its own: the ground's, shifted
+        net = mirrored(vis.net)
+        net.vis_head.bias[NAMES.index("vegetation")] += 0.5
     branches = []
     run_branch = seg.runtime.branch
     seg.runtime.branch = lambda *a: (branches.append(a[2]), run_branch(*a))[1]

@@ -114,9 +114,7 @@ def register(cli) -> None:
                    help="MC-dropout samples (8)")
     c.add_argument("--seed", type=integer(0, MAX_SEED), default=0,
                    help="seed of the pixels and dropout (0)")
-    c.add_argument("--half", action="store_true", help="store the floats as float16")
-    c.add_argument("--threads", type=integer(1, 1024), default=2, help="CPU threads")
-    c.add_argument("--quiet", action="store_true", help="no progress bar")
+    _weights_writer_options(c)
     c.set_defaults(handler=_calibrate)
 
     v = cli.train.add_parser(
@@ -146,9 +144,7 @@ def register(cli) -> None:
                    help="validate every N steps (250)")
     v.add_argument("--seed", type=integer(0, MAX_SEED), default=0,
                    help="seed of the images, crops and dropout (0)")
-    v.add_argument("--half", action="store_true", help="store the floats as float16")
-    v.add_argument("--threads", type=integer(1, 1024), default=2, help="CPU threads")
-    v.add_argument("--quiet", action="store_true", help="no progress bars")
+    _weights_writer_options(v)
     v.set_defaults(handler=_visible_head)
 
     e = cli.evaluate.add_parser(
@@ -277,6 +273,13 @@ def _calibrate(args: argparse.Namespace) -> int:
         print("note: a temperature is at the end of the grid tried (0.3-3): the fit may be "
               "better outside it", file=sys.stderr)
     return 0
+
+
+def _weights_writer_options(p: argparse.ArgumentParser) -> None:
+    """The options of a command that writes a network from another (calibrate, visible-head)."""
+    p.add_argument("--half", action="store_true", help="store the floats as float16")
+    p.add_argument("--threads", type=integer(1, 1024), default=2, help="CPU threads")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
 def _visible_head(args: argparse.Namespace) -> int:
