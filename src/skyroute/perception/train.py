@@ -295,7 +295,9 @@ def image_logit_parts(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """The trunk's logits `(1,K,H,W)` and the branch's, upsampled, `(samples,K,H,W)` for one
     image, before the temperature (their sum is `SegNet.fuse`'s); a synthetic photo's nadir
-    is its centre, a real photo is taken as `orthographic`."""
+    is its centre, a real photo is taken as `orthographic`. (2K channels for a network
+    with a visible head, which training and calibration never get: `--init` drops the
+    head, calibration refuses it.)"""
     h, w = image.shape[:2]
     x = torch.from_numpy(image).permute(2, 0, 1)[None].float().contiguous()
     xp = network_input(x, net.config, None if orthographic else image_centre((h, w)))
