@@ -13,6 +13,11 @@ On a photo of your own (`--photo FILE --start R,C --goal R,C`), e.g. a real one,
 runs raw: `--perceptions auto,raw` shows what auto's decision costs (one trunk pass for
 both, `Segmenter.trunk_pass`).
 
+Against another revision (`--against DIR`, a checkout such as `git worktree add
+/tmp/before 3057f3f`): the first mode is also timed with DIR's code and weights
+(`PYTHONPATH=DIR/src`), and every command's runs are interleaved, one run of each in turn,
+so that a slow spell of the machine falls on all of them alike.
+
 (Regret per λ and risk measure, formerly `--sweep-lambda` here, is `skyroute evaluate
 perception` on validation seeds.)
 """
@@ -21,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import shutil
 import statistics
@@ -38,39 +44,43 @@ def skyroute_exe() -> list[str]:
     return [str(exe)] if exe.exists() else [sys.executable, "-m", "skyroute.cli"]
 
 
-def timed(cmd: list[str]) -> float:
+def timed(cmd: list[str], env: dict | None = None) -> float:
     t = time.perf_counter()
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, env=env)
     return time.perf_counter() - t
 
 
-def timed_end(cmd: list[str]) -> tuple[float, float, float]:
+def timed_end(cmd: list[str], env: dict | None = None) -> tuple[float, float, float]:
     """Wall seconds of a command, the Unix time it ended, and its CPU seconds (user+sys):
     on a busy machine wall time mostly measures the others; CPU time much less so."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, env=env)
     wall, end = time.perf_counter() - t, time.time()
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     return wall, end, cpu
 
 
-def time_mode(cmd: list[str], tmp: Path, runs: int) -> dict:
-    """Warm run, then `runs` timed runs of one command: walls, stages, exits, CPU."""
-    timed([*cmd, "--out", str(tmp / "warm")])  # numba and torch caches, page cache
-    walls, stages, exits, cpus = [], [], [], []
+def time_commands(cmds: list[tuple[list[str], dict | None]], tmp: Path, runs: int
+                  ) -> list[dict]:
+    """A warm run of each `(command, environment)`, then `runs` timed runs of each, one of
+    each in turn: per command its walls, stages, exits and CPU times."""
+    for cmd, env in cmds:  # numba and torch caches, page cache
+        timed([*cmd, "--out", str(tmp / "warm")], env)
+        shutil.rmtree(tmp / "warm", ignore_errors=True)
+    results = [{"walls": [], "stages": [], "exits": [], "cpus": []} for _ in cmds]
     for i in range(runs):
-        out = tmp / f"run{i}"
-        wall, end, cpu = timed_end([*cmd, "--out", str(out)])
-        cpus.append(cpu)
-        summary = json.loads((out / "summary.json").read_text())
-        walls.append(wall)
-        stages.append(summary["timings_s"])
-        exits.append(end - summary["written_at_unix"])
-        shutil.rmtree(out, ignore_errors=True)
-    shutil.rmtree(tmp / "warm", ignore_errors=True)
-    return {"walls": walls, "stages": stages, "exits": exits, "cpus": cpus}
+        for (cmd, env), r in zip(cmds, results, strict=True):
+            out = tmp / f"run{i}"
+            wall, end, cpu = timed_end([*cmd, "--out", str(out)], env)
+            summary = json.loads((out / "summary.json").read_text())
+            r["cpus"].append(cpu)
+            r["walls"].append(wall)
+            r["stages"].append(summary["timings_s"])
+            r["exits"].append(end - summary["written_at_unix"])
+            shutil.rmtree(out, ignore_errors=True)
+    return results
 
 
 def print_stages(r: dict) -> None:
@@ -101,7 +111,12 @@ def main() -> int:
     ap.add_argument("--start", help="R,C on --photo (default: near its top-left corner; "
                                     "both are snapped to a drivable cell)")
     ap.add_argument("--goal", help="R,C on --photo (default: near its bottom-right corner)")
+    ap.add_argument("--against", metavar="DIR",
+                    help="also time the first mode with the code and weights of DIR/src "
+                         "(a checkout of another revision), interleaved")
     args = ap.parse_args()
+    if args.against and not (Path(args.against) / "src" / "skyroute").is_dir():
+        ap.error(f"--against {args.against}: no src/skyroute there")
 
     from skyroute.experiments.common import pick_points
     from skyroute.io.images import write_png
@@ -126,15 +141,21 @@ def main() -> int:
             write_png(img, scene.image)
             what = f"a {args.size}x{args.size} image (seed {args.seed})"
         print(f"# skyroute plan on {what}, {args.samples} MC samples; {describe()}")
-        for mode in modes:
-            cmd = [*skyroute_exe(), "plan", str(img), "--start", f"{a[0]},{a[1]}",
-                   "--goal", f"{b[0]},{b[1]}", "--perception", mode,
-                   "--samples", str(args.samples), "--quiet",
-                   *(["--snap"] if args.photo else [])]
-            print("\n## " + " ".join(Path(c).name if i == 0 else c
-                                      for i, c in enumerate(cmd)))
-            results[mode] = time_mode(cmd, tmp, args.runs)
-            print_stages(results[mode])
+        cmds = {mode: ([*skyroute_exe(), "plan", str(img), "--start", f"{a[0]},{a[1]}",
+                        "--goal", f"{b[0]},{b[1]}", "--perception", mode,
+                        "--samples", str(args.samples), "--quiet",
+                        *(["--snap"] if args.photo else [])], None) for mode in modes}
+        if args.against:
+            src = str((Path(args.against) / "src").resolve())
+            env = {**os.environ, "PYTHONPATH": src}
+            cmds[f"{modes[0]} @ {args.against}"] = (cmds[modes[0]][0], env)
+        for label, r in zip(cmds, time_commands(list(cmds.values()), tmp, args.runs),
+                            strict=True):
+            cmd = cmds[label][0]
+            print("\n## " + ("" if label in modes else f"[{args.against}] ") + " ".join(
+                Path(c).name if i == 0 else c for i, c in enumerate(cmd)))
+            results[label] = r
+            print_stages(r)
         t_torch = statistics.median(timed([sys.executable, "-c", "import torch"])
                                     for _ in range(args.runs))
         t_help = statistics.median(timed([*skyroute_exe(), "--help"]) for _ in range(args.runs))
@@ -147,10 +168,15 @@ def main() -> int:
     base_wall = statistics.median(results[base]["walls"])
     print(f"\n| perception | median wall s | ratio to {base} |")
     print("|---|---|---|")
-    for mode in modes:
+    for mode in results:
         med = statistics.median(results[mode]["walls"])
         print(f"| {mode} | {med:.2f} | {med / base_wall:.2f} |")
     med = statistics.median(results[modes[0]]["walls"])
+    if args.against:
+        new, old = results[modes[0]], results[f"{modes[0]} @ {args.against}"]
+        cpu = statistics.median(new["cpus"]) / statistics.median(old["cpus"])
+        print(f"{modes[0]} against {args.against}: ratio "
+              f"{med / statistics.median(old['walls']):.2f} (wall), {cpu:.2f} (CPU)")
     print(f"goal <= 3 s wall for {modes[0]}: {'met' if med <= 3.0 else 'NOT met'} "
           f"(median {med:.2f} s)")
     return 0
