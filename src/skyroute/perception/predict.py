@@ -49,9 +49,9 @@ TILE = 1024
 #: `keep_samples` the kept samples (twice: tiled blending, CVaR's per-class weights).
 TRUNK_BYTES_PER_PX = 1000
 #: A visible head's maps come from the first this many of the MC samples: its labels need
-#: few (the segmenter's visible labels on validation seeds 100000-100019: mIoU 0.8466 with
-#: 4 samples, 0.8474 with 20), and each sample costs a pass over every pixel (0.14 s of
-#: the 0.16 s that 20 cost at 512²).
+#: few (the shipped amodal network's visible head on validation seeds 100000-100019, n = 20:
+#: mIoU 0.8934 from 2 of the samples, 0.8942 from all 20), and each sample costs a pass
+#: over every pixel (0.14 s of the 0.16 s that 20 cost at 512², one-off timing).
 VISIBLE_SAMPLES = 2
 SAMPLE_BYTES_PER_PX = 12
 
