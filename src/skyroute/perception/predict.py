@@ -286,10 +286,8 @@ class Segmenter:
         x = rgb.transpose(2, 0, 1)[None]  # input_array makes the float copy
         # tile by tile, the trunk's outputs dropped as soon as the tile is sampled
         scored = windows if self.ood is not None else None
-        parts = ((t, self._sample(self._trunk(x, t, nadir, scored), t, samples, noise,
-                                  keep_samples))
-                 for t in self._tiles(*rgb.shape[:2]))
-        moments = self._blend(rgb.shape[:2], parts, samples, keep_samples)
+        trunks = ((t, self._trunk(x, t, nadir, scored)) for t in self._tiles(*rgb.shape[:2]))
+        moments = self._draw(rgb.shape[:2], trunks, samples, noise, keep_samples)
         return _finish_heads(moments, self._score(windows))
 
     def trunk_pass(self, image: np.ndarray, resolution: float | None = None,
@@ -392,8 +390,14 @@ class Segmenter:
             heads.append((mean_p, u, ment, keep_buf if kept else None))
         return tuple(heads)
 
-    def _blend(self, shape: tuple[int, int], parts, samples: int, keep: bool
-               ) -> tuple[tuple, ...]:
+    def _draw(self, shape: tuple[int, int], trunks, n: int, noise: NoiseField, keep: bool
+              ) -> tuple[tuple, ...]:
+        """The whole image's moments, per head, from `(tile, trunk outputs)` pairs (a
+        generator: `predict` runs each tile's trunk only when it is sampled)."""
+        return self._blend(shape, ((t, self._sample(tr, t, n, noise, keep))
+                                   for t, tr in trunks))
+
+    def _blend(self, shape: tuple[int, int], parts) -> tuple[tuple, ...]:
         """The whole image's moments, per head, from `(tile, heads' moments)` pairs: one
         tile is taken as it is; several are blended with overlap ramps (`blend_ramp`)."""
         h, w = shape
@@ -494,11 +498,9 @@ class TrunkPass:
         samples = _check_samples(samples)
         check_predict_memory(self._shape, samples, keep_samples, self._seg.config,
                              self._seg.tile)
-        noise = _noise(seed, self._offset)
-        parts = ((t, self._seg._sample(tr, t, samples, noise, keep_samples))
-                 for t, tr in self._trunks)
-        p = _finish_heads(self._seg._blend(self._shape, parts, samples, keep_samples),
-                          self.ood)
+        moments = self._seg._draw(self._shape, self._trunks, samples,
+                                  _noise(seed, self._offset), keep_samples)
+        p = _finish_heads(moments, self.ood)
         return p if self._back is None else self._back(p)
 
 
