@@ -429,12 +429,7 @@ class Segmenter:
         """Ground sampling distances (m/px) the network was trained at: the card's
         `gsd_range_m`, else the synthetic camera's 0.25 m spread by the training's scale
         augmentation."""
-        rng = self.card.get("gsd_range_m")
-        if rng is not None:
-            return float(rng[0]), float(rng[1])
-        t = self.card.get("training") or {}
-        lo, hi = float(t.get("scale_min", 0.75)), float(t.get("scale_max", 1.33))
-        return SYNTHETIC_GSD_M / hi, SYNTHETIC_GSD_M / lo
+        return _card_gsd_range(self.card)
 
     def resample_factor(self, resolution: float | None) -> float:
         """Scale (output side / input side) that brings a photo of `resolution` m/px into
@@ -694,19 +689,25 @@ def _check_card(card: dict) -> None:
     training = card.get("training")
     if training is not None and not isinstance(training, dict):
         raise SkyrouteError(f"model card: training must be an object, got {training!r}")
-    pairs = {"gsd_range_m": card.get("gsd_range_m")}
-    if pairs["gsd_range_m"] is None and training and ("scale_min" in training
-                                                      or "scale_max" in training):
-        pairs["training.scale_min/max"] = [training.get("scale_min", 0.75),
-                                           training.get("scale_max", 1.33)]  # gsd_range
-    for name, pair in pairs.items():
-        if pair is None:
-            continue
-        ok = (isinstance(pair, list) and len(pair) == 2
-              and all(isinstance(v, int | float) and not isinstance(v, bool) for v in pair))
-        if not (ok and all(np.isfinite(v) and v > 0 for v in pair) and pair[0] <= pair[1]):
-            raise SkyrouteError(f"model card: {name} must be two numbers 0 < low <= high, "
-                                f"got {pair!r}")
+    _card_gsd_range(card)
+
+
+def _card_gsd_range(card: dict) -> tuple[float, float]:
+    """`Segmenter.gsd_range` from a card: its `gsd_range_m`, else the synthetic camera's
+    GSD spread by the training's scale augmentation (0.75-1.33 unless the card says);
+    a pair that is not two numbers 0 < low <= high is refused."""
+    name, pair = "gsd_range_m", card.get("gsd_range_m")
+    if pair is None:
+        t = card.get("training") or {}
+        name, pair = "training.scale_min/max", [t.get("scale_min", 0.75),
+                                                t.get("scale_max", 1.33)]
+    ok = (isinstance(pair, list) and len(pair) == 2
+          and all(isinstance(v, int | float) and not isinstance(v, bool) for v in pair))
+    if not (ok and all(np.isfinite(v) and v > 0 for v in pair) and pair[0] <= pair[1]):
+        raise SkyrouteError(f"model card: {name} must be two numbers 0 < low <= high, "
+                            f"got {pair!r}")
+    lo, hi = float(pair[0]), float(pair[1])
+    return (lo, hi) if name == "gsd_range_m" else (SYNTHETIC_GSD_M / hi, SYNTHETIC_GSD_M / lo)
 
 
 def build_segmenter(tensors: dict, card: dict, *, ood: FeatureGaussian | None = None,
