@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import shlex
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 from skyroute.cli.options import check_output_files, integer, number
@@ -150,15 +149,12 @@ def _command(args: argparse.Namespace, names: list[str]) -> str:
 def _train(args: argparse.Namespace) -> int:
     import torch
 
-    from skyroute.io.weights import save_weights
+    from skyroute.io.weights import check_weights_out, save_weights
     from skyroute.occlusion import train as tr
     from skyroute.occlusion.evaluate import evaluate_inpainters
     from skyroute.occlusion.inpainter import Inpainter, build
 
-    out = Path(args.out)
-    if out.suffix != ".safetensors":
-        raise SkyrouteError(f"--out must end in .safetensors: {out}")
-    check_output_files(args, "out")  # now, not after the training
+    out = check_weights_out(args.out, "--out")  # now, not after the training
     held_out = _check_seeds(args)
     torch.set_num_threads(args.threads)
     from skyroute.occlusion.pconv import DEFAULT_CONFIG

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from skyroute.errors import SkyrouteError
-from skyroute.io.atomic import atomic_path, write_text
+from skyroute.io.atomic import atomic_path, check_writable, write_text
 from skyroute.io.files import parse_json, sha256_of
 
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
@@ -51,6 +51,23 @@ def shipped_sha256(path: str | os.PathLike) -> str | None:
     return SHIPPED_SHA256.get(p.stem) if p.parent == WEIGHTS_DIR else None
 
 
+def check_weights_out(path: str | os.PathLike, what: str = "weights") -> Path:
+    """Refuse, before any work, an output that `save_weights` would refuse (not a
+    `.safetensors` name) or could not write (`io.atomic.check_writable`).
+
+    Examples
+    --------
+    >>> check_weights_out("model.bin", "calibrated weights")
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: calibrated weights must be a .safetensors file: model.bin
+    """
+    path = Path(path)
+    if path.suffix != ".safetensors":
+        raise SkyrouteError(f"{what} must be a .safetensors file: {path}")
+    return check_writable(path, what)
+
+
 def save_weights(state: dict, path: str | os.PathLike, card: dict, *,
                  half: bool = False) -> Path:
     """Write tensors and a card (checksum added) atomically; returns the weights path.
@@ -60,9 +77,7 @@ def save_weights(state: dict, path: str | os.PathLike, card: dict, *,
     import torch
     from safetensors.torch import save_file
 
-    path = Path(path)
-    if path.suffix != ".safetensors":
-        raise SkyrouteError(f"weights file must end in .safetensors: {path}")
+    path = check_weights_out(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     dtype = torch.float16 if half else torch.float32
     tensors = {k: v.detach().to("cpu", dtype).contiguous() if v.is_floating_point()

@@ -209,13 +209,12 @@ def calibrate_file(weights: str | os.PathLike, val: str | os.PathLike,
     ...
     skyroute.errors.SkyrouteError: calibrated weights must be a .safetensors file: x.bin
     """
-    from skyroute.io.weights import load_weights, save_weights
+    from skyroute.io.weights import check_weights_out, load_weights, save_weights
     from skyroute.perception.data import open_folder
     from skyroute.perception.predict import build_segmenter, segmenter_file
     from skyroute.world.seeds import held_out
 
-    if not str(out).endswith(".safetensors") or os.path.isdir(out):
-        raise SkyrouteError(f"calibrated weights must be a .safetensors file: {out}")
+    check_weights_out(out, "calibrated weights")
     if pixels not in PIXELS:
         raise SkyrouteError(f"pixels must be one of {', '.join(PIXELS)}, got {pixels!r}")
     source = segmenter_file(weights)

@@ -135,7 +135,7 @@ def train_visible_head(weights: str | os.PathLike, data: str | os.PathLike,
     import torch.nn.functional as F
     from tqdm import tqdm
 
-    from skyroute.io.weights import load_weights, save_weights
+    from skyroute.io.weights import check_weights_out, load_weights, save_weights
     from skyroute.limits import check_memory
     from skyroute.perception.calibrate import fit_temperatures, reproduce_lines
     from skyroute.perception.data import open_folder
@@ -144,8 +144,7 @@ def train_visible_head(weights: str | os.PathLike, data: str | os.PathLike,
     from skyroute.perception.predict import segmenter_file
     from skyroute.world.seeds import check_training_seeds, held_out
 
-    if not str(out).endswith(".safetensors") or os.path.isdir(out):
-        raise SkyrouteError(f"weights with a visible head must be a .safetensors file: {out}")
+    check_weights_out(out, "weights with a visible head")
     source = segmenter_file(weights)
     tensors, card = load_weights(source, framework="torch")
     if card.get("target", "labels") != "ground_labels":
