@@ -212,7 +212,7 @@ def calibrate_file(weights: str | os.PathLike, val: str | os.PathLike,
     from skyroute.io.weights import check_weights_out, load_weights, save_weights
     from skyroute.perception.data import open_folder
     from skyroute.perception.predict import build_segmenter, segmenter_file
-    from skyroute.world.seeds import held_out
+    from skyroute.world.seeds import check_validation_seeds
 
     check_weights_out(out, "calibrated weights")
     if pixels not in PIXELS:
@@ -232,10 +232,7 @@ def calibrate_file(weights: str | os.PathLike, val: str | os.PathLike,
         raise SkyrouteError(f"{val} has no scenes/ records: calibrate on synthetic "
                             "validation scenes (skyroute dataset make), whose nadir is known")
     seeds = seeds[:images]
-    test = [int(x) for x in seeds if held_out(int(x))]
-    if test:
-        raise SkyrouteError(f"{val} holds held-out (test) seeds, e.g. {test[0]}: calibrate "
-                            "on validation scenes; the test split only measures")
+    check_validation_seeds(seeds, str(val))
     net = build_segmenter(tensors, card, runtime="torch").net
     if net.config.visible_head:
         raise SkyrouteError(f"{source.name} has a visible head: calibrate the network "

@@ -137,12 +137,12 @@ def train_visible_head(weights: str | os.PathLike, data: str | os.PathLike,
 
     from skyroute.io.weights import check_weights_out, load_weights, save_weights
     from skyroute.limits import check_memory
-    from skyroute.perception.calibrate import fit_temperatures, reproduce_lines
+    from skyroute.perception.calibrate import reproduce_lines
     from skyroute.perception.data import open_folder
     from skyroute.perception.netconfig import STRIDE, NetConfig, without_visible_head
     from skyroute.perception.network import SegNet
     from skyroute.perception.predict import segmenter_file
-    from skyroute.world.seeds import check_training_seeds, held_out
+    from skyroute.world.seeds import check_training_seeds, check_validation_seeds
 
     check_weights_out(out, "weights with a visible head")
     source = segmenter_file(weights)
@@ -167,9 +167,7 @@ def train_visible_head(weights: str | os.PathLike, data: str | os.PathLike,
             raise SkyrouteError(f"{folder} has no scenes/ records: use synthetic scenes "
                                 "(skyroute dataset make)")
     check_training_seeds(train_set.seeds(), f"training data {data}")
-    if any(held_out(int(x)) for x in seeds[:val_images]):
-        raise SkyrouteError(f"{val} holds held-out (test) seeds: choose on validation "
-                            "scenes; the test split only measures")
+    check_validation_seeds(seeds[:val_images], str(val))
     if len(train_set) == 0 or len(val_set) == 0:
         raise SkyrouteError("no training or no validation images")
     rng = np.random.default_rng(seed)
@@ -234,7 +232,7 @@ def train_visible_head(weights: str | os.PathLike, data: str | os.PathLike,
         for prm, v in zip(head, best[2], strict=True):
             prm.copy_(v)
             prm.requires_grad_(False)
-    t_fine, t_branch, nll_before, nll_after = _fit(net, held, seed, fit_temperatures)
+    t_fine, t_branch, nll_before, nll_after = _fit(net, held, seed)
     t = float(net.temperature)  # the runtimes divide every logit by it
     state = net.state_dict()
     for name, tv in (("vis_head", t_fine), ("vis_ctx_head", t_branch)):
@@ -258,11 +256,13 @@ def train_visible_head(weights: str | os.PathLike, data: str | os.PathLike,
     return record
 
 
-def _fit(net, held, seed: int, fit_temperatures, per_image: int = 8192, mc: int = 8):
+def _fit(net, held, seed: int, per_image: int = 8192, mc: int = 8):
     """The visible head's two temperatures by the NLL of its MC-mean probabilities at up
     to `per_image` random pixels of each validation image: `(t_fine, t_branch, nll at 1,
     nll after)`."""
     import torch
+
+    from skyroute.perception.calibrate import fit_temperatures
 
     rng = np.random.default_rng(seed)
     gen = torch.Generator().manual_seed(seed)

@@ -41,6 +41,24 @@ def held_out(seed: int) -> bool:
     return seed in TEST or seed >= OUTSIDE_START
 
 
+def check_validation_seeds(seeds, what: str) -> None:
+    """Refuse (`SkyrouteError`) a choice made on held-out seeds: weights, checkpoints and
+    temperatures are chosen on validation scenes, the test split only measures.
+
+    Examples
+    --------
+    >>> check_validation_seeds([100000, 100001], "data/val")
+    >>> check_validation_seeds([200000], "data/test")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: data/test holds held-out (test) seeds, e.g. 200000: ...
+    """
+    held = [int(s) for s in (seeds or ()) if held_out(int(s))]
+    if held:
+        raise SkyrouteError(f"{what} holds held-out (test) seeds, e.g. {held[0]}: choose on "
+                            "validation scenes; the test split only measures")
+
+
 def check_training_seeds(seeds, what: str, *, allow: bool = False) -> int:
     """How many of `seeds` are held out; a `SkyrouteError` when any is, unless `allow`.
 
