@@ -55,12 +55,14 @@ def test_ground_scores_and_report(result):
     assert "raw" not in [r["perception"] for r in res["scores"] if "hidden_mask_iou" in r]
     md = ex.markdown_report(res, risk="expected", lam=100.0)
     assert "| amodal |" in md and f"Seeds {SEEDS[0]}–{SEEDS[1]}" in md
+    from skyroute.experiments.masking import mask_scores
+
     scene, perceptions = res["first_scene"]
     assert scene.seed == SEEDS[0] and set(perceptions) >= {"raw", "amodal", "oracle"}
     for name in ("amodal", "inpaint (telea)"):  # each perception's own mask against the truth
         row = next(r for r in res["scores"] if r["seed"] == scene.seed
                    and r["perception"] == name)
-        want = ex.mask_iou(perceptions[name].mask, scene.hidden_ground)
+        want = mask_scores(perceptions[name].mask, scene)["iou"]
         assert row["hidden_mask_iou"] == pytest.approx(want)
     assert perceptions["inpaint (telea)"].mask.any()
     fig = ex.routes_figure(scene, perceptions, config, lam=100.0, risk="expected")

@@ -93,25 +93,12 @@ def ground_scores(prediction: Any, scene: Any) -> dict[str, float]:
     bins = CalibrationBins()
     bins.add(np.asarray(prediction.mean_probs)[:, hidden], t)
     out["hidden_ece"] = bins.ece()
-    out["hidden_bins"] = [bins.count.tolist(), bins.conf.tolist(), bins.correct.tolist()]
+    out["hidden_bins"] = bins.sums()
     wrong = t != p
     u = np.asarray(prediction.uncertainty)[hidden]
     out["hidden_auroc_u"] = auroc(u, wrong) if 0 < wrong.sum() < wrong.size else float("nan")
     out["hidden_px"] = int(hidden.sum())
     return out
-
-
-def mask_iou(mask: np.ndarray, truth: np.ndarray) -> float:
-    """IoU of two bool masks; NaN when both are empty.
-
-    Examples
-    --------
-    >>> mask_iou(np.array([True, True, False]), np.array([True, False, False]))
-    0.5
-    """
-    m, t = np.asarray(mask, bool), np.asarray(truth, bool)
-    union = int((m | t).sum())
-    return float((m & t).sum() / union) if union else float("nan")
 
 
 def scene_perceptions(scene: Any, models: Any, config: PerceptionConfig) -> dict[str, Any]:
@@ -135,6 +122,7 @@ def evaluate_scene(scene: Any, models: Any, config: PerceptionConfig
     """Route rows and ground-score rows of one scene, and its perceptions (for figures)."""
     from skyroute.experiments import planning as exp_planning
     from skyroute.experiments.common import pick_points
+    from skyroute.experiments.masking import mask_scores
     from skyroute.perception.metrics import confusion, mean_iou_of_truth_classes
 
     perceptions = scene_perceptions(scene, models, config)
@@ -148,7 +136,7 @@ def evaluate_scene(scene: Any, models: Any, config: PerceptionConfig
         rec = {"seed": int(scene.seed), "perception": name,
                **ground_scores(p.prediction, scene)}
         if name != "raw":  # its mask: what it took for hidden (raw takes nothing)
-            rec["hidden_mask_iou"] = mask_iou(p.mask, scene.hidden_ground)
+            rec["hidden_mask_iou"] = mask_scores(p.mask, scene)["iou"]
         vis = p.visible if p.visible is not None else (p.prediction if name == "raw" else None)
         if vis is not None:
             rec["visible_miou"] = mean_iou_of_truth_classes(
@@ -232,11 +220,12 @@ def pooled_ece(bins: Sequence, seed: int = 0, draws: int = 2000, level: float = 
     >>> round(pooled_ece([over, under])[0], 3)  # the two scenes' ECE: 0.4 and 0.4
     0.0
     """
+    from skyroute.perception.metrics import CalibrationBins
+
     b = np.asarray(bins, np.float64)  # (scenes, 3, bins)
 
     def ece(tot: np.ndarray) -> float:
-        return float(np.abs(tot[1] - tot[2]).sum() / tot[0].sum()) if tot[0].sum() else \
-            float("nan")
+        return CalibrationBins.from_sums(tot).ece()
 
     rng = np.random.default_rng(seed)
     boot = [ece(b[rng.integers(0, len(b), len(b))].sum(0)) for _ in range(draws)]

@@ -67,6 +67,26 @@ class CalibrationBins:
         self.conf += np.bincount(idx, weights=conf, minlength=self.bins)
         self.correct += np.bincount(idx, weights=hit, minlength=self.bins)
 
+    def sums(self) -> list[list[float]]:
+        """Per bin: pixel counts, summed confidences, hits (lists: JSON-ready)."""
+        return [self.count.tolist(), self.conf.tolist(), self.correct.tolist()]
+
+    @classmethod
+    def from_sums(cls, sums) -> CalibrationBins:
+        """The bins `sums()` gave, or the element-wise total of several scenes' `sums()`.
+
+        Examples
+        --------
+        >>> b = CalibrationBins(2)
+        >>> b.add(np.array([[[0.9]], [[0.1]]]), np.array([[1]]))  # 0.9 sure, wrong
+        >>> round(CalibrationBins.from_sums(b.sums()).ece(), 3)
+        0.9
+        """
+        count, conf, correct = (np.asarray(v, np.float64) for v in sums)
+        out = cls(len(count))
+        out.count, out.conf, out.correct = count.astype(np.int64), conf, correct
+        return out
+
     def ece(self) -> float:
         n = self.count.sum()
         if n == 0:
