@@ -486,11 +486,9 @@ def perception_needs(mode: str) -> frozenset[str]:
 def _segmenter_view(st: _Stage, once: Any, visible: Any) -> Any:
     """The segmenter's few-sample labels of the photo, drawn from its trunk pass `once`,
     where the amodal network needs them: it has no visible head of its own, or it is from
-    an older class table (`_amodal_beside`); else None. `visible` when already drawn."""
-    amodal = st.models.amodal
-    own = bool(getattr(getattr(amodal, "config", None), "visible_head", False))
-    needed = not own or _trained_classes(amodal) < _trained_classes(st.models.segmenter)
-    if visible is None and needed:
+    an older class table (`_amodal_learnt`); else None. `visible` when already drawn."""
+    own = bool(getattr(getattr(st.models.amodal, "config", None), "visible_head", False))
+    if visible is None and (not own or _amodal_learnt(st) is not None):
         visible = st.timed("segment_visible", lambda: once.predict(
             samples=min(st.samples, MASK_SAMPLES), seed=st.seed))
     return visible
@@ -509,8 +507,8 @@ def _amodal_beside(st: _Stage, segmenter_view: Any) -> tuple:
     if own is not None:  # the same network's view of the photo
         seen = replace(own, ood=st.photo_ood)
         pred = replace(pred, visible=None)
-    known = _trained_classes(amodal)
-    if known < _trained_classes(st.models.segmenter):
+    known = _amodal_learnt(st)
+    if known is not None:
         # an amodal network from an older class table: water and bare ground are flat
         # ground the camera sees, so the segmenter's word on them stands
         from skyroute.perception.predict import fill_classes
@@ -519,6 +517,13 @@ def _amodal_beside(st: _Stage, segmenter_view: Any) -> tuple:
         if seen is not segmenter_view:
             seen = fill_classes(seen, segmenter_view, known)
     return pred.labels != seen.labels, st.image, pred, seen, "none"
+
+
+def _amodal_learnt(st: _Stage) -> int | None:
+    """How many classes the amodal network learnt, when fewer than the segmenter (whose
+    word then stands on the others: `fill_classes`); None when it knows them all."""
+    known = _trained_classes(st.models.amodal)
+    return known if known < _trained_classes(st.models.segmenter) else None
 
 
 def _trained_classes(model: Any) -> int:
