@@ -226,6 +226,31 @@ def test_models_pass_the_onnx_checker():
         assert proto.ir_version == 8 and proto.opset_import[0].version == 17
 
 
+def test_tensors_keep_their_values_through_the_writer():
+    """`tensor` and `model` join their pieces once (no nested copies): every initializer,
+    contiguous or not, reads back as it was given."""
+    onnx = pytest.importorskip("onnx")
+    from onnx import numpy_helper
+
+    from skyroute.perception import _onnx_proto as pb
+
+    rng = np.random.default_rng(0)
+    given = {"w": rng.normal(size=(3, 4, 5)).astype(np.float32),
+             "t": rng.normal(size=(6, 4)).astype(np.float32).T,  # not C-contiguous
+             "s": rng.normal(size=(9,)).astype(np.float32)[::2],  # strided
+             "i": np.arange(-3, 4, dtype=np.int64)}
+    inits = [pb.tensor(k, v) for k, v in given.items()]
+    nodes = [pb.node("Identity", [k], [f"{k}_out"]) for k in given]
+    outs = [pb.value_info(f"{k}_out", list(v.shape), pb.INT64 if k == "i" else pb.FLOAT)
+            for k, v in given.items()]
+    proto = onnx.load_from_string(pb.model(nodes, "g", [], outs, inits))
+    onnx.checker.check_model(proto, full_check=True)
+    back = {t.name: numpy_helper.to_array(t) for t in proto.graph.initializer}
+    for k, v in given.items():
+        np.testing.assert_array_equal(back[k], v)
+        assert back[k].shape == v.shape
+
+
 def test_a_default_segmenter_imports_neither_torch_nor_onnx():
     program = (
         "import sys, numpy as np\n"

@@ -6,6 +6,11 @@ fields only. The field numbers are those of `onnx.proto3` (ModelProto, GraphProt
 NodeProto, AttributeProto, TensorProto, ValueInfoProto, TypeProto, TensorShapeProto).
 Only what the segmentation graphs use is covered: float32 and int64 tensors (raw_data),
 int, ints, float and string attributes, and tensor types with fixed or symbolic dims.
+
+A model is mostly its weights (11 MB for the shipped networks), so the messages that hold
+them are not built by concatenation, which would copy every byte once per nesting level
+(a dozen times; 0.05 s a network in a fresh process): `tensor` and `model` write each
+length prefix ahead of its message and join the pieces once.
 """
 
 from __future__ import annotations
@@ -62,6 +67,19 @@ def f_bytes(field: int, value: bytes | str) -> bytes:
     return _key(field, 2) + varint(len(data)) + data
 
 
+def _prefix(field: int, size: int) -> bytes:
+    """The key and length of a length-delimited field of `size` bytes, its data to follow."""
+    return _key(field, 2) + varint(size)
+
+
+def _fields(field: int, messages: Iterable[bytes]) -> list[bytes]:
+    """Pieces of a repeated length-delimited field: each message after its prefix."""
+    out: list[bytes] = []
+    for m in messages:
+        out += [_prefix(field, len(m)), m]
+    return out
+
+
 def f_float(field: int, value: float) -> bytes:
     """A float field (wire type 5, little-endian fixed32)."""
     return _key(field, 5) + struct.pack("<f", value)
@@ -77,9 +95,9 @@ def tensor(name: str, array: np.ndarray) -> bytes:
     a = np.asarray(array)
     if a.dtype not in _DTYPES:
         raise TypeError(f"tensor {name!r}: unsupported dtype {a.dtype}")
-    raw = np.ascontiguousarray(a, dtype=a.dtype.newbyteorder("<")).tobytes()
-    return (f_packed_ints(1, a.shape) + f_int(2, _DTYPES[a.dtype]) + f_bytes(8, name)
-            + f_bytes(9, raw))
+    raw = memoryview(np.ascontiguousarray(a, dtype=a.dtype.newbyteorder("<"))).cast("B")
+    head = f_packed_ints(1, a.shape) + f_int(2, _DTYPES[a.dtype]) + f_bytes(8, name)
+    return b"".join([head, _prefix(9, raw.nbytes), raw])
 
 
 def attribute(name: str, value: int | float | str | Sequence[int]) -> bytes:
@@ -129,10 +147,8 @@ def model(nodes: Sequence[bytes], name: str, inputs: Sequence[bytes],
     >>> s.run(None, {"x": np.arange(3, dtype=np.float32)})[0].tolist()
     [1.0, 2.0, 3.0]
     """
-    graph = (b"".join(f_bytes(1, n) for n in nodes) + f_bytes(2, name)
-             + b"".join(f_bytes(5, t) for t in initializers)
-             + b"".join(f_bytes(11, v) for v in inputs)
-             + b"".join(f_bytes(12, v) for v in outputs))
+    graph = [*_fields(1, nodes), f_bytes(2, name), *_fields(5, initializers),
+             *_fields(11, inputs), *_fields(12, outputs)]
     opset = f_bytes(1, "") + f_int(2, OPSET)
-    return (f_int(1, IR_VERSION) + f_bytes(2, producer) + f_bytes(7, graph)
-            + f_bytes(8, opset))
+    head = f_int(1, IR_VERSION) + f_bytes(2, producer)
+    return b"".join([head, _prefix(7, sum(map(len, graph))), *graph, f_bytes(8, opset)])

@@ -29,19 +29,30 @@ def panels_title(result: Any) -> str:
 
 
 def route_pictures(result: Any, names: Collection[str] = PICTURES) -> dict[str, bytes]:
-    """The pictures of `result` (a `RouteResult`) that `names` asks for, as PNG bytes."""
+    """The pictures of `result` (a `RouteResult`) that `names` asks for, as PNG bytes.
+
+    route.png is compressed on a thread while panels.png is drawn (zlib releases the GIL):
+    the two encodings are a tenth of `skyroute plan`'s 3 s on a 512² photo."""
+    from concurrent.futures import ThreadPoolExecutor
+
     perception = result.perception
     cells = np.asarray(result.path.cells)
-    out: dict[str, bytes] = {}
-    if "route.png" in names:
-        out["route.png"] = encode_png(route_picture(perception.image, cells))
-    if "panels.png" in names:
-        pred = result.prediction
-        suffix = f" ({perception.inpainter})" if perception.inpainter != "none" else ""
-        ood = getattr(perception, "ood", None)
-        out["panels.png"] = encode_png(panels_picture(
-            perception.image, perception.mask, perception.inpainted, pred.labels,
-            pred.uncertainty, result.cost, cells, title_suffix=suffix,
-            mode=perception.perception, visible_labels=getattr(perception.visible, "labels", None),
-            title=panels_title(result), warning=ood.headline() if ood is not None else None))
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        route = (pool.submit(encode_png, route_picture(perception.image, cells))
+                 if "route.png" in names else None)
+        out = {"panels.png": encode_png(_panels(result, cells))} if "panels.png" in names else {}
+        if route is not None:
+            out = {"route.png": route.result(), **out}
     return out
+
+
+def _panels(result: Any, cells: np.ndarray) -> np.ndarray:
+    """panels.png's picture of `result`, its route `cells` drawn."""
+    perception, pred = result.perception, result.prediction
+    suffix = f" ({perception.inpainter})" if perception.inpainter != "none" else ""
+    ood = getattr(perception, "ood", None)
+    return panels_picture(
+        perception.image, perception.mask, perception.inpainted, pred.labels,
+        pred.uncertainty, result.cost, cells, title_suffix=suffix,
+        mode=perception.perception, visible_labels=getattr(perception.visible, "labels", None),
+        title=panels_title(result), warning=ood.headline() if ood is not None else None)
