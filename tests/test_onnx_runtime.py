@@ -228,7 +228,7 @@ def test_models_pass_the_onnx_checker():
 
 def test_tensors_keep_their_values_through_the_writer():
     """`tensor` and `model` join their pieces once (no nested copies): every initializer,
-    contiguous or not, reads back as it was given."""
+    contiguous or not, empty or a scalar, reads back as it was given."""
     onnx = pytest.importorskip("onnx")
     from onnx import numpy_helper
 
@@ -238,6 +238,8 @@ def test_tensors_keep_their_values_through_the_writer():
     given = {"w": rng.normal(size=(3, 4, 5)).astype(np.float32),
              "t": rng.normal(size=(6, 4)).astype(np.float32).T,  # not C-contiguous
              "s": rng.normal(size=(9,)).astype(np.float32)[::2],  # strided
+             "e": np.zeros((2, 0, 3), np.float32),  # empty
+             "c": np.array(2.5, np.float32),  # a scalar
              "i": np.arange(-3, 4, dtype=np.int64)}
     inits = [pb.tensor(k, v) for k, v in given.items()]
     nodes = [pb.node("Identity", [k], [f"{k}_out"]) for k in given]

@@ -25,15 +25,44 @@ def _table(text: str, heading: str) -> list[list[str]]:
     return [[c.strip() for c in ln.strip("|").split("|")] for ln in rows[2:]]
 
 
-def test_hidden_diagnosis_reports_each_part_with_consistent_shares():
+def test_hidden_diagnosis_scores_as_the_evaluation_does():
+    """Its per-scene figures are `experiments.perceptions.ground_scores`' for the amodal
+    network's own prediction (the same IoU, ECE and AUROC of U)."""
+    import numpy as np
+
+    from skyroute.classes import navigable
+    from skyroute.experiments.perceptions import ground_scores
+    from skyroute.perception.predict import load_segmenter
+    from skyroute.world import make_scene
+
     diag = _load("hidden_diagnosis")
+    scene = make_scene(100001, 128)
+    amodal = load_segmenter("amodal")
+    pred = amodal.predict(scene.image, samples=3, seed=1, keep_samples=True)
+    hidden = np.asarray(scene.hidden_ground)
+    truth = np.asarray(scene.ground_labels)[hidden].astype(np.int64)
+    sp = diag._hidden_samples(amodal, np.asarray(scene.image), hidden, 3, 1)
+    np.testing.assert_allclose(sp, pred.sample_probs[:, :, hidden])
+    got, want = diag._scores(sp, truth, navigable()), ground_scores(pred, scene)
+    assert got["iou"] == pytest.approx(want["hidden_nav_iou"])
+    assert got["ece"] == pytest.approx(want["hidden_ece"], abs=1e-6)  # float32 sums
+    assert got["auroc U"] == pytest.approx(want["hidden_auroc_u"], abs=1e-6)
+
+
+def test_hidden_diagnosis_reports_each_part_and_fits_on_set_a_only(monkeypatch):
+    diag = _load("hidden_diagnosis")
+    fitted_on = []
+    fit = diag._fit_depth_temperature
+    monkeypatch.setattr(diag, "_fit_depth_temperature",
+                        lambda scenes: fitted_on.extend(s["seed"] for s in scenes) or fit(scenes))
     text = diag.diagnose(scenes=4, samples=2, fit_scenes=1, size=128)
+    assert fitted_on == [100000, 100001]
     for n in range(1, 7):
         assert f"\n## {n}. " in text
     assert "validation seeds 100000-100003, 128², 2 MC samples" in text
     covers = _table(text, "## 2. ")
-    assert covers and {c[0] for c in covers} <= {"tree", "building", "vehicle", "road",
-                                                 "sidewalk", "vegetation", "lane_marking"}
+    # hidden ground is occluded: the camera sees an occluder there, never the ground
+    assert covers and {c[0] for c in covers} <= {"tree", "building", "vehicle"}
     # every hidden pixel is covered by something and lies at some depth: shares sum to 1
     assert sum(float(c[1]) for c in covers) == pytest.approx(1.0, abs=2e-3)
     depths = [r for r in _table(text, "## 3. ") if r[1] != "0.000"]

@@ -7,7 +7,9 @@ the misses of issue 12's hidden-ground goals come from.
 
 Validation seeds 100000 on (`--scenes`, 512², the classic city, as `skyroute evaluate
 perception`); the first half is set A (where anything is fitted), the second set B (where
-it is checked). Training seeds 0, 20, ... (`--fit-scenes` of them) for the fit check. Each scene is
+it is checked). Set A is not clean for the shipped network: its temperatures were fitted
+and its checkpoint chosen on seeds 100000-100019, so A's figures are in-sample; read B's.
+Training seeds 0, 20, ... (`--fit-scenes` of them) for the fit check. Each scene is
 perceived by the shipped amodal network alone (as `perception="amodal"` runs it, less the
 segmenter's fill of the two classes it never learnt; seed: the scene's), and the
 diagnostics read the hidden ground (`Scene.hidden_ground`) only:
@@ -16,8 +18,8 @@ diagnostics read the hidden ground (`Scene.hidden_ground`) only:
 2. by what covers the ground (the perspective label: tree, building, vehicle);
 3. by depth into the occluded region (pixels to the nearest seen ground, the true mask);
 4. AUROC of candidate uncertainty scores for the errors (U is the one the goal names);
-5. a temperature that grows with that depth, fitted by NLL on A (an upper bound: the true
-   occlusion mask, which the pipeline does not have);
+5. a temperature per depth (log-linear between knots, fitted freely by NLL on A; an upper
+   bound: it reads the true occlusion mask, which the pipeline does not have);
 6. test-time flipping: the same network on the mirrored photo, averaged in.
 """
 
@@ -60,7 +62,8 @@ def _scores(sp: np.ndarray, truth: np.ndarray, nav: np.ndarray) -> dict[str, flo
     ok = 0 < wrong.sum() < wrong.size
     candidates = {"U": sp.var(axis=0).mean(axis=0), "1 - max p": 1 - p.max(axis=0),
                   "entropy": entropy, "mutual information": entropy - sample_entropy}
-    out = {"iou": float((t & q).sum() / max((t | q).sum(), 1)), "ece": bins.ece(),
+    union = (t | q).sum()
+    out = {"iou": float((t & q).sum() / union) if union else float("nan"), "ece": bins.ece(),
            "acc": float((~wrong).mean()), "conf": float(p.max(axis=0).mean())}
     for name, score in candidates.items():
         out[f"auroc {name}"] = auroc(score, wrong) if ok else float("nan")
@@ -111,7 +114,10 @@ def _rescaled(sp: np.ndarray, depth: np.ndarray, theta: np.ndarray) -> np.ndarra
 
 
 def _mean(rows: list[dict], key: str) -> float:
-    return float(np.nanmean([r[key] for r in rows]))
+    """The mean over scenes, NaN (a scene without navigable hidden ground, or without
+    errors) left out; NaN when every scene's is."""
+    values = np.array([r[key] for r in rows], float)
+    return float(values[np.isfinite(values)].mean()) if np.isfinite(values).any() else float("nan")
 
 
 def diagnose(scenes: int = 40, samples: int = 20, fit_scenes: int = 20, size: int = 512
@@ -138,7 +144,7 @@ def diagnose(scenes: int = 40, samples: int = 20, fit_scenes: int = 20, size: in
         sp = _hidden_samples(amodal, np.asarray(scene.image), hidden, samples, seed)
         rec = {"seed": seed, "sp": sp, "truth": truth, **_scores(sp, truth, nav)}
         if seed < 100000:
-            fit_train.append(rec)
+            fit_train.append({k: v for k, v in rec.items() if k != "sp"})
             continue
         occluded = np.asarray(scene.occluded)
         rec["depth"] = ndimage.distance_transform_edt(occluded)[hidden].astype(np.float32)
@@ -154,7 +160,9 @@ def diagnose(scenes: int = 40, samples: int = 20, fit_scenes: int = 20, size: in
              f"{samples} --fit-scenes {fit_scenes} --size {size}`; the shipped "
              f"`segmenter-amodal` ({amodal.card['sha256'][:8]}…), "
              f"which learnt {k_own} classes; set A seeds {seeds[0]}-{seeds[half - 1]}, "
-             f"set B {seeds[half]}-{seeds[-1]}.", ""]
+             f"set B {seeds[half]}-{seeds[-1]}. The shipped network's temperatures were "
+             f"fitted and its checkpoint chosen on seeds 100000-100019, so where A overlaps "
+             f"them its figures are in-sample: read B's.", ""]
 
     lines += ["## 1. Fit: training scenes against validation scenes", "",
               "| scenes | navigable IoU, hidden | accuracy | ECE (mean of scenes) |",
@@ -207,7 +215,7 @@ def diagnose(scenes: int = 40, samples: int = 20, fit_scenes: int = 20, size: in
 
     theta = _fit_depth_temperature(set_a)
     scaled = [_scores(_rescaled(r["sp"], r["depth"], theta), r["truth"], nav) for r in val]
-    lines += ["## 5. A temperature growing with occlusion depth (true mask; fitted on A)", "",
+    lines += ["## 5. A temperature per occlusion depth (true mask; fitted on A)", "",
               "Temperatures at depths " + ", ".join(f"{d:g}" for d in KNOTS) + " px: "
               + ", ".join(f"{t:.2f}" for t in np.exp(theta)) + ".", "",
               "| | ECE A | ECE B | AUROC U, B | IoU B |", "|---|---|---|---|---|",
@@ -222,7 +230,8 @@ def diagnose(scenes: int = 40, samples: int = 20, fit_scenes: int = 20, size: in
     flipped = [_scores(np.concatenate([r["sp"][: n // 2], r["flip"][: n - n // 2]]),
                        r["truth"], nav) for r in val]
     lines += ["## 6. Test-time flipping (half the samples on the mirrored photo)", "",
-              "Costs one more trunk pass of the amodal network (about 0.25 s at 512²).", "",
+              "Costs one more trunk pass of the amodal network (0.235 s at 512² in "
+              "docs/pipeline.md's `bench_runtime.py` table).", "",
               "| | navigable IoU | ECE | AUROC U |", "|---|---|---|---|",
               f"| as shipped | {_mean(val, 'iou'):.3f} | {_mean(val, 'ece'):.4f} | "
               f"{_mean(val, 'auroc U'):.3f} |",
@@ -235,12 +244,14 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenes", type=int, default=40, help="validation scenes (40)")
     ap.add_argument("--samples", type=int, default=20, help="MC samples (20, the default)")
-    ap.add_argument("--fit-scenes", type=int, default=20, help="training scenes (20)")
+    ap.add_argument("--fit-scenes", type=int, default=20,
+                    help="training scenes, seeds 0, 20, ... (20, at most 20)")
     ap.add_argument("--size", type=int, default=512, help="image side (512)")
     ap.add_argument("--out", help="also write the report here (markdown)")
     args = ap.parse_args(argv)
-    if args.scenes < 4 or args.samples < 2 or args.fit_scenes < 1 or args.size < 64:
-        ap.error("need --scenes >= 4, --samples >= 2, --fit-scenes >= 1, --size >= 64")
+    if args.scenes < 4 or args.samples < 2 or not 1 <= args.fit_scenes <= 20 or args.size < 64:
+        ap.error("need --scenes >= 4, --samples >= 2, --fit-scenes 1 to 20 (training seeds "
+                 "0-399, every 20th), --size >= 64")
     text = diagnose(args.scenes, args.samples, args.fit_scenes, args.size)
     print(text)
     if args.out:

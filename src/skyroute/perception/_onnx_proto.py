@@ -8,9 +8,9 @@ Only what the segmentation graphs use is covered: float32 and int64 tensors (raw
 int, ints, float and string attributes, and tensor types with fixed or symbolic dims.
 
 A model is mostly its weights (11 MB for the shipped networks), so the messages that hold
-them are not built by concatenation, which would copy every byte once per nesting level
-(a dozen times; 0.05 s a network in a fresh process): `tensor` and `model` write each
-length prefix ahead of its message and join the pieces once.
+them are not built by concatenation, which copied every byte once per nesting level, a
+dozen times: `tensor` and `model` write each length prefix ahead of its message and join
+the pieces once (0.13 s a network before, 0.05 s now, in a fresh process).
 """
 
 from __future__ import annotations
@@ -76,7 +76,7 @@ def _fields(field: int, messages: Iterable[bytes]) -> list[bytes]:
     """Pieces of a repeated length-delimited field: each message after its prefix."""
     out: list[bytes] = []
     for m in messages:
-        out += [_prefix(field, len(m)), m]
+        out += [_prefix(field, memoryview(m).nbytes), m]
     return out
 
 
@@ -95,7 +95,8 @@ def tensor(name: str, array: np.ndarray) -> bytes:
     a = np.asarray(array)
     if a.dtype not in _DTYPES:
         raise TypeError(f"tensor {name!r}: unsupported dtype {a.dtype}")
-    raw = memoryview(np.ascontiguousarray(a, dtype=a.dtype.newbyteorder("<"))).cast("B")
+    raw = memoryview(np.ascontiguousarray(a, dtype=a.dtype.newbyteorder("<")).reshape(-1))
+    raw = raw.cast("B")
     head = f_packed_ints(1, a.shape) + f_int(2, _DTYPES[a.dtype]) + f_bytes(8, name)
     return b"".join([head, _prefix(9, raw.nbytes), raw])
 
@@ -151,4 +152,5 @@ def model(nodes: Sequence[bytes], name: str, inputs: Sequence[bytes],
              *_fields(11, inputs), *_fields(12, outputs)]
     opset = f_bytes(1, "") + f_int(2, OPSET)
     head = f_int(1, IR_VERSION) + f_bytes(2, producer)
-    return b"".join([head, _prefix(7, sum(map(len, graph))), *graph, f_bytes(8, opset)])
+    size = sum(memoryview(m).nbytes for m in graph)
+    return b"".join([head, _prefix(7, size), *graph, f_bytes(8, opset)])
