@@ -168,9 +168,10 @@ def diagnose(scenes: int = 40, samples: int = 20, fit_scenes: int = 20, size: in
               "| scenes | navigable IoU, hidden | accuracy | ECE (mean of scenes) |",
               "|---|---|---|---|",
               f"| training seeds {train_seeds[0]}-{train_seeds[-1]} (step 20) | "
-              f"{_mean(fit_train, 'iou'):.3f} | "
+              f"{_mean(fit_train, 'iou'):.3f} {_interval(fit_train, 'iou')} | "
               f"{_mean(fit_train, 'acc'):.3f} | {_mean(fit_train, 'ece'):.4f} |",
-              f"| validation (all {len(val)}) | {_mean(val, 'iou'):.3f} | {_mean(val, 'acc'):.3f} "
+              f"| validation (all {len(val)}) | {_mean(val, 'iou'):.3f} {_interval(val, 'iou')} | "
+              f"{_mean(val, 'acc'):.3f} "
               f"| {_mean(val, 'ece'):.4f} |", ""]
 
     truth = np.concatenate([r["truth"] for r in val])
@@ -224,7 +225,11 @@ def diagnose(scenes: int = 40, samples: int = 20, fit_scenes: int = 20, size: in
               f"| depth temperature | {_mean(scaled[:half], 'ece'):.4f} | "
               f"{_mean(scaled[half:], 'ece'):.4f} | "
               f"{_mean(scaled[half:], 'auroc U'):.3f} | "
-              f"{_mean(scaled[half:], 'iou'):.3f} |", ""]
+              f"{_mean(scaled[half:], 'iou'):.3f} |",
+              f"| change on B (95 % bootstrap interval over its scenes) | | "
+              f"{_change(scaled[half:], set_b, 'ece', 4)} | "
+              f"{_change(scaled[half:], set_b, 'auroc U')} | "
+              f"{_change(scaled[half:], set_b, 'iou')} |", ""]
 
     n = samples
     flipped = [_scores(np.concatenate([r["sp"][: n // 2], r["flip"][: n - n // 2]]),
@@ -236,8 +241,28 @@ def diagnose(scenes: int = 40, samples: int = 20, fit_scenes: int = 20, size: in
               f"| as shipped | {_mean(val, 'iou'):.3f} | {_mean(val, 'ece'):.4f} | "
               f"{_mean(val, 'auroc U'):.3f} |",
               f"| flipped half | {_mean(flipped, 'iou'):.3f} | {_mean(flipped, 'ece'):.4f} | "
-              f"{_mean(flipped, 'auroc U'):.3f} |", ""]
+              f"{_mean(flipped, 'auroc U'):.3f} |",
+              f"| change (95 % bootstrap interval over the scenes) | "
+              f"{_change(flipped, val, 'iou')} | {_change(flipped, val, 'ece', 4)} | "
+              f"{_change(flipped, val, 'auroc U')} |", ""]
     return "\n".join(lines)
+
+
+def _interval(rows: list[dict], key: str) -> str:
+    """The 95 % bootstrap interval over scenes of the mean of `key`."""
+    from skyroute.experiments.perceptions import bootstrap_ci
+
+    lo, hi = bootstrap_ci(np.array([r[key] for r in rows], float))
+    return f"[{lo:.3f}, {hi:.3f}]"
+
+
+def _change(after: list[dict], before: list[dict], key: str, digits: int = 3) -> str:
+    """The mean per-scene change of `key`, with its bootstrap interval over the scenes."""
+    from skyroute.experiments.perceptions import bootstrap_ci
+
+    d = np.array([a[key] - b[key] for a, b in zip(after, before, strict=True)], float)
+    lo, hi = bootstrap_ci(d)
+    return f"{np.nanmean(d):+.{digits}f} [{lo:+.{digits}f}, {hi:+.{digits}f}]"
 
 
 def main(argv: list[str] | None = None) -> int:
