@@ -61,15 +61,15 @@ def f_int(field: int, value: int) -> bytes:
     return _key(field, 0) + varint(value)
 
 
-def f_bytes(field: int, value: bytes | str) -> bytes:
-    """A length-delimited field (wire type 2): bytes, a string or an embedded message."""
-    data = value.encode() if isinstance(value, str) else bytes(value)
-    return _key(field, 2) + varint(len(data)) + data
-
-
 def _prefix(field: int, size: int) -> bytes:
     """The key and length of a length-delimited field of `size` bytes, its data to follow."""
     return _key(field, 2) + varint(size)
+
+
+def f_bytes(field: int, value: bytes | str) -> bytes:
+    """A length-delimited field (wire type 2): bytes, a string or an embedded message."""
+    data = value.encode() if isinstance(value, str) else bytes(value)
+    return _prefix(field, len(data)) + data
 
 
 def _fields(field: int, messages: Iterable[bytes]) -> list[bytes]:
