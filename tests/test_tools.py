@@ -30,7 +30,6 @@ def test_hidden_diagnosis_scores_as_the_evaluation_does():
     network's own prediction (the same IoU, ECE and AUROC of U)."""
     import numpy as np
 
-    from skyroute.classes import navigable
     from skyroute.experiments.perceptions import ground_scores
     from skyroute.perception.predict import load_segmenter
     from skyroute.world import make_scene
@@ -43,7 +42,7 @@ def test_hidden_diagnosis_scores_as_the_evaluation_does():
     truth = np.asarray(scene.ground_labels)[hidden].astype(np.int64)
     sp = diag._hidden_samples(amodal, np.asarray(scene.image), hidden, 3, 1)
     np.testing.assert_allclose(sp, pred.sample_probs[:, :, hidden])
-    got, want = diag._scores(sp, truth, navigable()), ground_scores(pred, scene)
+    got, want = diag._scores(sp, truth), ground_scores(pred, scene)
     assert got["iou"] == pytest.approx(want["hidden_nav_iou"])
     assert got["ece"] == pytest.approx(want["hidden_ece"], abs=1e-6)  # float32 sums
     assert got["auroc U"] == pytest.approx(want["hidden_auroc_u"], abs=1e-6)

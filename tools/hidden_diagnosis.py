@@ -46,28 +46,27 @@ def _hidden_samples(amodal, image: np.ndarray, hidden: np.ndarray, samples: int,
     return np.ascontiguousarray(sp[:, :, hidden])
 
 
-def _scores(sp: np.ndarray, truth: np.ndarray, nav: np.ndarray) -> dict[str, float]:
-    """Per-scene navigable IoU, ECE and AUROCs of sample probabilities `(n, K, P)`."""
-    from skyroute.perception.metrics import CalibrationBins, auroc
+def _scores(sp: np.ndarray, truth: np.ndarray) -> dict[str, float]:
+    """Per-scene scores of sample probabilities `(n, K, P)` on the hidden pixels: the
+    evaluation's (`experiments.perceptions.hidden_scores`), accuracy, confidence and the
+    AUROCs of the other uncertainty scores."""
+    from skyroute.experiments.perceptions import hidden_scores
+    from skyroute.perception.metrics import auroc
 
     p = sp.mean(axis=0)
     pred = p.argmax(axis=0)
-    t, q = nav[truth], nav[pred]
-    bins = CalibrationBins()
-    bins.add(p, truth)
+    u = sp.var(axis=0).mean(axis=0)  # U: the samples' variance, averaged over classes
+    scores = hidden_scores(pred, p, u, truth)
     wrong = pred != truth
-    logp = np.log(np.clip(p, 1e-12, None))
-    entropy = -(p * logp).sum(axis=0)
+    entropy = -(p * np.log(np.clip(p, 1e-12, None))).sum(axis=0)
     sample_entropy = -(sp * np.log(np.clip(sp, 1e-12, None))).sum(axis=1).mean(axis=0)
+    others = {"1 - max p": 1 - p.max(axis=0), "entropy": entropy,
+              "mutual information": entropy - sample_entropy}
     ok = 0 < wrong.sum() < wrong.size
-    candidates = {"U": sp.var(axis=0).mean(axis=0), "1 - max p": 1 - p.max(axis=0),
-                  "entropy": entropy, "mutual information": entropy - sample_entropy}
-    union = (t | q).sum()
-    out = {"iou": float((t & q).sum() / union) if union else float("nan"), "ece": bins.ece(),
-           "acc": float((~wrong).mean()), "conf": float(p.max(axis=0).mean())}
-    for name, score in candidates.items():
-        out[f"auroc {name}"] = auroc(score, wrong) if ok else float("nan")
-    return out
+    return {"iou": scores["hidden_nav_iou"], "ece": scores["hidden_ece"],
+            "acc": float((~wrong).mean()), "conf": float(p.max(axis=0).mean()),
+            "auroc U": scores["hidden_auroc_u"],
+            **{f"auroc {k}": auroc(v, wrong) if ok else float("nan") for k, v in others.items()}}
 
 
 def _depth_scale(theta, depth, torch):
@@ -128,6 +127,7 @@ def diagnose(scenes: int = 40, samples: int = 20, fit_scenes: int = 20, size: in
     from tqdm import tqdm
 
     from skyroute.classes import NAMES, navigable
+    from skyroute.perception.metrics import confusion, iou_from_confusion
     from skyroute.perception.predict import load_segmenter
     from skyroute.world import make_scene
 
@@ -142,7 +142,7 @@ def diagnose(scenes: int = 40, samples: int = 20, fit_scenes: int = 20, size: in
         hidden = np.asarray(scene.hidden_ground)
         truth = np.asarray(scene.ground_labels)[hidden].astype(np.int64)
         sp = _hidden_samples(amodal, np.asarray(scene.image), hidden, samples, seed)
-        rec = {"seed": seed, "sp": sp, "truth": truth, **_scores(sp, truth, nav)}
+        rec = {"seed": seed, "sp": sp, "truth": truth, **_scores(sp, truth)}
         if seed < 100000:
             fit_train.append({k: v for k, v in rec.items() if k != "sp"})
             continue
@@ -174,27 +174,25 @@ def diagnose(scenes: int = 40, samples: int = 20, fit_scenes: int = 20, size: in
               f"{_mean(val, 'acc'):.3f} "
               f"| {_mean(val, 'ece'):.4f} |", ""]
 
+    means = [r["sp"].mean(0) for r in val]  # the samples' mean, each scene once
     truth = np.concatenate([r["truth"] for r in val])
-    pred = np.concatenate([r["sp"].mean(0).argmax(0) for r in val])
+    pred = np.concatenate([m.argmax(0) for m in means])
+    confidence = np.concatenate([m.max(0) for m in means])
     cover = np.concatenate([r["cover"] for r in val])
     lines += ["## 2. By what covers the ground (pooled over validation)", "",
               "| seen there | share of hidden | navigable IoU | accuracy |", "|---|---|---|---|"]
     for k in np.unique(cover):
         m = cover == k
-        t, q = nav[truth[m]], nav[pred[m]]
-        lines.append(f"| {NAMES[k]} | {m.mean():.3f} | {(t & q).sum() / max((t | q).sum(), 1):.3f}"
+        iou = iou_from_confusion(confusion(nav[truth[m]], nav[pred[m]], 2))[1]
+        lines.append(f"| {NAMES[k]} | {m.mean():.3f} | {iou:.3f}"
                      f" | {(truth[m] == pred[m]).mean():.3f} |")
-    conf = np.zeros((len(NAMES), len(NAMES)))
-    np.add.at(conf, (truth, pred), 1)
-    conf /= conf.sum()
+    conf = confusion(truth, pred, len(NAMES)) / truth.size
     pairs = sorted(((conf[a, b], a, b) for a in range(len(NAMES)) for b in range(len(NAMES))
                     if a != b), reverse=True)[:6]
     lines += ["", "Largest confusions (share of all hidden pixels): " + "; ".join(
         f"{NAMES[a]} taken for {NAMES[b]} {v:.3f}" for v, a, b in pairs) + ".", ""]
 
     depth = np.concatenate([r["depth"] for r in val])
-    p_all = [r["sp"].mean(0) for r in val]
-    confidence = np.concatenate([p.max(0) for p in p_all])
     hit = truth == pred
     lines += ["## 3. By depth into the occluded region (pooled over validation)", "",
               "| depth, px | share | mean confidence | accuracy |", "|---|---|---|---|"]
@@ -215,7 +213,7 @@ def diagnose(scenes: int = 40, samples: int = 20, fit_scenes: int = 20, size: in
     lines.append("")
 
     theta = _fit_depth_temperature(set_a)
-    scaled = [_scores(_rescaled(r["sp"], r["depth"], theta), r["truth"], nav) for r in val]
+    scaled = [_scores(_rescaled(r["sp"], r["depth"], theta), r["truth"]) for r in val]
     lines += ["## 5. A temperature per occlusion depth (true mask; fitted on A)", "",
               "Temperatures at depths " + ", ".join(f"{d:g}" for d in KNOTS) + " px: "
               + ", ".join(f"{t:.2f}" for t in np.exp(theta)) + ".", "",
@@ -233,7 +231,7 @@ def diagnose(scenes: int = 40, samples: int = 20, fit_scenes: int = 20, size: in
 
     n = samples
     flipped = [_scores(np.concatenate([r["sp"][: n // 2], r["flip"][: n - n // 2]]),
-                       r["truth"], nav) for r in val]
+                       r["truth"]) for r in val]
     lines += ["## 6. Test-time flipping (half the samples on the mirrored photo)", "",
               "Costs one more trunk pass of the amodal network (0.235 s at 512² in "
               "docs/pipeline.md's `bench_runtime.py` table).", "",

@@ -63,42 +63,51 @@ def oracle_perception(scene: Any) -> Any:
 
 
 def ground_scores(prediction: Any, scene: Any) -> dict[str, float]:
-    """How well a prediction knows the ground, on the hidden ground and everywhere.
-
-    `hidden_nav_iou`: IoU of "navigable" on the hidden ground; `hidden_ece`: calibration
-    of the top class there (`hidden_bins`: its bins' pixel counts, summed confidences and
-    hits, which `score_summary` pools over scenes); `hidden_auroc_u`: AUROC of U for
-    finding wrong labels there;
-    `ground_miou`: mIoU against the ground labels over the whole image (over the classes
-    the truth holds, as `evaluate segment`).
-    """
-    from skyroute.perception.metrics import (
-        CalibrationBins,
-        auroc,
-        confusion,
-        iou_from_confusion,
-        mean_iou_of_truth_classes,
-    )
+    """How well a prediction knows the ground, on the hidden ground (`hidden_scores`) and
+    everywhere: `ground_miou`, mIoU against the ground labels over the whole image (over
+    the classes the truth holds, as `evaluate segment`)."""
+    from skyroute.perception.metrics import confusion, mean_iou_of_truth_classes
 
     truth = np.asarray(scene.ground_labels)
     labels = np.asarray(prediction.labels)
     hidden = np.asarray(scene.hidden_ground)
-    nav = navigable()
     out = {"ground_miou": mean_iou_of_truth_classes(confusion(truth, labels))}
     if not hidden.any():
         return {**out, "hidden_nav_iou": float("nan"), "hidden_ece": float("nan"),
                 "hidden_auroc_u": float("nan"), "hidden_px": 0}
-    t, p = truth[hidden], labels[hidden]
-    out["hidden_nav_iou"] = float(iou_from_confusion(confusion(nav[t], nav[p], 2))[1])
+    return {**out, **hidden_scores(labels[hidden], np.asarray(prediction.mean_probs)[:, hidden],
+                                   np.asarray(prediction.uncertainty)[hidden], truth[hidden])}
+
+
+def hidden_scores(labels: np.ndarray, mean_probs: np.ndarray, uncertainty: np.ndarray,
+                  truth: np.ndarray) -> dict[str, Any]:
+    """The hidden-ground scores of a prediction's `labels` `(P,)`, `mean_probs` `(K, P)`
+    and U `(P,)` against the `truth` `(P,)` at the same P hidden pixels.
+
+    `hidden_nav_iou`: IoU of "navigable" (NaN where neither holds any); `hidden_ece`:
+    calibration of the top class (`hidden_bins`: its bins' pixel counts, summed
+    confidences and hits, which `score_summary` pools over scenes); `hidden_auroc_u`:
+    AUROC of U for finding the wrong labels (NaN with none or all wrong); `hidden_px`.
+
+    Examples
+    --------
+    >>> mp = np.array([[0.9, 0.2, 0.6], [0.1, 0.8, 0.4]])
+    >>> s = hidden_scores(mp.argmax(0), mp, np.array([0.0, 0.1, 0.3]), np.array([0, 1, 1]))
+    >>> s["hidden_auroc_u"], s["hidden_px"]
+    (1.0, 3)
+    """
+    from skyroute.perception.metrics import CalibrationBins, auroc, confusion, iou_from_confusion
+
+    nav = navigable()
+    t, p = np.asarray(truth), np.asarray(labels)
     bins = CalibrationBins()
-    bins.add(np.asarray(prediction.mean_probs)[:, hidden], t)
-    out["hidden_ece"] = bins.ece()
-    out["hidden_bins"] = bins.sums()
+    bins.add(np.asarray(mean_probs), t)
     wrong = t != p
-    u = np.asarray(prediction.uncertainty)[hidden]
-    out["hidden_auroc_u"] = auroc(u, wrong) if 0 < wrong.sum() < wrong.size else float("nan")
-    out["hidden_px"] = int(hidden.sum())
-    return out
+    u = np.asarray(uncertainty)
+    return {"hidden_nav_iou": float(iou_from_confusion(confusion(nav[t], nav[p], 2))[1]),
+            "hidden_ece": bins.ece(), "hidden_bins": bins.sums(),
+            "hidden_auroc_u": auroc(u, wrong) if 0 < wrong.sum() < wrong.size else float("nan"),
+            "hidden_px": int(t.size)}
 
 
 def scene_perceptions(scene: Any, models: Any, config: PerceptionConfig) -> dict[str, Any]:
