@@ -189,8 +189,8 @@ def test_training_with_a_real_set_learns_its_classes_and_records_it(tmp_path):
         epochs=4, batch=4, crop=32, steps_per_epoch=12, lr=1e-2, calibrate=False,
         photometric=0.5), net_config=TINY, real=real, real_groups=["g1", "g2"],
         real_val_groups=["g3"], progress=False, log=lambda m: None)
-    assert card["training"]["real"]["train_images"] == 4
-    assert card["training"]["real"]["val_groups"] == ["g3"]
+    assert card["training"]["real"][0]["train_images"] == 4
+    assert card["training"]["real"][0]["val_groups"] == ["g3"]
     hist = card["history"]
     assert all("val_real_coarse_miou" in h for h in hist)
     assert hist[-1]["val_real_iou"]["bare_ground"] > 0.5  # land is learnt as bare ground

@@ -10,6 +10,7 @@ from dataclasses import replace
 from skyroute.cli.options import check_output_files, integer, number, set_compute_threads
 from skyroute.errors import SkyrouteError
 from skyroute.limits import MAX_SAMPLES, MAX_SEED, MAX_SIDE
+from skyroute.perception.netconfig import ENCODERS
 
 DEFAULT_OUT = "src/skyroute/weights/segmenter-default.safetensors"
 
@@ -67,17 +68,29 @@ def register(cli) -> None:
     p.add_argument("--photometric", type=number(0, 2), default=0.0, metavar="S",
                    help="strength of sim-to-real photometric augmentation: hue, gamma, haze, "
                    "blur, noise, JPEG (0: off)")
-    p.add_argument("--real", default=None, metavar="DIR",
-                   help="also train on this colour-mask dataset of real photos "
+    p.add_argument("--real", default=None, metavar="DIR[,DIR]",
+                   help="also train on these colour-mask datasets of real photos "
                    "(docs/perception.md), e.g. ../shared/realdata/dubai")
-    p.add_argument("--mapping", default="dubai", metavar="FILE",
-                   help="the real set's colour mapping: a .toml file or a shipped name (dubai)")
+    p.add_argument("--mapping", default="dubai", metavar="FILE[,FILE]",
+                   help="each real set's colour mapping: a .toml file or a shipped name "
+                   "(dubai, hot), one per --real set")
     p.add_argument("--real-groups", default=None, metavar="G,G",
-                   help="the real set's groups (areas) that train, e.g. tile2,tile3")
+                   help="the real sets' groups (areas) that train, e.g. tile2,tile3,kampala")
     p.add_argument("--real-val-groups", default=None, metavar="G,G",
-                   help="the real set's groups that validate (never the ones that train)")
+                   help="the real sets' groups that validate (never the ones that train)")
     p.add_argument("--real-share", type=number(0, 1, above=True), default=0.5, metavar="F",
-                   help="share of each batch drawn from the real set (0.5)")
+                   help="share of each batch drawn from the real sets, split evenly "
+                   "between them (0.5)")
+    p.add_argument("--encoder", choices=ENCODERS, default=None,
+                   help="plain (learnt from scratch) or efficientnet-lite0 (ImageNet-"
+                   "pretrained, from the train extra's wheel); default: --init's, else plain")
+    p.add_argument("--no-pretrained", action="store_true",
+                   help="start the efficientnet-lite0 encoder from random weights")
+    p.add_argument("--freeze-blocks", type=integer(0, 16), default=0, metavar="N",
+                   help="keep the pretrained encoder's stem and first N of its 16 blocks "
+                   "fixed (16: all of it; 0)")
+    p.add_argument("--encoder-lr-scale", type=number(0, 10), default=0.3, metavar="F",
+                   help="learning rate of the pretrained encoder, times --lr (0.3)")
     p.add_argument("--real-scale", default="0.6,1.6", metavar="LO,HI",
                    help="random scale range of real crops (0.6,1.6)")
     p.add_argument("--real-gsd", default=None, metavar="LO,HI",
@@ -209,6 +222,7 @@ def _names(text: str | None) -> list[str] | None:
 def _train(args: argparse.Namespace) -> int:
     import torch
 
+    from skyroute.perception.lite import DECODER_WIDTHS, LITE0
     from skyroute.perception.network import NetConfig
     from skyroute.perception.train import TrainConfig, train_segmenter
 
@@ -232,10 +246,17 @@ def _train(args: argparse.Namespace) -> int:
         real_scale_min=real_scale[0], real_scale_max=real_scale[1],
         scale_min=scale[0], scale_max=scale[1],
         real_gsd_m=None if args.real_gsd is None else _pair(args.real_gsd, "--real-gsd"),
+        pretrained=not args.no_pretrained, freeze_blocks=args.freeze_blocks,
+        encoder_lr_scale=args.encoder_lr_scale,
     )
     ncfg = None
-    if args.dropout is not None or args.context_blocks is not None or args.lean_field:
+    if args.encoder is not None and args.init is not None:
+        raise SkyrouteError("--encoder is --init's; give one of them")
+    if args.dropout is not None or args.context_blocks is not None or args.lean_field \
+            or args.encoder is not None:
         base = NetConfig()
+        if args.encoder == LITE0:
+            base = NetConfig(encoder=LITE0, widths=DECODER_WIDTHS)
         if args.init is not None:
             from skyroute.io.weights import load_weights
 

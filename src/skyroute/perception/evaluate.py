@@ -209,6 +209,9 @@ def evaluate_real(
     cm = np.zeros((len(cg) + 1,) * 2, np.int64)
     cal = CalibrationBins()
     per_image = []
+    by_group: dict[str, np.ndarray] = {}
+    u_rows, err_rows = [], []
+    rng = np.random.default_rng(seed)
     for i in tqdm(range(len(ds)), desc="evaluating", disable=not progress, file=sys.stderr,
                   mininterval=2.0):
         image, sets = ds.load(i)
@@ -217,6 +220,11 @@ def evaluate_real(
         pred = seg.predict(image, samples=samples, seed=seed + i, nadir=None)
         c = coarse_confusion(sets, pred.labels)
         cm += c
+        g = ds.groups[i]
+        by_group[g] = by_group.get(g, 0) + c
+        u, err = _uncertainty_errors(sets, pred, rng)
+        u_rows.append(u)
+        err_rows.append(err)
         truth = coarse_truth(sets)
         keep = truth < len(cg)
         probs = np.tensordot(member.astype(np.float32), pred.mean_probs, axes=1)  # (G,H,W)
@@ -232,6 +240,7 @@ def evaluate_real(
                             "the mapping ignores")
     iou = iou_from_confusion(cm)
     present = [g for g in range(len(cg)) if cm[g].sum() > 0]
+    u_all, err_all = np.concatenate(u_rows), np.concatenate(err_rows)
     return {
         "data": str(data),
         "mapping": str(mapping),
@@ -244,12 +253,37 @@ def evaluate_real(
         "coarse_miou": round(float(np.mean([iou[g] for g in present])), 4),
         "pixel_accuracy": round(float(np.trace(cm) / max(cm.sum(), 1)), 4),
         "ece": round(cal.ece(), 4),
+        "auroc_uncertainty": round(auroc(u_all, err_all), 4)
+        if 0 < err_all.sum() < err_all.size else None,
+        "by_group": {g: {n: round(float(v), 4) for (n, _), v, row in
+                         zip(cg, iou_from_confusion(c), c, strict=False) if row.sum() > 0}
+                     for g, c in sorted(by_group.items())},
         "per_image": per_image,
     }
 
 
+#: labelled pixels per photo scored for the AUROC of U (a seeded sample: a 2000² photo
+#: would otherwise weigh 60 times a 256² tile)
+AUROC_PIXELS = 20_000
+
+
+def _uncertainty_errors(sets: np.ndarray, pred, rng: np.random.Generator
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """U and whether the label is wrong (its class not in the pixel's class set) at up to
+    `AUROC_PIXELS` labelled pixels: partial labels count as they train."""
+    s = np.asarray(sets).astype(np.int64).ravel()
+    where = np.flatnonzero(s)
+    if where.size > AUROC_PIXELS:
+        where = np.sort(rng.choice(where, AUROC_PIXELS, replace=False))
+    labels = np.asarray(pred.labels).astype(np.int64).ravel()[where]
+    wrong = ((s[where] >> labels) & 1) == 0
+    return np.asarray(pred.uncertainty, np.float64).ravel()[where], wrong
+
+
 def format_real_report(r: dict) -> str:
     """Plain-text table of a real-photo evaluation, with the goals."""
+    from skyroute.perception.colourmasks import coarse_groups
+
     lines = [f"real photos in {r['data']} (groups {', '.join(r['groups'])}): {r['images']} "
              f"images, mapping {r['mapping']}, n={r['samples']} MC samples, seed {r['seed']}",
              "", f"{'coarse class':<14}{'IoU':>8}   goal"]
@@ -264,4 +298,12 @@ def format_real_report(r: dict) -> str:
     lines += ["", f"coarse mIoU              {r['coarse_miou']:.4f}",
               f"pixel accuracy           {r['pixel_accuracy']:.4f}",
               f"ECE (coarse classes)     {r['ece']:.4f}"]
+    if r.get("auroc_uncertainty") is not None:
+        lines.append(f"AUROC of U for errors    {r['auroc_uncertainty']:.4f}")
+    if len(r.get("by_group") or {}) > 1:
+        names = [n for n, _ in coarse_groups() if any(n in v for v in r["by_group"].values())]
+        lines += ["", f"{'group':<14}" + "".join(f"{n:>12}" for n in names)]
+        for g, v in r["by_group"].items():
+            lines.append(f"{g:<14}" + "".join(
+                f"{v[n]:>12.4f}" if n in v else f"{'-':>12}" for n in names))
     return "\n".join(lines)

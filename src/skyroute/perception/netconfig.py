@@ -15,8 +15,10 @@ import numpy as np
 
 from skyroute.classes import NUM_CLASSES
 from skyroute.errors import SkyrouteError
+from skyroute.perception.lite import LITE0, adapters, encoder_shapes
 
 STRIDE = 16  # the input side must be a multiple of this (predict pads)
+ENCODERS = ("plain", LITE0)
 
 
 @dataclass(frozen=True)
@@ -39,6 +41,10 @@ class NetConfig:
     #: The trunk's and the branch's logits then hold `outputs` = 2K channels, the ground's
     #: K, then the visible labels' K.
     visible_head: bool = False
+    #: the encoder: "plain" (five conv stages learnt from scratch) or "efficientnet-lite0"
+    #: (`perception.lite`: ImageNet-pretrained, its stride 2-16 features projected to
+    #: `widths[1:]` by 1x1 adapters; `widths[0]` stays a full-resolution stage)
+    encoder: str = "plain"
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -46,6 +52,8 @@ class NetConfig:
         for key in ("context_blocks", "lean_field", "visible_head"):  # older cards stay
             if not d[key]:
                 d.pop(key)
+        if d["encoder"] == "plain":
+            d.pop("encoder")
         return d
 
     @property
@@ -68,12 +76,16 @@ class NetConfig:
                 context_blocks=int(d.get("context_blocks", 0)),
                 lean_field=_flag(d.get("lean_field", False), "lean_field"),
                 visible_head=_flag(d.get("visible_head", False), "visible_head"),
+                encoder=str(d.get("encoder", "plain")),
             )
         except (KeyError, TypeError, ValueError) as e:
             raise SkyrouteError(f"model card has a bad network config {d!r}: {e}") from None
         if len(cfg.widths) != 5 or min(cfg.widths) < 1 or cfg.branch_width < 1 \
                 or not 0 <= cfg.context_blocks <= 6:
             raise SkyrouteError(f"model card has a bad network config {d!r}")
+        if cfg.encoder not in ENCODERS:
+            raise SkyrouteError(f"model card has an unknown encoder {cfg.encoder!r} "
+                                f"(known: {', '.join(ENCODERS)})")
         if not 0.0 <= cfg.dropout < 1.0:
             raise SkyrouteError(f"dropout must be in [0, 1), got {cfg.dropout}")
         return cfg
@@ -210,9 +222,14 @@ def param_shapes(config: NetConfig) -> dict[str, tuple[int, ...]]:
     b, k = config.branch_width, config.num_classes
     out: dict[str, tuple[int, ...]] = {"temperature": ()}
     _conv_bn_shapes(out, "enc0", config.in_channels, w0)
-    for i, (cin, cout) in enumerate(((w0, w1), (w1, w2), (w2, w3), (w3, w4)), start=1):
-        _conv_bn_shapes(out, f"enc{i}.0", cin, cout)
-        _conv_bn_shapes(out, f"enc{i}.1", cout, cout)
+    if config.encoder == LITE0:
+        out.update(encoder_shapes("backbone"))
+        for name, cin, cout in adapters(config.widths):
+            _conv_bn_shapes(out, name, cin, cout, k=1)
+    else:
+        for i, (cin, cout) in enumerate(((w0, w1), (w1, w2), (w2, w3), (w3, w4)), start=1):
+            _conv_bn_shapes(out, f"enc{i}.0", cin, cout)
+            _conv_bn_shapes(out, f"enc{i}.1", cout, cout)
     for i in range(config.context_blocks):
         for j in (1, 2):
             out[f"context.{i}.conv{j}.weight"] = (w4, w4, 3, 3)

@@ -31,6 +31,7 @@ import numpy as np
 
 from skyroute.errors import SkyrouteError
 from skyroute.perception import _onnx_proto as pb
+from skyroute.perception.lite import LITE0, LITE_BN_EPS, STEM_PADS, TAPS, lite0_blocks
 from skyroute.perception.netconfig import STRIDE, NetConfig, check_input, check_tensors
 from skyroute.perception.noise import NoiseField
 
@@ -64,24 +65,59 @@ class _Graph:
         return np.asarray(self.t[name], dtype=np.float64)
 
     def conv(self, x: str, weight: np.ndarray, bias: np.ndarray, name: str, stride: int = 1,
-             dilation: int = 1, out: str | None = None) -> str:
-        """A convolution (float64 weights cast to float32), padding `dilation * (k // 2)`."""
+             dilation: int = 1, out: str | None = None, pads: tuple[int, int] | None = None,
+             group: int = 1) -> str:
+        """A convolution (float64 weights cast to float32), padding `dilation * (k // 2)`
+        on every side, or `pads` (before, after) on both axes."""
         k = weight.shape[-1]
-        pad = dilation * (k // 2)
+        lo, hi = pads if pads is not None else (dilation * (k // 2),) * 2
         w = self.const(f"{name}.w", weight.astype(np.float32))
         b = self.const(f"{name}.b", bias.astype(np.float32))
-        return self.op("Conv", [x, w, b], out, kernel_shape=[k, k], pads=[pad] * 4,
-                       strides=[stride, stride], dilations=[dilation, dilation])
+        return self.op("Conv", [x, w, b], out, kernel_shape=[k, k], pads=[lo, lo, hi, hi],
+                       strides=[stride, stride], dilations=[dilation, dilation], group=group)
 
     def conv_bn(self, x: str, conv: str, bn: str, stride: int = 1, dilation: int = 1,
-                relu: bool = True) -> str:
+                relu: bool = True, eps: float = BN_EPS, pads: tuple[int, int] | None = None,
+                group: int = 1) -> str:
         """Conv (no bias) + eval BatchNorm folded into one Conv, then ReLU."""
         gamma, beta = self._f64(f"{bn}.weight"), self._f64(f"{bn}.bias")
         mean, var = self._f64(f"{bn}.running_mean"), self._f64(f"{bn}.running_var")
-        scale = gamma / np.sqrt(var + BN_EPS)
+        scale = gamma / np.sqrt(var + eps)
         w = self._f64(f"{conv}.weight") * scale[:, None, None, None]
-        y = self.conv(x, w, beta - mean * scale, conv, stride, dilation)
+        y = self.conv(x, w, beta - mean * scale, conv, stride, dilation, pads=pads,
+                      group=group)
         return self.op("Relu", [y]) if relu else y
+
+    def relu6(self, x: str) -> str:
+        lo = self.const("zero", np.array(0.0, np.float32))
+        hi = self.const("six", np.array(6.0, np.float32))
+        return self.op("Clip", [x, lo, hi])
+
+    def lite_conv_bn(self, x: str, prefix: str, stride: int = 1, dilation: int = 1,
+                     pads: tuple[int, int] = (0, 0), group: int = 1, relu6: bool = True
+                     ) -> str:
+        """`network._lite_conv_bn` module `prefix`, then ReLU6 when `relu6`."""
+        y = self.conv_bn(x, f"{prefix}.0", f"{prefix}.1", stride, dilation, relu=False,
+                         eps=LITE_BN_EPS, pads=pads, group=group)
+        return self.relu6(y) if relu6 else y
+
+    def lite_encoder(self, x: str, in_channels: int) -> list[str]:
+        """`network.LiteEncoder` on the photo's three channels of `x`: the four taps."""
+        if in_channels > 3:
+            x = self.op("Slice", [x, self.const("c0", np.array([0], np.int64)),
+                                  self.const("c3", np.array([3], np.int64)),
+                                  self.const("c_axis", np.array([1], np.int64))])
+        y = self.lite_conv_bn(x, "backbone.stem", stride=2, pads=STEM_PADS)
+        taps = []
+        for i, b in enumerate(lite0_blocks()):
+            p = f"backbone.blocks.{i}"
+            h = self.lite_conv_bn(y, f"{p}.expand") if b.expand != 1 else y
+            h = self.lite_conv_bn(h, f"{p}.dw", b.stride, b.dilation, b.pads(), b.hidden)
+            h = self.lite_conv_bn(h, f"{p}.project", relu6=False)
+            y = self.op("Add", [y, h]) if b.residual else h
+            if i in TAPS:
+                taps.append(y)
+        return taps
 
     def seq(self, x: str, prefix: str, stride: int = 1) -> str:
         """`network.conv_bn` module `prefix` (its conv at `.0`, its BN at `.1`)."""
@@ -111,10 +147,14 @@ def trunk_model(config: NetConfig, tensors: Mapping[str, np.ndarray]) -> bytes:
     `f3` (1,C3,H/8,W/8), `f4` (1,C4,H/16,W/16); H and W dynamic (multiples of 16)."""
     g = _Graph(tensors)
     f0 = g.seq("x", "enc0")
-    f1 = g.seq(g.seq(f0, "enc1.0", 2), "enc1.1")
-    f2 = g.seq(g.seq(f1, "enc2.0", 2), "enc2.1")
-    f3 = g.seq(g.seq(f2, "enc3.0", 2), "enc3.1")
-    f4 = g.seq(g.seq(f3, "enc4.0", 2), "enc4.1")
+    if config.encoder == LITE0:
+        f1, f2, f3, f4 = (g.seq(t, f"adapt{i}") for i, t in
+                          enumerate(g.lite_encoder("x", config.in_channels), start=1))
+    else:
+        f1 = g.seq(g.seq(f0, "enc1.0", 2), "enc1.1")
+        f2 = g.seq(g.seq(f1, "enc2.0", 2), "enc2.1")
+        f3 = g.seq(g.seq(f2, "enc3.0", 2), "enc3.1")
+        f4 = g.seq(g.seq(f3, "enc4.0", 2), "enc4.1")
     for i in range(config.context_blocks):
         d, c = 2 ** i, f"context.{i}"
         y = g.conv_bn(f4, f"{c}.conv1", f"{c}.bn1", dilation=d)

@@ -30,6 +30,7 @@ from skyroute.perception.data import (
     open_folder,
     open_folders,
 )
+from skyroute.perception.lite import LITE0
 from skyroute.perception.metrics import CalibrationBins, confusion, iou_from_confusion, mean_iou
 from skyroute.perception.netconfig import without_visible_head
 from skyroute.perception.network import (
@@ -37,14 +38,18 @@ from skyroute.perception.network import (
     TRAIN_NEW_CLASS_BIAS,
     NetConfig,
     SegNet,
+    encoder_param_groups,
     grow_classes,
     grow_inputs,
     image_centre,
     lean_field,
+    load_pretrained_lite,
     network_input,
     normalize,
+    pretrained_lite_path,
     with_field,
 )
+from skyroute.perception.realsets import draw_real, open_real_sets
 from skyroute.world.seeds import check_training_seeds
 
 BUILDING_ID = NAMES.index("building")
@@ -79,6 +84,12 @@ class TrainConfig:
     #: the real set's ground sampling distance range (m/px) when known: with the
     #: synthetic camera's, it gives the card's `gsd_range_m` (what `predict` resamples to)
     real_gsd_m: tuple[float, float] | None = None
+    #: a pretrained encoder (`NetConfig.encoder`): start from its ImageNet weights, keep
+    #: its stem and first `freeze_blocks` blocks fixed, train the rest at
+    #: `encoder_lr_scale` × lr (the decoder at lr)
+    pretrained: bool = True
+    freeze_blocks: int = 0
+    encoder_lr_scale: float = 0.3
 
     def check(self) -> None:
         if self.epochs < 1 or self.batch < 1:
@@ -548,29 +559,10 @@ def train_segmenter(
     train_samples = _load_all(train_folder, train_idx, "training data", progress, weigh_hidden)
     train_seeds = [all_seeds[int(i)] for i in train_idx] if all_seeds else None
 
-    real_train: list[Sample] = []
-    real_val: list[Sample] = []
-    if real is not None:
-        from skyroute.perception.colourmasks import open_colour_dataset
-
-        if not real_groups:
-            raise SkyrouteError("--real needs --real-groups (the groups that train)")
-        overlap = set(real_groups) & set(real_val_groups or [])
-        if overlap:
-            raise SkyrouteError(f"real group {sorted(overlap)[0]!r} both trains and validates")
-        rt = open_colour_dataset(real, mapping, list(real_groups))
-        real_train = [(*rt.load(i), None) for i in
-                      tqdm(range(len(rt)), desc="loading real data", disable=not progress,
-                           file=sys.stderr, mininterval=2.0, leave=False)]
-        if amodal:  # the ground under a canopy may be anything but a building
-            real_train = [(im, under_canopy(st), None) for im, st, _ in real_train]
-        if real_val_groups:
-            rv = open_colour_dataset(real, mapping, list(real_val_groups))
-            real_val = [(*rv.load(i), None) for i in range(len(rv))]
-            if amodal:  # what is under a canopy is not known: not scored
-                tree = np.uint16(1 << NAMES.index("tree"))
-                real_val = [(im, np.where(st & tree, np.uint16(0), st), None)
-                            for im, st, _ in real_val]
+    real_sets = [] if real is None else open_real_sets(real, mapping, real_groups,
+                                                       real_val_groups, amodal, progress)
+    real_train = [x for rs in real_sets for x in rs.train]
+    real_val = [x for rs in real_sets for x in rs.val]
 
     precision = cfg.precision
     if precision == "auto":
@@ -580,6 +572,8 @@ def train_segmenter(
     with torch.random.fork_rng():
         torch.manual_seed(cfg.seed)
         net = SegNet(ncfg)
+    if init_tensors is None and ncfg.encoder == LITE0 and cfg.pretrained:
+        load_pretrained_lite(net.backbone, pretrained_lite_path())
     if init_tensors is not None:
         try:
             missing, unexpected = net.load_state_dict(init_tensors, strict=False)
@@ -591,7 +585,9 @@ def train_segmenter(
                                 f"{new[:3]}, unexpected {list(unexpected)[:3]}")
         net.temperature.fill_(1.0)  # refitted after training
     gen = torch.Generator().manual_seed(cfg.seed)
-    opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    opt = torch.optim.AdamW(encoder_param_groups(net, cfg.lr, cfg.encoder_lr_scale,
+                                                 cfg.freeze_blocks),
+                            lr=cfg.lr, weight_decay=cfg.weight_decay)
     steps_per_epoch = cfg.steps_per_epoch or max(1, math.ceil(len(train_samples) / cfg.batch))
     total = cfg.epochs * steps_per_epoch
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: _lr_factor(s, total))
@@ -626,10 +622,7 @@ def train_segmenter(
             "val_seeds": seeds_summary(val_seeds),
             "allow_test_seeds": bool(allow_test_seeds),
             "held_out_scenes": held_out,
-            "real": None if real is None else {
-                "data": str(real), "mapping": str(mapping), "groups": list(real_groups),
-                "val_groups": list(real_val_groups or []), "train_images": len(real_train),
-                "val_images": len(real_val)},
+            "real": None if real is None else [rs.summary() for rs in real_sets],
             "class_weights": [round(float(x), 4) for x in weights],
             "steps_per_epoch": steps_per_epoch,
             "torch": torch.__version__,
@@ -677,8 +670,7 @@ def train_segmenter(
                     fields.append(crop[-1])
                 hidden = crop[2] if occ is not None else torch.zeros_like(crop[1])
                 batch.append((crop[0], 1 << crop[1], hidden))  # ids as one-class sets
-            for i in rng.integers(0, len(real_train), n_real):
-                image, sets, _ = real_train[int(i)]
+            for image, sets, _ in (draw_real(rng, real_sets, n_real) if n_real else ()):
                 img, st = augment_crop(image, sets, cfg.crop, rng,
                                        (cfg.real_scale_min, cfg.real_scale_max),
                                        photometric=cfg.photometric)
@@ -717,9 +709,13 @@ def train_segmenter(
         row = {"epoch": epoch + 1, "steps": step, "loss": round(float(np.mean(losses)), 4),
                "val_miou": round(miou, 4),
                "minutes": round((time.monotonic() - t_start) / 60, 2)}
-        real_iou = validate_coarse(net, real_val) if real_val else None
-        if real_iou is not None:
-            row["val_real_coarse_miou"] = round(float(np.nanmean(list(real_iou.values()))), 4)
+        real_iou = None
+        if real_val:  # each set scored apart; the score is their mean coarse mIoU
+            by_set = {rs.name: validate_coarse(net, rs.val) for rs in real_sets if rs.val}
+            real_iou = by_set[next(iter(by_set))] if len(by_set) == 1 else \
+                {f"{name}.{c}": v for name, iou in by_set.items() for c, v in iou.items()}
+            row["val_real_coarse_miou"] = round(float(np.mean(
+                [np.nanmean(list(iou.values())) for iou in by_set.values()])), 4)
             row["val_real_iou"] = {n: round(v, 4) for n, v in real_iou.items()}
             say(f"  real validation: coarse mIoU {row['val_real_coarse_miou']:.4f}  "
                 + " ".join(f"{n}={v:.3f}" for n, v in real_iou.items()))

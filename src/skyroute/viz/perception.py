@@ -40,10 +40,12 @@ def real_photos_figure(images: list[np.ndarray], sets: list[np.ndarray],
     """Rows of photo | labels | prediction | uncertainty, one row per real photo (each
     scaled to `width` pixels wide). `sets` are class-set bit masks
     (`perception.colourmasks`): each set is drawn in the colour of its lowest class, and
-    ignored pixels are grey."""
+    ignored pixels are grey, a set of classes from several coarse classes (a HOT "not a
+    building") near-white."""
     import cv2
 
     from skyroute.classes import NUM_CLASSES
+    from skyroute.perception.colourmasks import coarse_groups, coarse_truth
 
     rows = []
     for image, st, p in zip(images, sets, predictions, strict=True):
@@ -52,6 +54,8 @@ def real_photos_figure(images: list[np.ndarray], sets: list[np.ndarray],
             low[(st.astype(np.int64) >> k) & 1 == 1] = k
         truth = colorize(low)
         truth[st == 0] = 128
+        # a set spanning coarse classes ("anything but a building") has no one colour
+        truth[(st != 0) & (coarse_truth(st) == len(coarse_groups()))] = 235
         u = p.uncertainty / max(float(np.quantile(p.uncertainty, 0.995)), 1e-9)
         u8 = (np.clip(u, 0, 1) * 255).astype(np.uint8)
         heat = cv2.applyColorMap(u8, cv2.COLORMAP_INFERNO)[..., ::-1]
