@@ -10,7 +10,7 @@ OUT ?= demo_out
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet "torch==2.13.0"
-	$(BIN)/python -m pip install --quiet -e ".[test,geo,web,tiled]"
+	$(BIN)/python -m pip install --quiet -e ".[test,geo,web,tiled,train]"
 # bytecode now: an editable install has none, and with PYTHONDONTWRITEBYTECODE every
 # command would compile it again; numba's kernels compiled once and cached (about 30 s)
 	$(BIN)/python -m compileall -q src

@@ -174,3 +174,5 @@ def test_training_on_two_real_sets_scores_each_apart(tmp_path):
     assert "hot.building" in iou and "dubai.road" in iou and "hot.road" not in iou
     assert card["config"]["encoder"] == LITE0
     assert card["training"]["freeze_blocks"] == 3
+    credits = " ".join(card["credits"])  # the encoder's and each real set's
+    assert "EfficientNet-Lite0" in credits and "CC0" in credits and "OpenAerialMap" in credits

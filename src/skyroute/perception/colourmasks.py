@@ -18,6 +18,7 @@ MASKS are folder names from the mapping file (default `images`, `masks`).
 Mapping file (TOML; `dubai` names the one shipped for ../shared/realdata/dubai)::
 
     name = "my-set"
+    credit = "who made the photos and labels, and their licence"
     images = "images"
     masks = "masks"
     [colours]
@@ -55,6 +56,7 @@ class ColourMapping:
     masks: str
     sets: dict[tuple[int, int, int], int]
     labels: dict[tuple[int, int, int], str]  # the coarse label as written, for reports
+    credit: str = ""  # whom a model trained on the set must credit (its model card says)
 
 
 def _colour(key: str, where: str) -> tuple[int, int, int]:
@@ -118,8 +120,11 @@ def read_mapping(source: str | os.PathLike) -> ColourMapping:
     for k, v in folders.items():
         if not v or "/" in v or "\\" in v or v in (".", ".."):
             raise SkyrouteError(f"{where}: {k} must be a plain folder name, got {v!r}")
+    credit = doc.get("credit", "")
+    if not isinstance(credit, str):
+        raise SkyrouteError(f"{where}: credit must be a string, got {credit!r}")
     return ColourMapping(str(doc.get("name", path.stem)), folders["images"], folders["masks"],
-                         sets, labels)
+                         sets, labels, credit)
 
 
 def masks_to_sets(mask: np.ndarray, mapping: ColourMapping, name: str = "mask") -> np.ndarray:

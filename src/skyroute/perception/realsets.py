@@ -33,13 +33,14 @@ class RealSet:
     mapping: str
     groups: list[str]
     val_groups: list[str]
+    credit: str = ""
     train: list[Sample] = field(default_factory=list)
     val: list[Sample] = field(default_factory=list)
 
     def summary(self) -> dict:
         return {"data": self.root, "mapping": self.mapping, "groups": self.groups,
                 "val_groups": self.val_groups, "train_images": len(self.train),
-                "val_images": len(self.val)}
+                "val_images": len(self.val), "credit": self.credit}
 
 
 def _as_list(value: str | os.PathLike | list | None) -> list[str]:
@@ -87,7 +88,7 @@ def split_real_groups(roots: list[str], mappings: list[str], groups: list[str],
                 raise SkyrouteError(f"group {g!r} is in both {owner[g]} and {root}")
             owner[g] = root
         sets.append(RealSet(m.name, root, mapping, [g for g in groups if g in names],
-                            [g for g in val_groups if g in names]))
+                            [g for g in val_groups if g in names], m.credit))
     unknown = [g for g in groups + val_groups if g not in owner]
     if unknown:
         raise SkyrouteError(f"no real set has a group {unknown[0]!r}")
