@@ -123,3 +123,26 @@ def test_cli_calibrate_bad_input_is_one_line_exit_2(tiny_weights, tmp_path, caps
                "--quiet"])
     err = capsys.readouterr().err
     assert rc == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_calibrating_on_real_photos_scores_their_partial_labels(tmp_path):
+    from test_perception_lite import make_hot
+    from test_perception_real import make_real
+
+    from skyroute.perception.calibrate import members, mc_nll
+
+    weights = tiny_segmenter_file(tmp_path / "seg.safetensors", seed=1, temperature=0.7)
+    val = tmp_path / "val"
+    make_dataset(val, [100000], size=64, progress=False)
+    dubai = make_real(tmp_path / "dubai", groups=("t1",), n=1)
+    hot = make_hot(tmp_path / "hot", areas=("a1",), n=2)
+    out = tmp_path / "cal.safetensors"
+    rec = calibrate_file(weights, val, out, images=1, mc=2, per_image=400,
+                         real=[dubai, hot], mapping=["dubai", "hot"], real_groups=["t1", "a1"])
+    assert [(r["set"], r["images"]) for r in rec["real"]] == [("dubai", 1), ("hot", 2)]
+    assert rec["pixels_used"] > 400 and rec["nll_after"] <= rec["nll_before"]
+    # a set allowing every class costs nothing; one class is the ordinary NLL
+    logits = torch.randn(2, 3, 5)
+    labels = torch.tensor([0, 1, 2, 1, 0])
+    assert mc_nll(logits, members(labels, 3)) == pytest.approx(mc_nll(logits, labels))
+    assert mc_nll(logits, torch.ones(3, 5, dtype=torch.bool)) == pytest.approx(0.0, abs=1e-6)

@@ -127,6 +127,13 @@ def register(cli) -> None:
                    help="MC-dropout samples (8)")
     c.add_argument("--seed", type=integer(0, MAX_SEED), default=0,
                    help="seed of the pixels and dropout (0)")
+    c.add_argument("--real", default=None, metavar="DIR[,DIR]",
+                   help="calibrate on these real colour-mask sets' --real-groups too "
+                   "(validation groups only)")
+    c.add_argument("--mapping", default="dubai", metavar="FILE[,FILE]",
+                   help="each real set's colour mapping (dubai, hot or a .toml)")
+    c.add_argument("--real-groups", default=None, metavar="G,G",
+                   help="the real groups to calibrate on, e.g. tile1,tile5,banepa")
     _weights_writer_options(c)
     c.set_defaults(handler=_calibrate)
 
@@ -282,11 +289,17 @@ def _calibrate(args: argparse.Namespace) -> int:
 
     torch.set_num_threads(max(1, args.threads))
     check_output_files(args, "out")
+    if (args.real is None) != (args.real_groups is None):
+        raise SkyrouteError("--real and --real-groups go together")
     r = calibrate_file(args.weights, args.val, args.out, target=args.target,
                        pixels=args.pixels, images=args.images, mc=args.samples,
                        seed=args.seed, half=args.half, command=_command_line(),
-                       progress=not args.quiet)
+                       progress=not args.quiet, real=args.real, mapping=args.mapping,
+                       real_groups=_names(args.real_groups))
     where = "the hidden ground" if r["pixels"] == "hidden" else "all the ground"
+    if r.get("real"):
+        where += " and of real photos (" + ", ".join(
+            f"{x['set']}: {x['images']} photos" for x in r["real"]) + ")"
     print(f"temperatures: trunk {r['fine_temperature']}, branch {r['branch_temperature']}; "
           f"NLL on {r['pixels_used']} pixels of {where} in {r['images']} images "
           f"{r['nll_before']} -> {r['nll_after']}; wrote {args.out}")

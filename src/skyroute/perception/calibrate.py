@@ -48,8 +48,31 @@ def mc_nll(logits: torch.Tensor, labels: torch.Tensor) -> float:
     """
     import torch
 
-    p = torch.softmax(logits, 1).mean(0).gather(0, labels[None])[0]
+    if labels.dtype == torch.bool:  # (K, P) members: a partial label's set of classes
+        p = (torch.softmax(logits, 1).mean(0) * labels).sum(0)
+    else:
+        p = torch.softmax(logits, 1).mean(0).gather(0, labels[None])[0]
     return float(-torch.log(p.clamp_min(1e-12)).mean())
+
+
+def members(labels: torch.Tensor, k: int, sets: bool = False) -> torch.Tensor:
+    """`(K, P)` bool: which classes each pixel's label allows (one class, or a set's bits),
+    so that synthetic labels and real partial labels are scored by one NLL.
+
+    Examples
+    --------
+    >>> import torch
+    >>> members(torch.tensor([0, 2]), 3).int().tolist()
+    [[1, 0], [0, 0], [0, 1]]
+    >>> members(torch.tensor([5]), 3, sets=True).int().flatten().tolist()
+    [1, 0, 1]
+    """
+    import torch
+
+    ks = torch.arange(k)[:, None]
+    if sets:
+        return ((labels.to(torch.int64)[None] >> ks) & 1).bool()
+    return labels[None] == ks
 
 
 def fit_temperatures(fine: torch.Tensor, coarse: torch.Tensor, labels: torch.Tensor,
@@ -62,7 +85,8 @@ def fit_temperatures(fine: torch.Tensor, coarse: torch.Tensor, labels: torch.Ten
     ----------
     fine : torch tensor `(1, K, P)`, the trunk's logits before any temperature.
     coarse : torch tensor `(n, K, P)`, the branch's (upsampled) logits, one row a sample.
-    labels : torch int64 tensor `(P,)`, the true class of each pixel.
+    labels : torch int64 tensor `(P,)`, the true class of each pixel, or bool `(K, P)`
+        `members` (the classes a partial label allows).
     grid : the temperatures tried for each of the two (every pair of them).
     start : a temperature the pair `(start, start)` is also tried at (the network's own),
         so that the fit never returns a worse NLL than the weights had.
@@ -161,6 +185,36 @@ def sample_logits(net: SegNet, folder: SegmentationFolder, indices: Iterable[int
     return torch.cat(fines, -1), torch.cat(coarses, -1), torch.cat(labels)
 
 
+def sample_real_logits(net: SegNet, samples: list, *, mc: int, per_image: int, seed: int
+                       ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """`sample_logits` on real photos with class-set labels (`realsets`): trunk and branch
+    logits and `(K, P)` bool members at up to `per_image` labelled pixels of each photo,
+    taken as orthographic (as training and evaluation take them)."""
+    import torch
+
+    from skyroute.perception.train import image_logit_parts
+
+    rng = np.random.default_rng(seed)
+    gen = torch.Generator().manual_seed(seed)
+    fines, coarses, labels = [], [], []
+    net.eval()
+    with torch.inference_mode():
+        for image, sets, _ in samples:
+            flat = np.flatnonzero(sets)
+            if flat.size == 0:
+                continue
+            idx = rng.choice(flat, min(per_image, flat.size), replace=False)
+            fine, coarse = image_logit_parts(net, image, mc, gen, orthographic=True)
+            pick = torch.from_numpy(idx)
+            fines.append(fine.reshape(1, fine.shape[1], -1)[:, :, pick])
+            coarses.append(coarse.reshape(mc, coarse.shape[1], -1)[:, :, pick])
+            labels.append(torch.from_numpy(sets.reshape(-1)[idx].astype(np.int64)))
+    if not labels:
+        raise SkyrouteError("no labelled pixels to calibrate on in the real photos")
+    k = fines[0].shape[1]
+    return torch.cat(fines, -1), torch.cat(coarses, -1), members(torch.cat(labels), k, True)
+
+
 def reproduce_lines(card: dict) -> list[str]:
     """The card's `reproduce` commands as a list; older cards hold one string.
 
@@ -179,7 +233,9 @@ def calibrate_file(weights: str | os.PathLike, val: str | os.PathLike,
                    out: str | os.PathLike, *, target: str | None = None, pixels: str = "all",
                    images: int = 20, mc: int = 8, per_image: int = 8192, seed: int = 0,
                    half: bool = False, command: str | None = None,
-                   progress: bool = False) -> dict:
+                   progress: bool = False, real: str | list | None = None,
+                   mapping: str | list = "dubai", real_groups: list[str] | None = None
+                   ) -> dict:
     """Fit the two temperatures of a weights file on validation images and write the
     calibrated file to `out` with its card.
 
@@ -195,6 +251,10 @@ def calibrate_file(weights: str | os.PathLike, val: str | os.PathLike,
     images, mc, per_image, seed : the first `images` of `val`, `mc` MC samples, up to
         `per_image` random pixels of each, drawn with `seed`.
     half : store the floats as float16. command : appended to the card's `reproduce`.
+    real, mapping, real_groups : real labelled photos to calibrate on as well (the
+        validation groups of `realsets`; never groups the network trained on): each real
+        set's pixels weigh as much as the synthetic ones together (U is to mean something
+        on real photos, not only in the city).
 
     Returns
     -------
@@ -241,15 +301,21 @@ def calibrate_file(weights: str | os.PathLike, val: str | os.PathLike,
     fine, coarse, labels = sample_logits(net, folder, range(len(seeds)), pixels=pixels,
                                          mc=mc, per_image=per_image, seed=seed,
                                          progress=progress)
+    real_record = None
+    if real is not None:
+        fine, coarse, labels, real_record = _with_real(
+            net, card, (fine, coarse, labels), real, mapping, real_groups,
+            mc=mc, seed=seed, progress=progress)
     t0 = float(tensors["temperature"])
     t_fine, t_branch, after = fit_temperatures(fine, coarse, labels, start=t0)
     before = fit_temperatures(fine, coarse, labels, grid=(t0,))[2]
     edge = {GRID[0], GRID[-1]} & {t_fine, t_branch}
     record = {"fine_temperature": round(t_fine, 4), "branch_temperature": round(t_branch, 4),
               "pixels": pixels, "target": target, "images": len(seeds), "mc_samples": mc,
-              "pixels_used": int(labels.numel()), "data": str(val),
+              "pixels_used": int(labels.shape[-1]), "data": str(val),
               "seeds": [min(seeds), max(seeds)], "seed": seed,
               "nll_before": round(before, 4), "nll_after": round(after, 4),
+              **({"real": real_record} if real_record else {}),
               "at_grid_edge": bool(edge), "input_sha256": card.get("sha256"),
               "folded": "temperature = fine_temperature; ctx_head scaled by "
                         "fine_temperature / branch_temperature"}
@@ -259,3 +325,29 @@ def calibrate_file(weights: str | os.PathLike, val: str | os.PathLike,
         card["reproduce"] = [*reproduce_lines(card), command]
     save_weights(fold_temperatures(tensors, t_fine, t_branch), out, card, half=half)
     return record
+
+
+def _with_real(net: SegNet, card: dict, synthetic: tuple, real, mapping, groups,
+               *, mc: int, seed: int, progress: bool) -> tuple:
+    """The synthetic pixels and, as many again per real set, its validation photos' pixels
+    (members as labels); refuses groups the card says the network trained on."""
+    import torch
+
+    from skyroute.perception.realsets import open_real_sets
+
+    fine, coarse, labels = synthetic
+    trained = {g for rs in (card.get("training", {}).get("real") or [])
+               if isinstance(rs, dict) for g in rs.get("groups", [])}
+    if set(groups or []) & trained:
+        raise SkyrouteError(f"real group {sorted(set(groups) & trained)[0]!r} trained the "
+                            "network: calibrate on validation groups only")
+    sets = open_real_sets(real, mapping, [], list(groups or []), progress=progress)
+    parts = [(fine, coarse, members(labels, fine.shape[1]))]
+    record = []
+    for rs in sets:
+        per_image = max(256, labels.numel() // max(1, len(rs.val)))
+        parts.append(sample_real_logits(net, rs.val, mc=mc, per_image=per_image, seed=seed))
+        record.append({"set": rs.name, "groups": rs.val_groups, "images": len(rs.val),
+                       "pixels_used": int(parts[-1][2].shape[1])})
+    return (torch.cat([p[0] for p in parts], -1), torch.cat([p[1] for p in parts], -1),
+            torch.cat([p[2] for p in parts], -1), record)

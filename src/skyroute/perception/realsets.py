@@ -92,8 +92,6 @@ def split_real_groups(roots: list[str], mappings: list[str], groups: list[str],
     unknown = [g for g in groups + val_groups if g not in owner]
     if unknown:
         raise SkyrouteError(f"no real set has a group {unknown[0]!r}")
-    if not any(s.groups for s in sets):
-        raise SkyrouteError("--real needs --real-groups (the groups that train)")
     return sets
 
 

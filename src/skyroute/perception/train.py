@@ -572,6 +572,8 @@ def train_segmenter(
     train_samples = _load_all(train_folder, train_idx, "training data", progress, weigh_hidden)
     train_seeds = [all_seeds[int(i)] for i in train_idx] if all_seeds else None
 
+    if real is not None and not real_groups:
+        raise SkyrouteError("--real needs --real-groups (the groups that train)")
     real_sets = [] if real is None else open_real_sets(real, mapping, real_groups,
                                                        real_val_groups, amodal, progress)
     real_train = [x for rs in real_sets for x in rs.train]
