@@ -126,10 +126,9 @@ def test_cli_calibrate_bad_input_is_one_line_exit_2(tiny_weights, tmp_path, caps
 
 
 def test_calibrating_on_real_photos_scores_their_partial_labels(tmp_path):
+    from skyroute.perception.calibrate import mc_nll, members
     from test_perception_lite import make_hot
     from test_perception_real import make_real
-
-    from skyroute.perception.calibrate import members, mc_nll
 
     weights = tiny_segmenter_file(tmp_path / "seg.safetensors", seed=1, temperature=0.7)
     val = tmp_path / "val"
