@@ -88,7 +88,7 @@ def register(cli) -> None:
                    help="start the efficientnet-lite0 encoder from random weights")
     p.add_argument("--freeze-blocks", type=integer(0, 16), default=0, metavar="N",
                    help="keep the pretrained encoder's stem and first N of its 16 blocks "
-                   "fixed (16: all of it; 0)")
+                   "fixed (16: all of it; 0: none)")
     p.add_argument("--encoder-lr-scale", type=number(0, 10), default=0.3, metavar="F",
                    help="learning rate of the pretrained encoder, times --lr (0.3)")
     p.add_argument("--real-scale", default="0.6,1.6", metavar="LO,HI",

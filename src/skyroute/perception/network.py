@@ -153,8 +153,9 @@ def load_pretrained_lite(encoder: LiteEncoder, path: str) -> int:
 
 def encoder_param_groups(net: SegNet, lr: float, encoder_lr_scale: float = 1.0,
                          freeze_blocks: int = 0) -> list[dict]:
-    """Optimizer groups: a pretrained encoder at `encoder_lr_scale` × `lr`, its stem and
-    first `freeze_blocks` blocks frozen (`requires_grad` off); everything else at `lr`.
+    """Optimizer groups: a pretrained encoder at `encoder_lr_scale` × `lr`, with
+    `freeze_blocks` > 0 its stem and first `freeze_blocks` blocks frozen (`requires_grad`
+    off); everything else at `lr`.
 
     Examples
     --------
@@ -167,7 +168,8 @@ def encoder_param_groups(net: SegNet, lr: float, encoder_lr_scale: float = 1.0,
         return [{"params": list(net.parameters()), "lr": lr}]
     tuned = []
     for name, p in net.backbone.named_parameters():
-        frozen = name.startswith("stem.") or int(name.split(".")[1]) < freeze_blocks
+        frozen = freeze_blocks > 0 and (name.startswith("stem.")
+                                        or int(name.split(".")[1]) < freeze_blocks)
         p.requires_grad_(not frozen)
         if not frozen:
             tuned.append(p)

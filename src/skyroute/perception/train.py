@@ -85,7 +85,7 @@ class TrainConfig:
     #: synthetic camera's, it gives the card's `gsd_range_m` (what `predict` resamples to)
     real_gsd_m: tuple[float, float] | None = None
     #: a pretrained encoder (`NetConfig.encoder`): start from its ImageNet weights, keep
-    #: its stem and first `freeze_blocks` blocks fixed, train the rest at
+    #: its stem and first `freeze_blocks` blocks fixed (0: none), train the rest at
     #: `encoder_lr_scale` × lr (the decoder at lr)
     pretrained: bool = True
     freeze_blocks: int = 0
