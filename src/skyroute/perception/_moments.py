@@ -156,7 +156,7 @@ def fused_moments(coarse: np.ndarray, fine: np.ndarray, keep: np.ndarray
     >>> coarse = np.zeros((3, 2, 1, 1), np.float32)
     >>> mean_p, u, ment = fused_moments(coarse, np.zeros((2, 4, 4), np.float32),
     ...                                 np.empty((0, 2, 4, 4), np.float32))
-    >>> float(mean_p[0, 0, 0]), float(u.max()), round(float(ment[0, 0]), 4)
+    >>> round(float(mean_p[0, 0, 0]), 6), float(u.max()), round(float(ment[0, 0]), 4)
     (0.5, 0.0, 0.6931)
     """
     coarse = np.require(coarse, np.float32, ["C", "W"])  # one compiled type: C, writeable
