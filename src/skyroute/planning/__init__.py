@@ -2,7 +2,8 @@
 
 Pure numpy in and out (scikit-image style); the search kernels are compiled with numba,
 which is imported on first use of a name below. The kernels themselves are private
-(`_dial`, `_heap`, `_kernels`): `plan_path` and `plan_paths` are the way in.
+(`_dial`, `_heap`, `_kernels`, `_dstar`): `plan_path`, `plan_paths` and `Replanner` are
+the way in.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ _EXPORTS = {
     "mc_uncertainty": "risk",
     "NoPathError": "search",
     "Path": "search",
+    "Replanner": "replan",
     "nearest_free": "search",
     "plan_path": "search",
     "plan_paths": "search",
@@ -35,6 +37,7 @@ _EXPORTS = {
 __all__ = [
     "NoPathError",
     "Path",
+    "Replanner",
     "check_lambda",
     "class_weights",
     "cost_map",
@@ -64,6 +67,7 @@ if TYPE_CHECKING:
         route_length,
         surprise,
     )
+    from skyroute.planning.replan import Replanner
     from skyroute.planning.risk import class_weights, cvar_cost, mc_uncertainty
     from skyroute.planning.search import (
         NoPathError,

@@ -411,3 +411,9 @@ def warmup() -> None:
             plan_path(c, (0, 0), (2, 2), method=method, heuristic=h, corner_cutting=False)
     plan_paths(c, [(0, 0)], [(2, 2), (0, 2)])
     route_cost_kernel(np.array([[0, 0], [0, 1]]), c)
+    from skyroute.planning.replan import Replanner  # imports this module: not at the top
+
+    rp = Replanner(c, (2, 2))
+    rp.route((0, 0))
+    rp.update(np.array([[0, 1]]), np.array([0.5]))
+    rp.route((0, 1))
