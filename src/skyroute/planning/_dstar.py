@@ -117,17 +117,29 @@ def _best(cf, g, u, h, w, cut, dr, dc, off):
     """(min over neighbours of step + g, the move that gives it, -1 if none is finite)."""
     r = u // w
     c = u - r * w
+    return _best_rc(cf, g, u, r, c, h, w, cut, dr, dc, off)
+
+
+@njit(cache=True, inline="always")
+def _best_rc(cf, g, u, r, c, h, w, cut, dr, dc, off):
+    """`_best` with the row and column known. An inf cell or g makes the sum inf, which
+    never wins: few branches."""
     best = np.inf
     bk = -1
-    if cf[u] == np.inf:
+    cu = cf[u]
+    if cu == np.inf:
         return best, bk
+    inner = r > 0 and r < h - 1 and c > 0 and c < w - 1
     for k in range(8):
-        if not _inside(r, c, k, dr, dc, h, w):
+        if not inner and not _inside(r, c, k, dr, dc, h, w):
             continue
-        gv = g[u + off[k]]
-        if gv == np.inf:
-            continue
-        x = _step(cf, u, k, dr, dc, off, w, cut) + gv
+        v = u + off[k]
+        if k >= 4:
+            x = g[v] + 0.5 * (cu + cf[v]) * SQRT2
+            if not cut and (cf[u + dr[k] * w] == np.inf or cf[u + dc[k]] == np.inf):
+                x = np.inf
+        else:
+            x = g[v] + 0.5 * (cu + cf[v]) * 1.0
         if x < best:
             best = x
             bk = k
@@ -149,27 +161,6 @@ def _update_vertex(u, g, rhs, k1, k2, hc, pos, size, w, sr, scol, hscale, km):
     elif pos[u] >= 0:
         size = _remove(k1, k2, hc, pos, u, size)
     return size
-
-
-@njit(cache=True)
-def _init(g, rhs, bp, pos, goal, k1, k2, hc, sc, fs, start, hscale):
-    """Empty search: only the goal is known (rhs 0), queued."""
-    g[:] = np.inf
-    rhs[:] = np.inf
-    bp[:] = -1
-    pos[:] = -1
-    rhs[goal] = 0.0
-    sc[0] = 0
-    sc[1] = start
-    sc[2] = goal
-    sc[3] = 0
-    fs[0] = 0.0
-    fs[1] = hscale
-    k1[0] = 0.0  # placeholder key: `_compute` re-keys stale entries before expanding them
-    k2[0] = 0.0
-    hc[0] = goal
-    pos[goal] = 0
-    sc[0] = 1
 
 
 @njit(cache=True)
@@ -344,25 +335,17 @@ def _trace(g, rhs, bp, w, start, goal, n):
 
 
 @njit(cache=True)
-def _near_expanded(state, u, h, w, dr, dc, off):
-    r = u // w
-    c = u - r * w
-    for k in range(8):
-        if _inside(r, c, k, dr, dc, h, w) and state[u + off[k]] == 2:
-            return True
-    return False
-
-
-@njit(cache=True)
 def _seed(cf, h, w, cut, dist, state, g, rhs, bp, k1, k2, hc, pos, sc, fs, goal, start,
           hscale):
     """Start D* Lite from a finished forward search run from the goal (`dist`, `state` of
     `planning.search._search`): g = its distance on expanded cells, inf elsewhere; rhs and
-    bp recomputed from g for every cell the search reached (one pass), so the invariants
-    hold exactly whatever the search left; the inconsistent cells are queued. Cells it
-    did not reach and that touch no expanded cell have no finite neighbour g, so their rhs
-    is inf, as is their g. (An expanded cell has normally relaxed all its moves, but the
-    heap stops right after popping its target.)"""
+    bp recomputed from g (one pass over the cells it reached), so the invariants hold
+    exactly whatever the search left; the inconsistent cells are queued.
+
+    A cell the search did not reach has no expanded neighbour, hence rhs = inf = g: an
+    expanded cell relaxed all its moves, except the heap's last (the search's target,
+    `start`), whose 3×3 block is therefore recomputed too.
+    """
     dr, dc, off = _moves(w)
     n = h * w
     for u in range(n):
@@ -370,25 +353,29 @@ def _seed(cf, h, w, cut, dist, state, g, rhs, bp, k1, k2, hc, pos, sc, fs, goal,
     rhs[:] = np.inf
     bp[:] = -1
     pos[:] = -1
+    for r in range(h):
+        for c in range(w):
+            u = r * w + c
+            if state[u] != 0:
+                rhs[u], bp[u] = _best_rc(cf, g, u, r, c, h, w, cut, dr, dc, off)
     sr = start // w
     scol = start - sr * w
+    for k in range(9):
+        if k == 8 or _inside(sr, scol, k, dr, dc, h, w):
+            u = start + off[k] if k < 8 else start
+            rhs[u], bp[u] = _best(cf, g, u, h, w, cut, dr, dc, off)
+    rhs[goal] = 0.0
+    bp[goal] = -1
     size = 0
-    for u in range(n):
-        if state[u] == 0 and not _near_expanded(state, u, h, w, dr, dc, off):
-            continue
-        if u == goal:
-            rhs[u] = 0.0
-        else:
-            best, bk = _best(cf, g, u, h, w, cut, dr, dc, off)
-            rhs[u] = best
-            bp[u] = bk
-        if g[u] != rhs[u]:
-            m = min(g[u], rhs[u])
-            r = u // w
-            k1[size] = m + _oct_rc(r, u - r * w, sr, scol, hscale)
-            k2[size] = m
-            hc[size] = u
-            size += 1
+    for r in range(h):
+        for c in range(w):
+            u = r * w + c
+            if g[u] != rhs[u]:
+                m = min(g[u], rhs[u])
+                k1[size] = m + _oct_rc(r, c, sr, scol, hscale)
+                k2[size] = m
+                hc[size] = u
+                size += 1
     for i in range(size // 2 - 1, -1, -1):
         _sift_down(k1, k2, hc, pos, i, size, hc[i], k1[i], k2[i])
     for i in range(size):
