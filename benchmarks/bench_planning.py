@@ -1,22 +1,31 @@
-"""Planner speed: skyroute vs scikit-image's route_through_array vs pyastar2d, same run.
+"""Planner speed: skyroute vs scikit-image's route_through_array vs pyastar2d, same run;
+and the Replanner's replanning on a simulated drive vs planning from scratch.
 
     .venv/bin/python benchmarks/bench_planning.py            # full table (a few minutes)
     .venv/bin/python benchmarks/bench_planning.py --quick    # smaller, for a smoke test
+    .venv/bin/python benchmarks/bench_planning.py --against /tmp/before   # + another checkout
 
-Prints a markdown table: milliseconds per query (risk maps: median of --repeat rounds;
+Prints markdown tables: milliseconds per query (risk maps: median of --repeat rounds;
 Moving AI: mean over instances of the fastest of --mrepeat rounds; in every round the
 solvers take turns, so that load from other processes hits them alike), the ratios
 (other / skyroute, so > 1 means skyroute is faster), whether skyroute's cost equals
 scikit-image's (1e-9 relative), the one-off JIT start-up on its own line, and workspace
-bytes per cell.
+bytes per cell. `--against DIR` (a checkout, e.g. `git worktree add /tmp/before acdf669`)
+adds DIR's `plan_path`, run in a worker process on the same maps and timed there, in
+turns with the others.
 
-Risk maps: 1024×1024, roads at 1 and the rest at 10, plus λ·U with U a smooth field in
-[0, 0.25] (the largest variance a probability can have); start and goal in opposite
-corners. Moving AI: instances spread over the buckets of each scenario file; skyroute
-runs with Moving AI's rule (no corner cutting, checked against the .scen optimum) and, for
-a like-for-like race, with scikit-image's rule (corner cutting, checked against its cost).
-pyastar2d uses its own cost convention (cost of the entered cell, its own heuristic), so
-its routes are not optimal under ours: the table shows its route's cost over the optimum.
+Risk maps: 1024×1024 and 512×512, roads at 1 and the rest at 10, plus λ·U with U a smooth
+field in [0, 0.25] (the largest variance a probability can have); start and goal in
+opposite corners. Moving AI: instances spread over the buckets of each scenario file;
+skyroute runs with Moving AI's rule (no corner cutting, checked against the .scen optimum)
+and, for a like-for-like race, with scikit-image's rule (corner cutting, checked against its
+cost). pyastar2d uses its own cost convention (cost of the entered cell, its own heuristic),
+so its routes are not optimal under ours: the table shows its route's cost over the optimum.
+
+Replanning: a robot drives corner to corner on a 1024² risk map whose
+truth differs from the planner's map; every few steps it sees a disc of the true costs
+around it, `Replanner.update` + `route` give the new route, and `plan_path` plans the same
+query from scratch on the same updated map, in turn with it.
 """
 
 from __future__ import annotations
@@ -35,7 +44,14 @@ import numpy as np
 from scipy.ndimage import gaussian_filter
 
 from machine import describe
-from skyroute.planning import plan_path, route_cost, warmup, workspace_bytes_per_cell
+from skyroute.planning import (
+    NoPathError,
+    Replanner,
+    plan_path,
+    route_cost,
+    warmup,
+    workspace_bytes_per_cell,
+)
 from skyroute.planning.movingai import read_map, read_scen
 
 try:
@@ -113,37 +129,113 @@ def bytes_per_cell(cost: np.ndarray, start, goal) -> float:
     return peak / cost.size
 
 
+def table(head: list[str], rows: list[list[str]]) -> None:
+    print("| " + " | ".join(head) + " |")
+    print("|" + "---|" * len(head))
+    for r in rows:
+        print("| " + " | ".join(r) + " |")
+
+
 def fmt(x: float | None, spec: str = ".1f") -> str:
     return "n/a" if x is None else format(x, spec)
 
 
-def bench_risk(args) -> list[list[str]]:
+WORKER = """
+import sys, time
+import numpy as np
+from skyroute.planning import plan_path, warmup
+warmup()
+print("ready", flush=True)
+cost = None
+for line in sys.stdin:
+    cmd = line.split()
+    if cmd[0] == "load":
+        cost = np.load(cmd[1])
+        print("ok", flush=True)
+    else:
+        r0, c0, r1, c1 = map(int, cmd[1:])
+        t = time.perf_counter()
+        p = plan_path(cost, (r0, c0), (r1, c1))
+        print((time.perf_counter() - t) * 1e3, repr(p.cost), flush=True)
+"""
+
+
+class Against:
+    """`plan_path` of another checkout, in a worker process: it times each query itself
+    (pipes excluded) on maps it loads from .npy files."""
+
+    def __init__(self, root: str, tmp: str) -> None:
+        env = dict(os.environ, PYTHONPATH=str(Path(root).resolve() / "src"))
+        self.proc = subprocess.Popen([sys.executable, "-c", WORKER], stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, text=True, env=env)
+        self.tmp = tmp
+        assert self.proc.stdout.readline().strip() == "ready"
+
+    def _ask(self, line: str) -> str:
+        self.proc.stdin.write(line + "\n")
+        self.proc.stdin.flush()
+        return self.proc.stdout.readline().strip()
+
+    def load(self, cost: np.ndarray) -> None:
+        path = os.path.join(self.tmp, "map.npy")
+        np.save(path, cost)
+        assert self._ask(f"load {path}") == "ok"
+
+    def plan(self, s, g) -> tuple[float, float]:
+        ms, cost = self._ask(f"plan {s[0]} {s[1]} {g[0]} {g[1]}").split()
+        return float(ms), float(cost)
+
+    def close(self) -> None:
+        self.proc.stdin.close()
+        self.proc.wait()
+
+
+def bench_risk(args, against: Against | None) -> list[list[str]]:
     rows = []
-    n = args.size
-    s, g = (8, 8), (n - 9, n - 9)
-    for seed in range(args.maps):
-        for lam in (0.0, 4.0):
-            cost = risk_map(seed, n, lam)
-            w32 = cost.astype(np.float32)
-            fns = {"sky": lambda c=cost: plan_path(c, s, g)}
-            if route_through_array is not None:
-                fns["ski"] = lambda c=cost: route_through_array(c, s, g)
-            if pyastar2d is not None:
-                fns["py"] = lambda w=w32: pyastar2d.astar_path(w, s, g, allow_diagonal=True)
-            t, out = race(fns, args.repeat)
-            p = out["sky"]
-            t_sky, t_ski, t_py = t["sky"], t.get("ski"), t.get("py")
-            equal = pycost = "n/a"
-            if t_ski is not None:
-                ref = out["ski"][1]
-                equal = "yes" if abs(p.cost - ref) <= 1e-9 * ref else f"NO ({p.cost}/{ref})"
-            if t_py is not None:
-                pycost = f"{route_cost(out['py'], cost) / p.cost:.3f}"
-            rows.append([f"risk {n}² seed {seed} λ={lam:g}", f"{t_sky:.1f}", fmt(t_ski),
-                         fmt(t_py), fmt(t_ski and t_ski / t_sky, ".2f"),
-                         fmt(t_py and t_py / t_sky, ".2f"), equal, pycost])
-            print("  " + " | ".join(rows[-1]), file=sys.stderr)
+    for n in args.sizes:
+        s, g = (8, 8), (n - 9, n - 9)
+        for seed in range(args.maps):
+            for lam in (0.0, 4.0):
+                rows.append(risk_row(args, n, seed, lam, s, g, against))
+                print("  " + " | ".join(rows[-1]), file=sys.stderr)
     return rows
+
+
+def risk_row(args, n, seed, lam, s, g, against) -> list[str]:
+    cost = risk_map(seed, n, lam)
+    w32 = cost.astype(np.float32)
+    fns = {"sky": lambda c=cost: plan_path(c, s, g)}
+    old_ms: list[float] = []
+    old_cost: list[float] = []
+    if against is not None:
+        against.load(cost)
+
+        def old():
+            ms, c = against.plan(s, g)
+            old_ms.append(ms)
+            old_cost.append(c)
+
+        fns["old"] = old
+    if route_through_array is not None:
+        fns["ski"] = lambda c=cost: route_through_array(c, s, g)
+    if pyastar2d is not None:
+        fns["py"] = lambda w=w32: pyastar2d.astar_path(w, s, g, allow_diagonal=True)
+    t, out = race(fns, args.repeat)
+    if against is not None:
+        t["old"] = statistics.median(old_ms)  # the worker's own clock
+    p = out["sky"]
+    t_sky, t_ski, t_py, t_old = t["sky"], t.get("ski"), t.get("py"), t.get("old")
+    equal = pycost = "n/a"
+    if t_ski is not None:
+        ref = out["ski"][1]
+        equal = "yes" if abs(p.cost - ref) <= 1e-9 * ref else f"NO ({p.cost}/{ref})"
+    if t_old is not None and abs(p.cost - old_cost[-1]) > 1e-9 * p.cost:
+        equal += f"; NO vs --against ({old_cost[-1]})"
+    if t_py is not None:
+        pycost = f"{route_cost(out['py'], cost) / p.cost:.3f}"
+    return [f"risk {n}² seed {seed} λ={lam:g}", f"{t_sky:.1f}", fmt(t_old), fmt(t_ski),
+            fmt(t_py), fmt(t_old and t_old / t_sky, ".2f"), fmt(t_ski and t_ski / t_sky, ".2f"),
+            fmt(t_py and t_py / t_sky, ".2f"), equal, pycost]
 
 
 def bench_movingai(args) -> list[list[str]]:
@@ -184,11 +276,11 @@ def bench_movingai(args) -> list[list[str]]:
         sky_oct, sky_cut = tot["oct"] / k, tot["cut"] / k
         ski = tot["ski"] / k if route_through_array is not None else None
         py = tot["py"] / k if pyastar2d is not None else None
-        rows.append([f"{name} ({k} inst.) octile, no cut", f"{sky_oct:.2f}", "—", fmt(py, ".2f"),
-                     "—", fmt(py and py / sky_oct, ".2f"),
+        rows.append([f"{name} ({k} inst.) octile, no cut", f"{sky_oct:.2f}", "—", "—",
+                     fmt(py, ".2f"), "—", "—", fmt(py and py / sky_oct, ".2f"),
                      f"{k - bad_oct}/{k} = .scen optimum", "—"])
-        rows.append([f"{name} ({k} inst.) corner cutting", f"{sky_cut:.2f}", fmt(ski, ".2f"),
-                     fmt(py, ".2f"), fmt(ski and ski / sky_cut, ".2f"),
+        rows.append([f"{name} ({k} inst.) corner cutting", f"{sky_cut:.2f}", "—",
+                     fmt(ski, ".2f"), fmt(py, ".2f"), "—", fmt(ski and ski / sky_cut, ".2f"),
                      fmt(py and py / sky_cut, ".2f"),
                      "n/a" if ski is None else ("yes" if bad_ski == 0 else f"NO ({bad_ski})"),
                      f"{max(pyratio):.3f} (worst)" if pyratio else "n/a"])
@@ -196,20 +288,129 @@ def bench_movingai(args) -> list[list[str]]:
     return rows
 
 
+def drive_maps(seed: int, n: int, patches: int) -> tuple[np.ndarray, np.ndarray]:
+    """(the planner's map, the truth): the truth has patches that the photo got wrong:
+    blocked (inf, roads included), costlier (10) or cheaper (1) than the map says."""
+    plan = risk_map(seed, n, 4.0)
+    rng = np.random.default_rng(seed + 1000)
+    truth = plan.copy()
+    for _ in range(patches):
+        r, c = rng.integers(0, n, 2)
+        hh, ww = rng.integers(4, 25, 2)
+        truth[r:r + hh, c:c + ww] = rng.choice([np.inf, 10.0, 1.0], p=[0.4, 0.3, 0.3])
+    return plan, truth
+
+
+def disc_offsets(radius: int) -> np.ndarray:
+    yy, xx = np.mgrid[-radius:radius + 1, -radius:radius + 1]
+    inside = yy ** 2 + xx ** 2 <= radius ** 2
+    return np.stack([yy[inside], xx[inside]], axis=1)
+
+
+def bench_replan(args) -> tuple[list[list[str]], str]:
+    """Drive corner to corner; at every observation time Replanner.update + route and
+    plan_path on the same updated map (in alternating order), and compare their costs."""
+    n = args.replan_size
+    start, goal = (8, 8), (n - 9, n - 9)
+    for seed in range(100):
+        plan, truth = drive_maps(seed, n, args.patches)
+        truth[start], truth[goal] = plan[start], plan[goal]
+        try:
+            plan_path(truth, start, goal)  # the goal can be reached in truth
+            break
+        except NoPathError:
+            continue
+    first: dict = {"rep": [], "scr": []}
+    for _ in range(3):
+        t0 = time.perf_counter()
+        rp = Replanner(plan, goal)
+        p = rp.route(start)
+        first["rep"].append((time.perf_counter() - t0) * 1e3)
+        t0 = time.perf_counter()
+        plan_path(plan, start, goal)
+        first["scr"].append((time.perf_counter() - t0) * 1e3)
+    disc = disc_offsets(args.radius)
+    cur = plan.copy()
+    pos, route = start, p.cells
+    rec: dict = {"rep": [], "scr": [], "hit": [], "exp": []}
+    worst = 0.0
+    for k in range(args.observations):
+        route = route[min(args.step, len(route) - 1):]
+        pos = tuple(int(x) for x in route[0])
+        if pos == goal:
+            break
+        cells = disc + pos
+        cells = cells[((cells >= 0) & (cells < n)).all(axis=1)]
+        vals = truth[cells[:, 0], cells[:, 1]]
+        on_route = np.zeros((n, n), bool)
+        on_route[route[:, 0], route[:, 1]] = True
+        hit = bool((on_route[cells[:, 0], cells[:, 1]]
+                    & (cur[cells[:, 0], cells[:, 1]] != vals)).any())
+        cur[cells[:, 0], cells[:, 1]] = vals
+
+        def replan(cells=cells, vals=vals, pos=pos):
+            rp.update(cells, vals)
+            return rp.route(pos)
+
+        order = [("rep", replan), ("scr", lambda pos=pos: plan_path(cur, pos, goal))]
+        out = {}
+        for name, fn in order if k % 2 == 0 else order[::-1]:
+            t0 = time.perf_counter()
+            out[name] = fn()
+            rec[name].append((time.perf_counter() - t0) * 1e3)
+        worst = max(worst, abs(out["rep"].cost - out["scr"].cost) / out["scr"].cost)
+        rec["hit"].append(hit)
+        rec["exp"].append(out["rep"].expanded)
+        route = out["rep"].cells
+    assert np.array_equal(rp.cost, cur)
+    rows = [["first route (a new Replanner)", "3", fmt(statistics.median(first["rep"])), "—",
+             fmt(statistics.median(first["scr"])),
+             fmt(statistics.median(first["scr"]) / statistics.median(first["rep"]), ".2f"),
+             "—"]]
+    hits = np.array(rec["hit"])
+    for label, sel in (("every observation", np.ones(len(hits), bool)),
+                       ("observations that changed a cell of the route", hits)):
+        rep, scr = np.array(rec["rep"])[sel], np.array(rec["scr"])[sel]
+        if not len(rep):
+            continue
+        rows.append([label, str(len(rep)), f"{np.median(rep):.2f}",
+                     f"{np.percentile(rep, 90):.2f} / {rep.max():.1f}", f"{np.median(scr):.1f}",
+                     f"{np.median(scr) / np.median(rep):.0f}",
+                     f"{int(np.median(np.array(rec['exp'])[sel]))}"])
+    note = (f"{n}² risk map (seed {seed}, λ=4) with {args.patches} patches the photo got "
+            f"wrong; the robot drives {args.step} cells between observations, each a disc of "
+            f"radius {args.radius} px ({len(disc)} cells); {len(hits)} observations to the "
+            f"goal or the limit; largest relative cost difference Replanner vs plan_path: "
+            f"{worst:.1e} (identical costs: {'yes' if worst <= 1e-9 else 'NO'})")
+    return rows, note
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="512², 1 map, 15 instances")
-    ap.add_argument("--size", type=int, default=1024)
+    ap.add_argument("--quick", action="store_true",
+                    help="512² only, 1 map, 15 instances, 40 observations")
+    ap.add_argument("--sizes", type=lambda x: [int(v) for v in x.split(",")],
+                    default=[1024, 512], help="risk map sides, comma-separated")
     ap.add_argument("--maps", type=int, default=2, help="risk maps (seeds) per λ")
     ap.add_argument("--repeat", type=int, default=7,
                     help="rounds per risk-map query (median; solvers take turns)")
     ap.add_argument("--instances", type=int, default=60, help="Moving AI instances per map")
     ap.add_argument("--mrepeat", type=int, default=3,
                     help="rounds per Moving AI instance (fastest kept; solvers take turns)")
+    ap.add_argument("--against", metavar="DIR",
+                    help="also time DIR's plan_path (a checkout with src/skyroute)")
+    ap.add_argument("--replan-size", type=int, default=1024)
+    ap.add_argument("--observations", type=int, default=150, help="most observations")
+    ap.add_argument("--step", type=int, default=8, help="cells driven between observations")
+    ap.add_argument("--radius", type=int, default=20, help="sensor disc radius, px")
+    ap.add_argument("--patches", type=int, default=1500, help="wrong patches in the truth")
     ap.add_argument("--no-cold", action="store_true", help="skip the cold-compile timing")
     args = ap.parse_args()
     if args.quick:
-        args.size, args.maps, args.instances, args.repeat = 512, 1, 15, 5
+        args.sizes, args.maps, args.instances, args.repeat = [512], 1, 15, 5
+        args.observations = 40
+    if args.against and not (Path(args.against) / "src" / "skyroute").is_dir():
+        ap.error(f"--against {args.against}: no src/skyroute there")
     if args.no_cold:
         cold, cached = None, None
         t0 = time.perf_counter()
@@ -225,19 +426,26 @@ def main() -> int:
         print(f"(not installed, column skipped: {', '.join(missing)})\n")
     print(f"one-off start-up: cold JIT compile {fmt(cold, '.0f')} ms; "
           f"later processes (numba cache) {cached:.0f} ms\n")
-    head = ["case", "skyroute ms", "skimage ms", "pyastar2d ms", "skimage/skyroute",
-            "pyastar2d/skyroute", "cost = optimum", "pyastar2d cost/opt"]
-    rows = bench_risk(args) + bench_movingai(args)
-    print("| " + " | ".join(head) + " |")
-    print("|" + "---|" * len(head))
-    for r in rows:
-        print("| " + " | ".join(r) + " |")
-    n = args.size
+    with tempfile.TemporaryDirectory() as tmp:
+        against = Against(args.against, tmp) if args.against else None
+        rows = bench_risk(args, against) + bench_movingai(args)
+        if against is not None:
+            against.close()
+    head = ["case", "skyroute ms", "--against ms", "skimage ms", "pyastar2d ms",
+            "against/skyroute", "skimage/skyroute", "pyastar2d/skyroute", "cost = optimum",
+            "pyastar2d cost/opt"]
+    table(head, rows)
+    n = args.sizes[0]
     bpc = bytes_per_cell(risk_map(0, n, 4.0), (8, 8), (n - 9, n - 9))
     print(f"\nworkspace: {bpc:.1f} bytes per cell measured (tracemalloc peak of one "
           f"{n}² query, route included); {workspace_bytes_per_cell('dial')} B/cell for the "
           f"bucket queue, {workspace_bytes_per_cell('heap')} B/cell for the heap, + the "
-          "caller's float64 cost map (8 B/cell, read in place)")
+          "caller's float64 cost map (8 B/cell, read in place)\n")
+    rows, note = bench_replan(args)
+    print("## replanning on a drive\n")
+    table(["", "n", "Replanner ms (median)", "p90 / max ms", "plan_path ms (median)",
+           "plan_path / Replanner", "cells expanded (median)"], rows)
+    print(f"\n{note}")
     return 0
 
 
