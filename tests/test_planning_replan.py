@@ -244,3 +244,28 @@ def test_movingai_with_blocking_updates(name):
             rp.update(block, vals)
             _check_route(rp, pos, False)
         assert rp.fallbacks == 0
+
+
+def test_large_updates_start_a_new_search():
+    """An update of most of the map takes the new-search path; routes stay exact, and
+    small updates after it are repaired incrementally again."""
+    rng = np.random.default_rng(11)
+    n = 80
+    cost = road_map(rng, n)
+    goal = (n - 1, n - 1)
+    for cut in (True, False):
+        rp = Replanner(cost, goal, corner_cutting=cut)
+        _check_route(rp, (0, 0), cut)
+        rr, cc = np.mgrid[0:n, 0:n]
+        cells = np.stack([rr.ravel(), cc.ravel()], axis=1)
+        vals = random_map(rng, n, n, inf_frac=0.15).ravel()
+        vals[-1] = 1.0  # the goal stays passable
+        rp.update(cells, vals)
+        assert rp._fresh  # noqa: SLF001 - the path under test
+        free = np.argwhere(np.isfinite(rp.cost))
+        for _ in range(5):
+            _check_route(rp, tuple(int(x) for x in free[rng.integers(len(free))]), cut)
+            blk = cells[rng.integers(0, len(cells), 20)]
+            rp.update(blk, rng.uniform(0.5, 5.0, 20))
+            assert not rp._fresh  # noqa: SLF001
+        assert rp.fallbacks == 0

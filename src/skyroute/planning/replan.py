@@ -36,6 +36,11 @@ __all__ = ["Replanner"]
 #: Workspace bytes per cell: own cost copy, g, rhs, heap keys (2), heap cells, heap
 #: positions, back-pointer move.
 BYTES_PER_CELL = 8 + 8 + 8 + 16 + 4 + 4 + 1
+#: An update of more than max(RESEED_MIN, cells / RESEED_FRACTION) cells starts a new search
+#: instead of repairing the old one (a repair touches each changed cell's 3×3 block, then
+#: re-expands through a binary heap: past a sixteenth of the map, a new search is cheaper).
+RESEED_MIN = 4096
+RESEED_FRACTION = 16
 
 
 class Replanner:
@@ -130,8 +135,11 @@ class Replanner:
             return
         vmin = v[np.isfinite(v)].min(initial=np.inf)
         h, w = self._shape
-        if self._fresh:
+        if self._fresh or len(c) > max(RESEED_MIN, h * w // RESEED_FRACTION):
+            # before the first search, or so large a change that repairing would cost more
+            # than searching again: the next route seeds a new search on the new map
             self._cf[c[:, 0] * w + c[:, 1]] = v
+            self._fresh = True
             self._hscale = min(self._hscale, float(vmin))
             return
         _dstar._apply(self._cf, h, w, self._cut, self._g, self._rhs, self._bp, self._k1,
