@@ -22,6 +22,9 @@ and, for a like-for-like race, with scikit-image's rule (corner cutting, checked
 cost). pyastar2d uses its own cost convention (cost of the entered cell, its own heuristic),
 so its routes are not optimal under ours: the table shows its route's cost over the optimum.
 
+Search space: on the 1024² risk maps, the share of cells that Dijkstra and A* expand and
+that lie within half the optimum of either end (what a bidirectional search must settle).
+
 Replanning: a robot drives corner to corner on a 1024² risk map whose
 truth differs from the planner's map; every few steps it sees a disc of the true costs
 around it, `Replanner.update` + `route` give the new route, and `plan_path` plans the same
@@ -31,6 +34,7 @@ query from scratch on the same updated map, in turn with it.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import statistics
 import subprocess
@@ -53,6 +57,7 @@ from skyroute.planning import (
     workspace_bytes_per_cell,
 )
 from skyroute.planning.movingai import read_map, read_scen
+from skyroute.planning.search import _search
 
 try:
     from skimage.graph import route_through_array
@@ -288,6 +293,29 @@ def bench_movingai(args) -> list[list[str]]:
     return rows
 
 
+def search_space(args) -> list[list[str]]:
+    """How much an exact one-to-one search could skip on the risk maps: cells Dijkstra
+    expands, cells A* (octile × smallest cost) expands, and the cells within half the
+    optimum of either end (what the two halves of a bidirectional search must settle)."""
+    rows = []
+    n = args.sizes[0]
+    sf, gf = np.array([8 * n + 8]), np.array([(n - 9) * n + n - 9])
+    for seed in range(args.maps):
+        for lam in (0.0, 4.0):
+            cost = risk_map(seed, n, lam)
+            dij = plan_path(cost, (8, 8), (n - 9, n - 9), heuristic=False)
+            ast = plan_path(cost, (8, 8), (n - 9, n - 9), heuristic=True)
+            half = 0
+            for a, b in ((sf, gf), (gf, sf)):
+                dist, state, _, _ = _search(cost, a, b, True, "dial", False)
+                half += int(((state == 2) & (dist < dij.cost / 2)).sum())
+            octile = (n - 17) * math.sqrt(2) * cost.min()
+            rows.append([f"risk {n}² seed {seed} λ={lam:g}", f"{dij.expanded / n / n:.1%}",
+                         f"{ast.expanded / n / n:.1%}", f"{half / n / n:.1%}",
+                         f"{octile / dij.cost:.2f}"])
+    return rows
+
+
 def drive_maps(seed: int, n: int, patches: int) -> tuple[np.ndarray, np.ndarray]:
     """(the planner's map, the truth): the truth has patches that the photo got wrong:
     blocked (inf, roads included), costlier (10) or cheaper (1) than the map says."""
@@ -441,6 +469,10 @@ def main() -> int:
           f"{n}² query, route included); {workspace_bytes_per_cell('dial')} B/cell for the "
           f"bucket queue, {workspace_bytes_per_cell('heap')} B/cell for the heap, + the "
           "caller's float64 cost map (8 B/cell, read in place)\n")
+    print("\nsearch space (share of the map's cells):\n")
+    table(["case", "Dijkstra expands", "A* expands", "within C*/2 of either end",
+           "octile bound / C*"], search_space(args))
+    print()
     rows, note = bench_replan(args)
     print("## replanning on a drive\n")
     table(["", "n", "Replanner ms (median)", "p90 / max ms", "plan_path ms (median)",
