@@ -37,10 +37,12 @@ __all__ = ["Replanner"]
 #: positions, back-pointer move.
 BYTES_PER_CELL = 8 + 8 + 8 + 16 + 4 + 4 + 1
 #: An update of more than max(RESEED_MIN, cells / RESEED_FRACTION) cells starts a new search
-#: instead of repairing the old one (a repair touches each changed cell's 3×3 block, then
-#: re-expands through a binary heap: past a sixteenth of the map, a new search is cheaper).
+#: instead of repairing the old one: a repair touches each changed cell's 3×3 block, then
+#: re-expands through a binary heap. A square block in the middle of a 1024² route took
+#: 59 ms to repair against 141 ms for a new search at 4,096 cells, both about 150 ms at
+#: 16,384 (1/64 of the map), and 350 against 153 ms at 65,536.
 RESEED_MIN = 4096
-RESEED_FRACTION = 16
+RESEED_FRACTION = 64
 
 
 class Replanner:
