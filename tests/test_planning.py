@@ -21,7 +21,8 @@ from skyroute.planning import (
 )
 from skyroute.planning import search as S
 
-METHODS = [("dial", False), ("dial", True), ("heap", False), ("heap", True), ("auto", None)]
+METHODS = [("dial", False), ("dial", True), ("heap", False), ("heap", True), ("auto", None),
+           ("bidial", False)]
 
 
 def _pair(rng, cost):
@@ -89,10 +90,46 @@ def test_large_risk_map_exact_against_skimage():
     cost = road_map(rng, 300, lam=6.0)
     s, g = (3, 4), (290, 296)
     _, ref = route_through_array(cost, s, g)
-    for method in ("dial", "heap"):
+    for method in ("dial", "heap", "bidial"):
         p = plan_path(cost, s, g, method=method)
         assert p.cost == pytest.approx(ref, rel=1e-9, abs=0)
         _check_route(p, cost, s, g)
+
+
+@pytest.mark.parametrize("corner_cutting", [True, False])
+def test_two_sided_search_on_a_large_map(corner_cutting):
+    """Mid-map pairs on a map large enough that "auto" searches from both ends: the same
+    costs as the one-sided search (1e-9) and MCP_Geometric's, walls and all."""
+    rng = np.random.default_rng(8)
+    cost = road_map(rng, 300, lam=6.0)
+    cost[rng.random(cost.shape) < 0.08] = np.inf
+    s = (150, 40)
+    cost[s] = 1.0
+    cum = MCP_Geometric(cost, fully_connected=True).find_costs([s])[0]
+    used = 0
+    for g in [(150, 260), (40, 120), (250, 200), (151, 41), (150, 40), (299, 299)]:
+        cost[g] = min(cost[g], 10.0) if np.isfinite(cost[g]) else 5.0
+        if S._one_sided_cover(cost.shape, s, g) < S.BIDIAL_MAX_COVER:
+            used += 1  # "auto" takes the two-sided search here
+        one = _outcome(lambda g=g: plan_path(cost, s, g, corner_cutting=corner_cutting,
+                                              method="dial"))
+        two = _outcome(lambda g=g: plan_path(cost, s, g, corner_cutting=corner_cutting))
+        if isinstance(one, type):
+            assert two is one
+            continue
+        assert two.cost == pytest.approx(one.cost, rel=1e-9, abs=1e-12)
+        _check_route(two, cost, s, g, corner_cutting)
+        if corner_cutting:
+            cum = MCP_Geometric(cost, fully_connected=True).find_costs([s])[0]
+            assert two.cost == pytest.approx(cum[g], rel=1e-9, abs=1e-12)
+    assert used >= 4
+
+
+def _outcome(fn):
+    try:
+        return fn()
+    except NoPathError as e:
+        return type(e)
 
 
 @pytest.mark.parametrize("corner_cutting", [True, False])
@@ -278,7 +315,7 @@ def test_workspace_is_under_64_bytes_per_cell():
     rng = np.random.default_rng(1)
     cost = road_map(rng, 256)
     plan_path(cost, (0, 0), (255, 255))  # compiled already; measure a clean call
-    for method in ("dial", "heap"):
+    for method in ("dial", "heap", "bidial"):
         tracemalloc.start()
         plan_path(cost, (0, 0), (255, 255), method=method)
         peak = tracemalloc.get_traced_memory()[1]

@@ -37,7 +37,7 @@ def problems(draw, max_side=8):
 SETTINGS = settings(max_examples=120, deadline=None,
                     suppress_health_check=[HealthCheck.too_slow])
 METHOD = st.sampled_from([("auto", None), ("dial", False), ("dial", True), ("heap", False),
-                          ("heap", True)])
+                          ("heap", True), ("bidial", False)])
 
 
 @SETTINGS

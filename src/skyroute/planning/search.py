@@ -37,6 +37,7 @@ import numpy as np
 
 from skyroute.errors import SkyrouteError
 from skyroute.limits import check_memory
+from skyroute.planning._bidial import _bidial, _join
 from skyroute.planning._dial import _dial, _dial_init
 from skyroute.planning._heap import _heap
 from skyroute.planning._kernels import (
@@ -63,6 +64,16 @@ DIAL_MAX_RATIO = 1.0e4
 #: A* is used (heuristic=None) when the finite costs span at most this ratio: near-uniform
 #: maps, where octile × min cost is a tight bound.
 ASTAR_MAX_RATIO = 2.0
+#: `plan_path`'s "auto" runs Dijkstra from both ends (`_bidial`) on maps of at least
+#: BIDIAL_MIN_CELLS cells, unless the start-goal distance reaches over BIDIAL_MAX_COVER of
+#: the map from the start (`_one_sided_cover`). On 16 random pairs of a 1024² risk map
+#: (roads 1, rest 10) it took a median 0.76 of the one-sided search's time (0.16 to 1.5);
+#: where the one-sided search settled over 90 % of the map, 1.25 and 1.54 (two long fronts
+#: share the cache), hence the cover test.
+BIDIAL_MIN_CELLS = 1 << 16
+BIDIAL_MAX_COVER = 0.9
+#: Buckets one side of the two-sided search scans before the other takes over.
+BIDIAL_RUN = 16
 
 
 class NoPathError(SkyrouteError):
@@ -178,8 +189,11 @@ def _scan(cost: np.ndarray) -> tuple[bool, float, float]:
 
 def _choose(cmin: float, cmax: float, method: str, heuristic: bool | None,
             single_goal: bool):
-    if method not in ("auto", "dial", "heap"):
-        raise SkyrouteError(f"unknown search method {method!r}; use auto, dial or heap")
+    if method not in ("auto", "dial", "heap", "bidial"):
+        raise SkyrouteError(f"unknown search method {method!r}; use auto, dial, bidial or "
+                            "heap")
+    if method == "bidial":
+        method = "dial"  # plan_path runs it two-sided where it can (`_plan_bidial`)
     ratio = cmax / cmin if cmin > 0 else np.inf
     if ratio * SQRT2 > DIAL_MAX_RATIO:
         # zero-cost steps (no bucket of width 0) or so wide a range that the ring would be
@@ -199,6 +213,8 @@ def workspace_bytes_per_cell(method: str = "dial") -> int:
     search front (it starts at 1/64 of the grid and doubles when needed)."""
     if method == "dial":
         return 8 + 1 + 1  # dist, parent move, state
+    if method == "bidial":
+        return 2 * (8 + 1) + 1  # dist and parent move for each side, one state byte
     return 8 + 8 + 4 + 4 + 1 + 1  # dist, heap key, heap cell, position, parent, state
 
 
@@ -275,8 +291,11 @@ def plan_path(
     start, goal : `(row, col)`.
     corner_cutting : allow a diagonal past `inf` cells (True, scikit-image's behaviour) or
         refuse it (False, Moving AI's octile rule).
-    method : `"auto"` or `"dial"` (bucket ring when costs allow: smallest finite cost
-        > 0 and max/min ≤ 10⁴/√2; else the heap), or `"heap"`.
+    method : `"auto"`, `"dial"` (bucket ring when costs allow: smallest finite cost
+        > 0 and max/min ≤ 10⁴/√2; else the heap), `"bidial"` (the bucket ring from both
+        ends, when Dijkstra is used), or `"heap"`. `"auto"` takes the two-sided ring on
+        large maps unless start and goal are so far apart that the one-sided search
+        settles the whole map anyway (`BIDIAL_MAX_COVER`).
     heuristic : A* with octile × min cost (True), plain Dijkstra (False), or chosen from the
         cost range (None). The result is optimal in every case.
 
@@ -311,11 +330,56 @@ def plan_path(
     w = c.shape[1]
     sf = np.array([s[0] * w + s[1]], dtype=np.int64)
     gf = np.array([g[0] * w + g[1]], dtype=np.int64)
-    dist, state, par, expanded = _search(c, sf, gf, corner_cutting, method, heuristic,
-                                         scan=scan)
+    chosen, hscale = _choose(scan[1], scan[2], method, heuristic, True)
+    if chosen == "dial" and hscale == 0.0 and (method == "bidial" or (
+            method == "auto" and c.size >= BIDIAL_MIN_CELLS
+            and _one_sided_cover(c.shape, s, g) < BIDIAL_MAX_COVER)):
+        return _plan_bidial(c, int(sf[0]), int(gf[0]), corner_cutting, scan, s, g)
+    dist, state, par, expanded = _search(c, sf, gf, corner_cutting,
+                                         "dial" if method == "bidial" else method,
+                                         heuristic, scan=scan)
     if state[gf[0]] == 0:
         raise NoPathError(f"no route from {s} to {g}: the goal is walled off")
     return _make_path(dist, par, w, int(gf[0]), expanded)
+
+
+def _one_sided_cover(shape: tuple[int, int], s: tuple[int, int], g: tuple[int, int]) -> float:
+    """Share of the map within the start-goal octile distance of the start (on a 64×64
+    sample): near 1, the one-sided search settles the whole map anyway and the two-sided
+    one saves only a quarter of it, less than its two fronts cost in the cache."""
+    h, w = shape
+    yy, xx = np.meshgrid(np.linspace(0, h - 1, min(h, 64)), np.linspace(0, w - 1, min(w, 64)),
+                         indexing="ij")
+    dy, dx = np.abs(yy - s[0]), np.abs(xx - s[1])
+    far = np.maximum(dx, dy) + (SQRT2 - 1) * np.minimum(dx, dy)
+    gy, gx = abs(s[0] - g[0]), abs(s[1] - g[1])
+    return float(np.mean(far <= max(gy, gx) + (SQRT2 - 1) * min(gy, gx)))
+
+
+def _plan_bidial(c, sf: int, gf: int, corner_cutting, scan, s, g) -> Path:
+    """`plan_path` by the two-sided bucket search (`_bidial`): its cost is the forward
+    sum of the steps of the route it finds, like the one-sided search's."""
+    h, w = c.shape
+    n = h * w
+    check_memory(n * workspace_bytes_per_cell("bidial"), f"planning on a {h}x{w} cost map",
+                 "use a smaller image")
+    _, cmin, cmax = scan
+    nb = int(cmax * SQRT2 / cmin) + 2
+    distf, distb = np.empty(n), np.empty(n)
+    parf, parb = np.empty(n, dtype=np.int8), np.empty(n, dtype=np.int8)
+    mu, a, b, expanded = _bidial(c.ravel(), h, w, sf, gf, bool(corner_cutting), cmin, nb,
+                                 distf, parf, distb, parb, np.zeros(n, dtype=np.uint8),
+                                 BIDIAL_RUN)
+    if mu == np.inf:
+        raise NoPathError(f"no route from {s} to {g}: the goal is walled off")
+    flat = _join(parf, parb, w, a, b)
+    cells = np.empty((len(flat), 2), dtype=np.int64)
+    cells[:, 0] = flat // w
+    cells[:, 1] = flat - cells[:, 0] * w
+    diag = int(np.count_nonzero((np.diff(cells, axis=0) != 0).all(axis=1)))
+    length = (len(cells) - 1 - diag) + SQRT2 * diag
+    return Path(cells=cells, cost=float(_route_cost(cells, c)), length=float(length),
+                expanded=int(expanded))
 
 
 def plan_paths(
@@ -409,6 +473,7 @@ def warmup() -> None:
     for method in ("dial", "heap"):
         for h in (False, True):
             plan_path(c, (0, 0), (2, 2), method=method, heuristic=h, corner_cutting=False)
+    plan_path(c, (0, 0), (2, 2), method="bidial", heuristic=False)
     plan_paths(c, [(0, 0)], [(2, 2), (0, 2)])
     route_cost_kernel(np.array([[0, 0], [0, 1]]), c)
     from skyroute.planning.replan import Replanner  # imports this module: not at the top
