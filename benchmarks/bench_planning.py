@@ -22,6 +22,10 @@ and, for a like-for-like race, with scikit-image's rule (corner cutting, checked
 cost). pyastar2d uses its own cost convention (cost of the entered cell, its own heuristic),
 so its routes are not optimal under ours: the table shows its route's cost over the optimum.
 
+Random pairs: one-to-one queries between random cells of the first size's risk maps, as
+`plan_path` chooses its search (from both ends on most of them) against the one-sided
+search (method="dial") and --against.
+
 Search space: on the 1024² risk maps, the share of cells that Dijkstra and A* expand and
 that lie within half the optimum of either end (what a bidirectional search must settle).
 
@@ -47,17 +51,17 @@ from pathlib import Path
 import numpy as np
 from scipy.ndimage import gaussian_filter
 
+from against import Against
 from machine import describe
+from replan_drive import bench_replan
 from skyroute.planning import (
-    NoPathError,
-    Replanner,
     plan_path,
     route_cost,
     warmup,
     workspace_bytes_per_cell,
 )
 from skyroute.planning.movingai import read_map, read_scen
-from skyroute.planning.search import _search
+from skyroute.planning.search import BIDIAL_MAX_COVER, _one_sided_cover, _search
 
 try:
     from skimage.graph import route_through_array
@@ -143,56 +147,6 @@ def table(head: list[str], rows: list[list[str]]) -> None:
 
 def fmt(x: float | None, spec: str = ".1f") -> str:
     return "n/a" if x is None else format(x, spec)
-
-
-WORKER = """
-import sys, time
-import numpy as np
-from skyroute.planning import plan_path, warmup
-warmup()
-print("ready", flush=True)
-cost = None
-for line in sys.stdin:
-    cmd = line.split()
-    if cmd[0] == "load":
-        cost = np.load(cmd[1])
-        print("ok", flush=True)
-    else:
-        r0, c0, r1, c1 = map(int, cmd[1:])
-        t = time.perf_counter()
-        p = plan_path(cost, (r0, c0), (r1, c1))
-        print((time.perf_counter() - t) * 1e3, repr(p.cost), flush=True)
-"""
-
-
-class Against:
-    """`plan_path` of another checkout, in a worker process: it times each query itself
-    (pipes excluded) on maps it loads from .npy files."""
-
-    def __init__(self, root: str, tmp: str) -> None:
-        env = dict(os.environ, PYTHONPATH=str(Path(root).resolve() / "src"))
-        self.proc = subprocess.Popen([sys.executable, "-c", WORKER], stdin=subprocess.PIPE,
-                                     stdout=subprocess.PIPE, text=True, env=env)
-        self.tmp = tmp
-        assert self.proc.stdout.readline().strip() == "ready"
-
-    def _ask(self, line: str) -> str:
-        self.proc.stdin.write(line + "\n")
-        self.proc.stdin.flush()
-        return self.proc.stdout.readline().strip()
-
-    def load(self, cost: np.ndarray) -> None:
-        path = os.path.join(self.tmp, "map.npy")
-        np.save(path, cost)
-        assert self._ask(f"load {path}") == "ok"
-
-    def plan(self, s, g) -> tuple[float, float]:
-        ms, cost = self._ask(f"plan {s[0]} {s[1]} {g[0]} {g[1]}").split()
-        return float(ms), float(cost)
-
-    def close(self) -> None:
-        self.proc.stdin.close()
-        self.proc.wait()
 
 
 def bench_risk(args, against: Against | None) -> list[list[str]]:
@@ -293,6 +247,47 @@ def bench_movingai(args) -> list[list[str]]:
     return rows
 
 
+def bench_pairs(args, against: Against | None) -> list[list[str]]:
+    """Random start-goal pairs on the first size's risk maps (seed 0): per pair the
+    median of --prepeat rounds (solvers in turns), then the median over pairs of the
+    times and of the per-pair ratios; `plan_path` as "auto" picks (two-sided search on
+    most of these pairs) against the one-sided search (method="dial") and --against."""
+    n = args.sizes[0]
+    rows = []
+    for lam in (0.0, 4.0):
+        cost = risk_map(0, n, lam)
+        if against is not None:
+            against.load(cost)
+        rng = np.random.default_rng(7)
+        ms: dict = {"auto": [], "dial": [], "old": []}
+        two = bad = 0
+        for _ in range(args.pairs):
+            s = tuple(int(x) for x in rng.integers(0, n, 2))
+            g = tuple(int(x) for x in rng.integers(0, n, 2))
+            fns = {"auto": lambda s=s, g=g, c=cost: plan_path(c, s, g),
+                   "dial": lambda s=s, g=g, c=cost: plan_path(c, s, g, method="dial")}
+            old_ms: list[float] = []
+            if against is not None:
+                fns["old"] = lambda s=s, g=g, o=old_ms: o.append(against.plan(s, g)[0])
+            t, out = race(fns, args.prepeat)
+            if against is not None:
+                t["old"] = statistics.median(old_ms)
+            for k, v in t.items():
+                ms[k].append(v)
+            bad += abs(out["auto"].cost - out["dial"].cost) > 1e-9 * max(1.0, out["dial"].cost)
+            two += _one_sided_cover(cost.shape, s, g) < BIDIAL_MAX_COVER
+        auto = np.array(ms["auto"])
+        old = np.array(ms["old"]) if ms["old"] else None
+        rows.append([f"risk {n}² seed 0 λ={lam:g}: {args.pairs} random pairs",
+                     f"{np.median(auto):.1f}", f"{np.median(ms['dial']):.1f}",
+                     fmt(None if old is None else float(np.median(old))),
+                     f"{np.median(np.array(ms['dial']) / auto):.2f}",
+                     fmt(None if old is None else float(np.median(old / auto)), ".2f"),
+                     f"{two}/{args.pairs}", "yes" if bad == 0 else f"NO ({bad})"])
+        print("  " + " | ".join(rows[-1]), file=sys.stderr)
+    return rows
+
+
 def search_space(args) -> list[list[str]]:
     """How much an exact one-to-one search could skip on the risk maps: cells Dijkstra
     expands, cells A* (octile × smallest cost) expands, and the cells within half the
@@ -316,103 +311,6 @@ def search_space(args) -> list[list[str]]:
     return rows
 
 
-def drive_maps(seed: int, n: int, patches: int) -> tuple[np.ndarray, np.ndarray]:
-    """(the planner's map, the truth): the truth has patches that the photo got wrong:
-    blocked (inf, roads included), costlier (10) or cheaper (1) than the map says."""
-    plan = risk_map(seed, n, 4.0)
-    rng = np.random.default_rng(seed + 1000)
-    truth = plan.copy()
-    for _ in range(patches):
-        r, c = rng.integers(0, n, 2)
-        hh, ww = rng.integers(4, 25, 2)
-        truth[r:r + hh, c:c + ww] = rng.choice([np.inf, 10.0, 1.0], p=[0.4, 0.3, 0.3])
-    return plan, truth
-
-
-def disc_offsets(radius: int) -> np.ndarray:
-    yy, xx = np.mgrid[-radius:radius + 1, -radius:radius + 1]
-    inside = yy ** 2 + xx ** 2 <= radius ** 2
-    return np.stack([yy[inside], xx[inside]], axis=1)
-
-
-def bench_replan(args) -> tuple[list[list[str]], str]:
-    """Drive corner to corner; at every observation time Replanner.update + route and
-    plan_path on the same updated map (in alternating order), and compare their costs."""
-    n = args.replan_size
-    start, goal = (8, 8), (n - 9, n - 9)
-    for seed in range(100):
-        plan, truth = drive_maps(seed, n, args.patches)
-        truth[start], truth[goal] = plan[start], plan[goal]
-        try:
-            plan_path(truth, start, goal)  # the goal can be reached in truth
-            break
-        except NoPathError:
-            continue
-    first: dict = {"rep": [], "scr": []}
-    for _ in range(3):
-        t0 = time.perf_counter()
-        rp = Replanner(plan, goal)
-        p = rp.route(start)
-        first["rep"].append((time.perf_counter() - t0) * 1e3)
-        t0 = time.perf_counter()
-        plan_path(plan, start, goal)
-        first["scr"].append((time.perf_counter() - t0) * 1e3)
-    disc = disc_offsets(args.radius)
-    cur = plan.copy()
-    pos, route = start, p.cells
-    rec: dict = {"rep": [], "scr": [], "hit": [], "exp": []}
-    worst = 0.0
-    for k in range(args.observations):
-        route = route[min(args.step, len(route) - 1):]
-        pos = tuple(int(x) for x in route[0])
-        if pos == goal:
-            break
-        cells = disc + pos
-        cells = cells[((cells >= 0) & (cells < n)).all(axis=1)]
-        vals = truth[cells[:, 0], cells[:, 1]]
-        on_route = np.zeros((n, n), bool)
-        on_route[route[:, 0], route[:, 1]] = True
-        hit = bool((on_route[cells[:, 0], cells[:, 1]]
-                    & (cur[cells[:, 0], cells[:, 1]] != vals)).any())
-        cur[cells[:, 0], cells[:, 1]] = vals
-
-        def replan(cells=cells, vals=vals, pos=pos):
-            rp.update(cells, vals)
-            return rp.route(pos)
-
-        order = [("rep", replan), ("scr", lambda pos=pos: plan_path(cur, pos, goal))]
-        out = {}
-        for name, fn in order if k % 2 == 0 else order[::-1]:
-            t0 = time.perf_counter()
-            out[name] = fn()
-            rec[name].append((time.perf_counter() - t0) * 1e3)
-        worst = max(worst, abs(out["rep"].cost - out["scr"].cost) / out["scr"].cost)
-        rec["hit"].append(hit)
-        rec["exp"].append(out["rep"].expanded)
-        route = out["rep"].cells
-    assert np.array_equal(rp.cost, cur)
-    rows = [["first route (a new Replanner)", "3", fmt(statistics.median(first["rep"])), "—",
-             fmt(statistics.median(first["scr"])),
-             fmt(statistics.median(first["scr"]) / statistics.median(first["rep"]), ".2f"),
-             "—"]]
-    hits = np.array(rec["hit"])
-    for label, sel in (("every observation", np.ones(len(hits), bool)),
-                       ("observations that changed a cell of the route", hits)):
-        rep, scr = np.array(rec["rep"])[sel], np.array(rec["scr"])[sel]
-        if not len(rep):
-            continue
-        rows.append([label, str(len(rep)), f"{np.median(rep):.2f}",
-                     f"{np.percentile(rep, 90):.2f} / {rep.max():.1f}", f"{np.median(scr):.1f}",
-                     f"{np.median(scr) / np.median(rep):.0f}",
-                     f"{int(np.median(np.array(rec['exp'])[sel]))}"])
-    note = (f"{n}² risk map (seed {seed}, λ=4) with {args.patches} patches the photo got "
-            f"wrong; the robot drives {args.step} cells between observations, each a disc of "
-            f"radius {args.radius} px ({len(disc)} cells); {len(hits)} observations to the "
-            f"goal or the limit; largest relative cost difference Replanner vs plan_path: "
-            f"{worst:.1e} (identical costs: {'yes' if worst <= 1e-9 else 'NO'})")
-    return rows, note
-
-
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true",
@@ -425,6 +323,8 @@ def main() -> int:
     ap.add_argument("--instances", type=int, default=60, help="Moving AI instances per map")
     ap.add_argument("--mrepeat", type=int, default=3,
                     help="rounds per Moving AI instance (fastest kept; solvers take turns)")
+    ap.add_argument("--pairs", type=int, default=20, help="random pairs per risk map")
+    ap.add_argument("--prepeat", type=int, default=3, help="rounds per random pair")
     ap.add_argument("--against", metavar="DIR",
                     help="also time DIR's plan_path (a checkout with src/skyroute)")
     ap.add_argument("--replan-size", type=int, default=1024)
@@ -436,7 +336,7 @@ def main() -> int:
     args = ap.parse_args()
     if args.quick:
         args.sizes, args.maps, args.instances, args.repeat = [512], 1, 15, 5
-        args.observations = 40
+        args.observations, args.pairs = 40, 6
     if args.against and not (Path(args.against) / "src" / "skyroute").is_dir():
         ap.error(f"--against {args.against}: no src/skyroute there")
     if args.no_cold:
@@ -469,11 +369,19 @@ def main() -> int:
           f"{n}² query, route included); {workspace_bytes_per_cell('dial')} B/cell for the "
           f"bucket queue, {workspace_bytes_per_cell('heap')} B/cell for the heap, + the "
           "caller's float64 cost map (8 B/cell, read in place)\n")
+    print("\none-to-one queries between random pairs (median over pairs):\n")
+    with tempfile.TemporaryDirectory() as tmp:
+        against = Against(args.against, tmp) if args.against else None
+        rows = bench_pairs(args, against)
+        if against is not None:
+            against.close()
+    table(["case", "skyroute ms", "one-sided (method=dial) ms", "--against ms",
+           "one-sided/skyroute", "against/skyroute", "two-sided used", "same cost"], rows)
     print("\nsearch space (share of the map's cells):\n")
     table(["case", "Dijkstra expands", "A* expands", "within C*/2 of either end",
            "octile bound / C*"], search_space(args))
     print()
-    rows, note = bench_replan(args)
+    rows, note = bench_replan(args, risk_map)
     print("## replanning on a drive\n")
     table(["", "n", "Replanner ms (median)", "p90 / max ms", "plan_path ms (median)",
            "plan_path / Replanner", "cells expanded (median)"], rows)
