@@ -345,3 +345,30 @@ def test_too_large_map_is_refused_before_any_copy():
     huge = np.broadcast_to(np.float64(1.0), (1 << 16, 1 << 15))  # 2**31 cells, no memory
     with pytest.raises(SkyrouteError, match="2\\*\\*31"):
         plan_path(huge, (0, 0), (1, 1))
+
+
+@pytest.mark.parametrize("pocket", ["start", "goal", "none"])
+def test_two_sided_search_walled_off(pocket):
+    """A closed ring around one end: the two-sided search ("auto" on this map size) ends
+    as soon as that side runs dry and raises NoPathError, like the one-sided one."""
+    rng = np.random.default_rng(2)
+    cost = road_map(rng, 300)
+    s, g = (100, 100), (200, 180)
+    ring = (slice(90, 111), slice(90, 111)) if pocket == "start" else (
+        slice(190, 211), slice(170, 191))
+    if pocket != "none":
+        box = np.zeros(cost.shape, bool)
+        box[ring] = True
+        inner = np.zeros(cost.shape, bool)
+        inner[ring[0].start + 1:ring[0].stop - 1, ring[1].start + 1:ring[1].stop - 1] = True
+        cost[box & ~inner] = np.inf
+    assert S._one_sided_cover(cost.shape, s, g) < S.BIDIAL_MAX_COVER
+    for cut in (True, False):
+        if pocket == "none":
+            p = plan_path(cost, s, g, corner_cutting=cut)
+            one = plan_path(cost, s, g, corner_cutting=cut, method="dial")
+            assert p.cost == pytest.approx(one.cost, rel=1e-9)
+            continue
+        for method in ("auto", "dial"):
+            with pytest.raises(NoPathError, match="walled off"):
+                plan_path(cost, s, g, corner_cutting=cut, method=method)
