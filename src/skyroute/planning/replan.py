@@ -20,14 +20,13 @@ import numpy as np
 from skyroute.errors import SkyrouteError
 from skyroute.limits import check_memory
 from skyroute.planning import _dstar
-from skyroute.planning._kernels import _route_cost
 from skyroute.planning.search import (
-    SQRT2,
     NoPathError,
     Path,
     _check_cell,
     _prepare,
     _search,
+    path_from_flat,
     plan_path,
 )
 
@@ -226,11 +225,5 @@ class Replanner:
             p = plan_path(cmap, s, self._goal, corner_cutting=self._cut)
             return Path(cells=p.cells, cost=p.cost, length=p.length,
                         expanded=expanded + p.expanded)
-        cells = np.empty((len(flat), 2), dtype=np.int64)
-        cells[:, 0] = flat // w
-        cells[:, 1] = flat % w
-        diag = int(np.count_nonzero((np.diff(cells, axis=0) != 0).all(axis=1)))
-        length = (len(cells) - 1 - diag) + SQRT2 * diag
-        return Path(cells=cells, cost=float(_route_cost(cells, cmap)), length=float(length),
-                    expanded=expanded)
+        return path_from_flat(flat, cmap, expanded)
 

@@ -17,10 +17,12 @@ Two priority queues, both exact:
 * **An indexed binary heap** (decrease-key), for zero costs or very wide cost ranges, where
   a ring would be mostly empty buckets.
 
-Either queue can be keyed by `g` (Dijkstra) or `g + h` (A*), with the admissible and
-consistent heuristic `h = octile distance × smallest finite cost`. A* pays when the cost
-map is close to uniform (Moving AI maps); on risk maps (roads 1, rest 10) it barely
-prunes and costs its own overhead, so `heuristic=None` picks it from the cost range.
+A one-to-one Dijkstra on the ring can also grow from both ends at once (`_bidial`, see
+`plan_path`'s `method`). Either queue can be keyed by `g` (Dijkstra) or `g + h` (A*),
+with the admissible and consistent heuristic `h = octile distance × smallest finite
+cost`. A* pays when the cost map is close to uniform (Moving AI maps); on risk maps
+(roads 1, rest 10) it barely prunes and costs its own overhead, so `heuristic=None`
+picks it from the cost range.
 
 The cost map is read in place; the workspace (10 bytes per cell for the ring, 26 for the
 heap, see `workspace_bytes_per_cell`) is allocated with numpy for each call, so
@@ -372,14 +374,20 @@ def _plan_bidial(c, sf: int, gf: int, corner_cutting, scan, s, g) -> Path:
                                  BIDIAL_RUN)
     if mu == np.inf:
         raise NoPathError(f"no route from {s} to {g}: the goal is walled off")
-    flat = _join(parf, parb, w, a, b)
+    return path_from_flat(_join(parf, parb, w, a, b), c, int(expanded))
+
+
+def path_from_flat(flat: np.ndarray, cost: np.ndarray, expanded: int) -> Path:
+    """The `Path` along flat cell indices (start first) of `cost`: its cost is the forward
+    sum of its steps, the same arithmetic as the one-sided search's distances."""
+    w = cost.shape[1]
     cells = np.empty((len(flat), 2), dtype=np.int64)
     cells[:, 0] = flat // w
     cells[:, 1] = flat - cells[:, 0] * w
     diag = int(np.count_nonzero((np.diff(cells, axis=0) != 0).all(axis=1)))
     length = (len(cells) - 1 - diag) + SQRT2 * diag
-    return Path(cells=cells, cost=float(_route_cost(cells, c)), length=float(length),
-                expanded=int(expanded))
+    return Path(cells=cells, cost=float(_route_cost(cells, cost)), length=float(length),
+                expanded=expanded)
 
 
 def plan_paths(
