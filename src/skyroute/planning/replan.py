@@ -56,9 +56,11 @@ class Replanner:
 
     Notes
     -----
-    The first `route` costs about as much as a plan from scratch (a little more: a binary
-    heap with two-part keys); after an `update` of cells near the robot, the next `route`
-    repairs only the part of the search that the change and the robot's move affect.
+    The first `route` runs `plan_path`'s one-sided bucket search from the goal and hands
+    it to D* Lite in one more pass over the cells it reached (1.2-1.4× a `plan_path` in
+    `benchmarks/bench_planning.py`); after an `update` of cells near the robot, the next
+    `route` repairs only the part of the search that the change and the robot's move
+    affect. A `Path.expanded` counts the cells that route expanded.
     One `Replanner` is not safe to share between threads without a lock.
 
     Examples
