@@ -77,9 +77,6 @@ def view_command(args: argparse.Namespace) -> int:
         if not args.quiet:
             for msg in first.notes:  # what auto chose, as `plan`'s notes say it
                 note(msg)
-            if "cvar" not in viewer.risks:
-                note(f"CVaR is off: keeping {opts.samples} MC samples of this image would "
-                      "take over 1 GiB; lower --samples to have it")
             if viewer.metres_per_pixel_source == "assumed":
                 note(f"resolution unknown: assumed {viewer.metres_per_pixel} m per pixel "
                       "(give --resolution or --camera)")

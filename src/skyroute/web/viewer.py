@@ -25,8 +25,9 @@ from skyroute.io.frames import MapFrame
 from skyroute.io.outputs import FILES
 
 #: A route cell counts as on uncertain ground when its U is at least this. At the default
-#: λ = 10⁴ that is where the risk term λ·U reaches 10, the cost of a non-navigable class;
-#: with the shipped segmenter about the top 3-5 % of a city's pixels are above it.
+#: λ = 1000 (`pipeline.DEFAULT_LAMBDA`) that is where the risk term λ·U reaches 1, the cost
+#: of a navigable class; with the shipped segmenter about the top 3-5 % of a city's pixels
+#: are above it.
 UNCERTAIN_U = 1e-3
 #: The uncertainty layer is drawn on a log scale from this U (lower values share its colour).
 U_FLOOR = 1e-6
@@ -36,7 +37,6 @@ LAMBDA_MAX = 1e8
 COST_CACHE = 8
 #: Cost-layer pictures kept.
 PICTURE_CACHE = 4
-#: Bytes the per-sample probabilities may take (needed for the CVaR risk) before the viewer
 
 LAYERS = {
     "photo": "the photo",
@@ -115,6 +115,10 @@ class Viewer:
     class_costs, alpha : the cost options (`--costs`, `--alpha`), as for `plan`.
     image_name : shown on the page (a name, never a path the browser can use).
     inputs : extra entries for summary.json's "inputs" (image checksum, options).
+
+    Every risk measure of `skyroute.pipeline.RISKS` is offered (`risks`), the default
+    (`pipeline.DEFAULT_RISK`) first; CVaR needs only the mean probabilities, so no MC sample
+    is kept for it.
     """
 
     def __init__(self, perceptions: Mapping[str, Any], *, frame: MapFrame,
