@@ -160,3 +160,25 @@ def test_resolution_help_says_what_it_changes(capsys):
     text = " ".join(capsys.readouterr().out.split())
     assert "resampled into its range" in text and "segmented as it is" in text
     assert "--orthographic" in text
+
+
+@pytest.mark.parametrize("extra, error", [
+    ([], "is on a lethal cell"),  # the start on a building the costs make lethal
+    (["--snap", "--goal", "31,31"], "no route"),  # the road island, walled off by the costs
+])
+def test_the_out_of_domain_warning_comes_first_when_the_plan_fails(
+        tmp_path, capsys, monkeypatch, city, extra, error):  # noqa: F811
+    seg = FlaggingSegmenter(0.9)
+    monkeypatch.setattr(pipeline, "load_models", lambda inpainter="pconv", **k:
+                        pipeline.Models(segmenter=seg, amodal=seg))
+    path, labels = city
+    costs = tmp_path / "c.toml"
+    costs.write_text("building = inf\nvegetation = inf\nsidewalk = inf\nbare_ground = inf\n")
+    goal = ["--goal", "52,52"] if "--goal" not in extra else []
+    rc, _, err = plan(capsys, path, "--start", "19,24", *goal, *extra, "--costs", costs,
+                      "--samples", "2", "--out", tmp_path / "o")
+    lines = err.splitlines()
+    assert rc == 2 and len(lines) == 2, err
+    assert lines[0].startswith("skyroute: warning:") and "unlike anything" in lines[0]
+    assert lines[1].startswith("skyroute: error:") and error in lines[1]
+    assert not (tmp_path / "o").exists()

@@ -108,7 +108,8 @@ def plan_command(args: argparse.Namespace) -> int:
                        samples=opts.samples, risk=risk, class_costs=opts.class_costs,
                        seed=opts.seed, camera=opts.camera, kernel=opts.kernel,
                        alpha=opts.alpha, snap=args.snap, progress=say,
-                       resolution=None if mpp_source == "assumed" else mpp, nadir=nadir)
+                       resolution=None if mpp_source == "assumed" else mpp, nadir=nadir,
+                       on_perceived=warn_out_of_domain)
         if say:
             say("writing results")
         t = time.perf_counter()
@@ -130,9 +131,6 @@ def plan_command(args: argparse.Namespace) -> int:
     finally:
         if warm is not None:
             warm.join(timeout=5.0)
-    warning = result.ood.warning() if result.ood is not None else None
-    if warning:  # printed even with --quiet: the route may be wrong where it looks sure
-        print(f"skyroute: warning: {warning}", file=sys.stderr)
     if args.quiet:  # the notes are in summary.json too
         return 0
     for line in result.notes:
@@ -220,10 +218,34 @@ def write_all(out, files: dict[str, bytes], where: str) -> None:
     out.commit()
 
 
-def _plan(image, start, goal, **kw):
-    from skyroute.pipeline import plan_route
+def _plan(image, start, goal, *, on_perceived, progress, lam, risk, class_costs, alpha,
+          snap, **perceive_kw):
+    """`pipeline.plan_route` in its two halves, with `on_perceived(perception)` between
+    them: what the perception says (the out-of-domain warning) is said before the route
+    is searched, so a route that then fails cannot hide it. Every argument is checked
+    before any network runs, as `plan_route` does."""
+    from skyroute.pipeline import check_cell, check_risk, perceive, route_on
 
-    return plan_route(image, start, goal, **kw)
+    shape = image.shape[:2]
+    check_cell(start, shape, "start")
+    check_cell(goal, shape, "goal")
+    check_risk(risk)
+    seen = perceive(image, progress=progress, **perceive_kw)
+    on_perceived(seen)
+    if progress:
+        progress("planning")
+    return route_on(seen, start, goal, lam=lam, risk=risk, class_costs=class_costs,
+                    alpha=alpha, snap=snap)
+
+
+def warn_out_of_domain(perception) -> None:
+    """Print the out-of-domain warning of a perception, if it has one (also with
+    --quiet: a route may be wrong where it looks sure). Said as soon as the networks
+    have run, before anything after them can fail."""
+    ood = getattr(perception, "ood", None)
+    warning = ood.warning() if ood is not None else None
+    if warning:
+        print(f"skyroute: warning: {warning}", file=sys.stderr, flush=True)
 
 
 def _with_timings(summary_bytes: bytes, timings: dict) -> bytes:

@@ -98,7 +98,12 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
     tiles on Dask, plan on the full-resolution cost map, write every file or none."""
     t0 = time.perf_counter()
     from skyroute.cli.options import metres_per_pixel, progress_printer
-    from skyroute.cli.plan import _with_timings, parse_route_request, write_all
+    from skyroute.cli.plan import (
+        _with_timings,
+        parse_route_request,
+        warn_out_of_domain,
+        write_all,
+    )
     from skyroute.io.frames import MapFrame
     from skyroute.io.outdir import StagedDir
     from skyroute.parsing import parse_number
@@ -170,6 +175,7 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
                                             show_progress=show, nadir=nadir,
                                             resolution=None if mpp_source == "assumed"
                                             else mpp)
+            warn_out_of_domain(perception)  # before the route, which may fail
             result = _route(perception, scratch, start, goal, lam=lam, risk=risk,
                             class_costs=opts.class_costs, alpha=opts.alpha, snap=args.snap,
                             coarse=coarse, say=say)
@@ -196,13 +202,10 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
                     f"({p.length:.0f} px), {len(p.cells)} waypoints from "
                     f"{cell_text(result.start)} to {cell_text(result.goal)}; wrote "
                     f"{len(files) + 1} files to {args.out}")
-            warning = result.ood.warning() if result.ood is not None else None
             notes = list(result.notes)
     except BaseException:
         out.abort()
         raise
-    if warning:
-        print(f"skyroute: warning: {warning}", file=sys.stderr)
     if not args.quiet:
         for note in notes:
             print(f"skyroute: note: {note}", file=sys.stderr)

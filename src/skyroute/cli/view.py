@@ -67,13 +67,13 @@ def view_command(args: argparse.Namespace) -> int:
         if warning:
             print(f"skyroute: warning: {warning}", file=sys.stderr, flush=True)
         imports = _import_in_background("skyroute.web.app", "uvicorn")
+        from skyroute.cli.plan import warn_out_of_domain
+
         viewer = build_viewer(image, frame, opts, image_path=args.image,
-                              progress=progress_printer(args.quiet), compare=args.compare)
+                              progress=progress_printer(args.quiet), compare=args.compare,
+                              on_perceived=warn_out_of_domain)  # as `plan` says it
         imports.join()
         first = next(iter(viewer.perceptions.values()))
-        ood = getattr(first, "ood", None)
-        if ood is not None and ood.warning():  # as `plan` says it, even with --quiet
-            print(f"skyroute: warning: {ood.warning()}", file=sys.stderr, flush=True)
         if not args.quiet:
             for msg in first.notes:  # what auto chose, as `plan`'s notes say it
                 note(msg)
@@ -96,11 +96,13 @@ def view_command(args: argparse.Namespace) -> int:
 
 
 def build_viewer(image: Any, frame: Any, opts: PerceptionOptions, *, image_path: str,
-                 progress=None, models=None, compare: bool = False):
+                 progress=None, models=None, compare: bool = False,
+                 on_perceived=None):
     """Perceive `image` as `skyroute plan` would with `opts` and wrap it in a `Viewer`.
 
     The viewer holds perceptions by name: the one `opts` asks for first, and with
     `compare` every other mode too (inpaint with `opts`' fill or the default one).
+    `on_perceived(perception)` runs on the first perception as soon as it is made.
     """
     from skyroute.io.frames import MapFrame
     from skyroute.pipeline import perceive
@@ -118,6 +120,8 @@ def build_viewer(image: Any, frame: Any, opts: PerceptionOptions, *, image_path:
                   models=models, progress=progress,
                   resolution=None if mpp_source == "assumed" else mpp, nadir=nadir)
     first = perceive(image, **kwargs)
+    if on_perceived is not None:
+        on_perceived(first)
     perceptions = {first.perception: first}  # named by the mode that ran (auto's choice)
     if compare:
         from skyroute.pipeline import PERCEPTIONS
