@@ -244,13 +244,23 @@ def test_an_unwritable_json_is_refused_before_the_evaluation(tmp_path, capsys):
     ("vegetation = 1000001\n", "<= 1e+06"),
     ("[costs]\nroad = 2\n[colours]\nroad = 3\n", "unknown entry 'colours' beside [costs]"),
     ("[cost]\nroad = 2\n", "unknown table [cost]"),
+    # issue 32: strings are refused, not converted; the refused number is printed exactly
+    ('road = "5"\n', "the cost of 'road' must be a number or inf, got '5'"),
+    ('road = "inf"\n', "the cost of 'road' must be a number or inf, got 'inf'"),
+    ("vegetation = 1000000.0000001\n", "got 1000000.0000001"),
+    ("vegetation = nan\n", "got nan"),
 ])
 def test_bad_costs_files(tmp_path, capsys, fake, city, text, match):
     (tmp_path / "c.toml").write_text(text)
+    fake.predict = _never  # refused before any network runs
     rc, out, err = run(capsys, *plan_args(city[0], "--costs", tmp_path / "c.toml",
                                           out=tmp_path / "o"))
     one_line_error(rc, err, match)
     assert not (tmp_path / "o").exists()
+
+
+def _never(*a, **k):
+    raise AssertionError("a network ran")
 
 
 def test_largest_cost_is_accepted(tmp_path, capsys, fake, city):

@@ -25,7 +25,7 @@ def test_costs_top_level_and_table(tmp_path):
     ("bridge = 3\n", "unknown class 'bridge'"),
     ("road = = 1\n", "not valid TOML"),
     ("road = -1\n", ">= 0"),
-    ("road = 'cheap'\n", "not a number"),
+    ("road = 'cheap'\n", "must be a number or inf, got 'cheap'"),
     ("road = [1, 2]\n", "must be a number"),
     ("costs = 3\n", "must be a table"),
 ])

@@ -48,6 +48,29 @@ def check_range(value, what: str, lo: float | None = None, hi: float | None = No
     return value
 
 
+def check_cost(value, what: str) -> float:
+    """A class cost as a float: a number in 0..`MAX_COST`, or inf (lethal: never entered).
+    Strings, booleans and NaN are refused; the message names `what` and the value exactly.
+
+    Examples
+    --------
+    >>> check_cost(5, "road"), check_cost(float("inf"), "water")
+    (5.0, inf)
+    >>> check_cost("5", "road")
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: road must be a number or inf, got '5'
+    """
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise SkyrouteError(f"{what} must be a number or inf, got {value!r}")
+    if value == math.inf:
+        return math.inf
+    if math.isnan(value) or not 0 <= value <= MAX_COST:
+        raise SkyrouteError(f"{what} must be >= 0 and <= {_fmt(MAX_COST)} (or inf: lethal), "
+                            f"got {value!r}")
+    return float(value)
+
+
 def check_seed(seed, what: str = "seed") -> int:
     """A seed as an int in 0..2**64-1 (what numpy and torch accept)."""
     return int(check_range(seed, what, 0, MAX_SEED, integer=True))

@@ -216,9 +216,9 @@ def check_cell(cell: Sequence[int], shape: tuple[int, int], what: str) -> tuple[
     """`(row, col)` as ints inside an image of `shape`, else a `SkyrouteError` saying where."""
     try:
         r, c = (int(v) for v in cell)
-        if any(float(v) != int(v) for v in cell):
+        if any(isinstance(v, bool) or float(v) != int(v) for v in cell):
             raise ValueError
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):  # OverflowError: int(inf)
         raise SkyrouteError(f"{what} must be a (row, col) pair of integers, got {cell!r}") from None
     h, w = shape
     if not (0 <= r < h and 0 <= c < w):
@@ -250,6 +250,9 @@ def resolve_perception(perception: str | None, inpainter: str | None) -> tuple[s
     """
     from skyroute.occlusion import INPAINTERS
 
+    for what, value in (("perception", perception), ("inpainter", inpainter)):
+        if value is not None and not isinstance(value, str):
+            raise SkyrouteError(f"{what} must be a name (str) or None, got {value!r}")
     if inpainter is not None and inpainter != "none" and inpainter not in INPAINTERS:
         raise SkyrouteError(
             f"unknown inpainter {inpainter!r}; known: none, {', '.join(INPAINTERS)}")
@@ -274,9 +277,48 @@ def resolve_perception(perception: str | None, inpainter: str | None) -> tuple[s
 def _check_options(masker, risk: str, samples: int) -> None:
     if isinstance(masker, str) and masker not in MASKERS:
         raise SkyrouteError(f"unknown masker {masker!r}; known: {', '.join(MASKERS)}")
+    if not isinstance(masker, str | np.ndarray):
+        raise SkyrouteError(f"masker must be one of {', '.join(MASKERS)} or a bool (H,W) "
+                            f"array, got {type(masker).__name__}")
     check_risk(risk)
     if isinstance(samples, bool) or not isinstance(samples, int | np.integer) or samples < 1:
         raise SkyrouteError(f"samples must be a positive integer, got {samples!r}")
+
+
+def _check_perceive_args(*, samples, seed, camera, kernel, models, progress, resolution,
+                         offset, nadir) -> None:
+    """The checks the CLI makes of its options (`skyroute.limits`, the same bounds and
+    messages), made at the API's entry so that misuse is a `SkyrouteError` before any
+    network runs, never a TypeError from deep inside."""
+    from skyroute import limits
+    from skyroute.camera import Camera
+
+    limits.check_range(samples, "samples", 1, limits.MAX_SAMPLES, integer=True)
+    limits.check_seed(seed)
+    if resolution is not None:
+        limits.check_range(resolution, "resolution", limits.MIN_RESOLUTION_M,
+                           limits.MAX_RESOLUTION_M)
+    if kernel is not None:
+        limits.check_range(kernel, "kernel", 1, limits.MAX_KERNEL, integer=True)
+    if camera is not None and not isinstance(camera, Camera):
+        raise SkyrouteError(f"camera must be a skyroute.camera.Camera, got "
+                            f"{type(camera).__name__}")
+    if models is not None and not isinstance(models, Models):
+        raise SkyrouteError(f"models must be a skyroute.pipeline.Models (or None), got "
+                            f"{type(models).__name__}")
+    if progress is not None and not callable(progress):
+        raise SkyrouteError(f"progress must be a function of one message (or None), got "
+                            f"{type(progress).__name__}")
+    if not (isinstance(offset, Sequence) and len(offset) == 2):
+        raise SkyrouteError(f"offset must be a (row, col) pair, got {offset!r}")
+    for v in offset:
+        limits.check_range(v, "offset", 0, None, integer=True)
+    ok_nadir = nadir is None or nadir == "centre" or (
+        isinstance(nadir, Sequence) and not isinstance(nadir, str) and len(nadir) == 2
+        and all(limits.range_problem(v, None, None, integer=False, above=False) is None
+                for v in nadir))
+    if not ok_nadir:
+        raise SkyrouteError(f"nadir must be 'centre', a (row, col) pair or None, got {nadir!r}")
 
 
 # --------------------------------------------------------------------------- stages
@@ -686,6 +728,9 @@ def perceive(
     image = check_image_array(image)
     mode, inpainter = resolve_perception(perception, inpainter)
     _check_options(masker, DEFAULT_RISK, samples)
+    _check_perceive_args(samples=samples, seed=seed, camera=camera, kernel=kernel,
+                         models=models, progress=progress, resolution=resolution,
+                         offset=offset, nadir=nadir)
     return _perceive(image, mode=mode, masker=masker, inpainter=inpainter, samples=samples,
                      seed=seed, camera=camera, kernel=kernel, keep_samples=keep_samples,
                      models=models, progress=progress, resolution=resolution, offset=offset,
@@ -829,7 +874,7 @@ def _risk_cvar(pred, lam, class_costs, alpha):
 
 def check_risk(risk: str) -> str:
     """`risk` when it names a registered risk measure, else one clear error."""
-    if risk not in _RISKS:
+    if not isinstance(risk, str) or risk not in _RISKS:
         raise SkyrouteError(f"unknown risk measure {risk!r}; known: {', '.join(RISKS)}")
     return risk
 
@@ -840,7 +885,9 @@ def risk_cost(perception: PerceptionResult, lam: float, risk: str = DEFAULT_RISK
     `C(label) + λ·U` ("mean-var"), the expected class cost `Σ p_k C_k + λ·U` ("expected"),
     or CVaR of the class cost over the MC samples (`risk="cvar"`, at level `alpha`; λ is
     then not used)."""
-    return _risk_cost(perception, check_lambda(lam), check_risk(risk), class_costs, alpha)
+    _check_alpha(alpha)
+    costs = None if class_costs is None else _class_costs(class_costs)
+    return _risk_cost(perception, check_lambda(lam), check_risk(risk), costs, alpha)
 
 
 def _risk_cost(perception, lam: float, risk: str, class_costs, alpha) -> np.ndarray:
@@ -931,7 +978,15 @@ def route_on(
     >>> bold.path.cost <= cautious.path.cost
     True
     """
+    if not isinstance(perception, PerceptionResult):
+        raise SkyrouteError(f"route_on needs a PerceptionResult (from perceive), got "
+                            f"{type(perception).__name__}")
     shape = perception.image.shape[:2]
+    _check_alpha(alpha)
+    if cost is not None:
+        cost = _check_cost_map(cost, shape)
+    if planner is not None and not callable(planner):
+        raise SkyrouteError(f"planner must be a function, got {type(planner).__name__}")
     return _route_on(perception, check_cell(start, shape, "start"),
                      check_cell(goal, shape, "goal"), lam=check_lambda(lam),
                      risk=check_risk(risk), costs=_class_costs(class_costs), alpha=alpha,
@@ -948,6 +1003,9 @@ def _route_on(perception: PerceptionResult, s0: tuple[int, int], g0: tuple[int, 
     t = time.perf_counter()
     if cost is None:
         cost = _risk_cost(perception, lam, risk, costs, alpha)
+        if np.isnan(cost).any():  # a perception with NaN probabilities or U: not "lethal"
+            raise SkyrouteError("the cost map has NaN cells: the perception's probabilities "
+                                "or uncertainty hold NaN")
     t_cost = time.perf_counter() - t
     s, g, notes = _endpoints(cost, perception, s0, g0, snap)
     t = time.perf_counter()
@@ -960,14 +1018,41 @@ def _route_on(perception: PerceptionResult, s0: tuple[int, int], g0: tuple[int, 
 
 
 def _class_costs(class_costs: np.ndarray | None) -> np.ndarray:
-    from skyroute.classes import NUM_CLASSES, default_costs
+    from skyroute.classes import NAMES, NUM_CLASSES, default_costs
+    from skyroute.limits import check_cost
 
     if class_costs is None:
         return default_costs()
-    costs = np.asarray(class_costs, dtype=np.float64)
-    if costs.shape != (NUM_CLASSES,) or np.isnan(costs).any() or (costs < 0).any():
-        raise SkyrouteError(f"class_costs must be {NUM_CLASSES} costs >= 0 (or inf)")
+    try:
+        costs = np.asarray(class_costs, dtype=np.float64)
+    except (TypeError, ValueError):
+        costs = None
+    if costs is None or costs.shape != (NUM_CLASSES,):
+        raise SkyrouteError(f"class_costs must be {NUM_CLASSES} costs >= 0 (or inf), one per "
+                            f"class, got {class_costs!r}")
+    for name, value in zip(NAMES, costs.tolist(), strict=True):
+        check_cost(value, f"the cost of {name!r}")  # the bounds of a --costs file
     return costs
+
+
+def _check_alpha(alpha) -> None:
+    """CVaR's tail fraction, as `--alpha` is checked: a number in (0, 1] (or None)."""
+    if alpha is not None:
+        from skyroute.limits import check_range
+
+        check_range(alpha, "alpha", 0, 1.0, above=True)
+
+
+def _check_cost_map(cost, shape: tuple[int, int]) -> np.ndarray:
+    """A given cost map: float `(H,W)` of the photo's shape, costs >= 0 or inf, no NaN."""
+    arr = np.asarray(cost)
+    if arr.shape != tuple(shape) or not np.issubdtype(arr.dtype, np.floating):
+        raise SkyrouteError(f"cost must be a float array of the photo's shape {tuple(shape)}, "
+                            f"got {arr.dtype} {arr.shape}")
+    if np.isnan(arr).any() or (arr < 0).any():
+        raise SkyrouteError("cost must hold costs >= 0 or inf (may not be entered); it has "
+                            "NaN or negative cells")
+    return cost
 
 
 def plan_route(
@@ -1024,9 +1109,13 @@ def plan_route(
     lam = check_lambda(lam)
     mode, fill = resolve_perception(perception, inpainter)
     _check_options(masker, risk, samples)
+    _check_perceive_args(samples=samples, seed=seed, camera=camera, kernel=kernel,
+                         models=models, progress=progress, resolution=resolution,
+                         offset=(0, 0), nadir=nadir)
     s0 = check_cell(start, image.shape[:2], "start")
     g0 = check_cell(goal, image.shape[:2], "goal")
     costs = _class_costs(class_costs)
+    _check_alpha(alpha)
     seen = _perceive(image, mode=mode, masker=masker, inpainter=fill, samples=samples,
                      seed=seed, camera=camera, kernel=kernel, keep_samples=False,
                      models=models, progress=progress, resolution=resolution,
@@ -1070,6 +1159,7 @@ def plan_routes(
     if not lams:
         raise SkyrouteError("plan_routes needs at least one lambda")
     check_risk(risk)
+    _check_alpha(alpha)
     shape = (image.image if isinstance(image, PerceptionResult)
              else np.asarray(image)).shape[:2]
     asked = [(check_cell(s, shape, "start"), check_cell(g, shape, "goal")) for s, g in pairs]

@@ -12,6 +12,7 @@ import numpy as np
 from skyroute.classes import costs_from_mapping
 from skyroute.errors import SkyrouteError
 from skyroute.io.files import parse_toml, read_input
+from skyroute.limits import check_cost
 
 MAX_BYTES = 1 << 20
 
@@ -44,6 +45,8 @@ def parse_class_costs(text: str, *, name: str = "<costs>") -> np.ndarray:
             raise SkyrouteError(
                 f"costs file {name}: {key!r} must be a number (cost of that class), "
                 f"got {type(value).__name__}")
+        # a string ("5", "inf") is refused, not converted: TOML writes numbers and inf bare
+        check_cost(value, f"costs file {name}: the cost of {key!r}")
     try:
         return costs_from_mapping(dict(table))
     except SkyrouteError as e:
