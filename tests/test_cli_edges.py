@@ -69,6 +69,9 @@ BAD_OPTIONS = [
     (["--out", ""], "output folder name is empty"),
     (["--bogus"], "unrecognized arguments: --bogus"),
     (["--samples"], "argument --samples: expected one argument"),
+    # issue 32: a device read without end is refused at the size cap
+    (["--costs", "/dev/zero"], "costs file is too large (over 1048576 bytes): /dev/zero"),
+    (["--camera", "/dev/zero"], "camera file is too large (over 1048576 bytes): /dev/zero"),
 ]
 
 

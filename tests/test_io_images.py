@@ -79,10 +79,10 @@ def test_unreadable_file_message(tmp_path, monkeypatch):
     p = tmp_path / "a.png"
     p.write_bytes(b"x")
 
-    def deny(self):
+    def deny(self, *a, **k):
         raise PermissionError(13, "Permission denied")
 
-    monkeypatch.setattr(Path, "read_bytes", deny)
+    monkeypatch.setattr(Path, "open", deny)
     with pytest.raises(SkyrouteError, match="permission denied"):
         read_image(p)
 

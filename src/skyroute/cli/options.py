@@ -9,9 +9,10 @@ functions.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -186,6 +187,19 @@ def parse_point(rc: str | None, xy: str | None, what: str, pixel: bool
     x, y = parse_pair(xy, f"--{what}-xy", integers=True, form="x,y")
     return (y, x), (x, y)
 
+
+
+@contextlib.contextmanager
+def image_read_once(args: argparse.Namespace) -> Iterator[argparse.Namespace]:
+    """`args` with `image` a regular file for the command's duration: a stream (`cat
+    photo.jpg | skyroute plan /dev/stdin`, a named pipe) is copied once, capped in size
+    (`io.files.regular_file`), since its size, pixels and checksum are each read; the name
+    given stays `image_given` (what summary.json records)."""
+    from skyroute.io.files import regular_file
+
+    with regular_file(args.image, "image file") as path:
+        given = getattr(args, "image_given", args.image)
+        yield argparse.Namespace(**{**vars(args), "image": str(path), "image_given": given})
 
 
 def read_camera(path: str | None):

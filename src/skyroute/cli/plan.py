@@ -12,6 +12,7 @@ from typing import Any
 
 from skyroute.cli.options import (
     add_perception_options,
+    image_read_once,
     metres_per_pixel,
     note,
     parse_perception_options,
@@ -74,6 +75,11 @@ def register(cli) -> None:
 
 def plan_command(args: argparse.Namespace) -> int:
     """Handler of `skyroute plan`: check everything cheap, then run, then write all files."""
+    with image_read_once(args) as args_:
+        return _plan_command(args_)
+
+
+def _plan_command(args: argparse.Namespace) -> int:
     from skyroute.cli.tiled import plan_tiled_command, tiled_requested
 
     if tiled_requested(args):  # survey-sized images: windows, tiles on Dask, disk-backed
@@ -182,7 +188,8 @@ class RouteRequest:
 
     def inputs(self, args: argparse.Namespace, mpp_source: str) -> dict:
         """The `inputs` record of summary.json."""
-        return {"image": str(args.image), "image_sha256": sha256_of_file(args.image),
+        return {"image": str(getattr(args, "image_given", args.image)),
+                "image_sha256": sha256_of_file(args.image),
                 "coords": args.coords, "start_given": list(self.start_in),
                 "goal_given": list(self.goal_in),
                 "start_xy_given": list(self.start_xy) if self.start_xy else None,

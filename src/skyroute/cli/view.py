@@ -15,6 +15,7 @@ from typing import Any
 from skyroute.cli.options import (
     PerceptionOptions,
     add_perception_options,
+    image_read_once,
     metres_per_pixel,
     note,
     parse_perception_options,
@@ -55,6 +56,11 @@ def register(cli) -> None:
 
 def view_command(args: argparse.Namespace) -> int:
     """Handler of `skyroute view`: check, bind, perceive, then serve until Ctrl-C."""
+    with image_read_once(args) as args_:
+        return _view_command(args_)
+
+
+def _view_command(args: argparse.Namespace) -> int:
     port = parse_number(args.port, "--port", integer=True, minimum=0, maximum=65535)
     opts = parse_perception_options(args)
     _need_web_extra()
@@ -70,6 +76,7 @@ def view_command(args: argparse.Namespace) -> int:
         from skyroute.cli.plan import warn_out_of_domain
 
         viewer = build_viewer(image, frame, opts, image_path=args.image,
+                              image_name=args.image_given,
                               progress=progress_printer(args.quiet), compare=args.compare,
                               on_perceived=warn_out_of_domain)  # as `plan` says it
         imports.join()
@@ -97,7 +104,7 @@ def view_command(args: argparse.Namespace) -> int:
 
 def build_viewer(image: Any, frame: Any, opts: PerceptionOptions, *, image_path: str,
                  progress=None, models=None, compare: bool = False,
-                 on_perceived=None):
+                 on_perceived=None, image_name: str | None = None):
     """Perceive `image` as `skyroute plan` would with `opts` and wrap it in a `Viewer`.
 
     The viewer holds perceptions by name: the one `opts` asks for first, and with
@@ -135,11 +142,12 @@ def build_viewer(image: Any, frame: Any, opts: PerceptionOptions, *, image_path:
     warm.join(timeout=30.0)
     if progress:
         progress("starting the viewer")
-    inputs = {"image": str(image_path), "image_sha256": sha256_of_file(image_path),
+    shown = image_path if image_name is None else image_name
+    inputs = {"image": str(shown), "image_sha256": sha256_of_file(image_path),
               **opts.summary_inputs()}
     return Viewer(perceptions, frame=frame, metres_per_pixel=mpp,
                   metres_per_pixel_source=mpp_source, class_costs=opts.class_costs,
-                  alpha=opts.alpha, image_name=_display_name(image_path), inputs=inputs)
+                  alpha=opts.alpha, image_name=_display_name(shown), inputs=inputs)
 
 
 def _display_name(path: str) -> str:

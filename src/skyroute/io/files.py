@@ -3,24 +3,45 @@ messages."""
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
+import stat
+import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 from skyroute.errors import SkyrouteError
+
+#: The most bytes any input file is read to: 16 bytes per pixel of the largest image
+#: (4096², four channels of 32 bits), more than any image format needs. A stream (a pipe,
+#: /dev/stdin, a device such as /dev/zero) is read to this cap and no further.
+MAX_INPUT_BYTES = 16 * 4096 * 4096
+_BLOCK = 1 << 20
 
 
 def read_input(path: str | os.PathLike, what: str, *, max_bytes: int | None = None) -> bytes:
     """The bytes of an untrusted input file, or a `SkyrouteError` naming `what` went wrong.
 
     `what` names the file for the user ("image file", "costs file"); files over `max_bytes`
-    are refused before they are read.
+    (default `MAX_INPUT_BYTES`) are refused: a regular file before it is read, a stream
+    (pipe, /dev/stdin, a device) once that many bytes have come.
+
+    Examples
+    --------
+    >>> read_input("/dev/zero", "image file", max_bytes=1000)
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: image file is too large (over 1000 bytes): /dev/zero
     """
     path = Path(path)
+    cap = MAX_INPUT_BYTES if max_bytes is None else int(max_bytes)
     try:
-        if max_bytes is not None and path.stat().st_size > max_bytes:
-            raise SkyrouteError(f"{what} is too large (over {max_bytes} bytes): {path}")
-        return path.read_bytes()
+        with path.open("rb") as f:
+            st = os.fstat(f.fileno())
+            if stat.S_ISREG(st.st_mode) and st.st_size > cap:
+                raise SkyrouteError(f"{what} is too large (over {cap} bytes): {path}")
+            return _read_capped(f, cap, what, path)
     except FileNotFoundError:
         raise SkyrouteError(f"{what} not found: {path}") from None
     except IsADirectoryError:
@@ -29,6 +50,45 @@ def read_input(path: str | os.PathLike, what: str, *, max_bytes: int | None = No
         raise SkyrouteError(f"{what} is not readable (permission denied): {path}") from None
     except OSError as e:
         raise SkyrouteError(f"cannot read {what} {path}: {e.strerror or e}") from None
+
+
+def _read_capped(f, cap: int, what: str, path: Path) -> bytes:
+    data = bytearray()
+    while True:
+        block = f.read(min(_BLOCK, cap + 1 - len(data)))
+        if not block:
+            return bytes(data)
+        data += block
+        if len(data) > cap:
+            raise SkyrouteError(f"{what} is too large (over {cap} bytes): {path}")
+
+
+@contextlib.contextmanager
+def regular_file(path: str | os.PathLike, what: str, *,
+                 max_bytes: int | None = None) -> Iterator[Path]:
+    """`path` itself when it is a regular file (or missing: readers report that), else a
+    temporary regular copy of the stream it names (`cat photo.jpg | skyroute plan
+    /dev/stdin`, a named pipe), read once, to at most `max_bytes` (`read_input`), and
+    removed on leaving. Commands that read their input more than once (its size first,
+    then its pixels, then its checksum) read a stream through this."""
+    path = Path(path)
+    try:
+        is_stream = path.exists() and not path.is_dir() and not path.is_file()
+    except OSError:
+        is_stream = False
+    if not is_stream:
+        yield path
+        return
+    data = read_input(path, what, max_bytes=max_bytes)
+    fd, tmp = tempfile.mkstemp(prefix="skyroute-input-", suffix=path.suffix)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        del data
+        yield Path(tmp)
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
 
 
 def check_readable(path: str | os.PathLike, what: str) -> Path:

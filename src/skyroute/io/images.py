@@ -35,7 +35,9 @@ def read_image(path: str | os.PathLike, *, max_pixels: int = MAX_PIXELS) -> np.n
 
     Checks the header (format, size) before decoding any pixel data, so a tiny file that
     claims a huge size (a decompression bomb) is refused cheaply. Grey, palette, 16-bit and
-    alpha images are converted to RGB (alpha is dropped).
+    alpha images are converted to RGB (alpha is dropped). An EXIF orientation is applied,
+    so rows and columns are those an image viewer shows. The file is read to at most
+    `io.files.MAX_INPUT_BYTES` (a pipe or /dev/stdin works; /dev/zero is refused).
     """
     data = read_input(path, "image file")
     return decode_image(data, name=str(path), max_pixels=max_pixels)
@@ -96,12 +98,20 @@ def decode_image(data: bytes, *, name: str = "<bytes>", max_pixels: int = MAX_PI
     """Decode image bytes to `uint8 (H,W,3)` RGB; see `read_image`."""
     if not data:
         raise SkyrouteError(f"image file is empty: {name}")
+    from PIL import ImageOps
+
     with open_checked(data, name=name, max_pixels=max_pixels, min_side=MIN_SIDE) as img:
-        height, width = img.height, img.width
         if getattr(img, "n_frames", 1) > 1:
             img.seek(0)
         img.load()
-        arr = _to_rgb(img)
+        # as an image viewer shows it: phones and cameras store the sensor's pixels and an
+        # EXIF orientation (6: turned 90° clockwise), and points are picked on what is shown
+        try:
+            upright = ImageOps.exif_transpose(img)
+        except (TypeError, KeyError, IndexError, ZeroDivisionError):
+            upright = img  # a malformed EXIF block: the pixels as stored
+        height, width = upright.height, upright.width
+        arr = _to_rgb(upright)
     if arr.shape != (height, width, 3):
         raise SkyrouteError(f"cannot decode image {name}: got pixel array of shape {arr.shape}")
     return arr

@@ -64,7 +64,7 @@ def route_geojson(cells: np.ndarray, frame: MapFrame, properties: dict | None = 
     xy = frame.cells_to_xy(cells)
     if frame.georeferenced:
         pos = frame.to_wgs84(xy)
-        ndigits, coord_frame = 8, "WGS84 longitude, latitude (degrees)"
+        ndigits, coord_frame = WGS84_DIGITS, "WGS84 longitude, latitude (degrees)"
     else:
         pos, ndigits, coord_frame = xy, 4, "local map frame x east, y north (metres)"
     if not np.all(np.isfinite(pos)):
@@ -84,6 +84,27 @@ def route_geojson(cells: np.ndarray, frame: MapFrame, properties: dict | None = 
     return to_json({"type": "FeatureCollection", "bbox": bbox, "features": [feature]}) + "\n"
 
 
+#: Decimals of WGS84 degrees in route.geojson (1e-8 degrees: about 1 mm).
+WGS84_DIGITS = 8
+
+
+def xy_digits(frame: MapFrame) -> int:
+    """Decimals for map x, y in route.csv: at least 6, at least the GeoJSON's for degrees
+    (EPSG:4326), and enough that a tenth of a pixel shows, so neighbouring waypoints never
+    share coordinates however fine the raster.
+
+    Examples
+    --------
+    >>> xy_digits(MapFrame.local(10, 0.25))
+    6
+    >>> xy_digits(MapFrame((1e-6, 0.0, 55.0, 0.0, -1e-6, 25.0), "EPSG:4326", "degree"))
+    8
+    """
+    size = abs(float(frame.pixel_size))
+    fine = math.ceil(-math.log10(size / 10)) if 0 < size < math.inf else 0
+    return max(6, WGS84_DIGITS if frame.is_wgs84 else 0, min(fine, 15))
+
+
 def route_csv(cells: np.ndarray, frame: MapFrame, metres_per_pixel: float | None = None) -> str:
     """CSV text of the waypoints: `index,row,col,x,y,distance` (+ `lon,lat` if georeferenced).
 
@@ -100,8 +121,9 @@ def route_csv(cells: np.ndarray, frame: MapFrame, metres_per_pixel: float | None
     if lonlat is not None:
         header += ["lon", "lat"]
     out.write(",".join(header) + "\n")
+    nd = xy_digits(frame)
     for i, ((r, c), (x, y), d) in enumerate(zip(cells, xy, dist, strict=True)):
-        row = [str(i), str(int(r)), str(int(c)), f"{x:.6f}", f"{y:.6f}", f"{d:.4f}"]
+        row = [str(i), str(int(r)), str(int(c)), f"{x:.{nd}f}", f"{y:.{nd}f}", f"{d:.4f}"]
         if lonlat is not None:
             row += [f"{lonlat[i, 0]:.8f}", f"{lonlat[i, 1]:.8f}"]
         out.write(",".join(row) + "\n")
