@@ -785,3 +785,52 @@ def test_sigterm_between_two_renames_leaves_nothing(tmp_path, monkeypatch):
     with pytest.raises(Terminated):
         sd.commit()
     assert len(calls) == 3 and not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("risk", ["expected", "mean-var", "cvar"])
+def test_the_memory_estimate_is_what_the_run_keeps(tmp_path, capsys, fake, city, monkeypatch,
+                                                   risk):
+    """Issue 32, case 8: cvar keeps no MC sample (its estimate is not the kept samples'),
+    and a plan whose estimate exceeds what is available is refused before it starts."""
+    from skyroute.cli.options import plan_bytes
+    from skyroute.perception.predict import predict_bytes
+
+    shape = (4096, 4096)
+    need = plan_bytes(shape, 1000, risk)
+    assert need < predict_bytes(shape, 1000, keep_samples=True) / 10  # no sample kept
+    assert need >= predict_bytes(shape, 1000)
+    assert plan_bytes(shape, 1, "cvar") > plan_bytes(shape, 1, "mean-var")  # its cost map
+    small = (64, 64)
+    monkeypatch.setattr(limits, "SMALL_JOB_BYTES", 0)
+    monkeypatch.setattr(limits, "available_bytes", lambda: plan_bytes(small, 2, risk) - 1)
+    rc, _, err = run(capsys, *plan_args(city[0], "--risk", risk, out=tmp_path / "o"))
+    one_line_error(rc, err, f"not enough memory: segmenting 64x64 pixels with 2 MC samples "
+                            f"and its {risk} cost map")
+    assert fake.calls == [] and not (tmp_path / "o").exists()
+    monkeypatch.setattr(limits, "available_bytes", lambda: 2 * plan_bytes(small, 2, risk))
+    rc, _, err = run(capsys, *plan_args(city[0], "--risk", risk, out=tmp_path / "o"))
+    assert rc == 0, err
+
+
+def test_the_cost_maps_peak_is_within_its_estimate():
+    """`RISK_BYTES_PER_PX` bounds what building each cost map allocates (tracemalloc)."""
+    import tracemalloc
+    from types import SimpleNamespace
+
+    import skyroute.pipeline as pipeline
+    from skyroute.classes import NUM_CLASSES
+    from skyroute.cli.options import RISK_BYTES_PER_PX
+
+    rng = np.random.default_rng(0)
+    h = w = 256
+    p = rng.random((NUM_CLASSES, h, w)).astype(np.float32)
+    p /= p.sum(axis=0)
+    band = SimpleNamespace(prediction=SimpleNamespace(
+        mean_probs=p, uncertainty=rng.random((h, w)).astype(np.float32) * 1e-3,
+        labels=p.argmax(axis=0).astype(np.uint8)))
+    for risk in pipeline.RISKS:
+        tracemalloc.start()
+        pipeline.risk_cost(band, 1000.0, risk)
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        assert peak <= 1.1 * RISK_BYTES_PER_PX[risk] * h * w, risk

@@ -202,6 +202,36 @@ def image_read_once(args: argparse.Namespace) -> Iterator[argparse.Namespace]:
         yield argparse.Namespace(**{**vars(args), "image": str(path), "image_given": given})
 
 
+#: Peak bytes per pixel of building the cost map, by risk measure (tracemalloc, 1024², the
+#: nine default classes; `pipeline.risk_cost`): CVaR sorts the classes' weights in float64
+#: (K,H,W) arrays, the others need one or two (H,W) maps. CVaR keeps no MC sample: its
+#: class weights are the mean probabilities (`planning.class_weights`).
+RISK_BYTES_PER_PX = {"mean-var": 24, "expected": 104, "cvar": 226}
+
+
+def plan_bytes(shape: tuple[int, int], samples: int, risk: str) -> int:
+    """Estimated peak memory of `plan` in memory: the segmentation's peak
+    (`perception.predict.predict_bytes`; no sample kept, for any risk), or after it the
+    maps it leaves (mean probabilities, U, labels) and the cost map's own peak, whichever
+    is larger. The search checks its own memory when it starts."""
+    from skyroute.classes import NUM_CLASSES
+    from skyroute.perception.predict import predict_bytes
+
+    px = int(shape[0]) * int(shape[1])
+    after = px * (4 * (NUM_CLASSES + 1) + 1 + RISK_BYTES_PER_PX.get(risk, max(
+        RISK_BYTES_PER_PX.values())))
+    return max(predict_bytes(shape, samples), after)
+
+
+def check_plan_memory(shape: tuple[int, int], samples: int, risk: str) -> None:
+    """Refuse, before any network runs, a `plan` whose estimate (`plan_bytes`) exceeds
+    the memory available (`limits.check_memory`)."""
+    limits.check_memory(plan_bytes(shape, samples, risk),
+                        f"segmenting {shape[1]}x{shape[0]} pixels with {samples} MC samples "
+                        f"and its {risk} cost map",
+                        "use fewer samples (--samples) or a smaller image")
+
+
 def read_camera(path: str | None):
     """A `Camera` from JSON: a camera dict or a scene JSON holding one under "camera"."""
     if path is None:

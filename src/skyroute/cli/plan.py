@@ -12,6 +12,7 @@ from typing import Any
 
 from skyroute.cli.options import (
     add_perception_options,
+    check_plan_memory,
     image_read_once,
     metres_per_pixel,
     note,
@@ -104,6 +105,7 @@ def _plan_command(args: argparse.Namespace) -> int:
         t_read = time.perf_counter() - t
         h, w = image.shape[:2]
         start, goal = req.endpoints((h, w), frame)
+        check_plan_memory((h, w), opts.samples, risk)
         warm = warm_planner_in_background()  # after the cheap checks: errors stay fast
         mpp, mpp_source = metres_per_pixel(opts.resolution, opts.camera, frame, (h, w))
         nadir = opts.nadir(frame)
