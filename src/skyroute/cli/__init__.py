@@ -17,17 +17,15 @@ command cleanly (exit 143 and 130), and output written through `skyroute.io.outd
 from __future__ import annotations
 
 import argparse
-import contextlib
 import importlib
 import os
 import re
-import signal
 import sys
-import threading
 from dataclasses import dataclass
 
 from skyroute import __version__
 from skyroute.errors import SkyrouteError
+from skyroute.io.interrupts import Interrupts, Terminated  # noqa: F401 - Terminated: API
 
 AREAS = (
     "skyroute.cli.world",
@@ -45,10 +43,6 @@ AREAS = (
 
 class UsageError(Exception):
     """A command line argparse cannot parse (printed as one line by `main`)."""
-
-
-class Terminated(BaseException):
-    """SIGTERM arrived: unwinds like Ctrl-C, so that every `finally` and abort runs."""
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -110,24 +104,6 @@ def _join_negative_values(argv: list[str]) -> list[str]:
     return out
 
 
-def _on_sigterm(signum, frame):
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second TERM must not cut the cleanup
-    raise Terminated
-
-
-@contextlib.contextmanager
-def _sigterm_unwinds():
-    """While a command runs, SIGTERM raises `Terminated` (a clean exit with cleanup)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield  # signals reach only the main thread; nothing to install
-        return
-    before = signal.signal(signal.SIGTERM, _on_sigterm)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, before)
-
-
 def _out_of_memory(e: BaseException) -> bool:
     return isinstance(e, MemoryError) or (
         isinstance(e, RuntimeError) and "alloc" in str(e) and "memory" in str(e))
@@ -139,34 +115,51 @@ def main(argv: list[str] | None = None) -> int:
     # 2.2-2.7 s spinning, 0.3 s passive; the 20-sample segmentation 3.5 s and 1.6 s). Must
     # be set before torch is imported; every command goes through here, so once is enough.
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    interrupts = Interrupts()
+    try:
+        with interrupts.installed():
+            return _main(argv, interrupts)
+    except BaseException as e:  # noqa: BLE001 - a signal may surface as any error
+        code = interrupts.exit_code(e)
+        if code is None:
+            raise
+        print(f"skyroute: {interrupts.message(code)}", file=sys.stderr)
+        return code
+
+
+def _main(argv: list[str] | None, interrupts: Interrupts) -> int:
+    """Parse and run one command; a user's mistake is one line and exit 2 (unless a signal
+    came first: whatever failed after it failed because of it)."""
     parser = build_parser()
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
-        with _sigterm_unwinds():
-            args = parser.parse_args(_join_negative_values(argv))
-            handler = getattr(args, "handler", None)
-            if handler is None:
-                parser.print_help(sys.stderr)
-                return 2
-            code = handler(args)
+        args = parser.parse_args(_join_negative_values(argv))
+        handler = getattr(args, "handler", None)
+        if handler is None:
+            parser.print_help(sys.stderr)
+            return 2
+        code = handler(args)
     except (SkyrouteError, UsageError) as e:
+        _raise_if_signalled(interrupts)
         return _error(str(e))
     except OSError as e:  # a file or folder the system refused: the user's to fix
+        _raise_if_signalled(interrupts)
         where = f": {e.filename}" if e.filename else ""
         return _error(f"{e.strerror or e}{where}")
     except RecursionError:  # a reader without its own guard met a deeply nested file
+        _raise_if_signalled(interrupts)
         return _error("an input file is nested too deeply to read")
     except (MemoryError, RuntimeError) as e:
-        if not _out_of_memory(e):
+        if not _out_of_memory(e) or interrupts.received is not None:
             raise
         return _error("out of memory; use a smaller image or fewer --samples")
-    except KeyboardInterrupt:
-        print("skyroute: interrupted", file=sys.stderr)
-        return 130
-    except Terminated:
-        print("skyroute: terminated", file=sys.stderr)
-        return 143
     return int(code or 0)
+
+
+def _raise_if_signalled(interrupts: Interrupts) -> None:
+    """Inside an `except`: re-raise (for `main` to report the signal) once one came."""
+    if interrupts.received is not None:
+        raise
 
 
 def _error(message: str) -> int:
@@ -183,6 +176,10 @@ def run() -> None:
     teardown loses nothing; it saves 0.5-1.5 s per command.
     """
     code = main()
+    import signal
+
+    for s in (signal.SIGTERM, signal.SIGINT):  # everything is written: a late signal
+        signal.signal(s, signal.SIG_IGN)       # must not turn into a traceback here
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(code)

@@ -93,9 +93,10 @@ def _plan_command(args: argparse.Namespace) -> int:
     lam, risk, opts = req.lam, req.risk, req.opts
     say = progress_printer(args.quiet)
 
-    out = StagedDir(args.out).open()
+    out = StagedDir(args.out)
     warm = None
     try:
+        out.open()  # inside the try: a signal right after it still aborts the staging
         t = time.perf_counter()
         importlib.import_module("skyroute.occlusion")  # cv2; timed here, not in a stage
 

@@ -144,8 +144,9 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
             printer(msg)
 
     check_tiled_memory(args.image, opts.samples, tile, workers, args.scheduler)
-    out = StagedDir(args.out).open()
+    out = StagedDir(args.out)
     try:
+        out.open()  # inside the try: a signal right after it still aborts the staging
         with Scratch() as scratch:
             t = time.perf_counter()
             spooled = spool_image(args.image, scratch)

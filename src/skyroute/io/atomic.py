@@ -9,6 +9,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from skyroute.errors import SkyrouteError
+from skyroute.io.interrupts import deferred
 
 
 @contextlib.contextmanager
@@ -26,7 +27,14 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         except OSError as e:
             raise SkyrouteError(f"cannot make the folder {path.parent}: {e.strerror or e}"
                                 ) from None
-    tmp = _temp_in(path.parent, path)
+    tmp = None
+    try:
+        with deferred():  # a signal is raised once the temporary file is known
+            tmp = _temp_in(path.parent, path)
+    except BaseException:
+        if tmp is not None:
+            tmp.unlink(missing_ok=True)
+        raise
     try:
         try:
             yield tmp

@@ -21,6 +21,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from skyroute.errors import SkyrouteError
+from skyroute.io.interrupts import deferred
 
 PREFIX = ".skyroute-staging-"
 _STAGING = re.compile(re.escape(PREFIX) + r"(\d+)-")
@@ -51,11 +52,13 @@ class StagedDir:
                 break
             p = p.parent
         try:
-            for d in reversed(missing):
-                d.mkdir()
-                self._created.append(d)
-            remove_stale_staging(t)
-            self.staging = Path(tempfile.mkdtemp(prefix=f"{PREFIX}{os.getpid()}-", dir=t))
+            with deferred():  # a signal now is raised once the folders are known, below
+                for d in reversed(missing):
+                    d.mkdir()
+                    self._created.append(d)
+                remove_stale_staging(t)
+                self.staging = Path(tempfile.mkdtemp(prefix=f"{PREFIX}{os.getpid()}-",
+                                                     dir=t))
         except PermissionError:
             self._remove_created()
             raise SkyrouteError(f"output folder is not writable (permission denied): {t}") \
@@ -64,6 +67,9 @@ class StagedDir:
             self._remove_created()
             raise SkyrouteError(f"cannot write to output folder {t}: {e.strerror or e}") \
                 from None
+        except BaseException:  # SIGTERM or Ctrl-C: leave the target as it was
+            self.abort()
+            raise
         return self
 
     def path(self, name: str) -> Path:
