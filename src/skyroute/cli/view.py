@@ -64,12 +64,14 @@ def _view_command(args: argparse.Namespace) -> int:
     port = parse_number(args.port, "--port", integer=True, minimum=0, maximum=65535)
     opts = parse_perception_options(args)
     _need_web_extra()
-    from skyroute.web.server import bind, host_warning, is_loopback, serve, url_of
+    from skyroute.web.server import bind, host_warning, local_hosts, serve, url_of
 
     image, frame = read_photo(args.image)
     sock = bind(args.host, port)
     try:
-        warning = host_warning(args.host)
+        # loopback or not as the OS bound it (127.1, 2130706433 and ::ffff:127.0.0.1 are)
+        loopback = local_hosts(sock, ()) is not None
+        warning = None if loopback else host_warning(args.host)
         if warning:
             print(f"skyroute: warning: {warning}", file=sys.stderr, flush=True)
         imports = _import_in_background("skyroute.web.app", "uvicorn")
@@ -89,7 +91,7 @@ def _view_command(args: argparse.Namespace) -> int:
                       "(give --resolution or --camera)")
         from skyroute.web.app import LOCAL_HOSTS, create_app
 
-        app = create_app(viewer, allowed_hosts=LOCAL_HOSTS if is_loopback(args.host) else None)
+        app = create_app(viewer, allowed_hosts=local_hosts(sock, LOCAL_HOSTS))
         url = url_of(sock)
         print(f"skyroute: viewer at {url} (Ctrl-C to stop)", flush=True)
         on_ready = None if args.no_browser else (lambda: _open_browser(url))

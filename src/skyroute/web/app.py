@@ -107,12 +107,14 @@ def create_app(viewer: Viewer, *, allowed_hosts: Sequence[str] | None = LOCAL_HO
         Mount("/static", app=StaticFiles(directory=STATIC)),
     ]
     middleware = [Middleware(Guard, allowed_hosts=allowed_hosts)]
-    return Starlette(routes=routes, middleware=middleware, exception_handlers={
+    app = Starlette(routes=routes, middleware=middleware, exception_handlers={
         NoPathError: lambda request, e: _error(422, str(e)),
         SkyrouteError: lambda request, e: _error(400, str(e)),
         HTTPException: _http_error,
         Exception: _internal_error,
     })
+    app.router.redirect_slashes = False  # /api/health/ is a JSON 404, not a 307 elsewhere
+    return app
 
 
 def _http_error(request: Request, e: HTTPException) -> JSON:
