@@ -10,8 +10,13 @@
   directly in this process (which builds the cost map every time). "after a λ change" is
   the first query at a new λ (cost map not cached yet: a slider move); "same λ" the others
   (a marker drag). Goal: median ≤ 0.3 s.
+* Under load: 200 route queries, 20 at a time, at 1024² while 100 slow clients hold
+  half-sent requests open (each sends the start of a request head and then nothing), against
+  the same 200 queries with no slow client, in the same run. Goals: p95 ≤ 0.5 s, 0 errors.
+  `--load-only` runs this part alone.
 
     .venv/bin/python benchmarks/bench_view.py [--sizes 512,1024] [--seed 200003] [--repeat 3]
+        [--load-only]
 """
 
 from __future__ import annotations
@@ -119,11 +124,97 @@ def latency(image: Path, pairs) -> dict[str, list[float]]:
     return times
 
 
+LOAD_LAMS = (0.0, 1.0, 10.0, 100.0, 300.0, 1000.0, 3000.0, 10000.0, 30000.0, 100000.0)
+
+
+def under_load(url: str, pairs, *, queries: int = 200, parallel: int = 20, slow: int = 0
+               ) -> tuple[list[float], int]:
+    """Seconds of each of `queries` route queries sent `parallel` at a time (pairs and λ
+    in turn, so cost maps are built and evicted too) while `slow` clients hold half-sent
+    requests open; and the number of queries that failed."""
+    import concurrent.futures
+    import select
+    import socket
+    import threading
+
+    host, port = url.split("//", 1)[1].rstrip("/").rsplit(":", 1)
+
+    def slow_client() -> socket.socket:
+        sock = socket.create_connection((host.strip("[]"), int(port)), timeout=30)
+        sock.sendall(b"GET /api/route?start=1,1&goal=2,2 HTTP/1.1\r\nHo")
+        return sock
+
+    held = [slow_client() for _ in range(slow)]
+    done = threading.Event()
+
+    def keep_them_connected() -> None:  # the server times a half-sent head out: reconnect
+        while not done.wait(0.2):
+            answered, _, _ = select.select(held, [], [], 0)
+            for sock in answered:
+                held[held.index(sock)] = slow_client()
+                sock.close()
+
+    keeper = threading.Thread(target=keep_them_connected, daemon=True)
+    keeper.start()
+
+    def one(i: int) -> float | None:
+        s, g = pairs[i % len(pairs)]
+        lam = LOAD_LAMS[(i // len(pairs)) % len(LOAD_LAMS)]
+        t = time.perf_counter()
+        try:
+            json.loads(get(url + f"api/route?start={s[0]},{s[1]}&goal={g[0]},{g[1]}"
+                                 f"&lam={lam:g}&snap=1", timeout=30))
+        except (OSError, ValueError):
+            return None
+        return time.perf_counter() - t
+
+    try:
+        with concurrent.futures.ThreadPoolExecutor(parallel) as pool:
+            got = list(pool.map(one, range(queries)))
+    finally:
+        done.set()
+        keeper.join()
+        for sock in held:
+            sock.close()
+    ok = [v for v in got if v is not None]
+    return ok, len(got) - len(ok)
+
+
+def p95(values: list[float]) -> float:
+    return float(statistics.quantiles(values, n=20)[-1]) if len(values) > 1 else float("nan")
+
+
+def load_rows(image: Path, scene, seed: int) -> list[tuple]:
+    """The under-load rows: 100 slow clients against none, the same queries."""
+    from skyroute.cli import build_parser
+    from skyroute.cli.options import parse_perception_options
+    from skyroute.cli.view import build_viewer
+    from skyroute.experiments.common import pick_points
+    from skyroute.io.images import read_image
+    from skyroute.web.app import create_app
+    from skyroute.web.server import running
+
+    pairs = list(itertools.combinations(pick_points(scene, 4, seed), 2))
+    opts = parse_perception_options(build_parser().parse_args(["view", str(image)]))
+    viewer = build_viewer(read_image(image), None, opts, image_path=str(image))
+    n = scene.image.shape[0]
+    with running(create_app(viewer)) as url:
+        under_load(url, pairs, queries=20)  # warm the kernels and the cache
+        base, base_err = under_load(url, pairs)
+        slow, slow_err = under_load(url, pairs, slow=100)
+    return [(f"route query p95 (s), {n}², 200 queries 20 at a time, 100 slow clients",
+             p95(slow), "no slow client", p95(base), "<= 0.5"),
+            ("  ... errors (count)", float(slow_err), "no slow client", float(base_err), "0"),
+            ("  ... median (s)", statistics.median(slow), "no slow client",
+             statistics.median(base), "")]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default="512,1024")
     ap.add_argument("--seed", type=int, default=200003)
     ap.add_argument("--repeat", type=int, default=3, help="runs of each start-up (median)")
+    ap.add_argument("--load-only", action="store_true", help="only the under-load rows")
     args = ap.parse_args()
     from skyroute.experiments.common import pick_points
     from skyroute.io.images import write_png
@@ -138,6 +229,10 @@ def main() -> None:
             path = Path(tmp) / f"city{n}.png"
             write_png(path, scene.image)
             scenes[n] = (scene, path)
+        if args.load_only:
+            n = max(sizes)
+            rows += load_rows(scenes[n][1], scenes[n][0], args.seed)
+            sizes = []
         for n in sizes:
             scene, path = scenes[n]
             s, g = pick_points(scene, 2, args.seed)
@@ -152,8 +247,12 @@ def main() -> None:
                          "skyroute plan", base, f"<= {goal:g}"))
             rows.append((f"  ... with photo and first route (s), {n}²", view["route"],
                          "skyroute plan", base, ""))
+        if not sizes:
+            _table(rows)
+            return
         n = max(sizes)
         scene, path = scenes[n]
+        rows += load_rows(path, scene, args.seed)
         pts = pick_points(scene, 4, args.seed)
         pairs = list(itertools.combinations(pts, 2))
         t = latency(path, pairs)
@@ -169,6 +268,10 @@ def main() -> None:
         rows.append((f"cost layer PNG after a λ change, median (s), {n}²",
                      statistics.median(t["layer"]), "", float("nan"), ""))
 
+    _table(rows)
+
+
+def _table(rows: list[tuple]) -> None:
     print("| measure | skyroute view | baseline | baseline s | view / baseline | goal |")
     print("|---|---|---|---|---|---|")
     for name, value, bname, bvalue, goal in rows:
