@@ -17,6 +17,12 @@ the default overlap and margin.
     .venv/bin/python benchmarks/bench_tiled.py                    # every part
     .venv/bin/python benchmarks/bench_tiled.py --parts memory --sizes 4096,8192
     .venv/bin/python benchmarks/bench_tiled.py --parts scaling,workers,seams,coarse
+    .venv/bin/python benchmarks/bench_tiled.py --parts tilecost,survey --repeat 1
+
+Issue 32's survey (`--parts survey`): a 4096² mosaic of 16 distinct held-out 1024² cities
+(seeds 200000-200015) against the first of them alone, both through `skyroute plan` at the
+defaults: time per pixel (goal ≤ 1.2 ×) and `--workers 2` against 1 (goal ≥ 1.5 ×).
+`--parts tilecost` measures what the default tile side is chosen on, on a validation scene.
 
 Goals (issue 15): peak ≤ 2 GB at 4096² and ≤ 3 GB at 8192² with the default settings;
 time per pixel at 4096² ≤ 1.2 × that at 1024²; --workers 2 ≥ 1.5 × faster than 1; on 1024²
@@ -202,6 +208,106 @@ def part_workers(tmp: Path, side: int, repeat: int = 3) -> None:
           ["workers", "wall s", "median", "segment s", "median", "CPU s"], rows)
 
 
+#: The survey of issue 32: sixteen distinct held-out cities in a 4x4 mosaic.
+SURVEY_SEEDS = tuple(range(200000, 200016))
+#: Tile sides whose per-pixel cost `part_tilecost` measures (validation scene).
+TILE_SIDES = (512, 640, 768, 1024)
+
+
+def make_survey(folder: Path) -> tuple[Path, Path]:
+    """A 4096² GeoTIFF of 16 distinct 1024² test cities (`SURVEY_SEEDS`, row-major) and
+    the first of them alone as a PNG: the survey and its one photo."""
+    import rasterio
+    from affine import Affine
+
+    from skyroute.io.images import write_png
+    from skyroute.world import make_scene
+
+    path, one = folder / "survey4096.tif", folder / "survey-one.png"
+    if path.exists() and one.exists():
+        return path, one
+    with rasterio.open(path, "w", driver="GTiff", height=4096, width=4096, count=3,
+                       dtype="uint8", crs="EPSG:32633", tiled=True, blockxsize=256,
+                       blockysize=256, transform=Affine(0.25, 0, 500000, 0, -0.25, 4e6)) as d:
+        from rasterio.windows import Window
+
+        for i in range(4):
+            row = [make_scene(SURVEY_SEEDS[4 * i + j], size=1024).image for j in range(4)]
+            if i == 0:
+                write_png(one, row[0])
+            d.write(np.transpose(np.concatenate(row, axis=1), (2, 0, 1)),
+                    window=Window(0, 1024 * i, 4096, 1024))
+    return path, one
+
+
+def part_survey(tmp: Path, repeat: int) -> None:
+    """Issue 32's survey: `skyroute plan` at the defaults on the 4096² mosaic of 16
+    held-out cities against one of them (in memory, its own defaults), per pixel; and
+    `--workers 2` against `--workers 1` on the mosaic, in interleaved pairs. Wall and CPU
+    time (the whole process tree) both: on a shared machine wall time measures the
+    neighbours as well."""
+    survey, one = make_survey(tmp)
+    rows, per = [], {}
+    for name, img, side in (("one photo", one, 1024), ("survey", survey, 4096)):
+        runs = [plan(img, side, tmp / f"survey-{side}-{k}") for k in range(repeat)]
+        wall = float(np.median([r["wall"] for r in runs]))
+        cpu = float(np.median([r["cpu"] for r in runs]))
+        per[side] = (wall / side**2, cpu / side**2)
+        tiled = runs[0]["summary"]["inputs"].get("tiled") or {}
+        rows.append([f"{name}, {side}²", f"{wall:.1f}", f"{1e6 * per[side][0]:.2f}",
+                     f"{cpu:.0f}", f"{1e6 * per[side][1]:.2f}",
+                     tiled.get("tile", "in memory"), tiled.get("workers", "")])
+    rows.append(["ratio survey / one photo (goal ≤ 1.2)", "",
+                 f"**{per[4096][0] / per[1024][0]:.2f}**", "",
+                 f"{per[4096][1] / per[1024][1]:.2f}", "", ""])
+    table(f"Time per pixel, `plan` at the defaults, median of {repeat} (load average "
+          f"{os.getloadavg()[0]:.1f})",
+          ["image", "wall s", "wall µs/px", "CPU s", "CPU µs/px", "tile", "workers"], rows)
+    runs: dict[int, list] = {1: [], 2: []}
+    for k in range(repeat):
+        for n in ((1, 2) if k % 2 == 0 else (2, 1)):
+            runs[n].append(plan(survey, 4096, tmp / f"survey-w{n}-{k}", "--workers", str(n)))
+    med = {n: float(np.median([r["wall"] for r in runs[n]])) for n in (1, 2)}
+    rows = [[n, ", ".join(f"{r['wall']:.0f}" for r in runs[n]), f"{med[n]:.0f}",
+             ", ".join(f"{r['cpu']:.0f}" for r in runs[n])] for n in (1, 2)]
+    rows.append(["speed-up 2 vs 1 (goal ≥ 1.5)", "", f"**{med[1] / med[2]:.2f}**", ""])
+    table(f"`plan --workers N` on the 4096² survey, {repeat} interleaved pairs (load average "
+          f"{os.getloadavg()[0]:.1f})", ["workers", "wall s", "median", "CPU s"], rows)
+
+
+def part_tilecost(sides: tuple[int, ...] = TILE_SIDES, seed: int = 100000) -> None:
+    """CPU seconds per pixel of one tile's perception (amodal, 20 samples, one thread) at
+    each tile side, on a 1024² VALIDATION scene, times the network pixels per photo pixel
+    of a 4096² image at the default overlap: what the default tile is chosen on. CPU time,
+    not wall time: it is what a busy machine disturbs least."""
+    import numba
+
+    from skyroute.perception.predict import OVERLAP
+    from skyroute.pipeline import load_models
+    from skyroute.tiled.perceive import network_pixels, tile_prediction
+    from skyroute.world import make_scene
+
+    numba.set_num_threads(1)
+    models = load_models("none", amodal=True, threads=1)
+    img = make_scene(seed, size=1024).image
+    tile_prediction(models, img[:256, :256], "amodal", 20, 0, (0, 0), 0.25, (128.0, 128.0))
+    rows = []
+    for side in sides:
+        px = np.ascontiguousarray(img[:side, :side])
+        cpu = []
+        for _ in range(2):
+            t = time.process_time()
+            tile_prediction(models, px, "amodal", 20, 0, (0, 0), 0.25, (side / 2, side / 2))
+            cpu.append(time.process_time() - t)
+        us = 1e6 * min(cpu) / side**2
+        ratio = network_pixels((4096, 4096), side, OVERLAP)
+        rows.append([side, f"{us:.2f}", f"{ratio:.2f}", f"{us * ratio:.2f}"])
+    table(f"One tile's CPU cost (validation seed {seed}, amodal, 20 samples, 1 thread; "
+          f"load average {os.getloadavg()[0]:.1f})",
+          ["tile", "CPU µs per tile pixel", "tile pixels per photo pixel at 4096²",
+           "CPU µs per photo pixel"], rows)
+
+
 def _pairs(cost: np.ndarray, labels: np.ndarray, count: int, seed: int) -> list:
     from skyroute.classes import navigable
 
@@ -364,7 +470,7 @@ def part_coarse(tmp: Path, side: int, pairs: int) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--parts", default="memory,scaling,workers,seams,coarse")
+    ap.add_argument("--parts", default="memory,scaling,workers,seams,coarse,tilecost,survey")
     ap.add_argument("--sizes", default="4096,8192", help="sides for the memory part")
     ap.add_argument("--big", type=int, default=4096, help="large side of the scaling part")
     ap.add_argument("--workers-side", type=int, default=2048)
@@ -397,6 +503,10 @@ def main() -> None:
                        [int(v) for v in args.seam_margins.split(",")])
         if "coarse" in parts:
             part_coarse(tmp, args.big, args.pairs)
+        if "tilecost" in parts:
+            part_tilecost()
+        if "survey" in parts:
+            part_survey(tmp, args.repeat)
 
 
 if __name__ == "__main__":

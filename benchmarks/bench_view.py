@@ -275,7 +275,7 @@ def _table(rows: list[tuple]) -> None:
     print("| measure | skyroute view | baseline | baseline s | view / baseline | goal |")
     print("|---|---|---|---|---|---|")
     for name, value, bname, bvalue, goal in rows:
-        ratio = "" if bvalue != bvalue else f"{value / bvalue:.2f}"
+        ratio = "" if bvalue != bvalue or not bvalue else f"{value / bvalue:.2f}"
         bval = "" if bvalue != bvalue else f"{bvalue:.3f}"
         print(f"| {name} | {value:.3f} | {bname} | {bval} | {ratio} | {goal} |")
 

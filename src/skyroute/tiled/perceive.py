@@ -76,6 +76,19 @@ def tile_grid(shape: tuple[int, int], tile: int, overlap: int) -> list[Window]:
             for r0 in tile_starts(h, tile, overlap) for c0 in tile_starts(w, tile, overlap)]
 
 
+def network_pixels(shape: tuple[int, int], tile: int, overlap: int) -> float:
+    """Pixels the networks see per pixel of an image of `shape` cut into `tile`² tiles
+    that overlap by at least `overlap`: the tiled path's extra work over one pass.
+
+    Examples
+    --------
+    >>> round(network_pixels((4096, 4096), 512, 192), 2), network_pixels((1024, 1024), 1024, 192)
+    (2.64, 1.0)
+    """
+    grid = tile_grid(shape, tile, overlap)
+    return sum((w.r1 - w.r0) * (w.c1 - w.c0) for w in grid) / (shape[0] * shape[1])
+
+
 def coverage(size: int, tile: int, overlap: int, margin: int = 0) -> np.ndarray:
     """Sum of the tiles' 1-D ramps along one axis: the blend's normaliser is the outer
     product of the row and column coverage (tile weights are separable)."""
