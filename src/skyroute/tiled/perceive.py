@@ -19,17 +19,22 @@ the whole photo.
 
 from __future__ import annotations
 
-import contextlib
-import logging
 import sys
 import time
-from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from skyroute.errors import SkyrouteError
+from skyroute.tiled.cluster import (  # noqa: F401 - dask_client: the API
+    PLUGIN,
+    _models_plugin,
+    _worker_factor,
+    _worker_ood,
+    _worker_tile,
+    dask_client,
+)
 from skyroute.tiled.store import Scratch, bands
 
 #: Default tile side and overlap of the tiled path, in the network's pixels (a photo that
@@ -52,7 +57,6 @@ FINISH_PIXELS = 2**20
 #: not among them: its auto mask dilates by ~150 px and its fill looks across the image.
 #: "auto" is decided before the tiles run, from up to `AUTO_TILES` of them (`choose_mode`).
 TILED_MODES = ("auto", "amodal", "raw")
-PLUGIN = "skyroute-models"
 #: Tiles, spread over the image, whose out-of-domain score decides "auto".
 AUTO_TILES = 4
 
@@ -148,64 +152,6 @@ def tile_prediction(models, pixels: np.ndarray, mode: str, samples: int, seed: i
             "cards": models.cards()}
 
 
-def _models_plugin(mode: str):
-    from distributed.diagnostics.plugin import WorkerPlugin
-
-    class ModelsPlugin(WorkerPlugin):
-        """Loads the networks of one perception mode once per worker, their runtime
-        (ONNX Runtime or torch) and each task's moments kernel (numba) using as many
-        threads as the worker runs tasks (the local cluster's workers run one each, so
-        they share the cores without oversubscribing them)."""
-
-        name = PLUGIN
-
-        def __init__(self, mode: str) -> None:
-            self.mode = mode
-            self.models = None
-            self.threads = 1
-
-        def setup(self, worker) -> None:
-            from skyroute.perception.predict import pick_runtime
-            from skyroute.pipeline import load_models
-
-            self.threads = max(1, int(getattr(worker.state, "nthreads", 1)))
-            if pick_runtime() == "torch":
-                import torch
-
-                torch.set_num_threads(self.threads)
-            self.models = load_models("none", amodal=self.mode == "amodal",
-                                      threads=self.threads)
-
-    return ModelsPlugin(mode)
-
-
-def _worker_tile(pixels: np.ndarray, mode: str, samples: int, seed: int,
-                 offset: tuple[int, int], resolution: float | None,
-                 nadir: tuple[float, float] | None, overlap: int, margin: int) -> dict:
-    """The task: one tile on a Dask worker, with the networks its plugin loaded, its maps
-    weighted for the blend (`weight_tile`) so that the client only adds them."""
-    import numba  # its thread count is per calling thread: this task's
-    from distributed import get_worker
-
-    plugin = get_worker().plugins[PLUGIN]
-    numba.set_num_threads(min(plugin.threads, numba.config.NUMBA_NUM_THREADS))
-    return weight_tile(tile_prediction(plugin.models, pixels, mode, samples, seed, offset,
-                                      resolution, nadir), overlap, margin)
-
-
-def _worker_ood(pixels: np.ndarray, seed: int, offset: tuple[int, int],
-                resolution: float | None, nadir: tuple[float, float] | None):
-    """The segmenter's out-of-domain score of one tile (one MC sample: the score reads
-    only the trunk's features), as the in-memory visible pass scores the photo."""
-    from distributed import get_worker
-
-    from skyroute.pipeline import mask_pass
-
-    seg = get_worker().plugins[PLUGIN].models.segmenter
-    return mask_pass(seg, pixels, samples=1, seed=seed, resolution=resolution,
-                     offset=offset, nadir=nadir).ood
-
-
 def choose_mode(scratch: Scratch, shape: tuple[int, int], client: Any, *, seed: int,
                 tile: int, overlap: int, resolution: float | None,
                 nadir: tuple[float, float] | None) -> tuple[str, str, tuple[str, ...]]:
@@ -259,49 +205,6 @@ def tile_nadir(nadir: tuple[float, float] | None, win: Window
     (127.5, 511.5)
     """
     return None if nadir is None else (nadir[0] - win.r0, nadir[1] - win.c0)
-
-
-def _worker_factor(mode: str, resolution: float | None) -> float:
-    """The resampling factor of the main network of `mode` on a worker (its model card)."""
-    from distributed import get_worker
-
-    models = get_worker().plugins[PLUGIN].models
-    return float((models.amodal if mode == "amodal" else models.segmenter)
-                 .resample_factor(resolution))
-
-
-@contextlib.contextmanager
-def dask_client(workers: int | None = None, scheduler: str | None = None) -> Iterator:
-    """A `distributed.Client`: on an existing cluster at `scheduler`, else on a new
-    `LocalCluster` of `workers` single-threaded worker processes (default: all cores)."""
-    try:
-        from distributed import Client, LocalCluster
-    except ImportError:
-        raise SkyrouteError("tiled processing needs Dask: pip install 'skyroute[tiled]' "
-                            "(dask[distributed])") from None
-    import os
-
-    if scheduler is not None:
-        try:
-            client = Client(scheduler, timeout="20s")
-        except (OSError, TimeoutError, ValueError) as e:
-            raise SkyrouteError(f"cannot reach the Dask scheduler at {scheduler}: "
-                                f"{str(e).splitlines()[0] if str(e) else type(e).__name__}"
-                                ) from None
-        with client:
-            try:
-                client.wait_for_workers(1, timeout=60)
-            except TimeoutError:
-                raise SkyrouteError(f"the Dask cluster at {scheduler} has no workers (waited "
-                                    "60 s); start some with `dask worker ADDRESS`") from None
-            yield client
-        return
-    n = workers or os.cpu_count() or 1
-    # every server of the local cluster on 127.0.0.1, its HTTP port any free one
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR) as cluster, \
-            Client(cluster) as client:
-        yield client
 
 
 def perceive_tiled(scratch: Scratch, shape: tuple[int, int], client, *, mode: str,
