@@ -124,14 +124,15 @@ def latency(image: Path, pairs) -> dict[str, list[float]]:
     return times
 
 
-LOAD_LAMS = (0.0, 1.0, 10.0, 100.0, 300.0, 1000.0, 3000.0, 10000.0, 30000.0, 100000.0)
+#: λ of the queries under load: several users at a few λ (their cost maps stay cached).
+LOAD_LAMS = (100.0, 1000.0, 10000.0)
 
 
 def under_load(url: str, pairs, *, queries: int = 200, parallel: int = 20, slow: int = 0
                ) -> tuple[list[float], int]:
-    """Seconds of each of `queries` route queries sent `parallel` at a time (pairs and λ
-    in turn, so cost maps are built and evicted too) while `slow` clients hold half-sent
-    requests open; and the number of queries that failed."""
+    """Seconds of each of `queries` route queries sent `parallel` at a time (the pairs in
+    turn, each at the λ values in turn) while `slow` clients hold half-sent requests open;
+    and the number of queries that failed."""
     import concurrent.futures
     import select
     import socket
@@ -158,8 +159,8 @@ def under_load(url: str, pairs, *, queries: int = 200, parallel: int = 20, slow:
     keeper.start()
 
     def one(i: int) -> float | None:
-        s, g = pairs[i % len(pairs)]
-        lam = LOAD_LAMS[(i // len(pairs)) % len(LOAD_LAMS)]
+        s, g = pairs[(i // len(LOAD_LAMS)) % len(pairs)]
+        lam = LOAD_LAMS[i % len(LOAD_LAMS)]
         t = time.perf_counter()
         try:
             json.loads(get(url + f"api/route?start={s[0]},{s[1]}&goal={g[0]},{g[1]}"
