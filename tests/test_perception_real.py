@@ -295,7 +295,7 @@ def test_plan_resamples_with_resolution_and_keeps_input_pixels(tmp_path):
     assert seen.prediction.mean_probs.shape == (NUM_CLASSES, 96, 80)
     plain = perceive(image, perception="raw", samples=2, models=None)
     assert not np.array_equal(seen.prediction.mean_probs, plain.prediction.mean_probs)
-    with pytest.raises(SkyrouteError, match="resolution must be > 0"):
+    with pytest.raises(SkyrouteError, match="resolution must be >= 0.0001"):  # as --resolution
         perceive(image, perception="raw", samples=2, resolution=0.0)
 
 
