@@ -38,8 +38,10 @@ def test_a_signal_anywhere_in_a_run_is_one_line_and_leaves_nothing(tmp_path):
     proc.communicate(timeout=300)
     whole = time.monotonic() - t0  # how long a run takes on this machine now
     assert proc.returncode == 0
-    # signals spread over the run, the first while the interpreter is still importing
-    points = [0.5, 1.0] + [whole * f for f in (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)]
+    # signals spread over the run (the first two while the modules and networks load),
+    # scaled to its length so that a busy machine shifts them all alike
+    points = [max(0.5, whole * f) for f in (0.04, 0.08, 0.15, 0.25, 0.35, 0.45, 0.55, 0.65,
+                                            0.75, 0.85, 0.95)]
     cases, i = [], 0
     while time.monotonic() - t0 < BUDGET_S and i < 2 * len(points):
         sig = (signal.SIGTERM, signal.SIGINT)[i % 2]
