@@ -15,6 +15,20 @@ import numpy as np
 from skyroute.errors import SkyrouteError
 
 PLUGIN = "skyroute-models"
+#: Dask's housekeeping, made rare for the local cluster: its statistical profiler (a stack
+#: sample of every thread each 10 ms), the event-loop health tick (20 ms), work stealing
+#: (the client keeps two tiles in flight per worker itself) and the system and memory
+#: monitors. Measured on a 2-worker cluster left idle for 20 s (CPU time of the process
+#: tree, load average ~8): 0.10-0.12 CPU seconds per second with Dask's defaults, 0.013
+#: with these: about a tenth of a core that the networks get back for the whole run.
+QUIET_DASK = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.scheduler.work-stealing": False,
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.admin.system-monitor.gil.enabled": False,
+    "distributed.worker.memory.monitor-interval": "2s",
+}
 
 
 def _models_plugin(mode: str):
@@ -112,9 +126,13 @@ def dask_client(workers: int | None = None, scheduler: str | None = None) -> Ite
                                     "60 s); start some with `dask worker ADDRESS`") from None
             yield client
         return
+    import dask
+
     n = workers or os.cpu_count() or 1
-    # every server of the local cluster on 127.0.0.1, its HTTP port any free one
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR) as cluster, \
-            Client(cluster) as client:
+    # every server of the local cluster on 127.0.0.1, its HTTP port any free one; the
+    # nannies hand the config on to the worker processes
+    with dask.config.set(QUIET_DASK), \
+            LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                         dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR) \
+            as cluster, Client(cluster) as client:
         yield client
