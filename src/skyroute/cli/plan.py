@@ -12,6 +12,8 @@ from typing import Any
 
 from skyroute.cli.options import (
     add_perception_options,
+    check_plan_memory,
+    image_read_once,
     metres_per_pixel,
     note,
     parse_perception_options,
@@ -74,6 +76,11 @@ def register(cli) -> None:
 
 def plan_command(args: argparse.Namespace) -> int:
     """Handler of `skyroute plan`: check everything cheap, then run, then write all files."""
+    with image_read_once(args) as args_:
+        return _plan_command(args_)
+
+
+def _plan_command(args: argparse.Namespace) -> int:
     from skyroute.cli.tiled import plan_tiled_command, tiled_requested
 
     if tiled_requested(args):  # survey-sized images: windows, tiles on Dask, disk-backed
@@ -86,9 +93,10 @@ def plan_command(args: argparse.Namespace) -> int:
     lam, risk, opts = req.lam, req.risk, req.opts
     say = progress_printer(args.quiet)
 
-    out = StagedDir(args.out).open()
+    out = StagedDir(args.out)
     warm = None
     try:
+        out.open()  # inside the try: a signal right after it still aborts the staging
         t = time.perf_counter()
         importlib.import_module("skyroute.occlusion")  # cv2; timed here, not in a stage
 
@@ -98,6 +106,7 @@ def plan_command(args: argparse.Namespace) -> int:
         t_read = time.perf_counter() - t
         h, w = image.shape[:2]
         start, goal = req.endpoints((h, w), frame)
+        check_plan_memory((h, w), opts.samples, risk)
         warm = warm_planner_in_background()  # after the cheap checks: errors stay fast
         mpp, mpp_source = metres_per_pixel(opts.resolution, opts.camera, frame, (h, w))
         nadir = opts.nadir(frame)
@@ -108,7 +117,8 @@ def plan_command(args: argparse.Namespace) -> int:
                        samples=opts.samples, risk=risk, class_costs=opts.class_costs,
                        seed=opts.seed, camera=opts.camera, kernel=opts.kernel,
                        alpha=opts.alpha, snap=args.snap, progress=say,
-                       resolution=None if mpp_source == "assumed" else mpp, nadir=nadir)
+                       resolution=None if mpp_source == "assumed" else mpp, nadir=nadir,
+                       on_perceived=warn_out_of_domain)
         if say:
             say("writing results")
         t = time.perf_counter()
@@ -130,9 +140,6 @@ def plan_command(args: argparse.Namespace) -> int:
     finally:
         if warm is not None:
             warm.join(timeout=5.0)
-    warning = result.ood.warning() if result.ood is not None else None
-    if warning:  # printed even with --quiet: the route may be wrong where it looks sure
-        print(f"skyroute: warning: {warning}", file=sys.stderr)
     if args.quiet:  # the notes are in summary.json too
         return 0
     for line in result.notes:
@@ -184,7 +191,8 @@ class RouteRequest:
 
     def inputs(self, args: argparse.Namespace, mpp_source: str) -> dict:
         """The `inputs` record of summary.json."""
-        return {"image": str(args.image), "image_sha256": sha256_of_file(args.image),
+        return {"image": str(getattr(args, "image_given", args.image)),
+                "image_sha256": sha256_of_file(args.image),
                 "coords": args.coords, "start_given": list(self.start_in),
                 "goal_given": list(self.goal_in),
                 "start_xy_given": list(self.start_xy) if self.start_xy else None,
@@ -220,10 +228,34 @@ def write_all(out, files: dict[str, bytes], where: str) -> None:
     out.commit()
 
 
-def _plan(image, start, goal, **kw):
-    from skyroute.pipeline import plan_route
+def _plan(image, start, goal, *, on_perceived, progress, lam, risk, class_costs, alpha,
+          snap, **perceive_kw):
+    """`pipeline.plan_route` in its two halves, with `on_perceived(perception)` between
+    them: what the perception says (the out-of-domain warning) is said before the route
+    is searched, so a route that then fails cannot hide it. Every argument is checked
+    before any network runs, as `plan_route` does."""
+    from skyroute.pipeline import check_cell, check_risk, perceive, route_on
 
-    return plan_route(image, start, goal, **kw)
+    shape = image.shape[:2]
+    check_cell(start, shape, "start")
+    check_cell(goal, shape, "goal")
+    check_risk(risk)
+    seen = perceive(image, progress=progress, **perceive_kw)
+    on_perceived(seen)
+    if progress:
+        progress("planning")
+    return route_on(seen, start, goal, lam=lam, risk=risk, class_costs=class_costs,
+                    alpha=alpha, snap=snap)
+
+
+def warn_out_of_domain(perception) -> None:
+    """Print the out-of-domain warning of a perception, if it has one (also with
+    --quiet: a route may be wrong where it looks sure). Said as soon as the networks
+    have run, before anything after them can fail."""
+    ood = getattr(perception, "ood", None)
+    warning = ood.warning() if ood is not None else None
+    if warning:
+        print(f"skyroute: warning: {warning}", file=sys.stderr, flush=True)
 
 
 def _with_timings(summary_bytes: bytes, timings: dict) -> bytes:

@@ -15,6 +15,7 @@ from typing import Any
 from skyroute.cli.options import (
     PerceptionOptions,
     add_perception_options,
+    image_read_once,
     metres_per_pixel,
     note,
     parse_perception_options,
@@ -55,37 +56,42 @@ def register(cli) -> None:
 
 def view_command(args: argparse.Namespace) -> int:
     """Handler of `skyroute view`: check, bind, perceive, then serve until Ctrl-C."""
+    with image_read_once(args) as args_:
+        return _view_command(args_)
+
+
+def _view_command(args: argparse.Namespace) -> int:
     port = parse_number(args.port, "--port", integer=True, minimum=0, maximum=65535)
     opts = parse_perception_options(args)
     _need_web_extra()
-    from skyroute.web.server import bind, host_warning, is_loopback, serve, url_of
+    from skyroute.web.server import bind, host_warning, local_hosts, serve, url_of
 
     image, frame = read_photo(args.image)
     sock = bind(args.host, port)
     try:
-        warning = host_warning(args.host)
+        # loopback or not as the OS bound it (127.1, 2130706433 and ::ffff:127.0.0.1 are)
+        loopback = local_hosts(sock, ()) is not None
+        warning = None if loopback else host_warning(args.host)
         if warning:
             print(f"skyroute: warning: {warning}", file=sys.stderr, flush=True)
         imports = _import_in_background("skyroute.web.app", "uvicorn")
+        from skyroute.cli.plan import warn_out_of_domain
+
         viewer = build_viewer(image, frame, opts, image_path=args.image,
-                              progress=progress_printer(args.quiet), compare=args.compare)
+                              image_name=args.image_given,
+                              progress=progress_printer(args.quiet), compare=args.compare,
+                              on_perceived=warn_out_of_domain)  # as `plan` says it
         imports.join()
         first = next(iter(viewer.perceptions.values()))
-        ood = getattr(first, "ood", None)
-        if ood is not None and ood.warning():  # as `plan` says it, even with --quiet
-            print(f"skyroute: warning: {ood.warning()}", file=sys.stderr, flush=True)
         if not args.quiet:
             for msg in first.notes:  # what auto chose, as `plan`'s notes say it
                 note(msg)
-            if "cvar" not in viewer.risks:
-                note(f"CVaR is off: keeping {opts.samples} MC samples of this image would "
-                      "take over 1 GiB; lower --samples to have it")
             if viewer.metres_per_pixel_source == "assumed":
                 note(f"resolution unknown: assumed {viewer.metres_per_pixel} m per pixel "
                       "(give --resolution or --camera)")
         from skyroute.web.app import LOCAL_HOSTS, create_app
 
-        app = create_app(viewer, allowed_hosts=LOCAL_HOSTS if is_loopback(args.host) else None)
+        app = create_app(viewer, allowed_hosts=local_hosts(sock, LOCAL_HOSTS))
         url = url_of(sock)
         print(f"skyroute: viewer at {url} (Ctrl-C to stop)", flush=True)
         on_ready = None if args.no_browser else (lambda: _open_browser(url))
@@ -99,11 +105,13 @@ def view_command(args: argparse.Namespace) -> int:
 
 
 def build_viewer(image: Any, frame: Any, opts: PerceptionOptions, *, image_path: str,
-                 progress=None, models=None, compare: bool = False):
+                 progress=None, models=None, compare: bool = False,
+                 on_perceived=None, image_name: str | None = None):
     """Perceive `image` as `skyroute plan` would with `opts` and wrap it in a `Viewer`.
 
     The viewer holds perceptions by name: the one `opts` asks for first, and with
     `compare` every other mode too (inpaint with `opts`' fill or the default one).
+    `on_perceived(perception)` runs on the first perception as soon as it is made.
     """
     from skyroute.io.frames import MapFrame
     from skyroute.pipeline import perceive
@@ -121,6 +129,8 @@ def build_viewer(image: Any, frame: Any, opts: PerceptionOptions, *, image_path:
                   models=models, progress=progress,
                   resolution=None if mpp_source == "assumed" else mpp, nadir=nadir)
     first = perceive(image, **kwargs)
+    if on_perceived is not None:
+        on_perceived(first)
     perceptions = {first.perception: first}  # named by the mode that ran (auto's choice)
     if compare:
         from skyroute.pipeline import PERCEPTIONS
@@ -134,11 +144,12 @@ def build_viewer(image: Any, frame: Any, opts: PerceptionOptions, *, image_path:
     warm.join(timeout=30.0)
     if progress:
         progress("starting the viewer")
-    inputs = {"image": str(image_path), "image_sha256": sha256_of_file(image_path),
+    shown = image_path if image_name is None else image_name
+    inputs = {"image": str(shown), "image_sha256": sha256_of_file(image_path),
               **opts.summary_inputs()}
     return Viewer(perceptions, frame=frame, metres_per_pixel=mpp,
                   metres_per_pixel_source=mpp_source, class_costs=opts.class_costs,
-                  alpha=opts.alpha, image_name=_display_name(image_path), inputs=inputs)
+                  alpha=opts.alpha, image_name=_display_name(shown), inputs=inputs)
 
 
 def _display_name(path: str) -> str:
