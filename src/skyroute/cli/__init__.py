@@ -39,6 +39,7 @@ AREAS = (
     "skyroute.cli.demo",
     "skyroute.cli.grid",
     "skyroute.cli.experiments",
+    "skyroute.cli.drive",
     "skyroute.cli.view",
 )
 
