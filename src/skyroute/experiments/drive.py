@@ -93,7 +93,7 @@ def seen_mask(cells: np.ndarray, radius: float, shape: tuple[int, int]) -> np.nd
     Examples
     --------
     >>> m = seen_mask(np.array([[2, 2]]), 1.5, (5, 5))
-    >>> m.astype(int).sum(), bool(m[1, 1]), bool(m[0, 2])
+    >>> int(m.sum()), bool(m[1, 1]), bool(m[0, 2])
     (9, True, False)
     """
     from scipy.ndimage import distance_transform_edt
@@ -166,14 +166,15 @@ def drive(belief: np.ndarray, truth: np.ndarray, start: Sequence[int], goal: Seq
     Examples
     --------
     The photo shows a road straight across, but a wall (cost 10) stands on it unseen; the
-    robot sees it 3 px ahead and goes round the end of it.
+    robot sees it from 3 px away and goes round its end (row 5), replanning as it sees
+    more of it.
 
     >>> belief = np.ones((7, 12))
     >>> truth = belief.copy()
     >>> truth[:5, 6] = 10.0
     >>> d = drive(belief, truth, (2, 0), (2, 11), radius=3.0)
-    >>> d.replans, d.cells[len(d.cells) // 2].tolist()[0] >= 5
-    (1, True)
+    >>> d.replans > 0, [int(r) for r, c in d.cells if c == 6], d.cells[-1].tolist()
+    (True, [5], [2, 11])
     """
     if replanner is None:
         from skyroute.planning import Replanner as replanner

@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from starlette.applications import Starlette
+from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException
 from starlette.middleware import Middleware
 from starlette.requests import Request
@@ -96,8 +97,22 @@ def create_app(viewer: Viewer, *, allowed_hosts: Sequence[str] | None = LOCAL_HO
             "Content-Disposition": f'attachment; filename="{name}"',
             "Cache-Control": "no-store"})
 
+    async def observe(request: Request) -> JSON:
+        query.params(request.query_params.multi_items(), ())
+        body = await json_body(request)
+        cells, ids = query.observation(body, viewer)
+        return JSON(await run_in_threadpool(viewer.observe, cells, ids),
+                    headers={"Cache-Control": "no-store"})
+
+    async def reset(request: Request) -> JSON:
+        query.params(request.query_params.multi_items(), ())
+        query.reset_body(await json_body(request, empty=True))
+        return JSON(await run_in_threadpool(viewer.reset), headers={"Cache-Control": "no-store"})
+
     routes = [
         Route("/", page),
+        Route("/api/observe", observe, methods=["POST"]),
+        Route("/api/reset", reset, methods=["POST"]),
         Route("/api/health", health),
         Route("/api/info", info),
         Route("/api/route", route),
@@ -113,6 +128,29 @@ def create_app(viewer: Viewer, *, allowed_hosts: Sequence[str] | None = LOCAL_HO
         HTTPException: _http_error,
         Exception: _internal_error,
     })
+
+
+async def json_body(request: Request, *, empty: bool = False) -> bytes:
+    """The body of a POST, at most `query.MAX_BODY` bytes (HTTP 413 past it, read no
+    further), sent as `application/json` (HTTP 415 otherwise: a page on another site
+    cannot send that without the browser asking this server first, which it never
+    allows). With `empty`, the body may be empty (the content type is still asked for)."""
+    kind = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    length = request.headers.get("content-length")
+    if length is not None and length.isdigit() and int(length) > query.MAX_BODY:
+        raise HTTPException(413, f"the body is over {query.MAX_BODY} bytes")
+    chunks, size = [], 0
+    async for chunk in request.stream():
+        size += len(chunk)
+        if size > query.MAX_BODY:
+            raise HTTPException(413, f"the body is over {query.MAX_BODY} bytes")
+        chunks.append(chunk)
+    if kind != "application/json":
+        raise HTTPException(415, "send the body as application/json")
+    body = b"".join(chunks)
+    if not body and not empty:
+        raise SkyrouteError("the body is empty")
+    return body
 
 
 def _http_error(request: Request, e: HTTPException) -> JSON:

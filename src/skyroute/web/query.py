@@ -17,7 +17,12 @@ MAX_VALUE = 64
 #: Most parameters one request may carry.
 MAX_PARAMS = 12
 ROUTE_PARAMS = ("start", "goal", "coords", "lam", "risk", "perception", "snap")
-LAYER_PARAMS = ("lam", "risk", "perception")
+#: `v`: the page's cache-buster (the observations' generation), not read.
+LAYER_PARAMS = ("lam", "risk", "perception", "v")
+#: Most cells one POST /api/observe may carry (a 10 m sensor disc at 0.25 m/px is about
+#: 5,000 cells), and the largest body it may have (bytes).
+MAX_OBSERVED = 100_000
+MAX_BODY = 4 * 1024 * 1024
 FLAGS = {"1": True, "true": True, "yes": True, "0": False, "false": False, "no": False}
 
 
@@ -104,3 +109,69 @@ def risk_of(p: dict[str, str], viewer: Viewer) -> str:
         raise SkyrouteError(f"unknown risk measure {risk!r}; known here: "
                             f"{', '.join(viewer.risks)}")
     return risk
+
+
+def observation(body: bytes, viewer: Viewer):
+    """`(cells (N, 2) int64, class ids (N,) uint8)` from a POST /api/observe body:
+    `{"cells": [[row, col], ...], "classes": ["road", ...]}`, class names from
+    `skyroute.classes`, every cell inside the photo, at most `MAX_OBSERVED` cells.
+
+    Examples
+    --------
+    >>> class V: shape = (4, 4)
+    >>> cells, ids = observation(b'{"cells": [[1, 2]], "classes": ["building"]}', V())
+    >>> cells.tolist(), ids.tolist()
+    ([[1, 2]], [5])
+    """
+    import json
+
+    import numpy as np
+
+    from skyroute.observe import class_ids
+
+    if len(body) > MAX_BODY:
+        raise SkyrouteError(f"the body is over {MAX_BODY} bytes")
+    try:
+        doc = json.loads(body, parse_constant=_no_constant)
+    except (ValueError, RecursionError) as e:
+        raise SkyrouteError(f"the body is not JSON: {str(e)[:80]}") from None
+    if not isinstance(doc, dict) or set(doc) != {"cells", "classes"}:
+        raise SkyrouteError('the body must be {"cells": [[row, col], ...], '
+                            '"classes": [name, ...]}')
+    cells, classes = doc["cells"], doc["classes"]
+    if not isinstance(cells, list) or not isinstance(classes, list):
+        raise SkyrouteError('"cells" and "classes" must be lists')
+    if len(cells) != len(classes):
+        raise SkyrouteError(f"{len(cells)} cells but {len(classes)} classes")
+    if len(cells) > MAX_OBSERVED:
+        raise SkyrouteError(f"too many cells ({len(cells)}; at most {MAX_OBSERVED} "
+                            "per request)")
+    h, w = viewer.shape
+    out = np.empty((len(cells), 2), np.int64)
+    for i, cell in enumerate(cells):
+        if not (isinstance(cell, list) and len(cell) == 2
+                and all(type(v) is int for v in cell)):
+            raise SkyrouteError(f"cell {i} must be [row, col] of whole numbers, got "
+                                f"{json.dumps(cell)[:40]}")
+        if not (0 <= cell[0] < h and 0 <= cell[1] < w):
+            raise SkyrouteError(f"cell {i} ({cell[0]}, {cell[1]}) is outside the image "
+                                f"({h} rows, {w} columns)")
+        out[i] = cell
+    return out, class_ids(classes)
+
+
+def _no_constant(name: str):
+    raise ValueError(f"{name} is not a number")
+
+
+def reset_body(body: bytes) -> None:
+    """A POST /api/reset body: empty or `{}` (it takes no options)."""
+    import json
+
+    if body.strip() and body.strip() != b"{}":
+        try:
+            doc = json.loads(body)
+        except ValueError:
+            doc = None
+        if doc != {}:
+            raise SkyrouteError("POST /api/reset takes no options: send {} or nothing")

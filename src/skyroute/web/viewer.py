@@ -45,6 +45,7 @@ LAYERS = {
     "uncertainty": f"uncertainty U (log scale from {U_FLOOR:g})",
     "hidden": "hidden ground: the inpainted mask, or the amodal hidden-ground estimate",
     "cost": "cost map (log scale; black: may not be entered)",
+    "observed": "cells observed or painted (POST /api/observe), in their class colours",
 }
 BASE_LAYERS = ("photo", "inpainted")
 
@@ -144,6 +145,12 @@ class Viewer:
         self._costs = LRU(cost_cache)
         self._pictures = LRU(PICTURE_CACHE)
         self._static = LRU(len(LAYERS) * len(self.perceptions))
+        # observations (`observe`): the photo's perceptions, the observed classes and a
+        # generation that keys every cache, swapped together under the lock
+        self._photo = dict(self.perceptions)
+        self._observed = np.full(self.shape, -1, np.int16)
+        self.generation = 0
+        self._lock = threading.Lock()
 
     # ------------------------------------------------------------------- questions
 
@@ -167,6 +174,8 @@ class Viewer:
             "layers": [{"name": k, "title": v, "base": k in BASE_LAYERS}
                        for k, v in LAYERS.items()],
             "files": list(FILES),
+            "observed_cells": self.observed_count,
+            "generation": self.generation,
             "classes": [{"name": c.name, "colour": list(c.colour), "cost": float(cost),
                          "navigable": c.navigable}
                         for c, cost in zip(CLASSES, self.class_costs, strict=True)],
@@ -181,17 +190,19 @@ class Viewer:
         """`[min, max]` of the cost map's finite costs (`None` if none is finite)."""
         return self._cost_entry(perception, risk, lam)[1]
 
-    def _cost_entry(self, perception: str, risk: str, lam: float):
+    def _cost_entry(self, perception: str, risk: str, lam: float,
+                    state: tuple[int, dict[str, Any]] | None = None):
         from skyroute.pipeline import risk_cost
 
-        p = self._perception(perception)
+        generation, perceptions = self._state() if state is None else state
+        p = self._perception(perception, perceptions)
 
         def make():
             cost = risk_cost(p, lam, risk, self.class_costs, self.alpha)
             finite = cost[np.isfinite(cost)]
             return cost, [float(finite.min()), float(finite.max())] if finite.size else None
 
-        key = (perception, risk, float(lam) if risk != "cvar" else None)
+        key = (generation, perception, risk, float(lam) if risk != "cvar" else None)
         return self._costs.get(key, make)
 
     def route(self, q: RouteQuery) -> Any:
@@ -199,10 +210,12 @@ class Viewer:
         from skyroute.pipeline import route_on
 
         self._check_risk(q.risk)
+        state = self._state()  # the cost map and the perception of the same observations
+        perception = self._perception(q.perception, state[1])
         t = time.perf_counter()
-        cost = self.cost(q.perception, q.risk, q.lam)
+        cost = self._cost_entry(q.perception, q.risk, q.lam, state)[0]
         t_cost = time.perf_counter() - t
-        result = route_on(self._perception(q.perception), q.start, q.goal, lam=q.lam,
+        result = route_on(perception, q.start, q.goal, lam=q.lam,
                           risk=q.risk, class_costs=self.class_costs, alpha=self.alpha,
                           snap=q.snap, cost=cost)
         return dataclasses.replace(result, timings={**result.timings, "cost": t_cost})
@@ -229,6 +242,7 @@ class Viewer:
             "mean_uncertainty": float(on_route_u.mean()),
             "cost_range": self.cost_range(q.perception, q.risk, q.lam),
             "notes": list(result.notes),
+            "observed_cells": self.observed_count,
             "start_where": self.where(result.start),
             "goal_where": self.where(result.goal),
             "timings_s": {k: round(float(result.timings[k]), 5) for k in ("cost", "plan")},
@@ -255,13 +269,19 @@ class Viewer:
         if name not in LAYERS:
             raise SkyrouteError(f"unknown layer {name!r}; known: {', '.join(LAYERS)}")
         perception = self.default_perception if perception is None else perception
-        p = self._perception(perception)
+        generation, perceptions = self._state()
+        p = self._perception(perception, perceptions)
         if name == "cost":
             self._check_risk(risk)
-            key = (perception, risk, float(lam) if risk != "cvar" else None)
+            key = (generation, perception, risk, float(lam) if risk != "cvar" else None)
             return self._pictures.get(key, lambda: encode_png(
                 cost_picture(self.cost(perception, risk, lam))))
-        key = (None if name == "photo" else perception, name)
+        if name == "observed":
+            with self._lock:
+                observed = self._observed
+            return self._static.get((generation, name), lambda: encode_png(
+                observed_picture(observed)))
+        key = (None if name == "photo" else generation, perception, name)
         return self._static.get(key, lambda: encode_png(layer_picture(name, p)))
 
     def file(self, name: str, q: RouteQuery) -> bytes:
@@ -280,11 +300,50 @@ class Viewer:
                            metres_per_pixel=self.metres_per_pixel, inputs=inputs,
                            names=[name])[name]
 
+    # ------------------------------------------------------------------- observations
+
+    @property
+    def observed_count(self) -> int:
+        """How many cells are observed now."""
+        return int(np.count_nonzero(self._observed >= 0))
+
+    def observe(self, cells: np.ndarray, ids: np.ndarray) -> dict:
+        """Make the observed cells `(N, 2)` certain of their class ids `(N,)` in every
+        perception (`skyroute.observe`): every later route, layer and file is planned on
+        them. Checked first; a bad observation changes nothing (POST /api/observe)."""
+        from skyroute.observe import observation_map, observed_perception
+
+        with self._lock:
+            observed = observation_map(self.shape, cells, ids, self._observed)
+            changed = int(np.count_nonzero(observed != self._observed))
+            if changed:
+                self._swap(observed, {k: observed_perception(p, observed)
+                                      for k, p in self._photo.items()})
+            return {"observed_cells": self.observed_count, "changed_cells": changed,
+                    "generation": self.generation}
+
+    def reset(self) -> dict:
+        """Forget every observation: back to the photo's map (POST /api/reset)."""
+        with self._lock:
+            if self.observed_count:
+                self._swap(np.full(self.shape, -1, np.int16), dict(self._photo))
+            return {"observed_cells": 0, "generation": self.generation}
+
+    def _swap(self, observed: np.ndarray, perceptions: dict[str, Any]) -> None:
+        """With the lock held: the new observations, their perceptions, a new generation."""
+        self._observed = observed
+        self.perceptions = perceptions
+        self.generation += 1
+
+    def _state(self) -> tuple[int, dict[str, Any]]:
+        with self._lock:
+            return self.generation, self.perceptions
+
     # ------------------------------------------------------------------- checks
 
-    def _perception(self, name: str) -> Any:
+    def _perception(self, name: str, perceptions: Mapping[str, Any] | None = None) -> Any:
         try:
-            return self.perceptions[name]
+            return (self.perceptions if perceptions is None else perceptions)[name]
         except KeyError:
             raise SkyrouteError(f"unknown perception {name!r}; known: "
                                 f"{', '.join(self.perceptions)}") from None
@@ -302,6 +361,18 @@ def cost_picture(cost: np.ndarray) -> np.ndarray:
 
     finite = np.isfinite(cost)
     return colour_scalar(cost, log=bool(finite.any() and cost[finite].min() > 0))
+
+
+def observed_picture(observed: np.ndarray) -> np.ndarray:
+    """`uint8` RGBA picture of the observed cells in their class colours (transparent
+    elsewhere)."""
+    from skyroute.classes import palette
+
+    out = np.zeros(observed.shape + (4,), np.uint8)
+    seen = observed >= 0
+    out[seen, :3] = palette()[observed[seen]]
+    out[seen, 3] = 255
+    return out
 
 
 def layer_picture(name: str, perception: Any) -> np.ndarray:

@@ -27,7 +27,7 @@
 
   const $ = (id) => document.getElementById(id);
   const state = { start: null, goal: null, lam: 1000, risk: "expected", perception: null,
-                  snap: false, base: "photo", overlays: [] };
+                  snap: false, base: "photo", overlays: [], generation: 0, observed: 0 };
   const layers = {};
   const markers = { start: null, goal: null };
   let info = null, map = null, H = 0, W = 0;
@@ -58,6 +58,8 @@
     const p = new URLSearchParams();
     if (name !== "photo") p.set("perception", state.perception);
     if (name === "cost") { p.set("risk", state.risk); p.set("lam", String(state.lam)); }
+    // every layer but the photo changes with the painted cells: a new URL per generation
+    if (name !== "photo" && state.generation) p.set("v", String(state.generation));
     const qs = p.toString();
     return "/api/layers/" + name + ".png" + (qs ? "?" + qs : "");
   }
@@ -246,7 +248,69 @@
     }, 150);
   }
 
+  // ------------------------------------------------------------------ the brush
+
+  let stroke = null;  // the cells of the stroke being painted (a Map "r,c" -> [r, c])
+
+  function brushOn() { return $("brush").checked; }
+
+  function brushCells(cell) {
+    const rad = Number($("brush-size").value), out = [];
+    for (let dr = -rad; dr <= rad; dr++) {
+      for (let dc = -rad; dc <= rad; dc++) {
+        const r = cell[0] + dr, c = cell[1] + dc;
+        if (dr * dr + dc * dc <= rad * rad && r >= 0 && r < H && c >= 0 && c < W) {
+          out.push([r, c]);
+        }
+      }
+    }
+    return out;
+  }
+
+  function paintAt(ll) {
+    const cell = cellOf(ll);
+    if (!cell || !stroke) return;
+    for (const c of brushCells(cell)) stroke.set(c.join(","), c);
+  }
+
+  function showObserved(d) {
+    state.generation = d.generation;
+    state.observed = d.observed_cells;
+    $("observed-count").textContent = state.observed
+      ? `${state.observed} cells painted or observed` : "none painted";
+    document.body.dataset.generation = String(state.generation);
+  }
+
+  async function post(path, body) {
+    const resp = await fetch(path, { method: "POST", body: JSON.stringify(body),
+                                     headers: { "Content-Type": "application/json" } });
+    const data = await resp.json();
+    if (!resp.ok) throw new Error(data.error || resp.statusText);
+    return data;
+  }
+
+  async function afterObservation(promise) {
+    try {
+      showObserved(await promise);
+      if (state.observed && !map.hasLayer(layers.observed)) layers.observed.addTo(map);
+      updateLayerUrls();
+      requestRoute();
+    } catch (err) {
+      $("error").textContent = err.message;
+    }
+  }
+
+  function endStroke() {
+    if (!stroke) return;
+    const cells = [...stroke.values()];
+    stroke = null;
+    if (!cells.length) return;
+    const cls = $("brush-class").value;
+    afterObservation(post("/api/observe", { cells, classes: cells.map(() => cls) }));
+  }
+
   function onClick(e) {
+    if (brushOn()) return;  // a stroke, not a start or goal
     const cell = cellOf(e.latlng);
     if (!cell) return;
     if (!state.start) state.start = cell;
@@ -335,7 +399,29 @@
     });
     map.fitBounds(bounds);
     map.on("click", onClick);
-    map.on("mousemove", onMove);
+    map.on("mousemove", (e) => { onMove(e); if (stroke) paintAt(e.latlng); });
+    map.on("mousedown", (e) => {
+      if (!brushOn()) return;
+      stroke = new Map();
+      paintAt(e.latlng);
+    });
+    map.on("mouseup", endStroke);
+    document.addEventListener("mouseup", endStroke);
+
+    for (const c of info.classes) option($("brush-class"), c.name, `${c.name} (cost ${c.cost})`);
+    $("brush-class").value = info.classes.some((c) => c.name === "building")
+      ? "building" : info.classes[0].name;
+    $("brush").addEventListener("change", () => {
+      document.body.classList.toggle("painting", brushOn());
+      if (brushOn()) map.dragging.disable(); else map.dragging.enable();
+    });
+    $("brush-size").addEventListener("input", () => {
+      $("brush-size-value").textContent = $("brush-size").value + " px";
+    });
+    $("reset-observed").addEventListener("click", () => {
+      afterObservation(post("/api/reset", {}));
+    });
+    showObserved({ generation: info.generation, observed_cells: info.observed_cells });
 
     $("lam").addEventListener("input", () => {
       state.lam = lamAt(Number($("lam").value));
