@@ -185,3 +185,59 @@ def test_the_page_shows_the_servers_notes_and_errors(browser, page_url):
     assert "outside the image" in browser.execute_script(
         "return document.getElementById('error').textContent")
     assert browser.execute_script("return document.querySelector('path.route')") is None
+
+
+def drag_over(drv, cells):
+    """A real mouse drag on the map through the pixels `cells`."""
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.by import By
+
+    el = drv.find_element(By.ID, "map")
+    size = el.size
+    pts = [drv.execute_script("return window.skyrouteView.containerPoint(arguments[0])", c)
+           for c in cells]
+    chain = ActionChains(drv).move_to_element_with_offset(
+        el, int(pts[0]["x"] - size["width"] / 2), int(pts[0]["y"] - size["height"] / 2))
+    chain = chain.click_and_hold()
+    for a, b in zip(pts, pts[1:], strict=False):
+        chain = chain.move_by_offset(int(b["x"] - a["x"]), int(b["y"] - a["y"]))
+    chain.release().perform()
+
+
+def fetch_text(drv, url):
+    return drv.execute_async_script(
+        "const done = arguments[arguments.length - 1];"
+        "fetch(arguments[0]).then(r => r.text()).then(done, e => done('failed: ' + e));", url)
+
+
+def test_the_brush_paints_cells_the_route_and_downloads_follow(browser, page_url):
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import Select
+
+    open_page(browser, page_url + "#start=12,30&goal=52,52&lam=0")
+    wait_for(browser, "document.body.dataset.routes === '1'")
+    _, short_d, short_len = route_shown(browser)
+    csv_href = browser.find_element(By.CSS_SELECTOR, "#downloads a[data-name='route.csv']") \
+        .get_attribute("href")
+    short_csv = fetch_text(browser, csv_href)
+
+    browser.find_element(By.ID, "brush").click()
+    Select(browser.find_element(By.ID, "brush-class")).select_by_value("water")
+    drag_over(browser, [(8, 40), (11, 40), (14, 40), (17, 40)])  # across the top road
+    wait_for(browser, "document.body.dataset.routes === '2'")
+    assert int(browser.execute_script("return document.body.dataset.generation")) == 1
+    painted = browser.execute_script("return window.skyrouteView.state.observed")
+    assert painted >= 10
+    assert "painted" in browser.find_element(By.ID, "observed-count").text
+    _, long_d, long_len = route_shown(browser)
+    assert long_d != short_d and float(long_len.split()[0]) > float(short_len.split()[0])
+    assert browser.execute_script("return document.querySelector('img.layer-observed')"
+                                  " !== null")  # the layer is shown
+    long_csv = fetch_text(browser, csv_href)  # the same link now gives the new route
+    assert long_csv != short_csv and len(long_csv.splitlines()) > len(short_csv.splitlines())
+
+    browser.find_element(By.ID, "reset-observed").click()
+    wait_for(browser, "document.body.dataset.routes === '3'")
+    assert route_shown(browser)[1] == short_d
+    assert fetch_text(browser, csv_href) == short_csv
+    assert browser.find_element(By.ID, "observed-count").text == "none painted"
