@@ -32,6 +32,10 @@ def register(cli: Any) -> None:
     q.add_argument("--out", required=True, help="folder for drive.json, drive.md and figures")
     q.add_argument("--sensor-radius", type=number(0.0, 1000.0, above=True), default=10.0,
                    metavar="M", help="sensor radius in metres (default 10)")
+    q.add_argument("--points", type=integer(2, 50), default=5,
+                   help="route end points per scene; every ordered pair is driven (5)")
+    q.add_argument("--size", type=integer(32, 4096), default=512,
+                   help="scene side in pixels (default 512, at 0.25 m/px)")
     q.add_argument("--samples", type=integer(1, MAX_SAMPLES), default=20,
                    help="MC-dropout samples (default 20)")
     q.add_argument("--threads", type=integer(1, 1024), default=2,
@@ -71,7 +75,8 @@ def drive_command(args: argparse.Namespace, *, models: Any = None) -> int:
         from skyroute.pipeline import DEFAULT_LAMBDA, DEFAULT_RISK, load_models
 
         set_compute_threads(args.threads)
-        config = ex.DriveConfig(samples=args.samples, sensor_radius_m=args.sensor_radius)
+        config = ex.DriveConfig(samples=args.samples, sensor_radius_m=args.sensor_radius,
+                                points=args.points, size=args.size)
         models = models or load_models("pconv", amodal=True, threads=args.threads)
         keep = [("auto", DEFAULT_RISK, DEFAULT_LAMBDA), ("raw", DEFAULT_RISK, DEFAULT_LAMBDA)]
         result = ex.run(seeds, models, config, progress=not args.quiet, keep=keep)

@@ -96,23 +96,30 @@ def seen_mask(cells: np.ndarray, radius: float, shape: tuple[int, int]) -> np.nd
     >>> int(m.sum()), bool(m[1, 1]), bool(m[0, 2])
     (9, True, False)
     """
+    h, w = shape
+    out = np.zeros((h, w), bool)
+    (r0, c0), box = _seen_box(cells, radius, shape)
+    out[r0:r0 + box.shape[0], c0:c0 + box.shape[1]] = box
+    return out
+
+
+def _seen_box(cells: np.ndarray, radius: float, shape: tuple[int, int]
+              ) -> tuple[tuple[int, int], np.ndarray]:
+    """`seen_mask` on the bounding box of `cells` grown by the radius: its top-left
+    corner and the box's mask (every seen cell lies inside it)."""
     from scipy.ndimage import distance_transform_edt
 
     h, w = shape
     pts = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
-    out = np.zeros((h, w), bool)
     if len(pts) == 0:
-        return out
+        return (0, 0), np.zeros((0, 0), bool)
     pad = int(math.ceil(radius))
     r0, c0 = max(int(pts[:, 0].min()) - pad, 0), max(int(pts[:, 1].min()) - pad, 0)
     r1, c1 = min(int(pts[:, 0].max()) + pad + 1, h), min(int(pts[:, 1].max()) + pad + 1, w)
-    # the distance to the nearest position is exact inside the box, since every cell
-    # within the radius of a position lies inside it
     free = np.ones((r1 - r0, c1 - c0), bool)
     free[pts[:, 0] - r0, pts[:, 1] - c0] = False
     d2 = distance_transform_edt(free, return_distances=True) ** 2
-    out[r0:r1, c0:c1] = d2 <= radius * radius + 1e-9
-    return out
+    return (r0, c0), d2 <= radius * radius + 1e-9
 
 
 def first_sighting(route: np.ndarray, flagged: np.ndarray, radius: float) -> int | None:
@@ -203,8 +210,9 @@ def drive(belief: np.ndarray, truth: np.ndarray, start: Sequence[int], goal: Seq
             return _done(planned, driven, where, times, True)
         driven.append(route[1:k + 1])
         t = time.perf_counter()
-        seen = seen_mask(route[:k + 1], radius, belief.shape) & wrong
-        rr, cc = np.nonzero(seen)
+        (r0, c0), box = _seen_box(route[:k + 1], radius, belief.shape)
+        rr, cc = np.nonzero(box & wrong[r0:r0 + box.shape[0], c0:c0 + box.shape[1]])
+        rr, cc = rr + r0, cc + c0
         planner.update(np.stack([rr, cc], axis=1), truth[rr, cc])
         belief[rr, cc] = truth[rr, cc]
         wrong[rr, cc] = worse[rr, cc] = False

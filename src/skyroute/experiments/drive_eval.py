@@ -42,6 +42,8 @@ class DriveConfig:
     sensor_radius_m: float = 10.0
     lams: tuple[float, ...] = LAMBDAS
     perceptions: tuple[str, ...] = PERCEPTIONS
+    #: the inpaint mode's fill (the pipeline's default)
+    fill: str = "pconv"
 
 
 def settings(config: DriveConfig) -> list[tuple[str, float | None]]:
@@ -59,7 +61,9 @@ def perceive_all(scene: Any, models: Any, config: DriveConfig) -> dict[str, Any]
 
     image = np.asarray(scene.image)
     common = {"samples": config.samples, "seed": int(scene.seed), "models": models}
-    return {name: perceive(image, perception=name, **common) for name in config.perceptions}
+    return {name: perceive(image, perception=name, **common,
+                           **({"inpainter": config.fill} if name == "inpaint" else {}))
+            for name in config.perceptions}
 
 
 def drive_scene(scene: Any, perceptions: dict[str, Any], config: DriveConfig, *,
