@@ -237,3 +237,27 @@ def test_evaluate_drive_refuses_bad_seeds_and_radii(tmp_path, capsys, argv, word
     out = tmp_path / "x"
     assert main(["evaluate", "drive", "--out", str(out), *argv]) == 2
     assert words in capsys.readouterr().err and not out.exists()
+
+
+def test_a_perception_like_an_earlier_one_reuses_its_drives_exactly():
+    import copy
+
+    from skyroute.pipeline import perceive
+    from skyroute.world import make_scene
+
+    scene = make_scene(100_005, 96)
+    p = perceive(scene.image, perception="raw", samples=2, seed=1,
+                 models=Models(segmenter=FakeSegmenter()))
+    twin = copy.deepcopy(p)
+    config = ex.DriveConfig(points=3, size=96, sensor_radius_m=2.0, lams=(0.0, 1000.0))
+    keep = [("b", "expected", 1000.0)]
+    both, kept = ex.drive_scene(scene, {"a": p, "b": twin}, config, keep=keep)
+    alone, kept_alone = ex.drive_scene(scene, {"b": twin}, config, keep=keep)
+
+    def strip(rows, name):
+        return [{k: v for k, v in r.items() if k != "replan_ms"} for r in rows
+                if r["perception"] == name]
+
+    assert strip(both, "b") == strip(alone, "b") and len(strip(alone, "b")) == 3 * 6
+    assert [d.cells.tolist() for d in kept[keep[0]]] == \
+        [d.cells.tolist() for d in kept_alone[keep[0]]]

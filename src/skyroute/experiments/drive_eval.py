@@ -88,8 +88,20 @@ def drive_scene(scene: Any, perceptions: dict[str, Any], config: DriveConfig, *,
     radius = radius_px(config.sensor_radius_m, mpp)
     rows: list[dict] = []
     kept: dict[tuple, list] = {k: [] for k in keep}
+    done: dict[str, Any] = {}
     for name, p in perceptions.items():
+        twin = next((n for n, q in done.items() if same_prediction(p, q)), None)
+        done[name] = p
         for risk, lam in settings(config):
+            if twin is not None:  # the same cost maps drive the same routes: reuse them
+                rows += [{**r, "perception": name, "ran": p.perception} for r in rows
+                         if r["perception"] == twin and r["risk"] == risk and r["lam"] == lam]
+                if (name, risk, lam) in kept:
+                    kept[(name, risk, lam)] = list(kept.get((twin, risk, lam)) or [])
+                    if not kept[(name, risk, lam)]:
+                        kept[(name, risk, lam)] = _drives(p, risk, lam, points, truth, radius,
+                                                          replanner)
+                continue
             cost = risk_cost(p, 0.0 if lam is None else lam, risk)
             for i, s in enumerate(points):
                 for j, g in enumerate(points):
@@ -102,6 +114,24 @@ def drive_scene(scene: Any, perceptions: dict[str, Any], config: DriveConfig, *,
                     if (name, risk, lam) in kept and i < j:
                         kept[(name, risk, lam)].append(d)
     return rows, kept
+
+
+def same_prediction(a: Any, b: Any) -> bool:
+    """Whether two perceptions give the same cost maps under every risk measure (the same
+    mean probabilities, labels and U): "auto" is "amodal" on a photo like the city."""
+    pa, pb = a.prediction, b.prediction
+    return all(np.array_equal(getattr(pa, k), getattr(pb, k))
+               for k in ("mean_probs", "labels", "uncertainty"))
+
+
+def _drives(p: Any, risk: str, lam: float | None, points, truth, radius, replanner) -> list:
+    """The drives of each pair once (i < j), for a figure."""
+    from skyroute.experiments.drive import drive
+    from skyroute.pipeline import risk_cost
+
+    cost = risk_cost(p, 0.0 if lam is None else lam, risk)
+    return [drive(cost, truth, points[i], points[j], radius=radius, replanner=replanner)
+            for i in range(len(points)) for j in range(len(points)) if i < j]
 
 
 def run(seeds: Sequence[int], models: Any, config: DriveConfig = DriveConfig(), *,
