@@ -327,7 +327,8 @@ def scene_figure(rows: Sequence[dict], seed: int, image: np.ndarray,
     for (name, risk, lam), ds in kept.items():
         mine = [r for r in rows if r["seed"] == seed and r["perception"] == name
                 and r["risk"] == risk and r["lam"] == lam]
-        label = f"{name}, {setting_text(risk, lam)}"
+        # the figure's font has no λ
+        label = f"{name}, {setting_text(risk, lam).replace('λ = ', 'lambda ')}"
         if mine:
             pr = np.mean([r["planned_regret"] for r in mine])
             er = np.mean([r["executed_regret"] for r in mine])
