@@ -1,0 +1,175 @@
+"""The viewer's observations (`POST /api/observe`, `POST /api/reset`) through Starlette's
+test client, on a real perception of the small loop city of fakes.py: observed cells are
+certain of their class in every later route, layer and download, and a bad body changes
+nothing."""
+
+import io
+import math
+
+import numpy as np
+import pytest
+from PIL import Image
+
+pytest.importorskip("starlette", reason="the viewer is the optional [web] extra")
+from starlette.testclient import TestClient  # noqa: E402
+
+import skyroute.pipeline as pipeline  # noqa: E402
+from fakes import FakeSegmenter, loop_city, unsure_on_short_way  # noqa: E402
+from skyroute.io.frames import MapFrame  # noqa: E402
+from skyroute.web.app import create_app  # noqa: E402
+from skyroute.web.viewer import Viewer  # noqa: E402
+
+MPP = 0.5
+START, GOAL = (12, 30), (52, 52)  # short way right-then-down crosses the unsure patch
+
+
+@pytest.fixture(scope="module")
+def perception():
+    _, img = loop_city()
+    models = pipeline.Models(segmenter=FakeSegmenter(unsure_on_short_way()))
+    return pipeline.perceive(img, inpainter="telea", samples=8, seed=3, keep_samples=True,
+                             models=models)
+
+
+def route(client, **params):
+    r = client.get("/api/route", params=params)
+    return r.status_code, r.json()
+
+
+def cell_param(cell):
+    return f"{cell[0]},{cell[1]}"
+
+
+
+@pytest.fixture
+def fresh(perception):
+    """A viewer of its own: observations change it."""
+    v = Viewer({"inpaint": perception}, frame=MapFrame.local(64, MPP), metres_per_pixel=MPP)
+    return v, TestClient(create_app(v), base_url="http://127.0.0.1")
+
+
+def observe(client, cells, classes, **kw):
+    r = client.post("/api/observe", json={"cells": cells, "classes": classes}, **kw)
+    return r.status_code, r.json()
+
+
+# a band of cells across the top road on the short way (rows 10-14, cols 40-41)
+WALL = [[r, c] for r in range(10, 15) for c in (40, 41)]
+
+
+def test_observed_water_closes_the_short_way_and_reset_restores_it(fresh, perception):
+    v, c = fresh
+    q = {"start": cell_param(START), "goal": cell_param(GOAL), "lam": 0}
+    _, before = route(c, **q)
+    pgm_before = c.get("/api/files/costmap.pgm", params=q).content
+    assert any(cell in WALL for cell in before["cells"])  # the short way
+    status, d = observe(c, WALL, ["water"] * len(WALL))
+    assert status == 200 and d["observed_cells"] == len(WALL) == d["changed_cells"], d
+    _, after = route(c, **q)
+    assert not any(cell in WALL for cell in after["cells"])
+    assert after["length_px"] > before["length_px"] + 20 and after["observed_cells"] == 10
+    # planned on the observed perception, the same as the pipeline on it
+    from skyroute.observe import observation_map, observed_perception
+
+    ids = np.full(len(WALL), 7)
+    seen = observed_perception(perception, observation_map((64, 64), np.array(WALL), ids))
+    direct = pipeline.route_on(seen, START, GOAL, lam=0)
+    assert after["cells"] == direct.path.cells.tolist()
+    # the downloads carry the edit: the cost map marks the wall lethal (254)
+    pgm = c.get("/api/files/costmap.pgm", params=q).content
+    assert pgm != pgm_before
+    img = np.asarray(Image.open(io.BytesIO(pgm)))
+    assert (img[10:15, 40:42] == 254).all() and not (img[10:15, 30:32] == 254).any()
+    csv_rows = c.get("/api/files/route.csv", params=q).text.strip().splitlines()
+    assert len(csv_rows) == len(after["cells"]) + 1
+    # the observed layer shows the cells in the class colour
+    layer = np.asarray(Image.open(io.BytesIO(c.get("/api/layers/observed.png",
+                                                   params={"v": 1}).content)))
+    assert np.array_equal(layer[:, :, 3] > 0, observation_map(
+        (64, 64), np.array(WALL), ids) >= 0)
+    r = c.post("/api/reset", json={})
+    assert r.status_code == 200 and r.json()["observed_cells"] == 0
+    _, back = route(c, **q)
+    assert back["cells"] == before["cells"] and back["observed_cells"] == 0
+    assert c.get("/api/files/costmap.pgm", params=q).content == pgm_before
+
+
+@pytest.mark.parametrize("risk, lam", [("mean-var", 1e5), ("expected", 1e5), ("cvar", 0.0)])
+def test_an_observed_cell_costs_its_class_with_no_uncertainty(fresh, risk, lam):
+    v, c = fresh
+    patch = [[r, col] for r in range(10, 15) for col in range(38, 45)]  # the unsure patch
+    assert (v.cost("inpaint", risk, lam)[10:15, 38:45] > 1).any()
+    status, _ = observe(c, patch, ["road"] * len(patch))
+    assert status == 200
+    cost = v.cost("inpaint", risk, lam)
+    assert (cost[10:15, 38:45] == 1.0).all()
+    assert (v.perceptions["inpaint"].prediction.uncertainty[10:15, 38:45] == 0).all()
+    painted = [[40, 40]]
+    observe(c, painted, ["building"])
+    assert v.cost("inpaint", risk, lam)[40, 40] == 10.0 and v.observed_count == 36
+
+
+def test_later_observations_of_a_cell_win(fresh):
+    v, c = fresh
+    status, d = observe(c, [[5, 5], [5, 5]], ["water", "road"])
+    assert status == 200 and d["observed_cells"] == 1
+    assert v.cost("inpaint", "expected", 0.0)[5, 5] == 1.0
+    observe(c, [[5, 5]], ["water"])
+    assert v.cost("inpaint", "expected", 0.0)[5, 5] == math.inf
+
+
+@pytest.mark.parametrize("body, words", [
+    (b"{not json", "not JSON"),
+    (b"[]", "the body must be"),
+    (b'{"cells": []}', "the body must be"),
+    (b'{"cells": [], "classes": [], "x": 1}', "the body must be"),
+    (b'{"cells": {}, "classes": []}', "must be lists"),
+    (b'{"cells": [[1, 2]], "classes": []}', "1 cells but 0 classes"),
+    (b'{"cells": [[1, 2, 3]], "classes": ["road"]}', "cell 0 must be [row, col]"),
+    (b'{"cells": [[1.5, 2]], "classes": ["road"]}', "whole numbers"),
+    (b'{"cells": [[true, 2]], "classes": ["road"]}', "whole numbers"),
+    (b'{"cells": [[1, NaN]], "classes": ["road"]}', "not JSON"),
+    (b'{"cells": [[0, 0], [64, 2]], "classes": ["road", "road"]}', "cell 1 (64, 2) is outside"),
+    (b'{"cells": [[-1, 2]], "classes": ["road"]}', "outside the image"),
+    (b'{"cells": [[1, 2]], "classes": ["lava"]}', "unknown class 'lava'"),
+    (b'{"cells": [[1, 2]], "classes": [7]}', "unknown class 7"),
+    (b"", "the body is empty"),
+])
+def test_bad_observations_are_400_and_change_nothing(fresh, body, words):
+    v, c = fresh
+    observe(c, [[3, 3]], ["building"])
+    generation, cost = v.generation, v.cost("inpaint", "expected", 0.0).copy()
+    r = c.post("/api/observe", content=body, headers={"content-type": "application/json"})
+    assert r.status_code == 400 and set(r.json()) == {"error"} and words in r.json()["error"], \
+        r.json()
+    assert v.generation == generation and v.observed_count == 1
+    assert np.array_equal(v.cost("inpaint", "expected", 0.0), cost)
+
+
+def test_observation_limits_and_methods(fresh):
+    from skyroute.web.query import MAX_BODY, MAX_OBSERVED
+
+    v, c = fresh
+    many = [[0, 0]] * (MAX_OBSERVED + 1)
+    status, d = observe(c, many, ["road"] * len(many))
+    assert status == 400 and "too many cells" in d["error"]
+    r = c.post("/api/observe", content=b" " * (MAX_BODY + 1),
+               headers={"content-type": "application/json"})
+    assert r.status_code == 413 and "over" in r.json()["error"]
+    r = c.post("/api/observe", content=b'{"cells": [[1, 1]], "classes": ["road"]}',
+               headers={"content-type": "text/plain"})  # what a page elsewhere could send
+    assert r.status_code == 415 and "application/json" in r.json()["error"]
+    assert c.post("/api/reset").status_code == 415  # no content type
+    r = c.post("/api/reset", json={"all": True})
+    assert r.status_code == 400 and "no options" in r.json()["error"]
+    assert c.get("/api/observe").status_code == 405
+    assert c.post("/api/observe?x=1", json={"cells": [], "classes": []}).status_code == 400
+    assert v.generation == 0 and v.observed_count == 0
+    status, d = observe(c, [], [])
+    assert status == 200 and d["changed_cells"] == 0 and v.generation == 0
+    assert client_info_counts(c) == (0, 0)
+
+
+def client_info_counts(c):
+    info = c.get("/api/info").json()
+    return info["observed_cells"], info["generation"]
