@@ -7,11 +7,10 @@ is known. The robot starts at the start with the plan of the photo's map; at eve
 it observes the true cost of every cell within `radius_px` of where it stands (a disc);
 an observed cell gets its true cost (the class cost of its true label, U = 0) in the map
 the planner works on (`planning.Replanner.update`); when its remaining route crosses a
-cell whose cost went up, it replans from where it stands (`Replanner.route`). A cost that
-went down along the route does not call for a replan: the route stays at least as good
-as every other route it was chosen over (their costs fell by at most as much). Without
-that rule a map of expected costs, where no cell is exactly its true 1 or 10, would
-replan at every step.
+cell whose cost changed by more than `REPLAN_TOLERANCE` of what the map said, it replans
+from where it stands (`Replanner.route`). Smaller changes are put into the map too but
+call for no replan: a map of expected costs gives no cell exactly its true 1 or 10, and a
+robot that replanned for every such change would replan at every step.
 
 The loop is event-driven, with the same result as a step-by-step one: while the robot
 follows one plan, the cells it has seen are those within the radius of the route cells
@@ -163,6 +162,8 @@ def drive(belief: np.ndarray, truth: np.ndarray, start: Sequence[int], goal: Seq
     truth : (H, W) the true cost of every cell (the class cost of its true ground label).
     start, goal : `(row, col)`.
     radius : sensor radius in pixels (`radius_px`), at least 1.5.
+    tolerance : a seen cell calls for a replan when its true cost differs from the map's by
+        more than this share of the map's (every seen cell is put into the map).
     replanner : `factory(cost, goal, corner_cutting=...)` of an object with `.route(start)`
         and `.update(cells, costs)`; default `skyroute.planning.Replanner`.
 
@@ -187,7 +188,7 @@ def drive(belief: np.ndarray, truth: np.ndarray, start: Sequence[int], goal: Seq
         from skyroute.planning import Replanner as replanner
     if radius < 1.5:
         raise SkyrouteError(f"sensor radius must be at least 1.5 px, got {radius}")
-    belief = np.array(belief, dtype=np.float64)  # the planner's copy, edited as it sees
+    belief = np.asarray(belief, dtype=np.float64)
     truth = np.asarray(truth, dtype=np.float64)
     if belief.shape != truth.shape or belief.ndim != 2:
         raise SkyrouteError(f"belief {belief.shape} and truth {truth.shape} must be the same "
@@ -214,7 +215,6 @@ def drive(belief: np.ndarray, truth: np.ndarray, start: Sequence[int], goal: Seq
         rr, cc = np.nonzero(box & wrong[r0:r0 + box.shape[0], c0:c0 + box.shape[1]])
         rr, cc = rr + r0, cc + c0
         planner.update(np.stack([rr, cc], axis=1), truth[rr, cc])
-        belief[rr, cc] = truth[rr, cc]
         wrong[rr, cc] = worse[rr, cc] = False
         here = (int(route[k, 0]), int(route[k, 1]))
         try:
