@@ -277,8 +277,8 @@ class Viewer:
             return self._pictures.get(key, lambda: encode_png(
                 cost_picture(self.cost(perception, risk, lam))))
         if name == "observed":
-            with self._lock:
-                observed = self._observed
+            with self._lock:  # the picture and its key of the same observations
+                generation, observed = self.generation, self._observed
             return self._static.get((generation, name), lambda: encode_png(
                 observed_picture(observed)))
         key = (None if name == "photo" else generation, perception, name)
