@@ -173,3 +173,29 @@ def test_observation_limits_and_methods(fresh):
 def client_info_counts(c):
     info = c.get("/api/info").json()
     return info["observed_cells"], info["generation"]
+
+
+def test_routes_asked_while_observing_are_each_of_one_map(fresh):
+    """Routes asked from many threads while the wall comes and goes: each answer is the
+    route of the map with the wall or of the map without it, never of a mix."""
+    import concurrent.futures
+
+    v, c = fresh
+    q = {"start": cell_param(START), "goal": cell_param(GOAL), "lam": 0}
+    _, open_way = route(c, **q)
+    observe(c, WALL, ["water"] * len(WALL))
+    _, walled = route(c, **q)
+    c.post("/api/reset", json={})
+    allowed = {tuple(map(tuple, open_way["cells"])), tuple(map(tuple, walled["cells"]))}
+
+    def ask(i):
+        if i % 4 == 0:
+            return observe(c, WALL, ["water"] * len(WALL))[0]
+        if i % 4 == 2:
+            return c.post("/api/reset", json={}).status_code
+        status, d = route(c, **q)
+        return status if tuple(map(tuple, d["cells"])) in allowed else "mixed"
+
+    with concurrent.futures.ThreadPoolExecutor(max_workers=6) as pool:
+        answers = list(pool.map(ask, range(40)))
+    assert set(answers) == {200}
