@@ -79,7 +79,8 @@ def test_health_and_info(client):
     assert [p["name"] for p in info["perceptions"]] == ["inpaint"]
     assert "telea" in info["perceptions"][0]["label"]
     assert {l["name"] for l in info["layers"]} == {"photo", "inpainted", "segmentation",
-                                                    "uncertainty", "hidden", "cost"}
+                                                    "uncertainty", "hidden", "cost",
+                                                    "observed"}
     assert {"route.geojson", "route.csv", "costmap.pgm", "costmap.yaml",
             "summary.json"} <= set(info["files"])
     assert info["frame"]["georeferenced"] is False and info["metres_per_pixel"] == MPP
@@ -459,3 +460,4 @@ def test_compare_serves_every_perception(tmp_path):
 
     assert "the default, auto: raw, because" in describe(w.perceptions["raw"])
     assert "default" not in describe(w.perceptions["amodal"])
+
