@@ -29,7 +29,7 @@ SHIPPED_SHA256: dict[str, str] = {
     "inpainter-default": "88f1a342155daeeff2a0fc66c5f9f9efdaa1b71c22c69daa0d48f6dbf51476e3",
     "inpainter-random": "0ad4003478b3469131fadb53ae457457d6d9bebc93ad568b9ce1e513fa1f508e",
     "segmenter-amodal": "926956bea35f98c70b7d67ba2a8c1d87347cc3e106a99548a586d7663420373a",
-    "segmenter-default": "05c08bc937788ebb8c1c629458b8fa76286106ce0b8dde38f74e27f14beec0ab",
+    "segmenter-default": "402a3c56d1d43e638a0c7d183f1667f6e7f2f6a27c82a2bda3dfe0ca605316ef",
     "segmenter-default.ood": "b32c2bec95c19b39f61c474706a611e5cfa008dd64975fc986585009e550aa7b",
 }
 _HEX = frozenset("0123456789abcdef")
