@@ -30,7 +30,7 @@ SHIPPED_SHA256: dict[str, str] = {
     "inpainter-random": "0ad4003478b3469131fadb53ae457457d6d9bebc93ad568b9ce1e513fa1f508e",
     "segmenter-amodal": "926956bea35f98c70b7d67ba2a8c1d87347cc3e106a99548a586d7663420373a",
     "segmenter-default": "402a3c56d1d43e638a0c7d183f1667f6e7f2f6a27c82a2bda3dfe0ca605316ef",
-    "segmenter-default.ood": "b32c2bec95c19b39f61c474706a611e5cfa008dd64975fc986585009e550aa7b",
+    "segmenter-default.ood": "360bd2b7a225cf31dde3ff8d87a035407aae2ef2549183efa931363fa9a5ab5f",
 }
 _HEX = frozenset("0123456789abcdef")
 
