@@ -406,9 +406,12 @@ def test_tiled_auto_decides_once_for_the_whole_image(monkeypatch):
                             lambda shape, side, ov: sides.append(side) or grid(shape, side, ov))
         with Scratch() as s:
             spooled(s, fine)
+            # told it is four times finer than the finest the segmenter was trained at, it
+            # is resampled back to the city it was drawn from
+            fine_m = load_segmenter().card["gsd_range_m"][0] / 4
             mode, why, _ = choose_mode(s, fine.shape[:2], client, seed=0, tile=64, overlap=16,
-                                       resolution=0.0625, nadir=None)
-        factor = load_segmenter().resample_factor(0.0625)
+                                       resolution=fine_m, nadir=None)
+        factor = load_segmenter().resample_factor(fine_m)
         assert factor < 0.5 and sides == [tp.input_tiling(512, 16, 0, factor)[0]]
         assert mode == "amodal", why
 
