@@ -104,7 +104,7 @@ class ScoredSegmenter(FakeSegmenter):
                        ood=OODScore(score=self.score, threshold=0.5, windows=16))
 
 
-@pytest.mark.parametrize("score, want", [(0.2, "amodal"), (0.8, "amodal"), (1.6, "raw"),
+@pytest.mark.parametrize("score, want", [(0.2, "amodal"), (0.58, "amodal"), (1.6, "raw"),
                                          (None, "amodal")])
 def test_auto_runs_amodal_on_a_photo_like_the_synthetic_city_else_raw(score, want):
     """The default: the segmenter's out-of-domain score of the photo decides (no score: a
@@ -132,7 +132,7 @@ def test_auto_runs_amodal_on_a_photo_like_the_synthetic_city_else_raw(score, wan
     assert panels_title(route).startswith(f"perception {want} (auto's choice), ")
     assert all(r.notes[:len(p.notes)] == p.notes for r in [route, *many])
     if want == "raw":
-        assert "1.600 > 2 x 0.500" in p.chosen_by and p.ood.in_domain is False
+        assert "1.600 > 1.2 x 0.500" in p.chosen_by and p.ood.in_domain is False
         assert any("perception auto ran raw" in n for n in route.notes)
         assert route.perception.perception == "raw"
     else:

@@ -471,12 +471,13 @@ def _perceive_auto(st: _Stage) -> tuple:
     return np.zeros(st.image.shape[:2], bool), st.image, pred, None, "none"
 
 
-#: "auto" runs raw when the out-of-domain score is over this many times its threshold:
-#: the warning's threshold (≤ 5 % of synthetic photos at 128²–512²) also catches synthetic
-#: photos of 1024² (validation seeds 100000-100007 score 0.86-1.07 times it), while the
-#: real Dubai validation photos score 3.3 times it and more. Chosen on those validation
-#: photos (docs/pipeline.md, "Choosing the defaults").
-AUTO_RAW_FACTOR = 2.0
+#: "auto" runs raw when the out-of-domain score is over this many times its threshold.
+#: Chosen on validation photos with the segmenter shipped on 2026-12-24: synthetic scenes
+#: (seeds 100000-100039 at 128², 100000-100019 at 256² and 512², 100000-100007 at 1024²)
+#: score at most 1.12 times it (at 128²; 1.00 at 256², 0.95 at 1024²), the HOT drone tiles
+#: of Banepa 1.22 times it and more (median 2.6), the Dubai tiles 1 and 5 4.5 and more; so
+#: every validation photo gets the mode meant for it (docs/pipeline.md).
+AUTO_RAW_FACTOR = 1.2
 
 
 def auto_choice(score: Any, what: str = "the photo") -> tuple[str, str, tuple[str, ...]]:
@@ -488,10 +489,10 @@ def auto_choice(score: Any, what: str = "the photo") -> tuple[str, str, tuple[st
     Examples
     --------
     >>> from skyroute.perception.ood import OODScore
-    >>> auto_choice(OODScore(score=0.7, threshold=0.5, windows=16))[0]  # just flagged
+    >>> auto_choice(OODScore(score=0.55, threshold=0.5, windows=16))[0]  # just flagged
     'amodal'
     >>> mode, why, notes = auto_choice(OODScore(score=1.5, threshold=0.5, windows=16))
-    >>> mode, why.endswith("(out-of-domain score 1.500 > 2 x 0.500)"), len(notes)
+    >>> mode, why.endswith("(out-of-domain score 1.500 > 1.2 x 0.500)"), len(notes)
     ('raw', True, 1)
     """
     if score is None:
