@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import re
 import socket
 import time
 import urllib.error
@@ -55,12 +56,17 @@ def _address(url: str) -> tuple[str, int]:
 
 
 def _raw(url: str, data: bytes, timeout: float = 5.0) -> tuple[int, dict, bytes]:
-    """Send raw bytes, read the whole answer: status, headers, body."""
+    """Send raw bytes, read the whole answer: status, headers, body (up to its
+    Content-Length when it has one: a kept-alive connection is not closed after it)."""
     with socket.create_connection(_address(url), timeout=timeout) as s:
         s.sendall(data)
         got = b""
         while chunk := s.recv(65536):
             got += chunk
+            head, sep, body = got.partition(b"\r\n\r\n")
+            length = re.search(rb"(?im)^content-length:\s*(\d+)", head)
+            if sep and length and len(body) >= int(length.group(1)):
+                break
     head, _, body = got.partition(b"\r\n\r\n")
     lines = head.decode("latin-1").split("\r\n")
     headers = dict(line.lower().split(": ", 1) for line in lines[1:] if ": " in line)
