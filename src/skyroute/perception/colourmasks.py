@@ -187,7 +187,9 @@ class ColourMaskDataset:
         return image, masks_to_sets(mask, self.mapping, str(self.mask_paths[i]))
 
 
-def _groups(root: Path, images: str) -> list[Path]:
+def group_folders(root: Path, images: str) -> list[Path]:
+    """The folders of a colour-mask dataset's groups: ROOT itself when it holds `images`/,
+    else its sub-folders that do."""
     if (root / images).is_dir():
         return [root]
     return sorted(p for p in root.iterdir() if p.is_dir() and (p / images).is_dir())
@@ -199,7 +201,7 @@ def open_colour_dataset(root: str | os.PathLike, mapping: str | os.PathLike | Co
     m = mapping if isinstance(mapping, ColourMapping) else read_mapping(mapping)
     root = Path(root)
     check_dataset_folder(root)
-    found = _groups(root, m.images)
+    found = group_folders(root, m.images)
     if not found:
         raise SkyrouteError(f"{root} has no {m.images}/ folder, nor groups holding one")
     by_name = {("." if g == root else g.name): g for g in found}

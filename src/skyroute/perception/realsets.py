@@ -67,7 +67,7 @@ def split_real_groups(roots: list[str], mappings: list[str], groups: list[str],
     >>> [(s.name, s.groups, s.val_groups) for s in sets]
     [('dubai', ['t1'], ['t2']), ('hot', ['x'], [])]
     """
-    from skyroute.perception.colourmasks import _groups, read_mapping
+    from skyroute.perception.colourmasks import group_folders, read_mapping
 
     if len(mappings) == 1 and len(roots) > 1:
         mappings = mappings * len(roots)
@@ -82,7 +82,7 @@ def split_real_groups(roots: list[str], mappings: list[str], groups: list[str],
         m = read_mapping(mapping)
         if not Path(root).is_dir():
             raise SkyrouteError(f"real set {root} is not a folder")
-        names = [g.name for g in _groups(Path(root), m.images)]
+        names = [g.name for g in group_folders(Path(root), m.images)]
         for g in names:
             if g in owner:
                 raise SkyrouteError(f"group {g!r} is in both {owner[g]} and {root}")
