@@ -177,3 +177,14 @@ def tiny_segmenter_file(path, seed: int = 0, temperature: float | None = None, *
     save_weights(net.state_dict(), path, {"config": TINY_NET.to_dict(),
                                           "classes": list(NAMES), **card})
     return path
+
+
+def loop_perception():
+    """The loop city perceived by the pipeline with a fake segmenter unsure on the short way
+    (the viewer tests' photo): inpaint with telea, 8 samples, seed 3, samples kept."""
+    import skyroute.pipeline as pipeline
+
+    _, img = loop_city()
+    models = pipeline.Models(segmenter=FakeSegmenter(unsure_on_short_way()))
+    return pipeline.perceive(img, inpainter="telea", samples=8, seed=3, keep_samples=True,
+                             models=models)

@@ -24,7 +24,7 @@ pytest.importorskip("uvicorn", reason="the viewer is the optional [web] extra")
 from starlette.testclient import TestClient  # noqa: E402
 
 import skyroute.pipeline as pipeline  # noqa: E402
-from fakes import FakeSegmenter, loop_city, unsure_on_short_way  # noqa: E402
+from fakes import FakeSegmenter, loop_city, loop_perception, unsure_on_short_way  # noqa: E402
 from skyroute import planning  # noqa: E402
 from skyroute.classes import costs_from_mapping  # noqa: E402
 from skyroute.cli import main  # noqa: E402
@@ -42,10 +42,7 @@ START, GOAL = (12, 30), (52, 52)  # short way right-then-down crosses the unsure
 
 @pytest.fixture(scope="module")
 def perception():
-    _, img = loop_city()
-    models = pipeline.Models(segmenter=FakeSegmenter(unsure_on_short_way()))
-    return pipeline.perceive(img, inpainter="telea", samples=8, seed=3, keep_samples=True,
-                             models=models)
+    return loop_perception()
 
 
 @pytest.fixture(scope="module")

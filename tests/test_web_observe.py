@@ -14,7 +14,7 @@ pytest.importorskip("starlette", reason="the viewer is the optional [web] extra"
 from starlette.testclient import TestClient  # noqa: E402
 
 import skyroute.pipeline as pipeline  # noqa: E402
-from fakes import FakeSegmenter, loop_city, unsure_on_short_way  # noqa: E402
+from fakes import loop_perception  # noqa: E402
 from skyroute.io.frames import MapFrame  # noqa: E402
 from skyroute.web.app import create_app  # noqa: E402
 from skyroute.web.viewer import Viewer  # noqa: E402
@@ -25,10 +25,7 @@ START, GOAL = (12, 30), (52, 52)  # short way right-then-down crosses the unsure
 
 @pytest.fixture(scope="module")
 def perception():
-    _, img = loop_city()
-    models = pipeline.Models(segmenter=FakeSegmenter(unsure_on_short_way()))
-    return pipeline.perceive(img, inpainter="telea", samples=8, seed=3, keep_samples=True,
-                             models=models)
+    return loop_perception()
 
 
 def route(client, **params):
