@@ -56,7 +56,10 @@ def test_a_signal_anywhere_in_a_run_is_one_line_and_leaves_nothing(tmp_path):
             assert len(list(out.iterdir())) >= 7, err
         else:
             code, line = EXPECTED[sig]
-            assert (proc.returncode, err.strip()) == (code, line), (sig.name, delay, err)
+            lines = err.strip().splitlines()
+            # the signal adds one line; notes the run printed before it may precede it
+            assert (proc.returncode, lines[-1]) == (code, line), (sig.name, delay, err)
+            assert all(x.startswith("skyroute: note: ") for x in lines[:-1]), err
             assert not out.exists(), (sig.name, delay, list(out.iterdir()))
         i += 1
     interrupted = [c for c in cases if c[2] != 0]
