@@ -11,7 +11,7 @@ _EXPORTS = {
     "Look": "style",
     "Style": "style",
     "draw_style": "style",
-    "World": "layout",
+    "World": "grid",
     "generate_world": "layout",
     "Scene": "scene",
     "make_scene": "scene",
@@ -32,6 +32,7 @@ __getattr__ = lazy_exports(__name__, _EXPORTS)
 
 if TYPE_CHECKING:
     from skyroute.world.camera import Camera
-    from skyroute.world.layout import World, generate_world
+    from skyroute.world.grid import World
+    from skyroute.world.layout import generate_world
     from skyroute.world.scene import Scene, make_scene, scene_from_world
     from skyroute.world.style import Look, Style, draw_style

@@ -1,4 +1,4 @@
-"""Perspective and orthographic rendering of a `skyroute.world.layout.World`, with
+"""Perspective and orthographic rendering of a `skyroute.world.grid.World`, with
 exact occlusion ground truth.
 
 Perspective: for each pixel the ray from the camera is marched down from the tallest
@@ -20,7 +20,7 @@ import numpy as np
 
 from skyroute.errors import SkyrouteError
 from skyroute.world.camera import Camera
-from skyroute.world.layout import BUILDING, NONE, TREE, World
+from skyroute.world.grid import BUILDING, NONE, TREE, World
 from skyroute.world.style import Look
 
 GROUND, ROOF, WALL, HIGH = 0, 1, 2, 3

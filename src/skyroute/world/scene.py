@@ -10,7 +10,8 @@ import numpy as np
 from skyroute.errors import SkyrouteError
 from skyroute.ground import hidden_ground
 from skyroute.world.camera import Camera
-from skyroute.world.layout import WORLD_DEFAULTS, World, generate_world
+from skyroute.world.grid import World
+from skyroute.world.layout import WORLD_DEFAULTS, generate_world
 from skyroute.world.render import render_world
 from skyroute.world.style import Look, check_style, draw_style
 
