@@ -28,10 +28,10 @@ import torch.nn.functional as F  # noqa: E402
 
 from skyroute.classes import NUM_CLASSES  # noqa: E402
 from skyroute.perception._moments import fused_moments  # noqa: E402
+from skyroute.perception.load import load_segmenter  # noqa: E402
 from skyroute.perception.netconfig import NetConfig, grow_class_arrays, input_array  # noqa: E402
 from skyroute.perception.noise import NoiseField  # noqa: E402
 from skyroute.perception.onnx_runtime import OrtRuntime  # noqa: E402
-from skyroute.perception.predict import load_segmenter  # noqa: E402
 
 
 def median_time(fn: Callable[[], object], repeats: int) -> float:

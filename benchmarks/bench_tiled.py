@@ -282,7 +282,7 @@ def part_tilecost(sides: tuple[int, ...] = TILE_SIDES, seed: int = 100000) -> No
     not wall time: it is what a busy machine disturbs least."""
     import numba
 
-    from skyroute.perception.predict import OVERLAP
+    from skyroute.perception.tiles import OVERLAP
     from skyroute.pipeline import load_models
     from skyroute.tiled.perceive import network_pixels, tile_prediction
     from skyroute.world import make_scene

@@ -17,7 +17,7 @@ from PIL import Image
 
 from skyroute.classes import NUM_CLASSES, classes_json, colorize, id_of, palette
 from skyroute.perception.network import NetConfig
-from skyroute.perception.predict import Prediction  # the real result type
+from skyroute.perception.prediction import Prediction  # the real result type
 
 
 class FakeSegmenter:

@@ -192,7 +192,7 @@ def test_deeply_nested_card_mapping_and_dataset_files_are_one_line(tmp_path, cap
 
 def test_a_card_of_the_wrong_kind_is_refused_when_loaded(tmp_path):
     from fakes import tiny_segmenter_file
-    from skyroute.perception.predict import load_segmenter
+    from skyroute.perception.load import load_segmenter
 
     for field, value, match in (("classes", 5, "classes must be a list of class names"),
                                 ("gsd_range_m", [1.0, -2.0], "gsd_range_m must be two numbers"),
@@ -302,8 +302,9 @@ def test_job_too_large_for_the_memory_is_refused(tmp_path, capsys, fake, monkeyp
 
 def test_memory_estimates_refuse_what_does_not_fit(monkeypatch):
     from skyroute.occlusion.inpainter import Inpainter, build
+    from skyroute.perception.memory import predict_bytes
     from skyroute.perception.network import NetConfig, SegNet
-    from skyroute.perception.predict import Segmenter, predict_bytes
+    from skyroute.perception.predict import Segmenter
     from skyroute.planning import plan_path
 
     small = predict_bytes((512, 512), 20)
@@ -793,7 +794,7 @@ def test_the_memory_estimate_is_what_the_run_keeps(tmp_path, capsys, fake, city,
     """Issue 32, case 8: cvar keeps no MC sample (its estimate is not the kept samples'),
     and a plan whose estimate exceeds what is available is refused before it starts."""
     from skyroute.cli.options import plan_bytes
-    from skyroute.perception.predict import predict_bytes
+    from skyroute.perception.memory import predict_bytes
 
     shape = (4096, 4096)
     need = plan_bytes(shape, 1000, risk)

@@ -27,7 +27,7 @@ from skyroute.experiments import masking, report
 from skyroute.experiments import planning as xplan
 from skyroute.experiments.common import ExperimentModels, summarize
 from skyroute.experiments.run import Config, check_seeds
-from skyroute.perception.predict import Prediction  # the real result type
+from skyroute.perception.prediction import Prediction  # the real result type
 from skyroute.world import make_scene
 
 SIZE = 96

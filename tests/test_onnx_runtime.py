@@ -69,7 +69,7 @@ def arrays(net: SegNet) -> dict[str, np.ndarray]:
 def shipped(name: str) -> tuple[SegNet, dict[str, np.ndarray], NetConfig]:
     """The torch network and the grown numpy tensors of a shipped segmenter."""
     from skyroute.io.weights import load_weights
-    from skyroute.perception.predict import load_segmenter
+    from skyroute.perception.load import load_segmenter
 
     tensors, card = load_weights(f"segmenter-{name}", framework="numpy")  # checksummed
     tensors, cfg = netconfig.grow_class_arrays(tensors, NetConfig.from_dict(card["config"]),
@@ -145,7 +145,8 @@ def test_shipped_networks_match_torch(name):
 def test_both_runtimes_give_the_same_prediction(name):
     """`load_segmenter(runtime=...)`: ONNX Runtime and torch give one `Prediction`, tiles
     and out-of-domain score included (the tolerance is the folded weights' rounding)."""
-    from skyroute.perception.predict import Segmenter, load_segmenter
+    from skyroute.perception.load import load_segmenter
+    from skyroute.perception.predict import Segmenter
 
     rgb = np.random.default_rng(8).integers(0, 256, (150, 200, 3), dtype=np.uint8)
     fast, slow = load_segmenter(name, runtime="onnx"), load_segmenter(name, runtime="torch")
@@ -271,21 +272,21 @@ def test_a_default_segmenter_imports_neither_torch_nor_onnx():
 
 
 def test_pick_runtime_and_its_errors(monkeypatch):
-    from skyroute.perception import predict
+    from skyroute.perception import load
 
-    assert predict.pick_runtime() == "onnx" and predict.pick_runtime("torch") == "torch"
+    assert load.pick_runtime() == "onnx" and load.pick_runtime("torch") == "torch"
     with pytest.raises(SkyrouteError, match="runtime must be one of"):
-        predict.pick_runtime("tensorrt")
-    real = predict.importlib.util.find_spec
-    monkeypatch.setattr(predict.importlib.util, "find_spec",
+        load.pick_runtime("tensorrt")
+    real = load.importlib.util.find_spec
+    monkeypatch.setattr(load.importlib.util, "find_spec",
                         lambda name: None if name == "onnxruntime" else real(name))
-    assert predict.pick_runtime() == "torch"  # auto falls back
+    assert load.pick_runtime() == "torch"  # auto falls back
     with pytest.raises(SkyrouteError, match="needs the onnxruntime package"):
-        predict.pick_runtime("onnx")
+        load.pick_runtime("onnx")
 
 
 def test_threads_reach_onnx_runtime_and_are_checked():
-    from skyroute.perception.predict import load_segmenter
+    from skyroute.perception.load import load_segmenter
 
     seg = load_segmenter("default", threads=1)
     assert seg.runtime._trunk.get_session_options().intra_op_num_threads == 1
@@ -311,7 +312,7 @@ def test_dropout_zero_with_one_sample_runs_the_cached_kernel():
 
 def test_bfloat16_weights_load_as_float32(tmp_path, monkeypatch):
     from skyroute.io.weights import load_weights, save_weights
-    from skyroute.perception.predict import load_segmenter
+    from skyroute.perception.load import load_segmenter
 
     cfg = CONFIGS["lean"]
     net = random_net(cfg)

@@ -191,7 +191,7 @@ def test_tiles_blend_back_to_the_untiled_answer(monkeypatch):
 def test_in_memory_tiles_leave_their_inner_margin_to_the_neighbour(monkeypatch):
     """Each tile answers its own constant: pixels within `MARGIN` of a tile's inner edge take
     the neighbour's answer, as the tiled path blends (docs/pipeline.md, seams)."""
-    from skyroute.perception.predict import MARGIN
+    from skyroute.perception.tiles import MARGIN
 
     overlap = 2 * MARGIN + 64  # a 64 px ramp between the two margins
     tile = overlap + 128
@@ -474,7 +474,7 @@ def test_filling_unlearnt_classes_gives_probabilities_the_risk_measures_accept()
     """An older network's small mass on the classes it never learnt (here 2 %) must not
     leave the mixture short of 1: CVaR and the expected cost refuse such samples."""
     from skyroute.classes import default_costs
-    from skyroute.perception.predict import _finish, fill_classes
+    from skyroute.perception.prediction import fill_classes, moments_to_maps
     from skyroute.planning.risk import class_weights
 
     rng = np.random.default_rng(0)
@@ -484,10 +484,10 @@ def test_filling_unlearnt_classes_gives_probabilities_the_risk_measures_accept()
     own[:, :known] *= 0.98 / own[:, :known].sum(axis=1, keepdims=True)
     own[:, known:] = 0.01  # what the network says of water and bare ground
     zero = np.zeros((4, 3), np.float32)
-    pred = _finish(own.mean(axis=0), zero, zero, own)
+    pred = moments_to_maps(own.mean(axis=0), zero, zero, own)
     other_p = rng.random((k, 4, 3)).astype(np.float32)
     other_p /= other_p.sum(axis=0, keepdims=True)
-    other = _finish(other_p, zero, zero, None)
+    other = moments_to_maps(other_p, zero, zero, None)
     out = fill_classes(pred, other, known)
     np.testing.assert_allclose(out.mean_probs.sum(axis=0), 1.0, atol=1e-5)
     np.testing.assert_allclose(out.sample_probs.sum(axis=1), 1.0, atol=1e-5)

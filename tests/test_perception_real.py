@@ -319,8 +319,8 @@ def test_amodal_network_from_an_older_table_takes_water_from_the_segmenter():
             mp = p.mean_probs.copy()
             mp[WATER_ID:] = 0.0
             mp[id_of("road")] = 1.0 - mp[: WATER_ID].sum(0) + mp[id_of("road")]
-            from skyroute.perception.predict import _finish
-            return _finish(mp, p.uncertainty, p.entropy - p.mutual_information, None)
+            from skyroute.perception.prediction import moments_to_maps
+            return moments_to_maps(mp, p.uncertainty, p.entropy - p.mutual_information, None)
 
     seen = perceive(image, perception="amodal", samples=2,
                     models=Models(segmenter=FakeSegmenter(), amodal=OldAmodal()))
@@ -337,7 +337,7 @@ def test_a_set_with_nothing_labelled_is_refused_not_scored_nan(tmp_path):
     the set, not an mIoU of NaN (and a JSON report with a bare NaN in it)."""
     from fakes import tiny_segmenter_file
     from skyroute.perception.evaluate import evaluate_real
-    from skyroute.perception.predict import load_segmenter
+    from skyroute.perception.load import load_segmenter
 
     root = make_real(tmp_path / "r", groups=("g1",), n=1)
     mask = root / "g1" / "masks" / "image_part_000.png"

@@ -72,7 +72,8 @@ def test_spool_keeps_pixels_and_georeferencing(tmp_path):
 
 @pytest.mark.parametrize(("margin", "mode"), [(0, "amodal"), (8, "amodal"), (8, "raw")])
 def test_tiles_blend_seamlessly_and_match_the_in_memory_cut(margin, mode):
-    from skyroute.perception.predict import _finish, blend_ramp, tile_starts
+    from skyroute.perception.prediction import moments_to_maps
+    from skyroute.perception.tiles import blend_ramp, tile_starts
 
     h, w, tile, overlap = 300, 233, 96, 24
     grid = tp.tile_grid((h, w), tile, overlap)
@@ -107,7 +108,7 @@ def test_tiles_blend_seamlessly_and_match_the_in_memory_cut(margin, mode):
             assert weighted["probs"].shape == (g.r1 - g.r0, 9, g.c1 - g.c0)
             tp._blend(s, g, res, overlap, margin)
         tp._finish(s, (h, w), tile, overlap, mode, margin)
-        want = _finish(field, u, ment, None)  # what predict makes of untiled moments
+        want = moments_to_maps(field, u, ment, None)  # what predict makes of untiled moments
         assert np.allclose(s.full("probs").transpose(1, 0, 2), field, atol=1e-6)
         assert np.allclose(s.full("u"), u, atol=1e-6)
         assert np.allclose(s.full("entropy"), want.entropy, atol=1e-5)
@@ -122,7 +123,7 @@ def test_tiles_blend_seamlessly_and_match_the_in_memory_cut(margin, mode):
 
 
 def test_a_discarded_margin_takes_each_pixel_from_the_tile_that_saw_it_in_context():
-    from skyroute.perception.predict import MARGIN_WEIGHT, blend_ramp
+    from skyroute.perception.tiles import MARGIN_WEIGHT, blend_ramp
 
     ramp = blend_ramp(96, 24, 8)
     assert ramp[:8].max() == MARGIN_WEIGHT and ramp[-8:].max() == MARGIN_WEIGHT
@@ -139,7 +140,7 @@ def test_a_discarded_margin_takes_each_pixel_from_the_tile_that_saw_it_in_contex
 
 
 def test_tile_starts_stay_on_the_network_grid():
-    from skyroute.perception.predict import tile_starts
+    from skyroute.perception.tiles import tile_starts
 
     for size, tile, overlap in ((1000, 512, 128), (1031, 512, 100), (4099, 512, 192),
                                 (600, 512, 0)):

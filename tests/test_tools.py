@@ -31,7 +31,7 @@ def test_hidden_diagnosis_scores_as_the_evaluation_does():
     import numpy as np
 
     from skyroute.experiments.perceptions import ground_scores
-    from skyroute.perception.predict import load_segmenter
+    from skyroute.perception.load import load_segmenter
     from skyroute.world import make_scene
 
     diag = _load("hidden_diagnosis")

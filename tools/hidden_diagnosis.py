@@ -127,8 +127,8 @@ def diagnose(scenes: int = 40, samples: int = 20, fit_scenes: int = 20, size: in
     from tqdm import tqdm
 
     from skyroute.classes import NAMES, navigable
+    from skyroute.perception.load import load_segmenter
     from skyroute.perception.metrics import confusion, iou_from_confusion
-    from skyroute.perception.predict import load_segmenter
     from skyroute.world import make_scene
 
     amodal = load_segmenter("amodal")

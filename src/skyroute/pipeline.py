@@ -554,7 +554,7 @@ def _amodal_beside(st: _Stage, segmenter_view: Any) -> tuple:
     if known is not None:
         # an amodal network from an older class table: water and bare ground are flat
         # ground the camera sees, so the segmenter's word on them stands
-        from skyroute.perception.predict import fill_classes
+        from skyroute.perception.prediction import fill_classes
 
         pred = fill_classes(pred, segmenter_view, known)
         if seen is not segmenter_view:
@@ -651,7 +651,7 @@ def _ensure_models(models: Models | None, mode: str, inpainter: str, masker,
     t = time.perf_counter()
     if models is None:
         say("loading models")
-        from skyroute.perception.predict import pick_runtime
+        from skyroute.perception.load import pick_runtime
 
         # the network runtime's own import, timed apart (torch's is seconds, onnxruntime's not)
         importlib.import_module("onnxruntime" if pick_runtime() == "onnx" else "torch")
@@ -748,7 +748,7 @@ def _perceive(image: np.ndarray, *, mode: str, masker, inpainter: str, samples: 
     say = progress or (lambda _msg: None)
     timings: dict[str, float] = {}
     models = _ensure_models(models, mode, inpainter, masker, say, timings)
-    from skyroute.perception.predict import check_predict_memory
+    from skyroute.perception.memory import check_predict_memory
 
     check_predict_memory(image.shape[:2], samples, keep_samples)  # before any network runs
     if resolution is not None and not (np.isfinite(resolution) and resolution > 0):

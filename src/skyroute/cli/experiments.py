@@ -99,7 +99,7 @@ def perception_command(args: argparse.Namespace) -> int:
     if bad:
         raise SkyrouteError(f"--fills: unknown inpainter {bad[0]!r}; known: "
                             f"{', '.join(INPAINTERS)}")
-    from skyroute.perception.predict import segmenter_file
+    from skyroute.perception.load import segmenter_file
 
     for flag, name in (("--segmenter", args.segmenter), ("--amodal", args.amodal)):
         if not segmenter_file(name).is_file():

@@ -92,9 +92,9 @@ def _train(args: argparse.Namespace) -> int:
     check_output_files(args, "out")
 
     from skyroute.io.weights import resolve
+    from skyroute.perception.load import load_segmenter
     from skyroute.perception.ood import stats_path
     from skyroute.perception.ood_train import fit_ood, save_ood
-    from skyroute.perception.predict import load_segmenter
 
     set_compute_threads(threads)
     seg = load_segmenter(args.weights, threads=threads)

@@ -211,11 +211,11 @@ RISK_BYTES_PER_PX = {"mean-var": 24, "expected": 104, "cvar": 226}
 
 def plan_bytes(shape: tuple[int, int], samples: int, risk: str) -> int:
     """Estimated peak memory of `plan` in memory: the segmentation's peak
-    (`perception.predict.predict_bytes`; no sample kept, for any risk), or after it the
+    (`perception.memory.predict_bytes`; no sample kept, for any risk), or after it the
     maps it leaves (mean probabilities, U, labels) and the cost map's own peak, whichever
     is larger. The search checks its own memory when it starts."""
     from skyroute.classes import NUM_CLASSES
-    from skyroute.perception.predict import predict_bytes
+    from skyroute.perception.memory import predict_bytes
 
     px = int(shape[0]) * int(shape[1])
     after = px * (4 * (NUM_CLASSES + 1) + 1 + RISK_BYTES_PER_PX.get(risk, max(

@@ -341,7 +341,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     from skyroute.io.routes import to_json
     from skyroute.io.weights import resolve
     from skyroute.perception.evaluate import evaluate_segmenter, format_report
-    from skyroute.perception.predict import load_segmenter
+    from skyroute.perception.load import load_segmenter
 
     set_compute_threads(args.threads)
     if args.write_card and args.mapping is not None:

@@ -68,7 +68,7 @@ def tiled_bytes(shape: tuple[int, int], samples: int, tile: int, local_workers: 
     segmentation of one tile (`predict_bytes` of both networks' larger pass, plus torch and
     the networks, ~0.35 GB measured) and the client's exact search (the mapped float64 cost
     map and the planner's 10 bytes per cell) and costmap.pgm (1 byte per cell)."""
-    from skyroute.perception.predict import predict_bytes
+    from skyroute.perception.memory import predict_bytes
     from skyroute.planning import workspace_bytes_per_cell
 
     h, w = shape
@@ -108,7 +108,7 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
     from skyroute.io.outdir import StagedDir
     from skyroute.parsing import parse_number
     from skyroute.perception.netconfig import image_centre
-    from skyroute.perception.predict import OVERLAP, blend_margin
+    from skyroute.perception.tiles import OVERLAP, blend_margin
     from skyroute.pipeline import cell_text
     from skyroute.tiled.perceive import (
         TILE,

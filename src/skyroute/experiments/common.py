@@ -72,7 +72,7 @@ def load_experiment_models(threads: int | None = None) -> ExperimentModels:
     try:
         from skyroute.perception import load_segmenter
     except ImportError:  # the package may not re-export it yet
-        from skyroute.perception.predict import load_segmenter
+        from skyroute.perception.load import load_segmenter
 
     from skyroute.pipeline import pconv_weights
 

@@ -46,7 +46,7 @@ class PerceptionConfig:
 
 def oracle_perception(scene: Any) -> Any:
     """The true ground labels as a certain prediction: the best any perception could do."""
-    from skyroute.perception.predict import Prediction
+    from skyroute.perception.prediction import Prediction
     from skyroute.pipeline import PerceptionResult
 
     ground = np.asarray(scene.ground_labels)

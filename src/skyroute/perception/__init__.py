@@ -12,13 +12,11 @@ from typing import TYPE_CHECKING
 from skyroute.lazy import lazy_exports
 
 __all__ = ["Prediction", "Segmenter", "TrunkPass", "as_rgb", "load_segmenter"]
-__getattr__ = lazy_exports(__name__, dict.fromkeys(__all__, "predict"))
+__getattr__ = lazy_exports(__name__, {"Prediction": "prediction", "Segmenter": "predict",
+                                       "TrunkPass": "predict", "as_rgb": "predict",
+                                       "load_segmenter": "load"})
 
 if TYPE_CHECKING:
-    from skyroute.perception.predict import (
-        Prediction,
-        Segmenter,
-        TrunkPass,
-        as_rgb,
-        load_segmenter,
-    )
+    from skyroute.perception.load import load_segmenter
+    from skyroute.perception.predict import Segmenter, TrunkPass, as_rgb
+    from skyroute.perception.prediction import Prediction

@@ -271,7 +271,7 @@ def calibrate_file(weights: str | os.PathLike, val: str | os.PathLike,
     """
     from skyroute.io.weights import check_weights_out, load_weights, save_weights
     from skyroute.perception.data import open_folder
-    from skyroute.perception.predict import build_segmenter, segmenter_file
+    from skyroute.perception.load import build_segmenter, segmenter_file
     from skyroute.world.seeds import check_validation_seeds
 
     check_weights_out(out, "calibrated weights")

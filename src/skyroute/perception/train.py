@@ -437,7 +437,7 @@ def _class_weights(labels: list[np.ndarray], power: float,
 def _gsd_range(cfg: TrainConfig, real: bool) -> list[float]:
     """Metres per pixel the network saw: the synthetic camera's spread by the scale
     augmentation, widened by the real set's range when it is known."""
-    from skyroute.perception.predict import SYNTHETIC_GSD_M
+    from skyroute.perception.card import SYNTHETIC_GSD_M
 
     lo, hi = SYNTHETIC_GSD_M / cfg.scale_max, SYNTHETIC_GSD_M / cfg.scale_min
     if real and cfg.real_gsd_m is not None:

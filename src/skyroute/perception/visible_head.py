@@ -139,9 +139,9 @@ def train_visible_head(weights: str | os.PathLike, data: str | os.PathLike,
     from skyroute.limits import check_memory
     from skyroute.perception.calibrate import reproduce_lines
     from skyroute.perception.data import open_folder
+    from skyroute.perception.load import segmenter_file
     from skyroute.perception.netconfig import STRIDE, NetConfig, without_visible_head
     from skyroute.perception.network import SegNet
-    from skyroute.perception.predict import segmenter_file
     from skyroute.world.seeds import check_training_seeds, check_validation_seeds
 
     check_weights_out(out, "weights with a visible head")

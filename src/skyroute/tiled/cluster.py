@@ -48,7 +48,7 @@ def _models_plugin(mode: str):
             self.threads = 1
 
         def setup(self, worker) -> None:
-            from skyroute.perception.predict import pick_runtime
+            from skyroute.perception.load import pick_runtime
             from skyroute.pipeline import load_models
 
             self.threads = max(1, int(getattr(worker.state, "nthreads", 1)))

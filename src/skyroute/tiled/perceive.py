@@ -41,7 +41,7 @@ from skyroute.tiled.store import Scratch, bands
 #: is resampled into the network's GSD range is cut in tiles that become these). 512²
 #: tiles segment at about 4.4 µs per pixel on one core against 10 µs at 1024² (measured,
 #: 20 samples), and keep each worker near 0.5 GB. The overlap and the discarded margin
-#: (`perception.predict.OVERLAP`, `MARGIN`, shared with the in-memory tiles) were chosen on
+#: (`perception.tiles.OVERLAP`, `MARGIN`, shared with the in-memory tiles) were chosen on
 #: validation scenes (benchmarks/bench_tiled.py --parts seams, docs/pipeline.md).
 TILE = 512
 #: Largest tile side in input pixels when a fine photo is cut into tiles that the network
@@ -73,7 +73,7 @@ class Window:
 
 def tile_grid(shape: tuple[int, int], tile: int, overlap: int) -> list[Window]:
     """The tiles covering an image of `shape`, row-major, as `Segmenter.predict` cuts them."""
-    from skyroute.perception.predict import tile_starts
+    from skyroute.perception.tiles import tile_starts
 
     h, w = shape
     return [Window(r0, min(r0 + tile, h), c0, min(c0 + tile, w))
@@ -96,7 +96,7 @@ def network_pixels(shape: tuple[int, int], tile: int, overlap: int) -> float:
 def coverage(size: int, tile: int, overlap: int, margin: int = 0) -> np.ndarray:
     """Sum of the tiles' 1-D ramps along one axis: the blend's normaliser is the outer
     product of the row and column coverage (tile weights are separable)."""
-    from skyroute.perception.predict import blend_ramp, tile_starts
+    from skyroute.perception.tiles import blend_ramp, tile_starts
 
     out = np.zeros(size, np.float32)
     for s in tile_starts(size, tile, overlap):
@@ -232,7 +232,8 @@ def perceive_tiled(scratch: Scratch, shape: tuple[int, int], client, *, mode: st
     from skyroute.classes import NUM_CLASSES
     from skyroute.perception import ood as ood_mod
     from skyroute.perception.netconfig import STRIDE
-    from skyroute.perception.predict import OVERLAP, Prediction, blend_margin
+    from skyroute.perception.prediction import Prediction
+    from skyroute.perception.tiles import OVERLAP, blend_margin
     from skyroute.pipeline import Perception
 
     overlap = OVERLAP if overlap is None else overlap
@@ -342,7 +343,7 @@ def weight_tile(res: dict, overlap: int, margin: int = 0) -> dict:
     Dask workers run this, so that the client, which blends every tile in turn, only adds
     (measured: the weighting and transposing were most of the client's time per tile).
     """
-    from skyroute.perception.predict import blend_ramp
+    from skyroute.perception.tiles import blend_ramp
 
     h, w = res["u"].shape
     wt = np.outer(blend_ramp(h, overlap, margin), blend_ramp(w, overlap, margin))
@@ -382,7 +383,7 @@ def _finish(scratch: Scratch, shape: tuple[int, int], tile: int, overlap: int,
             mode: str, margin: int = 0) -> None:
     """Divide the sums by the blend's weight band by band; labels, entropy and mutual
     information (`predict`'s own formulas, on the blended moments) and hidden ground."""
-    from skyroute.perception.predict import _finish as moments_to_maps
+    from skyroute.perception.prediction import moments_to_maps
 
     h, w = shape
     cov_r, cov_c = coverage(h, tile, overlap, margin), coverage(w, tile, overlap, margin)
