@@ -9,7 +9,8 @@ from skyroute.io.routes import route_csv, route_geojson
 
 rasterio = pytest.importorskip("rasterio", reason="GeoTIFF support is the optional [geo] extra")
 
-from skyroute.io.geotiff import read_geotiff, reproject_points, write_geotiff  # noqa: E402
+from skyroute.io.crs import reproject_points  # noqa: E402
+from skyroute.io.geotiff import read_geotiff, write_geotiff  # noqa: E402
 
 # UTM zone 33N, 0.5 m pixels, upper-left corner near Berlin
 UTM = MapFrame((0.5, 0.0, 390_000.0, 0.0, -0.5, 5_820_000.0), "EPSG:32633", "m")

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from skyroute.errors import SkyrouteError
+from skyroute.io.crs import reproject_points
 
 WGS84_NAMES = {"EPSG:4326", "OGC:CRS84", "WGS84", "CRS84"}
 
@@ -91,8 +92,6 @@ class MapFrame:
             raise SkyrouteError("a local frame has no real-world position")
         if self.is_wgs84:
             return xy.copy()
-        from skyroute.io.geotiff import reproject_points
-
         return reproject_points(xy, self.crs, "EPSG:4326")
 
     def to_dict(self) -> dict:

@@ -6,6 +6,7 @@ and routes are written in real-world coordinates (WGS84 in GeoJSON, as RFC 7946 
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import warnings
 from pathlib import Path
@@ -14,26 +15,16 @@ import numpy as np
 
 from skyroute.errors import SkyrouteError
 from skyroute.io.atomic import atomic_path
+from skyroute.io.crs import require_rasterio
+from skyroute.io.files import check_readable
 from skyroute.io.frames import MapFrame
 from skyroute.io.images import MAX_PIXELS, MIN_SIDE
 
 GEOTIFF_SUFFIXES = (".tif", ".tiff", ".gtiff")
 
 
-def _rasterio():
-    try:
-        import rasterio
-    except ImportError:
-        raise SkyrouteError(
-            "GeoTIFF support needs the optional extra: pip install 'skyroute[geo]' (rasterio)"
-        ) from None
-    return rasterio
-
-
 def have_rasterio() -> bool:
     """Whether the `[geo]` extra is installed."""
-    import importlib.util
-
     return importlib.util.find_spec("rasterio") is not None
 
 
@@ -48,10 +39,8 @@ def read_geotiff(path: str | os.PathLike, *, max_pixels: int = MAX_PIXELS
     Bands: 1 → grey repeated, ≥ 3 → the first three. Non-uint8 data is rescaled from its
     min…max to 0…255 (ignoring nodata).
     """
-    rasterio = _rasterio()
-    from rasterio.errors import NotGeoreferencedWarning, RasterioError
-
-    from skyroute.io.files import check_readable
+    rasterio = require_rasterio()
+    from rasterio.errors import NotGeoreferencedWarning, RasterioError  # rasterio
 
     path = check_readable(path, "image file")
     try:
@@ -73,7 +62,7 @@ def read_geotiff(path: str | os.PathLike, *, max_pixels: int = MAX_PIXELS
         raise
     except (RasterioError, OSError, ValueError) as e:
         raise SkyrouteError(f"cannot read GeoTIFF {path}: {e}") from None
-    return _to_uint8_rgb(data), frame
+    return to_uint8_rgb(data), frame
 
 
 def frame_of(src) -> MapFrame | None:
@@ -92,10 +81,17 @@ def value_range(data: np.ma.MaskedArray) -> tuple[float, float]:
     return (float(valid.min()), float(valid.max())) if valid.size else (0.0, 1.0)
 
 
-def _to_uint8_rgb(data: np.ma.MaskedArray, lo: float | None = None,
+def to_uint8_rgb(data: np.ma.MaskedArray, lo: float | None = None,
                   hi: float | None = None) -> np.ndarray:
     """`(3,H,W)` masked band data → `(H,W,3)` uint8; non-uint8 data is rescaled from
-    `lo…hi` (default: its own finite range; a windowed reader passes the whole image's)."""
+    `lo…hi` (default: its own finite range; a windowed reader passes the whole image's).
+
+    Examples
+    --------
+    >>> bands = np.ma.masked_array(np.array([[[0.0, 0.5, 1.0]]] * 3))
+    >>> to_uint8_rgb(bands)[0].tolist()
+    [[0, 0, 0], [128, 128, 128], [255, 255, 255]]
+    """
     if data.dtype == np.uint8:
         arr = np.ma.filled(data, 0)
     else:
@@ -108,25 +104,10 @@ def _to_uint8_rgb(data: np.ma.MaskedArray, lo: float | None = None,
     return np.ascontiguousarray(np.transpose(arr, (1, 2, 0)))
 
 
-def reproject_points(xy: np.ndarray, src_crs: str, dst_crs: str) -> np.ndarray:
-    """`(N,2)` points from one CRS to another (rasterio's PROJ)."""
-    _rasterio()
-    from rasterio.errors import CRSError
-    from rasterio.warp import transform
-
-    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-    try:
-        xs, ys = transform(src_crs, dst_crs, xy[:, 0].tolist(), xy[:, 1].tolist())
-    except CRSError as e:
-        raise SkyrouteError(
-            f"cannot convert coordinates from {src_crs} to {dst_crs}: {e}") from None
-    return np.stack([np.asarray(xs, dtype=np.float64), np.asarray(ys, dtype=np.float64)], axis=1)
-
-
 def write_geotiff(path: str | os.PathLike, image: np.ndarray, frame: MapFrame) -> None:
     """Write an RGB uint8 GeoTIFF (used by tests and examples to make georeferenced input)."""
-    rasterio = _rasterio()
-    from affine import Affine
+    rasterio = require_rasterio()
+    from affine import Affine  # rasterio's own dependency, loaded with it
 
     image = np.asarray(image, dtype=np.uint8)
     h, w = image.shape[:2]

@@ -106,7 +106,7 @@ def _spool_rasterio(path: Path, scratch: Scratch, max_pixels: int) -> Spooled:
     from rasterio.errors import RasterioError
     from rasterio.windows import Window
 
-    from skyroute.io.geotiff import _to_uint8_rgb, frame_of, value_range
+    from skyroute.io.geotiff import frame_of, to_uint8_rgb, value_range
 
     try:
         # GDAL's block cache (5 % of RAM by default) would otherwise keep every band read
@@ -127,7 +127,7 @@ def _spool_rasterio(path: Path, scratch: Scratch, max_pixels: int) -> Spooled:
             scratch.create("image", (h, w, 3), np.uint8)
             for (r0, r1), win in zip(bands(h, SPOOL_ROWS), windows, strict=True):
                 out = scratch.rows("image", r0, r1, write=True)
-                out[:] = _to_uint8_rgb(src.read(idx, window=win, masked=True), lo, hi)
+                out[:] = to_uint8_rgb(src.read(idx, window=win, masked=True), lo, hi)
                 out.flush()
                 del out
             frame = frame_of(src)
