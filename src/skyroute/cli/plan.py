@@ -4,11 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import json
-import sys
 import time
-from dataclasses import dataclass
-from typing import Any
 
 from skyroute.cli.options import (
     add_perception_options,
@@ -16,21 +12,28 @@ from skyroute.cli.options import (
     image_read_once,
     metres_per_pixel,
     note,
-    parse_perception_options,
-    parse_point,
     progress_printer,
     read_photo,
-    sha256_of_file,
     warm_planner_in_background,
 )
-from skyroute.errors import SkyrouteError
-from skyroute.parsing import map_cell, parse_number
+from skyroute.cli.route import parse_route_request, warn_out_of_domain, with_timings, write_all
+from skyroute.cli.tiled import add_tiled_options, plan_tiled_command, tiled_requested
+from skyroute.io.frames import MapFrame
+from skyroute.io.outdir import StagedDir
+from skyroute.io.outputs import route_files
+from skyroute.pipeline import (
+    DEFAULT_LAMBDA,
+    cell_text,
+    check_cell,
+    check_risk,
+    perceive,
+    route_on,
+)
+from skyroute.viz.route import route_pictures
 
 
 def register(cli) -> None:
     """Add `plan` to the `skyroute` command."""
-    from skyroute.pipeline import DEFAULT_LAMBDA
-
     p = cli.sub.add_parser(
         "plan", help="plan a risk-aware route on a drone photo",
         description="Plan a risk-aware UGV route on one drone photo: label the ground "
@@ -65,8 +68,6 @@ def register(cli) -> None:
                         "navigable one")
     p.add_argument("--out", default="route_out", metavar="DIR", help="output folder (route_out)")
     p.add_argument("--quiet", action="store_true", help="no progress or result lines")
-    from skyroute.cli.tiled import add_tiled_options
-
     add_tiled_options(p)
     p.set_defaults(handler=plan_command)
 
@@ -81,14 +82,9 @@ def plan_command(args: argparse.Namespace) -> int:
 
 
 def _plan_command(args: argparse.Namespace) -> int:
-    from skyroute.cli.tiled import plan_tiled_command, tiled_requested
-
     if tiled_requested(args):  # survey-sized images: windows, tiles on Dask, disk-backed
         return plan_tiled_command(args)
     t0 = time.perf_counter()
-    from skyroute.io.frames import MapFrame
-    from skyroute.io.outdir import StagedDir
-
     req = parse_route_request(args)
     lam, risk, opts = req.lam, req.risk, req.opts
     say = progress_printer(args.quiet)
@@ -122,9 +118,6 @@ def _plan_command(args: argparse.Namespace) -> int:
         if say:
             say("writing results")
         t = time.perf_counter()
-        from skyroute.io.outputs import route_files
-        from skyroute.viz.route import route_pictures
-
         inputs = {**req.inputs(args, mpp_source), "orthographic": nadir is None}
         timings = {"import_cv2": t_import, "read": t_read, **result.timings}
         files = route_files(result, pictures=route_pictures(result), frame=frame,
@@ -132,7 +125,7 @@ def _plan_command(args: argparse.Namespace) -> int:
         timings["write"] = time.perf_counter() - t
         timings["total_in_process"] = time.perf_counter() - t0
         # summary.json is rebuilt with the final timings (writing is measured too)
-        files["summary.json"] = _with_timings(files["summary.json"], timings)
+        files["summary.json"] = with_timings(files["summary.json"], timings)
         write_all(out, files, args.out)
     except BaseException:
         out.abort()
@@ -152,80 +145,16 @@ def _plan_command(args: argparse.Namespace) -> int:
     if mpp_source == "assumed":
         note(f"resolution unknown: assumed {mpp} m per pixel (give --resolution or --camera)")
     p = result.path
-    from skyroute.pipeline import cell_text
-
     print(f"route: cost {p.cost:.2f}, length {p.length * mpp:.1f} m ({p.length:.0f} px), "
           f"{len(p.cells)} waypoints from {cell_text(result.start)} to "
           f"{cell_text(result.goal)}; wrote {len(files)} files to {args.out}")
     return 0
 
 
-@dataclass(frozen=True)
-class RouteRequest:
-    """What `plan` was asked for, checked before any file is read: λ, risk, perception
-    options and the two end points as given (pixel rows/columns, x/y, or map coordinates).
-    The in-memory and the tiled `plan` share it."""
-
-    lam: float
-    risk: str
-    opts: Any
-    pixel: bool
-    start_in: tuple
-    start_xy: tuple | None
-    goal_in: tuple
-    goal_xy: tuple | None
-
-    def endpoints(self, shape: tuple[int, int], frame) -> tuple[tuple, tuple]:
-        """Start and goal cells in an image of `shape` (`frame`: its georeferencing)."""
-        h, w = shape
-        for name, xy in (("--start-xy", self.start_xy), ("--goal-xy", self.goal_xy)):
-            if xy and not (0 <= xy[0] < w and 0 <= xy[1] < h):
-                raise SkyrouteError(f"{name} {xy[0]},{xy[1]} is outside the image: "
-                                    f"x 0..{w - 1}, y 0..{h - 1}")
-        if self.pixel:
-            return self.start_in, self.goal_in
-        if frame is None:
-            raise SkyrouteError("--coords map needs a georeferenced GeoTIFF input")
-        return (map_cell(frame, self.start_in, shape, "--start"),
-                map_cell(frame, self.goal_in, shape, "--goal"))
-
-    def inputs(self, args: argparse.Namespace, mpp_source: str) -> dict:
-        """The `inputs` record of summary.json."""
-        return {"image": str(getattr(args, "image_given", args.image)),
-                "image_sha256": sha256_of_file(args.image),
-                "coords": args.coords, "start_given": list(self.start_in),
-                "goal_given": list(self.goal_in),
-                "start_xy_given": list(self.start_xy) if self.start_xy else None,
-                "goal_xy_given": list(self.goal_xy) if self.goal_xy else None,
-                **self.opts.summary_inputs(),
-                "snap": bool(args.snap), "metres_per_pixel_source": mpp_source}
 
 
-def parse_route_request(args: argparse.Namespace) -> RouteRequest:
-    """Check `plan`'s λ, risk, coordinates, end points and perception options."""
-    from skyroute.pipeline import DEFAULT_LAMBDA, DEFAULT_RISK, RISKS, check_lambda
-
-    lam = check_lambda(DEFAULT_LAMBDA if args.lam is None else parse_number(args.lam, "--lam"))
-    if args.coords not in ("pixel", "map"):
-        raise SkyrouteError(f"--coords must be pixel or map, got {args.coords!r}")
-    pixel = args.coords == "pixel"
-    start_in, start_xy = parse_point(args.start, args.start_xy, "start", pixel)
-    goal_in, goal_xy = parse_point(args.goal, args.goal_xy, "goal", pixel)
-    risk = DEFAULT_RISK if args.risk is None else args.risk
-    if risk not in RISKS:
-        raise SkyrouteError(f"--risk must be one of {', '.join(RISKS)}, got {args.risk!r}")
-    return RouteRequest(lam, risk, parse_perception_options(args), pixel, start_in, start_xy,
-                        goal_in, goal_xy)
 
 
-def write_all(out, files: dict[str, bytes], where: str) -> None:
-    """Write every file into the staged output folder and commit it (all or none)."""
-    try:
-        for name, data in files.items():
-            out.write_bytes(name, data)
-    except OSError as e:
-        raise SkyrouteError(f"cannot write results into {where}: {e.strerror or e}") from None
-    out.commit()
 
 
 def _plan(image, start, goal, *, on_perceived, progress, lam, risk, class_costs, alpha,
@@ -234,8 +163,6 @@ def _plan(image, start, goal, *, on_perceived, progress, lam, risk, class_costs,
     them: what the perception says (the out-of-domain warning) is said before the route
     is searched, so a route that then fails cannot hide it. Every argument is checked
     before any network runs, as `plan_route` does."""
-    from skyroute.pipeline import check_cell, check_risk, perceive, route_on
-
     shape = image.shape[:2]
     check_cell(start, shape, "start")
     check_cell(goal, shape, "goal")
@@ -246,21 +173,3 @@ def _plan(image, start, goal, *, on_perceived, progress, lam, risk, class_costs,
         progress("planning")
     return route_on(seen, start, goal, lam=lam, risk=risk, class_costs=class_costs,
                     alpha=alpha, snap=snap)
-
-
-def warn_out_of_domain(perception) -> None:
-    """Print the out-of-domain warning of a perception, if it has one (also with
-    --quiet: a route may be wrong where it looks sure). Said as soon as the networks
-    have run, before anything after them can fail."""
-    ood = getattr(perception, "ood", None)
-    warning = ood.warning() if ood is not None else None
-    if warning:
-        print(f"skyroute: warning: {warning}", file=sys.stderr, flush=True)
-
-
-def _with_timings(summary_bytes: bytes, timings: dict) -> bytes:
-    doc = json.loads(summary_bytes)
-    doc["timings_s"] = {k: round(float(v), 4) for k, v in timings.items()}
-    doc["written_at_unix"] = time.time()  # lets a benchmark see the process's exit time
-    return (json.dumps(doc, indent=2) + "\n").encode()
-

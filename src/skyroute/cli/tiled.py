@@ -98,10 +98,10 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
     tiles on Dask, plan on the full-resolution cost map, write every file or none."""
     t0 = time.perf_counter()
     from skyroute.cli.options import metres_per_pixel, progress_printer
-    from skyroute.cli.plan import (
-        _with_timings,
+    from skyroute.cli.route import (
         parse_route_request,
         warn_out_of_domain,
+        with_timings,
         write_all,
     )
     from skyroute.io.frames import MapFrame
@@ -196,7 +196,7 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
                                       inputs=inputs, timings=timings)
             timings["write"] = time.perf_counter() - t
             timings["total_in_process"] = time.perf_counter() - t0
-            files["summary.json"] = _with_timings(files["summary.json"], timings)
+            files["summary.json"] = with_timings(files["summary.json"], timings)
             write_all(out, files, args.out)
             p = result.path
             line = (f"route: cost {p.cost:.2f}, length {p.length * mpp:.1f} m "

@@ -75,7 +75,7 @@ def _view_command(args: argparse.Namespace) -> int:
         if warning:
             print(f"skyroute: warning: {warning}", file=sys.stderr, flush=True)
         imports = _import_in_background("skyroute.web.app", "uvicorn")
-        from skyroute.cli.plan import warn_out_of_domain
+        from skyroute.cli.route import warn_out_of_domain
 
         viewer = build_viewer(image, frame, opts, image_path=args.image,
                               image_name=args.image_given,
