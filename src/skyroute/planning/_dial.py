@@ -38,6 +38,9 @@ def _dial_init(srcs, g0, w, width, nb, hscale, dist, par, state, head, ecell, en
     loc[7] = 0  # 1 when finished
 
 
+# One numba kernel over 100 lines on purpose: the pop, the stale-entry check and the
+# relaxation of the eight moves share the pool's state and run once per expansion;
+# split into jitted calls, each step would pass that state back and forth.
 @njit(cache=True)
 def _dial(cf, h, w, goals, cut, width, nb, hscale, dist, par, state, head, ecell, enext, loc):
     """Dial's bucket-ring search; returns when done (`loc[7] == 1`) or when the entry pool
