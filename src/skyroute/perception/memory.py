@@ -11,7 +11,6 @@ from skyroute.perception.tiles import TILE
 #: branch once per sample and tile pixel, the full-size output maps, and with
 #: `keep_samples` the kept samples (twice: tiled blending, CVaR's per-class weights).
 TRUNK_BYTES_PER_PX = 1000
-
 SAMPLE_BYTES_PER_PX = 12
 
 

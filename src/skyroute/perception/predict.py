@@ -5,6 +5,10 @@ batch, and its coarse logits are fused with the trunk's at full resolution one s
 time in one pass per pixel (`_moments.fused_moments`), so that memory stays at a few
 `(K,H,W)` arrays. The network itself runs on a `protocols.NetRuntime`: ONNX Runtime where it is
 installed (no torch import: `skyroute plan` starts seconds sooner), else torch.
+
+`Segmenter` and `TrunkPass` live here; the result (`Prediction`) and the step that makes
+it from moments in `prediction`, the tiles and their blending in `tiles`, the memory
+estimates in `memory`, and loading a shipped or trained segmenter in `load`.
 """
 
 from __future__ import annotations
@@ -33,8 +37,8 @@ if TYPE_CHECKING:
 #: Resampling into a network's GSD range enlarges a photo at most this much, and shrinks
 #: none below this side (pixels).
 MAX_UPSAMPLE = 2.0
-
 MIN_RESAMPLED_SIDE = 64
+
 #: A visible head's maps come from the first this many of the MC samples: its labels need
 #: few (the shipped amodal network's visible head on validation seeds 100000-100019, n = 20:
 #: mIoU 0.8934 from 2 of the samples, 0.8942 from all 20), and each sample costs a pass

@@ -39,7 +39,6 @@ def tile_starts(size: int, tile: int, overlap: int) -> list[int]:
 #: 100000-100004 with the shipped networks (benchmarks/bench_tiled.py --parts seams,
 #: docs/pipeline.md): 192 and 64 kept all 40 routes within 0.16 % (128 and 32: 5.1 %).
 OVERLAP = 192
-
 MARGIN = 64
 
 
