@@ -261,7 +261,7 @@ def test_nearest_free():
     assert nearest_free(cost, (0, 0)) == (0, 0)
     with pytest.raises(NoPathError):
         nearest_free(np.full((3, 3), np.inf), (1, 1))
-    with pytest.raises(SkyrouteError, match='\\(9, 0\\) is outside the 7x7'):
+    with pytest.raises(SkyrouteError, match='\\(9, 0\\) is outside the cost map'):
         nearest_free(cost, (9, 0))
 
 

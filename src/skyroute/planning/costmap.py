@@ -13,22 +13,41 @@ from skyroute.errors import SkyrouteError
 __all__ = ["check_class_costs", "cost_map", "expected_cost", "label_costs"]
 
 
-def check_class_costs(class_costs: np.ndarray | None) -> np.ndarray:
-    """`(K,)` float64 class costs, defaulting to `skyroute.classes.default_costs`.
+def check_class_costs(class_costs: np.ndarray | None,
+                      num_classes: int | None = None) -> np.ndarray:
+    """`(K,)` float64 class costs, defaulting to `skyroute.classes.default_costs`: the one
+    check of class costs (the planner's cost maps, the pipeline, the viewer).
 
-    Costs must be ≥ 0 or `inf` (a lethal class); NaN and negatives are refused.
+    Each cost must be a number in 0..`limits.MAX_COST` or `inf` (a lethal class); NaN,
+    negatives, strings and booleans are refused, naming the class. `num_classes`, when
+    given, is the number of costs required (one per class of the table).
+
+    Examples
+    --------
+    >>> check_class_costs([1, 10, float("inf")]).tolist()
+    [1.0, 10.0, inf]
+    >>> check_class_costs([1, 2], num_classes=3)
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: class_costs must be 3 costs >= 0 (or inf), one per class, \
+got [1, 2]
     """
-    if class_costs is None:
-        from skyroute.classes import default_costs
+    from skyroute.classes import NAMES, default_costs
+    from skyroute.limits import check_cost
 
+    if class_costs is None:
         return default_costs()
     costs = np.asarray(class_costs)
-    if costs.ndim != 1 or costs.size == 0 or not np.issubdtype(costs.dtype, np.number) \
-            or np.iscomplexobj(costs):
-        raise SkyrouteError(f"class_costs must be a (K,) real array, got shape {costs.shape}")
+    wrong = (costs.ndim != 1 or costs.size == 0 or costs.dtype.kind not in "iuf"
+             or (num_classes is not None and costs.size != num_classes))
+    if wrong:
+        count = "a (K,) array of" if num_classes is None else str(num_classes)
+        raise SkyrouteError(f"class_costs must be {count} costs >= 0 (or inf), one per "
+                            f"class, got {class_costs!r}")
     costs = costs.astype(np.float64)
-    if np.isnan(costs).any() or (costs < 0).any():
-        raise SkyrouteError("class_costs must be >= 0 or inf (no NaN, no negatives)")
+    names = NAMES if costs.size == len(NAMES) else [f"class {k}" for k in range(costs.size)]
+    for name, value in zip(names, costs.tolist(), strict=True):
+        check_cost(value, f"the cost of {name!r}")  # the bounds of a --costs file
     return costs
 
 

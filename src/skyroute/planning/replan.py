@@ -20,10 +20,10 @@ import numpy as np
 from skyroute.errors import SkyrouteError
 from skyroute.limits import check_memory
 from skyroute.planning import _dstar
+from skyroute.planning.cells import check_cell
 from skyroute.planning.search import (
     NoPathError,
     Path,
-    _check_cell,
     _prepare,
     _search,
     path_from_flat,
@@ -83,7 +83,7 @@ class Replanner:
                  corner_cutting: bool = True) -> None:
         arr, scan = _prepare(cost)
         self._shape = arr.shape
-        self._goal = _check_cell(goal, arr.shape, "goal")
+        self._goal = check_cell(goal, arr.shape, "goal", "cost map")
         if not arr[self._goal] < np.inf:
             raise SkyrouteError(f"goal {self._goal} is on an impassable (inf) cell "
                                 "(planning.nearest_free finds the nearest passable one)")
@@ -200,7 +200,7 @@ class Replanner:
         map or on an `inf` cell, and `NoPathError` when the goal is walled off, as
         `plan_path` does.
         """
-        s = _check_cell(start, self._shape, "start")
+        s = check_cell(start, self._shape, "start", "cost map")
         cmap = self._cf.reshape(self._shape)
         for cell, what in ((s, "start"), (self._goal, "goal")):
             if not cmap[cell] < np.inf:

@@ -14,7 +14,10 @@ import numpy as np
 from skyroute.errors import SkyrouteError
 from skyroute.planning.costmap import check_class_costs, check_labels
 
-__all__ = ["class_weights", "cvar_cost", "mc_uncertainty"]
+__all__ = ["CVAR_ALPHA", "class_weights", "cvar_cost", "mc_uncertainty"]
+
+#: CVaR's default tail fraction α: the mean of the worst tenth of the sampled class cost.
+CVAR_ALPHA = 0.1
 
 
 def _check_probs(p: np.ndarray, what: str) -> np.ndarray:
@@ -77,7 +80,7 @@ def class_weights(samples: np.ndarray, num_classes: int) -> np.ndarray:
 
 def cvar_cost(
     samples: np.ndarray,
-    alpha: float = 0.1,
+    alpha: float = CVAR_ALPHA,
     class_costs: np.ndarray | None = None,
 ) -> np.ndarray:
     """Per-pixel CVaR_α of the sampled class cost, float64 `(H, W)`, usable as a cost map.

@@ -48,6 +48,7 @@ from skyroute.planning._kernels import (
     _scan_small,
     _trace_cells,
 )
+from skyroute.planning.cells import check_cell, check_cells
 
 __all__ = [
     "NoPathError",
@@ -135,35 +136,6 @@ def _prepare(cost: np.ndarray, name: str = "cost"):
             raise SkyrouteError(f"{name} contains NaN")
         raise SkyrouteError(f"{name} contains negative values (use inf for impassable)")
     return arr, scan
-
-
-def _check_cell(cell: Sequence[int], shape: tuple[int, int], what: str) -> tuple[int, int]:
-    if (type(cell) is tuple and len(cell) == 2
-            and all(isinstance(x, (int, np.integer)) for x in cell)):
-        r, c = int(cell[0]), int(cell[1])  # fast path for the common case
-        if 0 <= r < shape[0] and 0 <= c < shape[1]:
-            return r, c
-    try:
-        a = np.asarray(cell)
-        if a.shape != (2,) or not (np.issubdtype(a.dtype, np.integer)
-                                   or np.all(np.mod(a, 1) == 0)):
-            raise ValueError
-        r, c = int(a[0]), int(a[1])
-    except (TypeError, ValueError):
-        raise SkyrouteError(f"{what} must be a (row, col) pair of integers, got {cell!r}") from None
-    h, w = shape
-    if not (0 <= r < h and 0 <= c < w):
-        raise SkyrouteError(f"{what} {(r, c)} is outside the {h}x{w} cost map")
-    return r, c
-
-
-def _check_cells(cells, shape, what: str) -> np.ndarray:
-    arr = np.asarray(cells)
-    if arr.ndim == 1 and arr.shape == (2,):
-        arr = arr[None]
-    if arr.ndim != 2 or arr.shape[1] != 2:
-        raise SkyrouteError(f"{what} must be a (N, 2) array of (row, col), got shape {arr.shape}")
-    return np.array([_check_cell(p, shape, what) for p in arr], dtype=np.int64).reshape(-1, 2)
 
 
 # --------------------------------------------------------------------------- kernels
@@ -323,8 +295,8 @@ def plan_path(
     ([[0, 0], [1, 1], [2, 2], [1, 3], [0, 4]], 5.657)
     """
     c, scan = _prepare(cost)
-    s = _check_cell(start, c.shape, "start")
-    g = _check_cell(goal, c.shape, "goal")
+    s = check_cell(start, c.shape, "start", "cost map")
+    g = check_cell(goal, c.shape, "goal", "cost map")
     for cell, what in ((s, "start"), (g, "goal")):
         if not c[cell] < np.inf:
             raise SkyrouteError(f"{what} {cell} is on an impassable (inf) cell "
@@ -415,8 +387,8 @@ def plan_paths(
     [3.0, 4.243]
     """
     c, scan = _prepare(cost)
-    src = _check_cells(sources, c.shape, "source")
-    gls = _check_cells(goals, c.shape, "goal")
+    src = check_cells(sources, c.shape, "source", "cost map")
+    gls = check_cells(goals, c.shape, "goal", "cost map")
     if missing not in ("raise", "none"):
         raise SkyrouteError(f"missing must be 'raise' or 'none', got {missing!r}")
     for arr, what in ((src, "source"), (gls, "goal")):
@@ -455,7 +427,7 @@ def nearest_free(cost: np.ndarray, cell: Sequence[int]) -> tuple[int, int]:
     first cell in row-major order. `cell` itself is returned when it is enterable.
     """
     c = validate_cost(cost)
-    r, col = _check_cell(cell, c.shape, "cell")
+    r, col = check_cell(cell, c.shape, "cell", "cost map")
     if np.isfinite(c[r, col]):
         return r, col
     rr, cc = np.nonzero(np.isfinite(c))
