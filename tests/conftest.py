@@ -21,14 +21,14 @@ def one_torch_thread():
 
 @pytest.fixture
 def fake(monkeypatch):
-    """`pipeline.load_models` gives the contract-keeping fake segmenter of
+    """`pipeline.models.load_models` gives the contract-keeping fake segmenter of
     fakes.py (unsure on the loop city's short way), so CLI tests run fast."""
-    import skyroute.pipeline as pipeline
+    import skyroute.pipeline.models as models
     from fakes import FakeSegmenter, unsure_on_short_way
 
     seg = FakeSegmenter(unsure_on_short_way())
-    monkeypatch.setattr(pipeline, "load_models", lambda inpainter="pconv", **k:
-                        pipeline.Models(segmenter=seg, amodal=seg))
+    monkeypatch.setattr(models, "load_models", lambda inpainter="pconv", **k:
+                        models.Models(segmenter=seg, amodal=seg))
     return seg
 
 

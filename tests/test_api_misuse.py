@@ -5,12 +5,14 @@ is the contract-keeping fake of fakes.py."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 import skyroute.pipeline as pipeline
 from fakes import FakeSegmenter, loop_city
+from skyroute import planning
 from skyroute.classes import NUM_CLASSES, default_costs
 from skyroute.errors import SkyrouteError
 
@@ -113,10 +115,10 @@ def test_route_on_needs_a_perception():
         pipeline.route_on(np.zeros((8, 8, 3), np.uint8), (0, 0), (1, 1))
 
 
-@pytest.mark.parametrize("risk", pipeline.RISKS)
+@pytest.mark.parametrize("risk", planning.RISKS)
 def test_a_nan_perception_is_not_called_lethal(seen, risk):
     pred = seen.prediction
-    bad = pipeline.replace(seen, prediction=pipeline.replace(
+    bad = replace(seen, prediction=replace(
         pred, mean_probs=np.full_like(pred.mean_probs, np.nan),
         uncertainty=np.full_like(pred.uncertainty, np.nan)))
     with pytest.raises(SkyrouteError) as e:

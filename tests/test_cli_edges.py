@@ -384,7 +384,7 @@ def test_sigterm_to_the_program_leaves_nothing(tmp_path, city):
     program = f"""
 import sys, time
 sys.path.insert(0, {str(TESTS)!r})
-import skyroute.pipeline as pipeline
+import skyroute.pipeline.models as models
 from skyroute.cli import main
 from fakes import FakeSegmenter
 
@@ -393,7 +393,7 @@ class Slow(FakeSegmenter):
         open({str(ready)!r}, "w").close()
         time.sleep(60)
 
-pipeline.load_models = lambda inpainter="pconv", **k: pipeline.Models(segmenter=Slow())
+models.load_models = lambda inpainter="pconv", **k: models.Models(segmenter=Slow())
 sys.exit(main(sys.argv[1:]))
 """
     out = tmp_path / "o"
@@ -818,6 +818,7 @@ def test_the_cost_maps_peak_is_within_its_estimate():
     from types import SimpleNamespace
 
     import skyroute.pipeline as pipeline
+    from skyroute import planning
     from skyroute.classes import NUM_CLASSES
     from skyroute.cli.options import RISK_BYTES_PER_PX
 
@@ -828,7 +829,7 @@ def test_the_cost_maps_peak_is_within_its_estimate():
     band = SimpleNamespace(prediction=SimpleNamespace(
         mean_probs=p, uncertainty=rng.random((h, w)).astype(np.float32) * 1e-3,
         labels=p.argmax(axis=0).astype(np.uint8)))
-    for risk in pipeline.RISKS:
+    for risk in planning.RISKS:
         tracemalloc.start()
         pipeline.risk_cost(band, 1000.0, risk)
         peak = tracemalloc.get_traced_memory()[1]

@@ -80,7 +80,7 @@ class FlaggingSegmenter(FakeSegmenter):
 def test_plan_warns_once_when_out_of_domain(tmp_path, capsys, monkeypatch, score, flagged,
                                             city):  # noqa: F811
     seg = FlaggingSegmenter(score)
-    monkeypatch.setattr(pipeline, "load_models", lambda inpainter="pconv", **k:
+    monkeypatch.setattr(pipeline.models, "load_models", lambda inpainter="pconv", **k:
                         pipeline.Models(segmenter=seg, amodal=seg))
     path, _ = city
     for quiet in ((), ("--quiet",)):
@@ -169,7 +169,7 @@ def test_resolution_help_says_what_it_changes(capsys):
 def test_the_out_of_domain_warning_comes_first_when_the_plan_fails(
         tmp_path, capsys, monkeypatch, city, extra, error):  # noqa: F811
     seg = FlaggingSegmenter(0.9)
-    monkeypatch.setattr(pipeline, "load_models", lambda inpainter="pconv", **k:
+    monkeypatch.setattr(pipeline.models, "load_models", lambda inpainter="pconv", **k:
                         pipeline.Models(segmenter=seg, amodal=seg))
     path, labels = city
     costs = tmp_path / "c.toml"

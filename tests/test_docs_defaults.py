@@ -10,6 +10,7 @@ from pathlib import Path
 
 import skyroute.pipeline as pipeline
 import skyroute.web.viewer as viewer_module
+from skyroute import planning
 
 ROOT = Path(__file__).resolve().parent.parent
 VIEWER_MD = (ROOT / "docs" / "viewer.md").read_text(encoding="utf-8")
@@ -46,7 +47,7 @@ def test_the_viewer_docs_list_the_risks_it_offers():
     m = re.search(r"`risks` \(`(\[.*?\])`", VIEWER_MD)
     assert m, "docs/viewer.md names the risks of /api/info"
     listed = json.loads(m.group(1))
-    assert listed[0] == pipeline.DEFAULT_RISK and sorted(listed) == sorted(pipeline.RISKS)
+    assert listed[0] == pipeline.DEFAULT_RISK and sorted(listed) == sorted(planning.RISKS)
     row = next(line for line in VIEWER_MD.splitlines() if line.startswith("| `risk` |"))
-    assert all(f"`{r}`" in row for r in pipeline.RISKS)
+    assert all(f"`{r}`" in row for r in planning.RISKS)
     assert f"`{pipeline.DEFAULT_RISK}` (default)" in row

@@ -435,7 +435,7 @@ def test_card_names_the_classes_training_never_saw_and_the_pipeline_fills_them(t
     from types import SimpleNamespace
 
     from skyroute.classes import NAMES
-    from skyroute.pipeline import _trained_classes
+    from skyroute.pipeline.modes.amodal import trained_classes
 
     data = make_folder(tmp_path / "train", n=3)  # road (0) and building (5) only
     card = train_segmenter(data, tmp_path / "m.safetensors",
@@ -443,10 +443,10 @@ def test_card_names_the_classes_training_never_saw_and_the_pipeline_fills_them(t
                            net_config=TINY, progress=False, log=lambda m: None)
     assert card["unseen_classes"] == [n for k, n in enumerate(NAMES) if k not in (0, 5)]
     # only a trailing run of unseen classes can come from another model (ids are appended)
-    assert _trained_classes(load_segmenter(tmp_path / "m.safetensors")) == 6
+    assert trained_classes(load_segmenter(tmp_path / "m.safetensors")) == 6
     late = SimpleNamespace(card={"classes": list(NAMES), "unseen_classes": ["water"]})
-    assert _trained_classes(late) == len(NAMES)  # bare_ground, the last, was seen
+    assert trained_classes(late) == len(NAMES)  # bare_ground, the last, was seen
     both = SimpleNamespace(card={"classes": list(NAMES),
                                  "unseen_classes": ["water", "bare_ground"]})
-    assert _trained_classes(both) == len(NAMES) - 2
-    assert _trained_classes(SimpleNamespace()) == len(NAMES)
+    assert trained_classes(both) == len(NAMES) - 2
+    assert trained_classes(SimpleNamespace()) == len(NAMES)

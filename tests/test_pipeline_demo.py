@@ -80,7 +80,7 @@ def test_points_are_spread_on_visible_road():
 
 
 def test_demo_command(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(pipeline, "load_models", lambda inpainter="pconv", **k:
+    monkeypatch.setattr(pipeline.models, "load_models", lambda inpainter="pconv", **k:
                         pipeline.Models(segmenter=FakeSegmenter(), amodal=FakeSegmenter()))
     out = tmp_path / "demo"
     rc = main(["demo", "--out", str(out), "--seed", "200000", "--size", "64", "--points", "3",

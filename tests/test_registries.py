@@ -1,16 +1,23 @@
-"""Registries: an inpainter or a risk measure is one function and one registration, and
-the whole pipeline then knows it (perceive, plan_route, the CLI's checks)."""
+"""Registries: an inpainter is one function and one registration, a risk measure one class
+and one registration, a perception mode one function and one registration, and the whole
+pipeline then knows it (perceive, plan_route, the CLI's checks)."""
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 import skyroute.pipeline as pipeline
 from fakes import FakeSegmenter, loop_city, unsure_on_short_way
+from skyroute import planning
+from skyroute.classes import id_of
 from skyroute.errors import SkyrouteError
 from skyroute.occlusion import api
-from skyroute.pipeline import Models, perceive, plan_route
+from skyroute.pipeline import Models, ModeResult, perceive, plan_route
+from skyroute.pipeline.modes import registry as modes
+from skyroute.planning import measures
 
 
 @pytest.fixture
@@ -18,14 +25,17 @@ def registries(monkeypatch):
     """Registrations made in a test are undone after it."""
     monkeypatch.setattr(api, "_METHODS", dict(api._METHODS))
     monkeypatch.setattr(api, "INPAINTERS", api.INPAINTERS)
-    monkeypatch.setattr(pipeline, "_RISKS", dict(pipeline._RISKS))
-    monkeypatch.setattr(pipeline, "RISKS", pipeline.RISKS)
+    monkeypatch.setattr(measures, "_RISKS", dict(measures._RISKS))
+    monkeypatch.setattr(measures, "RISKS", measures.RISKS)
+    monkeypatch.setattr(modes, "_MODES", dict(modes._MODES))
+    monkeypatch.setattr(modes, "PERCEPTIONS", modes.PERCEPTIONS)
 
 
 def test_builtin_inpainters_keep_their_order():
     assert api.INPAINTERS == ("mean", "patch", "navier-stokes", "telea", "pconv")
     assert api.classical_inpainters() == ("mean", "patch", "navier-stokes", "telea")
-    assert pipeline.RISKS == ("mean-var", "expected", "cvar")
+    assert planning.RISKS == ("mean-var", "expected", "cvar")
+    assert pipeline.PERCEPTIONS == ("amodal", "auto", "inpaint", "raw")
 
 
 def test_a_registered_inpainter_fills_and_the_pipeline_uses_it(registries):
@@ -57,11 +67,14 @@ def test_an_unregistered_inpainter_is_one_clear_error():
 
 
 def test_a_registered_risk_measure_plans(registries):
-    @pipeline.register_risk("uncertainty-only")
-    def only_u(pred, lam, class_costs, alpha):
-        return 1.0 + lam * np.asarray(pred.uncertainty, np.float64)
+    @planning.register_risk
+    class OnlyU:
+        name = "uncertainty-only"
 
-    assert pipeline.RISKS[-1] == "uncertainty-only"
+        def cost_map(self, pred, lam, class_costs):
+            return 1.0 + lam * np.asarray(pred.uncertainty, np.float64)
+
+    assert planning.RISKS[-1] == "uncertainty-only"
     lab, img = loop_city()
     seg = FakeSegmenter(unsure_on_short_way())
     r = plan_route(img, (12, 30), (52, 52), risk="uncertainty-only", lam=1e4, samples=8,
@@ -69,7 +82,7 @@ def test_a_registered_risk_measure_plans(registries):
     # every cell costs 1 except the unsure stretch of the short way: the route avoids it
     assert r.risk == "uncertainty-only"
     assert not unsure_on_short_way()[r.path.cells[:, 0], r.path.cells[:, 1]].any()
-    np.testing.assert_array_equal(r.cost, only_u(r.prediction, 1e4, None, None))
+    np.testing.assert_array_equal(r.cost, OnlyU().cost_map(r.prediction, 1e4, None))
 
 
 def test_an_unknown_risk_measure_is_refused_before_any_network_runs():
@@ -78,3 +91,35 @@ def test_an_unknown_risk_measure_is_refused_before_any_network_runs():
     with pytest.raises(SkyrouteError, match="unknown risk measure 'worst'; known: mean-var"):
         plan_route(img, (12, 30), (52, 52), risk="worst", models=Models(segmenter=seg))
     assert seg.calls == []
+
+
+def test_a_risk_measure_with_a_tail_fraction_gets_alpha(registries):
+    """`risk_measure` hands `alpha` to a measure that takes one, and not to one without."""
+    assert planning.risk_measure("cvar", 0.25) == planning.CVaR(alpha=0.25)
+    assert planning.risk_measure("cvar") == planning.CVaR(alpha=planning.CVAR_ALPHA)
+    assert planning.risk_measure("expected", 0.25) == planning.Expected()
+
+
+def test_a_registered_perception_mode_runs_and_routes(registries):
+    """A mode is one function of the stage returning a named result, and one registration:
+    perceive, plan_route and the CLI's checks then know it."""
+    @pipeline.register_perception("everything-road", ("segmenter",))
+    def everything_road(st):
+        pred = st.models.segmenter.predict(st.image, samples=st.samples, seed=st.seed)
+        road = np.full_like(pred.labels, id_of("road"))
+        return ModeResult(prediction=replace(pred, labels=road),
+                          mask=np.zeros(st.image.shape[:2], bool), inpainted=st.image,
+                          notes=("everything is road",))
+
+    assert pipeline.PERCEPTIONS[-1] == "everything-road"
+    assert pipeline.perception_needs("everything-road") == {"segmenter"}
+    lab, img = loop_city()
+    seg = FakeSegmenter()
+    seen = perceive(img, perception="everything-road", samples=2, models=Models(segmenter=seg))
+    assert seen.perception == "everything-road" and seen.notes == ("everything is road",)
+    assert (seen.prediction.labels == id_of("road")).all() and seen.ood is not None
+    r = plan_route(img, (12, 30), (52, 52), perception="everything-road", samples=2,
+                   risk="mean-var", lam=0, models=Models(segmenter=seg))
+    assert "everything is road" in r.notes
+    assert r.path.cost == pytest.approx(planning.plan_path(np.ones(lab.shape), (12, 30),
+                                                           (52, 52)).cost)

@@ -72,7 +72,7 @@ def test_health_and_info(client):
     info = client.get("/api/info").json()
     assert info["image"] == {"name": "city.png", "height": 64, "width": 64}
     assert info["risks"][0] == pipeline.DEFAULT_RISK  # what plan uses, first
-    assert sorted(info["risks"]) == sorted(pipeline.RISKS)
+    assert sorted(info["risks"]) == sorted(planning.RISKS)
     assert [p["name"] for p in info["perceptions"]] == ["inpaint"]
     assert "telea" in info["perceptions"][0]["label"]
     assert {l["name"] for l in info["layers"]} == {"photo", "inpainted", "segmentation",
@@ -290,7 +290,7 @@ def test_host_warning():
 @pytest.fixture
 def fake(monkeypatch):
     seg = FakeSegmenter(unsure_on_short_way())
-    monkeypatch.setattr(pipeline, "load_models", lambda inpainter="pconv", **k:
+    monkeypatch.setattr(pipeline.models, "load_models", lambda inpainter="pconv", **k:
                         pipeline.Models(segmenter=seg))
     return seg
 

@@ -58,7 +58,7 @@ def demo_command(args: argparse.Namespace) -> int:
     if args.lams is None:
         lams = list(DEMO_LAMS)
     else:
-        from skyroute.pipeline import check_lambda
+        from skyroute.planning import check_lambda
 
         lams = [check_lambda(parse_number(v, "--lams")) for v in args.lams.split(",")]
         if not lams:

@@ -140,7 +140,7 @@ def perception_command(args: argparse.Namespace) -> int:
 
 def _lams(text: str | None) -> tuple[float, ...]:
     from skyroute.experiments.planning import LAMBDAS
-    from skyroute.pipeline import check_lambda
+    from skyroute.planning import check_lambda
 
     if text is None:
         return LAMBDAS

@@ -47,7 +47,8 @@ def params(items: Iterable[tuple[str, str]], allowed: Iterable[str]) -> dict[str
 
 def lam_of(p: dict[str, str]) -> float:
     """λ from `lam` (default: the pipeline's), a number in 0..`LAMBDA_MAX`."""
-    from skyroute.pipeline import DEFAULT_LAMBDA, check_lambda
+    from skyroute.pipeline import DEFAULT_LAMBDA
+    from skyroute.planning import check_lambda
 
     if "lam" not in p:
         return DEFAULT_LAMBDA
@@ -57,7 +58,7 @@ def lam_of(p: dict[str, str]) -> float:
 def cell_of(p: dict[str, str], key: str, viewer: Viewer) -> tuple[int, int]:
     """A required cell inside the photo: `row,col`, or with `coords=map` the `x,y` of a
     georeferenced photo's map coordinates (as `skyroute plan --coords map`)."""
-    from skyroute.pipeline import check_cell
+    from skyroute.planning import check_cell
 
     if key not in p:
         raise SkyrouteError(f"missing parameter {key!r} (row,col)")

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from skyroute.classes import CLASSES
+from skyroute.classes import CLASSES, NUM_CLASSES
 from skyroute.errors import SkyrouteError
 from skyroute.io.frames import MapFrame
 from skyroute.io.outputs import FILES
@@ -117,7 +117,7 @@ class Viewer:
     image_name : shown on the page (a name, never a path the browser can use).
     inputs : extra entries for summary.json's "inputs" (image checksum, options).
 
-    Every risk measure of `skyroute.pipeline.RISKS` is offered (`risks`), the default
+    Every risk measure of `skyroute.planning.RISKS` is offered (`risks`), the default
     (`pipeline.DEFAULT_RISK`) first; CVaR needs only the mean probabilities, so no MC sample
     is kept for it.
     """
@@ -127,7 +127,8 @@ class Viewer:
                  class_costs: np.ndarray | None = None, alpha: float | None = None,
                  image_name: str = "image", inputs: dict | None = None,
                  cost_cache: int = COST_CACHE):
-        from skyroute.pipeline import DEFAULT_RISK, RISKS, _class_costs
+        from skyroute.pipeline import DEFAULT_RISK
+        from skyroute.planning import RISKS, check_class_costs
 
         if not perceptions:
             raise SkyrouteError("the viewer needs at least one perception")
@@ -140,7 +141,7 @@ class Viewer:
         self.frame = frame
         self.metres_per_pixel = float(metres_per_pixel)
         self.metres_per_pixel_source = metres_per_pixel_source
-        self.class_costs = _class_costs(class_costs)
+        self.class_costs = check_class_costs(class_costs, NUM_CLASSES)
         self.alpha = alpha
         self.image_name = image_name
         self.inputs = dict(inputs or {})
@@ -254,7 +255,7 @@ class Viewer:
 
     def where(self, cell: tuple[int, int]) -> dict:
         """A cell's centre in map coordinates (and lon/lat for a georeferenced photo)."""
-        from skyroute.pipeline import check_cell
+        from skyroute.planning import check_cell
 
         r, c = check_cell(cell, self.shape, "cell")
         xy = self.frame.cells_to_xy(np.array([[r, c]]))
