@@ -112,13 +112,15 @@ def _plan_command(args: argparse.Namespace) -> int:
         nadir = opts.nadir(frame)
         if frame is None:
             frame = MapFrame.local(h, mpp)
-        result = _plan(image, start, goal, lam=lam, perception=opts.perception,
-                       masker=opts.masker(image.shape[:2]), inpainter=opts.inpainter,
-                       samples=opts.samples, risk=risk, class_costs=opts.class_costs,
-                       seed=opts.seed, camera=opts.camera, kernel=opts.kernel,
-                       alpha=opts.alpha, snap=args.snap, progress=say,
-                       resolution=None if mpp_source == "assumed" else mpp, nadir=nadir,
-                       on_perceived=warn_out_of_domain)
+        from skyroute.pipeline import plan_route
+
+        result = plan_route(image, start, goal, lam=lam, perception=opts.perception,
+                            masker=opts.masker(image.shape[:2]), inpainter=opts.inpainter,
+                            samples=opts.samples, risk=risk, class_costs=opts.class_costs,
+                            seed=opts.seed, camera=opts.camera, kernel=opts.kernel,
+                            alpha=opts.alpha, snap=args.snap, progress=say,
+                            resolution=None if mpp_source == "assumed" else mpp,
+                            nadir=nadir, on_perceived=warn_out_of_domain)
         if say:
             say("writing results")
         t = time.perf_counter()
@@ -132,7 +134,7 @@ def _plan_command(args: argparse.Namespace) -> int:
         timings["write"] = time.perf_counter() - t
         timings["total_in_process"] = time.perf_counter() - t0
         # summary.json is rebuilt with the final timings (writing is measured too)
-        files["summary.json"] = _with_timings(files["summary.json"], timings)
+        files["summary.json"] = with_timings(files["summary.json"], timings)
         write_all(out, files, args.out)
     except BaseException:
         out.abort()
@@ -176,18 +178,23 @@ class RouteRequest:
     goal_xy: tuple | None
 
     def endpoints(self, shape: tuple[int, int], frame) -> tuple[tuple, tuple]:
-        """Start and goal cells in an image of `shape` (`frame`: its georeferencing)."""
+        """Start and goal cells in an image of `shape` (`frame`: its georeferencing),
+        checked to lie inside it (`planning.check_cell`)."""
+        from skyroute.planning import check_cell
+
         h, w = shape
         for name, xy in (("--start-xy", self.start_xy), ("--goal-xy", self.goal_xy)):
             if xy and not (0 <= xy[0] < w and 0 <= xy[1] < h):
                 raise SkyrouteError(f"{name} {xy[0]},{xy[1]} is outside the image: "
                                     f"x 0..{w - 1}, y 0..{h - 1}")
         if self.pixel:
-            return self.start_in, self.goal_in
-        if frame is None:
+            start, goal = self.start_in, self.goal_in
+        elif frame is None:
             raise SkyrouteError("--coords map needs a georeferenced GeoTIFF input")
-        return (map_cell(frame, self.start_in, shape, "--start"),
-                map_cell(frame, self.goal_in, shape, "--goal"))
+        else:
+            start = map_cell(frame, self.start_in, shape, "--start")
+            goal = map_cell(frame, self.goal_in, shape, "--goal")
+        return check_cell(start, shape, "start"), check_cell(goal, shape, "goal")
 
     def inputs(self, args: argparse.Namespace, mpp_source: str) -> dict:
         """The `inputs` record of summary.json."""
@@ -203,7 +210,8 @@ class RouteRequest:
 
 def parse_route_request(args: argparse.Namespace) -> RouteRequest:
     """Check `plan`'s λ, risk, coordinates, end points and perception options."""
-    from skyroute.pipeline import DEFAULT_LAMBDA, DEFAULT_RISK, RISKS, check_lambda
+    from skyroute.pipeline import DEFAULT_LAMBDA, DEFAULT_RISK
+    from skyroute.planning import RISKS, check_lambda
 
     lam = check_lambda(DEFAULT_LAMBDA if args.lam is None else parse_number(args.lam, "--lam"))
     if args.coords not in ("pixel", "map"):
@@ -228,26 +236,6 @@ def write_all(out, files: dict[str, bytes], where: str) -> None:
     out.commit()
 
 
-def _plan(image, start, goal, *, on_perceived, progress, lam, risk, class_costs, alpha,
-          snap, **perceive_kw):
-    """`pipeline.plan_route` in its two halves, with `on_perceived(perception)` between
-    them: what the perception says (the out-of-domain warning) is said before the route
-    is searched, so a route that then fails cannot hide it. Every argument is checked
-    before any network runs, as `plan_route` does."""
-    from skyroute.pipeline import check_cell, check_risk, perceive, route_on
-
-    shape = image.shape[:2]
-    check_cell(start, shape, "start")
-    check_cell(goal, shape, "goal")
-    check_risk(risk)
-    seen = perceive(image, progress=progress, **perceive_kw)
-    on_perceived(seen)
-    if progress:
-        progress("planning")
-    return route_on(seen, start, goal, lam=lam, risk=risk, class_costs=class_costs,
-                    alpha=alpha, snap=snap)
-
-
 def warn_out_of_domain(perception) -> None:
     """Print the out-of-domain warning of a perception, if it has one (also with
     --quiet: a route may be wrong where it looks sure). Said as soon as the networks
@@ -258,7 +246,15 @@ def warn_out_of_domain(perception) -> None:
         print(f"skyroute: warning: {warning}", file=sys.stderr, flush=True)
 
 
-def _with_timings(summary_bytes: bytes, timings: dict) -> bytes:
+def with_timings(summary_bytes: bytes, timings: dict) -> bytes:
+    """summary.json with its `timings_s` replaced by `timings` (rounded to 0.1 ms) and the
+    time it was written (`written_at_unix`), so that writing is measured too.
+
+    Examples
+    --------
+    >>> json.loads(with_timings(b'{"timings_s": {}}', {"plan": 0.123456}))["timings_s"]
+    {'plan': 0.1235}
+    """
     doc = json.loads(summary_bytes)
     doc["timings_s"] = {k: round(float(v), 4) for k, v in timings.items()}
     doc["written_at_unix"] = time.time()  # lets a benchmark see the process's exit time

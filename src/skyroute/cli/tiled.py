@@ -99,50 +99,26 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     from skyroute.cli.options import metres_per_pixel, progress_printer
     from skyroute.cli.plan import (
-        _with_timings,
         parse_route_request,
         warn_out_of_domain,
+        with_timings,
         write_all,
     )
     from skyroute.io.frames import MapFrame
     from skyroute.io.outdir import StagedDir
-    from skyroute.parsing import parse_number
     from skyroute.perception.netconfig import image_centre
-    from skyroute.perception.predict import OVERLAP, blend_margin
+    from skyroute.perception.predict import blend_margin
     from skyroute.pipeline import cell_text
-    from skyroute.tiled.perceive import (
-        TILE,
-        TILED_MODES,
-        dask_client,
-        perceive_tiled,
-    )
+    from skyroute.tiled.perceive import dask_client, perceive_tiled
     from skyroute.tiled.source import spool_image
     from skyroute.tiled.store import Scratch
 
     req = parse_route_request(args)
     lam, risk, opts = req.lam, req.risk, req.opts
-    if opts.mode not in TILED_MODES:
-        raise SkyrouteError(f"--perception {opts.mode} does not run tiled (its mask and fill "
-                            f"look across the image); use {' or '.join(TILED_MODES)}, or "
-                            "leave out the tiling options (images up to 4096² stay in memory)")
-    workers = parse_number(args.workers, "--workers", integer=True, minimum=1, maximum=1024)
-    if workers is not None and args.scheduler is not None:
-        raise SkyrouteError("--workers starts a local cluster; --scheduler uses an existing "
-                            "one: give one of them")
-    if args.scheduler is not None and not str(args.scheduler).strip():
-        raise SkyrouteError("--scheduler needs an address, e.g. tcp://127.0.0.1:8786")
-    tile = parse_number(args.tile, "--tile", integer=True, minimum=32, maximum=4096) or TILE
-    overlap = parse_number(args.overlap, "--overlap", integer=True, minimum=0,
-                           maximum=2048)
-    overlap = OVERLAP if overlap is None else overlap
-    coarse = parse_number(args.coarse, "--coarse", integer=True, minimum=2, maximum=256)
+    workers, tile, overlap, coarse = tiling_options(args, opts.mode)
     printer = progress_printer(args.quiet)
     show = printer is not None
-
-    def say(msg: str) -> None:
-        if printer:
-            printer(msg)
-
+    say = printer or (lambda _msg: None)
     check_tiled_memory(args.image, opts.samples, tile, workers, args.scheduler)
     out = StagedDir(args.out)
     try:
@@ -154,10 +130,6 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
             h, w = spooled.shape
             frame = spooled.frame
             start, goal = req.endpoints((h, w), frame)
-            from skyroute.pipeline import check_cell
-
-            check_cell(start, (h, w), "start")
-            check_cell(goal, (h, w), "goal")
             mpp, mpp_source = metres_per_pixel(opts.resolution, opts.camera, frame, (h, w))
             # an orthomosaic (georeferenced, or --orthographic) has no lean; one big photo
             # leans away from its centre, in every tile alike
@@ -196,7 +168,7 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
                                       inputs=inputs, timings=timings)
             timings["write"] = time.perf_counter() - t
             timings["total_in_process"] = time.perf_counter() - t0
-            files["summary.json"] = _with_timings(files["summary.json"], timings)
+            files["summary.json"] = with_timings(files["summary.json"], timings)
             write_all(out, files, args.out)
             p = result.path
             line = (f"route: cost {p.cost:.2f}, length {p.length * mpp:.1f} m "
@@ -215,6 +187,32 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
                   "--resolution or --camera)", file=sys.stderr)
         print(line)
     return 0
+
+
+def tiling_options(args: argparse.Namespace, mode: str
+                   ) -> tuple[int | None, int, int, int | None]:
+    """The tiled path's own options, checked: `(workers, tile, overlap, coarse)` (tile and
+    overlap at their defaults when not given)."""
+    from skyroute.parsing import parse_number
+    from skyroute.perception.predict import OVERLAP
+    from skyroute.tiled.perceive import TILE, TILED_MODES
+
+    if mode not in TILED_MODES:
+        raise SkyrouteError(f"--perception {mode} does not run tiled (its mask and fill "
+                            f"look across the image); use {' or '.join(TILED_MODES)}, or "
+                            "leave out the tiling options (images up to 4096² stay in memory)")
+    workers = parse_number(args.workers, "--workers", integer=True, minimum=1, maximum=1024)
+    if workers is not None and args.scheduler is not None:
+        raise SkyrouteError("--workers starts a local cluster; --scheduler uses an existing "
+                            "one: give one of them")
+    if args.scheduler is not None and not str(args.scheduler).strip():
+        raise SkyrouteError("--scheduler needs an address, e.g. tcp://127.0.0.1:8786")
+    tile = parse_number(args.tile, "--tile", integer=True, minimum=32, maximum=4096) or TILE
+    overlap = parse_number(args.overlap, "--overlap", integer=True, minimum=0,
+                           maximum=2048)
+    overlap = OVERLAP if overlap is None else overlap
+    coarse = parse_number(args.coarse, "--coarse", integer=True, minimum=2, maximum=256)
+    return workers, tile, overlap, coarse
 
 
 def _route(perception, scratch, start, goal, *, lam, risk, class_costs, alpha, snap,

@@ -222,34 +222,23 @@ def perceive_tiled(scratch: Scratch, shape: tuple[int, int], client, *, mode: st
 
     Writes "probs" `(H,K,W)` float32, "u", "entropy", "mi" `(H,W)` float32, "labels"
     `(H,W)` uint8 and "hidden" `(H,W)` bool into `scratch` and returns a
-    `pipeline.Perception` whose arrays are read-only maps of those files, with the fields
+    `pipeline.PerceptionResult` whose arrays are read-only maps of those files, with the fields
     of the in-memory path's (the entropy and mutual information of the blended moments, as
     `Segmenter.predict` blends its own tiles).
     """
-    from distributed import as_completed
-    from tqdm import tqdm
-
     from skyroute.classes import NUM_CLASSES
-    from skyroute.perception import ood as ood_mod
-    from skyroute.perception.netconfig import STRIDE
-    from skyroute.perception.predict import OVERLAP, Prediction, blend_margin
-    from skyroute.pipeline import Perception
+    from skyroute.perception.predict import Prediction
+    from skyroute.pipeline import (
+        PerceptionResult,
+        chosen_by_text,
+        domain_check,
+        perception_needs,
+    )
 
-    overlap = OVERLAP if overlap is None else overlap
-    if mode not in TILED_MODES:
-        raise SkyrouteError(f"the tiled path runs perception {' or '.join(TILED_MODES)}, not "
-                            f"{mode!r} (its mask and fill look across the whole image)")
-    if tile < 2 * STRIDE or tile % STRIDE or not 0 <= overlap < tile // 2:
-        raise SkyrouteError(f"--tile must be a multiple of {STRIDE} of at least {2 * STRIDE} "
-                            f"and --overlap in [0, tile/2), got tile {tile}, overlap {overlap}")
-    margin = blend_margin(overlap) if margin is None else margin
-    if not 0 <= margin <= overlap // 2:
-        raise SkyrouteError(f"the tile margin must be in [0, overlap/2], got {margin}")
+    overlap, margin = _check_tiling(mode, tile, overlap, margin)
     timings: dict[str, float] = {}
     t = time.perf_counter()
     asked = mode
-    from skyroute.pipeline import chosen_by_text, perception_needs
-
     plugin_mode = "amodal" if "amodal" in perception_needs(mode) else mode
     client.register_plugin(_models_plugin(plugin_mode), name=PLUGIN)
     timings["load_models"] = time.perf_counter() - t
@@ -270,11 +259,6 @@ def perceive_tiled(scratch: Scratch, shape: tuple[int, int], client, *, mode: st
     scratch.create("mi", (h, w), np.float32)  # the mean per-sample entropy until _finish
     if mode == "amodal":
         scratch.create("mask_sum", (h, w), np.float32)
-    grid = tile_grid(shape, tile, overlap)
-    nworkers = max(1, len(client.scheduler_info().get("workers", {})))
-    pending = iter(grid)
-    cards: dict = {}
-    scores: list = []
 
     def submit(win: Window):
         px = scratch.rows("image", win.r0, win.r1)
@@ -286,6 +270,59 @@ def perceive_tiled(scratch: Scratch, shape: tuple[int, int], client, *, mode: st
                              pure=False)
 
     t = time.perf_counter()
+    cards, scores = _segment_tiles(scratch, client, tile_grid(shape, tile, overlap), submit,
+                                   show_progress)
+    timings["segment"] = time.perf_counter() - t
+    t = time.perf_counter()
+    _finish(scratch, shape, tile, overlap, mode, margin)
+    timings["blend"] = time.perf_counter() - t
+
+    labels = scratch.full("labels")
+    hidden = scratch.full("hidden")
+    pred = Prediction(mean_probs=scratch.full("probs").transpose(1, 0, 2), labels=labels,
+                      uncertainty=scratch.full("u"), entropy=scratch.full("entropy"),
+                      mutual_information=scratch.full("mi"),
+                      ood=_combined_score(scores, cards))
+    image = scratch.full("image")
+    return PerceptionResult(image=image, mask=hidden, inpainted=image, prediction=pred,
+                            masker="none", inpainter="none", samples=int(samples),
+                            seed=int(seed), timings=timings, models=cards, perception=mode,
+                            visible=None, ood=domain_check(pred.ood, mode, labels, hidden),
+                            chosen_by=chosen_by, notes=notes, asked=asked)
+
+
+def _check_tiling(mode: str, tile: int, overlap: int | None, margin: int | None
+                  ) -> tuple[int, int]:
+    """The tiled path's mode, tile, overlap (default `OVERLAP`) and margin (default
+    `blend_margin(overlap)`), checked: `(overlap, margin)`."""
+    from skyroute.perception.netconfig import STRIDE
+    from skyroute.perception.predict import OVERLAP, blend_margin
+
+    overlap = OVERLAP if overlap is None else overlap
+    if mode not in TILED_MODES:
+        raise SkyrouteError(f"the tiled path runs perception {' or '.join(TILED_MODES)}, not "
+                            f"{mode!r} (its mask and fill look across the whole image)")
+    if tile < 2 * STRIDE or tile % STRIDE or not 0 <= overlap < tile // 2:
+        raise SkyrouteError(f"--tile must be a multiple of {STRIDE} of at least {2 * STRIDE} "
+                            f"and --overlap in [0, tile/2), got tile {tile}, overlap {overlap}")
+    margin = blend_margin(overlap) if margin is None else margin
+    if not 0 <= margin <= overlap // 2:
+        raise SkyrouteError(f"the tile margin must be in [0, overlap/2], got {margin}")
+    return overlap, margin
+
+
+def _segment_tiles(scratch: Scratch, client: Any, grid: list[Window], submit: Any,
+                   show_progress: bool) -> tuple[dict, list]:
+    """Every tile of `grid` through `submit(win)` (a future of `_worker_tile`), at most
+    `IN_FLIGHT_PER_WORKER` per worker at a time, each added into the running sums as it
+    comes back: the model cards and the tiles' out-of-domain scores."""
+    from distributed import as_completed
+    from tqdm import tqdm
+
+    nworkers = max(1, len(client.scheduler_info().get("workers", {})))
+    pending = iter(grid)
+    cards: dict = {}
+    scores: list = []
     futures = {}
     for win in [next(pending) for _ in range(min(len(grid), IN_FLIGHT_PER_WORKER * nworkers))]:
         futures[submit(win)] = win
@@ -311,27 +348,7 @@ def perceive_tiled(scratch: Scratch, shape: tuple[int, int], client, *, mode: st
         bar.close()
         for fut in futures:
             fut.cancel()
-    timings["segment"] = time.perf_counter() - t
-    t = time.perf_counter()
-    _finish(scratch, shape, tile, overlap, mode, margin)
-    timings["blend"] = time.perf_counter() - t
-
-    labels = scratch.full("labels")
-    hidden = scratch.full("hidden")
-    pred = Prediction(mean_probs=scratch.full("probs").transpose(1, 0, 2), labels=labels,
-                      uncertainty=scratch.full("u"), entropy=scratch.full("entropy"),
-                      mutual_information=scratch.full("mi"),
-                      ood=_combined_score(scores, cards))
-    if mode == "amodal":
-        check = ood_mod.check_domain(pred.ood, labels, hidden, what_mask="hidden-ground "
-                                     "estimate", max_mask=ood_mod.MAX_HIDDEN_FRACTION)
-    else:
-        check = ood_mod.check_domain(pred.ood, labels, None)
-    image = scratch.full("image")
-    return Perception(image=image, mask=hidden, inpainted=image, prediction=pred,
-                      masker="none", inpainter="none", samples=int(samples), seed=int(seed),
-                      timings=timings, models=cards, perception=mode, visible=None,
-                      ood=check, chosen_by=chosen_by, notes=notes, asked=asked)
+    return cards, scores
 
 
 def weight_tile(res: dict, overlap: int, margin: int = 0) -> dict:
