@@ -233,3 +233,24 @@ def test_resegment_is_the_last_stage_at_another_sample_count():
     assert resegment(few, m.segmenter, 3) is few
     with pytest.raises(SkyrouteError, match="samples must be a positive integer"):
         resegment(few, m.segmenter, 0)
+
+
+def test_on_perceived_sees_the_perception_before_the_route_is_searched():
+    """`plan_route(on_perceived=…)` is called once, between the halves (`skyroute plan`
+    warns of an out-of-domain photo there): a route that then fails cannot hide it."""
+    lab, img = loop_city()
+    seen = []
+    r = plan_route(img, START, GOAL, inpainter="none", samples=2, models=_models(),
+                   on_perceived=seen.append)
+    assert seen == [r.perception]
+    walled = default_costs().copy()
+    walled[:] = np.inf  # no cell may be entered: the search fails after the hook ran
+    seen.clear()
+    with pytest.raises(SkyrouteError):
+        plan_route(img, START, GOAL, inpainter="none", samples=2, models=_models(),
+                   class_costs=walled, snap=True, on_perceived=seen.append)
+    assert len(seen) == 1
+    m = _models()
+    with pytest.raises(SkyrouteError, match="on_perceived must be a function"):
+        plan_route(img, START, GOAL, inpainter="none", samples=2, models=m, on_perceived=3)
+    assert m.segmenter.calls == []  # refused before any network ran
