@@ -36,8 +36,6 @@ from skyroute.pipeline.checks import (
     DEFAULT_INPAINTER,
     DEFAULT_PERCEPTION,
     MASKERS,
-    check_options,
-    check_perceive_args,
     resolve_perception,
 )
 from skyroute.pipeline.domain import domain_check
@@ -81,8 +79,6 @@ __all__ = [
     "Stage",
     "auto_choice",
     "cell_text",
-    "check_options",
-    "check_perceive_args",
     "chosen_by_text",
     "domain_check",
     "load_models",

@@ -50,11 +50,6 @@ class PerceptionResult:
     models: dict[str, dict] = field(default_factory=dict)
     perception: str | None = None
     visible: Any = None
-
-    def __post_init__(self) -> None:
-        if self.perception is None:  # built by hand: the mode its inpainter implies
-            object.__setattr__(self, "perception",
-                               "raw" if self.inpainter == "none" else "inpaint")
     ood: Any = None
     #: with a mode that decides ("auto"): which mode ran and why, in words; else None
     chosen_by: str | None = None
@@ -62,6 +57,11 @@ class PerceptionResult:
     asked: str | None = None
     #: what the user should know of this perception (every route on it repeats them)
     notes: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.perception is None:  # built by hand: the mode its inpainter implies
+            object.__setattr__(self, "perception",
+                               "raw" if self.inpainter == "none" else "inpaint")
 
 
 def perceive(
@@ -178,7 +178,18 @@ def resegment(perception: PerceptionResult, segmenter: Segmenter, samples: int
               ) -> PerceptionResult:
     """The same perception with its last stage (the segmentation of `inpainted`) run again
     at another number of MC samples, with the same seed: the mask and the fill are kept.
-    For "raw" and "inpaint" perceptions (the amodal network segments the photo itself)."""
+    For "raw" and "inpaint" perceptions (the amodal network segments the photo itself).
+
+    Examples
+    --------
+    >>> from skyroute.perception import Segmenter
+    >>> from skyroute.perception.network import NetConfig, SegNet
+    >>> net = Segmenter(SegNet(NetConfig(widths=(8, 8, 8, 8, 8), branch_width=8)))
+    >>> seen = perceive(np.zeros((32, 48, 3), np.uint8), perception="raw", samples=2,
+    ...                 models=Models(segmenter=net))
+    >>> resegment(seen, net, 4).samples, seen.samples
+    (4, 2)
+    """
     check_options("auto", samples)
     if perception.perception == "amodal":
         raise SkyrouteError("resegment needs a raw or inpaint perception, not amodal")

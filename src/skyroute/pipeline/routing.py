@@ -149,7 +149,18 @@ def endpoints(cost: np.ndarray, perception: PerceptionResult, start: tuple[int, 
               goal: tuple[int, int], snap: bool
               ) -> tuple[tuple[int, int], tuple[int, int], list[str]]:
     """The route's end cells (snapped when asked) and its notes: the perception's, then
-    what was moved or is doubtful. Without `snap`, an end on a lethal cell is an error."""
+    what was moved or is doubtful. Without `snap`, an end on a lethal cell is an error.
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> from skyroute.classes import id_of
+    >>> labels = np.array([[id_of("road"), id_of("vegetation")]])
+    >>> seen = SimpleNamespace(prediction=SimpleNamespace(labels=labels), notes=())
+    >>> s, g, notes = endpoints(np.ones((1, 2)), seen, (0, 0), (0, 1), snap=False)
+    >>> s, g, notes[0].startswith("goal (0, 1) [x,y 1,0] is on vegetation")
+    ((0, 0), (0, 1), True)
+    """
     labels = perception.prediction.labels
     notes = list(perception.notes)
     cells = []
@@ -406,7 +417,18 @@ def check_alpha(alpha: float | None) -> None:
 
 
 def check_cost_map(cost: Any, shape: tuple[int, int]) -> np.ndarray:
-    """A given cost map: float `(H,W)` of the photo's shape, costs >= 0 or inf, no NaN."""
+    """A given cost map: float `(H,W)` of the photo's shape, costs >= 0 or inf, no NaN.
+
+    Examples
+    --------
+    >>> check_cost_map(np.ones((2, 3)), (2, 3)).shape
+    (2, 3)
+    >>> check_cost_map(np.full((2, 3), -1.0), (2, 3))
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: cost must hold costs >= 0 or inf (may not be entered); \
+it has NaN or negative cells
+    """
     arr = np.asarray(cost)
     if arr.shape != tuple(shape) or not np.issubdtype(arr.dtype, np.floating):
         raise SkyrouteError(f"cost must be a float array of the photo's shape {tuple(shape)}, "

@@ -115,7 +115,16 @@ def mask_pass(segmenter: Any, image: np.ndarray, *, samples: int, seed: int,
               nadir: tuple[float, float] | str | None = "centre") -> Any:
     """The pipeline's first pass: the segmenter on the photo with at most `MASK_SAMPLES`
     MC samples. The automated masks are built from it (inpaint), and it gives the visible
-    labels beside the amodal ones (amodal)."""
+    labels beside the amodal ones (amodal).
+
+    Examples
+    --------
+    >>> from skyroute.perception import Segmenter
+    >>> from skyroute.perception.network import NetConfig, SegNet
+    >>> net = Segmenter(SegNet(NetConfig(widths=(8, 8, 8, 8, 8), branch_width=8)))
+    >>> mask_pass(net, np.zeros((32, 48, 3), np.uint8), samples=20, seed=0).labels.shape
+    (32, 48)
+    """
     return segmenter.predict(image, samples=min(samples, MASK_SAMPLES), seed=seed,
                              **predict_options(resolution, offset, nadir, segmenter))
 
