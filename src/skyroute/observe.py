@@ -81,7 +81,7 @@ def observed_prediction(prediction: Any, observed: np.ndarray) -> Any:
 
     Examples
     --------
-    >>> from skyroute.perception.predict import Prediction
+    >>> from skyroute.perception.prediction import Prediction
     >>> k, h, w = NUM_CLASSES, 2, 2
     >>> p = Prediction(np.full((k, h, w), 1 / k, np.float32), np.zeros((h, w), np.uint8),
     ...                np.ones((h, w), np.float32), np.ones((h, w), np.float32),

@@ -21,14 +21,7 @@ from skyroute.cli.tiled import add_tiled_options, plan_tiled_command, tiled_requ
 from skyroute.io.frames import MapFrame
 from skyroute.io.outdir import StagedDir
 from skyroute.io.outputs import route_files
-from skyroute.pipeline import (
-    DEFAULT_LAMBDA,
-    cell_text,
-    check_cell,
-    check_risk,
-    perceive,
-    route_on,
-)
+from skyroute.pipeline import DEFAULT_LAMBDA, cell_text, plan_route
 from skyroute.viz.route import route_pictures
 
 
@@ -108,13 +101,13 @@ def _plan_command(args: argparse.Namespace) -> int:
         nadir = opts.nadir(frame)
         if frame is None:
             frame = MapFrame.local(h, mpp)
-        result = _plan(image, start, goal, lam=lam, perception=opts.perception,
-                       masker=opts.masker(image.shape[:2]), inpainter=opts.inpainter,
-                       samples=opts.samples, risk=risk, class_costs=opts.class_costs,
-                       seed=opts.seed, camera=opts.camera, kernel=opts.kernel,
-                       alpha=opts.alpha, snap=args.snap, progress=say,
-                       resolution=None if mpp_source == "assumed" else mpp, nadir=nadir,
-                       on_perceived=warn_out_of_domain)
+        result = plan_route(image, start, goal, lam=lam, perception=opts.perception,
+                            masker=opts.masker(image.shape[:2]), inpainter=opts.inpainter,
+                            samples=opts.samples, risk=risk, class_costs=opts.class_costs,
+                            seed=opts.seed, camera=opts.camera, kernel=opts.kernel,
+                            alpha=opts.alpha, snap=args.snap, progress=say,
+                            resolution=None if mpp_source == "assumed" else mpp,
+                            nadir=nadir, on_perceived=warn_out_of_domain)
         if say:
             say("writing results")
         t = time.perf_counter()
@@ -149,27 +142,3 @@ def _plan_command(args: argparse.Namespace) -> int:
           f"{len(p.cells)} waypoints from {cell_text(result.start)} to "
           f"{cell_text(result.goal)}; wrote {len(files)} files to {args.out}")
     return 0
-
-
-
-
-
-
-
-
-def _plan(image, start, goal, *, on_perceived, progress, lam, risk, class_costs, alpha,
-          snap, **perceive_kw):
-    """`pipeline.plan_route` in its two halves, with `on_perceived(perception)` between
-    them: what the perception says (the out-of-domain warning) is said before the route
-    is searched, so a route that then fails cannot hide it. Every argument is checked
-    before any network runs, as `plan_route` does."""
-    shape = image.shape[:2]
-    check_cell(start, shape, "start")
-    check_cell(goal, shape, "goal")
-    check_risk(risk)
-    seen = perceive(image, progress=progress, **perceive_kw)
-    on_perceived(seen)
-    if progress:
-        progress("planning")
-    return route_on(seen, start, goal, lam=lam, risk=risk, class_costs=class_costs,
-                    alpha=alpha, snap=snap)

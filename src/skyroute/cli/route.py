@@ -14,7 +14,8 @@ from typing import Any
 from skyroute.cli.options import parse_perception_options, parse_point, sha256_of_file
 from skyroute.errors import SkyrouteError
 from skyroute.parsing import map_cell, parse_number
-from skyroute.pipeline import DEFAULT_LAMBDA, DEFAULT_RISK, RISKS, check_lambda
+from skyroute.pipeline import DEFAULT_LAMBDA, DEFAULT_RISK
+from skyroute.planning import RISKS, check_cell, check_lambda
 
 
 @dataclass(frozen=True)
@@ -33,18 +34,22 @@ class RouteRequest:
     goal_xy: tuple | None
 
     def endpoints(self, shape: tuple[int, int], frame) -> tuple[tuple, tuple]:
-        """Start and goal cells in an image of `shape` (`frame`: its georeferencing)."""
+        """Start and goal cells in an image of `shape` (`frame`: its georeferencing),
+        checked to lie inside it (`planning.check_cell`)."""
+
         h, w = shape
         for name, xy in (("--start-xy", self.start_xy), ("--goal-xy", self.goal_xy)):
             if xy and not (0 <= xy[0] < w and 0 <= xy[1] < h):
                 raise SkyrouteError(f"{name} {xy[0]},{xy[1]} is outside the image: "
                                     f"x 0..{w - 1}, y 0..{h - 1}")
         if self.pixel:
-            return self.start_in, self.goal_in
-        if frame is None:
+            start, goal = self.start_in, self.goal_in
+        elif frame is None:
             raise SkyrouteError("--coords map needs a georeferenced GeoTIFF input")
-        return (map_cell(frame, self.start_in, shape, "--start"),
-                map_cell(frame, self.goal_in, shape, "--goal"))
+        else:
+            start = map_cell(frame, self.start_in, shape, "--start")
+            goal = map_cell(frame, self.goal_in, shape, "--goal")
+        return check_cell(start, shape, "start"), check_cell(goal, shape, "goal")
 
     def inputs(self, args: argparse.Namespace, mpp_source: str) -> dict:
         """The `inputs` record of summary.json."""
@@ -60,6 +65,7 @@ class RouteRequest:
 
 def parse_route_request(args: argparse.Namespace) -> RouteRequest:
     """Check `plan`'s λ, risk, coordinates, end points and perception options."""
+
     lam = check_lambda(DEFAULT_LAMBDA if args.lam is None else parse_number(args.lam, "--lam"))
     if args.coords not in ("pixel", "map"):
         raise SkyrouteError(f"--coords must be pixel or map, got {args.coords!r}")
@@ -94,7 +100,16 @@ def warn_out_of_domain(perception) -> None:
 
 
 def with_timings(summary_bytes: bytes, timings: dict) -> bytes:
+    """summary.json with its `timings_s` replaced by `timings` (rounded to 0.1 ms) and the
+    time it was written (`written_at_unix`), so that writing is measured too.
+
+    Examples
+    --------
+    >>> json.loads(with_timings(b'{"timings_s": {}}', {"plan": 0.123456}))["timings_s"]
+    {'plan': 0.1235}
+    """
     doc = json.loads(summary_bytes)
     doc["timings_s"] = {k: round(float(v), 4) for k, v in timings.items()}
     doc["written_at_unix"] = time.time()  # lets a benchmark see the process's exit time
     return (json.dumps(doc, indent=2) + "\n").encode()
+
