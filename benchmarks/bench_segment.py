@@ -30,8 +30,8 @@ import argparse
 import numpy as np
 import torch
 
+from skyroute.experiments.segmentation import time_predict
 from skyroute.perception import load_segmenter
-from skyroute.perception.evaluate import time_predict
 
 
 def test_image(size: int) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Two-temperature calibration (`perception.calibrate`, `skyroute train calibrate`)."""
+"""Two-temperature calibration (`training.calibrate`, `skyroute train calibrate`)."""
 
 import json
 
@@ -11,8 +11,8 @@ from skyroute.cli import main
 from skyroute.errors import SkyrouteError
 from skyroute.io.weights import load_weights, save_weights
 from skyroute.perception import load_segmenter
-from skyroute.perception.calibrate import calibrate_file, fit_temperatures, fold_temperatures
 from skyroute.perception.noise import NoiseField
+from skyroute.training.calibrate import calibrate_file, fit_temperatures, fold_temperatures
 from skyroute.world.dataset import make_dataset
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -126,7 +126,8 @@ def test_cli_calibrate_bad_input_is_one_line_exit_2(tiny_weights, tmp_path, caps
 
 
 def test_calibrating_on_real_photos_scores_their_partial_labels(tmp_path):
-    from skyroute.perception.calibrate import mc_nll, members
+    from skyroute.training.calibrate import members
+    from skyroute.training.losses import mc_nll
     from test_perception_lite import make_hot
     from test_perception_real import make_real
 

@@ -1,6 +1,6 @@
 """Dataset folders: the one reader (`datasets.read_dataset`), through both of its faces,
 `Dataset.load` (samples with the Scene field names) and the training view
-(`perception.data.open_folder`: `(image, labels)` pairs of one target)."""
+(`datasets.segmentation.open_folder`: `(image, labels)` pairs of one target)."""
 
 from __future__ import annotations
 
@@ -14,8 +14,8 @@ from PIL import Image
 from fakes import make_folder
 from skyroute.classes import NUM_CLASSES, classes_json
 from skyroute.datasets import read_dataset, scene_name
+from skyroute.datasets.segmentation import open_folder, open_folders
 from skyroute.errors import SkyrouteError
-from skyroute.perception.data import open_folder, open_folders
 from skyroute.world import make_scene
 from skyroute.world.dataset import make_dataset
 

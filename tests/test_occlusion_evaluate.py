@@ -7,7 +7,7 @@ import pytest
 
 from skyroute.camera import Camera
 from skyroute.classes import NUM_CLASSES, id_of
-from skyroute.occlusion.evaluate import (
+from skyroute.experiments.occlusion import (
     evaluate_inpainters,
     evaluate_masks,
     format_table,

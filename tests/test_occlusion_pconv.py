@@ -9,9 +9,9 @@ import torch
 from skyroute.cli import main
 from skyroute.io.weights import save_weights
 from skyroute.occlusion import load_inpainter
-from skyroute.occlusion import train as tr
 from skyroute.occlusion.inpainter import build
 from skyroute.occlusion.pconv import PartialConv2d, reconstruction_losses, total_variation
+from skyroute.training import inpainter as tr
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 

@@ -181,7 +181,7 @@ def test_shipped_statistics_belong_to_the_shipped_segmenter():
 
 
 def test_shipped_check_passes_a_test_scene_and_flags_a_chart():
-    from skyroute.perception.ood_evaluate import chart
+    from skyroute.experiments.ood import chart
     from skyroute.world import make_scene
 
     seg = load_segmenter("default")

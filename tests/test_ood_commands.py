@@ -69,7 +69,7 @@ def _dubai_like(root: Path) -> None:
 
 
 def test_evaluate_ood_counts_who_is_flagged(tmp_path):
-    from skyroute.perception.ood_evaluate import chart, evaluate_ood, format_report
+    from skyroute.experiments.ood import chart, evaluate_ood, format_report
     from skyroute.pipeline import load_models
 
     _dubai_like(tmp_path)
@@ -96,7 +96,7 @@ def test_evaluate_ood_counts_who_is_flagged(tmp_path):
 def test_ood_report_names_a_photo_without_a_score():
     """Without statistics for the segmenter (its .ood file missing, or not the shipped one)
     a photo has no feature score; the report says so instead of failing."""
-    from skyroute.perception.ood_evaluate import format_report
+    from skyroute.experiments.ood import format_report
 
     row = {"group": "not aerial: charts", "name": "chart bars", "in_domain": None,
            "ood_score": None, "threshold": None, "reasons": []}

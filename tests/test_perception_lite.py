@@ -12,14 +12,14 @@ from tests.test_perception_real import make_real
 from tests.test_perception_train import make_folder
 
 from skyroute.classes import id_of
+from skyroute.datasets.realsets import draw_real, open_real_sets
 from skyroute.errors import SkyrouteError
 from skyroute.perception.lite import DECODER_WIDTHS, LITE0, lite0_blocks
 from skyroute.perception.netconfig import NetConfig, param_shapes
 from skyroute.perception.network import SegNet, encoder_param_groups, load_pretrained_lite
 from skyroute.perception.noise import NoiseField
 from skyroute.perception.onnx_runtime import OrtRuntime
-from skyroute.perception.realsets import draw_real, open_real_sets
-from skyroute.perception.train import TrainConfig, train_segmenter
+from skyroute.training.segmenter import TrainConfig, train_segmenter
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 

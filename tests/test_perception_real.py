@@ -13,22 +13,18 @@ from PIL import Image
 from fakes import TINY, make_folder
 from skyroute.classes import NUM_CLASSES, id_of
 from skyroute.cli import main
-from skyroute.errors import SkyrouteError
-from skyroute.perception.colourmasks import (
+from skyroute.datasets.colourmasks import (
     coarse_confusion,
     masks_to_sets,
     open_colour_dataset,
     read_mapping,
     sets_of_labels,
 )
+from skyroute.errors import SkyrouteError
 from skyroute.perception.network import NetConfig, SegNet, grow_classes
-from skyroute.perception.train import (
-    TrainConfig,
-    augment_crop,
-    partial_label_loss,
-    photometric_jitter,
-    train_segmenter,
-)
+from skyroute.training.augment import augment_crop, photometric_jitter
+from skyroute.training.losses import partial_label_loss
+from skyroute.training.segmenter import TrainConfig, train_segmenter
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -336,7 +332,7 @@ def test_a_set_with_nothing_labelled_is_refused_not_scored_nan(tmp_path):
     """Masks whose every colour the mapping ignores leave nothing to score: an error naming
     the set, not an mIoU of NaN (and a JSON report with a bare NaN in it)."""
     from fakes import tiny_segmenter_file
-    from skyroute.perception.evaluate import evaluate_real
+    from skyroute.experiments.segmentation import evaluate_real
     from skyroute.perception.predict import load_segmenter
 
     root = make_real(tmp_path / "r", groups=("g1",), n=1)

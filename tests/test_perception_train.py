@@ -11,12 +11,13 @@ from PIL import Image
 from fakes import TINY, make_folder
 from skyroute.classes import NUM_CLASSES
 from skyroute.cli import main
+from skyroute.datasets.segmentation import open_folder
 from skyroute.errors import SkyrouteError
 from skyroute.perception import load_segmenter
-from skyroute.perception.data import open_folder
 from skyroute.perception.metrics import CalibrationBins, auroc, confusion, iou_from_confusion
 from skyroute.perception.network import NetConfig
-from skyroute.perception.train import TrainConfig, augment_crop, train_segmenter
+from skyroute.training.augment import augment_crop
+from skyroute.training.segmenter import TrainConfig, train_segmenter
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 

@@ -1,5 +1,5 @@
 """The visible head: an amodal network that also labels what the camera sees
-(`NetConfig.visible_head`, `perception.visible_head`, `skyroute train visible-head`)."""
+(`NetConfig.visible_head`, `training.visible_head`, `skyroute train visible-head`)."""
 
 import json
 from dataclasses import replace
@@ -17,7 +17,7 @@ from skyroute.perception.netconfig import NetConfig, param_shapes, without_visib
 from skyroute.perception.network import SegNet, grow_classes
 from skyroute.perception.noise import NoiseField
 from skyroute.perception.predict import VISIBLE_SAMPLES, Segmenter
-from skyroute.perception.visible_head import add_visible_head, train_visible_head
+from skyroute.training.visible_head import add_visible_head, train_visible_head
 from skyroute.world.dataset import make_dataset
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -172,7 +172,7 @@ def test_the_heads_temperatures_are_folded_under_the_networks_own(scenes, tmp_pa
     """The runtimes divide every logit by the network's temperature (1.7 here); the head's
     own pair must come out as raw / 2 (fine) and raw / 0.5 (coarse). Two seeded runs give
     the same head; one folds (1.7, 1.7), which leaves raw / 1.7."""
-    import skyroute.perception.visible_head as vh
+    import skyroute.training.visible_head as vh
 
     root, _ = scenes
     amodal = tiny_segmenter_file(tmp_path / "t.safetensors", seed=1, temperature=1.7,
@@ -221,7 +221,7 @@ def test_the_command_refuses_what_it_cannot_use(scenes, tmp_path, capsys):
 def test_calibrate_refuses_a_network_with_a_head(scenes, tmp_path):
     """Calibration would rescale the ground's temperature under the head's folded one."""
     root, amodal = scenes
-    from skyroute.perception.calibrate import calibrate_file
+    from skyroute.training.calibrate import calibrate_file
 
     out = tmp_path / "vis.safetensors"
     train_visible_head(amodal, root / "train", root / "val", out, images=3, steps=2,

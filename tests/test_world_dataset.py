@@ -11,9 +11,8 @@ from PIL import Image
 
 from skyroute.classes import classes_json
 from skyroute.cli import main
-from skyroute.datasets import read_dataset, scene_name
+from skyroute.datasets import read_dataset, scene_name, seeds
 from skyroute.errors import SkyrouteError
-from skyroute.world import seeds
 from skyroute.world.dataset import make_dataset
 
 

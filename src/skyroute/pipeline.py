@@ -792,7 +792,7 @@ def _domain_check(st: _Stage, mode: str, mask: np.ndarray, prediction: Any):
 class PerceptionPredictor:
     """A perception mode behind a segmenter's `predict`: the probabilities and labels that
     `plan --perception MODE` routes on, for measures written for one segmenter (real
-    photos in coarse classes, `perception.evaluate.evaluate_real`). With "amodal" that is
+    photos in coarse classes, `experiments.segmentation.evaluate_real`). With "amodal" that is
     the amodal network's ground, with the segmenter's word on the classes it never learnt.
 
     Examples

@@ -39,10 +39,10 @@ def demo_command(args: argparse.Namespace) -> int:
     """Handler of `skyroute demo`: check the options, then run and write the report."""
     import random
 
+    from skyroute.datasets.seeds import TEST
     from skyroute.experiments.demo import DEMO_LAMS, run_demo
     from skyroute.io.outdir import staged_dir
     from skyroute.limits import MAX_SAMPLES, MAX_SEED
-    from skyroute.world.seeds import TEST
 
     if args.seed is None:
         seed = random.SystemRandom().randrange(TEST.start, TEST.stop)

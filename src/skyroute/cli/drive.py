@@ -46,7 +46,7 @@ def register(cli: Any) -> None:
 
 def check_drive_seeds(first: int, count: int) -> range:
     """Validation, test or outside seeds; never training ones (the networks learnt them)."""
-    from skyroute.world.seeds import split_of
+    from skyroute.datasets.seeds import split_of
 
     if first + count - 1 > MAX_SEED:
         raise SkyrouteError(f"--seed {first} + --scenes {count} goes past {MAX_SEED}")

@@ -80,7 +80,7 @@ def register(cli: Any) -> None:
 
 def perception_command(args: argparse.Namespace) -> int:
     """Handler of `skyroute evaluate perception`."""
-    from skyroute.world.seeds import split_of
+    from skyroute.datasets.seeds import split_of
 
     for name, value, low in (("scenes", args.scenes, 1), ("points", args.points, 2),
                              ("samples", args.samples, 1), ("threads", args.threads, 1)):

@@ -149,10 +149,10 @@ def _command(args: argparse.Namespace, names: list[str]) -> str:
 def _train(args: argparse.Namespace) -> int:
     import torch
 
+    from skyroute.experiments.occlusion import evaluate_inpainters
     from skyroute.io.weights import check_weights_out, save_weights
-    from skyroute.occlusion import train as tr
-    from skyroute.occlusion.evaluate import evaluate_inpainters
     from skyroute.occlusion.inpainter import Inpainter, build
+    from skyroute.training import inpainter as tr
 
     out = check_weights_out(args.out, "--out")  # now, not after the training
     held_out = _check_seeds(args)
@@ -231,7 +231,7 @@ def _check_seeds(args: argparse.Namespace) -> int:
     """Refuse held-out seeds in the training and validation folders (unless
     --allow-test-seeds), before any scene is loaded; returns how many there are."""
     from skyroute.datasets import read_dataset
-    from skyroute.world.seeds import check_training_seeds
+    from skyroute.datasets.seeds import check_training_seeds
 
     allow = args.allow_test_seeds
     n = 0
@@ -268,8 +268,8 @@ def _load_segmenter(name: str) -> Any:
 def _evaluate_inpaint(args: argparse.Namespace) -> int:
     import torch
 
+    from skyroute.experiments.occlusion import evaluate_inpainters, format_table
     from skyroute.occlusion.api import INPAINTERS, load_inpainter
-    from skyroute.occlusion.evaluate import evaluate_inpainters, format_table
 
     torch.set_num_threads(max(1, args.threads))
     check_output_files(args, "json", "figure")
@@ -298,18 +298,20 @@ def _evaluate_inpaint(args: argparse.Namespace) -> int:
                                                 if k != "handler"}, "rows": rows},
                                       indent=2) + "\n")
     if args.figure:
+        from skyroute.experiments.occlusion import inpaint_panels
         from skyroute.io.atomic import write_bytes
         from skyroute.viz.occlusion import inpaint_figure
 
-        write_bytes(args.figure, inpaint_figure(scenes[0], methods, inpainter=inpainter,
-                                                segmenter=segmenter, mask_source=args.mask,
-                                                seed=args.seed))
+        panels, labels = inpaint_panels(scenes[0], methods, inpainter=inpainter,
+                                        segmenter=segmenter, mask_source=args.mask,
+                                        seed=args.seed)
+        write_bytes(args.figure, inpaint_figure(panels, labels))
         print(f"wrote {args.figure}")
     return 0
 
 
 def _evaluate_mask(args: argparse.Namespace) -> int:
-    from skyroute.occlusion.evaluate import evaluate_masks, format_table
+    from skyroute.experiments.occlusion import evaluate_masks, format_table
 
     check_output_files(args, "json")
     kernels: list[int | None] = []

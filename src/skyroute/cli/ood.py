@@ -93,8 +93,8 @@ def _train(args: argparse.Namespace) -> int:
 
     from skyroute.io.weights import resolve
     from skyroute.perception.ood import stats_path
-    from skyroute.perception.ood_train import fit_ood, save_ood
     from skyroute.perception.predict import load_segmenter
+    from skyroute.training.ood import fit_ood, save_ood
 
     set_compute_threads(threads)
     seg = load_segmenter(args.weights, threads=threads)
@@ -128,7 +128,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     samples = parse_number(args.samples, "--samples", integer=True, minimum=1)
     threads = parse_number(args.threads, "--threads", integer=True, minimum=1)
     if args.real is not None:
-        from skyroute.perception.colourmasks import open_colour_dataset
+        from skyroute.datasets.colourmasks import open_colour_dataset
 
         # a bad folder fails before any network runs
         open_colour_dataset(args.real, "dubai", [f"tile{t}" for t in tiles])
@@ -136,9 +136,9 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     mode, inpainter = resolve_perception(args.perception, None)
 
+    from skyroute.experiments.ood import evaluate_ood, format_report
     from skyroute.io.atomic import write_text
     from skyroute.io.routes import to_json
-    from skyroute.perception.ood_evaluate import evaluate_ood, format_report
     from skyroute.pipeline import load_models, perception_needs
 
     set_compute_threads(threads)

@@ -231,7 +231,7 @@ def _train(args: argparse.Namespace) -> int:
 
     from skyroute.perception.lite import DECODER_WIDTHS, LITE0
     from skyroute.perception.network import NetConfig
-    from skyroute.perception.train import TrainConfig, train_segmenter
+    from skyroute.training.segmenter import TrainConfig, train_segmenter
 
     torch.set_num_threads(max(1, args.threads))
     real_scale = _pair(args.real_scale, "--real-scale")
@@ -285,7 +285,7 @@ def _train(args: argparse.Namespace) -> int:
 def _calibrate(args: argparse.Namespace) -> int:
     import torch
 
-    from skyroute.perception.calibrate import calibrate_file
+    from skyroute.training.calibrate import calibrate_file
 
     torch.set_num_threads(max(1, args.threads))
     check_output_files(args, "out")
@@ -319,7 +319,7 @@ def _weights_writer_options(p: argparse.ArgumentParser) -> None:
 def _visible_head(args: argparse.Namespace) -> int:
     import torch
 
-    from skyroute.perception.visible_head import train_visible_head
+    from skyroute.training.visible_head import train_visible_head
 
     torch.set_num_threads(max(1, args.threads))
     check_output_files(args, "out")
@@ -337,10 +337,10 @@ def _visible_head(args: argparse.Namespace) -> int:
 def _evaluate(args: argparse.Namespace) -> int:
     import json
 
+    from skyroute.experiments.segmentation import evaluate_segmenter, format_report
     from skyroute.io.atomic import write_text
     from skyroute.io.routes import to_json
     from skyroute.io.weights import resolve
-    from skyroute.perception.evaluate import evaluate_segmenter, format_report
     from skyroute.perception.predict import load_segmenter
 
     set_compute_threads(args.threads)
@@ -379,8 +379,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.figure:
         from PIL import Image
 
+        from skyroute.datasets.segmentation import open_folder
         from skyroute.io.atomic import atomic_path
-        from skyroute.perception.data import open_folder
         from skyroute.viz.perception import segmentation_figure
 
         image, labels = open_folder(args.data).load(0)
@@ -408,9 +408,9 @@ def _evaluate_real(args: argparse.Namespace, seg) -> int:
 
     import numpy as np
 
+    from skyroute.experiments.segmentation import evaluate_real, format_real_report
     from skyroute.io.atomic import write_text
     from skyroute.io.routes import to_json
-    from skyroute.perception.evaluate import evaluate_real, format_real_report
 
     result = evaluate_real(seg, args.data, args.mapping, groups=_names(args.groups),
                            samples=args.samples, seed=args.seed, progress=not args.quiet)
@@ -423,8 +423,8 @@ def _evaluate_real(args: argparse.Namespace, seg) -> int:
     if args.figure:
         from PIL import Image
 
+        from skyroute.datasets.colourmasks import open_colour_dataset
         from skyroute.io.atomic import atomic_path
-        from skyroute.perception.colourmasks import open_colour_dataset
         from skyroute.viz.perception import real_photos_figure
 
         ds = open_colour_dataset(args.data, args.mapping, _names(args.groups))

@@ -2,7 +2,7 @@
 
 `read_dataset(dir) -> Dataset` (`load(i) -> Sample`, `pair(i, target)`, `seeds()`);
 `write_scene(dir, scene)` writes one synthetic scene in the layout. Training reads the same
-folders through `skyroute.perception.data.open_folder`, a thin view over `Dataset`.
+folders through `skyroute.datasets.segmentation.open_folder`, a thin view over `Dataset`.
 """
 
 from __future__ import annotations

@@ -17,7 +17,7 @@ Layout (`NAME` is the same in every folder)::
 
 A user's own drone data need only `images/`, `labels/` and `classes.json`. Every reader
 (`evaluate inpaint|mask` and `train inpaint` through `Dataset.load`, training and
-`evaluate segment` through `perception.data.open_folder`) goes through `read_dataset`,
+`evaluate segment` through `datasets.segmentation.open_folder`) goes through `read_dataset`,
 so all of them list the same samples and refuse the same faults.
 """
 

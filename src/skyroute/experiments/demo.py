@@ -30,13 +30,13 @@ def run_demo(*, seed: int, size: int = 512, points: int = 5, lams=DEMO_LAMS,
     default), the image inpainted with `inpainter` (the paper) and the raw image (its
     baseline), each named in the rows' "image" ("amodal", the inpainter, "none").
     """
+    from skyroute.datasets.seeds import split_of
     from skyroute.experiments.planning import plan_scene
     from skyroute.io.images import encode_png
     from skyroute.io.routes import to_json
     from skyroute.pipeline import DEFAULT_RISK, load_models, perceive, risk_cost
     from skyroute.viz import demo as viz
     from skyroute.world import make_scene
-    from skyroute.world.seeds import split_of
 
     say = progress or (lambda _m: None)
     times: dict[str, float] = {}

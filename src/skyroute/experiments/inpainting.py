@@ -11,7 +11,7 @@ really hidden (hole ∩ hidden ground), per scene:
 * `u_in`, `u_out`, `u_ratio`: the segmenter's mean uncertainty U inside versus outside
   the hole (the paper expects a good filler to be *more* uncertain inside).
 
-The per-scene sums come from `skyroute.occlusion.evaluate.FillScore`; `false_road` and
+The per-scene sums come from `skyroute.experiments.occlusion.FillScore`; `false_road` and
 `u_ratio` are added here.
 """
 
@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 
 from skyroute.classes import navigable
+from skyroute.experiments.occlusion import FillScore, hidden_ground
 from skyroute.occlusion.api import classical_inpainters
-from skyroute.occlusion.evaluate import FillScore, hidden_ground
 
 #: The classical fillers, the paper's baselines first (pconv networks follow).
 CLASSICAL = classical_inpainters()

@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 
 from skyroute.classes import id_of, navigable
+from skyroute.experiments.occlusion import MaskScore, hidden_ground
 from skyroute.occlusion import auto_mask, kernel_from_camera
-from skyroute.occlusion.evaluate import MaskScore, hidden_ground
 
 #: The paper's dilation kernels, pixels (small, large).
 PAPER_KERNELS = (121, 151)

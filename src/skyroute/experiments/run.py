@@ -88,8 +88,8 @@ def check_seeds(seeds: Sequence[int]) -> list[int]:
     """Held-out seeds only: the test split, or those reserved for outside evaluation
     (>= 1,000,000). Numbers measured on training or validation scenes would flatter the
     networks."""
+    from skyroute.datasets.seeds import OUTSIDE_START, TEST, held_out
     from skyroute.limits import MAX_SEED
-    from skyroute.world.seeds import OUTSIDE_START, TEST, held_out
 
     out = [int(s) for s in seeds]
     if not out:

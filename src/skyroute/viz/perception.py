@@ -39,13 +39,13 @@ def real_photos_figure(images: list[np.ndarray], sets: list[np.ndarray],
                        predictions: list[Any], width: int = 384) -> np.ndarray:
     """Rows of photo | labels | prediction | uncertainty, one row per real photo (each
     scaled to `width` pixels wide). `sets` are class-set bit masks
-    (`perception.colourmasks`): each set is drawn in the colour of its lowest class, and
+    (`datasets.colourmasks`): each set is drawn in the colour of its lowest class, and
     ignored pixels are grey, a set of classes from several coarse classes (a HOT "not a
     building") near-white."""
     import cv2
 
     from skyroute.classes import NUM_CLASSES
-    from skyroute.perception.colourmasks import coarse_groups, coarse_truth
+    from skyroute.datasets.colourmasks import coarse_groups, coarse_truth
 
     rows = []
     for image, st, p in zip(images, sets, predictions, strict=True):

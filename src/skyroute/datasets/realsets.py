@@ -6,6 +6,12 @@ images against 1,700 HOT tiles). Drawn image by image, the large set would drown
 one; so every real crop first draws a set, then an image of it. Each set validates on its
 own groups and is scored apart (`coarse mIoU` per set), so a gain on one set cannot hide a
 loss on another.
+
+Layout: one colour-mask dataset per set (`colourmasks`: `ROOT/GROUP/IMAGES/NAME.jpg` and
+`ROOT/GROUP/MASKS/NAME.png`, read with the set's mapping file), given as a list of roots
+and one mapping per root; group names are unique across the sets, so a list of groups says
+which set each comes from. A sample is `(image (H,W,3) uint8, class sets (H,W) uint16,
+None)`.
 """
 
 from __future__ import annotations
@@ -18,7 +24,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from skyroute.classes import NAMES
+from skyroute.classes import NAMES, NUM_CLASSES
+from skyroute.datasets.colourmasks import group_folders, open_colour_dataset, read_mapping
 from skyroute.errors import SkyrouteError
 
 Sample = tuple[np.ndarray, np.ndarray, None]  # image, class sets, no hidden mask
@@ -67,8 +74,6 @@ def split_real_groups(roots: list[str], mappings: list[str], groups: list[str],
     >>> [(s.name, s.groups, s.val_groups) for s in sets]
     [('dubai', ['t1'], ['t2']), ('hot', ['x'], [])]
     """
-    from skyroute.perception.colourmasks import group_folders, read_mapping
-
     if len(mappings) == 1 and len(roots) > 1:
         mappings = mappings * len(roots)
     if len(mappings) != len(roots):
@@ -101,9 +106,6 @@ def open_real_sets(real: str | os.PathLike | list, mapping: str | os.PathLike | 
     """Load every real set's training and validation samples (see the module docstring).
     `amodal`: targets for the ground under everything (under a canopy anything but a
     building may lie; canopy pixels are not scored)."""
-    from skyroute.perception.colourmasks import open_colour_dataset
-    from skyroute.perception.train import under_canopy
-
     sets = split_real_groups(_as_list(real), _as_list(mapping), list(groups or []),
                              list(val_groups or []))
     tree = np.uint16(1 << NAMES.index("tree"))
@@ -123,6 +125,24 @@ def open_real_sets(real: str | os.PathLike | list, mapping: str | os.PathLike | 
                            for im, st, _ in samples]
             setattr(s, which, samples)
     return [s for s in sets if s.train or s.val]
+
+
+def under_canopy(sets: np.ndarray) -> np.ndarray:
+    """Class sets of real labels as targets for the ground under everything (amodal): a set
+    that allows a tree allows every class but building there, since the camera saw the
+    canopy, not what is under it. Other labels are ground the camera saw, kept as they are.
+
+    Examples
+    --------
+    >>> from skyroute.classes import id_of
+    >>> s = under_canopy(np.array([1 << id_of("tree")], np.uint16))
+    >>> bool(s[0] >> id_of("road") & 1), bool(s[0] >> id_of("building") & 1)
+    (True, False)
+    """
+    tree = 1 << NAMES.index("tree")
+    anything = (1 << NUM_CLASSES) - 1 - (1 << NAMES.index("building"))
+    st = np.asarray(sets, np.uint16)
+    return np.where(st & tree, np.uint16(anything), st).astype(np.uint16)
 
 
 def draw_real(rng: np.random.Generator, sets: list[RealSet], n: int) -> list[Sample]:

@@ -217,6 +217,50 @@ def segment_fills(segmenter, fills: np.ndarray, samples: int, seed: int):
     return mean.argmax(axis=0).astype(np.uint8), probs.var(axis=0).mean(axis=0)
 
 
+def inpaint_panels(
+    scene: Any,
+    methods: Sequence[str],
+    *,
+    inpainter: Any = None,
+    segmenter: Any = None,
+    mask_source: str = "true",
+    seed: int = 0,
+) -> tuple[list[tuple[str, np.ndarray]], list[np.ndarray] | None]:
+    """What `viz.occlusion.inpaint_figure` draws for one scene: the titled pictures (the
+    input with its hole tinted, each inpainter's fill, the orthographic truth) and, with a
+    segmenter, the labels of each (4 MC samples; the ground labels under the truth).
+
+    `mask_source="auto"` builds the hole as `evaluate_inpainters` does: from the
+    segmenter's probabilities when there is a segmenter, else from the true labels.
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> flat = np.zeros((16, 16, 3), np.uint8)
+    >>> scene = SimpleNamespace(image=flat, ortho_image=flat, occluded=np.eye(16, dtype=bool),
+    ...                         ground_labels=np.zeros((16, 16), np.uint8))
+    >>> panels, labels = inpaint_panels(scene, ["telea"])
+    >>> [title for title, _ in panels], labels
+    (['input + hole', 'telea', 'orthographic truth'], None)
+    """
+    image = np.asarray(scene.image)
+    if mask_source == "true":
+        hole = hidden_ground(scene)
+    else:
+        source = (scene.labels if segmenter is None
+                  else segmenter.predict(image, samples=8, seed=seed).mean_probs)
+        hole = auto_mask(source, camera=scene.camera, trees=True, vehicles=True)
+    shown = np.where(hole[..., None], (0.5 * image + [127, 0, 0]).astype(np.uint8), image)
+    panels = [("input + hole", shown)]
+    panels += [(m, inpaint(image, hole, m, seed=seed, inpainter=inpainter))
+               for m in methods if m in INPAINTERS]
+    panels.append(("orthographic truth", np.asarray(scene.ortho_image)))
+    if segmenter is None:
+        return panels, None
+    labels = [segmenter.predict(img, samples=4, seed=seed).labels for _, img in panels[:-1]]
+    return panels, labels + [np.asarray(scene.ground_labels)]
+
+
 def format_table(rows: list[dict[str, Any]], columns: Sequence[str]) -> str:
     """Plain-text table; floats with 3 decimals, missing values as `-`."""
     def cell(v: Any) -> str:

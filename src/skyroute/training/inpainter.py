@@ -15,7 +15,6 @@ Generator for dropout, weight initialisation under a forked global RNG (left unt
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -24,7 +23,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from skyroute.classes import id_of, navigable
+from skyroute.classes import id_of
 from skyroute.errors import SkyrouteError
 from skyroute.occlusion.inpainter import build
 from skyroute.occlusion.masks import auto_mask, random_mask
@@ -36,11 +35,12 @@ from skyroute.occlusion.pconv import (
     rgb_tensor,
     to_tensor,
 )
+from skyroute.training.loop import Hooks, fit
+from skyroute.training.losses import navigable_loss
 
 MODES = ("random", "paired")
 BUILDING = id_of("building")
 TREE = id_of("tree")
-NAVIGABLE = navigable()
 
 
 @dataclass
@@ -183,6 +183,98 @@ def make_batch(
     return np.stack(imgs), np.stack(holes), np.stack(tgts), np.stack(labs)
 
 
+class InpainterHooks(Hooks):
+    """The inpainter's part of `loop.fit`: a batch of crops with holes, the reconstruction
+    (and critic) losses, the adversarial loss from `cfg.gan_start` of the steps on, one
+    generator and one discriminator step; running losses every 100 steps into `history`,
+    and `checkpoint(state, history)` when `fit` asks."""
+
+    def __init__(self, samples: Sequence[Sample], cfg: TrainConfig, total: int,
+                 init: dict[str, torch.Tensor] | None,
+                 critic: Callable[[torch.Tensor], torch.Tensor] | None,
+                 checkpoint: Callable[[dict, dict], None] | None):
+        self.samples, self.cfg, self.total = samples, cfg, total
+        self.critic, self.save = critic, checkpoint
+        self.rng = np.random.default_rng(cfg.seed)
+        self.gen = torch.Generator().manual_seed(cfg.seed)
+        with torch.random.fork_rng(devices=[]):  # seeded initial weights, global RNG untouched
+            torch.manual_seed(cfg.seed)
+            self.net = build(cfg.net)
+            self.disc = PatchDiscriminator()
+        if init is not None:
+            self.net.load_state_dict(init)
+        self.opt_g = torch.optim.Adam(self.net.parameters(), lr=cfg.lr, betas=(0.5, 0.999))
+        self.opt_d = torch.optim.Adam(self.disc.parameters(), lr=cfg.lr, betas=(0.5, 0.999))
+        self.sched = torch.optim.lr_scheduler.CosineAnnealingLR(self.opt_g, total,
+                                                                eta_min=cfg.lr * 0.05)
+        self.gan_from = int(cfg.gan_start * total)
+        self.history: dict[str, Any] = {"steps_planned": total, "losses": []}
+        self.running: dict[str, float] = {}
+        self.net.train()
+
+    def _critic_losses(self, comp: torch.Tensor, hole: torch.Tensor, labs: np.ndarray,
+                       losses: dict) -> torch.Tensor | float:
+        """The critic's weighted losses inside the hole (0 without labels there)."""
+        cfg = self.cfg
+        lab = torch.from_numpy(labs.astype(np.int64))
+        lab[hole[:, 0] == 0] = 255  # judged inside the hole only
+        if not bool((lab != 255).any()):  # a batch without labels gives the critic nothing
+            return 0.0
+        logits = self.critic(comp)
+        losses["seg"] = F.cross_entropy(logits, lab, ignore_index=255)
+        losses["nav"] = navigable_loss(logits, lab)
+        return cfg.w_seg * losses["seg"] + cfg.w_nav * losses["nav"]
+
+    def _discriminator_step(self, target, comp, hole) -> torch.Tensor:
+        d_real = self.disc(target, hole)
+        d_fake = self.disc(comp.detach(), hole)
+        # Only patches that saw the hole are judged: the rest is the real image in both.
+        seen = F.adaptive_max_pool2d(hole, d_fake.shape[-2:])
+        d_loss = (((d_real - 1.0) ** 2 + (d_fake**2) * seen).mean())
+        self.opt_d.zero_grad(set_to_none=True)
+        d_loss.backward()
+        self.opt_d.step()
+        return d_loss
+
+    def train_step(self, step: int) -> dict[str, str] | None:
+        cfg, net = self.cfg, self.net
+        imgs, holes, tgts, labs = make_batch(self.samples, cfg, self.rng)
+        x, valid = to_tensor(imgs, holes)
+        hole = 1.0 - valid
+        target = rgb_tensor(tgts)
+        base = base_fill(imgs, holes, net.base)
+        out = net(x, valid, self.gen, None if base is None else rgb_tensor(base))
+        losses = reconstruction_losses(out, target, hole)
+        comp = out * hole + target * valid  # what the critic and the discriminator judge
+        loss = cfg.w_hole * losses["hole"] + cfg.w_valid * losses["valid"] + cfg.w_tv * losses["tv"]
+        if self.critic is not None and (cfg.w_seg > 0 or cfg.w_nav > 0):
+            loss = loss + self._critic_losses(comp, hole, labs, losses)
+        use_gan = cfg.w_adv > 0 and step >= self.gan_from
+        if use_gan:
+            adv = ((self.disc(comp, hole) - 1.0) ** 2).mean()
+            losses["adv"] = adv
+            loss = loss + cfg.w_adv * adv
+        self.opt_g.zero_grad(set_to_none=True)
+        loss.backward()
+        self.opt_g.step()
+        self.sched.step()
+        if use_gan:
+            losses["disc"] = self._discriminator_step(target, comp, hole)
+        for k, v in losses.items():
+            val = float(v.detach())
+            self.running[k] = 0.98 * self.running.get(k, val) + 0.02 * val
+        done = step + 1
+        if done % 100 == 0 or done == self.total:
+            self.history["losses"].append(
+                {"step": done, **{k: round(v, 5) for k, v in self.running.items()}})
+        return {k: f"{v:.3f}" for k, v in self.running.items()} if done % 20 == 0 else None
+
+    def checkpoint(self, step: int) -> None:
+        if self.save is not None:
+            self.history["steps_done"] = step
+            self.save(_state(self.net), self.history)
+
+
 def train(
     samples: Sequence[Sample],
     cfg: TrainConfig,
@@ -203,113 +295,33 @@ def train(
 
     `critic` (with `cfg.w_seg` or `cfg.w_nav` > 0) is a frozen segmentation network,
     RGB in [0,1] to class logits: its cross-entropy against the ground labels inside the
-    hole (and that of its navigable-or-not verdict, `navigable_loss`) is added to the loss,
-    so the fill is pushed to look like what is really there *to a segmenter* (a task loss
-    from skyroute's own network, not a pretrained perceptual one).
+    hole (and that of its navigable-or-not verdict, `losses.navigable_loss`) is added to
+    the loss, so the fill is pushed to look like what is really there *to a segmenter* (a
+    task loss from skyroute's own network, not a pretrained perceptual one).
+
+    Examples
+    --------
+    >>> train([], TrainConfig())
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: no training scenes
     """
     if cfg.mode not in MODES:
         raise SkyrouteError(f"unknown training mode {cfg.mode!r}; known: {', '.join(MODES)}")
     if not samples:
         raise SkyrouteError("no training scenes")
     total = int(steps) if steps is not None else cfg.steps(len(samples))
-    rng = np.random.default_rng(cfg.seed)
-    gen = torch.Generator().manual_seed(cfg.seed)
-    with torch.random.fork_rng(devices=[]):  # seeded initial weights, global RNG untouched
-        torch.manual_seed(cfg.seed)
-        net = build(cfg.net)
-        disc = PatchDiscriminator()
-    if init is not None:
-        net.load_state_dict(init)
-    opt_g = torch.optim.Adam(net.parameters(), lr=cfg.lr, betas=(0.5, 0.999))
-    opt_d = torch.optim.Adam(disc.parameters(), lr=cfg.lr, betas=(0.5, 0.999))
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt_g, total, eta_min=cfg.lr * 0.05)
-    gan_from = int(cfg.gan_start * total)
-    history: dict[str, Any] = {"steps_planned": total, "losses": []}
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=total, desc=f"inpaint[{cfg.mode}]", unit="step", mininterval=2.0)
-    t0 = time.monotonic()
-    running: dict[str, float] = {}
-    done = 0
-    net.train()
-    for step in range(total):
-        imgs, holes, tgts, labs = make_batch(samples, cfg, rng)
-        x, valid = to_tensor(imgs, holes)
-        hole = 1.0 - valid
-        target = rgb_tensor(tgts)
-        base = base_fill(imgs, holes, net.base)
-        out = net(x, valid, gen, None if base is None else rgb_tensor(base))
-        losses = reconstruction_losses(out, target, hole)
-        comp = out * hole + target * valid  # what the critic and the discriminator judge
-        loss = cfg.w_hole * losses["hole"] + cfg.w_valid * losses["valid"] + cfg.w_tv * losses["tv"]
-        if critic is not None and (cfg.w_seg > 0 or cfg.w_nav > 0):
-            lab = torch.from_numpy(labs.astype(np.int64))
-            lab[hole[:, 0] == 0] = 255  # judged inside the hole only
-            if bool((lab != 255).any()):  # a batch without labels gives the critic nothing
-                logits = critic(comp)
-                losses["seg"] = F.cross_entropy(logits, lab, ignore_index=255)
-                losses["nav"] = navigable_loss(logits, lab)
-                loss = loss + cfg.w_seg * losses["seg"] + cfg.w_nav * losses["nav"]
-        use_gan = cfg.w_adv > 0 and step >= gan_from
-        if use_gan:
-            adv = ((disc(comp, hole) - 1.0) ** 2).mean()
-            losses["adv"] = adv
-            loss = loss + cfg.w_adv * adv
-        opt_g.zero_grad(set_to_none=True)
-        loss.backward()
-        opt_g.step()
-        sched.step()
-        if use_gan:
-            d_real = disc(target, hole)
-            d_fake = disc(comp.detach(), hole)
-            # Only patches that saw the hole are judged: the rest is the real image in both.
-            seen = F.adaptive_max_pool2d(hole, d_fake.shape[-2:])
-            d_loss = (((d_real - 1.0) ** 2 + (d_fake**2) * seen).mean())
-            opt_d.zero_grad(set_to_none=True)
-            d_loss.backward()
-            opt_d.step()
-            losses["disc"] = d_loss
-        for k, v in losses.items():
-            val = float(v.detach())
-            running[k] = 0.98 * running.get(k, val) + 0.02 * val
-        done = step + 1
-        if bar is not None:
-            bar.update(1)
-            if done % 20 == 0:
-                bar.set_postfix({k: f"{v:.3f}" for k, v in running.items()})
-        if done % 100 == 0 or done == total:
-            history["losses"].append({"step": done, **{k: round(v, 5) for k, v in running.items()}})
-        if checkpoint is not None and done % checkpoint_every == 0 and done < total:
-            history["steps_done"] = done
-            checkpoint(_state(net), history)
-        if time_limit_s is not None and time.monotonic() - t0 > time_limit_s:
-            history["stopped_early"] = f"time limit {time_limit_s:.0f} s reached"
-            break
-    if bar is not None:
-        bar.close()
-    history["steps_done"] = done
-    history["seconds"] = round(time.monotonic() - t0, 1)
+    hooks = InpainterHooks(samples, cfg, total, init, critic, checkpoint)
+    result = fit(hooks, epochs=1, steps_per_epoch=total,
+                 checkpoint_every=checkpoint_every if checkpoint is not None else None,
+                 time_limit_s=time_limit_s, progress=progress, desc=f"inpaint[{cfg.mode}]")
+    history = hooks.history
+    if result.stopped_early:
+        history["stopped_early"] = f"time limit {time_limit_s:.0f} s reached"
+    history["steps_done"] = result.steps
+    history["seconds"] = result.seconds
     history["config"] = asdict(cfg)
-    return _state(net), history
-
-
-def navigable_loss(logits: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
-    """Binary cross-entropy of the critic's P(navigable) against the labels' (255: ignored).
-
-    The planner's cost depends on little more than whether a pixel is navigable, so this is
-    the part of the critic's verdict that moves routes; the 7-class loss also asks for
-    sidewalk against grass under a tree, which no route cares about.
-    """
-    nav = torch.from_numpy(NAVIGABLE[: logits.shape[1]])  # a critic from a shorter table
-    seen = labels != 255
-    log_p = torch.log_softmax(logits, 1)
-    log_nav = torch.logsumexp(log_p[:, nav], 1)
-    log_not = torch.logsumexp(log_p[:, ~nav], 1)
-    truth = nav[labels.clamp(max=len(nav) - 1)]
-    picked = torch.where(truth, log_nav, log_not)
-    return -(picked[seen]).mean()
+    return _state(hooks.net), history
 
 
 def _state(net: torch.nn.Module) -> dict[str, torch.Tensor]:

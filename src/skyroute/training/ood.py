@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from skyroute.datasets.seeds import TRAIN, VAL
 from skyroute.errors import SkyrouteError
 from skyroute.io.images import IMAGE_SUFFIXES
 from skyroute.perception.ood import (
@@ -74,8 +75,6 @@ def fit_ood(segmenter, *, train_seeds: Sequence[int], val_seeds: Sequence[int],
 
     Returns the statistics and their model card (without the checksum, which saving adds).
     """
-    from skyroute.world.seeds import TRAIN, VAL
-
     say = progress or (lambda _m: None)
     bad = [s for s in train_seeds if s not in TRAIN] + [s for s in val_seeds if s not in VAL]
     if bad:

@@ -17,42 +17,27 @@ from __future__ import annotations
 import os
 import sys
 from collections.abc import Iterable, Mapping
-from typing import TYPE_CHECKING
 
 import numpy as np
+import torch
+from tqdm import tqdm
 
+from skyroute.datasets.realsets import open_real_sets
+from skyroute.datasets.seeds import check_validation_seeds
+from skyroute.datasets.segmentation import SegmentationFolder, open_folder
 from skyroute.errors import SkyrouteError
-
-if TYPE_CHECKING:
-    import torch
-
-    from skyroute.perception.data import SegmentationFolder
-    from skyroute.perception.network import SegNet
+from skyroute.ground import hidden_ground
+from skyroute.io.weights import check_weights_out, load_weights, save_weights
+from skyroute.perception.network import SegNet
+from skyroute.perception.predict import build_segmenter, segmenter_file
+from skyroute.training.losses import mc_nll
+from skyroute.training.validation import image_logit_parts
 
 #: where the NLL is measured: every pixel, or the hidden ground (`ground.hidden_ground`)
 PIXELS = ("all", "hidden")
 
 #: temperatures tried, each (log-spaced, 8 % apart)
 GRID = tuple(float(t) for t in np.exp(np.linspace(np.log(0.3), np.log(3.0), 31)))
-
-
-def mc_nll(logits: torch.Tensor, labels: torch.Tensor) -> float:
-    """Mean NLL of the MC-mean probabilities: `logits` `(n, K, P)`, one row a sample
-    (already divided by any temperature), `labels` `(P,)`.
-
-    Examples
-    --------
-    >>> import math, torch
-    >>> round(mc_nll(torch.zeros(2, 4, 3), torch.tensor([0, 1, 3])), 4) == round(math.log(4), 4)
-    True
-    """
-    import torch
-
-    if labels.dtype == torch.bool:  # (K, P) members: a partial label's set of classes
-        p = (torch.softmax(logits, 1).mean(0) * labels).sum(0)
-    else:
-        p = torch.softmax(logits, 1).mean(0).gather(0, labels[None])[0]
-    return float(-torch.log(p.clamp_min(1e-12)).mean())
 
 
 def members(labels: torch.Tensor, k: int, sets: bool = False) -> torch.Tensor:
@@ -67,8 +52,6 @@ def members(labels: torch.Tensor, k: int, sets: bool = False) -> torch.Tensor:
     >>> members(torch.tensor([5]), 3, sets=True).int().flatten().tolist()
     [1, 0, 1]
     """
-    import torch
-
     ks = torch.arange(k)[:, None]
     if sets:
         return ((labels.to(torch.int64)[None] >> ks) & 1).bool()
@@ -137,8 +120,6 @@ def fold_temperatures(tensors: Mapping, t_fine: float, t_branch: float) -> dict:
     >>> float(out["temperature"]), out["ctx_head.weight"].flatten().tolist()
     (2.0, [4.0, 4.0])
     """
-    import torch
-
     if not (t_fine > 0 and t_branch > 0):
         raise SkyrouteError(f"temperatures must be > 0, got {t_fine}, {t_branch}")
     out = dict(tensors)
@@ -154,12 +135,6 @@ def sample_logits(net: SegNet, folder: SegmentationFolder, indices: Iterable[int
     """Raw trunk logits `(1,K,P)`, branch logits `(mc,K,P)` and labels `(P,)` at up to
     `per_image` random pixels of each image (of its hidden ground with `pixels="hidden"`);
     a synthetic photo's nadir is its centre, as in training."""
-    import torch
-    from tqdm import tqdm
-
-    from skyroute.ground import hidden_ground
-    from skyroute.perception.train import image_logit_parts
-
     rng = np.random.default_rng(seed)
     gen = torch.Generator().manual_seed(seed)
     fines, coarses, labels = [], [], []
@@ -190,10 +165,6 @@ def sample_real_logits(net: SegNet, samples: list, *, mc: int, per_image: int, s
     """`sample_logits` on real photos with class-set labels (`realsets`): trunk and branch
     logits and `(K, P)` bool members at up to `per_image` labelled pixels of each photo,
     taken as orthographic (as training and evaluation take them)."""
-    import torch
-
-    from skyroute.perception.train import image_logit_parts
-
     rng = np.random.default_rng(seed)
     gen = torch.Generator().manual_seed(seed)
     fines, coarses, labels = [], [], []
@@ -269,11 +240,6 @@ def calibrate_file(weights: str | os.PathLike, val: str | os.PathLike,
     ...
     skyroute.errors.SkyrouteError: calibrated weights must be a .safetensors file: x.bin
     """
-    from skyroute.io.weights import check_weights_out, load_weights, save_weights
-    from skyroute.perception.data import open_folder
-    from skyroute.perception.predict import build_segmenter, segmenter_file
-    from skyroute.world.seeds import check_validation_seeds
-
     check_weights_out(out, "calibrated weights")
     if pixels not in PIXELS:
         raise SkyrouteError(f"pixels must be one of {', '.join(PIXELS)}, got {pixels!r}")
@@ -331,10 +297,6 @@ def _with_real(net: SegNet, card: dict, synthetic: tuple, real, mapping, groups,
                *, mc: int, seed: int, progress: bool) -> tuple:
     """The synthetic pixels and, as many again per real set, its validation photos' pixels
     (members as labels); refuses groups the card says the network trained on."""
-    import torch
-
-    from skyroute.perception.realsets import open_real_sets
-
     fine, coarse, labels = synthetic
     trained = {g for rs in (card.get("training", {}).get("real") or [])
                if isinstance(rs, dict) for g in rs.get("groups", [])}

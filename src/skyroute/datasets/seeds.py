@@ -2,6 +2,14 @@
 
 Keeping them disjoint is what makes validation and test numbers honest. Seeds at or above
 `OUTSIDE_START` are reserved for outside evaluation: never train or tune on them.
+
+Layout of the seed line (a scene's seed is in its `scenes/NAME.json`)::
+
+    0 - 99,999            train        what networks learn from
+    100,000 - 199,999     val          what chooses checkpoints, temperatures, thresholds
+    200,000 - 299,999     test         what measures, never chooses
+    300,000 - 999,999     unassigned
+    1,000,000 and above   outside      reserved for evaluation outside skyroute
 """
 
 from __future__ import annotations

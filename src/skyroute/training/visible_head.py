@@ -20,8 +20,21 @@ import sys
 from dataclasses import replace
 
 import numpy as np
+import torch
+import torch.nn.functional as F
+from tqdm import tqdm
 
+from skyroute.datasets.seeds import check_training_seeds, check_validation_seeds
+from skyroute.datasets.segmentation import SegmentationFolder, open_folder
 from skyroute.errors import SkyrouteError
+from skyroute.io.weights import check_weights_out, load_weights, save_weights
+from skyroute.limits import check_memory
+from skyroute.perception.metrics import confusion, mean_iou_of_truth_classes
+from skyroute.perception.netconfig import STRIDE, NetConfig, without_visible_head
+from skyroute.perception.network import SegNet, image_centre, network_input
+from skyroute.perception.predict import segmenter_file
+from skyroute.training.calibrate import fit_temperatures, reproduce_lines
+from skyroute.training.loop import Best, Hooks, fit
 
 
 def add_visible_head(net, seed: int = 0):
@@ -31,15 +44,10 @@ def add_visible_head(net, seed: int = 0):
 
     Examples
     --------
-    >>> from skyroute.perception.network import NetConfig, SegNet
     >>> big = add_visible_head(SegNet(NetConfig(num_classes=3)))
     >>> big.config.visible_head, tuple(big.vis_head.weight.shape)
     (True, (3, 24, 1, 1))
     """
-    import torch
-
-    from skyroute.perception.network import SegNet
-
     if net.config.visible_head:
         raise SkyrouteError("the network already has a visible head")
     out = SegNet(replace(net.config, visible_head=True))
@@ -61,10 +69,6 @@ def add_visible_head(net, seed: int = 0):
 def _features(net, image: np.ndarray):
     """The frozen network's features of one synthetic photo (nadir at its centre, as in
     training): `(d0, f3, f4)`, float16."""
-    import torch
-
-    from skyroute.perception.network import image_centre, network_input
-
     h, w = image.shape[:2]
     x = torch.from_numpy(image).permute(2, 0, 1)[None].float().contiguous()
     d0, f3, f4 = net.features(network_input(x, net.config, image_centre((h, w))))
@@ -74,8 +78,6 @@ def _features(net, image: np.ndarray):
 def _visible_logits(net, d0, f3, f4, gen, p: float | None = None):
     """`(fine, coarse upsampled)` visible logits, before any temperature; `p=0`: no
     dropout (one deterministic sample)."""
-    import torch.nn.functional as F
-
     c = net.branch_features(f3.float(), f4.float(), 1, gen, p)
     coarse = F.interpolate(net.vis_ctx_head(c), scale_factor=8.0, mode="bilinear")
     fine = net.visible_fine(d0.float())
@@ -84,10 +86,6 @@ def _visible_logits(net, d0, f3, f4, gen, p: float | None = None):
 
 def _miou(net, cached) -> float:
     """Mean over images of the visible mIoU (classes the truth holds), no dropout."""
-    import torch
-
-    from skyroute.perception.metrics import confusion, mean_iou_of_truth_classes
-
     out = []
     with torch.no_grad():
         for d0, f3, f4, lab in cached:
@@ -95,6 +93,110 @@ def _miou(net, cached) -> float:
             labels = (fine + coarse)[0].argmax(0).numpy()
             out.append(mean_iou_of_truth_classes(confusion(lab.numpy(), labels)))
     return float(np.mean(out))
+
+
+class VisibleHeadHooks(Hooks):
+    """The visible head's part of `loop.fit`: Adam on the head's weights over random crops
+    of the cached features (`batch` a step, the learning rate 0.3 times from half way), and
+    the visible mIoU of the validation images (no dropout) as the score."""
+
+    def __init__(self, net: SegNet, head: list, train: list, held: list,
+                 rng: np.random.Generator, *, steps: int, crop: int, batch: int, lr: float,
+                 seed: int):
+        self.net, self.head, self.train, self.held = net, head, train, held
+        self.steps, self.crop, self.batch, self.rng = steps, crop, batch, rng
+        self.gen = torch.Generator().manual_seed(seed)
+        for prm in head:
+            prm.requires_grad_(True)
+        self.opt = torch.optim.Adam(head, lr=lr)
+        self.history: list[dict] = []
+        self.loss = 0.0
+
+    def train_step(self, step: int) -> None:
+        crop, e = self.crop, STRIDE // 2
+        loss = 0.0
+        for _ in range(self.batch):
+            d0, f3, f4, lab = self.train[int(self.rng.integers(len(self.train)))]
+            r, c = (int(v) // STRIDE * STRIDE for v in
+                    self.rng.integers(0, np.array(lab.shape) - crop + 1))
+            fine, coarse = _visible_logits(
+                self.net, d0[..., r:r + crop, c:c + crop],
+                f3[..., r // e:(r + crop) // e, c // e:(c + crop) // e],
+                f4[..., r // STRIDE:(r + crop) // STRIDE, c // STRIDE:(c + crop) // STRIDE],
+                self.gen)
+            target = lab[None, r:r + crop, c:c + crop].long()
+            loss = loss + F.cross_entropy(fine + coarse, target)
+        self.opt.zero_grad()
+        (loss / self.batch).backward()
+        self.opt.step()
+        if step + 1 == self.steps // 2:
+            for group in self.opt.param_groups:
+                group["lr"] *= 0.3
+        self.loss = round(float(loss.detach()) / self.batch, 4)
+
+    def validate(self, step: int, epoch: int) -> float:
+        score = round(_miou(self.net, self.held), 4)
+        self.history.append({"step": step, "val_miou": score,
+                             **({"loss": self.loss} if step else {})})
+        return score
+
+    def snapshot(self) -> list:
+        return [p.detach().clone() for p in self.head]
+
+
+def _amodal_network(weights: str | os.PathLike, crop: int, seed: int
+                    ) -> tuple[SegNet, list, dict]:
+    """The amodal network of `weights` with a new visible head (`add_visible_head`), all
+    frozen; the head's six tensors; the input card."""
+    source = segmenter_file(weights)
+    tensors, card = load_weights(source, framework="torch")
+    if card.get("target", "labels") != "ground_labels":
+        raise SkyrouteError(f"{source.name} predicts {card.get('target', 'labels')}: a "
+                            "visible head goes on an amodal network (ground_labels)")
+    if crop < STRIDE or crop % STRIDE:
+        raise SkyrouteError(f"crop must be a positive multiple of {STRIDE}, got {crop}")
+    tensors, config = without_visible_head(tensors, NetConfig.from_dict(card["config"]))
+    base = SegNet(config)
+    base.load_state_dict(tensors, strict=True)
+    net = add_visible_head(base.eval(), seed)
+    for prm in net.parameters():
+        prm.requires_grad_(False)
+    head = [net.vis_dec.weight, net.vis_dec.bias, net.vis_head.weight, net.vis_head.bias,
+            net.vis_ctx_head.weight, net.vis_ctx_head.bias]
+    return net, head, card
+
+
+def _open_sets(data, val, val_images: int) -> tuple[SegmentationFolder, SegmentationFolder,
+                                                     list[int]]:
+    """The training and validation folders (synthetic, seeds checked) and the validation
+    seeds."""
+    train_set, val_set = open_folder(data, "labels"), open_folder(val, "labels")
+    seeds = val_set.seeds()
+    for folder, held in ((data, train_set.seeds()), (val, seeds)):
+        if held is None:  # a synthetic photo's nadir is its centre, what the network reads
+            raise SkyrouteError(f"{folder} has no scenes/ records: use synthetic scenes "
+                                "(skyroute dataset make)")
+    check_training_seeds(train_set.seeds(), f"training data {data}")
+    check_validation_seeds(seeds[:val_images], str(val))
+    if len(train_set) == 0 or len(val_set) == 0:
+        raise SkyrouteError("no training or no validation images")
+    return train_set, val_set, seeds
+
+
+def _cache(net: SegNet, folder: SegmentationFolder, indices, what: str, crop: int | None,
+           progress: bool) -> list:
+    """`(d0, f3, f4, labels)` of each image (`_features`); with `crop`, images smaller
+    than it are refused."""
+    kept = []
+    with torch.no_grad():
+        for i in tqdm(indices, desc=f"features ({what})", disable=not progress,
+                      file=sys.stderr, mininterval=2.0):
+            image, lab = folder.load(i)
+            if crop is not None and min(lab.shape) < crop:
+                raise SkyrouteError(f"crop {crop} is larger than an image "
+                                    f"({lab.shape[1]}x{lab.shape[0]}) of {folder.root}")
+            kept.append((*_features(net, image), torch.from_numpy(np.asarray(lab, np.uint8))))
+    return kept
 
 
 def train_visible_head(weights: str | os.PathLike, data: str | os.PathLike,
@@ -131,45 +233,10 @@ def train_visible_head(weights: str | os.PathLike, data: str | os.PathLike,
     ...
     skyroute.errors.SkyrouteError: segmenter-default.safetensors predicts labels: a visible...
     """
-    import torch
-    import torch.nn.functional as F
-    from tqdm import tqdm
-
-    from skyroute.io.weights import check_weights_out, load_weights, save_weights
-    from skyroute.limits import check_memory
-    from skyroute.perception.calibrate import reproduce_lines
-    from skyroute.perception.data import open_folder
-    from skyroute.perception.netconfig import STRIDE, NetConfig, without_visible_head
-    from skyroute.perception.network import SegNet
-    from skyroute.perception.predict import segmenter_file
-    from skyroute.world.seeds import check_training_seeds, check_validation_seeds
-
     check_weights_out(out, "weights with a visible head")
-    source = segmenter_file(weights)
-    tensors, card = load_weights(source, framework="torch")
-    if card.get("target", "labels") != "ground_labels":
-        raise SkyrouteError(f"{source.name} predicts {card.get('target', 'labels')}: a "
-                            "visible head goes on an amodal network (ground_labels)")
-    if crop < STRIDE or crop % STRIDE:
-        raise SkyrouteError(f"crop must be a positive multiple of {STRIDE}, got {crop}")
-    tensors, config = without_visible_head(tensors, NetConfig.from_dict(card["config"]))
-    base = SegNet(config)
-    base.load_state_dict(tensors, strict=True)
-    net = add_visible_head(base.eval(), seed)
-    for prm in net.parameters():
-        prm.requires_grad_(False)
-    head = [net.vis_dec.weight, net.vis_dec.bias, net.vis_head.weight, net.vis_head.bias,
-            net.vis_ctx_head.weight, net.vis_ctx_head.bias]
-    train_set, val_set = open_folder(data, "labels"), open_folder(val, "labels")
-    seeds = val_set.seeds()
-    for folder, held in ((data, train_set.seeds()), (val, seeds)):
-        if held is None:  # a synthetic photo's nadir is its centre, what the network reads
-            raise SkyrouteError(f"{folder} has no scenes/ records: use synthetic scenes "
-                                "(skyroute dataset make)")
-    check_training_seeds(train_set.seeds(), f"training data {data}")
-    check_validation_seeds(seeds[:val_images], str(val))
-    if len(train_set) == 0 or len(val_set) == 0:
-        raise SkyrouteError("no training or no validation images")
+    net, head, card = _amodal_network(weights, crop, seed)
+    config = net.config
+    train_set, val_set, seeds = _open_sets(data, val, val_images)
     rng = np.random.default_rng(seed)
     picked = sorted(rng.choice(len(train_set), min(images, len(train_set)),
                                replace=False).tolist())
@@ -180,56 +247,15 @@ def train_visible_head(weights: str | os.PathLike, data: str | os.PathLike,
     check_memory(int(per_image * (len(picked) + val_images)),
                  f"keeping the features of {len(picked) + val_images} images",
                  "use fewer --images")
-
-    def cache(folder, indices, what, cropped):
-        kept = []
-        with torch.no_grad():
-            for i in tqdm(indices, desc=f"features ({what})", disable=not progress,
-                          file=sys.stderr, mininterval=2.0):
-                image, lab = folder.load(i)
-                if cropped and min(lab.shape) < crop:
-                    raise SkyrouteError(f"crop {crop} is larger than an image "
-                                        f"({lab.shape[1]}x{lab.shape[0]}) of {folder.root}")
-                kept.append((*_features(net, image), torch.from_numpy(np.asarray(lab, np.uint8))))
-        return kept
-
-    train = cache(train_set, picked, "train", True)
-    held = cache(val_set, range(min(val_images, len(val_set))), "val", False)
-    for prm in head:
-        prm.requires_grad_(True)
-    opt = torch.optim.Adam(head, lr=lr)
-    gen = torch.Generator().manual_seed(seed)
-    history = [{"step": 0, "val_miou": round(_miou(net, held), 4)}]
-    best = (history[0]["val_miou"], 0, [p.detach().clone() for p in head])
-    for step in tqdm(range(1, steps + 1), desc="visible head", disable=not progress,
-                     file=sys.stderr, mininterval=2.0):
-        loss = 0.0
-        for _ in range(batch):
-            d0, f3, f4, lab = train[int(rng.integers(len(train)))]
-            r, c = (int(v) // STRIDE * STRIDE for v in
-                    rng.integers(0, np.array(lab.shape) - crop + 1))
-            e = STRIDE // 2
-            fine, coarse = _visible_logits(
-                net, d0[..., r:r + crop, c:c + crop],
-                f3[..., r // e:(r + crop) // e, c // e:(c + crop) // e],
-                f4[..., r // STRIDE:(r + crop) // STRIDE, c // STRIDE:(c + crop) // STRIDE],
-                gen)
-            target = lab[None, r:r + crop, c:c + crop].long()
-            loss = loss + F.cross_entropy(fine + coarse, target)
-        opt.zero_grad()
-        (loss / batch).backward()
-        opt.step()
-        if step == steps // 2:
-            for group in opt.param_groups:
-                group["lr"] *= 0.3
-        if step % every == 0 or step == steps:
-            score = round(_miou(net, held), 4)
-            mean_loss = round(float(loss.detach()) / batch, 4)
-            history.append({"step": step, "val_miou": score, "loss": mean_loss})
-            if score > best[0]:
-                best = (score, step, [p.detach().clone() for p in head])
+    train = _cache(net, train_set, picked, "train", crop, progress)
+    held = _cache(net, val_set, range(min(val_images, len(val_set))), "val", None, progress)
+    # the crops are drawn by the generator that picked the images, after them
+    hooks = VisibleHeadHooks(net, head, train, held, rng, steps=steps, crop=crop, batch=batch,
+                             lr=lr, seed=seed)
+    best: Best = fit(hooks, epochs=1, steps_per_epoch=steps, validate_first=True,
+                     validate_every=every, progress=progress, desc="visible head").best
     with torch.no_grad():
-        for prm, v in zip(head, best[2], strict=True):
+        for prm, v in zip(head, best.state, strict=True):
             prm.copy_(v)
             prm.requires_grad_(False)
     t_fine, t_branch, nll_before, nll_after = _fit(net, held, seed)
@@ -242,7 +268,7 @@ def train_visible_head(weights: str | os.PathLike, data: str | os.PathLike,
               "val_images": len(held), "val_seeds": [int(min(seeds[:len(held)])),
                                                      int(max(seeds[:len(held)]))],
               "steps": steps, "crop": crop, "batch": batch, "lr": lr, "seed": seed,
-              "best_step": best[1], "val_miou": best[0], "history": history,
+              "best_step": best.step, "val_miou": best.score, "history": hooks.history,
               "fine_temperature": round(t_fine, 4), "branch_temperature": round(t_branch, 4),
               "nll_before": round(nll_before, 4), "nll_after": round(nll_after, 4),
               "input_sha256": card.get("sha256"),
@@ -260,10 +286,6 @@ def _fit(net, held, seed: int, per_image: int = 8192, mc: int = 8):
     """The visible head's two temperatures by the NLL of its MC-mean probabilities at up
     to `per_image` random pixels of each validation image: `(t_fine, t_branch, nll at 1,
     nll after)`."""
-    import torch
-
-    from skyroute.perception.calibrate import fit_temperatures
-
     rng = np.random.default_rng(seed)
     gen = torch.Generator().manual_seed(seed)
     fines, coarses, labels = [], [], []

@@ -13,8 +13,8 @@ import numpy as np
 from tqdm import tqdm
 
 from skyroute.classes import NAMES, NUM_CLASSES
+from skyroute.datasets.segmentation import open_folder
 from skyroute.errors import SkyrouteError
-from skyroute.perception.data import open_folder
 from skyroute.perception.metrics import (
     CalibrationBins,
     auroc,
@@ -196,7 +196,7 @@ def evaluate_real(
     bare ground). Returns per-class IoU over all pixels, the coarse mIoU over the classes
     the truth holds, the ECE of the coarse probabilities, and per-image IoU.
     """
-    from skyroute.perception.colourmasks import (
+    from skyroute.datasets.colourmasks import (
         coarse_confusion,
         coarse_groups,
         coarse_truth,
@@ -282,7 +282,7 @@ def _uncertainty_errors(sets: np.ndarray, pred, rng: np.random.Generator
 
 def format_real_report(r: dict) -> str:
     """Plain-text table of a real-photo evaluation, with the goals."""
-    from skyroute.perception.colourmasks import coarse_groups
+    from skyroute.datasets.colourmasks import coarse_groups
 
     lines = [f"real photos in {r['data']} (groups {', '.join(r['groups'])}): {r['images']} "
              f"images, mapping {r['mapping']}, n={r['samples']} MC samples, seed {r['seed']}",

@@ -4,7 +4,7 @@ Real labelled sets draw their classes as colours, and their classes are often co
 skyroute's (one "vegetation" colour for trees and grass). A mapping file says, for each
 colour, which skyroute classes it may stand for; a pixel's target is then a *set* of
 classes, stored as a bit mask (bit k = class id k; 0 = ignore), and the network is trained
-on it with the partial-label loss (`perception.train.partial_label_loss`).
+on it with the partial-label loss (`training.losses.partial_label_loss`).
 
 Layout::
 

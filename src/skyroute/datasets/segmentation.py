@@ -3,6 +3,11 @@
 The layout, its listing and its checks belong to `skyroute.datasets.folder` (the one
 reader); this is the training-side view over it: which label folder is the target, and
 several folders read as one.
+
+Layout: the dataset folder of `datasets.folder` (`images/NAME.png`, `labels/NAME.png`,
+`classes.json`; synthetic folders add `ground_labels/`, `occluded/` and `scenes/`). A pair
+is `(images/NAME, TARGET/NAME)`, TARGET one of `TARGETS`; the hidden mask is
+`occluded/NAME` and the seeds come from `scenes/NAME.json`.
 """
 
 from __future__ import annotations

@@ -127,7 +127,7 @@ def non_aerial() -> Iterable[tuple[str, str, np.ndarray]]:
 
 
 def real_truth(sets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """`(navigable, valid, water)` bool maps of class-set labels (`perception.colourmasks`):
+    """`(navigable, valid, water)` bool maps of class-set labels (`datasets.colourmasks`):
     a pixel is navigable where every class its label allows is."""
     from skyroute.classes import id_of, navigable
 
@@ -172,7 +172,7 @@ def evaluate_ood(*, models, perception: str | None = None, samples: int = 8,
     if real is not None:
         tiles = list(real_tiles)
         group = "real aerial (Dubai tiles " + ",".join(map(str, tiles)) + ")"
-        from skyroute.perception.colourmasks import open_colour_dataset
+        from skyroute.datasets.colourmasks import open_colour_dataset
 
         ds = open_colour_dataset(real, "dubai", [f"tile{t}" for t in tiles])
         say(f"{group}: {len(ds)} photos")
