@@ -14,6 +14,12 @@ from skyroute.limits import MAX_KERNEL, MAX_SAMPLES, MAX_SEED, MAX_SIDE
 
 def register(cli: Any) -> None:
     """Add the occlusion subcommands to the router (see `skyroute.cli`)."""
+    _add_train_inpaint(cli)
+    _add_evaluate(cli)
+
+
+def _add_train_inpaint(cli: Any) -> None:
+    """`skyroute train inpaint` (the trainer is `skyroute.training.inpainter`)."""
     p = cli.train.add_parser(
         "inpaint", help="train the partial-convolution inpainter (pconv)",
         description="Train the pconv inpainter on a synthetic dataset folder.",
@@ -68,6 +74,9 @@ def register(cli: Any) -> None:
     p.add_argument("--threads", type=integer(1, 1024), default=2, help="torch CPU threads (2)")
     p.set_defaults(handler=_train)
 
+
+def _add_evaluate(cli: Any) -> None:
+    """`skyroute evaluate inpaint` and `skyroute evaluate mask` (`experiments.occlusion`)."""
     e = cli.evaluate.add_parser(
         "inpaint", help="score inpainters on held-out scenes (L1, PSNR, road IoU, uncertainty)",
     )

@@ -1,4 +1,5 @@
-"""`skyroute train segment` and `skyroute evaluate segment` (heavy imports inside handlers)."""
+"""`skyroute train segment|calibrate|visible-head` and `skyroute evaluate segment` (torch
+and the training package are imported inside the handlers, off the start-up path)."""
 
 from __future__ import annotations
 
@@ -17,6 +18,14 @@ DEFAULT_OUT = "src/skyroute/weights/segmenter-default.safetensors"
 
 def register(cli) -> None:
     """Add the perception subcommands to the CLI router (see `skyroute.cli`)."""
+    _add_train_segment(cli)
+    _add_train_calibrate(cli)
+    _add_train_visible_head(cli)
+    _add_evaluate_segment(cli)
+
+
+def _add_train_segment(cli) -> None:
+    """`skyroute train segment`: the segmenter and the amodal network."""
     p = cli.train.add_parser(
         "segment",
         help="train the Bayesian segmentation network",
@@ -105,6 +114,9 @@ def register(cli) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(handler=_train)
 
+
+def _add_train_calibrate(cli) -> None:
+    """`skyroute train calibrate`: a trained network's two temperatures."""
     c = cli.train.add_parser(
         "calibrate",
         help="fit a trained network's two temperatures (trunk and context branch)",
@@ -137,6 +149,9 @@ def register(cli) -> None:
     _weights_writer_options(c)
     c.set_defaults(handler=_calibrate)
 
+
+def _add_train_visible_head(cli) -> None:
+    """`skyroute train visible-head`: an amodal network's second head."""
     v = cli.train.add_parser(
         "visible-head",
         help="give an amodal network a second head: the labels of what the camera sees",
@@ -167,6 +182,9 @@ def register(cli) -> None:
     _weights_writer_options(v)
     v.set_defaults(handler=_visible_head)
 
+
+def _add_evaluate_segment(cli) -> None:
+    """`skyroute evaluate segment`: quality, calibration, uncertainty and speed."""
     e = cli.evaluate.add_parser(
         "segment",
         help="segmentation quality, calibration, uncertainty AUROC and MC speed",

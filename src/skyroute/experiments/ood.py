@@ -3,7 +3,7 @@
 Who is flagged: held-out synthetic test scenes (should not be), real aerial validation
 photos, and photos that are not aerial at all (should be): scikit-image's bundled sample
 images and charts drawn here with matplotlib. None of these fit or tune the check
-(`ood_train` uses training and validation seeds only). On the real photos it also measures
+(`training.ood` uses training and validation seeds only). On the real photos it also measures
 how well the uncertainty U finds the pixels whose navigability is predicted wrong (AUROC).
 """
 
