@@ -349,7 +349,18 @@ def new_card(name: str, cfg: TrainConfig, ncfg: NetConfig, data: TrainingData, *
              allow_test_seeds: bool, init: str | Path | None, init_card: dict | None,
              command: str | None) -> dict:
     """The model card of a run before its first epoch (history and metrics empty): the
-    data, seeds, every setting, the command, and the checkpoint it started from."""
+    data, seeds, every setting, the command, and the checkpoint it started from.
+
+    Examples
+    --------
+    >>> d = TrainingData([], None, [], [], None, 0, "data/train")
+    >>> card = new_card("seg", TrainConfig(), NetConfig(), d, val=None, precision="fp32",
+    ...                 weights=torch.ones(NUM_CLASSES), steps_per_epoch=1, real=None,
+    ...                 real_sets=[], allow_test_seeds=False, init=None, init_card=None,
+    ...                 command="skyroute train segment ...")
+    >>> card["kind"], card["training"]["val_data"]
+    ('segmenter', 'data/train (held-out split)')
+    """
     amodal = cfg.target == "ground_labels"
     return {
         "name": name,

@@ -30,7 +30,16 @@ def image_logit_parts(
     image, before the temperature (their sum is `SegNet.fuse`'s); a synthetic photo's nadir
     is its centre, a real photo is taken as `orthographic`. (2K channels for a network
     with a visible head, which training and calibration never get: `--init` drops the
-    head, calibration refuses it.)"""
+    head, calibration refuses it.)
+
+    Examples
+    --------
+    >>> from skyroute.perception.network import NetConfig
+    >>> net = SegNet(NetConfig(widths=(4, 4, 8, 8, 8), branch_width=4)).eval()
+    >>> fine, coarse = image_logit_parts(net, np.zeros((32, 48, 3), np.uint8), 2, None)
+    >>> tuple(fine.shape) == (1, NUM_CLASSES, 32, 48), coarse.shape[0]
+    (True, 2)
+    """
     h, w = image.shape[:2]
     x = torch.from_numpy(image).permute(2, 0, 1)[None].float().contiguous()
     xp = network_input(x, net.config, None if orthographic else image_centre((h, w)))
@@ -55,6 +64,15 @@ def validate(net: SegNet, samples: list[Sample], hidden: bool = False
 
     With `hidden`, also the navigable-or-not confusion `(2,2)` on the hidden ground (the
     samples' hidden masks, building footprints left out): what an amodal network is for.
+    
+
+    Examples
+    --------
+    >>> from skyroute.perception.network import NetConfig
+    >>> net = SegNet(NetConfig(widths=(4, 4, 8, 8, 8), branch_width=4)).eval()
+    >>> samples = [(np.zeros((32, 32, 3), np.uint8), np.zeros((32, 32), np.uint8), None)]
+    >>> int(validate(net, samples).sum()), validate(net, samples, hidden=True)[1].shape
+    (1024, (2, 2))
     """
     was_training = net.training
     net.eval()
@@ -74,7 +92,16 @@ def validate(net: SegNet, samples: list[Sample], hidden: bool = False
 
 def validate_coarse(net: SegNet, samples: list[Sample]) -> dict[str, float]:
     """Coarse-class IoU (`colourmasks.coarse_groups`) of the deterministic network on real
-    photos with class-set labels; classes absent from the truth are left out."""
+    photos with class-set labels; classes absent from the truth are left out.
+
+    Examples
+    --------
+    >>> from skyroute.perception.network import NetConfig
+    >>> net = SegNet(NetConfig(widths=(4, 4, 8, 8, 8), branch_width=4)).eval()
+    >>> sets = np.ones((32, 32), np.uint16)  # every pixel: road
+    >>> list(validate_coarse(net, [(np.zeros((32, 32, 3), np.uint8), sets, None)]))
+    ['road']
+    """
     was_training = net.training
     net.eval()
     groups = coarse_groups()
@@ -99,6 +126,16 @@ def fit_temperature(
 
     Returns `(T, ece_before, ece_after)` on those pixels. One scalar cannot overfit, and the
     arg-max (hence mIoU) is unchanged; it only makes `mean_probs` honest.
+    
+
+    Examples
+    --------
+    >>> from skyroute.perception.network import NetConfig
+    >>> net = SegNet(NetConfig(widths=(4, 4, 8, 8, 8), branch_width=4)).eval()
+    >>> samples = [(np.zeros((32, 32, 3), np.uint8), np.zeros((32, 32), np.uint8), None)]
+    >>> t, before, after = fit_temperature(net, samples, 2, 0, pixels=64)
+    >>> 0.4 <= round(t, 6) <= 3.0  # the grid tried
+    True
     """
     rng = np.random.default_rng(seed)
     gen = torch.Generator().manual_seed(seed)
