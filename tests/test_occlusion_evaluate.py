@@ -13,6 +13,7 @@ from skyroute.experiments.occlusion import (
     format_table,
     segment_fills,
 )
+from skyroute.ground import hidden_ground
 
 ROAD, LANE, BUILDING, GRASS = (id_of(n) for n in ("road", "lane_marking", "building",
                                                    "vegetation"))
@@ -114,3 +115,21 @@ def test_mask_figure_colours_hits_false_alarms_and_misses():
     np.testing.assert_array_equal(tile[25], s.image[25])  # visible ground, unmasked: as is
     picture = mask_figure(s, {"mask": mask})
     assert picture.dtype == np.uint8 and picture.shape[1] > 2 * 32
+
+
+def test_inpaint_panels_run_the_models_and_the_figure_only_draws_them():
+    from skyroute.experiments.occlusion import inpaint_panels
+    from skyroute.viz.occlusion import inpaint_figure
+
+    s = toy_scene()
+    seg = ColourSegmenter()
+    panels, labels = inpaint_panels(s, ["mean", "telea", "none"], segmenter=seg, seed=1)
+    assert [t for t, _ in panels] == ["input + hole", "mean", "telea", "orthographic truth"]
+    hole = hidden_ground(s.occluded, s.ground_labels)
+    np.testing.assert_array_equal(panels[1][1][~hole], s.image[~hole])  # filled in the hole
+    assert len(labels) == len(panels)
+    np.testing.assert_array_equal(labels[-1], s.ground_labels)
+    np.testing.assert_array_equal(labels[1], seg.predict(panels[1][1], samples=4).labels)
+    assert inpaint_panels(s, ["mean"])[1] is None  # no segmenter: no second row
+    one_row, two_rows = inpaint_figure(panels), inpaint_figure(panels, labels)
+    assert one_row[:4] == two_rows[:4] == b"\x89PNG" and len(two_rows) > len(one_row)

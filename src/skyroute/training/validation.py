@@ -64,7 +64,6 @@ def validate(net: SegNet, samples: list[Sample], hidden: bool = False
 
     With `hidden`, also the navigable-or-not confusion `(2,2)` on the hidden ground (the
     samples' hidden masks, building footprints left out): what an amodal network is for.
-    
 
     Examples
     --------
@@ -126,7 +125,6 @@ def fit_temperature(
 
     Returns `(T, ece_before, ece_after)` on those pixels. One scalar cannot overfit, and the
     arg-max (hence mIoU) is unchanged; it only makes `mean_probs` honest.
-    
 
     Examples
     --------
