@@ -25,7 +25,13 @@ SPLITS: dict[str, range] = {"train": TRAIN, "val": VAL, "test": TEST}
 
 
 def split_of(seed: int) -> str:
-    """Name of the split a seed belongs to: train, val, test, outside or unassigned."""
+    """Name of the split a seed belongs to: train, val, test, outside or unassigned.
+
+    Examples
+    --------
+    >>> split_of(7), split_of(150_000), split_of(250_000), split_of(2_000_000)
+    ('train', 'val', 'test', 'outside')
+    """
     if seed < 0:
         raise SkyrouteError(f"seeds are >= 0, got {seed}")
     for name, rng in SPLITS.items():
@@ -35,7 +41,13 @@ def split_of(seed: int) -> str:
 
 
 def seeds(split: str, count: int, start: int = 0) -> range:
-    """`count` consecutive seeds of a split, from its `start`-th seed on."""
+    """`count` consecutive seeds of a split, from its `start`-th seed on.
+
+    Examples
+    --------
+    >>> seeds("val", 3, start=2)
+    range(100002, 100005)
+    """
     if split not in SPLITS:
         raise SkyrouteError(f"unknown split {split!r}; known: {', '.join(SPLITS)}")
     rng = SPLITS[split]
@@ -45,7 +57,13 @@ def seeds(split: str, count: int, start: int = 0) -> range:
 
 
 def held_out(seed: int) -> bool:
-    """Whether a seed is for measuring only: the test split or reserved for outside use."""
+    """Whether a seed is for measuring only: the test split or reserved for outside use.
+
+    Examples
+    --------
+    >>> held_out(100_000), held_out(200_000), held_out(1_000_000)
+    (False, True, True)
+    """
     return seed in TEST or seed >= OUTSIDE_START
 
 
@@ -72,6 +90,11 @@ def check_training_seeds(seeds, what: str, *, allow: bool = False) -> int:
 
     Training or tuning on test scenes would flatter every number measured on them, so it
     takes an explicit `--allow-test-seeds`, which the model card then records.
+
+    Examples
+    --------
+    >>> check_training_seeds([1, 200_000], "data/mixed", allow=True)
+    1
     """
     held = [int(s) for s in (seeds or ()) if held_out(int(s))]
     if held and not allow:
