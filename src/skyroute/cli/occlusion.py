@@ -126,7 +126,15 @@ def _add_evaluate(cli: Any) -> None:
 
 
 def iter_scenes(folder: str, limit: int | None = None) -> Iterator[Any]:
-    """The first `limit` scenes of a synthetic dataset folder, one at a time."""
+    """The first `limit` scenes of a synthetic dataset folder, one at a time.
+
+    Examples
+    --------
+    >>> next(iter_scenes("/no/such/folder"))  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: ...
+    """
     from skyroute.datasets import read_dataset
 
     ds = read_dataset(folder)
@@ -142,7 +150,15 @@ def iter_scenes(folder: str, limit: int | None = None) -> Iterator[Any]:
 
 
 def load_scenes(folder: str, limit: int | None = None) -> list[Any]:
-    """The first `limit` scenes of a synthetic dataset folder, loaded into memory."""
+    """The first `limit` scenes of a synthetic dataset folder, loaded into memory.
+
+    Examples
+    --------
+    >>> load_scenes("/no/such/folder")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: ...
+    """
     return list(iter_scenes(folder, limit))
 
 

@@ -158,7 +158,13 @@ def masks_to_sets(mask: np.ndarray, mapping: ColourMapping, name: str = "mask") 
 
 
 def sets_of_labels(labels: np.ndarray) -> np.ndarray:
-    """Class ids `(H,W)` as one-class sets (the form fine labels take beside coarse ones)."""
+    """Class ids `(H,W)` as one-class sets (the form fine labels take beside coarse ones).
+
+    Examples
+    --------
+    >>> sets_of_labels(np.array([0, 2], np.uint8)).tolist()
+    [1, 4]
+    """
     return (np.uint16(1) << np.asarray(labels, np.uint16)).astype(np.uint16)
 
 
@@ -189,7 +195,16 @@ class ColourMaskDataset:
 
 def group_folders(root: Path, images: str) -> list[Path]:
     """The folders of a colour-mask dataset's groups: ROOT itself when it holds `images`/,
-    else its sub-folders that do."""
+    else its sub-folders that do.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> root = Path(tempfile.mkdtemp())
+    >>> (root / "tile1" / "images").mkdir(parents=True)
+    >>> [g.name for g in group_folders(root, "images")]
+    ['tile1']
+    """
     if (root / images).is_dir():
         return [root]
     return sorted(p for p in root.iterdir() if p.is_dir() and (p / images).is_dir())
@@ -197,7 +212,15 @@ def group_folders(root: Path, images: str) -> list[Path]:
 
 def open_colour_dataset(root: str | os.PathLike, mapping: str | os.PathLike | ColourMapping,
                         groups: list[str] | None = None) -> ColourMaskDataset:
-    """Open a colour-mask dataset, optionally only some groups; clear errors for gaps."""
+    """Open a colour-mask dataset, optionally only some groups; clear errors for gaps.
+
+    Examples
+    --------
+    >>> open_colour_dataset("/no/such/set", "dubai")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: ...
+    """
     m = mapping if isinstance(mapping, ColourMapping) else read_mapping(mapping)
     root = Path(root)
     check_dataset_folder(root)
@@ -234,6 +257,11 @@ def coarse_groups() -> tuple[tuple[str, np.ndarray], ...]:
     Road and lane marking are road; vegetation and tree are vegetation; building, water and
     bare ground are themselves. Sidewalk and vehicle belong to none (a prediction of them
     counts against every coarse class).
+
+    Examples
+    --------
+    >>> [name for name, _ in coarse_groups()][:2]
+    ['road', 'building']
     """
     spec = (("road", ("road", "lane_marking")), ("building", ("building",)),
             ("vegetation", ("vegetation", "tree")), ("water", ("water",)),
@@ -248,7 +276,13 @@ def coarse_groups() -> tuple[tuple[str, np.ndarray], ...]:
 
 def coarse_truth(sets: np.ndarray) -> np.ndarray:
     """Coarse class index of each pixel's class set: the group holding all of the set's
-    classes; `len(coarse_groups())` for an ignored set or one no group holds."""
+    classes; `len(coarse_groups())` for an ignored set or one no group holds.
+
+    Examples
+    --------
+    >>> coarse_truth(np.array([1 << id_of("road"), 0], np.uint16)).tolist()
+    [0, 5]
+    """
     groups = coarse_groups()
     s = np.asarray(sets).astype(np.int64)
     out = np.full(s.shape, len(groups), np.int64)

@@ -105,7 +105,15 @@ def open_real_sets(real: str | os.PathLike | list, mapping: str | os.PathLike | 
                    amodal: bool = False, progress: bool = True) -> list[RealSet]:
     """Load every real set's training and validation samples (see the module docstring).
     `amodal`: targets for the ground under everything (under a canopy anything but a
-    building may lie; canopy pixels are not scored)."""
+    building may lie; canopy pixels are not scored).
+
+    Examples
+    --------
+    >>> open_real_sets("/no/such/set", "dubai", ["tile1"], [])
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: real set /no/such/set is not a folder
+    """
     sets = split_real_groups(_as_list(real), _as_list(mapping), list(groups or []),
                              list(val_groups or []))
     tree = np.uint16(1 << NAMES.index("tree"))

@@ -129,7 +129,15 @@ class FolderUnion:
 
 
 def open_folders(paths: str | os.PathLike | list, target: str = "labels") -> FolderUnion:
-    """`open_folder` for one path or a list of them, read as one dataset."""
+    """`open_folder` for one path or a list of them, read as one dataset.
+
+    Examples
+    --------
+    >>> open_folders([])
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: no dataset folder given
+    """
     items = [paths] if isinstance(paths, str | os.PathLike) else list(paths)
     if not items:
         raise SkyrouteError("no dataset folder given")

@@ -24,7 +24,17 @@ NAVIGABLE = navigable()
 
 
 def hidden_ground(scene: Any) -> np.ndarray:
-    """DESIGN.md's hidden ground of a scene (`skyroute.ground.hidden_ground`)."""
+    """DESIGN.md's hidden ground of a scene (`skyroute.ground.hidden_ground`).
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> from skyroute.classes import id_of
+    >>> scene = SimpleNamespace(occluded=np.array([True, True, False]),
+    ...                         ground_labels=np.array([id_of("road"), id_of("building"), 0]))
+    >>> hidden_ground(scene).tolist()  # a building's own footprint is not hidden ground
+    [True, False, False]
+    """
     from skyroute.ground import hidden_ground as of
 
     return of(scene.occluded, scene.ground_labels)
@@ -189,7 +199,14 @@ def evaluate_inpainters(
 
 
 def inpaint_samples(image, hole, inpainter, n: int, seed: int) -> np.ndarray:
-    """`(n,H,W,3)` pconv fills that differ by its test-time dropout."""
+    """`(n,H,W,3)` pconv fills that differ by its test-time dropout.
+
+    Examples
+    --------
+    >>> image = np.zeros((8, 8, 3), np.uint8)
+    >>> inpaint_samples(image, np.zeros((8, 8), bool), "unused", 4, 0).shape  # no hole
+    (1, 8, 8, 3)
+    """
     if inpainter is None:
         from skyroute.occlusion.api import load_inpainter
 
@@ -262,7 +279,14 @@ def inpaint_panels(
 
 
 def format_table(rows: list[dict[str, Any]], columns: Sequence[str]) -> str:
-    """Plain-text table; floats with 3 decimals, missing values as `-`."""
+    """Plain-text table; floats with 3 decimals, missing values as `-`.
+
+    Examples
+    --------
+    >>> table = format_table([{"mask": "camera", "recall": 0.9123}], ["mask", "recall"])
+    >>> [line.split() for line in table.splitlines()]
+    [['mask', 'recall'], ['------', '------'], ['camera', '0.912']]
+    """
     def cell(v: Any) -> str:
         if v is None:
             return "-"

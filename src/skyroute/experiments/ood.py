@@ -32,7 +32,13 @@ CHARTS = ("line", "bars", "scatter", "pie", "histogram", "heatmap", "text", "tab
 GROUP_SEEN = "not aerial: scikit-image samples (seen in design)"
 GROUP_UNSEEN = "not aerial: unseen (more scikit-image, charts)"
 def as_uint8_rgb(a: np.ndarray) -> np.ndarray:
-    """Any grey/RGB/RGBA, bool/float/int image as `uint8 (H,W,3)`."""
+    """Any grey/RGB/RGBA, bool/float/int image as `uint8 (H,W,3)`.
+
+    Examples
+    --------
+    >>> as_uint8_rgb(np.array([[0.0, 1.0]])).tolist()
+    [[[0, 0, 0], [255, 255, 255]]]
+    """
     a = np.asarray(a)
     if a.dtype == bool:
         a = a.astype(np.uint8) * 255
@@ -67,7 +73,13 @@ def skimage_samples() -> Iterable[tuple[str, str, np.ndarray]]:
 
 
 def chart(kind: str, seed: int = 0) -> np.ndarray:
-    """A chart, table or page of text drawn with matplotlib (640×480 RGB)."""
+    """A chart, table or page of text drawn with matplotlib (640×480 RGB).
+
+    Examples
+    --------
+    >>> chart("pie").dtype, chart("pie").shape[2]
+    (dtype('uint8'), 3)
+    """
     from skyroute.io.images import decode_image
     from skyroute.viz.canvas import new_figure, png_bytes
 
@@ -128,7 +140,15 @@ def non_aerial() -> Iterable[tuple[str, str, np.ndarray]]:
 
 def real_truth(sets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """`(navigable, valid, water)` bool maps of class-set labels (`datasets.colourmasks`):
-    a pixel is navigable where every class its label allows is."""
+    a pixel is navigable where every class its label allows is.
+
+    Examples
+    --------
+    >>> from skyroute.classes import id_of
+    >>> nav, valid, water = real_truth(np.array([1 << id_of("road"), 1 << id_of("water"), 0]))
+    >>> nav.tolist(), valid.tolist(), water.tolist()
+    ([True, False, False], [True, True, False], [False, True, False])
+    """
     from skyroute.classes import id_of, navigable
 
     nav_bits = sum(1 << int(k) for k in np.flatnonzero(navigable()))

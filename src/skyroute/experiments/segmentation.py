@@ -72,6 +72,13 @@ def evaluate_segmenter(
 
     AUROC uses a seeded random subset of `auroc_pixels` pixels per image (all of the image
     when it is smaller), so the sort stays small; IoU and ECE use every pixel.
+
+    Examples
+    --------
+    >>> evaluate_segmenter(None, "/no/such/folder")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: ...
     """
     folder = open_folder(data)
     n = len(folder) if limit is None else min(limit, len(folder))
@@ -195,6 +202,13 @@ def evaluate_real(
     (`colourmasks.coarse_groups`: road + lane marking, building, vegetation + tree, water,
     bare ground). Returns per-class IoU over all pixels, the coarse mIoU over the classes
     the truth holds, the ECE of the coarse probabilities, and per-image IoU.
+
+    Examples
+    --------
+    >>> evaluate_real(None, "/no/such/set")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: ...
     """
     from skyroute.datasets.colourmasks import (
         coarse_confusion,

@@ -87,6 +87,15 @@ def ground_view(
     the orthographic view shows a tree but the ground is something else, each pixel takes the
     colour of the nearest pixel where that ground class is seen directly (road continues as
     road, a lane marking as marking). Classes never seen directly keep the canopy.
+
+    Examples
+    --------
+    >>> from skyroute.classes import id_of
+    >>> ortho = np.zeros((4, 4, 3), np.uint8); ortho[:, :2] = 90  # road left, canopy right
+    >>> seen = np.full((4, 4), id_of("tree"), np.uint8); seen[:, :2] = id_of("road")
+    >>> ground = np.full((4, 4), id_of("road"), np.uint8)
+    >>> int(ground_view(ortho, seen, ground)[0, 3, 0])  # the canopy's road looks like road
+    90
     """
     import cv2
 
@@ -137,7 +146,15 @@ def paired_sample(scene: Any, *, target: str = "ground", holes: str = "both") ->
 
 def random_sample(scene: Any) -> Sample:
     """The unoccluded orthographic view, in and out (holes are drawn per crop); its labels
-    are what a segmentation critic is scored against."""
+    are what a segmentation critic is scored against.
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> s = random_sample(SimpleNamespace(ortho_image=np.zeros((8, 8, 3), np.uint8)))
+    >>> s.holes, s.labels
+    ((), None)
+    """
     ortho = np.asarray(scene.ortho_image)
     labels = getattr(scene, "ortho_labels", None)
     return Sample(ortho, ortho, labels=None if labels is None else np.asarray(labels, np.uint8))
@@ -147,7 +164,16 @@ def make_batch(
     samples: Sequence[Sample], cfg: TrainConfig, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """`(images, holes, targets, labels)` crops: uint8 `(B,c,c,3)`, bool `(B,c,c)`,
-    uint8, and the ground labels `(B,c,c)` (255 where a sample has none)."""
+    uint8, and the ground labels `(B,c,c)` (255 where a sample has none).
+
+    Examples
+    --------
+    >>> img = np.zeros((40, 40, 3), np.uint8)
+    >>> imgs, holes, tgts, labs = make_batch([Sample(img, img)], TrainConfig(batch=2, crop=32),
+    ...                                      np.random.default_rng(0))
+    >>> imgs.shape, holes.dtype, int(labs.max())
+    ((2, 32, 32, 3), dtype('bool'), 255)
+    """
     c = cfg.crop
     imgs, holes, tgts, labs = [], [], [], []
     for _ in range(cfg.batch):

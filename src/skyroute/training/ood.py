@@ -35,7 +35,15 @@ VAL_SIZES = (128, 256, 512)
 
 def folder_images(folders: Sequence[str | Path]) -> list[Path]:
     """Every image file in the folders (sorted; not recursive); a folder without any is an
-    error."""
+    error.
+
+    Examples
+    --------
+    >>> folder_images(["/no/such/folder"])
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: image folder not found: /no/such/folder
+    """
     out = []
     for folder in folders:
         p = Path(folder)
@@ -49,7 +57,13 @@ def folder_images(folders: Sequence[str | Path]) -> list[Path]:
 
 
 def scene_images(seeds: Iterable[int], size: int) -> Iterable[np.ndarray]:
-    """Perspective photos of synthetic scenes, rendered one at a time."""
+    """Perspective photos of synthetic scenes, rendered one at a time.
+
+    Examples
+    --------
+    >>> next(iter(scene_images([3], 64))).shape
+    (64, 64, 3)
+    """
     from skyroute.world import make_scene
 
     for seed in seeds:
@@ -57,6 +71,13 @@ def scene_images(seeds: Iterable[int], size: int) -> Iterable[np.ndarray]:
 
 
 def file_images(paths: Sequence[Path]) -> Iterable[np.ndarray]:
+    """The photos in image files, read one at a time.
+
+    Examples
+    --------
+    >>> list(file_images([]))
+    []
+    """
     from skyroute.io.images import read_image
 
     for p in paths:
@@ -74,6 +95,13 @@ def fit_ood(segmenter, *, train_seeds: Sequence[int], val_seeds: Sequence[int],
     size, since small photos have noisier scores) and the photos in `val_folders`.
 
     Returns the statistics and their model card (without the checksum, which saving adds).
+
+    Examples
+    --------
+    >>> fit_ood(None, train_seeds=[150_000], val_seeds=[100_000])  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: seeds must be training (0-99999) and validation ...
     """
     say = progress or (lambda _m: None)
     bad = [s for s in train_seeds if s not in TRAIN] + [s for s in val_seeds if s not in VAL]

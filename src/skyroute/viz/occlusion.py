@@ -17,7 +17,17 @@ HIT, FALSE, MISSED = (40, 200, 60), (230, 40, 40), (250, 210, 0)
 
 def mask_tile(image: np.ndarray, mask: np.ndarray, scene: Any) -> np.ndarray:
     """The photo tinted where a mask is right (green: over hidden ground), wrong (red:
-    over ground that is not hidden) and where it misses hidden road (yellow)."""
+    over ground that is not hidden) and where it misses hidden road (yellow).
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> scene = SimpleNamespace(occluded=np.ones((4, 4), bool),
+    ...                         ground_labels=np.zeros((4, 4), np.uint8))
+    >>> tile = mask_tile(np.zeros((4, 4, 3), np.uint8), np.ones((4, 4), bool), scene)
+    >>> int(np.argmax(tile[0, 0])) == int(np.argmax(HIT))  # right: tinted green
+    True
+    """
     hidden = hidden_ground(scene.occluded, scene.ground_labels)
     road = hidden & navigable()[np.asarray(scene.ground_labels)]
     out = overlay_mask(image, mask & hidden, HIT)
@@ -26,7 +36,17 @@ def mask_tile(image: np.ndarray, mask: np.ndarray, scene: Any) -> np.ndarray:
 
 
 def mask_figure(scene: Any, masks: dict[str, np.ndarray]) -> np.ndarray:
-    """One tile per mask (`mask_tile`) beside the photo, as one RGB picture."""
+    """One tile per mask (`mask_tile`) beside the photo, as one RGB picture.
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> scene = SimpleNamespace(image=np.zeros((4, 4, 3), np.uint8),
+    ...                         occluded=np.ones((4, 4), bool),
+    ...                         ground_labels=np.zeros((4, 4), np.uint8))
+    >>> mask_figure(scene, {"mask": np.ones((4, 4), bool)}).dtype
+    dtype('uint8')
+    """
     image = np.asarray(scene.image)
     tiles = [("photo", image)] + [(name, mask_tile(image, m, scene)) for name, m in masks.items()]
     return grid_picture(tiles, columns=len(tiles), tile_side=320)
