@@ -83,6 +83,15 @@ def evaluate_masks(
     `label_maps` are what the mask is built from (a segmentation of each scene's
     perspective image: labels or mean class probabilities); without them, the scenes'
     ground-truth perspective labels.
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> flat = np.zeros((16, 16), np.uint8)
+    >>> scene = SimpleNamespace(labels=flat, camera=None, occluded=np.zeros((16, 16), bool),
+    ...                         ground_labels=flat)
+    >>> [(r["mask"], r["masked_frac"]) for r in evaluate_masks([scene], [5])]
+    [('5', 0.0)]
     """
     scores = [MaskScore("camera" if k is None else str(k)) for k in kernels]
     for i, scene in enumerate(scenes):
@@ -162,6 +171,15 @@ def evaluate_inpainters(
     taken inside the hidden ground that the hole covers. Method `"none"` scores the
     unfilled perspective image; `"pconv-mc"` segments `pconv_samples` pconv fills and
     pools their samples (L1 and PSNR of the first fill).
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> flat = np.zeros((16, 16, 3), np.uint8)
+    >>> scene = SimpleNamespace(image=flat, ortho_image=flat, occluded=np.zeros((16, 16), bool),
+    ...                         ground_labels=np.zeros((16, 16), np.uint8))
+    >>> [r["method"] for r in evaluate_inpainters([scene], ["none", "telea"])]
+    ['none', 'telea']
     """
     import time
 
@@ -222,6 +240,17 @@ def segment_fills(segmenter, fills: np.ndarray, samples: int, seed: int):
 
     With one fill this is the segmenter's own prediction; with several, the variance runs
     over fills and dropout together, so the inpainting's doubt reaches the planner.
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> class Flat:
+    ...     def predict(self, image, samples, seed, keep_samples=False):
+    ...         side = image.shape[:2]
+    ...         return SimpleNamespace(labels=np.zeros(side, np.uint8), uncertainty=np.zeros(side))
+    >>> labels, u = segment_fills(Flat(), np.zeros((1, 4, 4, 3), np.uint8), 8, 0)
+    >>> labels.shape, float(u.max())
+    ((4, 4), 0.0)
     """
     if len(fills) == 1:
         pred = segmenter.predict(fills[0], samples=samples, seed=seed)

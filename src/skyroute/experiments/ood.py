@@ -54,7 +54,14 @@ def as_uint8_rgb(a: np.ndarray) -> np.ndarray:
 
 def skimage_samples() -> Iterable[tuple[str, str, np.ndarray]]:
     """`(group, name, image)` for `SKIMAGE_SAMPLES` and `SKIMAGE_UNSEEN` (needs
-    scikit-image, the `test` extra)."""
+    scikit-image, the `test` extra).
+
+    Examples
+    --------
+    >>> group, name, image = next(iter(skimage_samples()))
+    >>> name, image.dtype
+    ('skimage astronaut', dtype('uint8'))
+    """
     try:
         import skimage.data as data
     except ImportError:
@@ -132,7 +139,14 @@ def chart(kind: str, seed: int = 0) -> np.ndarray:
 
 
 def non_aerial() -> Iterable[tuple[str, str, np.ndarray]]:
-    """`(group, name, image)` of every photo that is not aerial."""
+    """`(group, name, image)` of every photo that is not aerial.
+
+    Examples
+    --------
+    >>> names = [name for _, name, _ in non_aerial()]
+    >>> names[0], names[-1]
+    ('skimage astronaut', 'chart polar')
+    """
     yield from skimage_samples()
     for i, kind in enumerate(CHARTS):
         yield GROUP_UNSEEN, f"chart {kind}", chart(kind, seed=i)
@@ -251,7 +265,13 @@ def _score_text(score: float | None) -> str:
 
 
 def format_report(result: dict) -> str:
-    """The table `skyroute evaluate ood` prints."""
+    """The table `skyroute evaluate ood` prints.
+
+    Examples
+    --------
+    >>> format_report({"threshold": None, "groups": {}, "rows": []}).splitlines()[0]
+    'out-of-domain check (no feature statistics: sanity checks only)'
+    """
     thr = result["threshold"]
     lines = [f"out-of-domain check (feature threshold {thr:.3f})" if thr is not None else
              "out-of-domain check (no feature statistics: sanity checks only)", "",

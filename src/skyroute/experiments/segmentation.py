@@ -34,6 +34,15 @@ def time_predict(
     """Wall time of `predict` with n=1 and n=`samples` (interleaved; best of `repeats`).
 
     The best of several runs is the least disturbed by other processes on a shared machine.
+
+    Examples
+    --------
+    >>> class Instant:
+    ...     def predict(self, image, samples=1, seed=0):
+    ...         return None
+    >>> r = time_predict(Instant(), np.zeros((8, 8, 3), np.uint8), samples=4, repeats=2)
+    >>> r["size"], r["samples"], sorted(k for k in r if k.startswith("n4"))
+    ([8, 8], 4, ['n4_median_s', 'n4_s'])
     """
     seg.predict(image, samples=1, seed=0)  # warm-up (allocator, oneDNN kernels)
     t1, tn = [], []
@@ -138,7 +147,17 @@ def _square_512(image: np.ndarray) -> np.ndarray:
 
 
 def format_report(r: dict) -> str:
-    """Plain-text table of an evaluation, with the goals and whether each is met."""
+    """Plain-text table of an evaluation, with the goals and whether each is met.
+
+    Examples
+    --------
+    >>> r = dict(data="data/test", images=1, seeds=[200000], samples=4, seed=0,
+    ...          iou={"road": 0.95}, miou_truth_classes=0.9, miou=0.9, absent_class_share=0.0,
+    ...          pixel_accuracy=0.97, ece=0.02, auroc_uncertainty=0.85, error_rate=0.03,
+    ...          auroc_entropy=0.8, auroc_mutual_information=0.7, auroc_one_minus_confidence=0.8)
+    >>> format_report(r).splitlines()[0]
+    'segmentation on data/test: 1 images (seeds 200000..200000), n=4 MC samples, seed 0'
+    """
     def mark(ok: bool) -> str:
         return "met" if ok else "MISSED"
 
@@ -295,7 +314,16 @@ def _uncertainty_errors(sets: np.ndarray, pred, rng: np.random.Generator
 
 
 def format_real_report(r: dict) -> str:
-    """Plain-text table of a real-photo evaluation, with the goals."""
+    """Plain-text table of a real-photo evaluation, with the goals.
+
+    Examples
+    --------
+    >>> r = dict(data="dubai", groups=["tile1"], images=2, mapping="dubai", samples=4, seed=0,
+    ...          iou={"road": 0.7, "building": None}, coarse_miou=0.7, pixel_accuracy=0.8,
+    ...          ece=0.05)
+    >>> format_real_report(r).splitlines()[3].split()
+    ['road', '0.7000', '>=', '0.6:', 'met']
+    """
     from skyroute.datasets.colourmasks import coarse_groups
 
     lines = [f"real photos in {r['data']} (groups {', '.join(r['groups'])}): {r['images']} "

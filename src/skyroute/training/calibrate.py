@@ -134,7 +134,21 @@ def sample_logits(net: SegNet, folder: SegmentationFolder, indices: Iterable[int
                   ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Raw trunk logits `(1,K,P)`, branch logits `(mc,K,P)` and labels `(P,)` at up to
     `per_image` random pixels of each image (of its hidden ground with `pixels="hidden"`);
-    a synthetic photo's nadir is its centre, as in training."""
+    a synthetic photo's nadir is its centre, as in training.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from skyroute.perception.network import NetConfig
+    >>> from skyroute.world.dataset import make_dataset
+    >>> root = tempfile.mkdtemp()
+    >>> _ = make_dataset(root, [1], size=32, progress=False)
+    >>> net = SegNet(NetConfig(widths=(4, 4, 8, 8, 8), branch_width=4))
+    >>> fine, coarse, labels = sample_logits(net, open_folder(root), [0], pixels="all", mc=2,
+    ...                                      per_image=10, seed=0)
+    >>> tuple(labels.shape), coarse.shape[0]
+    ((10,), 2)
+    """
     rng = np.random.default_rng(seed)
     gen = torch.Generator().manual_seed(seed)
     fines, coarses, labels = [], [], []
@@ -164,7 +178,17 @@ def sample_real_logits(net: SegNet, samples: list, *, mc: int, per_image: int, s
                        ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """`sample_logits` on real photos with class-set labels (`realsets`): trunk and branch
     logits and `(K, P)` bool members at up to `per_image` labelled pixels of each photo,
-    taken as orthographic (as training and evaluation take them)."""
+    taken as orthographic (as training and evaluation take them).
+
+    Examples
+    --------
+    >>> from skyroute.perception.network import NetConfig
+    >>> net = SegNet(NetConfig(widths=(4, 4, 8, 8, 8), branch_width=4))
+    >>> sample = (np.zeros((32, 32, 3), np.uint8), np.ones((32, 32), np.uint16), None)
+    >>> fine, coarse, allowed = sample_real_logits(net, [sample], mc=2, per_image=10, seed=0)
+    >>> fine.shape[-1], coarse.shape[0], allowed.shape[-1]
+    (10, 2, 10)
+    """
     rng = np.random.default_rng(seed)
     gen = torch.Generator().manual_seed(seed)
     fines, coarses, labels = [], [], []

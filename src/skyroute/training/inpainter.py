@@ -129,6 +129,13 @@ def paired_sample(scene: Any, *, target: str = "ground", holes: str = "both") ->
     what a camera straight above sees (road, or the roof or car standing there). `target`
     `"ground"` also takes tree canopy away (`ground_view`); `"ortho"` keeps it.
     `holes` picks the candidate holes: `"both"`, `"hidden"` or `"auto"`.
+
+    Examples
+    --------
+    >>> from skyroute.world import make_scene
+    >>> s = paired_sample(make_scene(1, 64))
+    >>> len(s.holes), s.target.shape
+    (2, (64, 64, 3))
     """
     if holes not in HOLES:
         raise SkyrouteError(f"unknown holes {holes!r}; known: {', '.join(HOLES)}")
