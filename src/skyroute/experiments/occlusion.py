@@ -9,14 +9,17 @@ outside the hole. Sums are pooled over scenes (pixel-weighted), not averaged per
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
+from skyroute import ground
 from skyroute.classes import id_of, navigable
-from skyroute.occlusion.api import INPAINTERS, inpaint
+from skyroute.occlusion.api import INPAINTERS, inpaint, load_inpainter
 from skyroute.occlusion.masks import LEAN_HEIGHT_M, auto_mask
 
 BUILDING = id_of("building")
@@ -35,9 +38,7 @@ def hidden_ground(scene: Any) -> np.ndarray:
     >>> hidden_ground(scene).tolist()  # a building's own footprint is not hidden ground
     [True, False, False]
     """
-    from skyroute.ground import hidden_ground as of
-
-    return of(scene.occluded, scene.ground_labels)
+    return ground.hidden_ground(scene.occluded, scene.ground_labels)
 
 
 @dataclass
@@ -181,13 +182,9 @@ def evaluate_inpainters(
     >>> [r["method"] for r in evaluate_inpainters([scene], ["none", "telea"])]
     ['none', 'telea']
     """
-    import time
-
     scores = {m: FillScore(m) for m in methods}
     it = enumerate(scenes)
     if progress:
-        from tqdm import tqdm
-
         it = tqdm(it, total=len(scenes), desc="evaluate", unit="scene")
     for i, scene in it:
         image = np.asarray(scene.image)
@@ -226,8 +223,6 @@ def inpaint_samples(image, hole, inpainter, n: int, seed: int) -> np.ndarray:
     (1, 8, 8, 3)
     """
     if inpainter is None:
-        from skyroute.occlusion.api import load_inpainter
-
         inpainter = load_inpainter()
     if not hole.any() or hole.all():
         return image[None]

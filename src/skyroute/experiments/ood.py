@@ -14,7 +14,14 @@ from pathlib import Path
 
 import numpy as np
 
+from skyroute.classes import id_of, navigable
+from skyroute.datasets.colourmasks import open_colour_dataset
 from skyroute.errors import SkyrouteError
+from skyroute.io.images import decode_image
+from skyroute.perception.metrics import auroc
+from skyroute.pipeline import perceive
+from skyroute.viz.canvas import new_figure, png_bytes
+from skyroute.world import make_scene
 
 #: scikit-image sample images shipped inside the package (nothing is downloaded): natural
 #: photos, textures, microscopy, astronomy, text, drawings.
@@ -63,7 +70,7 @@ def skimage_samples() -> Iterable[tuple[str, str, np.ndarray]]:
     ('skimage astronaut', dtype('uint8'))
     """
     try:
-        import skimage.data as data
+        import skimage.data as data  # scikit-image: optional (the test extra)
     except ImportError:
         raise SkyrouteError("evaluate ood needs scikit-image for its sample photos: "
                             "pip install 'skyroute[test]'") from None
@@ -87,9 +94,6 @@ def chart(kind: str, seed: int = 0) -> np.ndarray:
     >>> chart("pie").dtype, chart("pie").shape[2]
     (dtype('uint8'), 3)
     """
-    from skyroute.io.images import decode_image
-    from skyroute.viz.canvas import new_figure, png_bytes
-
     rng = np.random.default_rng(seed)
     fig = new_figure(6.4, 4.8, dpi=100)
     ax = fig.subplots()
@@ -158,13 +162,10 @@ def real_truth(sets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
     Examples
     --------
-    >>> from skyroute.classes import id_of
     >>> nav, valid, water = real_truth(np.array([1 << id_of("road"), 1 << id_of("water"), 0]))
     >>> nav.tolist(), valid.tolist(), water.tolist()
     ([True, False, False], [True, True, False], [False, True, False])
     """
-    from skyroute.classes import id_of, navigable
-
     nav_bits = sum(1 << int(k) for k in np.flatnonzero(navigable()))
     s = sets.astype(np.int64)
     valid = s != 0
@@ -182,11 +183,6 @@ def evaluate_ood(*, models, perception: str | None = None, samples: int = 8,
     `not_aerial` yields `(group, name, image)`; by default `non_aerial()`.
     Returns `{"rows", "groups", "real", "threshold", "samples", "perception"}`.
     """
-    from skyroute.classes import navigable
-    from skyroute.perception.metrics import auroc
-    from skyroute.pipeline import perceive
-    from skyroute.world import make_scene
-
     say = progress or (lambda _m: None)
     rows: list[dict] = []
 
@@ -206,8 +202,6 @@ def evaluate_ood(*, models, perception: str | None = None, samples: int = 8,
     if real is not None:
         tiles = list(real_tiles)
         group = "real aerial (Dubai tiles " + ",".join(map(str, tiles)) + ")"
-        from skyroute.datasets.colourmasks import open_colour_dataset
-
         ds = open_colour_dataset(real, "dubai", [f"tile{t}" for t in tiles])
         say(f"{group}: {len(ds)} photos")
         nav = navigable()

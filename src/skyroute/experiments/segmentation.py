@@ -13,6 +13,12 @@ import numpy as np
 from tqdm import tqdm
 
 from skyroute.classes import NAMES, NUM_CLASSES
+from skyroute.datasets.colourmasks import (
+    coarse_confusion,
+    coarse_groups,
+    coarse_truth,
+    open_colour_dataset,
+)
 from skyroute.datasets.segmentation import open_folder
 from skyroute.errors import SkyrouteError
 from skyroute.perception.metrics import (
@@ -229,13 +235,6 @@ def evaluate_real(
     ...
     skyroute.errors.SkyrouteError: ...
     """
-    from skyroute.datasets.colourmasks import (
-        coarse_confusion,
-        coarse_groups,
-        coarse_truth,
-        open_colour_dataset,
-    )
-
     ds = open_colour_dataset(data, mapping, groups)
     cg = coarse_groups()
     member = np.stack([m for _, m in cg])  # (G, K)
@@ -324,8 +323,6 @@ def format_real_report(r: dict) -> str:
     >>> format_real_report(r).splitlines()[3].split()
     ['road', '0.7000', '>=', '0.6:', 'met']
     """
-    from skyroute.datasets.colourmasks import coarse_groups
-
     lines = [f"real photos in {r['data']} (groups {', '.join(r['groups'])}): {r['images']} "
              f"images, mapping {r['mapping']}, n={r['samples']} MC samples, seed {r['seed']}",
              "", f"{'coarse class':<14}{'IoU':>8}   goal"]

@@ -104,7 +104,7 @@ def photometric_jitter(img: torch.Tensor, rng: np.random.Generator, strength: fl
     >>> tuple(out.shape), bool(out.min() >= 0 and out.max() <= 255)
     ((3, 8, 8), True)
     """
-    import cv2
+    import cv2  # OpenCV: loaded when a crop or a sample first needs it
 
     s = float(strength)
     x = img

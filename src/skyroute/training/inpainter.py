@@ -97,7 +97,7 @@ def ground_view(
     >>> int(ground_view(ortho, seen, ground)[0, 3, 0])  # the canopy's road looks like road
     90
     """
-    import cv2
+    import cv2  # OpenCV: loaded when a crop or a sample first needs it
 
     src = np.asarray(ortho_image, np.uint8)
     out = src.copy()

@@ -18,7 +18,7 @@ import numpy as np
 
 from skyroute.datasets.seeds import TRAIN, VAL
 from skyroute.errors import SkyrouteError
-from skyroute.io.images import IMAGE_SUFFIXES
+from skyroute.io.images import IMAGE_SUFFIXES, read_image
 from skyroute.perception.ood import (
     QUANTILE,
     SHRINK,
@@ -28,6 +28,7 @@ from skyroute.perception.ood import (
     pick_thresholds,
     save_gaussian,
 )
+from skyroute.world import make_scene
 
 #: Sides of the validation scenes that pick the thresholds (1, 4 and 16 windows).
 VAL_SIZES = (128, 256, 512)
@@ -64,8 +65,6 @@ def scene_images(seeds: Iterable[int], size: int) -> Iterable[np.ndarray]:
     >>> next(iter(scene_images([3], 64))).shape
     (64, 64, 3)
     """
-    from skyroute.world import make_scene
-
     for seed in seeds:
         yield make_scene(int(seed), size).image
 
@@ -78,8 +77,6 @@ def file_images(paths: Sequence[Path]) -> Iterable[np.ndarray]:
     >>> list(file_images([]))
     []
     """
-    from skyroute.io.images import read_image
-
     for p in paths:
         yield read_image(p)
 

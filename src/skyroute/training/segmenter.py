@@ -24,6 +24,7 @@ from tqdm import tqdm
 from skyroute.classes import NAMES
 from skyroute.datasets.realsets import RealSet, draw_real, open_real_sets
 from skyroute.errors import SkyrouteError
+from skyroute.io.weights import save_weights
 from skyroute.perception.metrics import iou_from_confusion, mean_iou
 from skyroute.perception.network import (
     NetConfig,
@@ -180,8 +181,6 @@ class SegmenterHooks(Hooks):
         return {k: v.detach().clone() for k, v in self.net.state_dict().items()}
 
     def on_best(self, best: Best) -> None:
-        from skyroute.io.weights import save_weights
-
         row = self.row
         self.card["metrics"] = {
             "best_epoch": best.epoch + 1,
@@ -235,8 +234,6 @@ def train_segmenter(
     ...
     skyroute.errors.SkyrouteError: --out must end in .safetensors: seg.bin
     """
-    from skyroute.io.weights import save_weights
-
     cfg = config or TrainConfig()
     cfg.check()
     init_tensors, init_card, ncfg = initial_weights(init, net_config)

@@ -27,6 +27,7 @@ from skyroute.datasets.segmentation import (
     open_folders,
 )
 from skyroute.errors import SkyrouteError
+from skyroute.io.weights import load_weights
 from skyroute.perception.lite import LITE0
 from skyroute.perception.netconfig import without_visible_head
 from skyroute.perception.network import (
@@ -39,6 +40,7 @@ from skyroute.perception.network import (
     load_pretrained_lite,
     pretrained_lite_path,
 )
+from skyroute.perception.predict import SYNTHETIC_GSD_M
 from skyroute.training.validation import Sample
 
 
@@ -228,8 +230,6 @@ def initial_weights(init: str | Path | None, net_config: NetConfig | None
     >>> initial_weights(None, None)[2] == NetConfig()
     True
     """
-    from skyroute.io.weights import load_weights
-
     if net_config is not None and net_config.num_classes < NUM_CLASSES:
         net_config = replace(net_config, num_classes=NUM_CLASSES)  # from an older card
     if init is None:
@@ -296,8 +296,6 @@ def gsd_range(cfg: TrainConfig, real: bool) -> list[float]:
     >>> lo < hi
     True
     """
-    from skyroute.perception.predict import SYNTHETIC_GSD_M
-
     lo, hi = SYNTHETIC_GSD_M / cfg.scale_max, SYNTHETIC_GSD_M / cfg.scale_min
     if real and cfg.real_gsd_m is not None:
         lo, hi = min(lo, cfg.real_gsd_m[0]), max(hi, cfg.real_gsd_m[1])
