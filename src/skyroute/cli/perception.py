@@ -1,4 +1,5 @@
-"""`skyroute train segment` and `skyroute evaluate segment` (heavy imports inside handlers)."""
+"""`skyroute train segment|calibrate|visible-head` and `skyroute evaluate segment` (torch
+and the training package are imported inside the handlers, off the start-up path)."""
 
 from __future__ import annotations
 
@@ -17,6 +18,14 @@ DEFAULT_OUT = "src/skyroute/weights/segmenter-default.safetensors"
 
 def register(cli) -> None:
     """Add the perception subcommands to the CLI router (see `skyroute.cli`)."""
+    _add_train_segment(cli)
+    _add_train_calibrate(cli)
+    _add_train_visible_head(cli)
+    _add_evaluate_segment(cli)
+
+
+def _add_train_segment(cli) -> None:
+    """`skyroute train segment`: the segmenter and the amodal network."""
     p = cli.train.add_parser(
         "segment",
         help="train the Bayesian segmentation network",
@@ -105,6 +114,9 @@ def register(cli) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(handler=_train)
 
+
+def _add_train_calibrate(cli) -> None:
+    """`skyroute train calibrate`: a trained network's two temperatures."""
     c = cli.train.add_parser(
         "calibrate",
         help="fit a trained network's two temperatures (trunk and context branch)",
@@ -137,6 +149,9 @@ def register(cli) -> None:
     _weights_writer_options(c)
     c.set_defaults(handler=_calibrate)
 
+
+def _add_train_visible_head(cli) -> None:
+    """`skyroute train visible-head`: an amodal network's second head."""
     v = cli.train.add_parser(
         "visible-head",
         help="give an amodal network a second head: the labels of what the camera sees",
@@ -167,6 +182,9 @@ def register(cli) -> None:
     _weights_writer_options(v)
     v.set_defaults(handler=_visible_head)
 
+
+def _add_evaluate_segment(cli) -> None:
+    """`skyroute evaluate segment`: quality, calibration, uncertainty and speed."""
     e = cli.evaluate.add_parser(
         "segment",
         help="segmentation quality, calibration, uncertainty AUROC and MC speed",
@@ -231,7 +249,7 @@ def _train(args: argparse.Namespace) -> int:
 
     from skyroute.perception.lite import DECODER_WIDTHS, LITE0
     from skyroute.perception.network import NetConfig
-    from skyroute.perception.train import TrainConfig, train_segmenter
+    from skyroute.training.segmenter import TrainConfig, train_segmenter
 
     torch.set_num_threads(max(1, args.threads))
     real_scale = _pair(args.real_scale, "--real-scale")
@@ -285,7 +303,7 @@ def _train(args: argparse.Namespace) -> int:
 def _calibrate(args: argparse.Namespace) -> int:
     import torch
 
-    from skyroute.perception.calibrate import calibrate_file
+    from skyroute.training.calibrate import calibrate_file
 
     torch.set_num_threads(max(1, args.threads))
     check_output_files(args, "out")
@@ -319,7 +337,7 @@ def _weights_writer_options(p: argparse.ArgumentParser) -> None:
 def _visible_head(args: argparse.Namespace) -> int:
     import torch
 
-    from skyroute.perception.visible_head import train_visible_head
+    from skyroute.training.visible_head import train_visible_head
 
     torch.set_num_threads(max(1, args.threads))
     check_output_files(args, "out")
@@ -337,10 +355,10 @@ def _visible_head(args: argparse.Namespace) -> int:
 def _evaluate(args: argparse.Namespace) -> int:
     import json
 
+    from skyroute.experiments.segmentation import evaluate_segmenter, format_report
     from skyroute.io.atomic import write_text
     from skyroute.io.routes import to_json
     from skyroute.io.weights import resolve
-    from skyroute.perception.evaluate import evaluate_segmenter, format_report
     from skyroute.perception.load import load_segmenter
 
     set_compute_threads(args.threads)
@@ -379,8 +397,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.figure:
         from PIL import Image
 
+        from skyroute.datasets.segmentation import open_folder
         from skyroute.io.atomic import atomic_path
-        from skyroute.perception.data import open_folder
         from skyroute.viz.perception import segmentation_figure
 
         image, labels = open_folder(args.data).load(0)
@@ -408,9 +426,9 @@ def _evaluate_real(args: argparse.Namespace, seg) -> int:
 
     import numpy as np
 
+    from skyroute.experiments.segmentation import evaluate_real, format_real_report
     from skyroute.io.atomic import write_text
     from skyroute.io.routes import to_json
-    from skyroute.perception.evaluate import evaluate_real, format_real_report
 
     result = evaluate_real(seg, args.data, args.mapping, groups=_names(args.groups),
                            samples=args.samples, seed=args.seed, progress=not args.quiet)
@@ -423,8 +441,8 @@ def _evaluate_real(args: argparse.Namespace, seg) -> int:
     if args.figure:
         from PIL import Image
 
+        from skyroute.datasets.colourmasks import open_colour_dataset
         from skyroute.io.atomic import atomic_path
-        from skyroute.perception.colourmasks import open_colour_dataset
         from skyroute.viz.perception import real_photos_figure
 
         ds = open_colour_dataset(args.data, args.mapping, _names(args.groups))

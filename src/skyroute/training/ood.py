@@ -16,8 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
+from skyroute.datasets.seeds import TRAIN, VAL
 from skyroute.errors import SkyrouteError
-from skyroute.io.images import IMAGE_SUFFIXES
+from skyroute.io.images import IMAGE_SUFFIXES, read_image
 from skyroute.perception.ood import (
     QUANTILE,
     SHRINK,
@@ -27,6 +28,7 @@ from skyroute.perception.ood import (
     pick_thresholds,
     save_gaussian,
 )
+from skyroute.world import make_scene
 
 #: Sides of the validation scenes that pick the thresholds (1, 4 and 16 windows).
 VAL_SIZES = (128, 256, 512)
@@ -34,7 +36,15 @@ VAL_SIZES = (128, 256, 512)
 
 def folder_images(folders: Sequence[str | Path]) -> list[Path]:
     """Every image file in the folders (sorted; not recursive); a folder without any is an
-    error."""
+    error.
+
+    Examples
+    --------
+    >>> folder_images(["/no/such/folder"])
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: image folder not found: /no/such/folder
+    """
     out = []
     for folder in folders:
         p = Path(folder)
@@ -48,16 +58,25 @@ def folder_images(folders: Sequence[str | Path]) -> list[Path]:
 
 
 def scene_images(seeds: Iterable[int], size: int) -> Iterable[np.ndarray]:
-    """Perspective photos of synthetic scenes, rendered one at a time."""
-    from skyroute.world import make_scene
+    """Perspective photos of synthetic scenes, rendered one at a time.
 
+    Examples
+    --------
+    >>> next(iter(scene_images([3], 64))).shape
+    (64, 64, 3)
+    """
     for seed in seeds:
         yield make_scene(int(seed), size).image
 
 
 def file_images(paths: Sequence[Path]) -> Iterable[np.ndarray]:
-    from skyroute.io.images import read_image
+    """The photos in image files, read one at a time.
 
+    Examples
+    --------
+    >>> list(file_images([]))
+    []
+    """
     for p in paths:
         yield read_image(p)
 
@@ -73,9 +92,14 @@ def fit_ood(segmenter, *, train_seeds: Sequence[int], val_seeds: Sequence[int],
     size, since small photos have noisier scores) and the photos in `val_folders`.
 
     Returns the statistics and their model card (without the checksum, which saving adds).
-    """
-    from skyroute.world.seeds import TRAIN, VAL
 
+    Examples
+    --------
+    >>> fit_ood(None, train_seeds=[150_000], val_seeds=[100_000])  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: seeds must be training (0-99999) and validation ...
+    """
     say = progress or (lambda _m: None)
     bad = [s for s in train_seeds if s not in TRAIN] + [s for s in val_seeds if s not in VAL]
     if bad:

@@ -9,14 +9,17 @@ outside the hole. Sums are pooled over scenes (pixel-weighted), not averaged per
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
+from skyroute import ground
 from skyroute.classes import id_of, navigable
-from skyroute.occlusion.api import INPAINTERS, inpaint
+from skyroute.occlusion.api import INPAINTERS, inpaint, load_inpainter
 from skyroute.occlusion.masks import LEAN_HEIGHT_M, auto_mask
 
 BUILDING = id_of("building")
@@ -24,10 +27,18 @@ NAVIGABLE = navigable()
 
 
 def hidden_ground(scene: Any) -> np.ndarray:
-    """DESIGN.md's hidden ground of a scene (`skyroute.ground.hidden_ground`)."""
-    from skyroute.ground import hidden_ground as of
+    """DESIGN.md's hidden ground of a scene (`skyroute.ground.hidden_ground`).
 
-    return of(scene.occluded, scene.ground_labels)
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> from skyroute.classes import id_of
+    >>> scene = SimpleNamespace(occluded=np.array([True, True, False]),
+    ...                         ground_labels=np.array([id_of("road"), id_of("building"), 0]))
+    >>> hidden_ground(scene).tolist()  # a building's own footprint is not hidden ground
+    [True, False, False]
+    """
+    return ground.hidden_ground(scene.occluded, scene.ground_labels)
 
 
 @dataclass
@@ -73,6 +84,15 @@ def evaluate_masks(
     `label_maps` are what the mask is built from (a segmentation of each scene's
     perspective image: labels or mean class probabilities); without them, the scenes'
     ground-truth perspective labels.
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> flat = np.zeros((16, 16), np.uint8)
+    >>> scene = SimpleNamespace(labels=flat, camera=None, occluded=np.zeros((16, 16), bool),
+    ...                         ground_labels=flat)
+    >>> [(r["mask"], r["masked_frac"]) for r in evaluate_masks([scene], [5])]
+    [('5', 0.0)]
     """
     scores = [MaskScore("camera" if k is None else str(k)) for k in kernels]
     for i, scene in enumerate(scenes):
@@ -152,14 +172,19 @@ def evaluate_inpainters(
     taken inside the hidden ground that the hole covers. Method `"none"` scores the
     unfilled perspective image; `"pconv-mc"` segments `pconv_samples` pconv fills and
     pools their samples (L1 and PSNR of the first fill).
-    """
-    import time
 
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> flat = np.zeros((16, 16, 3), np.uint8)
+    >>> scene = SimpleNamespace(image=flat, ortho_image=flat, occluded=np.zeros((16, 16), bool),
+    ...                         ground_labels=np.zeros((16, 16), np.uint8))
+    >>> [r["method"] for r in evaluate_inpainters([scene], ["none", "telea"])]
+    ['none', 'telea']
+    """
     scores = {m: FillScore(m) for m in methods}
     it = enumerate(scenes)
     if progress:
-        from tqdm import tqdm
-
         it = tqdm(it, total=len(scenes), desc="evaluate", unit="scene")
     for i, scene in it:
         image = np.asarray(scene.image)
@@ -189,10 +214,15 @@ def evaluate_inpainters(
 
 
 def inpaint_samples(image, hole, inpainter, n: int, seed: int) -> np.ndarray:
-    """`(n,H,W,3)` pconv fills that differ by its test-time dropout."""
-    if inpainter is None:
-        from skyroute.occlusion.api import load_inpainter
+    """`(n,H,W,3)` pconv fills that differ by its test-time dropout.
 
+    Examples
+    --------
+    >>> image = np.zeros((8, 8, 3), np.uint8)
+    >>> inpaint_samples(image, np.zeros((8, 8), bool), "unused", 4, 0).shape  # no hole
+    (1, 8, 8, 3)
+    """
+    if inpainter is None:
         inpainter = load_inpainter()
     if not hole.any() or hole.all():
         return image[None]
@@ -205,6 +235,17 @@ def segment_fills(segmenter, fills: np.ndarray, samples: int, seed: int):
 
     With one fill this is the segmenter's own prediction; with several, the variance runs
     over fills and dropout together, so the inpainting's doubt reaches the planner.
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> class Flat:
+    ...     def predict(self, image, samples, seed, keep_samples=False):
+    ...         side = image.shape[:2]
+    ...         return SimpleNamespace(labels=np.zeros(side, np.uint8), uncertainty=np.zeros(side))
+    >>> labels, u = segment_fills(Flat(), np.zeros((1, 4, 4, 3), np.uint8), 8, 0)
+    >>> labels.shape, float(u.max())
+    ((4, 4), 0.0)
     """
     if len(fills) == 1:
         pred = segmenter.predict(fills[0], samples=samples, seed=seed)
@@ -217,8 +258,59 @@ def segment_fills(segmenter, fills: np.ndarray, samples: int, seed: int):
     return mean.argmax(axis=0).astype(np.uint8), probs.var(axis=0).mean(axis=0)
 
 
+def inpaint_panels(
+    scene: Any,
+    methods: Sequence[str],
+    *,
+    inpainter: Any = None,
+    segmenter: Any = None,
+    mask_source: str = "true",
+    seed: int = 0,
+) -> tuple[list[tuple[str, np.ndarray]], list[np.ndarray] | None]:
+    """What `viz.occlusion.inpaint_figure` draws for one scene: the titled pictures (the
+    input with its hole tinted, each inpainter's fill, the orthographic truth) and, with a
+    segmenter, the labels of each (4 MC samples; the ground labels under the truth).
+
+    `mask_source="auto"` builds the hole as `evaluate_inpainters` does: from the
+    segmenter's probabilities when there is a segmenter, else from the true labels.
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> flat = np.zeros((16, 16, 3), np.uint8)
+    >>> scene = SimpleNamespace(image=flat, ortho_image=flat, occluded=np.eye(16, dtype=bool),
+    ...                         ground_labels=np.zeros((16, 16), np.uint8))
+    >>> panels, labels = inpaint_panels(scene, ["telea"])
+    >>> [title for title, _ in panels], labels
+    (['input + hole', 'telea', 'orthographic truth'], None)
+    """
+    image = np.asarray(scene.image)
+    if mask_source == "true":
+        hole = hidden_ground(scene)
+    else:
+        source = (scene.labels if segmenter is None
+                  else segmenter.predict(image, samples=8, seed=seed).mean_probs)
+        hole = auto_mask(source, camera=scene.camera, trees=True, vehicles=True)
+    shown = np.where(hole[..., None], (0.5 * image + [127, 0, 0]).astype(np.uint8), image)
+    panels = [("input + hole", shown)]
+    panels += [(m, inpaint(image, hole, m, seed=seed, inpainter=inpainter))
+               for m in methods if m in INPAINTERS]
+    panels.append(("orthographic truth", np.asarray(scene.ortho_image)))
+    if segmenter is None:
+        return panels, None
+    labels = [segmenter.predict(img, samples=4, seed=seed).labels for _, img in panels[:-1]]
+    return panels, labels + [np.asarray(scene.ground_labels)]
+
+
 def format_table(rows: list[dict[str, Any]], columns: Sequence[str]) -> str:
-    """Plain-text table; floats with 3 decimals, missing values as `-`."""
+    """Plain-text table; floats with 3 decimals, missing values as `-`.
+
+    Examples
+    --------
+    >>> table = format_table([{"mask": "camera", "recall": 0.9123}], ["mask", "recall"])
+    >>> [line.split() for line in table.splitlines()]
+    [['mask', 'recall'], ['------', '------'], ['camera', '0.912']]
+    """
     def cell(v: Any) -> str:
         if v is None:
             return "-"

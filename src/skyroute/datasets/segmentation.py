@@ -3,6 +3,11 @@
 The layout, its listing and its checks belong to `skyroute.datasets.folder` (the one
 reader); this is the training-side view over it: which label folder is the target, and
 several folders read as one.
+
+Layout: the dataset folder of `datasets.folder` (`images/NAME.png`, `labels/NAME.png`,
+`classes.json`; synthetic folders add `ground_labels/`, `occluded/` and `scenes/`). A pair
+is `(images/NAME, TARGET/NAME)`, TARGET one of `TARGETS`; the hidden mask is
+`occluded/NAME` and the seeds come from `scenes/NAME.json`.
 """
 
 from __future__ import annotations
@@ -124,7 +129,15 @@ class FolderUnion:
 
 
 def open_folders(paths: str | os.PathLike | list, target: str = "labels") -> FolderUnion:
-    """`open_folder` for one path or a list of them, read as one dataset."""
+    """`open_folder` for one path or a list of them, read as one dataset.
+
+    Examples
+    --------
+    >>> open_folders([])
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: no dataset folder given
+    """
     items = [paths] if isinstance(paths, str | os.PathLike) else list(paths)
     if not items:
         raise SkyrouteError("no dataset folder given")

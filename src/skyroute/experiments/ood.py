@@ -3,7 +3,7 @@
 Who is flagged: held-out synthetic test scenes (should not be), real aerial validation
 photos, and photos that are not aerial at all (should be): scikit-image's bundled sample
 images and charts drawn here with matplotlib. None of these fit or tune the check
-(`ood_train` uses training and validation seeds only). On the real photos it also measures
+(`training.ood` uses training and validation seeds only). On the real photos it also measures
 how well the uncertainty U finds the pixels whose navigability is predicted wrong (AUROC).
 """
 
@@ -14,7 +14,14 @@ from pathlib import Path
 
 import numpy as np
 
+from skyroute.classes import id_of, navigable
+from skyroute.datasets.colourmasks import open_colour_dataset
 from skyroute.errors import SkyrouteError
+from skyroute.io.images import decode_image
+from skyroute.perception.metrics import auroc
+from skyroute.pipeline import perceive
+from skyroute.viz.canvas import new_figure, png_bytes
+from skyroute.world import make_scene
 
 #: scikit-image sample images shipped inside the package (nothing is downloaded): natural
 #: photos, textures, microscopy, astronomy, text, drawings.
@@ -32,7 +39,13 @@ CHARTS = ("line", "bars", "scatter", "pie", "histogram", "heatmap", "text", "tab
 GROUP_SEEN = "not aerial: scikit-image samples (seen in design)"
 GROUP_UNSEEN = "not aerial: unseen (more scikit-image, charts)"
 def as_uint8_rgb(a: np.ndarray) -> np.ndarray:
-    """Any grey/RGB/RGBA, bool/float/int image as `uint8 (H,W,3)`."""
+    """Any grey/RGB/RGBA, bool/float/int image as `uint8 (H,W,3)`.
+
+    Examples
+    --------
+    >>> as_uint8_rgb(np.array([[0.0, 1.0]])).tolist()
+    [[[0, 0, 0], [255, 255, 255]]]
+    """
     a = np.asarray(a)
     if a.dtype == bool:
         a = a.astype(np.uint8) * 255
@@ -48,9 +61,16 @@ def as_uint8_rgb(a: np.ndarray) -> np.ndarray:
 
 def skimage_samples() -> Iterable[tuple[str, str, np.ndarray]]:
     """`(group, name, image)` for `SKIMAGE_SAMPLES` and `SKIMAGE_UNSEEN` (needs
-    scikit-image, the `test` extra)."""
+    scikit-image, the `test` extra).
+
+    Examples
+    --------
+    >>> group, name, image = next(iter(skimage_samples()))
+    >>> name, image.dtype
+    ('skimage astronaut', dtype('uint8'))
+    """
     try:
-        import skimage.data as data
+        import skimage.data as data  # scikit-image: optional (the test extra)
     except ImportError:
         raise SkyrouteError("evaluate ood needs scikit-image for its sample photos: "
                             "pip install 'skyroute[test]'") from None
@@ -67,10 +87,13 @@ def skimage_samples() -> Iterable[tuple[str, str, np.ndarray]]:
 
 
 def chart(kind: str, seed: int = 0) -> np.ndarray:
-    """A chart, table or page of text drawn with matplotlib (640×480 RGB)."""
-    from skyroute.io.images import decode_image
-    from skyroute.viz.canvas import new_figure, png_bytes
+    """A chart, table or page of text drawn with matplotlib (640×480 RGB).
 
+    Examples
+    --------
+    >>> chart("pie").dtype, chart("pie").shape[2]
+    (dtype('uint8'), 3)
+    """
     rng = np.random.default_rng(seed)
     fig = new_figure(6.4, 4.8, dpi=100)
     ax = fig.subplots()
@@ -120,17 +143,29 @@ def chart(kind: str, seed: int = 0) -> np.ndarray:
 
 
 def non_aerial() -> Iterable[tuple[str, str, np.ndarray]]:
-    """`(group, name, image)` of every photo that is not aerial."""
+    """`(group, name, image)` of every photo that is not aerial.
+
+    Examples
+    --------
+    >>> names = [name for _, name, _ in non_aerial()]
+    >>> names[0], names[-1]
+    ('skimage astronaut', 'chart polar')
+    """
     yield from skimage_samples()
     for i, kind in enumerate(CHARTS):
         yield GROUP_UNSEEN, f"chart {kind}", chart(kind, seed=i)
 
 
 def real_truth(sets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """`(navigable, valid, water)` bool maps of class-set labels (`perception.colourmasks`):
-    a pixel is navigable where every class its label allows is."""
-    from skyroute.classes import id_of, navigable
+    """`(navigable, valid, water)` bool maps of class-set labels (`datasets.colourmasks`):
+    a pixel is navigable where every class its label allows is.
 
+    Examples
+    --------
+    >>> nav, valid, water = real_truth(np.array([1 << id_of("road"), 1 << id_of("water"), 0]))
+    >>> nav.tolist(), valid.tolist(), water.tolist()
+    ([True, False, False], [True, True, False], [False, True, False])
+    """
     nav_bits = sum(1 << int(k) for k in np.flatnonzero(navigable()))
     s = sets.astype(np.int64)
     valid = s != 0
@@ -148,11 +183,6 @@ def evaluate_ood(*, models, perception: str | None = None, samples: int = 8,
     `not_aerial` yields `(group, name, image)`; by default `non_aerial()`.
     Returns `{"rows", "groups", "real", "threshold", "samples", "perception"}`.
     """
-    from skyroute.classes import navigable
-    from skyroute.perception.metrics import auroc
-    from skyroute.pipeline import perceive
-    from skyroute.world import make_scene
-
     say = progress or (lambda _m: None)
     rows: list[dict] = []
 
@@ -172,8 +202,6 @@ def evaluate_ood(*, models, perception: str | None = None, samples: int = 8,
     if real is not None:
         tiles = list(real_tiles)
         group = "real aerial (Dubai tiles " + ",".join(map(str, tiles)) + ")"
-        from skyroute.perception.colourmasks import open_colour_dataset
-
         ds = open_colour_dataset(real, "dubai", [f"tile{t}" for t in tiles])
         say(f"{group}: {len(ds)} photos")
         nav = navigable()
@@ -231,7 +259,13 @@ def _score_text(score: float | None) -> str:
 
 
 def format_report(result: dict) -> str:
-    """The table `skyroute evaluate ood` prints."""
+    """The table `skyroute evaluate ood` prints.
+
+    Examples
+    --------
+    >>> format_report({"threshold": None, "groups": {}, "rows": []}).splitlines()[0]
+    'out-of-domain check (no feature statistics: sanity checks only)'
+    """
     thr = result["threshold"]
     lines = [f"out-of-domain check (feature threshold {thr:.3f})" if thr is not None else
              "out-of-domain check (no feature statistics: sanity checks only)", "",
