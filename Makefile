@@ -5,12 +5,12 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.setup-stamp
 OUT ?= demo_out
 
-.PHONY: setup demo test lint bench clean
+.PHONY: setup demo test lint bench docs clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet "torch==2.13.0"
-	$(BIN)/python -m pip install --quiet -e ".[test,geo,web,tiled,train]"
+	$(BIN)/python -m pip install --quiet -e ".[test,geo,web,tiled,train,docs]"
 # bytecode now: an editable install has none, and with PYTHONDONTWRITEBYTECODE every
 # command would compile it again; numba's kernels compiled once and cached (about 30 s)
 	$(BIN)/python -m compileall -q src
@@ -24,11 +24,15 @@ demo: $(STAMP)
 
 test: $(STAMP)  # pyproject.toml adds the doctests of src/skyroute (--doctest-modules)
 	$(BIN)/ruff check .
+	d=$$(mktemp -d) && $(BIN)/mkdocs build --strict --quiet --site-dir "$$d"; s=$$?; rm -rf "$$d"; exit $$s
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 bench: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e ".[test,bench,web]"
 	for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+
+docs: $(STAMP)  # the docs site into site/ (mkdocs.yml); open site/index.html
+	$(BIN)/mkdocs build --strict --site-dir site
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
