@@ -8,6 +8,7 @@ theme:
 strict: true
 nav:
   - Home: index.md
+  - What was measured: results.md
   - Guide:
       - From photo to route: pipeline.md
       - The viewer: viewer.md
@@ -17,6 +18,12 @@ nav:
       - The synthetic city: world.md
       - Experiments: experiments.md
       - Interfaces: interfaces.md
+  - Result tables:
+      - Routes, test: results/perceptions-test.md
+      - Routes, validation: results/perceptions-val.md
+      - Drives, test: results/drive-test.md
+      - Drives, validation: results/drive-val.md
+      - Hidden-ground diagnosis: results/hidden-diagnosis-val.md
   - API:
       - skyroute.pipeline: api/pipeline.md
       - skyroute.perception: api/perception.md
@@ -43,3 +50,9 @@ plugins:
             show_root_heading: true
             members_order: source
             show_submodules: false
+validation:
+  # a link to a heading that is not there fails the strict build too
+  anchors: warn
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
