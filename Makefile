@@ -24,7 +24,7 @@ demo: $(STAMP)
 
 test: $(STAMP)  # pyproject.toml adds the doctests of src/skyroute (--doctest-modules)
 	$(BIN)/ruff check .
-	d=$$(mktemp -d) && $(BIN)/mkdocs build --strict --quiet --site-dir "$$d"; s=$$?; rm -rf "$$d"; exit $$s
+	d=$$(mktemp -d) && $(BIN)/mkdocs build --strict --site-dir "$$d"; s=$$?; rm -rf "$$d"; exit $$s
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 bench: $(STAMP)
