@@ -106,6 +106,10 @@ def describe(perception: Any) -> str:
 class Viewer:
     """The perceptions of one photo and everything asked of them.
 
+    Every risk measure of `skyroute.pipeline.RISKS` is offered (`risks`), the default
+    (`pipeline.DEFAULT_RISK`, the expected class cost) first; CVaR needs only the mean
+    probabilities, so no MC sample is kept for it.
+
     Parameters
     ----------
     perceptions : name → `skyroute.pipeline.PerceptionResult`, all of the same photo; the first
