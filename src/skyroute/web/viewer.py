@@ -106,7 +106,7 @@ def describe(perception: Any) -> str:
 class Viewer:
     """The perceptions of one photo and everything asked of them.
 
-    Every risk measure of `skyroute.pipeline.RISKS` is offered (`risks`), the default
+    Every risk measure of `skyroute.planning.RISKS` is offered (`risks`), the default
     (`pipeline.DEFAULT_RISK`, the expected class cost) first; CVaR needs only the mean
     probabilities, so no MC sample is kept for it.
 
@@ -120,10 +120,6 @@ class Viewer:
     class_costs, alpha : the cost options (`--costs`, `--alpha`), as for `plan`.
     image_name : shown on the page (a name, never a path the browser can use).
     inputs : extra entries for summary.json's "inputs" (image checksum, options).
-
-    Every risk measure of `skyroute.planning.RISKS` is offered (`risks`), the default
-    (`pipeline.DEFAULT_RISK`) first; CVaR needs only the mean probabilities, so no MC sample
-    is kept for it.
     """
 
     def __init__(self, perceptions: Mapping[str, Any], *, frame: MapFrame,
