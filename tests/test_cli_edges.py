@@ -175,7 +175,7 @@ def test_deeply_nested_input_files_are_one_line(tmp_path, capsys, fake, city, op
 
 
 def test_deeply_nested_card_mapping_and_dataset_files_are_one_line(tmp_path, capsys):
-    from skyroute.classes import check_classes_file
+    from skyroute.datasets.folder import check_classes_file
     from skyroute.perception.colourmasks import read_mapping
 
     (tmp_path / "m.toml").write_text("x = " + "[" * 5000 + "]" * 5000 + "\n")

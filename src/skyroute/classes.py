@@ -12,14 +12,12 @@ road.
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from skyroute.errors import SkyrouteError
-from skyroute.io.files import parse_json
+from skyroute.limits import MAX_COST
 
 
 @dataclass(frozen=True)
@@ -84,8 +82,6 @@ def costs_from_mapping(mapping: dict[str, float]) -> np.ndarray:
     A cost is a number in 0..`limits.MAX_COST`, or inf (lethal: never entered); larger
     finite costs would overflow a route's sum to inf.
     """
-    from skyroute.limits import MAX_COST
-
     costs = default_costs()
     for name, value in mapping.items():
         try:
@@ -107,29 +103,3 @@ def classes_json() -> str:
         for c in CLASSES
     ]
     return json.dumps({"classes": rows}, indent=2)
-
-
-def check_classes_file(path: str | os.PathLike) -> None:
-    """A dataset's `classes.json` must agree with this table (a subset of it is fine): the
-    check `datasets.read_dataset` makes of every dataset folder."""
-    path = Path(path)
-    if not path.is_file():
-        raise SkyrouteError(f"dataset has no classes.json: {path} (see docs/world.md)")
-    try:
-        text = path.read_text()
-    except (UnicodeDecodeError, OSError) as e:
-        raise SkyrouteError(f"{path} is not valid JSON: {e}") from None
-    table = parse_json(text, str(path))
-    rows = table.get("classes") if isinstance(table, dict) else None
-    if not isinstance(rows, list) or not rows:
-        raise SkyrouteError(f'{path} must hold {{"classes": [{{"id": .., "name": ..}}, ...]}}')
-    for row in rows:
-        try:
-            cid, name = int(row["id"]), str(row["name"])
-        except (KeyError, TypeError, ValueError):
-            raise SkyrouteError(f"{path}: bad class entry {row!r}") from None
-        if not 0 <= cid < NUM_CLASSES or CLASSES[cid].name != name:
-            known = ", ".join(f"{c.id}={c.name}" for c in CLASSES)
-            raise SkyrouteError(
-                f"{path}: class {cid}={name!r} does not match skyroute's table ({known}); "
-                "relabel the dataset to these ids")

@@ -33,9 +33,10 @@ from pathlib import Path
 import numpy as np
 
 from skyroute.camera import Camera
-from skyroute.classes import NUM_CLASSES, check_classes_file
+from skyroute.classes import CLASSES, NUM_CLASSES
 from skyroute.errors import SkyrouteError
 from skyroute.io.atomic import atomic_path, write_text
+from skyroute.io.files import parse_json
 from skyroute.io.images import IMAGE_SUFFIXES, open_checked, read_image
 
 #: The folders beside `images/` and the `Sample` field each one fills.
@@ -332,3 +333,29 @@ def read_dataset(root: str | os.PathLike, *, need: tuple[str, ...] = ()) -> Data
             raise SkyrouteError(f"{len(missing)} image(s) in {root} have no {d}/NAME.png: "
                                 f"{', '.join(missing[:3])}{more}")
     return Dataset(root, tuple(p.stem for p in images), tuple(images))
+
+
+def check_classes_file(path: str | os.PathLike) -> None:
+    """A dataset's `classes.json` must agree with skyroute's class table (a subset of it is
+    fine): the check `read_dataset` makes of every dataset folder."""
+    path = Path(path)
+    if not path.is_file():
+        raise SkyrouteError(f"dataset has no classes.json: {path} (see docs/world.md)")
+    try:
+        text = path.read_text()
+    except (UnicodeDecodeError, OSError) as e:
+        raise SkyrouteError(f"{path} is not valid JSON: {e}") from None
+    table = parse_json(text, str(path))
+    rows = table.get("classes") if isinstance(table, dict) else None
+    if not isinstance(rows, list) or not rows:
+        raise SkyrouteError(f'{path} must hold {{"classes": [{{"id": .., "name": ..}}, ...]}}')
+    for row in rows:
+        try:
+            cid, name = int(row["id"]), str(row["name"])
+        except (KeyError, TypeError, ValueError):
+            raise SkyrouteError(f"{path}: bad class entry {row!r}") from None
+        if not 0 <= cid < NUM_CLASSES or CLASSES[cid].name != name:
+            known = ", ".join(f"{c.id}={c.name}" for c in CLASSES)
+            raise SkyrouteError(
+                f"{path}: class {cid}={name!r} does not match skyroute's table ({known}); "
+                "relabel the dataset to these ids")
