@@ -31,7 +31,7 @@ _EXPORTS = {
     "nearest_free": "search",
     "plan_path": "search",
     "plan_paths": "search",
-    "warmup": "search",
+    "warmup": "_warmup",
     "workspace_bytes_per_cell": "search",
 }
 __all__ = [
@@ -59,6 +59,7 @@ __all__ = [
 __getattr__ = lazy_exports(__name__, _EXPORTS)
 
 if TYPE_CHECKING:
+    from skyroute.planning._warmup import warmup
     from skyroute.planning.costmap import check_lambda, cost_map, expected_cost, label_costs
     from skyroute.planning.metrics import (
         offroad_fraction,
@@ -75,6 +76,5 @@ if TYPE_CHECKING:
         nearest_free,
         plan_path,
         plan_paths,
-        warmup,
         workspace_bytes_per_cell,
     )

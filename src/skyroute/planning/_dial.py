@@ -38,6 +38,8 @@ def _dial_init(srcs, g0, w, width, nb, hscale, dist, par, state, head, ecell, en
     loc[7] = 0  # 1 when finished
 
 
+# long: one compiled loop; its queue state lives in locals, and split into helpers each
+# expansion would pass the ring and pool back and forth
 @njit(cache=True)
 def _dial(cf, h, w, goals, cut, width, nb, hscale, dist, par, state, head, ecell, enext, loc):
     """Dial's bucket-ring search; returns when done (`loc[7] == 1`) or when the entry pool

@@ -8,7 +8,9 @@ import math
 
 import numpy as np
 
+from skyroute.classes import default_costs
 from skyroute.errors import SkyrouteError
+from skyroute.limits import MAX_LAMBDA
 
 __all__ = ["check_class_costs", "cost_map", "expected_cost", "label_costs"]
 
@@ -19,8 +21,6 @@ def check_class_costs(class_costs: np.ndarray | None) -> np.ndarray:
     Costs must be ≥ 0 or `inf` (a lethal class); NaN and negatives are refused.
     """
     if class_costs is None:
-        from skyroute.classes import default_costs
-
         return default_costs()
     costs = np.asarray(class_costs)
     if costs.ndim != 1 or costs.size == 0 or not np.issubdtype(costs.dtype, np.number) \
@@ -73,8 +73,6 @@ def check_lambda(lam: float) -> float:
     ...
     skyroute.errors.SkyrouteError: lambda must be a finite number in 0..1e+09, got -1
     """
-    from skyroute.limits import MAX_LAMBDA
-
     try:
         value = float(lam)
     except (TypeError, ValueError):

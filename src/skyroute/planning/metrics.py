@@ -6,7 +6,9 @@ import math
 
 import numpy as np
 
+from skyroute.classes import navigable
 from skyroute.errors import SkyrouteError
+from skyroute.planning.costmap import check_labels
 from skyroute.planning.search import (
     plan_path,
     route_cost_kernel,
@@ -124,9 +126,6 @@ def offroad_fraction(cells: np.ndarray, true_labels_or_navigable: np.ndarray) ->
     if m.dtype == bool:
         nav = m
     elif np.issubdtype(m.dtype, np.integer):
-        from skyroute.classes import navigable
-        from skyroute.planning.costmap import check_labels
-
         table = navigable()
         nav = table[check_labels(m, table.size)]
     else:

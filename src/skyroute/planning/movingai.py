@@ -15,6 +15,7 @@ from pathlib import Path as FsPath
 import numpy as np
 
 from skyroute.errors import SkyrouteError
+from skyroute.io.files import read_input
 from skyroute.planning.search import plan_path
 
 __all__ = ["Scenario", "ScenarioResult", "read_map", "read_scen", "run_scenarios"]
@@ -28,8 +29,6 @@ MAX_BYTES = 256 << 20
 
 
 def _read_lines(path: FsPath, what: str) -> list[str]:
-    from skyroute.io.files import read_input
-
     data = read_input(path, what, max_bytes=MAX_BYTES)
     try:
         return data.decode("ascii").splitlines()

@@ -42,12 +42,7 @@ from skyroute.limits import check_memory
 from skyroute.planning._bidial import _bidial, _join
 from skyroute.planning._dial import _dial, _dial_init
 from skyroute.planning._heap import _heap
-from skyroute.planning._kernels import (
-    _finite_max,
-    _route_cost,
-    _scan_small,
-    _trace_cells,
-)
+from skyroute.planning._kernels import _finite_max, _route_cost, _scan_small, _trace_cells
 
 __all__ = [
     "NoPathError",
@@ -56,7 +51,6 @@ __all__ = [
     "plan_path",
     "plan_paths",
     "validate_cost",
-    "warmup",
     "workspace_bytes_per_cell",
 ]
 
@@ -469,24 +463,3 @@ def route_cost_kernel(cells: np.ndarray, cost: np.ndarray) -> float:
     """Route cost with the search's own arithmetic (used by `metrics.route_cost`)."""
     return float(_route_cost(np.ascontiguousarray(cells, dtype=np.int64),
                              np.ascontiguousarray(cost, dtype=np.float64)))
-
-
-def warmup() -> None:
-    """Compile (or load from numba's cache) every kernel on a 3×3 map: milliseconds once
-    cached, so a benchmark or a server can pay the start-up before the first real request."""
-    c = np.ones((3, 3))
-    c[1, 1] = np.inf
-    _finite_max(np.ones(5))
-    _scan_small(np.ones(5))
-    for method in ("dial", "heap"):
-        for h in (False, True):
-            plan_path(c, (0, 0), (2, 2), method=method, heuristic=h, corner_cutting=False)
-    plan_path(c, (0, 0), (2, 2), method="bidial", heuristic=False)
-    plan_paths(c, [(0, 0)], [(2, 2), (0, 2)])
-    route_cost_kernel(np.array([[0, 0], [0, 1]]), c)
-    from skyroute.planning.replan import Replanner  # imports this module: not at the top
-
-    rp = Replanner(c, (2, 2))
-    rp.route((0, 0))
-    rp.update(np.array([[0, 1]]), np.array([0.5]))
-    rp.route((0, 1))
