@@ -248,8 +248,9 @@ def test_styles_figure_and_render_style(tmp_path):
     from PIL import Image
 
     from skyroute.viz.scene import styles_figure
+    from skyroute.world import make_scene
 
-    png = styles_figure(3, size=48, styles=("classic", "arid"))
+    png = styles_figure({s: make_scene(3, 48, style=s) for s in ("classic", "arid")})
     with Image.open(io.BytesIO(png)) as im:
         assert im.size[0] > 100 and im.size[1] > 100
     out = tmp_path / "fig.png"

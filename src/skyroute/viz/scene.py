@@ -2,31 +2,30 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 import numpy as np
 
 from skyroute.classes import CLASSES, colorize
 from skyroute.viz.canvas import new_figure, png_bytes
 
 
-def styles_figure(seed: int, size: int = 512,
-                  styles: tuple[str, ...] = ("classic", "temperate", "arid", "dense"),
-                  dpi: int = 100) -> bytes:
-    """One scene per style, the same seed: photo above, perspective labels below (PNG
-    bytes)."""
+def styles_figure(scenes: Mapping[str, Any], dpi: int = 100) -> bytes:
+    """One scene per style (`{style: scene}`, the same seed): photo above, perspective
+    labels below (PNG bytes)."""
     from matplotlib.patches import Patch
 
-    from skyroute.world.scene import make_scene
-
-    fig = new_figure(4.2 * len(styles), 8.9, dpi=dpi)
-    axes = fig.subplots(2, len(styles), squeeze=False)
-    for k, style in enumerate(styles):
-        scene = make_scene(seed, size, style=style)
+    fig = new_figure(4.2 * len(scenes), 8.9, dpi=dpi)
+    axes = fig.subplots(2, len(scenes), squeeze=False)
+    for k, (style, scene) in enumerate(scenes.items()):
         for ax, img in zip(axes[:, k], (scene.image, colorize(scene.labels)), strict=True):
             ax.imshow(img, interpolation="nearest")
             ax.set_xticks([])
             ax.set_yticks([])
         axes[0, k].set_title(f"--style {style}", fontsize=11)
-    fig.suptitle(f"seed {seed}, {size}² px: the same seed in each style "
+    first = next(iter(scenes.values()))
+    fig.suptitle(f"seed {first.seed}, {first.image.shape[0]}² px: the same seed in each style "
                  "(photo, perspective labels)", fontsize=11)
     handles = [Patch(facecolor=np.array(c.colour) / 255, edgecolor="0.3", label=c.name)
                for c in CLASSES]
