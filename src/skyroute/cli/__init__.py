@@ -25,7 +25,10 @@ from dataclasses import dataclass
 
 from skyroute import __version__
 from skyroute.errors import SkyrouteError
-from skyroute.io.interrupts import Interrupts, Terminated  # noqa: F401 - Terminated: API
+from skyroute.io.interrupts import Interrupts, Terminated
+
+__all__ = ["AREAS", "OneLineParser", "Subcommands", "Terminated", "UsageError", "build_parser",
+           "main", "run"]
 
 AREAS = (
     "skyroute.cli.world",

@@ -6,5 +6,16 @@ blending, planning on the full-resolution cost map, a Cloud-Optimized GeoTIFF co
     perceive.py  tiles as Dask tasks (networks loaded once per worker), blended on disk
     plan.py      the cost map band by band; exact and coarse-to-fine planning
     outputs.py   the route files from mapped arrays, plus costmap.tif (COG)
-    command.py   the tiled path of `skyroute plan`
+    cluster.py   the Dask client and the tasks its workers run
+
+The tiled path of `skyroute plan` is `skyroute.cli.tiled`.
 """
+
+__all__ = [
+    "cluster",
+    "outputs",
+    "perceive",
+    "plan",
+    "source",
+    "store",
+]

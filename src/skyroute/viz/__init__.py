@@ -8,3 +8,16 @@
   bytes.
 - `report`: Markdown and HTML pages of sections (the evaluation's and the demo's report).
 """
+
+__all__ = [
+    "canvas",
+    "demo",
+    "drive",
+    "experiments",
+    "occlusion",
+    "perception",
+    "pictures",
+    "report",
+    "route",
+    "scene",
+]
