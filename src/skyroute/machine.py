@@ -9,6 +9,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+try:
+    from numpy._core._multiarray_umath import __cpu_features__ as _CPU
+except ImportError:  # numpy 1.x
+    from numpy.core._multiarray_umath import __cpu_features__ as _CPU
+
 
 def vector_extension() -> str | None:
     """`"avx512"`, `"avx2"` or None (another CPU): numpy's own dispatch choice.
@@ -18,13 +23,9 @@ def vector_extension() -> str | None:
     >>> vector_extension() in ("avx512", "avx2", None)
     True
     """
-    try:
-        from numpy._core._multiarray_umath import __cpu_features__ as cpu
-    except ImportError:  # numpy 1.x
-        from numpy.core._multiarray_umath import __cpu_features__ as cpu
-    if cpu.get("AVX512F"):
+    if _CPU.get("AVX512F"):
         return "avx512"
-    return "avx2" if cpu.get("AVX2") else None
+    return "avx2" if _CPU.get("AVX2") else None
 
 
 def cpu_model() -> str | None:

@@ -3,8 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import time
+from pathlib import Path
+
+import numpy as np
 
 from skyroute.cli.options import integer, number
+from skyroute.errors import SkyrouteError
 
 
 def register(cli) -> None:
@@ -27,14 +32,9 @@ def register(cli) -> None:
 
 
 def _movingai(args: argparse.Namespace) -> int:
-    import time
-    from pathlib import Path
-
-    import numpy as np
-
-    from skyroute.errors import SkyrouteError
+    # lazy: numba
+    from skyroute.planning import warmup
     from skyroute.planning.movingai import read_map, read_scen, run_scenarios
-    from skyroute.planning.search import warmup
 
     cost = read_map(args.map)
     scen = read_scen(args.scen)

@@ -13,7 +13,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from skyroute.classes import id_of, navigable
 from skyroute.errors import SkyrouteError
+from skyroute.io.weights import WEIGHTS_DIR, resolve
+from skyroute.perception import load_segmenter
+from skyroute.pipeline import pconv_weights
 from skyroute.protocols import Inpainter, Segmenter
 
 
@@ -63,24 +67,15 @@ def load_experiment_models(threads: int | None = None) -> ExperimentModels:
     A missing segmenter is an error (nothing can be measured without it); missing pconv
     weights only drop pconv from the comparison.
     """
-    from skyroute.io.weights import WEIGHTS_DIR, resolve
-
     if not resolve("segmenter-default")[0].is_file():
         raise SkyrouteError(
             "the experiments need the trained segmenter: "
             f"{resolve('segmenter-default')[0]} is missing")
-    try:
-        from skyroute.perception import load_segmenter
-    except ImportError:  # the package may not re-export it yet
-        from skyroute.perception.predict import load_segmenter
-
-    from skyroute.pipeline import pconv_weights
-
     models = ExperimentModels(segmenter=load_segmenter("default", threads=threads))
     first = f"inpainter-{pconv_weights('auto')}"  # what the pipeline fills its masks with
     names = [first] + sorted(p.stem for p in WEIGHTS_DIR.glob("inpainter-*.safetensors")
                              if p.stem != first)
-    from skyroute.occlusion import load_inpainter
+    from skyroute.occlusion import load_inpainter  # lazy: cv2
 
     for name in names:
         if not resolve(name)[0].is_file():
@@ -151,8 +146,6 @@ def pick_points(scene, count: int, seed: int):
     Visible road in both the ground truth and the perspective view, so a user looking at
     the photo would pick such points; away from the border.
     """
-    from skyroute.classes import id_of, navigable
-
     nav = navigable()
     margin = max(4, scene.labels.shape[0] // 32)
     inner = np.zeros(scene.labels.shape, bool)

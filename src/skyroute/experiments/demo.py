@@ -9,7 +9,16 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
+
+from skyroute import pipeline
 from skyroute.experiments.common import pick_points
+from skyroute.experiments.planning import plan_scene
+from skyroute.io.images import encode_png
+from skyroute.io.routes import to_json
+from skyroute.io.tables import csv_text
+from skyroute.pipeline import DEFAULT_RISK, perceive, risk_cost
+from skyroute.viz import demo as viz
 from skyroute.viz.report import html_page
 
 DEMO_LAMS = (0.0, 100.0, 1000.0, 10000.0, 100000.0)
@@ -30,12 +39,7 @@ def run_demo(*, seed: int, size: int = 512, points: int = 5, lams=DEMO_LAMS,
     default), the image inpainted with `inpainter` (the paper) and the raw image (its
     baseline), each named in the rows' "image" ("amodal", the inpainter, "none").
     """
-    from skyroute.experiments.planning import plan_scene
-    from skyroute.io.images import encode_png
-    from skyroute.io.routes import to_json
-    from skyroute.pipeline import DEFAULT_RISK, load_models, perceive, risk_cost
-    from skyroute.viz import demo as viz
-    from skyroute.world import make_scene
+    from skyroute.world import make_scene  # lazy: cv2, numba
     from skyroute.world.seeds import split_of
 
     say = progress or (lambda _m: None)
@@ -48,7 +52,7 @@ def run_demo(*, seed: int, size: int = 512, points: int = 5, lams=DEMO_LAMS,
     pairs = len(pts) * (len(pts) - 1) // 2
     t = time.perf_counter()
     say("loading models")
-    models = models or load_models(inpainter, amodal=True)
+    models = models or pipeline.load_models(inpainter, amodal=True)  # looked up when called
     times["load_models"] = time.perf_counter() - t
     modes = {"amodal": ("amodal", None), inpainter: ("inpaint", inpainter), "none": ("raw", None)}
     perceptions = {}
@@ -97,8 +101,6 @@ def run_demo(*, seed: int, size: int = 512, points: int = 5, lams=DEMO_LAMS,
 
 
 def _summarise(rows: list[dict], lams, images: list[str]) -> list[dict]:
-    import numpy as np
-
     out = []
     for name in images:
         for lam in lams:
@@ -123,8 +125,6 @@ CSV_FORMATS = {"planned_cost": ".4f", "true_cost": ".4f", "regret": ".5f", "surp
 
 
 def _rows_csv(rows: list[dict]) -> str:
-    from skyroute.io.tables import csv_text
-
     flat = [{**r, "start_row": r["start"][0], "start_col": r["start"][1],
              "goal_row": r["goal"][0], "goal_col": r["goal"][1]} for r in rows]
     return csv_text(flat, CSV_COLUMNS, CSV_FORMATS)

@@ -185,7 +185,7 @@ def drive(belief: np.ndarray, truth: np.ndarray, start: Sequence[int], goal: Seq
     (True, [5], [2, 11])
     """
     if replanner is None:
-        from skyroute.planning import Replanner as replanner
+        from skyroute.planning import Replanner as replanner  # lazy: numba
     if radius < 1.5:
         raise SkyrouteError(f"sensor radius must be at least 1.5 px, got {radius}")
     belief = np.asarray(belief, dtype=np.float64)
@@ -202,7 +202,7 @@ def drive(belief: np.ndarray, truth: np.ndarray, start: Sequence[int], goal: Seq
     driven = [route[:1]]
     where: list[np.ndarray] = []
     times: list[float] = []
-    from skyroute.planning import NoPathError
+    from skyroute.planning import NoPathError  # lazy: numba
 
     for _ in range(int(worse.sum()) + 1):
         k = first_sighting(route, worse[route[:, 0], route[:, 1]], radius)
@@ -273,7 +273,7 @@ def drive_scores(d: Drive, truth: np.ndarray, optimal: float, metres_per_pixel: 
     >>> s["executed_regret"], s["planned_regret"], s["driven_m"], s["replans"]
     (1.0, 1.0, 1.5, 0)
     """
-    from skyroute.planning import route_cost, route_length
+    from skyroute.planning import route_cost, route_length  # lazy: numba
 
     executed = route_cost(d.cells, truth) if d.reached else float("inf")
     planned = route_cost(d.planned, truth)

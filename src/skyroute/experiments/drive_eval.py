@@ -24,6 +24,17 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
+
+from skyroute import planning
+from skyroute.experiments.common import fmt, pick_points
+from skyroute.experiments.drive import drive, drive_scores, radius_px
+from skyroute.experiments.perceptions import _pval, bootstrap_ci
+from skyroute.experiments.planning import optimal_true_costs
+from skyroute.experiments.stats import wilcoxon_p
+from skyroute.pipeline import DEFAULT_LAMBDA, DEFAULT_PERCEPTION, DEFAULT_RISK, perceive, risk_cost
+from skyroute.viz.drive import scene_drives_figure
+from skyroute.viz.report import markdown_table
 
 #: λ values driven with the default risk measure (λ = 0: no risk aversion).
 LAMBDAS: tuple[float, ...] = (0.0, 10.0, 1000.0, 10000.0)
@@ -49,16 +60,12 @@ class DriveConfig:
 def settings(config: DriveConfig) -> list[tuple[str, float | None]]:
     """`(risk, λ)` of every cost map driven: the default measure at each λ, then CVaR
     (λ None: CVaR does not use it)."""
-    from skyroute.pipeline import DEFAULT_RISK
-
     return [(DEFAULT_RISK, float(lam)) for lam in config.lams] + [("cvar", None)]
 
 
 def perceive_all(scene: Any, models: Any, config: DriveConfig) -> dict[str, Any]:
     """Every perception of the scene's photo by name (same seed rule as `evaluate
     perception`: the scene's seed fixes dropout)."""
-    from skyroute.pipeline import perceive
-
     image = np.asarray(scene.image)
     common = {"samples": config.samples, "seed": int(scene.seed), "models": models}
     return {name: perceive(image, perception=name, **common,
@@ -74,12 +81,6 @@ def drive_scene(scene: Any, perceptions: dict[str, Any], config: DriveConfig, *,
     Returns the route rows and the `Drive`s of the `keep` (perception, risk, λ) settings
     (for the figure).
     """
-    from skyroute import planning
-    from skyroute.experiments.common import pick_points
-    from skyroute.experiments.drive import drive, drive_scores, radius_px
-    from skyroute.experiments.planning import optimal_true_costs
-    from skyroute.pipeline import risk_cost
-
     seed = int(scene.seed)
     truth = planning.cost_map(scene.ground_labels)
     points = pick_points(scene, config.points, seed)
@@ -126,9 +127,6 @@ def same_prediction(a: Any, b: Any) -> bool:
 
 def _drives(p: Any, risk: str, lam: float | None, points, truth, radius, replanner) -> list:
     """The drives of each pair once (i < j), for a figure."""
-    from skyroute.experiments.drive import drive
-    from skyroute.pipeline import risk_cost
-
     cost = risk_cost(p, 0.0 if lam is None else lam, risk)
     return [drive(cost, truth, points[i], points[j], radius=radius, replanner=replanner)
             for i in range(len(points)) for j in range(len(points)) if i < j]
@@ -139,10 +137,7 @@ def run(seeds: Sequence[int], models: Any, config: DriveConfig = DriveConfig(), 
         replanner: Any = None) -> dict[str, Any]:
     """Drive every scene of `seeds`; the rows, the summary and one figure's drives per
     scene (`figures`: `(seed, image, points, {setting: [Drive]})`)."""
-    from tqdm import tqdm
-
-    from skyroute.experiments.common import pick_points
-    from skyroute.world import make_scene
+    from skyroute.world import make_scene  # lazy: cv2, numba
 
     rows: list[dict] = []
     figures = []
@@ -188,9 +183,6 @@ def paired(a: dict[int, float], b: dict[int, float]) -> dict[str, float]:
     >>> round(r["diff"], 3), r["scenes"]
     (0.2, 3)
     """
-    from skyroute.experiments.perceptions import bootstrap_ci
-    from skyroute.experiments.stats import wilcoxon_p
-
     seeds = sorted(set(a) & set(b))
     d = np.array([b[s] - a[s] for s in seeds], np.float64)
     lo, hi = bootstrap_ci(d)
@@ -202,8 +194,6 @@ def summary(rows: Sequence[dict], baseline: str = "raw") -> list[dict]:
     """One row per (perception, risk, λ): per-scene means of `METRICS` averaged over
     scenes, the executed regret's bootstrap interval, the share of drives that arrived,
     and the paired comparison of executed regret with `baseline` at the same setting."""
-    from skyroute.experiments.perceptions import bootstrap_ci
-
     means = {m: per_scene(rows, m) for m in METRICS}
     reached = per_scene([{**r, "reached": float(r["reached"])} for r in rows], "reached")
     out = []
@@ -229,8 +219,6 @@ def risk_effect(rows: Sequence[dict]) -> list[dict]:
     """Executed (and planned) regret of every risk-averse setting minus λ = 0 of the
     same perception, paired over scenes: what risk aversion still buys once the robot
     replans."""
-    from skyroute.pipeline import DEFAULT_RISK
-
     out = []
     for metric in ("executed_regret", "planned_regret"):
         means = per_scene(rows, metric)
@@ -262,8 +250,6 @@ def route_records(rows: Sequence[dict]) -> list[dict]:
 def default_row(result: dict[str, Any]) -> dict | None:
     """The summary row of what a user gets: the default perception and risk at the
     default λ."""
-    from skyroute.pipeline import DEFAULT_LAMBDA, DEFAULT_PERCEPTION, DEFAULT_RISK
-
     return next((r for r in result["summary"] if r["perception"] == DEFAULT_PERCEPTION
                  and r["risk"] == DEFAULT_RISK and r["lam"] == DEFAULT_LAMBDA), None)
 
@@ -271,10 +257,6 @@ def default_row(result: dict[str, Any]) -> dict | None:
 def markdown_report(result: dict[str, Any], command: str = "") -> str:
     """The drive evaluation as Markdown: every perception and setting with intervals and
     paired tests against raw, then what risk aversion changes against λ = 0."""
-    from skyroute.experiments.common import fmt
-    from skyroute.experiments.perceptions import _pval
-    from skyroute.viz.report import markdown_table
-
     seeds, cfg = result["seeds"], result["config"]
     parts = [f"Seeds {seeds[0]}–{seeds[-1]} ({len(seeds)} scenes, {cfg['points']} points: "
              f"every ordered pair), {cfg['samples']} MC samples, sensor radius "
@@ -321,8 +303,6 @@ def scene_figure(rows: Sequence[dict], seed: int, image: np.ndarray,
                  points: Sequence[tuple[int, int]], kept: dict[tuple, list]) -> np.ndarray:
     """One scene's figure (`viz.drive.scene_drives_figure`): each kept setting's drives
     (each pair once), titled with its mean planned and executed regret on the scene."""
-    from skyroute.viz.drive import scene_drives_figure
-
     titles, drives = {}, {}
     for (name, risk, lam), ds in kept.items():
         mine = [r for r in rows if r["seed"] == seed and r["perception"] == name

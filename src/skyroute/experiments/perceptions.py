@@ -21,8 +21,24 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
-from skyroute.classes import NAMES, NUM_CLASSES, navigable
+from skyroute import planning
+from skyroute.classes import NAMES, NUM_CLASSES, colorize, navigable
+from skyroute.experiments import planning as exp_planning
+from skyroute.experiments.common import fmt, pick_points
+from skyroute.experiments.stats import wilcoxon_p
+from skyroute.perception.metrics import (
+    CalibrationBins,
+    auroc,
+    confusion,
+    iou_from_confusion,
+    mean_iou_of_truth_classes,
+)
+from skyroute.perception.predict import Prediction
+from skyroute.pipeline import PerceptionResult, load_models, perceive, risk_cost
+from skyroute.viz.pictures import draw_points, draw_routes, grid_picture
+from skyroute.viz.report import markdown_table
 
 #: λ values swept for the two λ-weighted risk measures, and CVaR tail fractions.
 SWEEP_LAMBDAS: tuple[float, ...] = (0.0, 1.0, 10.0, 100.0, 1000.0, 10000.0, 100000.0)
@@ -46,9 +62,6 @@ class PerceptionConfig:
 
 def oracle_perception(scene: Any) -> Any:
     """The true ground labels as a certain prediction: the best any perception could do."""
-    from skyroute.perception.predict import Prediction
-    from skyroute.pipeline import PerceptionResult
-
     ground = np.asarray(scene.ground_labels)
     h, w = ground.shape
     probs = np.zeros((NUM_CLASSES, h, w), np.float32)
@@ -66,8 +79,6 @@ def ground_scores(prediction: Any, scene: Any) -> dict[str, float]:
     """How well a prediction knows the ground, on the hidden ground (`hidden_scores`) and
     everywhere: `ground_miou`, mIoU against the ground labels over the whole image (over
     the classes the truth holds, as `evaluate segment`)."""
-    from skyroute.perception.metrics import confusion, mean_iou_of_truth_classes
-
     truth = np.asarray(scene.ground_labels)
     labels = np.asarray(prediction.labels)
     hidden = np.asarray(scene.hidden_ground)
@@ -96,8 +107,6 @@ def hidden_scores(labels: np.ndarray, mean_probs: np.ndarray, uncertainty: np.nd
     >>> s["hidden_auroc_u"], s["hidden_px"]
     (1.0, 3)
     """
-    from skyroute.perception.metrics import CalibrationBins, auroc, confusion, iou_from_confusion
-
     nav = navigable()
     t, p = np.asarray(truth), np.asarray(labels)
     bins = CalibrationBins()
@@ -112,8 +121,6 @@ def hidden_scores(labels: np.ndarray, mean_probs: np.ndarray, uncertainty: np.nd
 
 def scene_perceptions(scene: Any, models: Any, config: PerceptionConfig) -> dict[str, Any]:
     """Every perception of the scene's photo by name, and the oracle."""
-    from skyroute.pipeline import perceive
-
     image = np.asarray(scene.image)
     seed = int(scene.seed)
     common = {"samples": config.samples, "seed": seed, "models": models}
@@ -129,10 +136,7 @@ def scene_perceptions(scene: Any, models: Any, config: PerceptionConfig) -> dict
 def evaluate_scene(scene: Any, models: Any, config: PerceptionConfig
                    ) -> tuple[list[dict], list[dict], dict[str, Any]]:
     """Route rows and ground-score rows of one scene, and its perceptions (for figures)."""
-    from skyroute.experiments import planning as exp_planning
-    from skyroute.experiments.common import pick_points
-    from skyroute.experiments.masking import mask_scores
-    from skyroute.perception.metrics import confusion, mean_iou_of_truth_classes
+    from skyroute.experiments.masking import mask_scores  # lazy: cv2
 
     perceptions = scene_perceptions(scene, models, config)
     points = pick_points(scene, config.points, int(scene.seed))
@@ -188,8 +192,6 @@ def summary(rows: Sequence[dict], baseline: str = "raw", worse_by: float = 0.05
     """One row per (perception, risk, param): mean regret over scenes with a bootstrap 95 %
     interval, off-road share, and the paired comparison with `baseline` at the same risk
     and parameter (Wilcoxon p, share of scenes worse than it by more than `worse_by`)."""
-    from skyroute.experiments.stats import wilcoxon_p
-
     regret = scene_means(rows, "regret")
     offroad = scene_means(rows, "offroad")
     out = []
@@ -229,8 +231,6 @@ def pooled_ece(bins: Sequence, seed: int = 0, draws: int = 2000, level: float = 
     >>> round(pooled_ece([over, under])[0], 3)  # the two scenes' ECE: 0.4 and 0.4
     0.0
     """
-    from skyroute.perception.metrics import CalibrationBins
-
     b = np.asarray(bins, np.float64)  # (scenes, 3, bins)
 
     def ece(tot: np.ndarray) -> float:
@@ -267,10 +267,7 @@ def score_summary(scores: Sequence[dict]) -> list[dict]:
 def run(seeds: Sequence[int], models: Any = None, config: PerceptionConfig = PerceptionConfig(),
         *, progress: bool = True) -> dict[str, Any]:
     """Evaluate every scene of `seeds`; returns the route rows, scores and summaries."""
-    from tqdm import tqdm
-
-    from skyroute.pipeline import load_models
-    from skyroute.world import make_scene
+    from skyroute.world import make_scene  # lazy: cv2, numba
 
     if models is None:
         models = load_models("pconv", amodal=True)
@@ -305,8 +302,6 @@ def _pval(p: Any) -> str:
 
 
 def _pooled(s: dict) -> str:
-    from skyroute.experiments.common import fmt
-
     if "hidden_ece_pooled" not in s:
         return "–"
     return (f"{fmt(s['hidden_ece_pooled'])} [{fmt(s['hidden_ece_pooled_lo'])}, "
@@ -316,9 +311,6 @@ def _pooled(s: dict) -> str:
 def markdown_report(result: dict[str, Any], *, risk: str, lam: float, command: str = "") -> str:
     """The comparison as Markdown: routes at the given (risk, λ) with intervals and paired
     tests, the best (risk, parameter) of each perception, and the ground scores."""
-    from skyroute.experiments.common import fmt
-    from skyroute.viz.report import markdown_table
-
     summ = result["summary"]
     seeds = result["seeds"]
     head = ["perception", "mean regret [95% CI]", "off-road", "Δ vs raw", "Wilcoxon p",
@@ -368,12 +360,6 @@ def routes_figure(scene: Any, perceptions: dict[str, Any], config: PerceptionCon
                   lam: float, risk: str) -> np.ndarray:
     """Routes of every perception (`scene_perceptions`, or `run`'s "first_scene") between
     the same points on one scene, and the truth."""
-    from skyroute import planning
-    from skyroute.classes import colorize
-    from skyroute.experiments.common import pick_points
-    from skyroute.pipeline import risk_cost
-    from skyroute.viz.pictures import draw_points, draw_routes, grid_picture
-
     points = pick_points(scene, config.points, int(scene.seed))
     pairs = [(points[i], points[j]) for i in range(len(points))
              for j in range(len(points)) if i < j]

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from skyroute import planning
+from skyroute.pipeline import risk_cost
 
 #: The paper's λ values (Fig. 8).
 PAPER_LAMBDAS: tuple[float, ...] = (0.0, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0)
@@ -44,8 +45,6 @@ def risk_maps(perception: Any, lams: Sequence[float], alphas: Sequence[float],
     Every map is the pipeline's own (`pipeline.risk_cost`, which alone knows the risk
     measures), the CVaR maps included.
     """
-    from skyroute.pipeline import risk_cost
-
     out = [(risk, float(lam), risk_cost(perception, lam, risk))
            for risk in risks for lam in lams]
     out += [("cvar", float(a), risk_cost(perception, 0.0, "cvar", alpha=a)) for a in alphas]

@@ -20,6 +20,7 @@ from skyroute.experiments.stats import (
 )
 from skyroute.io.routes import to_json
 from skyroute.io.tables import csv_text
+from skyroute.viz import experiments as figures
 from skyroute.viz.report import html_page, markdown_page
 
 REPORT_TITLE = "skyroute experiments: the paper's Sec. IV, quantified"
@@ -79,8 +80,7 @@ def headline_table(plan_sum: list[dict], images: Sequence[str], risk: str = "mea
 
 def build_report(ev: Any, *, command: str = "") -> dict[str, bytes]:
     """Every file of the report, by name: index.html, report.md, figures, CSV, JSON."""
-    from skyroute.experiments.masking import mask_stages
-    from skyroute.viz import experiments as figures
+    from skyroute.experiments.masking import mask_stages  # lazy: cv2
 
     cfg = ev.config
     inpainted = ev.planning_inpainter

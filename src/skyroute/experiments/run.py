@@ -17,10 +17,13 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
 from skyroute.errors import SkyrouteError
 from skyroute.experiments import inpainting, masking, planning
-from skyroute.experiments.common import ExperimentModels
+from skyroute.experiments.common import ExperimentModels, pick_points
+from skyroute.limits import MAX_SEED
+from skyroute.pipeline import Models, mask_pass, perceive, resegment
 
 
 @dataclass(frozen=True)
@@ -88,7 +91,6 @@ def check_seeds(seeds: Sequence[int]) -> list[int]:
     """Held-out seeds only: the test split, or those reserved for outside evaluation
     (>= 1,000,000). Numbers measured on training or validation scenes would flatter the
     networks."""
-    from skyroute.limits import MAX_SEED
     from skyroute.world.seeds import OUTSIDE_START, TEST, held_out
 
     out = [int(s) for s in seeds]
@@ -103,8 +105,6 @@ def check_seeds(seeds: Sequence[int]) -> list[int]:
 
 
 def _pipeline_models(models: ExperimentModels, label: str | None):
-    from skyroute.pipeline import Models
-
     inp = models.inpainters.get(label) if label else None
     return Models(segmenter=models.segmenter, inpainter=inp)
 
@@ -122,9 +122,6 @@ def _method(label: str) -> str:
 def evaluate_scene(scene: Any, models: ExperimentModels, config: Config,
                    *, keep_figure: bool = False) -> SceneResult:
     """All three experiments on one scene (see the module docstring)."""
-    from skyroute.experiments.common import pick_points
-    from skyroute.pipeline import mask_pass, perceive, resegment
-
     t0 = time.perf_counter()
     seed = int(scene.seed)
     image = np.asarray(scene.image)
@@ -194,14 +191,12 @@ def run_evaluation(seeds: Sequence[int], models: ExperimentModels, config: Confi
 
     The first scene keeps its arrays for the report's figures.
     """
-    from skyroute.world import make_scene
+    from skyroute.world import make_scene  # lazy: cv2, numba
 
     seeds = check_seeds(seeds)
     t0 = time.perf_counter()
     bar = None
     if progress:
-        from tqdm import tqdm
-
         bar = tqdm(total=len(seeds), desc="evaluate", unit="scene")
     results = []
     try:

@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import json
 import os
 import stat
 import tempfile
+import tomllib
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -141,8 +143,6 @@ def parse_json(text: str, what: str):
     ...
     skyroute.errors.SkyrouteError: camera file c.json is not valid JSON: ...
     """
-    import json
-
     try:
         return json.loads(text)
     except (json.JSONDecodeError, RecursionError) as e:
@@ -158,8 +158,6 @@ def parse_toml(text: str, what: str) -> dict:
     >>> parse_toml("road = 2", "costs file c.toml")
     {'road': 2}
     """
-    import tomllib
-
     try:
         return tomllib.loads(text)
     except (tomllib.TOMLDecodeError, RecursionError) as e:

@@ -11,17 +11,14 @@ import io
 import os
 import warnings
 from collections.abc import Iterator
-from typing import TYPE_CHECKING
 
 import numpy as np
+from PIL import Image, ImageOps, UnidentifiedImageError
 
 from skyroute.errors import SkyrouteError
 from skyroute.io.atomic import atomic_path
 from skyroute.io.files import read_input
 from skyroute.limits import MAX_SIDE, MIN_SIDE
-
-if TYPE_CHECKING:
-    from PIL import Image
 
 #: The most pixels an input image may have (4096²): larger images would need gigabytes for
 #: the per-class probability maps; crop or downsample them first.
@@ -52,8 +49,6 @@ def open_checked(source: str | os.PathLike | bytes, *, name: str, what: str = "i
     cheaply. Pillow's own warning for such files is one `SkyrouteError` line here, never a
     warning on stderr. Decoding errors inside the block become `SkyrouteError` too.
     """
-    from PIL import Image, UnidentifiedImageError
-
     bomb = (Image.DecompressionBombError, Image.DecompressionBombWarning)
     with warnings.catch_warnings():
         warnings.simplefilter("error", Image.DecompressionBombWarning)
@@ -98,8 +93,6 @@ def decode_image(data: bytes, *, name: str = "<bytes>", max_pixels: int = MAX_PI
     """Decode image bytes to `uint8 (H,W,3)` RGB; see `read_image`."""
     if not data:
         raise SkyrouteError(f"image file is empty: {name}")
-    from PIL import ImageOps
-
     with open_checked(data, name=name, max_pixels=max_pixels, min_side=MIN_SIDE) as img:
         if getattr(img, "n_frames", 1) > 1:
             img.seek(0)
@@ -174,8 +167,6 @@ convert it, e.g. (img * 255).round().astype(np.uint8) for floats in [0, 1]
 
 def encode_png(array: np.ndarray) -> bytes:
     """PNG bytes of a `uint8` grey `(H,W)` or RGB `(H,W,3)` array."""
-    from PIL import Image
-
     buf = io.BytesIO()
     Image.fromarray(np.ascontiguousarray(array)).save(buf, format="PNG", compress_level=1)
     return buf.getvalue()

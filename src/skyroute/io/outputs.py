@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from skyroute import __version__
 from skyroute.classes import NAMES, navigable
 from skyroute.errors import SkyrouteError
 from skyroute.io.frames import MapFrame
@@ -42,8 +43,6 @@ def route_summary(result: Any, *, inputs: dict | None = None, frame: MapFrame | 
                   metres_per_pixel: float | None = None, costmap_scale: dict | None = None,
                   timings: dict | None = None) -> dict:
     """The summary.json content: inputs, route figures, timings, model cards."""
-    from skyroute import __version__
-
     path = result.path
     cells = np.asarray(path.cells)
     labels = np.asarray(result.prediction.labels)

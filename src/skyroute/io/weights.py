@@ -16,6 +16,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import safetensors.numpy
+from safetensors import SafetensorError
 
 from skyroute.errors import SkyrouteError
 from skyroute.io.atomic import atomic_path, check_writable, write_text
@@ -75,7 +77,7 @@ def save_weights(state: dict, path: str | os.PathLike, card: dict, *,
     `half` stores the floats as float16 (half the bytes: what ships when a float32 file
     would be too large); `load_weights` gives float32 back either way."""
     import torch
-    from safetensors.torch import save_file
+    from safetensors.torch import save_file  # lazy: torch
 
     path = check_weights_out(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -95,12 +97,10 @@ def load_weights(name_or_path: str | os.PathLike, framework: str = "torch"
 
     `framework` "torch" gives torch tensors, "numpy" numpy arrays (no torch import: what
     the ONNX runtime reads)."""
-    from safetensors import SafetensorError
-
     if framework == "numpy":
-        from safetensors.numpy import load_file
+        load_file = safetensors.numpy.load_file
     elif framework == "torch":
-        from safetensors.torch import load_file
+        from safetensors.torch import load_file  # lazy: torch
     else:
         raise SkyrouteError(f"framework must be 'torch' or 'numpy', got {framework!r}")
 
@@ -151,7 +151,7 @@ def load_weights(name_or_path: str | os.PathLike, framework: str = "torch"
 def _numpy_through_torch(path: Path) -> dict:
     """Arrays of a file that numpy cannot read as it is (bfloat16 tensors: torch reads them,
     floats become float32)."""
-    from safetensors.torch import load_file
+    from safetensors.torch import load_file  # lazy: torch
 
     return {k: (v.float() if v.is_floating_point() else v).numpy()
             for k, v in load_file(str(path)).items()}

@@ -8,11 +8,14 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
 from collections.abc import Iterator
 
 import numpy as np
 
 from skyroute.errors import SkyrouteError
+from skyroute.perception.predict import pick_runtime
+from skyroute.pipeline import load_models, mask_pass
 
 PLUGIN = "skyroute-models"
 #: Dask's housekeeping, made rare for the local cluster: its statistical profiler (a stack
@@ -48,9 +51,6 @@ def _models_plugin(mode: str):
             self.threads = 1
 
         def setup(self, worker) -> None:
-            from skyroute.perception.predict import pick_runtime
-            from skyroute.pipeline import load_models
-
             self.threads = max(1, int(getattr(worker.state, "nthreads", 1)))
             if pick_runtime() == "torch":
                 import torch
@@ -84,8 +84,6 @@ def _worker_ood(pixels: np.ndarray, seed: int, offset: tuple[int, int],
     only the trunk's features), as the in-memory visible pass scores the photo."""
     from distributed import get_worker
 
-    from skyroute.pipeline import mask_pass
-
     seg = get_worker().plugins[PLUGIN].models.segmenter
     return mask_pass(seg, pixels, samples=1, seed=seed, resolution=resolution,
                      offset=offset, nadir=nadir).ood
@@ -109,7 +107,6 @@ def dask_client(workers: int | None = None, scheduler: str | None = None) -> Ite
     except ImportError:
         raise SkyrouteError("tiled processing needs Dask: pip install 'skyroute[tiled]' "
                             "(dask[distributed])") from None
-    import os
 
     if scheduler is not None:
         try:

@@ -14,7 +14,13 @@ from pathlib import Path
 import numpy as np
 
 from skyroute.io.frames import MapFrame
+from skyroute.io.images import encode_png
+from skyroute.io.outputs import ros_origin, route_summary
+from skyroute.io.rosmap import CostScale, costmap_values, costmap_yaml, encode_pgm
+from skyroute.io.routes import route_csv, route_geojson, to_json
 from skyroute.tiled.store import Scratch, bands
+from skyroute.viz.pictures import panels_picture, route_picture
+from skyroute.viz.route import panels_title
 
 #: Largest side of route.png and panels.png in the tiled path (the map is subsampled).
 PREVIEW_SIDE = 2048
@@ -32,8 +38,6 @@ def preview(arr: np.ndarray, side: int) -> tuple[np.ndarray, int]:
 
 def cost_scale(cost: np.ndarray):
     """The finite min and max of a (mapped) cost map, read a band at a time."""
-    from skyroute.io.rosmap import CostScale
-
     lo, hi = np.inf, -np.inf
     for r0, r1 in bands(cost.shape[0], ROWS):
         band = np.asarray(cost[r0:r1])
@@ -45,8 +49,6 @@ def cost_scale(cost: np.ndarray):
 
 def pgm_values(cost: np.ndarray, scale) -> np.ndarray:
     """costmap.pgm's values (`rosmap.costmap_values`) a band at a time, on one scale."""
-    from skyroute.io.rosmap import costmap_values
-
     out = np.empty(cost.shape, np.uint8)
     for r0, r1 in bands(cost.shape[0], ROWS):
         out[r0:r1] = costmap_values(np.asarray(cost[r0:r1]), scale)[0]
@@ -84,13 +86,6 @@ def tiled_route_files(result, *, frame: MapFrame, metres_per_pixel: float,
                       ) -> dict[str, bytes]:
     """Bytes of route.png, panels.png, route.geojson, route.csv, costmap.pgm, costmap.yaml and
     summary.json for a route planned on mapped (disk-backed) arrays."""
-    from skyroute.io.images import encode_png
-    from skyroute.io.outputs import ros_origin, route_summary
-    from skyroute.io.rosmap import costmap_yaml, encode_pgm
-    from skyroute.io.routes import route_csv, route_geojson, to_json
-    from skyroute.viz.pictures import panels_picture, route_picture
-    from skyroute.viz.route import panels_title
-
     perception, pred = result.perception, result.prediction
     cells = np.asarray(result.path.cells)
     scale = cost_scale(result.cost)

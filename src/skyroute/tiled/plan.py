@@ -13,7 +13,9 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from skyroute import planning
 from skyroute.errors import SkyrouteError
+from skyroute.pipeline import risk_cost
 from skyroute.tiled.store import Scratch, bands
 
 #: Rows per band when the cost map is built.
@@ -30,8 +32,6 @@ def cost_to_scratch(scratch: Scratch, *, lam: float, risk: str,
     """Write the risk cost map of the tiled perception in `scratch` ("probs" `(H,K,W)`,
     "u", "labels", as `perceive_tiled` leaves them) into `scratch` as float64 `(H,W)`, a
     band at a time, each band mapped and unmapped in turn; returns it mapped read-only."""
-    from skyroute.pipeline import risk_cost
-
     h, w = scratch.shape("labels")
     scratch.create(name, (h, w), np.float64)
     for r0, r1 in bands(h, COST_ROWS):
@@ -81,8 +81,6 @@ def plan_coarse_to_fine(cost: np.ndarray, start: tuple[int, int], goal: tuple[in
     the exact route is measured in `benchmarks/bench_tiled.py` (docs/pipeline.md).
     Raises `NoPathError` when a piece finds no way inside its corridor.
     """
-    from skyroute import planning
-
     if not (isinstance(factor, int) and factor >= 2):
         raise SkyrouteError(f"coarse factor must be an integer >= 2, got {factor!r}")
     h, w = cost.shape

@@ -15,9 +15,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from PIL import Image
 
 from skyroute.errors import SkyrouteError
+from skyroute.io import geotiff
+from skyroute.io.files import check_readable
 from skyroute.io.frames import MapFrame
+from skyroute.io.images import read_image
 from skyroute.limits import MIN_SIDE
 from skyroute.tiled.store import Scratch, bands
 
@@ -43,18 +47,14 @@ def image_size(path: str | os.PathLike) -> tuple[int, int]:
     reading a PNG's header), rasterio for a TIFF or what Pillow cannot open, when it is
     installed."""
     path = _check_file(path)
-    from PIL import Image
-
-    from skyroute.io.geotiff import have_rasterio, is_geotiff_path
-
-    if not (is_geotiff_path(path) and have_rasterio()):
+    if not (geotiff.is_geotiff_path(path) and geotiff.have_rasterio()):
         try:
             with warnings.catch_warnings():  # a header only: the size limits come later
                 warnings.simplefilter("ignore", Image.DecompressionBombWarning)
                 with Image.open(path) as im:
                     return int(im.height), int(im.width)
         except (OSError, ValueError, Image.DecompressionBombError) as e:
-            if not have_rasterio():
+            if not geotiff.have_rasterio():
                 raise SkyrouteError(f"cannot read image {path}: {e}") from None
     with _open_rasterio(path) as src:
         return int(src.height), int(src.width)
@@ -67,12 +67,8 @@ def spool_image(path: str | os.PathLike, scratch: Scratch, *,
     Raises `SkyrouteError` (one line) for a missing, unreadable, too small or too large file.
     """
     path = _check_file(path)
-    from skyroute.io.geotiff import have_rasterio
-
-    if have_rasterio():
+    if geotiff.have_rasterio():
         return _spool_rasterio(path, scratch, max_pixels)
-    from skyroute.io.images import read_image
-
     image = read_image(path, max_pixels=max_pixels)
     h, w = image.shape[:2]
     scratch.create("image", (h, w, 3), np.uint8)
@@ -84,8 +80,6 @@ def spool_image(path: str | os.PathLike, scratch: Scratch, *,
 
 
 def _check_file(path) -> Path:
-    from skyroute.io.files import check_readable
-
     return check_readable(path, "image file")
 
 

@@ -8,6 +8,9 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
+from PIL import Image, ImageDraw
+
+from skyroute.viz.pictures import draw_points, draw_routes, grid_picture
 
 PLANNED = (0, 130, 200)  # blue: the blind plan on the photo's map
 DRIVEN = (230, 25, 75)  # red: what the robot drove
@@ -26,10 +29,6 @@ def drive_picture(image: np.ndarray, drives: Sequence[Any]) -> np.ndarray:
     >>> drive_picture(np.zeros((5, 12, 3), np.uint8), [d]).shape
     (5, 12, 3)
     """
-    from PIL import Image, ImageDraw
-
-    from skyroute.viz.pictures import draw_routes
-
     h, w = image.shape[:2]
     lw = max(2, round(max(h, w) / 170))
     out = draw_routes(image, [d.planned for d in drives], [PLANNED], width=max(1, lw - 1),
@@ -61,8 +60,6 @@ def scene_drives_figure(image: np.ndarray, points: Sequence[tuple[int, int]],
     >>> pic.ndim, pic.dtype
     (3, dtype('uint8'))
     """
-    from skyroute.viz.pictures import draw_points, grid_picture
-
     titles = dict(titles or {})
     tiles = [("photo; blue: blind plan, red: driven, yellow: replans",
               draw_points(np.asarray(image), points))]

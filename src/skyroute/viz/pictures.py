@@ -10,8 +10,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from PIL import Image, ImageDraw, ImageFont
 
-from skyroute.classes import colorize
+from skyroute.classes import CLASSES, colorize
 
 # Viridis at nine evenly spaced points; interpolated to a 256-entry table.
 _VIRIDIS = np.array([
@@ -63,8 +64,6 @@ def draw_routes(image: np.ndarray, routes: Sequence[np.ndarray],
                 width: int | None = None, markers: bool = True) -> np.ndarray:
     """The image with each route (cells `(N,2)` row, col) drawn as a line, start marked with
     a green dot and goal with a red one; lines get a thin dark outline to stand out."""
-    from PIL import Image, ImageDraw
-
     img = Image.fromarray(np.ascontiguousarray(image, dtype=np.uint8)).convert("RGB")
     h, w = image.shape[:2]
     lw = width or max(2, round(max(h, w) / 170))
@@ -94,8 +93,6 @@ def draw_routes(image: np.ndarray, routes: Sequence[np.ndarray],
 
 def draw_points(image: np.ndarray, points: Sequence[tuple[int, int]]) -> np.ndarray:
     """The image with numbered markers (1, 2, …) at `(row, col)` points."""
-    from PIL import Image, ImageDraw
-
     img = Image.fromarray(np.ascontiguousarray(image, dtype=np.uint8)).convert("RGB")
     draw = ImageDraw.Draw(img)
     rad = max(6, round(max(image.shape[:2]) / 60))
@@ -114,8 +111,6 @@ def route_picture(image: np.ndarray, cells: np.ndarray) -> np.ndarray:
 
 
 def _font(size: int):
-    from PIL import ImageFont
-
     try:
         return ImageFont.load_default(size=size)
     except (TypeError, OSError):  # Pillow without FreeType
@@ -123,8 +118,6 @@ def _font(size: int):
 
 
 def _resize(tile: np.ndarray, side: int) -> np.ndarray:
-    from PIL import Image
-
     h, w = tile.shape[:2]
     s = side / max(h, w)
     if s >= 1:
@@ -136,8 +129,6 @@ def _resize(tile: np.ndarray, side: int) -> np.ndarray:
 def grid_picture(tiles: Sequence[tuple[str, np.ndarray]], columns: int = 3,
                  tile_side: int = 384) -> np.ndarray:
     """Titled tiles (RGB arrays) on a white grid; tiles larger than `tile_side` are shrunk."""
-    from PIL import Image, ImageDraw
-
     small = [(title, _resize(np.asarray(t, dtype=np.uint8), tile_side)) for title, t in tiles]
     font = _font(15)
     th = max(t.shape[0] for _, t in small)
@@ -158,10 +149,6 @@ def grid_picture(tiles: Sequence[tuple[str, np.ndarray]], columns: int = 3,
 
 def class_legend(width: int) -> np.ndarray:
     """A white strip, `width` pixels wide, with one colour swatch and name per class."""
-    from PIL import Image, ImageDraw
-
-    from skyroute.classes import CLASSES
-
     font = _font(15)
     items = [(c.colour, c.name.replace("_", " ")) for c in CLASSES]
     sizes = [22 + int(font.getlength(name)) + 16 for _, name in items]
@@ -186,8 +173,6 @@ def class_legend(width: int) -> np.ndarray:
 
 def titled(picture: np.ndarray, title: str, *, colour=(0, 0, 0)) -> np.ndarray:
     """The picture below a line of title text (wrapped to the picture's width)."""
-    from PIL import Image, ImageDraw
-
     font = _font(17)
     width = picture.shape[1]
     lines, line = [], ""
@@ -216,8 +201,6 @@ def coordinate_grid(image: np.ndarray, step: int | None = None) -> np.ndarray:
     right edges with y (= row), origin top-left; `skyroute plan` takes either convention
     (`--start R,C` or `--start-xy X,Y`).
     """
-    from PIL import Image, ImageDraw
-
     img = np.ascontiguousarray(image, dtype=np.uint8)
     h, w = img.shape[:2]
     if step is None:

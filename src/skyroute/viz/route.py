@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 from collections.abc import Collection
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -33,8 +34,6 @@ def route_pictures(result: Any, names: Collection[str] = PICTURES) -> dict[str, 
 
     route.png is compressed on a thread while panels.png is drawn (zlib releases the GIL):
     the two encodings are a tenth of `skyroute plan`'s 3 s on a 512² photo."""
-    from concurrent.futures import ThreadPoolExecutor
-
     perception = result.perception
     cells = np.asarray(result.path.cells)
     with ThreadPoolExecutor(max_workers=1) as pool:

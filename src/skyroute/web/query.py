@@ -5,10 +5,15 @@ message the API returns as `{"error": …}` with HTTP 400.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Iterable
 
+import numpy as np
+
 from skyroute.errors import SkyrouteError
+from skyroute.observe import class_ids
 from skyroute.parsing import map_cell, parse_number, parse_pair
+from skyroute.pipeline import DEFAULT_LAMBDA, check_cell, check_lambda
 from skyroute.web.viewer import LAMBDA_MAX, RouteQuery, Viewer
 
 #: Longest value a parameter may have (a cell "4095,4095" is 9 characters, map
@@ -47,8 +52,6 @@ def params(items: Iterable[tuple[str, str]], allowed: Iterable[str]) -> dict[str
 
 def lam_of(p: dict[str, str]) -> float:
     """λ from `lam` (default: the pipeline's), a number in 0..`LAMBDA_MAX`."""
-    from skyroute.pipeline import DEFAULT_LAMBDA, check_lambda
-
     if "lam" not in p:
         return DEFAULT_LAMBDA
     return check_lambda(parse_number(p["lam"], "lam", minimum=0.0, maximum=LAMBDA_MAX))
@@ -57,8 +60,6 @@ def lam_of(p: dict[str, str]) -> float:
 def cell_of(p: dict[str, str], key: str, viewer: Viewer) -> tuple[int, int]:
     """A required cell inside the photo: `row,col`, or with `coords=map` the `x,y` of a
     georeferenced photo's map coordinates (as `skyroute plan --coords map`)."""
-    from skyroute.pipeline import check_cell
-
     if key not in p:
         raise SkyrouteError(f"missing parameter {key!r} (row,col)")
     coords = p.get("coords", "pixel")
@@ -123,12 +124,6 @@ def observation(body: bytes, viewer: Viewer):
     >>> cells.tolist(), ids.tolist()
     ([[1, 2]], [5])
     """
-    import json
-
-    import numpy as np
-
-    from skyroute.observe import class_ids
-
     if len(body) > MAX_BODY:
         raise SkyrouteError(f"the body is over {MAX_BODY} bytes")
     try:
@@ -166,8 +161,6 @@ def _no_constant(name: str):
 
 def reset_body(body: bytes) -> None:
     """A POST /api/reset body: empty or `{}` (it takes no options)."""
-    import json
-
     if body.strip() and body.strip() != b"{}":
         try:
             doc = json.loads(body)

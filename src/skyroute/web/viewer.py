@@ -19,10 +19,15 @@ from typing import Any
 
 import numpy as np
 
-from skyroute.classes import CLASSES
+from skyroute.classes import CLASSES, colorize, palette
 from skyroute.errors import SkyrouteError
 from skyroute.io.frames import MapFrame
-from skyroute.io.outputs import FILES
+from skyroute.io.images import encode_png
+from skyroute.io.outputs import FILES, route_files
+from skyroute.observe import observation_map, observed_perception
+from skyroute.pipeline import DEFAULT_LAMBDA, check_cell, risk_cost, route_on
+from skyroute.viz.pictures import colour_scalar
+from skyroute.viz.route import route_pictures
 
 #: A route cell counts as on uncertain ground when its U is at least this. At the default
 #: λ = 1000 (`pipeline.DEFAULT_LAMBDA`) that is where the risk term λ·U reaches 1, the cost
@@ -160,8 +165,6 @@ class Viewer:
 
     def info(self) -> dict:
         """What the page needs to set itself up (GET /api/info)."""
-        from skyroute.pipeline import DEFAULT_LAMBDA
-
         return {
             "image": {"name": self.image_name, "height": self.shape[0], "width": self.shape[1]},
             "metres_per_pixel": self.metres_per_pixel,
@@ -196,8 +199,6 @@ class Viewer:
 
     def _cost_entry(self, perception: str, risk: str, lam: float,
                     state: tuple[int, dict[str, Any]] | None = None):
-        from skyroute.pipeline import risk_cost
-
         generation, perceptions = self._state() if state is None else state
         p = self._perception(perception, perceptions)
 
@@ -211,8 +212,6 @@ class Viewer:
 
     def route(self, q: RouteQuery) -> Any:
         """The `RouteResult` of a query (`NoPathError` when the goal cannot be reached)."""
-        from skyroute.pipeline import route_on
-
         self._check_risk(q.risk)
         state = self._state()  # the cost map and the perception of the same observations
         perception = self._perception(q.perception, state[1])
@@ -254,8 +253,6 @@ class Viewer:
 
     def where(self, cell: tuple[int, int]) -> dict:
         """A cell's centre in map coordinates (and lon/lat for a georeferenced photo)."""
-        from skyroute.pipeline import check_cell
-
         r, c = check_cell(cell, self.shape, "cell")
         xy = self.frame.cells_to_xy(np.array([[r, c]]))
         out = {"cell": [r, c], "x": float(xy[0, 0]), "y": float(xy[0, 1]),
@@ -268,8 +265,6 @@ class Viewer:
     def layer_png(self, name: str, perception: str | None = None, risk: str = "mean-var",
                   lam: float = 0.0) -> bytes:
         """PNG of one layer (GET /api/layers/NAME.png); `risk` and `lam` only for "cost"."""
-        from skyroute.io.images import encode_png
-
         if name not in LAYERS:
             raise SkyrouteError(f"unknown layer {name!r}; known: {', '.join(LAYERS)}")
         perception = self.default_perception if perception is None else perception
@@ -291,9 +286,6 @@ class Viewer:
     def file(self, name: str, q: RouteQuery) -> bytes:
         """One of `skyroute plan`'s output files for the route of a query, built by the same
         `route_files` (GET /api/files/NAME)."""
-        from skyroute.io.outputs import route_files
-        from skyroute.viz.route import route_pictures
-
         if name not in FILES:
             raise SkyrouteError(f"unknown file {name!r}; known: {', '.join(FILES)}")
         result = self.route(q)
@@ -315,8 +307,6 @@ class Viewer:
         """Make the observed cells `(N, 2)` certain of their class ids `(N,)` in every
         perception (`skyroute.observe`): every later route, layer and file is planned on
         them. Checked first; a bad observation changes nothing (POST /api/observe)."""
-        from skyroute.observe import observation_map, observed_perception
-
         with self._lock:
             observed = observation_map(self.shape, cells, ids, self._observed)
             changed = int(np.count_nonzero(observed != self._observed))
@@ -361,8 +351,6 @@ class Viewer:
 def cost_picture(cost: np.ndarray) -> np.ndarray:
     """RGB picture of a cost map as panels.png draws it: viridis on a log scale when every
     finite cost is positive; cells that may not be entered are black."""
-    from skyroute.viz.pictures import colour_scalar
-
     finite = np.isfinite(cost)
     return colour_scalar(cost, log=bool(finite.any() and cost[finite].min() > 0))
 
@@ -370,8 +358,6 @@ def cost_picture(cost: np.ndarray) -> np.ndarray:
 def observed_picture(observed: np.ndarray) -> np.ndarray:
     """`uint8` RGBA picture of the observed cells in their class colours (transparent
     elsewhere)."""
-    from skyroute.classes import palette
-
     out = np.zeros(observed.shape + (4,), np.uint8)
     seen = observed >= 0
     out[seen, :3] = palette()[observed[seen]]
@@ -382,9 +368,6 @@ def observed_picture(observed: np.ndarray) -> np.ndarray:
 def layer_picture(name: str, perception: Any) -> np.ndarray:
     """`uint8` RGB (or RGBA for "hidden") picture of a layer that depends only on the
     perception."""
-    from skyroute.classes import colorize
-    from skyroute.viz.pictures import colour_scalar
-
     pred = perception.prediction
     if name == "photo":
         return perception.image
