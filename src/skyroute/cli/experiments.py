@@ -18,8 +18,6 @@ QUICK_SCENES = 2
 
 def register(cli: Any) -> None:
     """Add the options of plain `skyroute evaluate` (`evaluate PART` belongs to others)."""
-    from skyroute.experiments.perceptions import FILLS
-
     p = cli.evaluate_parser
     p.description = ("Without PART: run the paper's experiments (masking, inpainting, "
                      "planning) on held-out test scenes and write a report to --out.")
@@ -63,7 +61,7 @@ def register(cli: Any) -> None:
     q.add_argument("--points", type=int, default=5,
                    help="route end points per scene; every ordered pair is planned (5)")
     q.add_argument("--samples", type=int, default=20, help="MC-dropout samples (20)")
-    q.add_argument("--fills", default=",".join(FILLS),
+    q.add_argument("--fills", default=None,
                    help="inpainters compared in the inpaint mode (default pconv,navier-stokes)")
     q.add_argument("--out", required=True, help="folder for perceptions.json, .md and .png")
     q.add_argument("--segmenter", default="default", metavar="NAME|FILE",
@@ -92,9 +90,11 @@ def perception_command(args: argparse.Namespace) -> int:
     if "train" in splits or "unassigned" in splits:
         raise SkyrouteError("evaluate perception runs on validation (100000-199999), test "
                             "(200000-299999) or outside (>= 1000000) seeds, not training ones")
+    from skyroute.experiments import perceptions as ex
     from skyroute.occlusion import INPAINTERS
 
-    fills = tuple(f.strip() for f in args.fills.split(",") if f.strip())
+    fills = (ex.FILLS if args.fills is None
+             else tuple(f.strip() for f in args.fills.split(",") if f.strip()))
     bad = [f for f in fills if f not in INPAINTERS]
     if bad:
         raise SkyrouteError(f"--fills: unknown inpainter {bad[0]!r}; known: "
@@ -109,7 +109,6 @@ def perception_command(args: argparse.Namespace) -> int:
 
     with staged_dir(args.out) as out:
 
-        from skyroute.experiments import perceptions as ex
         from skyroute.io.images import encode_png
         from skyroute.io.routes import to_json
         from skyroute.pipeline import DEFAULT_LAMBDA, DEFAULT_RISK, load_models
