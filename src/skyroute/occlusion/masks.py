@@ -24,6 +24,7 @@ import numpy as np
 from skyroute.camera import Camera
 from skyroute.classes import NUM_CLASSES, id_of
 from skyroute.errors import SkyrouteError
+from skyroute.io.images import open_checked
 
 #: How far from a lane marking hidden road may lie, metres: half the widest road of the
 #: synthetic city (15 m kerb to kerb) plus 5 m for markings off the road's centre or broken
@@ -251,8 +252,6 @@ def read_mask(path: str | os.PathLike, shape: tuple[int, ...]) -> np.ndarray:
     resized, since a stretched mask would cover the wrong pixels. The size is checked from
     the header before any pixel is decoded, so a huge file is refused cheaply.
     """
-    from skyroute.io.images import open_checked
-
     want = tuple(int(s) for s in shape[:2])
     if not os.path.isfile(path):
         raise SkyrouteError(f"mask file not found: {path}")

@@ -15,6 +15,7 @@ import numpy as np
 
 from skyroute.classes import NUM_CLASSES
 from skyroute.errors import SkyrouteError
+from skyroute.io.weights import check_shapes
 from skyroute.perception.lite import LITE0, adapters, encoder_shapes
 
 STRIDE = 16  # the input side must be a multiple of this (predict pads)
@@ -272,8 +273,6 @@ def check_tensors(tensors: Mapping[str, np.ndarray], config: NetConfig) -> None:
     ...
     skyroute.errors.SkyrouteError: segmenter weights: ... (tensor 'head.bias' is [3] in the file...)
     """
-    from skyroute.io.weights import check_shapes
-
     check_shapes(param_shapes(config), {k: tuple(np.shape(v)) for k, v in tensors.items()},
                  "segmenter weights")
     t = float(tensors["temperature"])

@@ -104,6 +104,6 @@ class NoiseField:
             a = mix32(a ^ np.arange(r0, r0 + h).astype(u32).reshape(1, 1, h))
             b = mix32(mix32(np.arange(c0, c0 + w).astype(u32)) ^ key)
         threshold = min(int(round(float(p) * 2.0 ** 32)), 1 << 32)
-        from skyroute.perception._moments import keep_cells  # numba: loaded on first use
+        from skyroute.perception._moments import keep_cells  # lazy: numba
 
         return keep_cells(a, b, threshold)

@@ -328,7 +328,7 @@ class OrtRuntime:
         if self._module is None:
             import torch
 
-            from skyroute.perception.network import SegNet
+            from skyroute.perception.network import SegNet  # lazy: torch
 
             net = SegNet(self.config)
             net.load_state_dict({k: torch.from_numpy(np.array(v)) for k, v in

@@ -29,7 +29,9 @@ from pathlib import Path
 
 import numpy as np
 
+from skyroute.classes import navigable
 from skyroute.errors import SkyrouteError
+from skyroute.io.weights import load_weights, save_weights
 
 #: f4 cells per window side: 8 cells of 16 px, a window of 128 px.
 WINDOW_CELLS = 8
@@ -238,8 +240,6 @@ def check_domain(score: OODScore | None, labels: np.ndarray, mask: np.ndarray | 
     max_mask : the largest share of the image the mask may cover in a photo like the
         training ones.
     """
-    from skyroute.classes import navigable
-
     nav = float(navigable()[np.asarray(labels)].mean())
     masked = float(np.mean(mask)) if mask is not None else 0.0
     reasons = []
@@ -272,8 +272,6 @@ def save_gaussian(path: str | os.PathLike, mean: np.ndarray, precision: np.ndarr
     """Write the statistics (float32 tensors) and their card atomically."""
     import torch
 
-    from skyroute.io.weights import save_weights
-
     state = {"mean": torch.from_numpy(np.asarray(mean, np.float32)),
              "precision": torch.from_numpy(np.asarray(precision, np.float32))}
     return save_weights(state, path, card)
@@ -283,8 +281,6 @@ def load_gaussian(path: str | os.PathLike, segmenter_sha256: str | None = None
                   ) -> FeatureGaussian:
     """Load statistics, checking their checksum and that they were fitted to the segmenter
     with `segmenter_sha256` (statistics of another network would mean nothing)."""
-    from skyroute.io.weights import load_weights
-
     tensors, card = load_weights(path, framework="numpy")
     try:
         mean = np.asarray(tensors["mean"], np.float64)
