@@ -144,7 +144,7 @@ def test_function_level_imports_must_keep_a_named_heavy_module_off_start_up(tmp_
                 from skyroute.mid import z  # lazy: torch
                 from safetensors.torch import save_file
 
-                import h11
+                import tqdm
             """),
     }, "lazy")
     assert got == [
@@ -153,7 +153,7 @@ def test_function_level_imports_must_keep_a_named_heavy_module_off_start_up(tmp_
         "top.py: lazy import of skyroute.mid has no `# lazy: numba` comment",
         "top.py: lazy import of skyroute.mid says lazy: torch, which it does not load",
         "top.py: lazy import of safetensors.torch has no `# lazy: torch` comment",
-        "top.py: lazy import of h11 loads no heavy module",
+        "top.py: lazy import of tqdm loads no heavy module",
     ]
 
 
