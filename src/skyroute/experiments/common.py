@@ -75,7 +75,7 @@ def load_experiment_models(threads: int | None = None) -> ExperimentModels:
     first = f"inpainter-{pconv_weights('auto')}"  # what the pipeline fills its masks with
     names = [first] + sorted(p.stem for p in WEIGHTS_DIR.glob("inpainter-*.safetensors")
                              if p.stem != first)
-    from skyroute.occlusion import load_inpainter  # OpenCV (the inpainter module's cv2)
+    from skyroute.occlusion import load_inpainter  # lazy: cv2
 
     for name in names:
         if not resolve(name)[0].is_file():

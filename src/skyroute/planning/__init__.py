@@ -48,7 +48,7 @@ _EXPORTS = {
     "nearest_free": "search",
     "plan_path": "search",
     "plan_paths": "search",
-    "warmup": "search",
+    "warmup": "_warmup",
     "workspace_bytes_per_cell": "search",
 }
 __all__ = [
@@ -88,6 +88,7 @@ __all__ = [
 __getattr__ = lazy_exports(__name__, _EXPORTS)
 
 if TYPE_CHECKING:
+    from skyroute.planning._warmup import warmup
     from skyroute.planning.cells import check_cell, check_cells
     from skyroute.planning.costmap import (
         check_class_costs,
@@ -121,6 +122,5 @@ if TYPE_CHECKING:
         nearest_free,
         plan_path,
         plan_paths,
-        warmup,
         workspace_bytes_per_cell,
     )

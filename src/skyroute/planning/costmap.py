@@ -8,7 +8,9 @@ import math
 
 import numpy as np
 
+from skyroute.classes import NAMES, default_costs
 from skyroute.errors import SkyrouteError
+from skyroute.limits import MAX_LAMBDA, check_cost
 
 __all__ = ["check_class_costs", "cost_map", "expected_cost", "label_costs"]
 
@@ -32,9 +34,6 @@ def check_class_costs(class_costs: np.ndarray | None,
     skyroute.errors.SkyrouteError: class_costs must be 3 costs >= 0 (or inf), one per class, \
 got [1, 2]
     """
-    from skyroute.classes import NAMES, default_costs
-    from skyroute.limits import check_cost
-
     if class_costs is None:
         return default_costs()
     costs = np.asarray(class_costs)
@@ -92,8 +91,6 @@ def check_lambda(lam: float) -> float:
     ...
     skyroute.errors.SkyrouteError: lambda must be a finite number in 0..1e+09, got -1
     """
-    from skyroute.limits import MAX_LAMBDA
-
     try:
         value = float(lam)
     except (TypeError, ValueError):
