@@ -101,10 +101,13 @@ def test_largest_seed_and_extreme_resolutions_are_accepted(tmp_path, capsys, fak
 
 
 def test_the_largest_seed_seeds_the_real_networks():
-    from skyroute.occlusion.inpainter import make_generator
+    from skyroute.occlusion.inpainter import dropout_stream
     from skyroute.perception import load_segmenter
 
-    assert torch.rand(3, generator=make_generator(limits.MAX_SEED)).shape == (3,)
+    # the inpainter's dropout: the words torch's generator draws from the same seed
+    words = dropout_stream(limits.MAX_SEED).random_raw(3)
+    torch_draws = torch.rand(3, generator=torch.Generator().manual_seed(limits.MAX_SEED))
+    np.testing.assert_array_equal(torch_draws.numpy(), (words & 0xFFFFFF) * 2.0 ** -24)
     img = np.random.default_rng(0).integers(0, 255, (32, 32, 3), dtype=np.uint8)
     seg = load_segmenter("default")
     a = seg.predict(img, samples=2, seed=limits.MAX_SEED)
@@ -301,7 +304,8 @@ def test_job_too_large_for_the_memory_is_refused(tmp_path, capsys, fake, monkeyp
 
 
 def test_memory_estimates_refuse_what_does_not_fit(monkeypatch):
-    from skyroute.occlusion.inpainter import Inpainter, build
+    from skyroute.occlusion.inpainter import Inpainter
+    from skyroute.occlusion.pconv import build
     from skyroute.perception.network import NetConfig, SegNet
     from skyroute.perception.predict import Segmenter, predict_bytes
     from skyroute.planning import plan_path
@@ -318,7 +322,7 @@ def test_memory_estimates_refuse_what_does_not_fit(monkeypatch):
     hole = np.zeros((32, 32), bool)
     hole[8:16, 8:16] = True
     with pytest.raises(SkyrouteError, match="not enough memory: inpainting 32x32"):
-        Inpainter(build()).inpaint(img, hole, seed=0)
+        Inpainter.from_module(build()).inpaint(img, hole, seed=0)
     with pytest.raises(SkyrouteError, match="not enough memory: planning on a 32x40"):
         plan_path(np.ones((32, 40)), (0, 0), (5, 5))
     monkeypatch.setattr(limits, "available_bytes", lambda: None)  # unknown: not refused
@@ -613,7 +617,7 @@ def test_card_without_a_valid_checksum(tmp_path):
 
 def test_cards_with_absurd_sizes_allocate_nothing(tmp_path):
     from skyroute.occlusion import load_inpainter
-    from skyroute.occlusion.inpainter import build
+    from skyroute.occlusion.pconv import build
     from skyroute.perception import load_segmenter
     from skyroute.perception.network import NetConfig, SegNet
 

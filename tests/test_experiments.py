@@ -38,10 +38,12 @@ SAMPLES = 3
 
 @pytest.fixture(scope="module")
 def models():
-    from skyroute.occlusion.inpainter import Inpainter, build
+    from skyroute.occlusion.inpainter import Inpainter
+    from skyroute.occlusion.pconv import build
 
     seg = ColourSegmenter(make_scene(0, 192))  # fitted on a training seed
-    return ExperimentModels(segmenter=seg, inpainters={"pconv (test)": Inpainter(build())})
+    return ExperimentModels(segmenter=seg,
+                            inpainters={"pconv (test)": Inpainter.from_module(build())})
 
 
 @pytest.fixture(scope="module")

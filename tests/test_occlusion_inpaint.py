@@ -6,7 +6,8 @@ import pytest
 from skyroute.classes import id_of
 from skyroute.errors import SkyrouteError
 from skyroute.occlusion import INPAINTERS, inpaint
-from skyroute.occlusion.inpainter import Inpainter, build
+from skyroute.occlusion.inpainter import Inpainter
+from skyroute.occlusion.pconv import build
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -23,7 +24,7 @@ def tiny_net():
 
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(0)
-        return Inpainter(build({"channels": [8, 8, 8, 8, 8]}))
+        return Inpainter.from_module(build({"channels": [8, 8, 8, 8, 8]}))
 
 
 def scene():

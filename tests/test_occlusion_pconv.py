@@ -10,8 +10,12 @@ from skyroute.cli import main
 from skyroute.io.weights import save_weights
 from skyroute.occlusion import load_inpainter
 from skyroute.occlusion import train as tr
-from skyroute.occlusion.inpainter import build
-from skyroute.occlusion.pconv import PartialConv2d, reconstruction_losses, total_variation
+from skyroute.occlusion.pconv import (
+    PartialConv2d,
+    build,
+    reconstruction_losses,
+    total_variation,
+)
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -119,7 +123,7 @@ def test_weights_roundtrip_through_safetensors(tmp_path):
     loaded = load_inpainter(path)
     assert loaded.card["mode"] == "random"
     for k, v in net.state_dict().items():
-        torch.testing.assert_close(loaded.net.state_dict()[k], v)
+        np.testing.assert_array_equal(loaded.tensors[k], v.numpy())
 
 
 def test_shipped_default_weights():
@@ -199,7 +203,7 @@ def test_a_fresh_refining_network_starts_from_the_telea_fill():
 
     from skyroute.occlusion.inpainter import Inpainter
 
-    net = Inpainter(build({**TINY, "base": "telea"}))
+    net = Inpainter.from_module(build({**TINY, "base": "telea"}))
     rng = np.random.default_rng(0)
     img = rng.integers(0, 255, (64, 64, 3), dtype=np.uint8)
     hole = np.zeros((64, 64), bool)
@@ -213,7 +217,8 @@ def test_a_fresh_refining_network_starts_from_the_telea_fill():
     state, _ = tr.train(synthetic_samples(), cfg, steps=5)
     trained = build({**TINY, "base": "telea"})
     trained.load_state_dict(state)
-    assert not np.array_equal(Inpainter(trained).inpaint(img, hole, seed=0)[hole], telea[hole])
+    fill = Inpainter.from_module(trained).inpaint(img, hole, seed=0)
+    assert not np.array_equal(fill[hole], telea[hole])
 
 
 def test_fine_tuning_starts_from_init_and_a_critic_adds_its_loss():

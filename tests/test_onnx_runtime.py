@@ -232,7 +232,7 @@ def test_tensors_keep_their_values_through_the_writer():
     onnx = pytest.importorskip("onnx")
     from onnx import numpy_helper
 
-    from skyroute.perception import _onnx_proto as pb
+    from skyroute.io import onnx_proto as pb
 
     rng = np.random.default_rng(0)
     given = {"w": rng.normal(size=(3, 4, 5)).astype(np.float32),
@@ -285,13 +285,14 @@ def test_pick_runtime_and_its_errors(monkeypatch):
 
 
 def test_threads_reach_onnx_runtime_and_are_checked():
+    from skyroute.ort import usable_threads
     from skyroute.perception.predict import load_segmenter
 
     seg = load_segmenter("default", threads=1)
     assert seg.runtime._trunk.get_session_options().intra_op_num_threads == 1
     for bad in (0, -2, 1.5, True):
         with pytest.raises(SkyrouteError, match="threads must be an integer >= 1"):
-            orx.usable_threads(bad)
+            usable_threads(bad)
 
 
 def test_dropout_zero_with_one_sample_runs_the_cached_kernel():

@@ -89,7 +89,8 @@ def register(cli: Any) -> None:
                    help="seed of the fills and of dropout (0)")
     e.add_argument("--json", default=None, help="also write the rows as JSON here")
     e.add_argument("--figure", default=None, help="write a comparison figure (PNG) of scene 0")
-    e.add_argument("--threads", type=integer(1, 1024), default=2, help="torch CPU threads (2)")
+    e.add_argument("--threads", type=integer(1, 1024), default=2,
+                   help="CPU threads of the networks (2)")
     e.set_defaults(handler=_evaluate_inpaint)
 
     m = cli.evaluate.add_parser(
@@ -152,12 +153,13 @@ def _train(args: argparse.Namespace) -> int:
     from skyroute.io.weights import check_weights_out, save_weights
     from skyroute.occlusion import train as tr
     from skyroute.occlusion.evaluate import evaluate_inpainters
-    from skyroute.occlusion.inpainter import Inpainter, build
+    from skyroute.occlusion.inpainter import Inpainter
+    from skyroute.occlusion.pconv import build
+    from skyroute.occlusion.pconv_layers import DEFAULT_CONFIG
 
     out = check_weights_out(args.out, "--out")  # now, not after the training
     held_out = _check_seeds(args)
     torch.set_num_threads(args.threads)
-    from skyroute.occlusion.pconv import DEFAULT_CONFIG
 
     net_cfg = {**DEFAULT_CONFIG, "base": None if args.base == "none" else args.base}
     cfg = tr.TrainConfig(mode=args.mode, target=args.target, epochs=args.epochs,
@@ -216,7 +218,8 @@ def _train(args: argparse.Namespace) -> int:
         net = build(cfg.net)
         net.load_state_dict(state)
         val = load_scenes(args.val, args.val_scenes)
-        rows = evaluate_inpainters(val, ["pconv"], inpainter=Inpainter(net), mask_source="true",
+        inpainter = Inpainter.from_module(net, threads=args.threads)
+        rows = evaluate_inpainters(val, ["pconv"], inpainter=inpainter, mask_source="true",
                                    seed=args.seed)
         card["metrics_val"] = {"scenes": len(val), "folder": args.val, "mask": "true",
                                **{k: rows[0][k] for k in ("l1", "psnr")}}
@@ -254,7 +257,7 @@ def _critic(name: str) -> Any:
     return lambda img: net(normalize(img * 255.0), None, 0.0)
 
 
-def _load_segmenter(name: str) -> Any:
+def _load_segmenter(name: str, threads: int | None = None) -> Any:
     if name == "none":
         return None
     try:
@@ -262,16 +265,14 @@ def _load_segmenter(name: str) -> Any:
     except ImportError:
         raise SkyrouteError("no segmenter available (skyroute.perception); "
                             "use --segmenter none") from None
-    return load_segmenter(name)
+    return load_segmenter(name, threads=threads)
 
 
 def _evaluate_inpaint(args: argparse.Namespace) -> int:
-    import torch
-
-    from skyroute.occlusion.api import INPAINTERS, load_inpainter
+    from skyroute.occlusion.api import INPAINTERS
     from skyroute.occlusion.evaluate import evaluate_inpainters, format_table
+    from skyroute.occlusion.inpainter import load_inpainter
 
-    torch.set_num_threads(max(1, args.threads))
     check_output_files(args, "json", "figure")
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     for m in methods:
@@ -279,8 +280,8 @@ def _evaluate_inpaint(args: argparse.Namespace) -> int:
             raise SkyrouteError(
                 f"unknown method {m!r}; known: none, pconv-mc, {', '.join(INPAINTERS)}")
     uses_net = "pconv" in methods or "pconv-mc" in methods
-    inpainter = load_inpainter(args.weights) if uses_net else None
-    segmenter = _load_segmenter(args.segmenter)
+    inpainter = load_inpainter(args.weights, threads=args.threads) if uses_net else None
+    segmenter = _load_segmenter(args.segmenter, args.threads)
     scenes = load_scenes(args.data, args.scenes)
     rows = evaluate_inpainters(scenes, methods, inpainter=inpainter, segmenter=segmenter,
                                mask_source=args.mask, seg_samples=args.samples,

@@ -191,7 +191,7 @@ def evaluate_inpainters(
 def inpaint_samples(image, hole, inpainter, n: int, seed: int) -> np.ndarray:
     """`(n,H,W,3)` pconv fills that differ by its test-time dropout."""
     if inpainter is None:
-        from skyroute.occlusion.api import load_inpainter
+        from skyroute.occlusion.inpainter import load_inpainter
 
         inpainter = load_inpainter()
     if not hole.any() or hole.all():

@@ -9,20 +9,21 @@ Noise at test time: the decoder keeps channel dropout, drawn from an explicit
 `torch.Generator`, so one seed gives one inpainting and several seeds give samples whose
 spread is the inpainting's own uncertainty (the paper's second source of uncertainty).
 No global random state is read or changed.
+
+This is the training side (it imports torch); inference runs the same network, built from
+the same `pconv_layers.PConvSpec`, on ONNX Runtime (`pconv_onnx`, `inpainter`).
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-#: Architecture defaults; the shipped model card repeats what the weights were trained with.
-DEFAULT_CONFIG = {"channels": [16, 32, 64, 64, 64], "dropout": 0.1, "kernel_first": 5,
-                  "base": "telea"}
-#: Coarse fills the network can refine (`base` in the config); None = paint from scratch.
-BASES = (None, "telea")
+from skyroute.occlusion.pconv_layers import DEFAULT_CONFIG, PConvSpec
 
 
 class PartialConv2d(nn.Module):
@@ -74,23 +75,17 @@ class PConvUNet(nn.Module):
     def __init__(self, channels: list[int] | None = None, dropout: float = 0.1,
                  kernel_first: int = 5, base: str | None = None):
         super().__init__()
-        if base not in BASES:
-            raise ValueError(f"unknown base {base!r}; known: {BASES}")
-        channels = list(channels or DEFAULT_CONFIG["channels"])
-        self.channels = channels
+        spec = PConvSpec(tuple(channels or DEFAULT_CONFIG["channels"]), dropout,
+                         kernel_first, base)
+        self.spec = spec
+        self.channels = list(spec.channels)
         self.dropout = float(dropout)
         self.base = base
-        self.enc = nn.ModuleList()
-        cin = 3
-        for i, c in enumerate(channels):
-            self.enc.append(PartialConv2d(cin, c, kernel_first if i == 0 else 3, stride=2))
-            cin = c
-        self.dec = nn.ModuleList()
-        skips = [3, *channels[:-1]]
-        for skip, c_out in zip(reversed(skips), reversed([16, *channels[:-1]]), strict=True):
-            self.dec.append(PartialConv2d(cin + skip, c_out, 3))
-            cin = c_out
-        self.head = nn.Conv2d(cin, 3, 1)
+        self.enc = nn.ModuleList(PartialConv2d(layer.cin, layer.cout, layer.kernel,
+                                               layer.stride) for layer in spec.encoder())
+        self.dec = nn.ModuleList(PartialConv2d(layer.cin, layer.cout, layer.kernel,
+                                               layer.stride) for layer in spec.decoder())
+        self.head = nn.Conv2d(spec.decoder()[-1].cout, 3, 1)
         if base is not None:
             with torch.no_grad():
                 self.head.weight.zero_()
@@ -99,7 +94,7 @@ class PConvUNet(nn.Module):
     @property
     def multiple(self) -> int:
         """Height and width must be multiples of this (one halving per level)."""
-        return 2 ** len(self.enc)
+        return self.spec.multiple
 
     def forward(
         self,
@@ -134,20 +129,12 @@ class PConvUNet(nn.Module):
         return (base + self.head(h)).clamp(0.0, 1.0)
 
 
-def base_fill(image: np.ndarray, hole: np.ndarray, base: str | None) -> np.ndarray | None:
-    """The coarse fill a network refines: uint8 `(N,H,W,3)` for `(N,H,W,3)` images."""
-    if base is None:
-        return None
-    import cv2
-
-    out = np.empty_like(image)
-    for i in range(len(image)):
-        if hole[i].any() and not hole[i].all():
-            out[i] = cv2.inpaint(np.ascontiguousarray(image[i]), hole[i].astype(np.uint8), 5,
-                                 cv2.INPAINT_TELEA)
-        else:
-            out[i] = image[i]
-    return out
+def build(config: dict[str, Any] | None = None) -> PConvUNet:
+    """An untrained network from a card's `config` (`PConvSpec.from_config`: defaults for
+    missing keys); the global RNG is left as it was."""
+    spec = PConvSpec.from_config(config)
+    with torch.random.fork_rng(devices=[]):  # initial weights must not move the global RNG
+        return PConvUNet(list(spec.channels), spec.dropout, spec.kernel_first, spec.base)
 
 
 def rgb_tensor(image: np.ndarray) -> torch.Tensor:

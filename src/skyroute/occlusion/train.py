@@ -26,16 +26,15 @@ import torch.nn.functional as F
 
 from skyroute.classes import id_of, navigable
 from skyroute.errors import SkyrouteError
-from skyroute.occlusion.inpainter import build
 from skyroute.occlusion.masks import auto_mask, random_mask
 from skyroute.occlusion.pconv import (
-    DEFAULT_CONFIG,
     PatchDiscriminator,
-    base_fill,
+    build,
     reconstruction_losses,
     rgb_tensor,
     to_tensor,
 )
+from skyroute.occlusion.pconv_layers import DEFAULT_CONFIG, base_fill
 
 MODES = ("random", "paired")
 BUILDING = id_of("building")

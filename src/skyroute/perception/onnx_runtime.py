@@ -5,7 +5,7 @@ Why. `skyroute plan` must answer in 3 s on a 512² photo, and `import torch` alo
 steps (`network.SegNet.trunk`, and `SegNet.branch` with `NoiseField` masks; the per-sample
 fusion after them is `_moments.fused_moments`, shared with torch) are built here as ONNX
 graphs from the `NetConfig` and the weights as numpy arrays. The model bytes come from our
-own protobuf writer (`_onnx_proto`): `import onnx` costs 1.6 s more, and nothing here
+own protobuf writer (`io.onnx_proto`): `import onnx` costs 1.6 s more, and nothing here
 imports it.
 
 What differs from the torch module, on purpose:
@@ -23,14 +23,14 @@ torch's `F.interpolate(mode="bilinear")` with `align_corners=False` for an integ
 
 from __future__ import annotations
 
-import os
 from collections.abc import Mapping
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from skyroute.errors import SkyrouteError
-from skyroute.perception import _onnx_proto as pb
+from skyroute.io import onnx_proto as pb
+from skyroute.ort import cpu_session
 from skyroute.perception.lite import LITE0, LITE_BN_EPS, STEM_PADS, TAPS, lite0_blocks
 from skyroute.perception.netconfig import STRIDE, NetConfig, check_input, check_tensors
 from skyroute.perception.noise import NoiseField
@@ -39,42 +39,17 @@ if TYPE_CHECKING:
     from skyroute.perception.network import SegNet
 
 BN_EPS = 1e-5  # torch's BatchNorm2d default, what SegNet uses
-class _Graph:
-    """Nodes and initializers of one graph being built, with the network's folded layers."""
+
+
+class _Graph(pb.Graph):
+    """A graph of the segmentation network, with its folded layers read from `tensors`."""
 
     def __init__(self, tensors: Mapping[str, np.ndarray]) -> None:
+        super().__init__()
         self.t = tensors
-        self.nodes: list[bytes] = []
-        self.inits: list[bytes] = []
-        self._names: set[str] = set()
-        self._count = 0
-
-    def const(self, name: str, array: np.ndarray) -> str:
-        if name not in self._names:
-            self._names.add(name)
-            self.inits.append(pb.tensor(name, array))
-        return name
-
-    def op(self, op_type: str, inputs: list[str], out: str | None = None, **attrs) -> str:
-        self._count += 1
-        out = out or f"{op_type.lower()}_{self._count}"
-        self.nodes.append(pb.node(op_type, inputs, [out], f"n{self._count}", **attrs))
-        return out
 
     def _f64(self, name: str) -> np.ndarray:
         return np.asarray(self.t[name], dtype=np.float64)
-
-    def conv(self, x: str, weight: np.ndarray, bias: np.ndarray, name: str, stride: int = 1,
-             dilation: int = 1, out: str | None = None, pads: tuple[int, int] | None = None,
-             group: int = 1) -> str:
-        """A convolution (float64 weights cast to float32), padding `dilation * (k // 2)`
-        on every side, or `pads` (before, after) on both axes."""
-        k = weight.shape[-1]
-        lo, hi = pads if pads is not None else (dilation * (k // 2),) * 2
-        w = self.const(f"{name}.w", weight.astype(np.float32))
-        b = self.const(f"{name}.b", bias.astype(np.float32))
-        return self.op("Conv", [x, w, b], out, kernel_shape=[k, k], pads=[lo, lo, hi, hi],
-                       strides=[stride, stride], dilations=[dilation, dilation], group=group)
 
     def conv_bn(self, x: str, conv: str, bn: str, stride: int = 1, dilation: int = 1,
                 relu: bool = True, eps: float = BN_EPS, pads: tuple[int, int] | None = None,
@@ -133,9 +108,6 @@ class _Graph:
         scales = self.const(f"scales{factor}", np.array([1, 1, factor, factor], np.float32))
         return self.op("Resize", [x, "", scales], mode="linear",
                        coordinate_transformation_mode="half_pixel")
-
-    def model(self, name: str, inputs: list[bytes], outputs: list[bytes]) -> bytes:
-        return pb.model(self.nodes, name, inputs, outputs, self.inits)
 
 
 def _inv_t(tensors: Mapping[str, np.ndarray]) -> float:
@@ -212,24 +184,6 @@ def branch_model(config: NetConfig, tensors: Mapping[str, np.ndarray]) -> bytes:
                    [pb.value_info("coarse", ["n" if masked else 1, k, "h3", "w3"])])
 
 
-def usable_threads(threads: int | None = None) -> int:
-    """`threads`, checked (>= 1), or with None the CPUs this process may use.
-
-    Examples
-    --------
-    >>> usable_threads(3), usable_threads() >= 1
-    (3, True)
-    """
-    if threads is None:
-        try:
-            return len(os.sched_getaffinity(0))
-        except AttributeError:  # macOS, Windows
-            return os.cpu_count() or 1
-    if isinstance(threads, bool) or not isinstance(threads, int | np.integer) or threads < 1:
-        raise SkyrouteError(f"threads must be an integer >= 1, got {threads!r}")
-    return int(threads)
-
-
 def _f32(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.float32)
 
@@ -238,9 +192,8 @@ class OrtRuntime:
     """`SegNet`'s inference steps on ONNX Runtime (CPU), built from the network's tensors
     (numpy arrays, or anything `np.asarray` reads) and its config, with no torch.
 
-    `threads` is the intra-op thread count (None: the CPUs this process may use). The
-    sessions are sequential and do not spin while waiting (on a shared, busy core spinning
-    threads only steal time from the one that works).
+    `threads` is the intra-op thread count (None: the CPUs this process may use;
+    `ort.cpu_session`).
 
     Examples
     --------
@@ -258,8 +211,6 @@ class OrtRuntime:
 
     def __init__(self, tensors: Mapping[str, np.ndarray], config: NetConfig,
                  threads: int | None = None) -> None:
-        import onnxruntime as ort
-
         check_tensors(tensors, config)
         arrays = {k: np.asarray(v) for k, v in tensors.items()}
         self._tensors = arrays
@@ -267,24 +218,8 @@ class OrtRuntime:
         self._module: SegNet | None = None
         self.config = config
         self.temperature = float(arrays["temperature"])
-        opts = ort.SessionOptions()
-        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-        opts.intra_op_num_threads = usable_threads(threads)
-        opts.inter_op_num_threads = 1
-        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
-        opts.log_severity_level = 3
-        # no memory pattern: it pre-plans one block for every intermediate of the largest
-        # run and keeps it (a 512² tile pair, amodal n = 20 and segmenter n = 2: peak RSS
-        # 0.72 GB with it, 0.48 GB without, and 0.51 s against 0.67-0.76 s on 2 threads;
-        # tiled 4096²: 2.38 GB with it, over the 2 GB goal)
-        opts.enable_mem_pattern = False
-
-        def session(model: bytes) -> ort.InferenceSession:
-            return ort.InferenceSession(model, opts, providers=["CPUExecutionProvider"])
-
-        self._trunk = session(trunk_model(config, arrays))
-        self._branch = session(branch_model(config, arrays))
+        self._trunk = cpu_session(trunk_model(config, arrays), threads)
+        self._branch = cpu_session(branch_model(config, arrays), threads)
 
     def trunk(self, xp: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """`(fine (1,K,H,W) logits / T, f3, f4)` of the network input `xp` (1,Cin,H,W)

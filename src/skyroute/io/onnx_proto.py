@@ -4,8 +4,10 @@
 runtime needs is to *write* a few small graphs, which takes varints and length-delimited
 fields only. The field numbers are those of `onnx.proto3` (ModelProto, GraphProto,
 NodeProto, AttributeProto, TensorProto, ValueInfoProto, TypeProto, TensorShapeProto).
-Only what the segmentation graphs use is covered: float32 and int64 tensors (raw_data),
-int, ints, float and string attributes, and tensor types with fixed or symbolic dims.
+Only what skyroute's graphs (the segmentation network's, `perception.onnx_runtime`, and
+the inpainter's, `occlusion.pconv_onnx`) use is covered: float32 and int64 tensors
+(raw_data), int, ints, float and string attributes, and tensor types with fixed or
+symbolic dims. `Graph` collects the nodes and initializers of one graph as it is built.
 
 A model is mostly its weights (11 MB for the shipped networks), so the messages that hold
 them are not built by concatenation, which copied every byte once per nesting level, a
@@ -154,3 +156,52 @@ def model(nodes: Sequence[bytes], name: str, inputs: Sequence[bytes],
     head = f_int(1, IR_VERSION) + f_bytes(2, producer)
     size = sum(memoryview(m).nbytes for m in graph)
     return b"".join([head, _prefix(7, size), *graph, f_bytes(8, opset)])
+
+
+class Graph:
+    """The nodes and initializers of one graph being built; `model` writes its bytes.
+
+    Examples
+    --------
+    >>> g = Graph()
+    >>> y = g.op("Add", ["x", g.const("one", np.ones((1,), np.float32))], "y")
+    >>> len(g.nodes), len(g.inits), y
+    (1, 1, 'y')
+    """
+
+    def __init__(self) -> None:
+        self.nodes: list[bytes] = []
+        self.inits: list[bytes] = []
+        self._names: set[str] = set()
+        self._count = 0
+
+    def const(self, name: str, array: np.ndarray) -> str:
+        """An initializer named `name` (added once; a second call returns the name)."""
+        if name not in self._names:
+            self._names.add(name)
+            self.inits.append(tensor(name, array))
+        return name
+
+    def op(self, op_type: str, inputs: list[str], out: str | None = None, **attrs) -> str:
+        """A node; its output is `out`, or a fresh name; returns the output's name."""
+        self._count += 1
+        out = out or f"{op_type.lower()}_{self._count}"
+        self.nodes.append(node(op_type, inputs, [out], f"n{self._count}", **attrs))
+        return out
+
+    def conv(self, x: str, weight: np.ndarray, bias: np.ndarray | None, name: str,
+             stride: int = 1, dilation: int = 1, out: str | None = None,
+             pads: tuple[int, int] | None = None, group: int = 1) -> str:
+        """A square convolution (weights cast to float32; no bias with None), padding
+        `dilation * (k // 2)` on every side, or `pads` (before, after) on both axes."""
+        k = weight.shape[-1]
+        lo, hi = pads if pads is not None else (dilation * (k // 2),) * 2
+        inputs = [x, self.const(f"{name}.w", np.asarray(weight).astype(np.float32))]
+        if bias is not None:
+            inputs.append(self.const(f"{name}.b", np.asarray(bias).astype(np.float32)))
+        return self.op("Conv", inputs, out, kernel_shape=[k, k], pads=[lo, lo, hi, hi],
+                       strides=[stride, stride], dilations=[dilation, dilation], group=group)
+
+    def model(self, name: str, inputs: list[bytes], outputs: list[bytes]) -> bytes:
+        """The ModelProto bytes of the graph (`model`)."""
+        return model(self.nodes, name, inputs, outputs, self.inits)
