@@ -10,7 +10,7 @@ OUT ?= demo_out
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet "torch==2.13.0"
-	$(BIN)/python -m pip install --quiet -e ".[test,geo,web,tiled,train]"
+	$(BIN)/python -m pip install --quiet -e ".[test,geo,tiled,train]"
 # bytecode now: an editable install has none, and with PYTHONDONTWRITEBYTECODE every
 # command would compile it again; numba's kernels compiled once and cached (about 30 s)
 	$(BIN)/python -m compileall -q src
@@ -27,7 +27,7 @@ test: $(STAMP)  # pyproject.toml adds the doctests of src/skyroute (--doctest-mo
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 bench: $(STAMP)
-	$(BIN)/python -m pip install --quiet -e ".[test,bench,web]"
+	$(BIN)/python -m pip install --quiet -e ".[test,bench]"
 	for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
 lint: $(STAMP)

@@ -18,23 +18,20 @@ import urllib.request
 import numpy as np
 import pytest
 from PIL import Image
+from starlette.testclient import TestClient
 
-pytest.importorskip("starlette", reason="the viewer is the optional [web] extra")
-pytest.importorskip("uvicorn", reason="the viewer is the optional [web] extra")
-from starlette.testclient import TestClient  # noqa: E402
-
-import skyroute.pipeline as pipeline  # noqa: E402
-from fakes import FakeSegmenter, loop_city, loop_perception, unsure_on_short_way  # noqa: E402
-from skyroute import planning  # noqa: E402
-from skyroute.classes import costs_from_mapping  # noqa: E402
-from skyroute.cli import main  # noqa: E402
-from skyroute.io.frames import MapFrame  # noqa: E402
-from skyroute.io.images import write_png  # noqa: E402
-from skyroute.io.outputs import route_files  # noqa: E402
-from skyroute.viz.route import route_pictures  # noqa: E402
-from skyroute.web.app import create_app, host_name  # noqa: E402
-from skyroute.web.server import host_warning, is_loopback  # noqa: E402
-from skyroute.web.viewer import UNCERTAIN_U, RouteQuery, Viewer  # noqa: E402
+import skyroute.pipeline as pipeline
+from fakes import FakeSegmenter, loop_city, loop_perception, unsure_on_short_way
+from skyroute import planning
+from skyroute.classes import costs_from_mapping
+from skyroute.cli import main
+from skyroute.io.frames import MapFrame
+from skyroute.io.images import write_png
+from skyroute.io.outputs import route_files
+from skyroute.viz.route import route_pictures
+from skyroute.web.app import create_app, host_name
+from skyroute.web.server import host_warning, is_loopback
+from skyroute.web.viewer import UNCERTAIN_U, RouteQuery, Viewer
 
 MPP = 0.5
 START, GOAL = (12, 30), (52, 52)  # short way right-then-down crosses the unsure patch

@@ -11,15 +11,12 @@ import time
 
 import pytest
 
-pytest.importorskip("starlette", reason="the viewer is the optional [web] extra")
-pytest.importorskip("uvicorn", reason="the viewer is the optional [web] extra")
-
-import skyroute.pipeline as pipeline  # noqa: E402
-from fakes import FakeSegmenter, loop_city, unsure_on_short_way  # noqa: E402
-from skyroute.io.frames import MapFrame  # noqa: E402
-from skyroute.web.app import create_app  # noqa: E402
-from skyroute.web.server import running  # noqa: E402
-from skyroute.web.viewer import Viewer  # noqa: E402
+import skyroute.pipeline as pipeline
+from fakes import FakeSegmenter, loop_city, unsure_on_short_way
+from skyroute.io.frames import MapFrame
+from skyroute.web.app import create_app
+from skyroute.web.server import running
+from skyroute.web.viewer import Viewer
 
 #: Chromium without a sandbox (root in a container), GPU, QUIC or any call home.
 CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",

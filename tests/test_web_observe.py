@@ -9,15 +9,13 @@ import math
 import numpy as np
 import pytest
 from PIL import Image
+from starlette.testclient import TestClient
 
-pytest.importorskip("starlette", reason="the viewer is the optional [web] extra")
-from starlette.testclient import TestClient  # noqa: E402
-
-import skyroute.pipeline as pipeline  # noqa: E402
-from fakes import loop_perception  # noqa: E402
-from skyroute.io.frames import MapFrame  # noqa: E402
-from skyroute.web.app import create_app  # noqa: E402
-from skyroute.web.viewer import Viewer  # noqa: E402
+import skyroute.pipeline as pipeline
+from fakes import loop_perception
+from skyroute.io.frames import MapFrame
+from skyroute.web.app import create_app
+from skyroute.web.viewer import Viewer
 
 MPP = 0.5
 START, GOAL = (12, 30), (52, 52)  # short way right-then-down crosses the unsure patch

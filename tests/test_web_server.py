@@ -15,14 +15,11 @@ import urllib.request
 
 import pytest
 
-pytest.importorskip("starlette", reason="the viewer is the optional [web] extra")
-pytest.importorskip("uvicorn", reason="the viewer is the optional [web] extra")
-
-import skyroute.pipeline as pipeline  # noqa: E402
-from fakes import FakeSegmenter, loop_city  # noqa: E402
-from skyroute.io.frames import MapFrame  # noqa: E402
-from skyroute.web.app import LOCAL_HOSTS, create_app  # noqa: E402
-from skyroute.web.server import (  # noqa: E402
+import skyroute.pipeline as pipeline
+from fakes import FakeSegmenter, loop_city
+from skyroute.io.frames import MapFrame
+from skyroute.web.app import LOCAL_HOSTS, create_app
+from skyroute.web.server import (
     MAX_REQUESTS,
     LimitRequests,
     bind,
@@ -32,7 +29,7 @@ from skyroute.web.server import (  # noqa: E402
     running,
     url_of,
 )
-from skyroute.web.viewer import Viewer  # noqa: E402
+from skyroute.web.viewer import Viewer
 
 
 @pytest.fixture(scope="module")

@@ -66,7 +66,7 @@ class Models:
     segmenter: Segmenter | None = None
     inpainter: Inpainter | None = None
     amodal: Segmenter | None = None
-    #: the segmenters' ONNX Runtime threads, for a network loaded later (on demand)
+    #: the networks' ONNX Runtime threads, for a network loaded later (on demand)
     threads: int | None = None
 
     def cards(self) -> dict[str, dict]:
@@ -98,7 +98,7 @@ def load_models(inpainter: str = "pconv", *, segmenter_name: str = "default",
                 amodal_name: str = "amodal", threads: int | None = None) -> Models:
     """Load the segmenter, the pconv network when `inpainter` is "pconv" (by default the
     one for automated masks, `pconv_weights`), and the amodal network when `amodal`.
-    `threads`: the segmenters' ONNX Runtime threads (None: every CPU this process may
+    `threads`: the networks' ONNX Runtime threads (None: every CPU this process may
     use)."""
     return _load_missing(Models(threads=threads), segmenter_name=segmenter_name,
                          inpainter=inpainter,
@@ -118,7 +118,7 @@ def _load_missing(models: Models, *, segmenter_name: str = "default",
     if inpainter == "pconv" and models.inpainter is None:
         from skyroute.occlusion import load_inpainter
 
-        models.inpainter = load_inpainter(inpainter_name)
+        models.inpainter = load_inpainter(inpainter_name, threads=threads)
     if amodal and models.amodal is None:
         models.amodal = load_segmenter(amodal_name, threads=threads)
     return models

@@ -9,9 +9,10 @@ inside handlers so that `skyroute --help` stays fast.
 
 The one error policy, for every command: a user's mistake (a `SkyrouteError`, a usage
 error, a file the system refuses, a job too large for the memory) is one line
-`skyroute: error: …` on stderr and exit 2, with no traceback; SIGTERM and Ctrl-C end the
-command cleanly (exit 143 and 130), and output written through `skyroute.io.outdir` or
-`skyroute.io.atomic` is then removed, never left half-written.
+`skyroute: error: …` on stderr and exit 2, with no traceback (so is a command that needs
+torch where only `pip install skyroute` is installed: torch is the `train` extra); SIGTERM
+and Ctrl-C end the command cleanly (exit 143 and 130), and output written through
+`skyroute.io.outdir` or `skyroute.io.atomic` is then removed, never left half-written.
 """
 
 from __future__ import annotations
@@ -143,6 +144,13 @@ def _main(argv: list[str] | None, interrupts: Interrupts) -> int:
     except (SkyrouteError, UsageError) as e:
         _raise_if_signalled(interrupts)
         return _error(str(e))
+    except ImportError as e:  # torch is the train extra: `pip install skyroute` lacks it
+        if not _is_torch(e.name):
+            raise
+        _raise_if_signalled(interrupts)
+        words = " ".join(w for w in argv[:2] if not w.startswith("-"))
+        return _error(f"'skyroute {words}' needs torch, the training extra: "
+                      "pip install 'skyroute[train]'")
     except OSError as e:  # a file or folder the system refused: the user's to fix
         _raise_if_signalled(interrupts)
         where = f": {e.filename}" if e.filename else ""
@@ -155,6 +163,17 @@ def _main(argv: list[str] | None, interrupts: Interrupts) -> int:
             raise
         return _error("out of memory; use a smaller image or fewer --samples")
     return int(code or 0)
+
+
+def _is_torch(module: str | None) -> bool:
+    """Whether a module that failed to import is torch (or a part of it).
+
+    Examples
+    --------
+    >>> _is_torch("torch.nn"), _is_torch("torchvision"), _is_torch(None)
+    (True, False, False)
+    """
+    return module is not None and (module == "torch" or module.startswith("torch."))
 
 
 def _raise_if_signalled(interrupts: Interrupts) -> None:

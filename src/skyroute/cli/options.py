@@ -264,10 +264,11 @@ def check_output_files(args: argparse.Namespace, *names: str) -> None:
 
 
 def set_compute_threads(n: int) -> None:
-    """`--threads` for numba (the segmenter's moments) and torch (training, the inpainter,
-    the torch runtime); ONNX Runtime takes its count when a network is loaded
-    (`load_segmenter(threads=)`). torch is not imported for it: where it is not loaded yet,
-    its OpenMP pool is sized by `OMP_NUM_THREADS` when it is."""
+    """`--threads` for numba (the segmenter's moments) and torch (training, the torch
+    runtime); ONNX Runtime takes its count when a network is loaded
+    (`load_segmenter(threads=)`, `load_inpainter(threads=)`). torch is not imported for
+    it: where it is not loaded yet, its OpenMP pool is sized by `OMP_NUM_THREADS` when
+    it is."""
     import numba
 
     n = max(1, int(n))

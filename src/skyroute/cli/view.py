@@ -8,7 +8,7 @@ line and costs no time. The heavy modules (torch, starlette) load inside the han
 from __future__ import annotations
 
 import argparse
-import importlib.util
+import importlib
 import sys
 from typing import Any
 
@@ -24,7 +24,6 @@ from skyroute.cli.options import (
     sha256_of_file,
     warm_planner_in_background,
 )
-from skyroute.errors import SkyrouteError
 from skyroute.parsing import parse_number
 
 DEFAULT_PORT = 8000
@@ -63,7 +62,6 @@ def view_command(args: argparse.Namespace) -> int:
 def _view_command(args: argparse.Namespace) -> int:
     port = parse_number(args.port, "--port", integer=True, minimum=0, maximum=65535)
     opts = parse_perception_options(args)
-    _need_web_extra()
     from skyroute.web.server import bind, host_warning, local_hosts, serve, url_of
 
     image, frame = read_photo(args.image)
@@ -170,13 +168,6 @@ def _import_in_background(*modules: str):
     thread = threading.Thread(target=work, name="skyroute-view-imports", daemon=True)
     thread.start()
     return thread
-
-
-def _need_web_extra() -> None:
-    missing = [m for m in ("starlette", "uvicorn") if importlib.util.find_spec(m) is None]
-    if missing:
-        raise SkyrouteError("skyroute view needs the optional extra: pip install "
-                            f"'skyroute[web]' ({', '.join(missing)} missing)")
 
 
 def _open_browser(url: str) -> None:

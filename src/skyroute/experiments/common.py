@@ -57,8 +57,8 @@ def inpainter_label(card: dict | None, name: str) -> str:
 
 
 def load_experiment_models(threads: int | None = None) -> ExperimentModels:
-    """The shipped segmenter (its runtime on `threads`; None: every CPU) and every shipped
-    pconv inpainter (the pipeline's first).
+    """The shipped segmenter and every shipped pconv inpainter (the pipeline's first),
+    run by ONNX Runtime on `threads` (None: every CPU).
 
     A missing segmenter is an error (nothing can be measured without it); missing pconv
     weights only drop pconv from the comparison.
@@ -85,7 +85,7 @@ def load_experiment_models(threads: int | None = None) -> ExperimentModels:
     for name in names:
         if not resolve(name)[0].is_file():
             continue
-        net = load_inpainter(name)
+        net = load_inpainter(name, threads=threads)
         label = inpainter_label(getattr(net, "card", None), name.removeprefix("inpainter-"))
         if label in models.inpainters:
             label = f"{label} [{name}]"

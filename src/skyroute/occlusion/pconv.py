@@ -23,7 +23,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from skyroute.occlusion.pconv_layers import DEFAULT_CONFIG, PConvSpec
+from skyroute.occlusion.pconv_layers import DEFAULT_CONFIG, SLOPE, PConvSpec
 
 
 class PartialConv2d(nn.Module):
@@ -78,7 +78,6 @@ class PConvUNet(nn.Module):
         spec = PConvSpec(tuple(channels or DEFAULT_CONFIG["channels"]), dropout,
                          kernel_first, base)
         self.spec = spec
-        self.channels = list(spec.channels)
         self.dropout = float(dropout)
         self.base = base
         self.enc = nn.ModuleList(PartialConv2d(layer.cin, layer.cout, layer.kernel,
@@ -110,7 +109,7 @@ class PConvUNet(nn.Module):
         h, hm = x, m
         for layer in self.enc:
             h, hm = layer(h, hm)
-            h = F.leaky_relu(h, 0.2)
+            h = F.leaky_relu(h, SLOPE)
             feats.append((h, hm))
         feats.pop()
         for layer in self.dec:
@@ -122,7 +121,7 @@ class PConvUNet(nn.Module):
             # level was. One mask for the concatenation: valid if either half is.
             hm = torch.maximum(hm, sm)
             h, hm = layer(h, hm)
-            h = F.leaky_relu(h, 0.2)
+            h = F.leaky_relu(h, SLOPE)
             h = channel_dropout(h, self.dropout, generator)
         if base is None:
             return torch.sigmoid(self.head(h))

@@ -27,6 +27,8 @@ DEFAULT_CONFIG = {"channels": [16, 32, 64, 64, 64], "dropout": 0.1, "kernel_firs
 BASES = (None, "telea")
 #: Channels of the last decoder layer (the head's input).
 LAST_WIDTH = 16
+#: LeakyReLU slope after every partial convolution.
+SLOPE = 0.2
 
 
 @dataclass(frozen=True)

@@ -23,10 +23,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from skyroute.io import onnx_proto as pb
-from skyroute.occlusion.pconv_layers import PConvLayer, PConvSpec
-
-#: LeakyReLU slope after every partial convolution (`pconv.PConvUNet.forward`)
-SLOPE = 0.2
+from skyroute.occlusion.pconv_layers import SLOPE, PConvLayer, PConvSpec
 
 
 class _PConvGraph(pb.Graph):
