@@ -54,7 +54,7 @@ def cpu_session(model: bytes, threads: int | None = None) -> onnxruntime.Inferen
     >>> s.run(None, {"x": np.ones(2, np.float32)})[0].tolist()
     [-1.0, -1.0]
     """
-    import onnxruntime as ort
+    import onnxruntime as ort  # 0.1-0.25 s: only when a network is loaded
 
     opts = ort.SessionOptions()
     opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL

@@ -18,9 +18,11 @@ import numpy as np
 
 from skyroute.errors import SkyrouteError
 from skyroute.io.weights import check_shapes, load_weights
+from skyroute.limits import check_memory
 from skyroute.occlusion.checks import check_inputs
 from skyroute.occlusion.pconv_layers import DEFAULT_CONFIG, PConvSpec, base_fill
 from skyroute.occlusion.pconv_onnx import inpainter_model
+from skyroute.ort import cpu_session
 
 #: Peak memory per pixel of one pconv fill with the default channels, measured at 512² to
 #: 2048² (`ru_maxrss`: 343-411 bytes); other widths scale it linearly.
@@ -111,8 +113,6 @@ class Inpainter:
         self.spec = spec
         self.tensors = arrays
         self.card = dict(card or {})
-        from skyroute.ort import cpu_session
-
         self._session = cpu_session(inpainter_model(spec, arrays), threads)
 
     @classmethod
@@ -171,8 +171,6 @@ class Inpainter:
         if not mask.any():
             res = np.repeat(image[None], samples, axis=0)
         else:
-            from skyroute.limits import check_memory
-
             check_memory(inpaint_bytes(mask.shape, int(samples), list(self.spec.channels)),
                          f"inpainting {mask.shape[1]}x{mask.shape[0]} pixels (pconv)",
                          "use a smaller image or a classical inpainter (--inpaint telea)")

@@ -137,7 +137,7 @@ def base_fill(image: np.ndarray, hole: np.ndarray, base: str | None) -> np.ndarr
     """The coarse fill a network refines: uint8 `(N,H,W,3)` for `(N,H,W,3)` images."""
     if base is None:
         return None
-    import cv2
+    import cv2  # OpenCV: off the start-up path until a network refines a fill
 
     out = np.empty_like(image)
     for i in range(len(image)):
