@@ -81,6 +81,21 @@ def test_the_no_torch_finder_blocks_torch(no_torch, tmp_path):
     assert "needs torch" in done.stderr and "pip install 'skyroute[train]'" in done.stderr
 
 
+@pytest.mark.parametrize("args, written", [
+    (["demo", "--seed", "200007", "--size", "128", "--points", "2", "--samples", "2",
+      "--out", "out", "--quiet"], ["index.html", "routes_pconv.png", "results.json"]),
+    (["evaluate", "drive", "--seed", "200000", "--scenes", "1", "--size", "128", "--points",
+      "2", "--samples", "2", "--out", "out", "--quiet"], ["drive.json", "drive.md"]),
+])
+def test_demo_and_drive_run_without_torch(no_torch, tmp_path, args, written):
+    """The demo (every perception, the pconv fill among them) and the driving evaluation."""
+    done = subprocess.run([*_command(no_torch), *args], capture_output=True, text=True,
+                          env=_env(), cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    for name in written:
+        assert (tmp_path / "out" / name).stat().st_size > 0, name
+
+
 def _plan(script: Path | None, photo: str, mode: str, where: Path) -> Path:
     """`skyroute plan` in its own process and folder (relative --out, so that the paths
     the outputs record are the same in both runs); returns the output folder."""
