@@ -9,7 +9,6 @@ import argparse
 import time
 
 import numpy as np
-import torch
 
 from skyroute.occlusion import INPAINTERS, auto_mask, inpaint, load_inpainter
 from skyroute.world import make_scene
@@ -22,14 +21,13 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--seed", type=int, default=200000)
     args = ap.parse_args()
-    torch.set_num_threads(args.threads)
     scene = make_scene(args.seed)
     masks = {
         "hidden ground": scene.hidden_ground,
         "auto mask": auto_mask(scene.labels, camera=scene.camera, trees=True, vehicles=True),
     }
-    net = load_inpainter(args.weights)
-    print(f"512x512, torch threads {args.threads}, median of {args.repeat}")
+    net = load_inpainter(args.weights, threads=args.threads)  # ONNX Runtime
+    print(f"512x512, pconv on ONNX Runtime with {args.threads} threads, median of {args.repeat}")
     print(f"{'method':14s}" + "".join(f"{name:>16s}" for name in masks))
     for method in INPAINTERS:
         row = []
