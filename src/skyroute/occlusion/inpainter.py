@@ -24,8 +24,10 @@ from skyroute.occlusion.pconv_layers import DEFAULT_CONFIG, PConvSpec, base_fill
 from skyroute.occlusion.pconv_onnx import inpainter_model
 from skyroute.ort import cpu_session
 
-#: Peak memory per pixel of one pconv fill with the default channels, measured at 512² to
-#: 2048² (`ru_maxrss`: 343-411 bytes); other widths scale it linearly.
+#: Peak memory per pixel of one pconv fill with the default channels on ONNX Runtime, the
+#: growth of `ru_maxrss` over the loaded network (0.1.0, 2026-12-24): 496 bytes at 512²
+#: (a job `limits.SMALL_JOB_BYTES` lets through), 422 at 1024², 400 at 2048²; other
+#: widths scale it linearly.
 BYTES_PER_PX = 420
 _MT_N = 624  # words of MT19937's state
 
@@ -69,7 +71,14 @@ def dropout_stream(seed: int | None) -> np.random.MT19937:
 def dropout_keeps(stream: np.random.MT19937, spec: PConvSpec) -> dict[str, np.ndarray]:
     """One sample's channel-dropout keeps, graph inputs `keep{i}` `(1, C_i, 1, 1)` of 0/1,
     drawn as `pconv.channel_dropout`'s `torch.rand` draws them: a channel is kept where
-    its uniform draw (24 bits) is >= p."""
+    its uniform draw (24 bits) is >= p.
+
+    Examples
+    --------
+    >>> keeps = dropout_keeps(dropout_stream(0), PConvSpec((4, 4), 0.5, 3, None))
+    >>> sorted(keeps), keeps["keep0"].shape, sorted(set(keeps["keep0"].ravel().tolist()))
+    (['keep0', 'keep1'], (1, 4, 1, 1), [0.0, 1.0])
+    """
     p = np.float32(spec.dropout)
     keeps = {}
     for i, layer in enumerate(spec.decoder()):

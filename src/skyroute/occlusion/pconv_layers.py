@@ -78,7 +78,13 @@ class PConvSpec:
     @classmethod
     def from_config(cls, config: dict[str, Any] | None) -> PConvSpec:
         """The spec of a card's `config`: defaults for missing keys (no config at all: the
-        defaults; a config without `base`, written before bases existed: no base)."""
+        defaults; a config without `base`, written before bases existed: no base).
+
+        Examples
+        --------
+        >>> PConvSpec.from_config({"channels": [8, 8]}).to_dict()
+        {'channels': [8, 8], 'dropout': 0.1, 'kernel_first': 5, 'base': None}
+        """
         if config is not None and not isinstance(config, dict):
             raise ValueError(f"config must be a JSON object, got {config!r}")
         cfg = {**DEFAULT_CONFIG, **(config or {})}
@@ -134,7 +140,19 @@ class PConvSpec:
 
 
 def base_fill(image: np.ndarray, hole: np.ndarray, base: str | None) -> np.ndarray | None:
-    """The coarse fill a network refines: uint8 `(N,H,W,3)` for `(N,H,W,3)` images."""
+    """The coarse fill a network refines: uint8 `(N,H,W,3)` for `(N,H,W,3)` images and
+    bool `(N,H,W)` holes (OpenCV's Telea fill; an image without a hole, or all hole, as
+    it is); None for a network without a base.
+
+    Examples
+    --------
+    >>> image = np.full((1, 8, 8, 3), 90, np.uint8)
+    >>> hole = np.zeros((1, 8, 8), bool); hole[0, 3:5, 3:5] = True
+    >>> image[hole] = 255
+    >>> fill = base_fill(image, hole, "telea")[0]  # the grey around the white blot
+    >>> bool((abs(fill[hole[0]].astype(int) - 90) <= 2).all()), base_fill(image, hole, None)
+    (True, None)
+    """
     if base is None:
         return None
     import cv2  # OpenCV: off the start-up path until a network refines a fill
