@@ -19,7 +19,8 @@ from tqdm import tqdm
 
 from skyroute import ground
 from skyroute.classes import id_of, navigable
-from skyroute.occlusion.api import INPAINTERS, inpaint, load_inpainter
+from skyroute.occlusion.api import INPAINTERS, inpaint
+from skyroute.occlusion.inpainter import load_inpainter
 from skyroute.occlusion.masks import LEAN_HEIGHT_M, auto_mask
 
 BUILDING = id_of("building")
