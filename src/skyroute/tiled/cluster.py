@@ -14,7 +14,7 @@ from collections.abc import Iterator
 import numpy as np
 
 from skyroute.errors import SkyrouteError
-from skyroute.perception.predict import pick_runtime
+from skyroute.perception.load import pick_runtime
 from skyroute.pipeline import load_models, mask_pass
 
 PLUGIN = "skyroute-models"
