@@ -23,8 +23,9 @@ cost). pyastar2d uses its own cost convention (cost of the entered cell, its own
 so its routes are not optimal under ours: the table shows its route's cost over the optimum.
 
 Random pairs: one-to-one queries between random cells of the first size's risk maps, as
-`plan_path` chooses its search (from both ends on most of them) against the one-sided
-search (method="dial") and --against.
+`plan_path` chooses its search (from both ends on maps this large) against the one-sided
+search (method="dial") and --against, and the median share of the one-sided search's
+expansions that `plan_path` needed.
 
 Search space: on the 1024² risk maps, the share of cells that Dijkstra and A* expand and
 that lie within half the optimum of either end (what a bidirectional search must settle).
@@ -61,7 +62,7 @@ from skyroute.planning import (
     workspace_bytes_per_cell,
 )
 from skyroute.planning.movingai import read_map, read_scen
-from skyroute.planning.search import BIDIAL_MAX_COVER, _one_sided_cover, _search
+from skyroute.planning.search import _search
 
 try:
     from skimage.graph import route_through_array
@@ -250,8 +251,8 @@ def bench_movingai(args) -> list[list[str]]:
 def bench_pairs(args, against: Against | None) -> list[list[str]]:
     """Random start-goal pairs on the first size's risk maps (seed 0): per pair the
     median of --prepeat rounds (solvers in turns), then the median over pairs of the
-    times and of the per-pair ratios; `plan_path` as "auto" picks (two-sided search on
-    most of these pairs) against the one-sided search (method="dial") and --against."""
+    times and of the per-pair ratios; `plan_path` as "auto" picks (the two-sided search
+    on these maps) against the one-sided search (method="dial") and --against."""
     n = args.sizes[0]
     rows = []
     for lam in (0.0, 4.0):
@@ -260,7 +261,8 @@ def bench_pairs(args, against: Against | None) -> list[list[str]]:
             against.load(cost)
         rng = np.random.default_rng(7)
         ms: dict = {"auto": [], "dial": [], "old": []}
-        two = bad = 0
+        bad = 0
+        share = []
         for _ in range(args.pairs):
             s = tuple(int(x) for x in rng.integers(0, n, 2))
             g = tuple(int(x) for x in rng.integers(0, n, 2))
@@ -275,7 +277,7 @@ def bench_pairs(args, against: Against | None) -> list[list[str]]:
             for k, v in t.items():
                 ms[k].append(v)
             bad += abs(out["auto"].cost - out["dial"].cost) > 1e-9 * max(1.0, out["dial"].cost)
-            two += _one_sided_cover(cost.shape, s, g) < BIDIAL_MAX_COVER
+            share.append(out["auto"].expanded / max(1, out["dial"].expanded))
         auto = np.array(ms["auto"])
         old = np.array(ms["old"]) if ms["old"] else None
         rows.append([f"risk {n}² seed 0 λ={lam:g}: {args.pairs} random pairs",
@@ -283,7 +285,7 @@ def bench_pairs(args, against: Against | None) -> list[list[str]]:
                      fmt(None if old is None else float(np.median(old))),
                      f"{np.median(np.array(ms['dial']) / auto):.2f}",
                      fmt(None if old is None else float(np.median(old / auto)), ".2f"),
-                     f"{two}/{args.pairs}", "yes" if bad == 0 else f"NO ({bad})"])
+                     f"{np.median(share):.2f}", "yes" if bad == 0 else f"NO ({bad})"])
         print("  " + " | ".join(rows[-1]), file=sys.stderr)
     return rows
 
@@ -376,7 +378,8 @@ def main() -> int:
         if against is not None:
             against.close()
     table(["case", "skyroute ms", "one-sided (method=dial) ms", "--against ms",
-           "one-sided/skyroute", "against/skyroute", "two-sided used", "same cost"], rows)
+           "one-sided/skyroute", "against/skyroute", "cells expanded, skyroute/one-sided",
+           "same cost"], rows)
     print("\nsearch space (share of the map's cells):\n")
     table(["case", "Dijkstra expands", "A* expands", "within C*/2 of either end",
            "octile bound / C*"], search_space(args))

@@ -106,11 +106,9 @@ def test_two_sided_search_on_a_large_map(corner_cutting):
     s = (150, 40)
     cost[s] = 1.0
     cum = MCP_Geometric(cost, fully_connected=True).find_costs([s])[0]
-    used = 0
-    for g in [(150, 260), (40, 120), (250, 200), (151, 41), (150, 40), (299, 299)]:
+    assert cost.size >= S.BIDIAL_MIN_CELLS  # "auto" takes the two-sided search here
+    for g in [(150, 260), (40, 120), (250, 200), (151, 41), (150, 40), (299, 299), (0, 0)]:
         cost[g] = min(cost[g], 10.0) if np.isfinite(cost[g]) else 5.0
-        if S._one_sided_cover(cost.shape, s, g) < S.BIDIAL_MAX_COVER:
-            used += 1  # "auto" takes the two-sided search here
         one = _outcome(lambda g=g: plan_path(cost, s, g, corner_cutting=corner_cutting,
                                               method="dial"))
         two = _outcome(lambda g=g: plan_path(cost, s, g, corner_cutting=corner_cutting))
@@ -122,7 +120,22 @@ def test_two_sided_search_on_a_large_map(corner_cutting):
         if corner_cutting:
             cum = MCP_Geometric(cost, fully_connected=True).find_costs([s])[0]
             assert two.cost == pytest.approx(cum[g], rel=1e-9, abs=1e-12)
-    assert used >= 4
+
+
+@pytest.mark.parametrize("corner_cutting", [True, False])
+def test_two_sided_search_lets_the_slow_end_catch_up(corner_cutting):
+    """Start on a road across the map, goal 50 cells off it in a field of 10s: the road
+    side's front runs along the road, so the side with fewer open entries scans next and
+    the field side grows further. Same cost as the one-sided search, in under 0.35 of its
+    expansions (sides that kept to the same radius needed 0.50 here)."""
+    cost = np.full((300, 300), 10.0)
+    cost[148:153, :] = 1.0
+    s, g = (150, 150), (100, 150)
+    two = plan_path(cost, s, g, corner_cutting=corner_cutting)
+    one = plan_path(cost, s, g, corner_cutting=corner_cutting, method="dial")
+    assert two.cost == pytest.approx(one.cost, rel=1e-9)
+    _check_route(two, cost, s, g, corner_cutting)
+    assert two.expanded < 0.35 * one.expanded
 
 
 def _outcome(fn):
@@ -362,7 +375,7 @@ def test_two_sided_search_walled_off(pocket):
         inner = np.zeros(cost.shape, bool)
         inner[ring[0].start + 1:ring[0].stop - 1, ring[1].start + 1:ring[1].stop - 1] = True
         cost[box & ~inner] = np.inf
-    assert S._one_sided_cover(cost.shape, s, g) < S.BIDIAL_MAX_COVER
+    assert cost.size >= S.BIDIAL_MIN_CELLS
     for cut in (True, False):
         if pocket == "none":
             p = plan_path(cost, s, g, corner_cutting=cut)

@@ -55,14 +55,19 @@ def _scan_bucket(cf, h, w, cut, inv, nb, b, bk, cnt, dist, par, st, sh, odist, m
     """Expand every open cell of bucket `b` of one side. `st` holds both sides' states
     (0 unseen, 1 open, 2 expanded), this side's at bit `sh`, the other's at `2 - sh`, so
     one byte read tells both (and bit 7 the border). (mu, ma, mb) is the cheapest meeting
-    so far, `ma` this side's cell. Returns (bucket array, possibly grown; mu, ma, mb;
-    cells expanded; entries filed minus entries taken)."""
+    so far, `ma` this side's cell. Returns (mu, ma, mb; cells expanded; entries filed
+    minus entries taken; full). `full`: a bucket came within 8 entries of the ring's row
+    length, so the scan stopped after that cell (one cell files at most 8 entries, so none
+    was lost); the caller grows the ring (`_grow`) and calls again for the same bucket.
+    The ring is never reassigned in here: in numba that alone makes the loop about 1.8×
+    slower (the array's pointer and shape are reloaded on every access)."""
     hd2 = 1.4142135623730951 * 0.5  # exact: d / 2 for a diagonal
     osh = 2 - sh
     slot = b % nb
     cap = bk.shape[1]
     expanded = 0
     delta = 0
+    full = False
     while cnt[slot] > 0:
         cnt[slot] -= 1
         delta -= 1
@@ -115,13 +120,13 @@ def _scan_bucket(cf, h, w, cut, inv, nb, b, bk, cnt, dist, par, st, sh, odist, m
                 s2 = slot + (nbk - b)  # nbk % nb without a division: b ≤ nbk < b + nb
                 if s2 >= nb:
                     s2 -= nb
-                if cnt[s2] == cap:
-                    bk = _grow(bk, cnt)
-                    cap = bk.shape[1]
                 bk[s2, cnt[s2]] = v
                 cnt[s2] += 1
                 delta += 1
-    return bk, mu, ma, mb, expanded, delta
+                full |= cnt[s2] > cap - 9
+        if full:
+            break
+    return mu, ma, mb, expanded, delta, full
 
 
 @njit(cache=True)
@@ -163,19 +168,27 @@ def _bidial(cf, h, w, s, g, cut, width, nb, distf, parf, distb, parb, st, run):
             break
         if (bf + bb) % run == 0:
             fwd = nf <= nbw
+        full = True
+        while full:
+            if fwd:
+                mu, ma, mb, e, d, full = _scan_bucket(cf, h, w, cut, inv, nb, bf, bkf, cntf,
+                                                      distf, parf, st, 0, distb, mu, ma, mb,
+                                                      dr, dc, off)
+                nf += d
+                if full:
+                    bkf = _grow(bkf, cntf)
+            else:
+                mu, mb, ma, e, d, full = _scan_bucket(cf, h, w, cut, inv, nb, bb, bkb, cntb,
+                                                      distb, parb, st, 2, distf, mu, mb, ma,
+                                                      dr, dc, off)
+                nbw += d
+                if full:
+                    bkb = _grow(bkb, cntb)
+            expanded += e
         if fwd:
-            bkf, mu, ma, mb, e, d = _scan_bucket(cf, h, w, cut, inv, nb, bf, bkf, cntf,
-                                                 distf, parf, st, 0, distb, mu, ma, mb,
-                                                 dr, dc, off)
             bf += 1
-            nf += d
         else:
-            bkb, mu, mb, ma, e, d = _scan_bucket(cf, h, w, cut, inv, nb, bb, bkb, cntb,
-                                                 distb, parb, st, 2, distf, mu, mb, ma,
-                                                 dr, dc, off)
             bb += 1
-            nbw += d
-        expanded += e
     return mu, ma, mb, expanded
 
 

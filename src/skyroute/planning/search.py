@@ -67,13 +67,10 @@ DIAL_MAX_RATIO = 1.0e4
 #: maps, where octile × min cost is a tight bound.
 ASTAR_MAX_RATIO = 2.0
 #: `plan_path`'s "auto" runs Dijkstra from both ends (`_bidial`) on maps of at least
-#: BIDIAL_MIN_CELLS cells, unless the start-goal distance reaches over BIDIAL_MAX_COVER of
-#: the map from the start (`_one_sided_cover`). On 16 random pairs of a 1024² risk map
-#: (roads 1, rest 10) it took a median 0.76 of the one-sided search's time (0.16 to 1.5);
-#: where the one-sided search settled over 90 % of the map, 1.25 and 1.54 (two long fronts
-#: share the cache), hence the cover test.
+#: BIDIAL_MIN_CELLS cells (smaller ones keep the one-sided search: a query takes a few
+#: milliseconds either way). On 1024² risk maps (roads 1, rest 10) it took 0.3-0.45 of the
+#: one-sided search's time on random pairs and 0.5-0.65 corner to corner (2026-12-24).
 BIDIAL_MIN_CELLS = 1 << 16
-BIDIAL_MAX_COVER = 0.9
 #: Buckets one side of the two-sided search scans before the other takes over.
 BIDIAL_RUN = 16
 
@@ -266,9 +263,8 @@ def plan_path(
         refuse it (False, Moving AI's octile rule).
     method : `"auto"`, `"dial"` (bucket ring when costs allow: smallest finite cost
         > 0 and max/min ≤ 10⁴/√2; else the heap), `"bidial"` (the bucket ring from both
-        ends, when Dijkstra is used), or `"heap"`. `"auto"` takes the two-sided ring on
-        large maps unless start and goal are so far apart that the one-sided search
-        settles the whole map anyway (`BIDIAL_MAX_COVER`).
+        ends, when Dijkstra is used), or `"heap"`. `"auto"` takes the two-sided ring
+        when Dijkstra is used on maps of `BIDIAL_MIN_CELLS` cells or more.
     heuristic : A* with octile × min cost (True), plain Dijkstra (False), or chosen from the
         cost range (None). The result is optimal in every case.
 
@@ -305,8 +301,7 @@ def plan_path(
     gf = np.array([g[0] * w + g[1]], dtype=np.int64)
     chosen, hscale = _choose(scan[1], scan[2], method, heuristic, True)
     if chosen == "dial" and hscale == 0.0 and (method == "bidial" or (
-            method == "auto" and c.size >= BIDIAL_MIN_CELLS
-            and _one_sided_cover(c.shape, s, g) < BIDIAL_MAX_COVER)):
+            method == "auto" and c.size >= BIDIAL_MIN_CELLS)):
         return _plan_bidial(c, int(sf[0]), int(gf[0]), corner_cutting, scan, s, g)
     dist, state, par, expanded = _search(c, sf, gf, corner_cutting,
                                          "dial" if method == "bidial" else method,
@@ -314,19 +309,6 @@ def plan_path(
     if state[gf[0]] == 0:
         raise NoPathError(f"no route from {s} to {g}: the goal is walled off")
     return _make_path(dist, par, w, int(gf[0]), expanded)
-
-
-def _one_sided_cover(shape: tuple[int, int], s: tuple[int, int], g: tuple[int, int]) -> float:
-    """Share of the map within the start-goal octile distance of the start (on a 64×64
-    sample): near 1, the one-sided search settles the whole map anyway and the two-sided
-    one saves only a quarter of it, less than its two fronts cost in the cache."""
-    h, w = shape
-    yy, xx = np.meshgrid(np.linspace(0, h - 1, min(h, 64)), np.linspace(0, w - 1, min(w, 64)),
-                         indexing="ij")
-    dy, dx = np.abs(yy - s[0]), np.abs(xx - s[1])
-    far = np.maximum(dx, dy) + (SQRT2 - 1) * np.minimum(dx, dy)
-    gy, gx = abs(s[0] - g[0]), abs(s[1] - g[1])
-    return float(np.mean(far <= max(gy, gx) + (SQRT2 - 1) * min(gy, gx)))
 
 
 def _plan_bidial(c, sf: int, gf: int, corner_cutting, scan, s, g) -> Path:
