@@ -292,15 +292,17 @@ def bench_pairs(args, against: Against | None) -> list[list[str]]:
 
 def search_space(args) -> list[list[str]]:
     """How much an exact one-to-one search could skip on the risk maps: cells Dijkstra
-    expands, cells A* (octile × smallest cost) expands, and the cells within half the
-    optimum of either end (what the two halves of a bidirectional search must settle)."""
+    expands, from one end and from both, cells A* (octile × smallest cost) expands, and
+    the cells within half the optimum of either end (what the two halves of a
+    bidirectional search settle when they keep to the same radius)."""
     rows = []
     n = args.sizes[0]
     sf, gf = np.array([8 * n + 8]), np.array([(n - 9) * n + n - 9])
     for seed in range(args.maps):
         for lam in (0.0, 4.0):
             cost = risk_map(seed, n, lam)
-            dij = plan_path(cost, (8, 8), (n - 9, n - 9), heuristic=False)
+            dij = plan_path(cost, (8, 8), (n - 9, n - 9), method="dial", heuristic=False)
+            two = plan_path(cost, (8, 8), (n - 9, n - 9), method="bidial", heuristic=False)
             ast = plan_path(cost, (8, 8), (n - 9, n - 9), heuristic=True)
             half = 0
             for a, b in ((sf, gf), (gf, sf)):
@@ -308,8 +310,8 @@ def search_space(args) -> list[list[str]]:
                 half += int(((state == 2) & (dist < dij.cost / 2)).sum())
             octile = (n - 17) * math.sqrt(2) * cost.min()
             rows.append([f"risk {n}² seed {seed} λ={lam:g}", f"{dij.expanded / n / n:.1%}",
-                         f"{ast.expanded / n / n:.1%}", f"{half / n / n:.1%}",
-                         f"{octile / dij.cost:.2f}"])
+                         f"{two.expanded / n / n:.1%}", f"{ast.expanded / n / n:.1%}",
+                         f"{half / n / n:.1%}", f"{octile / dij.cost:.2f}"])
     return rows
 
 
@@ -369,7 +371,8 @@ def main() -> int:
     bpc = bytes_per_cell(risk_map(0, n, 4.0), (8, 8), (n - 9, n - 9))
     print(f"\nworkspace: {bpc:.1f} bytes per cell measured (tracemalloc peak of one "
           f"{n}² query, route included); {workspace_bytes_per_cell('dial')} B/cell for the "
-          f"bucket queue, {workspace_bytes_per_cell('heap')} B/cell for the heap, + the "
+          f"bucket queue, {workspace_bytes_per_cell('bidial')} from both ends, "
+          f"{workspace_bytes_per_cell('heap')} B/cell for the heap, + the "
           "caller's float64 cost map (8 B/cell, read in place)\n")
     print("\none-to-one queries between random pairs (median over pairs):\n")
     with tempfile.TemporaryDirectory() as tmp:
@@ -381,7 +384,8 @@ def main() -> int:
            "one-sided/skyroute", "against/skyroute", "cells expanded, skyroute/one-sided",
            "same cost"], rows)
     print("\nsearch space (share of the map's cells):\n")
-    table(["case", "Dijkstra expands", "A* expands", "within C*/2 of either end",
+    table(["case", "Dijkstra expands", "from both ends", "A* expands",
+           "within C*/2 of either end",
            "octile bound / C*"], search_space(args))
     print()
     rows, note = bench_replan(args, risk_map)
