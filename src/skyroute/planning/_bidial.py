@@ -6,7 +6,7 @@ bucket ring (width = the smallest cost, as in `_dial`), one whole bucket at a ti
 side with fewer open entries scans next (Pohl's cardinality rule), for `run` buckets so
 that its front stays in the cache: a search that starts on a road, where the front spreads
 fast, lets the other end catch up, and on random pairs of a risk map the two sides settle
-about a third fewer cells than when they keep to the same radius. Every move relaxed from
+21-30 % fewer cells than when they keep to the same radius. Every move relaxed from
 one side into a cell the other side has reached offers a route `d_fwd[a] + step +
 d_bwd[b]`; `mu` keeps the cheapest. Every cell not yet scanned lies at least `bucket ·
 width` from its side's end, so once the two current buckets sum to `≥ mu / width` no route
