@@ -23,8 +23,9 @@ cost). pyastar2d uses its own cost convention (cost of the entered cell, its own
 so its routes are not optimal under ours: the table shows its route's cost over the optimum.
 
 Random pairs: one-to-one queries between random cells of the first size's risk maps, as
-`plan_path` chooses its search (from both ends on most of them) against the one-sided
-search (method="dial") and --against.
+`plan_path` chooses its search (from both ends on maps this large) against the one-sided
+search (method="dial") and --against, and the median share of the one-sided search's
+expansions that `plan_path` needed.
 
 Search space: on the 1024² risk maps, the share of cells that Dijkstra and A* expand and
 that lie within half the optimum of either end (what a bidirectional search must settle).
@@ -61,7 +62,7 @@ from skyroute.planning import (
     workspace_bytes_per_cell,
 )
 from skyroute.planning.movingai import read_map, read_scen
-from skyroute.planning.search import BIDIAL_MAX_COVER, _one_sided_cover, _search
+from skyroute.planning.search import _search
 
 try:
     from skimage.graph import route_through_array
@@ -250,8 +251,8 @@ def bench_movingai(args) -> list[list[str]]:
 def bench_pairs(args, against: Against | None) -> list[list[str]]:
     """Random start-goal pairs on the first size's risk maps (seed 0): per pair the
     median of --prepeat rounds (solvers in turns), then the median over pairs of the
-    times and of the per-pair ratios; `plan_path` as "auto" picks (two-sided search on
-    most of these pairs) against the one-sided search (method="dial") and --against."""
+    times and of the per-pair ratios; `plan_path` as "auto" picks (the two-sided search
+    on these maps) against the one-sided search (method="dial") and --against."""
     n = args.sizes[0]
     rows = []
     for lam in (0.0, 4.0):
@@ -260,7 +261,8 @@ def bench_pairs(args, against: Against | None) -> list[list[str]]:
             against.load(cost)
         rng = np.random.default_rng(7)
         ms: dict = {"auto": [], "dial": [], "old": []}
-        two = bad = 0
+        bad = 0
+        share = []
         for _ in range(args.pairs):
             s = tuple(int(x) for x in rng.integers(0, n, 2))
             g = tuple(int(x) for x in rng.integers(0, n, 2))
@@ -275,7 +277,7 @@ def bench_pairs(args, against: Against | None) -> list[list[str]]:
             for k, v in t.items():
                 ms[k].append(v)
             bad += abs(out["auto"].cost - out["dial"].cost) > 1e-9 * max(1.0, out["dial"].cost)
-            two += _one_sided_cover(cost.shape, s, g) < BIDIAL_MAX_COVER
+            share.append(out["auto"].expanded / max(1, out["dial"].expanded))
         auto = np.array(ms["auto"])
         old = np.array(ms["old"]) if ms["old"] else None
         rows.append([f"risk {n}² seed 0 λ={lam:g}: {args.pairs} random pairs",
@@ -283,22 +285,24 @@ def bench_pairs(args, against: Against | None) -> list[list[str]]:
                      fmt(None if old is None else float(np.median(old))),
                      f"{np.median(np.array(ms['dial']) / auto):.2f}",
                      fmt(None if old is None else float(np.median(old / auto)), ".2f"),
-                     f"{two}/{args.pairs}", "yes" if bad == 0 else f"NO ({bad})"])
+                     f"{np.median(share):.2f}", "yes" if bad == 0 else f"NO ({bad})"])
         print("  " + " | ".join(rows[-1]), file=sys.stderr)
     return rows
 
 
 def search_space(args) -> list[list[str]]:
     """How much an exact one-to-one search could skip on the risk maps: cells Dijkstra
-    expands, cells A* (octile × smallest cost) expands, and the cells within half the
-    optimum of either end (what the two halves of a bidirectional search must settle)."""
+    expands, from one end and from both, cells A* (octile × smallest cost) expands, and
+    the cells within half the optimum of either end (what the two halves of a
+    bidirectional search settle when they keep to the same radius)."""
     rows = []
     n = args.sizes[0]
     sf, gf = np.array([8 * n + 8]), np.array([(n - 9) * n + n - 9])
     for seed in range(args.maps):
         for lam in (0.0, 4.0):
             cost = risk_map(seed, n, lam)
-            dij = plan_path(cost, (8, 8), (n - 9, n - 9), heuristic=False)
+            dij = plan_path(cost, (8, 8), (n - 9, n - 9), method="dial", heuristic=False)
+            two = plan_path(cost, (8, 8), (n - 9, n - 9), method="bidial", heuristic=False)
             ast = plan_path(cost, (8, 8), (n - 9, n - 9), heuristic=True)
             half = 0
             for a, b in ((sf, gf), (gf, sf)):
@@ -306,8 +310,8 @@ def search_space(args) -> list[list[str]]:
                 half += int(((state == 2) & (dist < dij.cost / 2)).sum())
             octile = (n - 17) * math.sqrt(2) * cost.min()
             rows.append([f"risk {n}² seed {seed} λ={lam:g}", f"{dij.expanded / n / n:.1%}",
-                         f"{ast.expanded / n / n:.1%}", f"{half / n / n:.1%}",
-                         f"{octile / dij.cost:.2f}"])
+                         f"{two.expanded / n / n:.1%}", f"{ast.expanded / n / n:.1%}",
+                         f"{half / n / n:.1%}", f"{octile / dij.cost:.2f}"])
     return rows
 
 
@@ -367,7 +371,8 @@ def main() -> int:
     bpc = bytes_per_cell(risk_map(0, n, 4.0), (8, 8), (n - 9, n - 9))
     print(f"\nworkspace: {bpc:.1f} bytes per cell measured (tracemalloc peak of one "
           f"{n}² query, route included); {workspace_bytes_per_cell('dial')} B/cell for the "
-          f"bucket queue, {workspace_bytes_per_cell('heap')} B/cell for the heap, + the "
+          f"bucket queue, {workspace_bytes_per_cell('bidial')} from both ends, "
+          f"{workspace_bytes_per_cell('heap')} B/cell for the heap, + the "
           "caller's float64 cost map (8 B/cell, read in place)\n")
     print("\none-to-one queries between random pairs (median over pairs):\n")
     with tempfile.TemporaryDirectory() as tmp:
@@ -376,9 +381,11 @@ def main() -> int:
         if against is not None:
             against.close()
     table(["case", "skyroute ms", "one-sided (method=dial) ms", "--against ms",
-           "one-sided/skyroute", "against/skyroute", "two-sided used", "same cost"], rows)
+           "one-sided/skyroute", "against/skyroute", "cells expanded, skyroute/one-sided",
+           "same cost"], rows)
     print("\nsearch space (share of the map's cells):\n")
-    table(["case", "Dijkstra expands", "A* expands", "within C*/2 of either end",
+    table(["case", "Dijkstra expands", "from both ends", "A* expands",
+           "within C*/2 of either end",
            "octile bound / C*"], search_space(args))
     print()
     rows, note = bench_replan(args, risk_map)
