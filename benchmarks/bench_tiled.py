@@ -284,7 +284,8 @@ def part_tilecost(sides: tuple[int, ...] = TILE_SIDES, seed: int = 100000) -> No
 
     from skyroute.perception.tiles import OVERLAP
     from skyroute.pipeline import load_models
-    from skyroute.tiled.perceive import network_pixels, tile_prediction
+    from skyroute.tiled.perceive import network_pixels
+    from skyroute.tiled.task import tile_prediction
     from skyroute.world import make_scene
 
     numba.set_num_threads(1)
@@ -368,11 +369,12 @@ def part_seams(tmp: Path, scenes: int, pairs: int, overlaps: list[int], margins:
     100000; the untiled pass is what `plan` does in memory: one 1024² tile). Dropout is
     keyed to absolute cells, so both draw the same masks and differ only where a tile's
     network saw its border instead of the image. Tiles run in this process
-    (`tiled.perceive.tile_prediction`, what a Dask worker runs); each overlap's tiles are
+    (`tiled.task.tile_prediction`, what a Dask worker runs); each overlap's tiles are
     blended once per margin. Beside them, the MC floor: untiled with another seed."""
     from skyroute.perception.network import image_centre
     from skyroute.pipeline import load_models, perceive, risk_cost
-    from skyroute.tiled.perceive import TILE, tile_grid, tile_nadir, tile_prediction
+    from skyroute.tiled.perceive import TILE, tile_grid, tile_nadir
+    from skyroute.tiled.task import tile_prediction
     from skyroute.world import make_scene
 
     models = load_models("none", amodal=True)

@@ -11,9 +11,11 @@ import torch
 
 from skyroute import planning
 from skyroute.cli import main
+from skyroute.cli import tiled as cli_tiled
 from skyroute.errors import SkyrouteError
 from skyroute.io.frames import MapFrame
 from skyroute.tiled import perceive as tp
+from skyroute.tiled import task
 from skyroute.tiled.perceive import perceive_tiled
 from skyroute.tiled.plan import coarse_cost, cost_to_scratch, plan_coarse_to_fine
 from skyroute.tiled.source import spool_image
@@ -103,7 +105,7 @@ def test_tiles_blend_seamlessly_and_match_the_in_memory_cut(margin, mode):
             sl = (slice(g.r0, g.r1), slice(g.c0, g.c1))
             res = {"probs": field[(slice(None), *sl)], "u": u[sl], "ment": ment[sl],
                    "mask": None if mask is None else mask[sl]}
-            weighted = tp.weight_tile(res, overlap, margin)  # what a worker sends back
+            weighted = task.weight_tile(res, overlap, margin)  # what a worker sends back
             assert weighted["probs"].flags.c_contiguous
             assert weighted["probs"].shape == (g.r1 - g.r0, 9, g.c1 - g.c0)
             tp._blend(s, g, res, overlap, margin)
@@ -439,8 +441,8 @@ def test_plan_gives_the_tiles_the_photos_resolution(tmp_path, monkeypatch):
         seen.update(kw)
         raise Stop
 
-    monkeypatch.setattr(tp, "dask_client", no_cluster)
-    monkeypatch.setattr(tp, "perceive_tiled", record)
+    monkeypatch.setattr(cli_tiled, "dask_client", no_cluster)
+    monkeypatch.setattr(cli_tiled, "perceive_tiled", record)
     image = np.zeros((64, 64, 3), np.uint8)
     write_png(tmp_path / "a.png", image)
     write_geotiff(tmp_path / "a.tif", image, UTM)

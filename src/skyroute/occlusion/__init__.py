@@ -11,7 +11,7 @@ from skyroute.lazy import lazy_exports
 
 _EXPORTS = {
     "INPAINTERS": "api",
-    "check_inputs": "api",
+    "check_inputs": "checks",
     "classical_inpainters": "api",
     "register_inpainter": "api",
     "inpaint": "api",
@@ -40,12 +40,12 @@ __getattr__ = lazy_exports(__name__, _EXPORTS)
 if TYPE_CHECKING:
     from skyroute.occlusion.api import (
         INPAINTERS,
-        check_inputs,
         classical_inpainters,
         inpaint,
         load_inpainter,
         register_inpainter,
     )
+    from skyroute.occlusion.checks import check_inputs
     from skyroute.occlusion.masks import (
         auto_mask,
         kernel_from_camera,

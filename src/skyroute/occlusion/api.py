@@ -17,6 +17,7 @@ import numpy as np
 
 from skyroute.errors import SkyrouteError
 from skyroute.occlusion import classical
+from skyroute.occlusion.checks import check_inputs
 
 if TYPE_CHECKING:
     from skyroute.protocols import Inpainter
@@ -79,33 +80,6 @@ def _pconv(image, mask, *, seed, labels, inpainter):
     if inpainter is None:
         inpainter = load_inpainter()
     return inpainter.inpaint(image, mask, seed=seed)
-
-
-def check_inputs(image: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Validate an RGB image and a hole mask; return them as `uint8 (H,W,3)` and bool.
-
-    The mask may be bool or integers holding only 0/1 (or 0/255, as a PNG would). Anything
-    else (floats, other values, other sizes) is refused: guessing would fill wrong pixels.
-    """
-    from skyroute.io.images import check_image_array
-
-    image = check_image_array(np.asarray(image), min_side=1)
-    mask = np.asarray(mask)
-    if mask.ndim != 2:
-        raise SkyrouteError(f"mask must have shape (H,W), got {mask.shape}")
-    if mask.shape != image.shape[:2]:
-        raise SkyrouteError(
-            f"mask is {mask.shape[1]}x{mask.shape[0]} pixels but the image is "
-            f"{image.shape[1]}x{image.shape[0]}"
-        )
-    if mask.dtype != bool:
-        if not np.issubdtype(mask.dtype, np.integer):
-            raise SkyrouteError(f"mask must be bool (or 0/1 integers), got dtype {mask.dtype}")
-        values = np.unique(mask)
-        if not (set(values.tolist()) <= {0, 1} or set(values.tolist()) <= {0, 255}):
-            raise SkyrouteError(f"integer mask must hold only 0 and 1 (or 0 and 255): {values[:5]}")
-        mask = mask > 0
-    return image, mask
 
 
 def inpaint(
@@ -171,6 +145,6 @@ def inpaint(
 
 def load_inpainter(name: str | os.PathLike = "default"):
     """The pconv network, from shipped weights by name or a `.safetensors` file."""
-    from skyroute.occlusion.inpainter import load_inpainter as _load
+    from skyroute.occlusion.inpainter import load_inpainter as _load  # lazy: torch
 
     return _load(name)

@@ -11,6 +11,8 @@ import torch.nn.functional as F
 
 from skyroute.errors import SkyrouteError
 from skyroute.io.weights import check_fits, load_weights
+from skyroute.limits import check_memory
+from skyroute.occlusion.checks import check_inputs
 from skyroute.occlusion.pconv import DEFAULT_CONFIG, PConvUNet, base_fill, rgb_tensor, to_tensor
 
 
@@ -76,8 +78,6 @@ class Inpainter:
         Returns `(H,W,3)` uint8 for `samples == 1`, else `(samples,H,W,3)`. The same
         `seed` gives the same result; an empty mask returns the image unchanged.
         """
-        from skyroute.occlusion.api import check_inputs
-
         image, mask = check_inputs(image, mask)
         if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) \
                 or samples < 1:
@@ -88,8 +88,6 @@ class Inpainter:
         if not mask.any():
             res = np.repeat(image[None], samples, axis=0)
         else:
-            from skyroute.limits import check_memory
-
             check_memory(inpaint_bytes(mask.shape, int(samples), self.net.channels),
                          f"inpainting {mask.shape[1]}x{mask.shape[0]} pixels (pconv)",
                          "use a smaller image or a classical inpainter (--inpaint telea)")

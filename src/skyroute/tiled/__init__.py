@@ -6,7 +6,8 @@ blending, planning on the full-resolution cost map, a Cloud-Optimized GeoTIFF co
     perceive.py  tiles as Dask tasks (networks loaded once per worker), blended on disk
     plan.py      the cost map band by band; exact and coarse-to-fine planning
     outputs.py   the route files from mapped arrays, plus costmap.tif (COG)
-    cluster.py   the Dask client and the tasks its workers run
+    task.py      one tile's task: the tile through `perceive`, weighted for the blend
+    cluster.py   the Dask client and the plugin its workers load the networks with
 
 The tiled path of `skyroute plan` is `skyroute.cli.tiled`.
 """
@@ -18,4 +19,5 @@ __all__ = [
     "plan",
     "source",
     "store",
+    "task",
 ]

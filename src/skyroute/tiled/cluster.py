@@ -1,6 +1,6 @@
 """The Dask side of the tiled path: a local cluster (or an existing one), the plugin that
 loads the networks once per worker, and the tasks the workers run. The tasks are plain
-functions of numpy arrays (`perceive.tile_prediction`, `perceive.weight_tile`), so the same
+functions of numpy arrays (`task.tile_prediction`, `task.weight_tile`), so the same
 code runs on this machine's cores or on a remote `distributed` cluster.
 """
 
@@ -14,8 +14,9 @@ from collections.abc import Iterator
 import numpy as np
 
 from skyroute.errors import SkyrouteError
-from skyroute.perception.predict import pick_runtime
+from skyroute.perception.load import pick_runtime
 from skyroute.pipeline import load_models, mask_pass
+from skyroute.tiled.task import tile_prediction, weight_tile
 
 PLUGIN = "skyroute-models"
 #: Dask's housekeeping, made rare for the local cluster: its statistical profiler (a stack
@@ -72,7 +73,6 @@ def _worker_tile(pixels: np.ndarray, mode: str, samples: int, seed: int,
 
     plugin = get_worker().plugins[PLUGIN]
     numba.set_num_threads(min(plugin.threads, numba.config.NUMBA_NUM_THREADS))
-    from skyroute.tiled.perceive import tile_prediction, weight_tile
 
     return weight_tile(tile_prediction(plugin.models, pixels, mode, samples, seed, offset,
                                       resolution, nadir), overlap, margin)

@@ -25,8 +25,21 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
+from skyroute.classes import NUM_CLASSES
 from skyroute.errors import SkyrouteError
+from skyroute.perception.netconfig import STRIDE
+from skyroute.perception.ood import OODScore
+from skyroute.perception.prediction import Prediction, moments_to_maps
+from skyroute.perception.tiles import OVERLAP, blend_margin, blend_ramp, tile_starts
+from skyroute.pipeline import (
+    PerceptionResult,
+    auto_choice,
+    chosen_by_text,
+    domain_check,
+    perception_needs,
+)
 from skyroute.tiled.cluster import (  # noqa: F401 - dask_client: the API
     PLUGIN,
     _models_plugin,
@@ -36,6 +49,7 @@ from skyroute.tiled.cluster import (  # noqa: F401 - dask_client: the API
     dask_client,
 )
 from skyroute.tiled.store import Scratch, bands
+from skyroute.tiled.task import weight_tile
 
 #: Default tile side and overlap of the tiled path, in the network's pixels (a photo that
 #: is resampled into the network's GSD range is cut in tiles that become these). 512²
@@ -73,7 +87,6 @@ class Window:
 
 def tile_grid(shape: tuple[int, int], tile: int, overlap: int) -> list[Window]:
     """The tiles covering an image of `shape`, row-major, as `Segmenter.predict` cuts them."""
-    from skyroute.perception.tiles import tile_starts
 
     h, w = shape
     return [Window(r0, min(r0 + tile, h), c0, min(c0 + tile, w))
@@ -96,7 +109,6 @@ def network_pixels(shape: tuple[int, int], tile: int, overlap: int) -> float:
 def coverage(size: int, tile: int, overlap: int, margin: int = 0) -> np.ndarray:
     """Sum of the tiles' 1-D ramps along one axis: the blend's normaliser is the outer
     product of the row and column coverage (tile weights are separable)."""
-    from skyroute.perception.tiles import blend_ramp, tile_starts
 
     out = np.zeros(size, np.float32)
     for s in tile_starts(size, tile, overlap):
@@ -115,7 +127,6 @@ def input_tiling(tile: int, overlap: int, margin: int, factor: float) -> tuple[i
     >>> input_tiling(512, 128, 32, 1.0), input_tiling(512, 128, 32, 0.5)
     ((512, 128, 32), (1024, 256, 64))
     """
-    from skyroute.perception.netconfig import STRIDE
 
     if factor == 1.0:
         return tile, overlap, margin
@@ -123,33 +134,6 @@ def input_tiling(tile: int, overlap: int, margin: int, factor: float) -> tuple[i
     scale = t / tile
     ov = min(round(overlap * scale), t // 2 - 1)
     return t, ov, min(round(margin * scale), ov // 2)
-
-
-def tile_prediction(models, pixels: np.ndarray, mode: str, samples: int, seed: int,
-                    offset: tuple[int, int] = (0, 0),
-                    resolution: float | None = None,
-                    nadir: tuple[float, float] | None = None) -> dict:
-    """One tile through perception `mode`, the in-memory pipeline's `perceive` (pure:
-    networks in, numpy out), its dropout keyed to the tile's `offset` in the image and,
-    for a network with a lean field, the whole image's `nadir` in the tile's pixels (None:
-    an orthomosaic, nothing leans), so a tile sees what the untiled pass sees there.
-
-    Returns the tile's mean probabilities `(K,h,w)`, U `(h,w)`, the mean per-sample entropy
-    `(h,w)` ("ment"), the hidden-ground mask (amodal; else None) and the segmenter's
-    out-of-domain score of the tile.
-    """
-    from skyroute.pipeline import perceive
-
-    if mode not in ("amodal", "raw"):  # "auto" is decided for the whole image first
-        raise SkyrouteError(f"a tile runs perception amodal or raw, not {mode!r}")
-    p = perceive(pixels, perception=mode, samples=samples, seed=seed, models=models,
-                 resolution=resolution, offset=offset, nadir=nadir)
-    pred = p.prediction
-    seen = p.visible if mode == "amodal" else pred
-    return {"probs": pred.mean_probs, "u": pred.uncertainty,
-            "ment": pred.entropy - pred.mutual_information,
-            "mask": p.mask if mode == "amodal" else None, "ood": seen.ood,
-            "cards": models.cards()}
 
 
 def choose_mode(scratch: Scratch, shape: tuple[int, int], client: Any, *, seed: int,
@@ -174,7 +158,6 @@ def choose_mode(scratch: Scratch, shape: tuple[int, int], client: Any, *, seed: 
     -------
     `(mode, why, notes)`, as `auto_choice`.
     """
-    from skyroute.pipeline import auto_choice
 
     factor = client.submit(_worker_factor, "raw", resolution, pure=False).result()
     side, ov, _ = input_tiling(max(tile, TILE), min(overlap, max(tile, TILE) // 2 - 1), 0,
@@ -226,14 +209,6 @@ def perceive_tiled(scratch: Scratch, shape: tuple[int, int], client, *, mode: st
     of the in-memory path's (the entropy and mutual information of the blended moments, as
     `Segmenter.predict` blends its own tiles).
     """
-    from skyroute.classes import NUM_CLASSES
-    from skyroute.perception.prediction import Prediction
-    from skyroute.pipeline import (
-        PerceptionResult,
-        chosen_by_text,
-        domain_check,
-        perception_needs,
-    )
 
     overlap, margin = _check_tiling(mode, tile, overlap, margin)
     timings: dict[str, float] = {}
@@ -295,8 +270,6 @@ def _check_tiling(mode: str, tile: int, overlap: int | None, margin: int | None
                   ) -> tuple[int, int]:
     """The tiled path's mode, tile, overlap (default `OVERLAP`) and margin (default
     `blend_margin(overlap)`), checked: `(overlap, margin)`."""
-    from skyroute.perception.netconfig import STRIDE
-    from skyroute.perception.tiles import OVERLAP, blend_margin
 
     overlap = OVERLAP if overlap is None else overlap
     if mode not in TILED_MODES:
@@ -317,7 +290,6 @@ def _segment_tiles(scratch: Scratch, client: Any, grid: list[Window], submit: An
     `IN_FLIGHT_PER_WORKER` per worker at a time, each added into the running sums as it
     comes back: the model cards and the tiles' out-of-domain scores."""
     from distributed import as_completed
-    from tqdm import tqdm
 
     nworkers = max(1, len(client.scheduler_info().get("workers", {})))
     pending = iter(grid)
@@ -351,26 +323,6 @@ def _segment_tiles(scratch: Scratch, client: Any, grid: list[Window], submit: An
     return cards, scores
 
 
-def weight_tile(res: dict, overlap: int, margin: int = 0) -> dict:
-    """A tile's maps (`tile_prediction`'s) times its blend ramps, in the layout of the
-    running sums: "probs" `(h,K,w)`, and "maps" `(2 or 3,h,w)` (U, the mean per-sample
-    entropy and, for amodal, the hidden-ground mask), all float32.
-
-    Dask workers run this, so that the client, which blends every tile in turn, only adds
-    (measured: the weighting and transposing were most of the client's time per tile).
-    """
-    from skyroute.perception.tiles import blend_ramp
-
-    h, w = res["u"].shape
-    wt = np.outer(blend_ramp(h, overlap, margin), blend_ramp(w, overlap, margin))
-    probs = np.multiply(np.asarray(res["probs"], np.float32).transpose(1, 0, 2),
-                        wt[:, None, :], dtype=np.float32, order="C")
-    maps = [res["u"], res["ment"]] + ([] if res["mask"] is None else [res["mask"]])
-    weighted = np.stack([np.multiply(m, wt, dtype=np.float32) for m in maps])
-    rest = {k: v for k, v in res.items() if k not in ("probs", "u", "ment", "mask")}
-    return {**rest, "probs": probs, "maps": weighted}
-
-
 def _add_tile(scratch: Scratch, win: Window, weighted: dict) -> None:
     """Add one weighted tile (`weight_tile`) into the running sums."""
     probs = scratch.rows("probs", win.r0, win.r1, write=True)
@@ -399,7 +351,6 @@ def _finish(scratch: Scratch, shape: tuple[int, int], tile: int, overlap: int,
             mode: str, margin: int = 0) -> None:
     """Divide the sums by the blend's weight band by band; labels, entropy and mutual
     information (`predict`'s own formulas, on the blended moments) and hidden ground."""
-    from skyroute.perception.prediction import moments_to_maps
 
     h, w = shape
     cov_r, cov_c = coverage(h, tile, overlap, margin), coverage(w, tile, overlap, margin)
@@ -439,7 +390,6 @@ def _combined_score(scores: list, cards: dict):
     windows (what one pass over the tiles gives), held to the threshold for that count."""
     if not scores:
         return None
-    from skyroute.perception.ood import OODScore
 
     n = sum(s.windows for s in scores)
     mean = sum(s.score * s.windows for s in scores) / n

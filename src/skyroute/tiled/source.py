@@ -21,6 +21,7 @@ from skyroute.errors import SkyrouteError
 from skyroute.io import geotiff
 from skyroute.io.files import check_readable
 from skyroute.io.frames import MapFrame
+from skyroute.io.geotiff import frame_of, to_uint8_rgb, value_range
 from skyroute.io.images import read_image
 from skyroute.limits import MIN_SIDE
 from skyroute.tiled.store import Scratch, bands
@@ -99,8 +100,6 @@ def _spool_rasterio(path: Path, scratch: Scratch, max_pixels: int) -> Spooled:
     import rasterio
     from rasterio.errors import RasterioError
     from rasterio.windows import Window
-
-    from skyroute.io.geotiff import frame_of, to_uint8_rgb, value_range
 
     try:
         # GDAL's block cache (5 % of RAM by default) would otherwise keep every band read
