@@ -12,14 +12,25 @@ import argparse
 import contextlib
 import os
 import sys
+import threading
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from skyroute import limits
+from skyroute import limits, perception, planning
+from skyroute.camera import Camera
+from skyroute.classes import NUM_CLASSES
 from skyroute.errors import SkyrouteError
+from skyroute.io.atomic import check_writable
+from skyroute.io.costs import read_class_costs
+from skyroute.io.files import parse_json, read_input, regular_file, sha256_of
+from skyroute.io.geotiff import have_rasterio, is_geotiff_path, read_geotiff
+from skyroute.io.images import read_image
+from skyroute.limits import MAX_RESOLUTION_M, MIN_RESOLUTION_M, check_range
 from skyroute.parsing import parse_number, parse_pair
+from skyroute.perception.memory import predict_bytes
+from skyroute.pipeline import resolve_perception
 
 #: Ground sampling distance assumed when neither --resolution, --camera nor a projected
 #: GeoTIFF gives one: skyroute's default drone camera (100 m up, 0.25 m/pixel).
@@ -125,7 +136,7 @@ class PerceptionOptions:
         """What `perceive` takes as `masker`: the hand-drawn mask read for an image of
         `shape`, else the name of the auto mask."""
         if self.mask_file is not None:
-            from skyroute.occlusion import read_mask
+            from skyroute.occlusion import read_mask  # lazy: cv2
 
             return read_mask(self.mask_file, shape)
         return "auto" + ("-trees" if self.trees else "") + ("-vehicles" if self.vehicles else "")
@@ -148,7 +159,6 @@ def parse_perception_options(args: argparse.Namespace) -> PerceptionOptions:
                           maximum=limits.MAX_KERNEL)
     resolution = parse_number(args.resolution, "--resolution", minimum=limits.MIN_RESOLUTION_M,
                               maximum=limits.MAX_RESOLUTION_M)
-    from skyroute.pipeline import resolve_perception
 
     if args.inpaint is not None:
         check_inpainter(args.inpaint)
@@ -161,8 +171,6 @@ def parse_perception_options(args: argparse.Namespace) -> PerceptionOptions:
                             f"mask; they need --perception inpaint, not {mode}")
     class_costs = None
     if args.costs is not None:
-        from skyroute.io.costs import read_class_costs
-
         class_costs = read_class_costs(args.costs)
     return PerceptionOptions(
         perception=args.perception, mode=mode, inpainter=args.inpaint, mask_file=args.mask,
@@ -195,7 +203,6 @@ def image_read_once(args: argparse.Namespace) -> Iterator[argparse.Namespace]:
     photo.jpg | skyroute plan /dev/stdin`, a named pipe) is copied once, capped in size
     (`io.files.regular_file`), since its size, pixels and checksum are each read; the name
     given stays `image_given` (what summary.json records)."""
-    from skyroute.io.files import regular_file
 
     with regular_file(args.image, "image file") as path:
         given = getattr(args, "image_given", args.image)
@@ -214,8 +221,6 @@ def plan_bytes(shape: tuple[int, int], samples: int, risk: str) -> int:
     (`perception.memory.predict_bytes`; no sample kept, for any risk), or after it the
     maps it leaves (mean probabilities, U, labels) and the cost map's own peak, whichever
     is larger. The search checks its own memory when it starts."""
-    from skyroute.classes import NUM_CLASSES
-    from skyroute.perception.memory import predict_bytes
 
     px = int(shape[0]) * int(shape[1])
     after = px * (4 * (NUM_CLASSES + 1) + 1 + RISK_BYTES_PER_PX.get(risk, max(
@@ -236,8 +241,6 @@ def read_camera(path: str | None):
     """A `Camera` from JSON: a camera dict or a scene JSON holding one under "camera"."""
     if path is None:
         return None
-    from skyroute.camera import Camera
-    from skyroute.io.files import parse_json, read_input
 
     p = Path(path)
     try:
@@ -255,7 +258,6 @@ def read_camera(path: str | None):
 def check_output_files(args: argparse.Namespace, *names: str) -> None:
     """Refuse now, before the work, an output file option (`--json`, `--figure`, ...)
     that could not be written at the end (`io.atomic.check_writable`)."""
-    from skyroute.io.atomic import check_writable
 
     for name in names:
         path = getattr(args, name, None)
@@ -281,15 +283,11 @@ def set_compute_threads(n: int) -> None:
 def warm_planner_in_background():
     """Load the compiled kernels (numba, ~0.5 s each in a fresh process) on a thread while
     the main thread loads and runs the networks (which release the GIL): the segmenter's
-    moments first (`perception._moments`, needed first), then the planner's."""
-    import threading
+    moments first (`perception.warmup`, needed first), then the planner's."""
 
     def work() -> None:
         try:
-            from skyroute import planning
-            from skyroute.perception import _moments
-
-            _moments.warmup()
+            perception.warmup()
             planning.warmup()
         except Exception:  # noqa: BLE001 - only a speed-up; the real call reports errors
             pass
@@ -311,7 +309,7 @@ def note(msg: str) -> None:
 
 
 def check_inpainter(name: str) -> None:
-    from skyroute.occlusion import INPAINTERS
+    from skyroute.occlusion import INPAINTERS  # lazy: cv2
 
     if name != "none" and name not in INPAINTERS:
         raise SkyrouteError(
@@ -320,8 +318,6 @@ def check_inpainter(name: str) -> None:
 
 def read_photo(path: str):
     """Image and (for a georeferenced GeoTIFF with the `[geo]` extra) its map frame."""
-    from skyroute.io.geotiff import have_rasterio, is_geotiff_path, read_geotiff
-    from skyroute.io.images import read_image
 
     if is_geotiff_path(path) and have_rasterio():
         return read_geotiff(path)
@@ -334,7 +330,6 @@ def metres_per_pixel(resolution, camera, frame, shape: tuple[int, int] | None = 
     pixel would be used (no `--resolution`, no GeoTIFF pixel size) must describe a photo
     of this size (`shape`): one side in pixels its `size`; another photo's camera would give
     that photo's lengths."""
-    from skyroute.limits import MAX_RESOLUTION_M, MIN_RESOLUTION_M, check_range
 
     geo = frame is not None and frame.units in ("m", "metre", "meter")
     if (camera is not None and shape is not None and resolution is None and not geo
@@ -358,7 +353,6 @@ def metres_per_pixel(resolution, camera, frame, shape: tuple[int, int] | None = 
 
 def sha256_of_file(path: str) -> str | None:
     """The input's SHA-256 for summary.json; None where it cannot be read again."""
-    from skyroute.io.files import sha256_of
 
     try:
         return sha256_of(path)

@@ -60,6 +60,7 @@ def build_segmenter(tensors: dict, card: dict, *, ood: FeatureGaussian | None = 
         tensors, config = grow_class_arrays(tensors, config, NUM_CLASSES)
         return Segmenter(OrtRuntime(tensors, config, threads), card, ood=ood,
                          ood_problem=ood_problem)
+    # lazy: torch
     from skyroute.perception.network import SegNet, grow_classes  # torch
 
     # a network from an older, shorter class table: the appended classes get probability 0

@@ -72,6 +72,7 @@ class Segmenter:
                 f"got tile={tile}, overlap={overlap}"
             )
         if hasattr(net, "state_dict"):  # a torch SegNet
+            # lazy: torch
             from skyroute.perception.torch_runtime import TorchRuntime  # torch
 
             net = TorchRuntime(net)
@@ -236,7 +237,7 @@ class Segmenter:
         fine, f3, f4 = trunk
         coarse = self.runtime.branch(f3, f4, n, noise.shifted(r0, c0))
         # numba's import and kernel load are paid on `warm_planner_in_background`'s thread
-        from skyroute.perception._moments import fused_moments
+        from skyroute.perception._moments import fused_moments  # lazy: numba
 
         k = self.config.num_classes
         heads = []
