@@ -228,7 +228,7 @@ def test_a_segmenter_without_the_new_arguments_runs_on_orthographic_and_tiled_ph
 def test_a_network_loaded_on_demand_gets_the_callers_threads(monkeypatch):
     """Auto loads the amodal network only when it runs it, with the threads the caller
     gave `load_models` for the others."""
-    import skyroute.perception as perception
+    import skyroute.pipeline.models as models_module
 
     asked = []
 
@@ -236,7 +236,7 @@ def test_a_network_loaded_on_demand_gets_the_callers_threads(monkeypatch):
         asked.append((name, threads))
         return FakeSegmenter()
 
-    monkeypatch.setattr(perception, "load_segmenter", fake_load)
+    monkeypatch.setattr(models_module, "load_segmenter", fake_load)
     models = Models(segmenter=FakeSegmenter(), threads=1)
     photo = np.zeros((32, 32, 3), np.uint8)
     p = perceive(photo, perception="auto", samples=2, seed=0, models=models)

@@ -31,10 +31,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from PIL import Image
 
 from skyroute.camera import Camera
 from skyroute.classes import CLASSES, NUM_CLASSES
 from skyroute.errors import SkyrouteError
+from skyroute.ground import hidden_ground
 from skyroute.io.atomic import atomic_path, write_text
 from skyroute.io.files import parse_json
 from skyroute.io.images import IMAGE_SUFFIXES, open_checked, read_image
@@ -82,8 +84,6 @@ def record_options(options: dict) -> dict:
 
 
 def _save_png(path: Path, arr: np.ndarray) -> None:
-    from PIL import Image
-
     with atomic_path(path) as tmp:
         Image.fromarray(arr).save(tmp, format="PNG", compress_level=3)
 
@@ -158,7 +158,6 @@ class Sample:
     def hidden_ground(self) -> np.ndarray | None:
         if self.occluded is None or self.ground_labels is None:
             return None
-        from skyroute.ground import hidden_ground
 
         return hidden_ground(self.occluded, self.ground_labels)
 

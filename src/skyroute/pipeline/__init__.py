@@ -32,6 +32,8 @@ are imported inside the functions that run them, so that importing this package 
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from skyroute.pipeline.checks import (
     DEFAULT_INPAINTER,
     DEFAULT_PERCEPTION,
@@ -95,6 +97,9 @@ __all__ = [
     "route_on",
     "snap_cell",
 ]
+
+if TYPE_CHECKING:
+    from skyroute.pipeline.modes.registry import PERCEPTIONS
 
 
 def __getattr__(name: str) -> object:

@@ -8,9 +8,12 @@ from typing import Any
 
 import numpy as np
 
+from skyroute import limits
+from skyroute.camera import Camera
 from skyroute.errors import SkyrouteError
 from skyroute.pipeline.models import Models
 from skyroute.pipeline.modes import registry
+from skyroute.planning.measures import check_risk
 
 __all__ = ["DEFAULT_INPAINTER", "DEFAULT_PERCEPTION", "MASKERS", "check_options",
            "check_perceive_args", "resolve_perception"]
@@ -39,7 +42,7 @@ def resolve_perception(perception: str | None, inpainter: str | None) -> tuple[s
     >>> resolve_perception(None, "none"), resolve_perception("inpaint", None)
     (('raw', 'none'), ('inpaint', 'pconv'))
     """
-    from skyroute.occlusion import INPAINTERS
+    from skyroute.occlusion import INPAINTERS  # lazy: cv2
 
     for what, value in (("perception", perception), ("inpainter", inpainter)):
         if value is not None and not isinstance(value, str):
@@ -76,7 +79,6 @@ def check_options(masker: Any, samples: int, risk: str | None = None) -> None:
     skyroute.errors.SkyrouteError: unknown masker 'trees'; known: auto, auto-trees, \
 auto-vehicles, auto-trees-vehicles
     """
-    from skyroute.planning.measures import check_risk
 
     if isinstance(masker, str) and masker not in MASKERS:
         raise SkyrouteError(f"unknown masker {masker!r}; known: {', '.join(MASKERS)}")
@@ -105,8 +107,6 @@ def check_perceive_args(*, samples: Any, seed: Any, camera: Any, kernel: Any, mo
     ...
     skyroute.errors.SkyrouteError: models must be a skyroute.pipeline.Models (or None), got str
     """
-    from skyroute import limits
-    from skyroute.camera import Camera
 
     limits.check_range(samples, "samples", 1, limits.MAX_SAMPLES, integer=True)
     limits.check_seed(seed)

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from skyroute.perception import ood
 from skyroute.pipeline.modes.stage import Stage
 
 __all__ = ["domain_check", "photo_score"]
@@ -37,7 +38,6 @@ def domain_check(score: Any, mode: str, labels: np.ndarray, mask: np.ndarray | N
     >>> domain_check(None, "raw", labels, None).in_domain is None
     True
     """
-    from skyroute.perception import ood
 
     if mode == "amodal":
         return ood.check_domain(score, labels, mask, what_mask="hidden-ground estimate",

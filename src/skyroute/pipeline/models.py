@@ -12,6 +12,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from skyroute.perception import load_segmenter
+from skyroute.perception.load import pick_runtime
 from skyroute.protocols import Inpainter, Segmenter
 
 __all__ = ["Models", "ensure_models", "load_missing", "load_models", "pconv_weights"]
@@ -93,12 +95,11 @@ def load_missing(models: Models, *, segmenter_name: str = "default",
     >>> load_missing(m).segmenter
     'mine'
     """
-    from skyroute.perception import load_segmenter
 
     if models.segmenter is None:
         models.segmenter = load_segmenter(segmenter_name, threads=threads)
     if inpainter == "pconv" and models.inpainter is None:
-        from skyroute.occlusion import load_inpainter
+        from skyroute.occlusion import load_inpainter  # lazy: cv2
 
         models.inpainter = load_inpainter(inpainter_name)
     if amodal and models.amodal is None:
@@ -125,7 +126,6 @@ def ensure_models(models: Models | None, needs: frozenset[str], inpainter: str, 
     t = time.perf_counter()
     if models is None:
         say("loading models")
-        from skyroute.perception.load import pick_runtime
 
         # the network runtime's own import, timed apart (torch's is seconds, onnxruntime's not)
         importlib.import_module("onnxruntime" if pick_runtime() == "onnx" else "torch")

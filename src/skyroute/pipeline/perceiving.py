@@ -10,6 +10,8 @@ from typing import Any
 import numpy as np
 
 from skyroute.errors import SkyrouteError
+from skyroute.io.images import check_image_array
+from skyroute.perception.memory import check_predict_memory
 from skyroute.pipeline.checks import check_options, check_perceive_args, resolve_perception
 from skyroute.pipeline.domain import domain_check, photo_score
 from skyroute.pipeline.models import Models, ensure_models, load_missing
@@ -124,7 +126,6 @@ def perceive(
     >>> seen.perception, seen.prediction.labels.shape, bool(seen.mask.any())
     ('raw', (64, 64), False)
     """
-    from skyroute.io.images import check_image_array
 
     image = check_image_array(image)
     mode, inpainter = resolve_perception(perception, inpainter)
@@ -152,7 +153,6 @@ def perceive_checked(image: np.ndarray, *, mode: str, masker: Any, inpainter: st
     chosen = get_mode(mode)
     models = ensure_models(models, chosen.needs - chosen.on_demand, inpainter, masker, say,
                            timings)
-    from skyroute.perception.memory import check_predict_memory
 
     check_predict_memory(image.shape[:2], samples, keep_samples)  # before any network runs
     if resolution is not None and not (np.isfinite(resolution) and resolution > 0):

@@ -12,8 +12,11 @@ from typing import Any
 
 import numpy as np
 
+from skyroute import planning
 from skyroute.classes import NAMES, NUM_CLASSES, navigable
 from skyroute.errors import SkyrouteError
+from skyroute.io.images import check_image_array
+from skyroute.limits import check_range
 from skyroute.pipeline.checks import check_options, check_perceive_args, resolve_perception
 from skyroute.pipeline.models import Models
 from skyroute.pipeline.perceiving import PerceptionResult, Progress, perceive, perceive_checked
@@ -127,7 +130,7 @@ def snap_cell(cost: np.ndarray, labels: np.ndarray, cell: tuple[int, int], what:
     if nav[r, c]:
         return cell, None
     if not nav.any():
-        from skyroute.planning import nearest_free
+        from skyroute.planning import nearest_free  # lazy: numba
 
         new = nearest_free(cost, cell)
         why = "cost inf"
@@ -236,7 +239,6 @@ def route_on_checked(perception: PerceptionResult, s0: tuple[int, int], g0: tupl
                      snap: bool, corner_cutting: bool = True, cost: np.ndarray | None = None,
                      planner: Callable[..., Any] | None = None) -> RouteResult:
     """`route_on` with its arguments already checked."""
-    from skyroute import planning
 
     t = time.perf_counter()
     if cost is None:
@@ -306,7 +308,6 @@ def plan_route(
     ...
     skyroute.errors.SkyrouteError: lambda must be a finite number in 0..1e+09, got -1
     """
-    from skyroute.io.images import check_image_array
 
     image = check_image_array(image)
     lam = check_lambda(lam)
@@ -362,7 +363,6 @@ def plan_routes(
     >>> [(r.lam, r.start) for r in rs]
     [(0.0, (51, 40)), (0.0, (4, 15)), (1000.0, (51, 40)), (1000.0, (4, 15))]
     """
-    from skyroute import planning
 
     lams = [check_lambda(v) for v in lams]
     if not lams:
@@ -411,8 +411,6 @@ def check_alpha(alpha: float | None) -> None:
     (None, None)
     """
     if alpha is not None:
-        from skyroute.limits import check_range
-
         check_range(alpha, "alpha", 0, 1.0, above=True)
 
 

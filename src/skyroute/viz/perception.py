@@ -6,7 +6,8 @@ from typing import Any
 
 import numpy as np
 
-from skyroute.classes import colorize
+from skyroute.classes import NUM_CLASSES, colorize
+from skyroute.datasets.colourmasks import coarse_groups, coarse_truth
 
 
 def segmentation_figure(image: np.ndarray, labels: np.ndarray, prediction: Any) -> np.ndarray:
@@ -43,9 +44,6 @@ def real_photos_figure(images: list[np.ndarray], sets: list[np.ndarray],
     ignored pixels are grey, a set of classes from several coarse classes (a HOT "not a
     building") near-white."""
     import cv2
-
-    from skyroute.classes import NUM_CLASSES
-    from skyroute.datasets.colourmasks import coarse_groups, coarse_truth
 
     rows = []
     for image, st, p in zip(images, sets, predictions, strict=True):

@@ -25,7 +25,7 @@ from skyroute.io.frames import MapFrame
 from skyroute.io.images import encode_png
 from skyroute.io.outputs import FILES, route_files
 from skyroute.observe import observation_map, observed_perception
-from skyroute.pipeline import DEFAULT_LAMBDA, risk_cost, route_on
+from skyroute.pipeline import DEFAULT_LAMBDA, DEFAULT_RISK, risk_cost, route_on
 from skyroute.planning import RISKS, check_cell, check_class_costs
 from skyroute.viz.pictures import colour_scalar
 from skyroute.viz.route import route_pictures
@@ -133,7 +133,6 @@ class Viewer:
                  class_costs: np.ndarray | None = None, alpha: float | None = None,
                  image_name: str = "image", inputs: dict | None = None,
                  cost_cache: int = COST_CACHE):
-        from skyroute.pipeline import DEFAULT_RISK
         if not perceptions:
             raise SkyrouteError("the viewer needs at least one perception")
         shapes = {p.image.shape for p in perceptions.values()}

@@ -10,10 +10,14 @@ import json
 import os
 from collections.abc import Iterable
 
+from tqdm import tqdm
+
 from skyroute.classes import classes_json
 from skyroute.datasets.folder import record_options, scene_name, write_scene
 from skyroute.errors import SkyrouteError
 from skyroute.io.atomic import write_text
+from skyroute.io.files import make_folder
+from skyroute.world.style import check_style
 
 
 def make_dataset(out: str | os.PathLike, seeds: Iterable[int], size: int = 512,
@@ -24,11 +28,8 @@ def make_dataset(out: str | os.PathLike, seeds: Iterable[int], size: int = 512,
     Writes `classes.json` first and `dataset.json` (seeds, size, style, options) when
     done.
     """
-    from tqdm import tqdm
 
-    from skyroute.io.files import make_folder
-    from skyroute.world.scene import make_scene
-    from skyroute.world.style import check_style
+    from skyroute.world.scene import make_scene  # lazy: cv2, numba
 
     check_style(style)
     seeds = [int(s) for s in seeds]

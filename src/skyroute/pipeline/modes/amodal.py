@@ -6,6 +6,8 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import Any
 
+from skyroute.classes import NUM_CLASSES
+from skyroute.perception.prediction import fill_classes
 from skyroute.pipeline.modes.registry import register_perception
 from skyroute.pipeline.modes.stage import ModeResult, Stage, visible_pass
 
@@ -40,8 +42,6 @@ def amodal_beside(st: Stage, segmenter_view: Any, photo_ood: Any) -> ModeResult:
     if known is not None:
         # an amodal network from an older class table: water and bare ground are flat
         # ground the camera sees, so the segmenter's word on them stands
-        from skyroute.perception.prediction import fill_classes
-
         pred = fill_classes(pred, segmenter_view, known)
         if seen is not segmenter_view:
             seen = fill_classes(seen, segmenter_view, known)
@@ -68,7 +68,6 @@ def trained_classes(model: Any) -> int:
     ...                                        "unseen_classes": ["bare"]}))
     2
     """
-    from skyroute.classes import NUM_CLASSES
 
     card = getattr(model, "card", None)
     if not isinstance(card, dict) or not card.get("classes"):

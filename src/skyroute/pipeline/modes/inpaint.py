@@ -13,7 +13,7 @@ __all__ = ["perceive_inpaint"]
 def perceive_inpaint(st: Stage) -> ModeResult:
     """An automated mask from a few-sample segmentation (or the hand-drawn one given as
     `masker`), the inpainter's fill of it, and the segmentation of the fill."""
-    from skyroute.occlusion import auto_mask, check_inputs, inpaint
+    from skyroute.occlusion import auto_mask, check_inputs, inpaint  # lazy: cv2
 
     photo_ood = None
     if isinstance(st.masker, str):
