@@ -20,6 +20,7 @@ import argparse
 import importlib
 import os
 import re
+import signal
 import sys
 from dataclasses import dataclass
 
@@ -180,7 +181,6 @@ def run() -> None:
     teardown loses nothing; it saves 0.5-1.5 s per command.
     """
     code = main()
-    import signal
 
     for s in (signal.SIGTERM, signal.SIGINT):  # everything is written: a late signal
         signal.signal(s, signal.SIG_IGN)       # must not turn into a traceback here

@@ -4,12 +4,18 @@ HTML report (the experiment is `skyroute.experiments.demo`)."""
 from __future__ import annotations
 
 import argparse
+import random
 import sys
 from pathlib import Path
 
 from skyroute.cli.options import check_inpainter
+from skyroute.datasets.seeds import TEST
 from skyroute.errors import SkyrouteError
+from skyroute.experiments.demo import DEMO_LAMS, run_demo
+from skyroute.io.outdir import staged_dir
+from skyroute.limits import MAX_SAMPLES, MAX_SEED
 from skyroute.parsing import parse_number
+from skyroute.planning import check_lambda
 
 
 def register(cli) -> None:
@@ -37,12 +43,6 @@ def register(cli) -> None:
 
 def demo_command(args: argparse.Namespace) -> int:
     """Handler of `skyroute demo`: check the options, then run and write the report."""
-    import random
-
-    from skyroute.datasets.seeds import TEST
-    from skyroute.experiments.demo import DEMO_LAMS, run_demo
-    from skyroute.io.outdir import staged_dir
-    from skyroute.limits import MAX_SAMPLES, MAX_SEED
 
     if args.seed is None:
         seed = random.SystemRandom().randrange(TEST.start, TEST.stop)
@@ -58,8 +58,6 @@ def demo_command(args: argparse.Namespace) -> int:
     if args.lams is None:
         lams = list(DEMO_LAMS)
     else:
-        from skyroute.planning import check_lambda
-
         lams = [check_lambda(parse_number(v, "--lams")) for v in args.lams.split(",")]
         if not lams:
             raise SkyrouteError("--lams needs at least one value")

@@ -9,8 +9,15 @@ import sys
 from typing import Any
 
 from skyroute.cli.options import integer, number, set_compute_threads
+from skyroute.datasets.seeds import split_of
 from skyroute.errors import SkyrouteError
+from skyroute.experiments import drive_eval as ex
+from skyroute.experiments.drive import radius_px
+from skyroute.io.images import encode_png
+from skyroute.io.outdir import staged_dir
+from skyroute.io.routes import to_json
 from skyroute.limits import MAX_SAMPLES, MAX_SEED
+from skyroute.pipeline import DEFAULT_LAMBDA, DEFAULT_RISK, load_models
 
 
 def register(cli: Any) -> None:
@@ -46,7 +53,6 @@ def register(cli: Any) -> None:
 
 def check_drive_seeds(first: int, count: int) -> range:
     """Validation, test or outside seeds; never training ones (the networks learnt them)."""
-    from skyroute.datasets.seeds import split_of
 
     if first + count - 1 > MAX_SEED:
         raise SkyrouteError(f"--seed {first} + --scenes {count} goes past {MAX_SEED}")
@@ -61,18 +67,11 @@ def check_drive_seeds(first: int, count: int) -> range:
 def drive_command(args: argparse.Namespace, *, models: Any = None) -> int:
     """Handler of `skyroute evaluate drive`; `models` replaces the shipped networks
     (tests)."""
-    from skyroute.experiments.drive import radius_px
 
     seeds = check_drive_seeds(args.seed, args.scenes)
     radius_px(args.sensor_radius, 0.25)  # a radius the robot cannot use fails first
-    from skyroute.io.outdir import staged_dir
 
     with staged_dir(args.out) as out:  # a bad folder fails before any network runs
-
-        from skyroute.experiments import drive_eval as ex
-        from skyroute.io.images import encode_png
-        from skyroute.io.routes import to_json
-        from skyroute.pipeline import DEFAULT_LAMBDA, DEFAULT_RISK, load_models
 
         set_compute_threads(args.threads)
         config = ex.DriveConfig(samples=args.samples, sensor_radius_m=args.sensor_radius,

@@ -9,8 +9,19 @@ import sys
 from typing import Any
 
 from skyroute.cli.options import integer, set_compute_threads
+from skyroute.datasets.seeds import split_of
 from skyroute.errors import SkyrouteError
+from skyroute.experiments import perceptions as ex
+from skyroute.experiments.common import load_experiment_models
+from skyroute.experiments.planning import LAMBDAS
+from skyroute.experiments.report import build_report
+from skyroute.io.images import encode_png
+from skyroute.io.outdir import staged_dir
+from skyroute.io.routes import to_json
 from skyroute.limits import MAX_SAMPLES, MAX_SEED, MAX_SIDE
+from skyroute.perception.load import segmenter_file
+from skyroute.pipeline import DEFAULT_LAMBDA, DEFAULT_RISK, load_models
+from skyroute.planning import check_lambda
 
 DEFAULT_SEED = 200_000
 QUICK_SCENES = 2
@@ -78,7 +89,6 @@ def register(cli: Any) -> None:
 
 def perception_command(args: argparse.Namespace) -> int:
     """Handler of `skyroute evaluate perception`."""
-    from skyroute.datasets.seeds import split_of
 
     for name, value, low in (("scenes", args.scenes, 1), ("points", args.points, 2),
                              ("samples", args.samples, 1), ("threads", args.threads, 1)):
@@ -90,8 +100,7 @@ def perception_command(args: argparse.Namespace) -> int:
     if "train" in splits or "unassigned" in splits:
         raise SkyrouteError("evaluate perception runs on validation (100000-199999), test "
                             "(200000-299999) or outside (>= 1000000) seeds, not training ones")
-    from skyroute.experiments import perceptions as ex
-    from skyroute.occlusion import INPAINTERS
+    from skyroute.occlusion import INPAINTERS  # lazy: cv2
 
     fills = (ex.FILLS if args.fills is None
              else tuple(f.strip() for f in args.fills.split(",") if f.strip()))
@@ -99,19 +108,13 @@ def perception_command(args: argparse.Namespace) -> int:
     if bad:
         raise SkyrouteError(f"--fills: unknown inpainter {bad[0]!r}; known: "
                             f"{', '.join(INPAINTERS)}")
-    from skyroute.perception.load import segmenter_file
 
     for flag, name in (("--segmenter", args.segmenter), ("--amodal", args.amodal)):
         if not segmenter_file(name).is_file():
             raise SkyrouteError(f"{flag}: no network {name!r} (a shipped name or a "
                                 ".safetensors file)")
-    from skyroute.io.outdir import staged_dir
 
     with staged_dir(args.out) as out:
-
-        from skyroute.io.images import encode_png
-        from skyroute.io.routes import to_json
-        from skyroute.pipeline import DEFAULT_LAMBDA, DEFAULT_RISK, load_models
 
         set_compute_threads(args.threads)
         config = ex.PerceptionConfig(samples=args.samples, points=args.points, fills=fills)
@@ -138,9 +141,6 @@ def perception_command(args: argparse.Namespace) -> int:
 
 
 def _lams(text: str | None) -> tuple[float, ...]:
-    from skyroute.experiments.planning import LAMBDAS
-    from skyroute.planning import check_lambda
-
     if text is None:
         return LAMBDAS
     vals = [check_lambda(v.strip()) for v in text.split(",") if v.strip()]
@@ -156,18 +156,15 @@ def evaluate_command(args: argparse.Namespace, *, models: Any = None) -> int:
         raise SkyrouteError("give --out DIR to run the experiments, or a PART "
                             "(see skyroute evaluate --help)")
     n = QUICK_SCENES if args.quick else args.scenes
-    from skyroute.experiments.run import Config, check_seeds
+    from skyroute.experiments.run import Config, check_seeds  # lazy: cv2
 
     seeds = check_seeds(range(args.seed, args.seed + n))
     config = Config(size=args.size, samples=args.samples, table_samples=args.table_samples,
                     lams=_lams(args.lams), plan_trees=args.plan_trees)
-    from skyroute.io.outdir import staged_dir
 
     with staged_dir(args.out) as out:  # a bad folder fails before any network runs
 
-        from skyroute.experiments.common import load_experiment_models
-        from skyroute.experiments.report import build_report
-        from skyroute.experiments.run import run_evaluation
+        from skyroute.experiments.run import run_evaluation  # lazy: cv2
 
         set_compute_threads(args.threads)
         models = models or load_experiment_models(threads=args.threads)

@@ -7,6 +7,9 @@ import argparse
 from pathlib import Path
 
 from skyroute.errors import SkyrouteError
+from skyroute.io.images import read_image, write_png
+from skyroute.parsing import parse_number
+from skyroute.viz.pictures import coordinate_grid
 
 
 def register(cli) -> None:
@@ -24,10 +27,6 @@ def register(cli) -> None:
 
 
 def grid_command(args: argparse.Namespace) -> int:
-    from skyroute.io.images import read_image, write_png
-    from skyroute.parsing import parse_number
-    from skyroute.viz.pictures import coordinate_grid
-
     out = Path(args.out)
     if out.suffix.lower() != ".png":
         raise SkyrouteError(f"--out must be a .png file, got {out}")

@@ -8,8 +8,15 @@ from collections.abc import Iterator
 from typing import Any
 
 from skyroute.cli.options import check_output_files, integer, number
+from skyroute.datasets import read_dataset
+from skyroute.datasets.seeds import check_training_seeds
 from skyroute.errors import SkyrouteError
+from skyroute.io.atomic import write_bytes, write_text
+from skyroute.io.routes import to_json
+from skyroute.io.weights import check_weights_out, load_weights, save_weights
 from skyroute.limits import MAX_KERNEL, MAX_SAMPLES, MAX_SEED, MAX_SIDE
+from skyroute.perception import load_segmenter
+from skyroute.viz.occlusion import inpaint_figure
 
 
 def register(cli: Any) -> None:
@@ -135,7 +142,6 @@ def iter_scenes(folder: str, limit: int | None = None) -> Iterator[Any]:
     ...
     skyroute.errors.SkyrouteError: ...
     """
-    from skyroute.datasets import read_dataset
 
     ds = read_dataset(folder)
     n = len(ds) if limit is None else min(limit, len(ds))
@@ -174,15 +180,14 @@ def _command(args: argparse.Namespace, names: list[str]) -> str:
 def _train(args: argparse.Namespace) -> int:
     import torch
 
-    from skyroute.experiments.occlusion import evaluate_inpainters
-    from skyroute.io.weights import check_weights_out, save_weights
-    from skyroute.occlusion.inpainter import Inpainter, build
-    from skyroute.training import inpainter as tr
+    from skyroute.experiments.occlusion import evaluate_inpainters  # lazy: cv2
+    from skyroute.occlusion.inpainter import Inpainter, build  # lazy: torch
+    from skyroute.training import inpainter as tr  # lazy: cv2, torch
 
     out = check_weights_out(args.out, "--out")  # now, not after the training
     held_out = _check_seeds(args)
     torch.set_num_threads(args.threads)
-    from skyroute.occlusion.pconv import DEFAULT_CONFIG
+    from skyroute.occlusion.pconv import DEFAULT_CONFIG  # lazy: torch
 
     net_cfg = {**DEFAULT_CONFIG, "base": None if args.base == "none" else args.base}
     cfg = tr.TrainConfig(mode=args.mode, target=args.target, epochs=args.epochs,
@@ -191,8 +196,6 @@ def _train(args: argparse.Namespace) -> int:
                          w_nav=args.w_nav if args.critic else 0.0)
     init = init_card = critic = None
     if args.init:
-        from skyroute.io.weights import load_weights
-
         init, init_card = load_weights(args.init)
         cfg.net = {**net_cfg, **init_card.get("config", {})}
     if args.critic:
@@ -255,8 +258,6 @@ def _train(args: argparse.Namespace) -> int:
 def _check_seeds(args: argparse.Namespace) -> int:
     """Refuse held-out seeds in the training and validation folders (unless
     --allow-test-seeds), before any scene is loaded; returns how many there are."""
-    from skyroute.datasets import read_dataset
-    from skyroute.datasets.seeds import check_training_seeds
 
     allow = args.allow_test_seeds
     n = 0
@@ -271,7 +272,7 @@ def _check_seeds(args: argparse.Namespace) -> int:
 
 def _critic(name: str) -> Any:
     """A frozen segmentation network as a loss: RGB in [0,1] to logits (no dropout)."""
-    from skyroute.perception.network import normalize
+    from skyroute.perception.network import normalize  # lazy: torch
 
     net = _load_segmenter(name).net.eval()
     for p in net.parameters():
@@ -282,19 +283,14 @@ def _critic(name: str) -> Any:
 def _load_segmenter(name: str) -> Any:
     if name == "none":
         return None
-    try:
-        from skyroute.perception import load_segmenter
-    except ImportError:
-        raise SkyrouteError("no segmenter available (skyroute.perception); "
-                            "use --segmenter none") from None
     return load_segmenter(name)
 
 
 def _evaluate_inpaint(args: argparse.Namespace) -> int:
     import torch
 
-    from skyroute.experiments.occlusion import evaluate_inpainters, format_table
-    from skyroute.occlusion.api import INPAINTERS, load_inpainter
+    from skyroute.experiments.occlusion import evaluate_inpainters, format_table  # lazy: cv2
+    from skyroute.occlusion.api import INPAINTERS, load_inpainter  # lazy: cv2
 
     torch.set_num_threads(max(1, args.threads))
     check_output_files(args, "json", "figure")
@@ -315,17 +311,12 @@ def _evaluate_inpaint(args: argparse.Namespace) -> int:
     print(format_table(rows, ["method", "l1", "psnr", "road_iou", "road_iou_image", "u_in",
                               "u_out", "s_per_image"]))
     if args.json:
-        from skyroute.io.atomic import write_text
-        from skyroute.io.routes import to_json
-
         write_text(args.json, to_json({"args": {k: v if isinstance(v, int | float | str | None)
                                                 else str(v) for k, v in vars(args).items()
                                                 if k != "handler"}, "rows": rows},
                                       indent=2) + "\n")
     if args.figure:
-        from skyroute.experiments.occlusion import inpaint_panels
-        from skyroute.io.atomic import write_bytes
-        from skyroute.viz.occlusion import inpaint_figure
+        from skyroute.experiments.occlusion import inpaint_panels  # lazy: cv2
 
         panels, labels = inpaint_panels(scenes[0], methods, inpainter=inpainter,
                                         segmenter=segmenter, mask_source=args.mask,
@@ -336,7 +327,7 @@ def _evaluate_inpaint(args: argparse.Namespace) -> int:
 
 
 def _evaluate_mask(args: argparse.Namespace) -> int:
-    from skyroute.experiments.occlusion import evaluate_masks, format_table
+    from skyroute.experiments.occlusion import evaluate_masks, format_table  # lazy: cv2
 
     check_output_files(args, "json")
     kernels: list[int | None] = []
@@ -359,7 +350,7 @@ def _evaluate_mask(args: argparse.Namespace) -> int:
             raise SkyrouteError("--labels segmenter needs a segmenter")
         preds = (seg.predict(s.image, samples=args.samples, seed=i) for i, s in enumerate(scenes))
         label_maps = [p.labels if args.hard_labels else p.mean_probs for p in preds]
-    from skyroute.occlusion.masks import LEAN_HEIGHT_M, kernel_from_camera
+    from skyroute.occlusion.masks import LEAN_HEIGHT_M, kernel_from_camera  # lazy: cv2
 
     lean = LEAN_HEIGHT_M if args.lean_height is None else args.lean_height
     if lean < 0:
@@ -375,8 +366,5 @@ def _evaluate_mask(args: argparse.Namespace) -> int:
           f"camera-derived kernel sides: {', '.join(map(str, sides))}")
     print(format_table(rows, ["mask", "recall", "precision", "masked_frac"]))
     if args.json:
-        from skyroute.io.atomic import write_text
-        from skyroute.io.routes import to_json
-
         write_text(args.json, to_json({"rows": rows}, indent=2) + "\n")
     return 0

@@ -8,6 +8,15 @@ import shlex
 import sys
 
 from skyroute.cli.options import check_output_files, set_compute_threads
+from skyroute.datasets.colourmasks import open_colour_dataset
+from skyroute.errors import SkyrouteError
+from skyroute.io.atomic import write_text
+from skyroute.io.routes import to_json
+from skyroute.io.weights import resolve
+from skyroute.parsing import parse_number
+from skyroute.perception.load import load_segmenter
+from skyroute.perception.ood import stats_path
+from skyroute.pipeline import load_models, perception_needs, resolve_perception
 
 
 def register(cli) -> None:
@@ -71,15 +80,10 @@ def _say(quiet: bool):
 
 
 def _ints(text: str, what: str) -> list[int]:
-    from skyroute.parsing import parse_number
-
     return [parse_number(v, what, integer=True, minimum=0) for v in str(text).split(",") if v]
 
 
 def _train(args: argparse.Namespace) -> int:
-    from skyroute.errors import SkyrouteError
-    from skyroute.parsing import parse_number
-
     n_train = parse_number(args.train_scenes, "--train-scenes", integer=True, minimum=0)
     n_val = parse_number(args.val_scenes, "--val-scenes", integer=True, minimum=0)
     size = parse_number(args.size, "--size", integer=True, minimum=64, maximum=2048)
@@ -91,10 +95,7 @@ def _train(args: argparse.Namespace) -> int:
         raise SkyrouteError(f"--out must end in .ood.safetensors, got {args.out}")
     check_output_files(args, "out")
 
-    from skyroute.io.weights import resolve
-    from skyroute.perception.load import load_segmenter
-    from skyroute.perception.ood import stats_path
-    from skyroute.training.ood import fit_ood, save_ood
+    from skyroute.training.ood import fit_ood, save_ood  # lazy: cv2, numba
 
     set_compute_threads(threads)
     seg = load_segmenter(args.weights, threads=threads)
@@ -116,9 +117,6 @@ def _train(args: argparse.Namespace) -> int:
 
 def _evaluate(args: argparse.Namespace) -> int:
 
-    from skyroute.errors import SkyrouteError
-    from skyroute.parsing import parse_number
-
     n_test = parse_number(args.test_scenes, "--test-scenes", integer=True, minimum=0)
     sizes = _ints(args.sizes, "--sizes")
     if any(s < 64 for s in sizes):
@@ -128,18 +126,12 @@ def _evaluate(args: argparse.Namespace) -> int:
     samples = parse_number(args.samples, "--samples", integer=True, minimum=1)
     threads = parse_number(args.threads, "--threads", integer=True, minimum=1)
     if args.real is not None:
-        from skyroute.datasets.colourmasks import open_colour_dataset
-
         # a bad folder fails before any network runs
         open_colour_dataset(args.real, "dubai", [f"tile{t}" for t in tiles])
-    from skyroute.pipeline import resolve_perception
 
     mode, inpainter = resolve_perception(args.perception, None)
 
-    from skyroute.experiments.ood import evaluate_ood, format_report
-    from skyroute.io.atomic import write_text
-    from skyroute.io.routes import to_json
-    from skyroute.pipeline import load_models, perception_needs
+    from skyroute.experiments.ood import evaluate_ood, format_report  # lazy: cv2, numba
 
     set_compute_threads(threads)
     models = load_models(inpainter, amodal="amodal" in perception_needs(mode), threads=threads)

@@ -4,14 +4,33 @@ and the training package are imported inside the handlers, off the start-up path
 from __future__ import annotations
 
 import argparse
+import json
 import shlex
 import sys
 from dataclasses import replace
 
+import numpy as np
+from PIL import Image
+
 from skyroute.cli.options import check_output_files, integer, number, set_compute_threads
+from skyroute.datasets.colourmasks import open_colour_dataset
+from skyroute.datasets.segmentation import open_folder
 from skyroute.errors import SkyrouteError
+from skyroute.experiments.segmentation import (
+    evaluate_real,
+    evaluate_segmenter,
+    format_real_report,
+    format_report,
+)
+from skyroute.io.atomic import atomic_path, write_text
+from skyroute.io.routes import to_json
+from skyroute.io.weights import load_weights, resolve
 from skyroute.limits import MAX_SAMPLES, MAX_SEED, MAX_SIDE
+from skyroute.perception.lite import DECODER_WIDTHS, LITE0
+from skyroute.perception.load import load_segmenter
 from skyroute.perception.netconfig import ENCODERS
+from skyroute.pipeline import Models, PerceptionPredictor, perception_needs
+from skyroute.viz.perception import real_photos_figure, segmentation_figure
 
 DEFAULT_OUT = "src/skyroute/weights/segmenter-default.safetensors"
 
@@ -247,9 +266,8 @@ def _names(text: str | None) -> list[str] | None:
 def _train(args: argparse.Namespace) -> int:
     import torch
 
-    from skyroute.perception.lite import DECODER_WIDTHS, LITE0
-    from skyroute.perception.network import NetConfig
-    from skyroute.training.segmenter import TrainConfig, train_segmenter
+    from skyroute.perception.network import NetConfig  # lazy: torch
+    from skyroute.training.segmenter import TrainConfig, train_segmenter  # lazy: torch
 
     torch.set_num_threads(max(1, args.threads))
     real_scale = _pair(args.real_scale, "--real-scale")
@@ -283,8 +301,6 @@ def _train(args: argparse.Namespace) -> int:
         if args.encoder == LITE0:
             base = NetConfig(encoder=LITE0, widths=DECODER_WIDTHS)
         if args.init is not None:
-            from skyroute.io.weights import load_weights
-
             base = NetConfig.from_dict(load_weights(args.init)[1].get("config") or {})
         ncfg = replace(base, **{k: v for k, v in (("dropout", args.dropout),
                                                   ("context_blocks", args.context_blocks),
@@ -303,7 +319,7 @@ def _train(args: argparse.Namespace) -> int:
 def _calibrate(args: argparse.Namespace) -> int:
     import torch
 
-    from skyroute.training.calibrate import calibrate_file
+    from skyroute.training.calibrate import calibrate_file  # lazy: torch
 
     torch.set_num_threads(max(1, args.threads))
     check_output_files(args, "out")
@@ -337,7 +353,7 @@ def _weights_writer_options(p: argparse.ArgumentParser) -> None:
 def _visible_head(args: argparse.Namespace) -> int:
     import torch
 
-    from skyroute.training.visible_head import train_visible_head
+    from skyroute.training.visible_head import train_visible_head  # lazy: torch
 
     torch.set_num_threads(max(1, args.threads))
     check_output_files(args, "out")
@@ -353,14 +369,6 @@ def _visible_head(args: argparse.Namespace) -> int:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    import json
-
-    from skyroute.experiments.segmentation import evaluate_segmenter, format_report
-    from skyroute.io.atomic import write_text
-    from skyroute.io.routes import to_json
-    from skyroute.io.weights import resolve
-    from skyroute.perception.load import load_segmenter
-
     set_compute_threads(args.threads)
     if args.write_card and args.mapping is not None:
         raise SkyrouteError("--write-card stores synthetic test figures; not with --mapping")
@@ -370,7 +378,6 @@ def _evaluate(args: argparse.Namespace) -> int:
         if args.mapping is None:
             raise SkyrouteError("--perception needs --mapping (real photos); on synthetic "
                                 "scenes compare perceptions with `skyroute evaluate perception`")
-        from skyroute.pipeline import perception_needs
 
         needs_amodal = "amodal" in perception_needs(args.perception)  # a bad MODE: now
     if args.amodal != "amodal" and not needs_amodal:
@@ -378,8 +385,6 @@ def _evaluate(args: argparse.Namespace) -> int:
     seg = load_segmenter(args.weights, threads=args.threads)
     if args.mapping is not None:
         if args.perception is not None:
-            from skyroute.pipeline import Models, PerceptionPredictor
-
             amodal = load_segmenter(args.amodal, threads=args.threads) if needs_amodal \
                 else None
             seg = PerceptionPredictor(args.perception, Models(segmenter=seg, amodal=amodal))
@@ -395,12 +400,6 @@ def _evaluate(args: argparse.Namespace) -> int:
     result["runtime"] = type(seg.runtime).__name__
     print(format_report(result))
     if args.figure:
-        from PIL import Image
-
-        from skyroute.datasets.segmentation import open_folder
-        from skyroute.io.atomic import atomic_path
-        from skyroute.viz.perception import segmentation_figure
-
         image, labels = open_folder(args.data).load(0)
         pic = segmentation_figure(image, labels,
                                   seg.predict(image, samples=args.samples, seed=args.seed))
@@ -424,12 +423,6 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 def _evaluate_real(args: argparse.Namespace, seg) -> int:
 
-    import numpy as np
-
-    from skyroute.experiments.segmentation import evaluate_real, format_real_report
-    from skyroute.io.atomic import write_text
-    from skyroute.io.routes import to_json
-
     result = evaluate_real(seg, args.data, args.mapping, groups=_names(args.groups),
                            samples=args.samples, seed=args.seed, progress=not args.quiet)
     result.update(weights=str(args.weights), command=_command_line(),
@@ -439,12 +432,6 @@ def _evaluate_real(args: argparse.Namespace, seg) -> int:
                   if getattr(getattr(seg, "models", None), "amodal", None) else None)
     print(format_real_report(result))
     if args.figure:
-        from PIL import Image
-
-        from skyroute.datasets.colourmasks import open_colour_dataset
-        from skyroute.io.atomic import atomic_path
-        from skyroute.viz.perception import real_photos_figure
-
         ds = open_colour_dataset(args.data, args.mapping, _names(args.groups))
         picks = np.linspace(0, len(ds) - 1, min(3, len(ds))).round().astype(int)
         loaded = [ds.load(int(i)) for i in picks]

@@ -8,10 +8,32 @@ two lines (`add_tiled_options`, `tiled_requested`), so it moves with the command
 from __future__ import annotations
 
 import argparse
+import functools
+import os
 import sys
 import time
 
+from skyroute.cli.options import metres_per_pixel, progress_printer
+from skyroute.cli.route import (
+    parse_route_request,
+    warn_out_of_domain,
+    with_timings,
+    write_all,
+)
 from skyroute.errors import SkyrouteError
+from skyroute.io.frames import MapFrame
+from skyroute.io.outdir import StagedDir
+from skyroute.limits import check_memory
+from skyroute.parsing import parse_number
+from skyroute.perception.memory import predict_bytes
+from skyroute.perception.netconfig import image_centre
+from skyroute.perception.tiles import OVERLAP, blend_margin
+from skyroute.pipeline import cell_text, route_on
+from skyroute.tiled.outputs import COG, tiled_route_files, write_cog
+from skyroute.tiled.perceive import TILE, TILED_MODES, dask_client, perceive_tiled
+from skyroute.tiled.plan import cost_to_scratch, plan_coarse_to_fine
+from skyroute.tiled.source import image_size, spool_image
+from skyroute.tiled.store import Scratch
 
 #: Images of more pixels than this take the tiled path by default (the in-memory path
 #: needed 6.5 GB at 4096²).
@@ -54,7 +76,6 @@ def tiled_requested(args: argparse.Namespace) -> bool:
         and getattr(args, "inpaint", None) not in (None, "none"))
     if inpaint:  # not tiled (see TILED_MODES): such images stay in memory, up to 4096²
         return False
-    from skyroute.tiled.source import image_size
 
     try:
         h, w = image_size(args.image)
@@ -68,8 +89,7 @@ def tiled_bytes(shape: tuple[int, int], samples: int, tile: int, local_workers: 
     segmentation of one tile (`predict_bytes` of both networks' larger pass, plus torch and
     the networks, ~0.35 GB measured) and the client's exact search (the mapped float64 cost
     map and the planner's 10 bytes per cell) and costmap.pgm (1 byte per cell)."""
-    from skyroute.perception.memory import predict_bytes
-    from skyroute.planning import workspace_bytes_per_cell
+    from skyroute.planning import workspace_bytes_per_cell  # lazy: numba
 
     h, w = shape
     worker = predict_bytes((tile, tile), samples) + 350 * 2**20
@@ -80,10 +100,6 @@ def check_tiled_memory(image, samples: int, tile: int, workers: int | None,
                        scheduler: str | None) -> None:
     """Refuse (one line) a tiled job whose estimate exceeds the memory available, before
     any worker starts; remote workers (--scheduler) are not counted."""
-    import os
-
-    from skyroute.limits import check_memory
-    from skyroute.tiled.source import image_size
 
     h, w = image_size(image)
     local = 0 if scheduler is not None else (workers or os.cpu_count() or 1)
@@ -97,21 +113,6 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
     """`skyroute plan` on the tiled path: check the options, spool the image, segment its
     tiles on Dask, plan on the full-resolution cost map, write every file or none."""
     t0 = time.perf_counter()
-    from skyroute.cli.options import metres_per_pixel, progress_printer
-    from skyroute.cli.route import (
-        parse_route_request,
-        warn_out_of_domain,
-        with_timings,
-        write_all,
-    )
-    from skyroute.io.frames import MapFrame
-    from skyroute.io.outdir import StagedDir
-    from skyroute.perception.netconfig import image_centre
-    from skyroute.perception.tiles import blend_margin
-    from skyroute.pipeline import cell_text
-    from skyroute.tiled.perceive import dask_client, perceive_tiled
-    from skyroute.tiled.source import spool_image
-    from skyroute.tiled.store import Scratch
 
     req = parse_route_request(args)
     lam, risk, opts = req.lam, req.risk, req.opts
@@ -154,7 +155,6 @@ def plan_tiled_command(args: argparse.Namespace) -> int:
                             coarse=coarse, say=say)
             say("writing results")
             t = time.perf_counter()
-            from skyroute.tiled.outputs import COG, tiled_route_files, write_cog
 
             inputs = {**req.inputs(args, mpp_source), "orthographic": nadir is None,
                       "tiled": {"tile": tile, "overlap": overlap,
@@ -193,9 +193,6 @@ def tiling_options(args: argparse.Namespace, mode: str
                    ) -> tuple[int | None, int, int, int | None]:
     """The tiled path's own options, checked: `(workers, tile, overlap, coarse)` (tile and
     overlap at their defaults when not given)."""
-    from skyroute.parsing import parse_number
-    from skyroute.perception.tiles import OVERLAP
-    from skyroute.tiled.perceive import TILE, TILED_MODES
 
     if mode not in TILED_MODES:
         raise SkyrouteError(f"--perception {mode} does not run tiled (its mask and fill "
@@ -218,10 +215,6 @@ def tiling_options(args: argparse.Namespace, mode: str
 def _route(perception, scratch, start, goal, *, lam, risk, class_costs, alpha, snap,
            coarse, say):
     """The cost map into `scratch`, then the exact (or coarse-to-fine) route on it."""
-    import functools
-
-    from skyroute.pipeline import route_on
-    from skyroute.tiled.plan import cost_to_scratch, plan_coarse_to_fine
 
     say("building the cost map")
     t = time.perf_counter()

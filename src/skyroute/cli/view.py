@@ -10,8 +10,12 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import sys
+import threading
+import webbrowser
+from pathlib import Path
 from typing import Any
 
+from skyroute import pipeline
 from skyroute.cli.options import (
     PerceptionOptions,
     add_perception_options,
@@ -24,8 +28,13 @@ from skyroute.cli.options import (
     sha256_of_file,
     warm_planner_in_background,
 )
+from skyroute.cli.route import warn_out_of_domain
 from skyroute.errors import SkyrouteError
+from skyroute.io.frames import MapFrame
 from skyroute.parsing import parse_number
+from skyroute.pipeline import perceive
+from skyroute.web.server import bind, host_warning, local_hosts, serve, url_of
+from skyroute.web.viewer import Viewer
 
 DEFAULT_PORT = 8000
 
@@ -64,7 +73,6 @@ def _view_command(args: argparse.Namespace) -> int:
     port = parse_number(args.port, "--port", integer=True, minimum=0, maximum=65535)
     opts = parse_perception_options(args)
     _need_web_extra()
-    from skyroute.web.server import bind, host_warning, local_hosts, serve, url_of
 
     image, frame = read_photo(args.image)
     sock = bind(args.host, port)
@@ -75,7 +83,6 @@ def _view_command(args: argparse.Namespace) -> int:
         if warning:
             print(f"skyroute: warning: {warning}", file=sys.stderr, flush=True)
         imports = _import_in_background("skyroute.web.app", "uvicorn")
-        from skyroute.cli.route import warn_out_of_domain
 
         viewer = build_viewer(image, frame, opts, image_path=args.image,
                               image_name=args.image_given,
@@ -89,7 +96,7 @@ def _view_command(args: argparse.Namespace) -> int:
             if viewer.metres_per_pixel_source == "assumed":
                 note(f"resolution unknown: assumed {viewer.metres_per_pixel} m per pixel "
                       "(give --resolution or --camera)")
-        from skyroute.web.app import LOCAL_HOSTS, create_app
+        from skyroute.web.app import LOCAL_HOSTS, create_app  # lazy: numba, starlette
 
         app = create_app(viewer, allowed_hosts=local_hosts(sock, LOCAL_HOSTS))
         url = url_of(sock)
@@ -113,9 +120,6 @@ def build_viewer(image: Any, frame: Any, opts: PerceptionOptions, *, image_path:
     `compare` every other mode too (inpaint with `opts`' fill or the default one).
     `on_perceived(perception)` runs on the first perception as soon as it is made.
     """
-    from skyroute.io.frames import MapFrame
-    from skyroute.pipeline import perceive
-    from skyroute.web.viewer import Viewer
 
     shape = image.shape[:2]
     mpp, mpp_source = metres_per_pixel(opts.resolution, opts.camera, frame, shape)
@@ -133,9 +137,7 @@ def build_viewer(image: Any, frame: Any, opts: PerceptionOptions, *, image_path:
         on_perceived(first)
     perceptions = {first.perception: first}  # named by the mode that ran (auto's choice)
     if compare:
-        from skyroute.pipeline import PERCEPTIONS
-
-        for mode in PERCEPTIONS:
+        for mode in pipeline.PERCEPTIONS:  # at the call: a mode registered later is in it
             if mode not in perceptions and mode != "auto":  # auto is one of the others
                 fill = opts.inpainter if mode == "inpaint" and opts.inpainter != "none" \
                     else None
@@ -153,15 +155,12 @@ def build_viewer(image: Any, frame: Any, opts: PerceptionOptions, *, image_path:
 
 
 def _display_name(path: str) -> str:
-    from pathlib import Path
-
     return Path(path).name
 
 
 def _import_in_background(*modules: str):
     """Import the server's modules on a thread while the networks run (they release the
     GIL): the page is up about 0.3 s sooner."""
-    import threading
 
     def work() -> None:
         for name in modules:
@@ -180,8 +179,6 @@ def _need_web_extra() -> None:
 
 
 def _open_browser(url: str) -> None:
-    import webbrowser
-
     try:
         if not webbrowser.open(url):
             print(f"skyroute: no browser found; open {url}", file=sys.stderr, flush=True)

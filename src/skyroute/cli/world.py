@@ -7,7 +7,11 @@ from pathlib import Path
 
 from skyroute.cli.options import integer, number
 from skyroute.errors import SkyrouteError
+from skyroute.io.atomic import write_bytes
+from skyroute.io.files import make_folder
 from skyroute.limits import MAX_SEED, MAX_SIDE, MIN_SIDE
+from skyroute.viz.scene import render_figure
+from skyroute.world.dataset import make_dataset
 from skyroute.world.style import STYLE_NAMES
 
 #: Scenes per `dataset make` (the size of the training split), and the highest camera (an
@@ -63,8 +67,6 @@ def _opts(args) -> dict:
 
 
 def _dataset_make(args) -> int:
-    from skyroute.world.dataset import make_dataset
-
     if args.seed + args.count - 1 > MAX_SEED:
         raise SkyrouteError(f"--seed + --count - 1 must be <= {MAX_SEED}")
     make_dataset(args.out, range(args.seed, args.seed + args.count), size=args.size,
@@ -74,10 +76,7 @@ def _dataset_make(args) -> int:
 
 
 def _render(args) -> int:
-    from skyroute.io.atomic import write_bytes
-    from skyroute.io.files import make_folder
-    from skyroute.viz.scene import render_figure
-    from skyroute.world.scene import make_scene
+    from skyroute.world.scene import make_scene  # lazy: cv2, numba
 
     out = Path(args.out)
     if out.suffix.lower() != ".png":
