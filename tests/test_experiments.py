@@ -47,11 +47,11 @@ def models():
 @pytest.fixture(scope="module")
 def out(tmp_path_factory, models):
     """The quick CLI run, with the test networks in place of the shipped ones."""
-    import skyroute.experiments.common as common
+    import skyroute.cli.experiments as cli_experiments
 
     d = tmp_path_factory.mktemp("eval") / "report"
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(common, "load_experiment_models", lambda threads=None: models)
+        mp.setattr(cli_experiments, "load_experiment_models", lambda threads=None: models)
         code = main(["evaluate", "--quick", "--seed", str(SEEDS[0]), "--size", str(SIZE),
                      "--samples", str(SAMPLES), "--table-samples", "2",
                      "--lams", ",".join(map(str, LAMS)),
