@@ -72,7 +72,6 @@ def drive_command(args: argparse.Namespace, *, models: Any = None) -> int:
     radius_px(args.sensor_radius, 0.25)  # a radius the robot cannot use fails first
 
     with staged_dir(args.out) as out:  # a bad folder fails before any network runs
-
         set_compute_threads(args.threads)
         config = ex.DriveConfig(samples=args.samples, sensor_radius_m=args.sensor_radius,
                                 points=args.points, size=args.size)

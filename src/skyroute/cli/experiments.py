@@ -115,7 +115,6 @@ def perception_command(args: argparse.Namespace) -> int:
                                 ".safetensors file)")
 
     with staged_dir(args.out) as out:
-
         set_compute_threads(args.threads)
         config = ex.PerceptionConfig(samples=args.samples, points=args.points, fills=fills)
         models = load_models("pconv", amodal=True, segmenter_name=args.segmenter,
@@ -163,7 +162,6 @@ def evaluate_command(args: argparse.Namespace, *, models: Any = None) -> int:
                     lams=_lams(args.lams), plan_trees=args.plan_trees)
 
     with staged_dir(args.out) as out:  # a bad folder fails before any network runs
-
         from skyroute.experiments.run import run_evaluation  # lazy: cv2
 
         set_compute_threads(args.threads)

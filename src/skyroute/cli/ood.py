@@ -116,7 +116,6 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-
     n_test = parse_number(args.test_scenes, "--test-scenes", integer=True, minimum=0)
     sizes = _ints(args.sizes, "--sizes")
     if any(s < 64 for s in sizes):

@@ -422,7 +422,6 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 
 def _evaluate_real(args: argparse.Namespace, seg) -> int:
-
     result = evaluate_real(seg, args.data, args.mapping, groups=_names(args.groups),
                            samples=args.samples, seed=args.seed, progress=not args.quiet)
     result.update(weights=str(args.weights), command=_command_line(),
