@@ -60,8 +60,7 @@ def build_segmenter(tensors: dict, card: dict, *, ood: FeatureGaussian | None = 
         tensors, config = grow_class_arrays(tensors, config, NUM_CLASSES)
         return Segmenter(OrtRuntime(tensors, config, threads), card, ood=ood,
                          ood_problem=ood_problem)
-    # lazy: torch
-    from skyroute.perception.network import SegNet, grow_classes  # torch
+    from skyroute.perception.network import SegNet, grow_classes  # lazy: torch
 
     # a network from an older, shorter class table: the appended classes get probability 0
     tensors, config = grow_classes(tensors, config, NUM_CLASSES)

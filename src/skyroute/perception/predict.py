@@ -72,8 +72,7 @@ class Segmenter:
                 f"got tile={tile}, overlap={overlap}"
             )
         if hasattr(net, "state_dict"):  # a torch SegNet
-            # lazy: torch
-            from skyroute.perception.torch_runtime import TorchRuntime  # torch
+            from skyroute.perception.torch_runtime import TorchRuntime  # lazy: torch
 
             net = TorchRuntime(net)
         self.runtime = net

@@ -67,8 +67,7 @@ def moments_to_maps(
     >>> int(p.labels[0, 0]), round(float(p.entropy[0, 0]), 3)
     (0, 0.562)
     """
-    # lazy: numba
-    from skyroute.perception._moments import labels_and_entropy  # numba
+    from skyroute.perception._moments import labels_and_entropy  # lazy: numba
 
     uncertainty = u.astype(np.float32, copy=False)
     mp = mp.astype(np.float32, copy=False)
