@@ -16,6 +16,7 @@ import numpy as np
 from skyroute.classes import id_of, navigable
 from skyroute.errors import SkyrouteError
 from skyroute.io.weights import WEIGHTS_DIR, resolve
+from skyroute.occlusion import load_inpainter
 from skyroute.perception.load import load_segmenter
 from skyroute.pipeline import pconv_weights
 from skyroute.protocols import Inpainter, Segmenter
@@ -75,7 +76,6 @@ def load_experiment_models(threads: int | None = None) -> ExperimentModels:
     first = f"inpainter-{pconv_weights('auto')}"  # what the pipeline fills its masks with
     names = [first] + sorted(p.stem for p in WEIGHTS_DIR.glob("inpainter-*.safetensors")
                              if p.stem != first)
-    from skyroute.occlusion import load_inpainter  # lazy: cv2
 
     for name in names:
         if not resolve(name)[0].is_file():
