@@ -72,6 +72,8 @@ BAD_OPTIONS = [
     # issue 32: a device read without end is refused at the size cap
     (["--costs", "/dev/zero"], "costs file is too large (over 1048576 bytes): /dev/zero"),
     (["--camera", "/dev/zero"], "camera file is too large (over 1048576 bytes): /dev/zero"),
+    (["--mask", "/dev/zero", "--inpaint", "telea"],
+     "mask file is too large (over 268435456 bytes): /dev/zero"),
 ]
 
 
@@ -707,7 +709,8 @@ cameras = st.sampled_from([
 @given(image=mostly(st.just(("city", b"")), files), start=pairs, goal=pairs,
        options=st.dictionaries(st.sampled_from(sorted(option_values)), st.none(), max_size=5),
        data=st.data(), flag_list=flags,
-       costs=mostly(st.none(), costs_text), mask=mostly(st.none(), files),
+       costs=mostly(st.none(), costs_text),
+       mask=mostly(st.none(), st.one_of(files, st.just(("device", "/dev/zero")))),
        camera=mostly(st.none(), cameras),
        out_kind=mostly(st.just("new"), st.sampled_from(["existing", "file", "empty"])))
 def test_fuzz_plan_keeps_the_promise(tmp_path, capsys, fake, city, image, start, goal,
@@ -726,7 +729,9 @@ def test_fuzz_plan_keeps_the_promise(tmp_path, capsys, fake, city, image, start,
     args += flag_list
     for flag, content in (("--costs", None if costs is None else "\n".join(costs)),
                           ("--mask", None if mask is None else mask[1]), ("--camera", camera)):
-        if content is not None:
+        if flag == "--mask" and mask is not None and mask[0] == "device":
+            args += [flag, mask[1]]  # a stream without end: refused at the size cap
+        elif content is not None:
             p = work / flag.strip("-")
             p.write_bytes(content.encode() if isinstance(content, str) else content)
             args += [flag, str(p)]

@@ -249,14 +249,23 @@ def read_mask(path: str | os.PathLike, shape: tuple[int, ...]) -> np.ndarray:
     Grey, colour, palette or 16-bit; an alpha channel, if present, is ignored. `shape` is
     the image's `(H,W)` (or `(H,W,3)`); a mask of another size is an error rather than
     resized, since a stretched mask would cover the wrong pixels. The size is checked from
-    the header before any pixel is decoded, so a huge file is refused cheaply.
+    the header before any pixel is decoded, so a huge file is refused cheaply. The file is
+    read as an image file is (`io.files.read_input`): a pipe or /dev/stdin works, a stream
+    without end such as /dev/zero is refused at the size cap.
+
+    Examples
+    --------
+    >>> read_mask("/dev/zero", (64, 64))
+    Traceback (most recent call last):
+    ...
+    skyroute.errors.SkyrouteError: mask file is too large (over 268435456 bytes): /dev/zero
     """
+    from skyroute.io.files import read_input
     from skyroute.io.images import open_checked
 
     want = tuple(int(s) for s in shape[:2])
-    if not os.path.isfile(path):
-        raise SkyrouteError(f"mask file not found: {path}")
-    with open_checked(path, name=str(path), what="mask") as img:
+    data = read_input(path, "mask file")
+    with open_checked(data, name=str(path), what="mask") as img:
         if (img.height, img.width) != want:
             raise SkyrouteError(
                 f"mask {path} is {img.width}x{img.height} pixels, the image is "
