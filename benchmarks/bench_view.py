@@ -13,7 +13,10 @@
 * Under load: 200 route queries, 20 at a time, at 1024² while 100 slow clients hold
   half-sent requests open (each sends the start of a request head and then nothing), against
   the same 200 queries with no slow client, in the same run. Goals: p95 ≤ 0.5 s, 0 errors.
-  `--load-only` runs this part alone.
+  The 200 queries are 6 pairs of road points × 3 λ in turn, so most are repeats that the
+  viewer's route cache answers; beside them, 200 queries that are all different (210 pairs
+  of 21 points: every one a search), also with 100 slow clients. `--load-only` runs this
+  part alone.
 
     .venv/bin/python benchmarks/bench_view.py [--sizes 512,1024] [--seed 200003] [--repeat 3]
         [--load-only]
@@ -128,8 +131,8 @@ def latency(image: Path, pairs) -> dict[str, list[float]]:
 LOAD_LAMS = (100.0, 1000.0, 10000.0)
 
 
-def under_load(url: str, pairs, *, queries: int = 200, parallel: int = 20, slow: int = 0
-               ) -> tuple[list[float], int]:
+def under_load(url: str, pairs, *, queries: int = 200, parallel: int = 20, slow: int = 0,
+               lams: tuple[float, ...] = LOAD_LAMS) -> tuple[list[float], int]:
     """Seconds of each of `queries` route queries sent `parallel` at a time (the pairs in
     turn, each at the λ values in turn) while `slow` clients hold half-sent requests open;
     and the number of queries that failed."""
@@ -159,8 +162,8 @@ def under_load(url: str, pairs, *, queries: int = 200, parallel: int = 20, slow:
     keeper.start()
 
     def one(i: int) -> float | None:
-        s, g = pairs[(i // len(LOAD_LAMS)) % len(pairs)]
-        lam = LOAD_LAMS[i % len(LOAD_LAMS)]
+        s, g = pairs[(i // len(lams)) % len(pairs)]
+        lam = lams[i % len(lams)]
         t = time.perf_counter()
         try:
             json.loads(get(url + f"api/route?start={s[0]},{s[1]}&goal={g[0]},{g[1]}"
@@ -196,18 +199,26 @@ def load_rows(image: Path, scene, seed: int) -> list[tuple]:
     from skyroute.web.server import running
 
     pairs = list(itertools.combinations(pick_points(scene, 4, seed), 2))
+    # 210 pairs of 21 points, each asked once: no answer comes from the route cache
+    fresh = list(itertools.combinations(pick_points(scene, 21, seed + 1), 2))
     opts = parse_perception_options(build_parser().parse_args(["view", str(image)]))
     viewer = build_viewer(read_image(image), None, opts, image_path=str(image))
     n = scene.image.shape[0]
     with running(create_app(viewer)) as url:
-        under_load(url, pairs, queries=20)  # warm the kernels and the cache
+        under_load(url, pairs, queries=20)  # warm the kernels and the cost cache
         base, base_err = under_load(url, pairs)
         slow, slow_err = under_load(url, pairs, slow=100)
+        misses, miss_err = under_load(url, fresh, slow=100, lams=(1000.0,))
+    load = os.getloadavg()[0]
     return [(f"route query p95 (s), {n}², 200 queries 20 at a time, 100 slow clients",
              p95(slow), "no slow client", p95(base), "<= 0.5"),
             ("  ... errors (count)", float(slow_err), "no slow client", float(base_err), "0"),
             ("  ... median (s)", statistics.median(slow), "no slow client",
-             statistics.median(base), "")]
+             statistics.median(base), ""),
+            ("route query p95 (s), 200 different queries (each a search), 100 slow clients",
+             p95(misses), "their median", statistics.median(misses), ""),
+            ("  ... errors (count)", float(miss_err), "", float("nan"), "0"),
+            ("  ... load average (1 min) at the end", load, "", float("nan"), "")]
 
 
 def main() -> None:

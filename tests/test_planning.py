@@ -372,3 +372,15 @@ def test_two_sided_search_walled_off(pocket):
         for method in ("auto", "dial"):
             with pytest.raises(NoPathError, match="walled off"):
                 plan_path(cost, s, g, corner_cutting=cut, method=method)
+
+
+def test_the_search_kernels_release_the_gil():
+    """The viewer plans each query on its own thread: the compiled searches must not hold
+    the GIL, or the threads would take turns on one core."""
+    from skyroute.planning import _bidial, _dial, _heap, _kernels
+
+    kernels = [f for m in (_bidial, _dial, _heap, _kernels) for f in vars(m).values()
+               if hasattr(f, "targetoptions") and f.__module__ == m.__name__]
+    assert len(kernels) >= 10
+    assert all(f.targetoptions.get("nogil") for f in kernels), \
+        [f.__name__ for f in kernels if not f.targetoptions.get("nogil")]

@@ -235,6 +235,55 @@ def test_cost_cache_is_bounded(perception):
     assert v.cost("inpaint", "mean-var", 9.0) is v.cost("inpaint", "mean-var", 9.0)
 
 
+def test_route_cache_is_bounded_and_a_repeat_is_not_searched(perception, monkeypatch):
+    v = Viewer({"inpaint": perception}, frame=MapFrame.local(64, MPP), metres_per_pixel=MPP,
+               route_cache=2)
+    searches = []
+    plan_path = planning.plan_path
+    monkeypatch.setattr(planning, "plan_path",
+                        lambda *a, **k: searches.append(a[1:3]) or plan_path(*a, **k))
+    qs = [RouteQuery("inpaint", START, GOAL, lam) for lam in (0.0, 1.0, 2.0)]
+    first = v.route(qs[0])
+    assert v.route_info(qs[0])["cells"] == first.path.cells.tolist() and len(searches) == 1
+    for q in qs:
+        v.route(q)
+    assert len(v._routes) == 2 and len(searches) == 3
+    assert v.route(qs[0]) is not first and len(searches) == 4  # it was evicted: searched
+
+
+def test_a_value_asked_for_by_many_threads_at_once_is_built_once():
+    import threading
+
+    from skyroute.web.viewer import LRU
+
+    cache, calls, gate = LRU(4), [], threading.Event()
+
+    def make():
+        calls.append(1)
+        gate.wait(5)
+        return object()
+
+    with concurrent.futures.ThreadPoolExecutor(max_workers=8) as pool:
+        futures = [pool.submit(cache.get, "k", make) for _ in range(8)]
+        time.sleep(0.2)
+        gate.set()
+        values = [f.result() for f in futures]
+    assert len(calls) == 1 and all(v is values[0] for v in values)
+
+    def fail():
+        calls.append(2)
+        gate.wait(5)
+        raise ValueError("no")
+
+    gate.clear()
+    with concurrent.futures.ThreadPoolExecutor(max_workers=4) as pool:
+        futures = [pool.submit(cache.get, "bad", fail) for _ in range(4)]
+        time.sleep(0.2)
+        gate.set()
+        errors = [f.exception() for f in futures]
+    assert all(isinstance(e, ValueError) for e in errors) and "bad" not in cache._items
+
+
 def test_errors_are_json_and_hosts_are_checked(client):
     r = client.get("/no/such/page")
     assert r.status_code == 404 and "error" in r.json()

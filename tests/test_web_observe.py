@@ -196,3 +196,28 @@ def test_routes_asked_while_observing_are_each_of_one_map(fresh):
     with concurrent.futures.ThreadPoolExecutor(max_workers=6) as pool:
         answers = list(pool.map(ask, range(40)))
     assert set(answers) == {200}
+
+
+def test_the_caches_are_keyed_by_the_observations(fresh):
+    """A repeated query is answered from the route cache (no search), and /api/observe and
+    /api/reset each leave no cached route or cost map of the map before them."""
+    from skyroute.web.viewer import RouteQuery
+
+    v, c = fresh
+    q = RouteQuery("inpaint", START, GOAL, 0.0, v.risks[0])  # what the API asks
+    first, cost = v.route(q), v.cost("inpaint", q.risk, 0.0)
+    assert v.route(q) is first and v.cost("inpaint", q.risk, 0.0) is cost
+    assert any(list(cell) in WALL for cell in first.path.cells.tolist())
+    observe(c, WALL, ["water"] * len(WALL))
+    walled = v.route(q)
+    assert walled is not first and not any(list(cell) in WALL
+                                           for cell in walled.path.cells.tolist())
+    assert np.isinf(v.cost("inpaint", q.risk, 0.0)[10:15, 40:42]).all()
+    _, d = route(c, start=cell_param(START), goal=cell_param(GOAL), lam=0)
+    assert d["cells"] == walled.path.cells.tolist()
+    assert c.post("/api/reset", json={}).status_code == 200
+    back = v.route(q)
+    assert back is not walled and back.path.cells.tolist() == first.path.cells.tolist()
+    assert np.array_equal(v.cost("inpaint", q.risk, 0.0), cost)
+    _, d = route(c, start=cell_param(START), goal=cell_param(GOAL), lam=0)
+    assert d["cells"] == first.path.cells.tolist()

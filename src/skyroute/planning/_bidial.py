@@ -19,7 +19,7 @@ from numba import njit
 from skyroute.planning._kernels import _moves
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _push(bk, cnt, slot, v):
     """Append `v` to bucket `slot` (a row of `bk`); returns `bk`, doubled when full."""
     if cnt[slot] == bk.shape[1]:
@@ -33,7 +33,7 @@ def _push(bk, cnt, slot, v):
     return bk
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _scan_bucket(cf, h, w, cut, inv, nb, b, bk, cnt, dist, par, st, sh, odist, mu, ma, mb,
                  dr, dc, off):
     """Expand every open cell of bucket `b` of one side. `st` holds both sides' states
@@ -94,7 +94,7 @@ def _scan_bucket(cf, h, w, cut, inv, nb, b, bk, cnt, dist, par, st, sh, odist, m
     return bk, mu, ma, mb, expanded
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _bidial(cf, h, w, s, g, cut, width, nb, distf, parf, distb, parb, st, run):
     """Cheapest route cost between `s` and `g` (inf if none) and the meeting move: (mu,
     a, b, expanded) with `a` reached from `s` (follow `parf`) and `b` from `g` (`parb`).
@@ -141,7 +141,7 @@ def _bidial(cf, h, w, s, g, cut, width, nb, distf, parf, distb, parb, st, run):
     return mu, ma, mb, expanded
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _join(parf, parb, w, a, b):
     """Flat cells of the route: `a`'s forward chain back to the start, then `b`'s
     backward chain on to the goal (`a == b` when start is goal)."""

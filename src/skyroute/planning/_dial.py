@@ -9,7 +9,7 @@ from numba import njit
 from skyroute.planning._kernels import _moves, _oct_rc, _octile
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _dial_init(srcs, g0, w, width, nb, hscale, dist, par, state, head, ecell, enext, loc):
     """Queue the sources; `loc` holds the search's scalars so that it can be resumed."""
     inv = 1.0 / width
@@ -38,7 +38,7 @@ def _dial_init(srcs, g0, w, width, nb, hscale, dist, par, state, head, ecell, en
     loc[7] = 0  # 1 when finished
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _dial(cf, h, w, goals, cut, width, nb, hscale, dist, par, state, head, ecell, enext, loc):
     """Dial's bucket-ring search; returns when done (`loc[7] == 1`) or when the entry pool
     may run short (the caller grows `ecell`/`enext` and calls again: it resumes).

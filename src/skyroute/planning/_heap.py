@@ -9,7 +9,7 @@ from numba import njit
 from skyroute.planning._kernels import _moves, _octile
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _heap_sift_up(hkey, hcell, pos, i, v, key):
     while i > 0:
         p = (i - 1) >> 1
@@ -24,7 +24,7 @@ def _heap_sift_up(hkey, hcell, pos, i, v, key):
     pos[v] = i
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _heap_pop(hkey, hcell, pos, size):
     top = hcell[0]
     size -= 1
@@ -51,7 +51,7 @@ def _heap_pop(hkey, hcell, pos, size):
     return top, size
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _heap(cf, h, w, srcs, goals, cut, hscale, dist, par, hkey, hcell, pos, state):
     """Binary-heap Dijkstra / A* with decrease-key (`pos` is valid while a cell is open).
     Stops when every goal has been popped; returns the number of expansions."""

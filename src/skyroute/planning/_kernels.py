@@ -7,7 +7,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _scan_small(a):
     ok = True
     cmin = np.inf
@@ -22,7 +22,7 @@ def _scan_small(a):
     return ok, (0.0 if cmin == np.inf else cmin), cmax
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _finite_max(a):
     """Largest finite value (0 if none) of a flat array of values ≥ 0: four independent
     accumulators, about 5× faster than numpy's masked `max(where=...)`."""
@@ -44,7 +44,7 @@ def _finite_max(a):
     return m
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _moves(w):
     """Row step, column step and flat offset of the 8 moves; the 4 diagonals last."""
     dr = np.array([-1, 1, 0, 0, -1, -1, 1, 1], dtype=np.int64)
@@ -52,7 +52,7 @@ def _moves(w):
     return dr, dc, dr * w + dc
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _octile(a, b, w, hscale):
     ar = a // w
     br = b // w
@@ -63,7 +63,7 @@ def _octile(a, b, w, hscale):
     return hscale * ((dx - dy) + 1.4142135623730951 * dy)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _oct_rc(r, c, gr, gc, hscale):
     """`_octile` from rows and columns already known (no integer division)."""
     dy = abs(r - gr)
@@ -73,7 +73,7 @@ def _oct_rc(r, c, gr, gc, hscale):
     return hscale * ((dx - dy) + 1.4142135623730951 * dy)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _trace(par, w, goal):
     """Follow parent moves back from `goal`; returns flat indices, start first."""
     _, _, off = _moves(w)
@@ -93,7 +93,7 @@ def _trace(par, w, goal):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _trace_cells(par, w, goal):
     """The route ending at `goal` as (N, 2) (row, col), start first, and its diagonals."""
     flat = _trace(par, w, goal)
@@ -109,7 +109,7 @@ def _trace_cells(par, w, goal):
     return cells, diag
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _route_cost(cells, cost):
     """Sum of steps along `cells` in order (the same arithmetic as the search)."""
     total = 0.0

@@ -26,7 +26,8 @@ picks it from the cost range.
 
 The cost map is read in place; the workspace (10 bytes per cell for the ring, 26 for the
 heap, see `workspace_bytes_per_cell`) is allocated with numpy for each call, so
-nothing is kept between calls.
+nothing is kept between calls. The compiled kernels release the GIL (numba's `nogil`):
+searches on several threads (the viewer answers each query on its own) use several cores.
 """
 
 from __future__ import annotations

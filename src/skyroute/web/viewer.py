@@ -1,10 +1,14 @@
-"""What the viewer knows and computes, without HTTP: perceptions made once, cost maps and
-layer pictures cached, routes planned on demand with `skyroute.pipeline.route_on`.
+"""What the viewer knows and computes, without HTTP: perceptions made once, cost maps,
+routes and layer pictures cached, routes planned on demand with
+`skyroute.pipeline.route_on`.
 
 Every answer is a plain value (dict, bytes) so that the web app only translates; files
 come from the same `skyroute.io.outputs.route_files` that `skyroute plan` writes with.
-Safe to call from many threads at once: the caches are locked, and the cached arrays are
-only read (they stay writeable because numba compiles read-only arrays anew).
+Safe to call from many threads at once: the caches are locked, a value asked for by
+several threads at once is built once (the others wait for it), the cached arrays are
+only read (they stay writeable because numba compiles read-only arrays anew), and the
+searches release the GIL, so threads plan on several cores. Every cache is keyed by the
+observations' generation: `observe` and `reset` leave nothing stale behind.
 """
 
 from __future__ import annotations
@@ -37,6 +41,10 @@ LAMBDA_MAX = 1e8
 COST_CACHE = 8
 #: Cost-layer pictures kept.
 PICTURE_CACHE = 4
+#: Routes kept (per generation and query): a repeated query (the page asks the route, then
+#: its downloads; several users at the same ends) is answered without a search. The cells
+#: of a 1024² route are ~20 kB; the cost map is shared with the cost cache.
+ROUTE_CACHE = 256
 
 LAYERS = {
     "photo": "the photo",
@@ -50,13 +58,33 @@ LAYERS = {
 BASE_LAYERS = ("photo", "inpainted")
 
 
+class _Build:
+    """A value one thread is building for an `LRU`; others asking for it wait."""
+
+    def __init__(self) -> None:
+        self.done = threading.Event()
+        self.value: Any = None
+        self.ok = False
+
+
 class LRU:
-    """A small thread-safe least-recently-used cache. Two threads asking for the same
-    missing key may both build it; the cache stays consistent."""
+    """A small thread-safe least-recently-used cache. A missing key asked for by several
+    threads at once is built once, by the first; the others wait for its value (and build
+    it themselves if that build failed, so each gets its own error).
+
+    Examples
+    --------
+    >>> cache, calls = LRU(2), []
+    >>> [cache.get(k, lambda: calls.append(k) or k * 10) for k in (1, 1, 2, 3, 1)]
+    [10, 10, 20, 30, 10]
+    >>> calls, len(cache)
+    ([1, 2, 3, 1], 2)
+    """
 
     def __init__(self, size: int):
         self.size = int(size)
         self._items: OrderedDict[Hashable, Any] = OrderedDict()
+        self._building: dict[Hashable, _Build] = {}
         self._lock = threading.Lock()
 
     def get(self, key: Hashable, make: Callable[[], Any]) -> Any:
@@ -64,12 +92,25 @@ class LRU:
             if key in self._items:
                 self._items.move_to_end(key)
                 return self._items[key]
-        value = make()
-        with self._lock:
-            self._items[key] = value
-            self._items.move_to_end(key)
-            while len(self._items) > self.size:
-                self._items.popitem(last=False)
+            build = self._building.get(key)
+            mine = build is None
+            if mine:
+                build = self._building[key] = _Build()
+        if not mine:
+            build.done.wait()
+            return build.value if build.ok else make()
+        try:
+            value = make()
+            build.value, build.ok = value, True
+        finally:
+            with self._lock:
+                del self._building[key]
+                if build.ok:
+                    self._items[key] = value
+                    self._items.move_to_end(key)
+                    while len(self._items) > self.size:
+                        self._items.popitem(last=False)
+            build.done.set()
         return value
 
     def __len__(self) -> int:
@@ -126,7 +167,7 @@ class Viewer:
                  metres_per_pixel: float, metres_per_pixel_source: str = "given",
                  class_costs: np.ndarray | None = None, alpha: float | None = None,
                  image_name: str = "image", inputs: dict | None = None,
-                 cost_cache: int = COST_CACHE):
+                 cost_cache: int = COST_CACHE, route_cache: int = ROUTE_CACHE):
         from skyroute.pipeline import DEFAULT_RISK, RISKS, _class_costs
 
         if not perceptions:
@@ -147,6 +188,7 @@ class Viewer:
         # the default first: the page and the API start from what `plan` would use
         self.risks = (DEFAULT_RISK, *(r for r in RISKS if r != DEFAULT_RISK))
         self._costs = LRU(cost_cache)
+        self._routes = LRU(route_cache)
         self._pictures = LRU(PICTURE_CACHE)
         self._static = LRU(len(LAYERS) * len(self.perceptions))
         # observations (`observe`): the photo's perceptions, the observed classes and a
@@ -210,11 +252,19 @@ class Viewer:
         return self._costs.get(key, make)
 
     def route(self, q: RouteQuery) -> Any:
-        """The `RouteResult` of a query (`NoPathError` when the goal cannot be reached)."""
+        """The `RouteResult` of a query (`NoPathError` when the goal cannot be reached),
+        planned once per query and observations while it stays in the cache (its timings
+        are those of the search that found it). Treat it as read-only: it is shared."""
+        return self._route(q, self._state())
+
+    def _route(self, q: RouteQuery, state: tuple[int, dict[str, Any]]) -> Any:
+        self._check_risk(q.risk)
+        # the cost map and the perception of the same observations
+        return self._routes.get((state[0], q), lambda: self._plan(q, state))
+
+    def _plan(self, q: RouteQuery, state: tuple[int, dict[str, Any]]) -> Any:
         from skyroute.pipeline import route_on
 
-        self._check_risk(q.risk)
-        state = self._state()  # the cost map and the perception of the same observations
         perception = self._perception(q.perception, state[1])
         t = time.perf_counter()
         cost = self._cost_entry(q.perception, q.risk, q.lam, state)[0]
@@ -226,7 +276,8 @@ class Viewer:
 
     def route_info(self, q: RouteQuery) -> dict:
         """The route of a query as JSON-ready values (GET /api/route)."""
-        result = self.route(q)
+        state = self._state()
+        result = self._route(q, state)
         path = result.path
         cells = np.asarray(path.cells)
         on_route_u = np.asarray(result.prediction.uncertainty)[cells[:, 0], cells[:, 1]]
@@ -244,7 +295,7 @@ class Viewer:
             "uncertain_threshold": UNCERTAIN_U,
             "hidden_share": float(result.perception.mask[cells[:, 0], cells[:, 1]].mean()),
             "mean_uncertainty": float(on_route_u.mean()),
-            "cost_range": self.cost_range(q.perception, q.risk, q.lam),
+            "cost_range": self._cost_entry(q.perception, q.risk, q.lam, state)[1],
             "notes": list(result.notes),
             "observed_cells": self.observed_count,
             "start_where": self.where(result.start),
