@@ -516,3 +516,18 @@ def test_image_size_reads_headers_of_every_kind(tmp_path, monkeypatch):
         warnings.simplefilter("error")
         assert image_size(tmp_path / "warn.png") == (30, 40)
         assert image_size(tmp_path / "bomb.png") == (50, 50)
+
+
+def test_the_local_cluster_keeps_dasks_housekeeping_rare():
+    """Issue 32, case 9: Dask's profiler, tick and monitors took about a tenth of a core
+    on an idle 2-worker cluster; the local cluster's workers run with `QUIET_DASK`."""
+    from skyroute.tiled.cluster import QUIET_DASK, dask_client
+
+    def config():
+        import dask
+
+        return {k: dask.config.get(k) for k in QUIET_DASK}
+
+    with dask_client(1) as client:
+        seen = list(client.run(config).values())
+    assert seen and all(c == QUIET_DASK for c in seen)

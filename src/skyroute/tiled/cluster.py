@@ -29,15 +29,6 @@ QUIET_DASK = {
     "distributed.admin.system-monitor.gil.enabled": False,
     "distributed.worker.memory.monitor-interval": "2s",
 }
-#: The worker processes get glibc's own malloc settings back. Dask's nanny sets
-#: `MALLOC_TRIM_THRESHOLD_=65536` in them, and setting any such variable switches glibc's
-#: sliding mmap threshold off: every array over 128 kB (each of the networks' activations)
-#: is then mapped fresh from the kernel and unmapped on free, so each tile page-faults its
-#: whole working set in again. Measured on one 512² tile, amodal, 20 samples, one thread
-#: (validation seed 100000, 2026-12-24): 0.24 page faults per pixel and 2.86 + 0.41 µs of
-#: user + system CPU per pixel with it, 0.08 and 2.77 + 0.14 µs without (11 % less CPU),
-#: peak RSS 0.68 against 0.70 GB.
-WORKER_MALLOC = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
 
 
 def _models_plugin(mode: str):
@@ -140,7 +131,7 @@ def dask_client(workers: int | None = None, scheduler: str | None = None) -> Ite
     n = workers or os.cpu_count() or 1
     # every server of the local cluster on 127.0.0.1, its HTTP port any free one; the
     # nannies hand the config on to the worker processes
-    with dask.config.set({**QUIET_DASK, **WORKER_MALLOC}), \
+    with dask.config.set(QUIET_DASK), \
             LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                          dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR) \
             as cluster, Client(cluster) as client:
