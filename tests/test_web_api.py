@@ -237,18 +237,23 @@ def test_cost_cache_is_bounded(perception):
 
 def test_route_cache_is_bounded_and_a_repeat_is_not_searched(perception, monkeypatch):
     v = Viewer({"inpaint": perception}, frame=MapFrame.local(64, MPP), metres_per_pixel=MPP,
-               route_cache=2)
+               cost_cache=2, route_cache=2)
     searches = []
     plan_path = planning.plan_path
     monkeypatch.setattr(planning, "plan_path",
                         lambda *a, **k: searches.append(a[1:3]) or plan_path(*a, **k))
-    qs = [RouteQuery("inpaint", START, GOAL, lam) for lam in (0.0, 1.0, 2.0)]
+    qs = [RouteQuery("inpaint", START, goal, 0.0) for goal in (GOAL, (50, 50), (52, 48))]
     first = v.route(qs[0])
     assert v.route_info(qs[0])["cells"] == first.path.cells.tolist() and len(searches) == 1
     for q in qs:
         v.route(q)
-    assert len(v._routes) == 2 and len(searches) == 3
+    assert len(searches) == 3
     assert v.route(qs[0]) is not first and len(searches) == 4  # it was evicted: searched
+    # the routes go with their cost map: two other λ push it out of the cost cache
+    kept = v.route(qs[2])
+    for lam in (1.0, 2.0):
+        v.route(RouteQuery("inpaint", START, GOAL, lam))
+    assert len(v._costs) == 2 and v.route(qs[2]) is not kept and len(searches) == 7
 
 
 def test_a_value_asked_for_by_many_threads_at_once_is_built_once():

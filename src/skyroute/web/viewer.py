@@ -41,10 +41,11 @@ LAMBDA_MAX = 1e8
 COST_CACHE = 8
 #: Cost-layer pictures kept.
 PICTURE_CACHE = 4
-#: Routes kept (per generation and query): a repeated query (the page asks the route, then
-#: its downloads; several users at the same ends) is answered without a search. The cells
-#: of a 1024² route are ~20 kB; the cost map is shared with the cost cache.
-ROUTE_CACHE = 256
+#: Routes kept per cached cost map (by start, goal, λ, snap): a repeated query (the page
+#: asks the route, then its downloads; several users at the same ends) is answered without
+#: a search. They go with their cost map when it leaves the cost cache, so a route never
+#: holds on to a cost map the cache dropped; the cells of a 1024² route are ~20 kB.
+ROUTE_CACHE = 64
 
 LAYERS = {
     "photo": "the photo",
@@ -188,7 +189,7 @@ class Viewer:
         # the default first: the page and the API start from what `plan` would use
         self.risks = (DEFAULT_RISK, *(r for r in RISKS if r != DEFAULT_RISK))
         self._costs = LRU(cost_cache)
-        self._routes = LRU(route_cache)
+        self._route_cache = int(route_cache)
         self._pictures = LRU(PICTURE_CACHE)
         self._static = LRU(len(LAYERS) * len(self.perceptions))
         # observations (`observe`): the photo's perceptions, the observed classes and a
@@ -246,7 +247,8 @@ class Viewer:
         def make():
             cost = risk_cost(p, lam, risk, self.class_costs, self.alpha)
             finite = cost[np.isfinite(cost)]
-            return cost, [float(finite.min()), float(finite.max())] if finite.size else None
+            return (cost, [float(finite.min()), float(finite.max())] if finite.size else None,
+                    LRU(self._route_cache))  # the routes planned on this cost map
 
         key = (generation, perception, risk, float(lam) if risk != "cvar" else None)
         return self._costs.get(key, make)
@@ -260,15 +262,16 @@ class Viewer:
     def _route(self, q: RouteQuery, state: tuple[int, dict[str, Any]]) -> Any:
         self._check_risk(q.risk)
         # the cost map and the perception of the same observations
-        return self._routes.get((state[0], q), lambda: self._plan(q, state))
-
-    def _plan(self, q: RouteQuery, state: tuple[int, dict[str, Any]]) -> Any:
-        from skyroute.pipeline import route_on
-
         perception = self._perception(q.perception, state[1])
         t = time.perf_counter()
-        cost = self._cost_entry(q.perception, q.risk, q.lam, state)[0]
+        cost, _, routes = self._cost_entry(q.perception, q.risk, q.lam, state)
         t_cost = time.perf_counter() - t
+        return routes.get((q.start, q.goal, q.lam, q.snap),
+                          lambda: self._plan(q, perception, cost, t_cost))
+
+    def _plan(self, q: RouteQuery, perception: Any, cost: np.ndarray, t_cost: float) -> Any:
+        from skyroute.pipeline import route_on
+
         result = route_on(perception, q.start, q.goal, lam=q.lam,
                           risk=q.risk, class_costs=self.class_costs, alpha=self.alpha,
                           snap=q.snap, cost=cost)
