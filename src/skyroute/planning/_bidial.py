@@ -28,7 +28,7 @@ from skyroute.planning._kernels import _moves
 BORDER = 128
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _grow(bk, cnt):
     """`bk` (a ring of buckets, one a row, `cnt` entries each) with rows twice as long."""
     big = np.empty((bk.shape[0], 2 * bk.shape[1]), dtype=np.int32)
@@ -38,7 +38,7 @@ def _grow(bk, cnt):
     return big
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _mark_border(st, h, w):
     """Set the `BORDER` bit of every cell on the edge of an (h, w) map in `st`."""
     for c in range(w):
@@ -49,7 +49,7 @@ def _mark_border(st, h, w):
         st[r * w + w - 1] |= BORDER
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _scan_bucket(cf, h, w, cut, inv, nb, b, bk, cnt, dist, par, st, sh, odist, mu, ma, mb,
                  dr, dc, off):
     """Expand every open cell of bucket `b` of one side. `st` holds both sides' states
@@ -129,7 +129,7 @@ def _scan_bucket(cf, h, w, cut, inv, nb, b, bk, cnt, dist, par, st, sh, odist, m
     return mu, ma, mb, expanded, delta, full
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _bidial(cf, h, w, s, g, cut, width, nb, distf, parf, distb, parb, st, run):
     """Cheapest route cost between `s` and `g` (inf if none) and the meeting move: (mu,
     a, b, expanded) with `a` reached from `s` (follow `parf`) and `b` from `g` (`parb`).
@@ -192,7 +192,7 @@ def _bidial(cf, h, w, s, g, cut, width, nb, distf, parf, distb, parb, st, run):
     return mu, ma, mb, expanded
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _join(parf, parb, w, a, b):
     """Flat cells of the route: `a`'s forward chain back to the start, then `b`'s
     backward chain on to the goal (`a == b` when start is goal)."""
