@@ -13,6 +13,7 @@ from starlette.testclient import TestClient
 
 import skyroute.pipeline as pipeline
 from fakes import loop_perception
+from skyroute.classes import id_of
 from skyroute.io.frames import MapFrame
 from skyroute.web.app import create_app
 from skyroute.web.viewer import Viewer
@@ -219,3 +220,38 @@ def test_the_caches_are_keyed_by_the_observations(fresh):
     assert np.array_equal(v.cost("inpaint", q.risk, 0.0), cost)
     _, d = route(c, start=cell_param(START), goal=cell_param(GOAL), lam=0)
     assert d["cells"] == first.path.cells.tolist()
+
+
+def test_a_cost_picture_is_of_the_observations_it_is_keyed_by(fresh, monkeypatch):
+    """Observations arriving while a cost layer is drawn: the picture cached under the
+    observations the request read is of their cost map, not of the newer one."""
+    from skyroute.web.viewer import cost_picture, encode_png
+
+    v, c = fresh
+    risk = v.risks[0]
+    before = encode_png(cost_picture(v.cost("inpaint", risk, 0.0)))
+    state, reads = v._state, []
+
+    def read_then_observe():
+        s = state()
+        if not reads:  # the request has read its state; then the wall arrives
+            reads.append(s)
+            v.observe(np.array(WALL), np.full(len(WALL), id_of("water"), np.uint8))
+        return s
+
+    monkeypatch.setattr(v, "_state", read_then_observe)
+    assert v.layer_png("cost", "inpaint", risk, 0.0) == before
+    monkeypatch.undo()
+    assert v.generation == 1 and v.layer_png("cost", "inpaint", risk, 0.0) != before
+
+
+def test_a_query_s_and_a_layer_s_default_risk_is_the_viewer_s(fresh):
+    """`RouteQuery` and `layer_png` without a risk use the pipeline's default, as the API
+    and `plan` do."""
+    from skyroute.web.viewer import RouteQuery, cost_picture, encode_png
+
+    v, _ = fresh
+    assert v.risks[0] == pipeline.DEFAULT_RISK
+    assert v.route(RouteQuery("inpaint", START, GOAL, 0.0)).risk == pipeline.DEFAULT_RISK
+    assert v.layer_png("cost", "inpaint", lam=0.0) == encode_png(
+        cost_picture(v.cost("inpaint", pipeline.DEFAULT_RISK, 0.0)))

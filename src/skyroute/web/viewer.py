@@ -133,7 +133,7 @@ class RouteQuery:
     start: tuple[int, int]
     goal: tuple[int, int]
     lam: float
-    risk: str = "mean-var"
+    risk: str = DEFAULT_RISK
     snap: bool = False
 
 
@@ -315,7 +315,7 @@ class Viewer:
             out["lon"], out["lat"] = float(lon), float(lat)
         return out
 
-    def layer_png(self, name: str, perception: str | None = None, risk: str = "mean-var",
+    def layer_png(self, name: str, perception: str | None = None, risk: str = DEFAULT_RISK,
                   lam: float = 0.0) -> bytes:
         """PNG of one layer (GET /api/layers/NAME.png); `risk` and `lam` only for "cost"."""
         if name not in LAYERS:
@@ -326,8 +326,9 @@ class Viewer:
         if name == "cost":
             self._check_risk(risk)
             key = (generation, perception, risk, float(lam) if risk != "cvar" else None)
+            state = (generation, perceptions)  # the cost map of the observations keyed
             return self._pictures.get(key, lambda: encode_png(
-                cost_picture(self.cost(perception, risk, lam))))
+                cost_picture(self._cost_entry(perception, risk, lam, state)[0])))
         if name == "observed":
             with self._lock:  # the picture and its key of the same observations
                 generation, observed = self.generation, self._observed
