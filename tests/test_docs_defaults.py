@@ -51,3 +51,20 @@ def test_the_viewer_docs_list_the_risks_it_offers():
     row = next(line for line in VIEWER_MD.splitlines() if line.startswith("| `risk` |"))
     assert all(f"`{r}`" in row for r in planning.RISKS)
     assert f"`{pipeline.DEFAULT_RISK}` (default)" in row
+
+
+def test_pages_state_the_default_class_costs_in_full():
+    """Where a page states the default class costs, the same paragraph (or table row) gives
+    all of `default_costs()`: 1 navigable, 10 the rest, bare ground 3 and water never
+    entered."""
+    from skyroute.classes import default_costs, id_of
+
+    costs = default_costs()
+    assert costs[id_of("bare_ground")] == 3 and costs[id_of("water")] == float("inf")
+    pages = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
+    stated = [(page.name, " ".join(para.split())) for page in pages
+              for para in re.split(r"\n\s*\n|\n(?=\|)", page.read_text(encoding="utf-8"))
+              if re.search(r"\b1 (for )?navigable", para)]
+    assert len(stated) >= 3
+    for name, para in stated:
+        assert "bare ground 3" in para and "water" in para, f"{name}: {para[:200]}"
