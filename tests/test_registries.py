@@ -123,3 +123,25 @@ def test_a_registered_perception_mode_runs_and_routes(registries):
     assert "everything is road" in r.notes
     assert r.path.cost == pytest.approx(planning.plan_path(np.ones(lab.shape), (12, 30),
                                                            (52, 52)).cost)
+
+
+def test_a_registered_mode_names_its_mask_and_its_line_in_the_viewer(registries):
+    """What a mode's mask is (and how much of the photo it may cover) and its line in the
+    viewer's list come with its one registration, not from code that knows the names."""
+    from skyroute.web.viewer import describe
+
+    @pipeline.register_perception("all-hidden", ("segmenter",), mask_name="guess",
+                                  max_mask=0.5, describe=lambda p: "everything hidden")
+    def all_hidden(st):
+        pred = st.models.segmenter.predict(st.image, samples=st.samples, seed=st.seed)
+        return ModeResult(prediction=pred, mask=np.ones(st.image.shape[:2], bool),
+                          inpainted=st.image)
+
+    _, img = loop_city()
+    seen = perceive(img, perception="all-hidden", samples=2,
+                    models=Models(segmenter=FakeSegmenter()))
+    warning = seen.ood.warning()
+    assert warning is not None and "guess" in warning  # all of it is over the 0.5 bound
+    assert describe(seen).startswith("everything hidden; 2 MC samples")
+    plain = pipeline.domain_check(None, "raw", seen.prediction.labels, seen.mask)
+    assert plain.warning() is None or "guess" not in plain.warning()  # raw names no mask

@@ -44,7 +44,7 @@ from skyroute.pipeline.domain import domain_check
 from skyroute.pipeline.models import Models, load_models, pconv_weights
 from skyroute.pipeline.modes import registry as _registry
 from skyroute.pipeline.modes.auto import AUTO_RAW_FACTOR, auto_choice, chosen_by_text
-from skyroute.pipeline.modes.registry import perception_needs, register_perception
+from skyroute.pipeline.modes.registry import get_mode, perception_needs, register_perception
 from skyroute.pipeline.modes.stage import MASK_SAMPLES, ModeResult, Stage, mask_pass
 from skyroute.pipeline.perceiving import (
     PerceptionPredictor,
@@ -83,6 +83,7 @@ __all__ = [
     "cell_text",
     "chosen_by_text",
     "domain_check",
+    "get_mode",
     "load_models",
     "mask_pass",
     "pconv_weights",

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from skyroute.perception import ood
+from skyroute.pipeline.modes.registry import get_mode
 from skyroute.pipeline.modes.stage import Stage
 
 __all__ = ["domain_check", "photo_score"]
@@ -39,9 +40,8 @@ def domain_check(score: Any, mode: str, labels: np.ndarray, mask: np.ndarray | N
     True
     """
 
-    if mode == "amodal":
-        return ood.check_domain(score, labels, mask, what_mask="hidden-ground estimate",
-                                max_mask=ood.MAX_HIDDEN_FRACTION)
-    if mode == "inpaint" and masker != "manual":
-        return ood.check_domain(score, labels, mask, what_mask="inpainting mask")
-    return ood.check_domain(score, labels, None)  # raw, or a hand-drawn mask
+    kind = get_mode(mode)
+    if kind.mask_name is None or masker == "manual":  # no mask, or a hand-drawn one
+        return ood.check_domain(score, labels, None)
+    bound = {} if kind.max_mask is None else {"max_mask": kind.max_mask}
+    return ood.check_domain(score, labels, mask, what_mask=kind.mask_name, **bound)

@@ -29,7 +29,7 @@ from skyroute.io.frames import MapFrame
 from skyroute.io.images import encode_png
 from skyroute.io.outputs import FILES, route_files
 from skyroute.observe import observation_map, observed_perception
-from skyroute.pipeline import DEFAULT_LAMBDA, DEFAULT_RISK, risk_cost, route_on
+from skyroute.pipeline import DEFAULT_LAMBDA, DEFAULT_RISK, get_mode, risk_cost, route_on
 from skyroute.planning import RISKS, check_cell, check_class_costs
 from skyroute.viz.pictures import colour_scalar
 from skyroute.viz.route import route_pictures
@@ -138,17 +138,14 @@ class RouteQuery:
 
 
 def describe(perception: Any) -> str:
-    """One line saying what a perception is, for the page's perception list."""
-    n = f"{perception.samples} MC samples"
-    share = f"{100 * float(np.mean(perception.mask)):.1f}% of pixels"
+    """One line saying what a perception is, for the page's perception list: its mode's
+    own line (`register_perception(..., describe=)`), its samples and why it is the
+    default."""
+    mode = get_mode(perception.perception)
+    what = mode.name if mode.describe is None else mode.describe(perception)
     why = "" if getattr(perception, "chosen_by", None) is None else \
         f" (the default, {perception.chosen_by})"
-    if perception.perception == "amodal":
-        return f"amodal: the ground under everything; hidden-ground estimate {share}; {n}{why}"
-    if perception.perception == "raw":
-        return f"raw photo, no inpainting; {n}{why}"
-    return (f"inpainted with {perception.inpainter} over the {perception.masker} mask "
-            f"({share}); {n}")
+    return f"{what}; {perception.samples} MC samples{why}"
 
 
 class Viewer:

@@ -6,15 +6,26 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import Any
 
+import numpy as np
+
 from skyroute.classes import NUM_CLASSES
+from skyroute.perception import ood
 from skyroute.perception.prediction import fill_classes
 from skyroute.pipeline.modes.registry import register_perception
 from skyroute.pipeline.modes.stage import ModeResult, Stage, visible_pass
 
-__all__ = ["amodal_beside", "amodal_learnt", "perceive_amodal", "trained_classes"]
+__all__ = ["amodal_beside", "amodal_learnt", "describe_amodal", "perceive_amodal",
+           "trained_classes"]
 
 
-@register_perception("amodal", ("amodal", "segmenter"))
+def describe_amodal(perception: Any) -> str:
+    """The viewer's line for an amodal perception."""
+    share = f"{100 * float(np.mean(perception.mask)):.1f}% of pixels"
+    return f"amodal: the ground under everything; hidden-ground estimate {share}"
+
+
+@register_perception("amodal", ("amodal", "segmenter"), mask_name="hidden-ground estimate",
+                     max_mask=ood.MAX_HIDDEN_FRACTION, describe=describe_amodal)
 def perceive_amodal(st: Stage) -> ModeResult:
     """The ground under everything from one network, and what the camera sees from its
     second head (a few segmenter samples for a network without one): where the two differ

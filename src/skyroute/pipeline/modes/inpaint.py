@@ -3,13 +3,25 @@ fill."""
 
 from __future__ import annotations
 
+from typing import Any
+
+import numpy as np
+
 from skyroute.pipeline.modes.registry import register_perception
 from skyroute.pipeline.modes.stage import ModeResult, Stage, mask_pass, segment
 
-__all__ = ["perceive_inpaint"]
+__all__ = ["describe_inpaint", "perceive_inpaint"]
 
 
-@register_perception("inpaint", ("segmenter", "inpainter"))
+def describe_inpaint(perception: Any) -> str:
+    """The viewer's line for an inpainted perception."""
+    share = f"{100 * float(np.mean(perception.mask)):.1f}% of pixels"
+    return (f"inpainted with {perception.inpainter} over the {perception.masker} mask "
+            f"({share})")
+
+
+@register_perception("inpaint", ("segmenter", "inpainter"), mask_name="inpainting mask",
+                     describe=describe_inpaint)
 def perceive_inpaint(st: Stage) -> ModeResult:
     """An automated mask from a few-sample segmentation (or the hand-drawn one given as
     `masker`), the inpainter's fill of it, and the segmentation of the fill."""

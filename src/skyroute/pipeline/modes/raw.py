@@ -10,7 +10,8 @@ from skyroute.pipeline.modes.stage import ModeResult, Stage, segment
 __all__ = ["perceive_raw"]
 
 
-@register_perception("raw", ("segmenter",))
+@register_perception("raw", ("segmenter",),
+                     describe=lambda _perception: "raw photo, no inpainting")
 def perceive_raw(st: Stage) -> ModeResult:
     """The segmenter's `samples`-sample prediction of the photo; no mask."""
     pred = segment(st, st.image)

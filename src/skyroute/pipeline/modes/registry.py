@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from skyroute.errors import SkyrouteError
 from skyroute.pipeline.modes.stage import ModeResult, Stage
@@ -22,19 +23,31 @@ class Mode:
     needs: frozenset[str]
     #: those of them it loads itself (`Stage.load`) only once it decides to run them
     on_demand: frozenset[str]
+    #: what its mask is, for the out-of-domain check ("hidden-ground estimate",
+    #: "inpainting mask"); None: it has none, or it is not checked
+    mask_name: str | None = None
+    #: the largest share of the photo that mask may cover before the check warns
+    max_mask: float | None = None
+    #: one line saying what a perception of this mode is (the viewer's list), or None for
+    #: the generic line
+    describe: Callable[[Any], str] | None = None
 
 
 _MODES: dict[str, Mode] = {}
 PERCEPTIONS: tuple[str, ...] = ()
 
 
-def register_perception(name: str, needs: Sequence[str], on_demand: Sequence[str] = ()
+def register_perception(name: str, needs: Sequence[str], on_demand: Sequence[str] = (), *,
+                        mask_name: str | None = None, max_mask: float | None = None,
+                        describe: Callable[[Any], str] | None = None
                         ) -> Callable[[Callable[[Stage], ModeResult]],
                                       Callable[[Stage], ModeResult]]:
     """Add a perception mode (a decorator): a function of the `Stage` returning a
     `ModeResult`, and the models it needs; `on_demand`: those of them it loads itself
     (`Stage.load`) only once it decides to run them ("auto" runs the amodal network on
-    some photos only).
+    some photos only). `mask_name` and `max_mask`: what its mask is and how much of the
+    photo it may cover before the out-of-domain check warns (`pipeline.domain_check`);
+    `describe`: its line in the viewer's list of perceptions.
 
     Examples
     --------
@@ -43,7 +56,8 @@ def register_perception(name: str, needs: Sequence[str], on_demand: Sequence[str
     """
     def add(fn: Callable[[Stage], ModeResult]) -> Callable[[Stage], ModeResult]:
         global PERCEPTIONS
-        _MODES[name] = Mode(name, fn, frozenset(needs), frozenset(on_demand))
+        _MODES[name] = Mode(name, fn, frozenset(needs), frozenset(on_demand), mask_name,
+                            max_mask, describe)
         PERCEPTIONS = tuple(_MODES)
         return fn
     return add
