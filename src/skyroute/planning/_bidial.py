@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from skyroute.planning._kernels import _moves
+from skyroute.planning._kernels import _moves, _trace
 
 #: `st` bit of a cell on the map's border, set once per query: only those cells need the
 #: row and column (an integer division) to drop the moves that leave the map
@@ -196,33 +196,11 @@ def _bidial(cf, h, w, s, g, cut, width, nb, distf, parf, distb, parb, st, run):
 def _join(parf, parb, w, a, b):
     """Flat cells of the route: `a`'s forward chain back to the start, then `b`'s
     backward chain on to the goal (`a == b` when start is goal)."""
-    _, _, off = _moves(w)
-    nf = 1
-    v = a
-    while parf[v] != -1:
-        v -= off[parf[v]]
-        nf += 1
-    nb_ = 0
-    if b != a:
-        nb_ = 1
-        v = b
-        while parb[v] != -1:
-            v -= off[parb[v]]
-            nb_ += 1
-    out = np.empty(nf + nb_, dtype=np.int64)
-    v = a
-    i = nf - 1
-    out[i] = v
-    while parf[v] != -1:
-        v -= off[parf[v]]
-        i -= 1
-        out[i] = v
-    if b != a:
-        v = b
-        i = nf
-        out[i] = v
-        while parb[v] != -1:
-            v -= off[parb[v]]
-            i += 1
-            out[i] = v
+    fwd = _trace(parf, w, a)  # start ... a
+    if b == a:
+        return fwd
+    back = _trace(parb, w, b)  # goal ... b: its chain's root is the goal
+    out = np.empty(fwd.size + back.size, dtype=np.int64)
+    out[:fwd.size] = fwd
+    out[fwd.size:] = back[::-1]
     return out
